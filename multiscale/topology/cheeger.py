@@ -1,0 +1,363 @@
+"""Contact graph and its Cheeger constant: sampled quotients, spectral bounds, exact oracle.
+
+Two isoperimetric numbers of a graph G = (V, E) appear here, always labelled:
+
+* **edge expansion** (the paper's eq. 13): h_E = min |dA| / |A| over 0 < |A| <= |V|/2;
+* **conductance**: phi = min |dS| / min(vol S, vol V\\S), vol = sum of degrees.
+
+The Cheeger inequality bounds the conductance by the second-smallest eigenvalue
+lambda_2 of the normalised Laplacian: lambda_2 / 2 <= phi <= sqrt(2 lambda_2)
+(Chung 1997, Spectral Graph Theory, ch. 2).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from typing import Iterator, Sequence
+
+import networkx as nx
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from multiscale.dem.data import Contacts, Particles
+from multiscale.topology import _kernels
+
+__all__ = ["contact_graph", "CheegerSamples", "cheeger_sampling", "SweepCut", "CheegerBounds", "cheeger_bounds",
+           "CheegerExact", "cheeger_exact", "plot_cheeger"]
+
+log = logging.getLogger(__name__)
+
+#: Largest graph :func:`cheeger_exact` enumerates (2^n subsets).
+EXACT_MAX_NODES = 20
+
+
+def contact_graph(contacts: Contacts, n_particles: int) -> nx.Graph:
+    """Undirected contact graph: grains are nodes ``0..n_particles-1``, load-bearing contacts edges.
+
+    A contact is an edge when its compressive normal force (:meth:`Contacts.normal_force`)
+    is > 0; grains without such a contact stay in the graph as isolated nodes (rattlers).
+    """
+    if n_particles < 0:
+        raise ValueError(f"n_particles = {n_particles!r}: must be >= 0")
+    if contacts.m and (contacts.i.min() < 0 or contacts.j.min() < 0
+                       or max(contacts.i.max(), contacts.j.max()) >= n_particles):
+        raise ValueError(f"contacts: indices must lie in [0, {n_particles}); got "
+                         f"[{min(contacts.i.min(), contacts.j.min())}, {max(contacts.i.max(), contacts.j.max())}]")
+    graph = nx.Graph()
+    graph.add_nodes_from(range(n_particles))
+    loaded = contacts.normal_force() > 0
+    graph.add_edges_from(zip(contacts.i[loaded].tolist(), contacts.j[loaded].tolist()))
+    graph.remove_edges_from(list(nx.selfloop_edges(graph)))
+    return graph
+
+
+def _csr(graph: nx.Graph) -> tuple[sp.csr_matrix, list]:
+    nodes = list(graph.nodes)
+    adjacency = nx.to_scipy_sparse_array(graph, nodelist=nodes, weight=None, format="csr", dtype=np.float64)
+    return sp.csr_matrix(adjacency), nodes
+
+
+# --------------------------------------------------------------------------- sampling
+
+
+@dataclass(frozen=True)
+class CheegerSamples:
+    """Cheeger quotients of sampled boxes (one row per non-empty sample).
+
+    Attributes
+    ----------
+    size : (S,) float
+        Box volume [m^3].
+    inside : (S,) bool
+        Box centred in the band (``True``) or in the host matrix.
+    n_particles, n_cut : (S,) int
+        |A| (grains with centres in the box) and |dA| (contacts from A to grains outside).
+    quotient : (S,) float
+        |dA| / |A|.
+    n_empty : int
+        Samples that held no grain (left out of the rows).
+    n_too_large : int
+        Samples with |A| > |V|/2, outside the definition of eq. 13 (left out).
+    """
+
+    size: np.ndarray
+    inside: np.ndarray
+    n_particles: np.ndarray
+    n_cut: np.ndarray
+    quotient: np.ndarray
+    n_empty: int
+    n_too_large: int
+
+    def mean_quotient(self, inside: bool) -> float | None:
+        """Mean quotient of the band (``inside=True``) or host samples, ``None`` when there are none."""
+        sel = self.inside == inside
+        return float(self.quotient[sel].mean()) if sel.any() else None
+
+    def rows(self) -> list[dict]:
+        """The table as JSON-able dicts."""
+        return [{"size": float(s), "inside": bool(i), "n_particles": int(n), "n_cut": int(c), "quotient": float(q)}
+                for s, i, n, c, q in zip(self.size, self.inside, self.n_particles, self.n_cut, self.quotient)]
+
+
+def cheeger_sampling(graph: nx.Graph, particles: Particles, centers_in, centers_out, sizes: Sequence[float],
+                     samples: int = 200, seed: int = 0) -> CheegerSamples:
+    """Sampled Cheeger quotients |dA|/|A| of boxes in and out of the band (the paper's Fig. 3).
+
+    For each box volume in ``sizes`` and each side, ``samples`` cubes are centred
+    on points drawn at random from ``centers_in`` (band) or ``centers_out`` (host);
+    A is the set of grains whose centres lie in the cube (minimum image across
+    periodic faces) and dA the graph edges from A to grains outside A.
+
+    Parameters
+    ----------
+    graph : networkx.Graph
+        Contact graph on nodes ``0..N-1`` (:func:`contact_graph`).
+    particles : Particles
+        The N grains (positions and periodic box).
+    centers_in, centers_out : array_like (K, 3)
+        Candidate box centres [m] in the band and in the host (e.g. their grain centres).
+    sizes : sequence of float
+        Box volumes [m^3].
+    samples : int
+        Boxes per size and side (the paper: 200).
+    seed : int
+        Seed of the random choice of centres.
+    """
+    n = particles.n
+    if graph.number_of_nodes() != n or (n and set(graph.nodes) != set(range(n))):
+        raise ValueError(f"graph: nodes must be 0..{n - 1} (one per grain), got {graph.number_of_nodes()} nodes")
+    if samples < 1:
+        raise ValueError(f"samples = {samples!r}: must be >= 1")
+    sizes = np.asarray(sizes, dtype=np.float64).ravel()
+    if sizes.size == 0 or np.any(~np.isfinite(sizes)) or np.any(sizes <= 0):
+        raise ValueError(f"sizes = {sizes.tolist()}: box volumes must be finite and > 0 [m^3]")
+    edges = sizes ** (1.0 / 3.0)
+    too_big = edges >= particles.period.min()
+    if too_big.any():
+        raise ValueError(f"sizes: a box of {sizes[too_big][0]:.3g} m^3 has an edge >= the specimen's smallest "
+                         f"length {particles.period.min():.3g} m. Hint: sizes are volumes in m^3")
+    adjacency, _ = _csr(graph)
+    rng = np.random.default_rng(seed)
+    rows: list[tuple] = []
+    n_empty = n_large = 0
+    member = np.zeros(n, dtype=np.bool_)
+    for inside, centers in ((True, centers_in), (False, centers_out)):
+        centers = np.asarray(centers, dtype=np.float64).reshape(-1, 3)
+        if len(centers) == 0:
+            raise ValueError(f"centers_{'in' if inside else 'out'}: no candidate centres given")
+        for size, edge in zip(sizes, edges):
+            for c in centers[rng.integers(0, len(centers), samples)]:
+                _kernels.box_members(particles.x, c - edge / 2, edge, particles.period, particles.periodic, member)
+                idx = np.flatnonzero(member)
+                if idx.size == 0:
+                    n_empty += 1
+                    continue
+                if 2 * idx.size > n:
+                    n_large += 1
+                    continue
+                neighbours = adjacency.indices[np.concatenate(
+                    [np.arange(adjacency.indptr[i], adjacency.indptr[i + 1]) for i in idx])]
+                cut = int(np.count_nonzero(~member[neighbours]))
+                rows.append((size, inside, idx.size, cut, cut / idx.size))
+    if n_empty:
+        log.info("cheeger_sampling: %d of %d boxes held no grain and were left out", n_empty,
+                 2 * samples * len(sizes))
+    table = np.array(rows, dtype=[("size", float), ("inside", bool), ("n", np.int64), ("cut", np.int64),
+                                  ("q", float)])
+    return CheegerSamples(size=table["size"], inside=table["inside"], n_particles=table["n"], n_cut=table["cut"],
+                          quotient=table["q"], n_empty=n_empty, n_too_large=n_large)
+
+
+# --------------------------------------------------------------------------- spectral
+
+
+@dataclass(frozen=True)
+class SweepCut:
+    """A vertex set found by sweeping the Fiedler vector, scored both ways.
+
+    ``nodes`` is the smaller side; ``conductance`` and ``edge_expansion`` are those of the
+    sweep prefix that minimises each (so they may come from different prefixes).
+    """
+
+    conductance: float
+    edge_expansion: float
+    n_cut: int
+    nodes: tuple
+
+
+@dataclass(frozen=True)
+class CheegerBounds:
+    """Spectral bounds of the contact graph's Cheeger constant.
+
+    Iterating yields ``(lambda2, lower, upper, sweep)``, so it unpacks like a tuple.
+
+    Attributes
+    ----------
+    lambda2 : float
+        Second-smallest eigenvalue of the normalised Laplacian of the analysed component.
+    lower, upper : float
+        Cheeger bounds on the **conductance**: lambda2/2 and sqrt(2 lambda2).
+    sweep : SweepCut
+        Best Fiedler sweep cut (an upper bound on both conductance and edge expansion).
+    n_nodes, n_components, n_isolated : int
+        Of the whole graph; isolated grains are rattlers.
+    analysed_nodes : int
+        Size of the largest connected component, which the numbers describe.
+    """
+
+    lambda2: float
+    lower: float
+    upper: float
+    sweep: SweepCut
+    n_nodes: int
+    n_components: int
+    n_isolated: int
+    analysed_nodes: int
+
+    def __iter__(self) -> Iterator:
+        return iter((self.lambda2, self.lower, self.upper, self.sweep))
+
+
+def _fiedler(adjacency: sp.csr_matrix) -> tuple[float, np.ndarray]:
+    """lambda_2 and eigenvector of the normalised Laplacian of a connected graph (sparse)."""
+    n = adjacency.shape[0]
+    degree = np.asarray(adjacency.sum(axis=1)).ravel()
+    inv_sqrt = 1.0 / np.sqrt(degree)
+    laplacian = sp.identity(n, format="csc") - sp.diags(inv_sqrt) @ adjacency @ sp.diags(inv_sqrt)
+    if n <= 400:
+        values, vectors = np.linalg.eigh(laplacian.toarray())
+        return float(max(values[1], 0.0)), vectors[:, 1]
+    # shift-invert about a small negative shift: L + s I is positive definite, and the
+    # smallest eigenvalues become the largest, which Lanczos finds in few iterations
+    shift = -1e-3
+    values, vectors = spla.eigsh(laplacian.tocsc(), k=2, sigma=shift, which="LM", tol=1e-10,
+                                 v0=np.sqrt(degree))
+    order = np.argsort(values)
+    return float(max(values[order[1]], 0.0)), vectors[:, order[1]]
+
+
+def _sweep(adjacency: sp.csr_matrix, vector: np.ndarray, degree: np.ndarray) -> tuple[float, int, float, int, int]:
+    """Best prefix of the ordering by ``vector``: (conductance, k, expansion, k, cut at best-expansion k)."""
+    n = adjacency.shape[0]
+    order = np.argsort(vector, kind="stable")
+    position = np.empty(n, dtype=np.int64)
+    position[order] = np.arange(n)
+    coo = sp.triu(adjacency, k=1).tocoo()
+    first = np.minimum(position[coo.row], position[coo.col])
+    last = np.maximum(position[coo.row], position[coo.col])
+    # an edge is cut by prefix {order[:k]} exactly when first < k <= last
+    change = np.zeros(n + 1, dtype=np.int64)
+    np.add.at(change, first + 1, 1)
+    np.add.at(change, last + 1, -1)
+    cut = np.cumsum(change)[1:n]  # k = 1..n-1
+    k = np.arange(1, n)
+    volume = np.cumsum(degree[order])[:-1]
+    total = degree.sum()
+    conductance = cut / np.minimum(volume, total - volume)
+    expansion = cut / np.minimum(k, n - k)
+    kc = int(np.argmin(conductance))
+    ke = int(np.argmin(expansion))
+    return float(conductance[kc]), kc + 1, float(expansion[ke]), ke + 1, int(cut[ke])
+
+
+def cheeger_bounds(graph: nx.Graph) -> CheegerBounds:
+    """Cheeger bounds from the normalised-Laplacian spectrum, and the best Fiedler sweep cut.
+
+    A disconnected graph has Cheeger constant 0 (cut off a component); rattlers
+    (isolated grains) would make every contact graph disconnected, so the
+    spectrum is taken on the **largest connected component**, and the component
+    counts are reported beside it.  Sparse throughout (shift-invert Lanczos),
+    so a 129,000-grain contact graph takes seconds.
+
+    Returns
+    -------
+    CheegerBounds
+        Unpacks as ``lambda2, lower, upper, sweep``.
+
+    References
+    ----------
+    Chung, F. R. K. (1997), Spectral Graph Theory, AMS, ch. 2 (Cheeger inequality, sweep).
+    """
+    n = graph.number_of_nodes()
+    components = sorted(nx.connected_components(graph), key=len, reverse=True) if n else []
+    isolated = sum(1 for c in components if len(c) == 1)
+    if not components or len(components[0]) < 2:
+        raise ValueError(f"graph: has {n} nodes and no edge between them; a Cheeger constant needs at "
+                         "least one contact. Hint: was the normal stress high enough to keep contacts?")
+    core = graph.subgraph(components[0])
+    adjacency, nodes = _csr(core)
+    degree = np.asarray(adjacency.sum(axis=1)).ravel()
+    lambda2, vector = _fiedler(adjacency)
+    conductance, kc, expansion, ke, cut = _sweep(adjacency, vector / np.sqrt(degree), degree)
+    order = np.argsort(vector / np.sqrt(degree), kind="stable")
+    small = order[:ke] if 2 * ke <= len(nodes) else order[ke:]
+    sweep = SweepCut(conductance=conductance, edge_expansion=expansion, n_cut=cut,
+                     nodes=tuple(nodes[i] for i in small))
+    return CheegerBounds(lambda2=lambda2, lower=lambda2 / 2, upper=math.sqrt(2 * lambda2), sweep=sweep,
+                         n_nodes=n, n_components=len(components), n_isolated=isolated,
+                         analysed_nodes=len(nodes))
+
+
+# --------------------------------------------------------------------------- exact oracle
+
+
+@dataclass(frozen=True)
+class CheegerExact:
+    """Exact isoperimetric numbers by enumeration, with a minimising set for each."""
+
+    edge_expansion: float
+    expansion_set: frozenset
+    conductance: float
+    conductance_set: frozenset
+
+
+def cheeger_exact(graph: nx.Graph) -> CheegerExact:
+    """Exact edge expansion and conductance by enumerating all vertex subsets.
+
+    For graphs of at most :data:`EXACT_MAX_NODES` nodes (2^n subsets); the oracle of the tests.
+    """
+    n = graph.number_of_nodes()
+    if n < 2:
+        raise ValueError(f"graph: has {n} node(s); the Cheeger constant needs at least 2")
+    if n > EXACT_MAX_NODES:
+        raise ValueError(f"graph: has {n} nodes; exact enumeration is limited to {EXACT_MAX_NODES} "
+                         "(2^n subsets). Hint: use cheeger_bounds for large graphs")
+    nodes = list(graph.nodes)
+    index = {v: i for i, v in enumerate(nodes)}
+    u = np.array([index[a] for a, b in graph.edges if a != b], dtype=np.int64)
+    v = np.array([index[b] for a, b in graph.edges if a != b], dtype=np.int64)
+    degree = np.bincount(np.concatenate([u, v]), minlength=n).astype(np.float64)
+    e, me, c, mc = _kernels.exact_cuts(n, u, v, degree)
+
+    def members(mask: int) -> frozenset:
+        return frozenset(nodes[i] for i in range(n) if mask >> i & 1)
+
+    return CheegerExact(float(e), members(me), float(c), members(mc))
+
+
+# --------------------------------------------------------------------------- figure
+
+
+def plot_cheeger(samples: CheegerSamples, path, title: str = "") -> None:
+    """Cheeger quotient vs number of grains, band blue, host red, log x (the paper's Fig. 3)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5.5, 4.0), dpi=150)
+    for inside, colour, label in ((True, "tab:blue", "inside band"), (False, "tab:red", "host matrix")):
+        sel = samples.inside == inside
+        ax.scatter(samples.n_particles[sel], samples.quotient[sel], s=6, c=colour, alpha=0.5, label=label,
+                   edgecolors="none")
+    ax.set_xscale("log")
+    ax.set_xlabel("grains in sample |A|")
+    ax.set_ylabel("Cheeger quotient |dA| / |A|")
+    ax.set_title(title or "Sampled Cheeger quotient (edge expansion)")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)

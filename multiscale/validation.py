@@ -1,0 +1,86 @@
+"""Numerical validation cases: each compares a computed value with an exact or published one.
+
+``python3 -m multiscale validate`` runs every case in :data:`CASES` and prints a
+table (case, value, reference, error, pass).  A case is a function returning a
+:class:`CaseResult`; stage modules provide them in their own ``validation_cases``
+function, listed here by module name so that nothing heavy is imported until a
+case runs.
+"""
+
+from __future__ import annotations
+
+import importlib
+import logging
+import math
+from dataclasses import asdict, dataclass
+from typing import Callable, Sequence
+
+__all__ = ["CaseResult", "CASE_MODULES", "cases", "run_cases", "format_table"]
+
+log = logging.getLogger(__name__)
+
+#: Modules whose ``validation_cases()`` return ``{name: callable}``.
+CASE_MODULES = ("multiscale.voxel", "multiscale.topology")
+
+
+@dataclass(frozen=True)
+class CaseResult:
+    """One validation result.
+
+    ``error`` is relative to ``reference`` when ``relative`` else absolute; the
+    case passes when ``error <= tolerance``.
+    """
+
+    value: float
+    reference: float
+    tolerance: float
+    relative: bool = True
+    source: str = ""
+
+    @property
+    def error(self) -> float:
+        diff = abs(self.value - self.reference)
+        if self.relative and self.reference != 0:
+            return diff / abs(self.reference)
+        return diff
+
+
+def cases() -> dict[str, Callable[[], CaseResult]]:
+    """Every registered case, ``name -> function``, in a stable order."""
+    out: dict[str, Callable[[], CaseResult]] = {}
+    for module in CASE_MODULES:
+        out.update(importlib.import_module(module).validation_cases())
+    return out
+
+
+def run_cases(names: Sequence[str] | None = None) -> list[dict]:
+    """Run cases (all by default) and return one row dict per case."""
+    available = cases()
+    if names:
+        unknown = [n for n in names if n not in available]
+        if unknown:
+            from multiscale.pipeline import PipelineError
+
+            raise PipelineError(f"--cases: unknown case '{unknown[0]}'; allowed: {', '.join(available)}")
+    rows = []
+    for name in names or list(available):
+        result = available[name]()
+        error = result.error
+        rows.append({"case": name, **asdict(result), "error": error,
+                     "pass": bool(math.isfinite(error) and error <= result.tolerance)})
+        log.debug("case %s: %s", name, rows[-1])
+    return rows
+
+
+def format_table(rows: Sequence[dict]) -> str:
+    """Plain-text table of :func:`run_cases` rows."""
+    head = ("case", "value", "reference", "error", "tolerance", "pass")
+    body = [(r["case"], f"{r['value']:.6g}", f"{r['reference']:.6g}",
+             f"{r['error']:.2e}{'' if r['relative'] else ' abs'}", f"{r['tolerance']:.1e}",
+             "yes" if r["pass"] else "NO") for r in rows]
+    widths = [max(len(str(x)) for x in col) for col in zip(head, *body)]
+    lines = ["  ".join(str(x).ljust(w) for x, w in zip(line, widths)) for line in (head, *body)]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    passed = sum(r["pass"] for r in rows)
+    lines.append(f"{passed} of {len(rows)} cases pass")
+    return "\n".join(lines)

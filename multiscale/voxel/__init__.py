@@ -1,0 +1,100 @@
+"""Voxelisation of sphere packings (pore space for topology and lattice Boltzmann)."""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from multiscale.dem.data import Particles
+from multiscale.validation import CaseResult
+from multiscale.voxel import _kernels
+
+__all__ = ["voxelize", "grid_shape", "porosity", "validation_cases"]
+
+log = logging.getLogger(__name__)
+
+#: Largest image voxelize makes (about 8 GB as bool); larger is almost surely a units mistake.
+MAX_VOXELS = 2048**3
+
+
+def grid_shape(lo, hi, voxel_size: float) -> tuple[tuple[int, int, int], np.ndarray]:
+    """Voxel counts and the exact per-axis voxel sizes of the box ``[lo, hi]``.
+
+    The count per axis is ``round((hi - lo) / voxel_size)``; the voxel edge is
+    then adjusted to ``(hi - lo) / count`` so that the grid covers the box exactly.
+
+    Raises
+    ------
+    ValueError
+        Non-positive ``voxel_size``, an empty box, or an image above :data:`MAX_VOXELS`.
+    """
+    lo = np.asarray(lo, dtype=np.float64)
+    hi = np.asarray(hi, dtype=np.float64)
+    if lo.shape != (3,) or hi.shape != (3,):
+        raise ValueError(f"lo, hi: need 3 coordinates each, got shapes {lo.shape} and {hi.shape}")
+    if not (np.isfinite(voxel_size) and voxel_size > 0):
+        raise ValueError(f"voxel_size = {voxel_size!r}: must be a finite length > 0 [m]")
+    length = hi - lo
+    if np.any(length <= 0):
+        raise ValueError(f"box lo = {lo.tolist()}, hi = {hi.tolist()}: every hi must exceed lo")
+    counts = np.maximum(1, np.rint(length / voxel_size)).astype(np.int64)
+    if np.prod(counts.astype(float)) > MAX_VOXELS:
+        raise ValueError(f"voxel_size = {voxel_size!r}: gives {counts.tolist()} voxels, above the "
+                         f"{MAX_VOXELS:.3g} limit. Hint: voxel_size is in metres, like the box")
+    return tuple(int(c) for c in counts), length / counts
+
+
+def voxelize(particles: Particles, lo, hi, voxel_size: float) -> np.ndarray:
+    """Binary image of the grains in the box ``[lo, hi]``.
+
+    A voxel is solid when its centre lies in (or on) a grain.  Grains near a
+    periodic face of the specimen also paint their periodic images, so a grain
+    cut by the face appears whole and a box reaching past the face sees the
+    grains on the other side.
+
+    Parameters
+    ----------
+    particles : Particles
+    lo, hi : array_like (3,)
+        Box corners [m].
+    voxel_size : float
+        Target voxel edge [m] (see :func:`grid_shape`).
+
+    Returns
+    -------
+    ndarray of bool, shape (nx, ny, nz)
+        ``True`` = solid, indexed ``[x, y, z]``.
+    """
+    shape, h = grid_shape(lo, hi, voxel_size)
+    lo = np.asarray(lo, dtype=np.float64)
+    hi = np.asarray(hi, dtype=np.float64)
+    out = np.zeros(shape, dtype=np.bool_)
+    if particles.n == 0:
+        return out
+    shifts = _kernels.cell_shifts(particles.periodic, particles.period, lo, hi, particles.x.min(axis=0),
+                                  particles.x.max(axis=0), float(particles.radius.max()))
+    _kernels.paint_spheres(particles.x, particles.radius, shifts, lo, h, out)
+    log.debug("voxelised %d grains into %s voxels (h = %s m)", particles.n, shape, h)
+    return out
+
+
+def porosity(solid: np.ndarray) -> float:
+    """Pore fraction of a binary image (``True`` = solid)."""
+    solid = np.asarray(solid, dtype=bool)
+    if solid.size == 0:
+        raise ValueError("porosity: the image is empty")
+    return 1.0 - float(np.count_nonzero(solid)) / solid.size
+
+
+def validation_cases() -> dict:
+    """Cases for ``python3 -m multiscale validate``."""
+
+    def sphere_volume() -> CaseResult:
+        r = 20.0
+        grains = Particles.from_spheres([[32.0, 32.0, 32.0]], [r], [0, 0, 0], [64, 64, 64], (False,) * 3)
+        image = voxelize(grains, [0, 0, 0], [64, 64, 64], 1.0)
+        return CaseResult(float(image.sum()), 4.0 / 3.0 * np.pi * r**3, 0.01,
+                          source="sphere of radius 20 voxels vs 4/3 pi r^3")
+
+    return {"voxel_sphere_volume_r20": sphere_volume}

@@ -1,0 +1,61 @@
+"""Numba kernels of :mod:`multiscale.voxel` (arrays and scalars only)."""
+
+import math
+
+import numba as nb
+import numpy as np
+
+
+@nb.njit(parallel=True, cache=True)
+def paint_spheres(centers, radii, shifts, lo, h, out):  # pragma: no cover - compiled
+    """Set ``out[i,j,k] = True`` where voxel centre ``lo + (idx + 0.5) h`` lies in a sphere.
+
+    ``shifts`` (S, 3) are the periodic image offsets tried for every sphere.
+    Different threads may write True to the same voxel; that race is benign.
+    """
+    nx, ny, nz = out.shape
+    for p in nb.prange(centers.shape[0]):
+        r = radii[p]
+        r2 = r * r
+        for s in range(shifts.shape[0]):
+            cx = centers[p, 0] + shifts[s, 0]
+            cy = centers[p, 1] + shifts[s, 1]
+            cz = centers[p, 2] + shifts[s, 2]
+            i0 = max(0, int(math.ceil((cx - r - lo[0]) / h[0] - 0.5)))
+            i1 = min(nx - 1, int(math.floor((cx + r - lo[0]) / h[0] - 0.5)))
+            j0 = max(0, int(math.ceil((cy - r - lo[1]) / h[1] - 0.5)))
+            j1 = min(ny - 1, int(math.floor((cy + r - lo[1]) / h[1] - 0.5)))
+            k0 = max(0, int(math.ceil((cz - r - lo[2]) / h[2] - 0.5)))
+            k1 = min(nz - 1, int(math.floor((cz + r - lo[2]) / h[2] - 0.5)))
+            for i in range(i0, i1 + 1):
+                dx = lo[0] + (i + 0.5) * h[0] - cx
+                for j in range(j0, j1 + 1):
+                    dy = lo[1] + (j + 0.5) * h[1] - cy
+                    rest = r2 - dx * dx - dy * dy
+                    if rest < 0.0:
+                        continue
+                    for k in range(k0, k1 + 1):
+                        dz = lo[2] + (k + 0.5) * h[2] - cz
+                        if dz * dz <= rest:
+                            out[i, j, k] = True
+
+
+@nb.njit(cache=True)
+def cell_shifts(periodic, period, lo, hi, centers_lo, centers_hi, rmax):  # pragma: no cover - compiled
+    """Periodic image offsets (S, 3) whose shifted grain bounding box meets [lo, hi]."""
+    out = np.zeros((27, 3))
+    n = 0
+    for a in range(-1, 2):
+        for b in range(-1, 2):
+            for c in range(-1, 2):
+                off = np.array([a * period[0], b * period[1], c * period[2]])
+                ok = True
+                for d, m in enumerate((a, b, c)):
+                    if m != 0 and not periodic[d]:
+                        ok = False
+                    elif centers_lo[d] + off[d] - rmax > hi[d] or centers_hi[d] + off[d] + rmax < lo[d]:
+                        ok = False
+                if ok:
+                    out[n] = off
+                    n += 1
+    return out[:n]

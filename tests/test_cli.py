@@ -1,0 +1,85 @@
+"""The command line: one-line errors with exit 2, info, validate, unbuilt stages."""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from conftest import ROOT
+
+ENV = {**os.environ, "PYTHONPATH": str(ROOT)}
+
+
+def cli(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "multiscale", *args], capture_output=True, text=True, env=ENV,
+                          cwd=cwd or ROOT, timeout=300)
+
+
+def test_missing_scene_exits_2_with_one_line(tmp_path):
+    result = cli("run", str(tmp_path / "missing.toml"))
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "missing.toml" in lines[0] and "not found" in lines[0], result.stderr
+
+
+def test_negative_friction_names_the_key(tmp_path):
+    text = (ROOT / "scenes" / "tiny.toml").read_text().replace("friction = 0.5", "friction = -1")
+    (tmp_path / "bad.toml").write_text(text)
+    result = cli("run", str(tmp_path / "bad.toml"))
+    assert result.returncode == 2
+    assert len(result.stderr.strip().splitlines()) == 1
+    assert "material.friction = -1" in result.stderr
+
+
+def test_unbuilt_stage_is_not_faked(tmp_path):
+    result = cli("run", "scenes/tiny.toml", "--out", str(tmp_path / "run"))
+    assert result.returncode == 3
+    assert "stage 'dem' is not available yet" in result.stderr
+    assert not (tmp_path / "run").exists()
+
+
+def test_unknown_stage_on_the_command_line(tmp_path):
+    result = cli("run", "scenes/tiny.toml", "--out", str(tmp_path / "run"), "--stages", "dem,lmb")
+    assert result.returncode == 2 and "unknown stage 'lmb'" in result.stderr
+
+
+def test_info_lists_versions():
+    result = cli("info")
+    assert result.returncode == 0, result.stderr
+    for name in ("multiscale", "dolfinx", "petsc4py", "numba", "numpy", "liggghts", "mpi_size"):
+        assert name in result.stdout
+    assert "3.8.0" in result.stdout  # Debian's LIGGGHTS
+
+
+def test_validate_prints_table_and_json(tmp_path):
+    result = cli("validate", "--json", str(tmp_path / "v.json"))
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "case" in result.stdout and "cases pass" in result.stdout
+    rows = json.loads((tmp_path / "v.json").read_text())["cases"]
+    assert rows and all({"case", "value", "reference", "error", "pass"} <= set(r) for r in rows)
+    assert all(r["pass"] for r in rows)
+
+
+def test_validate_unknown_case():
+    result = cli("validate", "--cases", "nope")
+    assert result.returncode == 2 and "unknown case 'nope'" in result.stderr
+
+
+@pytest.mark.mpi
+def test_info_under_mpi_prints_once_and_spawns_liggghts_cleanly(capsys):
+    # LIGGGHTS is an MPI program: started from a rank with mpirun's variables it would hang
+    from mpi4py import MPI
+
+    from multiscale.cli import main
+    from conftest import assert_collective
+
+    assert main(["info"]) == 0
+    out = capsys.readouterr().out
+    if MPI.COMM_WORLD.rank == 0:
+        size_line = next((line for line in out.splitlines() if line.startswith("mpi_size")), "")
+        ok = size_line.split()[-1:] == [str(MPI.COMM_WORLD.size)] and "3.8.0" in out
+    else:
+        ok = out == ""
+    assert_collective(ok, out)

@@ -1,0 +1,178 @@
+"""Run directories: stages cached by their inputs, atomic, resumable after a kill, refusing other scenes."""
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import pytest
+from mpi4py import MPI
+
+from multiscale import pipeline, scene
+from multiscale.pipeline import PipelineError, Stage, StageFailed, StageNotAvailable
+
+from conftest import ROOT, assert_collective
+
+
+@pytest.fixture
+def tiny():
+    return scene.load(ROOT / "scenes" / "tiny.toml")
+
+
+def counting_stages(log_file):
+    """A three-stage registry whose stages write files and log each call."""
+
+    def make(name):
+        def function(ctx):
+            if ctx.comm.rank == 0:
+                with open(log_file, "a") as f:
+                    f.write(name + "\n")
+            upstream = {k: (v / "out.txt").read_text() for k, v in ctx.inputs.items()}
+            (ctx.work_dir / "out.txt").write_text(f"{name}<-{sorted(upstream.items())}")
+            return {"name": name}
+        return function
+
+    return (
+        Stage("a", (), lambda s: {"grains": s.specimen.grains}, make("a")),
+        Stage("b", ("a",), lambda s: {"tol": s.analysis.lbm_tol}, make("b")),
+        Stage("c", ("b",), lambda s: {}, make("c")),
+    )
+
+
+def calls(log_file):
+    return log_file.read_text().split() if log_file.exists() else []
+
+
+def test_runs_then_reuses(tiny, tmp_path):
+    log_file = tmp_path / "calls.txt"
+    out = tmp_path / "run"
+    stages = counting_stages(log_file)
+    first = pipeline.run(tiny, out, stages=["c"], registry=stages)
+    assert [r["action"] for r in first.values()] == ["run"] * 3
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["scene"]["hash"] == tiny.content_hash()
+    assert set(manifest["stages"]) == {"a", "b", "c"}
+    assert manifest["stages"]["a"]["summary"] == {"name": "a"}
+    assert manifest["seed"] == tiny.specimen.seed and manifest["versions"]["multiscale"]
+    mtime = (out / "c" / "out.txt").stat().st_mtime_ns
+    second = pipeline.run(tiny, out, stages=["c"], registry=stages)
+    assert [r["action"] for r in second.values()] == ["skip"] * 3
+    assert calls(log_file) == ["a", "b", "c"]
+    assert (out / "c" / "out.txt").stat().st_mtime_ns == mtime
+    assert not list(out.glob(".tmp-*"))
+
+
+def test_wanted_stage_pulls_in_requirements_only(tiny, tmp_path):
+    log_file = tmp_path / "calls.txt"
+    pipeline.run(tiny, tmp_path / "run", stages=["b"], registry=counting_stages(log_file))
+    assert calls(log_file) == ["a", "b"]
+    with pytest.raises(PipelineError, match="unknown stage 'x'"):
+        pipeline.run(tiny, tmp_path / "run", stages=["x"], registry=counting_stages(log_file))
+
+
+def test_force_reruns_and_other_scene_is_refused(tiny, tmp_path):
+    log_file = tmp_path / "calls.txt"
+    out = tmp_path / "run"
+    stages = counting_stages(log_file)
+    pipeline.run(tiny, out, stages=["c"], registry=stages)
+    other = scene.from_dict({**{k: v for k, v in tiny.content().items()},
+                             "analysis": {**tiny.content()["analysis"], "lbm_tol": 1e-3}}, name="other")
+    with pytest.raises(PipelineError, match=r"made by scene 'tiny'.*analysis.lbm_tol 0.0001 -> 0.001"):
+        pipeline.run(other, out, stages=["c"], registry=stages)
+    assert calls(log_file) == ["a", "b", "c"]
+    # --force reruns the wanted stage; a's inputs are unchanged, so it is reused
+    pipeline.run(other, out, stages=["b"], force=True, registry=stages)
+    assert calls(log_file) == ["a", "b", "c", "b"]
+    # the forced scene now owns the directory; c's input changed, so it reruns, a and b do not
+    report = pipeline.run(other, out, stages=["c"], registry=stages)
+    assert {k: r["action"] for k, r in report.items()} == {"a": "skip", "b": "skip", "c": "run"}
+
+
+def test_non_run_folder_is_refused(tiny, tmp_path):
+    (tmp_path / "precious.txt").write_text("mine")
+    with pytest.raises(PipelineError, match="not a multiscale run"):
+        pipeline.run(tiny, tmp_path, stages=["a"], registry=counting_stages(tmp_path / "log"))
+
+
+def test_failed_stage_leaves_nothing(tiny, tmp_path):
+    def broken(ctx):
+        (ctx.work_dir / "half.txt").write_text("half")
+        raise RuntimeError("boom")
+
+    stages = pipeline.replace_stage(counting_stages(tmp_path / "log"), "b", function=broken)
+    with pytest.raises(StageFailed, match="stage 'b' failed: RuntimeError: boom"):
+        pipeline.run(tiny, tmp_path / "run", stages=["c"], registry=stages)
+    assert (tmp_path / "run" / "a").is_dir() and not (tmp_path / "run" / "b").exists()
+    assert not list((tmp_path / "run").glob(".tmp-*"))
+    assert set(json.loads((tmp_path / "run" / "manifest.json").read_text())["stages"]) == {"a"}
+
+
+def test_unbuilt_stage_says_so_and_writes_nothing(tiny, tmp_path):
+    with pytest.raises(StageNotAvailable, match="stage 'dem' is not available yet"):
+        pipeline.run(tiny, tmp_path / "run")
+    assert not (tmp_path / "run").exists()
+
+
+KILLED_RUN = textwrap.dedent("""
+    import os, signal, sys
+    from pathlib import Path
+    from multiscale import pipeline, scene
+    from multiscale.pipeline import Stage
+    out, marker = Path(sys.argv[1]), Path(sys.argv[2])
+
+    def write(name):
+        def f(ctx):
+            (ctx.work_dir / "x").write_text(name)
+            with open(marker.with_suffix(".log"), "a") as log:
+                log.write(name + "\\n")
+            if name == "b" and not marker.exists():
+                marker.write_text("killed once")
+                os.kill(os.getpid(), signal.SIGKILL)
+            return {}
+        return f
+
+    stages = (Stage("a", (), lambda s: {}, write("a")), Stage("b", ("a",), lambda s: {}, write("b")),
+              Stage("c", ("b",), lambda s: {}, write("c")))
+    report = pipeline.run(scene.load(sys.argv[3]), out, stages=["c"], registry=stages)
+    print(",".join(f"{k}:{v['action']}" for k, v in report.items()))
+""")
+
+
+def test_killed_run_resumes(tmp_path):
+    script = tmp_path / "killed.py"
+    script.write_text(KILLED_RUN)
+    args = [sys.executable, str(script), str(tmp_path / "run"), str(tmp_path / "marker"),
+            str(ROOT / "scenes" / "tiny.toml")]
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    first = subprocess.run(args, capture_output=True, text=True, env=env)
+    assert first.returncode == -9, first.stderr
+    assert list((tmp_path / "run").glob(".tmp-b-*")), "the killed stage's temp folder should be left"
+    assert not (tmp_path / "run" / "b").exists()
+    second = subprocess.run(args, capture_output=True, text=True, env=env)
+    assert second.returncode == 0, second.stderr
+    assert second.stdout.strip() == "a:skip,b:run,c:run"
+    assert (tmp_path / "marker.log").read_text().split() == ["a", "b", "b", "c"]
+    assert not list((tmp_path / "run").glob(".tmp-*"))
+
+
+@pytest.mark.mpi
+def test_pipeline_is_collective(tiny, shared_tmp):
+    comm = MPI.COMM_WORLD
+    log_file = shared_tmp / "calls.txt"
+    out = shared_tmp / "run"
+
+    def gather(ctx):
+        ranks = ctx.comm.allgather(ctx.comm.rank)
+        if ctx.comm.rank == 0:
+            (ctx.work_dir / "ranks.json").write_text(json.dumps(ranks))
+            (ctx.work_dir / "out.txt").write_text("b")
+        return {"size": ctx.comm.size}
+
+    stages = pipeline.replace_stage(counting_stages(log_file), "b", function=gather)
+    pipeline.run(tiny, out, stages=["c"], registry=stages)
+    again = pipeline.run(tiny, out, stages=["c"], registry=stages)
+    ranks = json.loads((out / "b" / "ranks.json").read_text())
+    assert_collective(ranks == list(range(comm.size)), f"ranks {ranks}")
+    assert_collective(all(r["action"] == "skip" for r in again.values()), "second run should reuse")
+    assert_collective(calls(log_file) == ["a", "c"], f"calls {calls(log_file)}")

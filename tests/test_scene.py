@@ -1,0 +1,185 @@
+"""Scene files: presets load; every kind of bad scene gives a one-line SceneError naming the key."""
+
+import dataclasses
+import tomllib
+
+import pytest
+
+from multiscale import scene
+from multiscale.scene import SceneError
+
+TINY = """
+[specimen]
+grains = 1500
+d50 = 0.01
+cu = 1.4
+seed = 1
+
+[material]
+youngs_modulus = 5e8
+poisson = 0.25
+friction = 0.5
+restitution = 0.5
+density = 2650.0
+
+[loading]
+normal_stress = 1e5
+target_porosity = 0.35
+shear_strain = 0.12
+inertial_number = 1e-3
+snapshot_strains = [0.0, 0.06, 0.12]
+
+[analysis]
+cell_size_d50 = 2.0
+voxels_per_d50 = 8
+"""
+
+
+def write(tmp_path, text, name="s.toml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def edited(section, key, value):
+    """TINY with ``section.key`` set to ``value`` (a TOML literal), added if absent."""
+    data = tomllib.loads(TINY)
+    data.setdefault(section, {})[key] = tomllib.loads(f"v = {value}")["v"]
+    return data
+
+
+@pytest.mark.parametrize("name", ["tiny", "demo", "paper"])
+def test_presets_load(root, name):
+    s = scene.load(root / "scenes" / f"{name}.toml")
+    assert s.name == name
+    assert s.loading.snapshot_strains[-1] <= s.loading.shear_strain
+    assert s.cell_size() < min(s.specimen_size())
+
+
+def test_paper_preset_matches_the_paper(root):
+    s = scene.load(root / "scenes" / "paper.toml")
+    assert (s.specimen.grains, s.specimen.cu, s.specimen.d50) == (129000, 1.4, 0.01)
+    assert (s.loading.target_porosity, s.loading.shear_strain) == (0.337, 0.12)
+    assert (s.analysis.cells_in_band, s.analysis.cells_in_host) == (9, 9)
+
+
+def test_scene_is_frozen_and_hash_ignores_comments(tmp_path):
+    a = scene.load(write(tmp_path, TINY, "a.toml"))
+    b = scene.load(write(tmp_path, "# a comment\n" + TINY, "b.toml"))
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        a.material.friction = 0.1
+    assert a.content_hash() == b.content_hash()
+    assert a.content_hash() != scene.from_dict(edited("material", "friction", "0.4")).content_hash()
+
+
+def test_defaults_fill_snapshots_and_rate(tmp_path):
+    data = tomllib.loads(TINY)
+    del data["loading"]["snapshot_strains"], data["loading"]["inertial_number"]
+    s = scene.from_dict(data)
+    assert s.loading.snapshot_strains == (0.0, 0.02, 0.04, 0.06, 0.08, 0.1, 0.12)
+    assert s.loading.inertial_number == 1e-3 and s.loading.strain_rate is None
+
+
+def test_grading_matches_cu():
+    spec = scene.Specimen(grains=100, d50=0.01, cu=1.4, radius_classes=9)
+    radii, fractions = spec.grading()
+    assert len(radii) == 9 and abs(sum(fractions) - 1) < 1e-12
+    assert radii == tuple(sorted(radii))
+    assert abs(radii[4] * 2 - 0.01) < 1e-12  # the middle class holds d50
+    # equal mass per class
+    masses = [f * r**3 for r, f in zip(radii, fractions)]
+    assert max(masses) / min(masses) == pytest.approx(1.0)
+
+
+def assert_scene_error(data_or_path, *fragments):
+    with pytest.raises(SceneError) as info:
+        if isinstance(data_or_path, dict):
+            scene.from_dict(data_or_path)
+        else:
+            scene.load(data_or_path)
+    message = str(info.value)
+    assert "\n" not in message
+    assert "Hint" in message or "did you mean" in message or "allowed" in message, message
+    for fragment in fragments:
+        assert fragment in message, f"{fragment!r} not in {message!r}"
+    return message
+
+
+def test_missing_file(tmp_path):
+    assert_scene_error(tmp_path / "missing.toml", "missing.toml", "not found", "tiny.toml")
+
+
+def test_invalid_toml_gives_line_number(tmp_path):
+    assert_scene_error(write(tmp_path, TINY.replace("friction = 0.5", "friction = = 0.5")),
+                       "not valid TOML", "line 11")
+
+
+def test_unknown_section_suggests_closest(tmp_path):
+    assert_scene_error(write(tmp_path, TINY + "\n[materail]\nx = 1\n"), "[materail]", "did you mean 'material'")
+
+
+def test_unknown_key_suggests_closest():
+    assert_scene_error(edited("material", "frction", "0.3"), "material.frction", "did you mean 'friction'")
+
+
+def test_missing_required_key():
+    data = tomllib.loads(TINY)
+    del data["material"]["density"]
+    assert_scene_error(data, "material.density", "missing")
+
+
+@pytest.mark.parametrize("section,key,value,fragment", [
+    ("specimen", "grains", '"many"', "expected an integer"),
+    ("specimen", "grains", "1500.0", "expected an integer"),
+    ("material", "friction", "true", "expected a number"),
+    ("loading", "snapshot_strains", "0.1", "expected a list"),
+    ("analysis", "fem_bc", "1", "expected a string"),
+])
+def test_wrong_type(section, key, value, fragment):
+    assert_scene_error(edited(section, key, value), f"{section}.{key}", fragment)
+
+
+@pytest.mark.parametrize("section,key,value,allowed", [
+    ("specimen", "d50", "0.0", "> 0"),
+    ("specimen", "d50", "-0.01", "> 0"),
+    ("material", "youngs_modulus", "0", "> 0"),
+    ("material", "density", "-2650", "> 0"),
+    ("loading", "normal_stress", "0", "> 0"),
+    ("material", "poisson", "0.5", "(-1.0, 0.5)"),
+    ("material", "poisson", "-1.0", "(-1.0, 0.5)"),
+    ("material", "friction", "-1", ">= 0"),
+    ("material", "restitution", "0.0", "(0, 1]"),
+    ("material", "restitution", "1.5", "(0, 1]"),
+    ("loading", "target_porosity", "0.25", "(0.25, 0.5)"),
+    ("loading", "target_porosity", "0.6", "(0.25, 0.5)"),
+    ("analysis", "voxels_per_d50", "3", ">= 4"),
+    ("specimen", "grains", "1", ">= 2"),
+    ("analysis", "fem_bc", '"periodic"', "'no-flow'"),
+    ("run", "stages", '["dem", "lmb"]', "unknown: lmb"),
+    ("loading", "timestep_fraction", "0.5", "(0, 0.2]"),
+])
+def test_value_out_of_range(section, key, value, allowed):
+    message = assert_scene_error(edited(section, key, value), f"{section}.{key}", allowed)
+    assert value.strip('"[]').split(",")[0].strip('"') in message
+
+
+def test_friction_minus_one_names_the_key():
+    assert_scene_error(edited("material", "friction", "-1"), "material.friction = -1", ">= 0")
+
+
+def test_unit_cell_larger_than_specimen():
+    assert_scene_error(edited("analysis", "cell_size_d50", "20.0"), "analysis.cell_size_d50", "not smaller")
+
+
+@pytest.mark.parametrize("strains,fragment", [
+    ("[0.0, 0.06, 0.06]", "strictly increasing"),
+    ("[0.0, 0.08, 0.04]", "strictly increasing"),
+    ("[0.0, 0.2]", "beyond loading.shear_strain"),
+    ("[-0.01, 0.1]", ">= 0"),
+])
+def test_snapshot_strains(strains, fragment):
+    assert_scene_error(edited("loading", "snapshot_strains", strains), "loading.snapshot_strains", fragment)
+
+
+def test_rate_and_inertial_number_exclusive():
+    assert_scene_error(edited("loading", "strain_rate", "0.5"), "loading.strain_rate", "only one")
