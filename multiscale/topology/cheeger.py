@@ -226,17 +226,27 @@ def _fiedler(adjacency: sp.csr_matrix) -> tuple[float, np.ndarray]:
     n = adjacency.shape[0]
     degree = np.asarray(adjacency.sum(axis=1)).ravel()
     inv_sqrt = 1.0 / np.sqrt(degree)
-    laplacian = sp.identity(n, format="csc") - sp.diags(inv_sqrt) @ adjacency @ sp.diags(inv_sqrt)
     if n <= 400:
-        values, vectors = np.linalg.eigh(laplacian.toarray())
+        laplacian = np.identity(n) - (adjacency.toarray() * inv_sqrt[:, None]) * inv_sqrt[None, :]
+        values, vectors = np.linalg.eigh(laplacian)
         return float(max(values[1], 0.0)), vectors[:, 1]
-    # shift-invert about a small negative shift: L + s I is positive definite, and the
-    # smallest eigenvalues become the largest, which Lanczos finds in few iterations
-    shift = -1e-3
-    values, vectors = spla.eigsh(laplacian.tocsc(), k=2, sigma=shift, which="LM", tol=1e-10,
-                                 v0=np.sqrt(degree))
-    order = np.argsort(values)
-    return float(max(values[order[1]], 0.0)), vectors[:, order[1]]
+    # Lanczos on the normalised adjacency M = I - L, shifted to (M + I)/2 so its spectrum lies in
+    # [0, 1] with lambda_2(L) at the top once the known eigenvector sqrt(degree) (eigenvalue 1) is
+    # projected out. Matrix-vector products only: no factorisation, whose fill-in on a 3-D contact
+    # graph costs minutes at 10^5 grains. eigsh's tolerance is relative to the eigenvalue (~1), so
+    # lambda_2 carries an absolute error of about 1e-9.
+    normalised = sp.diags(inv_sqrt) @ adjacency @ sp.diags(inv_sqrt)
+    top = np.sqrt(degree) / np.linalg.norm(np.sqrt(degree))
+
+    def shifted(x: np.ndarray) -> np.ndarray:
+        y = 0.5 * (normalised @ x + x)
+        return y - top * (top @ y)
+
+    start = np.random.default_rng(0).standard_normal(n)
+    start -= top * (top @ start)
+    operator = spla.LinearOperator((n, n), matvec=shifted, dtype=np.float64)
+    values, vectors = spla.eigsh(operator, k=1, which="LA", tol=1e-9, v0=start, maxiter=50 * n)
+    return float(max(2.0 - 2.0 * values[0], 0.0)), vectors[:, 0]
 
 
 def _sweep(adjacency: sp.csr_matrix, vector: np.ndarray, degree: np.ndarray) -> tuple[float, int, float, int, int]:
@@ -269,8 +279,8 @@ def cheeger_bounds(graph: nx.Graph) -> CheegerBounds:
     A disconnected graph has Cheeger constant 0 (cut off a component); rattlers
     (isolated grains) would make every contact graph disconnected, so the
     spectrum is taken on the **largest connected component**, and the component
-    counts are reported beside it.  Sparse throughout (shift-invert Lanczos),
-    so a 129,000-grain contact graph takes seconds.
+    counts are reported beside it.  Sparse throughout (Lanczos on the deflated normalised adjacency),
+    so a 129,000-grain contact graph takes tens of seconds.
 
     Returns
     -------

@@ -1,0 +1,45 @@
+"""Shared helpers of the benchmark scripts: timing by medians, JSON results, machine facts."""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import statistics
+import time
+from pathlib import Path
+from typing import Callable
+
+from multiscale.pipeline import write_json_atomic
+from multiscale.versions import versions
+
+RESULTS = Path(__file__).resolve().parent / "results"
+
+
+def median_seconds(fn: Callable[[], object], repeats: int = 5, warmup: int = 1) -> dict:
+    """Run ``fn`` ``warmup`` + ``repeats`` times; wall-clock median, min and max of the counted runs."""
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return {"median_s": statistics.median(times), "min_s": min(times), "max_s": max(times), "repeats": repeats}
+
+
+def machine() -> dict:
+    """Facts that make a timing comparable."""
+    return {"cpus": os.cpu_count(), "processor": platform.processor() or platform.machine(),
+            "numba_threads": int(os.environ.get("NUMBA_NUM_THREADS", os.cpu_count() or 1)),
+            "versions": versions(liggghts=False)}
+
+
+def write_result(name: str, data: dict) -> Path:
+    """Write ``benchmarks/results/<name>.json`` atomically and return its path."""
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    path = RESULTS / f"{name}.json"
+    write_json_atomic(path, {"benchmark": name, "machine": machine(), **data})
+    print(json.dumps(data, indent=2))
+    print(f"wrote {path}")
+    return path

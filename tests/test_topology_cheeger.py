@@ -1,0 +1,188 @@
+"""Contact graph and Cheeger constant: closed forms, the exact oracle, sweep and bounds, sampling."""
+
+import math
+
+import networkx as nx
+import numpy as np
+import pytest
+
+from multiscale.dem.data import Contacts, Particles
+from multiscale.topology import cheeger_bounds, cheeger_exact, cheeger_sampling, contact_graph, plot_cheeger
+
+
+def two_cliques(m):
+    g = nx.disjoint_union(nx.complete_graph(m), nx.complete_graph(m))
+    g.add_edge(0, m)
+    return g
+
+
+CLOSED_FORMS = [
+    ("cycle 12", nx.cycle_graph(12), 2 / 6),
+    ("cycle 9", nx.cycle_graph(9), 2 / 4),
+    ("path 10", nx.path_graph(10), 1 / 5),
+    ("path 7", nx.path_graph(7), 1 / 3),
+    ("complete 8", nx.complete_graph(8), 4),
+    ("complete 7", nx.complete_graph(7), 4),
+    ("two K5 + edge", two_cliques(5), 1 / 5),
+    ("star 9", nx.star_graph(8), 1.0),
+]
+
+
+@pytest.mark.parametrize("name,graph,h", CLOSED_FORMS, ids=[c[0] for c in CLOSED_FORMS])
+def test_exact_matches_closed_form(name, graph, h):
+    assert cheeger_exact(graph).edge_expansion == pytest.approx(h, abs=1e-12)
+
+
+def test_exact_conductance_of_cycle():
+    # cycle C_n: cutting it into two arcs of n/2 nodes: 2 / (2 * n/2)
+    assert cheeger_exact(nx.cycle_graph(12)).conductance == pytest.approx(1 / 6)
+
+
+GRAPHS = [g for _, g, _ in CLOSED_FORMS] + [nx.petersen_graph(), nx.grid_2d_graph(3, 5),
+                                            nx.random_regular_graph(3, 16, seed=2),
+                                            nx.connected_watts_strogatz_graph(18, 4, 0.3, seed=5)]
+
+
+@pytest.mark.parametrize("graph", GRAPHS)
+def test_sweep_never_below_exact_and_bounds_bracket(graph):
+    exact = cheeger_exact(graph)
+    lambda2, lower, upper, sweep = cheeger_bounds(graph)
+    assert sweep.edge_expansion >= exact.edge_expansion - 1e-12
+    assert sweep.conductance >= exact.conductance - 1e-12
+    assert lower <= exact.conductance + 1e-12 <= upper + 2e-12
+    assert lower == pytest.approx(lambda2 / 2) and upper == pytest.approx(math.sqrt(2 * lambda2))
+    side = set(sweep.nodes)
+    assert 0 < len(side) <= graph.number_of_nodes() / 2
+    assert nx.cut_size(graph, side) == sweep.n_cut
+    assert sweep.n_cut / len(side) == pytest.approx(sweep.edge_expansion)
+
+
+def test_sweep_finds_the_bottleneck_of_two_cliques():
+    bounds = cheeger_bounds(two_cliques(8))
+    assert bounds.sweep.edge_expansion == pytest.approx(1 / 8)
+    assert bounds.n_components == 1 and bounds.n_isolated == 0
+
+
+def test_large_graph_uses_the_sparse_path():
+    graph = nx.grid_graph(dim=[16, 10, 6])  # 960 nodes, above the dense-solver limit
+    lambda2, lower, upper, sweep = cheeger_bounds(graph)
+    # the Fiedler vector varies along the longest side: the sweep finds the straight cut
+    # across it, 10 x 6 edges over 480 nodes
+    assert sweep.edge_expansion == pytest.approx(60 / 480)
+    assert 0 < lambda2 < 0.1 and lower <= sweep.conductance <= upper
+    # the Lanczos value against a dense eigendecomposition of the same normalised Laplacian
+    dense = nx.normalized_laplacian_matrix(graph).toarray()
+    assert lambda2 == pytest.approx(np.linalg.eigvalsh(dense)[1], abs=1e-8)
+
+
+def test_rattlers_and_components_are_reported():
+    graph = nx.cycle_graph(10)
+    graph.add_nodes_from([10, 11])  # rattlers
+    graph.add_edge(12, 13)
+    bounds = cheeger_bounds(graph)
+    assert (bounds.n_nodes, bounds.n_components, bounds.n_isolated, bounds.analysed_nodes) == (14, 4, 2, 10)
+    assert bounds.sweep.edge_expansion == pytest.approx(2 / 5)
+
+
+def test_graph_without_edges_is_a_clear_error():
+    with pytest.raises(ValueError, match="no edge"):
+        cheeger_bounds(nx.empty_graph(5))
+    with pytest.raises(ValueError, match="at least 2"):
+        cheeger_exact(nx.empty_graph(1))
+    with pytest.raises(ValueError, match="limited to 20"):
+        cheeger_exact(nx.path_graph(21))
+
+
+def lattice(k, spacing=1.0):
+    """Grains on a periodic simple-cubic lattice, touching their 6 neighbours (compressed contacts)."""
+    idx = np.array(np.meshgrid(*[np.arange(k)] * 3, indexing="ij")).reshape(3, -1).T
+    x = (idx + 0.5) * spacing
+    particles = Particles.from_spheres(x, np.full(len(x), 0.5 * spacing), [0, 0, 0], [k * spacing] * 3,
+                                       (True, True, True))
+    number = {tuple(v): n for n, v in enumerate(idx)}
+    i, j, branch = [], [], []
+    for n, v in enumerate(idx):
+        for axis in range(3):
+            w = v.copy()
+            w[axis] = (w[axis] + 1) % k
+            i.append(n)
+            j.append(number[tuple(w)])
+            b = np.zeros(3)
+            b[axis] = spacing
+            branch.append(b)
+    branch = np.array(branch)
+    force = -branch * 10.0  # pushes i away from j: compressive
+    contacts = Contacts(i=i, j=j, force=force, branch=branch, periodic=np.zeros(len(i), bool))
+    return particles, contacts
+
+
+def test_contact_graph_keeps_compressive_contacts_and_rattlers():
+    particles, contacts = lattice(4)
+    graph = contact_graph(contacts, particles.n)
+    assert graph.number_of_nodes() == 64 and graph.number_of_edges() == 192
+    assert all(d == 6 for _, d in graph.degree)
+    tensile = Contacts(i=contacts.i, j=contacts.j, force=-contacts.force, branch=contacts.branch,
+                       periodic=contacts.periodic)
+    assert contact_graph(tensile, particles.n).number_of_edges() == 0
+    with pytest.raises(ValueError, match="indices must lie"):
+        contact_graph(contacts, 10)
+
+
+def test_sampled_cut_counts_match_networkx():
+    particles, contacts = lattice(8)
+    graph = contact_graph(contacts, particles.n)
+    inside = particles.x[particles.x[:, 2] < 4]
+    outside = particles.x[particles.x[:, 2] >= 4]
+    table = cheeger_sampling(graph, particles, inside, outside, sizes=[1.0, 8.0, 27.0], samples=20, seed=1)
+    assert len(table.quotient) + table.n_empty + table.n_too_large == 2 * 3 * 20
+    assert table.n_empty == 0  # every box is centred on a grain
+    # boxes centred on a grain with edge 2 (volume 8) hold a 2x2x2 block: 8 grains, 24 cut contacts
+    sel = table.size == 8.0
+    assert np.all(table.n_particles[sel] == 8) and np.all(table.n_cut[sel] == 24)
+    assert np.allclose(table.quotient[sel], 3.0)
+    # edge 3 around a grain centre: 3x3x3 block, 6 * 9 cut contacts over 27 grains
+    sel = table.size == 27.0
+    assert np.all(table.n_cut[sel] == 54) and np.allclose(table.quotient[sel], 2.0)
+    assert table.mean_quotient(True) == pytest.approx(table.mean_quotient(False))
+    assert len(table.rows()) == len(table.quotient)
+
+
+def test_sampling_in_random_graph_is_reproducible(tmp_path):
+    rng = np.random.default_rng(4)
+    n = 300
+    x = rng.uniform(0, 10, (n, 3))
+    particles = Particles.from_spheres(x, np.full(n, 0.5), [0, 0, 0], [10, 10, 10], (True, True, False))
+    graph = nx.gnm_random_graph(n, 900, seed=3)
+    table = cheeger_sampling(graph, particles, x[:50], x[50:], sizes=[8.0, 64.0], samples=15, seed=2)
+    assert np.all(table.n_particles > 0) and np.all(table.n_cut <= 2 * 900)
+    assert np.all(table.quotient[table.size == 64.0].mean() < table.quotient[table.size == 8.0].mean())
+    # reproducible with the seed
+    again = cheeger_sampling(graph, particles, x[:50], x[50:], sizes=[8.0, 64.0], samples=15, seed=2)
+    assert np.array_equal(table.quotient, again.quotient)
+    plot_cheeger(table, tmp_path / "cheeger.png")
+    assert (tmp_path / "cheeger.png").stat().st_size > 1000
+
+
+def test_sampling_box_across_periodic_face():
+    particles, contacts = lattice(6)
+    graph = contact_graph(contacts, particles.n)
+    corner = np.array([[0.5, 0.5, 0.5]])  # a grain in the corner: a 3^3 box around it wraps
+    table = cheeger_sampling(graph, particles, corner, corner, sizes=[27.0], samples=3, seed=0)
+    assert np.all(table.n_particles == 27) and np.all(table.n_cut == 54)
+
+
+def test_sampling_handles_empty_and_bad_input():
+    particles, contacts = lattice(4)
+    graph = contact_graph(contacts, particles.n)
+    far = np.array([[0.0, 0.0, 0.0]])  # between grains: a tiny box holds none
+    table = cheeger_sampling(graph, particles, far, far, sizes=[0.01], samples=5, seed=0)
+    assert table.n_empty == 10 and len(table.quotient) == 0
+    assert table.mean_quotient(True) is None
+    with pytest.raises(ValueError, match="box volumes"):
+        cheeger_sampling(graph, particles, far, far, sizes=[-1.0])
+    with pytest.raises(ValueError, match="edge >= the specimen"):
+        cheeger_sampling(graph, particles, far, far, sizes=[100.0])
+    with pytest.raises(ValueError, match="no candidate"):
+        cheeger_sampling(graph, particles, np.zeros((0, 3)), far, sizes=[1.0])
+    with pytest.raises(ValueError, match="nodes must be"):
+        cheeger_sampling(nx.path_graph(3), particles, far, far, sizes=[1.0])

@@ -1,0 +1,105 @@
+"""Voxelisation: sphere volume, periodic images, porosity of a packing."""
+
+import numpy as np
+import pytest
+
+from multiscale import voxel
+from multiscale.dem.data import Particles
+
+from conftest import assert_collective
+
+
+def random_packing(n, radius_range, box, seed, periodic=(True, True, True)):
+    """Non-overlapping spheres by random sequential addition (minimum image on periodic axes)."""
+    rng = np.random.default_rng(seed)
+    box = np.asarray(box, float)
+    centres, radii = [], []
+    while len(centres) < n:
+        r = rng.uniform(*radius_range)
+        c = rng.uniform(0, box)
+        if not all(periodic):
+            c = np.where(periodic, c, np.clip(c, r, box - r))
+        if centres:
+            d = np.asarray(centres) - c
+            d -= np.where(periodic, np.rint(d / box) * box, 0.0)
+            if np.any(np.linalg.norm(d, axis=1) < np.asarray(radii) + r):
+                continue
+        centres.append(c)
+        radii.append(r)
+    return Particles.from_spheres(centres, radii, [0, 0, 0], box, periodic)
+
+
+def test_sphere_volume_within_one_percent_at_radius_20():
+    grains = Particles.from_spheres([[31.3, 32.1, 30.7]], [20.0], [0, 0, 0], [64, 64, 64], (False,) * 3)
+    image = voxel.voxelize(grains, [0, 0, 0], [64, 64, 64], 1.0)
+    assert image.shape == (64, 64, 64) and image.dtype == np.bool_
+    assert image.sum() == pytest.approx(4 / 3 * np.pi * 20**3, rel=0.01)
+
+
+def test_voxel_is_solid_when_its_centre_is_inside():
+    grains = Particles.from_spheres([[2.0, 2.0, 2.0]], [0.5], [0, 0, 0], [4, 4, 4], (False,) * 3)
+    image = voxel.voxelize(grains, [0, 0, 0], [4, 4, 4], 1.0)
+    # centres at 0.5, 1.5, ...: (1.5,1.5,1.5) is 0.866 away, outside; a 0.9 radius reaches all 8
+    assert image.sum() == 0
+    grains = Particles.from_spheres([[2.0, 2.0, 2.0]], [0.9], [0, 0, 0], [4, 4, 4], (False,) * 3)
+    assert voxel.voxelize(grains, [0, 0, 0], [4, 4, 4], 1.0)[1:3, 1:3, 1:3].all()
+
+
+def test_sphere_straddling_a_periodic_face_is_whole():
+    inside = Particles.from_spheres([[20.0, 20.0, 20.0]], [8.0], [0, 0, 0], [40, 40, 40], (True, True, False))
+    across = Particles.from_spheres([[2.0, 39.0, 20.0]], [8.0], [0, 0, 0], [40, 40, 40], (True, True, False))
+    whole = voxel.voxelize(inside, [0, 0, 0], [40, 40, 40], 1.0).sum()
+    assert voxel.voxelize(across, [0, 0, 0], [40, 40, 40], 1.0).sum() == whole
+    # a non-periodic axis does not wrap: the same grain against the z face is cut
+    cut = Particles.from_spheres([[20.0, 20.0, 2.0]], [8.0], [0, 0, 0], [40, 40, 40], (True, True, False))
+    assert voxel.voxelize(cut, [0, 0, 0], [40, 40, 40], 1.0).sum() < whole
+
+
+def test_cell_beyond_a_periodic_face_sees_the_images():
+    grains = Particles.from_spheres([[1.0, 10.0, 10.0]], [3.0], [0, 0, 0], [20, 20, 20], (True, True, True))
+    # a cell [-5, 5) in x straddles the face: it sees the grain and its image in one piece
+    image = voxel.voxelize(grains, [-5, 5, 5], [5, 15, 15], 0.5)
+    direct = voxel.voxelize(Particles.from_spheres([[1.0, 10.0, 10.0]], [3.0], [-5, 0, 0], [25, 20, 20],
+                                                   (False,) * 3), [-5, 5, 5], [5, 15, 15], 0.5)
+    assert np.array_equal(image, direct) and image.sum() > 0
+
+
+def test_packing_porosity_matches_grain_volume_at_12_voxels_per_d50():
+    d50 = 1.0
+    grains = random_packing(300, (0.4 * d50, 0.6 * d50), [8.0, 8.0, 8.0], seed=3)
+    image = voxel.voxelize(grains, [0, 0, 0], [8, 8, 8], d50 / 12)
+    exact = 1 - grains.solid_volume() / 8.0**3
+    assert voxel.porosity(image) == pytest.approx(exact, rel=0.01)
+
+
+def test_grid_adjusts_to_cover_the_box():
+    shape, h = voxel.grid_shape([0, 0, 0], [1.0, 2.0, 0.96], 0.1)
+    assert shape == (10, 20, 10) and np.allclose(h * shape, [1.0, 2.0, 0.96])
+
+
+@pytest.mark.parametrize("lo,hi,h,fragment", [
+    ([0, 0, 0], [1, 1, 1], 0.0, "voxel_size = 0.0"),
+    ([0, 0, 0], [1, 1, 1], float("nan"), "voxel_size = nan"),
+    ([0, 0, 0], [1, 0, 1], 0.1, "every hi must exceed lo"),
+    ([0, 0, 0], [1, 1, 1], 1e-5, "above the"),
+])
+def test_bad_grids_are_refused(lo, hi, h, fragment):
+    with pytest.raises(ValueError, match=fragment.replace("(", r"\(")):
+        voxel.grid_shape(lo, hi, h)
+
+
+def test_no_grains_gives_all_pore_and_porosity_checks():
+    empty = Particles.from_spheres(np.zeros((0, 3)), np.zeros(0), [0, 0, 0], [1, 1, 1])
+    assert not voxel.voxelize(empty, [0, 0, 0], [1, 1, 1], 0.25).any()
+    with pytest.raises(ValueError, match="empty"):
+        voxel.porosity(np.zeros((0, 0, 0), bool))
+
+
+@pytest.mark.mpi
+def test_voxelize_same_on_every_rank():
+    from mpi4py import MPI
+
+    grains = random_packing(40, (0.4, 0.6), [4.0, 4.0, 4.0], seed=1)
+    image = voxel.voxelize(grains, [0, 0, 0], [4, 4, 4], 0.1)
+    digests = MPI.COMM_WORLD.allgather(hash(image.tobytes()))
+    assert_collective(len(set(digests)) == 1, "ranks disagree")
