@@ -71,7 +71,9 @@ def test_large_graph_uses_the_sparse_path():
     assert sweep.edge_expansion == pytest.approx(60 / 480)
     assert 0 < lambda2 < 0.1 and lower <= sweep.conductance <= upper
     # the Lanczos value against a dense eigendecomposition of the same normalised Laplacian
-    dense = nx.normalized_laplacian_matrix(graph).toarray()
+    a = nx.to_numpy_array(graph)
+    d = a.sum(axis=1)
+    dense = np.identity(len(d)) - a / np.sqrt(np.outer(d, d))
     assert lambda2 == pytest.approx(np.linalg.eigvalsh(dense)[1], abs=1e-8)
 
 
