@@ -27,7 +27,7 @@ test-serial:
 
 # one numba thread per rank: two ranks already fill the two cores
 test-mpi:
-	NUMBA_NUM_THREADS=1 OMP_NUM_THREADS=1 $(MPIRUN) -n $(NP) $(PY) -m pytest -p no:cacheprovider -m "mpi and not slow" -q tests
+	NUMBA_NUM_THREADS=1 OMP_NUM_THREADS=1 $(MPIRUN) -n $(NP) $(PY) -m pytest -p no:cacheprovider --color=no -m "mpi and not slow" -q tests
 
 validate: install
 	$(PY) -m multiscale validate

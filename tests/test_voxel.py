@@ -1,5 +1,7 @@
 """Voxelisation: sphere volume, periodic images, porosity of a packing."""
 
+import hashlib
+
 import numpy as np
 import pytest
 
@@ -101,5 +103,5 @@ def test_voxelize_same_on_every_rank():
 
     grains = random_packing(40, (0.4, 0.6), [4.0, 4.0, 4.0], seed=1)
     image = voxel.voxelize(grains, [0, 0, 0], [4, 4, 4], 0.1)
-    digests = MPI.COMM_WORLD.allgather(hash(image.tobytes()))
+    digests = MPI.COMM_WORLD.allgather(hashlib.sha256(image.tobytes()).hexdigest())
     assert_collective(len(set(digests)) == 1, "ranks disagree")
