@@ -1,0 +1,184 @@
+"""Lattice Boltzmann permeability: exact slit flow, Zick & Homsy spheres, tau independence, extremes."""
+
+import numpy as np
+import pytest
+
+from multiscale import DARCY, lbm
+from multiscale.dem.data import Particles
+from multiscale.voxel import voxelize
+
+from conftest import assert_collective
+
+
+def test_poiseuille_slit_exact_at_the_nodes():
+    width = 9
+    result = lbm.permeability(lbm.poiseuille_slit(width), 1.0, directions=(0,), tol=1e-11,
+                              keep_velocity=True)
+    assert result.converged[0]
+    # node-averaged flux with the discrete offset 1/24 of the halfway wall
+    assert result.k[0, 0] == pytest.approx(lbm.poiseuille_reference(width), rel=1e-8)
+    # velocity per unit driving gradient: y (H - y) / 2 at y = 1/2, 3/2, ... from the wall
+    y = np.arange(width) + 0.5
+    profile = result.velocity[0][1, 2, 1:, 0]
+    assert np.allclose(profile, y * (width - y) / 2, rtol=1e-8)
+    assert np.allclose(result.velocity[0][..., 1:], 0, atol=1e-12)
+    assert result.k_darcy[0, 0] == pytest.approx(result.k[0, 0] / DARCY)
+
+
+def test_slit_permeability_scales_with_voxel_size_squared():
+    a = lbm.permeability(lbm.poiseuille_slit(6), 1e-5, directions=(0,), tol=1e-9)
+    b = lbm.permeability(lbm.poiseuille_slit(6), 2e-5, directions=(0,), tol=1e-9)
+    assert b.k[0, 0] == pytest.approx(4 * a.k[0, 0], rel=1e-12)
+
+
+def test_slit_does_not_percolate_across_the_walls():
+    result = lbm.permeability(lbm.poiseuille_slit(6), 1.0, tol=1e-8)
+    assert result.percolating == (True, True, False)
+    assert np.all(result.k[:, 2] == 0) and np.all(result.k[2, :] == 0)
+    assert result.k[0, 0] == pytest.approx(result.k[1, 1], rel=1e-8)
+    assert result.steps[2] == 0 and result.converged[2]
+
+
+def test_zick_homsy_at_32_voxels_per_diameter():
+    c = 0.343
+    image, radius = lbm.sphere_array(32, c)
+    result = lbm.permeability(image, 1.0, directions=(0,), tol=1e-6)
+    assert result.k[0, 0] == pytest.approx(lbm.zick_homsy_permeability(radius, c), rel=0.03)
+    assert result.mach_max <= 0.05 * np.sqrt(3)
+
+
+@pytest.fixture(scope="module")
+def small_array():
+    return lbm.sphere_array(12, 0.216)[0]
+
+
+def test_tau_independence(small_array):
+    values = [lbm.permeability(small_array, 1.0, directions=(0,), tau=tau, tol=1e-8).k[0, 0]
+              for tau in (0.55, 0.8, 1.0, 2.0, 5.0)]
+    assert max(values) / min(values) - 1 < 0.01
+
+
+def test_float32_matches_float64(small_array):
+    a = lbm.permeability(small_array, 1.0, directions=(0,), tol=1e-7, precision="float64")
+    b = lbm.permeability(small_array, 1.0, directions=(0,), tol=1e-7, precision="float32")
+    assert b.k[0, 0] == pytest.approx(a.k[0, 0], rel=0.005)
+
+
+def test_cubic_array_is_isotropic(small_array):
+    result = lbm.permeability(small_array, 1.0, tol=1e-7)
+    diag = np.diag(result.k)
+    assert np.allclose(diag, diag[0], rtol=1e-6)
+    assert np.abs(result.k - np.diag(diag)).max() < 1e-8 * diag[0]
+
+
+def random_packing(n, d, side, seed):
+    """Non-overlapping spheres of diameter ``d`` voxels by random sequential addition (periodic)."""
+    rng = np.random.default_rng(seed)
+    centres = []
+    while len(centres) < n:
+        c = rng.uniform(0, side, 3)
+        if centres:
+            delta = np.asarray(centres) - c
+            delta -= np.rint(delta / side) * side
+            if np.any(np.linalg.norm(delta, axis=1) < d):
+                continue
+        centres.append(c)
+    grains = Particles.from_spheres(centres, np.full(n, d / 2), [0, 0, 0], [side] * 3, (True, True, True))
+    return voxelize(grains, [0, 0, 0], [side] * 3, 1.0)
+
+
+def test_random_packing_is_nearly_isotropic_and_symmetric():
+    image = random_packing(36, 9.0, 36, seed=7)  # solid fraction 0.29, below the RSA jamming limit
+    result = lbm.permeability(image, 1.0, tol=1e-6)
+    diag = np.diag(result.k)
+    off = result.k - np.diag(diag)
+    assert np.abs(off).max() / diag.min() <= 0.03
+    assert result.asymmetry <= 0.01
+    assert all(result.converged.values()) and all(result.percolating)
+    assert np.allclose(result.k_sym, result.k_sym.T)
+
+
+def test_closed_pores_give_zero_not_nan():
+    # porosity about 0.05: isolated cavities in solid
+    image = np.ones((12, 12, 12), bool)
+    image[2:4, 2:4, 2:4] = False
+    image[7:9, 6:9, 7:9] = False
+    result = lbm.permeability(image, 1e-4)
+    assert result.percolating == (False, False, False)
+    assert np.all(result.k == 0) and result.asymmetry == 0.0
+    assert result.isolated_porosity == pytest.approx(result.porosity)
+
+
+def test_isolated_cluster_is_removed_but_channel_kept():
+    image = np.ones((16, 8, 8), bool)
+    image[:, 3:5, 3:5] = False  # a square duct along x
+    image[5:7, 0:2, 0:2] = False  # a closed pocket
+    result = lbm.permeability(image, 1.0, tol=1e-8)
+    assert result.percolating == (True, False, False)
+    assert result.isolated_porosity == pytest.approx(8 / image.size)
+    assert result.k[0, 0] > 0 and np.all(result.k[1:, :] == 0) and np.all(result.k[:, 1:] == 0)
+
+
+def test_one_voxel_throat():
+    image = np.ones((10, 10, 10), bool)
+    image[1:4, 1:9, 1:9] = False
+    image[6:9, 1:9, 1:9] = False
+    image[4:6, 5, 5] = False  # one-voxel throat between the two chambers
+    image[9, 5, 5] = image[0, 5, 5] = False  # and through the periodic face
+    result = lbm.permeability(image, 1.0, directions=(0,), tol=1e-7)
+    assert result.percolating[0] and 0 < result.k[0, 0] < 0.1 and result.converged[0]
+
+
+@pytest.mark.parametrize("side", [8, 16])
+def test_high_porosity_small_cells(side):
+    image = np.zeros((side,) * 3, bool)
+    image[side // 2, side // 2, side // 2] = True  # porosity near 1
+    result = lbm.permeability(image, 1.0, directions=(0,), tol=1e-6, max_steps=400_000)
+    assert np.isfinite(result.k).all() and result.k[0, 0] > 1 and result.converged[0]
+
+
+def test_not_converged_is_reported():
+    image = lbm.sphere_array(12, 0.216)[0]
+    result = lbm.permeability(image, 1.0, directions=(0,), tol=1e-12, max_steps=100)
+    assert result.converged == {0: False} and result.steps[0] == 100 and np.isfinite(result.k).all()
+
+
+def test_sealed_setup_gives_the_diagonal_below_the_periodic_value(small_array):
+    periodic = lbm.permeability(small_array, 1.0, directions=(1,), tol=1e-7)
+    sealed = lbm.permeability(small_array, 1.0, directions=(1,), tol=1e-7, setup="sealed", keep_velocity=True)
+    assert 0 < sealed.k[1, 1] < periodic.k[1, 1]
+    assert np.count_nonzero(sealed.k) == 1
+    assert sealed.velocity[1].shape == small_array.shape + (3,)
+
+
+@pytest.mark.parametrize("kwargs,fragment", [
+    ({"tau": 0.5}, "tau = 0.5"),
+    ({"precision": "float16"}, "precision = 'float16'"),
+    ({"directions": (0, 3)}, "directions"),
+    ({"tol": 0}, "tol = 0"),
+    ({"setup": "open"}, "setup = 'open'"),
+    ({"magic": -1}, "magic = -1"),
+])
+def test_bad_arguments(kwargs, fragment, small_array):
+    with pytest.raises(ValueError, match=fragment.replace("(", r"\(")):
+        lbm.permeability(small_array, 1.0, **kwargs)
+
+
+def test_bad_images():
+    with pytest.raises(ValueError, match="no solid voxel"):
+        lbm.permeability(np.zeros((8, 8, 8), bool), 1.0)
+    with pytest.raises(ValueError, match="3-D"):
+        lbm.permeability(np.zeros((8, 8), bool), 1.0)
+    with pytest.raises(ValueError, match="voxel_size"):
+        lbm.permeability(np.ones((4, 4, 4), bool), -1.0)
+
+
+@pytest.mark.mpi
+def test_cells_spread_over_ranks_match_serial():
+    from mpi4py import MPI
+
+    cells = [lbm.sphere_array(8, c)[0] for c in (0.125, 0.216, 0.343)]
+    spread = lbm.permeability_cells(cells, 1e-4, comm=MPI.COMM_WORLD, tol=1e-7)
+    serial = lbm.permeability_cells(cells, 1e-4, comm=MPI.COMM_SELF, tol=1e-7)
+    same = all(np.allclose(a.k, b.k, rtol=1e-12, atol=0) for a, b in zip(spread, serial))
+    assert_collective(same and len(spread) == 3, "spread and serial tensors differ")

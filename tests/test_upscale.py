@@ -1,0 +1,161 @@
+"""Finite-element upscaling: exact answers for homogeneous and layered fields, bounds, MPI, extremes."""
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from multiscale import upscale
+
+from conftest import assert_collective
+
+
+def rotated(values, seed=0):
+    q = np.linalg.qr(np.random.default_rng(seed).standard_normal((3, 3)))[0]
+    return q @ np.diag(values) @ q.T
+
+
+def field(shape, tensor):
+    return np.broadcast_to(np.asarray(tensor, float), tuple(shape) + (3, 3)).copy()
+
+
+@pytest.mark.parametrize("tensor", [np.eye(3) * 2e-10, rotated([1e-10, 3e-10, 7e-10])],
+                         ids=["isotropic", "rotated-anisotropic"])
+@pytest.mark.parametrize("refine", [1, 2])
+def test_linear_bc_reproduces_homogeneous_tensor(tensor, refine):
+    result = upscale.effective_permeability(field((3, 2, 2), tensor), [0.01, 0.02, 0.015], bc="linear",
+                                            refine=refine, comm=MPI.COMM_SELF)
+    assert np.allclose(result.k_eff, tensor, rtol=0, atol=1e-10 * np.abs(tensor).max())
+
+
+def test_no_flow_gives_the_diagonal_of_a_diagonal_tensor():
+    tensor = np.diag([1e-10, 4e-10, 9e-10])
+    result = upscale.effective_permeability(field((2, 3, 2), tensor), 0.01, bc="no-flow", comm=MPI.COMM_SELF)
+    assert np.allclose(result.k_eff, tensor, rtol=1e-10, atol=0)
+    assert np.allclose(result.pressure_drops, 1.0)
+
+
+def layered(contrast=1e4, layers=4):
+    k = np.zeros((3, 3, layers, 3, 3))
+    values = np.logspace(0, np.log10(contrast), layers)[[0, 3, 1, 2][:layers] if layers == 4 else slice(None)]
+    for i, value in enumerate(values):
+        k[:, :, i] = np.eye(3) * value * 1e-12
+    return k
+
+
+def test_layers_give_arithmetic_along_and_harmonic_across():
+    k = layered()
+    result = upscale.effective_permeability(k, 0.01, bc="no-flow", comm=MPI.COMM_SELF)
+    arithmetic = upscale.arithmetic_mean(k)
+    harmonic = upscale.harmonic_mean(k)
+    assert result.k_eff[0, 0] == pytest.approx(arithmetic[0, 0], rel=1e-10)
+    assert result.k_eff[1, 1] == pytest.approx(arithmetic[1, 1], rel=1e-10)
+    assert result.k_eff[2, 2] == pytest.approx(harmonic[2, 2], rel=1e-10)
+    # linear pressure on the side faces short-circuits the layers: only the flow along them is exact
+    linear = upscale.effective_permeability(k, 0.01, bc="linear", comm=MPI.COMM_SELF)
+    assert linear.k_eff[0, 0] == pytest.approx(arithmetic[0, 0], rel=1e-10)
+    assert linear.k_eff[2, 2] > harmonic[2, 2]
+
+
+def lognormal(shape, sigma, seed):
+    rng = np.random.default_rng(seed)
+    return np.exp(rng.normal(0, sigma, shape))[..., None, None] * np.eye(3) * 1e-12
+
+
+def test_random_field_lies_within_wiener_bounds_and_converges():
+    k = lognormal((4, 4, 4), 1.5, seed=3)
+    lo, hi = np.diag(upscale.harmonic_mean(k)), np.diag(upscale.arithmetic_mean(k))
+    results = [upscale.effective_permeability(k, 0.01, refine=r, comm=MPI.COMM_SELF) for r in (1, 2, 3)]
+    for result in results:
+        diag = np.diag(result.k_eff)
+        assert np.all(lo <= diag) and np.all(diag <= hi)
+    changes = [np.abs(np.diag(b.k_eff - a.k_eff)).max() for a, b in zip(results, results[1:])]
+    assert changes[1] < changes[0]  # refinement converges
+    geometric = np.diag(upscale.geometric_mean(k))
+    assert np.all(lo <= geometric) and np.all(geometric <= hi)
+
+
+def test_iterative_matches_direct():
+    k = lognormal((4, 3, 3), 2.0, seed=5)
+    direct = upscale.effective_permeability(k, 0.01, solver="direct", comm=MPI.COMM_SELF)
+    iterative = upscale.effective_permeability(k, 0.01, solver="iterative", comm=MPI.COMM_SELF)
+    assert np.allclose(iterative.k_eff, direct.k_eff, rtol=1e-6, atol=0)
+    assert all(load["iterations"] > 0 for load in iterative.solver_info["loads"])
+
+
+@pytest.mark.parametrize("contrast", [1e-8, 1e8])
+def test_extreme_contrast_is_finite_and_bounded(contrast):
+    k = np.zeros((2, 2, 2, 3, 3))
+    k[...] = np.eye(3) * 1e-12
+    k[0, 0, 0] = np.eye(3) * 1e-12 * contrast
+    result = upscale.effective_permeability(k, 0.01, comm=MPI.COMM_SELF)
+    lo, hi = np.diag(upscale.harmonic_mean(k)), np.diag(upscale.arithmetic_mean(k))
+    diag = np.diag(result.k_eff)
+    assert np.isfinite(diag).all()
+    assert np.all(diag >= lo * (1 - 1e-8)) and np.all(diag <= hi * (1 + 1e-8))
+
+
+def test_single_cell():
+    result = upscale.effective_permeability(field((1, 1, 1), np.eye(3) * 5e-11), 0.004, comm=MPI.COMM_SELF)
+    assert np.allclose(np.diag(result.k_eff), 5e-11, rtol=1e-10)
+
+
+def test_zero_permeability_cells_refused_or_floored():
+    k = field((2, 2, 2), np.eye(3) * 1e-12)
+    k[1, 0, 1] = 0.0
+    with pytest.raises(ValueError, match=r"cell \(1, 0, 1\) is not positive definite.*floor"):
+        upscale.effective_permeability(k, 0.01, comm=MPI.COMM_SELF)
+    result = upscale.effective_permeability(k, 0.01, floor=1e-12, comm=MPI.COMM_SELF)
+    assert np.isfinite(result.k_eff).all() and 0 < result.k_eff[0, 0] < 1e-12
+
+
+@pytest.mark.parametrize("bad,fragment", [
+    (lambda k: k.__setitem__((0, 1, 0, 0, 1), 5e-12), r"cell \(0, 1, 0\) is not symmetric"),
+    (lambda k: k.__setitem__((1, 1, 1), -np.eye(3) * 1e-12), r"cell \(1, 1, 1\) is not positive definite"),
+    (lambda k: k.__setitem__((0, 0, 1, 2, 2), np.nan), r"cell \(0, 0, 1\) holds NaN"),
+])
+def test_bad_tensors_name_the_cell(bad, fragment):
+    k = field((2, 2, 2), np.eye(3) * 1e-12)
+    bad(k)
+    with pytest.raises(ValueError, match=fragment):
+        upscale.effective_permeability(k, 0.01, comm=MPI.COMM_SELF)
+
+
+@pytest.mark.parametrize("kwargs,fragment", [
+    ({"bc": "periodic"}, "bc = 'periodic'"), ({"solver": "cg"}, "solver = 'cg'"),
+    ({"refine": 0}, "refine = 0"), ({"cell_size": -1.0}, "cell_size"),
+])
+def test_bad_arguments(kwargs, fragment):
+    args = {"cell_size": 0.01, **kwargs}
+    with pytest.raises(ValueError, match=fragment):
+        upscale.effective_permeability(field((1, 1, 1), np.eye(3)), comm=MPI.COMM_SELF, **args)
+
+
+def test_means_and_kozeny_carman():
+    k = np.stack([np.eye(3) * 1.0, np.eye(3) * 4.0]).reshape(2, 1, 1, 3, 3)
+    assert np.allclose(upscale.arithmetic_mean(k), np.eye(3) * 2.5)
+    assert np.allclose(upscale.harmonic_mean(k), np.eye(3) * 1.6)
+    assert np.allclose(upscale.geometric_mean(k), np.eye(3) * 2.0)
+    # Kozeny-Carman at n = 0.4, d = 1 mm: 1e-6 * 0.064 / (180 * 0.36)
+    assert upscale.kozeny_carman(0.4, 1e-3) == pytest.approx(1e-6 * 0.064 / 64.8)
+    with pytest.raises(ValueError, match="porosity"):
+        upscale.kozeny_carman(1.2, 1e-3)
+    table = upscale.averages_table(k, porosity=0.35, d50=0.01, k_eff=np.eye(3) * 2.0)
+    assert [r["method"] for r in table] == ["fem", "arithmetic", "harmonic", "geometric", "kozeny-carman"]
+
+
+def test_xdmf_output(tmp_path):
+    k = lognormal((2, 2, 2), 1.0, seed=1)
+    upscale.effective_permeability(k, 0.01, comm=MPI.COMM_SELF, xdmf=str(tmp_path / "darcy.xdmf"))
+    text = (tmp_path / "darcy.xdmf").read_text()
+    assert all(name in text for name in ("pressure", "flux", "permeability"))
+
+
+@pytest.mark.mpi
+def test_same_k_eff_on_one_and_two_ranks():
+    k = lognormal((4, 3, 3), 1.0, seed=9)
+    distributed = upscale.effective_permeability(k, 0.01, comm=MPI.COMM_WORLD)
+    serial = upscale.effective_permeability(k, 0.01, comm=MPI.COMM_SELF)
+    assert_collective(np.allclose(distributed.k_eff, serial.k_eff, rtol=1e-8, atol=0),
+                      f"{np.diag(distributed.k_eff)} vs {np.diag(serial.k_eff)}")
+    flux = MPI.COMM_WORLD.allgather(float(distributed.fluxes[0, 0]))
+    assert_collective(len(set(flux)) == 1, f"ranks report different fluxes {flux}")
