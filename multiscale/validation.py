@@ -20,7 +20,7 @@ __all__ = ["CaseResult", "CASE_MODULES", "cases", "run_cases", "format_table"]
 log = logging.getLogger(__name__)
 
 #: Modules whose ``validation_cases()`` return ``{name: callable}``.
-CASE_MODULES = ("multiscale.voxel", "multiscale.topology")
+CASE_MODULES = ("multiscale.voxel", "multiscale.topology", "multiscale.lbm", "multiscale.upscale")
 
 
 @dataclass(frozen=True)

@@ -54,12 +54,14 @@ def test_info_lists_versions():
 
 
 def test_validate_prints_table_and_json(tmp_path):
-    result = cli("validate", "--json", str(tmp_path / "v.json"))
+    # the quick cases; the Zick & Homsy arrays take minutes and are run by `make validate`
+    cases = "voxel_sphere_volume_r20,euler_torus,cheeger_two_cliques,lbm_poiseuille_slit,fem_layers_harmonic"
+    result = cli("validate", "--json", str(tmp_path / "v.json"), "--cases", cases)
     assert result.returncode == 0, result.stdout + result.stderr
     assert "case" in result.stdout and "cases pass" in result.stdout
     rows = json.loads((tmp_path / "v.json").read_text())["cases"]
     assert rows and all({"case", "value", "reference", "error", "pass"} <= set(r) for r in rows)
-    assert all(r["pass"] for r in rows)
+    assert [r["case"] for r in rows] == cases.split(",") and all(r["pass"] for r in rows)
 
 
 def test_validate_unknown_case():

@@ -88,7 +88,10 @@ def random_packing(n, d, side, seed):
 
 
 def test_random_packing_is_nearly_isotropic_and_symmetric():
-    image = random_packing(36, 9.0, 36, seed=7)  # solid fraction 0.29, below the RSA jamming limit
+    # 290 grains, 8 diameters per side, solid fraction 0.3 (below the RSA jamming limit). The
+    # sample itself is anisotropic by a few per cent at this size (seeds 1, 2, 3 give off-diagonal
+    # ratios 1.4, 1.7 and 3.1 %); the asymmetry is the solver's alone and is at round-off.
+    image = random_packing(290, 6.0, 48, seed=1)
     result = lbm.permeability(image, 1.0, tol=1e-6)
     diag = np.diag(result.k)
     off = result.k - np.diag(diag)
@@ -182,3 +185,17 @@ def test_cells_spread_over_ranks_match_serial():
     serial = lbm.permeability_cells(cells, 1e-4, comm=MPI.COMM_SELF, tol=1e-7)
     same = all(np.allclose(a.k, b.k, rtol=1e-12, atol=0) for a, b in zip(spread, serial))
     assert_collective(same and len(spread) == 3, "spread and serial tensors differ")
+
+
+def test_velocity_field_for_paraview_and_streamline_figure(tmp_path, small_array):
+    result = lbm.permeability(small_array, 2e-4, directions=(0,), tol=1e-6, keep_velocity=True)
+    velocity = result.velocity[0]
+    assert velocity.shape == small_array.shape + (3,) and np.all(velocity[small_array] == 0)
+    # the superficial average of the field is the permeability column
+    assert velocity[..., 0].mean() == pytest.approx(result.k[0, 0], rel=1e-9)
+    lbm.write_vtk(tmp_path / "cell.vtk", small_array, velocity, 2e-4)
+    data = (tmp_path / "cell.vtk").read_bytes()
+    assert data.startswith(b"# vtk DataFile") and b"VECTORS velocity double" in data
+    assert len(data) > small_array.size * (1 + 24)
+    lbm.plot_streamlines(tmp_path / "streamlines.png", small_array, velocity, axis=0)
+    assert (tmp_path / "streamlines.png").stat().st_size > 10_000

@@ -382,7 +382,10 @@ def _solve_loads(mesh, facet_tags, lengths, size, kinv, cells, bc, solver, comm,
             L = fem.form(-p_d * ufl.inner(v, normal) * ds)
             drops[axis] = lengths[axis]
             key = "all"
+        load_start = time.perf_counter()
         if key != matrix_bcs_key:  # linear: one matrix and factorisation for the three loads
+            if A is not None:
+                A.destroy()
             A = fem.petsc.assemble_matrix(a, bcs=bcs)
             A.assemble()
             ksp.setOperators(A)
@@ -392,6 +395,7 @@ def _solve_loads(mesh, facet_tags, lengths, size, kinv, cells, bc, solver, comm,
         fem.petsc.apply_lifting(b, [a], bcs=[bcs])
         b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
         fem.petsc.set_bc(b, bcs)
+        assembled = time.perf_counter()
         ksp.solve(b, solution.vector)
         solution.x.scatter_forward()
         reason = ksp.getConvergedReason()
@@ -406,6 +410,8 @@ def _solve_loads(mesh, facet_tags, lengths, size, kinv, cells, bc, solver, comm,
         A.mult(solution.vector, r)
         r.axpy(-1.0, b)
         info["loads"].append({"axis": axis, "iterations": ksp.getIterationNumber(),
+                              "assemble_seconds": assembled - load_start,
+                              "solve_seconds": time.perf_counter() - assembled,
                               "residual_norm": r.norm(), "rhs_norm": b.norm()})
         if xdmf and axis == 0:
             _write_xdmf(xdmf, mesh, solution, kinv_fn, k_ref, comm)
@@ -441,6 +447,31 @@ def _write_xdmf(path, mesh, solution, kinv_fn, k_ref, comm):
         f.write_function(pressure)
         f.write_function(flux)
         f.write_function(perm)
+
+
+def validation_cases() -> dict:
+    """Cases for ``python3 -m multiscale validate`` (serial meshes, exact references)."""
+    from mpi4py import MPI
+
+    from multiscale.validation import CaseResult
+
+    def rotated_homogeneous() -> CaseResult:
+        q = np.linalg.qr(np.random.default_rng(0).standard_normal((3, 3)))[0]
+        tensor = q @ np.diag([1e-10, 3e-10, 7e-10]) @ q.T
+        k = np.broadcast_to(tensor, (3, 2, 2, 3, 3))
+        result = effective_permeability(k, 0.01, bc="linear", comm=MPI.COMM_SELF)
+        return CaseResult(float(np.abs(result.k_eff - tensor).max() / np.abs(tensor).max()), 0.0, 1e-10,
+                          relative=False, source="homogeneous rotated K, linear BC: k_eff = K exactly")
+
+    def layers_harmonic() -> CaseResult:
+        k = np.zeros((3, 3, 4, 3, 3))
+        for i, value in enumerate([1.0, 1e4, 10.0, 100.0]):
+            k[:, :, i] = np.eye(3) * value * 1e-12
+        result = effective_permeability(k, 0.01, bc="no-flow", comm=MPI.COMM_SELF)
+        return CaseResult(result.k_eff[2, 2], harmonic_mean(k)[2, 2], 1e-10,
+                          source="layers normal to z, contrast 1e4, no-flow BC: k_zz = harmonic mean")
+
+    return {"fem_homogeneous_rotated": rotated_homogeneous, "fem_layers_harmonic": layers_harmonic}
 
 
 def averages_table(k_cells, porosity: float | None = None, d50: float | None = None,

@@ -1,0 +1,50 @@
+"""Lattice Boltzmann against Zick & Homsy (1982): error vs sphere diameter and its convergence order.
+
+Simple-cubic sphere arrays at the five solid fractions of Zick & Homsy, diameters 8, 16, 32 and 64
+voxels. tau = 2 (k does not depend on tau with the magic TRT parameter; a larger tau only makes
+the flow settle in fewer steps), tol 1e-6. The order is the least-squares slope of log|error|
+against log(diameter).
+
+Run: ``python3 benchmarks/bench_lbm_validation.py [--max-diameter 32]``;
+writes ``benchmarks/results/bench_lbm_validation.json``. The 64-voxel cases take tens of minutes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from multiscale import lbm
+
+from _common import write_result
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--max-diameter", type=int, default=64)
+    args = parser.parse_args()
+    diameters = [d for d in (8, 16, 32, 64) if d <= args.max_diameter]
+    rows, orders = [], {}
+    for c in lbm.ZICK_HOMSY:
+        errors = []
+        for d in diameters:
+            image, radius = lbm.sphere_array(d, c)
+            start = time.perf_counter()
+            result = lbm.permeability(image, 1.0, directions=(0,), tau=2.0, tol=1e-6)
+            seconds = time.perf_counter() - start
+            reference = lbm.zick_homsy_permeability(radius, c)
+            error = result.k[0, 0] / reference - 1
+            errors.append(error)
+            rows.append({"solid_fraction": c, "diameter": d, "cell": image.shape[0], "k": result.k[0, 0],
+                         "k_zick_homsy": reference, "relative_error": error, "steps": result.steps[0],
+                         "converged": result.converged[0], "seconds": seconds, "mflups": result.mflups})
+            print(rows[-1], flush=True)
+        if len(diameters) >= 2:
+            orders[str(c)] = float(-np.polyfit(np.log(diameters), np.log(np.abs(errors)), 1)[0])
+    write_result("bench_lbm_validation", {"cases": rows, "convergence_order": orders, "tolerance_at_32": 0.03})
+
+
+if __name__ == "__main__":
+    main()
