@@ -108,9 +108,25 @@ def _section(*names: str, keys: Mapping[str, Sequence[str]] | None = None) -> Ca
     return settings
 
 
+def _dem(ctx: StageContext) -> dict:
+    from multiscale.dem.stage import run_dem
+
+    if ctx.comm.rank == 0:  # LIGGGHTS runs as its own MPI job with run.dem_ranks ranks
+        try:
+            summary = run_dem(ctx.scene, ctx.work_dir)
+        except Exception as exc:  # noqa: BLE001 - shared with the other ranks, raised on all
+            summary = exc
+    else:
+        summary = None
+    summary = ctx.comm.bcast(summary, root=0)
+    if isinstance(summary, Exception):
+        raise summary
+    return {k: summary[k] for k in ("packing_porosity", "consolidated_porosity", "peak_stress_ratio",
+                                    "rotation_band_over_host", "love_weber_vs_platen_max_rel_err")}
+
+
 STAGES: tuple[Stage, ...] = (
-    Stage("dem", (), _section("specimen", "material", "loading", keys={"run": ["dem_ranks"]}),
-          pending="the DEM stage (LIGGGHTS packing and simple shear) is not built yet"),
+    Stage("dem", (), _section("specimen", "material", "loading", keys={"run": ["dem_ranks"]}), _dem),
     Stage("cells", ("dem",), _section(keys={"analysis": ["cell_size_d50", "cells_in_band", "cells_in_host",
                                                           "voxels_per_d50"]}),
           pending="band detection and unit-cell placement need the DEM stage"),

@@ -1,0 +1,257 @@
+"""The ``dem`` pipeline stage: packing, simple shear, snapshots, curves, summary and figures."""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+from pathlib import Path
+
+import numpy as np
+
+from multiscale.dem import liggghts
+from multiscale.dem.data import Contacts, Particles
+from multiscale.dem.io import read_dump, read_contacts, read_particles
+from multiscale.scene import Scene, SceneError
+
+__all__ = ["run_dem", "snapshot_dir", "load_snapshot", "write_vtk_particles"]
+
+log = logging.getLogger(__name__)
+
+#: Largest relative difference allowed between the consolidated and the target porosity.
+POROSITY_TOLERANCE = 0.02
+
+
+def snapshot_dir(out: Path, strain: float) -> Path:
+    """``out/snap_<strain in %>`` (e.g. snap_6 for 6 %)."""
+    return Path(out) / f"snap_{100 * strain:g}"
+
+
+def load_snapshot(stage_dir, strain: float) -> tuple[Particles, Contacts]:
+    """Particles and contacts saved by the DEM stage for one snapshot strain."""
+    folder = snapshot_dir(stage_dir, strain)
+    with np.load(folder / "particles.npz") as p, np.load(folder / "contacts.npz") as c:
+        particles = Particles(**{k: p[k] for k in p.files})
+        contacts = Contacts(**{k: c[k] for k in c.files})
+    return particles, contacts
+
+
+def _save_npz(path: Path, obj) -> None:
+    tmp = path.with_name(path.stem + ".tmp.npz")
+    np.savez(tmp, **{k: getattr(obj, k) for k in obj.__dataclass_fields__})
+    tmp.replace(path)
+
+
+def _rotations(path: Path, dt: float, ids: np.ndarray, until_step: int) -> np.ndarray:
+    """Accumulated rotation vectors: the per-segment mean angular velocity times the segment time."""
+    text = path.read_text().split("ITEM: TIMESTEP")
+    rotation = np.zeros((len(ids), 3))
+    previous = None
+    for block in text[1:]:
+        lines = block.strip().splitlines()
+        step = int(lines[0])
+        if previous is not None and step <= until_step:
+            rows = np.loadtxt(lines[8:], ndmin=2)
+            order = np.argsort(rows[:, 0])
+            rotation += rows[order, 1:4] * (step - previous) * dt
+        previous = step
+    return rotation
+
+
+def _curves(path: Path) -> dict:
+    data = np.loadtxt(path, ndmin=2)
+    cols = ["step", "time", "gamma", "sigma_zz", "tau", "z_bottom", "z_top", "height", "shear_rate", "coordination"]
+    return {name: data[:, i] for i, name in enumerate(cols)}
+
+
+def _platen_ids(packed_dump: Path, d50: float) -> np.ndarray:
+    """Ids of the grains glued to the platens (the deck's rule, applied to the same packed file)."""
+    _, rows, columns = read_dump(packed_dump)
+    z = rows[:, columns.index("z")]
+    ids = rows[:, columns.index("id")].astype(np.int64)
+    return ids[(z < z.min() + d50) | (z > z.max() - d50)]
+
+
+def _mean_overlap(particles: Particles, contacts: Contacts) -> float:
+    gap = np.linalg.norm(contacts.branch, axis=1) - particles.radius[contacts.i] - particles.radius[contacts.j]
+    overlap = -gap[gap < 0]
+    return float(overlap.mean()) if overlap.size else 0.0
+
+
+def write_vtk_particles(path: Path, particles: Particles) -> None:
+    """Legacy-VTK polydata of the grains (points with radius, velocity, rotation) for ParaView."""
+    n = particles.n
+    lines = ["# vtk DataFile Version 3.0", "multiscale DEM snapshot", "ASCII", "DATASET POLYDATA",
+             f"POINTS {n} double"]
+    lines += [" ".join(f"{v:.9g}" for v in row) for row in particles.x]
+    lines += [f"VERTICES {n} {2 * n}"] + [f"1 {i}" for i in range(n)]
+    lines += [f"POINT_DATA {n}", "SCALARS radius double 1", "LOOKUP_TABLE default"]
+    lines += [f"{r:.9g}" for r in particles.radius]
+    lines += ["SCALARS rotation_magnitude double 1", "LOOKUP_TABLE default"]
+    lines += [f"{r:.9g}" for r in np.linalg.norm(particles.rotation, axis=1)]
+    for name, field in (("velocity", particles.v), ("rotation", particles.rotation)):
+        lines += [f"VECTORS {name} double"] + [" ".join(f"{v:.9g}" for v in row) for row in field]
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text("\n".join(lines) + "\n")
+    tmp.replace(path)
+
+
+def _figures(out: Path, curves: dict, snapshots: dict, band, d50: float) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figures = out / "figures"
+    figures.mkdir(exist_ok=True)
+    fig, ax = plt.subplots(figsize=(6, 4), dpi=130)
+    ax.plot(100 * curves["shear_strain"], curves["stress_ratio"], color="tab:blue")
+    ax.set_xlabel("shear strain [%]")
+    ax.set_ylabel("stress ratio tau / sigma_n", color="tab:blue")
+    twin = ax.twinx()
+    twin.plot(100 * curves["shear_strain"], 100 * curves["volumetric_strain"], color="tab:red")
+    twin.set_ylabel("volumetric strain [%] (dilation > 0)", color="tab:red")
+    ax.set_title("Simple shear: stress ratio and dilatancy")
+    fig.tight_layout()
+    fig.savefig(figures / "stress_dilatancy.png")
+    plt.close(fig)
+    made = ["stress_dilatancy.png"]
+    strains = sorted(snapshots)
+    chosen = {min(strains, key=lambda s: abs(s - 0.06)), strains[-1]}
+    for strain in sorted(chosen):
+        particles = snapshots[strain]
+        x = particles.x
+        mid = 0.5 * (particles.box_lo[0] + particles.box_hi[0])
+        sel = np.abs(x[:, 0] - mid) < d50
+        fig, ax = plt.subplots(figsize=(5, 6), dpi=130)
+        art = ax.scatter(x[sel, 1], x[sel, 2], s=(particles.radius[sel] / d50 * 14) ** 2,
+                         c=np.linalg.norm(particles.rotation[sel], axis=1), cmap="jet")
+        if band is not None:
+            for z in (band.center - band.thickness / 2, band.center + band.thickness / 2):
+                ax.axhline(z, color="k", lw=0.8, ls="--")
+        ax.set_aspect("equal")
+        ax.set_xlabel("y [m]")
+        ax.set_ylabel("z [m] (shear-gradient axis)")
+        ax.set_title(f"rotation magnitude at {100 * strain:g} % shear strain")
+        fig.colorbar(art, ax=ax, label="accumulated rotation [rad]")
+        fig.tight_layout()
+        name = f"rotation_{100 * strain:g}.png"
+        fig.savefig(figures / name)
+        plt.close(fig)
+        made.append(name)
+    return made
+
+
+def run_dem(scene: Scene, out: Path, ranks: int | None = None) -> dict:
+    """Pack, shear and post-process one scene into ``out`` (see the issue's output list).
+
+    Returns the summary dict (also written to ``out/summary.json``).
+    """
+    from multiscale import band as bandmod
+    from multiscale.homogenize import love_weber
+    from multiscale.pipeline import write_json_atomic
+
+    out = Path(out)
+    ranks = ranks or scene.run.dem_ranks
+    plan = liggghts.plan(scene)
+    d50 = scene.specimen.d50
+    log.info("DEM: dt = %.3g s (%.2f of the Rayleigh step %.3g s), shear rate %.3g 1/s, I = %.2g",
+             plan.timestep, scene.loading.timestep_fraction, plan.critical_timestep, plan.shear_rate,
+             plan.inertial_number)
+    pack_dir, shear_dir = out / "pack", out / "shear"
+    pack_seconds = liggghts.run_deck("in.pack", plan.pack_vars(scene, pack_dir), pack_dir, ranks,
+                                     "MULTISCALE pack done")
+    packed = read_particles(pack_dir / "packed.dump")
+    if packed.n != scene.specimen.grains:
+        raise liggghts.DemError(f"in.pack inserted {packed.n} of {scene.specimen.grains} grains. Hint: the "
+                                "sparse insertion box is too small for this grading")
+    packing_porosity = 1.0 - packed.solid_volume() / float(np.prod(packed.period))
+    shear_seconds = liggghts.run_deck("in.shear", plan.shear_vars(scene, pack_dir / "packed.data", shear_dir),
+                                      shear_dir, ranks, "MULTISCALE shear done")
+    raw = _curves(shear_dir / "curves.txt")
+    platens = _platen_ids(pack_dir / "packed.dump", d50)
+    area = plan.box[0] * plan.box[1]
+
+    shearing = raw["shear_rate"] > 0
+    start = int(np.argmax(shearing)) if shearing.any() else len(raw["step"]) - 1
+    h0 = raw["height"][max(start - 1, 0)]
+    volume0 = float(np.prod(packed.period)) * raw["height"] / raw["height"][0]
+    porosity = 1.0 - packed.solid_volume() / volume0
+    consolidated_porosity = float(porosity[max(start - 1, 0)])
+    if abs(consolidated_porosity - scene.loading.target_porosity) > POROSITY_TOLERANCE:
+        raise SceneError(f"loading.target_porosity = {scene.loading.target_porosity}: the compaction reached "
+                         f"porosity {consolidated_porosity:.4f} once consolidated at the normal stress, more than "
+                         f"{POROSITY_TOLERANCE} away. Hint: random dense packings of this grading settle near "
+                         f"{consolidated_porosity:.3f}; set target_porosity close to it")
+    sel = slice(max(start - 1, 0), None)
+    sigma = raw["sigma_zz"][sel]
+    curves = {
+        "shear_strain": raw["gamma"][sel].tolist(),
+        "stress_ratio": (raw["tau"][sel] / sigma).tolist(),
+        "normal_stress": sigma.tolist(),
+        "volumetric_strain": ((raw["height"][sel] - h0) / h0).tolist(),
+        "porosity": porosity[sel].tolist(),
+        "coordination": raw["coordination"][sel].tolist(),
+        "inertial_number": (plan.shear_rate * d50 * np.sqrt(scene.material.density / np.abs(sigma))).tolist(),
+    }
+    write_json_atomic(out / "curves.json", curves)
+
+    snapshots, errors, overlap, coordination0 = {}, [], None, None
+    step_of = np.cumsum(plan.shear_steps) + plan.consolidate_steps
+    for strain, label, step in zip(scene.loading.snapshot_strains, plan.snapshot_labels, step_of):
+        base = read_particles(shear_dir / f"snap_{label}_particles.dump")
+        rotation = _rotations(shear_dir / "omega_avg.dump", plan.timestep, base.ids, int(step))
+        particles = read_particles(shear_dir / f"snap_{label}_particles.dump", rotation=rotation)
+        contacts = read_contacts(shear_dir / f"snap_{label}_contacts.dump", particles)
+        folder = snapshot_dir(out, strain)
+        folder.mkdir(exist_ok=True)
+        _save_npz(folder / "particles.npz", particles)
+        _save_npz(folder / "contacts.npz", contacts)
+        write_vtk_particles(folder / "particles.vtk", particles)
+        snapshots[strain] = particles
+        # whole specimen: contacts touching a mobile grain, volume between the platen layers
+        row = int(np.argmin(np.abs(raw["step"] - step)))
+        mobile = ~np.isin(particles.ids, platens)
+        mask = mobile[contacts.i] | mobile[contacts.j]
+        stress = love_weber(contacts, area * raw["height"][row], mask=mask)
+        platen_zz, platen_xz = raw["sigma_zz"][row], raw["tau"][row]
+        errors.append(max(abs(-stress[2, 2] - platen_zz) / platen_zz, abs(stress[0, 2] - platen_xz) / platen_zz))
+        if overlap is None:
+            overlap = _mean_overlap(particles, contacts) / d50
+            loaded = contacts.normal_force() > 0
+            coordination0 = 2.0 * int(loaded[mask].sum()) / max(1, int(mobile.sum()))
+    last = snapshots[max(snapshots)]
+    try:
+        band = bandmod.detect(last)
+        inside = band.contains(last.x[:, 2]) & ~np.isin(last.ids, platens)
+        host = ~band.contains(last.x[:, 2]) & ~np.isin(last.ids, platens)
+        magnitude = np.linalg.norm(last.rotation, axis=1)
+        ratio = float(magnitude[inside].mean() / magnitude[host].mean())
+        band_json = {"center": band.center, "thickness": band.thickness, "normal": list(band.normal)}
+    except ValueError as exc:
+        log.warning("DEM: %s", exc)
+        band, ratio, band_json = None, None, None
+    figures = _figures(out, {k: np.asarray(v) for k, v in curves.items()}, snapshots, band, d50)
+    total_steps = plan.compress_steps + 2 * plan.relax_steps + 5 + plan.consolidate_steps + sum(plan.shear_steps)
+    summary = {
+        "packing_porosity": packing_porosity,
+        "consolidated_porosity": consolidated_porosity,
+        "packing_coordination": coordination0,
+        "mean_overlap_d50": overlap,
+        "love_weber_vs_platen_max_rel_err": float(max(errors)),
+        "band": band_json,
+        "rotation_band_over_host": ratio,
+        "particle_steps_per_s": scene.specimen.grains * total_steps / (pack_seconds + shear_seconds),
+        "peak_stress_ratio": float(np.max(curves["stress_ratio"])),
+        "final_volumetric_strain": curves["volumetric_strain"][-1],
+        "normal_stress_max_rel_dev": float(np.max(np.abs(np.asarray(curves["normal_stress"][1:])
+                                                         / scene.loading.normal_stress - 1))),
+        "timestep": plan.timestep, "critical_timestep": plan.critical_timestep,
+        "shear_rate": plan.shear_rate, "inertial_number": plan.inertial_number,
+        "liggghts_seconds": {"pack": pack_seconds, "shear": shear_seconds}, "ranks": ranks,
+        "figures": figures,
+    }
+    write_json_atomic(out / "summary.json", summary)
+    if not math.isfinite(summary["love_weber_vs_platen_max_rel_err"]):
+        raise liggghts.DemError("Love-Weber stress is not finite: no load-bearing contacts")
+    return summary
