@@ -107,11 +107,16 @@ def plan(scene: Scene) -> DemPlan:
     rate = load.strain_rate if load.strain_rate is not None else load.inertial_number / (spec.d50 * root)
     inertial = rate * spec.d50 * root
     box = scene.specimen_size()
-    # servo: the platen answers a stress error within a few elastic wave transits of the specimen
-    # (faster oscillates), and at ten times the dilation rate of the shear (slower lags behind it)
+    # servo speed: the platen's proportional answer to a stress error. Its stability limit scales
+    # with sigma / sqrt(M rho), M = E^(2/3) sigma^(1/3) the Hertzian packing modulus: 2.5 times it
+    # was measured stable on the tiny scene, 5.6 oscillates. The steady stress offset while the
+    # specimen dilates is about (dilation rate) / servo; a dilation rate of 0.3 rate H is warned about.
     packing_modulus = mat.youngs_modulus ** (2 / 3) * load.normal_stress ** (1 / 3)
-    wave_limited = 1.0 * load.normal_stress / math.sqrt(packing_modulus * mat.density)
-    servo = max(wave_limited, 10 * 0.3 * rate * box[2])
+    servo = 2.5 * load.normal_stress / math.sqrt(packing_modulus * mat.density)
+    offset = 0.3 * rate * box[2] / servo
+    if offset > 0.05:
+        log.warning("DEM: the normal stress may drift by about %.0f %% while the specimen dilates; lower "
+                    "loading.inertial_number to stay within 5 %%", 100 * offset)
     wave_steps = box[2] / math.sqrt(packing_modulus / mat.density) / dt
     compress = int(max(20000, 200 * wave_steps))
     relax = int(max(5000, 50 * wave_steps))
@@ -150,11 +155,13 @@ def run_deck(deck: str, variables: dict, work: Path, ranks: int = 1, done_marker
         raise DemError(f"LIGGGHTS ('{executable}') is not on PATH. Hint: sudo apt-get install liggghts, or "
                        "run scripts/install.sh")
     work.mkdir(parents=True, exist_ok=True)
-    logfile = work / f"{Path(deck).stem}.{deck.split('.')[-1]}.log" if "." in deck else work / f"{deck}.log"
-    command = [binary, "-in", str(DECKS / deck), "-echo", "none", "-log", str(logfile),
-               "-screen", str(work / f"{deck}.screen")]
+    logfile = work / f"{deck}.log"
+    # screen output stays on stdout: LIGGGHTS aborts without flushing a screen file
+    command = [binary, "-in", str(DECKS / deck), "-echo", "none", "-log", str(logfile)]
     for name, value in variables.items():
         command += ["-var", name, *_format(value)]
+    if shutil.which("stdbuf"):  # unbuffered, so the error line survives LIGGGHTS's MPI_Abort
+        command = ["stdbuf", "-o0", "-e0", *command]
     if ranks > 1:
         mpirun = shutil.which("mpirun")
         if mpirun is None:
@@ -167,9 +174,13 @@ def run_deck(deck: str, variables: dict, work: Path, ranks: int = 1, done_marker
     start = time.perf_counter()
     result = subprocess.run(command, cwd=work, env=env, capture_output=True, text=True, stdin=subprocess.DEVNULL)
     seconds = time.perf_counter() - start
+    (work / f"{deck}.screen").write_text(result.stdout + result.stderr)
     text = logfile.read_text(errors="replace") if logfile.is_file() else ""
     if result.returncode != 0 or (done_marker and done_marker not in text):
-        tail = "\n".join((text or result.stdout + result.stderr).strip().splitlines()[-12:])
+        output = text + "\n" + result.stdout + result.stderr
+        errors = [line for line in output.splitlines() if line.startswith("ERROR")]
+        lines = [line for line in (text or output).strip().splitlines() if line.strip()][-12:]
+        tail = "\n".join(errors[:1] + [line for line in lines if line not in errors[:1]])
         what = f"exited with status {result.returncode}" if result.returncode else "stopped before its end"
         raise DemError(f"LIGGGHTS {deck} {what} (log {logfile}). Last lines:\n{tail}")
     return seconds
