@@ -129,13 +129,16 @@ STAGES: tuple[Stage, ...] = (
     Stage("dem", (), _section("specimen", "material", "loading", keys={"run": ["dem_ranks"]}), _dem),
     Stage("cells", ("dem",), _section(keys={"analysis": ["cell_size_d50", "cells_in_band", "cells_in_host",
                                                           "voxels_per_d50"]}),
-          pending="band detection and unit-cell placement need the DEM stage"),
+          pending="the unit-cell stage (band.detect, band.place_cells and voxel.voxelize exist as functions) "
+                  "is not wired into the pipeline yet"),
     Stage("topology", ("dem", "cells"), _section(),
-          pending="the topology stage needs the DEM snapshots and unit cells"),
+          pending="the topology stage (functions in multiscale.topology) is not wired into the pipeline yet"),
     Stage("lbm", ("cells",), _section(keys={"analysis": ["lbm_tol"]}),
-          pending="the lattice-Boltzmann solver is not built yet"),
+          pending="the lattice-Boltzmann stage (multiscale.lbm.permeability_cells) is not wired into the "
+                  "pipeline yet"),
     Stage("upscale", ("lbm",), _section(keys={"analysis": ["fem_refine", "fem_bc"]}),
-          pending="the finite-element upscaling is not built yet"),
+          pending="the upscaling stage (multiscale.upscale.effective_permeability) is not wired into the "
+                  "pipeline yet"),
     Stage("report", ("dem", "cells", "topology", "lbm", "upscale"), _section(),
           pending="the report is not built yet"),
 )

@@ -36,8 +36,24 @@ def test_negative_friction_names_the_key(tmp_path):
 def test_unbuilt_stage_is_not_faked(tmp_path):
     result = cli("run", "scenes/tiny.toml", "--out", str(tmp_path / "run"))
     assert result.returncode == 3
-    assert "stage 'dem' is not available yet" in result.stderr
+    assert "stage 'cells' is not available yet" in result.stderr
     assert not (tmp_path / "run").exists()
+
+
+def test_finished_stage_is_reused_by_a_rerun(tmp_path):
+    out = tmp_path / "run"
+    first = cli("run", "scenes/tiny.toml", "--out", str(out), "--stages", "dem")
+    assert first.returncode == 0, first.stderr
+    manifest = (out / "manifest.json").read_text()
+    summary_mtime = (out / "dem" / "summary.json").stat().st_mtime_ns
+    again = cli("run", "scenes/tiny.toml", "--out", str(out), "--stages", "dem")
+    assert again.returncode == 0 and "nothing to do" in again.stderr
+    assert (out / "dem" / "summary.json").stat().st_mtime_ns == summary_mtime
+    assert json.loads((out / "manifest.json").read_text())["stages"] == json.loads(manifest)["stages"]
+    other = (ROOT / "scenes" / "tiny.toml").read_text().replace("friction = 0.5", "friction = 0.4")
+    (tmp_path / "other.toml").write_text(other)
+    refused = cli("run", str(tmp_path / "other.toml"), "--out", str(out), "--stages", "dem")
+    assert refused.returncode == 2 and "material.friction 0.5 -> 0.4" in refused.stderr
 
 
 def test_unknown_stage_on_the_command_line(tmp_path):

@@ -109,7 +109,7 @@ def test_failed_stage_leaves_nothing(tiny, tmp_path):
 
 
 def test_unbuilt_stage_says_so_and_writes_nothing(tiny, tmp_path):
-    with pytest.raises(StageNotAvailable, match="stage 'dem' is not available yet"):
+    with pytest.raises(StageNotAvailable, match="stage 'cells' is not available yet"):
         pipeline.run(tiny, tmp_path / "run")
     assert not (tmp_path / "run").exists()
 

@@ -124,8 +124,10 @@ def _figures(out: Path, curves: dict, snapshots: dict, band, d50: float) -> list
         mid = 0.5 * (particles.box_lo[0] + particles.box_hi[0])
         sel = np.abs(x[:, 0] - mid) < d50
         fig, ax = plt.subplots(figsize=(5, 6), dpi=130)
-        art = ax.scatter(x[sel, 1], x[sel, 2], s=(particles.radius[sel] / d50 * 14) ** 2,
-                         c=np.linalg.norm(particles.rotation[sel], axis=1), cmap="jet")
+        magnitude = np.linalg.norm(particles.rotation, axis=1)
+        # the 99th percentile tops the colour scale: a few loose rattlers spin far more than the rest
+        art = ax.scatter(x[sel, 1], x[sel, 2], s=(particles.radius[sel] / d50 * 14) ** 2, c=magnitude[sel],
+                         cmap="jet", vmin=0, vmax=max(float(np.percentile(magnitude, 99)), 1e-12))
         if band is not None:
             for z in (band.center - band.thickness / 2, band.center + band.thickness / 2):
                 ax.axhline(z, color="k", lw=0.8, ls="--")
