@@ -158,13 +158,26 @@ def _spread(items: list, n: int) -> list:
     return [items[i] for i in idx]
 
 
-def place_cells(band: Band, box_lo, box_hi, cell_size: float, n_in: int, n_out: int, *, d50: float,
+def place_cells(band: Band, box, cell_size: float, n_in: int, n_out: int, *, d50: float | None = None,
                 platen_margin_d50: float = 3.0) -> tuple:
     """Non-overlapping cubic unit cells centred in the band and in the host matrix.
 
     Band cells are centred on the band's mid-plane; host cells keep at least one band
     thickness from the band's edges and ``platen_margin_d50`` grain diameters from the
     platens (the box faces along the band normal), above and below the band alternately.
+
+    Parameters
+    ----------
+    band : Band
+    box : Particles or (lo, hi)
+        The specimen: its grains (box along the band normal from the grain centres, d50 from
+        the median radius), or the corners [m] of the box between the platens.
+    cell_size : float
+        Cell edge [m].
+    n_in, n_out : int
+        Cells in the band and in the host matrix.
+    d50 : float, optional
+        Median grain diameter [m]; required when ``box`` is a pair of corners.
 
     Returns
     -------
@@ -176,7 +189,14 @@ def place_cells(band: Band, box_lo, box_hi, cell_size: float, n_in: int, n_out: 
     ValueError
         When the requested cells do not fit, saying how many do.
     """
-    lo, hi = np.asarray(box_lo, float), np.asarray(box_hi, float)
+    if isinstance(box, Particles):
+        lo, hi = box.box_lo.copy(), box.box_hi.copy()
+        lo[band.axis], hi[band.axis] = box.x[:, band.axis].min(), box.x[:, band.axis].max()
+        d50 = d50 if d50 is not None else 2.0 * float(np.median(box.radius))
+    else:
+        lo, hi = (np.asarray(corner, float) for corner in box)
+    if d50 is None:
+        raise ValueError("d50: needed to keep host cells 3 d50 from the platens when box is (lo, hi)")
     if not (cell_size > 0 and d50 > 0):
         raise ValueError(f"cell_size = {cell_size!r}, d50 = {d50!r}: must be > 0 [m]")
     if n_in < 0 or n_out < 0:

@@ -35,7 +35,7 @@ def test_flat_profile_is_no_band():
 
 def test_cells_do_not_overlap_and_keep_their_distances():
     found = bandmod.Band(center=0.5, thickness=0.1, normal=(0, 0, 1), contrast=5.0)
-    cells = bandmod.place_cells(found, [0, 0, 0], [0.4, 0.4, 1.0], 0.08, 9, 9, d50=0.01)
+    cells = bandmod.place_cells(found, ([0, 0, 0], [0.4, 0.4, 1.0]), 0.08, 9, 9, d50=0.01)
     assert len(cells) == 18 and sum(c.in_band for c in cells) == 9
     for c in cells:
         lo, hi = np.asarray(c.lo), np.asarray(c.hi)
@@ -54,6 +54,16 @@ def test_cells_do_not_overlap_and_keep_their_distances():
 def test_too_many_cells_are_refused():
     found = bandmod.Band(center=0.5, thickness=0.1, normal=(0, 0, 1), contrast=5.0)
     with pytest.raises(ValueError, match="cells_in_band = 30: only 25"):
-        bandmod.place_cells(found, [0, 0, 0], [0.4, 0.4, 1.0], 0.08, 30, 0, d50=0.01)
+        bandmod.place_cells(found, ([0, 0, 0], [0.4, 0.4, 1.0]), 0.08, 30, 0, d50=0.01)
     with pytest.raises(ValueError, match="cells_in_host = 201: only 200"):
-        bandmod.place_cells(found, [0, 0, 0], [0.4, 0.4, 1.0], 0.08, 1, 201, d50=0.01)
+        bandmod.place_cells(found, ([0, 0, 0], [0.4, 0.4, 1.0]), 0.08, 1, 201, d50=0.01)
+
+
+def test_cells_from_the_grains_of_a_snapshot():
+    grains = sheared()
+    found = bandmod.detect(grains)
+    cells = bandmod.place_cells(found, grains, 0.08, 4, 4)  # d50 from the median radius: 0.02
+    assert len(cells) == 8
+    assert all(c.lo[2] >= grains.x[:, 2].min() + 0.06 - 1e-12 for c in cells if not c.in_band)
+    with pytest.raises(ValueError, match="d50"):
+        bandmod.place_cells(found, ([0, 0, 0], [0.4, 0.4, 1.0]), 0.08, 1, 1)

@@ -142,6 +142,7 @@ def test_tiny_physics(tiny_dem):
     assert curves["volumetric_strain"][-1] > 0  # dilation by the last snapshot
     assert 0.4 <= summary["peak_stress_ratio"] <= 0.9  # friction 0.5
     assert summary["love_weber_vs_platen_max_rel_err"] <= 0.05
+    assert summary["love_weber_max_asymmetry"] <= 1e-2  # symmetric in equilibrium
     assert summary["mean_overlap_d50"] <= 0.005
     assert summary["normal_stress_max_rel_dev"] <= 0.05  # servo within 5 % once shearing
     assert max(curves["inertial_number"]) <= 1.1e-3

@@ -198,7 +198,7 @@ def run_dem(scene: Scene, out: Path, ranks: int | None = None) -> dict:
     }
     write_json_atomic(out / "curves.json", curves)
 
-    snapshots, errors, overlap, coordination0 = {}, [], None, None
+    snapshots, errors, asymmetry, overlap, coordination0 = {}, [], [], None, None
     step_of = np.cumsum(plan.shear_steps) + plan.consolidate_steps
     for strain, label, step in zip(scene.loading.snapshot_strains, plan.snapshot_labels, step_of):
         base = read_particles(shear_dir / f"snap_{label}_particles.dump")
@@ -218,6 +218,7 @@ def run_dem(scene: Scene, out: Path, ranks: int | None = None) -> dict:
         stress = love_weber(contacts, area * raw["height"][row], mask=mask)
         platen_zz, platen_xz = raw["sigma_zz"][row], raw["tau"][row]
         errors.append(max(abs(-stress[2, 2] - platen_zz) / platen_zz, abs(stress[0, 2] - platen_xz) / platen_zz))
+        asymmetry.append(float(np.linalg.norm(stress - stress.T) / np.linalg.norm(stress)))
         if overlap is None:
             overlap = _mean_overlap(particles, contacts) / d50
             loaded = contacts.normal_force() > 0
@@ -241,6 +242,7 @@ def run_dem(scene: Scene, out: Path, ranks: int | None = None) -> dict:
         "packing_coordination": coordination0,
         "mean_overlap_d50": overlap,
         "love_weber_vs_platen_max_rel_err": float(max(errors)),
+        "love_weber_max_asymmetry": float(max(asymmetry)),
         "band": band_json,
         "rotation_band_over_host": ratio,
         "particle_steps_per_s": scene.specimen.grains * total_steps / (pack_seconds + shear_seconds),
