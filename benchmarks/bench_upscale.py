@@ -66,8 +66,8 @@ def run_one(cells, refine, solver, ranks, timeout, memory_gb) -> dict:
         if line.startswith("RESULT "):
             return {**row, **json.loads(line[len("RESULT "):]), "status": "ok"}
     text = (out.stdout + out.stderr).lower()
-    reason = "out of memory" if any(s in text for s in ("memory", "malloc", "infog(1)=-9", "-13")) \
-        else f"failed (exit {out.returncode})"
+    reason = (f"out of memory (limit {memory_gb:g} GB per rank)" if "out of memory" in text
+              else f"failed (exit {out.returncode})")
     return {**row, "status": reason, "log_tail": (out.stdout + out.stderr)[-600:]}
 
 
@@ -77,6 +77,7 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="only 18 and 1,000 cells")
     parser.add_argument("--timeout", type=float, default=600.0)
     parser.add_argument("--memory-gb", type=float, default=10.0, help="address-space limit per rank")
+    parser.add_argument("--cells", help="comma-separated subset of the cell counts, e.g. 262144")
     args = parser.parse_args()
     if args.child:
         child(int(args.child[0]), int(args.child[1]), args.child[2])
@@ -84,7 +85,8 @@ def main() -> None:
     from _common import write_result
 
     plan = []
-    for cells in SIZES if not args.quick else (18, 1000):
+    sizes = [int(c) for c in args.cells.split(",")] if args.cells else list(SIZES if not args.quick else (18, 1000))
+    for cells in sizes:
         for refine in (1, 2):
             if cells == 262144 and refine == 2:
                 continue  # about 37 M dofs: beyond this 24 GB machine for either solver
@@ -106,7 +108,7 @@ def main() -> None:
                 row["max_rel_diff_vs_direct"] = float(np.max(np.abs(np.subtract(row["k_eff_diag"],
                                                                                 twin["k_eff_diag"]))
                                                              / np.abs(twin["k_eff_diag"])))
-    write_result("bench_upscale", {"runs": rows})
+    write_result("bench_upscale" + (f"_{args.cells.replace(',', '_')}" if args.cells else ""), {"runs": rows})
 
 
 if __name__ == "__main__":

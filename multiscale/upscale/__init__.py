@@ -400,7 +400,13 @@ def _solve_loads(mesh, facet_tags, lengths, size, kinv, cells, bc, solver, comm,
         solution.x.scatter_forward()
         reason = ksp.getConvergedReason()
         if reason < 0:
-            raise RuntimeError(f"upscale: the {solver} solver failed on load {axis} (PETSc reason {reason}). "
+            if solver == "direct":
+                infog = ksp.getPC().getFactorMatrix().getMumpsInfog(1)
+                cause = {-9: "out of memory", -13: "out of memory", -10: "singular matrix"}.get(
+                    infog, f"MUMPS INFOG(1) = {infog}")
+                raise RuntimeError(f"upscale: the LU factorisation failed on load {axis} ({cause}; "
+                                   f"{dofs} dofs). Hint: use solver='iterative' for large fields")
+            raise RuntimeError(f"upscale: the iterative solver failed on load {axis} (PETSc reason {reason}). "
                                "Hint: try solver='direct', or check the permeability contrast")
         u_h = solution.sub(0)
         for i in range(3):
