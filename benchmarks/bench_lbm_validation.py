@@ -2,8 +2,8 @@
 
 Simple-cubic sphere arrays at the five solid fractions of Zick & Homsy, diameters 8, 16, 32 and 64
 voxels. tau = 2 (k does not depend on tau with the magic TRT parameter; a larger tau only makes
-the flow settle in fewer steps), tol 1e-6. The order is the least-squares slope of log|error|
-against log(diameter).
+the flow settle in fewer steps), tol 1e-6. The observed order comes from the two finest diameters:
+log(|e_coarse| / |e_fine|) / log(d_fine / d_coarse).
 
 Run: ``python3 benchmarks/bench_lbm_validation.py [--max-diameter 32]``;
 writes ``benchmarks/results/bench_lbm_validation.json``. The 64-voxel cases take tens of minutes.
@@ -41,8 +41,8 @@ def main() -> None:
                          "k_zick_homsy": reference, "relative_error": error, "steps": result.steps[0],
                          "converged": result.converged[0], "seconds": seconds, "mflups": result.mflups})
             print(rows[-1], flush=True)
-        if len(diameters) >= 2:
-            orders[str(c)] = float(-np.polyfit(np.log(diameters), np.log(np.abs(errors)), 1)[0])
+        if len(diameters) >= 2:  # from the two finest diameters (the coarsest are not asymptotic)
+            orders[str(c)] = float(np.log(abs(errors[-2]) / abs(errors[-1])) / np.log(diameters[-1] / diameters[-2]))
     write_result("bench_lbm_validation", {"cases": rows, "convergence_order": orders, "tolerance_at_32": 0.03})
 
 
