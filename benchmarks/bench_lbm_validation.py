@@ -24,10 +24,15 @@ from _common import write_result
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--max-diameter", type=int, default=64)
+    parser.add_argument("--fractions", help="comma-separated subset of the solid fractions, e.g. 0.45,0.5236")
     args = parser.parse_args()
     diameters = [d for d in (8, 16, 32, 64) if d <= args.max_diameter]
+    fractions = [float(c) for c in args.fractions.split(",")] if args.fractions else list(lbm.ZICK_HOMSY)
+    unknown = [c for c in fractions if c not in lbm.ZICK_HOMSY]
+    if unknown:
+        parser.error(f"--fractions: {unknown} not in Zick & Homsy's table {list(lbm.ZICK_HOMSY)}")
     rows, orders = [], {}
-    for c in lbm.ZICK_HOMSY:
+    for c in fractions:
         errors = []
         for d in diameters:
             image, radius = lbm.sphere_array(d, c)
@@ -43,7 +48,8 @@ def main() -> None:
             print(rows[-1], flush=True)
         if len(diameters) >= 2:  # from the two finest diameters (the coarsest are not asymptotic)
             orders[str(c)] = float(np.log(abs(errors[-2]) / abs(errors[-1])) / np.log(diameters[-1] / diameters[-2]))
-    write_result("bench_lbm_validation", {"cases": rows, "convergence_order": orders, "tolerance_at_32": 0.03})
+    tag = "" if args.fractions is None else "_" + args.fractions.replace(",", "_").replace(".", "p")
+    write_result("bench_lbm_validation" + tag, {"cases": rows, "convergence_order": orders, "tolerance_at_32": 0.03})
 
 
 if __name__ == "__main__":
