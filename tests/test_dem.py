@@ -43,10 +43,10 @@ def test_rotation_of_a_spinning_grain_is_omega_t(tmp_path):
                       f"0 1\n0 1\n0 1\nITEM: ATOMS id f_avw[1] f_avw[2] f_avw[3]\n1 {omega[0]} {omega[1]} "
                       f"{omega[2]}\n")
     (tmp_path / "w.dump").write_text("".join(blocks))
-    rotation = _rotations(tmp_path / "w.dump", dt, np.array([1]), until_step=8 * seg)
-    assert np.allclose(rotation[0], omega * 8 * seg * dt, rtol=1e-6, atol=0)
-    partial = _rotations(tmp_path / "w.dump", dt, np.array([1]), until_step=3 * seg)
-    assert np.allclose(partial[0], omega * 3 * seg * dt, rtol=1e-6, atol=0)
+    rotation = _rotations(tmp_path / "w.dump", dt, 1, steps=[0, 3 * seg, 8 * seg])
+    assert np.all(rotation[0] == 0)
+    assert np.allclose(rotation[3 * seg][0], omega * 3 * seg * dt, rtol=1e-6, atol=0)
+    assert np.allclose(rotation[8 * seg][0], omega * 8 * seg * dt, rtol=1e-6, atol=0)
 
 
 def test_readers_give_minimum_image_branches(tmp_path):

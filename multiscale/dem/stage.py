@@ -42,20 +42,26 @@ def _save_npz(path: Path, obj) -> None:
     tmp.replace(path)
 
 
-def _rotations(path: Path, dt: float, ids: np.ndarray, until_step: int) -> np.ndarray:
-    """Accumulated rotation vectors: the per-segment mean angular velocity times the segment time."""
-    text = path.read_text().split("ITEM: TIMESTEP")
-    rotation = np.zeros((len(ids), 3))
-    previous = None
-    for block in text[1:]:
+def _rotations(path: Path, dt: float, n: int, steps) -> dict:
+    """Accumulated rotation vectors (n, 3) at each of ``steps``: the sum over the averaging segments
+    that end by that step of the segment-mean angular velocity times the segment time.
+
+    The dump (``fix ave/atom`` every segment, sorted by id) is read once.
+    """
+    wanted = sorted(int(s) for s in steps)
+    out, rotation, previous = {}, np.zeros((n, 3)), None
+    for block in path.read_text().split("ITEM: TIMESTEP")[1:]:
         lines = block.strip().splitlines()
         step = int(lines[0])
-        if previous is not None and step <= until_step:
+        while wanted and wanted[0] < step:
+            out[wanted.pop(0)] = rotation.copy()
+        if previous is not None:
             rows = np.loadtxt(lines[8:], ndmin=2)
-            order = np.argsort(rows[:, 0])
-            rotation += rows[order, 1:4] * (step - previous) * dt
+            rotation += rows[np.argsort(rows[:, 0]), 1:4] * (step - previous) * dt
         previous = step
-    return rotation
+    for step in wanted:
+        out[step] = rotation.copy()
+    return out
 
 
 def _curves(path: Path) -> dict:
@@ -200,10 +206,9 @@ def run_dem(scene: Scene, out: Path, ranks: int | None = None) -> dict:
 
     snapshots, errors, asymmetry, overlap, coordination0 = {}, [], [], None, None
     step_of = np.cumsum(plan.shear_steps) + plan.consolidate_steps
+    rotations = _rotations(shear_dir / "omega_avg.dump", plan.timestep, scene.specimen.grains, step_of)
     for strain, label, step in zip(scene.loading.snapshot_strains, plan.snapshot_labels, step_of):
-        base = read_particles(shear_dir / f"snap_{label}_particles.dump")
-        rotation = _rotations(shear_dir / "omega_avg.dump", plan.timestep, base.ids, int(step))
-        particles = read_particles(shear_dir / f"snap_{label}_particles.dump", rotation=rotation)
+        particles = read_particles(shear_dir / f"snap_{label}_particles.dump", rotation=rotations[int(step)])
         contacts = read_contacts(shear_dir / f"snap_{label}_contacts.dump", particles)
         folder = snapshot_dir(out, strain)
         folder.mkdir(exist_ok=True)
