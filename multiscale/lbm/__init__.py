@@ -146,7 +146,7 @@ class _Lattice:
 
     shape: tuple
     coords: np.ndarray  # (N, 3) int32
-    src: np.ndarray  # (19, N) int32
+    src: np.ndarray  # (N, 19) int32
 
     @classmethod
     def build(cls, fluid: np.ndarray) -> "_Lattice":
@@ -181,7 +181,7 @@ def _solve(lattice: _Lattice, axis: int, cell_voxels: int, tau: float, magic: fl
     g = U_TARGET * 4.0 * nu / radius**2
     force = np.zeros(3)
     force[axis] = g
-    h_a = np.zeros((19, n), dtype=dtype)
+    h_a = np.zeros((n, 19), dtype=dtype)
     h_b = np.zeros_like(h_a)
     u = np.zeros((n, 3), dtype=dtype)
     steps, residuals, previous, last_change = 0, [], None, None

@@ -1,8 +1,10 @@
 """Numba kernels of :mod:`multiscale.lbm`: D3Q19 lattice, fluid-node streaming tables, TRT step.
 
-Populations are stored as deviations ``h_q = f_q - w_q rho_0`` (rho_0 = 1) in a
-structure of arrays ``h[q, node]`` over fluid nodes only, so float32 keeps its
-digits and memory follows the pore volume.
+Populations are stored as deviations ``h_q = f_q - w_q rho_0`` (rho_0 = 1) in an
+array of structures ``h[node, q]`` over fluid nodes only, so float32 keeps its digits
+and memory follows the pore volume. Node-major storage of the populations and of the
+streaming table keeps the number of memory streams of a step small (19 gathers, one
+write, one index row) where a q-major layout needs 56, which the prefetchers cannot follow.
 """
 
 import numba as nb
@@ -46,16 +48,16 @@ def node_index(fluid):  # pragma: no cover - compiled
 
 @nb.njit(parallel=True, cache=True)
 def source_table(index, coords, e):  # pragma: no cover - compiled
-    """``src[q, n]``: the node at ``x_n - e_q`` (periodic) that streams into n along q, or -1 (solid)."""
+    """``src[n, q]``: the node at ``x_n - e_q`` (periodic) that streams into n along q, or -1 (solid)."""
     nx, ny, nz = index.shape
     n_nodes = coords.shape[0]
-    src = np.empty((e.shape[0], n_nodes), dtype=np.int32)
+    src = np.empty((n_nodes, e.shape[0]), dtype=np.int32)
     for n in nb.prange(n_nodes):
         for q in range(e.shape[0]):
             i = (coords[n, 0] - e[q, 0]) % nx
             j = (coords[n, 1] - e[q, 1]) % ny
             k = (coords[n, 2] - e[q, 2]) % nz
-            src[q, n] = index[i, j, k]
+            src[n, q] = index[i, j, k]
     return src
 
 
@@ -85,7 +87,7 @@ def wrap_labels(src, e, coords, shape):  # pragma: no cover - compiled
             n = queue[head]
             head += 1
             for q in range(1, e.shape[0]):
-                m = src[q, n]  # neighbour at x_n - e_q
+                m = src[n, q]  # neighbour at x_n - e_q
                 if m < 0:
                     continue
                 # image offset of m seen from n: did x_n - e_q cross a face?
@@ -111,7 +113,7 @@ def _trt_source() -> str:
     per-node arrays), which lets LLVM keep the 19 populations in registers."""
     lines = [
         "def trt_step(h_in, h_out, src, omega_plus, omega_minus, force):",
-        "    n_nodes = h_in.shape[1]",
+        "    n_nodes = h_in.shape[0]",
         "    dt = h_in.dtype.type",
         "    op = dt(omega_plus)",
         "    om = dt(omega_minus)",
@@ -120,16 +122,16 @@ def _trt_source() -> str:
         "    fz = dt(force[2])",
         "    fcoef = dt(3.0) * (dt(1.0) - om * dt(0.5))",
         "    for n in nb.prange(n_nodes):",
-        "        h0 = h_in[0, n]",
+        "        h0 = h_in[n, 0]",
     ]
     for q in range(1, 19):
-        lines.append(f"        s = src[{q}, n]")
-        lines.append(f"        h{q} = h_in[{q}, s] if s >= 0 else h_in[{OPPOSITE[q]}, n]")
+        lines.append(f"        s = src[n, {q}]")
+        lines.append(f"        h{q} = h_in[s, {q}] if s >= 0 else h_in[n, {OPPOSITE[q]}]")
     lines.append("        rho = " + " + ".join(f"h{q}" for q in range(19)))
     for d, name in enumerate("xyz"):
         terms = [("+" if E[q, d] > 0 else "-") + f" h{q}" for q in range(1, 19) if E[q, d] != 0]
         lines.append(f"        j{name} = dt(0.5) * f{name} " + " ".join(terms))
-    lines.append(f"        h_out[0, n] = h0 - op * (h0 - dt({W[0]!r}) * rho)")
+    lines.append(f"        h_out[n, 0] = h0 - op * (h0 - dt({W[0]!r}) * rho)")
     for q in PAIRS:
         r = OPPOSITE[q]
         ej = " ".join(("+" if E[q, d] > 0 else "-") + f" j{'xyz'[d]}" for d in range(3) if E[q, d] != 0)
@@ -139,8 +141,8 @@ def _trt_source() -> str:
             f"        plus = dt(0.5) * (h{q} + h{r}) - wq * rho",
             f"        minus = dt(0.5) * (h{q} - h{r}) - dt(3.0) * wq * (0 {ej})",
             f"        fm = fcoef * wq * (0 {ef})",
-            f"        h_out[{q}, n] = h{q} - op * plus - om * minus + fm",
-            f"        h_out[{r}, n] = h{r} - op * plus + om * minus - fm",
+            f"        h_out[n, {q}] = h{q} - op * plus - om * minus + fm",
+            f"        h_out[n, {r}] = h{r} - op * plus + om * minus - fm",
         ]
     return "\n".join(lines) + "\n"
 
@@ -156,14 +158,14 @@ trt_step = nb.njit(parallel=True, cache=False)(_namespace["trt_step"])
 @nb.njit(parallel=True, cache=True)
 def velocities(h, src, opposite, e, force, out):  # pragma: no cover - compiled
     """Fluid velocity ``u = sum h e + F/2`` at every node (rho_0 = 1), from post-collision ``h``."""
-    n_nodes = h.shape[1]
+    n_nodes = h.shape[0]
     for n in nb.prange(n_nodes):
         ux = 0.5 * force[0]
         uy = 0.5 * force[1]
         uz = 0.5 * force[2]
         for q in range(1, 19):
-            s = src[q, n]
-            v = h[q, s] if s >= 0 else h[opposite[q], n]
+            s = src[n, q]
+            v = h[s, q] if s >= 0 else h[n, opposite[q]]
             ux += v * e[q, 0]
             uy += v * e[q, 1]
             uz += v * e[q, 2]
