@@ -8,7 +8,6 @@ Under MPI only rank 0 prints.
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import sys
 from pathlib import Path

@@ -111,16 +111,8 @@ def _section(*names: str, keys: Mapping[str, Sequence[str]] | None = None) -> Ca
 def _dem(ctx: StageContext) -> dict:
     from multiscale.dem.stage import run_dem
 
-    if ctx.comm.rank == 0:  # LIGGGHTS runs as its own MPI job with run.dem_ranks ranks
-        try:
-            summary = run_dem(ctx.scene, ctx.work_dir)
-        except Exception as exc:  # noqa: BLE001 - shared with the other ranks, raised on all
-            summary = exc
-    else:
-        summary = None
-    summary = ctx.comm.bcast(summary, root=0)
-    if isinstance(summary, Exception):
-        raise summary
+    # LIGGGHTS runs as its own MPI job with run.dem_ranks ranks, started from rank 0
+    summary = _collective(ctx.comm, lambda: run_dem(ctx.scene, ctx.work_dir))
     return {k: summary[k] for k in ("packing_porosity", "consolidated_porosity", "peak_stress_ratio",
                                     "rotation_band_over_host", "love_weber_vs_platen_max_rel_err")}
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 from pathlib import Path
@@ -182,16 +181,17 @@ def run_dem(scene: Scene, out: Path, ranks: int | None = None) -> dict:
 
     shearing = raw["shear_rate"] > 0
     start = int(np.argmax(shearing)) if shearing.any() else len(raw["step"]) - 1
-    h0 = raw["height"][max(start - 1, 0)]
+    first = max(start - 1, 0)  # the last sample before shear: the consolidated state
+    h0 = raw["height"][first]
     volume0 = float(np.prod(packed.period)) * raw["height"] / raw["height"][0]
     porosity = 1.0 - packed.solid_volume() / volume0
-    consolidated_porosity = float(porosity[max(start - 1, 0)])
+    consolidated_porosity = float(porosity[first])
     if abs(consolidated_porosity - scene.loading.target_porosity) > POROSITY_TOLERANCE:
         raise SceneError(f"loading.target_porosity = {scene.loading.target_porosity}: the compaction reached "
                          f"porosity {consolidated_porosity:.4f} once consolidated at the normal stress, more than "
                          f"{POROSITY_TOLERANCE} away. Hint: random dense packings of this grading settle near "
                          f"{consolidated_porosity:.3f}; set target_porosity close to it")
-    sel = slice(max(start - 1, 0), None)
+    sel = slice(first, None)
     sigma = raw["sigma_zz"][sel]
     curves = {
         "shear_strain": raw["gamma"][sel].tolist(),
@@ -206,6 +206,8 @@ def run_dem(scene: Scene, out: Path, ranks: int | None = None) -> dict:
 
     snapshots, errors, asymmetry, overlap, coordination0 = {}, [], [], None, None
     step_of = np.cumsum(plan.shear_steps) + plan.consolidate_steps
+    # grains not glued to a platen; every dump is read sorted by id, so one mask serves all snapshots
+    mobile = ~np.isin(packed.ids, platens)
     rotations = _rotations(shear_dir / "omega_avg.dump", plan.timestep, scene.specimen.grains, step_of)
     for strain, label, step in zip(scene.loading.snapshot_strains, plan.snapshot_labels, step_of):
         particles = read_particles(shear_dir / f"snap_{label}_particles.dump", rotation=rotations[int(step)])
@@ -218,7 +220,6 @@ def run_dem(scene: Scene, out: Path, ranks: int | None = None) -> dict:
         snapshots[strain] = particles
         # whole specimen: contacts touching a mobile grain, volume between the platen layers
         row = int(np.argmin(np.abs(raw["step"] - step)))
-        mobile = ~np.isin(particles.ids, platens)
         mask = mobile[contacts.i] | mobile[contacts.j]
         stress = love_weber(contacts, area * raw["height"][row], mask=mask)
         platen_zz, platen_xz = raw["sigma_zz"][row], raw["tau"][row]
@@ -231,8 +232,8 @@ def run_dem(scene: Scene, out: Path, ranks: int | None = None) -> dict:
     last = snapshots[max(snapshots)]
     try:
         band = bandmod.detect(last)
-        inside = band.contains(last.x[:, 2]) & ~np.isin(last.ids, platens)
-        host = ~band.contains(last.x[:, 2]) & ~np.isin(last.ids, platens)
+        in_band = band.contains(last.x[:, 2])
+        inside, host = in_band & mobile, ~in_band & mobile
         magnitude = np.linalg.norm(last.rotation, axis=1)
         ratio = float(magnitude[inside].mean() / magnitude[host].mean())
         band_json = {"center": band.center, "thickness": band.thickness, "normal": list(band.normal)}
@@ -260,7 +261,7 @@ def run_dem(scene: Scene, out: Path, ranks: int | None = None) -> dict:
         "liggghts_seconds": {"pack": pack_seconds, "shear": shear_seconds}, "ranks": ranks,
         "figures": figures,
     }
-    write_json_atomic(out / "summary.json", summary)
     if not math.isfinite(summary["love_weber_vs_platen_max_rel_err"]):
         raise liggghts.DemError("Love-Weber stress is not finite: no load-bearing contacts")
+    write_json_atomic(out / "summary.json", summary)
     return summary
