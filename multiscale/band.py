@@ -91,7 +91,7 @@ def rotation_profile(particles: Particles, axis: int = 2, bin_width: float | Non
 
 
 def detect(particles: Particles, axis: int = 2, bin_width: float | None = None,
-           platen_layers: int = 1) -> Band:
+           platen_layers: int = 1, min_contrast: float = MIN_CONTRAST) -> Band:
     """Locate the shear band from the rotation profile along ``axis``.
 
     Parameters
@@ -104,11 +104,14 @@ def detect(particles: Particles, axis: int = 2, bin_width: float | None = None,
         Slab width [m] (default: one mean grain diameter).
     platen_layers : int
         Slabs next to each platen left out (grains glued to the platens do not rotate).
+    min_contrast : float
+        Smallest peak / host ratio accepted (default :data:`MIN_CONTRAST`; 1 accepts the peak
+        of any profile, for specimens too small to localise clearly -- check ``Band.contrast``).
 
     Raises
     ------
     ValueError
-        When the profile has no peak of at least :data:`MIN_CONTRAST` times the host level.
+        When the profile has no peak of at least ``min_contrast`` times the host level.
     """
     centres, values, counts = rotation_profile(particles, axis, bin_width)
     keep = slice(platen_layers, len(values) - platen_layers) if len(values) > 2 * platen_layers + 2 else slice(None)
@@ -119,10 +122,10 @@ def detect(particles: Particles, axis: int = 2, bin_width: float | None = None,
     peak_at = int(np.argmax(smooth))
     peak = float(smooth[peak_at])
     contrast = peak / host if host > 0 else (np.inf if peak > 0 else 0.0)
-    if not contrast >= MIN_CONTRAST:
+    if not contrast >= min_contrast:
         raise ValueError(f"no shear band: the rotation profile peaks at {peak:.3g} rad against a host level of "
-                         f"{host:.3g} rad (ratio {contrast:.3g} < {MIN_CONTRAST}). Hint: detect the band on the "
-                         "last, most sheared snapshot")
+                         f"{host:.3g} rad (ratio {contrast:.3g} < {min_contrast}). Hint: detect the band on the "
+                         "last, most sheared snapshot, shear further, or lower analysis.min_band_contrast")
     half = host + 0.5 * (peak - host)
     a = peak_at
     while a > 0 and smooth[a - 1] >= half:
@@ -159,11 +162,11 @@ def _spread(items: list, n: int) -> list:
 
 
 def place_cells(band: Band, box, cell_size: float, n_in: int, n_out: int, *, d50: float | None = None,
-                platen_margin_d50: float = 3.0) -> tuple:
+                platen_margin_d50: float = 3.0, host_gap: float = 1.0) -> tuple:
     """Non-overlapping cubic unit cells centred in the band and in the host matrix.
 
-    Band cells are centred on the band's mid-plane; host cells keep at least one band
-    thickness from the band's edges and ``platen_margin_d50`` grain diameters from the
+    Band cells are centred on the band's mid-plane; host cells keep at least ``host_gap``
+    band thicknesses from the band's edges and ``platen_margin_d50`` grain diameters from the
     platens (the box faces along the band normal), above and below the band alternately.
 
     Parameters
@@ -216,8 +219,11 @@ def place_cells(band: Band, box, cell_size: float, n_in: int, n_out: int, *, d50
     band_cells = [make(band.center, a, b, True) for a, b in _spread(slots, n_in)]
 
     margin = platen_margin_d50 * d50
-    below_top = band.center - band.thickness / 2 - band.thickness  # host cells end below this
-    above_bottom = band.center + band.thickness / 2 + band.thickness
+    if not host_gap >= 0:
+        raise ValueError(f"host_gap = {host_gap!r}: must be >= 0 (band thicknesses)")
+    gap = host_gap * band.thickness
+    below_top = band.center - band.thickness / 2 - gap  # host cells end below this
+    above_bottom = band.center + band.thickness / 2 + gap
     layers = []  # (z centre) alternately below and above, nearest the band first
     z_below = below_top - cell_size / 2
     z_above = above_bottom + cell_size / 2
@@ -235,9 +241,10 @@ def place_cells(band: Band, box, cell_size: float, n_in: int, n_out: int, *, d50
             break
     capacity = len(layers) * len(slots)
     if n_out > capacity:
-        raise ValueError(f"cells_in_host = {n_out}: only {capacity} host cells of {cell_size:.3g} m fit at least one "
+        raise ValueError(f"cells_in_host = {n_out}: only {capacity} host cells of {cell_size:.3g} m fit {host_gap:g} "
                          f"band thickness ({band.thickness:.3g} m) from the band and {platen_margin_d50:g} d50 from "
-                         "the platens. Hint: a taller specimen (specimen.aspect) or smaller cells")
+                         "the platens. Hint: a taller specimen (specimen.aspect), smaller cells, or a smaller "
+                         "analysis.host_gap / platen_margin_d50")
     host_cells = []
     per_layer = [0] * len(layers)
     for i in range(n_out):

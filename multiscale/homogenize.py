@@ -6,7 +6,7 @@ import numpy as np
 
 from multiscale.dem.data import Contacts
 
-__all__ = ["love_weber", "mean_pressure"]
+__all__ = ["love_weber", "mean_pressure", "slab_stress", "specimen_stress"]
 
 
 def love_weber(contacts: Contacts, volume: float, mask=None) -> np.ndarray:
@@ -51,3 +51,36 @@ def love_weber(contacts: Contacts, volume: float, mask=None) -> np.ndarray:
 def mean_pressure(stress: np.ndarray) -> float:
     """p = -trace(sigma) / 3 [Pa] (positive in compression)."""
     return -float(np.trace(np.asarray(stress))) / 3.0
+
+
+def _contact_points(particles, contacts: Contacts) -> np.ndarray:
+    """Contact points (M, 3) [m]: on the branch, at r_i / (r_i + r_j) from grain i."""
+    ri, rj = particles.radius[contacts.i], particles.radius[contacts.j]
+    return particles.x[contacts.i] + contacts.branch * (ri / (ri + rj))[:, None]
+
+
+def slab_stress(particles, contacts: Contacts, lo: float, hi: float, axis: int = 2) -> np.ndarray:
+    """Love-Weber stress [Pa] of the slab ``lo <= x_axis < hi`` spanning the periodic cross-section.
+
+    A contact belongs to the slab when its contact point does (each contact counted in
+    exactly one of adjacent slabs); the volume is the slab's, cross-section times ``hi - lo``.
+    """
+    if not hi > lo:
+        raise ValueError(f"slab [{lo!r}, {hi!r}]: hi must exceed lo [m]")
+    z = _contact_points(particles, contacts)[:, axis]
+    area = float(np.prod([particles.period[d] for d in range(3) if d != axis]))
+    return love_weber(contacts, area * (hi - lo), mask=(z >= lo) & (z < hi))
+
+
+def specimen_stress(particles, contacts: Contacts, platen_layer: float, axis: int = 2) -> np.ndarray:
+    """Love-Weber stress [Pa] of the specimen between its platens.
+
+    The platens are the grains within ``platen_layer`` [m] of the lowest and highest grain
+    centres (the rule of ``dem_inputs/in.shear``); the contacts counted are those touching a
+    grain that is not part of a platen, and the volume is the cross-section times the
+    distance between the extreme grain centres.
+    """
+    z = particles.x[:, axis]
+    mobile = (z >= z.min() + platen_layer) & (z <= z.max() - platen_layer)
+    area = float(np.prod([particles.period[d] for d in range(3) if d != axis]))
+    return love_weber(contacts, area * float(z.max() - z.min()), mask=mobile[contacts.i] | mobile[contacts.j])

@@ -71,6 +71,10 @@ class StageContext:
     comm: Any
 
 
+def _always(scene: Scene) -> bool:
+    return True
+
+
 @dataclass(frozen=True)
 class Stage:
     """One pipeline stage.
@@ -79,13 +83,17 @@ class Stage:
     ----------
     name : str
     requires : tuple of str
-        Stages whose output it reads.
+        Stages whose output it reads (those that apply to the scene).
     settings : callable
         ``Scene -> dict``: the part of the scene its output depends on.
     function : callable or None
         ``StageContext -> dict`` (a JSON-able summary); ``None`` while not built.
     pending : str
         What is missing, said when ``function`` is ``None``.
+    applies : callable
+        ``Scene -> bool``: whether the scene needs this stage at all (an image needs no DEM).
+    optional : tuple of str
+        Stages it also reads when they are part of the same run (the report reads what ran).
     """
 
     name: str
@@ -93,14 +101,19 @@ class Stage:
     settings: Callable[[Scene], dict]
     function: Callable[[StageContext], dict] | None = None
     pending: str = ""
+    applies: Callable[[Scene], bool] = _always
+    optional: tuple[str, ...] = ()
 
 
 def _section(*names: str, keys: Mapping[str, Sequence[str]] | None = None) -> Callable[[Scene], dict]:
-    """Settings function taking whole sections and, from others, chosen keys."""
+    """Settings function taking whole sections and, from others, chosen keys (``source`` with
+    the stamps of the files it reads)."""
 
     def settings(scene: Scene) -> dict:
         content = scene.content()
         out = {n: content[n] for n in names}
+        if "source" in names:
+            out["source_files"] = scene.source_stamps()
         for section, wanted in (keys or {}).items():
             out[section] = {k: content[section][k] for k in wanted}
         return out
@@ -109,30 +122,65 @@ def _section(*names: str, keys: Mapping[str, Sequence[str]] | None = None) -> Ca
 
 
 def _dem(ctx: StageContext) -> dict:
-    from multiscale.dem.stage import run_dem
+    from multiscale.dem.stage import import_dumps, run_dem
 
+    if ctx.scene.source.kind == "dump":
+        summary = _collective(ctx.comm, lambda: import_dumps(ctx.scene, ctx.work_dir))
+        return {k: summary[k] for k in ("source", "d50", "grains")}
     # LIGGGHTS runs as its own MPI job with run.dem_ranks ranks, started from rank 0
     summary = _collective(ctx.comm, lambda: run_dem(ctx.scene, ctx.work_dir))
     return {k: summary[k] for k in ("packing_porosity", "consolidated_porosity", "peak_stress_ratio",
                                     "rotation_band_over_host", "love_weber_vs_platen_max_rel_err")}
 
 
+def _cells(ctx: StageContext) -> dict:
+    from multiscale.voxel.stage import cells_stage
+
+    return _collective(ctx.comm, lambda: cells_stage(ctx.scene, ctx.work_dir, ctx.inputs.get("dem")))
+
+
+def _topology(ctx: StageContext) -> dict:
+    from multiscale.topology.stage import topology_stage
+
+    return _collective(ctx.comm, lambda: topology_stage(ctx.scene, ctx.work_dir, ctx.inputs["cells"],
+                                                        ctx.inputs.get("dem")))
+
+
+def _lbm(ctx: StageContext) -> dict:
+    from multiscale.lbm.stage import lbm_stage
+
+    return lbm_stage(ctx.scene, ctx.work_dir, ctx.inputs["cells"], ctx.comm)
+
+
+def _upscale(ctx: StageContext) -> dict:
+    from multiscale.upscale.stage import upscale_stage
+
+    return upscale_stage(ctx.scene, ctx.work_dir, ctx.inputs["cells"], ctx.inputs["lbm"], ctx.comm)
+
+
+def _report(ctx: StageContext) -> dict:
+    from multiscale.report import report_stage
+
+    manifest = read_manifest(ctx.work_dir.parent)
+    return _collective(ctx.comm, lambda: report_stage(ctx.scene, ctx.work_dir, dict(ctx.inputs), manifest))
+
+
+def _grains(scene: Scene) -> bool:
+    return scene.source.kind != "image"
+
+
+_ANALYSIS_CELLS = ["cell_size_d50", "cells_in_band", "cells_in_host", "voxels_per_d50", "min_band_contrast",
+                   "host_gap", "platen_margin_d50"]
+
 STAGES: tuple[Stage, ...] = (
-    Stage("dem", (), _section("specimen", "material", "loading", keys={"run": ["dem_ranks"]}), _dem),
-    Stage("cells", ("dem",), _section(keys={"analysis": ["cell_size_d50", "cells_in_band", "cells_in_host",
-                                                          "voxels_per_d50"]}),
-          pending="the unit-cell stage (band.detect, band.place_cells and voxel.voxelize exist as functions) "
-                  "is not wired into the pipeline yet"),
-    Stage("topology", ("dem", "cells"), _section(),
-          pending="the topology stage (functions in multiscale.topology) is not wired into the pipeline yet"),
-    Stage("lbm", ("cells",), _section(keys={"analysis": ["lbm_tol"]}),
-          pending="the lattice-Boltzmann stage (multiscale.lbm.permeability_cells) is not wired into the "
-                  "pipeline yet"),
-    Stage("upscale", ("lbm",), _section(keys={"analysis": ["fem_refine", "fem_bc"]}),
-          pending="the upscaling stage (multiscale.upscale.effective_permeability) is not wired into the "
-                  "pipeline yet"),
-    Stage("report", ("dem", "cells", "topology", "lbm", "upscale"), _section(),
-          pending="the report is not built yet"),
+    Stage("dem", (), _section("specimen", "material", "loading", "source", keys={"run": ["dem_ranks"]}), _dem,
+          applies=_grains),
+    Stage("cells", ("dem",), _section("source", keys={"analysis": _ANALYSIS_CELLS}), _cells),
+    Stage("topology", ("dem", "cells"), _section(keys={"analysis": ["platen_margin_d50", "cheeger_samples"]}),
+          _topology),
+    Stage("lbm", ("cells",), _section(keys={"analysis": ["lbm_tol"]}), _lbm),
+    Stage("upscale", ("cells", "lbm"), _section(keys={"analysis": ["fem_refine", "fem_bc"]}), _upscale),
+    Stage("report", ("cells",), _section(), _report, optional=("dem", "topology", "lbm", "upscale")),
 )
 assert tuple(s.name for s in STAGES) == STAGE_NAMES
 
@@ -171,20 +219,26 @@ def read_manifest(out_dir: str | Path) -> dict | None:
         raise PipelineError(f"{path} is unreadable ({exc}). Hint: remove it or use another --out") from None
 
 
-def _closure(wanted: Sequence[str], registry: Sequence[Stage]) -> list[Stage]:
-    """The wanted stages and everything they require, in pipeline order."""
+def _closure(wanted: Sequence[str], registry: Sequence[Stage], scene: Scene) -> list[Stage]:
+    """The wanted stages and everything they require, in pipeline order (stages the scene does
+    not need, like the DEM of an image, are left out)."""
     by_name = {s.name: s for s in registry}
     for name in wanted:
         if name not in by_name:
             raise PipelineError(f"--stages: unknown stage '{name}'; allowed: {', '.join(by_name)}")
     needed: set[str] = set()
-    todo = list(wanted)
+    todo = [n for n in wanted if by_name[n].applies(scene)]
     while todo:
         name = todo.pop()
         if name not in needed:
             needed.add(name)
-            todo.extend(by_name[name].requires)
+            todo.extend(r for r in by_name[name].requires if by_name[r].applies(scene))
     return [s for s in registry if s.name in needed]
+
+
+def upstream(stage: Stage, planned: Sequence[str]) -> tuple[str, ...]:
+    """The stages ``stage`` reads in a run of ``planned`` stages."""
+    return tuple(r for r in stage.requires + stage.optional if r in planned)
 
 
 def _differences(old: Mapping, new: Mapping, prefix: str = "") -> list[str]:
@@ -230,9 +284,14 @@ def plan(scene: Scene, out_dir: str | Path, stages: Sequence[str] | None = None,
     wanted = list(stages) if stages is not None else list(scene.run.stages)
     hashes: dict[str, str] = {}
     planned = []
-    for stage in _closure(wanted, registry):
+    closure = _closure(wanted, registry, scene)
+    if not closure:
+        raise PipelineError(f"--stages {','.join(wanted)}: nothing to run for a source.kind = "
+                            f"'{scene.source.kind}' scene. Hint: ask for cells, lbm, upscale or report")
+    names = [s.name for s in closure]
+    for stage in closure:
         h = hash_json({"stage": stage.name, "version": __version__, "settings": stage.settings(scene),
-                       "upstream": {r: hashes[r] for r in stage.requires}})
+                       "upstream": {r: hashes[r] for r in upstream(stage, names)}})
         hashes[stage.name] = h
         reusable = (done.get(stage.name, {}).get("input_hash") == h and (out / stage.name).is_dir())
         forced = force and stage.name in wanted
@@ -249,7 +308,7 @@ def _new_manifest(scene: Scene, previous: dict | None) -> dict:
         "multiscale_version": __version__,
         "scene": {"name": scene.name, "path": scene.path, "hash": scene.content_hash()},
         "scene_content": scene.content(),
-        "seed": scene.specimen.seed,
+        "seed": scene.specimen.seed if scene.specimen is not None else None,
         "versions": versions(),
         "updated": now,
     })
@@ -325,7 +384,8 @@ def run(scene: Scene, out_dir: str | Path, *, stages: Sequence[str] | None = Non
             continue
         log.info("stage %s: running", stage.name)
         work = Path(_collective(comm, lambda: tempfile.mkdtemp(prefix=f".tmp-{stage.name}-", dir=out)))
-        ctx = StageContext(scene=scene, work_dir=work, inputs={r: out / r for r in stage.requires}, comm=comm)
+        inputs = {r: out / r for r in upstream(stage, [p.name for p in steps])}
+        ctx = StageContext(scene=scene, work_dir=work, inputs=inputs, comm=comm)
         start = time.perf_counter()
         error = None
         try:

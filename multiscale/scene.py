@@ -33,6 +33,7 @@ __all__ = [
     "Loading",
     "Analysis",
     "RunSettings",
+    "Source",
     "Scene",
     "load",
     "from_dict",
@@ -43,6 +44,12 @@ __all__ = [
 STAGE_NAMES = ("dem", "cells", "topology", "lbm", "upscale", "report")
 
 FEM_BOUNDARY_CONDITIONS = ("no-flow", "linear")
+
+#: Entry points: a DEM run, a LIGGGHTS dump the user made, or a 3-D image of a rock.
+SOURCE_KINDS = ("dem", "dump", "image")
+
+#: Image files the ``image`` entry point reads.
+IMAGE_SUFFIXES = (".npy", ".raw", ".tif", ".tiff")
 
 
 class SceneError(ValueError):
@@ -152,6 +159,44 @@ class Analysis:
     lbm_tol: float = 1e-6
     fem_refine: int = 1
     fem_bc: str = "no-flow"
+    min_band_contrast: float = 1.5
+    host_gap: float = 1.0
+    platen_margin_d50: float = 3.0
+    cheeger_samples: int = 200
+
+
+@dataclass(frozen=True)
+class Source:
+    """Where the grains (or the pore image) come from.
+
+    ``kind = "dem"`` runs LIGGGHTS from ``[specimen]``, ``[material]`` and ``[loading]``.
+    ``kind = "dump"`` reads LIGGGHTS dumps the user made: ``particles`` (one dump per
+    snapshot, with columns id, x, y, z, radius), optional ``contacts`` (``compute
+    pair/gran/local`` dumps, needed for stress and the Cheeger constant), their shear
+    ``strains``, and the band (``band_center``, ``band_thickness`` [m] along z).
+    ``kind = "image"`` reads a 3-D image (``path``: .npy, .raw with ``shape`` and
+    ``dtype``, or a TIFF stack), calls voxels with value above ``threshold`` solid
+    (``solid = "above"``, or ``"below"``), and tiles it into cubic cells of
+    ``cell_voxels`` voxels of ``voxel_size`` [m]. Relative paths are relative to the
+    scene file.
+    """
+
+    kind: str = "dem"
+    particles: tuple[str, ...] = ()
+    contacts: tuple[str, ...] = ()
+    strains: tuple[float, ...] = ()
+    band_center: float | None = None
+    band_thickness: float | None = None
+    d50: float | None = None
+    path: str | None = None
+    shape: tuple[int, ...] = ()
+    dtype: str = "uint8"
+    threshold: float = 0.5
+    solid: str = "above"
+    voxel_size: float | None = None
+    cell_voxels: int = 32
+    max_cells: int | None = None
+    grain_size: float | None = None
 
 
 @dataclass(frozen=True)
@@ -166,21 +211,53 @@ class RunSettings:
 class Scene:
     """A whole scene; ``name`` is the file's stem, ``path`` where it was read."""
 
-    specimen: Specimen
-    material: Material
-    loading: Loading
+    specimen: Specimen | None
+    material: Material | None
+    loading: Loading | None
     analysis: Analysis = field(default_factory=Analysis)
     run: RunSettings = field(default_factory=RunSettings)
+    source: Source = field(default_factory=Source)
     name: str = "scene"
     path: str | None = None
 
-    def content(self) -> dict[str, dict[str, Any]]:
-        """The physical content of the scene as plain JSON-able dicts (no name or path)."""
-        return {s: _jsonable(dataclasses.asdict(getattr(self, s))) for s in SECTIONS}
+    def content(self) -> dict[str, dict[str, Any] | None]:
+        """The physical content of the scene as plain JSON-able dicts (no name or path);
+        :func:`from_dict` reads it back. ``[source]`` lists only the keys that differ from
+        their defaults."""
+        out = {}
+        for s in SECTIONS:
+            value = getattr(self, s)
+            out[s] = None if value is None else _jsonable(dataclasses.asdict(value))
+        default = _jsonable(dataclasses.asdict(Source()))
+        out["source"] = {k: v for k, v in out["source"].items() if k == "kind" or v != default[k]}
+        return out
+
+    def source_stamps(self) -> list[dict]:
+        """Path, size and modification time of each file ``[source]`` reads: part of
+        :meth:`content_hash` and of the stages' inputs, so an edited dump or image reruns them."""
+        return [_file_stamp(f) for f in self.source_files()]
+
+    def source_files(self) -> list[Path]:
+        """The files ``[source]`` reads (absolute paths)."""
+        src = self.source
+        names = list(src.particles) + list(src.contacts) + ([src.path] if src.path else [])
+        return [self.resolve(n) for n in names]
+
+    def resolve(self, name: str) -> Path:
+        """A path from the scene, relative to the scene file's folder."""
+        p = Path(name)
+        return p if p.is_absolute() or self.path is None else Path(self.path).parent / p
+
+    @property
+    def d50(self) -> float | None:
+        """Median grain diameter [m] where the scene knows it (dem; dump with source.d50; image grain_size)."""
+        if self.specimen is not None:
+            return self.specimen.d50
+        return self.source.d50 if self.source.kind == "dump" else self.source.grain_size
 
     def content_hash(self) -> str:
-        """SHA-256 of :meth:`content`: equal for scenes that describe the same run."""
-        return hash_json(self.content())
+        """SHA-256 of :meth:`content` and :meth:`source_stamps`: equal for scenes that describe the same run."""
+        return hash_json({**self.content(), "source_files": self.source_stamps()})
 
     def specimen_size(self) -> tuple[float, float, float]:
         """Box lengths [m] of the specimen at the target porosity."""
@@ -189,9 +266,20 @@ class Scene:
         scale = (volume / (ax * ay * az)) ** (1.0 / 3.0)
         return (ax * scale, ay * scale, az * scale)
 
-    def cell_size(self) -> float:
-        """Edge length of a unit cell [m]."""
-        return self.analysis.cell_size_d50 * self.specimen.d50
+    def cell_size(self, d50: float | None = None) -> float:
+        """Edge length of a unit cell [m] (``d50`` where the scene does not know it, e.g. a dump)."""
+        d50 = d50 if d50 is not None else self.d50
+        if d50 is None:
+            raise ValueError("cell_size: this scene does not give d50; pass the one measured from the grains")
+        return self.analysis.cell_size_d50 * d50
+
+
+def _file_stamp(path: Path) -> dict:
+    try:
+        st = path.stat()
+        return {"path": str(path), "bytes": st.st_size, "mtime_ns": st.st_mtime_ns}
+    except OSError:
+        return {"path": str(path), "bytes": None, "mtime_ns": None}
 
 
 def hash_json(obj: Any) -> str:
@@ -298,6 +386,34 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "lbm_tol": _Key("float", _open_interval(0.0, 1.0), "relative change of mean velocity, e.g. 1e-6"),
         "fem_refine": _Key("int", _at_least(1), "finite elements per unit cell per direction"),
         "fem_bc": _Key("str", _one_of(FEM_BOUNDARY_CONDITIONS), "no-flow gives the diagonal, linear the full tensor"),
+        "min_band_contrast": _Key("float", _at_least(1.0),
+                                  "rotation peak / host level accepted as a band; 1 takes the peak of any profile"),
+        "host_gap": _Key("float", _non_negative,
+                         "gap between band edge and host cells, in band thicknesses (paper-like: 1; small "
+                         "specimens: 0)"),
+        "platen_margin_d50": _Key("float", _non_negative, "distance of host cells from the platens in d50, e.g. 3"),
+        "cheeger_samples": _Key("int", _at_least(1), "boxes per size and side; the paper uses 200"),
+    },
+    "source": {
+        "kind": _Key("str", _one_of(SOURCE_KINDS), "dem runs LIGGGHTS; dump reads your LIGGGHTS dumps; image a "
+                     "3-D image"),
+        "particles": _Key("str_list", None, "one LIGGGHTS particle dump per snapshot (id x y z radius ...)"),
+        "contacts": _Key("str_list", None, "one compute pair/gran/local dump per snapshot, or none"),
+        "strains": _Key("float_list", None, "the shear strain of each dump, e.g. [0.0, 0.12]"),
+        "band_center": _Key("float", None, "z of the band's mid-plane [m]"),
+        "band_thickness": _Key("float", _positive, "band thickness [m]"),
+        "d50": _Key("float", _positive, "median grain diameter [m]; default: mass median of the dump"),
+        "path": _Key("str", None, "image file: .npy, .raw (with shape and dtype) or .tif stack"),
+        "shape": _Key("int_list", lambda v: None if len(v) == 3 and all(n > 0 for n in v) else "three counts > 0",
+                      "voxels [nx, ny, nz] of a .raw file"),
+        "dtype": _Key("str", _one_of(("uint8", "uint16", "int16", "int32", "float32", "float64", "bool")),
+                      "element type of a .raw file"),
+        "threshold": _Key("float", None, "grey value separating pore and solid"),
+        "solid": _Key("str", _one_of(("above", "below")), "which side of the threshold is solid"),
+        "voxel_size": _Key("float", _positive, "voxel edge of the image [m], e.g. 5e-6"),
+        "cell_voxels": _Key("int", _at_least(8), "unit-cell edge in voxels; 8 or more"),
+        "max_cells": _Key("int", _at_least(1), "analyse at most this many cells (spread over the image)"),
+        "grain_size": _Key("float", _positive, "a grain diameter of the rock [m], to report k / d^2"),
     },
     "run": {
         "stages": _Key("str_list", _stages, "e.g. [\"dem\"] or all: " + str(list(STAGE_NAMES))),
@@ -344,6 +460,8 @@ def _coerce(where: str, value: Any, key: _Key) -> Any:
         return value
     if not isinstance(value, list):
         raise wrong("a list")
+    if key.kind == "int_list":
+        return tuple(number(v, True) for v in value)
     if key.kind == "str_list":
         if not all(isinstance(v, str) for v in value):
             raise wrong("a list of strings")
@@ -387,16 +505,42 @@ def from_dict(data: dict[str, Any], name: str = "scene", path: str | None = None
     SceneError
         For the first problem found, with a one-line message.
     """
+    data = {k: v for k, v in data.items() if v is not None}  # Scene.content() writes None for unused sections
     for section in data:
         if section not in SCHEMA:
             raise SceneError(f"[{section}]: unknown section; {_suggest(section, list(SCHEMA))}")
-    for section in ("specimen", "material", "loading"):
-        if section not in data:
+    source = _parse_section("source", data.get("source", {}))
+    kind = source.get("kind", "dem")
+    dem_sections = ("specimen", "material", "loading")
+    for section in dem_sections:
+        if kind == "dem" and section not in data:
             raise SceneError(f"[{section}] is missing: required section. "
                              f"Hint: copy it from scenes/tiny.toml")
-    v = {s: _parse_section(s, data.get(s, {})) for s in SCHEMA}
+        if kind != "dem" and section in data:
+            raise SceneError(f"[{section}]: not used when source.kind = {kind!r} (no DEM runs). "
+                             f"Hint: remove the section, or set source.kind = 'dem'")
+    used = ("analysis", "run") + (dem_sections if kind == "dem" else ())
+    v = {s: _parse_section(s, data.get(s, {})) for s in used}
+    scene = Scene(
+        specimen=Specimen(**v["specimen"]) if kind == "dem" else None,
+        material=Material(**v["material"]) if kind == "dem" else None,
+        loading=_loading(v["loading"]) if kind == "dem" else None,
+        analysis=Analysis(**v["analysis"]),
+        run=RunSettings(**v["run"]),
+        source=Source(**source),
+        name=name,
+        path=path,
+    )
+    if kind == "dem":
+        _check_cells_fit(scene)
+    elif kind == "dump":
+        _check_dump_source(scene)
+    else:
+        _check_image_source(scene)
+    return scene
 
-    loading = v["loading"]
+
+def _loading(loading: dict[str, Any]) -> Loading:
     if "strain_rate" in loading and "inertial_number" in loading:
         raise SceneError(f"loading.strain_rate = {loading['strain_rate']!r} and loading.inertial_number = "
                          f"{loading['inertial_number']!r}: give only one. Hint: the inertial number "
@@ -410,32 +554,67 @@ def from_dict(data: dict[str, Any], name: str = "scene", path: str | None = None
         snaps = tuple(round(0.02 * i, 10) for i in range(steps + 1))
         if snaps[-1] < gamma:
             snaps = snaps + (gamma,)
-    if not snaps:
-        raise SceneError("loading.snapshot_strains = []: must hold at least one strain. "
-                         "Hint: e.g. [0.0, 0.06, 0.12]")
-    for a, b in zip(snaps, snaps[1:]):
-        if not b > a:
-            raise SceneError(f"loading.snapshot_strains = {list(snaps)!r}: must be strictly increasing "
-                             f"({b!r} follows {a!r}). Hint: e.g. [0.0, 0.06, 0.12]")
-    if snaps[0] < 0:
-        raise SceneError(f"loading.snapshot_strains = {list(snaps)!r}: must be >= 0. "
-                         "Hint: strain 0 is the packing before shear")
+    _check_strains("loading.snapshot_strains", snaps)
     if snaps[-1] > gamma + 1e-12:
         raise SceneError(f"loading.snapshot_strains = {list(snaps)!r}: {snaps[-1]!r} is beyond "
                          f"loading.shear_strain = {gamma!r}. Hint: raise shear_strain or drop the snapshot")
     loading["snapshot_strains"] = tuple(snaps)
+    return Loading(**loading)
 
-    scene = Scene(
-        specimen=Specimen(**v["specimen"]),
-        material=Material(**v["material"]),
-        loading=Loading(**loading),
-        analysis=Analysis(**v["analysis"]),
-        run=RunSettings(**v["run"]),
-        name=name,
-        path=path,
-    )
-    _check_cells_fit(scene)
-    return scene
+
+def _check_strains(where: str, snaps: tuple) -> None:
+    if not snaps:
+        raise SceneError(f"{where} = []: must hold at least one strain. Hint: e.g. [0.0, 0.06, 0.12]")
+    for a, b in zip(snaps, snaps[1:]):
+        if not b > a:
+            raise SceneError(f"{where} = {list(snaps)!r}: must be strictly increasing "
+                             f"({b!r} follows {a!r}). Hint: e.g. [0.0, 0.06, 0.12]")
+    if snaps[0] < 0:
+        raise SceneError(f"{where} = {list(snaps)!r}: must be >= 0. Hint: strain 0 is the packing before shear")
+
+
+def _check_files(scene: Scene, key: str, names: tuple) -> None:
+    for name in names:
+        if not scene.resolve(name).is_file():
+            raise SceneError(f"source.{key}: file '{name}' not found (looked for {scene.resolve(name)}). "
+                             "Hint: relative paths are relative to the scene file")
+
+
+def _check_dump_source(scene: Scene) -> None:
+    src = scene.source
+    if not src.particles:
+        raise SceneError("source.particles is missing: source.kind = 'dump' needs one particle dump per snapshot. "
+                         "Hint: particles = [\"dump.sheared\"]")
+    _check_files(scene, "particles", src.particles)
+    _check_files(scene, "contacts", src.contacts)
+    if src.contacts and len(src.contacts) != len(src.particles):
+        raise SceneError(f"source.contacts: {len(src.contacts)} files for {len(src.particles)} particle dumps. "
+                         "Hint: one contact dump per particle dump, or none")
+    if len(src.strains) != len(src.particles):
+        raise SceneError(f"source.strains = {list(src.strains)!r}: needs one shear strain per particle dump "
+                         f"({len(src.particles)}). Hint: e.g. strains = [0.12]")
+    _check_strains("source.strains", src.strains)
+    for key in ("band_center", "band_thickness"):
+        if getattr(src, key) is None:
+            raise SceneError(f"source.{key} is missing: a dump has no accumulated rotations to find the band "
+                             "from. Hint: read it off the rotation or velocity profile, in metres along z")
+
+
+def _check_image_source(scene: Scene) -> None:
+    src = scene.source
+    if src.path is None:
+        raise SceneError("source.path is missing: source.kind = 'image' needs an image file. "
+                         "Hint: path = \"rock.npy\" (.npy, .raw or .tif stack)")
+    suffix = Path(src.path).suffix.lower()
+    if suffix not in IMAGE_SUFFIXES:
+        raise SceneError(f"source.path = {src.path!r}: unknown image type {suffix!r}; allowed: "
+                         f"{', '.join(IMAGE_SUFFIXES)}. Hint: convert it to .npy")
+    _check_files(scene, "path", (src.path,))
+    if suffix == ".raw" and not src.shape:
+        raise SceneError(f"source.shape is missing: a .raw file ({src.path}) needs its voxel counts. "
+                         "Hint: shape = [nx, ny, nz] and dtype = \"uint8\"")
+    if src.voxel_size is None:
+        raise SceneError("source.voxel_size is missing: the image's voxel edge in metres. Hint: e.g. 5e-6")
 
 
 def _check_cells_fit(scene: Scene) -> None:

@@ -67,3 +67,22 @@ def test_cells_from_the_grains_of_a_snapshot():
     assert all(c.lo[2] >= grains.x[:, 2].min() + 0.06 - 1e-12 for c in cells if not c.in_band)
     with pytest.raises(ValueError, match="d50"):
         bandmod.place_cells(found, ([0, 0, 0], [0.4, 0.4, 1.0]), 0.08, 1, 1)
+
+
+def test_weak_band_accepted_only_below_the_asked_contrast():
+    weak = sheared(band_rotation=0.028)  # contrast about 1.4
+    with pytest.raises(ValueError, match=r"ratio 1\.\d+ < 1.5.*min_band_contrast"):
+        bandmod.detect(weak)
+    found = bandmod.detect(weak, min_contrast=1.0)
+    assert found.center == pytest.approx(0.5, abs=0.05) and 1.0 <= found.contrast < 1.5
+
+
+@pytest.mark.parametrize("gap", [0.0, 0.5, 1.0])
+def test_host_gap_is_kept(gap):
+    found = bandmod.Band(center=0.5, thickness=0.1, normal=(0, 0, 1), contrast=5.0)
+    cells = bandmod.place_cells(found, ([0, 0, 0], [0.4, 0.4, 1.0]), 0.08, 2, 8, d50=0.01, host_gap=gap)
+    host = [c for c in cells if not c.in_band]
+    nearest = min(min(abs(c.lo[2] - 0.55), abs(c.hi[2] - 0.45)) for c in host)
+    assert nearest == pytest.approx(gap * 0.1, abs=1e-12)
+    with pytest.raises(ValueError, match="host_gap = -1"):
+        bandmod.place_cells(found, ([0, 0, 0], [0.4, 0.4, 1.0]), 0.08, 2, 8, d50=0.01, host_gap=-1)

@@ -33,11 +33,19 @@ def test_negative_friction_names_the_key(tmp_path):
     assert "material.friction = -1" in result.stderr
 
 
-def test_unbuilt_stage_is_not_faked(tmp_path):
-    result = cli("run", "scenes/tiny.toml", "--out", str(tmp_path / "run"))
-    assert result.returncode == 3
-    assert "stage 'cells' is not available yet" in result.stderr
-    assert not (tmp_path / "run").exists()
+def test_run_prints_where_the_report_is(tmp_path):
+    import numpy as np
+
+    from multiscale.voxel.image import synthetic_rock
+
+    np.save(tmp_path / "rock.npy", synthetic_rock((32, 32, 32), porosity=0.3, grain_radius=4, seed=2))
+    (tmp_path / "rock.toml").write_text('[source]\nkind = "image"\npath = "rock.npy"\nthreshold = 125\n'
+                                        'voxel_size = 1e-5\ncell_voxels = 16\nmax_cells = 2\n'
+                                        '[analysis]\nlbm_tol = 1e-3\n')
+    result = cli("run", str(tmp_path / "rock.toml"), "--out", str(tmp_path / "run"))
+    assert result.returncode == 0, result.stderr
+    assert f"report: {tmp_path / 'run' / 'report' / 'report.html'}" in result.stderr
+    assert "ran cells, topology, lbm, upscale, report" in result.stderr
 
 
 def test_finished_stage_is_reused_by_a_rerun(tmp_path):

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from multiscale.dem.data import Contacts
-from multiscale.homogenize import love_weber, mean_pressure
+from multiscale.dem.data import Particles
+from multiscale.homogenize import love_weber, mean_pressure, slab_stress, specimen_stress
 
 
 def lattice_contacts(k, a, normal_force, shear_force=0.0):
@@ -58,3 +59,34 @@ def test_mask_selects_contacts_and_volume_is_checked():
         love_weber(contacts, 0.0)
     with pytest.raises(ValueError, match="one flag per contact"):
         love_weber(contacts, 1.0, mask=[True])
+
+
+def lattice_particles(k, a):
+    x = (np.indices((k, k, k)).reshape(3, -1).T + 0.5) * a
+    return Particles.from_spheres(x, np.full(k**3, a / 2), [0, 0, 0], [k * a] * 3, (True, True, False))
+
+
+def test_slabs_partition_the_stress_sum():
+    """sigma_slab V_slab summed over slabs that tile the specimen is sum f l: every contact counted once."""
+    k, a = 4, 0.01
+    contacts = lattice_contacts(k, a, 20.0, shear_force=3.0)
+    particles = lattice_particles(k, a)
+    total = love_weber(contacts, 1.0)
+    area = (k * a) ** 2
+    edges = [-a, 0.013, 0.021, 0.03, k * a + a]  # the last slab also takes contacts past the top face
+    parts = sum(slab_stress(particles, contacts, lo, hi) * area * (hi - lo) for lo, hi in zip(edges, edges[1:]))
+    np.testing.assert_allclose(parts, total, rtol=1e-12, atol=1e-12 * np.abs(total).max())
+
+
+def test_specimen_stress_between_platens_of_a_uniform_lattice():
+    """Interior grains of a uniform lattice: the stress is the lattice's, -f/a^2 on the diagonal,
+    times the ratio of the layers counted to the volume between the extreme centres."""
+    k, a, f = 6, 0.01, 20.0
+    contacts = lattice_contacts(k, a, f)
+    particles = lattice_particles(k, a)
+    sigma = specimen_stress(particles, contacts, platen_layer=0.6 * a)
+    # x and y contacts: the 4 interior layers; z contacts touching an interior grain: 5 (of the 6,
+    # the periodic wrap-around one joins the two platen layers); volume k a x k a x (k - 1) a
+    np.testing.assert_allclose(np.diag(sigma), -f / a**2 * np.array([4, 4, 5]) / (k - 1), rtol=1e-12)
+    with pytest.raises(ValueError, match="hi must exceed lo"):
+        slab_stress(particles, contacts, 0.02, 0.01)

@@ -109,9 +109,30 @@ def test_failed_stage_leaves_nothing(tiny, tmp_path):
 
 
 def test_unbuilt_stage_says_so_and_writes_nothing(tiny, tmp_path):
-    with pytest.raises(StageNotAvailable, match="stage 'cells' is not available yet"):
-        pipeline.run(tiny, tmp_path / "run")
-    assert not (tmp_path / "run").exists()
+    stages = pipeline.replace_stage(counting_stages(tmp_path / "log"), "b", function=None,
+                                    pending="b is not written yet")
+    with pytest.raises(StageNotAvailable, match="stage 'b' is not available yet: b is not written yet"):
+        pipeline.run(tiny, tmp_path / "run", stages=["c"], registry=stages)
+    assert not (tmp_path / "run").exists() and not calls(tmp_path / "log")
+
+
+def test_stages_a_scene_does_not_need_are_left_out(tmp_path):
+    image = scene.from_dict({"source": {"kind": "image", "path": str(ROOT / "scenes/data/rock.tif"),
+                                        "voxel_size": 1e-5, "threshold": 125}}, name="rock")
+    steps = pipeline.plan(image, tmp_path / "run")
+    assert [s.name for s in steps] == ["cells", "topology", "lbm", "upscale", "report"]
+    assert [s.name for s in pipeline.plan(image, tmp_path / "run", stages=["lbm"])] == ["cells", "lbm"]
+    with pytest.raises(PipelineError, match="nothing to run for a source.kind = 'image' scene"):
+        pipeline.plan(image, tmp_path / "run", stages=["dem"])
+
+
+def test_report_reads_only_the_stages_that_run(tiny, tmp_path):
+    names = lambda wanted: [s.name for s in pipeline.plan(tiny, tmp_path / "run", stages=wanted)]  # noqa: E731
+    assert names(["report"]) == ["dem", "cells", "report"]
+    assert names(["topology", "report"]) == ["dem", "cells", "topology", "report"]
+    full = {s.name: s.input_hash for s in pipeline.plan(tiny, tmp_path / "run")}
+    part = {s.name: s.input_hash for s in pipeline.plan(tiny, tmp_path / "run", stages=["report"])}
+    assert part["cells"] == full["cells"] and part["report"] != full["report"]
 
 
 KILLED_RUN = textwrap.dedent("""

@@ -183,3 +183,68 @@ def test_snapshot_strains(strains, fragment):
 
 def test_rate_and_inertial_number_exclusive():
     assert_scene_error(edited("loading", "strain_rate", "0.5"), "loading.strain_rate", "only one")
+
+
+# --------------------------------------------------------------------------- entry points (source)
+
+DUMP = """
+[source]
+kind = "dump"
+particles = ["p0.dump", "p1.dump"]
+strains = [0.0, 0.12]
+band_center = 0.07
+band_thickness = 0.03
+"""
+
+IMAGE = """
+[source]
+kind = "image"
+path = "rock.npy"
+voxel_size = 1e-5
+"""
+
+
+@pytest.mark.parametrize("name", ["from_dump", "rock_image"])
+def test_entry_point_presets_load(root, name):
+    s = scene.load(root / "scenes" / f"{name}.toml")
+    assert s.specimen is None and s.loading is None and s.source.kind != "dem"
+    assert all(f.is_file() for f in s.source_files())
+
+
+def test_dump_scene_resolves_paths_next_to_the_scene(tmp_path):
+    for name in ("p0.dump", "p1.dump"):
+        (tmp_path / name).write_text("x")
+    s = scene.load(write(tmp_path, DUMP))
+    assert s.source_files() == [tmp_path / "p0.dump", tmp_path / "p1.dump"] and s.d50 is None
+    assert [f["bytes"] for f in s.source_stamps()] == [1, 1]
+    assert scene.from_dict(s.content(), path=s.path).content() == s.content()
+    before = s.content_hash()
+    (tmp_path / "p1.dump").write_text("edited")  # an edited dump is another run
+    assert scene.load(tmp_path / "s.toml").content_hash() != before
+
+
+@pytest.mark.parametrize("text,message", [
+    (DUMP, r"source.particles: file 'p0.dump' not found"),
+    (DUMP.replace("band_center = 0.07\n", ""), r"source.band_center is missing: a dump has no accumulated rotations"),
+    (DUMP.replace("strains = [0.0, 0.12]", "strains = [0.12]"), r"source.strains = \[0.12\]: needs one shear strain"),
+    (DUMP + "\n[specimen]\ngrains = 3\nd50 = 0.01\n", r"\[specimen\]: not used when source.kind = 'dump'"),
+    (IMAGE.replace("rock.npy", "rock.png"), r"source.path = 'rock.png': unknown image type '.png'"),
+    (IMAGE.replace("voxel_size = 1e-5", ""), r"source.path: file 'rock.npy' not found"),
+    (IMAGE.replace('kind = "image"', 'kind = "ct"'), r"source.kind = 'ct': must be one of 'dem', 'dump', 'image'"),
+])
+def test_bad_sources_name_the_key(tmp_path, text, message):
+    if "not found" not in message:
+        for name in ("p0.dump", "p1.dump"):
+            (tmp_path / name).write_text("x")
+    with pytest.raises(SceneError, match=message):
+        scene.load(write(tmp_path, text))
+
+
+def test_image_scene_needs_voxel_size_and_raw_shape(tmp_path):
+    (tmp_path / "rock.npy").write_text("x")
+    (tmp_path / "rock.raw").write_text("x")
+    with pytest.raises(SceneError, match="source.voxel_size is missing"):
+        scene.load(write(tmp_path, IMAGE.replace("voxel_size = 1e-5", "")))
+    with pytest.raises(SceneError, match=r"source.shape is missing: a .raw file"):
+        scene.load(write(tmp_path, IMAGE.replace("rock.npy", "rock.raw")))
+    assert scene.load(write(tmp_path, IMAGE)).source.cell_voxels == 32

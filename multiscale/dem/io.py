@@ -12,7 +12,7 @@ __all__ = ["read_dump", "read_particles", "read_contacts"]
 
 
 def read_dump(path) -> tuple[dict, np.ndarray, list[str]]:
-    """The last snapshot of a LAMMPS/LIGGGHTS text dump.
+    """The last snapshot of a LAMMPS/LIGGGHTS text dump (plain, or gzip-compressed ``.gz``).
 
     Returns
     -------
@@ -25,7 +25,13 @@ def read_dump(path) -> tuple[dict, np.ndarray, list[str]]:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"LIGGGHTS dump '{path}' not found")
-    lines = path.read_text().splitlines()
+    if path.suffix == ".gz":
+        import gzip
+
+        with gzip.open(path, "rt") as f:
+            lines = f.read().splitlines()
+    else:
+        lines = path.read_text().splitlines()
     starts = [i for i, line in enumerate(lines) if line.startswith("ITEM: TIMESTEP")]
     if not starts:
         raise ValueError(f"{path}: not a LIGGGHTS dump (no 'ITEM: TIMESTEP' line)")
@@ -64,7 +70,8 @@ def _column(rows: np.ndarray, columns: list[str], names: list[str], path) -> np.
 
 
 def read_particles(path, rotation=None) -> Particles:
-    """Grains of a ``dump custom`` file with ``id x y z radius vx vy vz omegax omegay omegaz``.
+    """Grains of a ``dump custom`` file with ``id x y z radius`` (and, if present, ``vx vy vz
+    omegax omegay omegaz``; zero otherwise).
 
     Rows are sorted by id. ``rotation`` (N, 3) [rad], ordered by id, defaults to zero.
     """
@@ -73,9 +80,13 @@ def read_particles(path, rotation=None) -> Particles:
     rows = rows[order]
     get = lambda names: _column(rows, columns, names, path)  # noqa: E731
     n = len(rows)
+
+    def optional(names: list[str]) -> np.ndarray:  # velocities are not needed downstream
+        return get(names) if all(c in columns for c in names) else np.zeros((n, 3))
+
     rot = np.zeros((n, 3)) if rotation is None else np.asarray(rotation, dtype=float)
     return Particles(ids=get(["id"])[:, 0].astype(np.int64), x=get(["x", "y", "z"]), radius=get(["radius"])[:, 0],
-                     v=get(["vx", "vy", "vz"]), omega=get(["omegax", "omegay", "omegaz"]), rotation=rot,
+                     v=optional(["vx", "vy", "vz"]), omega=optional(["omegax", "omegay", "omegaz"]), rotation=rot,
                      box_lo=header["box_lo"], box_hi=header["box_hi"], periodic=header["periodic"])
 
 

@@ -13,7 +13,7 @@ from multiscale.dem.data import Contacts, Particles
 from multiscale.dem.io import read_dump, read_contacts, read_particles
 from multiscale.scene import Scene, SceneError
 
-__all__ = ["run_dem", "snapshot_dir", "load_snapshot", "write_vtk_particles"]
+__all__ = ["run_dem", "import_dumps", "snapshot_dir", "load_snapshot", "write_vtk_particles"]
 
 log = logging.getLogger(__name__)
 
@@ -26,11 +26,15 @@ def snapshot_dir(out: Path, strain: float) -> Path:
     return Path(out) / f"snap_{100 * strain:g}"
 
 
-def load_snapshot(stage_dir, strain: float) -> tuple[Particles, Contacts]:
-    """Particles and contacts saved by the DEM stage for one snapshot strain."""
+def load_snapshot(stage_dir, strain: float) -> tuple[Particles, Contacts | None]:
+    """Particles and contacts saved by the DEM stage for one snapshot strain (contacts ``None``
+    for a dump source without contact dumps)."""
     folder = snapshot_dir(stage_dir, strain)
-    with np.load(folder / "particles.npz") as p, np.load(folder / "contacts.npz") as c:
+    with np.load(folder / "particles.npz") as p:
         particles = Particles(**{k: p[k] for k in p.files})
+    if not (folder / "contacts.npz").is_file():
+        return particles, None
+    with np.load(folder / "contacts.npz") as c:
         contacts = Contacts(**{k: c[k] for k in c.files})
     return particles, contacts
 
@@ -204,7 +208,7 @@ def run_dem(scene: Scene, out: Path, ranks: int | None = None) -> dict:
     }
     write_json_atomic(out / "curves.json", curves)
 
-    snapshots, errors, asymmetry, overlap, coordination0 = {}, [], [], None, None
+    snapshots, errors, asymmetry, overlap, coordination0, stresses = {}, [], [], None, None, []
     step_of = np.cumsum(plan.shear_steps) + plan.consolidate_steps
     # grains not glued to a platen; every dump is read sorted by id, so one mask serves all snapshots
     mobile = ~np.isin(packed.ids, platens)
@@ -224,6 +228,8 @@ def run_dem(scene: Scene, out: Path, ranks: int | None = None) -> dict:
         stress = love_weber(contacts, area * raw["height"][row], mask=mask)
         platen_zz, platen_xz = raw["sigma_zz"][row], raw["tau"][row]
         errors.append(max(abs(-stress[2, 2] - platen_zz) / platen_zz, abs(stress[0, 2] - platen_xz) / platen_zz))
+        stresses.append({"strain": strain, "stress": stress.tolist(), "platen_sigma_zz": float(platen_zz),
+                         "platen_tau": float(platen_xz)})
         asymmetry.append(float(np.linalg.norm(stress - stress.T) / np.linalg.norm(stress)))
         if overlap is None:
             overlap = _mean_overlap(particles, contacts) / d50
@@ -260,8 +266,56 @@ def run_dem(scene: Scene, out: Path, ranks: int | None = None) -> dict:
         "shear_rate": plan.shear_rate, "inertial_number": plan.inertial_number,
         "liggghts_seconds": {"pack": pack_seconds, "shear": shear_seconds}, "ranks": ranks,
         "figures": figures,
+        "snapshots": stresses,
     }
     if not math.isfinite(summary["love_weber_vs_platen_max_rel_err"]):
         raise liggghts.DemError("Love-Weber stress is not finite: no load-bearing contacts")
+    write_json_atomic(out / "summary.json", summary)
+    return summary
+
+
+def mass_median_diameter(particles: Particles) -> float:
+    """d50 by mass [m]: the diameter below which half the grain volume lies."""
+    d = 2.0 * np.sort(particles.radius)
+    cumulative = np.cumsum(d**3)
+    return float(d[np.searchsorted(cumulative, 0.5 * cumulative[-1])])
+
+
+def import_dumps(scene: Scene, out: Path) -> dict:
+    """The ``dem`` stage of a ``source.kind = "dump"`` scene: read the user's LIGGGHTS dumps.
+
+    Writes the same snapshot folders as :func:`run_dem` (``snap_<strain %>/particles.npz``,
+    ``contacts.npz`` when contact dumps are given, ``particles.vtk``) and ``summary.json``
+    with the d50 measured from the grains and, with contacts, the Love-Weber stress of the
+    specimen between its platens (grains within one d50 of the extremes) at each snapshot.
+    No DEM runs.
+    """
+    from multiscale.homogenize import specimen_stress
+    from multiscale.pipeline import write_json_atomic
+
+    out = Path(out)
+    src = scene.source
+    stresses, d50s = [], []
+    for k, (strain, name) in enumerate(zip(src.strains, src.particles)):
+        try:
+            particles = read_particles(scene.resolve(name))
+            contacts = read_contacts(scene.resolve(src.contacts[k]), particles) if src.contacts else None
+        except ValueError as exc:
+            raise SceneError(f"source.particles[{k}] = {name!r}: {exc}. Hint: dump custom with id x y z radius; "
+                             "contacts from compute pair/gran/local pos id force") from None
+        d50 = src.d50 if src.d50 is not None else mass_median_diameter(particles)
+        d50s.append(d50)
+        folder = snapshot_dir(out, strain)
+        folder.mkdir(exist_ok=True)
+        _save_npz(folder / "particles.npz", particles)
+        write_vtk_particles(folder / "particles.vtk", particles)
+        if contacts is not None:
+            _save_npz(folder / "contacts.npz", contacts)
+            stresses.append({"strain": strain, "stress": specimen_stress(particles, contacts, d50).tolist()})
+    summary = {"source": "dump", "files": [str(scene.resolve(n)) for n in src.particles + src.contacts],
+               "d50": d50s[-1], "grains": int(particles.n), "snapshots": stresses,
+               "band": {"center": src.band_center, "thickness": src.band_thickness, "normal": [0.0, 0.0, 1.0]}}
+    log.info("dump: %d snapshots of %d grains read (d50 %.4g m)%s", len(src.particles), particles.n, d50s[-1],
+             "" if src.contacts else "; no contacts: no stress or Cheeger constant")
     write_json_atomic(out / "summary.json", summary)
     return summary

@@ -1,0 +1,94 @@
+"""The ``lbm`` pipeline stage: the permeability tensor of every unit cell of every snapshot.
+
+All cells of all snapshots go to :func:`multiscale.lbm.permeability_cells` at once, spread over
+the MPI ranks. Output (``DIR/lbm/``): ``lbm.json`` (per snapshot and cell: k, symmetric part,
+porosity, percolation, convergence, Mach number), and for the first band and the first host
+cell of the last snapshot (or the first two cells of an image) the velocity field of the flow
+along x as VTK (``velocity_<region>.vtk``, ParaView) and ``figures/streamlines_<region>.png``
+(the paper's Fig. 4).
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from multiscale.scene import Scene
+
+__all__ = ["lbm_stage", "load_tensors"]
+
+log = logging.getLogger(__name__)
+
+#: Flow direction of the streamline figures (x: the shear direction).
+STREAMLINE_AXIS = 0
+
+
+def load_tensors(stage_dir) -> dict:
+    """``lbm.json`` of a finished stage."""
+    import json
+
+    return json.loads((Path(stage_dir) / "lbm.json").read_text())
+
+
+def _row(result) -> dict:
+    return {"k": result.k.tolist(), "k_sym": result.k_sym.tolist(), "porosity": result.porosity,
+            "percolating": list(result.percolating), "isolated_porosity": result.isolated_porosity,
+            "converged": all(result.converged.values()), "steps": {str(a): s for a, s in result.steps.items()},
+            "mach_max": result.mach_max, "asymmetry": result.asymmetry, "mflups": result.mflups}
+
+
+def lbm_stage(scene: Scene, out: Path, cells_dir: Path, comm) -> dict:
+    """Run the ``lbm`` stage into ``out`` (collective over ``comm``); returns its summary."""
+    from multiscale.lbm import permeability_cells, plot_streamlines, write_vtk
+    from multiscale.pipeline import _collective, write_json_atomic
+    from multiscale.voxel.stage import load_cells
+
+    out = Path(out)
+    meta, images = _collective(comm, lambda: load_cells(cells_dir))
+    flat, where = [], []
+    for s, snap in enumerate(meta["snapshots"]):
+        for c, solid in enumerate(images[snap["label"]]):
+            flat.append(solid)
+            where.append((s, c))
+    tol = scene.analysis.lbm_tol
+    voxel = meta["voxel_size"]
+    results = permeability_cells(flat, voxel, comm=comm, tol=tol)
+    last = meta["snapshots"][-1]
+    regions = [c["region"] for c in last["cells"]]
+    chosen = []  # (name, cell index) for the streamline figures
+    for region in ("band", "host"):
+        if region in regions:
+            chosen.append((region, regions.index(region)))
+    if not chosen:
+        chosen = [(f"cell{c}", c) for c in range(min(2, len(regions)))]
+    solids = [images[last["label"]][c] for _, c in chosen]
+    flows = permeability_cells(solids, voxel, comm=comm, tol=tol, directions=(STREAMLINE_AXIS,), keep_velocity=True)
+
+    def write() -> dict:
+        snapshots = [{"strain": snap["strain"], "label": snap["label"], "cells": []} for snap in meta["snapshots"]]
+        for (s, _), result in zip(where, results):
+            snapshots[s]["cells"].append(_row(result))
+        figures = out / "figures"
+        figures.mkdir(exist_ok=True)
+        streamlines = []
+        for (name, c), solid, flow in zip(chosen, solids, flows):
+            velocity = flow.velocity[STREAMLINE_AXIS]
+            write_vtk(out / f"velocity_{name}.vtk", solid, velocity, voxel)
+            plot_streamlines(figures / f"streamlines_{name}.png", solid, velocity, STREAMLINE_AXIS,
+                             title=f"{name} cell {c}, {last['label']}{'' if last['strain'] is None else ' %'}: "
+                                   f"flow along x, porosity {flow.porosity:.3f}")
+            streamlines.append({"region": name, "cell": c, "figure": f"figures/streamlines_{name}.png",
+                                "vtk": f"velocity_{name}.vtk"})
+        unconverged = sum(not r.all_converged for r in results)
+        if unconverged:
+            log.warning("lbm: %d of %d cells did not converge to tol %g within max_steps (flagged in lbm.json)",
+                        unconverged, len(results), tol)
+        write_json_atomic(out / "lbm.json", {"voxel_size": voxel, "tol": tol, "snapshots": snapshots,
+                                             "streamlines": streamlines})
+        return {"cells_solved": len(results), "unconverged": unconverged,
+                "median_mflups": float(np.median([r.mflups for r in results])),
+                "max_mach": float(max(r.mach_max for r in results))}
+
+    return _collective(comm, write)

@@ -1,0 +1,158 @@
+"""The ``report`` pipeline stage: ``results.json`` (a contract), ``report.md``, ``report.html``, figures.
+
+``results.json`` holds, per snapshot, the specimen stress (Love-Weber, Pa, tension positive) and
+stress ratio, and for the band and the host: mean cell porosity, Euler characteristics, mean
+sampled Cheeger quotient, the cells' symmetric LBM tensors (m^2), the FEM-upscaled permeability
+along the band normal (``k_normal_darcy``, z) and along the shear direction (``k_parallel_darcy``,
+x), the arithmetic, harmonic and geometric mean tensors (3x3, darcy) and Kozeny-Carman (darcy,
+from the mean porosity and d50); the specimen's upscaled tensor; the band; timings and versions.
+Values a scene does not produce (stress without contacts, topology not run ...) are ``null``.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import logging
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from multiscale import DARCY
+from multiscale.scene import Scene
+
+__all__ = ["report_stage", "PAPER", "build_results"]
+
+log = logging.getLogger(__name__)
+
+#: The seed paper's section 3 numbers (first and last snapshot, 0 and 12 % shear strain).
+PAPER = {
+    "porosity": {"band": (0.33, 0.38), "host": (0.32, 0.33)},
+    "euler_mean": {"band": (-491, -360), "host": (-438, -493)},
+    "k_normal_darcy": {"band": 900.0, "host": 480.0},
+    "k_parallel_darcy": {"band": 823.0, "host": 460.0},
+    "cell_size_mm": 4.0,
+    "d50_mm": 10.0,
+    "cheeger": "below 1 in and out of the band, consistently lower in the band",
+}
+
+
+def _read(path: Path):
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def _darcy(tensor):
+    return None if tensor is None else (np.asarray(tensor) / DARCY).tolist()
+
+
+def _region_results(region: str, cells: list, lbm_cells, topo, up) -> dict | None:
+    idx = [i for i, c in enumerate(cells) if c["region"] == region]
+    if not idx:
+        return None
+    out = {"porosity": float(np.mean([cells[i]["porosity"] for i in idx])), "euler_mean": None, "euler_cells": None,
+           "cheeger_mean": None, "k_cells": None, "k_normal_darcy": None, "k_parallel_darcy": None,
+           "k_arithmetic_darcy": None, "k_harmonic_darcy": None, "k_geometric_darcy": None,
+           "k_kozeny_carman_darcy": None, "cells": len(idx),
+           "porosity_cells": [cells[i]["porosity"] for i in idx]}
+    if topo is not None:
+        euler = [topo["euler_cells"][i] for i in idx]
+        out["euler_cells"], out["euler_mean"] = euler, float(np.mean(euler))
+        if topo["cheeger"] is not None and region in ("band", "host"):
+            out["cheeger_mean"] = topo["cheeger"][f"{region}_mean"]
+    if lbm_cells is not None:
+        out["k_cells"] = [lbm_cells[i]["k_sym"] for i in idx]
+        out["lbm_converged"] = all(lbm_cells[i]["converged"] for i in idx)
+    if up is not None and region in up["regions"]:
+        r = up["regions"][region]
+        k_eff = np.asarray(r["fem"]["k_eff"])
+        out["k_normal_darcy"], out["k_parallel_darcy"] = k_eff[2, 2] / DARCY, k_eff[0, 0] / DARCY
+        out["k_arithmetic_darcy"] = _darcy(r["arithmetic"])
+        out["k_harmonic_darcy"] = _darcy(r["harmonic"])
+        out["k_geometric_darcy"] = _darcy(r["geometric"])
+        out["k_kozeny_carman_darcy"] = None if r["kozeny_carman"] is None else r["kozeny_carman"] / DARCY
+        out["floored_cells"] = r["fem"]["floored_cells"]
+    return out
+
+
+def build_results(scene: Scene, inputs: dict, manifest: dict | None) -> dict:
+    """The ``results.json`` document from the finished stages' folders (``inputs``: name -> folder)."""
+    from multiscale.versions import versions
+
+    get = lambda stage, name: _read(inputs[stage] / name) if stage in inputs else None  # noqa: E731
+    cells = get("cells", "cells.json")
+    topo = get("topology", "topology.json")
+    lbm = get("lbm", "lbm.json")
+    up = get("upscale", "upscale.json")
+    snapshots = []
+    for s, snap in enumerate(cells["snapshots"]):
+        stress = snap["stress"]["specimen"] if snap["stress"] else None
+        row = {"strain": snap["strain"], "stress": stress,
+               "stress_ratio": None if stress is None else float(stress[0][2] / -stress[2][2])}
+        topo_s = topo["snapshots"][s] if topo else None
+        lbm_s = lbm["snapshots"][s]["cells"] if lbm else None
+        up_s = up["snapshots"][s] if up else None
+        for region in ("band", "host", "image"):
+            r = _region_results(region, snap["cells"], lbm_s, topo_s, up_s)
+            if r is not None and snap["stress"] is not None and snap["stress"].get(region) is not None:
+                r["stress"] = snap["stress"][region]
+            if r is not None or region != "image":
+                row[region] = r
+        spec = up_s["specimen"] if up_s else None
+        row["specimen"] = {"k_eff_darcy": _darcy(spec["k_eff"]) if spec else None}
+        snapshots.append(row)
+    d50 = cells["d50"]
+    band = cells["band"]
+    timings = {name: rec.get("seconds") for name, rec in (manifest or {}).get("stages", {}).items()}
+    results = {
+        "scene": {"name": scene.name, "path": scene.path, "hash": scene.content_hash(), "source": scene.source.kind},
+        "snapshots": snapshots,
+        "band": None if band is None else {k: band[k] for k in ("center", "thickness", "normal", "contrast")},
+        "d50": d50, "cell_size": cells["cell_size"], "voxel_size": cells["voxel_size"],
+        "timings": timings, "versions": versions(),
+    }
+    if cells["source"] == "image":
+        results["image"] = {k: cells[k] for k in ("image_shape", "image_porosity", "grid", "voxels_per_cell")}
+    last = snapshots[-1]
+    if d50:
+        results["k_over_d50_squared"] = {
+            region: {"normal": last[region]["k_normal_darcy"] * DARCY / d50**2,
+                     "parallel": last[region]["k_parallel_darcy"] * DARCY / d50**2}
+            for region in ("band", "host", "image")
+            if last.get(region) and last[region].get("k_normal_darcy") is not None}
+    return results
+
+
+def report_stage(scene: Scene, out: Path, inputs: dict, manifest: dict | None) -> dict:
+    """Write ``results.json``, ``report.md``, ``report.html`` and ``figures/`` into ``out``."""
+    from multiscale.pipeline import write_json_atomic
+    from multiscale.report.figures import evolution_figure, k_porosity_figure
+    from multiscale.report.text import html_report, markdown_report
+
+    out = Path(out)
+    results = build_results(scene, inputs, manifest)
+    figures = out / "figures"
+    figures.mkdir(exist_ok=True)
+    made = []
+    for stage, folder in (("dem", "figures"), ("topology", "figures"), ("lbm", "figures")):
+        if stage in inputs and (inputs[stage] / folder).is_dir():
+            for png in sorted((inputs[stage] / folder).glob("*.png")):
+                shutil.copy2(png, figures / png.name)
+                made.append(png.name)
+    if len(results["snapshots"]) > 1 and "band" in results["snapshots"][-1]:
+        evolution_figure(results, figures / "evolution.png")
+        made.append("evolution.png")
+    if any(results["snapshots"][-1].get(r) and results["snapshots"][-1][r].get("k_cells")
+           for r in ("band", "host", "image")):
+        k_porosity_figure(results, figures / "k_vs_porosity.png")
+        made.append("k_vs_porosity.png")
+    dem_curves = _read(inputs["dem"] / "summary.json") if "dem" in inputs else None
+    write_json_atomic(out / "results.json", results)
+    md = markdown_report(results, made, dem_curves)
+    (out / "report.md.tmp").write_text(md)
+    (out / "report.md.tmp").replace(out / "report.md")
+    images = {name: base64.b64encode((figures / name).read_bytes()).decode() for name in made}
+    (out / "report.html.tmp").write_text(html_report(md, images))
+    (out / "report.html.tmp").replace(out / "report.html")
+    log.debug("report written to %s", out)
+    return {"figures": len(made), "snapshots": len(results["snapshots"])}

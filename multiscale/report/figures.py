@@ -1,0 +1,77 @@
+"""Report figures drawn from ``results.json`` (the per-stage figures are copied, not redrawn)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from multiscale import DARCY
+
+__all__ = ["evolution_figure", "k_porosity_figure"]
+
+COLOURS = {"band": "tab:blue", "host": "tab:red", "image": "tab:green"}
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def evolution_figure(results: dict, path) -> None:
+    """Porosity, mean Euler characteristic and k (normal, parallel) vs shear strain, band and host."""
+    plt = _plt()
+    snaps = results["snapshots"]
+    strain = [100 * s["strain"] for s in snaps]
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.8), dpi=120)
+    for region in ("band", "host"):
+        c = COLOURS[region]
+        rows = [s[region] for s in snaps]
+        axes[0].plot(strain, [r["porosity"] for r in rows], "o-", color=c, label=region)
+        if rows[0]["euler_mean"] is not None:
+            axes[1].plot(strain, [r["euler_mean"] for r in rows], "o-", color=c, label=region)
+        if rows[0]["k_normal_darcy"] is not None:
+            axes[2].plot(strain, [r["k_normal_darcy"] for r in rows], "o-", color=c, label=f"{region}, normal (z)")
+            axes[2].plot(strain, [r["k_parallel_darcy"] for r in rows], "s--", color=c,
+                         label=f"{region}, parallel (x)")
+    for ax, label in zip(axes, ("porosity (voxel cells)", "Euler characteristic of the pores (cell mean)",
+                                "k upscaled by FEM [D]")):
+        ax.set_xlabel("shear strain [%]")
+        ax.set_ylabel(label)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def k_porosity_figure(results: dict, path) -> None:
+    """Cell permeability (mean of the diagonal) vs porosity at every snapshot, with Kozeny-Carman."""
+    from multiscale.upscale import kozeny_carman
+
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(5.5, 4.2), dpi=130)
+    porosities = []
+    for region in ("band", "host", "image"):
+        xs, ys = [], []
+        for snap in results["snapshots"]:
+            r = snap.get(region)
+            if not r or not r.get("k_cells"):
+                continue
+            xs += r["porosity_cells"]
+            ys += [float(np.trace(np.asarray(k))) / 3 / DARCY for k in r["k_cells"]]
+        if xs:
+            ax.scatter(xs, ys, s=12, color=COLOURS[region], alpha=0.7, label=f"{region} cells (LBM)")
+            porosities += xs
+    d50 = results.get("d50")
+    if d50 and porosities:
+        n = np.linspace(max(0.05, min(porosities) - 0.03), min(0.9, max(porosities) + 0.03), 100)
+        ax.plot(n, kozeny_carman(n, d50) / DARCY, "k-", lw=1, label=f"Kozeny-Carman, d = d50 = {d50:.3g} m")
+    ax.set_yscale("log")
+    ax.set_xlabel("cell porosity")
+    ax.set_ylabel("k = trace/3 [D]")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)

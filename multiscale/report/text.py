@@ -1,0 +1,205 @@
+"""``report.md`` from ``results.json``, and a self-contained ``report.html`` from the markdown."""
+
+from __future__ import annotations
+
+import html
+import re
+
+import numpy as np
+
+from multiscale import DARCY
+
+__all__ = ["markdown_report", "html_report", "checks"]
+
+
+def _f(value, fmt: str = ".3g") -> str:
+    return "–" if value is None else format(value, fmt)
+
+
+def _pair(a, b, fmt: str = ".3g") -> str:
+    return f"{_f(a, fmt)} → {_f(b, fmt)}"
+
+
+def checks(results: dict) -> list[tuple[str, bool | None, str]]:
+    """The shear-band expectations (issue 6's "done when"), each ``(what, passed, measured)``."""
+    snaps = results["snapshots"]
+    first, last = snaps[0], snaps[-1]
+    if not (last.get("band") and last.get("host")):
+        return []
+    out = []
+    if len(snaps) > 1:
+        db = last["band"]["porosity"] - first["band"]["porosity"]
+        dh = last["host"]["porosity"] - first["host"]["porosity"]
+        out.append(("the band dilates more than the host", db > dh, f"porosity change band {db:+.4f}, host {dh:+.4f}"))
+    kb, kh = last["band"]["k_normal_darcy"], last["host"]["k_normal_darcy"]
+    if kb is not None and kh is not None:
+        kbp, khp = last["band"]["k_parallel_darcy"], last["host"]["k_parallel_darcy"]
+        out.append(("k in the band exceeds k in the host (last snapshot, normal and parallel)",
+                    kb > kh and kbp > khp, f"normal {kb:.4g} vs {kh:.4g} D, parallel {kbp:.4g} vs {khp:.4g} D"))
+        for region in ("band", "host"):
+            r = last[region]
+            ratio = r["k_normal_darcy"] / r["k_parallel_darcy"]
+            out.append((f"|k_normal / k_parallel - 1| <= 0.25 in the {region}", abs(ratio - 1) <= 0.25,
+                        f"ratio {ratio:.3f}"))
+    return out
+
+
+def _paper_reading(results: dict) -> list[str]:
+    from multiscale.report import PAPER
+    from multiscale.upscale import kozeny_carman
+
+    # the grain size at which Kozeny-Carman gives the paper's band k at its band porosity
+    kc_unit = float(kozeny_carman(PAPER["porosity"]["band"][1], 1.0))
+    implied = np.sqrt(PAPER["k_normal_darcy"]["band"] * DARCY / kc_unit)
+    d50 = results.get("d50")
+    lines = [
+        "## How the paper's sizes are read",
+        "",
+        f"The paper states unit cells of {PAPER['cell_size_mm']:g} mm with d50 = {PAPER['d50_mm']:g} mm: a cell smaller "
+        "than one grain could not hold the pore network its Fig. 4 shows. We read its cells as a few grain "
+        f"diameters (here {results['cell_size'] / d50:.3g} d50)" if d50 else
+        f"The paper states unit cells of {PAPER['cell_size_mm']:g} mm with d50 = {PAPER['d50_mm']:g} mm.",
+        "and its Cheeger sample boxes of 1 to 512 mm³ as (k d50/2)³, k = 1 … 8. Permeability scales with the "
+        "grain size squared, so we compare k / d50². Kozeny–Carman (C = 180) gives the paper's band value "
+        f"{PAPER['k_normal_darcy']['band']:g} D at porosity {PAPER['porosity']['band'][1]} for d = "
+        f"{implied * 1e3:.2f} mm, not {PAPER['d50_mm']:g} mm: its darcy values belong to grains of about a "
+        "millimetre. The table gives k / d50² for the paper with that implied d.",
+        "",
+    ]
+    return lines, implied
+
+
+def markdown_report(results: dict, figures: list[str], dem_summary: dict | None) -> str:
+    """The report as markdown (figures referenced as ``figures/<name>``)."""
+    from multiscale.report import PAPER
+
+    snaps = results["snapshots"]
+    first, last = snaps[0], snaps[-1]
+    sc = results["scene"]
+    lines = [f"# multiscale report: scene `{sc['name']}`", "",
+             f"Source: **{sc['source']}**; scene hash `{sc['hash'][:12]}`; d50 = {_f(results['d50'], '.4g')} m; "
+             f"unit cell {results['cell_size']:.4g} m; voxel {results['voxel_size']:.4g} m.", ""]
+    if results.get("image"):
+        im = results["image"]
+        lines += [f"Image: {' x '.join(map(str, im['image_shape']))} voxels, porosity {im['image_porosity']:.4f}; "
+                  f"{' x '.join(map(str, im['grid']))} cells of {im['voxels_per_cell']} voxels "
+                  "(k_n is k_zz, k_p is k_xx).", ""]
+    band = results["band"]
+    if band:
+        lines += [f"Shear band: centre z = {band['center']:.4g} m, thickness {band['thickness']:.4g} m"
+                  + (f", rotation contrast {band['contrast']:.3g}" if band.get("contrast") else " (given)") + ".", ""]
+    if last.get("band") and last.get("host"):
+        reading, implied = _paper_reading(results)
+        d50 = results["d50"]
+        lines += ["## Beside the paper", "",
+                  "| quantity | paper, band | ours, band | paper, host | ours, host |", "| --- | --- | --- | --- | --- |"]
+        for key, label, fmt in (("porosity", "porosity, first → last snapshot", ".3f"),
+                                ("euler_mean", "Euler characteristic (cell mean), first → last", ".4g")):
+            p = PAPER[key]
+            lines.append(f"| {label} | {_pair(*p['band'], fmt)} | {_pair(first['band'][key], last['band'][key], fmt)} | "
+                         f"{_pair(*p['host'], fmt)} | {_pair(first['host'][key], last['host'][key], fmt)} |")
+        for key, label in (("k_normal_darcy", "k normal to the band [D], last"),
+                           ("k_parallel_darcy", "k parallel (shear direction) [D], last")):
+            p = PAPER[key]
+            lines.append(f"| {label} | {p['band']:g} | {_f(last['band'][key], '.4g')} | {p['host']:g} | "
+                         f"{_f(last['host'][key], '.4g')} |")
+            lines.append(f"| {label.split(' [')[0]} / d50², last | {p['band'] * DARCY / implied**2:.3g} | "
+                         f"{_f(None if last['band'][key] is None else last['band'][key] * DARCY / d50**2)} | "
+                         f"{p['host'] * DARCY / implied**2:.3g} | "
+                         f"{_f(None if last['host'][key] is None else last['host'][key] * DARCY / d50**2)} |")
+        lines.append(f"| mean Cheeger quotient, last | < 1, lower | {_f(last['band']['cheeger_mean'])} | < 1 | "
+                     f"{_f(last['host']['cheeger_mean'])} |")
+        lines += [""] + reading
+        verdicts = checks(results)
+        if verdicts:
+            lines += ["## Checks", ""]
+            lines += [f"- {'PASS' if ok else 'FAIL'}: {what} ({measured})" for what, ok, measured in verdicts]
+            lines.append("")
+    lines += ["## Snapshots", ""]
+    regions = [r for r in ("band", "host", "image") if last.get(r)]
+    head = ["strain", "stress ratio"] + [f"{q} {r}" for r in regions for q in ("porosity", "χ", "Cheeger",
+                                                                              "k_n [D]", "k_p [D]")]
+    head.append("specimen k_eff diag [D]")
+    lines += ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+    for s in snaps:
+        cells = [_f(None if s["strain"] is None else 100 * s["strain"], "g") + (" %" if s["strain"] is not None else ""),
+                 _f(s["stress_ratio"])]
+        for r in regions:
+            x = s[r]
+            cells += [_f(x["porosity"], ".4f"), _f(x["euler_mean"], ".4g"), _f(x["cheeger_mean"]),
+                      _f(x["k_normal_darcy"], ".4g"), _f(x["k_parallel_darcy"], ".4g")]
+        k = s["specimen"]["k_eff_darcy"]
+        cells.append("–" if k is None else ", ".join(f"{k[i][i]:.4g}" for i in range(3)))
+        lines.append("| " + " | ".join(cells) + " |")
+    lines.append("")
+    lines += ["## Averages at the last snapshot (diagonal xx, yy, zz, darcy)", "",
+              "| region | FEM | arithmetic | harmonic | geometric | Kozeny–Carman |", "| --- | --- | --- | --- | --- | --- |"]
+    for r in regions:
+        x = last[r]
+        if x["k_arithmetic_darcy"] is None:
+            continue
+        diag = lambda t: ", ".join(f"{t[i][i]:.4g}" for i in range(3))  # noqa: E731
+        fem = f"{x['k_parallel_darcy']:.4g}, –, {x['k_normal_darcy']:.4g}"
+        lines.append(f"| {r} | {fem} | {diag(x['k_arithmetic_darcy'])} | {diag(x['k_harmonic_darcy'])} | "
+                     f"{diag(x['k_geometric_darcy'])} | {_f(x['k_kozeny_carman_darcy'], '.4g')} |")
+    lines.append("")
+    if dem_summary and "peak_stress_ratio" in dem_summary:
+        d = dem_summary
+        lines += ["## DEM", "",
+                  f"- peak stress ratio τ/σn {d['peak_stress_ratio']:.3f}; final volumetric strain "
+                  f"{100 * d['final_volumetric_strain']:+.2f} % (dilation > 0)",
+                  f"- consolidated porosity {d['consolidated_porosity']:.4f}; mean overlap {d['mean_overlap_d50']:.2%} "
+                  f"of d50; Love–Weber vs platen stress {d['love_weber_vs_platen_max_rel_err']:.2%}",
+                  f"- time step {d['timestep']:.3g} s ({d['timestep'] / d['critical_timestep']:.2f} of critical); "
+                  f"inertial number {d['inertial_number']:.2g}; {d['ranks']} LIGGGHTS rank(s)", ""]
+    lines += ["## Timings [s]", "", "| stage | seconds |", "| --- | --- |"]
+    lines += [f"| {k} | {_f(v, '.1f')} |" for k, v in results["timings"].items()]
+    lines += ["", "## Figures", ""]
+    lines += [f"![{name}](figures/{name})" for name in figures]
+    lines += ["", f"Versions: {', '.join(f'{k} {v}' for k, v in results['versions'].items() if v)}", ""]
+    return "\n".join(lines)
+
+
+def _inline(text: str) -> str:
+    text = html.escape(text)
+    text = re.sub(r"\*\*(.+?)\*\*", r"<b>\1</b>", text)
+    return re.sub(r"`(.+?)`", r"<code>\1</code>", text)
+
+
+def html_report(markdown: str, images: dict[str, str]) -> str:
+    """A self-contained HTML page of the markdown (figures embedded as base64 PNG)."""
+    body, table = [], []
+
+    def flush_table() -> None:
+        if table:
+            rows = [r for r in table if not re.fullmatch(r"\|( *-+ *\|)+", r.replace(" ", "").replace("---", "-"))]
+            rows = [r for r in rows if set(r.replace("|", "").strip()) - set("- ")]
+            cells = [[c.strip() for c in r.strip("|").split("|")] for r in rows]
+            out = ["<table>"] + [f"<tr>{''.join(f'<{t}>{_inline(c)}</{t}>' for c in row)}</tr>"
+                                 for row, t in zip(cells, ["th"] + ["td"] * (len(cells) - 1))] + ["</table>"]
+            body.extend(out)
+            table.clear()
+
+    for line in markdown.splitlines():
+        if line.startswith("|"):
+            table.append(line)
+            continue
+        flush_table()
+        image = re.fullmatch(r"!\[(.*?)\]\(figures/(.+?)\)", line)
+        if image and image.group(2) in images:
+            body.append(f'<figure><img alt="{html.escape(image.group(1))}" '
+                        f'src="data:image/png;base64,{images[image.group(2)]}"><figcaption>'
+                        f"{html.escape(image.group(2))}</figcaption></figure>")
+        elif line.startswith("#"):
+            level = len(line) - len(line.lstrip("#"))
+            body.append(f"<h{level}>{_inline(line[level:].strip())}</h{level}>")
+        elif line.startswith("- "):
+            body.append(f"<li>{_inline(line[2:])}</li>")
+        elif line.strip():
+            body.append(f"<p>{_inline(line)}</p>")
+    flush_table()
+    style = ("body{font-family:sans-serif;max-width:70em;margin:2em auto;line-height:1.4}"
+             "table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #bbb;padding:3px 8px;"
+             "font-size:90%}img{max-width:100%}figure{margin:1em 0}")
+    return (f"<!DOCTYPE html>\n<html><head><meta charset='utf-8'><title>multiscale report</title>"
+            f"<style>{style}</style></head><body>\n" + "\n".join(body) + "\n</body></html>\n")

@@ -1,0 +1,99 @@
+"""The ``topology`` pipeline stage: Euler characteristic of every cell's pore space and the
+Cheeger constant of the contact network in and out of the band, at every snapshot.
+
+Output (``DIR/topology/``): ``topology.json`` and, per snapshot with contacts,
+``cheeger_<label>.json`` (the sampled boxes) and ``figures/cheeger_<label>.png`` (the paper's Fig. 3).
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from multiscale.scene import Scene
+
+__all__ = ["topology_stage", "cheeger_box_volumes"]
+
+log = logging.getLogger(__name__)
+
+
+def cheeger_box_volumes(d50: float, smallest_length: float) -> list[float]:
+    """Sample-box volumes [m^3]: (k d50 / 2)^3 for k = 1..8, i.e. the paper's 1 to 512 mm^3 with
+    its lengths read in units of d50 / 2 (its 4 mm cell is our 2-d50 cell); edges shorter than
+    the specimen's smallest length only."""
+    return [(k * d50 / 2) ** 3 for k in range(1, 9) if k * d50 / 2 < smallest_length]
+
+
+def _cheeger(particles, contacts, band: dict, d50: float, scene: Scene, label: str, out: Path, figure: bool) -> dict:
+    from multiscale.pipeline import write_json_atomic
+    from multiscale.topology import cheeger_bounds, cheeger_sampling, contact_graph, plot_cheeger
+
+    graph = contact_graph(contacts, particles.n)
+    z = particles.x[:, 2]
+    margin = scene.analysis.platen_margin_d50 * d50
+    inside = np.abs(z - band["center"]) <= band["thickness"] / 2
+    away = (z >= z.min() + margin) & (z <= z.max() - margin)
+    centers_in, centers_out = particles.x[inside], particles.x[~inside & away]
+    if len(centers_in) == 0 or len(centers_out) == 0:
+        raise ValueError(f"Cheeger sampling: {len(centers_in)} grain centres in the band and {len(centers_out)} in "
+                         f"the host at least analysis.platen_margin_d50 = {scene.analysis.platen_margin_d50:g} d50 "
+                         "from the platens. Hint: lower platen_margin_d50 or use a taller specimen")
+    sizes = cheeger_box_volumes(d50, float(particles.period[:2].min()))
+    seed = scene.specimen.seed if scene.specimen is not None else 0
+    samples = cheeger_sampling(graph, particles, centers_in, centers_out, sizes,
+                               samples=scene.analysis.cheeger_samples, seed=seed)
+    write_json_atomic(out / f"cheeger_{label}.json", {"box_volumes_m3": sizes, "samples": samples.rows(),
+                                                       "n_empty": samples.n_empty, "n_too_large": samples.n_too_large})
+    if figure:
+        (out / "figures").mkdir(exist_ok=True)
+        plot_cheeger(samples, out / "figures" / f"cheeger_{label}.png",
+                     title=f"Cheeger quotient vs grains, {label} % shear strain")
+    bounds = cheeger_bounds(graph)
+    return {"band_mean": samples.mean_quotient(True), "host_mean": samples.mean_quotient(False),
+            "band_min": float(samples.quotient[samples.inside].min()) if samples.inside.any() else None,
+            "host_min": float(samples.quotient[~samples.inside].min()) if (~samples.inside).any() else None,
+            "samples": len(samples.quotient), "n_empty": samples.n_empty, "n_too_large": samples.n_too_large,
+            "spectral": {"lambda2": bounds.lambda2, "conductance_lower": bounds.lower,
+                         "conductance_upper": bounds.upper, "sweep_conductance": bounds.sweep.conductance,
+                         "sweep_edge_expansion": bounds.sweep.edge_expansion, "n_components": bounds.n_components,
+                         "n_isolated": bounds.n_isolated, "analysed_nodes": bounds.analysed_nodes}}
+
+
+def topology_stage(scene: Scene, out: Path, cells_dir: Path, dem_dir: Path | None) -> dict:
+    """Run the ``topology`` stage into ``out``; returns its summary.
+
+    The Euler-Poincare characteristic is that of each cell's pore space (26-connected pores,
+    the cell padded with solid; :func:`multiscale.topology.euler_characteristic`). The Cheeger
+    quotients need contacts: for an image, or a dump without contact dumps, they are ``None``.
+    """
+    from tqdm import tqdm
+
+    from multiscale.dem.stage import load_snapshot
+    from multiscale.pipeline import write_json_atomic
+    from multiscale.topology import euler_characteristic
+    from multiscale.voxel.stage import load_cells
+
+    out = Path(out)
+    meta, images = load_cells(cells_dir)
+    rows = []
+    for k, snap in enumerate(tqdm(meta["snapshots"], desc="topology", leave=False)):
+        euler = [int(euler_characteristic(~solid)) for solid in images[snap["label"]]]
+        cheeger = None
+        if dem_dir is not None and meta["band"] is not None:
+            particles, contacts = load_snapshot(dem_dir, snap["strain"])
+            if contacts is not None:
+                cheeger = _cheeger(particles, contacts, meta["band"], meta["d50"], scene, snap["label"], out,
+                                   figure=k == len(meta["snapshots"]) - 1)
+        rows.append({"strain": snap["strain"], "label": snap["label"], "euler_cells": euler, "cheeger": cheeger})
+    write_json_atomic(out / "topology.json", {"connectivity": 26, "snapshots": rows})
+    regions = [c["region"] for c in meta["snapshots"][-1]["cells"]]
+    summary = {}
+    for region in sorted(set(regions)):
+        values = [e for e, r in zip(rows[-1]["euler_cells"], regions) if r == region]
+        summary[f"euler_{region}_last"] = float(np.mean(values))
+    if rows[-1]["cheeger"] is not None:
+        summary["cheeger_band_last"] = rows[-1]["cheeger"]["band_mean"]
+        summary["cheeger_host_last"] = rows[-1]["cheeger"]["host_mean"]
+    return summary

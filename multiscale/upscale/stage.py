@@ -1,0 +1,139 @@
+"""The ``upscale`` pipeline stage: effective permeability of the band, the host and the specimen.
+
+Per snapshot and region (band, host; or the image), the cells' symmetric LBM tensors are laid
+side by side in one layer (a near-square ``a x b x 1`` block, in placement order: the band is a
+layer) and upscaled by the mixed FEM, beside their arithmetic, harmonic and geometric means and
+Kozeny-Carman. The specimen's cell field tiles the whole specimen with cells of the unit-cell
+size; a cell whose centre lies in the band takes the tensor of a band cell, any other that of a
+host cell (drawn with the scene's seed), so the band sits in the host as in the specimen.
+An image's cells are upscaled in their own grid. Cells without a percolating path (k = 0) are
+given eigenvalues of :data:`FLOOR` times the field's largest (counted in ``floored_cells``).
+
+Output (``DIR/upscale/``): ``upscale.json`` and, for the last snapshot, ``specimen.xdmf``
+(pressure, flux and K of the first load case, ParaView).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from pathlib import Path
+
+import numpy as np
+
+from multiscale import DARCY
+from multiscale.scene import Scene
+
+__all__ = ["upscale_stage", "FLOOR", "layer_shape", "specimen_field"]
+
+log = logging.getLogger(__name__)
+
+#: Relative eigenvalue floor for impermeable cells.
+FLOOR = 1e-9
+
+#: Fields with more FEM cells than this use the iterative solver (MUMPS LU is slow beyond).
+DIRECT_LIMIT = 4096
+
+
+def layer_shape(n: int) -> tuple[int, int, int]:
+    """The near-square ``(a, b, 1)`` block of ``n`` cells (``a >= b``, ``a b = n``)."""
+    b = max(d for d in range(1, int(math.isqrt(n)) + 1) if n % d == 0)
+    return (n // b, b, 1)
+
+
+def specimen_field(box_lo, box_hi, cell: float, band: dict, band_k, host_k, seed: int):
+    """Tensor field (nx, ny, nz, 3, 3) tiling the specimen box, and its cell edge lengths (3,).
+
+    Counts per axis ``max(1, round(length / cell))``; a cell whose centre lies in the band
+    (``|z - center| <= thickness / 2``) takes a tensor drawn from ``band_k``, else from ``host_k``.
+    """
+    lo, hi = np.asarray(box_lo, float), np.asarray(box_hi, float)
+    counts = np.maximum(1, np.rint((hi - lo) / cell)).astype(int)
+    size = (hi - lo) / counts
+    z = lo[2] + size[2] * (np.arange(counts[2]) + 0.5)
+    inside = np.abs(z - band["center"]) <= band["thickness"] / 2
+    rng = np.random.default_rng(seed)
+    field = np.empty(tuple(counts) + (3, 3))
+    for k in range(counts[2]):
+        pool = band_k if inside[k] else host_k
+        picks = rng.integers(0, len(pool), size=(counts[0], counts[1]))
+        field[:, :, k] = np.asarray(pool)[picks]
+    return field, size, inside
+
+
+def _upscale(k_field, size, scene: Scene, comm, xdmf=None) -> dict:
+    from multiscale.upscale import check_tensors, effective_permeability
+
+    floored = check_tensors(k_field, FLOOR)
+    values = np.linalg.eigvalsh(np.asarray(k_field).reshape(-1, 3, 3))
+    n_floored = int(np.count_nonzero(values.min(axis=1) < FLOOR * values.max()))
+    n_fem = int(np.prod(floored.shape[:3])) * scene.analysis.fem_refine ** 3
+    solver = "direct" if n_fem <= DIRECT_LIMIT else "iterative"
+    result = effective_permeability(floored, size, bc=scene.analysis.fem_bc, refine=scene.analysis.fem_refine,
+                                    solver=solver, comm=comm, xdmf=xdmf)
+    return {"k_eff": result.k_eff.tolist(), "cells": list(floored.shape[:3]), "cell_size": np.asarray(size).tolist(),
+            "floored_cells": n_floored, "solver": solver, "dofs": result.dofs,
+            "seconds": result.mesh_seconds + result.solve_seconds}, floored
+
+
+def _region(k_cells, porosities, d50, scene, comm, shape=None) -> dict:
+    from multiscale.upscale import arithmetic_mean, geometric_mean, harmonic_mean, kozeny_carman
+
+    k_cells = np.asarray(k_cells)
+    shape = shape or layer_shape(len(k_cells))
+    fem, floored = _upscale(k_cells.reshape(tuple(shape) + (3, 3)), 1.0, scene, comm)
+    # the cell edge cancels in k_eff of a uniform-size block; 1 m keeps the mesh well scaled
+    porosity = float(np.mean(porosities))
+    out = {"fem": fem, "porosity": porosity,
+           "arithmetic": arithmetic_mean(floored).tolist(), "harmonic": harmonic_mean(floored).tolist(),
+           "geometric": geometric_mean(floored).tolist(), "kozeny_carman": None}
+    if d50 is not None and 0 < porosity < 1:
+        out["kozeny_carman"] = float(kozeny_carman(porosity, d50))
+    return out
+
+
+def upscale_stage(scene: Scene, out: Path, cells_dir: Path, lbm_dir: Path, comm) -> dict:
+    """Run the ``upscale`` stage into ``out`` (collective over ``comm``); returns its summary."""
+    from multiscale.lbm.stage import load_tensors
+    from multiscale.pipeline import _collective, write_json_atomic
+    from multiscale.voxel.stage import load_cells
+
+    out = Path(out)
+    meta = _collective(comm, lambda: load_cells(cells_dir)[0])
+    tensors = _collective(comm, lambda: load_tensors(lbm_dir))
+    seed = scene.specimen.seed if scene.specimen is not None else 0
+    rows = []
+    for s, (snap, lbm) in enumerate(zip(meta["snapshots"], tensors["snapshots"])):
+        regions = [c["region"] for c in snap["cells"]]
+        k_sym = [np.asarray(c["k_sym"]) for c in lbm["cells"]]
+        row = {"strain": snap["strain"], "label": snap["label"], "regions": {}, "specimen": None}
+        for region in ("band", "host", "image"):
+            idx = [i for i, r in enumerate(regions) if r == region]
+            if not idx:
+                continue
+            shape = tuple(meta["grid"]) if region == "image" else None
+            row["regions"][region] = _region([k_sym[i] for i in idx], [lbm["cells"][i]["porosity"] for i in idx],
+                                             meta["d50"], scene, comm, shape)
+        last = s == len(meta["snapshots"]) - 1
+        if meta["band"] is not None and {"band", "host"} <= set(row["regions"]):
+            field, size, inside = specimen_field(*meta["specimen_box"], meta["cell_size"], meta["band"],
+                                                 [k_sym[i] for i, r in enumerate(regions) if r == "band"],
+                                                 [k_sym[i] for i, r in enumerate(regions) if r == "host"], seed)
+            xdmf = str(out / "specimen.xdmf") if last else None
+            row["specimen"], _ = _upscale(field, size, scene, comm, xdmf=xdmf)
+            row["specimen"]["band_layers"] = [bool(b) for b in inside]
+        elif "image" in row["regions"]:
+            row["specimen"] = row["regions"]["image"]["fem"]
+        rows.append(row)
+
+    def write() -> dict:
+        write_json_atomic(out / "upscale.json", {"bc": scene.analysis.fem_bc, "refine": scene.analysis.fem_refine,
+                                                 "floor": FLOOR, "snapshots": rows})
+        last = rows[-1]
+        summary = {f"k_{r}_darcy_last": np.diag(v["fem"]["k_eff"]).tolist() for r, v in last["regions"].items()}
+        summary = {k: [x / DARCY for x in v] for k, v in summary.items()}
+        if last["specimen"] is not None:
+            summary["k_specimen_darcy_last"] = (np.diag(last["specimen"]["k_eff"]) / DARCY).tolist()
+        return summary
+
+    return _collective(comm, write)

@@ -1,0 +1,135 @@
+"""3-D images of rocks (the ``image`` entry point): read, threshold, tile into unit cells."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["read_image", "segment", "tile_cells", "synthetic_rock", "write_tiff_stack"]
+
+log = logging.getLogger(__name__)
+
+
+def read_image(path, shape=None, dtype: str = "uint8") -> np.ndarray:
+    """A 3-D grey (or binary) image indexed ``[x, y, z]``.
+
+    Parameters
+    ----------
+    path : str or Path
+        ``.npy`` (array as saved, ``[x, y, z]``); ``.raw`` (no header, C order with ``shape``
+        ``[nx, ny, nz]`` and ``dtype``, so x varies slowest); ``.tif``/``.tiff`` stack (one
+        page per z slice, rows = y, columns = x).
+    shape : sequence of 3 int
+        Needed for ``.raw``.
+    dtype : str
+        Element type of a ``.raw`` file.
+
+    Raises
+    ------
+    ValueError
+        Wrong size, not 3-D, or an unreadable file, with the reason.
+    """
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix == ".npy":
+        image = np.load(path, allow_pickle=False)
+    elif suffix == ".raw":
+        if shape is None or len(shape) != 3:
+            raise ValueError(f"{path}: a .raw image needs shape = [nx, ny, nz]")
+        expected = int(np.prod(shape)) * np.dtype(dtype).itemsize
+        size = path.stat().st_size
+        if size != expected:
+            raise ValueError(f"{path}: {size} bytes, but shape {list(shape)} of {dtype} needs {expected}. "
+                             "Hint: check source.shape and source.dtype")
+        image = np.fromfile(path, dtype=dtype).reshape(tuple(shape))
+    elif suffix in (".tif", ".tiff"):
+        from PIL import Image, ImageSequence
+
+        with Image.open(path) as tif:
+            slices = [np.asarray(page).T for page in ImageSequence.Iterator(tif)]
+        image = np.stack(slices, axis=2)
+    else:
+        raise ValueError(f"{path}: unknown image type {suffix!r}; allowed: .npy, .raw, .tif, .tiff")
+    if image.ndim != 3:
+        raise ValueError(f"{path}: a {image.ndim}-D array, expected a 3-D image")
+    log.info("image %s: %s voxels of %s", path.name, list(image.shape), image.dtype)
+    return image
+
+
+def segment(image: np.ndarray, threshold: float, solid: str = "above") -> np.ndarray:
+    """Binary solid mask: voxels above (or below) ``threshold`` are solid.
+
+    Raises
+    ------
+    ValueError
+        When every voxel lands on one side (the threshold is outside the grey range).
+    """
+    if solid not in ("above", "below"):
+        raise ValueError(f"solid = {solid!r}: must be 'above' or 'below'")
+    mask = image > threshold if solid == "above" else image < threshold
+    fraction = float(mask.mean())
+    if fraction in (0.0, 1.0):
+        raise ValueError(f"source.threshold = {threshold!r}: makes every voxel {'solid' if fraction else 'pore'} "
+                         f"(grey values span {float(image.min())!r} .. {float(image.max())!r}). Hint: pick a "
+                         "threshold between the pore and grain grey levels")
+    return mask
+
+
+def tile_cells(solid: np.ndarray, cell_voxels: int, max_cells: int | None = None):
+    """Cubic cells of ``cell_voxels`` tiling the image (a centred block of them).
+
+    Returns ``(grid, cells)``: the block's cell counts (nx, ny, nz) and the cell images in
+    C order of their grid index.  With ``max_cells`` the block shrinks, its longest side
+    first, until it holds at most that many cells.
+
+    Raises
+    ------
+    ValueError
+        When not one cell fits in the image.
+    """
+    counts = [n // cell_voxels for n in solid.shape]
+    if min(counts) < 1:
+        raise ValueError(f"source.cell_voxels = {cell_voxels}: larger than the image {list(solid.shape)}. "
+                         "Hint: smaller cells")
+    while max_cells is not None and int(np.prod(counts)) > max_cells:
+        counts[int(np.argmax(counts))] -= 1
+    start = [(n - c * cell_voxels) // 2 for n, c in zip(solid.shape, counts)]
+    cells = []
+    for i in range(counts[0]):
+        for j in range(counts[1]):
+            for k in range(counts[2]):
+                lo = [s + q * cell_voxels for s, q in zip(start, (i, j, k))]
+                cells.append(np.ascontiguousarray(solid[lo[0]:lo[0] + cell_voxels, lo[1]:lo[1] + cell_voxels,
+                                                        lo[2]:lo[2] + cell_voxels]))
+    return tuple(counts), cells
+
+
+def synthetic_rock(shape=(64, 64, 64), porosity: float = 0.25, grain_radius: float = 6.0, seed: int = 0) -> np.ndarray:
+    """A grey image (uint8, grains 200, pores 50) of overlapping spherical grains, periodic.
+
+    Grains are added at random until the pore fraction falls to ``porosity``: a stand-in for
+    a micro-CT image of a well-sorted sandstone, for demos and tests.
+    """
+    if not 0.05 <= porosity < 1:
+        raise ValueError(f"porosity = {porosity!r}: must lie in [0.05, 1)")
+    rng = np.random.default_rng(seed)
+    shape = tuple(int(n) for n in shape)
+    solid = np.zeros(shape, dtype=bool)
+    grid = np.ogrid[tuple(slice(0, n) for n in shape)]
+    while 1.0 - solid.mean() > porosity:
+        centre = rng.uniform(0, 1, 3) * np.asarray(shape)
+        r = grain_radius * rng.uniform(0.8, 1.2)
+        # minimum-image distance: the image is periodic like a unit cell
+        d2 = sum(((g - c + n / 2) % n - n / 2) ** 2 for g, c, n in zip(grid, centre, shape))
+        solid |= d2 <= r * r
+    return np.where(solid, 200, 50).astype(np.uint8)
+
+
+def write_tiff_stack(path, image: np.ndarray) -> None:
+    """Write a 3-D ``[x, y, z]`` uint8 image as a multi-page TIFF (one page per z), as :func:`read_image` reads it."""
+    from PIL import Image
+
+    pages = [Image.fromarray(np.ascontiguousarray(image[:, :, k].T)) for k in range(image.shape[2])]
+    pages[0].save(path, save_all=True, append_images=pages[1:], compression="tiff_lzw")

@@ -1,0 +1,167 @@
+"""The ``cells`` pipeline stage: the band, unit cells in and out of it, their voxel images and stresses.
+
+Output (``DIR/cells/``): ``cells.json`` (band, cell boxes, porosities, stresses per snapshot)
+and ``snap_<label>/solid.npz`` (array ``solid``: the cells' solid masks, shape (cells, n, n, n)).
+The cells are placed once, on the last (most sheared) snapshot, and the same boxes are cut from
+every snapshot, so each cell follows the same slab of the specimen through the shear.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from multiscale.scene import Scene
+
+__all__ = ["cells_stage", "load_cells", "snapshot_strains", "snapshot_label"]
+
+log = logging.getLogger(__name__)
+
+
+def snapshot_strains(scene: Scene) -> tuple:
+    """The shear strains of a scene's snapshots (``(None,)`` for an image)."""
+    if scene.source.kind == "image":
+        return (None,)
+    if scene.source.kind == "dump":
+        return tuple(scene.source.strains)
+    return tuple(scene.loading.snapshot_strains)
+
+
+def snapshot_label(strain) -> str:
+    """Folder label of a snapshot: the strain in percent (``"12"``), or ``"image"``."""
+    return "image" if strain is None else f"{100 * strain:g}"
+
+
+def load_cells(stage_dir) -> tuple[dict, dict]:
+    """``cells.json`` and, per snapshot label, the (cells, n, n, n) solid masks."""
+    stage_dir = Path(stage_dir)
+    meta = json.loads((stage_dir / "cells.json").read_text())
+    images = {}
+    for snap in meta["snapshots"]:
+        with np.load(stage_dir / f"snap_{snap['label']}" / "solid.npz") as f:
+            images[snap["label"]] = f["solid"]
+    return meta, images
+
+
+def _save_solid(folder: Path, solid: np.ndarray) -> None:
+    folder.mkdir(exist_ok=True)
+    tmp = folder / "solid.tmp.npz"
+    np.savez_compressed(tmp, solid=solid)
+    tmp.replace(folder / "solid.npz")
+
+
+def _region_stresses(particles, contacts, band, d50: float, specimen) -> dict:
+    """Love-Weber stress [Pa] of the specimen, the band slab and the host (the rest between the platens)."""
+    from multiscale.homogenize import slab_stress, specimen_stress
+
+    z = particles.x[:, 2]
+    bottom, top = float(z.min()) + d50, float(z.max()) - d50
+    lo, hi = band.center - band.thickness / 2, band.center + band.thickness / 2
+    host, volume = np.zeros((3, 3)), 0.0
+    for a, b in ((bottom, min(lo, top)), (max(hi, bottom), top)):
+        if b > a:
+            host += slab_stress(particles, contacts, a, b) * (b - a)
+            volume += b - a
+    sigma = np.asarray(specimen) if specimen is not None else specimen_stress(particles, contacts, d50)
+    return {"specimen": sigma.tolist(), "band": slab_stress(particles, contacts, max(lo, bottom), min(hi, top)).tolist(),
+            "host": (host / volume).tolist() if volume > 0 else None}
+
+
+def _image_cells(scene: Scene, out: Path) -> dict:
+    from multiscale.voxel import porosity
+    from multiscale.voxel.image import read_image, segment, tile_cells
+
+    src = scene.source
+    try:
+        grey = read_image(scene.resolve(src.path), src.shape or None, src.dtype)
+        solid = segment(grey, src.threshold, src.solid)
+    except ValueError as exc:
+        raise ValueError(f"source.path = {src.path!r}: {exc}") from None
+    grid, cells = tile_cells(solid, src.cell_voxels, src.max_cells)
+    edge = src.cell_voxels * src.voxel_size
+    rows = []
+    for index, image in enumerate(cells):
+        ijk = np.unravel_index(index, grid)
+        lo = [edge * q for q in ijk]
+        rows.append({"lo": lo, "hi": [v + edge for v in lo], "region": "image", "grid_index": [int(q) for q in ijk],
+                     "porosity": porosity(image)})
+    _save_solid(out / "snap_image", np.stack(cells))
+    return {"source": "image", "d50": src.grain_size, "cell_size": edge, "voxel_size": src.voxel_size,
+            "voxels_per_cell": src.cell_voxels, "band": None, "grid": list(grid),
+            "image_shape": list(solid.shape), "image_porosity": porosity(solid),
+            "snapshots": [{"strain": None, "label": "image", "cells": rows, "stress": None}]}
+
+
+def _grain_cells(scene: Scene, dem_dir: Path, out: Path) -> dict:
+    from multiscale import band as bandmod
+    from multiscale.dem.stage import load_snapshot
+    from multiscale.voxel import grid_shape, porosity, voxelize
+
+    a = scene.analysis
+    dem_summary = json.loads((dem_dir / "summary.json").read_text())
+    strains = snapshot_strains(scene)
+    last, _ = load_snapshot(dem_dir, strains[-1])
+    d50 = scene.d50 if scene.d50 is not None else dem_summary["d50"]
+    if scene.source.kind == "dump":
+        src = scene.source
+        band = bandmod.Band(center=src.band_center, thickness=src.band_thickness, normal=(0.0, 0.0, 1.0),
+                            contrast=None)
+    else:
+        band = bandmod.detect(last, min_contrast=a.min_band_contrast)
+    cell = scene.cell_size(d50)
+    cells = bandmod.place_cells(band, last, cell, a.cells_in_band, a.cells_in_host, d50=d50,
+                                platen_margin_d50=a.platen_margin_d50, host_gap=a.host_gap)
+    n_vox = grid_shape(cells[0].lo, cells[0].hi, d50 / a.voxels_per_d50)[0][0]
+    voxel = cell / n_vox
+    specimen_stress = {round(s["strain"], 9): s["stress"] for s in dem_summary.get("snapshots", [])}
+    snapshots = []
+    from tqdm import tqdm
+
+    for strain in tqdm(strains, desc="cells", leave=False):
+        particles, contacts = load_snapshot(dem_dir, strain)
+        images = np.stack([voxelize(particles, c.lo, c.hi, voxel) for c in cells])
+        label = snapshot_label(strain)
+        _save_solid(out / f"snap_{label}", images)
+        rows = [{"lo": list(c.lo), "hi": list(c.hi), "region": "band" if c.in_band else "host",
+                 "porosity": porosity(img)} for c, img in zip(cells, images)]
+        stress = None
+        if contacts is not None:
+            stress = _region_stresses(particles, contacts, band, d50, specimen_stress.get(round(strain, 9)))
+        snapshots.append({"strain": strain, "label": label, "cells": rows, "stress": stress})
+    box_lo, box_hi = last.box_lo.copy(), last.box_hi.copy()
+    box_lo[2], box_hi[2] = float(last.x[:, 2].min()), float(last.x[:, 2].max())
+    return {"source": scene.source.kind, "d50": d50, "cell_size": cell, "voxel_size": voxel,
+            "voxels_per_cell": int(n_vox), "specimen_box": [box_lo.tolist(), box_hi.tolist()],
+            "band": {"center": band.center, "thickness": band.thickness, "normal": list(band.normal),
+                     "contrast": band.contrast, "detected_at_strain": strains[-1],
+                     "given": scene.source.kind == "dump"},
+            "snapshots": snapshots}
+
+
+def cells_stage(scene: Scene, out: Path, dem_dir: Path | None) -> dict:
+    """Run the ``cells`` stage into ``out``; returns its summary (``cells.json`` is written too).
+
+    Raises
+    ------
+    ValueError
+        No band (its contrast is below ``analysis.min_band_contrast``), cells that do not
+        fit, or an unreadable image -- with the scene key to change.
+    """
+    from multiscale.pipeline import write_json_atomic
+
+    out = Path(out)
+    meta = _image_cells(scene, out) if scene.source.kind == "image" else _grain_cells(scene, Path(dem_dir), out)
+    write_json_atomic(out / "cells.json", meta)
+    last = meta["snapshots"][-1]["cells"]
+    summary = {"cells": len(last), "voxels_per_cell": meta["voxels_per_cell"], "voxel_size": meta["voxel_size"]}
+    for region in ("band", "host", "image"):
+        values = [c["porosity"] for c in last if c["region"] == region]
+        if values:
+            summary[f"porosity_{region}_last"] = float(np.mean(values))
+    if meta["band"] is not None:
+        summary["band"] = {k: meta["band"][k] for k in ("center", "thickness", "contrast")}
+    log.info("cells: %s", summary)
+    return summary

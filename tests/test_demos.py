@@ -1,0 +1,66 @@
+"""Every demo runs, in a tiny setting, as a user would start it (under mpirun where it says so)."""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+from multiscale._subprocess import mpi_free_env
+
+from conftest import ROOT
+from test_stages import check_contract
+
+MPIRUN = shutil.which("mpirun")
+
+
+def run_demo(name, *args, ranks=1, timeout=600):
+    command = [sys.executable, str(ROOT / "demos" / name), *args]
+    if ranks > 1:
+        command = [MPIRUN, "-n", str(ranks), *command]
+    # one numba thread per rank: the ranks already fill the cores
+    env = mpi_free_env({"PYTHONPATH": str(ROOT), "NUMBA_NUM_THREADS": "1" if ranks > 1 else "2"})
+    if os.geteuid() == 0:  # CI and containers run as root, which OpenMPI refuses unless told
+        env.update(OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
+    done = subprocess.run(command, capture_output=True, text=True, env=env, cwd=ROOT, timeout=timeout)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    return done.stdout
+
+
+@pytest.mark.skipif(MPIRUN is None, reason="needs mpirun")
+def test_demo_shear_band_tiny_end_to_end_then_reused(tmp_path):
+    out = tmp_path / "tiny"
+    first = run_demo("demo_shear_band.py", "--scene", "scenes/tiny.toml", "--out", str(out), ranks=2)
+    assert "dem run" in first and "report run" in first
+    results = json.loads((out / "report" / "results.json").read_text())
+    check_contract(results)
+    assert [s["strain"] for s in results["snapshots"]] == [0.0, 0.06, 0.12]
+    assert results["snapshots"][-1]["stress_ratio"] > 0.3
+    for figure in ("stress_dilatancy.png", "rotation_12.png", "cheeger_12.png", "streamlines_band.png",
+                   "streamlines_host.png", "evolution.png", "k_vs_porosity.png"):
+        assert (out / "report" / "figures" / figure).is_file(), figure
+    assert set(results["timings"]) == {"dem", "cells", "topology", "lbm", "upscale"}
+    second = run_demo("demo_shear_band.py", "--scene", "scenes/tiny.toml", "--out", str(out), ranks=2)
+    assert "run" not in second.split("stages:")[1].split("\n")[0], second
+
+
+def test_demo_sphere_arrays(tmp_path):
+    text = run_demo("demo_sphere_arrays.py", "--diameters", "8", "--fractions", "0.5236",
+                    "--plot", str(tmp_path / "za.png"))
+    error = float(text.split("error")[1].split("%")[0])
+    assert abs(error) < 5 and (tmp_path / "za.png").is_file()  # d = 8: -0.5 % (issue 5's table)
+
+
+@pytest.mark.skipif(MPIRUN is None, reason="needs mpirun")
+def test_demo_upscaling_layers_are_exact():
+    text = run_demo("demo_upscaling.py", "--cells", "3", ranks=2)
+    line = next(l for l in text.splitlines() if l.startswith("layers:"))
+    assert "k_xx = 50.5 D (arithmetic 50.5)" in line and "k_zz = 1.9802 D (harmonic 1.9802)" in line
+
+
+@pytest.mark.skipif(MPIRUN is None, reason="needs mpirun")
+def test_demo_rock_image(tmp_path):
+    text = run_demo("demo_rock_image.py", "--size", "32", "--cell", "16", "--out", str(tmp_path / "rock"), ranks=2)
+    assert "k_eff diagonal [D]" in text and (tmp_path / "rock" / "report" / "report.html").is_file()

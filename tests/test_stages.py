@@ -1,0 +1,131 @@
+"""The analysis stages wired into the pipeline: entry points (b) dump and (c) image end to end,
+the report's contract, and the pieces the stages are made of."""
+
+import json
+
+import numpy as np
+import pytest
+
+from multiscale import DARCY, pipeline, scene
+from multiscale.upscale.stage import layer_shape, specimen_field
+from multiscale.voxel.image import synthetic_rock
+
+from conftest import ROOT
+
+REGION_KEYS = {"porosity", "euler_mean", "euler_cells", "cheeger_mean", "k_cells", "k_normal_darcy",
+               "k_parallel_darcy", "k_arithmetic_darcy", "k_harmonic_darcy", "k_geometric_darcy",
+               "k_kozeny_carman_darcy"}
+
+
+def check_contract(results, regions=("band", "host")):
+    """The keys of issue 6's results.json, with finite numbers where they must be."""
+    assert {"scene", "snapshots", "band", "timings", "versions"} <= set(results)
+    for snap in results["snapshots"]:
+        assert {"strain", "stress", "stress_ratio", "band", "host", "specimen"} <= set(snap)
+        assert set(snap["specimen"]) == {"k_eff_darcy"}
+        for region in regions:
+            assert REGION_KEYS <= set(snap[region]), set(snap[region]) ^ REGION_KEYS
+            r = snap[region]
+            assert 0 < r["porosity"] < 1 and r["k_normal_darcy"] > 0 and r["k_parallel_darcy"] > 0
+            assert np.isfinite(np.asarray(r["k_cells"])).all() and np.shape(r["k_cells"])[1:] == (3, 3)
+            assert np.shape(r["k_arithmetic_darcy"]) == (3, 3) and len(r["euler_cells"]) == len(r["k_cells"])
+        k = np.asarray(snap["specimen"]["k_eff_darcy"])
+        assert k.shape == (3, 3) and (np.diag(k) > 0).all()
+
+
+def test_layer_shape_is_near_square():
+    assert [layer_shape(n) for n in (1, 2, 4, 6, 9, 7)] == [(1, 1, 1), (2, 1, 1), (2, 2, 1), (3, 2, 1), (3, 3, 1),
+                                                             (7, 1, 1)]
+
+
+def test_specimen_field_puts_band_tensors_in_the_band_layers():
+    band_k, host_k = [np.eye(3) * 5.0], [np.eye(3) * 1.0, np.eye(3) * 2.0]
+    field, size, inside = specimen_field([0, 0, 0], [0.1, 0.1, 0.2], 0.02, {"center": 0.1, "thickness": 0.05},
+                                         band_k, host_k, seed=1)
+    assert field.shape == (5, 5, 10, 3, 3) and np.allclose(size, 0.02)
+    assert inside.tolist() == [False] * 4 + [True] * 2 + [False] * 4  # centres 0.09, 0.11 within 0.025
+    assert np.all(field[:, :, inside, 0, 0] == 5.0) and set(np.unique(field[:, :, ~inside, 0, 0])) == {1.0, 2.0}
+
+
+@pytest.fixture(scope="module")
+def dump_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("dump") / "run"
+    sc = scene.load(ROOT / "scenes" / "from_dump.toml")
+    return sc, out, pipeline.run(sc, out)
+
+
+def test_dump_entry_point_end_to_end(dump_run):
+    sc, out, steps = dump_run
+    assert list(steps) == ["dem", "cells", "topology", "lbm", "upscale", "report"]
+    summary = json.loads((out / "dem" / "summary.json").read_text())
+    assert summary["source"] == "dump" and summary["d50"] == pytest.approx(0.01, rel=0.05)
+    assert not (out / "dem" / "pack").exists()  # no DEM ran
+    results = json.loads((out / "report" / "results.json").read_text())
+    check_contract(results)
+    assert results["band"]["center"] == 0.069 and [s["strain"] for s in results["snapshots"]] == [0.0, 0.12]
+    last = results["snapshots"][-1]
+    # the sheared packing carries shear: tau / sigma_n of a sand at 12 % strain
+    assert 0.3 < last["stress_ratio"] < 0.9 and last["stress"][2][2] < 0
+    assert 0.5 < last["band"]["cheeger_mean"] < 10
+    # LBM k against Kozeny-Carman at the same porosity: the same order (factor 3)
+    for region in ("band", "host"):
+        r = last[region]
+        assert 1 / 3 < r["k_normal_darcy"] / r["k_kozeny_carman_darcy"] < 3
+        k = np.asarray(r["k_arithmetic_darcy"])
+        h = np.asarray(r["k_harmonic_darcy"])
+        # Wiener bounds per axis, to 2 %: refine = 1 is coarse (about 1 % low on such fields, see
+        # test_upscale's refinement study) and the cells' off-diagonal terms couple the axes
+        assert h[2, 2] * 0.98 <= r["k_normal_darcy"] <= k[2, 2] * 1.02
+    html = (out / "report" / "report.html").read_text()
+    assert "data:image/png;base64," in html and 'src="figures' not in html
+    assert "| porosity, first → last snapshot |" in (out / "report" / "report.md").read_text()
+
+
+def test_dump_rerun_reuses_every_stage(dump_run):
+    sc, out, _ = dump_run
+    again = pipeline.run(sc, out)
+    assert {v["action"] for v in again.values()} == {"skip"}
+
+
+def test_dump_without_contacts_has_no_stress_or_cheeger(tmp_path):
+    data = {"source": {"kind": "dump", "particles": [str(ROOT / "scenes/data/sheared_12_particles.dump.gz")],
+                       "strains": [0.12], "band_center": 0.069, "band_thickness": 0.027},
+            "analysis": {"cells_in_band": 1, "cells_in_host": 1, "voxels_per_d50": 6, "host_gap": 0.0,
+                         "platen_margin_d50": 1.5}}
+    sc = scene.from_dict(data, name="nocontacts")
+    pipeline.run(sc, tmp_path / "run", stages=["topology", "report"])
+    results = json.loads((tmp_path / "run" / "report" / "results.json").read_text())
+    snap = results["snapshots"][0]
+    assert snap["stress"] is None and snap["band"]["cheeger_mean"] is None and snap["band"]["euler_mean"] is not None
+    assert snap["band"]["k_cells"] is None  # lbm was not asked for, and did not run
+    assert not (tmp_path / "run" / "lbm").exists()
+
+
+@pytest.fixture(scope="module")
+def image_run(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("image")
+    rock = synthetic_rock((32, 32, 32), porosity=0.3, grain_radius=4, seed=2)
+    rock.tofile(folder / "rock.raw")
+    sc = scene.from_dict({"source": {"kind": "image", "path": str(folder / "rock.raw"), "shape": [32, 32, 32],
+                                     "dtype": "uint8", "threshold": 125, "voxel_size": 1e-5, "cell_voxels": 16,
+                                     "grain_size": 8e-5},
+                          "analysis": {"lbm_tol": 1e-4}}, name="rock")
+    return sc, folder / "run", pipeline.run(sc, folder / "run")
+
+
+def test_image_entry_point_runs_no_dem(image_run):
+    sc, out, steps = image_run
+    assert list(steps) == ["cells", "topology", "lbm", "upscale", "report"]
+    results = json.loads((out / "report" / "results.json").read_text())
+    snap = results["snapshots"][0]
+    assert snap["strain"] is None and snap["band"] is None and snap["host"] is None
+    image = snap["image"]
+    assert REGION_KEYS <= set(image) and len(image["k_cells"]) == 8
+    assert image["porosity"] == pytest.approx(results["image"]["image_porosity"], abs=1e-12)
+    k_eff = np.diag(snap["specimen"]["k_eff_darcy"])
+    k_cells = np.asarray(image["k_cells"]) / DARCY
+    # no-flow upscaling of a 2x2x2 field lies within the cells' extremes, per axis
+    for axis in range(3):
+        assert k_cells[:, axis, axis].min() <= k_eff[axis] <= k_cells[:, axis, axis].max()
+    assert (out / "lbm" / "velocity_cell0.vtk").is_file()
+    assert results["k_over_d50_squared"]["image"]["normal"] == pytest.approx(image["k_normal_darcy"] * DARCY / 8e-5**2)
