@@ -1,4 +1,4 @@
-"""Command line: ``python3 -m multiscale {run,validate,info}``.
+"""Command line: ``python3 -m multiscale {run,validate,tradeoff,info}``.
 
 Exit status: 0 success, 1 a stage failed while running, 2 bad input (scene,
 arguments, run directory), 3 a stage or case that is not available yet.
@@ -18,6 +18,10 @@ __all__ = ["main"]
 log = logging.getLogger("multiscale")
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_NOT_AVAILABLE = 0, 1, 2, 3
+
+
+class UsageError(ValueError):
+    """A bad command-line argument."""
 
 
 def _rank() -> int:
@@ -58,6 +62,11 @@ def _parser() -> argparse.ArgumentParser:
     v.add_argument("--json", metavar="FILE", help="also write the table as JSON")
     v.add_argument("--cases", help="comma-separated case names (default: all)")
 
+    t = sub.add_parser("tradeoff", help="sweep each costly knob alone: time against error")
+    t.add_argument("scene", help="scene TOML file, e.g. scenes/tiny.toml")
+    t.add_argument("--out", required=True, help="folder for tradeoff.json, tradeoff.md, figures/ and the runs")
+    t.add_argument("--knobs", help="comma-separated knobs (default: all but dem_grains); see README")
+
     sub.add_parser("info", help="versions of multiscale and its stack, MPI size")
     return p
 
@@ -92,6 +101,21 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     return EXIT_OK if all(r["pass"] for r in rows) else EXIT_FAILED
 
 
+def _cmd_tradeoff(args: argparse.Namespace) -> int:
+    from multiscale import scene, tradeoff
+
+    sc = scene.load(args.scene)
+    knobs = [k.strip() for k in args.knobs.split(",") if k.strip()] if args.knobs else None
+    try:
+        tradeoff.tradeoff(sc, Path(args.out), knobs)
+    except ValueError as exc:
+        if str(exc).startswith("--knobs"):
+            raise UsageError(str(exc)) from None
+        raise
+    log.info("trade-off table: %s", (Path(args.out) / "tradeoff.md").resolve())
+    return EXIT_OK
+
+
 def _cmd_info(_: argparse.Namespace) -> int:
     from mpi4py import MPI
 
@@ -115,10 +139,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     from multiscale.pipeline import PipelineError, StageFailed, StageNotAvailable
     from multiscale.scene import SceneError
 
-    commands = {"run": _cmd_run, "validate": _cmd_validate, "info": _cmd_info}
+    commands = {"run": _cmd_run, "validate": _cmd_validate, "info": _cmd_info, "tradeoff": _cmd_tradeoff}
     try:
         return commands[args.command](args)
-    except (SceneError, PipelineError) as exc:
+    except (SceneError, PipelineError, UsageError) as exc:
         code, message = EXIT_USAGE, f"error: {exc}"
     except StageNotAvailable as exc:
         code, message = EXIT_NOT_AVAILABLE, f"error: {exc}"

@@ -48,6 +48,17 @@ FEM_BOUNDARY_CONDITIONS = ("no-flow", "linear")
 #: Entry points: a DEM run, a LIGGGHTS dump the user made, or a 3-D image of a rock.
 SOURCE_KINDS = ("dem", "dump", "image")
 
+#: Fidelity presets (``run.fidelity``): values of the costly knobs, chosen from the measurements of
+#: ``python3 -m multiscale tradeoff`` (README, "Fidelity presets"). A key the scene sets itself wins.
+FIDELITY: dict[str, dict[str, dict[str, Any]]] = {
+    "fast": {"analysis": {"voxels_per_d50": 8, "lbm_tol": 1e-4, "lbm_precision": "float32", "fem_refine": 1},
+             "loading": {"timestep_fraction": 0.2}},
+    "balanced": {"analysis": {"voxels_per_d50": 12, "lbm_tol": 1e-5, "lbm_precision": "float64", "fem_refine": 1},
+                 "loading": {"timestep_fraction": 0.2}},
+    "accurate": {"analysis": {"voxels_per_d50": 16, "lbm_tol": 1e-6, "lbm_precision": "float64", "fem_refine": 2},
+                 "loading": {"timestep_fraction": 0.1}},
+}
+
 #: Image files the ``image`` entry point reads.
 IMAGE_SUFFIXES = (".npy", ".raw", ".tif", ".tiff")
 
@@ -157,6 +168,7 @@ class Analysis:
     cells_in_host: int = 9
     voxels_per_d50: int = 12
     lbm_tol: float = 1e-6
+    lbm_precision: str = "float64"
     fem_refine: int = 1
     fem_bc: str = "no-flow"
     min_band_contrast: float = 1.5
@@ -205,6 +217,7 @@ class RunSettings:
 
     stages: tuple[str, ...] = STAGE_NAMES
     dem_ranks: int = 1
+    fidelity: str | None = None
 
 
 @dataclass(frozen=True)
@@ -384,6 +397,7 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "cells_in_host": _Key("int", _non_negative, "the paper uses 9"),
         "voxels_per_d50": _Key("int", _at_least(4), "below 4 voxels per diameter throats vanish; 12 is accurate"),
         "lbm_tol": _Key("float", _open_interval(0.0, 1.0), "relative change of mean velocity, e.g. 1e-6"),
+        "lbm_precision": _Key("str", _one_of(("float32", "float64")), "float32 is faster, within 0.5 % of float64"),
         "fem_refine": _Key("int", _at_least(1), "finite elements per unit cell per direction"),
         "fem_bc": _Key("str", _one_of(FEM_BOUNDARY_CONDITIONS), "no-flow gives the diagonal, linear the full tensor"),
         "min_band_contrast": _Key("float", _at_least(1.0),
@@ -418,6 +432,7 @@ SCHEMA: dict[str, dict[str, _Key]] = {
     "run": {
         "stages": _Key("str_list", _stages, "e.g. [\"dem\"] or all: " + str(list(STAGE_NAMES))),
         "dem_ranks": _Key("int", _at_least(1), "MPI ranks for LIGGGHTS, e.g. 2"),
+        "fidelity": _Key("str", _one_of(tuple(FIDELITY)), "a preset of the costly knobs; keys you set win"),
     },
 }
 SECTIONS = tuple(SCHEMA)
@@ -521,6 +536,11 @@ def from_dict(data: dict[str, Any], name: str = "scene", path: str | None = None
                              f"Hint: remove the section, or set source.kind = 'dem'")
     used = ("analysis", "run") + (dem_sections if kind == "dem" else ())
     v = {s: _parse_section(s, data.get(s, {})) for s in used}
+    fidelity = v["run"].get("fidelity")
+    for section, values in (FIDELITY[fidelity] if fidelity else {}).items():
+        if section in v:
+            for key, value in values.items():
+                v[section].setdefault(key, value)  # keys the scene sets itself win
     scene = Scene(
         specimen=Specimen(**v["specimen"]) if kind == "dem" else None,
         material=Material(**v["material"]) if kind == "dem" else None,
@@ -532,6 +552,7 @@ def from_dict(data: dict[str, Any], name: str = "scene", path: str | None = None
         path=path,
     )
     if kind == "dem":
+        _check_stiffness(scene)
         _check_cells_fit(scene)
     elif kind == "dump":
         _check_dump_source(scene)
@@ -615,6 +636,20 @@ def _check_image_source(scene: Scene) -> None:
                          "Hint: shape = [nx, ny, nz] and dtype = \"uint8\"")
     if src.voxel_size is None:
         raise SceneError("source.voxel_size is missing: the image's voxel edge in metres. Hint: e.g. 5e-6")
+
+
+#: Smallest normal_stress / youngs_modulus: below it the Hertzian overlaps are ~1e-5 d50 and the
+#: constant-stress servo cannot bring a compacted packing to the stress (tiny: 2e-4; quartz at 100 kPa: 1.4e-6).
+MIN_STRESS_OVER_STIFFNESS = 1e-7
+
+
+def _check_stiffness(scene: Scene) -> None:
+    ratio = scene.loading.normal_stress / scene.material.youngs_modulus
+    if ratio < MIN_STRESS_OVER_STIFFNESS:
+        raise SceneError(f"loading.normal_stress = {scene.loading.normal_stress!r}: only {ratio:.2g} of "
+                         f"material.youngs_modulus = {scene.material.youngs_modulus!r} (allowed >= "
+                         f"{MIN_STRESS_OVER_STIFFNESS:g}); the grains would barely touch and the contacts vanish. "
+                         "Hint: raise normal_stress or soften the grains (softened sand: E = 5e8 at 1e5 Pa)")
 
 
 def _check_cells_fit(scene: Scene) -> None:

@@ -154,6 +154,7 @@ def run_deck(deck: str, variables: dict, work: Path, ranks: int = 1, done_marker
     if binary is None:
         raise DemError(f"LIGGGHTS ('{executable}') is not on PATH. Hint: sudo apt-get install liggghts, or "
                        "run scripts/install.sh")
+    work = Path(work).resolve()  # LIGGGHTS runs with cwd = work: relative paths would point elsewhere
     work.mkdir(parents=True, exist_ok=True)
     logfile = work / f"{deck}.log"
     # screen output stays on stdout: LIGGGHTS aborts without flushing a screen file

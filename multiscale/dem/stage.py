@@ -20,6 +20,10 @@ log = logging.getLogger(__name__)
 #: Largest relative difference allowed between the consolidated and the target porosity.
 POROSITY_TOLERANCE = 0.02
 
+#: Largest relative deviation of the platen normal stress from the target while shearing
+#: (tiny and demo scenes: 3-4 %).
+STRESS_TOLERANCE = 0.25
+
 
 def snapshot_dir(out: Path, strain: float) -> Path:
     """``out/snap_<strain in %>`` (e.g. snap_6 for 6 %)."""
@@ -162,7 +166,7 @@ def run_dem(scene: Scene, out: Path, ranks: int | None = None) -> dict:
     from multiscale.homogenize import love_weber
     from multiscale.pipeline import write_json_atomic
 
-    out = Path(out)
+    out = Path(out).resolve()  # LIGGGHTS runs in its own folder: every path it is given must be absolute
     ranks = ranks or scene.run.dem_ranks
     plan = liggghts.plan(scene)
     d50 = scene.specimen.d50
@@ -270,6 +274,15 @@ def run_dem(scene: Scene, out: Path, ranks: int | None = None) -> dict:
     }
     if not math.isfinite(summary["love_weber_vs_platen_max_rel_err"]):
         raise liggghts.DemError("Love-Weber stress is not finite: no load-bearing contacts")
+    deviation = summary["normal_stress_max_rel_dev"]
+    if deviation > STRESS_TOLERANCE:
+        sigma = np.asarray(curves["normal_stress"])
+        raise liggghts.DemError(
+            f"loading.normal_stress = {scene.loading.normal_stress:g}: the servo did not hold it while shearing "
+            f"(the platens read {sigma.min():.3g} .. {sigma.max():.3g} Pa, {deviation:.3g} times off; allowed "
+            f"{STRESS_TOLERANCE}). Hint: at a stress this low against youngs_modulus = "
+            f"{scene.material.youngs_modulus:g} the grains barely touch and the packing keeps the stress of its "
+            "compaction; raise normal_stress, soften the grains, or lower inertial_number")
     write_json_atomic(out / "summary.json", summary)
     return summary
 

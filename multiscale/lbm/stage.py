@@ -54,7 +54,8 @@ def lbm_stage(scene: Scene, out: Path, cells_dir: Path, comm) -> dict:
             where.append((s, c))
     tol = scene.analysis.lbm_tol
     voxel = meta["voxel_size"]
-    results = permeability_cells(flat, voxel, comm=comm, tol=tol)
+    precision = scene.analysis.lbm_precision
+    results = permeability_cells(flat, voxel, comm=comm, tol=tol, precision=precision)
     last = meta["snapshots"][-1]
     regions = [c["region"] for c in last["cells"]]
     chosen = []  # (name, cell index) for the streamline figures
@@ -64,7 +65,8 @@ def lbm_stage(scene: Scene, out: Path, cells_dir: Path, comm) -> dict:
     if not chosen:
         chosen = [(f"cell{c}", c) for c in range(min(2, len(regions)))]
     solids = [images[last["label"]][c] for _, c in chosen]
-    flows = permeability_cells(solids, voxel, comm=comm, tol=tol, directions=(STREAMLINE_AXIS,), keep_velocity=True)
+    flows = permeability_cells(solids, voxel, comm=comm, tol=tol, precision=precision, directions=(STREAMLINE_AXIS,),
+                               keep_velocity=True)
 
     def write() -> dict:
         snapshots = [{"strain": snap["strain"], "label": snap["label"], "cells": []} for snap in meta["snapshots"]]
@@ -85,7 +87,7 @@ def lbm_stage(scene: Scene, out: Path, cells_dir: Path, comm) -> dict:
         if unconverged:
             log.warning("lbm: %d of %d cells did not converge to tol %g within max_steps (flagged in lbm.json)",
                         unconverged, len(results), tol)
-        write_json_atomic(out / "lbm.json", {"voxel_size": voxel, "tol": tol, "snapshots": snapshots,
+        write_json_atomic(out / "lbm.json", {"voxel_size": voxel, "tol": tol, "precision": precision, "snapshots": snapshots,
                                              "streamlines": streamlines})
         return {"cells_solved": len(results), "unconverged": unconverged,
                 "median_mflups": float(np.median([r.mflups for r in results])),

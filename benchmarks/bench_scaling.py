@@ -1,0 +1,179 @@
+"""How cost grows: measured exponents, and the paper scene extrapolated to this machine and N ranks.
+
+In one run (each a median of ``--repeats`` where cheap):
+(i)   LBM: time of one converged load case (tol 1e-4) vs cell voxels, sides 32 ... 160 at porosity
+      0.35 and 12 voxels per grain; and vs porosity at 64^3;
+(ii)  FEM: time of the upscaling vs dofs, direct (MUMPS) and iterative (GMRES + AMG);
+(iii) DEM: wall time of the DEM stage vs grain count (tiny-like scenes, 1 LIGGGHTS rank, 2 % shear);
+(iv)  end to end: the whole pipeline vs grain count (tiny-like scenes, 12 % shear).
+Exponents are least-squares slopes in log-log. The paper scene (scenes/paper.toml: 129,000 grains,
+18 cells of 64^3 voxels, 7 snapshots) is extrapolated from them: DEM time ~ N^b, LBM time = cells x
+snapshots x (time of a 64^3 tensor, measured here), split over ranks with the parallel fraction of
+LIGGGHTS measured from 1 and 2 ranks (Amdahl) and ideal for the independent LBM cells.
+
+Run: ``python3 benchmarks/bench_scaling.py [--quick]``; writes ``benchmarks/results/bench_scaling.json``
+and ``bench_scaling.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from multiscale import DARCY, lbm, pipeline, scene
+from multiscale.dem.stage import run_dem
+from multiscale.upscale import effective_permeability
+
+from _common import RESULTS, write_result
+from bench_lbm import boolean_packing
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def slope(x, y) -> float:
+    """Exponent b of y = a x^b (least squares in log-log)."""
+    return float(np.polyfit(np.log(x), np.log(y), 1)[0])
+
+
+def lbm_case(side: int, porosity: float, tol: float = 1e-4) -> dict:
+    image = boolean_packing(side, 12.0, porosity, seed=side)
+    start = time.perf_counter()
+    result = lbm.permeability(image, 1.0, directions=(0,), tol=tol)
+    seconds = time.perf_counter() - start
+    return {"side": side, "voxels": side**3, "porosity": result.porosity, "seconds": seconds,
+            "steps": result.steps[0], "mflups": result.mflups}
+
+
+def fem_case(n: int, solver: str) -> dict:
+    rng = np.random.default_rng(n)
+    k = np.exp(rng.normal(0, 1, (n, n, n)))[..., None, None] * np.eye(3) * DARCY
+    start = time.perf_counter()
+    result = effective_permeability(k, 1e-3, solver=solver)
+    return {"cells": n**3, "solver": solver, "dofs": result.dofs, "seconds": time.perf_counter() - start}
+
+
+def tiny_like(grains: int, strain: float) -> scene.Scene:
+    base = scene.load(ROOT / "scenes" / "tiny.toml")
+    snaps = (0.0, strain / 2, strain)
+    return dataclasses.replace(base, specimen=dataclasses.replace(base.specimen, grains=grains),
+                               loading=dataclasses.replace(base.loading, shear_strain=strain, snapshot_strains=snaps),
+                               run=dataclasses.replace(base.run, dem_ranks=1))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="smaller sizes (a smoke run)")
+    args = parser.parse_args()
+    sides = (32, 48, 64) if args.quick else (32, 48, 64, 96, 128, 160)
+    fem_sizes = (4, 6, 8) if args.quick else (4, 8, 12, 16, 24)
+    grain_counts = (500, 1000) if args.quick else (500, 1000, 2000, 4000)
+    e2e_counts = (1500, 2250) if args.quick else (1500, 2250, 3000)
+
+    lbm.permeability(boolean_packing(16, 6.0, 0.35, 0), 1.0, directions=(0,), tol=1e-3)  # compile
+    lbm_size = [lbm_case(s, 0.35) for s in sides]
+    lbm_porosity = [lbm_case(64, p) for p in (0.25, 0.35, 0.45, 0.6)]
+    tight = lbm_case(64, 0.35, tol=1e-6)
+    tol_cost = tight["seconds"] / next(r["seconds"] for r in lbm_size if r["side"] == 64)
+    fem_case(2, "direct"), fem_case(2, "iterative")  # compile the forms
+    fem = [fem_case(n, "direct") for n in fem_sizes if n <= 12] + [fem_case(n, "iterative") for n in fem_sizes]
+
+    dem = []
+    for grains in grain_counts:
+        with tempfile.TemporaryDirectory() as tmp:
+            start = time.perf_counter()
+            summary = run_dem(tiny_like(grains, 0.02), Path(tmp) / "dem", ranks=1)
+            dem.append({"grains": grains, "seconds": time.perf_counter() - start,
+                        "particle_steps_per_s": summary["particle_steps_per_s"]})
+    dem_two = []
+    with tempfile.TemporaryDirectory() as tmp:
+        start = time.perf_counter()
+        run_dem(tiny_like(grain_counts[-1], 0.02), Path(tmp) / "dem", ranks=2)
+        dem_two.append({"grains": grain_counts[-1], "seconds": time.perf_counter() - start})
+    e2e = []
+    for grains in e2e_counts:
+        with tempfile.TemporaryDirectory() as tmp:
+            steps = pipeline.run(tiny_like(grains, 0.12), Path(tmp) / "run")
+            e2e.append({"grains": grains, "seconds": sum(s["seconds"] for s in steps.values()),
+                        "stages": {k: v["seconds"] for k, v in steps.items()}})
+
+    exponents = {
+        "lbm_time_vs_voxels": slope([r["voxels"] for r in lbm_size], [r["seconds"] for r in lbm_size]),
+        "lbm_steps_vs_side": slope([r["side"] for r in lbm_size], [r["steps"] for r in lbm_size]),
+        "lbm_tol_1e-6_over_1e-4_time": tol_cost,
+        "lbm_time_vs_porosity": slope([r["porosity"] for r in lbm_porosity], [r["seconds"] for r in lbm_porosity]),
+        "fem_direct_time_vs_dofs": slope(*zip(*[(r["dofs"], r["seconds"]) for r in fem if r["solver"] == "direct"])),
+        "fem_iterative_time_vs_dofs": slope(*zip(*[(r["dofs"], r["seconds"]) for r in fem
+                                                   if r["solver"] == "iterative" and r["cells"] >= 512])),
+        "dem_time_vs_grains": slope([r["grains"] for r in dem], [r["seconds"] for r in dem]),
+        "end_to_end_time_vs_grains": slope([r["grains"] for r in e2e], [r["seconds"] for r in e2e]),
+    }
+    # the paper scene from these measurements
+    paper = scene.load(ROOT / "scenes" / "paper.toml")
+    largest = e2e[-1]
+    dem_demo_like = largest["stages"]["dem"] * (paper.specimen.grains / largest["grains"]) ** exponents["dem_time_vs_grains"]
+    # tiny runs at I = 1e-3, the paper scene at 5e-4: twice the shear steps (about 3/4 of the DEM time is shear)
+    dem_paper_1 = dem_demo_like * (1 + 0.75 * (paper.loading.inertial_number ** -1 * 1e-3 - 1))
+    speedup_2 = dem[-1]["seconds"] / dem_two[0]["seconds"]
+    parallel = min(1.0, max(0.0, 2 * (1 - 1 / speedup_2)))  # Amdahl: S2 = 1 / (1 - p + p / 2)
+    cell_voxels = int(round(paper.analysis.cell_size_d50 * paper.analysis.voxels_per_d50))
+    tensor_64 = 3 * np.interp(cell_voxels**3, [r["voxels"] for r in lbm_size], [r["seconds"] for r in lbm_size])
+    lbm_paper_1 = (paper.analysis.cells_in_band + paper.analysis.cells_in_host) * \
+        len(paper.loading.snapshot_strains) * tensor_64 * tol_cost  # the paper scene asks tol 1e-6
+    ranks = (1, 2, 8, 32, 128)
+    extrapolation = {
+        "assumptions": "DEM ~ N^b from the 1-rank DEM runs, doubled shear for I = 5e-4, Amdahl parallel fraction "
+                       "from 1 vs 2 LIGGGHTS ranks at the largest grain count; LBM = 126 tensors of 64^3 (3 load "
+                       "cases at tol 1e-6, from the measured tol 1e-4 time and the measured 1e-6 / 1e-4 cost) split "
+                       "ideally over ranks; FEM and topology negligible",
+        "dem_speedup_two_ranks": speedup_2,
+        "dem_parallel_fraction": parallel,
+        "hours": {str(n): {"dem": dem_paper_1 * (1 - parallel + parallel / n) / 3600,
+                           "lbm": lbm_paper_1 / min(n, 126) / 3600} for n in ranks},
+    }
+    data = {"lbm_size": lbm_size, "lbm_porosity": lbm_porosity, "fem": fem, "dem": dem, "dem_two_ranks": dem_two,
+            "end_to_end": e2e, "exponents": exponents, "paper_extrapolation": extrapolation}
+    write_result("bench_scaling", data)
+    plot(data, RESULTS / "bench_scaling.png")
+
+
+def plot(data: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 4, figsize=(16, 3.8), dpi=110)
+    ax = axes[0]
+    ax.loglog([r["voxels"] for r in data["lbm_size"]], [r["seconds"] for r in data["lbm_size"]], "o-")
+    ax.set_xlabel("cell voxels")
+    ax.set_ylabel("LBM one load case [s]")
+    ax = axes[1]
+    for solver in ("direct", "iterative"):
+        rows = [r for r in data["fem"] if r["solver"] == solver]
+        ax.loglog([r["dofs"] for r in rows], [r["seconds"] for r in rows], "o-", label=solver)
+    ax.set_xlabel("FEM dofs")
+    ax.set_ylabel("upscaling [s]")
+    ax.legend()
+    ax = axes[2]
+    ax.loglog([r["grains"] for r in data["dem"]], [r["seconds"] for r in data["dem"]], "o-")
+    ax.set_xlabel("grains")
+    ax.set_ylabel("DEM stage, 2 % shear [s]")
+    ax = axes[3]
+    ax.loglog([r["grains"] for r in data["end_to_end"]], [r["seconds"] for r in data["end_to_end"]], "o-")
+    ax.set_xlabel("grains")
+    ax.set_ylabel("end to end [s]")
+    for ax, key in zip(axes, ("lbm_time_vs_voxels", "fem_iterative_time_vs_dofs", "dem_time_vs_grains",
+                              "end_to_end_time_vs_grains")):
+        ax.set_title(f"slope {data['exponents'][key]:.2f}")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    main()

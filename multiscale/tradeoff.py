@@ -1,0 +1,324 @@
+"""Speed against accuracy: sweep each costly knob alone and measure what its time buys.
+
+``python3 -m multiscale tradeoff SCENE --out DIR [--knobs a,b]`` first runs the scene's own
+pipeline into ``DIR/base`` (reused when finished), then, for each knob, changes that knob alone
+from the scene's setting, times the work it affects and measures the change of the quantities it
+affects against the most accurate setting of the sweep (or an exact reference where one exists:
+Zick & Homsy for the relaxation time). Writes ``DIR/tradeoff.json`` (rows of knob, value, seconds,
+quantity, measured, error), ``DIR/tradeoff.md`` and ``DIR/figures/pareto_<knob>.png``.
+
+LBM knobs are measured on probe cells (up to two band and two host cells of the last snapshot,
+re-voxelised from the grains where the knob needs it); FEM knobs on the specimen's cell field;
+DEM knobs rerun the pipeline through the upscaling for each value.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import math
+import time
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from multiscale.scene import Scene
+
+__all__ = ["KNOBS", "DEFAULT_KNOBS", "tradeoff"]
+
+log = logging.getLogger(__name__)
+
+#: Each knob: the values swept and the most accurate of them (the reference), or "exact".
+KNOBS: dict[str, dict[str, Any]] = {
+    "voxels_per_d50": {"values": (4, 6, 8, 12, 16, 24), "reference": 24},
+    "lbm_tol": {"values": (1e-3, 1e-4, 1e-5, 1e-6, 1e-7), "reference": 1e-7},
+    "lbm_precision": {"values": ("float32", "float64"), "reference": "float64"},
+    "lbm_tau": {"values": (0.6, 0.8, 1.0, 2.0, 5.0), "reference": "exact"},
+    "cell_size_d50": {"values": (2, 3, 4, 5, 6), "reference": 6},
+    "fem_refine": {"values": (1, 2, 3, 4), "reference": 4},
+    "fem_solver": {"values": ("direct", "iterative"), "reference": "direct"},
+    "dem_timestep_fraction": {"values": (0.05, 0.1, 0.2, 0.3, 0.4), "reference": 0.05},
+    "dem_inertial_number": {"values": (1e-4, 1e-3, 1e-2), "reference": 1e-4},
+    "dem_stiffness": {"values": (0.25, 1.0, 4.0, 16.0), "reference": 16.0},
+    "dem_grains": {"values": (1.0, 2.0, 4.0), "reference": 4.0},
+}
+#: Swept when ``--knobs`` is not given (dem_grains costs the DEM of a 4x larger specimen: opt in).
+DEFAULT_KNOBS = tuple(k for k in KNOBS if k != "dem_grains")
+IMAGE_KNOBS = ("lbm_tol", "lbm_precision", "lbm_tau", "fem_refine", "fem_solver")
+
+
+def _timed(fn: Callable[[], Any]) -> tuple[Any, float]:
+    start = time.perf_counter()
+    out = fn()
+    return out, time.perf_counter() - start
+
+
+def _k_mean(results) -> float:
+    """Mean over cells of trace(k)/3 [m^2]."""
+    return float(np.mean([np.trace(r.k_sym) / 3 for r in results]))
+
+
+# --------------------------------------------------------------------------- probe cells
+
+
+@dataclasses.dataclass(frozen=True)
+class _Probe:
+    """What the LBM and FEM knobs work on."""
+
+    images: list            # solid masks of the probe cells at the scene's voxel size
+    voxel_size: float
+    particles: Any          # last snapshot's grains (None for an image)
+    cells_meta: dict
+    boxes: list             # (lo, hi) of the probe cells
+    lbm: dict               # lbm.json of the base run
+
+
+def _probe(base: Path) -> _Probe:
+    from multiscale.dem.stage import load_snapshot
+    from multiscale.voxel.stage import load_cells
+
+    meta, images = load_cells(base / "cells")
+    last = meta["snapshots"][-1]
+    chosen = []
+    for region in ("band", "host", "image"):
+        chosen += [i for i, c in enumerate(last["cells"]) if c["region"] == region][:2]
+    particles = None
+    if meta["source"] != "image":
+        particles, _ = load_snapshot(base / "dem", last["strain"])
+    lbm = json.loads((base / "lbm" / "lbm.json").read_text())
+    return _Probe(images=[images[last["label"]][i] for i in chosen], voxel_size=meta["voxel_size"],
+                  particles=particles, cells_meta=meta,
+                  boxes=[(last["cells"][i]["lo"], last["cells"][i]["hi"]) for i in chosen], lbm=lbm)
+
+
+def _lbm_knob(scene: Scene, probe: _Probe, knob: str, value) -> list[tuple[str, float, float]]:
+    """(quantity, measured, seconds) rows of one LBM or cell-size setting."""
+    from multiscale.lbm import permeability
+    from multiscale.voxel import grid_shape, voxelize
+
+    a = scene.analysis
+    kwargs = {"tol": a.lbm_tol, "precision": a.lbm_precision}
+    images, voxel = probe.images, probe.voxel_size
+    d50 = probe.cells_meta["d50"]
+    if knob == "voxels_per_d50":
+        voxel = grid_shape(*probe.boxes[0], d50 / value)[1][0]
+        images = [voxelize(probe.particles, lo, hi, voxel) for lo, hi in probe.boxes]
+    elif knob == "cell_size_d50":
+        from multiscale import band as bandmod
+
+        band = probe.cells_meta["band"]
+        b = bandmod.Band(center=band["center"], thickness=band["thickness"], normal=tuple(band["normal"]),
+                         contrast=band["contrast"])
+        cells = bandmod.place_cells(b, probe.particles, value * d50, 2, 2, d50=d50,
+                                    platen_margin_d50=a.platen_margin_d50, host_gap=a.host_gap)
+        voxel = grid_shape(cells[0].lo, cells[0].hi, d50 / a.voxels_per_d50)[1][0]
+        images = [voxelize(probe.particles, c.lo, c.hi, voxel) for c in cells]
+    elif knob == "lbm_tol":
+        kwargs["tol"] = value
+    elif knob == "lbm_precision":
+        kwargs["precision"] = value
+    results, seconds = _timed(lambda: [permeability(img, voxel, **kwargs) for img in images])
+    rows = [("k_mean_m2", _k_mean(results), seconds)]
+    if knob == "cell_size_d50":
+        k = np.array([np.trace(r.k_sym) / 3 for r in results])
+        rows.append(("k_cell_spread", float(k.std() / k.mean()), seconds))
+    return rows
+
+
+def _tau_knob(scene: Scene, value) -> list[tuple[str, float, float, float]]:
+    """A simple-cubic sphere array (c = 0.343, diameter max(16, voxels_per_d50)) against Zick & Homsy."""
+    from multiscale.lbm import permeability, sphere_array, zick_homsy_permeability
+
+    solid, radius = sphere_array(max(16, scene.analysis.voxels_per_d50), 0.343)
+    result, seconds = _timed(lambda: permeability(solid, 1.0, directions=(0,), tau=value,
+                                                  tol=scene.analysis.lbm_tol))
+    return [("k_sphere_array", float(result.k[0, 0]), seconds, zick_homsy_permeability(radius, 0.343))]
+
+
+def _fem_knob(scene: Scene, probe: _Probe, knob: str, value, comm) -> list[tuple[str, float, float]]:
+    from multiscale.upscale import check_tensors, effective_permeability
+    from multiscale.upscale.stage import FLOOR, specimen_field
+
+    meta = probe.cells_meta
+    last = meta["snapshots"][-1]
+    k_sym = [np.asarray(c["k_sym"]) for c in probe.lbm["snapshots"][-1]["cells"]]
+    regions = [c["region"] for c in last["cells"]]
+    if meta["band"] is not None:
+        field, size, _ = specimen_field(*meta["specimen_box"], meta["cell_size"], meta["band"],
+                                        [k for k, r in zip(k_sym, regions) if r == "band"],
+                                        [k for k, r in zip(k_sym, regions) if r == "host"], 0)
+    else:
+        field, size = np.asarray(k_sym).reshape(tuple(meta["grid"]) + (3, 3)), meta["cell_size"]
+    refine = value if knob == "fem_refine" else scene.analysis.fem_refine
+    solver = value if knob == "fem_solver" else ("direct" if field[..., 0, 0].size * refine**3 <= 4096
+                                                 else "iterative")
+    result, seconds = _timed(lambda: effective_permeability(check_tensors(field, FLOOR), size, refine=refine,
+                                                            solver=solver, bc=scene.analysis.fem_bc, comm=comm))
+    return [("k_eff_normal_m2", float(result.k_eff[2, 2]), seconds),
+            ("k_eff_parallel_m2", float(result.k_eff[0, 0]), seconds)]
+
+
+def _dem_variant(scene: Scene, knob: str, value) -> Scene:
+    spec, mat, load = scene.specimen, scene.material, scene.loading
+    if knob == "dem_timestep_fraction":
+        # values above the scene schema's 0.2 are measured on purpose: replace() skips validation
+        return dataclasses.replace(scene, loading=dataclasses.replace(load, timestep_fraction=value))
+    if knob == "dem_inertial_number":
+        return dataclasses.replace(scene, loading=dataclasses.replace(load, inertial_number=value, strain_rate=None))
+    if knob == "dem_stiffness":
+        return dataclasses.replace(scene, material=dataclasses.replace(mat, youngs_modulus=mat.youngs_modulus * value))
+    return dataclasses.replace(scene, specimen=dataclasses.replace(spec, grains=int(round(spec.grains * value))))
+
+
+def _dem_knob(scene: Scene, out: Path, knob: str, value, comm) -> list[tuple[str, float, float]]:
+    from multiscale import pipeline
+
+    variant = _dem_variant(scene, knob, value)
+    folder = out / "runs" / f"{knob}_{value:g}"
+    steps = pipeline.run(variant, folder, stages=["upscale"], force=True, comm=comm)
+    seconds = sum(s["seconds"] for s in steps.values())
+    dem = json.loads((folder / "dem" / "summary.json").read_text())
+    cells = json.loads((folder / "cells" / "cells.json").read_text())
+    up = json.loads((folder / "upscale" / "upscale.json").read_text())["snapshots"][-1]["regions"]
+    ratio = up["band"]["fem"]["k_eff"][2][2] / up["host"]["fem"]["k_eff"][2][2]
+    return [("peak_stress_ratio", dem["peak_stress_ratio"], seconds),
+            ("final_volumetric_strain", dem["final_volumetric_strain"], seconds),
+            ("mean_overlap_d50", dem["mean_overlap_d50"], seconds),
+            ("band_thickness_m", cells["band"]["thickness"], seconds),
+            ("k_band_over_host", ratio, seconds)]
+
+
+# --------------------------------------------------------------------------- driver
+
+
+def _measure(scene: Scene, out: Path, probe: _Probe, knob: str, value, comm) -> list[tuple]:
+    if knob.startswith("dem_"):
+        return _dem_knob(scene, out, knob, value, comm)
+    if knob.startswith("fem_"):
+        return _fem_knob(scene, probe, knob, value, comm)
+    if knob == "lbm_tau":
+        return _tau_knob(scene, value)
+    return _lbm_knob(scene, probe, knob, value)
+
+
+def tradeoff(scene: Scene, out, knobs: Sequence[str] | None = None, comm=None) -> list[dict]:
+    """Sweep ``knobs`` (default :data:`DEFAULT_KNOBS`) and write the tables and figures.
+
+    Returns the rows written to ``tradeoff.json``. Collective under MPI (rank 0 writes).
+    """
+    from mpi4py import MPI
+
+    from multiscale import pipeline
+    from multiscale.pipeline import write_json_atomic
+
+    comm = comm if comm is not None else MPI.COMM_WORLD
+    knobs = list(knobs) if knobs else list(DEFAULT_KNOBS if scene.source.kind != "image" else IMAGE_KNOBS)
+    for knob in knobs:
+        if knob not in KNOBS:
+            raise ValueError(f"--knobs: unknown knob '{knob}'; allowed: {', '.join(KNOBS)}")
+        if scene.source.kind != "dem" and knob.startswith("dem_"):
+            raise ValueError(f"--knobs: '{knob}' needs a DEM scene (source.kind = 'dem'), this one is "
+                             f"'{scene.source.kind}'")
+        if scene.source.kind == "image" and knob not in IMAGE_KNOBS:
+            raise ValueError(f"--knobs: '{knob}' re-voxelises grains; an image scene allows {', '.join(IMAGE_KNOBS)}")
+    out = Path(out)
+    pipeline.run(scene, out / "base", stages=["upscale"], comm=comm)
+    probe = _probe(out / "base")
+    rows = []
+    for knob in knobs:
+        spec = KNOBS[knob]
+        measured: dict = {}
+        if not knob.startswith("dem_"):  # compile the numba kernels and forms before timing
+            _measure(scene, out, probe, knob, spec["values"][0], comm)
+        for value in spec["values"]:
+            log.info("tradeoff: %s = %s", knob, value)
+            try:
+                measured[value] = _measure(scene, out, probe, knob, value, comm)
+            except Exception as exc:  # noqa: BLE001 - a setting that fails is a result of the sweep
+                log.warning("tradeoff: %s = %s failed: %s", knob, value, exc)
+                measured[value] = exc
+        rows += _rows(knob, spec, measured)
+
+    def write() -> list[dict]:
+        write_json_atomic(out / "tradeoff.json", {"scene": scene.name, "knobs": knobs, "rows": rows})
+        (out / "tradeoff.md").write_text(_markdown(scene, rows))
+        (out / "figures").mkdir(exist_ok=True)
+        for knob in knobs:
+            _pareto(rows, knob, out / "figures" / f"pareto_{knob}.png")
+        return rows
+
+    return pipeline._collective(comm, write)
+
+
+def _rows(knob: str, spec: dict, measured: dict) -> list[dict]:
+    rows = []
+    reference = spec["reference"]
+    if reference != "exact" and isinstance(measured.get(reference), Exception):
+        # the most accurate setting failed (e.g. cells too large for the specimen): the next one that ran
+        order = list(spec["values"])
+        ran = [v for v in order if not isinstance(measured.get(v), Exception)]
+        if ran:
+            reference = min(ran, key=lambda v: abs(order.index(v) - order.index(reference)))
+    for value, got in measured.items():
+        if isinstance(got, Exception):
+            rows.append({"knob": knob, "value": value, "seconds": None, "quantity": None, "measured": None,
+                         "error": None, "reference": None, "failed": f"{type(got).__name__}: {got}"})
+            continue
+        for item in got:
+            quantity, number, seconds = item[:3]
+            if reference == "exact":
+                ref, ref_name = item[3], "exact (Zick & Homsy 1982)"
+            else:
+                ref_rows = measured.get(reference)
+                ref = None if isinstance(ref_rows, Exception) else next(r[1] for r in ref_rows if r[0] == quantity)
+                ref_name = f"{knob} = {reference}"
+            error = None if ref in (None, 0) else abs(number / ref - 1)
+            rows.append({"knob": knob, "value": value, "seconds": seconds, "quantity": quantity, "measured": number,
+                         "error": error, "reference": ref_name})
+    return rows
+
+
+def _markdown(scene: Scene, rows: list[dict]) -> str:
+    lines = [f"# Speed-accuracy trade-off: scene `{scene.name}`", "",
+             "Error: |measured / reference - 1| against the reference named (the most accurate setting of the "
+             "sweep, or an exact value).", "",
+             "| knob | value | seconds | quantity | measured | error | reference |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
+    for r in rows:
+        if r.get("failed"):
+            lines.append(f"| {r['knob']} | {r['value']} | – | – | failed: {r['failed'][:80]} | – | – |")
+            continue
+        error = "–" if r["error"] is None else f"{r['error']:.2%}"
+        lines.append(f"| {r['knob']} | {r['value']} | {r['seconds']:.2f} | {r['quantity']} | {r['measured']:.4g} | "
+                     f"{error} | {r['reference']} |")
+    return "\n".join(lines) + "\n"
+
+
+def _pareto(rows: list[dict], knob: str, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5.5, 4), dpi=120)
+    mine = [r for r in rows if r["knob"] == knob and r.get("error") is not None]
+    for quantity in sorted({r["quantity"] for r in mine}):
+        sel = [r for r in mine if r["quantity"] == quantity]
+        # an exact match (the reference itself) sits at the floor of the log axis
+        errors = [max(r["error"], 1e-6) for r in sel]
+        ax.plot([r["seconds"] for r in sel], errors, "o-", label=quantity)
+        for r, e in zip(sel, errors):
+            ax.annotate(f"{r['value']:g}" if isinstance(r["value"], float) else str(r["value"]), (r["seconds"], e),
+                        fontsize=7, textcoords="offset points", xytext=(3, 3))
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("seconds")
+    ax.set_ylabel("relative error (1e-6 = reference)")
+    ax.set_title(f"trade-off: {knob}")
+    if mine:
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)

@@ -1,0 +1,77 @@
+"""Stability at the extremes: every case ends in a correct answer or a clear error, never NaN,
+a hang or a crash deep in a library. (More extremes live beside their modules: LBM closed pores,
+one-voxel throats and near-1 porosity in test_lbm; FEM contrast 1e-8..1e8 and zero cells in
+test_upscale; timestep_fraction above 0.2 in test_scene.)"""
+
+import numpy as np
+import pytest
+
+from multiscale import lbm, scene
+from multiscale.dem.liggghts import DemError
+from multiscale.dem.stage import run_dem
+from multiscale.scene import SceneError
+
+from test_dem import SMALL
+
+
+@pytest.fixture(scope="module")
+def array():
+    return lbm.sphere_array(12, 0.216)[0]
+
+
+def test_tau_at_and_below_one_half_is_refused(array):
+    for tau in (0.5, 0.3):
+        with pytest.raises(ValueError, match=rf"tau = {tau}: must be > 0.5"):
+            lbm.permeability(array, 1.0, tau=tau)
+
+
+@pytest.mark.parametrize("tau", [0.51, 20.0])
+def test_tau_near_one_half_and_large_give_the_same_k(array, tau):
+    reference = lbm.permeability(array, 1.0, directions=(0,), tol=1e-8).k[0, 0]
+    result = lbm.permeability(array, 1.0, directions=(0,), tau=tau, tol=1e-8, max_steps=400_000)
+    # TRT with fixed magic parameter: k does not depend on tau (1 % over 0.55..5 in test_lbm)
+    assert result.converged[0] and result.k[0, 0] == pytest.approx(reference, rel=0.02)
+
+
+@pytest.mark.parametrize("porosity", [0.02, 0.05, 0.5, 0.95, 0.99])
+def test_random_images_from_nearly_solid_to_nearly_empty(porosity):
+    rng = np.random.default_rng(4)
+    solid = rng.random((16, 16, 16)) >= porosity
+    if solid.all() or not solid.any():
+        pytest.skip("degenerate draw")
+    result = lbm.permeability(solid, 1e-5, tol=1e-4, max_steps=20_000)  # not converged is reported, not hung
+    assert np.isfinite(result.k).all() and np.all(np.diag(result.k) >= 0)
+    if porosity <= 0.05:  # far below the site-percolation threshold of 3-D lattices (0.31)
+        assert not any(result.percolating) and np.all(result.k == 0)
+    if porosity >= 0.95:
+        assert all(result.percolating) and np.all(np.diag(result.k) > 0) and result.mach_max <= 0.05 / 3**-0.5 + 1e-9
+
+
+@pytest.mark.parametrize("grains", [0, 1])
+def test_zero_or_one_grain_is_refused(tmp_path, grains):
+    (tmp_path / "s.toml").write_text(SMALL.format(porosity=0.36).replace("grains = 400", f"grains = {grains}"))
+    with pytest.raises(SceneError, match=rf"specimen.grains = {grains}: must be a value >= 2"):
+        scene.load(tmp_path / "s.toml")
+
+
+def test_stress_so_low_that_contacts_vanish_is_refused_before_running(tmp_path):
+    (tmp_path / "s.toml").write_text(SMALL.format(porosity=0.36).replace("normal_stress = 1e5", "normal_stress = 1.0"))
+    with pytest.raises(SceneError, match=r"loading.normal_stress = 1.0: only 2e-09 of material.youngs_modulus"):
+        scene.load(tmp_path / "s.toml")
+
+
+def test_stress_the_servo_cannot_reach_is_an_error_not_a_result(tmp_path):
+    """100 Pa on grains of 5e8 Pa: the compacted packing keeps ~1e3 Pa and the servo cannot relax it."""
+    (tmp_path / "s.toml").write_text(SMALL.format(porosity=0.36).replace("normal_stress = 1e5", "normal_stress = 100.0"))
+    with pytest.raises(DemError, match=r"loading.normal_stress = 100: the servo did not hold it"):
+        run_dem(scene.load(tmp_path / "s.toml"), tmp_path / "out", ranks=1)
+
+
+@pytest.mark.parametrize("friction", [0.0, 1.0])
+def test_friction_zero_and_one(tmp_path, friction):
+    (tmp_path / "s.toml").write_text(SMALL.format(porosity=0.36).replace("friction = 0.5", f"friction = {friction}"))
+    summary = run_dem(scene.load(tmp_path / "s.toml"), tmp_path / "out", ranks=1)
+    ratio = summary["peak_stress_ratio"]
+    # frictionless spheres still resist shear through geometry (about 0.1); rough ones more, by 1 % strain
+    assert np.isfinite(ratio) and (0.03 < ratio < 0.2 if friction == 0 else 0.12 < ratio < 0.8)
+    assert summary["normal_stress_max_rel_dev"] < 0.25

@@ -1,0 +1,56 @@
+"""The tradeoff command and the fidelity presets."""
+
+import json
+
+import pytest
+
+from multiscale import scene
+from multiscale.scene import FIDELITY, SceneError
+
+from conftest import ROOT
+from test_cli import cli
+from test_scene import TINY, edited
+
+
+def test_tradeoff_writes_rows_table_and_pareto_plots(tmp_path):
+    out = tmp_path / "to"
+    result = cli("tradeoff", "scenes/from_dump.toml", "--out", str(out), "--knobs", "lbm_tol,fem_solver,lbm_tau")
+    assert result.returncode == 0, result.stderr
+    data = json.loads((out / "tradeoff.json").read_text())
+    rows = data["rows"]
+    assert {r["knob"] for r in rows} == {"lbm_tol", "fem_solver", "lbm_tau"}
+    for r in rows:
+        assert {"knob", "value", "seconds", "quantity", "measured", "error", "reference"} <= set(r)
+        assert r["seconds"] > 0 and r["error"] >= 0
+    tol = {r["value"]: r["error"] for r in rows if r["knob"] == "lbm_tol"}
+    assert tol[1e-7] == 0 and tol[1e-3] < 0.05  # the reference itself, and a loose tolerance still close
+    solver = [r["error"] for r in rows if r["knob"] == "fem_solver" and r["value"] == "iterative"]
+    assert max(solver) < 1e-6  # GMRES to rtol 1e-10 against LU
+    tau = [r for r in rows if r["knob"] == "lbm_tau"]
+    assert all(r["reference"].startswith("exact") for r in tau)
+    assert max(r["measured"] for r in tau) / min(r["measured"] for r in tau) - 1 < 0.01  # tau-independent
+    assert (out / "figures" / "pareto_lbm_tol.png").is_file() and "| lbm_tol |" in (out / "tradeoff.md").read_text()
+
+
+@pytest.mark.parametrize("knobs,message", [("lbm_tool", "unknown knob 'lbm_tool'"),
+                                           ("dem_stiffness", "'dem_stiffness' needs a DEM scene")])
+def test_tradeoff_bad_knobs_exit_2(tmp_path, knobs, message):
+    result = cli("tradeoff", "scenes/from_dump.toml", "--out", str(tmp_path / "to"), "--knobs", knobs)
+    assert result.returncode == 2 and message in result.stderr
+
+
+@pytest.mark.parametrize("preset", sorted(FIDELITY))
+def test_fidelity_presets_set_the_knobs_and_explicit_keys_win(preset):
+    data = edited("run", "fidelity", f'"{preset}"')
+    del data["analysis"]["voxels_per_d50"]
+    s = scene.from_dict(data)
+    for key, value in FIDELITY[preset]["analysis"].items():
+        assert getattr(s.analysis, key) == value
+    assert s.loading.timestep_fraction == FIDELITY[preset]["loading"]["timestep_fraction"]
+    data = edited("run", "fidelity", f'"{preset}"')  # TINY sets voxels_per_d50 = 8 itself
+    assert scene.from_dict(data).analysis.voxels_per_d50 == 8
+
+
+def test_unknown_fidelity_is_refused():
+    with pytest.raises(SceneError, match=r"run.fidelity = 'fastest': must be one of 'fast', 'balanced', 'accurate'"):
+        scene.from_dict(edited("run", "fidelity", '"fastest"'))
