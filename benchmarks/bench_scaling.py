@@ -65,6 +65,36 @@ def tiny_like(grains: int, strain: float) -> scene.Scene:
                                run=dataclasses.replace(base.run, dem_ranks=1))
 
 
+def extrapolate(data: dict, tol_cost: float) -> dict:
+    """The paper scene's hours on N cores of this machine's speed, from the measurements in ``data``."""
+    paper = scene.load(ROOT / "scenes" / "paper.toml")
+    largest = data["end_to_end"][-1]
+    dem_tiny_like = largest["stages"]["dem"] * (paper.specimen.grains / largest["grains"]) ** \
+        data["exponents"]["dem_time_vs_grains"]
+    # the tiny-like runs shear at I = 1e-3, the paper scene at 5e-4: twice the shear steps
+    # (about 3/4 of their DEM time is shear)
+    dem_one_core = dem_tiny_like * (1 + 0.75 * (1e-3 / paper.loading.inertial_number - 1))
+    speedup_2 = data["dem"][-1]["seconds"] / data["dem_two_ranks"][0]["seconds"]
+    parallel = min(1.0, max(0.0, 2 * (1 - 1 / speedup_2)))  # Amdahl: S2 = 1 / (1 - p + p / 2)
+    cell_voxels = int(round(paper.analysis.cell_size_d50 * paper.analysis.voxels_per_d50))
+    sizes = [r["voxels"] for r in data["lbm_size"]]
+    one_case = np.interp(cell_voxels**3, sizes, [r["seconds"] for r in data["lbm_size"]])
+    tensors = (paper.analysis.cells_in_band + paper.analysis.cells_in_host) * len(paper.loading.snapshot_strains)
+    lbm_machine = tensors * 3 * one_case * tol_cost  # measured with numba on both cores
+    cores = (2, 8, 32, 128)
+    return {
+        "assumptions": "DEM ~ N^b from the 1-rank DEM runs, doubled shear for I = 5e-4, Amdahl parallel fraction "
+                       "from 1 vs 2 LIGGGHTS ranks at the largest grain count; LBM = "
+                       f"{tensors} tensors of {cell_voxels}^3 (3 load cases at tol 1e-6, from the measured tol 1e-4 "
+                       "time and the measured 1e-6 / 1e-4 cost), cells spread evenly over cores of this "
+                       "machine's speed; FEM and topology negligible",
+        "dem_speedup_two_ranks": speedup_2,
+        "dem_parallel_fraction": parallel,
+        "hours": {str(n): {"dem": dem_one_core * (1 - parallel + parallel / n) / 3600,
+                           "lbm": lbm_machine * 2 / min(n, 3 * tensors) / 3600} for n in cores},
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="smaller sizes (a smoke run)")
@@ -112,31 +142,9 @@ def main() -> None:
         "dem_time_vs_grains": slope([r["grains"] for r in dem], [r["seconds"] for r in dem]),
         "end_to_end_time_vs_grains": slope([r["grains"] for r in e2e], [r["seconds"] for r in e2e]),
     }
-    # the paper scene from these measurements
-    paper = scene.load(ROOT / "scenes" / "paper.toml")
-    largest = e2e[-1]
-    dem_demo_like = largest["stages"]["dem"] * (paper.specimen.grains / largest["grains"]) ** exponents["dem_time_vs_grains"]
-    # tiny runs at I = 1e-3, the paper scene at 5e-4: twice the shear steps (about 3/4 of the DEM time is shear)
-    dem_paper_1 = dem_demo_like * (1 + 0.75 * (paper.loading.inertial_number ** -1 * 1e-3 - 1))
-    speedup_2 = dem[-1]["seconds"] / dem_two[0]["seconds"]
-    parallel = min(1.0, max(0.0, 2 * (1 - 1 / speedup_2)))  # Amdahl: S2 = 1 / (1 - p + p / 2)
-    cell_voxels = int(round(paper.analysis.cell_size_d50 * paper.analysis.voxels_per_d50))
-    tensor_64 = 3 * np.interp(cell_voxels**3, [r["voxels"] for r in lbm_size], [r["seconds"] for r in lbm_size])
-    lbm_paper_1 = (paper.analysis.cells_in_band + paper.analysis.cells_in_host) * \
-        len(paper.loading.snapshot_strains) * tensor_64 * tol_cost  # the paper scene asks tol 1e-6
-    ranks = (1, 2, 8, 32, 128)
-    extrapolation = {
-        "assumptions": "DEM ~ N^b from the 1-rank DEM runs, doubled shear for I = 5e-4, Amdahl parallel fraction "
-                       "from 1 vs 2 LIGGGHTS ranks at the largest grain count; LBM = 126 tensors of 64^3 (3 load "
-                       "cases at tol 1e-6, from the measured tol 1e-4 time and the measured 1e-6 / 1e-4 cost) split "
-                       "ideally over ranks; FEM and topology negligible",
-        "dem_speedup_two_ranks": speedup_2,
-        "dem_parallel_fraction": parallel,
-        "hours": {str(n): {"dem": dem_paper_1 * (1 - parallel + parallel / n) / 3600,
-                           "lbm": lbm_paper_1 / min(n, 126) / 3600} for n in ranks},
-    }
     data = {"lbm_size": lbm_size, "lbm_porosity": lbm_porosity, "fem": fem, "dem": dem, "dem_two_ranks": dem_two,
-            "end_to_end": e2e, "exponents": exponents, "paper_extrapolation": extrapolation}
+            "end_to_end": e2e, "exponents": exponents}
+    data["paper_extrapolation"] = extrapolate(data, tol_cost)
     write_result("bench_scaling", data)
     plot(data, RESULTS / "bench_scaling.png")
 

@@ -32,7 +32,7 @@ from multiscale.scene import STAGE_NAMES, Scene, hash_json
 from multiscale.versions import versions
 
 __all__ = ["PipelineError", "StageNotAvailable", "StageFailed", "Stage", "StageContext", "STAGES",
-           "run", "read_manifest", "plan"]
+           "run", "read_manifest", "plan", "collective", "write_json_atomic", "replace_stage", "upstream"]
 
 log = logging.getLogger(__name__)
 
@@ -125,10 +125,10 @@ def _dem(ctx: StageContext) -> dict:
     from multiscale.dem.stage import import_dumps, run_dem
 
     if ctx.scene.source.kind == "dump":
-        summary = _collective(ctx.comm, lambda: import_dumps(ctx.scene, ctx.work_dir))
+        summary = collective(ctx.comm, lambda: import_dumps(ctx.scene, ctx.work_dir))
         return {k: summary[k] for k in ("source", "d50", "grains")}
     # LIGGGHTS runs as its own MPI job with run.dem_ranks ranks, started from rank 0
-    summary = _collective(ctx.comm, lambda: run_dem(ctx.scene, ctx.work_dir))
+    summary = collective(ctx.comm, lambda: run_dem(ctx.scene, ctx.work_dir))
     return {k: summary[k] for k in ("packing_porosity", "consolidated_porosity", "peak_stress_ratio",
                                     "rotation_band_over_host", "love_weber_vs_platen_max_rel_err")}
 
@@ -136,13 +136,13 @@ def _dem(ctx: StageContext) -> dict:
 def _cells(ctx: StageContext) -> dict:
     from multiscale.voxel.stage import cells_stage
 
-    return _collective(ctx.comm, lambda: cells_stage(ctx.scene, ctx.work_dir, ctx.inputs.get("dem")))
+    return collective(ctx.comm, lambda: cells_stage(ctx.scene, ctx.work_dir, ctx.inputs.get("dem")))
 
 
 def _topology(ctx: StageContext) -> dict:
     from multiscale.topology.stage import topology_stage
 
-    return _collective(ctx.comm, lambda: topology_stage(ctx.scene, ctx.work_dir, ctx.inputs["cells"],
+    return collective(ctx.comm, lambda: topology_stage(ctx.scene, ctx.work_dir, ctx.inputs["cells"],
                                                         ctx.inputs.get("dem")))
 
 
@@ -162,7 +162,7 @@ def _report(ctx: StageContext) -> dict:
     from multiscale.report import report_stage
 
     manifest = read_manifest(ctx.work_dir.parent)
-    return _collective(ctx.comm, lambda: report_stage(ctx.scene, ctx.work_dir, dict(ctx.inputs), manifest))
+    return collective(ctx.comm, lambda: report_stage(ctx.scene, ctx.work_dir, dict(ctx.inputs), manifest))
 
 
 def _grains(scene: Scene) -> bool:
@@ -315,7 +315,7 @@ def _new_manifest(scene: Scene, previous: dict | None) -> dict:
     return manifest
 
 
-def _collective(comm: Any, fn: Callable[[], Any]) -> Any:
+def collective(comm: Any, fn: Callable[[], Any]) -> Any:
     """Run ``fn`` on rank 0 and broadcast its result, re-raising its error on every rank."""
     result, error = None, None
     if comm.rank == 0:
@@ -359,7 +359,7 @@ def run(scene: Scene, out_dir: str | Path, *, stages: Sequence[str] | None = Non
     comm = comm if comm is not None else _world()
     out = Path(out_dir)
     by_name = {s.name: s for s in registry}
-    steps = _collective(comm, lambda: plan(scene, out, stages, force, registry))
+    steps = collective(comm, lambda: plan(scene, out, stages, force, registry))
 
     def prepare() -> dict:
         missing = [s.name for s in steps if s.action == "run" and by_name[s.name].function is None]
@@ -374,7 +374,7 @@ def run(scene: Scene, out_dir: str | Path, *, stages: Sequence[str] | None = Non
         write_json_atomic(out / MANIFEST, manifest)
         return manifest
 
-    manifest = _collective(comm, prepare)
+    manifest = collective(comm, prepare)
     report: dict[str, dict] = {}
     for step in steps:
         stage = by_name[step.name]
@@ -383,7 +383,7 @@ def run(scene: Scene, out_dir: str | Path, *, stages: Sequence[str] | None = Non
             report[stage.name] = {"action": "skip", "seconds": 0.0}
             continue
         log.info("stage %s: running", stage.name)
-        work = Path(_collective(comm, lambda: tempfile.mkdtemp(prefix=f".tmp-{stage.name}-", dir=out)))
+        work = Path(collective(comm, lambda: tempfile.mkdtemp(prefix=f".tmp-{stage.name}-", dir=out)))
         inputs = {r: out / r for r in upstream(stage, [p.name for p in steps])}
         ctx = StageContext(scene=scene, work_dir=work, inputs=inputs, comm=comm)
         start = time.perf_counter()
@@ -420,7 +420,7 @@ def run(scene: Scene, out_dir: str | Path, *, stages: Sequence[str] | None = Non
             }
             write_json_atomic(out / MANIFEST, manifest)
 
-        _collective(comm, commit)
+        collective(comm, commit)
         log.info("stage %s: done in %.1f s", stage.name, seconds)
         report[stage.name] = {"action": "run", "seconds": seconds}
     return report

@@ -249,7 +249,7 @@ def tradeoff(scene: Scene, out, knobs: Sequence[str] | None = None, comm=None) -
             _pareto(rows, knob, out / "figures" / f"pareto_{knob}.png")
         return rows
 
-    return pipeline._collective(comm, write)
+    return pipeline.collective(comm, write)
 
 
 def _rows(knob: str, spec: dict, measured: dict) -> list[dict]:

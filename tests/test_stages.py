@@ -129,3 +129,45 @@ def test_image_entry_point_runs_no_dem(image_run):
         assert k_cells[:, axis, axis].min() <= k_eff[axis] <= k_cells[:, axis, axis].max()
     assert (out / "lbm" / "velocity_cell0.vtk").is_file()
     assert results["k_over_d50_squared"]["image"]["normal"] == pytest.approx(image["k_normal_darcy"] * DARCY / 8e-5**2)
+
+
+@pytest.mark.mpi
+def test_image_pipeline_on_all_ranks_matches_serial_lbm(shared_tmp):
+    """Under mpirun every rank runs the pipeline; LBM cells spread over ranks, FEM distributed."""
+    from mpi4py import MPI
+
+    from multiscale import lbm
+    from multiscale.voxel.image import tile_cells
+
+    from conftest import assert_collective
+
+    comm = MPI.COMM_WORLD
+    rock = synthetic_rock((32, 32, 16), porosity=0.3, grain_radius=4, seed=5)
+    if comm.rank == 0:
+        np.save(shared_tmp / "rock.npy", rock)
+    comm.barrier()
+    sc = scene.from_dict({"source": {"kind": "image", "path": str(shared_tmp / "rock.npy"), "threshold": 125,
+                                     "voxel_size": 1e-5, "cell_voxels": 16}, "analysis": {"lbm_tol": 1e-4}},
+                         name="rock")
+    steps = pipeline.run(sc, shared_tmp / "run", comm=comm)
+    assert_collective(list(steps) == ["cells", "topology", "lbm", "upscale", "report"], "stages")
+    results = json.loads((shared_tmp / "run" / "report" / "results.json").read_text())
+    cells = results["snapshots"][0]["image"]["k_cells"]
+    _, images = tile_cells(rock > 125, 16)
+    serial = lbm.permeability(images[1], 1e-5, tol=1e-4)
+    assert_collective(np.allclose(cells[1], serial.k_sym, rtol=1e-12, atol=0), "cell 1 (rank 1's) as in serial")
+
+
+def test_band_checks_pass_and_fail_on_the_numbers():
+    from multiscale.report.text import checks
+
+    def snap(pb, ph, kb, kh):
+        region = lambda p, k: {"porosity": p, "k_normal_darcy": k, "k_parallel_darcy": k * 0.9}  # noqa: E731
+        return {"band": region(pb, kb), "host": region(ph, kh)}
+
+    good = {"snapshots": [snap(0.33, 0.32, 500, 450), snap(0.38, 0.33, 900, 480)]}
+    assert [ok for _, ok, _ in checks(good)] == [True, True, True, True]
+    bad = {"snapshots": [snap(0.33, 0.32, 500, 450), snap(0.34, 0.36, 400, 480)]}
+    verdicts = checks(bad)
+    assert [ok for _, ok, _ in verdicts] == [False, False, True, True]
+    assert "porosity change band +0.0100, host +0.0400" in verdicts[0][2]

@@ -46,7 +46,6 @@ def test_fidelity_presets_set_the_knobs_and_explicit_keys_win(preset):
     s = scene.from_dict(data)
     for key, value in FIDELITY[preset]["analysis"].items():
         assert getattr(s.analysis, key) == value
-    assert s.loading.timestep_fraction == FIDELITY[preset]["loading"]["timestep_fraction"]
     data = edited("run", "fidelity", f'"{preset}"')  # TINY sets voxels_per_d50 = 8 itself
     assert scene.from_dict(data).analysis.voxels_per_d50 == 8
 

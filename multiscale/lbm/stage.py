@@ -42,11 +42,11 @@ def _row(result) -> dict:
 def lbm_stage(scene: Scene, out: Path, cells_dir: Path, comm) -> dict:
     """Run the ``lbm`` stage into ``out`` (collective over ``comm``); returns its summary."""
     from multiscale.lbm import permeability_cells, plot_streamlines, write_vtk
-    from multiscale.pipeline import _collective, write_json_atomic
+    from multiscale.pipeline import collective, write_json_atomic
     from multiscale.voxel.stage import load_cells
 
     out = Path(out)
-    meta, images = _collective(comm, lambda: load_cells(cells_dir))
+    meta, images = collective(comm, lambda: load_cells(cells_dir))
     flat, where = [], []
     for s, snap in enumerate(meta["snapshots"]):
         for c, solid in enumerate(images[snap["label"]]):
@@ -93,4 +93,4 @@ def lbm_stage(scene: Scene, out: Path, cells_dir: Path, comm) -> dict:
                 "median_mflups": float(np.median([r.mflups for r in results])),
                 "max_mach": float(max(r.mach_max for r in results))}
 
-    return _collective(comm, write)
+    return collective(comm, write)

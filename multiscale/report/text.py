@@ -44,7 +44,7 @@ def checks(results: dict) -> list[tuple[str, bool | None, str]]:
     return out
 
 
-def _paper_reading(results: dict) -> list[str]:
+def _paper_reading(results: dict) -> tuple[list[str], float]:
     from multiscale.report import PAPER
     from multiscale.upscale import kozeny_carman
 
@@ -115,6 +115,11 @@ def markdown_report(results: dict, figures: list[str], dem_summary: dict | None)
             lines += ["## Checks", ""]
             lines += [f"- {'PASS' if ok else 'FAIL'}: {what} ({measured})" for what, ok, measured in verdicts]
             lines.append("")
+    unconverged = [f"{100 * s['strain']:g} % {r}" if s["strain"] is not None else r for s in snaps
+                   for r in ("band", "host", "image") if s.get(r) and s[r].get("lbm_converged") is False]
+    if unconverged:
+        lines += [f"**Warning:** LBM cells did not converge to `analysis.lbm_tol` within max_steps in: "
+                  f"{', '.join(unconverged)} (per cell in `lbm/lbm.json`).", ""]
     lines += ["## Snapshots", ""]
     regions = [r for r in ("band", "host", "image") if last.get(r)]
     head = ["strain", "stress ratio"] + [f"{q} {r}" for r in regions for q in ("porosity", "χ", "Cheeger",

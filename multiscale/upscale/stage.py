@@ -95,12 +95,12 @@ def _region(k_cells, porosities, d50, scene, comm, shape=None) -> dict:
 def upscale_stage(scene: Scene, out: Path, cells_dir: Path, lbm_dir: Path, comm) -> dict:
     """Run the ``upscale`` stage into ``out`` (collective over ``comm``); returns its summary."""
     from multiscale.lbm.stage import load_tensors
-    from multiscale.pipeline import _collective, write_json_atomic
+    from multiscale.pipeline import collective, write_json_atomic
     from multiscale.voxel.stage import load_cells
 
     out = Path(out)
-    meta = _collective(comm, lambda: load_cells(cells_dir)[0])
-    tensors = _collective(comm, lambda: load_tensors(lbm_dir))
+    meta = collective(comm, lambda: load_cells(cells_dir)[0])
+    tensors = collective(comm, lambda: load_tensors(lbm_dir))
     seed = scene.specimen.seed if scene.specimen is not None else 0
     rows = []
     for s, (snap, lbm) in enumerate(zip(meta["snapshots"], tensors["snapshots"])):
@@ -136,4 +136,4 @@ def upscale_stage(scene: Scene, out: Path, cells_dir: Path, lbm_dir: Path, comm)
             summary["k_specimen_darcy_last"] = (np.diag(last["specimen"]["k_eff"]) / DARCY).tolist()
         return summary
 
-    return _collective(comm, write)
+    return collective(comm, write)
