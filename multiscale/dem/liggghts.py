@@ -173,7 +173,9 @@ def run_deck(deck: str, variables: dict, work: Path, ranks: int = 1, done_marker
     log.info("LIGGGHTS: %s (%d rank%s)", deck, ranks, "s" if ranks > 1 else "")
     log.debug("command: %s", " ".join(command))
     start = time.perf_counter()
-    result = subprocess.run(command, cwd=work, env=env, capture_output=True, text=True, stdin=subprocess.DEVNULL)
+    # LIGGGHTS may echo bytes of a broken input file: never let them turn an error into a decode error
+    result = subprocess.run(command, cwd=work, env=env, capture_output=True, text=True, errors="replace",
+                            stdin=subprocess.DEVNULL)
     seconds = time.perf_counter() - start
     (work / f"{deck}.screen").write_text(result.stdout + result.stderr)
     text = logfile.read_text(errors="replace") if logfile.is_file() else ""
