@@ -4,7 +4,8 @@ In one run:
 (i)   memory bandwidth from a numpy copy of 400 MB, and the D3Q19 roofline in fluid-node
       updates/s = bandwidth / (2 x 19 x bytes per value) -- each update reads and writes 19 values;
 (ii)  this solver's MFLUPS on a random sphere packing (porosity about 0.35, 128^3), float64 and
-      float32, 1 and 2 numba threads;
+      float32, 1 and 2 numba threads; five runs each, each beside its own bandwidth measurement, and
+      the fraction of the roofline as the median of those pairs (the shared host's bandwidth drifts);
 (iii) the time to a converged 3-direction tensor of a 64^3 cell at porosity about 0.35.
 Goals on the 2-core reference machine: >= 50 % of the roofline (stretch 70 %); 64^3 tensor <= 30 s.
 
@@ -64,12 +65,17 @@ def main() -> None:
         for precision in ("float64", "float32"):
             # a fixed number of steps: tol is unreachable, max_steps bounds the run
             lbm.permeability(image, 1.0, directions=(0,), precision=precision, max_steps=20, tol=1e-15)
-            runs = [lbm.permeability(image, 1.0, directions=(0,), precision=precision, max_steps=300,
-                                     tol=1e-15, window=100).mflups for _ in range(3)]
+            # the machine's bandwidth drifts (shared host): measure it beside each run, pair by pair
+            runs, fractions = [], []
+            for _ in range(5):
+                roof = bandwidth(repeats=3) / (2 * 19 * np.dtype(precision).itemsize) / 1e6
+                runs.append(lbm.permeability(image, 1.0, directions=(0,), precision=precision, max_steps=300,
+                                             tol=1e-15, window=100).mflups)
+                fractions.append(runs[-1] / roof)
             mflups = statistics.median(runs)
             rows.append({"threads": numba.get_num_threads(), "precision": precision, "mflups_median": mflups,
                          "mflups_runs": runs, "roofline_mflups": roofline[precision],
-                         "fraction_of_roofline": mflups / roofline[precision]})
+                         "fraction_of_roofline": statistics.median(fractions), "fraction_runs": fractions})
     numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
 
     cell = boolean_packing(small, small / 6, 0.35, seed=2)

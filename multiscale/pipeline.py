@@ -32,7 +32,7 @@ from multiscale.scene import STAGE_NAMES, Scene, hash_json
 from multiscale.versions import versions
 
 __all__ = ["PipelineError", "StageNotAvailable", "StageFailed", "Stage", "StageContext", "STAGES",
-           "run", "read_manifest", "plan", "collective", "write_json_atomic", "replace_stage", "upstream"]
+           "run", "read_manifest", "plan", "collective", "write_json_atomic", "write_text_atomic", "replace_stage", "upstream"]
 
 log = logging.getLogger(__name__)
 
@@ -194,18 +194,22 @@ def _world() -> Any:
     return MPI.COMM_WORLD
 
 
-def write_json_atomic(path: Path, data: Any) -> None:
-    """Write JSON to ``path`` through a temporary file and a rename (never half-written)."""
+def write_text_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file and a rename (never half-written)."""
     path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(data, f, indent=2, sort_keys=True)
-            f.write("\n")
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def write_json_atomic(path: Path, data: Any) -> None:
+    """Write JSON to ``path`` atomically (see :func:`write_text_atomic`)."""
+    write_text_atomic(path, json.dumps(data, indent=2, sort_keys=True) + "\n")
 
 
 def read_manifest(out_dir: str | Path) -> dict | None:
@@ -308,7 +312,7 @@ def _new_manifest(scene: Scene, previous: dict | None) -> dict:
         "multiscale_version": __version__,
         "scene": {"name": scene.name, "path": scene.path, "hash": scene.content_hash()},
         "scene_content": scene.content(),
-        "seed": scene.specimen.seed if scene.specimen is not None else None,
+        "seed": scene.seed,
         "versions": versions(),
         "updated": now,
     })

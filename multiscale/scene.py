@@ -261,6 +261,11 @@ class Scene:
         return p if p.is_absolute() or self.path is None else Path(self.path).parent / p
 
     @property
+    def seed(self) -> int:
+        """Seed of every random choice of the run (``specimen.seed``; 0 without a specimen)."""
+        return self.specimen.seed if self.specimen is not None else 0
+
+    @property
     def d50(self) -> float | None:
         """Median grain diameter [m] where the scene knows it (dem; dump with source.d50; image grain_size)."""
         if self.specimen is not None:

@@ -17,7 +17,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
-import math
 import time
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -139,21 +138,17 @@ def _tau_knob(scene: Scene, value) -> list[tuple[str, float, float, float]]:
 
 def _fem_knob(scene: Scene, probe: _Probe, knob: str, value, comm) -> list[tuple[str, float, float]]:
     from multiscale.upscale import check_tensors, effective_permeability
-    from multiscale.upscale.stage import FLOOR, specimen_field
+    from multiscale.upscale.stage import FLOOR, choose_solver, snapshot_field
 
     meta = probe.cells_meta
-    last = meta["snapshots"][-1]
     k_sym = [np.asarray(c["k_sym"]) for c in probe.lbm["snapshots"][-1]["cells"]]
-    regions = [c["region"] for c in last["cells"]]
-    if meta["band"] is not None:
-        field, size, _ = specimen_field(*meta["specimen_box"], meta["cell_size"], meta["band"],
-                                        [k for k, r in zip(k_sym, regions) if r == "band"],
-                                        [k for k, r in zip(k_sym, regions) if r == "host"], 0)
-    else:
+    specimen = snapshot_field(meta, k_sym, [c["region"] for c in meta["snapshots"][-1]["cells"]], scene.seed)
+    if specimen is not None:
+        field, size, _ = specimen
+    else:  # an image: its own grid of cells
         field, size = np.asarray(k_sym).reshape(tuple(meta["grid"]) + (3, 3)), meta["cell_size"]
     refine = value if knob == "fem_refine" else scene.analysis.fem_refine
-    solver = value if knob == "fem_solver" else ("direct" if field[..., 0, 0].size * refine**3 <= 4096
-                                                 else "iterative")
+    solver = value if knob == "fem_solver" else choose_solver(field[..., 0, 0].size, refine)
     result, seconds = _timed(lambda: effective_permeability(check_tensors(field, FLOOR), size, refine=refine,
                                                             solver=solver, bc=scene.analysis.fem_bc, comm=comm))
     return [("k_eff_normal_m2", float(result.k_eff[2, 2]), seconds),
@@ -211,7 +206,7 @@ def tradeoff(scene: Scene, out, knobs: Sequence[str] | None = None, comm=None) -
     from mpi4py import MPI
 
     from multiscale import pipeline
-    from multiscale.pipeline import write_json_atomic
+    from multiscale.pipeline import write_json_atomic, write_text_atomic
 
     comm = comm if comm is not None else MPI.COMM_WORLD
     knobs = list(knobs) if knobs else list(DEFAULT_KNOBS if scene.source.kind != "image" else IMAGE_KNOBS)
@@ -243,7 +238,7 @@ def tradeoff(scene: Scene, out, knobs: Sequence[str] | None = None, comm=None) -
 
     def write() -> list[dict]:
         write_json_atomic(out / "tradeoff.json", {"scene": scene.name, "knobs": knobs, "rows": rows})
-        (out / "tradeoff.md").write_text(_markdown(scene, rows))
+        write_text_atomic(out / "tradeoff.md", _markdown(scene, rows))
         (out / "figures").mkdir(exist_ok=True)
         for knob in knobs:
             _pareto(rows, knob, out / "figures" / f"pareto_{knob}.png")

@@ -7,9 +7,8 @@ import pytest
 from multiscale import scene
 from multiscale.scene import FIDELITY, SceneError
 
-from conftest import ROOT
 from test_cli import cli
-from test_scene import TINY, edited
+from test_scene import edited
 
 
 def test_tradeoff_writes_rows_table_and_pareto_plots(tmp_path):

@@ -13,7 +13,7 @@ from multiscale.dem.data import Contacts, Particles
 from multiscale.dem.io import read_dump, read_contacts, read_particles
 from multiscale.scene import Scene, SceneError
 
-__all__ = ["run_dem", "import_dumps", "snapshot_dir", "load_snapshot", "write_vtk_particles"]
+__all__ = ["run_dem", "import_dumps", "snapshot_dir", "snapshot_label", "load_snapshot", "write_vtk_particles"]
 
 log = logging.getLogger(__name__)
 
@@ -25,9 +25,14 @@ POROSITY_TOLERANCE = 0.02
 STRESS_TOLERANCE = 0.25
 
 
-def snapshot_dir(out: Path, strain: float) -> Path:
-    """``out/snap_<strain in %>`` (e.g. snap_6 for 6 %)."""
-    return Path(out) / f"snap_{100 * strain:g}"
+def snapshot_label(strain: float | None) -> str:
+    """Label of a snapshot: the strain in percent (``"12"``), or ``"image"`` for an image."""
+    return "image" if strain is None else f"{100 * strain:g}"
+
+
+def snapshot_dir(out: Path, strain: float | None) -> Path:
+    """``out/snap_<label>`` (e.g. snap_6 for 6 %), in every stage that stores per-snapshot files."""
+    return Path(out) / f"snap_{snapshot_label(strain)}"
 
 
 def load_snapshot(stage_dir, strain: float) -> tuple[Particles, Contacts | None]:

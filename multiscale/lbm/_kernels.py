@@ -151,8 +151,11 @@ _namespace = {"nb": nb}
 exec(compile(_trt_source(), "<multiscale.lbm._kernels.trt_step>", "exec"), _namespace)
 # one fused pull-stream + TRT collision over all fluid nodes (halfway bounce-back at solid
 # links): linear (Stokes) equilibrium h_eq = w (drho + 3 e.j) with j = sum h e + F/2, and the
-# Guo body force (1 - omega_minus/2) 3 w e.F in the antisymmetric part
-trt_step = nb.njit(parallel=True, cache=False)(_namespace["trt_step"])
+# Guo body force (1 - omega_minus/2) 3 w e.F in the antisymmetric part. fastmath and numpy's error
+# model (no zero-division checks) let LLVM vectorise the collision: 57 % of the float64 roofline
+# instead of 52 % at 128^3 (benchmarks/bench_lbm.py); divergence is still caught by the driver.
+trt_step = nb.njit(parallel=True, cache=False, fastmath=True, error_model="numpy", boundscheck=False)(
+    _namespace["trt_step"])
 
 
 @nb.njit(parallel=True, cache=True)

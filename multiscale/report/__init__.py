@@ -125,7 +125,7 @@ def build_results(scene: Scene, inputs: dict, manifest: dict | None) -> dict:
 
 def report_stage(scene: Scene, out: Path, inputs: dict, manifest: dict | None) -> dict:
     """Write ``results.json``, ``report.md``, ``report.html`` and ``figures/`` into ``out``."""
-    from multiscale.pipeline import write_json_atomic
+    from multiscale.pipeline import write_json_atomic, write_text_atomic
     from multiscale.report.figures import evolution_figure, k_porosity_figure
     from multiscale.report.text import html_report, markdown_report
 
@@ -149,10 +149,8 @@ def report_stage(scene: Scene, out: Path, inputs: dict, manifest: dict | None) -
     dem_curves = _read(inputs["dem"] / "summary.json") if "dem" in inputs else None
     write_json_atomic(out / "results.json", results)
     md = markdown_report(results, made, dem_curves)
-    (out / "report.md.tmp").write_text(md)
-    (out / "report.md.tmp").replace(out / "report.md")
+    write_text_atomic(out / "report.md", md)
     images = {name: base64.b64encode((figures / name).read_bytes()).decode() for name in made}
-    (out / "report.html.tmp").write_text(html_report(md, images))
-    (out / "report.html.tmp").replace(out / "report.html")
+    write_text_atomic(out / "report.html", html_report(md, images))
     log.debug("report written to %s", out)
     return {"figures": len(made), "snapshots": len(results["snapshots"])}

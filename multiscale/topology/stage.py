@@ -41,9 +41,8 @@ def _cheeger(particles, contacts, band: dict, d50: float, scene: Scene, label: s
                          f"the host at least analysis.platen_margin_d50 = {scene.analysis.platen_margin_d50:g} d50 "
                          "from the platens. Hint: lower platen_margin_d50 or use a taller specimen")
     sizes = cheeger_box_volumes(d50, float(particles.period[:2].min()))
-    seed = scene.specimen.seed if scene.specimen is not None else 0
     samples = cheeger_sampling(graph, particles, centers_in, centers_out, sizes,
-                               samples=scene.analysis.cheeger_samples, seed=seed)
+                               samples=scene.analysis.cheeger_samples, seed=scene.seed)
     write_json_atomic(out / f"cheeger_{label}.json", {"box_volumes_m3": sizes, "samples": samples.rows(),
                                                        "n_empty": samples.n_empty, "n_too_large": samples.n_too_large})
     if figure:

@@ -24,7 +24,7 @@ import numpy as np
 from multiscale import DARCY
 from multiscale.scene import Scene
 
-__all__ = ["upscale_stage", "FLOOR", "layer_shape", "specimen_field"]
+__all__ = ["upscale_stage", "FLOOR", "layer_shape", "specimen_field", "snapshot_field", "choose_solver"]
 
 log = logging.getLogger(__name__)
 
@@ -61,14 +61,28 @@ def specimen_field(box_lo, box_hi, cell: float, band: dict, band_k, host_k, seed
     return field, size, inside
 
 
+def choose_solver(cells: int, refine: int) -> str:
+    """MUMPS LU up to :data:`DIRECT_LIMIT` FEM cells (cells x refine^3), GMRES + AMG above."""
+    return "direct" if cells * refine**3 <= DIRECT_LIMIT else "iterative"
+
+
+def snapshot_field(meta: dict, k_sym, regions, seed: int):
+    """The specimen's tensor field of one snapshot (see :func:`specimen_field`), from ``cells.json``
+    (``meta``), the cells' tensors and their regions; ``None`` where the snapshot lacks band or host cells."""
+    band = [k for k, r in zip(k_sym, regions) if r == "band"]
+    host = [k for k, r in zip(k_sym, regions) if r == "host"]
+    if meta["band"] is None or not band or not host:
+        return None
+    return specimen_field(*meta["specimen_box"], meta["cell_size"], meta["band"], band, host, seed)
+
+
 def _upscale(k_field, size, scene: Scene, comm, xdmf=None) -> dict:
     from multiscale.upscale import check_tensors, effective_permeability
 
     floored = check_tensors(k_field, FLOOR)
     values = np.linalg.eigvalsh(np.asarray(k_field).reshape(-1, 3, 3))
     n_floored = int(np.count_nonzero(values.min(axis=1) < FLOOR * values.max()))
-    n_fem = int(np.prod(floored.shape[:3])) * scene.analysis.fem_refine ** 3
-    solver = "direct" if n_fem <= DIRECT_LIMIT else "iterative"
+    solver = choose_solver(int(np.prod(floored.shape[:3])), scene.analysis.fem_refine)
     result = effective_permeability(floored, size, bc=scene.analysis.fem_bc, refine=scene.analysis.fem_refine,
                                     solver=solver, comm=comm, xdmf=xdmf)
     return {"k_eff": result.k_eff.tolist(), "cells": list(floored.shape[:3]), "cell_size": np.asarray(size).tolist(),
@@ -101,7 +115,6 @@ def upscale_stage(scene: Scene, out: Path, cells_dir: Path, lbm_dir: Path, comm)
     out = Path(out)
     meta = collective(comm, lambda: load_cells(cells_dir)[0])
     tensors = collective(comm, lambda: load_tensors(lbm_dir))
-    seed = scene.specimen.seed if scene.specimen is not None else 0
     rows = []
     for s, (snap, lbm) in enumerate(zip(meta["snapshots"], tensors["snapshots"])):
         regions = [c["region"] for c in snap["cells"]]
@@ -115,10 +128,9 @@ def upscale_stage(scene: Scene, out: Path, cells_dir: Path, lbm_dir: Path, comm)
             row["regions"][region] = _region([k_sym[i] for i in idx], [lbm["cells"][i]["porosity"] for i in idx],
                                              meta["d50"], scene, comm, shape)
         last = s == len(meta["snapshots"]) - 1
-        if meta["band"] is not None and {"band", "host"} <= set(row["regions"]):
-            field, size, inside = specimen_field(*meta["specimen_box"], meta["cell_size"], meta["band"],
-                                                 [k_sym[i] for i, r in enumerate(regions) if r == "band"],
-                                                 [k_sym[i] for i, r in enumerate(regions) if r == "host"], seed)
+        specimen = snapshot_field(meta, k_sym, regions, scene.seed)
+        if specimen is not None:
+            field, size, inside = specimen
             xdmf = str(out / "specimen.xdmf") if last else None
             row["specimen"], _ = _upscale(field, size, scene, comm, xdmf=xdmf)
             row["specimen"]["band_layers"] = [bool(b) for b in inside]

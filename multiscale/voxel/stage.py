@@ -14,9 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
+from multiscale.dem.stage import snapshot_dir, snapshot_label
 from multiscale.scene import Scene
 
-__all__ = ["cells_stage", "load_cells", "snapshot_strains", "snapshot_label"]
+__all__ = ["cells_stage", "load_cells", "snapshot_strains"]
 
 log = logging.getLogger(__name__)
 
@@ -30,18 +31,13 @@ def snapshot_strains(scene: Scene) -> tuple:
     return tuple(scene.loading.snapshot_strains)
 
 
-def snapshot_label(strain) -> str:
-    """Folder label of a snapshot: the strain in percent (``"12"``), or ``"image"``."""
-    return "image" if strain is None else f"{100 * strain:g}"
-
-
 def load_cells(stage_dir) -> tuple[dict, dict]:
     """``cells.json`` and, per snapshot label, the (cells, n, n, n) solid masks."""
     stage_dir = Path(stage_dir)
     meta = json.loads((stage_dir / "cells.json").read_text())
     images = {}
     for snap in meta["snapshots"]:
-        with np.load(stage_dir / f"snap_{snap['label']}" / "solid.npz") as f:
+        with np.load(snapshot_dir(stage_dir, snap["strain"]) / "solid.npz") as f:
             images[snap["label"]] = f["solid"]
     return meta, images
 
@@ -88,11 +84,11 @@ def _image_cells(scene: Scene, out: Path) -> dict:
         lo = [edge * q for q in ijk]
         rows.append({"lo": lo, "hi": [v + edge for v in lo], "region": "image", "grid_index": [int(q) for q in ijk],
                      "porosity": porosity(image)})
-    _save_solid(out / "snap_image", np.stack(cells))
+    _save_solid(snapshot_dir(out, None), np.stack(cells))
     return {"source": "image", "d50": src.grain_size, "cell_size": edge, "voxel_size": src.voxel_size,
             "voxels_per_cell": src.cell_voxels, "band": None, "grid": list(grid),
             "image_shape": list(solid.shape), "image_porosity": porosity(solid),
-            "snapshots": [{"strain": None, "label": "image", "cells": rows, "stress": None}]}
+            "snapshots": [{"strain": None, "label": snapshot_label(None), "cells": rows, "stress": None}]}
 
 
 def _grain_cells(scene: Scene, dem_dir: Path, out: Path) -> dict:
@@ -124,7 +120,7 @@ def _grain_cells(scene: Scene, dem_dir: Path, out: Path) -> dict:
         particles, contacts = load_snapshot(dem_dir, strain)
         images = np.stack([voxelize(particles, c.lo, c.hi, voxel) for c in cells])
         label = snapshot_label(strain)
-        _save_solid(out / f"snap_{label}", images)
+        _save_solid(snapshot_dir(out, strain), images)
         rows = [{"lo": list(c.lo), "hi": list(c.hi), "region": "band" if c.in_band else "host",
                  "porosity": porosity(img)} for c, img in zip(cells, images)]
         stress = None
