@@ -261,6 +261,7 @@ class PlannedStage:
     name: str
     input_hash: str
     action: str  # "run" or "skip"
+    inputs: tuple[str, ...] = ()  # the stages it reads
 
 
 def plan(scene: Scene, out_dir: str | Path, stages: Sequence[str] | None = None, force: bool = False,
@@ -292,14 +293,27 @@ def plan(scene: Scene, out_dir: str | Path, stages: Sequence[str] | None = None,
     if not closure:
         raise PipelineError(f"--stages {','.join(wanted)}: nothing to run for a source.kind = "
                             f"'{scene.source.kind}' scene. Hint: ask for cells, lbm, upscale or report")
-    names = [s.name for s in closure]
-    for stage in closure:
+    names = {s.name for s in closure}
+
+    def finished(name: str, h: str) -> bool:
+        return done.get(name, {}).get("input_hash") == h and (out / name).is_dir()
+
+    # every stage the scene needs is hashed (registry order is topological), so that an optional input
+    # outside this plan is read when it is finished and still valid: `--stages report` after a full run
+    available: set[str] = set()
+    for stage in registry:
+        if not stage.applies(scene):
+            continue
+        inputs = tuple(r for r in stage.requires if r in hashes) + upstream(stage, sorted(available | names))
         h = hash_json({"stage": stage.name, "version": __version__, "settings": stage.settings(scene),
-                       "upstream": {r: hashes[r] for r in upstream(stage, names)}})
+                       "upstream": {r: hashes[r] for r in inputs if r in hashes}})
         hashes[stage.name] = h
-        reusable = (done.get(stage.name, {}).get("input_hash") == h and (out / stage.name).is_dir())
-        forced = force and stage.name in wanted
-        planned.append(PlannedStage(stage.name, h, "skip" if reusable and not forced else "run"))
+        if stage.name in names or finished(stage.name, h):
+            available.add(stage.name)
+        if stage.name in names:
+            forced = force and stage.name in wanted
+            action = "skip" if finished(stage.name, h) and not forced else "run"
+            planned.append(PlannedStage(stage.name, h, action, tuple(dict.fromkeys(inputs))))
     return planned
 
 
@@ -388,7 +402,7 @@ def run(scene: Scene, out_dir: str | Path, *, stages: Sequence[str] | None = Non
             continue
         log.info("stage %s: running", stage.name)
         work = Path(collective(comm, lambda: tempfile.mkdtemp(prefix=f".tmp-{stage.name}-", dir=out)))
-        inputs = {r: out / r for r in upstream(stage, [p.name for p in steps])}
+        inputs = {r: out / r for r in step.inputs}
         ctx = StageContext(scene=scene, work_dir=work, inputs=inputs, comm=comm)
         start = time.perf_counter()
         error = None

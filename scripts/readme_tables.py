@@ -2,7 +2,7 @@
 """Regenerate README.md's measured tables: fidelity presets, trade-off summary, cost growth.
 
 By default it measures the fidelity presets (run.fidelity) and writes their table. With
-``--tradeoff DIR/tradeoff.json`` (from ``python3 -m multiscale tradeoff``) it also writes the
+``--tradeoff DIR/tradeoff.json ...`` (from ``python3 -m multiscale tradeoff``) it also writes the
 trade-off summary (one line per knob value: seconds and error of each quantity); with
 ``--scaling benchmarks/results/bench_scaling.json`` the measured exponents and the paper-scene
 extrapolation. ``--skip-presets`` leaves the presets out (no runs).
@@ -59,8 +59,9 @@ def replace_block(name: str, lines: list[str]) -> None:
     print("\n".join(block))
 
 
-def tradeoff_table(path: Path) -> list[str]:
-    data = json.loads(path.read_text())
+def tradeoff_table(paths: list[Path]) -> list[str]:
+    files = [json.loads(p.read_text()) for p in paths]
+    data = {"scene": ", ".join(sorted({f["scene"] for f in files})), "rows": [r for f in files for r in f["rows"]]}
     lines = [f"Measured on scene `{data['scene']}` (`tradeoff.json`); error = |x / reference - 1|:", "",
              "| knob | value | seconds | errors |", "| --- | --- | --- | --- |"]
     seen = []
@@ -111,12 +112,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scene", default=str(ROOT / "scenes" / "tiny.toml"))
     parser.add_argument("--out", default=str(ROOT / "runs" / "fidelity"))
-    parser.add_argument("--tradeoff", help="a tradeoff.json to summarise in README.md as well")
+    parser.add_argument("--tradeoff", nargs="+", help="tradeoff.json files to summarise in README.md as well")
     parser.add_argument("--scaling", help="a bench_scaling.json to summarise in README.md as well")
     parser.add_argument("--skip-presets", action="store_true", help="no preset runs, only the other tables")
     args = parser.parse_args()
     if args.tradeoff:
-        replace_block("tradeoff", tradeoff_table(Path(args.tradeoff)))
+        replace_block("tradeoff", tradeoff_table([Path(p) for p in args.tradeoff]))
     if args.scaling:
         replace_block("scaling", scaling_table(Path(args.scaling)))
     if args.skip_presets:

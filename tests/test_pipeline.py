@@ -1,5 +1,6 @@
 """Run directories: stages cached by their inputs, atomic, resumable after a kill, refusing other scenes."""
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -197,3 +198,20 @@ def test_pipeline_is_collective(tiny, shared_tmp):
     assert_collective(ranks == list(range(comm.size)), f"ranks {ranks}")
     assert_collective(all(r["action"] == "skip" for r in again.values()), "second run should reuse")
     assert_collective(calls(log_file) == ["a", "c"], f"calls {calls(log_file)}")
+
+
+def test_optional_input_finished_earlier_is_read(tiny, tmp_path):
+    """`--stages report` after a full run: the report reads the finished stages outside its plan."""
+    log_file = tmp_path / "calls.txt"
+    base = counting_stages(log_file)
+    stages = base + (dataclasses.replace(base[2], name="r", requires=("a",), optional=("b", "c")),)
+    pipeline.run(tiny, tmp_path / "run", stages=["c", "r"], registry=stages)
+    full = (tmp_path / "run" / "r" / "out.txt").read_text()  # the stage writes what it read
+    assert "('a'" in full and "('b'" in full and "('c'" in full
+    steps = pipeline.plan(tiny, tmp_path / "run", stages=["r"], registry=stages)
+    assert [(s.name, s.action) for s in steps] == [("a", "skip"), ("r", "skip")]  # same inputs: reused
+    assert steps[-1].inputs == ("a", "b", "c")
+    pipeline.run(tiny, tmp_path / "run", stages=["r"], force=True, registry=stages)
+    assert (tmp_path / "run" / "r" / "out.txt").read_text() == full
+    fresh = pipeline.plan(tiny, tmp_path / "other", stages=["r"], registry=stages)
+    assert fresh[-1].inputs == ("a",)  # nothing finished there: only what the plan runs

@@ -60,6 +60,7 @@ def _region_results(region: str, cells: list, lbm_cells, topo, up) -> dict | Non
         out["euler_cells"], out["euler_mean"] = euler, float(np.mean(euler))
         if topo["cheeger"] is not None and region in ("band", "host"):
             out["cheeger_mean"] = topo["cheeger"][f"{region}_mean"]
+            out["cheeger_largest_boxes"] = topo["cheeger"][f"{region}_largest_boxes"]
     if lbm_cells is not None:
         out["k_cells"] = [lbm_cells[i]["k_sym"] for i in idx]
         out["lbm_converged"] = all(lbm_cells[i]["converged"] for i in idx)

@@ -107,8 +107,9 @@ def markdown_report(results: dict, figures: list[str], dem_summary: dict | None)
                          f"{_f(None if last['band'][key] is None else last['band'][key] * DARCY / d50**2)} | "
                          f"{p['host'] * DARCY / implied**2:.3g} | "
                          f"{_f(None if last['host'][key] is None else last['host'][key] * DARCY / d50**2)} |")
-        lines.append(f"| mean Cheeger quotient, last | < 1, lower | {_f(last['band']['cheeger_mean'])} | < 1 | "
-                     f"{_f(last['host']['cheeger_mean'])} |")
+        lines.append(f"| Cheeger quotient of sampled boxes, last: mean over all sizes (largest boxes) | < 1, lower | "
+                     f"{_f(last['band']['cheeger_mean'])} ({_f(last['band'].get('cheeger_largest_boxes'))}) | < 1 | "
+                     f"{_f(last['host']['cheeger_mean'])} ({_f(last['host'].get('cheeger_largest_boxes'))}) |")
         lines += [""] + reading
         verdicts = checks(results)
         if verdicts:

@@ -50,9 +50,15 @@ def _cheeger(particles, contacts, band: dict, d50: float, scene: Scene, label: s
         plot_cheeger(samples, out / "figures" / f"cheeger_{label}.png",
                      title=f"Cheeger quotient vs grains, {label} % shear strain")
     bounds = cheeger_bounds(graph)
+    largest = samples.size == max(sizes)
+
+    def mean_of_largest(inside: bool):  # the quotient falls with |A|: its large-box value
+        sel = largest & (samples.inside == inside)
+        return float(samples.quotient[sel].mean()) if sel.any() else None
+
     return {"band_mean": samples.mean_quotient(True), "host_mean": samples.mean_quotient(False),
-            "band_min": float(samples.quotient[samples.inside].min()) if samples.inside.any() else None,
-            "host_min": float(samples.quotient[~samples.inside].min()) if (~samples.inside).any() else None,
+            "band_largest_boxes": mean_of_largest(True), "host_largest_boxes": mean_of_largest(False),
+            "largest_box_edge_d50": max(sizes) ** (1 / 3) / d50,
             "samples": len(samples.quotient), "n_empty": samples.n_empty, "n_too_large": samples.n_too_large,
             "spectral": {"lambda2": bounds.lambda2, "conductance_lower": bounds.lower,
                          "conductance_upper": bounds.upper, "sweep_conductance": bounds.sweep.conductance,
