@@ -41,9 +41,9 @@ KNOBS: dict[str, dict[str, Any]] = {
     "dem_timestep_fraction": {"values": (0.05, 0.1, 0.2, 0.3, 0.4), "reference": 0.05},
     "dem_inertial_number": {"values": (1e-4, 1e-3, 1e-2), "reference": 1e-4},
     "dem_stiffness": {"values": (0.25, 1.0, 4.0, 16.0), "reference": 16.0},
-    "dem_grains": {"values": (1.0, 2.0, 4.0), "reference": 4.0},
+    "dem_grains": {"values": (1.0, 2.0, 4.0, 8.0), "reference": 8.0},
 }
-#: Swept when ``--knobs`` is not given (dem_grains costs the DEM of a 4x larger specimen: opt in).
+#: Swept when ``--knobs`` is not given (dem_grains costs the DEM of an 8x larger specimen: opt in).
 DEFAULT_KNOBS = tuple(k for k in KNOBS if k != "dem_grains")
 IMAGE_KNOBS = ("lbm_tol", "lbm_precision", "lbm_tau", "fem_refine", "fem_solver")
 

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from multiscale.dem.stage import snapshot_dir, snapshot_label
+from multiscale.dem.stage import load_snapshot, snapshot_dir, snapshot_label
 from multiscale.scene import Scene
 
 __all__ = ["cells_stage", "load_cells", "snapshot_strains"]
@@ -92,8 +92,9 @@ def _image_cells(scene: Scene, out: Path) -> dict:
 
 
 def _grain_cells(scene: Scene, dem_dir: Path, out: Path) -> dict:
+    from tqdm import tqdm
+
     from multiscale import band as bandmod
-    from multiscale.dem.stage import load_snapshot
     from multiscale.voxel import grid_shape, porosity, voxelize
 
     a = scene.analysis
@@ -114,8 +115,6 @@ def _grain_cells(scene: Scene, dem_dir: Path, out: Path) -> dict:
     voxel = cell / n_vox
     specimen_stress = {round(s["strain"], 9): s["stress"] for s in dem_summary.get("snapshots", [])}
     snapshots = []
-    from tqdm import tqdm
-
     for strain in tqdm(strains, desc="cells", leave=False):
         particles, contacts = load_snapshot(dem_dir, strain)
         images = np.stack([voxelize(particles, c.lo, c.hi, voxel) for c in cells])
