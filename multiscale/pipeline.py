@@ -32,7 +32,7 @@ from multiscale.scene import STAGE_NAMES, Scene, hash_json
 from multiscale.versions import versions
 
 __all__ = ["PipelineError", "StageNotAvailable", "StageFailed", "Stage", "StageContext", "STAGES",
-           "run", "read_manifest", "plan", "collective", "write_json_atomic", "write_text_atomic", "replace_stage", "upstream"]
+           "run", "read_manifest", "plan", "collective", "write_json_atomic", "write_text_atomic", "replace_stage"]
 
 log = logging.getLogger(__name__)
 
@@ -93,7 +93,8 @@ class Stage:
     applies : callable
         ``Scene -> bool``: whether the scene needs this stage at all (an image needs no DEM).
     optional : tuple of str
-        Stages it also reads when they are part of the same run (the report reads what ran).
+        Stages it also reads when they run with it or finished earlier and are still valid (the
+        report reads what ran).
     """
 
     name: str
@@ -240,11 +241,6 @@ def _closure(wanted: Sequence[str], registry: Sequence[Stage], scene: Scene) -> 
     return [s for s in registry if s.name in needed]
 
 
-def upstream(stage: Stage, planned: Sequence[str]) -> tuple[str, ...]:
-    """The stages ``stage`` reads in a run of ``planned`` stages."""
-    return tuple(r for r in stage.requires + stage.optional if r in planned)
-
-
 def _differences(old: Mapping, new: Mapping, prefix: str = "") -> list[str]:
     out = []
     for key in sorted(set(old) | set(new)):
@@ -304,16 +300,17 @@ def plan(scene: Scene, out_dir: str | Path, stages: Sequence[str] | None = None,
     for stage in registry:
         if not stage.applies(scene):
             continue
-        inputs = tuple(r for r in stage.requires if r in hashes) + upstream(stage, sorted(available | names))
+        inputs = tuple(r for r in stage.requires if r in hashes) + \
+            tuple(r for r in stage.optional if r in available | names)
         h = hash_json({"stage": stage.name, "version": __version__, "settings": stage.settings(scene),
-                       "upstream": {r: hashes[r] for r in inputs if r in hashes}})
+                       "upstream": {r: hashes[r] for r in inputs}})
         hashes[stage.name] = h
         if stage.name in names or finished(stage.name, h):
             available.add(stage.name)
         if stage.name in names:
             forced = force and stage.name in wanted
             action = "skip" if finished(stage.name, h) and not forced else "run"
-            planned.append(PlannedStage(stage.name, h, action, tuple(dict.fromkeys(inputs))))
+            planned.append(PlannedStage(stage.name, h, action, inputs))
     return planned
 
 

@@ -76,7 +76,8 @@ def snapshot_field(meta: dict, k_sym, regions, seed: int):
     return specimen_field(*meta["specimen_box"], meta["cell_size"], meta["band"], band, host, seed)
 
 
-def _upscale(k_field, size, scene: Scene, comm, xdmf=None) -> dict:
+def _upscale(k_field, size, scene: Scene, comm, xdmf=None) -> tuple[dict, np.ndarray]:
+    """FEM upscaling of a field (floored); its JSON record and the floored tensors."""
     from multiscale.upscale import check_tensors, effective_permeability
 
     floored = check_tensors(k_field, FLOOR)
@@ -142,8 +143,8 @@ def upscale_stage(scene: Scene, out: Path, cells_dir: Path, lbm_dir: Path, comm)
         write_json_atomic(out / "upscale.json", {"bc": scene.analysis.fem_bc, "refine": scene.analysis.fem_refine,
                                                  "floor": FLOOR, "snapshots": rows})
         last = rows[-1]
-        summary = {f"k_{r}_darcy_last": np.diag(v["fem"]["k_eff"]).tolist() for r, v in last["regions"].items()}
-        summary = {k: [x / DARCY for x in v] for k, v in summary.items()}
+        summary = {f"k_{r}_darcy_last": (np.diag(v["fem"]["k_eff"]) / DARCY).tolist()
+                   for r, v in last["regions"].items()}
         if last["specimen"] is not None:
             summary["k_specimen_darcy_last"] = (np.diag(last["specimen"]["k_eff"]) / DARCY).tolist()
         return summary
