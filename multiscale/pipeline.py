@@ -179,7 +179,7 @@ STAGES: tuple[Stage, ...] = (
     Stage("cells", ("dem",), _section("source", keys={"analysis": _ANALYSIS_CELLS}), _cells),
     Stage("topology", ("dem", "cells"), _section(keys={"analysis": ["platen_margin_d50", "cheeger_samples"]}),
           _topology),
-    Stage("lbm", ("cells",), _section(keys={"analysis": ["lbm_tol", "lbm_precision"]}), _lbm),
+    Stage("lbm", ("cells",), _section(keys={"analysis": ["lbm_tol", "lbm_precision", "lbm_walls"]}), _lbm),
     Stage("upscale", ("cells", "lbm"), _section(keys={"analysis": ["fem_refine", "fem_bc"]}), _upscale),
     Stage("report", ("cells",), _section(), _report, optional=("dem", "topology", "lbm", "upscale")),
 )

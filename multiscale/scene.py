@@ -45,6 +45,9 @@ STAGE_NAMES = ("dem", "cells", "topology", "lbm", "upscale", "report")
 
 FEM_BOUNDARY_CONDITIONS = ("no-flow", "linear")
 
+#: Wall rules of the lattice Boltzmann solver: bounce-back at the sub-voxel surface, or halfway.
+LBM_WALLS = ("interpolated", "halfway")
+
 #: Entry points: a DEM run, a LIGGGHTS dump the user made, or a 3-D image of a rock.
 SOURCE_KINDS = ("dem", "dump", "image")
 
@@ -168,6 +171,7 @@ class Analysis:
     voxels_per_d50: int = 12
     lbm_tol: float = 1e-6
     lbm_precision: str = "float64"
+    lbm_walls: str = "interpolated"
     fem_refine: int = 1
     fem_bc: str = "no-flow"
     min_band_contrast: float = 1.5
@@ -402,6 +406,8 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "voxels_per_d50": _Key("int", _at_least(4), "below 4 voxels per diameter throats vanish; 12 is accurate"),
         "lbm_tol": _Key("float", _open_interval(0.0, 1.0), "relative change of mean velocity, e.g. 1e-6"),
         "lbm_precision": _Key("str", _one_of(("float32", "float64")), "float32 is faster, within 0.5 % of float64"),
+        "lbm_walls": _Key("str", _one_of(LBM_WALLS), "interpolated puts walls at the grain surface (sub-voxel, "
+                          "second order); halfway on the voxel staircase (first order)"),
         "fem_refine": _Key("int", _at_least(1), "finite elements per unit cell per direction"),
         "fem_bc": _Key("str", _one_of(FEM_BOUNDARY_CONDITIONS), "no-flow gives the diagonal, linear the full tensor"),
         "min_band_contrast": _Key("float", _at_least(1.0),

@@ -34,6 +34,7 @@ KNOBS: dict[str, dict[str, Any]] = {
     "voxels_per_d50": {"values": (4, 6, 8, 12, 16, 24), "reference": 24},
     "lbm_tol": {"values": (1e-3, 1e-4, 1e-5, 1e-6, 1e-7), "reference": 1e-7},
     "lbm_precision": {"values": ("float32", "float64"), "reference": "float64"},
+    "lbm_walls": {"values": ("halfway", "interpolated"), "reference": "interpolated"},
     "lbm_tau": {"values": (0.6, 0.8, 1.0, 2.0, 5.0), "reference": "exact"},
     "cell_size_d50": {"values": (2, 3, 4, 5, 6), "reference": 6},
     "fem_refine": {"values": (1, 2, 3, 4), "reference": 4},
@@ -45,7 +46,7 @@ KNOBS: dict[str, dict[str, Any]] = {
 }
 #: Swept when ``--knobs`` is not given (dem_grains costs the DEM of an 8x larger specimen: opt in).
 DEFAULT_KNOBS = tuple(k for k in KNOBS if k != "dem_grains")
-IMAGE_KNOBS = ("lbm_tol", "lbm_precision", "lbm_tau", "fem_refine", "fem_solver")
+IMAGE_KNOBS = ("lbm_tol", "lbm_precision", "lbm_walls", "lbm_tau", "fem_refine", "fem_solver")
 
 
 def _timed(fn: Callable[[], Any]) -> tuple[Any, float]:
@@ -67,6 +68,7 @@ class _Probe:
     """What the LBM and FEM knobs work on."""
 
     images: list            # solid masks of the probe cells at the scene's voxel size
+    levels: list            # their wall level sets (cells stage)
     voxel_size: float
     particles: Any          # last snapshot's grains (None for an image)
     cells_meta: dict
@@ -76,9 +78,10 @@ class _Probe:
 
 def _probe(base: Path) -> _Probe:
     from multiscale.dem.stage import load_snapshot
-    from multiscale.voxel.stage import load_cells
+    from multiscale.voxel.stage import load_cells, load_levels
 
     meta, images = load_cells(base / "cells")
+    levels = load_levels(base / "cells")
     last = meta["snapshots"][-1]
     chosen = []
     for region in ("band", "host", "image"):
@@ -87,7 +90,8 @@ def _probe(base: Path) -> _Probe:
     if meta["source"] != "image":
         particles, _ = load_snapshot(base / "dem", last["strain"])
     lbm = json.loads((base / "lbm" / "lbm.json").read_text())
-    return _Probe(images=[images[last["label"]][i] for i in chosen], voxel_size=meta["voxel_size"],
+    return _Probe(images=[images[last["label"]][i] for i in chosen],
+                  levels=[levels[last["label"]][i] for i in chosen], voxel_size=meta["voxel_size"],
                   particles=particles, cells_meta=meta,
                   boxes=[(last["cells"][i]["lo"], last["cells"][i]["hi"]) for i in chosen], lbm=lbm)
 
@@ -95,15 +99,17 @@ def _probe(base: Path) -> _Probe:
 def _lbm_knob(scene: Scene, probe: _Probe, knob: str, value) -> list[tuple[str, float, float]]:
     """(quantity, measured, seconds) rows of one LBM or cell-size setting."""
     from multiscale.lbm import permeability
-    from multiscale.voxel import grid_shape, voxelize
+    from multiscale.voxel import grid_shape, voxelize, wall_distance
 
     a = scene.analysis
     kwargs = {"tol": a.lbm_tol, "precision": a.lbm_precision}
-    images, voxel = probe.images, probe.voxel_size
+    walls = value if knob == "lbm_walls" else a.lbm_walls
+    images, levels, voxel = probe.images, probe.levels, probe.voxel_size
     d50 = probe.cells_meta["d50"]
+    boxes = None
     if knob == "voxels_per_d50":
         voxel = grid_shape(*probe.boxes[0], d50 / value)[1][0]
-        images = [voxelize(probe.particles, lo, hi, voxel) for lo, hi in probe.boxes]
+        boxes = probe.boxes
     elif knob == "cell_size_d50":
         from multiscale import band as bandmod
 
@@ -113,12 +119,18 @@ def _lbm_knob(scene: Scene, probe: _Probe, knob: str, value) -> list[tuple[str, 
         cells = bandmod.place_cells(b, probe.particles, value * d50, 2, 2, d50=d50,
                                     platen_margin_d50=a.platen_margin_d50, host_gap=a.host_gap)
         voxel = grid_shape(cells[0].lo, cells[0].hi, d50 / a.voxels_per_d50)[1][0]
-        images = [voxelize(probe.particles, c.lo, c.hi, voxel) for c in cells]
+        boxes = [(c.lo, c.hi) for c in cells]
     elif knob == "lbm_tol":
         kwargs["tol"] = value
     elif knob == "lbm_precision":
         kwargs["precision"] = value
-    results, seconds = _timed(lambda: [permeability(img, voxel, **kwargs) for img in images])
+    if boxes is not None:
+        images = [voxelize(probe.particles, lo, hi, voxel) for lo, hi in boxes]
+        levels = [wall_distance(probe.particles, lo, hi, voxel, img) for (lo, hi), img in zip(boxes, images)]
+    if walls == "halfway":
+        levels = [None] * len(images)
+    results, seconds = _timed(lambda: [permeability(img, voxel, wall_level=lev, **kwargs)
+                                       for img, lev in zip(images, levels)])
     rows = [("k_mean_m2", _k_mean(results), seconds)]
     if knob == "cell_size_d50":
         k = np.array([np.trace(r.k_sym) / 3 for r in results])
@@ -128,11 +140,13 @@ def _lbm_knob(scene: Scene, probe: _Probe, knob: str, value) -> list[tuple[str, 
 
 def _tau_knob(scene: Scene, value) -> list[tuple[str, float, float, float]]:
     """A simple-cubic sphere array (c = 0.343, diameter max(16, voxels_per_d50)) against Zick & Homsy."""
-    from multiscale.lbm import permeability, sphere_array, zick_homsy_permeability
+    from multiscale.lbm import permeability, sphere_array, sphere_array_level, zick_homsy_permeability
 
-    solid, radius = sphere_array(max(16, scene.analysis.voxels_per_d50), 0.343)
+    diameter = max(16, scene.analysis.voxels_per_d50)
+    solid, radius = sphere_array(diameter, 0.343)
+    level = sphere_array_level(diameter, 0.343) if scene.analysis.lbm_walls == "interpolated" else None
     result, seconds = _timed(lambda: permeability(solid, 1.0, directions=(0,), tau=value,
-                                                  tol=scene.analysis.lbm_tol))
+                                                  tol=scene.analysis.lbm_tol, wall_level=level))
     return [("k_sphere_array", float(result.k[0, 0]), seconds, zick_homsy_permeability(radius, 0.343))]
 
 

@@ -5,7 +5,7 @@ import pytest
 
 from multiscale import DARCY, lbm
 from multiscale.dem.data import Particles
-from multiscale.voxel import voxelize
+from multiscale.voxel import voxelize, wall_distance
 
 from conftest import assert_collective
 
@@ -47,6 +47,60 @@ def test_zick_homsy_at_32_voxels_per_diameter():
     assert result.mach_max <= 0.05 * np.sqrt(3)
 
 
+@pytest.mark.parametrize("c,d", [(0.45, 16), (0.343, 32)])
+def test_interpolated_walls_meet_zick_homsy_where_the_staircase_does_not(c, d):
+    # bench_lbm_validation: at 16 voxels per diameter the staircase is 4-10 % low, the sub-voxel
+    # sphere within 1.5 %; at 32 the staircase is 1-5 % low, the sphere within 0.4 %
+    image, radius = lbm.sphere_array(d, c)
+    reference = lbm.zick_homsy_permeability(radius, c)
+    staircase = lbm.permeability(image, 1.0, directions=(0,), tau=2.0, tol=1e-7).k[0, 0]
+    sphere = lbm.permeability(image, 1.0, directions=(0,), tau=2.0, tol=1e-7,
+                              wall_level=lbm.sphere_array_level(d, c)).k[0, 0]
+    assert sphere == pytest.approx(reference, rel=0.005)
+    assert abs(sphere / reference - 1) < abs(staircase / reference - 1) / 4
+
+
+def offset_slit(bottom: float, width: float):
+    """Walls at z = bottom and bottom + width (voxel centres at z = k + 1/2), periodic in x, y;
+    their signed distance and the exact node-averaged permeability of the slit."""
+    nz = int(np.ceil(bottom + width)) + 2
+    z = np.arange(nz) + 0.5
+    level = np.broadcast_to(np.minimum(z - bottom, bottom + width - z), (3, 3, nz)).copy()
+    solid = level <= 0
+    pore = z[~solid[0, 0]]
+    return solid, np.where(solid, np.minimum(level, 0), level), ((pore - bottom) * (bottom + width - pore) / 2).sum() / nz
+
+
+def test_interpolated_walls_are_second_order_and_exact_halfway():
+    errors = []
+    for scale in (1, 2, 4):
+        solid, level, exact = offset_slit(1.25, 9.0 * scale)  # walls a quarter voxel off the nodes
+        k = lbm.permeability(solid, 1.0, directions=(0,), tol=1e-11, wall_level=level, max_steps=10**6).k[0, 0]
+        errors.append(k / exact - 1)
+    assert abs(errors[0]) < 0.005
+    orders = np.log2(np.abs(errors[:-1]) / np.abs(errors[1:]))
+    assert np.all(orders > 1.8), orders
+    # walls halfway between nodes: the same as the staircase, exact for TRT with Lambda = 3/16
+    solid, level, exact = offset_slit(1.0, 9.0)
+    k = lbm.permeability(solid, 1.0, directions=(0,), tol=1e-11, wall_level=level).k[0, 0]
+    assert k == pytest.approx(exact, rel=1e-8)
+
+
+def test_node_shut_along_the_flow_gives_no_spurious_flux():
+    # a slit whose 3-voxel wall has a 2-deep shaft: the shaft's bottom node has every x link in
+    # solid, so its x populations swap each step (a period-2 mode about u = 0). Read at one step
+    # it showed u = F/2 there and k grew with nu; averaged over two steps it is 0 and k tau-free.
+    solid = np.zeros((4, 4, 12), bool)
+    solid[:, :, :3] = True
+    solid[1, 1, 1:3] = False
+    values = []
+    for tau in (1.0, 3.0):
+        result = lbm.permeability(solid, 1.0, directions=(0,), tau=tau, tol=1e-10, keep_velocity=True)
+        values.append(result.k[0, 0])
+        assert abs(result.velocity[0][1, 1, 1, 0]) < 1e-9 * result.velocity[0][..., 0].max()
+    assert values[1] == pytest.approx(values[0], rel=1e-8)
+
+
 @pytest.fixture(scope="module")
 def small_array():
     return lbm.sphere_array(12, 0.216)[0]
@@ -56,6 +110,41 @@ def test_tau_independence(small_array):
     values = [lbm.permeability(small_array, 1.0, directions=(0,), tau=tau, tol=1e-8).k[0, 0]
               for tau in (0.55, 0.8, 1.0, 2.0, 5.0)]
     assert max(values) / min(values) - 1 < 0.01
+
+
+def test_interpolated_walls_tau_independent_and_float32():
+    image, level = lbm.sphere_array(12, 0.216)[0], lbm.sphere_array_level(12, 0.216)
+    values = [lbm.permeability(image, 1.0, directions=(0,), tau=tau, tol=1e-8, wall_level=level).k[0, 0]
+              for tau in (0.55, 1.0, 5.0)]
+    # CLI keeps the steady state a function of Lambda only: the same to 1e-4, as halfway walls
+    assert max(values) / min(values) - 1 < 1e-3
+    single = lbm.permeability(image, 1.0, directions=(0,), tol=1e-7, precision="float32", wall_level=level)
+    assert single.k[0, 0] == pytest.approx(values[1], rel=0.005)
+
+
+def test_interpolated_walls_on_a_packing_converge_like_halfway_walls():
+    grains = random_grains(290, 6.0, 48, seed=1)
+    image = voxelize(grains, [0, 0, 0], [48] * 3, 1.0)
+    level = wall_distance(grains, [0, 0, 0], [48] * 3, 1.0, image)
+    halfway = lbm.permeability(image, 1.0, directions=(0,), tol=1e-6)
+    walls = lbm.permeability(image, 1.0, directions=(0,), tol=1e-6, wall_level=level)
+    assert walls.converged[0] and walls.steps[0] <= 2 * halfway.steps[0]
+    # the staircase makes the pores rougher, hence less permeable, by a few per cent at 6 voxels
+    assert 1.0 < walls.k[0, 0] / halfway.k[0, 0] < 1.15
+    sealed = lbm.permeability(image, 1.0, directions=(0,), tol=1e-6, wall_level=level, setup="sealed")
+    assert 0 < sealed.k[0, 0] < walls.k[0, 0]
+
+
+def test_bad_wall_levels(small_array):
+    level = lbm.sphere_array_level(12, 0.216)
+    with pytest.raises(ValueError, match="wall_level: shape"):
+        lbm.permeability(small_array, 1.0, wall_level=level[:-1])
+    with pytest.raises(ValueError, match="not finite"):
+        lbm.permeability(small_array, 1.0, wall_level=np.where(small_array, np.nan, level))
+    with pytest.raises(ValueError, match="sign disagrees with solid at"):
+        lbm.permeability(small_array, 1.0, wall_level=-level)
+    with pytest.raises(ValueError, match="wall_levels: 1 level sets for 2 images"):
+        lbm.permeability_cells([small_array] * 2, 1.0, wall_levels=[level])
 
 
 def test_float32_matches_float64(small_array):
@@ -71,7 +160,7 @@ def test_cubic_array_is_isotropic(small_array):
     assert np.abs(result.k - np.diag(diag)).max() < 1e-8 * diag[0]
 
 
-def random_packing(n, d, side, seed):
+def random_grains(n, d, side, seed):
     """Non-overlapping spheres of diameter ``d`` voxels by random sequential addition (periodic)."""
     rng = np.random.default_rng(seed)
     centres = []
@@ -83,15 +172,14 @@ def random_packing(n, d, side, seed):
             if np.any(np.linalg.norm(delta, axis=1) < d):
                 continue
         centres.append(c)
-    grains = Particles.from_spheres(centres, np.full(n, d / 2), [0, 0, 0], [side] * 3, (True, True, True))
-    return voxelize(grains, [0, 0, 0], [side] * 3, 1.0)
+    return Particles.from_spheres(centres, np.full(n, d / 2), [0, 0, 0], [side] * 3, (True, True, True))
 
 
 def test_random_packing_is_nearly_isotropic_and_symmetric():
     # 290 grains, 8 diameters per side, solid fraction 0.3 (below the RSA jamming limit). The
     # sample itself is anisotropic by a few per cent at this size (seeds 1, 2, 3 give off-diagonal
     # ratios 1.4, 1.7 and 3.1 %); the asymmetry is the solver's alone and is at round-off.
-    image = random_packing(290, 6.0, 48, seed=1)
+    image = voxelize(random_grains(290, 6.0, 48, seed=1), [0, 0, 0], [48] * 3, 1.0)
     result = lbm.permeability(image, 1.0, tol=1e-6)
     diag = np.diag(result.k)
     off = result.k - np.diag(diag)
@@ -138,6 +226,17 @@ def test_high_porosity_small_cells(side):
     image[side // 2, side // 2, side // 2] = True  # porosity near 1
     result = lbm.permeability(image, 1.0, directions=(0,), tol=1e-6, max_steps=400_000)
     assert np.isfinite(result.k).all() and result.k[0, 0] > 1 and result.converged[0]
+
+
+def test_a_growing_mode_is_an_error_not_hidden_by_rescaling(monkeypatch, small_array):
+    # the force is rescaled to keep the Mach number low; a step that amplifies (as an unstable
+    # boundary rule would) must not be rescaled forever into k = inf
+    def amplifying(h_in, h_out, src, omega_plus, omega_minus, force):
+        h_out[:] = 1.05 * h_in + 1e-3  # x 11 per 50-step window: never inf within one
+
+    monkeypatch.setattr(lbm.K, "trt_step", amplifying)
+    with pytest.raises(FloatingPointError, match="unstable: the velocity kept growing"):
+        lbm.permeability(small_array, 1.0, directions=(0,), max_steps=100_000)
 
 
 def test_not_converged_is_reported():

@@ -76,6 +76,13 @@ def test_dump_entry_point_end_to_end(dump_run):
         # Wiener bounds per axis, to 2 %: refine = 1 is coarse (about 1 % low on such fields, see
         # test_upscale's refinement study) and the cells' off-diagonal terms couple the axes
         assert h[2, 2] * 0.98 <= r["k_normal_darcy"] <= k[2, 2] * 1.02
+    # the LBM put the walls at the grain surfaces: the cells stage saved their level sets
+    from multiscale.voxel.stage import load_cells, load_levels
+
+    assert json.loads((out / "lbm" / "lbm.json").read_text())["walls"] == "interpolated"
+    _, images = load_cells(out / "cells")
+    levels = load_levels(out / "cells")
+    assert all(np.array_equal(levels[label] <= 0, images[label]) for label in images)
     html = (out / "report" / "report.html").read_text()
     assert "data:image/png;base64," in html and 'src="figures' not in html
     assert "| porosity, first → last snapshot |" in (out / "report" / "report.md").read_text()

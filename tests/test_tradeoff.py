@@ -13,11 +13,12 @@ from test_scene import edited
 
 def test_tradeoff_writes_rows_table_and_pareto_plots(tmp_path):
     out = tmp_path / "to"
-    result = cli("tradeoff", "scenes/from_dump.toml", "--out", str(out), "--knobs", "lbm_tol,fem_solver,lbm_tau")
+    result = cli("tradeoff", "scenes/from_dump.toml", "--out", str(out), "--knobs",
+                 "lbm_tol,fem_solver,lbm_tau,lbm_walls")
     assert result.returncode == 0, result.stderr
     data = json.loads((out / "tradeoff.json").read_text())
     rows = data["rows"]
-    assert {r["knob"] for r in rows} == {"lbm_tol", "fem_solver", "lbm_tau"}
+    assert {r["knob"] for r in rows} == {"lbm_tol", "fem_solver", "lbm_tau", "lbm_walls"}
     for r in rows:
         assert {"knob", "value", "seconds", "quantity", "measured", "error", "reference"} <= set(r)
         assert r["seconds"] > 0 and r["error"] >= 0
@@ -28,6 +29,9 @@ def test_tradeoff_writes_rows_table_and_pareto_plots(tmp_path):
     tau = [r for r in rows if r["knob"] == "lbm_tau"]
     assert all(r["reference"].startswith("exact") for r in tau)
     assert max(r["measured"] for r in tau) / min(r["measured"] for r in tau) - 1 < 0.01  # tau-independent
+    assert max(r["error"] for r in tau) < 0.01  # sub-voxel sphere at 16 voxels: within 1 % of Zick & Homsy
+    walls = {r["value"]: r["error"] for r in rows if r["knob"] == "lbm_walls"}
+    assert walls["interpolated"] == 0 and 0.01 < walls["halfway"] < 0.3  # the staircase at 8 voxels per d50
     assert (out / "figures" / "pareto_lbm_tol.png").is_file() and "| lbm_tol |" in (out / "tradeoff.md").read_text()
 
 

@@ -66,6 +66,23 @@ def test_cell_beyond_a_periodic_face_sees_the_images():
     assert np.array_equal(image, direct) and image.sum() > 0
 
 
+def test_wall_distance_is_the_signed_distance_and_agrees_with_the_image():
+    # two grains, one across the periodic x face; distances checked against the formula
+    centres, radii = np.array([[0.5, 5.0, 5.0], [6.0, 4.0, 6.2]]), np.array([2.2, 1.7])
+    grains = Particles.from_spheres(centres, radii, [0, 0, 0], [10, 10, 10], (True, True, True))
+    image = voxel.voxelize(grains, [0, 0, 0], [10, 10, 10], 0.25)
+    level = voxel.wall_distance(grains, [0, 0, 0], [10, 10, 10], 0.25)
+    assert level.shape == image.shape and np.array_equal(level <= 0, image) and not (level[~image] < 0).any()
+    x = (np.indices(image.shape).transpose(1, 2, 3, 0) + 0.5) * 0.25
+    exact = np.full(image.shape, np.inf)
+    for c, r in zip(centres, radii):
+        for shift in (-10, 0, 10):
+            exact = np.minimum(exact, np.linalg.norm(x - (c + [shift, 0, 0]), axis=-1) - r)
+    near = exact < 0.5  # within two voxel edges the exact distance; farther pore voxels hold that reach
+    assert np.allclose(level[near], exact[near], atol=1e-12)
+    assert np.all(level[~near] == 0.5)
+
+
 def test_packing_porosity_matches_grain_volume_at_12_voxels_per_d50():
     d50 = 1.0
     grains = random_packing(300, (0.4 * d50, 0.6 * d50), [8.0, 8.0, 8.0], seed=3)

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from multiscale.voxel.image import read_image, segment, synthetic_rock, tile_cells, write_tiff_stack
+from multiscale.voxel.image import grey_level, read_image, segment, synthetic_rock, tile_cells, write_tiff_stack
 
 
 @pytest.fixture
@@ -37,6 +37,17 @@ def test_threshold_sides_and_a_threshold_outside_the_grey_range():
     assert segment(image, 100).sum() == 4 and np.array_equal(segment(image, 100, "below"), ~segment(image, 100))
     with pytest.raises(ValueError, match=r"threshold = 250: makes every voxel pore .*10\.0 \.\. 200\.0"):
         segment(image, 250)
+
+
+@pytest.mark.parametrize("side", ["above", "below"])
+def test_grey_level_agrees_with_segment_and_crosses_zero_at_the_threshold(side):
+    grey = np.random.default_rng(2).integers(0, 256, (6, 6, 6)).astype(np.uint8)
+    level = grey_level(grey, 100, side)
+    assert np.array_equal(level <= 0, segment(grey, 100, side) | (grey == 100))
+    # along a ramp 40, 80, 120, 160 the threshold 100 is passed halfway between the 2nd and 3rd voxel
+    ramp = np.array([40, 80, 120, 160], dtype=np.uint8).reshape(1, 1, 4)
+    a, b = grey_level(ramp, 100, "above")[0, 0, 1:3]
+    assert a / (a - b) == pytest.approx(0.5)
 
 
 def test_tiling_is_centred_and_limited():

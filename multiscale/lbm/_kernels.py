@@ -108,11 +108,70 @@ def wrap_labels(src, e, coords, shape):  # pragma: no cover - compiled
     return label, wraps[:n_labels]
 
 
-def _trt_source() -> str:
+@nb.njit(cache=True)
+def boundary_links(src, coords, level, shape, e, opposite):  # pragma: no cover - compiled
+    """Interpolated bounce-back links from a level set (> 0 in the fluid, <= 0 in the solid).
+
+    For a solid link of node n (``src[n, q] = -1``: the node x_n - e_q is solid) the wall
+    lies where the linear interpolation of ``level`` along the link crosses zero, at the
+    fraction ``delta = level(x_n) / (level(x_n) - level(x_n - e_q))`` of the link from n,
+    in [0, 1].  Ginzburg's central linear interpolation (CLI) then reads
+    ``h_q(n) = h~_qbar(n) + kappa (h~_qbar(x_n + e_q) - h~_q(n))``, kappa = (1 - 2 delta)/(1 + 2 delta),
+    from post-collision values; it needs the fluid node x_n + e_q (``src[n, qbar]``).  Where
+    that node is solid (a gap under two links wide) the link keeps the halfway rule: Bouzidi's
+    one-node rule there made k converge no faster with the voxel size in a DEM cell (23.8 /
+    9.2 / 3.5 % above the 24-voxel value at 8 / 12 / 16 voxels per d50, against 18.1 / 7.1 / 2.6 %).
+    Links that are halfway anyway (kappa = 0) stay out of the table.
+
+    Returns ``code`` (src with interpolated links as ``-(l + 2)``, l their row in the table),
+    ``kappa[l]`` and ``far[l]``.
+    """
+    nx, ny, nz = shape[0], shape[1], shape[2]
+    n_nodes = coords.shape[0]
+    code = src.copy()
+    count = 0
+    for n in range(n_nodes):
+        for q in range(1, e.shape[0]):
+            if src[n, q] == -1 and src[n, opposite[q]] >= 0:
+                count += 1
+    kappa = np.empty(count, dtype=np.float64)
+    far = np.empty(count, dtype=np.int32)
+    count = 0
+    for n in range(n_nodes):
+        i, j, k = coords[n, 0], coords[n, 1], coords[n, 2]
+        here = level[i, j, k]
+        for q in range(1, e.shape[0]):
+            if src[n, q] != -1 or src[n, opposite[q]] < 0:
+                continue
+            there = level[(i - e[q, 0]) % nx, (j - e[q, 1]) % ny, (k - e[q, 2]) % nz]
+            if not (np.isfinite(here) and np.isfinite(there)) or here - there <= 0.0:
+                continue
+            delta = here / (here - there)
+            if delta == 0.5:  # the halfway rule itself (a two-level image has only these)
+                continue
+            kappa[count] = (1.0 - 2.0 * delta) / (1.0 + 2.0 * delta)
+            far[count] = src[n, opposite[q]]
+            code[n, q] = -(count + 2)
+            count += 1
+    return code, kappa[:count], far[:count]
+
+
+def _pulled(q: int, interpolated: bool) -> str:
+    """Expression of the population arriving at node n along q (pull streaming, bounce-back at walls)."""
+    r = OPPOSITE[q]
+    if not interpolated:
+        return f"h_in[s, {q}] if s >= 0 else h_in[n, {r}]"
+    return (f"h_in[s, {q}] if s >= 0 else (h_in[n, {r}] if s == -1 else h_in[n, {r}] + "
+            f"kappa[-s - 2] * (h_in[far[-s - 2], {r}] - h_in[n, {q}]))")
+
+
+def _trt_source(interpolated: bool) -> str:
     """Source of the TRT kernel with the D3Q19 loops written out (constants folded, no
     per-node arrays), which lets LLVM keep the 19 populations in registers."""
+    name = "trt_step_interpolated" if interpolated else "trt_step"
+    extra = ", kappa, far" if interpolated else ""
     lines = [
-        "def trt_step(h_in, h_out, src, omega_plus, omega_minus, force):",
+        f"def {name}(h_in, h_out, src{extra}, omega_plus, omega_minus, force):",
         "    n_nodes = h_in.shape[0]",
         "    dt = h_in.dtype.type",
         "    op = dt(omega_plus)",
@@ -126,11 +185,11 @@ def _trt_source() -> str:
     ]
     for q in range(1, 19):
         lines.append(f"        s = src[n, {q}]")
-        lines.append(f"        h{q} = h_in[s, {q}] if s >= 0 else h_in[n, {OPPOSITE[q]}]")
+        lines.append(f"        h{q} = {_pulled(q, interpolated)}")
     lines.append("        rho = " + " + ".join(f"h{q}" for q in range(19)))
-    for d, name in enumerate("xyz"):
+    for d, axis in enumerate("xyz"):
         terms = [("+" if E[q, d] > 0 else "-") + f" h{q}" for q in range(1, 19) if E[q, d] != 0]
-        lines.append(f"        j{name} = dt(0.5) * f{name} " + " ".join(terms))
+        lines.append(f"        j{axis} = dt(0.5) * f{axis} " + " ".join(terms))
     lines.append(f"        h_out[n, 0] = h0 - op * (h0 - dt({W[0]!r}) * rho)")
     for q in PAIRS:
         r = OPPOSITE[q]
@@ -147,31 +206,33 @@ def _trt_source() -> str:
     return "\n".join(lines) + "\n"
 
 
+def _velocity_source() -> str:
+    """Source of the velocity kernel, with the same streaming rule as the interpolated step."""
+    lines = [
+        "def velocities(h_in, src, kappa, far, force, out):",
+        "    for n in nb.prange(h_in.shape[0]):",
+    ]
+    for q in range(1, 19):
+        lines.append(f"        s = src[n, {q}]")
+        lines.append(f"        h{q} = {_pulled(q, True)}")
+    for d, axis in enumerate("xyz"):
+        terms = [("+" if E[q, d] > 0 else "-") + f" h{q}" for q in range(1, 19) if E[q, d] != 0]
+        lines.append(f"        out[n, {d}] = 0.5 * force[{d}] " + " ".join(terms))
+    return "\n".join(lines) + "\n"
+
+
 _namespace = {"nb": nb}
-exec(compile(_trt_source(), "<multiscale.lbm._kernels.trt_step>", "exec"), _namespace)
+for _source in (_trt_source(False), _trt_source(True), _velocity_source()):
+    exec(compile(_source, "<multiscale.lbm._kernels>", "exec"), _namespace)
 # one fused pull-stream + TRT collision over all fluid nodes (halfway bounce-back at solid
-# links): linear (Stokes) equilibrium h_eq = w (drho + 3 e.j) with j = sum h e + F/2, and the
-# Guo body force (1 - omega_minus/2) 3 w e.F in the antisymmetric part. fastmath and numpy's error
-# model (no zero-division checks) let LLVM vectorise the collision: 57 % of the float64 roofline
-# instead of 52 % at 128^3 (benchmarks/bench_lbm.py); divergence is still caught by the driver.
-trt_step = nb.njit(parallel=True, cache=False, fastmath=True, error_model="numpy", boundscheck=False)(
-    _namespace["trt_step"])
-
-
-@nb.njit(parallel=True, cache=True)
-def velocities(h, src, opposite, e, force, out):  # pragma: no cover - compiled
-    """Fluid velocity ``u = sum h e + F/2`` at every node (rho_0 = 1), from post-collision ``h``."""
-    n_nodes = h.shape[0]
-    for n in nb.prange(n_nodes):
-        ux = 0.5 * force[0]
-        uy = 0.5 * force[1]
-        uz = 0.5 * force[2]
-        for q in range(1, 19):
-            s = src[n, q]
-            v = h[s, q] if s >= 0 else h[n, opposite[q]]
-            ux += v * e[q, 0]
-            uy += v * e[q, 1]
-            uz += v * e[q, 2]
-        out[n, 0] = ux
-        out[n, 1] = uy
-        out[n, 2] = uz
+# links, or CLI interpolated bounce-back at the links of the table): linear (Stokes) equilibrium
+# h_eq = w (drho + 3 e.j) with j = sum h e + F/2, and the Guo body force (1 - omega_minus/2) 3 w e.F
+# in the antisymmetric part. fastmath and numpy's error model (no zero-division checks) let LLVM
+# vectorise the collision: 57 % of the float64 roofline instead of 52 % at 128^3
+# (benchmarks/bench_lbm.py); divergence is still caught by the driver. The halfway kernel has no
+# table lookups, so images without sub-voxel walls pay nothing for the interpolated variant.
+_compile = nb.njit(parallel=True, cache=False, fastmath=True, error_model="numpy", boundscheck=False)
+trt_step = _compile(_namespace["trt_step"])
+trt_step_interpolated = _compile(_namespace["trt_step_interpolated"])
+#: Fluid velocity ``u = sum h e + F/2`` at every node (rho_0 = 1) from post-collision ``h``.
+velocities = nb.njit(parallel=True, cache=False)(_namespace["velocities"])

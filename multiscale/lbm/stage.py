@@ -43,19 +43,22 @@ def lbm_stage(scene: Scene, out: Path, cells_dir: Path, comm) -> dict:
     """Run the ``lbm`` stage into ``out`` (collective over ``comm``); returns its summary."""
     from multiscale.lbm import permeability_cells, plot_streamlines, write_vtk
     from multiscale.pipeline import collective, write_json_atomic
-    from multiscale.voxel.stage import load_cells
+    from multiscale.voxel.stage import load_cells, load_levels
 
     out = Path(out)
+    walls = scene.analysis.lbm_walls
     meta, images = collective(comm, lambda: load_cells(cells_dir))
-    flat, where = [], []
+    levels = collective(comm, lambda: load_levels(cells_dir)) if walls == "interpolated" else None
+    flat, flat_levels, where = [], [], []
     for s, snap in enumerate(meta["snapshots"]):
         for c, solid in enumerate(images[snap["label"]]):
             flat.append(solid)
+            flat_levels.append(None if levels is None else levels[snap["label"]][c])
             where.append((s, c))
     tol = scene.analysis.lbm_tol
     voxel = meta["voxel_size"]
     precision = scene.analysis.lbm_precision
-    results = permeability_cells(flat, voxel, comm=comm, tol=tol, precision=precision)
+    results = permeability_cells(flat, voxel, comm=comm, tol=tol, precision=precision, wall_levels=flat_levels)
     last = meta["snapshots"][-1]
     regions = [c["region"] for c in last["cells"]]
     chosen = []  # (name, cell index) for the streamline figures
@@ -65,8 +68,9 @@ def lbm_stage(scene: Scene, out: Path, cells_dir: Path, comm) -> dict:
     if not chosen:
         chosen = [(f"cell{c}", c) for c in range(min(2, len(regions)))]
     solids = [images[last["label"]][c] for _, c in chosen]
+    chosen_levels = [None if levels is None else levels[last["label"]][c] for _, c in chosen]
     flows = permeability_cells(solids, voxel, comm=comm, tol=tol, precision=precision, directions=(STREAMLINE_AXIS,),
-                               keep_velocity=True)
+                               keep_velocity=True, wall_levels=chosen_levels)
 
     def write() -> dict:
         snapshots = [{"strain": snap["strain"], "label": snap["label"], "cells": []} for snap in meta["snapshots"]]
@@ -87,7 +91,8 @@ def lbm_stage(scene: Scene, out: Path, cells_dir: Path, comm) -> dict:
         if unconverged:
             log.warning("lbm: %d of %d cells did not converge to tol %g within max_steps (flagged in lbm.json)",
                         unconverged, len(results), tol)
-        write_json_atomic(out / "lbm.json", {"voxel_size": voxel, "tol": tol, "precision": precision, "snapshots": snapshots,
+        write_json_atomic(out / "lbm.json", {"voxel_size": voxel, "tol": tol, "precision": precision, "walls": walls,
+                                             "snapshots": snapshots,
                                              "streamlines": streamlines})
         return {"cells_solved": len(results), "unconverged": unconverged,
                 "median_mflups": float(np.median([r.mflups for r in results])),

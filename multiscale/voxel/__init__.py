@@ -10,7 +10,7 @@ from multiscale.dem.data import Particles
 from multiscale.validation import CaseResult
 from multiscale.voxel import _kernels
 
-__all__ = ["voxelize", "grid_shape", "porosity", "validation_cases"]
+__all__ = ["voxelize", "wall_distance", "grid_shape", "porosity", "validation_cases"]
 
 log = logging.getLogger(__name__)
 
@@ -77,6 +77,44 @@ def voxelize(particles: Particles, lo, hi, voxel_size: float) -> np.ndarray:
     _kernels.paint_spheres(particles.x, particles.radius, shifts, lo, h, out)
     log.debug("voxelised %d grains into %s voxels (h = %s m)", particles.n, shape, h)
     return out
+
+
+def wall_distance(particles: Particles, lo, hi, voxel_size: float, solid: np.ndarray | None = None) -> np.ndarray:
+    """Signed distance [m] from each voxel centre to the grain surfaces: > 0 in the pore, <= 0 in a grain.
+
+    The level set for sub-voxel walls in :func:`multiscale.lbm.permeability` (``wall_level``):
+    the wall of a solid link sits where the distance, interpolated along the link, is zero.
+    It is ``min_i (|x - c_i| - r_i)`` over the grains and their periodic images (exact in the
+    pore, as in :func:`voxelize`), computed within two voxel edges of a grain; pore voxels
+    farther away hold that reach (only links next to a wall use the values).
+
+    Parameters
+    ----------
+    particles, lo, hi, voxel_size :
+        As for :func:`voxelize`.
+    solid : ndarray of bool, optional
+        ``voxelize(particles, lo, hi, voxel_size)`` if already made: its sign is kept exactly
+        (a voxel centre on a grain surface is solid, distance 0).
+
+    Returns
+    -------
+    ndarray of float64, shape (nx, ny, nz)
+    """
+    shape, h = grid_shape(lo, hi, voxel_size)
+    lo = np.asarray(lo, dtype=np.float64)
+    hi = np.asarray(hi, dtype=np.float64)
+    reach = 2.0 * float(h.max())
+    out = np.full(shape, reach)
+    if solid is None:
+        solid = voxelize(particles, lo, hi, voxel_size)
+    elif solid.shape != shape:
+        raise ValueError(f"solid: shape {solid.shape} differs from the grid {shape} of the box")
+    if particles.n:
+        shifts = _kernels.cell_shifts(particles.periodic, particles.period, lo, hi, particles.x.min(axis=0),
+                                      particles.x.max(axis=0), float(particles.radius.max()) + reach)
+        _kernels.signed_distance(particles.x, particles.radius, shifts, lo, h, reach, out)
+    # voxelize decides from the squared distance: agree with it to the last bit at surface voxels
+    return np.where(solid, np.minimum(out, 0.0), np.maximum(out, 0.0))
 
 
 def porosity(solid: np.ndarray) -> float:

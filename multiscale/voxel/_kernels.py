@@ -59,3 +59,35 @@ def cell_shifts(periodic, period, lo, hi, centers_lo, centers_hi, rmax):  # prag
                     out[n] = off
                     n += 1
     return out[:n]
+
+
+@nb.njit(cache=True)
+def signed_distance(centers, radii, shifts, lo, h, reach, out):  # pragma: no cover - compiled
+    """``out = min(out, |x - c| - r)`` over the spheres (and their periodic ``shifts``), at the voxel
+    centres ``x = lo + (idx + 0.5) h`` within ``reach`` of a sphere's surface.
+
+    Serial: spheres overlap, and a minimum written by several threads would race.
+    """
+    nx, ny, nz = out.shape
+    for p in range(centers.shape[0]):
+        r = radii[p]
+        big = r + reach
+        for s in range(shifts.shape[0]):
+            cx = centers[p, 0] + shifts[s, 0]
+            cy = centers[p, 1] + shifts[s, 1]
+            cz = centers[p, 2] + shifts[s, 2]
+            i0 = max(0, int(math.ceil((cx - big - lo[0]) / h[0] - 0.5)))
+            i1 = min(nx - 1, int(math.floor((cx + big - lo[0]) / h[0] - 0.5)))
+            j0 = max(0, int(math.ceil((cy - big - lo[1]) / h[1] - 0.5)))
+            j1 = min(ny - 1, int(math.floor((cy + big - lo[1]) / h[1] - 0.5)))
+            k0 = max(0, int(math.ceil((cz - big - lo[2]) / h[2] - 0.5)))
+            k1 = min(nz - 1, int(math.floor((cz + big - lo[2]) / h[2] - 0.5)))
+            for i in range(i0, i1 + 1):
+                dx = lo[0] + (i + 0.5) * h[0] - cx
+                for j in range(j0, j1 + 1):
+                    dy = lo[1] + (j + 0.5) * h[1] - cy
+                    for k in range(k0, k1 + 1):
+                        dz = lo[2] + (k + 0.5) * h[2] - cz
+                        d = math.sqrt(dx * dx + dy * dy + dz * dz) - r
+                        if d < out[i, j, k]:
+                            out[i, j, k] = d

@@ -77,6 +77,22 @@ def segment(image: np.ndarray, threshold: float, solid: str = "above") -> np.nda
     return mask
 
 
+def grey_level(image: np.ndarray, threshold: float, solid: str = "above") -> np.ndarray:
+    """Level set of the wall from a grey image: > 0 in the pore, <= 0 in the solid (as :func:`segment`).
+
+    The grey value's distance from ``threshold``, in units of the image's grey step (the spread
+    between its 5th and 95th percentiles): along a link, the zero crossing of its linear
+    interpolation -- where the lattice Boltzmann solver puts the wall (``wall_level``) -- is where
+    the grey value interpolated between the voxel centres passes the threshold, the classic
+    sub-voxel surface of a CT image.  A two-level image with its threshold midway gives the
+    halfway walls of the voxel staircase.
+    """
+    grey = np.asarray(image, dtype=np.float64)
+    step = float(np.percentile(grey, 95) - np.percentile(grey, 5)) or 1.0
+    # segment: solid where grey > threshold ("above"), so the pore has threshold - grey >= 0
+    return ((threshold - grey) if solid == "above" else (grey - threshold)) / step
+
+
 def tile_cells(solid: np.ndarray, cell_voxels: int, max_cells: int | None = None):
     """Cubic cells of ``cell_voxels`` tiling the image (a centred block of them).
 

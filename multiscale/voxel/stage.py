@@ -1,7 +1,10 @@
 """The ``cells`` pipeline stage: the band, unit cells in and out of it, their voxel images and stresses.
 
 Output (``DIR/cells/``): ``cells.json`` (band, cell boxes, porosities, stresses per snapshot)
-and ``snap_<label>/solid.npz`` (array ``solid``: the cells' solid masks, shape (cells, n, n, n)).
+and ``snap_<label>/solid.npz`` (array ``solid``: the cells' solid masks, shape (cells, n, n, n);
+array ``level``: a level set of the wall, > 0 in the pore -- the signed distance to the grains
+in voxel edges, or for an image :func:`multiscale.voxel.image.grey_level` -- for the sub-voxel
+walls of the lattice Boltzmann stage).
 The cells are placed once, on the last (most sheared) snapshot, and the same boxes are cut from
 every snapshot, so each cell follows the same slab of the specimen through the shear.
 """
@@ -17,7 +20,7 @@ import numpy as np
 from multiscale.dem.stage import load_snapshot, snapshot_dir, snapshot_label
 from multiscale.scene import Scene
 
-__all__ = ["cells_stage", "load_cells", "snapshot_strains"]
+__all__ = ["cells_stage", "load_cells", "load_levels", "snapshot_strains"]
 
 log = logging.getLogger(__name__)
 
@@ -42,10 +45,21 @@ def load_cells(stage_dir) -> tuple[dict, dict]:
     return meta, images
 
 
-def _save_solid(folder: Path, solid: np.ndarray) -> None:
+def load_levels(stage_dir) -> dict:
+    """Per snapshot label, the (cells, n, n, n) level sets of the wall (see the module doc)."""
+    stage_dir = Path(stage_dir)
+    meta = json.loads((stage_dir / "cells.json").read_text())
+    levels = {}
+    for snap in meta["snapshots"]:
+        with np.load(snapshot_dir(stage_dir, snap["strain"]) / "solid.npz") as f:
+            levels[snap["label"]] = f["level"]
+    return levels
+
+
+def _save_cells(folder: Path, solid: np.ndarray, level: np.ndarray) -> None:
     folder.mkdir(exist_ok=True)
     tmp = folder / "solid.tmp.npz"
-    np.savez_compressed(tmp, solid=solid)
+    np.savez_compressed(tmp, solid=solid, level=level.astype(np.float32))
     tmp.replace(folder / "solid.npz")
 
 
@@ -68,7 +82,7 @@ def _region_stresses(particles, contacts, band, d50: float, specimen) -> dict:
 
 def _image_cells(scene: Scene, out: Path) -> dict:
     from multiscale.voxel import porosity
-    from multiscale.voxel.image import read_image, segment, tile_cells
+    from multiscale.voxel.image import grey_level, read_image, segment, tile_cells
 
     src = scene.source
     try:
@@ -77,6 +91,7 @@ def _image_cells(scene: Scene, out: Path) -> dict:
     except ValueError as exc:
         raise ValueError(f"source.path = {src.path!r}: {exc}") from None
     grid, cells = tile_cells(solid, src.cell_voxels, src.max_cells)
+    _, levels = tile_cells(grey_level(grey, src.threshold, src.solid), src.cell_voxels, src.max_cells)
     edge = src.cell_voxels * src.voxel_size
     rows = []
     for index, image in enumerate(cells):
@@ -84,7 +99,7 @@ def _image_cells(scene: Scene, out: Path) -> dict:
         lo = [edge * q for q in ijk]
         rows.append({"lo": lo, "hi": [v + edge for v in lo], "region": "image", "grid_index": [int(q) for q in ijk],
                      "porosity": porosity(image)})
-    _save_solid(snapshot_dir(out, None), np.stack(cells))
+    _save_cells(snapshot_dir(out, None), np.stack(cells), np.stack(levels))
     return {"source": "image", "d50": src.grain_size, "cell_size": edge, "voxel_size": src.voxel_size,
             "voxels_per_cell": src.cell_voxels, "band": None, "grid": list(grid),
             "image_shape": list(solid.shape), "image_porosity": porosity(solid),
@@ -95,7 +110,7 @@ def _grain_cells(scene: Scene, dem_dir: Path, out: Path) -> dict:
     from tqdm import tqdm
 
     from multiscale import band as bandmod
-    from multiscale.voxel import grid_shape, porosity, voxelize
+    from multiscale.voxel import grid_shape, porosity, voxelize, wall_distance
 
     a = scene.analysis
     dem_summary = json.loads((dem_dir / "summary.json").read_text())
@@ -118,8 +133,9 @@ def _grain_cells(scene: Scene, dem_dir: Path, out: Path) -> dict:
     for strain in tqdm(strains, desc="cells", leave=False):
         particles, contacts = load_snapshot(dem_dir, strain)
         images = np.stack([voxelize(particles, c.lo, c.hi, voxel) for c in cells])
+        levels = np.stack([wall_distance(particles, c.lo, c.hi, voxel, img) / voxel for c, img in zip(cells, images)])
         label = snapshot_label(strain)
-        _save_solid(snapshot_dir(out, strain), images)
+        _save_cells(snapshot_dir(out, strain), images, levels)
         rows = [{"lo": list(c.lo), "hi": list(c.hi), "region": "band" if c.in_band else "host",
                  "porosity": porosity(img)} for c, img in zip(cells, images)]
         stress = None
