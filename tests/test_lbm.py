@@ -232,7 +232,8 @@ def test_a_growing_mode_is_an_error_not_hidden_by_rescaling(monkeypatch, small_a
     # the force is rescaled to keep the Mach number low; a step that amplifies (as an unstable
     # boundary rule would) must not be rescaled forever into k = inf
     def amplifying(h_in, h_out, src, omega_plus, omega_minus, force):
-        h_out[:] = 1.05 * h_in + 1e-3  # x 11 per 50-step window: never inf within one
+        h_out[:] = 1.05 * h_in  # x 11 per 50-step window: never inf within one
+        h_out[:, 1] += 1e-3  # seed momentum along +x
 
     monkeypatch.setattr(lbm.K, "trt_step", amplifying)
     with pytest.raises(FloatingPointError, match="unstable: the velocity kept growing"):
