@@ -47,10 +47,12 @@ def test_demo_shear_band_tiny_end_to_end_then_reused(tmp_path):
 
 
 def test_demo_sphere_arrays(tmp_path):
-    text = run_demo("demo_sphere_arrays.py", "--diameters", "8", "--fractions", "0.5236",
+    text = run_demo("demo_sphere_arrays.py", "--diameters", "16", "--fractions", "0.45",
                     "--plot", str(tmp_path / "za.png"))
-    error = float(text.split("error")[1].split("%")[0])
-    assert abs(error) < 5 and (tmp_path / "za.png").is_file()  # d = 8: -0.5 % (issue 5's table)
+    errors = {line.split()[7]: float(line.split("error")[1].split("%")[0]) for line in text.splitlines()
+              if line.startswith("c = ")}
+    # d = 16: the staircase -6.1 %, the sub-voxel sphere +0.04 % (bench_lbm_validation)
+    assert abs(errors["interpolated"]) < 1 < abs(errors["halfway"]) and (tmp_path / "za.png").is_file()
 
 
 @pytest.mark.skipif(MPIRUN is None, reason="needs mpirun")

@@ -595,10 +595,11 @@ def validation_cases() -> dict:
 
     def spheres(c: float, d: int) -> CaseResult:
         image, radius = sphere_array(d, c)
-        # tau = 2: the same k as tau = 1 (magic TRT), reached in fewer steps
-        result = permeability(image, 1.0, directions=(0,), tau=2.0, tol=1e-6)
+        # tau = 2: the same k as tau = 1 (magic TRT), reached in fewer steps; walls at the sphere
+        result = permeability(image, 1.0, directions=(0,), tau=2.0, tol=1e-6, wall_level=sphere_array_level(d, c))
         return CaseResult(result.k[0, 0], zick_homsy_permeability(radius, c), 0.03,
-                          source=f"simple cubic spheres, c = {c}, d = {d} voxels vs Zick & Homsy (1982)")
+                          source=f"simple cubic spheres, c = {c}, d = {d} voxels (sub-voxel walls) vs Zick & "
+                                 "Homsy (1982)")
 
     cases = {"lbm_poiseuille_slit": slit}
     for c in ZICK_HOMSY:

@@ -193,13 +193,15 @@ def _trt_source(interpolated: bool) -> str:
     lines.append(f"        h_out[n, 0] = h0 - op * (h0 - dt({W[0]!r}) * rho)")
     for q in PAIRS:
         r = OPPOSITE[q]
+        # no integer literal in the sums: numba would promote float32 terms to float64 with it
         ej = " ".join(("+" if E[q, d] > 0 else "-") + f" j{'xyz'[d]}" for d in range(3) if E[q, d] != 0)
         ef = " ".join(("+" if E[q, d] > 0 else "-") + f" f{'xyz'[d]}" for d in range(3) if E[q, d] != 0)
+        ej, ef = ej.removeprefix("+ "), ef.removeprefix("+ ")
         lines += [
             f"        wq = dt({W[q]!r})",
             f"        plus = dt(0.5) * (h{q} + h{r}) - wq * rho",
-            f"        minus = dt(0.5) * (h{q} - h{r}) - dt(3.0) * wq * (0 {ej})",
-            f"        fm = fcoef * wq * (0 {ef})",
+            f"        minus = dt(0.5) * (h{q} - h{r}) - dt(3.0) * wq * ({ej})",
+            f"        fm = fcoef * wq * ({ef})",
             f"        h_out[n, {q}] = h{q} - op * plus - om * minus + fm",
             f"        h_out[n, {r}] = h{r} - op * plus + om * minus - fm",
         ]
