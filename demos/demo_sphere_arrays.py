@@ -22,7 +22,6 @@
 import argparse
 import logging
 
-import numpy as np
 
 from multiscale.lbm import ZICK_HOMSY, permeability, sphere_array, sphere_array_level, zick_homsy_permeability
 

@@ -165,27 +165,24 @@ def _check_level(wall_level, solid: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class _Lattice:
-    """Fluid nodes of one node set, their streaming table and its interpolated wall links."""
+    """Fluid nodes of one node set, their streaming table and its wall links."""
 
     shape: tuple
     coords: np.ndarray  # (N, 3) int32
-    src: np.ndarray  # (N, 19) int32: source node, -1 halfway wall, -(l + 2) interpolated wall link l
-    kappa: np.ndarray  # (L,) CLI coefficient of each interpolated wall link (see _kernels.boundary_links)
+    src: np.ndarray  # (N, 19) int32: source node, or -(l + 1) for wall link l
+    kappa: np.ndarray  # (L,) CLI coefficient of each wall link, 0 for halfway (see _kernels.boundary_links)
     far: np.ndarray  # (L,) int32: the fluid node behind n, away from the wall
+    interpolated: bool  # some wall link is not halfway
 
     @classmethod
     def build(cls, fluid: np.ndarray, level: np.ndarray | None = None) -> "_Lattice":
         index, coords = K.node_index(np.ascontiguousarray(fluid))
         src = K.source_table(index, coords, K.E)
-        if level is None:
-            return cls(fluid.shape, coords, src, np.zeros(0), np.zeros(0, np.int32))
-        code, kappa, far = K.boundary_links(src, coords, np.ascontiguousarray(level, dtype=np.float64),
-                                            np.array(fluid.shape, dtype=np.int64), K.E, K.OPPOSITE)
-        return cls(fluid.shape, coords, code, kappa, far)
-
-    @property
-    def interpolated(self) -> bool:
-        return self.kappa.size > 0
+        # without a level set every wall link gets kappa = 0 (halfway)
+        level = np.full(fluid.shape, np.nan) if level is None else np.ascontiguousarray(level, dtype=np.float64)
+        code, kappa, far = K.boundary_links(src, coords, level, np.array(fluid.shape, dtype=np.int64), K.E,
+                                            K.OPPOSITE)
+        return cls(fluid.shape, coords, code, kappa, far, bool(np.any(kappa != 0)))
 
 
 @dataclass

@@ -110,21 +110,23 @@ def wrap_labels(src, e, coords, shape):  # pragma: no cover - compiled
 
 @nb.njit(cache=True)
 def boundary_links(src, coords, level, shape, e, opposite):  # pragma: no cover - compiled
-    """Interpolated bounce-back links from a level set (> 0 in the fluid, <= 0 in the solid).
+    """The wall links of the streaming table, with interpolated bounce-back from a level set.
 
-    For a solid link of node n (``src[n, q] = -1``: the node x_n - e_q is solid) the wall
-    lies where the linear interpolation of ``level`` along the link crosses zero, at the
-    fraction ``delta = level(x_n) / (level(x_n) - level(x_n - e_q))`` of the link from n,
-    in [0, 1].  Ginzburg's central linear interpolation (CLI) then reads
+    For a solid link of node n (``src[n, q] < 0``: the node x_n - e_q is solid) the wall lies
+    where the linear interpolation of ``level`` (> 0 in the fluid, <= 0 in the solid) along the
+    link crosses zero, at the fraction ``delta = level(x_n) / (level(x_n) - level(x_n - e_q))``
+    of the link from n, in [0, 1].  Ginzburg's central linear interpolation (CLI) then reads
     ``h_q(n) = h~_qbar(n) + kappa (h~_qbar(x_n + e_q) - h~_q(n))``, kappa = (1 - 2 delta)/(1 + 2 delta),
     from post-collision values; it needs the fluid node x_n + e_q (``src[n, qbar]``).  Where
-    that node is solid (a gap under two links wide) the link keeps the halfway rule: Bouzidi's
-    one-node rule there made k converge no faster with the voxel size in a DEM cell (23.8 /
-    9.2 / 3.5 % above the 24-voxel value at 8 / 12 / 16 voxels per d50, against 18.1 / 7.1 / 2.6 %).
-    Links that are halfway anyway (kappa = 0) stay out of the table.
+    that node is solid (a gap under two links wide), or a level is not finite (no level set:
+    all NaN), the link keeps the halfway rule, kappa = 0.  Bouzidi's one-node rule in such gaps
+    made k converge no faster with the voxel size in a DEM cell (23.8 / 9.2 / 3.5 % above the
+    24-voxel value at 8 / 12 / 16 voxels per d50, against 18.1 / 7.1 / 2.6 %).
 
-    Returns ``code`` (src with interpolated links as ``-(l + 2)``, l their row in the table),
-    ``kappa[l]`` and ``far[l]``.
+    Every wall link is in the table, so the kernel has one branch per population, as with
+    halfway walls only (a three-way choice cost a third of the speed).
+
+    Returns ``code`` (src with wall link l as ``-(l + 1)``), ``kappa[l]`` and ``far[l]``.
     """
     nx, ny, nz = shape[0], shape[1], shape[2]
     n_nodes = coords.shape[0]
@@ -132,26 +134,25 @@ def boundary_links(src, coords, level, shape, e, opposite):  # pragma: no cover 
     count = 0
     for n in range(n_nodes):
         for q in range(1, e.shape[0]):
-            if src[n, q] == -1 and src[n, opposite[q]] >= 0:
+            if src[n, q] < 0:
                 count += 1
-    kappa = np.empty(count, dtype=np.float64)
+    kappa = np.zeros(count, dtype=np.float64)
     far = np.empty(count, dtype=np.int32)
     count = 0
     for n in range(n_nodes):
         i, j, k = coords[n, 0], coords[n, 1], coords[n, 2]
         here = level[i, j, k]
         for q in range(1, e.shape[0]):
-            if src[n, q] != -1 or src[n, opposite[q]] < 0:
+            if src[n, q] >= 0:
                 continue
+            code[n, q] = -(count + 1)
+            far[count] = n  # kappa = 0: halfway
+            behind = src[n, opposite[q]]
             there = level[(i - e[q, 0]) % nx, (j - e[q, 1]) % ny, (k - e[q, 2]) % nz]
-            if not (np.isfinite(here) and np.isfinite(there)) or here - there <= 0.0:
-                continue
-            delta = here / (here - there)
-            if delta == 0.5:  # the halfway rule itself (a two-level image has only these)
-                continue
-            kappa[count] = (1.0 - 2.0 * delta) / (1.0 + 2.0 * delta)
-            far[count] = src[n, opposite[q]]
-            code[n, q] = -(count + 2)
+            if behind >= 0 and np.isfinite(here) and np.isfinite(there) and here - there > 0.0:
+                delta = here / (here - there)
+                kappa[count] = (1.0 - 2.0 * delta) / (1.0 + 2.0 * delta)
+                far[count] = behind
             count += 1
     return code, kappa[:count], far[:count]
 
@@ -161,8 +162,8 @@ def _pulled(q: int, interpolated: bool) -> str:
     r = OPPOSITE[q]
     if not interpolated:
         return f"h_in[s, {q}] if s >= 0 else h_in[n, {r}]"
-    return (f"h_in[s, {q}] if s >= 0 else (h_in[n, {r}] if s == -1 else h_in[n, {r}] + "
-            f"kappa[-s - 2] * (h_in[far[-s - 2], {r}] - h_in[n, {q}]))")
+    return (f"h_in[s, {q}] if s >= 0 else h_in[n, {r}] + "
+            f"kappa[-s - 1] * (h_in[far[-s - 1], {r}] - h_in[n, {q}])")
 
 
 def _trt_source(interpolated: bool) -> str:

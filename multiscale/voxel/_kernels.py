@@ -6,6 +6,13 @@ import numba as nb
 import numpy as np
 
 
+@nb.njit(cache=True)
+def _span(centre, reach, lo, h, n):  # pragma: no cover - compiled
+    """First and last voxel index (clipped to 0 .. n-1) whose centre lo + (i + 0.5) h is within reach."""
+    return (max(0, int(math.ceil((centre - reach - lo) / h - 0.5))),
+            min(n - 1, int(math.floor((centre + reach - lo) / h - 0.5))))
+
+
 @nb.njit(parallel=True, cache=True)
 def paint_spheres(centers, radii, shifts, lo, h, out):  # pragma: no cover - compiled
     """Set ``out[i,j,k] = True`` where voxel centre ``lo + (idx + 0.5) h`` lies in a sphere.
@@ -21,12 +28,9 @@ def paint_spheres(centers, radii, shifts, lo, h, out):  # pragma: no cover - com
             cx = centers[p, 0] + shifts[s, 0]
             cy = centers[p, 1] + shifts[s, 1]
             cz = centers[p, 2] + shifts[s, 2]
-            i0 = max(0, int(math.ceil((cx - r - lo[0]) / h[0] - 0.5)))
-            i1 = min(nx - 1, int(math.floor((cx + r - lo[0]) / h[0] - 0.5)))
-            j0 = max(0, int(math.ceil((cy - r - lo[1]) / h[1] - 0.5)))
-            j1 = min(ny - 1, int(math.floor((cy + r - lo[1]) / h[1] - 0.5)))
-            k0 = max(0, int(math.ceil((cz - r - lo[2]) / h[2] - 0.5)))
-            k1 = min(nz - 1, int(math.floor((cz + r - lo[2]) / h[2] - 0.5)))
+            i0, i1 = _span(cx, r, lo[0], h[0], nx)
+            j0, j1 = _span(cy, r, lo[1], h[1], ny)
+            k0, k1 = _span(cz, r, lo[2], h[2], nz)
             for i in range(i0, i1 + 1):
                 dx = lo[0] + (i + 0.5) * h[0] - cx
                 for j in range(j0, j1 + 1):
@@ -76,12 +80,9 @@ def signed_distance(centers, radii, shifts, lo, h, reach, out):  # pragma: no co
             cx = centers[p, 0] + shifts[s, 0]
             cy = centers[p, 1] + shifts[s, 1]
             cz = centers[p, 2] + shifts[s, 2]
-            i0 = max(0, int(math.ceil((cx - big - lo[0]) / h[0] - 0.5)))
-            i1 = min(nx - 1, int(math.floor((cx + big - lo[0]) / h[0] - 0.5)))
-            j0 = max(0, int(math.ceil((cy - big - lo[1]) / h[1] - 0.5)))
-            j1 = min(ny - 1, int(math.floor((cy + big - lo[1]) / h[1] - 0.5)))
-            k0 = max(0, int(math.ceil((cz - big - lo[2]) / h[2] - 0.5)))
-            k1 = min(nz - 1, int(math.floor((cz + big - lo[2]) / h[2] - 0.5)))
+            i0, i1 = _span(cx, big, lo[0], h[0], nx)
+            j0, j1 = _span(cy, big, lo[1], h[1], ny)
+            k0, k1 = _span(cz, big, lo[2], h[2], nz)
             for i in range(i0, i1 + 1):
                 dx = lo[0] + (i + 0.5) * h[0] - cx
                 for j in range(j0, j1 + 1):

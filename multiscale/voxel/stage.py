@@ -34,26 +34,24 @@ def snapshot_strains(scene: Scene) -> tuple:
     return tuple(scene.loading.snapshot_strains)
 
 
-def load_cells(stage_dir) -> tuple[dict, dict]:
-    """``cells.json`` and, per snapshot label, the (cells, n, n, n) solid masks."""
+def _load(stage_dir, array: str) -> tuple[dict, dict]:
     stage_dir = Path(stage_dir)
     meta = json.loads((stage_dir / "cells.json").read_text())
-    images = {}
+    out = {}
     for snap in meta["snapshots"]:
         with np.load(snapshot_dir(stage_dir, snap["strain"]) / "solid.npz") as f:
-            images[snap["label"]] = f["solid"]
-    return meta, images
+            out[snap["label"]] = f[array]
+    return meta, out
+
+
+def load_cells(stage_dir) -> tuple[dict, dict]:
+    """``cells.json`` and, per snapshot label, the (cells, n, n, n) solid masks."""
+    return _load(stage_dir, "solid")
 
 
 def load_levels(stage_dir) -> dict:
     """Per snapshot label, the (cells, n, n, n) level sets of the wall (see the module doc)."""
-    stage_dir = Path(stage_dir)
-    meta = json.loads((stage_dir / "cells.json").read_text())
-    levels = {}
-    for snap in meta["snapshots"]:
-        with np.load(snapshot_dir(stage_dir, snap["strain"]) / "solid.npz") as f:
-            levels[snap["label"]] = f["level"]
-    return levels
+    return _load(stage_dir, "level")[1]
 
 
 def _save_cells(folder: Path, solid: np.ndarray, level: np.ndarray) -> None:
