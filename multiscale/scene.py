@@ -403,7 +403,8 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "cell_size_d50": _Key("float", _positive, "unit-cell edge in grain diameters, e.g. 2"),
         "cells_in_band": _Key("int", _non_negative, "the paper uses 9"),
         "cells_in_host": _Key("int", _non_negative, "the paper uses 9"),
-        "voxels_per_d50": _Key("int", _at_least(4), "below 4 voxels per diameter throats vanish; 12 is accurate"),
+        "voxels_per_d50": _Key("int", _at_least(4), "below 4 voxels per diameter throats vanish; in packings k "
+                               "at 8 / 12 / 16 is about 24 / 10 / 4 % above 24 (README trade-off)"),
         "lbm_tol": _Key("float", _open_interval(0.0, 1.0), "relative change of mean velocity, e.g. 1e-6"),
         "lbm_precision": _Key("str", _one_of(("float32", "float64")), "float32 is faster, within 0.5 % of float64"),
         "lbm_walls": _Key("str", _one_of(LBM_WALLS), "interpolated puts walls at the grain surface (sub-voxel, "

@@ -9,8 +9,8 @@ extrapolation. ``--skip-presets`` leaves the presets out (no runs).
 
 For one scene (default scenes/tiny.toml) the DEM runs once; then each preset and a reference
 setting (24 voxels per d50, LBM tol 1e-7, float64, FEM refine 3) run the analysis stages on the
-same snapshots. Cost: seconds of the cells, topology, LBM and FEM stages (the DEM's own seconds
-are given once). Error: the largest |x / x_ref - 1| over k normal and parallel of the band and the
+same snapshots, after two warm-up runs that compile the kernels. Cost: seconds of the cells,
+topology, LBM and FEM stages (the DEM's own seconds are given once). Error: the largest |x / x_ref - 1| over k normal and parallel of the band and the
 host and the specimen's k_zz at the last snapshot, and the largest porosity difference.
 
 Run: ``python3 scripts/readme_tables.py [--scene scenes/tiny.toml] [--out runs/fidelity]``; writes
@@ -124,6 +124,9 @@ def main() -> None:
         return
     base = scene.load(args.scene)
     out = Path(args.out)
+    # warm-up, not measured: the first runs compile the numba kernels (float32 and float64) and the forms
+    for name in ("fast", "balanced"):
+        measure(base, FIDELITY[name]["analysis"], out)
     rows = {name: measure(base, FIDELITY[name]["analysis"], out) for name in FIDELITY}
     reference = measure(base, REFERENCE, out)
     for row in rows.values():

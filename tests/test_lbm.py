@@ -68,7 +68,8 @@ def offset_slit(bottom: float, width: float):
     level = np.broadcast_to(np.minimum(z - bottom, bottom + width - z), (3, 3, nz)).copy()
     solid = level <= 0
     pore = z[~solid[0, 0]]
-    return solid, np.where(solid, np.minimum(level, 0), level), ((pore - bottom) * (bottom + width - pore) / 2).sum() / nz
+    exact = ((pore - bottom) * (bottom + width - pore) / 2).sum() / nz
+    return solid, np.where(solid, np.minimum(level, 0), level), exact
 
 
 def test_interpolated_walls_are_second_order_and_exact_halfway():

@@ -80,6 +80,8 @@ def test_dump_entry_point_end_to_end(dump_run):
     from multiscale.voxel.stage import load_cells, load_levels
 
     assert json.loads((out / "lbm" / "lbm.json").read_text())["walls"] == "interpolated"
+    assert results["lbm_walls"] == "interpolated"
+    assert "LBM walls at the sub-voxel grain surface" in (out / "report" / "report.md").read_text()
     _, images = load_cells(out / "cells")
     levels = load_levels(out / "cells")
     assert all(np.array_equal(levels[label] <= 0, images[label]) for label in images)

@@ -110,6 +110,7 @@ def build_results(scene: Scene, inputs: dict, manifest: dict | None) -> dict:
         "snapshots": snapshots,
         "band": None if band is None else {k: band[k] for k in ("center", "thickness", "normal", "contrast")},
         "d50": d50, "cell_size": cells["cell_size"], "voxel_size": cells["voxel_size"],
+        "lbm_walls": lbm.get("walls") if lbm else None,
         "timings": timings, "versions": versions(),
     }
     if cells["source"] == "image":

@@ -69,6 +69,10 @@ def _paper_reading(results: dict) -> tuple[list[str], float]:
     return lines, implied
 
 
+_WALLS = {"interpolated": "at the sub-voxel grain surface (interpolated bounce-back)",
+          "halfway": "on the voxel staircase (halfway bounce-back)"}
+
+
 def markdown_report(results: dict, figures: list[str], dem_summary: dict | None) -> str:
     """The report as markdown (figures referenced as ``figures/<name>``)."""
     from multiscale.report import PAPER
@@ -78,7 +82,8 @@ def markdown_report(results: dict, figures: list[str], dem_summary: dict | None)
     sc = results["scene"]
     lines = [f"# multiscale report: scene `{sc['name']}`", "",
              f"Source: **{sc['source']}**; scene hash `{sc['hash'][:12]}`; d50 = {_f(results['d50'], '.4g')} m; "
-             f"unit cell {results['cell_size']:.4g} m; voxel {results['voxel_size']:.4g} m.", ""]
+             f"unit cell {results['cell_size']:.4g} m; voxel {results['voxel_size']:.4g} m"
+             + (f"; LBM walls {_WALLS[results['lbm_walls']]}" if results.get("lbm_walls") else "") + ".", ""]
     if results.get("image"):
         im = results["image"]
         lines += [f"Image: {' x '.join(map(str, im['image_shape']))} voxels, porosity {im['image_porosity']:.4f}; "
