@@ -125,14 +125,13 @@ def main() -> None:
     base = scene.load(args.scene)
     out = Path(args.out)
     # warm-up, not measured: the first runs compile the numba kernels (float32 and float64) and the forms
-    for name in ("fast", "balanced"):
-        measure(base, FIDELITY[name]["analysis"], out)
+    warm_up = [measure(base, FIDELITY[name]["analysis"], out) for name in ("fast", "balanced")]
     rows = {name: measure(base, FIDELITY[name]["analysis"], out) for name in FIDELITY}
     reference = measure(base, REFERENCE, out)
     for row in rows.values():
         row["k_error"] = max(abs(row["k_darcy"][k] / reference["k_darcy"][k] - 1) for k in reference["k_darcy"])
         row["porosity_error"] = max(abs(row["porosity"][r] - reference["porosity"][r]) for r in reference["porosity"])
-    dem_seconds = max(r["dem_seconds"] for r in [reference, *rows.values()])  # the run that made the DEM
+    dem_seconds = max(r["dem_seconds"] for r in [*warm_up, reference, *rows.values()])  # the run that made it
     data = {"scene": base.name, "reference": reference, "presets": rows, "dem_seconds": dem_seconds}
     write_json_atomic(out / "fidelity.json", data)
 

@@ -155,6 +155,7 @@ def test_wrong_type(section, key, value, fragment):
     ("analysis", "voxels_per_d50", "3", ">= 4"),
     ("specimen", "grains", "1", ">= 2"),
     ("analysis", "fem_bc", '"periodic"', "'no-flow'"),
+    ("analysis", "lbm_walls", '"bouzidi"', "'interpolated'"),
     ("run", "stages", '["dem", "lmb"]', "unknown: lmb"),
     ("loading", "timestep_fraction", "0.5", "(0, 0.2]"),
 ])
