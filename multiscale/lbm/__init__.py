@@ -238,8 +238,9 @@ def _solve(lattice: _Lattice, axis: int, cell_voxels: int, tau: float, magic: fl
         # in which its velocity flips between +F/2 and -F/2 about the true 0; sampled every `window`
         # (even) steps it read F/2 and biased k by nu F/2 per such node (2 % between tau = 1 and 3 in
         # a DEM cell at 8 voxels per d50). h_b still holds the state one step before h_a.
-        K.velocities(h_a, lattice.src, kappa, lattice.far, force.astype(dtype), u)
-        K.velocities(h_b, lattice.src, kappa, lattice.far, force.astype(dtype), u_before)
+        lattice_force = force.astype(dtype)
+        K.velocities(h_a, lattice.src, kappa, lattice.far, lattice_force, u)
+        K.velocities(h_b, lattice.src, kappa, lattice.far, lattice_force, u_before)
         u += u_before
         u *= dtype(0.5)
         speed = np.sqrt((u.astype(np.float64) ** 2).sum(axis=1))

@@ -124,7 +124,8 @@ def boundary_links(src, coords, level, shape, e, opposite):  # pragma: no cover 
     24-voxel value at 8 / 12 / 16 voxels per d50, against 18.1 / 7.1 / 2.6 %).
 
     Every wall link is in the table, so the kernel has one branch per population, as with
-    halfway walls only (a three-way choice cost a third of the speed).
+    halfway walls only (a three-way fluid / halfway / interpolated choice ran at 0.78x the halfway
+    kernel's speed, this at 0.82-0.87x on the same machine).
 
     Returns ``code`` (src with wall link l as ``-(l + 1)``), ``kappa[l]`` and ``far[l]``.
     """
@@ -231,9 +232,9 @@ for _source in (_trt_source(False), _trt_source(True), _velocity_source()):
 # links, or CLI interpolated bounce-back at the links of the table): linear (Stokes) equilibrium
 # h_eq = w (drho + 3 e.j) with j = sum h e + F/2, and the Guo body force (1 - omega_minus/2) 3 w e.F
 # in the antisymmetric part. fastmath and numpy's error model (no zero-division checks) let LLVM
-# vectorise the collision: 57 % of the float64 roofline instead of 52 % at 128^3
-# (benchmarks/bench_lbm.py); divergence is still caught by the driver. The halfway kernel has no
-# table lookups, so images without sub-voxel walls pay nothing for the interpolated variant.
+# vectorise the collision (52 -> 57 % of the float64 roofline at 128^3 when introduced,
+# benchmarks/bench_lbm.py); divergence is still caught by the driver. The halfway kernel reads no
+# table, so cells without sub-voxel walls pay nothing for the interpolated variant.
 _compile = nb.njit(parallel=True, cache=False, fastmath=True, error_model="numpy", boundscheck=False)
 trt_step = _compile(_namespace["trt_step"])
 trt_step_interpolated = _compile(_namespace["trt_step_interpolated"])
