@@ -95,6 +95,9 @@ class Stage:
     optional : tuple of str
         Stages it also reads when they run with it or finished earlier and are still valid (the
         report reads what ran).
+    version : str
+        Version of the stage's output format and method, part of its input hash: bump it when the
+        same inputs would give different output (default: the package version).
     """
 
     name: str
@@ -104,6 +107,7 @@ class Stage:
     pending: str = ""
     applies: Callable[[Scene], bool] = _always
     optional: tuple[str, ...] = ()
+    version: str = __version__
 
 
 def _section(*names: str, keys: Mapping[str, Sequence[str]] | None = None) -> Callable[[Scene], dict]:
@@ -130,7 +134,8 @@ def _dem(ctx: StageContext) -> dict:
         return {k: summary[k] for k in ("source", "d50", "grains")}
     # LIGGGHTS runs as its own MPI job with run.dem_ranks ranks, started from rank 0
     summary = collective(ctx.comm, lambda: run_dem(ctx.scene, ctx.work_dir))
-    return {k: summary[k] for k in ("packing_porosity", "consolidated_porosity", "peak_stress_ratio",
+    return {k: summary[k] for k in ("packing_porosity", "consolidated_porosity", "start_stress_ratio_xx_zz",
+                                    "start_stress_ratio_yy_zz", "peak_stress_ratio", "residual_stress_ratio",
                                     "rotation_band_over_host", "love_weber_vs_platen_max_rel_err")}
 
 
@@ -175,7 +180,7 @@ _ANALYSIS_CELLS = ["cell_size_d50", "cells_in_band", "cells_in_host", "voxels_pe
 
 STAGES: tuple[Stage, ...] = (
     Stage("dem", (), _section("specimen", "material", "loading", "source", keys={"run": ["dem_ranks"]}), _dem,
-          applies=_grains),
+          applies=_grains, version="dem-3"),
     Stage("cells", ("dem",), _section("source", keys={"analysis": _ANALYSIS_CELLS}), _cells),
     Stage("topology", ("dem", "cells"), _section(keys={"analysis": ["platen_margin_d50", "cheeger_samples"]}),
           _topology),
@@ -302,7 +307,7 @@ def plan(scene: Scene, out_dir: str | Path, stages: Sequence[str] | None = None,
             continue
         inputs = tuple(r for r in stage.requires if r in hashes) + \
             tuple(r for r in stage.optional if r in available | names)
-        h = hash_json({"stage": stage.name, "version": __version__, "settings": stage.settings(scene),
+        h = hash_json({"stage": stage.name, "version": stage.version, "settings": stage.settings(scene),
                        "upstream": {r: hashes[r] for r in inputs}})
         hashes[stage.name] = h
         if stage.name in names or finished(stage.name, h):

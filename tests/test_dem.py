@@ -106,10 +106,15 @@ cell_size_d50 = 2.0
 """
 
 
-def test_unreachable_target_porosity_says_what_was_reached(tmp_path):
+def test_target_porosity_is_a_check_not_a_target(tmp_path, caplog):
+    """The isotropic compaction decides the porosity; a far target is reported, not forced."""
     (tmp_path / "s.toml").write_text(SMALL.format(porosity=0.27))
-    with pytest.raises(SceneError, match=r"loading.target_porosity = 0.27: the compaction reached porosity 0\.\d+ once"):
-        run_dem(scene.load(tmp_path / "s.toml"), tmp_path / "out", ranks=1)
+    summary = run_dem(scene.load(tmp_path / "s.toml"), tmp_path / "out", ranks=1)
+    assert not summary["porosity_matches_target"] and summary["target_porosity"] == 0.27
+    assert 0.3 < summary["consolidated_porosity"] < 0.4  # random dense packing of spheres
+    assert "the isotropic compaction gave porosity" in caplog.text
+    # the packing carries the normal stress isotropically before the platens are glued
+    assert summary["packing_pressure"] == pytest.approx(1e5, rel=0.02)
 
 
 @pytest.fixture(scope="module")
@@ -146,6 +151,11 @@ def test_tiny_physics(tiny_dem):
     assert summary["mean_overlap_d50"] <= 0.005
     assert summary["normal_stress_max_rel_dev"] <= 0.05  # servo within 5 % once shearing
     assert max(curves["inertial_number"]) <= 1.1e-3
+    # isotropic start (the paper's "initial isotropic fabric"): K = sigma_xx / sigma_zz near 1
+    assert abs(summary["start_stress_ratio_xx_zz"] - 1) <= 0.05
+    assert abs(summary["start_stress_ratio_yy_zz"] - 1) <= 0.05
+    assert 0.4 <= summary["residual_stress_ratio"] <= summary["peak_stress_ratio"]
+    assert set(summary["steps"]) == {"pack_fast", "pack_frictionless", "pack_friction", "consolidation", "shear"}
 
 
 def test_two_liggghts_ranks_agree(tiny_dem, tmp_path):

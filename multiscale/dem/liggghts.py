@@ -12,6 +12,7 @@ import math
 import shutil
 import subprocess
 import time
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,6 +26,68 @@ log = logging.getLogger(__name__)
 DECKS = Path(__file__).resolve().parent.parent.parent / "dem_inputs"
 #: Steps of each averaging segment of the grain angular velocity (accumulated rotation).
 SEGMENT_STEPS = 500
+
+
+#: The sparse insertion box is the estimated packed box times GROW in each length.
+GROW = 1.6
+#: Porosity at the end of the fast compaction: loose enough that no frictionless packing has jammed.
+LOOSE_POROSITY = 0.45
+#: Inertial numbers I = rate d50 sqrt(rho / p) of the fast compaction and the servo's largest rate.
+FAST_INERTIAL = 1e-2
+SERVO_INERTIAL = 5e-3
+#: Servo gain per chunk: the fraction of the pressure error removed in one chunk (0.3 settles
+#: without overshoot on the tiny and demo scenes); the pressure tolerance of "settled"; the rms grain
+#: speed of "at rest" in units of sqrt(p / rho).
+SERVO_GAIN = 0.3
+PRESSURE_SETTLED = 0.02
+CALM_SETTLED = 1e-3
+#: Relative error of the mean platen stress over one segment that ends the consolidation of in.shear.
+STRESS_SETTLED = 0.02
+
+
+@dataclass(frozen=True)
+class PackServo:
+    """Numbers of in.pack's compaction (names as the deck's ``-var``; SI units)."""
+
+    loose: float       # box lengths at the end of the fast compaction / the estimated packed box
+    fast_steps: int    # steps of the fast compaction to the loose box
+    gain: float        # strain rate [1/s] per unit relative pressure error at the target stiffness
+    max_rate: float    # largest true strain rate of the servo [1/s]
+    chunk: int         # steps between two servo updates
+    p_tol: float
+    calm_tol: float
+    max_chunks: int    # per phase (frictionless, then with friction)
+
+
+def packing_bulk_modulus(scene: Scene, pressure: float) -> float:
+    """Bulk modulus [Pa] of a dense Hertzian packing at ``pressure`` (effective-medium theory).
+
+    K = (Z^2 phi^2 E*^2 p / (18 pi^2))^(1/3), E* = E / (2 (1 - nu^2)), with coordination Z = 6 and
+    solid fraction phi = 0.64 (frictionless random close packing). Reference: Walton, K. (1987),
+    The effective elastic moduli of a random packing of spheres, J. Mech. Phys. Solids 35, 213-226.
+    """
+    m = scene.material
+    e_star = m.youngs_modulus / (2 * (1 - m.poisson**2))
+    return (36 * 0.64**2 * e_star**2 * pressure / (18 * math.pi**2)) ** (1 / 3)
+
+
+def _pack_servo(scene: Scene, box: tuple, dt: float) -> PackServo:
+    spec, mat, load = scene.specimen, scene.material, scene.loading
+    root = math.sqrt(mat.density / load.normal_stress)
+    modulus = packing_bulk_modulus(scene, load.normal_stress)
+    wave_steps = max(box) / math.sqrt(modulus / mat.density) / dt
+    # the remap of fix deform strains every contact at once; a chunk of half a wave crossing
+    # lets the non-affine part relax enough for the next pressure reading
+    chunk = 100 * max(2, int(math.ceil(wave_steps / 200)))
+    chunk_time = chunk * dt
+    loose = ((1 - load.target_porosity) / (1 - LOOSE_POROSITY)) ** (1 / 3)
+    fast_rate = FAST_INERTIAL / (spec.d50 * root)
+    fast_steps = chunk * max(1, int(math.ceil(math.log(GROW / loose) / fast_rate / dt / chunk)))
+    # a pressure error e changes the volumetric strain by 3 rate chunk_time, i.e. the pressure by
+    # 3 K rate chunk_time: remove SERVO_GAIN of e per chunk
+    gain = SERVO_GAIN * load.normal_stress / (3 * modulus * chunk_time)
+    return PackServo(loose=loose, fast_steps=fast_steps, gain=gain, max_rate=SERVO_INERTIAL / (spec.d50 * root),
+                     chunk=chunk, p_tol=PRESSURE_SETTLED, calm_tol=CALM_SETTLED, max_chunks=400)
 
 
 class DemError(RuntimeError):
@@ -65,9 +128,9 @@ class DemPlan:
     counts: tuple
     seeds: tuple
     servo_speed: float
-    compress_steps: int
-    relax_steps: int
-    consolidate_steps: int
+    servo_reset_time: float  # integral time of the shear servo [s]
+    pack: PackServo
+    consolidate_segments: int
     shear_steps: tuple  # steps before each snapshot (multiples of SEGMENT_STEPS)
     snapshot_labels: tuple
 
@@ -75,16 +138,17 @@ class DemPlan:
         m = scene.material
         return {"deck_dir": DECKS, "out": out, "E": m.youngs_modulus, "nu": m.poisson, "e": m.restitution,
                 "mu": m.friction, "rho": m.density, "dt": self.timestep, "skin": 0.1 * scene.specimen.d50,
-                "seeds": self.seeds, "lx": self.box[0], "ly": self.box[1], "lz": self.box[2], "grow": 1.6,
+                "seeds": self.seeds, "lx": self.box[0], "ly": self.box[1], "lz": self.box[2], "grow": GROW,
                 "radii": self.radii, "counts": self.counts, "damp": _damping(scene, self.timestep),
-                "compress_steps": self.compress_steps, "relax_steps": self.relax_steps}
+                "p_target": scene.loading.normal_stress, **dataclasses.asdict(self.pack)}
 
     def shear_vars(self, scene: Scene, packed: Path, out: Path) -> dict:
         m = scene.material
         return {"deck_dir": DECKS, "packed": packed, "out": out, "E": m.youngs_modulus, "nu": m.poisson,
                 "e": m.restitution, "mu": m.friction, "dt": self.timestep, "skin": 0.1 * scene.specimen.d50,
                 "d50": scene.specimen.d50, "sigma": scene.loading.normal_stress, "rate": self.shear_rate,
-                "servo_speed": self.servo_speed, "consolidate": self.consolidate_steps, "seg": SEGMENT_STEPS,
+                "servo_speed": self.servo_speed, "servo_ti": self.servo_reset_time, "consolidate": self.consolidate_segments,
+                "stress_tol": STRESS_SETTLED, "seg": SEGMENT_STEPS,
                 "snaps": self.snapshot_labels, "steps": self.shear_steps}
 
 
@@ -110,17 +174,14 @@ def plan(scene: Scene) -> DemPlan:
     # servo speed: the platen's proportional answer to a stress error. Its stability limit scales
     # with sigma / sqrt(M rho), M = E^(2/3) sigma^(1/3) the Hertzian packing modulus: 2.5 times it
     # was measured stable on the tiny scene, 5.6 oscillates. The steady stress offset while the
-    # specimen dilates is about (dilation rate) / servo; a dilation rate of 0.3 rate H is warned about.
+    # specimen dilates, about (dilation rate) / servo, is taken up by an integral term (in.shear).
     packing_modulus = mat.youngs_modulus ** (2 / 3) * load.normal_stress ** (1 / 3)
     servo = 2.5 * load.normal_stress / math.sqrt(packing_modulus * mat.density)
-    offset = 0.3 * rate * box[2] / servo
-    if offset > 0.05:
-        log.warning("DEM: the normal stress may drift by about %.0f %% while the specimen dilates; lower "
-                    "loading.inertial_number to stay within 5 %%", 100 * offset)
+    # the platen answers a stress error within H sigma / (M servo); the integral term resets over 20 of those
+    reset_time = 20 * box[2] * load.normal_stress / (packing_modulus * servo)
     wave_steps = box[2] / math.sqrt(packing_modulus / mat.density) / dt
-    compress = int(max(20000, 200 * wave_steps))
-    relax = int(max(5000, 50 * wave_steps))
-    consolidate = SEGMENT_STEPS * max(20, int(math.ceil(100 * wave_steps / SEGMENT_STEPS)))
+    # at most 100 wave crossings of consolidation; it ends when the platen stress has settled
+    consolidate = max(4, int(math.ceil(100 * wave_steps / SEGMENT_STEPS)))
     steps, done = [], 0
     for strain in load.snapshot_strains:
         target = SEGMENT_STEPS * int(round(strain / (rate * dt) / SEGMENT_STEPS))
@@ -129,7 +190,7 @@ def plan(scene: Scene) -> DemPlan:
     labels = tuple(f"{s:g}" for s in load.snapshot_strains)
     return DemPlan(timestep=dt, critical_timestep=critical, shear_rate=rate, inertial_number=inertial, box=box,
                    radii=tuple(radii), counts=tuple(counts), seeds=tuple(_primes(spec.seed, 3 * len(radii))),
-                   servo_speed=servo, compress_steps=compress, relax_steps=relax, consolidate_steps=consolidate,
+                   servo_speed=servo, servo_reset_time=reset_time, pack=_pack_servo(scene, box, dt), consolidate_segments=consolidate,
                    shear_steps=tuple(steps), snapshot_labels=labels)
 
 

@@ -17,8 +17,11 @@ __all__ = ["run_dem", "import_dumps", "snapshot_dir", "snapshot_label", "load_sn
 
 log = logging.getLogger(__name__)
 
-#: Largest relative difference allowed between the consolidated and the target porosity.
+#: Largest difference between the consolidated porosity and ``loading.target_porosity`` that the
+#: summary calls a match (a check, not a target: the isotropic compaction decides the porosity).
 POROSITY_TOLERANCE = 0.02
+#: Fraction of the shear curve (by strain, at its end) averaged into the residual stress ratio.
+RESIDUAL_FRACTION = 0.25
 
 #: Largest relative deviation of the platen normal stress from the target while shearing
 #: (tiny and demo scenes: 3-4 %).
@@ -76,6 +79,21 @@ def _rotations(path: Path, dt: float, n: int, steps) -> dict:
     return out
 
 
+def _markers(logfile: Path) -> dict:
+    """Steps the decks print as ``MULTISCALE <what> at step N ...`` (compacted, relaxed,
+    consolidated, snapshot <label>), and for in.pack whether each servo phase settled."""
+    out = {}
+    for line in logfile.read_text(errors="replace").splitlines():
+        words = line.split()
+        if len(words) > 4 and words[0] == "MULTISCALE" and "at" in words and "step" in words:
+            k = words.index("step")
+            name = "_".join(words[1:k - 1])
+            out[name] = int(words[k + 1])
+            if "settled" in words:
+                out[name + "_settled"] = words[words.index("settled") + 1] == "1"
+    return out
+
+
 def _curves(path: Path) -> dict:
     data = np.loadtxt(path, ndmin=2)
     cols = ["step", "time", "gamma", "sigma_zz", "tau", "z_bottom", "z_top", "height", "shear_rate", "coordination"]
@@ -88,6 +106,14 @@ def _platen_ids(packed_dump: Path, d50: float) -> np.ndarray:
     z = rows[:, columns.index("z")]
     ids = rows[:, columns.index("id")].astype(np.int64)
     return ids[(z < z.min() + d50) | (z > z.max() - d50)]
+
+
+def _pack_pressure(logfile: Path) -> float:
+    """The pressure [Pa] in.pack reports when its last servo phase settled."""
+    lines = [line for line in logfile.read_text(errors="replace").splitlines()
+             if line.startswith("MULTISCALE relaxed at step")]
+    words = lines[-1].split()
+    return float(words[words.index("pressure") + 1])
 
 
 def _mean_overlap(particles: Particles, contacts: Contacts) -> float:
@@ -181,6 +207,13 @@ def run_dem(scene: Scene, out: Path, ranks: int | None = None) -> dict:
     pack_dir, shear_dir = out / "pack", out / "shear"
     pack_seconds = liggghts.run_deck("in.pack", plan.pack_vars(scene, pack_dir), pack_dir, ranks,
                                      "MULTISCALE pack done")
+    pack_steps = _markers(pack_dir / "in.pack.log")
+    for phase in ("compacted", "relaxed"):
+        if not pack_steps.get(f"{phase}_settled", False):
+            raise liggghts.DemError(
+                f"in.pack: the isotropic servo did not settle ({phase} phase, {plan.pack.max_chunks} chunks of "
+                f"{plan.pack.chunk} steps; log {pack_dir / 'in.pack.log'}). Hint: lower loading.timestep_fraction, "
+                "or raise normal_stress against youngs_modulus")
     packed = read_particles(pack_dir / "packed.dump")
     if packed.n != scene.specimen.grains:
         raise liggghts.DemError(f"in.pack inserted {packed.n} of {scene.specimen.grains} grains. Hint: the "
@@ -188,9 +221,10 @@ def run_dem(scene: Scene, out: Path, ranks: int | None = None) -> dict:
     packing_porosity = 1.0 - packed.solid_volume() / float(np.prod(packed.period))
     shear_seconds = liggghts.run_deck("in.shear", plan.shear_vars(scene, pack_dir / "packed.data", shear_dir),
                                       shear_dir, ranks, "MULTISCALE shear done")
+    shear_marks = _markers(shear_dir / "in.shear.log")
     raw = _curves(shear_dir / "curves.txt")
     platens = _platen_ids(pack_dir / "packed.dump", d50)
-    area = plan.box[0] * plan.box[1]
+    area = float(packed.period[0] * packed.period[1])  # the packing's box: the servo chose its size
 
     shearing = raw["shear_rate"] > 0
     start = int(np.argmax(shearing)) if shearing.any() else len(raw["step"]) - 1
@@ -199,11 +233,11 @@ def run_dem(scene: Scene, out: Path, ranks: int | None = None) -> dict:
     volume0 = float(np.prod(packed.period)) * raw["height"] / raw["height"][0]
     porosity = 1.0 - packed.solid_volume() / volume0
     consolidated_porosity = float(porosity[first])
-    if abs(consolidated_porosity - scene.loading.target_porosity) > POROSITY_TOLERANCE:
-        raise SceneError(f"loading.target_porosity = {scene.loading.target_porosity}: the compaction reached "
-                         f"porosity {consolidated_porosity:.4f} once consolidated at the normal stress, more than "
-                         f"{POROSITY_TOLERANCE} away. Hint: random dense packings of this grading settle near "
-                         f"{consolidated_porosity:.3f}; set target_porosity close to it")
+    porosity_ok = abs(consolidated_porosity - scene.loading.target_porosity) <= POROSITY_TOLERANCE
+    if not porosity_ok:
+        log.warning("DEM: the isotropic compaction gave porosity %.4f, loading.target_porosity is %.4f (tolerance "
+                    "%.2f); the run goes on with the packing's own porosity", consolidated_porosity,
+                    scene.loading.target_porosity, POROSITY_TOLERANCE)
     sel = slice(first, None)
     sigma = raw["sigma_zz"][sel]
     curves = {
@@ -218,7 +252,7 @@ def run_dem(scene: Scene, out: Path, ranks: int | None = None) -> dict:
     write_json_atomic(out / "curves.json", curves)
 
     snapshots, errors, asymmetry, overlap, coordination0, stresses = {}, [], [], None, None, []
-    step_of = np.cumsum(plan.shear_steps) + plan.consolidate_steps
+    step_of = [shear_marks[f"snapshot_{label}"] for label in plan.snapshot_labels]
     # grains not glued to a platen; every dump is read sorted by id, so one mask serves all snapshots
     mobile = ~np.isin(packed.ids, platens)
     rotations = _rotations(shear_dir / "omega_avg.dump", plan.timestep, scene.specimen.grains, step_of)
@@ -246,7 +280,8 @@ def run_dem(scene: Scene, out: Path, ranks: int | None = None) -> dict:
             coordination0 = 2.0 * int(loaded[mask].sum()) / max(1, int(mobile.sum()))
     last = snapshots[max(snapshots)]
     try:
-        band = bandmod.detect(last)
+        # the summary takes the rotation peak whatever its contrast; the cells stage applies the scene's
+        band = bandmod.detect(last, min_contrast=1.0)
         in_band = band.contains(last.x[:, 2])
         inside, host = in_band & mobile, ~in_band & mobile
         magnitude = np.linalg.norm(last.rotation, axis=1)
@@ -256,18 +291,34 @@ def run_dem(scene: Scene, out: Path, ranks: int | None = None) -> dict:
         log.warning("DEM: %s", exc)
         band, ratio, band_json = None, None, None
     figures = _figures(out, {k: np.asarray(v) for k, v in curves.items()}, snapshots, band, d50)
-    total_steps = plan.compress_steps + 2 * plan.relax_steps + 5 + plan.consolidate_steps + sum(plan.shear_steps)
+    steps = {"pack_fast": plan.pack.fast_steps, "pack_frictionless": pack_steps["compacted"] - plan.pack.fast_steps,
+             "pack_friction": pack_steps["relaxed"] - pack_steps["compacted"],
+             "consolidation": shear_marks["consolidated"], "shear": step_of[-1] - shear_marks["consolidated"]}
+    ratio_curve = np.asarray(curves["stress_ratio"])
+    gamma = np.asarray(curves["shear_strain"])
+    residual = gamma >= gamma[0] + (1 - RESIDUAL_FRACTION) * (gamma[-1] - gamma[0])
+    start_stress = np.asarray(stresses[0]["stress"])
     summary = {
         "packing_porosity": packing_porosity,
         "consolidated_porosity": consolidated_porosity,
+        "target_porosity": scene.loading.target_porosity,
+        "porosity_tolerance": POROSITY_TOLERANCE,
+        "porosity_matches_target": bool(porosity_ok),
+        "packing_pressure": float(_pack_pressure(pack_dir / "in.pack.log")),
+        "start_stress_ratio_xx_zz": float(start_stress[0, 0] / start_stress[2, 2]),
+        "start_stress_ratio_yy_zz": float(start_stress[1, 1] / start_stress[2, 2]),
         "packing_coordination": coordination0,
         "mean_overlap_d50": overlap,
         "love_weber_vs_platen_max_rel_err": float(max(errors)),
         "love_weber_max_asymmetry": float(max(asymmetry)),
         "band": band_json,
         "rotation_band_over_host": ratio,
-        "particle_steps_per_s": scene.specimen.grains * total_steps / (pack_seconds + shear_seconds),
-        "peak_stress_ratio": float(np.max(curves["stress_ratio"])),
+        "steps": steps,
+        "particle_steps_per_s": scene.specimen.grains * sum(steps.values()) / (pack_seconds + shear_seconds),
+        "particle_steps_per_s_per_core": scene.specimen.grains * sum(steps.values())
+        / (pack_seconds + shear_seconds) / ranks,
+        "peak_stress_ratio": float(np.max(ratio_curve)),
+        "residual_stress_ratio": float(ratio_curve[residual].mean()),
         "final_volumetric_strain": curves["volumetric_strain"][-1],
         "normal_stress_max_rel_dev": float(np.max(np.abs(np.asarray(curves["normal_stress"][1:])
                                                          / scene.loading.normal_stress - 1))),
