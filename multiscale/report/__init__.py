@@ -38,6 +38,39 @@ PAPER = {
 }
 
 
+#: The one reading of the paper's lengths that makes all its numbers consistent (README, report).
+UNITS_READING = {
+    "paper_mm": "1 d50",
+    "unit_cell": "4 mm x 4 mm x 4 mm -> cubes of 4 d50",
+    "cheeger_boxes": "1 - 512 mm^3 -> cubes of side 1 - 8 d50",
+    "permeability": "darcy values of grains of about 1 mm (Kozeny-Carman: d = 1.01 - 1.06 mm) -> compared as k / d50^2",
+    "euler": "a voxel measure: quoted with its resolution (voxels per d50)",
+}
+
+#: Keys of the DEM summary that results.json carries (start of shear, strength, porosity check).
+DEM_KEYS = ("consolidated_porosity", "target_porosity", "porosity_tolerance", "porosity_matches_target",
+            "packing_pressure", "start_stress_ratio_xx_zz", "start_stress_ratio_yy_zz", "peak_stress_ratio",
+            "residual_stress_ratio", "final_volumetric_strain", "steps", "particle_steps_per_s_per_core")
+
+
+def _cheeger_results(topo: dict | None) -> dict | None:
+    """The Cheeger quotients of the last snapshot with contacts, size by size (the paper's Fig. 3)."""
+    rows = [s for s in (topo or {}).get("snapshots", []) if s.get("cheeger") and "by_size" in s["cheeger"]]
+    if not rows:
+        return None
+    last = rows[-1]
+    c = last["cheeger"]
+    return {"strain": last["strain"], "by_size": c["by_size"], "band_below_one": c["band_below_one"],
+            "host_below_one": c["host_below_one"], "band_below_host_at_every_size": c["band_below_host_at_every_size"],
+            "largest_box_edge_d50": c["largest_box_edge_d50"]}
+
+
+def _dem_results(summary: dict | None) -> dict | None:
+    if not summary or "peak_stress_ratio" not in summary:
+        return None
+    return {k: summary.get(k) for k in DEM_KEYS}
+
+
 def _read(path: Path):
     return json.loads(path.read_text()) if path.is_file() else None
 
@@ -106,6 +139,7 @@ def build_results(scene: Scene, inputs: dict, manifest: dict | None) -> dict:
     band = cells["band"]
     timings = {name: rec.get("seconds") for name, rec in (manifest or {}).get("stages", {}).items()}
     results = {
+        "units_reading": UNITS_READING,
         "scene": {"name": scene.name, "path": scene.path, "hash": scene.content_hash(), "source": scene.source.kind},
         "snapshots": snapshots,
         "band": None if band is None else {k: band[k] for k in ("center", "thickness", "normal", "contrast")},
@@ -113,6 +147,10 @@ def build_results(scene: Scene, inputs: dict, manifest: dict | None) -> dict:
         "lbm_walls": lbm.get("walls") if lbm else None,
         "timings": timings, "versions": versions(),
     }
+    if d50:
+        results["euler_voxels_per_d50"] = round(d50 / cells["voxel_size"], 6)
+    results["cheeger"] = _cheeger_results(topo)
+    results["dem"] = _dem_results(get("dem", "summary.json"))
     if cells["source"] == "image":
         results["image"] = {k: cells[k] for k in ("image_shape", "image_porosity", "grid", "voxels_per_cell")}
     last = snapshots[-1]

@@ -27,6 +27,19 @@ def checks(results: dict) -> list[tuple[str, bool | None, str]]:
     if not (last.get("band") and last.get("host")):
         return []
     out = []
+    d = results.get("dem")
+    if d:
+        k = max(abs(d["start_stress_ratio_xx_zz"] - 1), abs(d["start_stress_ratio_yy_zz"] - 1))
+        out.append(("isotropic start of shear: |σxx/σzz − 1| and |σyy/σzz − 1| <= 0.05", k <= 0.05,
+                    f"K = {d['start_stress_ratio_xx_zz']:.3f}, {d['start_stress_ratio_yy_zz']:.3f}"))
+    c = results.get("cheeger")
+    if c and c["by_size"]:
+        big = c["by_size"][-1]
+        out.append(("Cheeger quotient below 1 in and out of the band (largest boxes)",
+                    big["band_mean"] < 1 and big["host_mean"] < 1,
+                    f"side {big['edge_d50']:g} d50: band {big['band_mean']:.3f}, host {big['host_mean']:.3f}"))
+        out.append(("Cheeger quotient lower in the band at every box size", c["band_below_host_at_every_size"],
+                    f"{sum(bool(r['band_below_host']) for r in c['by_size'])} of {len(c['by_size'])} sizes"))
     if len(snaps) > 1:
         db = last["band"]["porosity"] - first["band"]["porosity"]
         dh = last["host"]["porosity"] - first["host"]["porosity"]
@@ -52,21 +65,66 @@ def _paper_reading(results: dict) -> tuple[list[str], float]:
     kc_unit = float(kozeny_carman(PAPER["porosity"]["band"][1], 1.0))
     implied = np.sqrt(PAPER["k_normal_darcy"]["band"] * DARCY / kc_unit)
     d50 = results.get("d50")
+    cell = f"{results['cell_size'] / d50:.3g} d50" if d50 else "–"
+    vox = results.get("euler_voxels_per_d50")
     lines = [
-        "## How the paper's sizes are read",
+        "## How the paper's lengths are read: 1 mm of the paper = 1 d50",
         "",
-        f"The paper states unit cells of {PAPER['cell_size_mm']:g} mm with d50 = {PAPER['d50_mm']:g} mm: a cell smaller "
-        "than one grain could not hold the pore network its Fig. 4 shows. We read its cells as a few grain "
-        f"diameters (here {results['cell_size'] / d50:.3g} d50)" if d50 else
-        f"The paper states unit cells of {PAPER['cell_size_mm']:g} mm with d50 = {PAPER['d50_mm']:g} mm.",
-        "and its Cheeger sample boxes of 1 to 512 mm³ as (k d50/2)³, k = 1 … 8. Permeability scales with the "
-        "grain size squared, so we compare k / d50². Kozeny–Carman (C = 180) gives the paper's band value "
-        f"{PAPER['k_normal_darcy']['band']:g} D at porosity {PAPER['porosity']['band'][1]} for d = "
-        f"{implied * 1e3:.2f} mm, not {PAPER['d50_mm']:g} mm: its darcy values belong to grains of about a "
-        "millimetre. The table gives k / d50² for the paper with that implied d.",
+        f"The paper gives d50 = {PAPER['d50_mm']:g} mm *and* unit cells of {PAPER['cell_size_mm']:g} mm, which cannot "
+        "both hold; every other number of it is consistent when its millimetre is one grain diameter:",
+        "",
+        "| the paper | read as | here |",
+        "| --- | --- | --- |",
+        f"| unit cells of 4 mm × 4 mm × 4 mm | cubes of 4 d50 | {cell} |",
+        "| Cheeger boxes of 1 – 512 mm³ | cubes of side 1 – 8 d50 | side 1 – "
+        f"{_f((results.get('cheeger') or {}).get('largest_box_edge_d50'), '.3g')} d50 |",
+        f"| k in darcy ({PAPER['k_normal_darcy']['band']:g} D in the band) | grains of about 1 mm: Kozeny–Carman "
+        f"(C = 180) gives it at porosity {PAPER['porosity']['band'][1]} for d = {implied * 1e3:.2f} mm | compared as "
+        "k / d50² |",
+        f"| Euler characteristic χ | a voxel count: depends on the resolution | {_f(vox, '.3g')} voxels per d50 |",
         "",
     ]
     return lines, implied
+
+
+def _cheeger_lines(results: dict) -> list[str]:
+    """The paper's Fig. 3 read size by size: where the band's and the host's mean fall below 1."""
+    c = results.get("cheeger")
+    if not c:
+        return []
+
+    def below(region: str) -> str:
+        hit = c[f"{region}_below_one"]
+        return (f"from boxes of side {hit['edge_d50']:g} d50 (about {hit['grains_mean']:.0f} grains) up" if hit
+                else "at no box size")
+
+    lines = [f"## Cheeger quotient of the contact network ({100 * c['strain']:g} % shear strain, the paper's Fig. 3)", "",
+             f"The mean quotient |dA|/|A| is below 1 in the band {below('band')}, and in the host {below('host')} "
+             f"(paper: below 1 in and out of the band). The band's mean is below the host's at "
+             f"{sum(bool(r['band_below_host']) for r in c['by_size'])} of {len(c['by_size'])} box sizes "
+             "(paper: consistently lower inside the band).", "",
+             "| box side [d50] | grains, band | quotient, band | grains, host | quotient, host | band < host |",
+             "| --- | --- | --- | --- | --- | --- |"]
+    for r in c["by_size"]:
+        lines.append(f"| {r['edge_d50']:g} | {_f(r['band_grains_mean'], '.1f')} | {_f(r['band_mean'])} | "
+                     f"{_f(r['host_grains_mean'], '.1f')} | {_f(r['host_mean'])} | "
+                     f"{'yes' if r['band_below_host'] else 'no'} |")
+    return lines + [""]
+
+
+def _dem_lines(d: dict | None) -> list[str]:
+    if not d:
+        return []
+    check = "within" if d["porosity_matches_target"] else "**outside**"
+    return ["## DEM", "",
+            f"- isotropic start: the packing carries {d['packing_pressure'] / 1e3:.4g} kPa isotropically; at the start "
+            f"of shear K = σxx/σzz = {d['start_stress_ratio_xx_zz']:.3f}, σyy/σzz = {d['start_stress_ratio_yy_zz']:.3f}",
+            f"- stress ratio τ/σn: peak {d['peak_stress_ratio']:.3f}, residual {d['residual_stress_ratio']:.3f}; final "
+            f"volumetric strain {100 * d['final_volumetric_strain']:+.2f} % (dilation > 0)",
+            f"- porosity {d['consolidated_porosity']:.4f} from the isotropic compaction: {check} ±"
+            f"{d['porosity_tolerance']:g} of loading.target_porosity = {d['target_porosity']:g} (a check, not a target)",
+            f"- steps: " + ", ".join(f"{k} {v:,}" for k, v in d["steps"].items())
+            + f"; {d['particle_steps_per_s_per_core'] / 1e6:.2f} million particle-steps per second per core", ""]
 
 
 _WALLS = {"interpolated": "at the sub-voxel grain surface (interpolated bounce-back)",
@@ -99,7 +157,8 @@ def markdown_report(results: dict, figures: list[str], dem_summary: dict | None)
         lines += ["## Beside the paper", "",
                   "| quantity | paper, band | ours, band | paper, host | ours, host |", "| --- | --- | --- | --- | --- |"]
         for key, label, fmt in (("porosity", "porosity, first → last snapshot", ".3f"),
-                                ("euler_mean", "Euler characteristic (cell mean), first → last", ".4g")):
+                                ("euler_mean", f"Euler characteristic (cell mean, {_f(results.get('euler_voxels_per_d50'), '.3g')} "
+                                 "voxels per d50), first → last", ".4g")):
             p = PAPER[key]
             lines.append(f"| {label} | {_pair(*p['band'], fmt)} | {_pair(first['band'][key], last['band'][key], fmt)} | "
                          f"{_pair(*p['host'], fmt)} | {_pair(first['host'][key], last['host'][key], fmt)} |")
@@ -115,7 +174,7 @@ def markdown_report(results: dict, figures: list[str], dem_summary: dict | None)
         lines.append(f"| Cheeger quotient of sampled boxes, last: mean over all sizes (largest boxes) | < 1, lower | "
                      f"{_f(last['band']['cheeger_mean'])} ({_f(last['band'].get('cheeger_largest_boxes'))}) | < 1 | "
                      f"{_f(last['host']['cheeger_mean'])} ({_f(last['host'].get('cheeger_largest_boxes'))}) |")
-        lines += [""] + reading
+        lines += [""] + reading + _cheeger_lines(results)
         verdicts = checks(results)
         if verdicts:
             lines += ["## Checks", ""]
@@ -128,7 +187,7 @@ def markdown_report(results: dict, figures: list[str], dem_summary: dict | None)
                   f"{', '.join(unconverged)} (per cell in `lbm/lbm.json`).", ""]
     lines += ["## Snapshots", ""]
     regions = [r for r in ("band", "host", "image") if last.get(r)]
-    head = ["strain", "stress ratio"] + [f"{q} {r}" for r in regions for q in ("porosity", "χ", "Cheeger",
+    head = ["strain", "stress ratio"] + [f"{q} {r}" for r in regions for q in ("porosity", "χ (voxel)", "Cheeger",
                                                                               "k_n [D]", "k_p [D]")]
     head.append("specimen k_eff diag [D]")
     lines += ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
@@ -154,15 +213,14 @@ def markdown_report(results: dict, figures: list[str], dem_summary: dict | None)
         lines.append(f"| {r} | {fem} | {diag(x['k_arithmetic_darcy'])} | {diag(x['k_harmonic_darcy'])} | "
                      f"{diag(x['k_geometric_darcy'])} | {_f(x['k_kozeny_carman_darcy'], '.4g')} |")
     lines.append("")
-    if dem_summary and "peak_stress_ratio" in dem_summary:
+    dem_lines = _dem_lines(results.get("dem"))
+    if dem_lines and dem_summary and "timestep" in dem_summary:
         d = dem_summary
-        lines += ["## DEM", "",
-                  f"- peak stress ratio τ/σn {d['peak_stress_ratio']:.3f}; final volumetric strain "
-                  f"{100 * d['final_volumetric_strain']:+.2f} % (dilation > 0)",
-                  f"- consolidated porosity {d['consolidated_porosity']:.4f}; mean overlap {d['mean_overlap_d50']:.2%} "
-                  f"of d50; Love–Weber vs platen stress {d['love_weber_vs_platen_max_rel_err']:.2%}",
-                  f"- time step {d['timestep']:.3g} s ({d['timestep'] / d['critical_timestep']:.2f} of critical); "
-                  f"inertial number {d['inertial_number']:.2g}; {d['ranks']} LIGGGHTS rank(s)", ""]
+        dem_lines[-1:-1] = [f"- mean overlap {d['mean_overlap_d50']:.2%} of d50; Love–Weber vs platen stress "
+                  f"{d['love_weber_vs_platen_max_rel_err']:.2%}; time step {d['timestep']:.3g} s "
+                  f"({d['timestep'] / d['critical_timestep']:.2f} of critical); inertial number "
+                  f"{d['inertial_number']:.2g}; {d['ranks']} LIGGGHTS rank(s)"]
+    lines += dem_lines
     lines += ["## Timings [s]", "", "| stage | seconds |", "| --- | --- |"]
     lines += [f"| {k} | {_f(v, '.1f')} |" for k, v in results["timings"].items()]
     lines += ["", "## Figures", ""]

@@ -352,22 +352,28 @@ def cheeger_exact(graph: nx.Graph) -> CheegerExact:
 
 
 def plot_cheeger(samples: CheegerSamples, path, title: str = "") -> None:
-    """Cheeger quotient vs number of grains, band blue, host red, log x (the paper's Fig. 3)."""
-    import matplotlib
+    """Cheeger quotient vs number of grains, band blue, host red, log x (the paper's Fig. 3).
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    Each sampled box is a dot; the mean quotient and mean grain count of each box size are joined
+    by a line per region, and the quotient 1 is marked (the paper: below 1 in and out of the band).
+    Drawn on a :class:`matplotlib.figure.Figure` (no pyplot state, no backend switch).
+    """
+    from matplotlib.figure import Figure
 
-    fig, ax = plt.subplots(figsize=(5.5, 4.0), dpi=150)
+    fig = Figure(figsize=(5.5, 4.0), dpi=150)
+    ax = fig.add_subplot()
     for inside, colour, label in ((True, "tab:blue", "inside band"), (False, "tab:red", "host matrix")):
         sel = samples.inside == inside
-        ax.scatter(samples.n_particles[sel], samples.quotient[sel], s=6, c=colour, alpha=0.5, label=label,
-                   edgecolors="none")
+        ax.scatter(samples.n_particles[sel], samples.quotient[sel], s=5, c=colour, alpha=0.35, edgecolors="none")
+        sizes = np.unique(samples.size[sel])
+        grains = [samples.n_particles[sel & (samples.size == v)].mean() for v in sizes]
+        means = [samples.quotient[sel & (samples.size == v)].mean() for v in sizes]
+        ax.plot(grains, means, "o-", color=colour, ms=4, lw=1.2, label=f"{label}: mean per box size")
+    ax.axhline(1.0, color="k", lw=0.8, ls=":")
     ax.set_xscale("log")
     ax.set_xlabel("grains in sample |A|")
     ax.set_ylabel("Cheeger quotient |dA| / |A|")
-    ax.set_title(title or "Sampled Cheeger quotient (edge expansion)")
-    ax.legend()
+    ax.set_title(title or "Sampled Cheeger quotient (edge expansion)", fontsize=9)
+    ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path)
-    plt.close(fig)

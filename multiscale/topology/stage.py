@@ -19,11 +19,52 @@ __all__ = ["topology_stage", "cheeger_box_volumes"]
 log = logging.getLogger(__name__)
 
 
+#: Edges of the Cheeger sample boxes in d50: the paper's 1 to 512 mm^3 read with 1 mm = 1 d50.
+CHEEGER_BOX_EDGES_D50 = tuple(range(1, 9))
+
+
 def cheeger_box_volumes(d50: float, smallest_length: float) -> list[float]:
-    """Sample-box volumes [m^3]: (k d50 / 2)^3 for k = 1..8, i.e. the paper's 1 to 512 mm^3 with
-    its lengths read in units of d50 / 2 (its 4 mm cell is our 2-d50 cell); edges shorter than
-    the specimen's smallest length only."""
-    return [(k * d50 / 2) ** 3 for k in range(1, 9) if k * d50 / 2 < smallest_length]
+    """Sample-box volumes [m^3]: (k d50)^3 for k = 1 ... 8.
+
+    The paper samples boxes of 1 to 512 mm^3; its lengths are consistent only when 1 mm of the
+    paper is 1 d50 (README, "Reading the paper"), so its boxes are cubes of side 1 to 8 d50. Only
+    edges shorter than the specimen's smallest length are kept.
+
+    Examples
+    --------
+    >>> [round(v / 0.01**3) for v in cheeger_box_volumes(0.01, 0.055)]
+    [1, 8, 27, 64, 125]
+    """
+    return [(k * d50) ** 3 for k in CHEEGER_BOX_EDGES_D50 if k * d50 < smallest_length]
+
+
+def cheeger_by_size(samples, d50: float) -> list[dict]:
+    """Per box size: edge [d50], mean grains and mean Cheeger quotient in the band and the host,
+    and whether the band's mean lies below the host's (the paper's Fig. 3 read size by size)."""
+    rows = []
+    for size in np.unique(samples.size):
+        row = {"edge_d50": round(float(size) ** (1 / 3) / d50, 6)}
+        for region, inside in (("band", True), ("host", False)):
+            sel = (samples.size == size) & (samples.inside == inside)
+            row[f"{region}_samples"] = int(sel.sum())
+            row[f"{region}_grains_mean"] = float(samples.n_particles[sel].mean()) if sel.any() else None
+            row[f"{region}_mean"] = float(samples.quotient[sel].mean()) if sel.any() else None
+        both = row["band_mean"] is not None and row["host_mean"] is not None
+        row["band_below_host"] = bool(row["band_mean"] < row["host_mean"]) if both else None
+        rows.append(row)
+    return rows
+
+
+def first_below_one(by_size: list[dict], region: str) -> dict | None:
+    """The smallest box size at which the region's mean quotient is below 1 and stays below 1 for
+    every larger size: ``{"edge_d50", "grains_mean"}``, or ``None`` when it never does."""
+    found = None
+    for row in reversed(by_size):
+        mean = row[f"{region}_mean"]
+        if mean is None or mean >= 1:
+            break
+        found = {"edge_d50": row["edge_d50"], "grains_mean": row[f"{region}_grains_mean"]}
+    return found
 
 
 def _cheeger(particles, contacts, band: dict, d50: float, scene: Scene, label: str, out: Path, figure: bool) -> dict:
@@ -48,7 +89,7 @@ def _cheeger(particles, contacts, band: dict, d50: float, scene: Scene, label: s
     if figure:
         (out / "figures").mkdir(exist_ok=True)
         plot_cheeger(samples, out / "figures" / f"cheeger_{label}.png",
-                     title=f"Cheeger quotient vs grains, {label} % shear strain")
+                     title=f"Cheeger quotient vs grains, {label} % shear strain (boxes of 1-8 d50)")
     bounds = cheeger_bounds(graph)
     largest = samples.size == max(sizes)
 
@@ -56,9 +97,12 @@ def _cheeger(particles, contacts, band: dict, d50: float, scene: Scene, label: s
         sel = largest & (samples.inside == inside)
         return float(samples.quotient[sel].mean()) if sel.any() else None
 
+    by_size = cheeger_by_size(samples, d50)
     return {"band_mean": samples.mean_quotient(True), "host_mean": samples.mean_quotient(False),
             "band_largest_boxes": mean_of_largest(True), "host_largest_boxes": mean_of_largest(False),
-            "largest_box_edge_d50": max(sizes) ** (1 / 3) / d50,
+            "largest_box_edge_d50": max(sizes) ** (1 / 3) / d50, "by_size": by_size,
+            "band_below_one": first_below_one(by_size, "band"), "host_below_one": first_below_one(by_size, "host"),
+            "band_below_host_at_every_size": all(r["band_below_host"] for r in by_size),
             "samples": len(samples.quotient), "n_empty": samples.n_empty, "n_too_large": samples.n_too_large,
             "spectral": {"lambda2": bounds.lambda2, "conductance_lower": bounds.lower,
                          "conductance_upper": bounds.upper, "sweep_conductance": bounds.sweep.conductance,
