@@ -1,0 +1,148 @@
+#!/usr/bin/env python3
+"""Commit the record of a finished paper-scene run: ``reproductions/paper/``.
+
+Usage (after ``mpirun -n 2 python3 -m multiscale run scenes/paper.toml --out runs/paper``)::
+
+    /usr/bin/python3 scripts/reproduce_paper.py runs/paper reproductions/paper
+
+Copies ``results.json``, ``report.md``, the report's figures and the manifest's timings, and writes
+``README.md``: the command, the machine, the time of each stage, and the table "paper vs ours at
+the paper's scale" with a pass/fail of each claim of the paper's section 3 (numbers from
+``multiscale.report.PAPER``; lengths read as 1 mm of the paper = 1 d50).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shutil
+import subprocess
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _machine() -> str:
+    cpu = "unknown CPU"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+        mem = int(Path("/proc/meminfo").read_text().split()[1]) / 2**20
+    except OSError:
+        mem = float("nan")
+    return f"{os.cpu_count()} cores ({cpu}), {mem:.0f} GiB memory, {platform.system()} {platform.release()}"
+
+
+def _commit() -> str:
+    out = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True, text=True)
+    return out.stdout.strip() or "unknown"
+
+
+def _claims(results: dict, paper: dict, darcy: float) -> list[tuple[str, str, str, bool | None]]:
+    """Rows (quantity, paper, ours, claim holds) for every number of the paper's section 3."""
+    first, last = results["snapshots"][0], results["snapshots"][-1]
+    b0, b1, h0, h1 = first["band"], last["band"], first["host"], last["host"]
+    dem = results.get("dem") or {}
+    vox = results.get("euler_voxels_per_d50")
+    d50 = results["d50"]
+    rows = [("porosity of the compacted assembly", "0.337", f"{dem.get('consolidated_porosity', float('nan')):.3f}",
+             abs(dem.get("consolidated_porosity", 1) - 0.337) <= 0.02),
+            ("initial isotropic fabric: K = σxx/σzz, σyy/σzz at the start of shear", "isotropic",
+             f"{dem.get('start_stress_ratio_xx_zz', float('nan')):.3f}, {dem.get('start_stress_ratio_yy_zz', float('nan')):.3f}",
+             max(abs(dem.get("start_stress_ratio_xx_zz", 9) - 1), abs(dem.get("start_stress_ratio_yy_zz", 9) - 1)) <= 0.05),
+            ("porosity, band 0 → 12 % (dilates)", "0.33 → 0.38", f"{b0['porosity']:.3f} → {b1['porosity']:.3f}",
+             b1["porosity"] - b0["porosity"] > h1["porosity"] - h0["porosity"]),
+            ("porosity, host 0 → 12 % (nearly constant)", "0.32 → 0.33", f"{h0['porosity']:.3f} → {h1['porosity']:.3f}",
+             abs(h1["porosity"] - h0["porosity"]) < 0.5 * abs(b1["porosity"] - b0["porosity"]))]
+    if b0.get("euler_mean") is not None:
+        rows += [(f"χ band 0 → 12 % (rises: less network-like), {vox:g} voxels per d50", "-491 → -360",
+                  f"{b0['euler_mean']:.0f} → {b1['euler_mean']:.0f}", b1["euler_mean"] > b0["euler_mean"]),
+                 (f"χ host 0 → 12 % (falls), {vox:g} voxels per d50", "-438 → -493",
+                  f"{h0['euler_mean']:.0f} → {h1['euler_mean']:.0f}", h1["euler_mean"] < h0["euler_mean"])]
+        if b0.get("euler_exact_mean") is not None:
+            rows.append(("χ band / host 0 → 12 %, exact (from the spheres, no voxels)", "–",
+                         f"{b0['euler_exact_mean']:.0f} → {b1['euler_exact_mean']:.0f} / "
+                         f"{h0['euler_exact_mean']:.0f} → {h1['euler_exact_mean']:.0f}", None))
+    if b1.get("k_normal_darcy") is not None:
+        implied = 1.06e-3  # the grain size at which Kozeny-Carman gives the paper's band value
+        for key, label in (("k_normal_darcy", "normal"), ("k_parallel_darcy", "parallel")):
+            p = paper[key]
+            rows.append((f"k {label} / d50², band / host (12 %)",
+                         f"{p['band'] * darcy / implied**2:.3g} / {p['host'] * darcy / implied**2:.3g} "
+                         f"({p['band']:g} / {p['host']:g} D)",
+                         f"{b1[key] * darcy / d50**2:.3g} / {h1[key] * darcy / d50**2:.3g} "
+                         f"({b1[key]:.4g} / {h1[key]:.4g} D at d50 = {d50 * 1e3:g} mm)", b1[key] > h1[key]))
+        for region, r in (("band", b1), ("host", h1)):
+            ratio_p = paper["k_normal_darcy"][region] / paper["k_parallel_darcy"][region]
+            ratio = r["k_normal_darcy"] / r["k_parallel_darcy"]
+            rows.append((f"anisotropy k_n / k_p, {region} (at most modest)", f"{ratio_p:.3f}", f"{ratio:.3f}",
+                         abs(ratio - 1) <= 0.25))
+    c = results.get("cheeger")
+    if c:
+        big = c["by_size"][-1]
+        rows.append((f"Cheeger quotient < 1, band / host (boxes of {big['edge_d50']:g} d50, 12 %)", "< 1 / < 1",
+                     f"{big['band_mean']:.3f} / {big['host_mean']:.3f}", big["band_mean"] < 1 and big["host_mean"] < 1))
+        below = sum(bool(r["band_below_host"]) for r in c["by_size"])
+        rows.append(("Cheeger quotient lower in the band", "consistently", f"at {below} of {len(c['by_size'])} sizes",
+                     c["band_below_host_at_every_size"]))
+    return rows
+
+
+def write_record(run: Path, dest: Path, command: str) -> None:
+    from multiscale import DARCY
+    from multiscale.report import PAPER
+
+    results = json.loads((run / "report" / "results.json").read_text())
+    manifest = json.loads((run / "manifest.json").read_text())
+    dest.mkdir(parents=True, exist_ok=True)
+    shutil.copy2(run / "report" / "results.json", dest / "results.json")
+    shutil.copy2(run / "report" / "report.md", dest / "report.md")
+    if (dest / "figures").exists():
+        shutil.rmtree(dest / "figures")
+    shutil.copytree(run / "report" / "figures", dest / "figures")
+    order = ("dem", "cells", "topology", "lbm", "upscale", "report")
+    timings = {name: {"seconds": manifest["stages"][name]["seconds"], "finished": manifest["stages"][name]["finished"]}
+               for name in order if name in manifest["stages"]}
+    dem = json.loads((run / "dem" / "summary.json").read_text())
+    record = {"stages": timings, "dem_steps": dem["steps"], "dem_liggghts_seconds": dem["liggghts_seconds"],
+              "dem_particle_steps_per_s_per_core": dem["particle_steps_per_s_per_core"],
+              "versions": manifest.get("versions"), "multiscale_version": manifest.get("multiscale_version")}
+    (dest / "timings.json").write_text(json.dumps(record, indent=2) + "\n")
+    rows = _claims(results, PAPER, DARCY)
+    total = sum(t["seconds"] for t in timings.values())
+    lines = ["# The paper scene, run end to end at the paper's scale", "",
+             f"129,000 grains (`scenes/paper.toml`), made by commit `{_commit()}` of multiscale "
+             f"{manifest.get('multiscale_version')}. Lengths: 1 mm of the paper = 1 d50 (unit cells 4 d50, "
+             "Cheeger boxes of side 1 – 8 d50, k compared as k / d50²); χ is a voxel count, quoted with its "
+             "resolution.", "",
+             "Command:", "", "```", command, "```", "",
+             f"Machine: {_machine()}.", "",
+             "| stage | seconds | minutes |", "| --- | --- | --- |"]
+    lines += [f"| {name} | {t['seconds']:.0f} | {t['seconds'] / 60:.1f} |" for name, t in timings.items()]
+    lines += [f"| **total** | {total:.0f} | {total / 60:.1f} |", "",
+              "DEM steps per phase: " + ", ".join(f"{k} {v:,}" for k, v in dem["steps"].items())
+              + f"; {dem['particle_steps_per_s_per_core'] / 1e6:.2f} million particle-steps/s per core.", "",
+              "## Paper vs ours at the paper's scale (section 3)", "",
+              "| quantity (the paper's claim) | paper | ours | claim holds |", "| --- | --- | --- | --- |"]
+    lines += [f"| {q} | {p} | {o} | {'–' if ok is None else ('PASS' if ok else 'FAIL')} |" for q, p, o, ok in rows]
+    lines += ["", "Files: `results.json` and `report.md` (the run's report), `figures/`, `timings.json` "
+              "(the manifest's stage times, DEM steps and versions).", ""]
+    (dest / "README.md").write_text("\n".join(lines))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("run", type=Path, help="finished run directory of scenes/paper.toml")
+    parser.add_argument("dest", type=Path, help="record folder, e.g. reproductions/paper")
+    parser.add_argument("--command", default="mpirun -n 2 python3 -m multiscale run scenes/paper.toml --out runs/paper",
+                        help="the command that made the run (written into the README)")
+    args = parser.parse_args()
+    write_record(args.run, args.dest, args.command)
+
+
+if __name__ == "__main__":
+    main()
