@@ -10,24 +10,32 @@ export OMPI_MCA_btl_base_warn_component_unused = 0
 export PYTHONDONTWRITEBYTECODE = 1
 PYTEST = $(PY) -m pytest -p no:cacheprovider
 
-.PHONY: install demo test test-serial test-mpi validate bench clean
+.PHONY: install demo test test-serial test-mpi check-install validate bench clean
 
 install:
 	@bash scripts/install.sh
 
+# one MPI job: LIGGGHTS in-process on both ranks, then the LBM cells spread over them
 demo: install
-	$(PY) -m multiscale run scenes/demo.toml --out runs/demo
+	NUMBA_NUM_THREADS=1 OMP_NUM_THREADS=1 $(MPIRUN) -n $(NP) $(PY) -m multiscale run scenes/demo.toml --out runs/demo
 
 test: install
 	$(MAKE) --no-print-directory test-serial
 	$(MAKE) --no-print-directory test-mpi
 
+# pytest's exit 5 means it collected no test: a selection that matches nothing fails, and says so
+NO_TESTS = { rc=$$?; [ $$rc -ne 5 ] || echo "make $@: pytest collected no tests (exit 5)" >&2; exit $$rc; }
+
 test-serial:
-	$(PYTEST) -m "not mpi and not slow" tests
+	$(PYTEST) -m "not mpi and not slow" tests || $(NO_TESTS)
 
 # one numba thread per rank: two ranks already fill the two cores
 test-mpi:
-	NUMBA_NUM_THREADS=1 OMP_NUM_THREADS=1 $(MPIRUN) -n $(NP) $(PY) -m pytest -p no:cacheprovider --color=no -m "mpi and not slow" -q tests
+	NUMBA_NUM_THREADS=1 OMP_NUM_THREADS=1 $(MPIRUN) -n $(NP) $(PY) -m pytest -p no:cacheprovider --color=no --with-mpi -m "mpi and not slow" -q tests || $(NO_TESTS)
+
+# a regular (non-editable) install into a scratch venv runs tiny's DEM from another folder (.ci/run runs it)
+check-install: install
+	bash scripts/check_install.sh
 
 validate: install
 	$(PY) -m multiscale validate
@@ -36,5 +44,5 @@ bench: install
 	for b in benchmarks/bench_*.py; do $(PY) $$b || exit 1; done
 
 clean:
-	rm -rf runs benchmarks/results .pytest_cache
+	rm -rf runs benchmarks/results .pytest_cache build *.egg-info
 	find . -name __pycache__ -type d -prune -exec rm -rf {} +

@@ -1,17 +1,20 @@
-"""Lattice Boltzmann speed against the machine's memory roofline (issue: LBM permeability).
+"""Lattice Boltzmann speed against the machine's memory roofline, at 1 and 2 threads.
 
 In one run:
-(i)   memory bandwidth from a numpy copy of 400 MB, and the D3Q19 roofline in fluid-node
-      updates/s = bandwidth / (2 x 19 x bytes per value) -- each update reads and writes 19 values;
+(i)   for each thread count, the copy bandwidth of a numba ``prange`` copy of 400 MB run with that
+      many threads (bytes read + bytes written), and the D3Q19 roofline in fluid-node updates/s =
+      bandwidth / (2 x 19 x bytes per value) -- each update reads and writes 19 values;
 (ii)  this solver's MFLUPS on a random sphere packing (porosity about 0.35, 128^3), float64 and
-      float32, 1 and 2 numba threads; five runs each, each beside its own bandwidth measurement, and
-      the fraction of the roofline as the median of those pairs (the shared host's bandwidth drifts);
+      float32, halfway and sub-voxel (interpolated) walls, 1 and 2 numba threads; ``--runs`` runs
+      each, each beside its own bandwidth measurement with the same thread count, and the fraction
+      of the roofline as the median of those pairs (the shared host's bandwidth drifts);
 (iii) the time to a converged 3-direction tensor of a 64^3 cell at porosity about 0.35.
-Each with halfway walls (the kernel without a boundary table) and, at 2 threads, with the
-sub-voxel walls of the pipeline (``wall_level`` from :func:`multiscale.voxel.wall_distance`).
-Goals on the 2-core reference machine: >= 50 % of the roofline (stretch 70 %); 64^3 tensor <= 30 s.
+Goals (issue: the paper scene in under an hour): >= 35 M fluid-node updates/s on one thread and
+>= 60 M/s on two (float64, halfway walls, 128^3); the interpolated kernel within 15 % of the
+halfway one; float32 >= 1.6x float64; 64^3 tensor <= 30 s.
 
-Run: ``python3 benchmarks/bench_lbm.py [--quick]``; writes ``benchmarks/results/bench_lbm.json``.
+Run: ``python3 benchmarks/bench_lbm.py [--quick] [--runs N]``; prints the rooflines and a table,
+and writes ``benchmarks/results/bench_lbm.json``.
 """
 
 from __future__ import annotations
@@ -29,17 +32,33 @@ from multiscale.voxel import voxelize, wall_distance
 
 from _common import write_result
 
+GOALS = {"halfway_float64_1_thread_mflups": 35.0, "halfway_float64_2_threads_mflups": 60.0,
+         "interpolated_over_halfway_min": 0.85, "float32_over_float64_min": 1.6, "tensor_64_s": 30.0}
 
-def bandwidth(megabytes: int = 400, repeats: int = 7) -> float:
-    """Copy bandwidth in bytes/s, counting the bytes read and the bytes written (median)."""
+
+@numba.njit(parallel=True, cache=True)
+def _copy(a, b):  # pragma: no cover - compiled
+    for i in numba.prange(a.shape[0]):
+        b[i] = a[i]
+
+
+def bandwidth(threads: int, megabytes: int = 400, repeats: int = 5) -> float:
+    """Copy bandwidth in bytes/s with ``threads`` numba threads, bytes read + written (median)."""
+    numba.set_num_threads(threads)
     a = np.ones(megabytes * 1_000_000 // 8)
     b = np.empty_like(a)
+    _copy(a, b)
     times = []
     for _ in range(repeats):
         start = time.perf_counter()
-        np.copyto(b, a)
+        _copy(a, b)
         times.append(time.perf_counter() - start)
     return 2 * a.nbytes / statistics.median(times)
+
+
+def roofline(bytes_per_s: float, precision: str) -> float:
+    """Fluid-node updates/s [M/s] that move 2 x 19 values of ``precision`` per update at ``bytes_per_s``."""
+    return bytes_per_s / (2 * 19 * np.dtype(precision).itemsize) / 1e6
 
 
 def boolean_packing(side: int, diameter: float, porosity: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -54,35 +73,66 @@ def boolean_packing(side: int, diameter: float, porosity: float, seed: int) -> t
     return image, wall_distance(grains, [0, 0, 0], [side] * 3, 1.0, image)
 
 
+def speed_row(image, level, threads: int, walls: str, precision: str, runs: int, steps: int) -> dict:
+    """MFLUPS of ``runs`` runs of ``steps`` steps, each paired with a bandwidth measurement."""
+    wall_level = level if walls == "interpolated" else None
+    # a fixed number of steps: tol is unreachable, max_steps bounds the run; the first run compiles
+    numba.set_num_threads(threads)
+    lbm.permeability(image, 1.0, directions=(0,), precision=precision, max_steps=20, tol=1e-15,
+                     wall_level=wall_level)
+    mflups, fractions = [], []
+    for _ in range(runs):
+        roof = roofline(bandwidth(threads, repeats=3), precision)
+        numba.set_num_threads(threads)
+        mflups.append(lbm.permeability(image, 1.0, directions=(0,), precision=precision, max_steps=steps,
+                                       tol=1e-15, window=100, wall_level=wall_level).mflups)
+        fractions.append(mflups[-1] / roof)
+    return {"threads": threads, "walls": walls, "precision": precision, "mflups_median": statistics.median(mflups),
+            "mflups_runs": mflups, "fraction_of_roofline": statistics.median(fractions), "fraction_runs": fractions}
+
+
+def goals(rows: list[dict], tensor_s: float) -> dict:
+    """Each goal with its measured value and whether it is met."""
+    speed = {(r["threads"], r["walls"], r["precision"]): r["mflups_median"] for r in rows}
+    two = max(r["threads"] for r in rows)
+    measured = {
+        "halfway_float64_1_thread_mflups": speed[(1, "halfway", "float64")],
+        "halfway_float64_2_threads_mflups": speed[(two, "halfway", "float64")],
+        "interpolated_over_halfway_min": min(speed[(t, "interpolated", p)] / speed[(t, "halfway", p)]
+                                             for t, _, p in speed),
+        "float32_over_float64_min": min(speed[(t, w, "float32")] / speed[(t, w, "float64")] for t, w, _ in speed),
+        "tensor_64_s": tensor_s,
+    }
+    return {name: {"goal": GOALS[name], "measured": value,
+                   "met": value <= GOALS[name] if name == "tensor_64_s" else value >= GOALS[name]}
+            for name, value in measured.items()}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="64^3 and 32^3 instead of 128^3 and 64^3")
+    parser.add_argument("--runs", type=int, default=5, help="runs per configuration (median)")
+    parser.add_argument("--steps", type=int, default=300, help="time steps per run")
     args = parser.parse_args()
     big, small = (64, 32) if args.quick else (128, 64)
+    thread_counts = sorted({1, min(2, numba.config.NUMBA_NUM_THREADS)})
 
-    bw = bandwidth()
-    roofline = {p: bw / (2 * 19 * np.dtype(p).itemsize) / 1e6 for p in ("float64", "float32")}
+    rooflines = {}
+    for threads in thread_counts:
+        bw = bandwidth(threads)
+        rooflines[threads] = {"bandwidth_GBps": bw / 1e9, **{p: roofline(bw, p) for p in ("float64", "float32")}}
+        print(f"{threads} thread(s): copy bandwidth {bw / 1e9:.1f} GB/s -> D3Q19 roofline "
+              f"{rooflines[threads]['float64']:.1f} M/s float64, {rooflines[threads]['float32']:.1f} M/s float32",
+              flush=True)
     image, level = boolean_packing(big, big / 8, 0.35, seed=1)
     rows = []
-    for threads, walls in ((1, "halfway"), (2, "halfway"), (2, "interpolated")):
-        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
-        wall_level = level if walls == "interpolated" else None
-        for precision in ("float64", "float32"):
-            # a fixed number of steps: tol is unreachable, max_steps bounds the run
-            lbm.permeability(image, 1.0, directions=(0,), precision=precision, max_steps=20, tol=1e-15,
-                             wall_level=wall_level)
-            # the machine's bandwidth drifts (shared host): measure it beside each run, pair by pair
-            runs, fractions = [], []
-            for _ in range(5):
-                roof = bandwidth(repeats=3) / (2 * 19 * np.dtype(precision).itemsize) / 1e6
-                runs.append(lbm.permeability(image, 1.0, directions=(0,), precision=precision, max_steps=300,
-                                             tol=1e-15, window=100, wall_level=wall_level).mflups)
-                fractions.append(runs[-1] / roof)
-            mflups = statistics.median(runs)
-            rows.append({"threads": numba.get_num_threads(), "walls": walls, "precision": precision,
-                         "mflups_median": mflups,
-                         "mflups_runs": runs, "roofline_mflups": roofline[precision],
-                         "fraction_of_roofline": statistics.median(fractions), "fraction_runs": fractions})
+    for threads in thread_counts:
+        for walls in ("halfway", "interpolated"):
+            for precision in ("float64", "float32"):
+                rows.append(speed_row(image, level, threads, walls, precision, args.runs, args.steps))
+                r = rows[-1]
+                print(f"{threads} thread(s) {walls:12s} {precision}: {r['mflups_median']:6.1f} M/s "
+                      f"({100 * r['fraction_of_roofline']:.0f} % of the roofline)", flush=True)
     numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
 
     cell, cell_level = boolean_packing(small, small / 6, 0.35, seed=2)
@@ -90,17 +140,17 @@ def main() -> None:
     for walls, wall_level in (("halfway", None), ("interpolated", cell_level)):
         start = time.perf_counter()
         tensor = lbm.permeability(cell, 1.0, tol=1e-6, wall_level=wall_level)
-        seconds = time.perf_counter() - start
-        tensors[walls] = {"seconds": seconds, "steps": tensor.steps, "converged": tensor.converged,
-                          "meets_goal": seconds <= 30.0, "k_lattice": tensor.k.tolist(),
-                          "asymmetry": tensor.asymmetry}
+        tensors[walls] = {"seconds": time.perf_counter() - start, "steps": tensor.steps,
+                          "converged": tensor.converged, "k_lattice": tensor.k.tolist(), "asymmetry": tensor.asymmetry}
+    checked = goals(rows, tensors["interpolated"]["seconds"])
+    for name, goal in checked.items():
+        print(f"goal {name}: {goal['measured']:.3g} (goal {goal['goal']:g}) {'met' if goal['met'] else 'NOT met'}")
     write_result("bench_lbm", {
-        "bandwidth_GBps": bw / 1e9,
-        "roofline_mflups": roofline,
+        "rooflines": {str(t): r for t, r in rooflines.items()},
         "packing": {"shape": list(image.shape), "porosity": float(1 - image.mean())},
         "mflups": rows,
-        "goal_fraction": 0.5,
-        "tensor": {"shape": list(cell.shape), "porosity": tensor.porosity, "goal_s": 30.0, **tensors},
+        "goals": checked,
+        "tensor": {"shape": list(cell.shape), "porosity": tensor.porosity, **tensors},
     })
 
 

@@ -18,6 +18,7 @@ import time
 import numpy as np
 
 from multiscale import lbm
+from multiscale.validation import ZICK_HOMSY, sphere_array, sphere_array_level, zick_homsy_permeability
 
 from _common import write_result
 
@@ -29,10 +30,10 @@ def main() -> None:
     parser.add_argument("--walls", default="halfway,interpolated", help="comma-separated wall rules to run")
     args = parser.parse_args()
     diameters = [d for d in (8, 16, 32, 64) if d <= args.max_diameter]
-    fractions = [float(c) for c in args.fractions.split(",")] if args.fractions else list(lbm.ZICK_HOMSY)
-    unknown = [c for c in fractions if c not in lbm.ZICK_HOMSY]
+    fractions = [float(c) for c in args.fractions.split(",")] if args.fractions else list(ZICK_HOMSY)
+    unknown = [c for c in fractions if c not in ZICK_HOMSY]
     if unknown:
-        parser.error(f"--fractions: {unknown} not in Zick & Homsy's table {list(lbm.ZICK_HOMSY)}")
+        parser.error(f"--fractions: {unknown} not in Zick & Homsy's table {list(ZICK_HOMSY)}")
     walls = args.walls.split(",")
     if set(walls) - {"halfway", "interpolated"}:
         parser.error(f"--walls: {walls}: each must be 'halfway' or 'interpolated'")
@@ -40,10 +41,10 @@ def main() -> None:
     for c in fractions:
         errors = {wall: [] for wall in walls}
         for d in diameters:
-            image, radius = lbm.sphere_array(d, c)
-            reference = lbm.zick_homsy_permeability(radius, c)
+            image, radius = sphere_array(d, c)
+            reference = zick_homsy_permeability(radius, c)
             for wall in walls:
-                level = lbm.sphere_array_level(d, c) if wall == "interpolated" else None
+                level = sphere_array_level(d, c) if wall == "interpolated" else None
                 start = time.perf_counter()
                 result = lbm.permeability(image, 1.0, directions=(0,), tau=2.0, tol=1e-6, wall_level=level)
                 seconds = time.perf_counter() - start

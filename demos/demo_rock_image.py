@@ -19,14 +19,14 @@
 
 # %%
 import argparse
-import json
 import logging
 from pathlib import Path
 
 import numpy as np
 from mpi4py import MPI
 
-from multiscale import pipeline, scene
+from multiscale import pipeline, rundir, scene
+from multiscale._console import quiet_compilers
 from multiscale.voxel.image import synthetic_rock
 
 parser = argparse.ArgumentParser()
@@ -36,6 +36,7 @@ parser.add_argument("--out", default="runs/demo_rock_image", help="run directory
 args, _ = parser.parse_known_args()
 comm = MPI.COMM_WORLD
 logging.basicConfig(level=logging.INFO if comm.rank == 0 else logging.WARNING, format="%(message)s")
+quiet_compilers()  # one line instead of the FEM JIT's gcc log; numba compilation announced
 
 # %% [markdown]
 # ## A synthetic image
@@ -62,7 +63,7 @@ pipeline.run(sc, out, force=True)
 
 # %%
 if comm.rank == 0:
-    results = json.loads((out / "report" / "results.json").read_text())
+    results = rundir.load_results(rundir.stage_dir(out, "report"))
     image = results["snapshots"][0]["image"]
     k = np.asarray(results["snapshots"][0]["specimen"]["k_eff_darcy"])
     print(f"porosity {image['porosity']:.3f}, mean Euler characteristic {image['euler_mean']:.1f}")

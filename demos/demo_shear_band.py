@@ -32,13 +32,13 @@
 
 # %%
 import argparse
-import json
 import logging
 from pathlib import Path
 
 from mpi4py import MPI
 
-from multiscale import pipeline, scene
+from multiscale import pipeline, rundir, scene
+from multiscale._console import quiet_compilers
 
 parser = argparse.ArgumentParser(description=__doc__)
 parser.add_argument("--scene", default="scenes/demo.toml", help="scene file (tests use scenes/tiny.toml)")
@@ -46,6 +46,7 @@ parser.add_argument("--out", help="run directory (default runs/<scene name>)")
 args, _ = parser.parse_known_args()
 logging.basicConfig(level=logging.INFO if MPI.COMM_WORLD.rank == 0 else logging.WARNING,
                     format="%(message)s")
+quiet_compilers()  # one line instead of the FEM JIT's gcc log; numba compilation announced
 
 # %% [markdown]
 # ## Load the scene and run every stage
@@ -65,7 +66,7 @@ steps = pipeline.run(sc, out)
 
 # %%
 if MPI.COMM_WORLD.rank == 0:
-    results = json.loads((out / "report" / "results.json").read_text())
+    results = rundir.load_results(rundir.stage_dir(out, "report"))
     print(f"{'strain':>7} {'phi band':>9} {'phi host':>9} {'k_n band':>10} {'k_n host':>10}  [D]")
     for snap in results["snapshots"]:
         band, host = snap["band"], snap["host"]

@@ -21,14 +21,18 @@
 # %%
 import argparse
 import logging
+from pathlib import Path
 
 
-from multiscale.lbm import ZICK_HOMSY, permeability, sphere_array, sphere_array_level, zick_homsy_permeability
+from multiscale.lbm import permeability
+from multiscale.validation import ZICK_HOMSY, sphere_array, sphere_array_level, zick_homsy_permeability
 
 parser = argparse.ArgumentParser()
 parser.add_argument("--diameters", type=int, nargs="+", default=[8, 16, 32], help="sphere diameters in voxels")
 parser.add_argument("--fractions", type=float, nargs="+", default=sorted(ZICK_HOMSY), help="solid fractions c")
-parser.add_argument("--plot", default="sphere_arrays.png", help="figure file ('' for none)")
+FIGURE = Path(__file__).resolve().parent.parent / "runs" / "demos" / "sphere_arrays.png"  # never the current folder
+parser.add_argument("--plot", default=str(FIGURE),
+                    help="figure file (default runs/demos/ of the checkout, never the current folder; '' for none)")
 args, _ = parser.parse_known_args()
 logging.basicConfig(level=logging.WARNING)
 
@@ -72,5 +76,6 @@ if args.plot:
     ax.set_ylabel("|k / k_ZH - 1| [%]")
     ax.legend(fontsize=7)
     fig.tight_layout()
+    Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(args.plot)
     print("figure:", args.plot)

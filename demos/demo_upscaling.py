@@ -28,7 +28,10 @@ import numpy as np
 from mpi4py import MPI
 
 from multiscale import DARCY
+from multiscale._console import quiet_compilers
 from multiscale.upscale import arithmetic_mean, effective_permeability, geometric_mean, harmonic_mean
+
+quiet_compilers()  # one line instead of the FEM JIT's gcc log
 
 parser = argparse.ArgumentParser()
 parser.add_argument("--cells", type=int, default=6, help="cells per edge of the random field")

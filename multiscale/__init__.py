@@ -6,7 +6,7 @@ Pipeline stages (one module or subpackage each): :mod:`~multiscale.scene`,
 :mod:`~multiscale.cli`.  Everything is in SI units; Darcy appears only in reports.
 """
 
-__version__ = "0.2.0"
+__version__ = "0.3.0"
 
 #: One darcy in m^2.
 DARCY = 9.869233e-13

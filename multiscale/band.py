@@ -161,6 +161,40 @@ def _spread(items: list, n: int) -> list:
     return [items[i] for i in idx]
 
 
+def _specimen_box(band: Band, box, d50: float | None) -> tuple[np.ndarray, np.ndarray, float]:
+    """Corners [m] of the specimen between the platens and its d50, from grains or from corners."""
+    if isinstance(box, Particles):
+        lo, hi = box.box_lo.copy(), box.box_hi.copy()
+        lo[band.axis], hi[band.axis] = box.x[:, band.axis].min(), box.x[:, band.axis].max()
+        d50 = d50 if d50 is not None else 2.0 * float(np.median(box.radius))
+    else:
+        lo, hi = (np.asarray(corner, float) for corner in box)
+    if d50 is None:
+        raise ValueError("d50: needed to keep host cells 3 d50 from the platens when box is (lo, hi)")
+    return lo, hi, d50
+
+
+def _host_layers(band: Band, bottom: float, top: float, cell: float, margin: float, gap: float) -> list[float]:
+    """Centres along the band normal of the host-cell layers: ``gap`` [m] from the band's edges,
+    ``margin`` [m] from the platens at ``bottom`` and ``top``, alternately below and above the
+    band, nearest the band first."""
+    z_below = band.center - band.thickness / 2 - gap - cell / 2
+    z_above = band.center + band.thickness / 2 + gap + cell / 2
+    layers = []
+    while True:
+        added = False
+        if z_below - cell / 2 >= bottom + margin - 1e-12:
+            layers.append(z_below)
+            z_below -= cell
+            added = True
+        if z_above + cell / 2 <= top - margin + 1e-12:
+            layers.append(z_above)
+            z_above += cell
+            added = True
+        if not added:
+            return layers
+
+
 def place_cells(band: Band, box, cell_size: float, n_in: int, n_out: int, *, d50: float | None = None,
                 platen_margin_d50: float = 3.0, host_gap: float = 1.0) -> tuple:
     """Non-overlapping cubic unit cells centred in the band and in the host matrix.
@@ -192,14 +226,7 @@ def place_cells(band: Band, box, cell_size: float, n_in: int, n_out: int, *, d50
     ValueError
         When the requested cells do not fit, saying how many do.
     """
-    if isinstance(box, Particles):
-        lo, hi = box.box_lo.copy(), box.box_hi.copy()
-        lo[band.axis], hi[band.axis] = box.x[:, band.axis].min(), box.x[:, band.axis].max()
-        d50 = d50 if d50 is not None else 2.0 * float(np.median(box.radius))
-    else:
-        lo, hi = (np.asarray(corner, float) for corner in box)
-    if d50 is None:
-        raise ValueError("d50: needed to keep host cells 3 d50 from the platens when box is (lo, hi)")
+    lo, hi, d50 = _specimen_box(band, box, d50)
     if not (cell_size > 0 and d50 > 0):
         raise ValueError(f"cell_size = {cell_size!r}, d50 = {d50!r}: must be > 0 [m]")
     if n_in < 0 or n_out < 0:
@@ -218,27 +245,9 @@ def place_cells(band: Band, box, cell_size: float, n_in: int, n_out: int, *, d50
                          "in the band. Hint: use smaller cells or fewer")
     band_cells = [make(band.center, a, b, True) for a, b in _spread(slots, n_in)]
 
-    margin = platen_margin_d50 * d50
     if not host_gap >= 0:
         raise ValueError(f"host_gap = {host_gap!r}: must be >= 0 (band thicknesses)")
-    gap = host_gap * band.thickness
-    below_top = band.center - band.thickness / 2 - gap  # host cells end below this
-    above_bottom = band.center + band.thickness / 2 + gap
-    layers = []  # (z centre) alternately below and above, nearest the band first
-    z_below = below_top - cell_size / 2
-    z_above = above_bottom + cell_size / 2
-    while True:
-        added = False
-        if z_below - cell_size / 2 >= lo[axis] + margin - 1e-12:
-            layers.append(z_below)
-            z_below -= cell_size
-            added = True
-        if z_above + cell_size / 2 <= hi[axis] - margin + 1e-12:
-            layers.append(z_above)
-            z_above += cell_size
-            added = True
-        if not added:
-            break
+    layers = _host_layers(band, lo[axis], hi[axis], cell_size, platen_margin_d50 * d50, host_gap * band.thickness)
     capacity = len(layers) * len(slots)
     if n_out > capacity:
         raise ValueError(f"cells_in_host = {n_out}: only {capacity} host cells of {cell_size:.3g} m fit {host_gap:g} "

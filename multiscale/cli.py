@@ -1,7 +1,8 @@
-"""Command line: ``python3 -m multiscale {run,validate,tradeoff,info}``.
+"""Command line: ``multiscale {run,scenes,validate,tradeoff,info}`` (also ``python3 -m multiscale``).
 
 Exit status: 0 success, 1 a stage failed while running, 2 bad input (scene,
-arguments, run directory), 3 a stage or case that is not available yet.
+arguments, run directory, or a dump or image a stage found unusable), 3 a stage or
+case that is not available yet.
 Under MPI only rank 0 prints.
 """
 
@@ -12,6 +13,9 @@ import logging
 import sys
 from pathlib import Path
 from typing import Sequence
+
+from multiscale._console import quiet_compilers
+from multiscale._shipped import find_scene, shipped_scenes
 
 __all__ = ["main"]
 
@@ -44,26 +48,33 @@ def _setup_logging(verbosity: int, rank: int) -> None:
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python3 -m multiscale",
+    from multiscale import __version__
+
+    p = argparse.ArgumentParser(prog="multiscale",
                                 description="Shear-band micromechanics to permeability: DEM, LBM, FEM.")
+    p.add_argument("--version", action="version", version=f"multiscale {__version__}")
     verbosity = p.add_mutually_exclusive_group()
     verbosity.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     verbosity.add_argument("-q", "--quiet", action="store_true", help="warnings and errors only")
     sub = p.add_subparsers(dest="command", required=True)
 
     r = sub.add_parser("run", help="run a scene's stages into a run directory")
-    r.add_argument("scene", help="scene TOML file, e.g. scenes/tiny.toml")
+    r.add_argument("scene", help="scene TOML file, or the name of a shipped scene (multiscale scenes), e.g. tiny")
     r.add_argument("--out", help="run directory (default: runs/<scene name>)")
     r.add_argument("--stages", help="comma-separated stages (default: the scene's run.stages)")
     r.add_argument("--force", action="store_true",
                    help="rerun finished stages; accept a directory made by another scene")
+    r.add_argument("--dry-run", action="store_true",
+                   help="print the plan (stages to run or reuse, and why) and run nothing")
+
+    sub.add_parser("scenes", help="list the shipped scenes: name, grains, what each is for")
 
     v = sub.add_parser("validate", help="run the numerical validation cases and print a table")
     v.add_argument("--json", metavar="FILE", help="also write the table as JSON")
     v.add_argument("--cases", help="comma-separated case names (default: all)")
 
     t = sub.add_parser("tradeoff", help="sweep each costly knob alone: time against error")
-    t.add_argument("scene", help="scene TOML file, e.g. scenes/tiny.toml")
+    t.add_argument("scene", help="scene TOML file, or the name of a shipped scene, e.g. tiny")
     t.add_argument("--out", required=True, help="folder for tradeoff.json, tradeoff.md, figures/ and the runs")
     t.add_argument("--knobs", help="comma-separated knobs (default: all but dem_grains); see README")
 
@@ -74,9 +85,14 @@ def _parser() -> argparse.ArgumentParser:
 def _cmd_run(args: argparse.Namespace) -> int:
     from multiscale import pipeline, scene
 
-    sc = scene.load(args.scene)
+    sc = scene.load(find_scene(args.scene))
     out = Path(args.out) if args.out else Path("runs") / sc.name
-    stages = [s.strip() for s in args.stages.split(",") if s.strip()] if args.stages else None
+    stages = _stage_list(args.stages)
+    _check_report_inputs(sc, out, stages, args.force)
+    if args.dry_run:
+        if _rank() == 0:
+            print(_plan_text(sc, out, stages, args.force))
+        return EXIT_OK
     report = pipeline.run(sc, out, stages=stages, force=args.force)
     ran = [n for n, r in report.items() if r["action"] == "run"]
     log.info("run directory: %s (%s)", out.resolve(),
@@ -84,6 +100,139 @@ def _cmd_run(args: argparse.Namespace) -> int:
     report_file = out / "report" / "report.html"
     if report_file.is_file():
         log.info("report: %s", report_file.resolve())
+    return EXIT_OK
+
+
+def _stage_list(text: str | None) -> list[str] | None:
+    """``--stages a,b`` as a list (``None`` when not given); an empty name is refused."""
+    if text is None:
+        return None
+    names = [s.strip() for s in text.split(",")]
+    if not any(names) or not all(names):
+        from multiscale.scene import STAGE_NAMES
+
+        raise UsageError(f"--stages {text!r}: {'names no stage' if not any(names) else 'holds an empty name'}; "
+                         f"allowed: comma-separated names from {','.join(STAGE_NAMES)}. Hint: e.g. --stages "
+                         "dem,cells, or leave --stages out to run the scene's run.stages")
+    return names
+
+
+def _check_report_inputs(sc, out: Path, stages: list[str] | None, force: bool) -> None:
+    """Refuse a selection whose report would miss results: a stage the report reads that is neither
+    selected nor finished for this scene in ``out`` (an analysis edit made it stale) would be null."""
+    from multiscale import pipeline
+    from multiscale.scene import STAGE_NAMES
+
+    def report_inputs(wanted) -> set[str] | None:
+        step = next((s for s in pipeline.plan(sc, out, wanted, force) if s.name == "report"), None)
+        return None if step is None else set(step.inputs)
+
+    chosen = report_inputs(stages)
+    if chosen is None:
+        return
+    missing = [n for n in STAGE_NAMES if n in report_inputs(list(STAGE_NAMES)) - chosen]
+    if missing:
+        where, wanted = ("--stages", stages) if stages is not None else ("run.stages", list(sc.run.stages))
+        fix = [n for n in STAGE_NAMES if n in set(wanted) | set(missing)]
+        raise UsageError(f"{where} {','.join(wanted)}: the report would have no {', '.join(missing)} results "
+                         f"(not selected, and not finished with this scene's settings in {out}), so its numbers "
+                         f"would be null. Hint: --stages {','.join(fix)}, or leave --stages out")
+
+
+def _flat(content: dict | None, prefix: str = "") -> dict:
+    """``{"analysis": {"lbm_tol": 1e-6}}`` -> ``{"analysis.lbm_tol": 1e-6}`` (lists kept whole)."""
+    flat = {}
+    for key, value in (content or {}).items():
+        if isinstance(value, dict):
+            flat.update(_flat(value, f"{prefix}{key}."))
+        else:
+            flat[f"{prefix}{key}"] = value
+    return flat
+
+
+def _changed_keys(sc, manifest: dict, stage_name: str) -> list[str]:
+    """The scene keys a stage reads whose value differs from the run recorded in the manifest."""
+    from multiscale.registry import by_name
+    from multiscale.stagedef import key_covers
+
+    declared = by_name(stage_name).keys
+    declared += ("source_files",) if "source" in declared else ()
+    old, new = _flat(manifest.get("scene_content")), _flat(sc.content())
+    return [f"{k} {old.get(k)!r} -> {new.get(k)!r}" for k in sorted(set(old) | set(new))
+            if old.get(k) != new.get(k) and any(key_covers(d, k) or k.startswith(d + ".") for d in declared)]
+
+
+def _why(step, record: dict | None, forced: bool, folder: Path, changed: list[str], upstream: list[str]) -> str:
+    """Why a planned stage runs, or why it is reused."""
+    if step.action == "skip":
+        return f"finished {(record or {}).get('finished', '')}; its scene keys and inputs are unchanged"
+    if forced:
+        return "--force"
+    if record is None:
+        return "not run yet"
+    if not folder.is_dir():
+        return f"its folder {folder} is missing"
+    reasons = (["changed " + "; ".join(changed)] if changed else []) + \
+        ([f"reads {', '.join(upstream)}, which {'run' if len(upstream) > 1 else 'runs'}"] if upstream else [])
+    return "; ".join(reasons) or "its method version changed (the recorded input hash differs)"
+
+
+def _plan_text(sc, out: Path, stages: list[str] | None, force: bool) -> str:
+    """What ``run --dry-run`` prints: each stage of :func:`multiscale.pipeline.plan`, run or reuse, and why."""
+    from multiscale import pipeline
+    from multiscale.rundir import stage_dir
+
+    steps = pipeline.plan(sc, out, stages, force)
+    manifest = pipeline.read_manifest(out) or {}
+    done = manifest.get("stages", {})
+    wanted = set(stages if stages is not None else sc.run.stages)
+    running = {s.name for s in steps if s.action == "run"}
+    width = max(len(s.name) for s in steps)
+    lines = [f"plan for scene '{sc.name}' in {out}:"]
+    for step in steps:
+        why = _why(step, done.get(step.name), force and step.name in wanted, stage_dir(out, step.name),
+                   _changed_keys(sc, manifest, step.name), [r for r in step.inputs if r in running])
+        lines.append(f"  {step.name:<{width}}  {'run' if step.action == 'run' else 'reuse':<5}  {why}")
+    lines.append(f"{len(running)} to run, {len(steps) - len(running)} to reuse; nothing was run (--dry-run)")
+    return "\n".join(lines)
+
+
+def _scene_purpose(path: Path) -> str:
+    """The first sentence of a scene file's leading comment, without its ``name:`` prefix."""
+    words = []
+    for line in path.read_text(encoding="utf-8").splitlines():
+        if not line.startswith("#"):
+            break
+        words.append(line.lstrip("#").strip())
+    text = " ".join(w for w in words if w)
+    text = text.split(": ", 1)[1] if text.split(": ", 1)[0] == path.stem else text
+    end = next((i + 1 for i, c in enumerate(text) if c == "." and text[i + 1:i + 2] in ("", " ")), len(text))
+    return text[:end]
+
+
+def _scene_grains(path: Path) -> str:
+    """``1,500 grains`` (a DEM scene's specimen, a dump's first snapshot) or ``image``."""
+    import gzip
+
+    from multiscale import scene
+
+    sc = scene.load(path)
+    if sc.source.kind == "dem":
+        return f"{sc.specimen.grains:,} grains"
+    if sc.source.kind == "image":
+        return "image"
+    first = sc.resolve(sc.source.particles[0])
+    with (gzip.open if first.suffix == ".gz" else open)(first, "rt") as f:
+        lines = [f.readline() for _ in range(4)]
+    return f"{int(lines[3]):,} grains" if lines[2].startswith("ITEM: NUMBER OF ATOMS") else "dump"
+
+
+def _cmd_scenes(_: argparse.Namespace) -> int:
+    rows = [(name, _scene_grains(path), _scene_purpose(path)) for name, path in shipped_scenes().items()]
+    if _rank() == 0:
+        width, grains = max(len(r[0]) for r in rows), max(len(r[1]) for r in rows)
+        for name, count, purpose in rows:
+            print(f"{name:<{width}}  {count:>{grains}}  {purpose}")
     return EXIT_OK
 
 
@@ -104,7 +253,7 @@ def _cmd_validate(args: argparse.Namespace) -> int:
 def _cmd_tradeoff(args: argparse.Namespace) -> int:
     from multiscale import scene, tradeoff
 
-    sc = scene.load(args.scene)
+    sc = scene.load(find_scene(args.scene))
     knobs = [k.strip() for k in args.knobs.split(",") if k.strip()] if args.knobs else None
     try:
         tradeoff.tradeoff(sc, Path(args.out), knobs)
@@ -132,22 +281,39 @@ def _cmd_info(_: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point; returns the exit status."""
+    """Entry point; returns the exit status.
+
+    The ``multiscale`` logger is set up for the command's duration and restored afterwards, so that
+    calling ``main`` from a script or a test leaves the caller's logging as it was.
+    """
     args = _parser().parse_args(argv)
+    logger = logging.getLogger("multiscale")
+    saved = (logger.handlers[:], logger.level, logger.propagate)
+    try:
+        return _main(args)
+    finally:
+        logger.handlers[:], logger.propagate = saved[0], saved[2]
+        logger.setLevel(saved[1])
+
+
+def _main(args: argparse.Namespace) -> int:
     rank = _rank()
     _setup_logging(1 if args.verbose else -1 if args.quiet else 0, rank)
     from multiscale.pipeline import PipelineError, StageFailed, StageNotAvailable
     from multiscale.scene import SceneError
 
-    commands = {"run": _cmd_run, "validate": _cmd_validate, "info": _cmd_info, "tradeoff": _cmd_tradeoff}
+    quiet_compilers()
+    commands = {"run": _cmd_run, "scenes": _cmd_scenes, "validate": _cmd_validate, "info": _cmd_info,
+                "tradeoff": _cmd_tradeoff}
     try:
         return commands[args.command](args)
     except (SceneError, PipelineError, UsageError) as exc:
         code, message = EXIT_USAGE, f"error: {exc}"
     except StageNotAvailable as exc:
         code, message = EXIT_NOT_AVAILABLE, f"error: {exc}"
-    except StageFailed as exc:
-        code, message = EXIT_FAILED, f"error: {exc}"
+    except StageFailed as exc:  # bad input data another MPI rank found (the engine re-raises its own) exits 2
+        bad_data = isinstance(exc.__cause__, SceneError) or ": InputDataError: " in str(exc)
+        code, message = EXIT_USAGE if bad_data else EXIT_FAILED, f"error: {exc}"
     except KeyboardInterrupt:
         code, message = 130, "interrupted; rerun the same command to resume"
     if rank == 0:

@@ -1,15 +1,16 @@
-"""Run directories: stages in order, cached by their inputs, written atomically, resumable.
+"""The engine: plan, hash, run and commit the stages of a scene into a run directory.
 
-A run directory ``DIR`` holds ``manifest.json`` and one folder per finished
-stage.  Each stage is written to a temporary folder and renamed into place
-only when it finished, so a killed run leaves no half-written stage; the next
-run cleans the leftovers and resumes at the first stage whose recorded input
-hash is missing or differs.  A directory made by a different scene is refused
-unless ``force=True``, which also reruns every requested stage.
+A run directory (layout: :mod:`multiscale.rundir`) holds ``manifest.json`` and one folder per
+finished stage. Each stage is written to a temporary folder and renamed into place only when it
+finished, so a killed run leaves no half-written stage; the next run cleans the leftovers and
+resumes at the first stage whose recorded input hash is missing or differs. A directory made by a
+different scene is refused unless ``force=True``, which also reruns every requested stage. One run
+at a time writes a directory (a lock file names its holder); a run with nothing to do writes nothing.
 
-Only this module knows the order of the stages.  Under MPI every rank calls
-:func:`run`; rank 0 alone touches the file system, the stage functions
-themselves are collective.
+This module names no stage: it runs what a registry declares (:class:`~multiscale.stagedef.Stage`,
+by default :data:`multiscale.registry.STAGES`). A stage's input hash covers its name, version, the
+scene keys it declares and the hashes of the stages it reads. Under MPI every rank calls
+:func:`run`; rank 0 alone touches the file system.
 """
 
 from __future__ import annotations
@@ -19,218 +20,159 @@ import json
 import logging
 import os
 import shutil
-import tempfile
+import socket
 import time
 import uuid
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 from multiscale import __version__
-from multiscale.scene import STAGE_NAMES, Scene, hash_json
+from multiscale.atomic import write_json_atomic, write_text_atomic
+from multiscale.errors import (DeclarationError, PipelineError, RunDirLocked, SceneError, StageFailed,
+                               StageNotAvailable)
+from multiscale.mpi import allreduce_max, collective, gather_errors, world
+from multiscale.rundir import LOCK, MANIFEST, TMP_PREFIX, read_manifest, stage_dir
+from multiscale.scene import SCHEMA, Scene, hash_json
+from multiscale.stagedef import DeclaredScene, Stage, StageContext, key_covers, settings
 from multiscale.versions import versions
 
-__all__ = ["PipelineError", "StageNotAvailable", "StageFailed", "Stage", "StageContext", "STAGES",
-           "run", "read_manifest", "plan", "collective", "write_json_atomic", "write_text_atomic", "replace_stage"]
+__all__ = ["PipelineError", "StageNotAvailable", "StageFailed", "RunDirLocked", "Stage", "StageContext",
+           "PlannedStage", "run", "plan", "stage_hashes", "check_registry", "read_manifest", "replace_stage",
+           "collective", "write_json_atomic", "write_text_atomic"]
 
 log = logging.getLogger(__name__)
 
-MANIFEST = "manifest.json"
+#: Folders no run directory may lie in (kernel file systems).
+FORBIDDEN_ROOTS = (Path("/proc"), Path("/sys"), Path("/dev"))
 
 
-class PipelineError(ValueError):
-    """A run that cannot start as asked (a user error: wrong directory, unknown stage)."""
+def _default_registry() -> tuple[Stage, ...]:
+    from multiscale.registry import STAGES
+
+    return STAGES
 
 
-class StageNotAvailable(RuntimeError):
-    """A stage that is not implemented yet; nothing is written for it."""
+# --------------------------------------------------------------------------- declarations
 
 
-class StageFailed(RuntimeError):
-    """A stage raised while running; its partial output was discarded."""
+def _valid_key(key: str) -> bool:
+    section, _, name = key.partition(".")
+    return section in SCHEMA and (not name or name in SCHEMA[section])
 
 
-@dataclass(frozen=True)
-class StageContext:
-    """What a stage function receives.
+def check_registry(registry: Sequence[Stage]) -> None:
+    """Check a stage table: unique names, inputs declared earlier, known scene keys, and every
+    ``upstream_keys`` entry declared by a stage it requires (directly or further up).
 
-    Attributes
+    Raises
+    ------
+    DeclarationError
+        For the first problem, naming the stage and the entry.
+    """
+    by_name: dict[str, Stage] = {}
+    for stage in registry:
+        if stage.name in by_name:
+            raise DeclarationError(f"stage '{stage.name}' is declared twice")
+        for other in stage.requires + stage.optional:
+            if other not in by_name:
+                raise DeclarationError(f"stage '{stage.name}' reads '{other}', which is not declared before it")
+        for key in stage.keys + stage.upstream_keys:
+            if not _valid_key(key):
+                raise DeclarationError(f"stage '{stage.name}' declares scene key '{key}', which the scene schema "
+                                       "does not have")
+        above, todo = set(), list(stage.requires)
+        while todo:
+            name = todo.pop()
+            if name not in above:
+                above.add(name)
+                todo.extend(by_name[name].requires)
+        for key in stage.upstream_keys:
+            if not any(key_covers(k, key) for name in above for k in by_name[name].keys):
+                raise DeclarationError(f"stage '{stage.name}' lists '{key}' in upstream_keys, but no stage it "
+                                       f"requires ({', '.join(sorted(above)) or 'none'}) declares it")
+        by_name[stage.name] = stage
+
+
+def _applicable(registry: Sequence[Stage], scene: Scene) -> list[Stage]:
+    return [s for s in registry if s.applies(scene)]
+
+
+def _input_hash(stage: Stage, scene: Scene, upstream: Mapping[str, str]) -> str:
+    return hash_json({"stage": stage.name, "version": stage.version, "settings": settings(stage.keys, scene),
+                      "upstream": dict(upstream)})
+
+
+def stage_hashes(scene: Scene, registry: Sequence[Stage] | None = None) -> dict[str, str]:
+    """Input hash of every stage the scene needs when all of them run (optional inputs included).
+
+    Parameters
     ----------
     scene : Scene
-    work_dir : Path
-        Empty folder to write this stage's output into (renamed into place on success).
-    inputs : Mapping[str, Path]
-        Output folders of the stages it requires.
-    comm : mpi4py.MPI.Comm
+    registry : sequence of Stage, optional
+        Default :data:`multiscale.registry.STAGES`.
+
+    Returns
+    -------
+    dict
+        Stage name -> SHA-256 hex digest, in registry order.
     """
+    registry = registry if registry is not None else _default_registry()
+    hashes: dict[str, str] = {}
+    for stage in _applicable(registry, scene):
+        inputs = [r for r in stage.requires + stage.optional if r in hashes]
+        hashes[stage.name] = _input_hash(stage, scene, {r: hashes[r] for r in inputs})
+    return hashes
 
-    scene: Scene
-    work_dir: Path
-    inputs: Mapping[str, Path]
-    comm: Any
 
-
-def _always(scene: Scene) -> bool:
-    return True
+# --------------------------------------------------------------------------- plan
 
 
 @dataclass(frozen=True)
-class Stage:
-    """One pipeline stage.
-
-    Attributes
-    ----------
-    name : str
-    requires : tuple of str
-        Stages whose output it reads (those that apply to the scene).
-    settings : callable
-        ``Scene -> dict``: the part of the scene its output depends on.
-    function : callable or None
-        ``StageContext -> dict`` (a JSON-able summary); ``None`` while not built.
-    pending : str
-        What is missing, said when ``function`` is ``None``.
-    applies : callable
-        ``Scene -> bool``: whether the scene needs this stage at all (an image needs no DEM).
-    optional : tuple of str
-        Stages it also reads when they run with it or finished earlier and are still valid (the
-        report reads what ran).
-    version : str
-        Version of the stage's output format and method, part of its input hash: bump it when the
-        same inputs would give different output (default: the package version).
-    """
+class PlannedStage:
+    """One step of a plan: ``action`` is ``"run"`` or ``"skip"``; ``inputs`` the stages it reads."""
 
     name: str
-    requires: tuple[str, ...]
-    settings: Callable[[Scene], dict]
-    function: Callable[[StageContext], dict] | None = None
-    pending: str = ""
-    applies: Callable[[Scene], bool] = _always
-    optional: tuple[str, ...] = ()
-    version: str = __version__
+    input_hash: str
+    action: str
+    inputs: tuple[str, ...] = ()
 
 
-def _section(*names: str, keys: Mapping[str, Sequence[str]] | None = None) -> Callable[[Scene], dict]:
-    """Settings function taking whole sections and, from others, chosen keys (``source`` with
-    the stamps of the files it reads)."""
-
-    def settings(scene: Scene) -> dict:
-        content = scene.content()
-        out = {n: content[n] for n in names}
-        if "source" in names:
-            out["source_files"] = scene.source_stamps()
-        for section, wanted in (keys or {}).items():
-            out[section] = {k: content[section][k] for k in wanted}
-        return out
-
-    return settings
-
-
-def _dem(ctx: StageContext) -> dict:
-    from multiscale.dem.stage import import_dumps, run_dem
-
-    if ctx.scene.source.kind == "dump":
-        summary = collective(ctx.comm, lambda: import_dumps(ctx.scene, ctx.work_dir))
-        return {k: summary[k] for k in ("source", "d50", "grains")}
-    # LIGGGHTS runs as its own MPI job with run.dem_ranks ranks, started from rank 0
-    summary = collective(ctx.comm, lambda: run_dem(ctx.scene, ctx.work_dir))
-    return {k: summary[k] for k in ("packing_porosity", "consolidated_porosity", "start_stress_ratio_xx_zz",
-                                    "start_stress_ratio_yy_zz", "peak_stress_ratio", "residual_stress_ratio",
-                                    "rotation_band_over_host", "love_weber_vs_platen_max_rel_err")}
+def _check_out(out: Path) -> None:
+    """A one-line PipelineError for an ``--out`` that cannot be a run directory."""
+    resolved = out.resolve()
+    for root in FORBIDDEN_ROOTS:
+        if resolved == root or root in resolved.parents:
+            raise PipelineError(f"--out {out}: lies in {root}, a kernel file system, not a folder for results. "
+                                "Hint: choose a folder on a disk, e.g. runs/<scene>")
+    if out.exists() and not out.is_dir():
+        raise PipelineError(f"--out {out}: is a file, expected a folder. Hint: choose another --out, or move the "
+                            "file away")
+    for parent in resolved.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise PipelineError(f"--out {out}: {parent} is a file, so no folder can be made under it. "
+                                    "Hint: choose another --out")
+            break
 
 
-def _cells(ctx: StageContext) -> dict:
-    from multiscale.voxel.stage import cells_stage
-
-    return collective(ctx.comm, lambda: cells_stage(ctx.scene, ctx.work_dir, ctx.inputs.get("dem")))
-
-
-def _topology(ctx: StageContext) -> dict:
-    from multiscale.topology.stage import topology_stage
-
-    return collective(ctx.comm, lambda: topology_stage(ctx.scene, ctx.work_dir, ctx.inputs["cells"],
-                                                        ctx.inputs.get("dem")))
-
-
-def _lbm(ctx: StageContext) -> dict:
-    from multiscale.lbm.stage import lbm_stage
-
-    return lbm_stage(ctx.scene, ctx.work_dir, ctx.inputs["cells"], ctx.comm)
-
-
-def _upscale(ctx: StageContext) -> dict:
-    from multiscale.upscale.stage import upscale_stage
-
-    return upscale_stage(ctx.scene, ctx.work_dir, ctx.inputs["cells"], ctx.inputs["lbm"], ctx.comm)
-
-
-def _report(ctx: StageContext) -> dict:
-    from multiscale.report import report_stage
-
-    manifest = read_manifest(ctx.work_dir.parent)
-    return collective(ctx.comm, lambda: report_stage(ctx.scene, ctx.work_dir, dict(ctx.inputs), manifest))
-
-
-def _grains(scene: Scene) -> bool:
-    return scene.source.kind != "image"
-
-
-_ANALYSIS_CELLS = ["cell_size_d50", "cells_in_band", "cells_in_host", "voxels_per_d50", "min_band_contrast",
-                   "host_gap", "platen_margin_d50"]
-
-STAGES: tuple[Stage, ...] = (
-    Stage("dem", (), _section("specimen", "material", "loading", "source", keys={"run": ["dem_ranks"]}), _dem,
-          applies=_grains, version="dem-3"),
-    Stage("cells", ("dem",), _section("source", keys={"analysis": _ANALYSIS_CELLS}), _cells),
-    Stage("topology", ("dem", "cells"), _section(keys={"analysis": ["platen_margin_d50", "cheeger_samples"]}),
-          _topology),
-    Stage("lbm", ("cells",), _section(keys={"analysis": ["lbm_tol", "lbm_precision", "lbm_walls"]}), _lbm),
-    Stage("upscale", ("cells", "lbm"), _section(keys={"analysis": ["fem_refine", "fem_bc"]}), _upscale),
-    Stage("report", ("cells",), _section(), _report, optional=("dem", "topology", "lbm", "upscale")),
-)
-assert tuple(s.name for s in STAGES) == STAGE_NAMES
-
-
-# --------------------------------------------------------------------------- helpers
-
-
-def _world() -> Any:
-    from mpi4py import MPI
-
-    return MPI.COMM_WORLD
-
-
-def write_text_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file and a rename (never half-written)."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def write_json_atomic(path: Path, data: Any) -> None:
-    """Write JSON to ``path`` atomically (see :func:`write_text_atomic`)."""
-    write_text_atomic(path, json.dumps(data, indent=2, sort_keys=True) + "\n")
-
-
-def read_manifest(out_dir: str | Path) -> dict | None:
-    """The manifest of a run directory, or ``None`` when there is none."""
-    path = Path(out_dir) / MANIFEST
-    if not path.is_file():
-        return None
-    try:
-        return json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise PipelineError(f"{path} is unreadable ({exc}). Hint: remove it or use another --out") from None
+def _check_owner(out: Path, manifest: dict | None, scene: Scene, force: bool) -> None:
+    # a lock alone is what a run killed before its first manifest leaves (or a run starting now)
+    if manifest is None and out.is_dir() and any(not p.name.startswith(LOCK) for p in out.iterdir()) and not force:
+        raise PipelineError(f"--out {out}: the folder is not empty and has no {MANIFEST}, so it is not a "
+                            "multiscale run. Hint: choose an empty or new folder, or pass --force")
+    owner = (manifest or {}).get("scene")
+    if manifest is not None and (owner or {}).get("hash") != scene.content_hash() and not force:
+        diff = _differences(manifest.get("scene_content") or {}, scene.content())
+        shown = "; ".join(diff[:4]) + (f"; ... {len(diff) - 4} more" if len(diff) > 4 else "")
+        raise PipelineError(
+            f"--out {out} was made by scene '{(owner or {}).get('name')}' and this scene "
+            f"'{scene.name}' differs ({shown or 'content'}). Hint: use another --out, or --force to rerun")
 
 
 def _closure(wanted: Sequence[str], registry: Sequence[Stage], scene: Scene) -> list[Stage]:
-    """The wanted stages and everything they require, in pipeline order (stages the scene does
+    """The wanted stages and everything they require, in registry order (stages the scene does
     not need, like the DEM of an image, are left out)."""
     by_name = {s.name: s for s in registry}
     for name in wanted:
@@ -257,39 +199,43 @@ def _differences(old: Mapping, new: Mapping, prefix: str = "") -> list[str]:
     return out
 
 
-@dataclass(frozen=True)
-class PlannedStage:
-    name: str
-    input_hash: str
-    action: str  # "run" or "skip"
-    inputs: tuple[str, ...] = ()  # the stages it reads
-
-
 def plan(scene: Scene, out_dir: str | Path, stages: Sequence[str] | None = None, force: bool = False,
-         registry: Sequence[Stage] = STAGES) -> list[PlannedStage]:
+         registry: Sequence[Stage] | None = None) -> list[PlannedStage]:
     """Decide which stages run and which are reused (no side effects).
+
+    Parameters
+    ----------
+    scene : Scene
+    out_dir : str or Path
+        The run directory (need not exist).
+    stages : sequence of str, optional
+        Stages wanted (default ``scene.run.stages``); the stages they require are added.
+    force : bool
+        Rerun the wanted stages, and accept a directory made by another scene.
+    registry : sequence of Stage, optional
+        Default :data:`multiscale.registry.STAGES`.
+
+    Returns
+    -------
+    list of PlannedStage
+        In registry order.
 
     Raises
     ------
     PipelineError
-        ``out_dir`` was made by another scene (without ``force``), or an unknown stage.
+        ``out_dir`` cannot be a run directory or was made by another scene (without ``force``),
+        an unknown or empty stage list, or a manifest that is not a JSON object.
     """
+    registry = registry if registry is not None else _default_registry()
+    check_registry(registry)
     out = Path(out_dir)
+    _check_out(out)
     manifest = read_manifest(out)
-    if manifest is None and out.exists() and any(out.iterdir()):
-        if not force:
-            raise PipelineError(f"--out {out}: the folder is not empty and has no {MANIFEST}, so it is not a "
-                                "multiscale run. Hint: choose an empty or new folder, or pass --force")
-    if manifest is not None and manifest.get("scene", {}).get("hash") != scene.content_hash() and not force:
-        diff = _differences(manifest.get("scene_content", {}), scene.content())
-        shown = "; ".join(diff[:4]) + (f"; ... {len(diff) - 4} more" if len(diff) > 4 else "")
-        raise PipelineError(
-            f"--out {out} was made by scene '{manifest.get('scene', {}).get('name')}' and this scene "
-            f"'{scene.name}' differs ({shown or 'content'}). Hint: use another --out, or --force to rerun")
+    _check_owner(out, manifest, scene, force)
     done = (manifest or {}).get("stages", {})
     wanted = list(stages) if stages is not None else list(scene.run.stages)
-    hashes: dict[str, str] = {}
-    planned = []
+    if not wanted:
+        raise PipelineError(f"--stages is empty. Hint: name one or more of {', '.join(s.name for s in registry)}")
     closure = _closure(wanted, registry, scene)
     if not closure:
         raise PipelineError(f"--stages {','.join(wanted)}: nothing to run for a source.kind = "
@@ -297,18 +243,17 @@ def plan(scene: Scene, out_dir: str | Path, stages: Sequence[str] | None = None,
     names = {s.name for s in closure}
 
     def finished(name: str, h: str) -> bool:
-        return done.get(name, {}).get("input_hash") == h and (out / name).is_dir()
+        return done.get(name, {}).get("input_hash") == h and stage_dir(out, name).is_dir()
 
     # every stage the scene needs is hashed (registry order is topological), so that an optional input
     # outside this plan is read when it is finished and still valid: `--stages report` after a full run
+    hashes: dict[str, str] = {}
     available: set[str] = set()
-    for stage in registry:
-        if not stage.applies(scene):
-            continue
+    planned = []
+    for stage in _applicable(registry, scene):
         inputs = tuple(r for r in stage.requires if r in hashes) + \
             tuple(r for r in stage.optional if r in available | names)
-        h = hash_json({"stage": stage.name, "version": stage.version, "settings": stage.settings(scene),
-                       "upstream": {r: hashes[r] for r in inputs}})
+        h = _input_hash(stage, scene, {r: hashes[r] for r in inputs})
         hashes[stage.name] = h
         if stage.name in names or finished(stage.name, h):
             available.add(stage.name)
@@ -317,6 +262,103 @@ def plan(scene: Scene, out_dir: str | Path, stages: Sequence[str] | None = None,
             action = "skip" if finished(stage.name, h) and not forced else "run"
             planned.append(PlannedStage(stage.name, h, action, inputs))
     return planned
+
+
+# --------------------------------------------------------------------------- lock
+
+
+def _process_start(pid: int) -> str | None:
+    """The kernel's start time of process ``pid`` (clock ticks since boot; Linux), or ``None``."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    return stat.rsplit(")", 1)[1].split()[19]
+
+
+def _alive(holder: Mapping) -> bool:
+    """Whether the lock's holder (on this host) still runs: its pid exists with the same start time."""
+    pid = holder.get("pid")
+    if not isinstance(pid, int) or pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        pass  # another user's live process
+    started = holder.get("process_start")
+    return started is None or _process_start(pid) in (None, started)
+
+
+def _acquire(out: Path) -> Path:
+    """Create ``out/.lock`` naming this process, taking over a stale one; returns its path.
+
+    Raises
+    ------
+    RunDirLocked
+        A live process (or one on another host) holds it.
+    """
+    lock = out / LOCK
+    me = {"pid": os.getpid(), "host": socket.gethostname(), "process_start": _process_start(os.getpid()),
+          "started": datetime.now(timezone.utc).isoformat(timespec="seconds")}
+    tmp = out / f"{LOCK}.{uuid.uuid4().hex[:12]}"
+    write_json_atomic(tmp, me)
+    try:
+        for _ in range(3):
+            try:
+                os.link(tmp, lock)  # atomic: the lock appears whole, or not at all
+                return lock
+            except FileExistsError:
+                pass
+            try:
+                holder = json.loads(lock.read_text())
+            except (OSError, ValueError):
+                holder = {}
+            if not isinstance(holder, dict):
+                holder = {}
+            if holder.get("host") not in (None, me["host"]) or (holder.get("host") and _alive(holder)):
+                raise RunDirLocked(
+                    f"--out {out} is in use by pid {holder.get('pid')} on host {holder.get('host')} since "
+                    f"{holder.get('started')} ({lock}). Hint: wait for that run to finish, or use another --out; "
+                    "remove the lock file only if that run is dead")
+            log.warning("taking over the stale lock of pid %s (not running) in %s", holder.get("pid"), out)
+            _remove_stale(lock, holder)
+        raise RunDirLocked(f"--out {out}: could not take the lock {lock}. Hint: another run keeps taking it")
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def _remove_stale(lock: Path, holder: dict) -> None:
+    """Remove the lock that was read as ``holder``; a fresh lock that another run put there since is
+    put back (two runs taking over the same stale lock cannot both win)."""
+    aside = lock.with_name(f"{LOCK}.stale.{uuid.uuid4().hex[:12]}")
+    try:
+        os.rename(lock, aside)
+    except FileNotFoundError:
+        return
+    try:
+        fresh = json.loads(aside.read_text()) != holder
+    except (OSError, ValueError):
+        fresh = False
+    if fresh:
+        try:
+            os.link(aside, lock)
+        except FileExistsError:
+            pass
+    aside.unlink(missing_ok=True)
+
+
+def _release(lock: Path) -> None:
+    try:
+        holder = json.loads(lock.read_text())
+        if isinstance(holder, dict) and holder.get("pid") == os.getpid():
+            lock.unlink()
+    except (OSError, ValueError):
+        pass
+
+
+# --------------------------------------------------------------------------- run
 
 
 def _new_manifest(scene: Scene, previous: dict | None) -> dict:
@@ -335,22 +377,98 @@ def _new_manifest(scene: Scene, previous: dict | None) -> dict:
     return manifest
 
 
-def collective(comm: Any, fn: Callable[[], Any]) -> Any:
-    """Run ``fn`` on rank 0 and broadcast its result, re-raising its error on every rank."""
-    result, error = None, None
-    if comm.rank == 0:
-        try:
-            result = fn()
-        except Exception as exc:  # noqa: BLE001 - re-raised on all ranks below
-            error = exc
-    result, error = comm.bcast((result, error), root=0)
-    if error is not None:
-        raise error
-    return result
+def _write_manifest(out: Path, manifest: dict, doing: str) -> None:
+    """Write the manifest atomically; a failure leaves the last good one and says so in one line."""
+    try:
+        write_json_atomic(out / MANIFEST, manifest)
+    except OSError as exc:
+        raise PipelineError(f"--out {out}: {MANIFEST} could not be written {doing} ({exc.strerror or exc}); the "
+                            "last good manifest is kept. Hint: free disk space or make the folder writable, then "
+                            "rerun to resume") from None
+
+
+def _prepare(scene: Scene, out: Path, steps: Sequence[PlannedStage], by_name: Mapping[str, Stage]) -> tuple:
+    """Rank 0, before the first stage: refuse unbuilt stages, make the folder, lock it, clean the
+    leftovers of a killed run, write the manifest. Returns ``(manifest, lock)``."""
+    missing = [s.name for s in steps if s.action == "run" and by_name[s.name].function is None]
+    if missing:
+        stage = by_name[missing[0]]
+        raise StageNotAvailable(f"stage '{stage.name}' is not available yet: {stage.pending}. Nothing was run.")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        lock = _acquire(out)
+    except OSError as exc:
+        raise PipelineError(f"--out {out}: cannot write there ({exc.strerror or exc}). Hint: choose a writable "
+                            "folder") from None
+    try:
+        for leftover in out.glob(f"{TMP_PREFIX}*"):  # from a killed run: the lock says none is running
+            shutil.rmtree(leftover, ignore_errors=True)
+        manifest = _new_manifest(scene, read_manifest(out))
+        _write_manifest(out, manifest, "before the first stage")
+    except BaseException:
+        _release(lock)
+        raise
+    return manifest, lock
+
+
+def _call(stage: Stage, ctx: StageContext) -> tuple[dict, BaseException | None]:
+    """Run one stage function on the ranks its declaration names; ``(summary, error)``."""
+    try:
+        if stage.collective:
+            summary = stage.function(ctx)
+        else:
+            summary = collective(ctx.comm, lambda: stage.function(ctx))
+        return summary or {}, None
+    except Exception as exc:  # noqa: BLE001 - made collective by the caller
+        return {}, exc
+
+
+def _commit(out: Path, work: Path, step: PlannedStage, manifest: dict, summary: dict, seconds: float) -> None:
+    """Rank 0: rename the finished stage into place and record it in the manifest."""
+    final = stage_dir(out, step.name)
+    if final.exists():  # forced rerun: move the old result aside, then drop it
+        trash = out / f"{TMP_PREFIX}old-{step.name}-{uuid.uuid4().hex[:8]}"
+        final.rename(trash)
+        work.rename(final)
+        shutil.rmtree(trash, ignore_errors=True)
+    else:
+        work.rename(final)
+    manifest["stages"][step.name] = {
+        "input_hash": step.input_hash,
+        "seconds": round(seconds, 3),
+        "finished": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "summary": summary,
+    }
+    _write_manifest(out, manifest, f"after stage '{step.name}'")
+
+
+def _run_step(scene: Scene, out: Path, step: PlannedStage, stage: Stage, manifest: dict, comm: Any) -> float:
+    """Run one planned stage into a temporary folder and commit it; returns its seconds."""
+    log.info("stage %s: running", stage.name)
+    # os.mkdir honours the umask, so a colleague can read the stage (mkdtemp would make it 0700)
+    work = out / collective(comm, lambda: f"{TMP_PREFIX}{stage.name}-{uuid.uuid4().hex[:12]}")
+    collective(comm, work.mkdir)
+    view = DeclaredScene(scene, stage.keys + stage.upstream_keys, stage.name)
+    ctx = StageContext(scene=view, work_dir=work, inputs={r: stage_dir(out, r) for r in step.inputs}, comm=comm,
+                       manifest=manifest)
+    start = time.perf_counter()
+    summary, error = _call(stage, ctx)
+    errors = gather_errors(comm, error)
+    seconds = allreduce_max(comm, time.perf_counter() - start)
+    if any(errors):
+        if comm.rank == 0:
+            shutil.rmtree(work, ignore_errors=True)
+        comm.barrier()
+        if isinstance(error, (PipelineError, SceneError, StageNotAvailable)):
+            raise error  # bad input found inside the stage: its own one-line message
+        raise StageFailed(f"stage '{stage.name}' failed: {next(e for e in errors if e)}") from error
+    collective(comm, lambda: _commit(out, work, step, manifest, summary, seconds))
+    log.info("stage %s: done in %.1f s", stage.name, seconds)
+    return seconds
 
 
 def run(scene: Scene, out_dir: str | Path, *, stages: Sequence[str] | None = None, force: bool = False,
-        comm: Any = None, registry: Sequence[Stage] = STAGES) -> dict[str, dict]:
+        comm: Any = None, registry: Sequence[Stage] | None = None) -> dict[str, dict]:
     """Run a scene's stages into ``out_dir``, reusing finished ones.
 
     Parameters
@@ -364,8 +482,8 @@ def run(scene: Scene, out_dir: str | Path, *, stages: Sequence[str] | None = Non
         Rerun the wanted stages even when finished, and accept a directory made by another scene.
     comm : mpi4py communicator, optional
         Defaults to ``MPI.COMM_WORLD``; every rank must call.
-    registry : sequence of Stage
-        The stage table (the default is the pipeline's own).
+    registry : sequence of Stage, optional
+        The stage table (default :data:`multiscale.registry.STAGES`).
 
     Returns
     -------
@@ -374,82 +492,41 @@ def run(scene: Scene, out_dir: str | Path, *, stages: Sequence[str] | None = Non
 
     Raises
     ------
-    PipelineError, StageNotAvailable, StageFailed
+    PipelineError
+        Bad ``--out``, another scene's directory, a directory another run holds
+        (:class:`~multiscale.errors.RunDirLocked`), a manifest that cannot be read or written.
+    StageNotAvailable, StageFailed
     """
-    comm = comm if comm is not None else _world()
+    comm = comm if comm is not None else world()
+    registry = registry if registry is not None else _default_registry()
     out = Path(out_dir)
     by_name = {s.name: s for s in registry}
     steps = collective(comm, lambda: plan(scene, out, stages, force, registry))
+    report = {s.name: {"action": "skip", "seconds": 0.0} for s in steps}
+    if all(s.action == "skip" for s in steps):  # nothing to do: nothing is written (a read-only folder is fine)
+        log.info("every stage is finished and unchanged in %s", out)
+        return report
 
-    def prepare() -> dict:
-        missing = [s.name for s in steps if s.action == "run" and by_name[s.name].function is None]
-        if missing:
-            stage = by_name[missing[0]]
-            raise StageNotAvailable(f"stage '{stage.name}' is not available yet: {stage.pending}. "
-                                    "Nothing was run.")
-        out.mkdir(parents=True, exist_ok=True)
-        for leftover in out.glob(".tmp-*"):  # from a killed run
-            shutil.rmtree(leftover, ignore_errors=True)
-        manifest = _new_manifest(scene, read_manifest(out))
-        write_json_atomic(out / MANIFEST, manifest)
-        return manifest
+    def locked_plan() -> tuple:
+        manifest, lock = _prepare(scene, out, steps, by_name)
+        try:  # what another run finished before the lock was taken is reused
+            return plan(scene, out, stages, force, registry), manifest, lock
+        except BaseException:
+            _release(lock)
+            raise
 
-    manifest = collective(comm, prepare)
-    report: dict[str, dict] = {}
-    for step in steps:
-        stage = by_name[step.name]
-        if step.action == "skip":
-            log.info("stage %s: unchanged, reusing %s", stage.name, out / stage.name)
-            report[stage.name] = {"action": "skip", "seconds": 0.0}
-            continue
-        log.info("stage %s: running", stage.name)
-        work = Path(collective(comm, lambda: tempfile.mkdtemp(prefix=f".tmp-{stage.name}-", dir=out)))
-        inputs = {r: out / r for r in step.inputs}
-        ctx = StageContext(scene=scene, work_dir=work, inputs=inputs, comm=comm)
-        start = time.perf_counter()
-        error = None
-        try:
-            summary = stage.function(ctx) or {}
-        except Exception as exc:  # noqa: BLE001 - made collective below
-            error, summary = exc, {}
-        errors = comm.allgather(None if error is None else f"{type(error).__name__}: {error}")
-        seconds = comm.allreduce(time.perf_counter() - start, op=_max_op())
-        if any(errors):
-            if comm.rank == 0:
-                shutil.rmtree(work, ignore_errors=True)
-            comm.barrier()
-            first = next(e for e in errors if e)
-            if error is not None and isinstance(error, (PipelineError, StageNotAvailable)):
-                raise error
-            raise StageFailed(f"stage '{stage.name}' failed: {first}") from error
-
-        def commit() -> None:
-            final = out / stage.name
-            if final.exists():  # forced rerun: move the old result aside, then drop it
-                trash = out / f".tmp-old-{stage.name}-{uuid.uuid4().hex[:8]}"
-                final.rename(trash)
-                work.rename(final)
-                shutil.rmtree(trash, ignore_errors=True)
-            else:
-                work.rename(final)
-            manifest["stages"][stage.name] = {
-                "input_hash": step.input_hash,
-                "seconds": round(seconds, 3),
-                "finished": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-                "summary": summary,
-            }
-            write_json_atomic(out / MANIFEST, manifest)
-
-        collective(comm, commit)
-        log.info("stage %s: done in %.1f s", stage.name, seconds)
-        report[stage.name] = {"action": "run", "seconds": seconds}
+    steps, manifest, lock = collective(comm, locked_plan)
+    try:
+        for step in steps:
+            if step.action == "skip":
+                log.info("stage %s: unchanged, reusing %s", step.name, stage_dir(out, step.name))
+                continue
+            seconds = _run_step(scene, out, step, by_name[step.name], manifest, comm)
+            report[step.name] = {"action": "run", "seconds": seconds}
+    finally:
+        if comm.rank == 0:
+            _release(lock)
     return report
-
-
-def _max_op() -> Any:
-    from mpi4py import MPI
-
-    return MPI.MAX
 
 
 def replace_stage(registry: Sequence[Stage], name: str, **changes: Any) -> tuple[Stage, ...]:

@@ -26,8 +26,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
+from multiscale._filestamp import file_sha256
+from multiscale.errors import InputDataError, SceneError  # the leaf module defines them; re-exported here
+
 __all__ = [
     "SceneError",
+    "InputDataError",
     "Specimen",
     "Material",
     "Loading",
@@ -37,13 +41,14 @@ __all__ = [
     "Scene",
     "load",
     "from_dict",
+    "check_dump_band",
     "STAGE_NAMES",
 ]
 
 #: Pipeline stages in execution order (names are used by ``--stages`` and ``run.stages``).
 STAGE_NAMES = ("dem", "cells", "topology", "lbm", "upscale", "report")
 
-FEM_BOUNDARY_CONDITIONS = ("no-flow", "linear")
+FEM_BOUNDARY_CONDITIONS = ("no-flow", "linear", "periodic")
 
 #: Wall rules of the lattice Boltzmann solver: bounce-back at the sub-voxel surface, or halfway.
 LBM_WALLS = ("interpolated", "halfway")
@@ -61,12 +66,11 @@ FIDELITY: dict[str, dict[str, dict[str, Any]]] = {
     "accurate": {"analysis": {"voxels_per_d50": 16, "lbm_tol": 1e-6, "lbm_precision": "float64", "fem_refine": 2}},
 }
 
+#: Element types of a headerless ``.raw`` image (``source.dtype``).
+RAW_DTYPES = ("uint8", "uint16", "int16", "int32", "float32", "float64", "bool")
+
 #: Image files the ``image`` entry point reads.
 IMAGE_SUFFIXES = (".npy", ".raw", ".tif", ".tiff")
-
-
-class SceneError(ValueError):
-    """A scene that cannot be run; the message is one line meant for the user."""
 
 
 # --------------------------------------------------------------------------- dataclasses
@@ -239,25 +243,34 @@ class Scene:
     def content(self) -> dict[str, dict[str, Any] | None]:
         """The physical content of the scene as plain JSON-able dicts (no name or path);
         :func:`from_dict` reads it back. ``[source]`` lists only the keys that differ from
-        their defaults."""
-        out = {}
+        their defaults. A dump or image scene adds ``source_files``: per file name as the scene
+        gives it, its size and SHA-256 (so that a changed file is named where runs are compared;
+        :func:`from_dict` ignores it)."""
+        out: dict[str, Any] = {}
         for s in SECTIONS:
             value = getattr(self, s)
             out[s] = None if value is None else _jsonable(dataclasses.asdict(value))
         default = _jsonable(dataclasses.asdict(Source()))
         out["source"] = {k: v for k, v in out["source"].items() if k == "kind" or v != default[k]}
+        if self.source.kind != "dem":
+            out[SOURCE_FILES] = {s["path"]: {"bytes": s["bytes"], "sha256": s["sha256"]}
+                                 for s in self.source_stamps()}
         return out
 
     def source_stamps(self) -> list[dict]:
-        """Path, size and modification time of each file ``[source]`` reads: part of
-        :meth:`content_hash` and of the stages' inputs, so an edited dump or image reruns them."""
-        return [_file_stamp(f) for f in self.source_files()]
+        """Name (as the scene gives it), size and SHA-256 of each file ``[source]`` reads: part
+        of :meth:`content_hash` and of the stages' inputs, so a dump or image with other content
+        reruns them (the digest is cached by size, times and inode: a big file is read once)."""
+        return [_file_stamp(name, self.resolve(name)) for name in self.source_names()]
+
+    def source_names(self) -> list[str]:
+        """The files ``[source]`` reads, as the scene names them."""
+        src = self.source
+        return list(src.particles) + list(src.contacts) + ([src.path] if src.path else [])
 
     def source_files(self) -> list[Path]:
         """The files ``[source]`` reads (absolute paths)."""
-        src = self.source
-        names = list(src.particles) + list(src.contacts) + ([src.path] if src.path else [])
-        return [self.resolve(n) for n in names]
+        return [self.resolve(n) for n in self.source_names()]
 
     def resolve(self, name: str) -> Path:
         """A path from the scene, relative to the scene file's folder."""
@@ -295,12 +308,15 @@ class Scene:
         return self.analysis.cell_size_d50 * d50
 
 
-def _file_stamp(path: Path) -> dict:
+#: Key of :meth:`Scene.content` holding the stamps of a dump or image scene's files.
+SOURCE_FILES = "source_files"
+
+
+def _file_stamp(name: str, path: Path) -> dict:
     try:
-        st = path.stat()
-        return {"path": str(path), "bytes": st.st_size, "mtime_ns": st.st_mtime_ns}
-    except OSError:
-        return {"path": str(path), "bytes": None, "mtime_ns": None}
+        return {"path": name, "bytes": path.stat().st_size, "sha256": file_sha256(path)}
+    except OSError:  # missing or unreadable: load() refuses it, a stage names it
+        return {"path": name, "bytes": None, "sha256": None}
 
 
 def hash_json(obj: Any) -> str:
@@ -401,8 +417,10 @@ SCHEMA: dict[str, dict[str, _Key]] = {
     },
     "analysis": {
         "cell_size_d50": _Key("float", _positive, "unit-cell edge in grain diameters, e.g. 2"),
-        "cells_in_band": _Key("int", _non_negative, "the paper uses 9"),
-        "cells_in_host": _Key("int", _non_negative, "the paper uses 9"),
+        "cells_in_band": _Key("int", _at_least(1), "the report compares band and host cells, so each needs "
+                              "at least 1; the paper uses 9"),
+        "cells_in_host": _Key("int", _at_least(1), "the report compares band and host cells, so each needs "
+                              "at least 1; the paper uses 9"),
         "voxels_per_d50": _Key("int", _at_least(4), "below 4 voxels per diameter throats vanish; in packings k "
                                "at 8 / 12 / 16 is about 24 / 10 / 4 % above 24 (README trade-off)"),
         "lbm_tol": _Key("float", _open_interval(0.0, 1.0), "relative change of mean velocity, e.g. 1e-6"),
@@ -410,7 +428,8 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "lbm_walls": _Key("str", _one_of(LBM_WALLS), "interpolated puts walls at the grain surface (sub-voxel, "
                           "second order); halfway on the voxel staircase (first order)"),
         "fem_refine": _Key("int", _at_least(1), "finite elements per unit cell per direction"),
-        "fem_bc": _Key("str", _one_of(FEM_BOUNDARY_CONDITIONS), "no-flow gives the diagonal, linear the full tensor"),
+        "fem_bc": _Key("str", _one_of(FEM_BOUNDARY_CONDITIONS),
+                       "no-flow gives the diagonal, linear and periodic the full tensor"),
         "min_band_contrast": _Key("float", _at_least(1.0),
                                   "rotation peak / host level accepted as a band; 1 takes the peak of any profile"),
         "host_gap": _Key("float", _non_negative,
@@ -431,7 +450,7 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "path": _Key("str", None, "image file: .npy, .raw (with shape and dtype) or .tif stack"),
         "shape": _Key("int_list", lambda v: None if len(v) == 3 and all(n > 0 for n in v) else "three counts > 0",
                       "voxels [nx, ny, nz] of a .raw file"),
-        "dtype": _Key("str", _one_of(("uint8", "uint16", "int16", "int32", "float32", "float64", "bool")),
+        "dtype": _Key("str", _one_of(RAW_DTYPES),
                       "element type of a .raw file"),
         "threshold": _Key("float", None, "grey value separating pore and solid"),
         "solid": _Key("str", _one_of(("above", "below")), "which side of the threshold is solid"),
@@ -531,10 +550,14 @@ def from_dict(data: dict[str, Any], name: str = "scene", path: str | None = None
     SceneError
         For the first problem found, with a one-line message.
     """
-    data = {k: v for k, v in data.items() if v is not None}  # Scene.content() writes None for unused sections
-    for section in data:
-        if section not in SCHEMA:
-            raise SceneError(f"[{section}]: unknown section; {_suggest(section, list(SCHEMA))}")
+    # Scene.content() writes None for unused sections, and the stamps of the source files (derived, not read)
+    data = {k: v for k, v in data.items() if v is not None and k != SOURCE_FILES}
+    for section, value in data.items():
+        if section in SCHEMA:
+            continue
+        if not isinstance(value, dict):
+            raise SceneError(_outside_sections(section, value))
+        raise SceneError(f"[{section}]: unknown section; {_suggest(section, list(SCHEMA))}")
     source = _parse_section("source", data.get("source", {}))
     kind = source.get("kind", "dem")
     dem_sections = ("specimen", "material", "loading")
@@ -572,6 +595,21 @@ def from_dict(data: dict[str, Any], name: str = "scene", path: str | None = None
     return scene
 
 
+def _outside_sections(name: str, value: Any) -> str:
+    """The message for a key written before the first ``[section]`` header."""
+    homes = [s for s in SCHEMA if name in SCHEMA[s]]
+    if not homes:
+        close = difflib.get_close_matches(name, [k for s in SCHEMA for k in SCHEMA[s]], n=1, cutoff=0.6)
+        homes = [s for s in SCHEMA if close and close[0] in SCHEMA[s]]
+        name_hint = f" ('{close[0]}'?)" if close else ""
+    else:
+        name_hint = ""
+    where = f"it belongs under [{homes[0]}]{name_hint}" if homes else "no section has such a key"
+    return (f"{name} = {value!r}: a key outside any section (TOML puts keys written before the first [section] "
+            f"header at the top level, where only the sections {', '.join(f'[{s}]' for s in SCHEMA)} are allowed). "
+            f"Hint: move the line below its section header; {where}")
+
+
 def _loading(loading: dict[str, Any]) -> Loading:
     if "strain_rate" in loading and "inertial_number" in loading:
         raise SceneError(f"loading.strain_rate = {loading['strain_rate']!r} and loading.inertial_number = "
@@ -607,6 +645,9 @@ def _check_strains(where: str, snaps: tuple) -> None:
 
 def _check_files(scene: Scene, key: str, names: tuple) -> None:
     for name in names:
+        if scene.resolve(name).is_dir():
+            raise SceneError(f"source.{key}: '{name}' is a directory ({scene.resolve(name)}), not a file. "
+                             "Hint: name the file itself; relative paths are relative to the scene file")
         if not scene.resolve(name).is_file():
             raise SceneError(f"source.{key}: file '{name}' not found (looked for {scene.resolve(name)}). "
                              "Hint: relative paths are relative to the scene file")
@@ -632,6 +673,31 @@ def _check_dump_source(scene: Scene) -> None:
                              "from. Hint: read it off the rotation or velocity profile, in metres along z")
 
 
+def check_dump_band(scene: Scene, z_min: float, z_max: float, name: str) -> None:
+    """Refuse a given band (``source.band_center``, ``band_thickness``) outside a dump's grains.
+
+    Parameters
+    ----------
+    scene : Scene
+        A ``source.kind = "dump"`` scene.
+    z_min, z_max : float
+        Lowest and highest grain centre [m] of the dump ``name``.
+
+    Raises
+    ------
+    InputDataError
+        The band's mid-plane is not between the grains, or the band is thicker than the specimen.
+    """
+    src = scene.source
+    span = f"the grain centres of '{name}' span z = {z_min:.4g} .. {z_max:.4g} m"
+    if not z_min < src.band_center < z_max:
+        raise InputDataError(f"source.band_center = {src.band_center!r}: outside the specimen ({span}; allowed: a z "
+                             "between them). Hint: the band's mid-plane in metres along z, in the dump's units")
+    if src.band_thickness >= z_max - z_min:
+        raise InputDataError(f"source.band_thickness = {src.band_thickness!r}: not thinner than the specimen ({span}; "
+                             f"allowed: < {z_max - z_min:.4g} m). Hint: a shear band is typically 10-20 d50 thick")
+
+
 def _check_image_source(scene: Scene) -> None:
     src = scene.source
     if src.path is None:
@@ -645,8 +711,31 @@ def _check_image_source(scene: Scene) -> None:
     if suffix == ".raw" and not src.shape:
         raise SceneError(f"source.shape is missing: a .raw file ({src.path}) needs its voxel counts. "
                          "Hint: shape = [nx, ny, nz] and dtype = \"uint8\"")
+    if suffix == ".raw":
+        _check_raw_size(scene)
+        if src.cell_voxels > min(src.shape):
+            raise SceneError(f"source.cell_voxels = {src.cell_voxels}: larger than the image (source.shape = "
+                             f"{list(src.shape)}); allowed: at most {min(src.shape)}. Hint: smaller cells")
     if src.voxel_size is None:
         raise SceneError("source.voxel_size is missing: the image's voxel edge in metres. Hint: e.g. 5e-6")
+
+
+def _check_raw_size(scene: Scene) -> None:
+    """A headerless image must hold exactly shape x item size bytes; say which dtypes would fit."""
+    import numpy as np
+
+    src = scene.source
+    voxels = math.prod(src.shape)
+    size = scene.resolve(src.path).stat().st_size
+    item = np.dtype(src.dtype).itemsize
+    if size == voxels * item:
+        return
+    fits = [t for t in RAW_DTYPES if voxels * np.dtype(t).itemsize == size]
+    hint = (f"as {' or '.join(fits)} the size fits: set source.dtype" if fits else
+            f"{size} bytes hold {size / item:g} voxels of {src.dtype}: check source.shape and source.dtype")
+    raise SceneError(f"source.path = {src.path!r}: the .raw file has {size} bytes, expected {voxels * item} "
+                     f"(source.shape = {list(src.shape)} = {voxels} voxels x {item} bytes of source.dtype = "
+                     f"{src.dtype!r}). Hint: {hint}")
 
 
 #: Smallest normal_stress / youngs_modulus: below it the Hertzian overlaps are ~1e-5 d50 and the
@@ -672,6 +761,37 @@ def _check_cells_fit(scene: Scene) -> None:
             f"smaller than the specimen ({size[0]:.4g} x {size[1]:.4g} x {size[2]:.4g} m from "
             f"{scene.specimen.grains} grains at porosity {scene.loading.target_porosity}). "
             "Hint: lower cell_size_d50 or raise specimen.grains")
+    _check_cell_counts(scene, size, cell)
+
+
+#: Loosest porosity a packing can end at (random loose packing of spheres is about 0.44): the DEM's
+#: box is at most ``((1 - target) / (1 - 0.5)) ** (1/3)`` times the estimate in each length, so cells
+#: that do not fit in that box cannot fit after the DEM either -- they are refused before it runs.
+LOOSEST_POROSITY = 0.5
+
+
+def _check_cell_counts(scene: Scene, size: tuple, cell: float) -> None:
+    """Refuse band and host cell counts that cannot fit in the largest box the DEM can make
+    (:func:`multiscale.band.place_cells` checks the real box after it)."""
+    a = scene.analysis
+    grow = ((1.0 - scene.loading.target_porosity) / (1.0 - LOOSEST_POROSITY)) ** (1.0 / 3.0)
+    lx, ly, lz = (grow * n for n in size)
+    slots = math.floor(lx / cell + 1e-9) * math.floor(ly / cell + 1e-9)
+    specimen = (f"{scene.specimen.grains} grains, a box of at most {lx:.3g} x {ly:.3g} x {lz:.3g} m; checked "
+                "before the DEM runs")
+    if a.cells_in_band > slots:
+        raise SceneError(
+            f"analysis.cells_in_band = {a.cells_in_band}: allowed at most {slots}, the cells of {cell:.3g} m that "
+            f"fit side by side in the band's plane ({specimen}). Hint: ask for at most {slots}, smaller cells "
+            "(analysis.cell_size_d50), or more grains / a wider specimen.aspect")
+    margin = a.platen_margin_d50 * scene.specimen.d50
+    capacity = slots * max(math.floor((lz - 2.0 * margin) / cell + 1e-9), 0)
+    if a.cells_in_host > capacity:
+        raise SceneError(
+            f"analysis.cells_in_host = {a.cells_in_host}: allowed at most {capacity}, the cells of {cell:.3g} m "
+            f"that fit between the platens less analysis.platen_margin_d50 = {a.platen_margin_d50:g} d50 at each "
+            f"({specimen}). Hint: fewer host cells, smaller cells, a smaller platen_margin_d50, or a taller "
+            "specimen (specimen.aspect)")
 
 
 def load(path: str | Path) -> Scene:
@@ -693,8 +813,13 @@ def load(path: str | Path) -> Scene:
         section or key (with the closest name), wrong type or a value out of range.
     """
     p = Path(path)
+    if p.is_dir():
+        raise SceneError(f"scene file '{path}' is a directory, not a file. Hint: name a .toml file in it, "
+                         "e.g. scenes/tiny.toml")
     if not p.is_file():
-        presets = sorted(q.name for q in (Path(__file__).parent.parent / "scenes").glob("*.toml"))
+        from multiscale._shipped import SCENES  # the checkout's scenes/, or the installed package's
+
+        presets = sorted(q.name for q in SCENES.glob("*.toml"))
         hint = f"presets in scenes/: {', '.join(presets)}" if presets else "give the path of a .toml file"
         raise SceneError(f"scene file '{path}' not found. Hint: {hint}")
     try:

@@ -15,7 +15,6 @@ DEM knobs rerun the pipeline through the upscaling for each value.
 from __future__ import annotations
 
 import dataclasses
-import json
 import logging
 import time
 from pathlib import Path
@@ -23,6 +22,10 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from multiscale.atomic import write_json_atomic, write_text_atomic
+from multiscale.mpi import collective, world
+from multiscale.rundir import (REGIONS, cell_regions, load_cells, load_cells_meta, load_dem_summary, load_lbm,
+                               load_levels, load_snapshot, load_upscale, region_indices, stage_dir)
 from multiscale.scene import Scene
 
 __all__ = ["KNOBS", "DEFAULT_KNOBS", "tradeoff"]
@@ -39,6 +42,8 @@ KNOBS: dict[str, dict[str, Any]] = {
     "cell_size_d50": {"values": (2, 3, 4, 5, 6), "reference": 6},
     "fem_refine": {"values": (1, 2, 3, 4), "reference": 4},
     "fem_solver": {"values": ("direct", "iterative"), "reference": "direct"},
+    # periodic: exact for a periodic medium, and linear bounds it from above (multiscale.upscale docs)
+    "fem_bc": {"values": ("no-flow", "linear", "periodic"), "reference": "periodic"},
     "dem_timestep_fraction": {"values": (0.05, 0.1, 0.2, 0.3, 0.4), "reference": 0.05},
     "dem_inertial_number": {"values": (1e-4, 1e-3, 1e-2), "reference": 1e-4},
     "dem_stiffness": {"values": (0.25, 1.0, 4.0, 16.0), "reference": 16.0},
@@ -46,7 +51,7 @@ KNOBS: dict[str, dict[str, Any]] = {
 }
 #: Swept when ``--knobs`` is not given (dem_grains costs the DEM of an 8x larger specimen: opt in).
 DEFAULT_KNOBS = tuple(k for k in KNOBS if k != "dem_grains")
-IMAGE_KNOBS = ("lbm_tol", "lbm_precision", "lbm_walls", "lbm_tau", "fem_refine", "fem_solver")
+IMAGE_KNOBS = ("lbm_tol", "lbm_precision", "lbm_walls", "lbm_tau", "fem_refine", "fem_solver", "fem_bc")
 
 
 def _timed(fn: Callable[[], Any]) -> tuple[Any, float]:
@@ -77,19 +82,16 @@ class _Probe:
 
 
 def _probe(base: Path) -> _Probe:
-    from multiscale.dem.stage import load_snapshot
-    from multiscale.voxel.stage import load_cells, load_levels
-
-    meta, images = load_cells(base / "cells")
-    levels = load_levels(base / "cells")
+    meta, images = load_cells(stage_dir(base, "cells"))
+    levels = load_levels(stage_dir(base, "cells"))
     last = meta["snapshots"][-1]
     chosen = []
-    for region in ("band", "host", "image"):
-        chosen += [i for i, c in enumerate(last["cells"]) if c["region"] == region][:2]
+    for region in REGIONS:
+        chosen += region_indices(last["cells"], region)[:2]
     particles = None
     if meta["source"] != "image":
-        particles, _ = load_snapshot(base / "dem", last["strain"])
-    lbm = json.loads((base / "lbm" / "lbm.json").read_text())
+        particles, _ = load_snapshot(stage_dir(base, "dem"), last["strain"])
+    lbm = load_lbm(stage_dir(base, "lbm"))
     return _Probe(images=[images[last["label"]][i] for i in chosen],
                   levels=[levels[last["label"]][i] for i in chosen], voxel_size=meta["voxel_size"],
                   particles=particles, cells_meta=meta,
@@ -140,7 +142,8 @@ def _lbm_knob(scene: Scene, probe: _Probe, knob: str, value) -> list[tuple[str, 
 
 def _tau_knob(scene: Scene, value) -> list[tuple[str, float, float, float]]:
     """A simple-cubic sphere array (c = 0.343, diameter max(16, voxels_per_d50)) against Zick & Homsy."""
-    from multiscale.lbm import permeability, sphere_array, sphere_array_level, zick_homsy_permeability
+    from multiscale.lbm import permeability
+    from multiscale.validation import sphere_array, sphere_array_level, zick_homsy_permeability
 
     diameter = max(16, scene.analysis.voxels_per_d50)
     solid, radius = sphere_array(diameter, 0.343)
@@ -156,15 +159,16 @@ def _fem_knob(scene: Scene, probe: _Probe, knob: str, value, comm) -> list[tuple
 
     meta = probe.cells_meta
     k_sym = [np.asarray(c["k_sym"]) for c in probe.lbm["snapshots"][-1]["cells"]]
-    specimen = snapshot_field(meta, k_sym, [c["region"] for c in meta["snapshots"][-1]["cells"]], scene.seed)
+    specimen = snapshot_field(meta, k_sym, cell_regions(meta["snapshots"][-1]["cells"]), scene.seed)
     if specimen is not None:
         field, size, _ = specimen
     else:  # an image: its own grid of cells
         field, size = np.asarray(k_sym).reshape(tuple(meta["grid"]) + (3, 3)), meta["cell_size"]
     refine = value if knob == "fem_refine" else scene.analysis.fem_refine
     solver = value if knob == "fem_solver" else choose_solver(field[..., 0, 0].size, refine)
+    bc = value if knob == "fem_bc" else scene.analysis.fem_bc
     result, seconds = _timed(lambda: effective_permeability(check_tensors(field, FLOOR), size, refine=refine,
-                                                            solver=solver, bc=scene.analysis.fem_bc, comm=comm))
+                                                            solver=solver, bc=bc, comm=comm))
     return [("k_eff_normal_m2", float(result.k_eff[2, 2]), seconds),
             ("k_eff_parallel_m2", float(result.k_eff[0, 0]), seconds)]
 
@@ -188,9 +192,9 @@ def _dem_knob(scene: Scene, out: Path, knob: str, value, comm) -> list[tuple[str
     folder = out / "runs" / f"{knob}_{value:g}"
     steps = pipeline.run(variant, folder, stages=["upscale"], force=True, comm=comm)
     seconds = sum(s["seconds"] for s in steps.values())
-    dem = json.loads((folder / "dem" / "summary.json").read_text())
-    cells = json.loads((folder / "cells" / "cells.json").read_text())
-    up = json.loads((folder / "upscale" / "upscale.json").read_text())["snapshots"][-1]["regions"]
+    dem = load_dem_summary(stage_dir(folder, "dem"))
+    cells = load_cells_meta(stage_dir(folder, "cells"))
+    up = load_upscale(stage_dir(folder, "upscale"))["snapshots"][-1]["regions"]
     ratio = up["band"]["fem"]["k_eff"][2][2] / up["host"]["fem"]["k_eff"][2][2]
     return [("peak_stress_ratio", dem["peak_stress_ratio"], seconds),
             ("final_volumetric_strain", dem["final_volumetric_strain"], seconds),
@@ -217,12 +221,9 @@ def tradeoff(scene: Scene, out, knobs: Sequence[str] | None = None, comm=None) -
 
     Returns the rows written to ``tradeoff.json``. Collective under MPI (rank 0 writes).
     """
-    from mpi4py import MPI
-
     from multiscale import pipeline
-    from multiscale.pipeline import write_json_atomic, write_text_atomic
 
-    comm = comm if comm is not None else MPI.COMM_WORLD
+    comm = comm if comm is not None else world()
     knobs = list(knobs) if knobs else list(DEFAULT_KNOBS if scene.source.kind != "image" else IMAGE_KNOBS)
     for knob in knobs:
         if knob not in KNOBS:
@@ -258,7 +259,7 @@ def tradeoff(scene: Scene, out, knobs: Sequence[str] | None = None, comm=None) -
             _pareto(rows, knob, out / "figures" / f"pareto_{knob}.png")
         return rows
 
-    return pipeline.collective(comm, write)
+    return collective(comm, write)
 
 
 def _rows(knob: str, spec: dict, measured: dict) -> list[dict]:
@@ -306,12 +307,10 @@ def _markdown(scene: Scene, rows: list[dict]) -> str:
 
 
 def _pareto(rows: list[dict], knob: str, path: Path) -> None:
-    import matplotlib
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(5.5, 4), dpi=120)
+    fig = Figure(figsize=(5.5, 4), dpi=120)
+    ax = fig.subplots()
     mine = [r for r in rows if r["knob"] == knob and r.get("error") is not None]
     for quantity in sorted({r["quantity"] for r in mine}):
         sel = [r for r in mine if r["quantity"] == quantity]
@@ -330,4 +329,3 @@ def _pareto(rows: list[dict], knob: str, path: Path) -> None:
         ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path)
-    plt.close(fig)

@@ -1,11 +1,17 @@
-"""Versions of multiscale and of the stack it runs on (for ``info`` and run manifests)."""
+"""Versions of multiscale and of the stack it runs on (for ``info`` and run manifests).
+
+Both functions are cached for the life of the process: the stack does not change under a running
+program, and asking LIGGGHTS costs a process start.
+"""
 
 from __future__ import annotations
 
+import functools
 import importlib.metadata
 import platform
 import shutil
 import subprocess
+import tempfile
 
 import multiscale
 from multiscale._subprocess import mpi_free_env
@@ -22,14 +28,30 @@ _DISTRIBUTIONS = {
 }
 
 
+@functools.lru_cache(maxsize=None)
 def liggghts_version(executable: str = "liggghts") -> str | None:
-    """The version line LIGGGHTS prints (``None`` when the binary is not on PATH)."""
+    """The version LIGGGHTS prints for ``-h``.
+
+    It runs in a temporary folder (LIGGGHTS writes ``log.liggghts`` where it starts), without the
+    MPI job wiring of this process.
+
+    Parameters
+    ----------
+    executable : str
+        Name or path of the LIGGGHTS binary.
+
+    Returns
+    -------
+    str or None
+        E.g. ``"3.8.0"``; ``None`` when the binary is not on ``PATH``, fails or prints no version.
+    """
     path = shutil.which(executable)
     if path is None:
         return None
     try:
-        out = subprocess.run([path, "-h"], capture_output=True, text=True, timeout=30,
-                             stdin=subprocess.DEVNULL, env=mpi_free_env()).stdout
+        with tempfile.TemporaryDirectory(prefix="multiscale-liggghts-") as folder:
+            out = subprocess.run([path, "-h"], capture_output=True, text=True, timeout=30, cwd=folder,
+                                 stdin=subprocess.DEVNULL, env=mpi_free_env()).stdout
     except (OSError, subprocess.TimeoutExpired):
         return None
     for line in out.splitlines():
@@ -41,11 +63,21 @@ def liggghts_version(executable: str = "liggghts") -> str | None:
 def versions(liggghts: bool = True) -> dict[str, str | None]:
     """Versions of multiscale, Python and the stack, read without importing the heavy modules.
 
+    Parameters
+    ----------
+    liggghts : bool
+        Also ask the LIGGGHTS binary (:func:`liggghts_version`).
+
     Returns
     -------
     dict
-        Package name -> version string, ``None`` for what is not installed.
+        Package name -> version string, ``None`` for what is not installed (a new dict each call).
     """
+    return dict(_versions(liggghts))
+
+
+@functools.lru_cache(maxsize=None)
+def _versions(liggghts: bool) -> dict[str, str | None]:
     out: dict[str, str | None] = {"multiscale": multiscale.__version__, "python": platform.python_version()}
     for name, dist in _DISTRIBUTIONS.items():
         try:

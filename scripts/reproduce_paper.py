@@ -92,7 +92,7 @@ def _claims(results: dict, paper: dict, darcy: float) -> list[tuple[str, str, st
     return rows
 
 
-def write_record(run: Path, dest: Path, command: str) -> None:
+def write_record(run: Path, dest: Path, command: str, note: str = "") -> None:
     from multiscale import DARCY
     from multiscale.report import PAPER
 
@@ -115,11 +115,11 @@ def write_record(run: Path, dest: Path, command: str) -> None:
     rows = _claims(results, PAPER, DARCY)
     total = sum(t["seconds"] for t in timings.values())
     lines = ["# The paper scene, run end to end at the paper's scale", "",
-             f"129,000 grains (`scenes/paper.toml`), made by commit `{_commit()}` of multiscale "
-             f"{manifest.get('multiscale_version')}. Lengths: 1 mm of the paper = 1 d50 (unit cells 4 d50, "
+             f"129,000 grains (`scenes/paper.toml`), recorded at commit `{_commit()}` (multiscale "
+             f"{manifest.get('multiscale_version')}). Lengths: 1 mm of the paper = 1 d50 (unit cells 4 d50, "
              "Cheeger boxes of side 1 – 8 d50, k compared as k / d50²); χ is a voxel count, quoted with its "
              "resolution.", "",
-             "Command:", "", "```", command, "```", "",
+             "Command:", "", "```", command, "```", ""] + ([note, ""] if note else []) + [
              f"Machine: {_machine()}.", "",
              "| stage | seconds | minutes |", "| --- | --- | --- |"]
     lines += [f"| {name} | {t['seconds']:.0f} | {t['seconds'] / 60:.1f} |" for name, t in timings.items()]
@@ -140,8 +140,9 @@ def main() -> None:
     parser.add_argument("dest", type=Path, help="record folder, e.g. reproductions/paper")
     parser.add_argument("--command", default="mpirun -n 2 python3 -m multiscale run scenes/paper.toml --out runs/paper",
                         help="the command that made the run (written into the README)")
+    parser.add_argument("--note", default="", help="a paragraph on how the run was made (written into the README)")
     args = parser.parse_args()
-    write_record(args.run, args.dest, args.command)
+    write_record(args.run, args.dest, args.command, args.note)
 
 
 if __name__ == "__main__":

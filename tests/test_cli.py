@@ -1,4 +1,4 @@
-"""The command line: one-line errors with exit 2, info, validate, unbuilt stages."""
+"""The command line: one-line errors with exit 2, info, validate, scenes, dry runs, readable output."""
 
 import json
 import os
@@ -12,9 +12,10 @@ from conftest import ROOT
 ENV = {**os.environ, "PYTHONPATH": str(ROOT)}
 
 
-def cli(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "multiscale", *args], capture_output=True, text=True, env=ENV,
-                          cwd=cwd or ROOT, timeout=300)
+def cli(*args, cwd=None, env=None, umask=None):
+    return subprocess.run([sys.executable, "-m", "multiscale", *args], capture_output=True, text=True,
+                          env={**ENV, **(env or {})}, cwd=cwd or ROOT, timeout=600,
+                          preexec_fn=None if umask is None else lambda: os.umask(umask))
 
 
 def test_missing_scene_exits_2_with_one_line(tmp_path):
@@ -42,10 +43,20 @@ def test_run_prints_where_the_report_is(tmp_path):
     (tmp_path / "rock.toml").write_text('[source]\nkind = "image"\npath = "rock.npy"\nthreshold = 125\n'
                                         'voxel_size = 1e-5\ncell_voxels = 16\nmax_cells = 2\n'
                                         '[analysis]\nlbm_tol = 1e-3\n')
-    result = cli("run", str(tmp_path / "rock.toml"), "--out", str(tmp_path / "run"))
+    # a fresh FEM JIT cache: its build log (INFO:root:running build_ext, gcc lines) must shrink to one line
+    result = cli("run", str(tmp_path / "rock.toml"), "--out", str(tmp_path / "run"),
+                 env={"XDG_CACHE_HOME": str(tmp_path / "cache")}, umask=0o022)
     assert result.returncode == 0, result.stderr
     assert f"report: {tmp_path / 'run' / 'report' / 'report.html'}" in result.stderr
     assert "ran cells, topology, lbm, upscale, report" in result.stderr
+    assert result.stderr.count("compiling finite-element kernels, once per machine") == 1, result.stderr
+    for noise in ("INFO:root", "build_ext", "gcc", "\r", "{'"):  # no JIT log, no tqdm frames, no raw dicts
+        assert noise not in result.stderr, (noise, result.stderr)
+    assert len(result.stderr.splitlines()) < 30, result.stderr
+    # under umask 022 a colleague can read every folder and file (mkdtemp/mkstemp would give 0700/0600)
+    for path in [tmp_path / "run", *(tmp_path / "run").rglob("*")]:
+        assert path.stat().st_mode & 0o777 == (0o755 if path.is_dir() else 0o644), path
+    check_results_schema(json.loads((tmp_path / "run" / "report" / "results.json").read_text()))
 
 
 def test_finished_stage_is_reused_by_a_rerun(tmp_path):
@@ -109,3 +120,95 @@ def test_info_under_mpi_prints_once_and_spawns_liggghts_cleanly(capsys):
     else:
         ok = out == ""
     assert_collective(ok, out)
+
+
+def check_results_schema(results):
+    """results.json against the schema shipped in the package (multiscale/report/results.schema.json)."""
+    import jsonschema
+
+    schema = json.loads((ROOT / "multiscale" / "report" / "results.schema.json").read_text())
+    jsonschema.Draft202012Validator.check_schema(schema)
+    jsonschema.Draft202012Validator(schema).validate(results)
+    assert results["format_version"] == schema["properties"]["format_version"]["const"]
+
+
+def test_results_schema_refuses_what_breaks_the_contract():
+    import jsonschema
+
+    good = {"format_version": 1, "scene": {"name": "s", "hash": "0" * 64, "source": "image"},
+            "snapshots": [{"strain": None, "stress": None, "stress_ratio": None,
+                           "specimen": {"k_eff_darcy": [[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]]}}],
+            "band": None, "d50": None, "cell_size": 1e-3, "voxel_size": 1e-5, "timings": {"cells": 1.0},
+            "versions": {"multiscale": "0.2.0"}}
+    check_results_schema(good)
+    for broken in ({**good, "format_version": 2}, {k: v for k, v in good.items() if k != "snapshots"},
+                   {**good, "snapshots": [{**good["snapshots"][0], "specimen": {"k_eff_darcy": [[1.0, 0]]}}]},
+                   {**good, "band": {"center": 0.1, "thickness": -1.0, "normal": [0, 0, 1]}}):
+        with pytest.raises(jsonschema.ValidationError):
+            check_results_schema(broken)
+
+
+def test_version_and_console_script():
+    from multiscale import __version__
+
+    result = cli("--version")
+    assert result.returncode == 0 and result.stdout.strip() == f"multiscale {__version__}"
+    pyproject = (ROOT / "pyproject.toml").read_text()
+    assert 'multiscale = "multiscale.cli:main"' in pyproject and 'dynamic = ["version"]' in pyproject
+    assert "0.2" not in pyproject  # one version string: multiscale/__init__.py
+
+
+def test_scenes_lists_every_shipped_scene_in_one_line_each(tmp_path):
+    result = cli("scenes", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    lines = result.stdout.strip().splitlines()
+    names = sorted(p.stem for p in (ROOT / "scenes").glob("*.toml"))
+    assert [line.split()[0] for line in lines] == names
+    tiny = next(line for line in lines if line.startswith("tiny "))
+    assert "1,500 grains" in tiny and "the smallest scene that exercises every stage" in tiny
+    assert "1,500 grains" in next(line for line in lines if line.startswith("from_dump "))  # read from the dump
+    assert "image" in next(line for line in lines if line.startswith("rock_image "))
+
+
+def test_dry_run_prints_the_plan_and_why_without_running(tmp_path):
+    out = tmp_path / "run"
+    first = cli("run", "tiny", "--dry-run", "--out", str(out), cwd=tmp_path)  # a shipped scene, by name
+    assert first.returncode == 0, first.stderr
+    assert not out.exists()
+    lines = first.stdout.strip().splitlines()
+    assert lines[0] == f"plan for scene 'tiny' in {out}:" and "nothing was run" in lines[-1]
+    assert [line.split()[:3] for line in lines[1:-1]] == [[n, "run", "not"] for n in
+                                                           ("dem", "cells", "topology", "lbm", "upscale", "report")]
+    # a dump scene with its data beside it: the DEM stage imports the dumps in seconds
+    scene_file = tmp_path / "dump.toml"
+    scene_file.write_text((ROOT / "scenes" / "from_dump.toml").read_text())
+    (tmp_path / "data").symlink_to(ROOT / "scenes" / "data")
+    assert cli("run", str(scene_file), "--stages", "dem", "--out", str(out)).returncode == 0
+    plan = cli("run", str(scene_file), "--stages", "cells", "--dry-run", "--out", str(out))
+    assert plan.returncode == 0, plan.stderr
+    rows = {line.split()[0]: line.split(None, 2) for line in plan.stdout.splitlines()[1:-1]}
+    assert rows["dem"][1] == "reuse" and "unchanged" in rows["dem"][2]
+    assert rows["cells"][1:] == ["run", "not run yet"]
+    # another DEM input, forced: the DEM reruns because of the key, cells because the DEM does
+    scene_file.write_text(scene_file.read_text().replace("band_center = 0.069", "band_center = 0.07"))
+    forced = cli("run", str(scene_file), "--stages", "cells", "--dry-run", "--force", "--out", str(out))
+    rows = {line.split()[0]: line.split(None, 2) for line in forced.stdout.splitlines()[1:-1]}
+    assert rows["dem"][1] == "run" and "source.band_center 0.069 -> 0.07" in rows["dem"][2], forced.stdout
+    assert rows["cells"][1:] == ["run", "--force"]
+    assert json.loads((out / "manifest.json").read_text())["scene_content"]["source"]["band_center"] == 0.069
+
+
+def test_progress_is_plain_log_lines_off_a_terminal(monkeypatch, caplog):
+    import logging
+    import time
+
+    from multiscale._console import progress, summary_line
+
+    monkeypatch.setenv("MULTISCALE_PROGRESS_SECONDS", "0.05")
+    with caplog.at_level(logging.INFO, logger="multiscale"):
+        for _ in progress(range(4), "lbm cells"):  # pytest's stderr is not a terminal
+            time.sleep(0.06)
+    lines = [r.getMessage() for r in caplog.records]
+    assert lines and all(line.startswith("lbm cells: ") and " of 4 " in line and "\r" not in line for line in lines)
+    assert "lbm cells: 1 of 4 (25 %)" in lines[0] and len(lines) == 3  # none for the last item: the stage says done
+    assert summary_line({"cells": 4, "band": {"center": 0.06912345}}) == "cells 4, band (center 0.06912)"

@@ -2,6 +2,7 @@
 
 import json
 import math
+import time
 
 import numpy as np
 import pytest
@@ -70,7 +71,7 @@ def test_readers_give_minimum_image_branches(tmp_path):
 
 def test_missing_liggghts_binary(tmp_path):
     with pytest.raises(liggghts.DemError, match="not on PATH"):
-        liggghts.run_deck("in.pack", {}, tmp_path, executable="liggghts-not-installed")
+        liggghts.run_deck("in.pack", {}, tmp_path, executable="liggghts-not-installed", engine="subprocess")
 
 
 def test_liggghts_error_mid_run_shows_its_log(tmp_path):
@@ -79,7 +80,7 @@ def test_liggghts_error_mid_run_shows_its_log(tmp_path):
     (tmp_path / "broken.data").write_text("not a data file\n")
     with pytest.raises(liggghts.DemError, match=r"in.shear exited with status \d+.*Last lines:\n.*ERROR"):
         liggghts.run_deck("in.shear", p.shear_vars(s, tmp_path / "broken.data", tmp_path), tmp_path,
-                          done_marker="MULTISCALE shear done")
+                          done_marker="MULTISCALE shear done", engine="subprocess")
 
 
 SMALL = """
@@ -103,6 +104,10 @@ snapshot_strains = [0.0, 0.01]
 timestep_fraction = 0.2
 [analysis]
 cell_size_d50 = 2.0
+cells_in_band = 1
+cells_in_host = 1
+platen_margin_d50 = 1.0
+host_gap = 0.0
 """
 
 
@@ -137,7 +142,7 @@ def test_tiny_outputs(tiny_dem):
         particles, contacts = load_snapshot(out, strain)
         assert particles.n == s.specimen.grains and contacts.m > particles.n
     assert (out / "figures" / "stress_dilatancy.png").is_file() and (out / "figures" / "rotation_12.png").is_file()
-    assert (out / "snap_12" / "particles.vtk").read_text().startswith("# vtk DataFile")
+    assert (out / "snap_12" / "particles.vtp").read_bytes().startswith(b"<?xml") and (out / "particles.pvd").is_file()
 
 
 def test_tiny_physics(tiny_dem):
@@ -160,6 +165,282 @@ def test_tiny_physics(tiny_dem):
 
 def test_two_liggghts_ranks_agree(tiny_dem, tmp_path):
     s, _, one = tiny_dem
-    two = run_dem(s, tmp_path / "two", ranks=2)
+    two = run_engine("subprocess", s, tmp_path / "two", 2)  # a serial test: 2 ranks through a nested mpirun
     assert two["consolidated_porosity"] == pytest.approx(one["consolidated_porosity"], rel=0.02)
     assert two["peak_stress_ratio"] == pytest.approx(one["peak_stress_ratio"], rel=0.02)
+
+
+# --------------------------------------------------------------------------- in-process LIGGGHTS
+# LIGGGHTS runs inside the Python process (multiscale.dem._library) unless MULTISCALE_DEM_ENGINE
+# says "subprocess"; both run the same decks with the same -var values and the same library code
+# (/usr/bin/liggghts links libliggghts.so.3), so at one rank their results agree bit for bit.
+
+def _small_scene(tmp_path, strain=0.02, grains=400):
+    text = SMALL.format(porosity=0.35).replace("shear_strain = 0.01", f"shear_strain = {strain}")
+    text = text.replace("grains = 400", f"grains = {grains}").replace("aspect = [1.0, 1.0, 1.0]", "aspect = [1.0, 1.0, 1.5]")
+    (tmp_path / "small.toml").write_text(text.replace("snapshot_strains = [0.0, 0.01]",
+                                                      f"snapshot_strains = [0.0, {strain}]"))
+    return scene.load(tmp_path / "small.toml")
+
+
+def _dem_files_equal(a, b, s):
+    """Curves, snapshots and the packing of two DEM stage folders: equal bit for bit."""
+    for name in ("curves.json",):
+        assert json.loads((a / name).read_text()) == json.loads((b / name).read_text()), name
+    for strain in s.loading.snapshot_strains:
+        (pa, ca), (pb, cb) = load_snapshot(a, strain), load_snapshot(b, strain)
+        for field in ("ids", "x", "radius", "v", "omega", "rotation"):
+            np.testing.assert_array_equal(getattr(pa, field), getattr(pb, field), err_msg=field)
+        np.testing.assert_array_equal(ca.force, cb.force)
+    assert (a / "pack" / "packed.data").read_text() == (b / "pack" / "packed.data").read_text()
+
+
+@pytest.fixture(scope="module")
+def small_both(tmp_path_factory):
+    """A 200-grain scene to 2 % strain, once in this process and once as a subprocess (1 rank)."""
+    tmp = tmp_path_factory.mktemp("small")
+    s = _small_scene(tmp, grains=200)
+    return s, tmp, run_engine("library", s, tmp / "library", 1), run_engine("subprocess", s, tmp / "subprocess", 1)
+
+
+def run_engine(engine, s, out, ranks, comm=None):
+    """``run_dem`` with ``MULTISCALE_DEM_ENGINE = engine`` (shared with tests/test_dem_mpi.py)."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv(liggghts.ENGINE_VARIABLE, engine)
+        return run_dem(s, out, ranks=ranks, comm=comm)
+
+
+def test_in_process_equals_subprocess_on_one_rank(small_both):
+    s, tmp, lib, sub = small_both
+    _dem_files_equal(tmp / "library", tmp / "subprocess", s)
+    same = ("consolidated_porosity", "peak_stress_ratio", "packing_pressure", "steps", "mean_overlap_d50")
+    assert {k: lib[k] for k in same} == {k: sub[k] for k in same}
+    for name in ("pack/in.pack.log", "shear/in.shear.log", "shear/curves.txt", "shear/snap_0.02_particles.dump"):
+        assert (tmp / "library" / name).is_file(), name
+    markers = [line for line in (tmp / "library" / "shear" / "in.shear.log").read_text().splitlines()
+               if line.startswith("MULTISCALE")]
+    assert markers == [line for line in (tmp / "subprocess" / "shear" / "in.shear.log").read_text().splitlines()
+                       if line.startswith("MULTISCALE")]
+
+
+_READ_BACK = """atom_style granular
+atom_modify map array
+newton off
+communicate single vel yes
+units si
+processors * * *
+boundary p p p
+read_data ${packed}
+variable friction_now equal ${mu}
+include ${deck_dir}/settings.in
+fix integr all nve/sphere
+compute pairs all pair/gran/local pos id force
+run 1
+write_dump all custom ${out}/atoms.dump id x y z radius omegax omegay omegaz fx fy fz modify sort id format &
+  "%d""" + " %.17g" * 10 + """"
+write_dump all local ${out}/contacts.dump """ + " ".join(f"c_pairs[{k}]" for k in range(1, 13)) + \
+    ' modify format "' + " ".join(["%.17g"] * 12) + '"\n'
+
+
+def read_back(comm, s, packed, out):
+    """Open LIGGGHTS on ``comm``, load ``packed``, step once; atoms and contacts from memory and from
+    the dumps written at the same step (shared with tests/test_dem_mpi.py)."""
+    from multiscale.dem.io import read_dump
+
+    out.mkdir(exist_ok=True)
+    deck = out / "in.readback"
+    if comm.rank == 0:
+        deck.write_text(_READ_BACK)
+    comm.barrier()
+    p = liggghts.plan(s)
+    variables = {k: v for k, v in p.shear_vars(s, packed, out).items()
+                 if k in ("deck_dir", "packed", "out", "E", "nu", "e", "mu", "dt", "skin")}
+    with liggghts.Liggghts(comm, out / "readback.log", out / "readback.screen",
+                           liggghts.deck_args("in.readback", variables)) as lmp:
+        lmp.file(deck)
+        atoms, contacts, natoms = lmp.atoms(), lmp.contacts("pairs"), lmp.natoms
+    if comm.rank != 0:
+        return None
+    _, rows, columns = read_dump(out / "atoms.dump")
+    _, crows, _ = read_dump(out / "contacts.dump")
+    return natoms, atoms, contacts, rows, columns, crows
+
+
+def check_read_back(result, grains):
+    """Memory equals the dumps (printed with 17 digits: exactly), contacts as a set of rows."""
+    natoms, atoms, contacts, rows, columns, crows = result
+    assert natoms == grains and atoms["id"].tolist() == list(range(1, grains + 1))
+    get = {c: rows[:, columns.index(c)] for c in columns}
+    np.testing.assert_array_equal(atoms["id"], get["id"])
+    for key, names in (("x", ("x", "y", "z")), ("omega", ("omegax", "omegay", "omegaz")), ("f", ("fx", "fy", "fz"))):
+        np.testing.assert_array_equal(atoms[key], np.column_stack([get[n] for n in names]), err_msg=key)
+    np.testing.assert_array_equal(atoms["radius"], get["radius"])
+    key = lambda a: a[np.lexsort((a[:, 7], a[:, 6]))]  # noqa: E731 - by (id1, id2)
+    assert contacts.shape == crows.shape and contacts.shape[0] > grains
+    np.testing.assert_array_equal(key(contacts), key(crows))
+
+
+def test_atoms_and_contacts_from_memory(small_both, tmp_path):
+    from mpi4py import MPI
+
+    s, tmp, _, _ = small_both
+    check_read_back(read_back(MPI.COMM_SELF, s, tmp / "library" / "pack" / "packed.data", tmp_path), 200)
+
+
+def test_undefined_deck_variable_is_named_before_liggghts_starts(tmp_path):
+    s = _small_scene(tmp_path)
+    variables = liggghts.plan(s).pack_vars(s, tmp_path)
+    del variables["dt"]
+    with pytest.raises(liggghts.DemError, match=r"settings.in line \d+: variable 'dt' is neither a -var value"):
+        liggghts.run_deck("in.pack", variables, tmp_path, engine="library")
+
+
+def test_liggghts_error_in_process_names_the_deck_line(tmp_path):
+    """A LIGGGHTS ERROR ends the process (exit 1, no exception to catch): the last log line says
+    which deck line failed and why; nothing is left running."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "broken.py"
+    script.write_text(
+        "import logging, sys\nfrom pathlib import Path\nlogging.basicConfig(level=logging.INFO)\n"
+        "from multiscale import scene\nfrom multiscale.dem import liggghts\n"
+        f"s = scene.load({str(ROOT / 'scenes' / 'tiny.toml')!r})\nout = Path({str(tmp_path)!r})\n"
+        "(out / 'broken.data').write_text('not a data file\\n')\n"
+        "liggghts.run_deck('in.shear', liggghts.plan(s).shear_vars(s, out / 'broken.data', out), out, 1,\n"
+        "                  'MULTISCALE shear done', engine='library')\n")
+    result = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, errors="replace",
+                            env={**__import__("os").environ, "PYTHONPATH": str(ROOT)}, timeout=120)
+    assert result.returncode == 1, result.stderr
+    last = result.stderr.strip().splitlines()[-1]
+    assert "DemError: LIGGGHTS stops this process in in.shear: ERROR" in last
+    assert "in.shear line 29: read_data" in last or "at in.shear line" in last
+    assert "collision detected" not in result.stderr  # the second instance's noise is filtered
+
+
+def test_progress_lines_from_the_files(tmp_path):
+    from multiscale.dem._progress import Progress
+
+    (tmp_path / "in.pack.log").write_text("Step Atoms KinEng rke Volume c_p f_pavg v_calm_now\n"
+                                          "  1200 400 1 0 1 5e4 5e4 0.1\n")
+    p = Progress("in.pack", tmp_path, {"fast_steps": 1000, "p_target": 1e5, "max_chunks": 10, "chunk": 100})
+    p.update()
+    assert (p.phase, p.step, p.total, p.bound) == ("packing: servo, frictionless", 1200, None, 3000)
+    assert p.detail == "pressure 5e+04 / target 1e+05 Pa"
+    (tmp_path / "in.shear.log").write_text("MULTISCALE consolidated at step 1000 stress error 0.01\n"
+                                           "MULTISCALE snapshot 0 at step 1000 gamma 0\n")
+    (tmp_path / "curves.txt").write_text("# step ...\n1000 0.1 0 1e5 0 0 1 1 0 6\n1500 0.2 0.005 1e5 1 0 1 1 2 6\n")
+    q = Progress("in.shear", tmp_path, {"snaps": ["0", "0.01"], "steps": [0, 2000], "sigma": 1e5})
+    q.update()
+    assert (q.phase, q.step, q.total) == ("shear", 1500, 3000)
+    assert q.detail == "strain 0.50 % of 1 %, snapshots 1/2"
+
+
+# --------------------------------------------------------------------------- killing the job
+
+def _descendants(pid: int) -> set[int]:
+    """Pids of every process below ``pid`` (from /proc)."""
+    import os
+
+    children: dict[int, list[int]] = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as f:
+                    ppid = int(f.read().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                continue
+            children.setdefault(ppid, []).append(int(entry))
+    out, todo = set(), [pid]
+    while todo:
+        for child in children.get(todo.pop(), []):
+            out.add(child)
+            todo.append(child)
+    return out
+
+
+def _alive(pids: set[int]) -> set[int]:
+    import os
+
+    alive = set()
+    for pid in pids:
+        try:
+            with open(f"/proc/{pid}/stat") as f:
+                if f.read().rsplit(")", 1)[1].split()[0] != "Z":
+                    alive.add(pid)
+        except OSError:
+            pass
+    return alive
+
+
+def _kill_during_pack(command, tmp_path, target, env):
+    """Start ``command``, wait for in.pack's log, SIGTERM the process ``target(child)`` names;
+    return the command lines of the processes below the child then, and of those still running 10 s
+    later."""
+    import os
+    import signal
+    import subprocess
+
+    child = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.time() + 240
+        while not list(tmp_path.glob("out/.tmp-dem-*/pack/in.pack.log")) and time.time() < deadline:
+            time.sleep(0.5)
+        assert list(tmp_path.glob("out/.tmp-dem-*/pack/in.pack.log")), "the DEM did not start"
+        time.sleep(0.2)  # the small DEM ends within seconds on a free core: kill it while it packs
+        tree = _descendants(child.pid)
+        os.kill(target(child, tree), signal.SIGTERM)
+        names = {pid: _cmdline(pid) for pid in tree}
+        child.wait(timeout=60)
+        time.sleep(10)
+        return list(names.values()), [names[pid] for pid in _alive(tree)]
+    finally:
+        if child.poll() is None:
+            child.kill()
+
+
+def _cmdline(pid: int) -> str:
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as f:
+            return f.read().replace(b"\0", b" ").decode(errors="replace")
+    except OSError:
+        return ""
+
+
+def _cli_env(**extra):
+    import os
+
+    return {**os.environ, "PYTHONPATH": str(ROOT), "OMPI_ALLOW_RUN_AS_ROOT": "1",
+            "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM": "1", **extra}
+
+
+def test_sigterm_to_mpirun_during_the_dem_leaves_nothing_running(tmp_path):
+    import shutil
+    import sys
+
+    from multiscale import pipeline
+
+    s = _small_scene(tmp_path)
+    command = [shutil.which("mpirun"), "-n", "2", sys.executable, "-m", "multiscale", "run", str(tmp_path / "small.toml"),
+               "--out", str(tmp_path / "out"), "--stages", "dem"]
+    tree, left = _kill_during_pack(command, tmp_path, lambda child, tree: child.pid, _cli_env())
+    assert sum("multiscale" in c for c in tree) == 2 and not any("liggghts" in c for c in tree)  # in-process
+    assert not left, f"still running after SIGTERM to mpirun: {left}"
+    # resumable: the next run plans the DEM again (and cleans the killed run's .tmp folder)
+    assert [(p.name, p.action) for p in pipeline.plan(s, tmp_path / "out", ["dem"])] == [("dem", "run")]
+
+
+def test_sigterm_to_the_parent_takes_a_liggghts_subprocess_down(tmp_path):
+    """The subprocess engine with a nested ``mpirun -n 2``: killing the Python parent kills mpirun
+    (PR_SET_PDEATHSIG) and so both LIGGGHTS ranks."""
+    import sys
+
+    _small_scene(tmp_path)
+    text = (tmp_path / "small.toml").read_text() + "[run]\ndem_ranks = 2\n"
+    (tmp_path / "small.toml").write_text(text)
+    command = [sys.executable, "-m", "multiscale", "run", str(tmp_path / "small.toml"), "--out", str(tmp_path / "out"),
+               "--stages", "dem"]
+    tree, left = _kill_during_pack(command, tmp_path, lambda child, tree: child.pid,
+                                   _cli_env(**{liggghts.ENGINE_VARIABLE: "subprocess"}))
+    assert sum(c.startswith("/usr/bin/liggghts") for c in tree) == 2, tree
+    assert not left, f"still running after SIGTERM to the parent: {left}"

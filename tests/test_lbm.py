@@ -4,7 +4,10 @@ import numpy as np
 import pytest
 
 from multiscale import DARCY, lbm
+from multiscale.lbm import _kernels
 from multiscale.dem.data import Particles
+from multiscale.validation import (poiseuille_reference, poiseuille_slit, sphere_array, sphere_array_level,
+                                   zick_homsy_permeability)
 from multiscale.voxel import voxelize, wall_distance
 
 from conftest import assert_collective
@@ -12,11 +15,11 @@ from conftest import assert_collective
 
 def test_poiseuille_slit_exact_at_the_nodes():
     width = 9
-    result = lbm.permeability(lbm.poiseuille_slit(width), 1.0, directions=(0,), tol=1e-11,
+    result = lbm.permeability(poiseuille_slit(width), 1.0, directions=(0,), tol=1e-11,
                               keep_velocity=True)
     assert result.converged[0]
     # node-averaged flux with the discrete offset 1/24 of the halfway wall
-    assert result.k[0, 0] == pytest.approx(lbm.poiseuille_reference(width), rel=1e-8)
+    assert result.k[0, 0] == pytest.approx(poiseuille_reference(width), rel=1e-8)
     # velocity per unit driving gradient: y (H - y) / 2 at y = 1/2, 3/2, ... from the wall
     y = np.arange(width) + 0.5
     profile = result.velocity[0][1, 2, 1:, 0]
@@ -26,13 +29,13 @@ def test_poiseuille_slit_exact_at_the_nodes():
 
 
 def test_slit_permeability_scales_with_voxel_size_squared():
-    a = lbm.permeability(lbm.poiseuille_slit(6), 1e-5, directions=(0,), tol=1e-9)
-    b = lbm.permeability(lbm.poiseuille_slit(6), 2e-5, directions=(0,), tol=1e-9)
+    a = lbm.permeability(poiseuille_slit(6), 1e-5, directions=(0,), tol=1e-9)
+    b = lbm.permeability(poiseuille_slit(6), 2e-5, directions=(0,), tol=1e-9)
     assert b.k[0, 0] == pytest.approx(4 * a.k[0, 0], rel=1e-12)
 
 
 def test_slit_does_not_percolate_across_the_walls():
-    result = lbm.permeability(lbm.poiseuille_slit(6), 1.0, tol=1e-8)
+    result = lbm.permeability(poiseuille_slit(6), 1.0, tol=1e-8)
     assert result.percolating == (True, True, False)
     assert np.all(result.k[:, 2] == 0) and np.all(result.k[2, :] == 0)
     assert result.k[0, 0] == pytest.approx(result.k[1, 1], rel=1e-8)
@@ -41,9 +44,9 @@ def test_slit_does_not_percolate_across_the_walls():
 
 def test_zick_homsy_at_32_voxels_per_diameter():
     c = 0.343
-    image, radius = lbm.sphere_array(32, c)
+    image, radius = sphere_array(32, c)
     result = lbm.permeability(image, 1.0, directions=(0,), tol=1e-6)
-    assert result.k[0, 0] == pytest.approx(lbm.zick_homsy_permeability(radius, c), rel=0.03)
+    assert result.k[0, 0] == pytest.approx(zick_homsy_permeability(radius, c), rel=0.03)
     assert result.mach_max <= 0.05 * np.sqrt(3)
 
 
@@ -51,11 +54,11 @@ def test_zick_homsy_at_32_voxels_per_diameter():
 def test_interpolated_walls_meet_zick_homsy_where_the_staircase_does_not(c, d):
     # bench_lbm_validation: at 16 voxels per diameter the staircase is 4-10 % low, the sub-voxel
     # sphere within 1.5 %; at 32 the staircase is 1-5 % low, the sphere within 0.4 %
-    image, radius = lbm.sphere_array(d, c)
-    reference = lbm.zick_homsy_permeability(radius, c)
+    image, radius = sphere_array(d, c)
+    reference = zick_homsy_permeability(radius, c)
     staircase = lbm.permeability(image, 1.0, directions=(0,), tau=2.0, tol=1e-7).k[0, 0]
     sphere = lbm.permeability(image, 1.0, directions=(0,), tau=2.0, tol=1e-7,
-                              wall_level=lbm.sphere_array_level(d, c)).k[0, 0]
+                              wall_level=sphere_array_level(d, c)).k[0, 0]
     assert sphere == pytest.approx(reference, rel=0.005)
     assert abs(sphere / reference - 1) < abs(staircase / reference - 1) / 4
 
@@ -104,7 +107,7 @@ def test_node_shut_along_the_flow_gives_no_spurious_flux():
 
 @pytest.fixture(scope="module")
 def small_array():
-    return lbm.sphere_array(12, 0.216)[0]
+    return sphere_array(12, 0.216)[0]
 
 
 def test_tau_independence(small_array):
@@ -114,7 +117,7 @@ def test_tau_independence(small_array):
 
 
 def test_interpolated_walls_tau_independent_and_float32():
-    image, level = lbm.sphere_array(12, 0.216)[0], lbm.sphere_array_level(12, 0.216)
+    image, level = sphere_array(12, 0.216)[0], sphere_array_level(12, 0.216)
     values = [lbm.permeability(image, 1.0, directions=(0,), tau=tau, tol=1e-8, wall_level=level).k[0, 0]
               for tau in (0.55, 1.0, 5.0)]
     # CLI keeps the steady state a function of Lambda only: the same to 1e-4, as halfway walls
@@ -137,7 +140,7 @@ def test_interpolated_walls_on_a_packing_converge_like_halfway_walls():
 
 
 def test_bad_wall_levels(small_array):
-    level = lbm.sphere_array_level(12, 0.216)
+    level = sphere_array_level(12, 0.216)
     with pytest.raises(ValueError, match="wall_level: shape"):
         lbm.permeability(small_array, 1.0, wall_level=level[:-1])
     with pytest.raises(ValueError, match="not finite"):
@@ -236,13 +239,13 @@ def test_a_growing_mode_is_an_error_not_hidden_by_rescaling(monkeypatch, small_a
         h_out[:] = 1.05 * h_in  # x 11 per 50-step window: never inf within one
         h_out[:, 1] += 1e-3  # seed momentum along +x
 
-    monkeypatch.setattr(lbm.K, "trt_step", amplifying)
+    monkeypatch.setattr(_kernels, "trt_step", amplifying)
     with pytest.raises(FloatingPointError, match="unstable: the velocity kept growing"):
         lbm.permeability(small_array, 1.0, directions=(0,), max_steps=100_000)
 
 
 def test_not_converged_is_reported():
-    image = lbm.sphere_array(12, 0.216)[0]
+    image = sphere_array(12, 0.216)[0]
     result = lbm.permeability(image, 1.0, directions=(0,), tol=1e-12, max_steps=100)
     assert result.converged == {0: False} and result.steps[0] == 100 and np.isfinite(result.k).all()
 
@@ -281,7 +284,7 @@ def test_bad_images():
 def test_cells_spread_over_ranks_match_serial():
     from mpi4py import MPI
 
-    cells = [lbm.sphere_array(8, c)[0] for c in (0.125, 0.216, 0.343)]
+    cells = [sphere_array(8, c)[0] for c in (0.125, 0.216, 0.343)]
     spread = lbm.permeability_cells(cells, 1e-4, comm=MPI.COMM_WORLD, tol=1e-7)
     serial = lbm.permeability_cells(cells, 1e-4, comm=MPI.COMM_SELF, tol=1e-7)
     same = all(np.allclose(a.k, b.k, rtol=1e-12, atol=0) for a, b in zip(spread, serial))
@@ -296,7 +299,68 @@ def test_velocity_field_for_paraview_and_streamline_figure(tmp_path, small_array
     assert velocity[..., 0].mean() == pytest.approx(result.k[0, 0], rel=1e-9)
     lbm.write_vtk(tmp_path / "cell.vtk", small_array, velocity, 2e-4)
     data = (tmp_path / "cell.vtk").read_bytes()
-    assert data.startswith(b"# vtk DataFile") and b"VECTORS velocity double" in data
+    assert data.startswith(b"# vtk DataFile") and b"VECTORS velocity_per_gradient double" in data
     assert len(data) > small_array.size * (1 + 24)
     lbm.plot_streamlines(tmp_path / "streamlines.png", small_array, velocity, axis=0)
     assert (tmp_path / "streamlines.png").stat().st_size > 10_000
+
+
+def test_reference_geometry_examples():
+    import doctest
+
+    from multiscale.validation import _lbm_cases
+
+    assert doctest.testmod(_lbm_cases).failed == 0
+
+
+CACHE_PROBE = """
+import json
+from multiscale import lbm
+from multiscale.lbm import _kernels
+from multiscale.validation import sphere_array, sphere_array_level
+image = sphere_array(8, 0.216)[0]
+lbm.permeability(image, 1.0, directions=(0,), max_steps=100)
+lbm.permeability(image, 1.0, directions=(0,), max_steps=100, precision="float32",
+                 wall_level=sphere_array_level(8, 0.216))
+stats = {name: [sum(getattr(_kernels, name).stats.cache_hits.values()),
+                sum(getattr(_kernels, name).stats.cache_misses.values())]
+         for name in ("trt_step", "trt_step_interpolated", "velocities")}
+print(json.dumps({"stats": stats, "file": _kernels.trt_step.py_func.__code__.co_filename}))
+"""
+
+
+def test_generated_kernels_are_cached_on_disk_for_the_next_process():
+    # each process used to compile the exec-generated TRT kernels again (10-30 s); now a process
+    # after the first loads every variant (float64 halfway, float32 interpolated) from the disk
+    # cache (the user's: the first run here may be the one that fills it)
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    import multiscale
+
+    runs = [json.loads(subprocess.run([sys.executable, "-c", CACHE_PROBE], capture_output=True, text=True,
+                                      check=True).stdout.splitlines()[-1]) for _ in range(2)]
+    assert not runs[1]["file"].startswith(str(Path(multiscale.__file__).parent))  # not in the package
+    assert all(hits > 0 and misses == 0 for hits, misses in runs[1]["stats"].values()), runs[1]
+
+
+def test_kernel_cache_folder_falls_back_and_refuses_shared_folders(tmp_path, monkeypatch):
+    from multiscale.lbm import _cache
+
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    monkeypatch.setenv("MULTISCALE_CACHE_DIR", str(blocker / "sub"))  # cannot be created
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert _cache.cache_root() == tmp_path / "xdg" / "multiscale" / "kernels"
+    shared = tmp_path / "shared"
+    shared.mkdir()
+    shared.chmod(0o777)  # anyone could plant code there
+    monkeypatch.setenv("MULTISCALE_CACHE_DIR", str(shared))
+    assert _cache.cache_root() == tmp_path / "xdg" / "multiscale" / "kernels"
+    namespace = _cache.load_generated("probe", "def f():\n    return 42\n")
+    assert namespace["f"]() == 42 and namespace["f"].__code__.co_filename.startswith(str(tmp_path / "xdg"))
+    stamp = next((tmp_path / "xdg" / "multiscale" / "kernels").glob("probe_*.py")).stat().st_mtime_ns
+    _cache.load_generated("probe", "def f():\n    return 42\n")  # unchanged text: not rewritten
+    assert next((tmp_path / "xdg" / "multiscale" / "kernels").glob("probe_*.py")).stat().st_mtime_ns == stamp

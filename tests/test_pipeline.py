@@ -3,10 +3,12 @@
 import dataclasses
 import json
 import os
+import shutil
 import subprocess
 import sys
 import textwrap
 
+import numpy as np
 import pytest
 from mpi4py import MPI
 
@@ -35,9 +37,9 @@ def counting_stages(log_file):
         return function
 
     return (
-        Stage("a", (), lambda s: {"grains": s.specimen.grains}, make("a")),
-        Stage("b", ("a",), lambda s: {"tol": s.analysis.lbm_tol}, make("b")),
-        Stage("c", ("b",), lambda s: {}, make("c")),
+        Stage("a", (), ("specimen.grains",), make("a")),
+        Stage("b", ("a",), ("analysis.lbm_tol",), make("b")),
+        Stage("c", ("b",), (), make("c")),
     )
 
 
@@ -154,8 +156,7 @@ KILLED_RUN = textwrap.dedent("""
             return {}
         return f
 
-    stages = (Stage("a", (), lambda s: {}, write("a")), Stage("b", ("a",), lambda s: {}, write("b")),
-              Stage("c", ("b",), lambda s: {}, write("c")))
+    stages = (Stage("a", (), (), write("a")), Stage("b", ("a",), (), write("b")), Stage("c", ("b",), (), write("c")))
     report = pipeline.run(scene.load(sys.argv[3]), out, stages=["c"], registry=stages)
     print(",".join(f"{k}:{v['action']}" for k, v in report.items()))
 """)
@@ -191,7 +192,7 @@ def test_pipeline_is_collective(tiny, shared_tmp):
             (ctx.work_dir / "out.txt").write_text("b")
         return {"size": ctx.comm.size}
 
-    stages = pipeline.replace_stage(counting_stages(log_file), "b", function=gather)
+    stages = pipeline.replace_stage(counting_stages(log_file), "b", function=gather, collective=True)
     pipeline.run(tiny, out, stages=["c"], registry=stages)
     again = pipeline.run(tiny, out, stages=["c"], registry=stages)
     ranks = json.loads((out / "b" / "ranks.json").read_text())
@@ -215,3 +216,91 @@ def test_optional_input_finished_earlier_is_read(tiny, tmp_path):
     assert (tmp_path / "run" / "r" / "out.txt").read_text() == full
     fresh = pipeline.plan(tiny, tmp_path / "other", stages=["r"], registry=stages)
     assert fresh[-1].inputs == ("a",)  # nothing finished there: only what the plan runs
+
+
+# --------------------------------------------------------------------------- hashes, leaves, versions
+
+#: Input hashes of today's declarations. The paper scene's DEM (an hour of LIGGGHTS) is found again by
+#: its hash: a change here reruns it, so change these only with the method (and bump the stage version).
+PINNED = {
+    "paper": {"dem": "54e7d2c09fcdef971c8abab8e6fc7ad688c7d02441792216a480ad2edf3afd0b"},
+    "tiny": {"dem": "fad5d8284f4bc723d055dbec14df7cc73c45c4924e6c9c583ab31672d9a1c54b",
+             "cells": "cf32b06664a1d5c95a59c644de9be956ba78d29a9f9c2e0eb44d498724e5b176",
+             "topology": "8ed0c79ed83fff261945fb44ada413970d3c0217b24bb3696162fe0e85702978",
+             "lbm": "6d987ca9e53344313037f238baa44995d6f00e3c9f3ce892293488d2693dcd72",
+             "upscale": "a25204c91f86e89dc0436f45adfcc8b3de72c080683d40ec522adb4899aae63d",
+             "report": "817e12a9c6355695fd17b450c90f2e8792912aecdb10fdbbb7e6a760f1f5ec38"},
+}
+
+
+@pytest.mark.parametrize("name", sorted(PINNED))
+def test_input_hashes_are_pinned(name, tmp_path):
+    sc = scene.load(ROOT / "scenes" / f"{name}.toml")
+    planned = {s.name: s.input_hash for s in pipeline.plan(sc, tmp_path / "run")}
+    assert {k: planned[k] for k in PINNED[name]} == PINNED[name]
+    assert pipeline.stage_hashes(sc) == planned  # a full plan reads every stage: the same hashes
+
+
+def test_old_import_locations_are_the_same_classes():
+    from multiscale import atomic, errors, mpi
+    from multiscale.dem import liggghts
+
+    assert scene.SceneError is errors.SceneError and pipeline.PipelineError is errors.PipelineError
+    assert pipeline.StageFailed is errors.StageFailed and pipeline.StageNotAvailable is errors.StageNotAvailable
+    assert liggghts.DemError is errors.DemError
+    assert pipeline.write_json_atomic is atomic.write_json_atomic and pipeline.collective is mpi.collective
+
+
+def test_atomic_files_honour_the_umask_and_leave_no_temporary(tmp_path):
+    from multiscale.atomic import write_json_atomic, write_npz_atomic, write_text_atomic
+
+    old = os.umask(0o027)
+    try:
+        write_text_atomic(tmp_path / "a.txt", "x")
+        write_json_atomic(tmp_path / "b.json", {"k": [1, 2]})
+        write_npz_atomic(tmp_path / "c.npz", compressed=True, a=np.arange(3))
+    finally:
+        os.umask(old)
+    assert {p.name: p.stat().st_mode & 0o777 for p in tmp_path.iterdir()} == {
+        "a.txt": 0o640, "b.json": 0o640, "c.npz": 0o640}
+    assert json.loads((tmp_path / "b.json").read_text()) == {"k": [1, 2]}
+    with np.load(tmp_path / "c.npz") as f:
+        assert f["a"].tolist() == [0, 1, 2]
+
+
+def test_a_failed_write_keeps_the_old_file(tmp_path):
+    from multiscale.atomic import write_atomic
+
+    (tmp_path / "m.json").write_text("good")
+
+    def half(f):
+        f.write(b"half")
+        raise OSError(28, "No space left on device")
+
+    with pytest.raises(OSError, match="No space"):
+        write_atomic(tmp_path / "m.json", half)
+    assert (tmp_path / "m.json").read_text() == "good" and [p.name for p in tmp_path.iterdir()] == ["m.json"]
+
+
+def test_versions_are_cached_and_leave_no_liggghts_log(tmp_path, monkeypatch):
+    from multiscale import versions as v
+
+    monkeypatch.chdir(tmp_path)
+    v.liggghts_version.cache_clear()
+    v._versions.cache_clear()
+    first = v.versions()
+    calls = []
+    monkeypatch.setattr(v.subprocess, "run", lambda *a, **k: calls.append(a))
+    assert v.versions() == first and not calls  # cached: LIGGGHTS is not asked again
+    assert list(tmp_path.iterdir()) == []  # `liggghts -h` ran in a temporary folder
+    if shutil.which("liggghts"):
+        assert first["liggghts"]
+
+
+@pytest.mark.parametrize("module", ["atomic", "rundir", "stagedef", "registry"])
+def test_doctests(module):
+    import doctest
+    import importlib
+
+    result = doctest.testmod(importlib.import_module(f"multiscale.{module}"))
+    assert result.attempted > 0 and result.failed == 0

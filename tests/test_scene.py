@@ -154,7 +154,7 @@ def test_wrong_type(section, key, value, fragment):
     ("loading", "target_porosity", "0.6", "(0.25, 0.5)"),
     ("analysis", "voxels_per_d50", "3", ">= 4"),
     ("specimen", "grains", "1", ">= 2"),
-    ("analysis", "fem_bc", '"periodic"', "'no-flow'"),
+    ("analysis", "fem_bc", '"dirichlet"', "'no-flow'"),
     ("analysis", "lbm_walls", '"bouzidi"', "'interpolated'"),
     ("run", "stages", '["dem", "lmb"]', "unknown: lmb"),
     ("loading", "timestep_fraction", "0.5", "(0, 0.2]"),
@@ -249,3 +249,54 @@ def test_image_scene_needs_voxel_size_and_raw_shape(tmp_path):
     with pytest.raises(SceneError, match=r"source.shape is missing: a .raw file"):
         scene.load(write(tmp_path, IMAGE.replace("rock.npy", "rock.raw")))
     assert scene.load(write(tmp_path, IMAGE)).source.cell_voxels == 32
+
+
+# --------------------------------------------------------------------------- cells checked before the DEM
+
+
+def _with_cells(band: int, host: int) -> dict:
+    data = tomllib.loads(TINY)
+    data["analysis"].update(cells_in_band=band, cells_in_host=host)
+    return data
+
+
+def test_cell_counts_refused_before_the_dem_are_those_no_dem_box_can_hold():
+    """The check takes the largest box the DEM can end with (porosity 0.5): place_cells on that box
+    accepts the most cells the check allows, so it never refuses a count the DEM could fit."""
+    import re
+
+    from multiscale.band import Band, place_cells
+
+    s = scene.from_dict(_with_cells(1, 1))
+    band_msg = assert_scene_error(_with_cells(10_000, 1), "analysis.cells_in_band = 10000", "before the DEM runs")
+    host_msg = assert_scene_error(_with_cells(1, 10_000), "analysis.cells_in_host = 10000", "platen_margin_d50")
+    most_band = int(re.search(r"allowed at most (\d+)", band_msg).group(1))
+    most_host = int(re.search(r"allowed at most (\d+)", host_msg).group(1))
+    assert scene.from_dict(_with_cells(most_band, most_host)).analysis.cells_in_band == most_band
+    grow = ((1 - s.loading.target_porosity) / (1 - scene.LOOSEST_POROSITY)) ** (1 / 3)
+    box = [grow * n for n in s.specimen_size()]
+    band = Band(center=box[2] / 2, thickness=1e-9, normal=(0.0, 0.0, 1.0), contrast=None)
+    cells = place_cells(band, ((0.0, 0.0, 0.0), box), s.cell_size(), most_band, 0, d50=s.specimen.d50,
+                        platen_margin_d50=s.analysis.platen_margin_d50, host_gap=0.0)
+    assert len(cells) == most_band
+    with pytest.raises(ValueError, match="cells_in_band"):
+        place_cells(band, ((0.0, 0.0, 0.0), box), s.cell_size(), most_band + 1, 0, d50=s.specimen.d50)
+    # host cells: the bound is reached by a band of no thickness at the lower platen margin (every
+    # host layer above it); a real band, thicker and further in, leaves fewer
+    margin = s.analysis.platen_margin_d50 * s.specimen.d50
+    low = Band(center=margin, thickness=0.0, normal=(0.0, 0.0, 1.0), contrast=None)
+    host = dict(d50=s.specimen.d50, platen_margin_d50=s.analysis.platen_margin_d50, host_gap=0.0)
+    assert len(place_cells(low, ((0.0, 0.0, 0.0), box), s.cell_size(), 1, most_host, **host)) == 1 + most_host
+    with pytest.raises(ValueError, match="cells_in_host"):
+        place_cells(low, ((0.0, 0.0, 0.0), box), s.cell_size(), 1, most_host + 1, **host)
+
+
+@pytest.mark.parametrize("band,host,key", [(0, 0, "cells_in_band"), (0, 2, "cells_in_band"), (2, 0, "cells_in_host")])
+def test_zero_cells_in_band_or_host_are_refused(band, host, key):
+    assert_scene_error(_with_cells(band, host), f"analysis.{key} = 0", ">= 1", "band and host")
+
+
+def test_a_top_level_key_is_named_as_a_key_outside_any_section():
+    data = {**tomllib.loads(TINY), "friction": 0.4}
+    message = assert_scene_error(data, "friction = 0.4", "a key outside any section", "[material]")
+    assert "unknown section" not in message

@@ -10,13 +10,14 @@ from multiscale import lbm, scene
 from multiscale.dem.liggghts import DemError
 from multiscale.dem.stage import run_dem
 from multiscale.scene import SceneError
+from multiscale.validation import sphere_array
 
 from test_dem import SMALL
 
 
 @pytest.fixture(scope="module")
 def array():
-    return lbm.sphere_array(12, 0.216)[0]
+    return sphere_array(12, 0.216)[0]
 
 
 def test_tau_at_and_below_one_half_is_refused(array):
@@ -61,9 +62,10 @@ def test_stress_so_low_that_contacts_vanish_is_refused_before_running(tmp_path):
 
 
 def test_stress_the_servo_cannot_reach_is_an_error_not_a_result(tmp_path):
-    """100 Pa on grains of 5e8 Pa: the compacted packing keeps ~1e3 Pa and the servo cannot relax it."""
+    """100 Pa on grains of 5e8 Pa (overlaps of 1e-5 d50): the isotropic pressure servo of in.pack cannot
+    settle there, and says so before any shear."""
     (tmp_path / "s.toml").write_text(SMALL.format(porosity=0.36).replace("normal_stress = 1e5", "normal_stress = 100.0"))
-    with pytest.raises(DemError, match=r"loading.normal_stress = 100: the servo did not hold it"):
+    with pytest.raises(DemError, match=r"loading.normal_stress = 100: in.pack's isotropic servo did not settle at it"):
         run_dem(scene.load(tmp_path / "s.toml"), tmp_path / "out", ranks=1)
 
 

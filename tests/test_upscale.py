@@ -5,13 +5,9 @@ import pytest
 from mpi4py import MPI
 
 from multiscale import upscale
+from multiscale.validation._upscale_cases import laminate_tensor, rotated_tensor as rotated
 
 from conftest import assert_collective
-
-
-def rotated(values, seed=0):
-    q = np.linalg.qr(np.random.default_rng(seed).standard_normal((3, 3)))[0]
-    return q @ np.diag(values) @ q.T
 
 
 def field(shape, tensor):
@@ -121,7 +117,7 @@ def test_bad_tensors_name_the_cell(bad, fragment):
 
 
 @pytest.mark.parametrize("kwargs,fragment", [
-    ({"bc": "periodic"}, "bc = 'periodic'"), ({"solver": "cg"}, "solver = 'cg'"),
+    ({"bc": "dirichlet"}, "bc = 'dirichlet'"), ({"solver": "cg"}, "solver = 'cg'"),
     ({"refine": 0}, "refine = 0"), ({"cell_size": -1.0}, "cell_size"),
 ])
 def test_bad_arguments(kwargs, fragment):
@@ -159,3 +155,118 @@ def test_same_k_eff_on_one_and_two_ranks():
                       f"{np.diag(distributed.k_eff)} vs {np.diag(serial.k_eff)}")
     flux = MPI.COMM_WORLD.allgather(float(distributed.fluxes[0, 0]))
     assert_collective(len(set(flux)) == 1, f"ranks report different fluxes {flux}")
+
+
+# --------------------------------------------------------------------------- periodic boundary conditions
+# Exactness: a homogeneous K and a laminate (cells aligned with the layers) have piecewise-constant
+# exact fluxes with continuous normal components, which lie in RT1; the mixed method then returns
+# them exactly, so only round-off (about 1e-13 relative at contrast 1e4) separates k_eff from K.
+
+
+@pytest.mark.parametrize("tensor", [np.eye(3) * 2e-10, rotated([1e-10, 3e-10, 7e-10]),
+                                    rotated([1e-12, 5e-11, 2e-10], seed=4)],
+                         ids=["isotropic", "rotated-anisotropic", "rotated-contrast-200"])
+@pytest.mark.parametrize("refine", [1, 2])
+def test_periodic_bc_reproduces_homogeneous_tensor(tensor, refine):
+    result = upscale.effective_permeability(field((3, 2, 2), tensor), [0.01, 0.02, 0.015], bc="periodic",
+                                            refine=refine, comm=MPI.COMM_SELF)
+    assert np.abs(result.k_eff - tensor).max() <= 1e-10 * np.abs(tensor).max()
+    assert np.allclose(result.pressure_drops, [0.03, 0.04, 0.03], rtol=1e-12)
+
+
+def test_periodic_layers_give_harmonic_across_and_arithmetic_along():
+    k = layered()
+    result = upscale.effective_permeability(k, 0.01, bc="periodic", comm=MPI.COMM_SELF)
+    exact = np.diag([upscale.arithmetic_mean(k)[0, 0], upscale.arithmetic_mean(k)[1, 1],
+                     upscale.harmonic_mean(k)[2, 2]])
+    assert np.abs(result.k_eff - exact).max() <= 1e-10 * np.abs(exact).max()
+    # the linear condition's side faces short-circuit the layers; periodic does not
+    linear = upscale.effective_permeability(k, 0.01, bc="linear", comm=MPI.COMM_SELF)
+    assert linear.k_eff[2, 2] > 1.5 * result.k_eff[2, 2]
+
+
+@pytest.mark.parametrize("cells_per_layer", [1, 2])
+def test_periodic_laminate_of_rotated_anisotropic_layers_is_exact(cells_per_layer):
+    layers = [rotated(np.array([1.0, 2.0, 5.0]) * v * 1e-12, seed=i) for i, v in enumerate((1.0, 1e4, 10.0, 100.0))]
+    k = np.repeat(np.broadcast_to(np.asarray(layers)[None, None], (2, 3, 4, 3, 3)), cells_per_layer, axis=2)
+    result = upscale.effective_permeability(k, [0.01, 0.02, 0.005], bc="periodic", comm=MPI.COMM_SELF)
+    exact = laminate_tensor(layers)
+    scale = np.sqrt(np.outer(np.diag(exact), np.diag(exact)))  # entry ij against sqrt(k_ii k_jj)
+    assert (np.abs(exact) / scale)[np.triu_indices(3, 1)].min() > 1e-3  # a full tensor: every coupling seen
+    assert (np.abs(result.k_eff - exact) / scale).max() <= 1e-10  # measured 2e-13
+
+
+def test_laminate_reference_reduces_to_the_wiener_bounds():
+    layers = [np.diag([1.0, 2.0, 3.0]) * v for v in (1.0, 10.0, 100.0)]
+    exact = laminate_tensor(layers, thickness=[1.0, 2.0, 1.0])
+    h = np.array([1.0, 2.0, 1.0]) / 4
+    values = np.array([1.0, 10.0, 100.0])
+    assert exact[0, 0] == pytest.approx(np.sum(h * values))
+    assert exact[1, 1] == pytest.approx(2 * np.sum(h * values))
+    assert exact[2, 2] == pytest.approx(3 / np.sum(h / values))
+    assert np.abs(exact - np.diag(np.diag(exact))).max() == 0
+
+
+def test_periodic_random_field_is_symmetric_bounded_and_below_linear():
+    k = lognormal((4, 4, 3), 1.5, seed=7)
+    periodic = upscale.effective_permeability(k, 0.01, bc="periodic", comm=MPI.COMM_SELF)
+    linear = upscale.effective_permeability(k, 0.01, bc="linear", comm=MPI.COMM_SELF)
+    scale = np.abs(periodic.k_eff).max()
+    assert np.abs(periodic.k_eff - periodic.k_eff.T).max() <= 1e-10 * scale
+    assert np.abs(periodic.k_eff - np.diag(np.diag(periodic.k_eff))).max() > 1e-4 * scale  # really off-diagonal
+    lo, hi = np.diag(upscale.harmonic_mean(k)), np.diag(upscale.arithmetic_mean(k))
+    assert np.all(lo <= np.diag(periodic.k_eff)) and np.all(np.diag(periodic.k_eff) <= hi)
+    # both minimise 1/2 (K^-1 u, u) - G.int(u) over div-free RT fluxes, periodic ones a subset of
+    # all: G.K_linear.G >= G.K_periodic.G for every G (Loewner order), also discretely
+    assert np.linalg.eigvalsh(linear.k_eff - periodic.k_eff).min() >= -1e-10 * scale
+
+
+def test_periodic_iterative_matches_direct():
+    k = lognormal((4, 3, 3), 2.0, seed=5)
+    direct = upscale.effective_permeability(k, 0.01, bc="periodic", solver="direct", comm=MPI.COMM_SELF)
+    iterative = upscale.effective_permeability(k, 0.01, bc="periodic", solver="iterative", comm=MPI.COMM_SELF)
+    assert np.abs(iterative.k_eff - direct.k_eff).max() <= 1e-6 * np.abs(direct.k_eff).max()
+
+
+def test_periodic_xdmf_writes_the_total_pressure(tmp_path):
+    k = field((2, 2, 2), np.eye(3) * 1e-12)
+    upscale.effective_permeability(k, 0.01, bc="periodic", comm=MPI.COMM_SELF, xdmf=str(tmp_path / "p.xdmf"))
+    text = (tmp_path / "p.xdmf").read_text()
+    assert all(name in text for name in ("pressure", "flux", "permeability"))
+
+
+def test_petsc_objects_are_released_when_a_solve_fails(monkeypatch):
+    from petsc4py import PETSc
+
+    from multiscale.upscale import _solver
+
+    destroyed = []
+
+    def record(*objects):
+        destroyed.extend(type(o).__name__ for o in objects if o is not None)
+        return real(*objects)
+
+    def fail(*args):
+        raise RuntimeError("upscale: forced failure")
+
+    real = _solver._destroy
+    monkeypatch.setattr(_solver, "_destroy", record)
+    monkeypatch.setattr(_solver, "_check_converged", fail)
+    with pytest.raises(RuntimeError, match="forced failure"):
+        upscale.effective_permeability(field((1, 1, 1), np.eye(3) * 1e-12), 0.01, bc="periodic", comm=MPI.COMM_SELF)
+    assert {"KSP", "Mat", "Vec"} <= set(destroyed)
+    assert not [name for name in PETSc.Options().getAll() if name.startswith("upscale_")]
+
+
+@pytest.mark.mpi
+def test_periodic_same_tensor_on_one_and_two_ranks():
+    k = lognormal((4, 3, 3), 1.0, seed=9)
+    distributed = upscale.effective_permeability(k, 0.01, bc="periodic", comm=MPI.COMM_WORLD)
+    serial = upscale.effective_permeability(k, 0.01, bc="periodic", comm=MPI.COMM_SELF)
+    scale = np.abs(serial.k_eff).max()
+    assert_collective(np.abs(distributed.k_eff - serial.k_eff).max() <= 1e-8 * scale,
+                      f"{distributed.k_eff} vs {serial.k_eff}")
+    tensor = rotated([1e-10, 3e-10, 7e-10])
+    homogeneous = upscale.effective_permeability(field((3, 2, 2), tensor), 0.01, bc="periodic", comm=MPI.COMM_WORLD)
+    assert_collective(np.abs(homogeneous.k_eff - tensor).max() <= 1e-10 * np.abs(tensor).max(),
+                      f"{homogeneous.k_eff} vs {tensor}")

@@ -28,7 +28,7 @@ def test_raw_of_the_wrong_size_and_2d_images_are_refused(grey, tmp_path):
     with pytest.raises(ValueError, match=r"420 bytes, but shape \[5, 6, 8\] of uint16 needs 480"):
         read_image(tmp_path / "a.raw", shape=(5, 6, 8), dtype="uint16")
     np.save(tmp_path / "flat.npy", grey[:, :, 0])
-    with pytest.raises(ValueError, match="a 2-D array, expected a 3-D image"):
+    with pytest.raises(ValueError, match=r"a 2-D array of shape \[5, 6\], expected a 3-D image"):
         read_image(tmp_path / "flat.npy")
 
 
@@ -64,3 +64,29 @@ def test_synthetic_rock_has_the_asked_porosity():
     rock = synthetic_rock((32, 32, 32), porosity=0.3, grain_radius=4, seed=3)
     pores = float((rock == 50).mean())
     assert 0.27 < pores <= 0.3 and set(np.unique(rock)) == {50, 200}
+
+
+def test_images_that_are_not_finite_real_numbers_are_refused_with_the_count(grey, tmp_path):
+    nan = grey.astype(np.float32)
+    nan[:2, :3, :4] = np.nan  # 24 voxels
+    nan[4, 5, 6] = -np.inf
+    np.save(tmp_path / "nan.npy", nan)
+    with pytest.raises(ValueError, match=r"nan.npy: 25 of 210 voxels are NaN or infinite"):
+        read_image(tmp_path / "nan.npy")
+    with pytest.raises(ValueError, match="25 of 210 voxels are NaN or infinite"):  # a NaN would count as pore
+        segment(nan, 100)
+    np.save(tmp_path / "c.npy", grey.astype(np.complex64))
+    with pytest.raises(ValueError, match=r"c.npy: complex values \(complex64\)"):
+        read_image(tmp_path / "c.npy")
+    (tmp_path / "text.npy").write_text("not numpy")
+    with pytest.raises(ValueError, match="text.npy: not a .npy file"):
+        read_image(tmp_path / "text.npy")
+
+
+def test_a_raw_bool_image_must_hold_only_zeros_and_ones(tmp_path):
+    (np.arange(27) % 2).astype(np.uint8).tofile(tmp_path / "ok.raw")
+    solid = read_image(tmp_path / "ok.raw", shape=(3, 3, 3), dtype="bool")
+    assert solid.dtype == np.bool_ and int(solid.sum()) == 13
+    np.full(27, 200, np.uint8).tofile(tmp_path / "grey.raw")
+    with pytest.raises(ValueError, match="dtype = 'bool' needs bytes 0 and 1, the file holds values up to 200"):
+        read_image(tmp_path / "grey.raw", shape=(3, 3, 3), dtype="bool")

@@ -3,27 +3,36 @@
 Python never writes deck text: it derives the numbers (radius classes, timestep,
 shear rate, servo speed, step counts) from the scene and passes them to
 ``dem_inputs/in.pack`` and ``dem_inputs/in.shear``, which a user can also run by hand.
+:func:`run_deck` runs them in this process on the job's MPI ranks (:class:`Liggghts`, the
+``library`` engine) or, with ``MULTISCALE_DEM_ENGINE=subprocess``, as a ``liggghts`` child.
 """
 
 from __future__ import annotations
 
+import ctypes
+import dataclasses
 import logging
 import math
+import os
 import shutil
+import signal
 import subprocess
 import time
-import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
 from multiscale._subprocess import mpi_free_env
+from multiscale.dem import _library, _mpi, _progress
+from multiscale.dem._errors import DemError
+from multiscale.dem._library import Liggghts
 from multiscale.scene import Scene
 
-__all__ = ["DemError", "DemPlan", "plan", "rayleigh_timestep", "run_deck", "DECKS"]
+__all__ = ["DemError", "DemPlan", "Liggghts", "plan", "rayleigh_timestep", "run_deck", "deck_args", "default_engine",
+           "dem_ranks", "on_root", "world", "DECKS", "ENGINE_VARIABLE"]
 
 log = logging.getLogger(__name__)
 
-DECKS = Path(__file__).resolve().parent.parent.parent / "dem_inputs"
+from multiscale._shipped import DECKS  # noqa: E402 - dem_inputs/: in the installed package or the checkout
 #: Steps of each averaging segment of the grain angular velocity (accumulated rotation).
 SEGMENT_STEPS = 500
 
@@ -88,10 +97,6 @@ def _pack_servo(scene: Scene, box: tuple, dt: float) -> PackServo:
     gain = SERVO_GAIN * load.normal_stress / (3 * modulus * chunk_time)
     return PackServo(loose=loose, fast_steps=fast_steps, gain=gain, max_rate=SERVO_INERTIAL / (spec.d50 * root),
                      chunk=chunk, p_tol=PRESSURE_SETTLED, calm_tol=CALM_SETTLED, max_chunks=400)
-
-
-class DemError(RuntimeError):
-    """LIGGGHTS is missing, failed, or stopped before its end; the message holds its last log lines."""
 
 
 def rayleigh_timestep(radius: float, density: float, youngs_modulus: float, poisson: float) -> float:
@@ -202,26 +207,146 @@ def _format(value) -> list[str]:
     return [str(value)]
 
 
-def run_deck(deck: str, variables: dict, work: Path, ranks: int = 1, done_marker: str = "",
-             executable: str = "liggghts") -> float:
-    """Run ``dem_inputs/<deck>`` with ``-var`` values in ``work``; return the wall time [s].
+#: Environment variable choosing how the decks run: ``library`` (default: LIGGGHTS in this process,
+#: on the job's MPI ranks) or ``subprocess`` (a ``liggghts`` child, under a nested ``mpirun`` for more
+#: than one rank). The subprocess is kept because a LIGGGHTS ``ERROR`` there is a ``DemError`` the
+#: caller can catch, while in the library it ends the process (see :mod:`multiscale.dem._library`).
+ENGINE_VARIABLE = "MULTISCALE_DEM_ENGINE"
+ENGINES = ("library", "subprocess")
+
+
+def default_engine() -> str:
+    """The engine ``run_deck`` uses when none is given: ``$MULTISCALE_DEM_ENGINE`` or ``library``.
 
     Raises
     ------
     DemError
-        The binary is missing, LIGGGHTS exits non-zero, or its log lacks ``done_marker``.
+        The variable holds another value.
     """
+    value = os.environ.get(ENGINE_VARIABLE, "library").strip() or "library"
+    if value not in ENGINES:
+        raise DemError(f"{ENGINE_VARIABLE} = {value!r}: allowed {', '.join(ENGINES)}. Hint: unset it to run "
+                       "LIGGGHTS in this process")
+    return value
+
+
+world = _mpi.world
+on_root = _mpi.on_root
+
+
+def dem_ranks(comm, wanted: int, engine: str | None = None) -> int:
+    """The LIGGGHTS rank count for ``run.dem_ranks = wanted``: capped at ``comm.size`` in this
+    process (said in one line), as asked for the subprocess engine's nested ``mpirun``."""
+    if (engine or default_engine()) == "subprocess":
+        return int(wanted)
+    return _mpi.effective_ranks(comm, wanted)
+
+
+def deck_args(deck: str, variables: dict) -> list[str]:
+    """``-var name value...`` arguments of a deck, exactly as the ``liggghts`` command line takes them."""
+    args = []
+    for name, value in variables.items():
+        args += ["-var", name, *_format(value)]
+    return args
+
+
+def run_deck(deck: str, variables: dict, work: Path, ranks: int = 1, done_marker: str = "",
+             executable: str = "liggghts", comm=None, engine: str | None = None) -> float:
+    """Run ``dem_inputs/<deck>`` with ``-var`` values in ``work``; return the wall time [s].
+
+    Every rank of ``comm`` calls it. With the ``library`` engine LIGGGHTS runs in this process on
+    the first ``ranks`` ranks of ``comm`` (capped at its size) while the others sleep; with the
+    ``subprocess`` engine rank 0 starts ``[mpirun -n ranks] liggghts``. Both write
+    ``work/<deck>.log`` and ``work/<deck>.screen``; rank 0 logs the progress as it runs.
+
+    Parameters
+    ----------
+    deck : str
+        File name in ``dem_inputs/``.
+    variables : dict
+        ``-var`` values (lists for index variables); paths must be absolute.
+    work : Path
+        Folder of the log and screen files (created).
+    ranks : int
+        LIGGGHTS ranks.
+    done_marker : str
+        Text the log must hold at the end (the deck's last ``print``).
+    executable : str
+        The binary of the subprocess engine.
+    comm : mpi4py communicator, optional
+        Default ``MPI.COMM_WORLD``.
+    engine : {"library", "subprocess"}, optional
+        Default :func:`default_engine`.
+
+    Raises
+    ------
+    DemError
+        LIGGGHTS is missing, a deck variable is undefined, LIGGGHTS exits non-zero (subprocess), or
+        its log lacks ``done_marker``. A LIGGGHTS ``ERROR`` in the library ends the process (logged).
+    """
+    comm = comm if comm is not None else _mpi.world()
+    engine = engine or default_engine()
+    if engine not in ENGINES:
+        raise DemError(f"engine = {engine!r}: allowed {', '.join(ENGINES)}")
+    work = Path(work).resolve()  # LIGGGHTS resolves relative paths against the cwd
+    if engine == "subprocess":
+        return _mpi.on_root(comm, lambda: _run_subprocess(deck, variables, work, ranks, done_marker, executable))
+    _mpi.on_root(comm, lambda: (work.mkdir(parents=True, exist_ok=True),
+                                _library.precheck_deck(DECKS / deck, variables)))
+    ranks = max(1, min(int(ranks), comm.size))
+    sub = _mpi.dem_communicator(comm, ranks)
+    seconds, failure = 0.0, None
+    if sub is not None:
+        try:
+            seconds = _run_library(deck, variables, work, sub)
+        except Exception as exc:  # noqa: BLE001 - raised on every rank below
+            failure = exc
+        finally:
+            sub.Free()
+    _mpi.quiet_barrier(comm)
+    failures = [f for f in comm.allgather(None if failure is None else f"{type(failure).__name__}: {failure}") if f]
+    if failures:
+        raise failure or DemError(f"LIGGGHTS {deck} failed on another rank: {failures[0]}")
+    return _mpi.on_root(comm, lambda: _check_log(deck, work, done_marker, 0, "") or seconds)
+
+
+def _run_library(deck: str, variables: dict, work: Path, comm) -> float:
+    """The ``library`` engine on the ranks of ``comm``: the deck in this process; wall time [s]."""
+    with _progress.watch(deck, work, variables, active=comm.rank == 0):
+        start = time.perf_counter()
+        if comm.rank == 0:
+            log.info("LIGGGHTS: %s in this process (%d rank%s)", deck, comm.size, "s" if comm.size > 1 else "")
+        with _library.Liggghts(comm, work / f"{deck}.log", work / f"{deck}.screen", deck_args(deck, variables)) as lmp:
+            lmp.file(DECKS / deck)
+        return time.perf_counter() - start
+
+
+def _check_log(deck: str, work: Path, done_marker: str, returncode: int, output: str) -> None:
+    """Raise :class:`DemError` with the log's last lines unless LIGGGHTS ended well."""
+    logfile = work / f"{deck}.log"
+    text = logfile.read_text(errors="replace") if logfile.is_file() else ""
+    if returncode == 0 and (not done_marker or done_marker in text):
+        return
+    output = text + "\n" + output
+    errors = [line for line in output.splitlines() if line.startswith("ERROR")]
+    lines = [line for line in (text or output).strip().splitlines() if line.strip()][-12:]
+    tail = "\n".join(errors[:1] + [line for line in lines if line not in errors[:1]])
+    what = f"exited with status {returncode}" if returncode else "stopped before its end"
+    raise DemError(f"LIGGGHTS {deck} {what} (log {logfile}). Last lines:\n{tail}")
+
+
+def _run_subprocess(deck: str, variables: dict, work: Path, ranks: int, done_marker: str,
+                    executable: str) -> float:
+    """The ``subprocess`` engine (rank 0 only): ``[mpirun -n ranks] liggghts -in deck -var ...``."""
     binary = shutil.which(executable)
     if binary is None:
         raise DemError(f"LIGGGHTS ('{executable}') is not on PATH. Hint: sudo apt-get install liggghts, or "
                        "run scripts/install.sh")
-    work = Path(work).resolve()  # LIGGGHTS runs with cwd = work: relative paths would point elsewhere
     work.mkdir(parents=True, exist_ok=True)
+    _library.precheck_deck(DECKS / deck, variables)
     logfile = work / f"{deck}.log"
     # screen output stays on stdout: LIGGGHTS aborts without flushing a screen file
-    command = [binary, "-in", str(DECKS / deck), "-echo", "none", "-log", str(logfile)]
-    for name, value in variables.items():
-        command += ["-var", name, *_format(value)]
+    command = [binary, "-in", str(DECKS / deck), "-echo", "none", "-log", str(logfile), *deck_args(deck, variables)]
     if shutil.which("stdbuf"):  # unbuffered, so the error line survives LIGGGHTS's MPI_Abort
         command = ["stdbuf", "-o0", "-e0", *command]
     if ranks > 1:
@@ -231,20 +356,31 @@ def run_deck(deck: str, variables: dict, work: Path, ranks: int = 1, done_marker
         command = [mpirun, "-n", str(ranks), *command]
     env = mpi_free_env({"OMPI_ALLOW_RUN_AS_ROOT": "1", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM": "1",
                         "OMPI_MCA_btl_base_warn_component_unused": "0"})
-    log.info("LIGGGHTS: %s (%d rank%s)", deck, ranks, "s" if ranks > 1 else "")
+    log.info("LIGGGHTS: %s as a subprocess (%d rank%s)", deck, ranks, "s" if ranks > 1 else "")
     log.debug("command: %s", " ".join(command))
     start = time.perf_counter()
-    # LIGGGHTS may echo bytes of a broken input file: never let them turn an error into a decode error
-    result = subprocess.run(command, cwd=work, env=env, capture_output=True, text=True, errors="replace",
-                            stdin=subprocess.DEVNULL)
+    with open(work / f"{deck}.screen", "w", errors="replace") as screen:
+        # its own process group, and SIGTERM to it when this process dies (Linux), so that neither
+        # a kill of this process nor of its mpirun leaves LIGGGHTS ranks behind; started before the
+        # progress thread (preexec_fn is unsafe while other threads run)
+        child = subprocess.Popen(command, cwd=work, env=env, stdout=screen, stderr=subprocess.STDOUT,
+                                 stdin=subprocess.DEVNULL, start_new_session=True, preexec_fn=_die_with_parent)
+        try:
+            with _progress.watch(deck, work, variables):
+                returncode = child.wait()
+        finally:
+            if child.poll() is None:
+                os.killpg(child.pid, signal.SIGTERM)
+                child.wait()
     seconds = time.perf_counter() - start
-    (work / f"{deck}.screen").write_text(result.stdout + result.stderr)
-    text = logfile.read_text(errors="replace") if logfile.is_file() else ""
-    if result.returncode != 0 or (done_marker and done_marker not in text):
-        output = text + "\n" + result.stdout + result.stderr
-        errors = [line for line in output.splitlines() if line.startswith("ERROR")]
-        lines = [line for line in (text or output).strip().splitlines() if line.strip()][-12:]
-        tail = "\n".join(errors[:1] + [line for line in lines if line not in errors[:1]])
-        what = f"exited with status {result.returncode}" if result.returncode else "stopped before its end"
-        raise DemError(f"LIGGGHTS {deck} {what} (log {logfile}). Last lines:\n{tail}")
+    _check_log(deck, work, done_marker, returncode, (work / f"{deck}.screen").read_text(errors="replace"))
     return seconds
+
+
+_PRCTL = getattr(ctypes.CDLL(None), "prctl", None)  # resolved here: the child must not load libraries
+
+
+def _die_with_parent() -> None:
+    """In the child before exec: ask Linux for SIGTERM when the parent dies (``PR_SET_PDEATHSIG``)."""
+    if _PRCTL is not None:
+        _PRCTL(1, signal.SIGTERM)  # 1 = PR_SET_PDEATHSIG

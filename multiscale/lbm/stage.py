@@ -15,21 +15,19 @@ from pathlib import Path
 
 import numpy as np
 
+from multiscale.atomic import write_json_atomic
+from multiscale.mpi import collective
+from multiscale.rundir import cell_regions, load_cells, load_levels
+from multiscale.rundir import load_lbm as load_tensors
 from multiscale.scene import Scene
+from multiscale.stagedef import Stage, StageContext
 
-__all__ = ["lbm_stage", "load_tensors"]
+__all__ = ["lbm_stage", "load_tensors", "STAGE"]
 
 log = logging.getLogger(__name__)
 
 #: Flow direction of the streamline figures (x: the shear direction).
 STREAMLINE_AXIS = 0
-
-
-def load_tensors(stage_dir) -> dict:
-    """``lbm.json`` of a finished stage."""
-    import json
-
-    return json.loads((Path(stage_dir) / "lbm.json").read_text())
 
 
 def _row(result) -> dict:
@@ -42,8 +40,6 @@ def _row(result) -> dict:
 def lbm_stage(scene: Scene, out: Path, cells_dir: Path, comm) -> dict:
     """Run the ``lbm`` stage into ``out`` (collective over ``comm``); returns its summary."""
     from multiscale.lbm import permeability_cells, plot_streamlines, write_vtk
-    from multiscale.pipeline import collective, write_json_atomic
-    from multiscale.voxel.stage import load_cells, load_levels
 
     out = Path(out)
     walls = scene.analysis.lbm_walls
@@ -60,7 +56,7 @@ def lbm_stage(scene: Scene, out: Path, cells_dir: Path, comm) -> dict:
     precision = scene.analysis.lbm_precision
     results = permeability_cells(flat, voxel, comm=comm, tol=tol, precision=precision, wall_levels=flat_levels)
     last = meta["snapshots"][-1]
-    regions = [c["region"] for c in last["cells"]]
+    regions = cell_regions(last["cells"])
     chosen = []  # (name, cell index) for the streamline figures
     for region in ("band", "host"):
         if region in regions:
@@ -99,3 +95,16 @@ def lbm_stage(scene: Scene, out: Path, cells_dir: Path, comm) -> dict:
                 "max_mach": float(max(r.mach_max for r in results))}
 
     return collective(comm, write)
+
+
+# --------------------------------------------------------------------------- the stage declaration
+
+
+def run(ctx: StageContext) -> dict:
+    """The ``lbm`` stage (see the module doc); every rank calls it."""
+    return lbm_stage(ctx.scene, ctx.work_dir, ctx.inputs["cells"], ctx.comm)
+
+
+STAGE = Stage(name="lbm", requires=("cells",),
+              keys=("analysis.lbm_tol", "analysis.lbm_precision", "analysis.lbm_walls"), function=run, collective=True,
+              version="0.2.0")

@@ -12,7 +12,6 @@ Values a scene does not produce (stress without contacts, topology not run ...) 
 from __future__ import annotations
 
 import base64
-import json
 import logging
 import shutil
 from pathlib import Path
@@ -20,7 +19,11 @@ from pathlib import Path
 import numpy as np
 
 from multiscale import DARCY
+from multiscale.atomic import write_json_atomic, write_text_atomic
+from multiscale.rundir import (REGIONS, load_cells_meta, load_dem_summary, load_lbm, load_topology, load_upscale,
+                               region_indices)
 from multiscale.scene import Scene
+from multiscale.stagedef import Stage, StageContext
 
 __all__ = ["report_stage", "PAPER", "build_results"]
 
@@ -71,26 +74,26 @@ def _dem_results(summary: dict | None) -> dict | None:
     return {k: summary.get(k) for k in DEM_KEYS}
 
 
-def _read(path: Path):
-    return json.loads(path.read_text()) if path.is_file() else None
-
-
 def _darcy(tensor):
     return None if tensor is None else (np.asarray(tensor) / DARCY).tolist()
 
 
 def _region_results(region: str, cells: list, lbm_cells, topo, up) -> dict | None:
-    idx = [i for i, c in enumerate(cells) if c["region"] == region]
+    idx = region_indices(cells, region)
     if not idx:
         return None
     out = {"porosity": float(np.mean([cells[i]["porosity"] for i in idx])), "euler_mean": None, "euler_cells": None,
-           "cheeger_mean": None, "k_cells": None, "k_normal_darcy": None, "k_parallel_darcy": None,
+           "euler_exact_mean": None, "euler_exact_cells": None, "cheeger_mean": None, "k_cells": None,
+           "k_normal_darcy": None, "k_parallel_darcy": None,
            "k_arithmetic_darcy": None, "k_harmonic_darcy": None, "k_geometric_darcy": None,
            "k_kozeny_carman_darcy": None, "cells": len(idx),
            "porosity_cells": [cells[i]["porosity"] for i in idx]}
     if topo is not None:
         euler = [topo["euler_cells"][i] for i in idx]
         out["euler_cells"], out["euler_mean"] = euler, float(np.mean(euler))
+        if topo.get("euler_exact_cells") is not None:
+            exact = [topo["euler_exact_cells"][i] for i in idx]
+            out["euler_exact_cells"], out["euler_exact_mean"] = exact, float(np.mean(exact))
         if topo["cheeger"] is not None and region in ("band", "host"):
             out["cheeger_mean"] = topo["cheeger"][f"{region}_mean"]
             out["cheeger_largest_boxes"] = topo["cheeger"][f"{region}_largest_boxes"]
@@ -113,11 +116,11 @@ def build_results(scene: Scene, inputs: dict, manifest: dict | None) -> dict:
     """The ``results.json`` document from the finished stages' folders (``inputs``: name -> folder)."""
     from multiscale.versions import versions
 
-    get = lambda stage, name: _read(inputs[stage] / name) if stage in inputs else None  # noqa: E731
-    cells = get("cells", "cells.json")
-    topo = get("topology", "topology.json")
-    lbm = get("lbm", "lbm.json")
-    up = get("upscale", "upscale.json")
+    get = lambda stage, load: load(inputs[stage]) if stage in inputs else None  # noqa: E731
+    cells = get("cells", load_cells_meta)
+    topo = get("topology", load_topology)
+    lbm = get("lbm", load_lbm)
+    up = get("upscale", load_upscale)
     snapshots = []
     for s, snap in enumerate(cells["snapshots"]):
         stress = snap["stress"]["specimen"] if snap["stress"] else None
@@ -126,7 +129,7 @@ def build_results(scene: Scene, inputs: dict, manifest: dict | None) -> dict:
         topo_s = topo["snapshots"][s] if topo else None
         lbm_s = lbm["snapshots"][s]["cells"] if lbm else None
         up_s = up["snapshots"][s] if up else None
-        for region in ("band", "host", "image"):
+        for region in REGIONS:
             r = _region_results(region, snap["cells"], lbm_s, topo_s, up_s)
             if r is not None and snap["stress"] is not None and snap["stress"].get(region) is not None:
                 r["stress"] = snap["stress"][region]
@@ -139,6 +142,7 @@ def build_results(scene: Scene, inputs: dict, manifest: dict | None) -> dict:
     band = cells["band"]
     timings = {name: rec.get("seconds") for name, rec in (manifest or {}).get("stages", {}).items()}
     results = {
+        "format_version": 1,  # the layout of multiscale/report/results.schema.json; bump when a key changes meaning
         "units_reading": UNITS_READING,
         "scene": {"name": scene.name, "path": scene.path, "hash": scene.content_hash(), "source": scene.source.kind},
         "snapshots": snapshots,
@@ -150,7 +154,7 @@ def build_results(scene: Scene, inputs: dict, manifest: dict | None) -> dict:
     if d50:
         results["euler_voxels_per_d50"] = round(d50 / cells["voxel_size"], 6)
     results["cheeger"] = _cheeger_results(topo)
-    results["dem"] = _dem_results(get("dem", "summary.json"))
+    results["dem"] = _dem_results(get("dem", load_dem_summary))
     if cells["source"] == "image":
         results["image"] = {k: cells[k] for k in ("image_shape", "image_porosity", "grid", "voxels_per_cell")}
     last = snapshots[-1]
@@ -165,7 +169,6 @@ def build_results(scene: Scene, inputs: dict, manifest: dict | None) -> dict:
 
 def report_stage(scene: Scene, out: Path, inputs: dict, manifest: dict | None) -> dict:
     """Write ``results.json``, ``report.md``, ``report.html`` and ``figures/`` into ``out``."""
-    from multiscale.pipeline import write_json_atomic, write_text_atomic
     from multiscale.report.figures import evolution_figure, k_porosity_figure
     from multiscale.report.text import html_report, markdown_report
 
@@ -186,7 +189,7 @@ def report_stage(scene: Scene, out: Path, inputs: dict, manifest: dict | None) -
            for r in ("band", "host", "image")):
         k_porosity_figure(results, figures / "k_vs_porosity.png")
         made.append("k_vs_porosity.png")
-    dem_curves = _read(inputs["dem"] / "summary.json") if "dem" in inputs else None
+    dem_curves = load_dem_summary(inputs["dem"]) if "dem" in inputs else None
     write_json_atomic(out / "results.json", results)
     md = markdown_report(results, made, dem_curves)
     write_text_atomic(out / "report.md", md)
@@ -194,3 +197,16 @@ def report_stage(scene: Scene, out: Path, inputs: dict, manifest: dict | None) -
     write_text_atomic(out / "report.html", html_report(md, images))
     log.debug("report written to %s", out)
     return {"figures": len(made), "snapshots": len(results["snapshots"])}
+
+
+# --------------------------------------------------------------------------- the stage declaration
+
+
+def run(ctx: StageContext) -> dict:
+    """The ``report`` stage: reads what ran (and what finished earlier and is still valid)."""
+    return report_stage(ctx.scene, ctx.work_dir, dict(ctx.inputs), ctx.manifest)
+
+
+STAGE = Stage(name="report", requires=("cells",), keys=(), optional=("dem", "topology", "lbm", "upscale"),
+              upstream_keys=("source.kind",), function=run, collective=False,
+              version="0.3.0")  # 0.3.0: units table, Cheeger by size, exact chi, DEM start state

@@ -11,27 +11,27 @@ __all__ = ["evolution_figure", "k_porosity_figure"]
 COLOURS = {"band": "tab:blue", "host": "tab:red", "image": "tab:green"}
 
 
-def _plt():
-    import matplotlib
+def _figure(**kwargs):
+    """A :class:`matplotlib.figure.Figure` not tied to pyplot: no global state, no backend switch."""
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+    return Figure(**kwargs)
 
 
 def evolution_figure(results: dict, path) -> None:
     """Porosity, mean Euler characteristic and k (normal, parallel) vs shear strain, band and host."""
-    plt = _plt()
     snaps = results["snapshots"]
     strain = [100 * s["strain"] for s in snaps]
-    fig, axes = plt.subplots(1, 3, figsize=(13, 3.8), dpi=120)
+    fig = _figure(figsize=(13, 3.8), dpi=120)
+    axes = fig.subplots(1, 3)
     for region in ("band", "host"):
         c = COLOURS[region]
         rows = [s[region] for s in snaps]
         axes[0].plot(strain, [r["porosity"] for r in rows], "o-", color=c, label=region)
         if rows[0]["euler_mean"] is not None:
-            axes[1].plot(strain, [r["euler_mean"] for r in rows], "o-", color=c, label=region)
+            axes[1].plot(strain, [r["euler_mean"] for r in rows], "o-", color=c, label=f"{region}, voxels")
+        if rows[0].get("euler_exact_mean") is not None:
+            axes[1].plot(strain, [r["euler_exact_mean"] for r in rows], "s--", color=c, label=f"{region}, exact")
         if rows[0]["k_normal_darcy"] is not None:
             axes[2].plot(strain, [r["k_normal_darcy"] for r in rows], "o-", color=c, label=f"{region}, normal (z)")
             axes[2].plot(strain, [r["k_parallel_darcy"] for r in rows], "s--", color=c,
@@ -40,18 +40,18 @@ def evolution_figure(results: dict, path) -> None:
                                 "k upscaled by FEM [D]")):
         ax.set_xlabel("shear strain [%]")
         ax.set_ylabel(label)
-        ax.legend(fontsize=7)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path)
-    plt.close(fig)
 
 
 def k_porosity_figure(results: dict, path) -> None:
     """Cell permeability (mean of the diagonal) vs porosity at every snapshot, with Kozeny-Carman."""
     from multiscale.upscale import kozeny_carman
 
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(5.5, 4.2), dpi=130)
+    fig = _figure(figsize=(5.5, 4.2), dpi=130)
+    ax = fig.add_subplot()
     porosities = []
     for region in ("band", "host", "image"):
         xs, ys = [], []
@@ -74,4 +74,3 @@ def k_porosity_figure(results: dict, path) -> None:
     ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path)
-    plt.close(fig)

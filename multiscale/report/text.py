@@ -131,12 +131,7 @@ _WALLS = {"interpolated": "at the sub-voxel grain surface (interpolated bounce-b
           "halfway": "on the voxel staircase (halfway bounce-back)"}
 
 
-def markdown_report(results: dict, figures: list[str], dem_summary: dict | None) -> str:
-    """The report as markdown (figures referenced as ``figures/<name>``)."""
-    from multiscale.report import PAPER
-
-    snaps = results["snapshots"]
-    first, last = snaps[0], snaps[-1]
+def _header_lines(results: dict) -> list[str]:
     sc = results["scene"]
     lines = [f"# multiscale report: scene `{sc['name']}`", "",
              f"Source: **{sc['source']}**; scene hash `{sc['hash'][:12]}`; d50 = {_f(results['d50'], '.4g')} m; "
@@ -151,75 +146,119 @@ def markdown_report(results: dict, figures: list[str], dem_summary: dict | None)
     if band:
         lines += [f"Shear band: centre z = {band['center']:.4g} m, thickness {band['thickness']:.4g} m"
                   + (f", rotation contrast {band['contrast']:.3g}" if band.get("contrast") else " (given)") + ".", ""]
-    if last.get("band") and last.get("host"):
-        reading, implied = _paper_reading(results)
-        d50 = results["d50"]
-        lines += ["## Beside the paper", "",
-                  "| quantity | paper, band | ours, band | paper, host | ours, host |", "| --- | --- | --- | --- | --- |"]
-        for key, label, fmt in (("porosity", "porosity, first → last snapshot", ".3f"),
-                                ("euler_mean", f"Euler characteristic (cell mean, {_f(results.get('euler_voxels_per_d50'), '.3g')} "
-                                 "voxels per d50), first → last", ".4g")):
-            p = PAPER[key]
-            lines.append(f"| {label} | {_pair(*p['band'], fmt)} | {_pair(first['band'][key], last['band'][key], fmt)} | "
-                         f"{_pair(*p['host'], fmt)} | {_pair(first['host'][key], last['host'][key], fmt)} |")
-        for key, label in (("k_normal_darcy", "k normal to the band [D], last"),
-                           ("k_parallel_darcy", "k parallel (shear direction) [D], last")):
-            p = PAPER[key]
-            lines.append(f"| {label} | {p['band']:g} | {_f(last['band'][key], '.4g')} | {p['host']:g} | "
-                         f"{_f(last['host'][key], '.4g')} |")
-            lines.append(f"| {label.split(' [')[0]} / d50², last | {p['band'] * DARCY / implied**2:.3g} | "
-                         f"{_f(None if last['band'][key] is None else last['band'][key] * DARCY / d50**2)} | "
-                         f"{p['host'] * DARCY / implied**2:.3g} | "
-                         f"{_f(None if last['host'][key] is None else last['host'][key] * DARCY / d50**2)} |")
-        lines.append(f"| Cheeger quotient of sampled boxes, last: mean over all sizes (largest boxes) | < 1, lower | "
-                     f"{_f(last['band']['cheeger_mean'])} ({_f(last['band'].get('cheeger_largest_boxes'))}) | < 1 | "
-                     f"{_f(last['host']['cheeger_mean'])} ({_f(last['host'].get('cheeger_largest_boxes'))}) |")
-        lines += [""] + reading + _cheeger_lines(results)
-        verdicts = checks(results)
-        if verdicts:
-            lines += ["## Checks", ""]
-            lines += [f"- {'PASS' if ok else 'FAIL'}: {what} ({measured})" for what, ok, measured in verdicts]
-            lines.append("")
+    return lines
+
+
+def _beside_paper_lines(results: dict) -> list[str]:
+    """The paper's section 3 beside ours, the reading of its lengths, Fig. 3 size by size, the checks."""
+    from multiscale.report import PAPER
+
+    first, last = results["snapshots"][0], results["snapshots"][-1]
+    reading, implied = _paper_reading(results)
+    d50 = results["d50"]
+    per_d50 = lambda k: _f(None if k is None else k * DARCY / d50**2)  # noqa: E731
+    vox = _f(results.get("euler_voxels_per_d50"), ".3g")
+    lines = ["## Beside the paper", "",
+             "| quantity | paper, band | ours, band | paper, host | ours, host |", "| --- | --- | --- | --- | --- |"]
+    for key, label, fmt in (("porosity", "porosity, first → last snapshot", ".3f"),
+                            ("euler_mean", f"Euler characteristic (cell mean, {vox} voxels per d50), first → last",
+                             ".4g"),
+                            ("euler_exact_mean", "Euler characteristic, exact (box minus the balls), first → last",
+                             ".4g")):
+        if last["band"].get(key) is None:
+            continue
+        p = PAPER.get(key, {"band": (None, None), "host": (None, None)})
+        lines.append(f"| {label} | {_pair(*p['band'], fmt)} | {_pair(first['band'][key], last['band'][key], fmt)} | "
+                     f"{_pair(*p['host'], fmt)} | {_pair(first['host'][key], last['host'][key], fmt)} |")
+    for key, label in (("k_normal_darcy", "k normal to the band [D], last"),
+                       ("k_parallel_darcy", "k parallel (shear direction) [D], last")):
+        p = PAPER[key]
+        lines.append(f"| {label} | {p['band']:g} | {_f(last['band'][key], '.4g')} | {p['host']:g} | "
+                     f"{_f(last['host'][key], '.4g')} |")
+        lines.append(f"| {label.split(' [')[0]} / d50², last | {p['band'] * DARCY / implied**2:.3g} | "
+                     f"{per_d50(last['band'][key])} | {p['host'] * DARCY / implied**2:.3g} | "
+                     f"{per_d50(last['host'][key])} |")
+    lines.append(f"| Cheeger quotient of sampled boxes, last: mean over all sizes (largest boxes) | < 1, lower | "
+                 f"{_f(last['band']['cheeger_mean'])} ({_f(last['band'].get('cheeger_largest_boxes'))}) | < 1 | "
+                 f"{_f(last['host']['cheeger_mean'])} ({_f(last['host'].get('cheeger_largest_boxes'))}) |")
+    lines += [""] + reading + _cheeger_lines(results)
+    verdicts = checks(results)
+    if verdicts:
+        lines += ["## Checks", ""]
+        lines += [f"- {'PASS' if ok else 'FAIL'}: {what} ({measured})" for what, ok, measured in verdicts]
+        lines.append("")
+    return lines
+
+
+def _snapshot_lines(results: dict, regions: list[str]) -> list[str]:
+    snaps = results["snapshots"]
     unconverged = [f"{100 * s['strain']:g} % {r}" if s["strain"] is not None else r for s in snaps
                    for r in ("band", "host", "image") if s.get(r) and s[r].get("lbm_converged") is False]
+    lines = []
     if unconverged:
         lines += [f"**Warning:** LBM cells did not converge to `analysis.lbm_tol` within max_steps in: "
                   f"{', '.join(unconverged)} (per cell in `lbm/lbm.json`).", ""]
-    lines += ["## Snapshots", ""]
-    regions = [r for r in ("band", "host", "image") if last.get(r)]
-    head = ["strain", "stress ratio"] + [f"{q} {r}" for r in regions for q in ("porosity", "χ (voxel)", "Cheeger",
-                                                                              "k_n [D]", "k_p [D]")]
+    head = ["strain", "stress ratio"] + [f"{q} {r}" for r in regions for q in ("porosity", "χ (voxel)", "χ (exact)",
+                                                                              "Cheeger", "k_n [D]", "k_p [D]")]
     head.append("specimen k_eff diag [D]")
-    lines += ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+    lines += ["## Snapshots", "", "| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
     for s in snaps:
         cells = [_f(None if s["strain"] is None else 100 * s["strain"], "g") + (" %" if s["strain"] is not None else ""),
                  _f(s["stress_ratio"])]
         for r in regions:
             x = s[r]
-            cells += [_f(x["porosity"], ".4f"), _f(x["euler_mean"], ".4g"), _f(x["cheeger_mean"]),
-                      _f(x["k_normal_darcy"], ".4g"), _f(x["k_parallel_darcy"], ".4g")]
+            cells += [_f(x["porosity"], ".4f"), _f(x["euler_mean"], ".4g"), _f(x.get("euler_exact_mean"), ".4g"),
+                      _f(x["cheeger_mean"]), _f(x["k_normal_darcy"], ".4g"), _f(x["k_parallel_darcy"], ".4g")]
         k = s["specimen"]["k_eff_darcy"]
         cells.append("–" if k is None else ", ".join(f"{k[i][i]:.4g}" for i in range(3)))
         lines.append("| " + " | ".join(cells) + " |")
-    lines.append("")
-    lines += ["## Averages at the last snapshot (diagonal xx, yy, zz, darcy)", "",
-              "| region | FEM | arithmetic | harmonic | geometric | Kozeny–Carman |", "| --- | --- | --- | --- | --- | --- |"]
+    return lines + [""]
+
+
+def _averages_lines(last: dict, regions: list[str]) -> list[str]:
+    lines = ["## Averages at the last snapshot (diagonal xx, yy, zz, darcy)", "",
+             "| region | FEM | arithmetic | harmonic | geometric | Kozeny–Carman |", "| --- | --- | --- | --- | --- | --- |"]
+    diag = lambda t: ", ".join(f"{t[i][i]:.4g}" for i in range(3))  # noqa: E731
     for r in regions:
         x = last[r]
         if x["k_arithmetic_darcy"] is None:
             continue
-        diag = lambda t: ", ".join(f"{t[i][i]:.4g}" for i in range(3))  # noqa: E731
         fem = f"{x['k_parallel_darcy']:.4g}, –, {x['k_normal_darcy']:.4g}"
         lines.append(f"| {r} | {fem} | {diag(x['k_arithmetic_darcy'])} | {diag(x['k_harmonic_darcy'])} | "
                      f"{diag(x['k_geometric_darcy'])} | {_f(x['k_kozeny_carman_darcy'], '.4g')} |")
-    lines.append("")
+    return lines + [""]
+
+
+def markdown_report(results: dict, figures: list[str], dem_summary: dict | None) -> str:
+    """The report as markdown (figures referenced as ``figures/<name>``).
+
+    Parameters
+    ----------
+    results : dict
+        The ``results.json`` document (:func:`multiscale.report.build_results`).
+    figures : list of str
+        File names in the report's ``figures/`` folder, shown in this order.
+    dem_summary : dict or None
+        The DEM stage's ``summary.json`` (time step, overlaps, ranks), when the DEM ran.
+
+    Returns
+    -------
+    str
+        Markdown text: header, the paper beside ours, checks, snapshots, averages, DEM, timings, figures.
+    """
+    last = results["snapshots"][-1]
+    lines = _header_lines(results)
+    if last.get("band") and last.get("host"):
+        lines += _beside_paper_lines(results)
+    regions = [r for r in ("band", "host", "image") if last.get(r)]
+    lines += _snapshot_lines(results, regions) + _averages_lines(last, regions)
     dem_lines = _dem_lines(results.get("dem"))
     if dem_lines and dem_summary and "timestep" in dem_summary:
         d = dem_summary
         dem_lines[-1:-1] = [f"- mean overlap {d['mean_overlap_d50']:.2%} of d50; Love–Weber vs platen stress "
-                  f"{d['love_weber_vs_platen_max_rel_err']:.2%}; time step {d['timestep']:.3g} s "
-                  f"({d['timestep'] / d['critical_timestep']:.2f} of critical); inertial number "
-                  f"{d['inertial_number']:.2g}; {d['ranks']} LIGGGHTS rank(s)"]
+                            f"{d['love_weber_vs_platen_max_rel_err']:.2%}; time step {d['timestep']:.3g} s "
+                            f"({d['timestep'] / d['critical_timestep']:.2f} of critical); inertial number "
+                            f"{d['inertial_number']:.2g}; {d['ranks']} LIGGGHTS rank(s)"]
     lines += dem_lines
     lines += ["## Timings [s]", "", "| stage | seconds |", "| --- | --- |"]
     lines += [f"| {k} | {_f(v, '.1f')} |" for k, v in results["timings"].items()]

@@ -7,10 +7,12 @@ import numpy as np
 from multiscale.topology.cheeger import (CheegerBounds, CheegerExact, CheegerSamples, SweepCut, cheeger_bounds,
                                          cheeger_exact, cheeger_sampling, contact_graph, plot_cheeger)
 from multiscale.topology.euler import euler_characteristic
+from multiscale.topology.exact import euler_exact, euler_exact_cell
 from multiscale.validation import CaseResult
 
-__all__ = ["euler_characteristic", "region_euler", "contact_graph", "cheeger_sampling", "cheeger_bounds",
-           "cheeger_exact", "plot_cheeger", "CheegerSamples", "CheegerBounds", "CheegerExact", "SweepCut",
+__all__ = ["euler_characteristic", "euler_exact", "euler_exact_cell", "region_euler", "contact_graph",
+           "cheeger_sampling", "cheeger_bounds", "cheeger_exact", "plot_cheeger", "CheegerSamples", "CheegerBounds",
+           "CheegerExact", "SweepCut",
            "validation_cases"]
 
 

@@ -12,7 +12,10 @@ from pathlib import Path
 
 import numpy as np
 
+from multiscale.atomic import write_json_atomic
+from multiscale.rundir import cell_regions, load_cells, load_snapshot, region_indices
 from multiscale.scene import Scene
+from multiscale.stagedef import Stage, StageContext
 
 __all__ = ["topology_stage", "cheeger_box_volumes"]
 
@@ -68,7 +71,6 @@ def first_below_one(by_size: list[dict], region: str) -> dict | None:
 
 
 def _cheeger(particles, contacts, band: dict, d50: float, scene: Scene, label: str, out: Path, figure: bool) -> dict:
-    from multiscale.pipeline import write_json_atomic
     from multiscale.topology import cheeger_bounds, cheeger_sampling, contact_graph, plot_cheeger
 
     graph = contact_graph(contacts, particles.n)
@@ -113,36 +115,55 @@ def _cheeger(particles, contacts, band: dict, d50: float, scene: Scene, label: s
 def topology_stage(scene: Scene, out: Path, cells_dir: Path, dem_dir: Path | None) -> dict:
     """Run the ``topology`` stage into ``out``; returns its summary.
 
-    The Euler-Poincare characteristic is that of each cell's pore space (26-connected pores,
-    the cell padded with solid; :func:`multiscale.topology.euler_characteristic`). The Cheeger
+    The Euler-Poincare characteristic is that of each cell's pore space: the voxel count of the
+    paper (26-connected pores, the cell padded with solid; :func:`multiscale.topology.euler_characteristic`)
+    and, where the grains are known (DEM and dump sources), the exact value of the box minus the
+    balls (:func:`multiscale.topology.euler_exact_cell`). The Cheeger
     quotients need contacts: for an image, or a dump without contact dumps, they are ``None``.
     """
-    from tqdm import tqdm
+    from multiscale._console import progress
 
-    from multiscale.dem.stage import load_snapshot
-    from multiscale.pipeline import write_json_atomic
-    from multiscale.topology import euler_characteristic
-    from multiscale.voxel.stage import load_cells
+    from multiscale.topology import euler_characteristic, euler_exact_cell
 
     out = Path(out)
     meta, images = load_cells(cells_dir)
     rows = []
-    for k, snap in enumerate(tqdm(meta["snapshots"], desc="topology", leave=False)):
+    for k, snap in enumerate(progress(meta["snapshots"], "topology")):
         euler = [int(euler_characteristic(~solid)) for solid in images[snap["label"]]]
-        cheeger = None
-        if dem_dir is not None and meta["band"] is not None:
+        cheeger = exact = None
+        if dem_dir is not None:
             particles, contacts = load_snapshot(dem_dir, snap["strain"])
-            if contacts is not None:
+            # the resolution-free value from the spheres themselves, beside the voxel count
+            exact = [euler_exact_cell(particles, c["lo"], c["hi"]) for c in snap["cells"]]
+            if contacts is not None and meta["band"] is not None:
                 cheeger = _cheeger(particles, contacts, meta["band"], meta["d50"], scene, snap["label"], out,
                                    figure=k == len(meta["snapshots"]) - 1)
-        rows.append({"strain": snap["strain"], "label": snap["label"], "euler_cells": euler, "cheeger": cheeger})
-    write_json_atomic(out / "topology.json", {"connectivity": 26, "snapshots": rows})
-    regions = [c["region"] for c in meta["snapshots"][-1]["cells"]]
+        rows.append({"strain": snap["strain"], "label": snap["label"], "euler_cells": euler,
+                     "euler_exact_cells": exact, "cheeger": cheeger})
+    vox = meta["d50"] / meta["voxel_size"] if meta.get("d50") else None
+    write_json_atomic(out / "topology.json", {"connectivity": 26, "voxels_per_d50": vox, "snapshots": rows})
+    regions = cell_regions(meta["snapshots"][-1]["cells"])
     summary = {}
     for region in sorted(set(regions)):
-        values = [e for e, r in zip(rows[-1]["euler_cells"], regions) if r == region]
-        summary[f"euler_{region}_last"] = float(np.mean(values))
+        idx = region_indices(regions, region)
+        summary[f"euler_{region}_last"] = float(np.mean([rows[-1]["euler_cells"][i] for i in idx]))
+        if rows[-1]["euler_exact_cells"] is not None:
+            summary[f"euler_exact_{region}_last"] = float(np.mean([rows[-1]["euler_exact_cells"][i] for i in idx]))
     if rows[-1]["cheeger"] is not None:
         summary["cheeger_band_last"] = rows[-1]["cheeger"]["band_mean"]
         summary["cheeger_host_last"] = rows[-1]["cheeger"]["host_mean"]
     return summary
+
+
+# --------------------------------------------------------------------------- the stage declaration
+
+
+def run(ctx: StageContext) -> dict:
+    """The ``topology`` stage (see the module doc)."""
+    return topology_stage(ctx.scene, ctx.work_dir, ctx.inputs["cells"], ctx.inputs.get("dem"))
+
+
+STAGE = Stage(name="topology", requires=("dem", "cells"),
+              keys=("analysis.platen_margin_d50", "analysis.cheeger_samples"),
+              upstream_keys=("specimen.seed",), function=run, collective=False,
+              version="0.3.0")  # 0.3.0: Cheeger boxes of side 1-8 d50, exact Euler characteristic

@@ -22,7 +22,11 @@ from pathlib import Path
 import numpy as np
 
 from multiscale import DARCY
+from multiscale.atomic import write_json_atomic
+from multiscale.mpi import collective
+from multiscale.rundir import REGIONS, cell_regions, load_cells, load_lbm, region_indices
 from multiscale.scene import Scene
+from multiscale.stagedef import Stage, StageContext
 
 __all__ = ["upscale_stage", "FLOOR", "layer_shape", "specimen_field", "snapshot_field", "choose_solver"]
 
@@ -69,8 +73,8 @@ def choose_solver(cells: int, refine: int) -> str:
 def snapshot_field(meta: dict, k_sym, regions, seed: int):
     """The specimen's tensor field of one snapshot (see :func:`specimen_field`), from ``cells.json``
     (``meta``), the cells' tensors and their regions; ``None`` where the snapshot lacks band or host cells."""
-    band = [k for k, r in zip(k_sym, regions) if r == "band"]
-    host = [k for k, r in zip(k_sym, regions) if r == "host"]
+    band = [k_sym[i] for i in region_indices(regions, "band")]
+    host = [k_sym[i] for i in region_indices(regions, "host")]
     if meta["band"] is None or not band or not host:
         return None
     return specimen_field(*meta["specimen_box"], meta["cell_size"], meta["band"], band, host, seed)
@@ -109,20 +113,16 @@ def _region(k_cells, porosities, d50, scene, comm, shape=None) -> dict:
 
 def upscale_stage(scene: Scene, out: Path, cells_dir: Path, lbm_dir: Path, comm) -> dict:
     """Run the ``upscale`` stage into ``out`` (collective over ``comm``); returns its summary."""
-    from multiscale.lbm.stage import load_tensors
-    from multiscale.pipeline import collective, write_json_atomic
-    from multiscale.voxel.stage import load_cells
-
     out = Path(out)
     meta = collective(comm, lambda: load_cells(cells_dir)[0])
-    tensors = collective(comm, lambda: load_tensors(lbm_dir))
+    tensors = collective(comm, lambda: load_lbm(lbm_dir))
     rows = []
     for s, (snap, lbm) in enumerate(zip(meta["snapshots"], tensors["snapshots"])):
-        regions = [c["region"] for c in snap["cells"]]
+        regions = cell_regions(snap["cells"])
         k_sym = [np.asarray(c["k_sym"]) for c in lbm["cells"]]
         row = {"strain": snap["strain"], "label": snap["label"], "regions": {}, "specimen": None}
-        for region in ("band", "host", "image"):
-            idx = [i for i, r in enumerate(regions) if r == region]
+        for region in REGIONS:
+            idx = region_indices(regions, region)
             if not idx:
                 continue
             shape = tuple(meta["grid"]) if region == "image" else None
@@ -150,3 +150,16 @@ def upscale_stage(scene: Scene, out: Path, cells_dir: Path, lbm_dir: Path, comm)
         return summary
 
     return collective(comm, write)
+
+
+# --------------------------------------------------------------------------- the stage declaration
+
+
+def run(ctx: StageContext) -> dict:
+    """The ``upscale`` stage (see the module doc); every rank calls it."""
+    return upscale_stage(ctx.scene, ctx.work_dir, ctx.inputs["cells"], ctx.inputs["lbm"], ctx.comm)
+
+
+STAGE = Stage(name="upscale", requires=("cells", "lbm"), keys=("analysis.fem_refine", "analysis.fem_bc"),
+              upstream_keys=("specimen.seed",), function=run, collective=True,
+              version="0.2.0")

@@ -7,9 +7,83 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["read_image", "segment", "tile_cells", "synthetic_rock", "write_tiff_stack"]
+__all__ = ["read_image", "check_grey", "segment", "tile_cells", "synthetic_rock", "write_tiff_stack"]
 
 log = logging.getLogger(__name__)
+
+
+def _read_raw(path: Path, shape, dtype: str) -> np.ndarray:
+    if shape is None or len(shape) != 3:
+        raise ValueError(f"{path}: a .raw image needs shape = [nx, ny, nz]. Hint: set source.shape")
+    item = np.dtype(dtype).itemsize
+    expected = int(np.prod(shape)) * item
+    size = path.stat().st_size
+    if size != expected:
+        raise ValueError(f"{path}: {size} bytes, but shape {list(shape)} of {dtype} needs {expected} "
+                         f"({int(np.prod(shape))} voxels x {item} bytes). Hint: check source.shape and source.dtype")
+    if np.dtype(dtype) == np.bool_:  # numpy would take any nonzero byte as True without a word
+        raw = np.fromfile(path, dtype=np.uint8)
+        if raw.size and raw.max() > 1:
+            raise ValueError(f"{path}: dtype = 'bool' needs bytes 0 and 1, the file holds values up to "
+                             f"{int(raw.max())}. Hint: dtype = 'uint8' with a threshold between its grey levels")
+        return (raw != 0).reshape(tuple(shape))
+    return np.fromfile(path, dtype=dtype).reshape(tuple(shape))
+
+
+def _read_tiff(path: Path) -> np.ndarray:
+    from PIL import Image, ImageSequence, UnidentifiedImageError
+
+    try:
+        with Image.open(path) as tif:
+            slices = [np.asarray(page).T for page in ImageSequence.Iterator(tif)]
+    except (UnidentifiedImageError, OSError, SyntaxError) as exc:
+        raise ValueError(f"{path}: not a readable TIFF stack ({exc}). Hint: save the slices as one multi-page "
+                         "TIFF, or the array as .npy") from None
+    if len({s.shape for s in slices}) > 1:
+        raise ValueError(f"{path}: its pages differ in size ({sorted({s.shape for s in slices})}); a 3-D stack "
+                         "needs one size. Hint: crop every slice to the same rows and columns")
+    return np.stack(slices, axis=2)
+
+
+def _read_npy(path: Path) -> np.ndarray:
+    with open(path, "rb") as f:
+        magic = f.read(6)
+    if magic != b"\x93NUMPY":
+        raise ValueError(f"{path}: not a .npy file (it does not start with numpy's magic bytes). Hint: write it "
+                         "with numpy.save, or name a .raw file with source.shape and source.dtype")
+    try:
+        return np.load(path, allow_pickle=False)
+    except ValueError as exc:
+        if "pickle" in str(exc):
+            raise ValueError(f"{path}: holds Python objects (a pickled array), not numbers. Hint: save a numeric "
+                             "array, e.g. numpy.save(path, image.astype(numpy.uint8))") from None
+        raise ValueError(f"{path}: not a readable .npy array ({exc}). Hint: write it again with numpy.save") from None
+    except (OSError, EOFError) as exc:
+        raise ValueError(f"{path}: not a readable .npy array ({exc or 'the file ends early'}). Hint: write it again "
+                         "with numpy.save") from None
+
+
+def check_grey(image: np.ndarray, where: str) -> None:
+    """Refuse an image whose values are not finite real numbers (``where`` names it in the message).
+
+    Raises
+    ------
+    ValueError
+        Complex, text or object elements, or NaN / infinite voxels (with their count).
+    """
+    kind = image.dtype.kind
+    if kind == "c":
+        raise ValueError(f"{where}: complex values ({image.dtype}); allowed: bool, integer or real grey values. "
+                         "Hint: save np.abs(image) or image.real")
+    if kind not in "biuf":
+        raise ValueError(f"{where}: elements of type {image.dtype}; allowed: bool, integer or real grey values. "
+                         "Hint: save the grey values as numbers")
+    if kind == "f":
+        bad = int(np.count_nonzero(~np.isfinite(image)))
+        if bad:
+            raise ValueError(f"{where}: {bad} of {image.size} voxels are NaN or infinite; allowed: finite grey "
+                             "values only (a NaN would count as pore). Hint: fill them, e.g. np.nan_to_num, "
+                             "or crop them away")
 
 
 def read_image(path, shape=None, dtype: str = "uint8") -> np.ndarray:
@@ -29,31 +103,27 @@ def read_image(path, shape=None, dtype: str = "uint8") -> np.ndarray:
     Raises
     ------
     ValueError
-        Wrong size, not 3-D, or an unreadable file, with the reason.
+        Wrong size, not 3-D, empty, an unreadable file, elements that are not finite real
+        numbers (see :func:`check_grey`), with the reason and the path.
     """
     path = Path(path)
     suffix = path.suffix.lower()
-    if suffix == ".npy":
-        image = np.load(path, allow_pickle=False)
-    elif suffix == ".raw":
-        if shape is None or len(shape) != 3:
-            raise ValueError(f"{path}: a .raw image needs shape = [nx, ny, nz]")
-        expected = int(np.prod(shape)) * np.dtype(dtype).itemsize
-        size = path.stat().st_size
-        if size != expected:
-            raise ValueError(f"{path}: {size} bytes, but shape {list(shape)} of {dtype} needs {expected}. "
-                             "Hint: check source.shape and source.dtype")
-        image = np.fromfile(path, dtype=dtype).reshape(tuple(shape))
-    elif suffix in (".tif", ".tiff"):
-        from PIL import Image, ImageSequence
-
-        with Image.open(path) as tif:
-            slices = [np.asarray(page).T for page in ImageSequence.Iterator(tif)]
-        image = np.stack(slices, axis=2)
-    else:
-        raise ValueError(f"{path}: unknown image type {suffix!r}; allowed: .npy, .raw, .tif, .tiff")
+    if path.is_dir():
+        raise ValueError(f"{path}: is a directory, expected an image file. Hint: name the .npy, .raw or .tif "
+                         "file itself")
+    readers = {".npy": _read_npy, ".raw": lambda p: _read_raw(p, shape, dtype), ".tif": _read_tiff,
+               ".tiff": _read_tiff}
+    if suffix not in readers:
+        raise ValueError(f"{path}: unknown image type {suffix!r}; allowed: .npy, .raw, .tif, .tiff. Hint: save it "
+                         "as .npy")
+    image = readers[suffix](path)
     if image.ndim != 3:
-        raise ValueError(f"{path}: a {image.ndim}-D array, expected a 3-D image")
+        raise ValueError(f"{path}: a {image.ndim}-D array of shape {list(image.shape)}, expected a 3-D image. "
+                         "Hint: stack the slices into one [x, y, z] array")
+    if image.size == 0:
+        raise ValueError(f"{path}: an empty image (shape {list(image.shape)}); allowed: at least one voxel per "
+                         "axis. Hint: check the file was written completely")
+    check_grey(image, str(path))
     log.info("image %s: %s voxels of %s", path.name, list(image.shape), image.dtype)
     return image
 
@@ -64,10 +134,12 @@ def segment(image: np.ndarray, threshold: float, solid: str = "above") -> np.nda
     Raises
     ------
     ValueError
-        When every voxel lands on one side (the threshold is outside the grey range).
+        When every voxel lands on one side (the threshold is outside the grey range), or the
+        image is not of finite real numbers (:func:`check_grey`).
     """
     if solid not in ("above", "below"):
         raise ValueError(f"solid = {solid!r}: must be 'above' or 'below'")
+    check_grey(np.asarray(image), "image")
     mask = image > threshold if solid == "above" else image < threshold
     fraction = float(mask.mean())
     if fraction in (0.0, 1.0):

@@ -11,54 +11,21 @@ every snapshot, so each cell follows the same slab of the specimen through the s
 
 from __future__ import annotations
 
-import json
 import logging
 from pathlib import Path
 
 import numpy as np
 
-from multiscale.dem.stage import load_snapshot, snapshot_dir, snapshot_label
-from multiscale.scene import Scene
+from multiscale._console import progress, summary_line
+from multiscale.atomic import write_json_atomic
+from multiscale.rundir import (REGIONS, load_cells, load_dem_summary, load_levels, load_snapshot,  # noqa: F401
+                               region_indices, save_cells, snapshot_label, snapshot_strains)
+from multiscale.scene import InputDataError, Scene
+from multiscale.stagedef import Stage, StageContext
 
-__all__ = ["cells_stage", "load_cells", "load_levels", "snapshot_strains"]
+__all__ = ["cells_stage", "load_cells", "load_levels", "snapshot_strains", "STAGE"]
 
 log = logging.getLogger(__name__)
-
-
-def snapshot_strains(scene: Scene) -> tuple:
-    """The shear strains of a scene's snapshots (``(None,)`` for an image)."""
-    if scene.source.kind == "image":
-        return (None,)
-    if scene.source.kind == "dump":
-        return tuple(scene.source.strains)
-    return tuple(scene.loading.snapshot_strains)
-
-
-def _load(stage_dir, array: str) -> tuple[dict, dict]:
-    stage_dir = Path(stage_dir)
-    meta = json.loads((stage_dir / "cells.json").read_text())
-    out = {}
-    for snap in meta["snapshots"]:
-        with np.load(snapshot_dir(stage_dir, snap["strain"]) / "solid.npz") as f:
-            out[snap["label"]] = f[array]
-    return meta, out
-
-
-def load_cells(stage_dir) -> tuple[dict, dict]:
-    """``cells.json`` and, per snapshot label, the (cells, n, n, n) solid masks."""
-    return _load(stage_dir, "solid")
-
-
-def load_levels(stage_dir) -> dict:
-    """Per snapshot label, the (cells, n, n, n) level sets of the wall (see the module doc)."""
-    return _load(stage_dir, "level")[1]
-
-
-def _save_cells(folder: Path, solid: np.ndarray, level: np.ndarray) -> None:
-    folder.mkdir(exist_ok=True)
-    tmp = folder / "solid.tmp.npz"
-    np.savez_compressed(tmp, solid=solid, level=level.astype(np.float32))
-    tmp.replace(folder / "solid.npz")
 
 
 def _region_stresses(particles, contacts, band, d50: float, specimen) -> dict:
@@ -86,9 +53,12 @@ def _image_cells(scene: Scene, out: Path) -> dict:
     try:
         grey = read_image(scene.resolve(src.path), src.shape or None, src.dtype)
         solid = segment(grey, src.threshold, src.solid)
-    except ValueError as exc:
-        raise ValueError(f"source.path = {src.path!r}: {exc}") from None
-    grid, cells = tile_cells(solid, src.cell_voxels, src.max_cells)
+        grid, cells = tile_cells(solid, src.cell_voxels, src.max_cells)
+    except (OSError, ValueError) as exc:
+        raw = (f" The image was read as source.dtype = {src.dtype!r}: a .raw file of another type with the same "
+               "byte count decodes to other grey values." if src.path.lower().endswith(".raw") and
+               "threshold" in str(exc) else "")
+        raise InputDataError(f"source.path = {src.path!r}: {exc}{raw}") from None
     _, levels = tile_cells(grey_level(grey, src.threshold, src.solid), src.cell_voxels, src.max_cells)
     edge = src.cell_voxels * src.voxel_size
     rows = []
@@ -97,7 +67,7 @@ def _image_cells(scene: Scene, out: Path) -> dict:
         lo = [edge * q for q in ijk]
         rows.append({"lo": lo, "hi": [v + edge for v in lo], "region": "image", "grid_index": [int(q) for q in ijk],
                      "porosity": porosity(image)})
-    _save_cells(snapshot_dir(out, None), np.stack(cells), np.stack(levels))
+    save_cells(out, None, np.stack(cells), np.stack(levels))
     return {"source": "image", "d50": src.grain_size, "cell_size": edge, "voxel_size": src.voxel_size,
             "voxels_per_cell": src.cell_voxels, "band": None, "grid": list(grid),
             "image_shape": list(solid.shape), "image_porosity": porosity(solid),
@@ -105,13 +75,11 @@ def _image_cells(scene: Scene, out: Path) -> dict:
 
 
 def _grain_cells(scene: Scene, dem_dir: Path, out: Path) -> dict:
-    from tqdm import tqdm
-
     from multiscale import band as bandmod
     from multiscale.voxel import grid_shape, porosity, voxelize, wall_distance
 
     a = scene.analysis
-    dem_summary = json.loads((dem_dir / "summary.json").read_text())
+    dem_summary = load_dem_summary(dem_dir)
     strains = snapshot_strains(scene)
     last, _ = load_snapshot(dem_dir, strains[-1])
     d50 = scene.d50 if scene.d50 is not None else dem_summary["d50"]
@@ -122,18 +90,23 @@ def _grain_cells(scene: Scene, dem_dir: Path, out: Path) -> dict:
     else:
         band = bandmod.detect(last, min_contrast=a.min_band_contrast)
     cell = scene.cell_size(d50)
-    cells = bandmod.place_cells(band, last, cell, a.cells_in_band, a.cells_in_host, d50=d50,
-                                platen_margin_d50=a.platen_margin_d50, host_gap=a.host_gap)
+    try:
+        cells = bandmod.place_cells(band, last, cell, a.cells_in_band, a.cells_in_host, d50=d50,
+                                    platen_margin_d50=a.platen_margin_d50, host_gap=a.host_gap)
+    except ValueError as exc:  # the scene asks for more cells than the specimen holds
+        if not str(exc).startswith(("cells_in_band", "cells_in_host", "host_gap")):
+            raise
+        raise InputDataError(f"analysis.{exc}") from None
     n_vox = grid_shape(cells[0].lo, cells[0].hi, d50 / a.voxels_per_d50)[0][0]
     voxel = cell / n_vox
     specimen_stress = {round(s["strain"], 9): s["stress"] for s in dem_summary.get("snapshots", [])}
     snapshots = []
-    for strain in tqdm(strains, desc="cells", leave=False):
+    for strain in progress(strains, "cells"):
         particles, contacts = load_snapshot(dem_dir, strain)
         images = np.stack([voxelize(particles, c.lo, c.hi, voxel) for c in cells])
         levels = np.stack([wall_distance(particles, c.lo, c.hi, voxel, img) / voxel for c, img in zip(cells, images)])
         label = snapshot_label(strain)
-        _save_cells(snapshot_dir(out, strain), images, levels)
+        save_cells(out, strain, images, levels)
         rows = [{"lo": list(c.lo), "hi": list(c.hi), "region": "band" if c.in_band else "host",
                  "porosity": porosity(img)} for c, img in zip(cells, images)]
         stress = None
@@ -155,22 +128,37 @@ def cells_stage(scene: Scene, out: Path, dem_dir: Path | None) -> dict:
 
     Raises
     ------
+    InputDataError
+        Cells that do not fit, or an unreadable or unusable image -- with the scene key to change.
     ValueError
-        No band (its contrast is below ``analysis.min_band_contrast``), cells that do not
-        fit, or an unreadable image -- with the scene key to change.
+        No band (its contrast is below ``analysis.min_band_contrast``).
     """
-    from multiscale.pipeline import write_json_atomic
-
     out = Path(out)
     meta = _image_cells(scene, out) if scene.source.kind == "image" else _grain_cells(scene, Path(dem_dir), out)
     write_json_atomic(out / "cells.json", meta)
     last = meta["snapshots"][-1]["cells"]
     summary = {"cells": len(last), "voxels_per_cell": meta["voxels_per_cell"], "voxel_size": meta["voxel_size"]}
-    for region in ("band", "host", "image"):
-        values = [c["porosity"] for c in last if c["region"] == region]
+    for region in REGIONS:
+        values = [last[i]["porosity"] for i in region_indices(last, region)]
         if values:
             summary[f"porosity_{region}_last"] = float(np.mean(values))
     if meta["band"] is not None:
         summary["band"] = {k: meta["band"][k] for k in ("center", "thickness", "contrast")}
-    log.info("cells: %s", summary)
+    log.info("cells: %s", summary_line(summary))
     return summary
+
+
+# --------------------------------------------------------------------------- the stage declaration
+
+
+def run(ctx: StageContext) -> dict:
+    """The ``cells`` stage (see the module doc)."""
+    return cells_stage(ctx.scene, ctx.work_dir, ctx.inputs.get("dem"))
+
+
+STAGE = Stage(name="cells", requires=("dem",),
+              keys=("source", "analysis.cell_size_d50", "analysis.cells_in_band", "analysis.cells_in_host",
+                    "analysis.voxels_per_d50", "analysis.min_band_contrast", "analysis.host_gap",
+                    "analysis.platen_margin_d50"),
+              upstream_keys=("specimen.d50", "loading.snapshot_strains"), function=run, collective=False,
+              version="0.2.0")

@@ -4,7 +4,9 @@
 table (case, value, reference, error, pass).  A case is a function returning a
 :class:`CaseResult`; stage modules provide them in their own ``validation_cases``
 function, listed here by module name so that nothing heavy is imported until a
-case runs.
+case runs. The lattice-Boltzmann references (sphere arrays after Zick & Homsy, the Poiseuille
+slit) and cases live in :mod:`multiscale.validation._lbm_cases`; this package imports the
+numerics it checks, never the reverse.
 """
 
 from __future__ import annotations
@@ -15,12 +17,17 @@ import math
 from dataclasses import asdict, dataclass
 from typing import Callable, Sequence
 
-__all__ = ["CaseResult", "CASE_MODULES", "cases", "run_cases", "format_table"]
+from multiscale.validation._lbm_cases import (ZICK_HOMSY, poiseuille_reference, poiseuille_slit, sphere_array,
+                                              sphere_array_level, zick_homsy_permeability)
+
+__all__ = ["CaseResult", "CASE_MODULES", "cases", "run_cases", "format_table", "ZICK_HOMSY", "sphere_array",
+           "sphere_array_level", "zick_homsy_permeability", "poiseuille_slit", "poiseuille_reference"]
 
 log = logging.getLogger(__name__)
 
 #: Modules whose ``validation_cases()`` return ``{name: callable}``.
-CASE_MODULES = ("multiscale.voxel", "multiscale.topology", "multiscale.lbm", "multiscale.upscale")
+CASE_MODULES = ("multiscale.voxel", "multiscale.topology", "multiscale.validation._lbm_cases",
+                "multiscale.validation._upscale_cases", "multiscale.validation._blocks")
 
 
 @dataclass(frozen=True)
@@ -59,7 +66,7 @@ def run_cases(names: Sequence[str] | None = None) -> list[dict]:
     if names:
         unknown = [n for n in names if n not in available]
         if unknown:
-            from multiscale.pipeline import PipelineError
+            from multiscale.errors import PipelineError
 
             raise PipelineError(f"--cases: unknown case '{unknown[0]}'; allowed: {', '.join(available)}")
     rows = []

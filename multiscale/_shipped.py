@@ -1,0 +1,76 @@
+"""Where the shipped data lie: the LIGGGHTS decks (``dem_inputs/``) and the preset scenes (``scenes/``).
+
+In the repository both folders sit at the top level, beside ``multiscale/``; an editable install
+(``pip install -e .``) and ``PYTHONPATH=checkout`` import the package from the checkout and find
+them there. A regular install (``pip install .``) copies them into the package as
+``multiscale/dem_inputs`` and ``multiscale/scenes`` (``setup.py`` maps them). This module looks
+inside the package first, then beside it.
+
+Examples
+--------
+>>> (DECKS / "in.pack").is_file(), (SCENES / "tiny.toml").is_file()
+(True, True)
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+__all__ = ["shipped_folder", "DECKS", "SCENES", "shipped_scenes", "find_scene"]
+
+_PACKAGE = Path(__file__).resolve().parent
+
+
+def shipped_folder(name: str) -> Path:
+    """The folder ``name`` (``"dem_inputs"`` or ``"scenes"``) of this installation.
+
+    Parameters
+    ----------
+    name : str
+        Folder name as in the repository.
+
+    Returns
+    -------
+    Path
+        ``multiscale/<name>`` in a regular install, ``<checkout>/<name>`` otherwise (the installed
+        location when neither exists, so that a missing file names where it was looked for).
+    """
+    inside, beside = _PACKAGE / name, _PACKAGE.parent / name
+    return beside if not inside.is_dir() and beside.is_dir() else inside
+
+
+#: The LIGGGHTS decks (in.pack, in.shear, settings.in).
+DECKS = shipped_folder("dem_inputs")
+#: The preset scenes (tiny, demo, paper, from_dump, rock_image) and their data (``data/``).
+SCENES = shipped_folder("scenes")
+
+
+def shipped_scenes() -> dict[str, Path]:
+    """The preset scenes by name (file stem), sorted: ``{"demo": Path(.../demo.toml), ...}``."""
+    return {p.stem: p for p in sorted(SCENES.glob("*.toml"))}
+
+
+def find_scene(name_or_path: str) -> Path:
+    """A scene file: ``name_or_path`` itself when it is a file, else the preset of that name.
+
+    ``tiny`` and ``tiny.toml`` name the preset ``scenes/tiny.toml`` wherever the command runs;
+    a file of that name in the current folder wins.
+
+    Parameters
+    ----------
+    name_or_path : str
+        A path, or the name of a preset scene.
+
+    Returns
+    -------
+    Path
+        The path given when no preset has that name (the scene loader reports it missing).
+    """
+    path = Path(name_or_path)
+    if path.is_file():
+        return path
+    presets = shipped_scenes()
+    stem = path.name[:-5] if path.name.endswith(".toml") else path.name
+    if path.parent == Path(".") and stem in presets:
+        return presets[stem]
+    return path

@@ -1,0 +1,42 @@
+"""MPI helpers of the DEM stage: the ranks LIGGGHTS runs on, and waiting without spinning.
+
+OpenMPI's blocking calls (``bcast``, ``barrier``) busy-poll: a rank waiting in one burns a whole
+core. Ranks that wait for LIGGGHTS or for rank 0's file work poll a non-blocking barrier
+(``Ibarrier``) with a sleep instead.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+from multiscale.mpi import collective, quiet_barrier, world
+
+__all__ = ["quiet_barrier", "on_root", "effective_ranks", "dem_communicator", "world"]
+
+log = logging.getLogger(__name__)
+
+#: Run on rank 0 while the other ranks sleep; its result (or its error) on every rank.
+on_root = collective
+
+
+def effective_ranks(comm: Any, wanted: int) -> int:
+    """``run.dem_ranks`` capped at the job's size; rank 0 says in one line what it chose."""
+    ranks = max(1, min(int(wanted), comm.size))
+    if comm.rank == 0 and comm.size == 1:
+        log.info("DEM: LIGGGHTS runs in this process on 1 rank (run.dem_ranks = %d); to use N ranks start the "
+                 "run as: mpirun -n N python3 -m multiscale run ...", wanted)
+    elif comm.rank == 0 and wanted > comm.size:
+        log.info("DEM: run.dem_ranks = %d is more than the job's %d ranks: LIGGGHTS runs on %d", wanted,
+                 comm.size, ranks)
+    return ranks
+
+
+def dem_communicator(comm: Any, ranks: int) -> Any:
+    """The first ``ranks`` ranks of ``comm`` as a new communicator, ``None`` on the ranks left out
+    (collective over ``comm``; free it after use)."""
+    sub = comm.Split(0 if comm.rank < ranks else 1, comm.rank)
+    if comm.rank >= ranks:
+        sub.Free()
+        return None
+    return sub

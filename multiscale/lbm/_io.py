@@ -1,0 +1,58 @@
+"""ParaView output of :mod:`multiscale.lbm`: :func:`write_vtk`."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from multiscale.atomic import write_atomic
+
+__all__ = ["write_vtk"]
+
+#: Name of the vector field in the VTK file: velocity per unit driving gradient, u mu / G [m^2].
+FIELD = "velocity_per_gradient"
+
+
+def write_vtk(path, solid: np.ndarray, velocity: np.ndarray, voxel_size: float) -> None:
+    """Legacy-VTK image (ParaView) of the solid mask and one load case's velocity field.
+
+    The vector field is ``velocity_per_gradient``: the velocity per unit driving gradient,
+    u mu / G [m^2], as in :attr:`PermeabilityResult.velocity` (times G/mu [1/(m s)] it is the
+    velocity in m/s for a pressure gradient G [Pa/m] and viscosity mu [Pa s]); its cell average
+    is the permeability column. Written to a temporary name and renamed, so a reader never sees
+    half a file.
+
+    Parameters
+    ----------
+    path : str or Path
+        Output ``.vtk`` file.
+    solid : ndarray of bool (nx, ny, nz)
+        Solid mask, written as the ``solid`` scalar (0/1).
+    velocity : ndarray (nx, ny, nz, 3)
+        Velocity per unit gradient [m^2].
+    voxel_size : float
+        Voxel edge [m]: the point spacing; points sit at the voxel centres.
+
+    Raises
+    ------
+    ValueError
+        ``velocity`` does not have the shape ``solid.shape + (3,)``.
+    """
+    solid = np.asarray(solid)
+    velocity = np.asarray(velocity)
+    if velocity.shape != solid.shape + (3,):
+        raise ValueError(f"velocity: shape {velocity.shape}, expected {solid.shape + (3,)} (the solid's plus 3)")
+    nx, ny, nz = solid.shape
+    header = (f"# vtk DataFile Version 3.0\nmultiscale lbm: {FIELD} = u mu / G [m^2]\nBINARY\n"
+              f"DATASET STRUCTURED_POINTS\nDIMENSIONS {nx} {ny} {nz}\nORIGIN {voxel_size / 2} {voxel_size / 2} "
+              f"{voxel_size / 2}\nSPACING {voxel_size} {voxel_size} {voxel_size}\nPOINT_DATA {solid.size}\n")
+
+    def write(f) -> None:
+        f.write(header.encode())
+        # VTK points run x fastest: transpose the [x, y, z] arrays to z-major order
+        f.write(b"SCALARS solid unsigned_char 1\nLOOKUP_TABLE default\n")
+        f.write(np.ascontiguousarray(solid.transpose(2, 1, 0)).astype(np.uint8).tobytes())
+        f.write(f"\nVECTORS {FIELD} double\n".encode())
+        f.write(np.ascontiguousarray(velocity.transpose(2, 1, 0, 3)).astype(">f8").tobytes())
+        f.write(b"\n")
+
+    write_atomic(path, write)

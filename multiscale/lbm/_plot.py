@@ -1,0 +1,57 @@
+"""Figures of :mod:`multiscale.lbm`: :func:`plot_streamlines` (a :class:`matplotlib.figure.Figure`,
+no pyplot state, no backend switch)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["plot_streamlines"]
+
+
+def _slice(ax, solid: np.ndarray, velocity: np.ndarray, speed: np.ndarray, normal: int, vmax: float):
+    """One mid-slice normal to ``normal``: speed, solid in grey, in-plane streamlines; the image."""
+    names = "xyz"
+    a, b = [d for d in range(3) if d != normal]
+    index = [slice(None)] * 3
+    index[normal] = solid.shape[normal] // 2
+    index = tuple(index)
+    mag = np.ma.masked_where(solid[index], speed[index])
+    image = ax.imshow(mag.T, origin="lower", cmap="viridis", vmin=0, vmax=vmax)
+    ax.imshow(np.ma.masked_where(~solid[index], solid[index]).T, origin="lower", cmap="Greys", vmin=0,
+              vmax=1.5, alpha=0.9)
+    ua, ub = velocity[index][..., a].T, velocity[index][..., b].T
+    if np.hypot(ua, ub).max() > 0:
+        ax.streamplot(np.arange(solid.shape[a]), np.arange(solid.shape[b]), ua, ub, color="white",
+                      density=1.0, linewidth=0.6, arrowsize=0.6)
+    ax.set_title(f"{names[normal]} = mid-plane")
+    ax.set_xlabel(names[a])
+    ax.set_ylabel(names[b])
+    return image
+
+
+def plot_streamlines(path, solid: np.ndarray, velocity: np.ndarray, axis: int, title: str = "") -> None:
+    """Velocity magnitude on three mid-slices with in-plane streamlines (like the paper's Fig. 4).
+
+    Parameters
+    ----------
+    path : str or Path
+        Output image (format from the suffix, e.g. ``.png``).
+    solid : ndarray of bool (nx, ny, nz)
+        Solid mask, drawn in grey.
+    velocity : ndarray (nx, ny, nz, 3)
+        Velocity per unit driving gradient [m^2] (:attr:`PermeabilityResult.velocity`).
+    axis : int
+        Direction of the driving force (0, 1, 2), for the default title.
+    title : str
+        Figure title.
+    """
+    from matplotlib.figure import Figure
+
+    speed = np.linalg.norm(velocity, axis=-1)
+    vmax = float(speed.max()) or 1.0
+    fig = Figure(figsize=(12, 4), dpi=120)
+    axes = fig.subplots(1, 3)
+    images = [_slice(ax, solid, velocity, speed, normal, vmax) for ax, normal in zip(axes, range(3))]
+    fig.colorbar(images[-1], ax=axes, shrink=0.8, label="|u| mu / G [m^2]")
+    fig.suptitle(title or f"flow driven along {'xyz'[axis]}")
+    fig.savefig(path)

@@ -1,0 +1,486 @@
+"""The driver of :mod:`multiscale.lbm`: input checks, node sets, the time loop of one load case,
+and :func:`permeability` (the tensor of one cell). The numerics are in :mod:`._kernels`."""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from multiscale import DARCY
+from multiscale.lbm import _kernels as K
+
+__all__ = ["PermeabilityResult", "permeability"]
+
+log = logging.getLogger(__name__)
+
+#: Largest lattice speed allowed; the force is rescaled to stay below it (Mach = u / c_s, c_s = 1/sqrt 3).
+U_MAX = 0.05
+#: Lattice speed aimed at when choosing the body force.
+U_TARGET = 0.01
+#: Rescalings of the force (to stay below U_MAX) after which a load case counts as unstable.
+MAX_RESCALES = 20
+
+
+@dataclass(frozen=True)
+class PermeabilityResult:
+    """Permeability of one unit cell.
+
+    Attributes
+    ----------
+    k : (3, 3) ndarray
+        Permeability tensor [m^2] as computed: column j from the load case along axis j.
+    k_sym : (3, 3) ndarray
+        (k + k^T) / 2 [m^2].
+    asymmetry : float
+        |k - k^T| / |k| (Frobenius; 0 for a zero tensor).
+    porosity : float
+        Pore fraction of the image.
+    percolating : tuple of bool
+        Per axis: a pore cluster connects the cell to its periodic image along it.
+    isolated_porosity : float
+        Pore fraction in clusters that percolate in no direction (removed before solving).
+    steps, converged, residuals : dict
+        Per solved direction (keyed by axis): steps taken, whether the estimated
+        relative error fell below ``tol``, and the history of that estimate.
+    mach_max : float
+        Largest max|u| / c_s over the load cases.
+    mflups : float
+        Million fluid-node updates per second of the time-stepping.
+    voxel_size : float
+        Voxel edge [m].
+    setup : str
+        ``"periodic"`` or ``"sealed"`` (see :func:`permeability`).
+    velocity : dict or None
+        With ``keep_velocity``: axis -> (nx, ny, nz, 3) velocity per unit driving gradient,
+        u mu / G [m^2] (multiply by G/mu in 1/(m s) for m/s); zero in the solid. Its
+        superficial average is the column ``k[:, axis]``.
+    """
+
+    k: np.ndarray
+    k_sym: np.ndarray
+    asymmetry: float
+    porosity: float
+    percolating: tuple
+    isolated_porosity: float
+    steps: dict
+    converged: dict
+    residuals: dict
+    mach_max: float
+    mflups: float
+    voxel_size: float
+    setup: str = "periodic"
+    velocity: dict | None = field(default=None, repr=False)
+
+    @property
+    def k_darcy(self) -> np.ndarray:
+        """k in darcy (1 D = 9.869233e-13 m^2)."""
+        return self.k / DARCY
+
+    @property
+    def all_converged(self) -> bool:
+        """Whether every solved load case met ``tol``."""
+        return all(self.converged.values())
+
+
+def _check_image(solid) -> np.ndarray:
+    solid = np.asarray(solid)
+    if solid.ndim != 3:
+        raise ValueError(f"solid: must be a 3-D image, got shape {solid.shape}")
+    if min(solid.shape) < 2:
+        raise ValueError(f"solid: shape {solid.shape}: every side needs >= 2 voxels")
+    if solid.dtype != np.bool_:
+        if not np.isin(solid, (0, 1)).all():
+            raise ValueError(f"solid: must be binary (True = solid), got dtype {solid.dtype}")
+        solid = solid.astype(bool)
+    if not solid.any():
+        raise ValueError("solid: the cell has no solid voxel, so a periodic cell offers no resistance and "
+                         "k is unbounded. Hint: cut the cell where grains are, or check the threshold")
+    return solid
+
+
+def _check_options(voxel_size, directions, tau, magic, tol, max_steps, precision, setup) -> None:
+    if not (isinstance(voxel_size, (int, float)) and math.isfinite(voxel_size) and voxel_size > 0):
+        raise ValueError(f"voxel_size = {voxel_size!r}: must be a finite length > 0 [m]")
+    if not directions or any(d not in (0, 1, 2) for d in directions) or len(set(directions)) != len(directions):
+        raise ValueError(f"directions = {directions!r}: must be distinct axes from 0, 1, 2")
+    if not (math.isfinite(tau) and tau > 0.5):
+        raise ValueError(f"tau = {tau!r}: must be > 0.5 (viscosity (tau - 1/2)/3 must be positive). "
+                         "Hint: 1.0 is a good default; with Lambda fixed k does not depend on tau")
+    if not (math.isfinite(magic) and magic > 0):
+        raise ValueError(f"magic = {magic!r}: must be > 0. Hint: 3/16 puts walls exactly halfway")
+    if not (0 < tol < 1):
+        raise ValueError(f"tol = {tol!r}: must lie in (0, 1), e.g. 1e-6")
+    if max_steps < 1:
+        raise ValueError(f"max_steps = {max_steps!r}: must be >= 1")
+    if precision not in ("float32", "float64"):
+        raise ValueError(f"precision = {precision!r}: must be 'float32' or 'float64'")
+    if setup not in ("periodic", "sealed"):
+        raise ValueError(f"setup = {setup!r}: must be 'periodic' (full tensor) or 'sealed' (diagonal, "
+                         "mirrored cell with closed sides)")
+
+
+def _check_level(wall_level, solid: np.ndarray) -> np.ndarray:
+    level = np.asarray(wall_level, dtype=np.float64)
+    if level.shape != solid.shape:
+        raise ValueError(f"wall_level: shape {level.shape} differs from the image's {solid.shape}")
+    if not np.isfinite(level).all():
+        raise ValueError(f"wall_level: {int((~np.isfinite(level)).sum())} values are not finite")
+    wrong = int(np.count_nonzero(level[solid] > 0) + np.count_nonzero(level[~solid] < 0))
+    if wrong:
+        raise ValueError(f"wall_level: its sign disagrees with solid at {wrong} voxels (it must be > 0 in the "
+                         "pore and <= 0 in the solid). Hint: pass the level set the image was segmented from")
+    return level
+
+
+@dataclass(frozen=True)
+class _Lattice:
+    """Fluid nodes of one node set, their streaming table and its wall links."""
+
+    shape: tuple
+    coords: np.ndarray  # (N, 3) int32
+    src: np.ndarray  # (N, 19) int32: source node, or -(l + 1) for wall link l
+    kappa: np.ndarray  # (L,) CLI coefficient of each wall link, 0 for halfway (see _kernels.boundary_links)
+    far: np.ndarray  # (L,) int32: the fluid node behind n, away from the wall
+    interpolated: bool  # some wall link is not halfway
+
+    @classmethod
+    def build(cls, fluid: np.ndarray, level: np.ndarray | None = None) -> "_Lattice":
+        index, coords = K.node_index(np.ascontiguousarray(fluid))
+        src = K.source_table(index, coords, K.E)
+        # without a level set every wall link gets kappa = 0 (halfway)
+        level = np.full(fluid.shape, np.nan) if level is None else np.ascontiguousarray(level, dtype=np.float64)
+        code, kappa, far = K.boundary_links(src, coords, level, np.array(fluid.shape, dtype=np.int64), K.E,
+                                            K.OPPOSITE)
+        return cls(fluid.shape, coords, code, kappa, far, bool(np.any(kappa != 0)))
+
+    @property
+    def nodes(self) -> int:
+        return self.coords.shape[0]
+
+    def widest_pore(self) -> float:
+        """Largest distance from a fluid voxel to the solid [voxels], at least 1."""
+        from scipy.ndimage import distance_transform_edt
+
+        fluid = np.zeros(self.shape, bool)
+        fluid[tuple(self.coords.T)] = True
+        return max(1.0, float(distance_transform_edt(fluid).max()))
+
+
+@dataclass
+class _Case:
+    """Outcome of one load case: mean velocity per unit force (lattice units), over the cell."""
+
+    mean_u: np.ndarray
+    steps: int
+    converged: bool
+    residuals: list
+    u_max: float
+    seconds: float
+    velocity: np.ndarray | None
+
+
+class _Flow:
+    """Populations of one load case, two time levels, and the force driving them (lattice units)."""
+
+    def __init__(self, lattice: _Lattice, axis: int, tau: float, magic: float, dtype):
+        self.lattice, self.dtype, self.tau = lattice, dtype, tau
+        nu = (tau - 0.5) / 3.0
+        self.omega_plus = 1.0 / tau
+        self.omega_minus = 1.0 / (0.5 + magic / (tau - 0.5))
+        # body force for a lattice speed near U_TARGET in the widest pore (pipe estimate g r^2 / (4 nu))
+        self.g = U_TARGET * 4.0 * nu / lattice.widest_pore() ** 2
+        self.force = np.zeros(3)
+        self.force[axis] = self.g
+        self.h_a = np.zeros((lattice.nodes, 19), dtype=dtype)
+        self.h_b = np.zeros_like(self.h_a)
+        self.u = np.zeros((lattice.nodes, 3), dtype=dtype)
+        self.u_before = np.zeros_like(self.u)
+        self.kappa = lattice.kappa.astype(dtype)
+        self.rescales = 0
+
+    def advance(self, steps: int) -> float:
+        """``steps`` time steps; the seconds they took."""
+        lattice = self.lattice
+        start = time.perf_counter()
+        for _ in range(steps):
+            if lattice.interpolated:
+                K.trt_step_interpolated(self.h_a, self.h_b, lattice.src, self.kappa, lattice.far, self.omega_plus,
+                                        self.omega_minus, self.force)
+            else:
+                K.trt_step(self.h_a, self.h_b, lattice.src, self.omega_plus, self.omega_minus, self.force)
+            self.h_a, self.h_b = self.h_b, self.h_a
+        return time.perf_counter() - start
+
+    def velocity(self) -> float:
+        """Set ``u`` to the mean velocity of the last two steps; the largest speed.
+
+        A fluid node whose links along an axis all end in solid (a slot under a voxel wide) swaps
+        those populations every step, an undamped period-2 mode in which its velocity flips
+        between +F/2 and -F/2 about the true 0; sampled every ``window`` (even) steps it read F/2
+        and biased k by nu F/2 per such node (2 % between tau = 1 and 3 in a DEM cell at 8 voxels
+        per d50). ``h_b`` still holds the state one step before ``h_a``.
+        """
+        lattice, dt = self.lattice, self.dtype
+        force = self.force.astype(dt)
+        K.velocities(self.h_a, lattice.src, self.kappa, lattice.far, force, self.u)
+        K.velocities(self.h_b, lattice.src, self.kappa, lattice.far, force, self.u_before)
+        self.u += self.u_before
+        self.u *= dt(0.5)
+        return float(np.sqrt((self.u.astype(np.float64) ** 2).sum(axis=1)).max())
+
+    def limit_speed(self, u_max: float, steps: int) -> float:
+        """Raise on divergence; rescale the flow if faster than U_MAX. The (new) largest speed."""
+        name = np.dtype(self.dtype).name
+        if not math.isfinite(u_max):
+            raise FloatingPointError(f"lattice Boltzmann diverged after {steps} steps (tau = {self.tau}, "
+                                     f"precision {name}). Hint: use tau in [0.55, 5]")
+        if u_max <= U_MAX:
+            return u_max
+        self.rescales += 1
+        if self.rescales > MAX_RESCALES:
+            # a steady flow needs one or two; a growing mode would be hidden by rescaling
+            raise FloatingPointError(f"lattice Boltzmann is unstable: the velocity kept growing past the "
+                                     f"Mach limit after {steps} steps (tau = {self.tau}, precision "
+                                     f"{name}). Hint: use tau in [0.55, 5], or halfway walls")
+        # the scheme is linear in the force: scaling populations and force together is exact
+        scale = U_TARGET / u_max
+        self.h_a *= self.dtype(scale)
+        self.u *= self.dtype(scale)
+        self.force *= scale
+        self.g *= scale
+        return u_max * scale
+
+
+class _Convergence:
+    """Relative error of the mean velocity, extrapolated geometrically from two successive changes."""
+
+    def __init__(self, tol: float):
+        self.tol, self.previous, self.last_change, self.residuals = tol, None, None, []
+
+    def update(self, mean_u: np.ndarray) -> bool:
+        """Record ``mean_u``; True when the estimated remaining error is below ``tol``."""
+        previous, self.previous = self.previous, mean_u
+        norm = float(np.linalg.norm(mean_u))
+        if previous is None or norm == 0:
+            return False
+        change = float(np.linalg.norm(mean_u - previous)) / norm
+        ratio = change / self.last_change if self.last_change else 1.0
+        estimate = change * ratio / (1.0 - ratio) if 0.0 < ratio < 0.95 else change / (1 - 0.95)
+        estimate = max(estimate, change)
+        self.residuals.append(estimate)
+        self.last_change = change
+        return estimate < self.tol
+
+
+def _solve(lattice: _Lattice, axis: int, cell_voxels: int, tau: float, magic: float, tol: float,
+           max_steps: int, dtype, keep_velocity: bool, window: int) -> _Case:
+    """Drive the flow along ``axis`` to steady state; mean velocity over ``cell_voxels`` voxels."""
+    flow = _Flow(lattice, axis, tau, magic, dtype)
+    check = _Convergence(tol)
+    steps, seconds, u_max, converged = 0, 0.0, 0.0, False
+    while steps < max_steps and not converged:
+        todo = min(window, max_steps - steps)
+        seconds += flow.advance(todo)
+        steps += todo
+        u_max = flow.limit_speed(flow.velocity(), steps)
+        converged = check.update(flow.u.astype(np.float64).sum(axis=0) / cell_voxels / flow.g)  # per unit force
+    velocity = None
+    if keep_velocity:
+        velocity = np.zeros(lattice.shape + (3,))
+        velocity[tuple(lattice.coords.T)] = flow.u.astype(np.float64) / flow.g
+    mean_u = check.previous if check.previous is not None else np.zeros(3)
+    return _Case(mean_u=mean_u, steps=steps, converged=converged, residuals=check.residuals, u_max=u_max,
+                 seconds=seconds, velocity=velocity)
+
+
+def _default_window(shape) -> int:
+    return int(min(500, max(50, 2 * max(shape))))
+
+
+def _sealed_cell(solid: np.ndarray, axis: int, wall=True) -> np.ndarray:
+    """The cell mirrored along ``axis`` (so the flow enters and leaves through matching faces),
+    with one layer of solid wall (value ``wall``) on the faces normal to the two other axes."""
+    mirrored = np.concatenate([solid, np.flip(solid, axis=axis)], axis=axis)
+    pad = [(1, 1)] * 3
+    pad[axis] = (0, 0)
+    return np.pad(mirrored, pad, constant_values=wall)
+
+
+def _unmirror(field: np.ndarray, shape: tuple, axis: int) -> np.ndarray:
+    inner = [slice(1, -1)] * 3
+    inner[axis] = slice(0, shape[axis])
+    return field[tuple(inner)]
+
+
+class _Cell:
+    """One unit cell: its percolating node sets and the lattice of each load case."""
+
+    def __init__(self, solid: np.ndarray, level: np.ndarray | None, setup: str):
+        self.solid, self.level, self.setup = solid, level, setup
+        self.lattice = _Lattice.build(~solid, level)
+        labels, wraps = K.wrap_labels(self.lattice.src, K.E, self.lattice.coords,
+                                      np.array(solid.shape, dtype=np.int64))
+        self.percolating = tuple(bool(wraps[:, d].any()) for d in range(3))
+        self.node_wraps = wraps[labels] if len(labels) else np.zeros((0, 3), bool)
+        isolated = ~self.node_wraps.any(axis=1)
+        self.isolated_porosity = float(isolated.sum()) / solid.size
+        if isolated.any():
+            log.info("lbm: %d pore voxels (porosity %.3g) lie in clusters that percolate in no direction; "
+                     "removed", int(isolated.sum()), self.isolated_porosity)
+        self._lattices: dict[bytes, _Lattice] = {}
+
+    def load_case(self, axis: int) -> tuple[_Lattice | None, int]:
+        """The lattice of the flow along ``axis`` (None: no path) and the voxels it averages over."""
+        if self.setup == "sealed":
+            cell = _sealed_cell(self.solid, axis)
+            # the added side walls have no level: they bounce back halfway
+            level = None if self.level is None else _sealed_cell(self.level, axis, np.nan)
+            # superficial average over the mirrored sample, not the added walls
+            return _Lattice.build(~cell, level), 2 * self.solid.size
+        keep = self.node_wraps[:, axis]
+        if not keep.any():
+            return None, self.solid.size
+        key = np.packbits(keep).tobytes()
+        if key not in self._lattices:
+            fluid = np.zeros(self.solid.shape, bool)
+            fluid[tuple(self.lattice.coords[keep].T)] = True
+            self._lattices[key] = self.lattice if keep.all() else _Lattice.build(fluid, self.level)
+        return self._lattices[key], self.solid.size
+
+    def velocity_field(self, case: _Case, axis: int, scale: float) -> np.ndarray:
+        """The kept velocity of a load case on the cell's own voxels, times ``scale``."""
+        if self.setup == "sealed":
+            return _unmirror(case.velocity, self.solid.shape, axis) * scale
+        return case.velocity * scale
+
+
+def permeability(solid, voxel_size: float, *, directions: Sequence[int] = (0, 1, 2), tau: float = 1.0,
+                 magic: float = 3 / 16, tol: float = 1e-6, max_steps: int = 200_000,
+                 precision: str = "float64", keep_velocity: bool = False, setup: str = "periodic",
+                 window: int | None = None, wall_level=None) -> PermeabilityResult:
+    """Permeability tensor of a binary unit cell.
+
+    Parameters
+    ----------
+    solid : ndarray of bool (nx, ny, nz)
+        ``True`` = solid voxel; the cell is periodic in every axis.
+    voxel_size : float
+        Voxel edge [m]; k scales with its square.
+    directions : sequence of int
+        Load cases (force axes) to run; the other columns of k stay 0.
+    tau : float
+        Symmetric relaxation time (> 0.5); with ``magic`` fixed k does not depend on it.
+    magic : float
+        TRT parameter Lambda (3/16: exact halfway walls for Poiseuille flow).
+    tol : float
+        Stop when the estimated relative error of <v> (from the change over successive
+        windows of steps, extrapolated geometrically) is below ``tol``.
+    max_steps : int
+        Step limit per load case; a case that reaches it is reported as not converged.
+    precision : {"float64", "float32"}
+        Floating type of the populations.
+    keep_velocity : bool
+        Keep the velocity fields (for streamlines and ParaView), per unit driving gradient [m^2].
+    setup : {"periodic", "sealed"}
+        ``periodic``: the full tensor of the periodic cell.  ``sealed``: the paper-like
+        set-up for comparison -- for each axis the cell is mirrored along it and closed by
+        solid walls on the four other faces, giving the diagonal only.
+    window : int, optional
+        Steps between convergence checks (default from the cell size).
+    wall_level : ndarray of float (nx, ny, nz), optional
+        A level set of the wall: > 0 in the pore, <= 0 in the solid (any length unit), e.g.
+        the signed distance to the grains (:func:`multiscale.voxel.wall_distance`) or
+        ``threshold - grey`` of a CT image.  Each solid link then bounces back at the sub-voxel
+        wall where the level set, interpolated linearly along the link, crosses zero (Ginzburg's
+        central linear interpolation, second order in the voxel size) instead of halfway
+        between the voxel centres (first order on curved walls): Zick & Homsy's arrays at 16
+        voxels per diameter are within 1.5 % instead of 3-10 %, at 32 within 0.4 % instead of
+        1-5 % (benchmarks/bench_lbm_validation.py).
+        Its sign must agree with ``solid``.
+
+    Returns
+    -------
+    PermeabilityResult
+        Column j of ``k`` [m^2] is ``nu <u> dx^2 / g`` of the flow driven along axis j.
+
+    Raises
+    ------
+    ValueError
+        Bad arguments, or a cell without solid (unbounded k).
+    FloatingPointError
+        The flow diverged or kept growing past the Mach limit.
+
+    References
+    ----------
+    Ginzburg, Verhaeghe and d'Humieres (2008), Commun. Comput. Phys. 3, 427-478 (TRT, Lambda);
+    Guo, Zheng and Shi (2002), Phys. Rev. E 65, 046308 (forcing).
+    """
+    solid = _check_image(solid)
+    _check_options(voxel_size, tuple(directions), tau, magic, tol, max_steps, precision, setup)
+    level = None if wall_level is None else _check_level(wall_level, solid)
+    dtype = np.float64 if precision == "float64" else np.float32
+    cell = _Cell(solid, level, setup)
+    tensor = _Tensor(cell, voxel_size, tau, keep_velocity)
+    for axis in directions:
+        lattice, cell_voxels = cell.load_case(axis)
+        case = None
+        if lattice is not None and lattice.nodes > 0:
+            case = _solve(lattice, axis, cell_voxels, tau, magic, tol, max_steps, dtype, keep_velocity,
+                          window or _default_window(solid.shape))
+        tensor.add(axis, case, 0 if lattice is None else lattice.nodes, tol)
+    return tensor.result(porosity=1.0 - float(solid.mean()))
+
+
+class _Tensor:
+    """The columns of k of one cell, gathered load case by load case."""
+
+    def __init__(self, cell: _Cell, voxel_size: float, tau: float, keep_velocity: bool):
+        self.cell, self.voxel_size, self.keep_velocity = cell, voxel_size, keep_velocity
+        self.nu = (tau - 0.5) / 3.0
+        self.k = np.zeros((3, 3))
+        self.steps, self.converged, self.residuals, self.velocity = {}, {}, {}, {}
+        self.mach, self.seconds, self.updates = 0.0, 0.0, 0
+
+    def add(self, axis: int, case: _Case | None, nodes: int, tol: float) -> None:
+        """Column ``axis`` from ``case`` (None: no percolating path, k[:, axis] = 0)."""
+        if case is None:
+            self.steps[axis], self.converged[axis], self.residuals[axis] = 0, True, []
+            if self.keep_velocity and self.cell.setup == "periodic":
+                self.velocity[axis] = np.zeros(self.cell.solid.shape + (3,))
+            return
+        column = self.nu * case.mean_u * self.voxel_size**2
+        if self.cell.setup == "sealed":
+            self.k[axis, axis] = column[axis]
+        else:
+            self.k[:, axis] = column
+        if self.keep_velocity:
+            self.velocity[axis] = self.cell.velocity_field(case, axis, self.nu * self.voxel_size**2)
+        self.steps[axis], self.converged[axis], self.residuals[axis] = case.steps, case.converged, case.residuals
+        self.mach = max(self.mach, case.u_max * math.sqrt(3.0))
+        self.seconds += case.seconds
+        self.updates += case.steps * nodes
+        if not case.converged:
+            log.warning("lbm: load case %d did not converge in %d steps (estimated error %.2g > tol %.2g)",
+                        axis, case.steps, case.residuals[-1] if case.residuals else float("nan"), tol)
+
+    def result(self, porosity: float) -> PermeabilityResult:
+        k, cell = self.k.copy(), self.cell
+        if cell.setup == "periodic":
+            # no net flux crosses an axis without a percolating path, whatever the force: its row
+            # of k is zero exactly (the simulation gives round-off there)
+            for axis in range(3):
+                if not cell.percolating[axis]:
+                    k[axis, :] = 0.0
+        norm = float(np.linalg.norm(k))
+        asymmetry = float(np.linalg.norm(k - k.T)) / norm if norm > 0 else 0.0
+        return PermeabilityResult(
+            k=k, k_sym=0.5 * (k + k.T), asymmetry=asymmetry, porosity=porosity, percolating=cell.percolating,
+            isolated_porosity=cell.isolated_porosity, steps=self.steps, converged=self.converged,
+            residuals=self.residuals, mach_max=self.mach,
+            mflups=self.updates / self.seconds / 1e6 if self.seconds > 0 else 0.0, voxel_size=self.voxel_size,
+            setup=cell.setup, velocity=self.velocity if self.keep_velocity else None)

@@ -1,0 +1,433 @@
+"""The mixed RT1/DG0 Darcy solve behind :func:`effective_permeability` (see the package docstring).
+
+Steps of one upscaling: :func:`_darcy_problem` (spaces, K^-1 field, bilinear form and, for
+periodic conditions, the multi-point constraint), then per load case :func:`_load_case` (its
+boundary conditions and right-hand side), :func:`_assemble_matrix` / :func:`_assemble_rhs`,
+:func:`_solve_load` and :func:`_mean_flux`. The PETSc objects (KSP, matrix, vectors, options
+prefix) are released in ``finally`` blocks, also when a solve fails.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+import uuid
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from multiscale import DARCY
+from multiscale.upscale._io import write_xdmf
+from multiscale.upscale._mesh import FACE_TAGS, box_mesh
+from multiscale.upscale._tensors import check_tensors
+
+__all__ = ["UpscaleResult", "effective_permeability", "BOUNDARY_CONDITIONS", "SOLVERS", "ITERATIVE_RTOL"]
+
+log = logging.getLogger(__name__)
+
+BOUNDARY_CONDITIONS = ("no-flow", "linear", "periodic")
+SOLVERS = ("direct", "iterative")
+#: Relative tolerance of the iterative solver (preconditioned residual); checked against LU to 1e-6.
+ITERATIVE_RTOL = 1e-10
+
+
+@dataclass(frozen=True)
+class UpscaleResult:
+    """Effective permeability of a field of unit cells.
+
+    Attributes
+    ----------
+    k_eff : (3, 3) ndarray
+        Effective permeability [m^2] (diagonal only for ``no-flow``; the full tensor for
+        ``linear`` and ``periodic``).
+    fluxes : (3, 3) ndarray
+        Column j: volume-averaged flux <u> [m/s] of load case j (mu = 1 Pa s).
+    pressure_drops : (3,) ndarray
+        Mean pressure difference [Pa] across the specimen along j in load case j.
+    dofs : int
+        Global degrees of freedom (RT1 + DG0, before periodic constraints).
+    solve_seconds : float
+        Wall time of assembly and solves (all load cases).
+    mesh_seconds : float
+        Wall time of meshing and distribution.
+    solver_info : dict
+        Solver, preconditioner, iterations and residual norms per load case.
+    bc : str
+        The boundary condition, one of :data:`BOUNDARY_CONDITIONS`.
+    refine : int
+        Elements per unit-cell edge.
+    cells : tuple
+        Unit cells per axis.
+    """
+
+    k_eff: np.ndarray
+    fluxes: np.ndarray
+    pressure_drops: np.ndarray
+    dofs: int
+    solve_seconds: float
+    mesh_seconds: float
+    solver_info: dict
+    bc: str
+    refine: int
+    cells: tuple
+    extra: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def k_eff_darcy(self) -> np.ndarray:
+        """:attr:`k_eff` in darcy."""
+        return self.k_eff / DARCY
+
+
+@dataclass
+class _Darcy:
+    """The discrete problem shared by the load cases (internal)."""
+
+    mesh: Any
+    facet_tags: Any
+    lengths: np.ndarray
+    space: Any  # the mixed space the forms are built on
+    solution_space: Any  # the space solved in (the constraint's for periodic conditions)
+    kinv_fn: Any
+    a: Any
+    v: Any  # flux test function
+    mpc: Any  # dolfinx_mpc.MultiPointConstraint, or None
+    fixed: list  # Dirichlet conditions of every load (the pressure pin of periodic conditions)
+    dofs: int
+    comm: Any
+
+
+def _check_arguments(bc: str, solver: str, refine, cell_size) -> np.ndarray:
+    """Validate the options of :func:`effective_permeability`; return the cell size (3,) [m]."""
+    if bc not in BOUNDARY_CONDITIONS:
+        raise ValueError(f"bc = {bc!r}: must be one of {', '.join(map(repr, BOUNDARY_CONDITIONS))}. Hint: "
+                         "'no-flow' gives the diagonal (paper), 'linear' and 'periodic' the full tensor")
+    if solver not in SOLVERS:
+        raise ValueError(f"solver = {solver!r}: must be 'direct' (MUMPS LU) or 'iterative' (GMRES + AMG)")
+    if not (isinstance(refine, (int, np.integer)) and refine >= 1):
+        raise ValueError(f"refine = {refine!r}: must be an integer >= 1 (elements per cell edge)")
+    size = np.broadcast_to(np.asarray(cell_size, dtype=np.float64), (3,)).copy()
+    if not (np.isfinite(size).all() and (size > 0).all()):
+        raise ValueError(f"cell_size = {cell_size!r}: must be positive lengths [m]")
+    return size
+
+
+def effective_permeability(k_cells, cell_size, *, bc: str = "no-flow", refine: int = 1, solver: str = "direct",
+                           comm: Any = None, floor: float | None = None, xdmf: str | None = None) -> UpscaleResult:
+    """Effective permeability of a box of unit cells with uniform tensors, by mixed FEM.
+
+    Parameters
+    ----------
+    k_cells : array_like (nx, ny, nz, 3, 3)
+        Cell permeability tensors [m^2], symmetric positive definite (see :func:`check_tensors`).
+    cell_size : float or (3,)
+        Unit-cell edge lengths [m].
+    bc : {"no-flow", "linear", "periodic"}
+        Boundary conditions (details and references in the package docstring):
+        ``"no-flow"`` -- a unit pressure drop along j, u.n = 0 on the other faces: the diagonal
+        k_jj (the paper's normal and parallel values; within the Wiener bounds);
+        ``"linear"`` -- p = -G.x on the whole boundary: the full tensor (over-estimates across
+        layers); ``"periodic"`` -- periodic flux and pressure fluctuation under a mean gradient G:
+        the full tensor, exact for a periodic medium (OPM ``upscale_perm -bc p``).
+    refine : int
+        Elements per unit cell per direction (each cube split into 6 tetrahedra).
+    solver : {"direct", "iterative"}
+        MUMPS LU, or GMRES with a Schur-complement fieldsplit preconditioner (Jacobi on the
+        flux block, BoomerAMG on the "selfp" Schur approximation B diag(A)^-1 B^T),
+        relative tolerance :data:`ITERATIVE_RTOL`.
+    comm : mpi4py communicator
+        Defaults to ``MPI.COMM_WORLD``; the mesh is distributed over its ranks. Collective.
+    floor : float, optional
+        Relative eigenvalue floor for zero-permeability cells (:func:`check_tensors`).
+    xdmf : str, optional
+        Write pressure, flux and K of the first load case to this XDMF file (ParaView).
+
+    Returns
+    -------
+    UpscaleResult
+        ``k_eff`` [m^2], the mean fluxes [m/s] and the solver record.
+
+    Raises
+    ------
+    ValueError
+        A bad option or tensor field (one line naming it).
+    RuntimeError
+        A failed factorisation or iterative solve (with a hint), or a periodic mesh whose faces
+        do not match.
+    """
+    from mpi4py import MPI
+
+    comm = comm if comm is not None else MPI.COMM_WORLD
+    size = _check_arguments(bc, solver, refine, cell_size)
+    k = check_tensors(k_cells, floor)
+    cells = k.shape[:3]
+    # solve for K / k_ref (the problem is linear in K): keeps the matrix entries of order one
+    k_ref = float(np.linalg.eigvalsh(k.reshape(-1, 3, 3)).max())
+    kinv = np.linalg.inv(k.reshape(-1, 3, 3) / k_ref).reshape(cells + (9,))
+
+    start = time.perf_counter()
+    mesh, facet_tags, lengths = box_mesh(cells, size, int(refine), comm, periodic=bc == "periodic")
+    mesh_seconds = time.perf_counter() - start
+    start = time.perf_counter()
+    problem = _darcy_problem(mesh, facet_tags, lengths, size, kinv, bc, comm)
+    fluxes, drops, info = _solve_loads(problem, bc, solver, xdmf, k_ref)
+    solve_seconds = time.perf_counter() - start
+    fluxes = fluxes * k_ref
+    if bc == "no-flow":
+        k_eff = np.diag([fluxes[j, j] * lengths[j] / drops[j] for j in range(3)])
+    else:
+        k_eff = fluxes.copy()  # G = e_j, mu = 1: column j is <u>
+    log.debug("upscale: %s, %d dofs, k_eff diagonal %s m^2", bc, problem.dofs, np.diag(k_eff))
+    return UpscaleResult(k_eff=k_eff, fluxes=fluxes, pressure_drops=drops, dofs=problem.dofs,
+                         solve_seconds=solve_seconds, mesh_seconds=mesh_seconds, solver_info=info, bc=bc,
+                         refine=int(refine), cells=cells)
+
+
+# --------------------------------------------------------------------------- the discrete problem
+
+
+def _kinv_function(mesh, size: np.ndarray, kinv: np.ndarray):
+    """The DG0 tensor field K^-1 (scaled) on ``mesh``, from the (nx, ny, nz, 9) cell values."""
+    import ufl
+    from dolfinx import fem
+
+    kinv_fn = fem.Function(fem.FunctionSpace(mesh, ufl.TensorElement("DG", mesh.ufl_cell(), 0)))
+    n_cells = np.asarray(kinv.shape[:3])
+
+    def cell_values(x: np.ndarray) -> np.ndarray:
+        idx = np.clip(np.floor(x.T / size).astype(np.int64), 0, n_cells - 1)
+        return kinv[idx[:, 0], idx[:, 1], idx[:, 2]].T
+
+    kinv_fn.interpolate(cell_values)  # DG0: evaluated at cell midpoints, which lie inside one unit cell
+    return kinv_fn
+
+
+def _darcy_problem(mesh, facet_tags, lengths, size, kinv, bc: str, comm) -> _Darcy:
+    """Mixed space, K^-1 field and bilinear form; the constraint and pressure pin if periodic."""
+    import ufl
+    from dolfinx import fem
+    from petsc4py import PETSc
+
+    tet = mesh.ufl_cell()
+    space = fem.FunctionSpace(mesh, ufl.MixedElement([ufl.FiniteElement("RT", tet, 1),
+                                                       ufl.FiniteElement("DG", tet, 0)]))
+    kinv_fn = _kinv_function(mesh, size, kinv)
+    u, p = ufl.TrialFunctions(space)
+    v, q = ufl.TestFunctions(space)
+    # the zero pressure-pressure term allocates that block's diagonal, which PETSc's "selfp"
+    # Schur approximation A11 - A10 diag(A00)^-1 A01 reads (without it the iterative solver crashes)
+    zero = fem.Constant(mesh, PETSc.ScalarType(0.0))
+    a = fem.form(ufl.inner(kinv_fn * u, v) * ufl.dx - p * ufl.div(v) * ufl.dx - q * ufl.div(u) * ufl.dx
+                 + zero * p * q * ufl.dx)
+    mpc, fixed, solution_space = None, [], space
+    if bc == "periodic":
+        from multiscale.upscale._periodic import periodic_constraint, pressure_pin
+
+        mpc = periodic_constraint(space, facet_tags, lengths, comm)
+        fixed = [pressure_pin(space, comm)]
+        solution_space = mpc.function_space
+    dofs = space.dofmap.index_map.size_global * space.dofmap.index_map_bs
+    return _Darcy(mesh=mesh, facet_tags=facet_tags, lengths=np.asarray(lengths), space=space,
+                  solution_space=solution_space, kinv_fn=kinv_fn, a=a, v=v, mpc=mpc, fixed=fixed, dofs=dofs,
+                  comm=comm)
+
+
+def _no_flow_bcs(problem: _Darcy, axis: int) -> list:
+    """u.n = 0 (essential on RT) on the four faces parallel to ``axis``."""
+    from dolfinx import fem
+
+    space = problem.space
+    flux_space, _ = space.sub(0).collapse()
+    zero_flux = fem.Function(flux_space)
+    out = []
+    for other in (a for a in range(3) if a != axis):
+        for high in (0, 1):
+            facets = problem.facet_tags.find(FACE_TAGS[(other, high)])
+            dofs = fem.locate_dofs_topological((space.sub(0), flux_space), problem.facet_tags.dim, facets)
+            out.append(fem.dirichletbc(zero_flux, dofs, space.sub(0)))
+    return out
+
+
+def _load_case(problem: _Darcy, bc: str, axis: int):
+    """Boundary conditions, right-hand side form, pressure drop [Pa] and matrix key of one load.
+
+    Loads with the same key share one matrix (and its factorisation).
+    """
+    import ufl
+    from dolfinx import fem
+
+    v = problem.v
+    gradient = ufl.as_vector(np.eye(3)[axis].tolist())  # G = e_axis [Pa/m]
+    if bc == "no-flow":
+        # p = 1 Pa on the low face, 0 on the high face (the high-face term vanishes)
+        ds = ufl.Measure("ds", domain=problem.mesh, subdomain_data=problem.facet_tags)
+        L = fem.form(-1.0 * ufl.inner(v, ufl.FacetNormal(problem.mesh)) * ds(FACE_TAGS[(axis, 0)]))
+        return _no_flow_bcs(problem, axis), L, 1.0, axis
+    if bc == "linear":
+        p_d = -ufl.dot(gradient, ufl.SpatialCoordinate(problem.mesh))  # p = -G.x on the boundary
+        L = fem.form(-p_d * ufl.inner(v, ufl.FacetNormal(problem.mesh)) * ufl.ds)
+        return [], L, float(problem.lengths[axis]), "all"
+    # periodic: p = -G.x + p', K^-1 u + grad p' = G; the boundary terms of p' cancel in pairs
+    L = fem.form(ufl.inner(gradient, v) * ufl.dx)
+    return problem.fixed, L, float(problem.lengths[axis]), "all"
+
+
+# --------------------------------------------------------------------------- linear algebra
+
+
+def _create_ksp(comm, solver: str):
+    """A KSP with private options (a unique prefix, so nothing leaks between solves)."""
+    from petsc4py import PETSc
+
+    prefix = f"upscale_{uuid.uuid4().hex[:12]}_"
+    opts = PETSc.Options()
+    if solver == "direct":
+        settings = {"ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "mumps"}
+    else:
+        settings = {"ksp_type": "gmres", "ksp_gmres_restart": 200, "ksp_rtol": ITERATIVE_RTOL, "ksp_atol": 0.0,
+                    "ksp_max_it": 5000, "pc_type": "fieldsplit",
+                    # the pressure rows are those with a zero diagonal (the allocated, zero p-p block)
+                    "pc_fieldsplit_detect_saddle_point": None, "pc_fieldsplit_type": "schur",
+                    "pc_fieldsplit_schur_fact_type": "full", "pc_fieldsplit_schur_precondition": "selfp",
+                    "fieldsplit_0_ksp_type": "preonly", "fieldsplit_0_pc_type": "jacobi",
+                    "fieldsplit_1_ksp_type": "preonly", "fieldsplit_1_pc_type": "hypre",
+                    "fieldsplit_1_pc_hypre_type": "boomeramg"}
+    for name, value in settings.items():
+        opts[prefix + name] = value
+    ksp = PETSc.KSP().create(comm)
+    ksp.setOptionsPrefix(prefix)
+    return ksp, prefix
+
+
+def _destroy(*objects) -> None:
+    """Destroy PETSc objects (``None`` skipped)."""
+    for obj in objects:
+        if obj is not None:
+            obj.destroy()
+
+
+def _release(ksp, prefix: str, *objects) -> None:
+    """Delete the options under ``prefix``; destroy the KSP and the other PETSc objects."""
+    from petsc4py import PETSc
+
+    opts = PETSc.Options()
+    for name in list(opts.getAll()):
+        if name.startswith(prefix):
+            opts.delValue(name)
+    _destroy(ksp, *objects)
+
+
+def _assemble_matrix(problem: _Darcy, bcs: list):
+    """The system matrix (condensed by the multi-point constraint where there is one)."""
+    from dolfinx import fem
+
+    if problem.mpc is None:
+        A = fem.petsc.assemble_matrix(problem.a, bcs=bcs)
+        A.assemble()
+        return A
+    import dolfinx_mpc
+
+    return dolfinx_mpc.assemble_matrix(problem.a, problem.mpc, bcs=bcs)
+
+
+def _assemble_rhs(problem: _Darcy, L, bcs: list):
+    """The right-hand side with lifting of ``bcs`` (and the constraint where there is one)."""
+    from dolfinx import fem
+    from petsc4py import PETSc
+
+    if problem.mpc is None:
+        b = fem.petsc.assemble_vector(L)
+        fem.petsc.apply_lifting(b, [problem.a], bcs=[bcs])
+    else:
+        import dolfinx_mpc
+
+        b = dolfinx_mpc.assemble_vector(L, problem.mpc)
+        dolfinx_mpc.apply_lifting(b, [problem.a], [bcs], problem.mpc)
+    b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+    fem.petsc.set_bc(b, bcs)
+    return b
+
+
+def _check_converged(ksp, solver: str, axis: int, dofs: int) -> None:
+    """Raise a one-line RuntimeError (with a hint) when the last solve failed."""
+    reason = ksp.getConvergedReason()
+    if reason >= 0:
+        return
+    if solver == "direct":
+        infog = ksp.getPC().getFactorMatrix().getMumpsInfog(1)
+        cause = {-9: "out of memory", -13: "out of memory", -10: "singular matrix"}.get(
+            infog, f"MUMPS INFOG(1) = {infog}")
+        raise RuntimeError(f"upscale: the LU factorisation failed on load {axis} ({cause}; "
+                           f"{dofs} dofs). Hint: use solver='iterative' for large fields")
+    raise RuntimeError(f"upscale: the iterative solver failed on load {axis} (PETSc reason {reason}). "
+                       "Hint: try solver='direct', or check the permeability contrast")
+
+
+def _solve_load(problem: _Darcy, ksp, A, L, bcs: list, solution, solver: str, axis: int) -> dict:
+    """Solve one load into ``solution``; its record (iterations, residual, timings)."""
+    start = time.perf_counter()
+    b = _assemble_rhs(problem, L, bcs)
+    r = None
+    try:
+        assembled = time.perf_counter()
+        ksp.solve(b, solution.vector)
+        solution.x.scatter_forward()
+        _check_converged(ksp, solver, axis, problem.dofs)
+        r = b.copy()
+        A.mult(solution.vector, r)  # the residual of the (condensed) system that was solved
+        r.axpy(-1.0, b)
+        if problem.mpc is not None:
+            problem.mpc.backsubstitution(solution.vector)  # the slave (high-face) fluxes
+        return {"axis": axis, "iterations": ksp.getIterationNumber(), "assemble_seconds": assembled - start,
+                "solve_seconds": time.perf_counter() - assembled, "residual_norm": r.norm(), "rhs_norm": b.norm()}
+    finally:
+        _destroy(b, r)
+
+
+def _mean_flux(problem: _Darcy, solution) -> np.ndarray:
+    """Volume-averaged flux <u> (3,) of a solution (summed over ranks)."""
+    import ufl
+    from dolfinx import fem
+    from mpi4py import MPI
+
+    u_h = solution.sub(0)
+    volume = float(np.prod(problem.lengths))
+    return np.array([problem.comm.allreduce(fem.assemble_scalar(fem.form(u_h[i] * ufl.dx)), op=MPI.SUM) / volume
+                     for i in range(3)])
+
+
+def _solve_loads(problem: _Darcy, bc: str, solver: str, xdmf, k_ref: float):
+    """The three load cases: mean fluxes (3, 3) (column = load), pressure drops (3,), solver record."""
+    from dolfinx import fem
+
+    ksp, prefix = _create_ksp(problem.comm, solver)
+    A = None
+    try:
+        fluxes, drops = np.zeros((3, 3)), np.zeros(3)
+        info: dict = {"solver": solver, "loads": []}
+        matrix_key = None
+        solution = fem.Function(problem.solution_space)
+        for axis in range(3):
+            bcs, L, drops[axis], key = _load_case(problem, bc, axis)
+            start = time.perf_counter()
+            if key != matrix_key:  # linear, periodic: one matrix and factorisation for the three loads
+                if A is not None:
+                    A.destroy()
+                    A = None
+                A = _assemble_matrix(problem, bcs)
+                ksp.setOperators(A)
+                ksp.setFromOptions()
+                matrix_key = key
+            matrix_seconds = time.perf_counter() - start
+            load = _solve_load(problem, ksp, A, L, bcs, solution, solver, axis)
+            load["assemble_seconds"] += matrix_seconds
+            fluxes[:, axis] = _mean_flux(problem, solution)
+            info["loads"].append(load)
+            if xdmf and axis == 0:
+                write_xdmf(xdmf, problem.mesh, solution, problem.kinv_fn, k_ref, problem.comm,
+                           gradient=np.eye(3)[0] if bc == "periodic" else None)
+        info["ksp"] = ksp.getType()
+        info["pc"] = ksp.getPC().getType()
+        return fluxes, drops, info
+    finally:
+        _release(ksp, prefix, A)

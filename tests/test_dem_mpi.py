@@ -1,0 +1,108 @@
+"""LIGGGHTS in this process on the job's MPI ranks (run under ``mpirun -n 2``; collective tests).
+
+The in-process engine must give the subprocess engine's results at the same rank count, bit for
+bit: both run the same library code with the same processor grid. Across rank counts LIGGGHTS is
+not bit-reproducible (the domain decomposition changes the order of the force sums); the tests
+measure by how much the results of one and two ranks differ.
+"""
+
+import json
+import resource
+import time
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from multiscale import pipeline, scene
+from multiscale.dem.stage import load_snapshot
+
+from conftest import ROOT, assert_collective
+from test_dem import _small_scene, check_read_back, read_back, run_engine
+
+pytestmark = pytest.mark.mpi
+
+COMM = MPI.COMM_WORLD
+#: A 200-grain specimen 1.5 times taller than wide, sheared to 2 %: the smallest that loads.
+GRAINS = 200
+
+
+def _cpu_seconds() -> float:
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return usage.ru_utime + usage.ru_stime
+
+
+@pytest.fixture(scope="module")
+def small_runs(tmp_path_factory):
+    """The 200-grain scene to 2 % strain: in this process on 2 ranks, as a nested ``mpirun -n 2``,
+    and in this process on rank 0 alone (rank 1 waiting; its CPU time measured)."""
+    tmp = COMM.bcast(str(tmp_path_factory.mktemp("small_mpi")) if COMM.rank == 0 else None)
+    from pathlib import Path
+
+    tmp = Path(tmp)
+    s = COMM.bcast(_small_scene(tmp, grains=GRAINS) if COMM.rank == 0 else None)
+    two = run_engine("library", s, tmp / "library2", 2)
+    nested = run_engine("subprocess", s, tmp / "subprocess2", 2)
+    wall, cpu = time.perf_counter(), _cpu_seconds()
+    one = run_engine("library", s, tmp / "library1", 1)
+    waiting = (_cpu_seconds() - cpu) / (time.perf_counter() - wall)
+    return s, tmp, two, nested, one, waiting
+
+
+def test_two_ranks_in_process_equal_a_nested_mpirun(small_runs):
+    s, tmp, two, nested, _, _ = small_runs
+    same = True
+    if COMM.rank == 0:
+        a, b = tmp / "library2", tmp / "subprocess2"
+        same = json.loads((a / "curves.json").read_text()) == json.loads((b / "curves.json").read_text())
+        for strain in s.loading.snapshot_strains:
+            (pa, ca), (pb, cb) = load_snapshot(a, strain), load_snapshot(b, strain)
+            same &= all(np.array_equal(getattr(pa, f), getattr(pb, f)) for f in ("ids", "x", "omega", "rotation"))
+            same &= np.array_equal(ca.force, cb.force)
+    assert_collective(same and two["ranks"] == nested["ranks"] == 2, "in-process and nested mpirun differ at 2 ranks")
+    assert_collective(two == COMM.bcast(two), "every rank returns rank 0's summary")
+
+
+def test_one_and_two_ranks_differ_only_by_the_decomposition(small_runs):
+    """Not bit-reproducible across rank counts: the decomposition reorders the force sums and the
+    grain dynamics amplify the round-off. Measured here (200 grains, 2 %): consolidated porosity
+    1.0e-3 apart, peak stress ratio 11 % apart (a 200-grain specimen's stress ratio fluctuates by
+    that much; tiny's 1,500 grains agree within 2 %, test_dem.py). Bounds: 5 and 2.3 times those."""
+    _, _, two, _, one, _ = small_runs
+    porosity = abs(two["consolidated_porosity"] - one["consolidated_porosity"])
+    peak = abs(two["peak_stress_ratio"] / one["peak_stress_ratio"] - 1)
+    if COMM.rank == 0:
+        print(f"1 vs 2 ranks: porosity {porosity:.2e}, peak stress ratio {peak:.2e} (relative)")
+    assert_collective(porosity <= 5e-3 and peak <= 0.25, f"porosity {porosity:.3g}, peak ratio {peak:.3g}")
+    assert_collective(one["ranks"] == 1 and two["ranks"] == 2, "rank counts in the summary")
+
+
+def test_waiting_rank_sleeps(small_runs):
+    """Rank 1 waits while LIGGGHTS runs on rank 0 alone: under 5 % of a core (OpenMPI's blocking
+    bcast would spin at 100 %)."""
+    waiting = small_runs[-1]
+    assert_collective(COMM.rank == 0 or waiting < 0.05, f"rank {COMM.rank} used {100 * waiting:.1f} % of a core")
+
+
+def test_atoms_and_contacts_gathered_from_two_ranks(small_runs, shared_tmp):
+    s, tmp, _, _, _, _ = small_runs
+    result = read_back(COMM, s, tmp / "library2" / "pack" / "packed.data", shared_tmp)
+    ok, message = True, ""
+    if COMM.rank == 0:
+        try:
+            check_read_back(result, GRAINS)
+        except AssertionError as exc:
+            ok, message = False, str(exc)
+    assert_collective(ok and (COMM.rank == 0 or result is None), message)
+
+
+def test_tiny_pipeline_dem_to_report(shared_tmp):
+    """The whole pipeline under ``mpirun -n 2``: the DEM in this process (tiny: run.dem_ranks = 1),
+    the cells over both ranks, dolfinx on both, one report."""
+    s = scene.load(ROOT / "scenes" / "tiny.toml")
+    report = pipeline.run(s, shared_tmp / "run")
+    ok = all(report[name]["action"] == "run" for name in s.run.stages)
+    if COMM.rank == 0:
+        results = json.loads((shared_tmp / "run" / "report" / "results.json").read_text())
+        ok &= bool(results)
+    assert_collective(ok, f"pipeline report {report}")
