@@ -143,7 +143,9 @@ def test_xdmf_output(tmp_path):
     k = lognormal((2, 2, 2), 1.0, seed=1)
     upscale.effective_permeability(k, 0.01, comm=MPI.COMM_SELF, xdmf=str(tmp_path / "darcy.xdmf"))
     text = (tmp_path / "darcy.xdmf").read_text()
-    assert all(name in text for name in ("pressure", "flux", "permeability"))
+    assert all(name in text for name in ("pressure_Pa", "flux_m_per_s", "permeability_m2"))
+    # every load case: the gradient along x, y and z as the time steps 0, 1, 2
+    assert all(f'<Time Value="{t}"' in text for t in (0, 1, 2)), text[:2000]
 
 
 @pytest.mark.mpi

@@ -6,47 +6,61 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["write_xdmf"]
+__all__ = ["XdmfLoads"]
 
 
-def write_xdmf(path, mesh, solution, kinv_fn, k_ref: float, comm: Any, gradient: np.ndarray | None = None) -> None:
-    """Write the pressure [Pa], the cell-mean flux [m/s] and K [m^2] of a solved load case.
+class XdmfLoads:
+    """XDMF output of the three load cases of one upscaling, for ParaView.
+
+    One file holds the mesh, the permeability ``permeability_m2`` [m^2] (written once) and, for each
+    load case, the pressure ``pressure_Pa`` [Pa] and the cell-mean flux ``flux_m_per_s`` [m/s] as a
+    time series whose "time" is the load case: 0, 1, 2 = the mean pressure gradient along x, y, z
+    (ParaView's time slider steps through them). Units are in the names, so that ParaView shows them.
 
     Parameters
     ----------
     path : str or Path
         The ``.xdmf`` file (an ``.h5`` file is written beside it).
     mesh : dolfinx.mesh.Mesh
-    solution : dolfinx.fem.Function
-        The mixed (flux, pressure) solution, solved for K / ``k_ref``.
     kinv_fn : dolfinx.fem.Function
         The DG0 tensor field (K / k_ref)^-1.
     k_ref : float
         The scale [m^2] the problem was solved in; flux and K are written in SI units.
     comm : mpi4py communicator
         Collective.
-    gradient : ndarray (3,), optional
-        For a periodic solve, the imposed mean gradient G [Pa/m]: the pressure written is the total
-        p = -G.x + p' (at the cell midpoints) instead of the periodic fluctuation p'.
     """
-    import ufl
-    from dolfinx import fem
-    from dolfinx.io import XDMFFile
 
-    tet = mesh.ufl_cell()
-    flux = fem.Function(fem.FunctionSpace(mesh, ufl.VectorElement("DG", tet, 0)), name="flux")
-    flux.interpolate(fem.Expression(solution.sub(0) * k_ref, flux.function_space.element.interpolation_points()))
-    pressure = solution.sub(1).collapse()
-    pressure.name = "pressure"
-    if gradient is not None:
-        mean = fem.Function(pressure.function_space)
-        mean.interpolate(lambda x: -np.asarray(gradient, float) @ x)
-        pressure.x.array[:] += mean.x.array
-    perm = fem.Function(kinv_fn.function_space, name="permeability")
-    values = kinv_fn.x.array.reshape(-1, 3, 3)
-    perm.x.array[:] = (np.linalg.inv(values) * k_ref).reshape(-1)
-    with XDMFFile(comm, str(path), "w") as f:
-        f.write_mesh(mesh)
-        f.write_function(pressure)
-        f.write_function(flux)
-        f.write_function(perm)
+    def __init__(self, path, mesh, kinv_fn, k_ref: float, comm: Any) -> None:
+        from dolfinx import fem
+        from dolfinx.io import XDMFFile
+
+        self.mesh, self.k_ref = mesh, k_ref
+        self.file = XDMFFile(comm, str(path), "w")
+        self.file.write_mesh(mesh)
+        perm = fem.Function(kinv_fn.function_space, name="permeability_m2")
+        values = kinv_fn.x.array.reshape(-1, 3, 3)
+        perm.x.array[:] = (np.linalg.inv(values) * k_ref).reshape(-1)
+        self.file.write_function(perm, 0.0)
+
+    def write(self, solution, axis: int, gradient: np.ndarray | None = None) -> None:
+        """Write load case ``axis`` (the mixed flux/pressure ``solution``, solved for K / k_ref). For a
+        periodic solve ``gradient`` is the imposed mean gradient G [Pa/m]: the pressure written is then
+        the total p = -G.x + p' (at the cell midpoints) instead of the periodic fluctuation p'."""
+        import ufl
+        from dolfinx import fem
+
+        tet = self.mesh.ufl_cell()
+        flux = fem.Function(fem.FunctionSpace(self.mesh, ufl.VectorElement("DG", tet, 0)), name="flux_m_per_s")
+        flux.interpolate(fem.Expression(solution.sub(0) * self.k_ref,
+                                        flux.function_space.element.interpolation_points()))
+        pressure = solution.sub(1).collapse()
+        pressure.name = "pressure_Pa"
+        if gradient is not None:
+            mean = fem.Function(pressure.function_space)
+            mean.interpolate(lambda x: -np.asarray(gradient, float) @ x)
+            pressure.x.array[:] += mean.x.array
+        self.file.write_function(pressure, float(axis))
+        self.file.write_function(flux, float(axis))
+
+    def close(self) -> None:
+        self.file.close()

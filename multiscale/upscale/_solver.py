@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from multiscale import DARCY
-from multiscale.upscale._io import write_xdmf
+from multiscale.upscale._io import XdmfLoads
 from multiscale.upscale._mesh import FACE_TAGS, box_mesh
 from multiscale.upscale._tensors import check_tensors
 
@@ -140,7 +140,8 @@ def effective_permeability(k_cells, cell_size, *, bc: str = "no-flow", refine: i
     floor : float, optional
         Relative eigenvalue floor for zero-permeability cells (:func:`check_tensors`).
     xdmf : str, optional
-        Write pressure, flux and K of the first load case to this XDMF file (ParaView).
+        Write K [m^2] and, for each of the three load cases (time 0, 1, 2 = mean gradient along x, y,
+        z), the pressure [Pa] and flux [m/s] to this XDMF file (ParaView; :class:`XdmfLoads`).
 
     Returns
     -------
@@ -402,6 +403,7 @@ def _solve_loads(problem: _Darcy, bc: str, solver: str, xdmf, k_ref: float):
 
     ksp, prefix = _create_ksp(problem.comm, solver)
     A = None
+    out = XdmfLoads(xdmf, problem.mesh, problem.kinv_fn, k_ref, problem.comm) if xdmf else None
     try:
         fluxes, drops = np.zeros((3, 3)), np.zeros(3)
         info: dict = {"solver": solver, "loads": []}
@@ -423,11 +425,12 @@ def _solve_loads(problem: _Darcy, bc: str, solver: str, xdmf, k_ref: float):
             load["assemble_seconds"] += matrix_seconds
             fluxes[:, axis] = _mean_flux(problem, solution)
             info["loads"].append(load)
-            if xdmf and axis == 0:
-                write_xdmf(xdmf, problem.mesh, solution, problem.kinv_fn, k_ref, problem.comm,
-                           gradient=np.eye(3)[0] if bc == "periodic" else None)
+            if out is not None:
+                out.write(solution, axis, gradient=np.eye(3)[axis] if bc == "periodic" else None)
         info["ksp"] = ksp.getType()
         info["pc"] = ksp.getPC().getType()
         return fluxes, drops, info
     finally:
+        if out is not None:
+            out.close()
         _release(ksp, prefix, A)

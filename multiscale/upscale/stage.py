@@ -10,7 +10,7 @@ An image's cells are upscaled in their own grid. Cells without a percolating pat
 given eigenvalues of :data:`FLOOR` times the field's largest (counted in ``floored_cells``).
 
 Output (``DIR/upscale/``): ``upscale.json`` and, for the last snapshot, ``specimen.xdmf``
-(pressure, flux and K of the first load case, ParaView).
+(K in m^2 and, per load case as time steps 0, 1, 2, pressure in Pa and flux in m/s; ParaView).
 """
 
 from __future__ import annotations
