@@ -134,6 +134,13 @@ def _lbm_knob(scene: Scene, probe: _Probe, knob: str, value) -> list[tuple[str, 
     results, seconds = _timed(lambda: [permeability(img, voxel, wall_level=lev, **kwargs)
                                        for img, lev in zip(images, levels)])
     rows = [("k_mean_m2", _k_mean(results), seconds)]
+    if knob == "voxels_per_d50" and probe.particles is not None:
+        # the paper's voxel chi against the exact chi of the same cells (from the spheres, no voxels)
+        from multiscale.topology import euler_characteristic, euler_exact_cell
+
+        chi = float(np.mean([euler_characteristic(~img) for img in images]))
+        exact = float(np.mean([euler_exact_cell(probe.particles, lo, hi) for lo, hi in boxes]))
+        rows.append(("euler_mean", chi, seconds, exact))
     if knob == "cell_size_d50":
         k = np.array([np.trace(r.k_sym) / 3 for r in results])
         rows.append(("k_cell_spread", float(k.std() / k.mean()), seconds))
@@ -278,8 +285,9 @@ def _rows(knob: str, spec: dict, measured: dict) -> list[dict]:
             continue
         for item in got:
             quantity, number, seconds = item[:3]
-            if reference == "exact":
-                ref, ref_name = item[3], "exact (Zick & Homsy 1982)"
+            if len(item) > 3:  # the row carries its own exact reference
+                ref = item[3]
+                ref_name = "exact (Zick & Homsy 1982)" if reference == "exact" else "exact (euler_exact, the spheres)"
             else:
                 ref_rows = measured.get(reference)
                 ref = None if isinstance(ref_rows, Exception) else next(r[1] for r in ref_rows if r[0] == quantity)
