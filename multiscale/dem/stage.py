@@ -12,7 +12,7 @@ from multiscale.dem import liggghts
 from multiscale.dem.data import Contacts, Particles
 from multiscale.dem.io import read_dump, read_contacts, read_particles
 from multiscale.dem.vtk import write_series, write_snapshot_vtk, write_vtk_particles  # noqa: F401 - re-exported
-from multiscale.rundir import load_snapshot, snapshot_dir, snapshot_label  # noqa: F401 - re-exported
+from multiscale.rundir import load_snapshot, save_snapshot, snapshot_dir, snapshot_label  # noqa: F401 - re-exported
 from multiscale.scene import InputDataError, Scene, check_dump_band
 from multiscale.stagedef import Stage, StageContext
 
@@ -29,12 +29,6 @@ RESIDUAL_FRACTION = 0.25
 #: Largest relative deviation of the platen normal stress from the target while shearing
 #: (tiny and demo scenes: 3-4 %).
 STRESS_TOLERANCE = 0.25
-
-
-def _save_npz(path: Path, obj) -> None:
-    tmp = path.with_name(path.stem + ".tmp.npz")
-    np.savez(tmp, **{k: getattr(obj, k) for k in obj.__dataclass_fields__})
-    tmp.replace(path)
 
 
 def _rotations(path: Path, dt: float, n: int, steps) -> dict:
@@ -61,7 +55,8 @@ def _rotations(path: Path, dt: float, n: int, steps) -> dict:
 
 def _markers(logfile: Path) -> dict:
     """Steps the decks print as ``MULTISCALE <what> at step N ...`` (compacted, relaxed,
-    consolidated, snapshot <label>), and for in.pack whether each servo phase settled."""
+    consolidated, snapshot <label>), and for in.pack whether each servo phase settled and the
+    pressure [Pa] it settled at (``<phase>_settled``, ``<phase>_pressure``)."""
     out = {}
     for line in logfile.read_text(errors="replace").splitlines():
         words = line.split()
@@ -71,6 +66,8 @@ def _markers(logfile: Path) -> dict:
             out[name] = int(words[k + 1])
             if "settled" in words:
                 out[name + "_settled"] = words[words.index("settled") + 1] == "1"
+            if "pressure" in words:
+                out[name + "_pressure"] = float(words[words.index("pressure") + 1])
     return out
 
 
@@ -86,14 +83,6 @@ def _platen_ids(packed_dump: Path, d50: float) -> np.ndarray:
     z = rows[:, columns.index("z")]
     ids = rows[:, columns.index("id")].astype(np.int64)
     return ids[(z < z.min() + d50) | (z > z.max() - d50)]
-
-
-def _pack_pressure(logfile: Path) -> float:
-    """The pressure [Pa] in.pack reports when its last servo phase settled."""
-    lines = [line for line in logfile.read_text(errors="replace").splitlines()
-             if line.startswith("MULTISCALE relaxed at step")]
-    words = lines[-1].split()
-    return float(words[words.index("pressure") + 1])
 
 
 def _mean_overlap(particles: Particles, contacts: Contacts) -> float:
@@ -231,9 +220,7 @@ def _snapshots(scene: Scene, out: Path, plan, raw: dict, mobile: np.ndarray, are
         particles = read_particles(shear_dir / f"snap_{label}_particles.dump", rotation=rotations[int(step)])
         contacts = read_contacts(shear_dir / f"snap_{label}_contacts.dump", particles)
         folder = snapshot_dir(out, strain)
-        folder.mkdir(exist_ok=True)
-        _save_npz(folder / "particles.npz", particles)
-        _save_npz(folder / "contacts.npz", contacts)
+        save_snapshot(folder, particles, contacts)
         write_snapshot_vtk(folder, particles, contacts)
         got["particles"][strain] = particles
         # whole specimen: contacts touching a mobile grain, volume between the platen layers
@@ -313,7 +300,7 @@ def _shear_summary(scene: Scene, out: Path, plan, ranks: int, pack_seconds: floa
         "packing_porosity": 1.0 - packed.solid_volume() / float(np.prod(packed.period)),
         "consolidated_porosity": consolidated, "target_porosity": scene.loading.target_porosity,
         "porosity_tolerance": POROSITY_TOLERANCE, "porosity_matches_target": bool(porosity_ok),
-        "packing_pressure": float(_pack_pressure(pack_dir / "in.pack.log")),
+        "packing_pressure": pack_steps["relaxed_pressure"],
         "start_stress_ratio_xx_zz": float(start_stress[0, 0] / start_stress[2, 2]),
         "start_stress_ratio_yy_zz": float(start_stress[1, 1] / start_stress[2, 2]),
         "packing_coordination": snaps["coordination"], "mean_overlap_d50": snaps["overlap"],
@@ -374,11 +361,9 @@ def import_dumps(scene: Scene, out: Path) -> dict:
         d50 = src.d50 if src.d50 is not None else mass_median_diameter(particles)
         d50s.append(d50)
         folder = snapshot_dir(out, strain)
-        folder.mkdir(exist_ok=True)
-        _save_npz(folder / "particles.npz", particles)
+        save_snapshot(folder, particles, contacts)
         write_snapshot_vtk(folder, particles, contacts)
         if contacts is not None:
-            _save_npz(folder / "contacts.npz", contacts)
             stresses.append({"strain": strain, "stress": specimen_stress(particles, contacts, d50).tolist()})
     write_series(out, [(strain, snapshot_dir(out, strain)) for strain in src.strains])
     summary = {"source": "dump", "files": [str(scene.resolve(n)) for n in src.particles + src.contacts],
