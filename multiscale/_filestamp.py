@@ -36,7 +36,14 @@ _memory: dict[str, tuple[tuple, str]] = {}
 
 
 def cache_file() -> Path:
-    """Where the digests are cached (see the module doc)."""
+    """Where the digests are cached (see the module doc).
+
+    Returns
+    -------
+    Path
+        ``$MULTISCALE_CACHE_DIR/sha256.json``, else ``$XDG_CACHE_HOME/multiscale/sha256.json``,
+        else ``~/.cache/multiscale/sha256.json`` (empty variables count as unset; nothing is created).
+    """
     folder = os.environ.get("MULTISCALE_CACHE_DIR")
     if not folder:
         base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"

@@ -46,7 +46,19 @@ SCENES = shipped_folder("scenes")
 
 
 def shipped_scenes() -> dict[str, Path]:
-    """The preset scenes by name (file stem), sorted: ``{"demo": Path(.../demo.toml), ...}``."""
+    """The preset scenes by name (file stem), sorted: ``{"demo": Path(.../demo.toml), ...}``.
+
+    Returns
+    -------
+    dict of str to Path
+        File stem -> ``*.toml`` file of :data:`SCENES`, in sorted order.
+
+    Examples
+    --------
+    >>> scenes = shipped_scenes()
+    >>> {"tiny", "demo", "paper"} <= set(scenes), scenes["tiny"].name
+    (True, 'tiny.toml')
+    """
     return {p.stem: p for p in sorted(SCENES.glob("*.toml"))}
 
 

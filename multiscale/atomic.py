@@ -59,27 +59,89 @@ def write_atomic(path: str | Path, write: Callable[[IO[bytes]], Any]) -> None:
 
 
 def write_bytes_atomic(path: str | Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically (see :func:`write_atomic`)."""
+    """Write ``data`` to ``path`` atomically (see :func:`write_atomic`).
+
+    Parameters
+    ----------
+    path : str or Path
+        Destination; its folder must exist.
+    data : bytes
+        The file's whole content.
+    """
     write_atomic(path, lambda f: f.write(data))
 
 
 def write_text_atomic(path: str | Path, text: str) -> None:
-    """Write ``text`` (UTF-8) to ``path`` atomically (see :func:`write_atomic`)."""
+    """Write ``text`` (UTF-8) to ``path`` atomically (see :func:`write_atomic`).
+
+    Parameters
+    ----------
+    path : str or Path
+        Destination, as for :func:`write_bytes_atomic`.
+    text : str
+        The whole content; it is written encoded as UTF-8.
+    """
     write_bytes_atomic(path, text.encode("utf-8"))
 
 
 def json_text(data: Any) -> str:
-    """The JSON text every multiscale file uses: indented, keys sorted, newline-terminated."""
+    """The JSON text every multiscale file uses: indented, keys sorted, newline-terminated.
+
+    Parameters
+    ----------
+    data : object
+        Anything :func:`json.dumps` accepts.
+
+    Returns
+    -------
+    str
+        The JSON text (two-space indent, sorted keys, a final newline).
+
+    Raises
+    ------
+    TypeError
+        ``data`` holds an object JSON cannot encode (raised by :func:`json.dumps`).
+
+    Examples
+    --------
+    >>> print(json_text({"b": 1, "a": [2.5, None]}), end="")
+    {
+      "a": [
+        2.5,
+        null
+      ],
+      "b": 1
+    }
+    """
     return json.dumps(data, indent=2, sort_keys=True) + "\n"
 
 
 def write_json_atomic(path: str | Path, data: Any) -> None:
-    """Write ``data`` as JSON (:func:`json_text`) to ``path`` atomically."""
+    """Write ``data`` as JSON (:func:`json_text`) to ``path`` atomically.
+
+    Parameters
+    ----------
+    path : str or Path
+        The JSON file to (re)write; its folder must exist.
+    data : object
+        What :func:`json_text` formats (anything :func:`json.dumps` accepts); keys are sorted, so
+        equal data give byte-identical files.
+    """
     write_text_atomic(path, json_text(data))
 
 
 def write_npz_atomic(path: str | Path, *, compressed: bool = False, **arrays: Any) -> None:
-    """Write numpy arrays to an ``.npz`` archive atomically (``np.savez`` or ``np.savez_compressed``)."""
+    """Write numpy arrays to an ``.npz`` archive atomically (``np.savez`` or ``np.savez_compressed``).
+
+    Parameters
+    ----------
+    path : str or Path
+        Destination (keep the ``.npz`` suffix: it is written as given); its folder must exist.
+    compressed : bool
+        Use ``np.savez_compressed`` instead of ``np.savez``.
+    **arrays : array_like
+        The archive's arrays, by name.
+    """
     import numpy as np
 
     save = np.savez_compressed if compressed else np.savez

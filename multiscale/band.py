@@ -48,7 +48,24 @@ class Band:
     axis: int = 2
 
     def contains(self, z) -> np.ndarray:
-        """Whether positions along the axis lie within the band."""
+        """Whether positions along the axis lie within the band.
+
+        Parameters
+        ----------
+        z : float or array_like
+            Positions along :attr:`axis` [m].
+
+        Returns
+        -------
+        bool ndarray, shaped like ``z``
+            True where ``|z - center| <= thickness / 2`` (the edges count as inside).
+
+        Examples
+        --------
+        >>> band = Band(center=0.01, thickness=0.004, normal=(0.0, 0.0, 1.0), contrast=3.0)
+        >>> band.contains([0.007, 0.009, 0.012, 0.013])
+        array([False,  True,  True, False])
+        """
         return np.abs(np.asarray(z) - self.center) <= self.thickness / 2
 
 
@@ -68,8 +85,38 @@ class UnitCell:
 def rotation_profile(particles: Particles, axis: int = 2, bin_width: float | None = None):
     """Mean accumulated rotation magnitude [rad] of the grains in slabs along ``axis``.
 
-    Returns ``(centres, values, counts)``; empty slabs hold 0 with count 0.
-    ``bin_width`` defaults to one mean grain diameter.
+    The slabs start at the lowest grain centre and are ``bin_width`` wide; a grain belongs
+    to the slab holding its centre. Empty slabs hold 0 with count 0.
+
+    Parameters
+    ----------
+    particles : Particles
+        A snapshot with accumulated rotations ``rotation`` [rad].
+    axis : int
+        Axis of the profile (0, 1 or 2).
+    bin_width : float, optional
+        Slab width [m] (default: one mean grain diameter).
+
+    Returns
+    -------
+    centres : (B,) ndarray
+        Slab centres along ``axis`` [m].
+    values : (B,) ndarray
+        Mean rotation magnitude ``|rotation|`` of the slab's grains [rad].
+    counts : (B,) int ndarray
+        Grains in each slab.
+
+    Raises
+    ------
+    ValueError
+        When ``axis`` is not 0, 1 or 2, there are no grains, or ``bin_width`` is not positive.
+
+    Examples
+    --------
+    >>> p = Particles.from_spheres([[0, 0, 0.5e-3], [0, 0, 2.5e-3]], [5e-4, 5e-4], [0, 0, 0], [3e-3] * 3)
+    >>> centres, values, counts = rotation_profile(p, bin_width=1e-3)
+    >>> np.allclose(centres, [0.001, 0.002]), counts.tolist()
+    (True, [1, 1])
     """
     if axis not in (0, 1, 2):
         raise ValueError(f"axis = {axis!r}: must be 0, 1 or 2")
@@ -107,6 +154,12 @@ def detect(particles: Particles, axis: int = 2, bin_width: float | None = None,
     min_contrast : float
         Smallest peak / host ratio accepted (default :data:`MIN_CONTRAST`; 1 accepts the peak
         of any profile, for specimens too small to localise clearly -- check ``Band.contrast``).
+
+    Returns
+    -------
+    Band
+        Mid-plane, thickness (full width at half height above the host median of the
+        3-slab smoothed profile), normal and contrast of the band.
 
     Raises
     ------

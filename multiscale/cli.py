@@ -285,6 +285,23 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     The ``multiscale`` logger is set up for the command's duration and restored afterwards, so that
     calling ``main`` from a script or a test leaves the caller's logging as it was.
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        The arguments after the program name (``["run", "tiny", "--out", "runs/tiny"]``);
+        ``None`` reads ``sys.argv[1:]``.
+
+    Returns
+    -------
+    int
+        Exit status: 0 success, 1 a stage failed, 2 bad input (scene, arguments, run directory,
+        unusable dump or image), 3 a stage or case not available yet, 130 interrupted.
+
+    Raises
+    ------
+    SystemExit
+        From :mod:`argparse`: ``--help`` (status 0), or arguments it cannot parse (status 2).
     """
     args = _parser().parse_args(argv)
     logger = logging.getLogger("multiscale")

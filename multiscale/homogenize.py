@@ -27,7 +27,13 @@ def love_weber(contacts: Contacts, volume: float, mask=None) -> np.ndarray:
 
     Returns
     -------
-    (3, 3) ndarray [Pa]
+    (3, 3) ndarray
+        sigma_ij [Pa], tension positive.
+
+    Raises
+    ------
+    ValueError
+        When ``volume`` is not a finite positive number, or ``mask`` has not one flag per contact.
 
     References
     ----------
@@ -36,6 +42,17 @@ def love_weber(contacts: Contacts, volume: float, mask=None) -> np.ndarray:
     pulverulents, Bull. Liaison Ponts Chauss. 20, 1-20; Christoffersen, J., Mehrabadi, M. M. and
     Nemat-Nasser, S. (1981), A micromechanical description of granular material behavior,
     J. Appl. Mech. 48, 339-344.
+
+    Examples
+    --------
+    Two grains of radius 1 mm pressed together along z by 2 N, in a volume of 1 cm^3:
+
+    >>> from multiscale.dem.data import Contacts
+    >>> c = Contacts(i=[0], j=[1], force=[[0.0, 0.0, -2.0]], branch=[[0.0, 0.0, 2e-3]],
+    ...              periodic=[False])
+    >>> sigma = love_weber(c, volume=1e-6)
+    >>> round(float(sigma[2, 2]), 6), round(mean_pressure(sigma), 6)
+    (-4000.0, 1333.333333)
     """
     if not (np.isfinite(volume) and volume > 0):
         raise ValueError(f"volume = {volume!r}: must be a finite volume > 0 [m^3]")
@@ -49,7 +66,23 @@ def love_weber(contacts: Contacts, volume: float, mask=None) -> np.ndarray:
 
 
 def mean_pressure(stress: np.ndarray) -> float:
-    """p = -trace(sigma) / 3 [Pa] (positive in compression)."""
+    """p = -trace(sigma) / 3 [Pa] (positive in compression).
+
+    Parameters
+    ----------
+    stress : array_like (3, 3)
+        Cauchy stress sigma_ij [Pa], tension positive.
+
+    Returns
+    -------
+    float
+        Mean pressure p [Pa], positive in compression.
+
+    Examples
+    --------
+    >>> mean_pressure(np.diag([-1e5, -2e5, -3e5]))
+    200000.0
+    """
     return -float(np.trace(np.asarray(stress))) / 3.0
 
 
@@ -64,6 +97,31 @@ def slab_stress(particles, contacts: Contacts, lo: float, hi: float, axis: int =
 
     A contact belongs to the slab when its contact point does (each contact counted in
     exactly one of adjacent slabs); the volume is the slab's, cross-section times ``hi - lo``.
+
+    Parameters
+    ----------
+    particles : Particles
+        The grains (centres and radii [m]), with the box's period [m] across ``axis``.
+    contacts : Contacts
+        Each contact listed once.
+    lo, hi : float
+        Bounds of the slab along ``axis`` [m].
+    axis : int
+        The axis normal to the slab (2: z).
+
+    Returns
+    -------
+    (3, 3) ndarray
+        sigma_ij [Pa] of the slab, tension positive (see :func:`love_weber`).
+
+    Raises
+    ------
+    ValueError
+        When ``hi <= lo``.
+
+    References
+    ----------
+    Love (1927), Weber (1966), Christoffersen et al. (1981): see :func:`love_weber`.
     """
     if not hi > lo:
         raise ValueError(f"slab [{lo!r}, {hi!r}]: hi must exceed lo [m]")
@@ -72,15 +130,57 @@ def slab_stress(particles, contacts: Contacts, lo: float, hi: float, axis: int =
     return love_weber(contacts, area * (hi - lo), mask=(z >= lo) & (z < hi))
 
 
-def specimen_stress(particles, contacts: Contacts, platen_layer: float, axis: int = 2) -> np.ndarray:
-    """Love-Weber stress [Pa] of the specimen between its platens.
+def specimen_stress(particles, contacts: Contacts, platen_layer: float | None = None, axis: int = 2, *,
+                    platens=None, height: float | None = None) -> np.ndarray:
+    """Love-Weber stress [Pa] of the specimen between its platens: the one rule for every source.
 
-    The platens are the grains within ``platen_layer`` [m] of the lowest and highest grain
-    centres (the rule of ``dem_inputs/in.shear``); the contacts counted are those touching a
-    grain that is not part of a platen, and the volume is the cross-section times the
-    distance between the extreme grain centres.
+    The contacts counted are those touching a grain that is not part of a platen, and the
+    volume is the cross-section of the periodic box times the distance between the platens.
+    The DEM stage knows its platens (the grains the deck glued to them, and the platen
+    positions it logged); a user's dump is read with the deck's rule instead.
+
+    Parameters
+    ----------
+    particles : Particles
+        The grains, with the box's period [m] across ``axis``.
+    contacts : Contacts
+        Each contact listed once.
+    platen_layer : float, optional
+        Without ``platens``: the platens are the grains within this distance [m] of the lowest
+        and the highest grain centre (the rule of ``dem_inputs/in.shear``, one d50).
+    axis : int
+        The axis normal to the platens (2: z).
+    platens : array_like of bool (N,), optional
+        The grains glued to the platens, by grain (e.g. from the packed file the deck read).
+    height : float, optional
+        Distance between the platens [m]; default: between the extreme grain centres.
+
+    Returns
+    -------
+    (3, 3) ndarray
+        sigma_ij [Pa], tension positive (see :func:`love_weber`).
+
+    Raises
+    ------
+    ValueError
+        Neither ``platen_layer`` nor ``platens`` given, ``platens`` of the wrong shape, or a
+        volume that is not positive.
+
+    References
+    ----------
+    Love (1927), Weber (1966), Christoffersen et al. (1981): see :func:`love_weber`.
     """
     z = particles.x[:, axis]
-    mobile = (z >= z.min() + platen_layer) & (z <= z.max() - platen_layer)
+    if platens is None:
+        if platen_layer is None:
+            raise ValueError("specimen_stress: give platen_layer [m] (grains that near the extremes form the "
+                             "platens) or platens (a flag per grain)")
+        mobile = (z >= z.min() + platen_layer) & (z <= z.max() - platen_layer)
+    else:
+        mobile = ~np.asarray(platens, dtype=bool)
+        if mobile.shape != (particles.n,):
+            raise ValueError(f"platens: shape {mobile.shape}, expected ({particles.n},), one flag per grain")
+    if height is None:
+        height = float(z.max() - z.min())
     area = float(np.prod([particles.period[d] for d in range(3) if d != axis]))
-    return love_weber(contacts, area * float(z.max() - z.min()), mask=mobile[contacts.i] | mobile[contacts.j])
+    return love_weber(contacts, area * height, mask=mobile[contacts.i] | mobile[contacts.j])

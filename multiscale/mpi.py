@@ -18,7 +18,13 @@ POLL = 0.05
 
 
 def world() -> Any:
-    """``mpi4py.MPI.COMM_WORLD`` (mpi4py is imported on first use)."""
+    """``mpi4py.MPI.COMM_WORLD`` (mpi4py is imported on first use).
+
+    Returns
+    -------
+    mpi4py.MPI.Intracomm
+        The world communicator (one rank outside ``mpirun``).
+    """
     from mpi4py import MPI
 
     return MPI.COMM_WORLD
@@ -29,6 +35,13 @@ def quiet_barrier(comm: Any, poll: float = POLL) -> None:
 
     OpenMPI's blocking calls busy-poll: a rank waiting in ``bcast`` or ``barrier`` burns a whole core
     (measured 41 % of a core on 2 cores beside LIGGGHTS; with this barrier 0.2 %).
+
+    Parameters
+    ----------
+    comm : mpi4py communicator
+        The ranks that meet; a one-rank communicator returns at once.
+    poll : float
+        Sleep between two tests of the barrier [s].
     """
     if comm.size == 1:
         return
@@ -72,12 +85,38 @@ def collective(comm: Any, fn: Callable[[], Any]) -> Any:
 
 
 def allreduce_max(comm: Any, value: float) -> float:
-    """The largest of ``value`` over the ranks of ``comm``."""
+    """The largest of ``value`` over the ranks of ``comm``.
+
+    Parameters
+    ----------
+    comm : mpi4py communicator
+        The ranks; every one of them must call this.
+    value : float
+        This rank's value.
+
+    Returns
+    -------
+    float
+        The maximum over all ranks, on every rank.
+    """
     from mpi4py import MPI
 
     return comm.allreduce(value, op=MPI.MAX)
 
 
 def gather_errors(comm: Any, error: BaseException | None) -> list[str | None]:
-    """Every rank's error as ``"Type: message"`` (``None`` where a rank had none), on every rank."""
+    """Every rank's error as ``"Type: message"`` (``None`` where a rank had none), on every rank.
+
+    Parameters
+    ----------
+    comm : mpi4py communicator
+        The ranks; every one of them must call this.
+    error : BaseException or None
+        This rank's error, or ``None``.
+
+    Returns
+    -------
+    list of str or None
+        One entry per rank, in rank order.
+    """
     return comm.allgather(None if error is None else f"{type(error).__name__}: {error}")

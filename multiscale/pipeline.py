@@ -66,10 +66,24 @@ def check_registry(registry: Sequence[Stage]) -> None:
     """Check a stage table: unique names, inputs declared earlier, known scene keys, and every
     ``upstream_keys`` entry declared by a stage it requires (directly or further up).
 
+    Parameters
+    ----------
+    registry : sequence of Stage
+        The stage table, in execution order.
+
     Raises
     ------
     DeclarationError
         For the first problem, naming the stage and the entry.
+
+    Examples
+    --------
+    >>> a = Stage("a", (), ("analysis.lbm_tol",), None)
+    >>> check_registry([a, Stage("b", ("a",), (), None, upstream_keys=("analysis.lbm_tol",))])
+    >>> check_registry([Stage("b", ("a",), (), None), a])
+    Traceback (most recent call last):
+    ...
+    multiscale.errors.DeclarationError: stage 'b' reads 'a', which is not declared before it
     """
     by_name: dict[str, Stage] = {}
     for stage in registry:
@@ -530,5 +544,31 @@ def run(scene: Scene, out_dir: str | Path, *, stages: Sequence[str] | None = Non
 
 
 def replace_stage(registry: Sequence[Stage], name: str, **changes: Any) -> tuple[Stage, ...]:
-    """A copy of ``registry`` with stage ``name`` changed (used by tests and entry points)."""
+    """A copy of ``registry`` with stage ``name`` changed (used by tests and entry points).
+
+    Parameters
+    ----------
+    registry : sequence of Stage
+        The stage table.
+    name : str
+        The stage to change; a name no stage has changes nothing.
+    **changes
+        New values of :class:`~multiscale.stagedef.Stage` fields (``function=...``, ``version=...``).
+
+    Returns
+    -------
+    tuple of Stage
+        The table in the same order, ``name``'s entry replaced (``dataclasses.replace``).
+
+    Raises
+    ------
+    TypeError
+        A keyword of ``changes`` is no field of :class:`~multiscale.stagedef.Stage`.
+
+    Examples
+    --------
+    >>> table = (Stage("a", (), (), None), Stage("b", ("a",), (), None))
+    >>> [s.version for s in replace_stage(table, "b", version="2")] == [table[0].version, "2"]
+    True
+    """
     return tuple(dataclasses.replace(s, **changes) if s.name == name else s for s in registry)

@@ -37,6 +37,25 @@ if tuple(s.name for s in STAGES) != STAGE_NAMES:  # the scene schema validates r
 def by_name(name: str) -> Stage:
     """The declaration of one stage.
 
+    Parameters
+    ----------
+    name : str
+        A stage name, one of ``scene.STAGE_NAMES``.
+
+    Returns
+    -------
+    Stage
+        Its entry of :data:`STAGES`.
+
+    Raises
+    ------
+    StopIteration
+        ``name`` is no stage (callers pass names the scene schema already checked).
+
+    Examples
+    --------
+    >>> [s.name for s in STAGES]
+    ['dem', 'cells', 'topology', 'lbm', 'upscale', 'report']
     >>> by_name("lbm").requires
     ('cells',)
     """

@@ -41,13 +41,43 @@ REGIONS = ("band", "host", "image")
 
 
 def stage_dir(out: str | Path, name: str) -> Path:
-    """``DIR/<stage>``: the folder of a finished stage."""
+    """``DIR/<stage>``: the folder of a finished stage.
+
+    Parameters
+    ----------
+    out : str or Path
+        The run directory.
+    name : str
+        The stage's name (``"dem"``, ``"cells"``, ...).
+
+    Returns
+    -------
+    Path
+        ``out/name`` (not created, not checked).
+
+    Examples
+    --------
+    >>> stage_dir("runs/demo", "lbm").as_posix()
+    'runs/demo/lbm'
+    """
     return Path(out) / name
 
 
 def snapshot_label(strain: float | None) -> str:
     """Label of a snapshot: the strain in percent (``"12"``), or ``"image"`` for an image.
 
+    Parameters
+    ----------
+    strain : float or None
+        The snapshot's shear strain [-] (0.12 for 12 %); ``None`` for an image source.
+
+    Returns
+    -------
+    str
+        ``100 * strain`` in ``%g`` format, or ``"image"``.
+
+    Examples
+    --------
     >>> snapshot_label(0.12), snapshot_label(0.0), snapshot_label(None)
     ('12', '0', 'image')
     """
@@ -55,12 +85,42 @@ def snapshot_label(strain: float | None) -> str:
 
 
 def snapshot_dir(folder: str | Path, strain: float | None) -> Path:
-    """``folder/snap_<label>`` (e.g. ``snap_6`` for 6 %), in every stage that stores per-snapshot files."""
+    """``folder/snap_<label>`` (e.g. ``snap_6`` for 6 %), in every stage that stores per-snapshot files.
+
+    Parameters
+    ----------
+    folder : str or Path
+        A stage's folder.
+    strain : float or None
+        The snapshot's shear strain [-]; ``None`` for an image source.
+
+    Returns
+    -------
+    Path
+        ``folder/snap_<label>`` with the label of :func:`snapshot_label` (not created).
+
+    Examples
+    --------
+    >>> snapshot_dir("cells", 0.06).as_posix(), snapshot_dir("cells", None).as_posix()
+    ('cells/snap_6', 'cells/snap_image')
+    """
     return Path(folder) / f"snap_{snapshot_label(strain)}"
 
 
 def snapshot_strains(scene) -> tuple:
-    """The shear strains of a scene's snapshots (``(None,)`` for an image)."""
+    """The shear strains of a scene's snapshots (``(None,)`` for an image).
+
+    Parameters
+    ----------
+    scene : Scene
+        The run's scene (:class:`multiscale.scene.Scene`).
+
+    Returns
+    -------
+    tuple of float or None
+        Shear strains [-]: ``source.strains`` for a dump source, ``loading.snapshot_strains`` for
+        a simulated one, ``(None,)`` for an image.
+    """
     if scene.source.kind == "image":
         return (None,)
     if scene.source.kind == "dump":
@@ -101,6 +161,16 @@ _JSON_TYPES = {list: "array", str: "string", int: "number", float: "number", boo
 def read_manifest(out: str | Path) -> dict | None:
     """The manifest of a run directory, or ``None`` when there is none.
 
+    Parameters
+    ----------
+    out : str or Path
+        The run directory.
+
+    Returns
+    -------
+    dict or None
+        The parsed ``manifest.json``; ``None`` when the file does not exist.
+
     Raises
     ------
     PipelineError
@@ -127,7 +197,17 @@ def read_manifest(out: str | Path) -> dict | None:
 
 
 def save_snapshot(folder: str | Path, particles, contacts=None) -> None:
-    """Write ``particles.npz`` (and ``contacts.npz``) of one snapshot into ``folder`` (created)."""
+    """Write ``particles.npz`` (and ``contacts.npz``) of one snapshot into ``folder`` (created).
+
+    Parameters
+    ----------
+    folder : str or Path
+        The snapshot's folder (``dem/snap_<label>``); its parent must exist.
+    particles : Particles
+        One array per dataclass field, written atomically.
+    contacts : Contacts, optional
+        Written as ``contacts.npz`` when given.
+    """
     folder = Path(folder)
     folder.mkdir(exist_ok=True)
     for name, obj in (("particles", particles), ("contacts", contacts)):
@@ -165,14 +245,8 @@ def load_snapshot(dem_dir: str | Path, strain: float):
     return particles, contacts
 
 
-def load_dem_summary(dem_dir: str | Path) -> dict:
-    """``dem/summary.json``: porosities, stress ratios, band, timings, per-snapshot specimen stress."""
-    return read_json(Path(dem_dir) / "summary.json")
 
 
-def load_curves(dem_dir: str | Path) -> dict | None:
-    """``dem/curves.json`` (shear strain, stress ratio, ... per sample), ``None`` for a dump source."""
-    return read_json(Path(dem_dir) / "curves.json", missing_ok=True)
 
 
 # --------------------------------------------------------------------------- cells
@@ -226,24 +300,67 @@ def load_cells(cells_dir: str | Path) -> tuple[dict, dict]:
     return _load_cells(cells_dir, "solid")
 
 
-def load_cells_meta(cells_dir: str | Path) -> dict:
-    """``cells.json`` alone: band, cell size, voxel size, per snapshot the cell boxes, porosities, stresses."""
-    return read_json(Path(cells_dir) / "cells.json")
-
-
 def load_levels(cells_dir: str | Path) -> dict:
-    """Per snapshot label, the (cells, n, n, n) level sets of the wall (> 0 in the pore, voxel edges)."""
+    """Per snapshot label, the (cells, n, n, n) level sets of the wall (> 0 in the pore, voxel edges).
+
+    Parameters
+    ----------
+    cells_dir : str or Path
+        The folder :func:`load_cells` reads; the level sets lie beside the solid masks.
+
+    Returns
+    -------
+    dict
+        Snapshot label -> (cells, n, n, n) float32 ndarray [voxel edges].
+    """
     return _load_cells(cells_dir, "level")[1]
 
 
 def cell_regions(cells: Sequence[dict]) -> list[str]:
-    """The region of each cell row of ``cells.json`` (one of :data:`REGIONS`)."""
+    """The region of each cell row of ``cells.json`` (one of :data:`REGIONS`).
+
+    Parameters
+    ----------
+    cells : sequence of dict
+        Cell rows of ``cells.json``, each with a ``"region"`` key.
+
+    Returns
+    -------
+    list of str
+        The rows' regions, in order.
+
+    Examples
+    --------
+    >>> cell_regions([{"region": "band"}, {"region": "host"}])
+    ['band', 'host']
+    """
     return [c["region"] for c in cells]
 
 
 def region_indices(cells: Sequence[dict] | Sequence[str], region: str) -> list[int]:
     """Indices of the cells (rows of ``cells.json``, or their regions) that lie in ``region``.
 
+    Parameters
+    ----------
+    cells : sequence of dict or sequence of str
+        Cell rows of ``cells.json`` (each with a ``"region"`` key), or their regions.
+    region : str
+        One of :data:`REGIONS`.
+
+    Returns
+    -------
+    list of int
+        Positions of the cells in ``region``, ascending.
+
+    Raises
+    ------
+    ValueError
+        ``region`` is not one of :data:`REGIONS`.
+
+    Examples
+    --------
+    >>> region_indices(["host", "band", "host"], "host")
+    [0, 2]
     >>> region_indices([{"region": "band"}, {"region": "host"}, {"region": "band"}], "band")
     [0, 2]
     """
@@ -255,21 +372,48 @@ def region_indices(cells: Sequence[dict] | Sequence[str], region: str) -> list[i
 # --------------------------------------------------------------------------- later stages
 
 
-def load_topology(topology_dir: str | Path) -> dict:
-    """``topology.json``: per snapshot the cells' Euler characteristics and the Cheeger statistics."""
-    return read_json(Path(topology_dir) / "topology.json")
+def _json_loader(name: str, stage: str, filename: str, what: str, returns: str, missing_ok: bool = False):
+    """The function ``name`` that loads one stage's JSON file ``<stage dir>/<filename>``, documented from
+    the arguments (one definition for seven loaders that differ only in their file)."""
+
+    def load(folder: str | Path):
+        return read_json(Path(folder) / filename, missing_ok=missing_ok)
+
+    load.__name__ = load.__qualname__ = name
+    load.__doc__ = f"""``{stage}/{filename}``: {what}
+
+    Parameters
+    ----------
+    folder : str or Path
+        The ``{stage}`` stage's folder.
+
+    Returns
+    -------
+    {returns}
+    """
+    return load
 
 
-def load_lbm(lbm_dir: str | Path) -> dict:
-    """``lbm.json``: per snapshot and cell the permeability tensor [m^2] and the solver's diagnostics."""
-    return read_json(Path(lbm_dir) / "lbm.json")
-
-
-def load_upscale(upscale_dir: str | Path) -> dict:
-    """``upscale.json``: per snapshot and region the FEM-upscaled tensor and the means."""
-    return read_json(Path(upscale_dir) / "upscale.json")
-
-
-def load_results(report_dir: str | Path) -> dict:
-    """``report/results.json``: the run's results (a contract, see :mod:`multiscale.report`)."""
-    return read_json(Path(report_dir) / "results.json")
+_MEAN = "\n        "  # the indent of a Returns description
+load_dem_summary = _json_loader(
+    "load_dem_summary", "dem", "summary.json", "porosities, stress ratios, band, timings, per-snapshot specimen stress.",
+    f"dict{_MEAN}The parsed summary (stresses in [Pa], lengths in [m], times in [s]).")
+load_curves = _json_loader(
+    "load_curves", "dem", "curves.json", "shear strain, stress ratio, ... per sample; ``None`` for a dump source.",
+    f"dict or None{_MEAN}Column name -> list of samples; ``None`` when the file is missing (a dump source).",
+    missing_ok=True)
+load_cells_meta = _json_loader(
+    "load_cells_meta", "cells", "cells.json",
+    "band, cell size, voxel size, per snapshot the cell boxes, porosities, stresses (without the images).",
+    f"dict{_MEAN}Lengths in [m], stresses in [Pa].")
+load_topology = _json_loader(
+    "load_topology", "topology", "topology.json",
+    "per snapshot and region the Euler characteristics and the Cheeger samples.", "dict")
+load_lbm = _json_loader(
+    "load_lbm", "lbm", "lbm.json", "per snapshot and cell the permeability tensor and the solver's diagnostics.",
+    f"dict{_MEAN}Permeabilities in [m^2].")
+load_upscale = _json_loader(
+    "load_upscale", "upscale", "upscale.json", "per snapshot and region the FEM-upscaled tensor and the means.",
+    f"dict{_MEAN}Permeabilities in [m^2].")
+load_results = _json_loader(
+    "load_results", "report", "results.json", "the run's results (a contract, see :mod:`multiscale.report`).", "dict")

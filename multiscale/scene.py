@@ -130,7 +130,20 @@ class Specimen:
         return tuple(d / 2 for d in diameters), tuple(w / total for w in weights)
 
     def solid_volume(self) -> float:
-        """Total grain volume [m^3] of the discretised grading."""
+        """Total grain volume [m^3] of the discretised grading.
+
+        Returns
+        -------
+        float
+            ``grains`` times the number-weighted mean sphere volume of :meth:`grading` [m^3].
+
+        Examples
+        --------
+        Monodisperse grains (``cu = 1``) are ``grains`` spheres of diameter ``d50``, pi d^3 / 6 each:
+
+        >>> f"{Specimen(grains=10, d50=0.01, cu=1.0).solid_volume():.10g}"
+        '5.235987756e-06'
+        """
         radii, fractions = self.grading()
         mean_volume = sum(f * 4.0 / 3.0 * math.pi * r**3 for r, f in zip(radii, fractions))
         return self.grains * mean_volume
@@ -176,6 +189,7 @@ class Analysis:
     lbm_tol: float = 1e-6
     lbm_precision: str = "float64"
     lbm_walls: str = "interpolated"
+    lbm_tau: float = 0.65
     fem_refine: int = 1
     fem_bc: str = "no-flow"
     min_band_contrast: float = 1.5
@@ -245,7 +259,14 @@ class Scene:
         :func:`from_dict` reads it back. ``[source]`` lists only the keys that differ from
         their defaults. A dump or image scene adds ``source_files``: per file name as the scene
         gives it, its size and SHA-256 (so that a changed file is named where runs are compared;
-        :func:`from_dict` ignores it)."""
+        :func:`from_dict` ignores it).
+
+        Returns
+        -------
+        dict
+            Section name -> dict of its keys (``None`` for an unused DEM section of a dump or image
+            scene), SI units as in the scene file; plus ``source_files`` for a dump or image.
+        """
         out: dict[str, Any] = {}
         for s in SECTIONS:
             value = getattr(self, s)
@@ -260,20 +281,63 @@ class Scene:
     def source_stamps(self) -> list[dict]:
         """Name (as the scene gives it), size and SHA-256 of each file ``[source]`` reads: part
         of :meth:`content_hash` and of the stages' inputs, so a dump or image with other content
-        reruns them (the digest is cached by size, times and inode: a big file is read once)."""
+        reruns them (the digest is cached by size, times and inode: a big file is read once).
+
+        Returns
+        -------
+        list of dict
+            One ``{"path": str, "bytes": int, "sha256": str}`` per file of :meth:`source_names`;
+            ``bytes`` and ``sha256`` are ``None`` for a missing or unreadable file.
+        """
         return [_file_stamp(name, self.resolve(name)) for name in self.source_names()]
 
     def source_names(self) -> list[str]:
-        """The files ``[source]`` reads, as the scene names them."""
+        """The files ``[source]`` reads, as the scene names them.
+
+        Returns
+        -------
+        list of str
+            ``source.particles``, then ``source.contacts``, then ``source.path`` when set.
+
+        Examples
+        --------
+        >>> dump = Source(kind="dump", particles=("p0.txt", "p1.txt"), contacts=("c0.txt",))
+        >>> Scene(None, None, None, source=dump).source_names()
+        ['p0.txt', 'p1.txt', 'c0.txt']
+        """
         src = self.source
         return list(src.particles) + list(src.contacts) + ([src.path] if src.path else [])
 
     def source_files(self) -> list[Path]:
-        """The files ``[source]`` reads (absolute paths)."""
+        """The files ``[source]`` reads (absolute paths).
+
+        Returns
+        -------
+        list of Path
+            :meth:`source_names` resolved by :meth:`resolve` (absolute when the scene was loaded from
+            a file).
+        """
         return [self.resolve(n) for n in self.source_names()]
 
     def resolve(self, name: str) -> Path:
-        """A path from the scene, relative to the scene file's folder."""
+        """A path from the scene, relative to the scene file's folder.
+
+        Parameters
+        ----------
+        name : str
+            A file name as the scene gives it.
+
+        Returns
+        -------
+        Path
+            ``name`` itself when absolute or when the scene has no ``path``, else joined to the
+            scene file's folder.
+
+        Examples
+        --------
+        >>> Scene(None, None, None, path="/data/shear.toml").resolve("dump.txt").as_posix()
+        '/data/dump.txt'
+        """
         p = Path(name)
         return p if p.is_absolute() or self.path is None else Path(self.path).parent / p
 
@@ -290,18 +354,64 @@ class Scene:
         return self.source.d50 if self.source.kind == "dump" else self.source.grain_size
 
     def content_hash(self) -> str:
-        """SHA-256 of :meth:`content` and :meth:`source_stamps`: equal for scenes that describe the same run."""
+        """SHA-256 of :meth:`content` and :meth:`source_stamps`: equal for scenes that describe the same run.
+
+        Returns
+        -------
+        str
+            64 hexadecimal digits (:func:`hash_json`).
+        """
         return hash_json({**self.content(), "source_files": self.source_stamps()})
 
     def specimen_size(self) -> tuple[float, float, float]:
-        """Box lengths [m] of the specimen at the target porosity."""
+        """Box lengths [m] of the specimen at the target porosity.
+
+        Returns
+        -------
+        tuple of float
+            Lengths along x, y, z [m], in the ratios of ``specimen.aspect``, whose product is the
+            solid volume over ``1 - loading.target_porosity``.
+
+        Examples
+        --------
+        1000 grains of 1 cm at porosity 0.5 fill a cube of (2 * 1000 * pi / 6 * 1e-6)^(1/3) m:
+
+        >>> s = Scene(Specimen(grains=1000, d50=0.01, cu=1.0), None, Loading(1e5, 0.5, 0.1, (0.0,)))
+        >>> [f"{x:.4g}" for x in s.specimen_size()]
+        ['0.1015', '0.1015', '0.1015']
+        """
         volume = self.specimen.solid_volume() / (1.0 - self.loading.target_porosity)
         ax, ay, az = self.specimen.aspect
         scale = (volume / (ax * ay * az)) ** (1.0 / 3.0)
         return (ax * scale, ay * scale, az * scale)
 
     def cell_size(self, d50: float | None = None) -> float:
-        """Edge length of a unit cell [m] (``d50`` where the scene does not know it, e.g. a dump)."""
+        """Edge length of a unit cell [m] (``d50`` where the scene does not know it, e.g. a dump).
+
+        Parameters
+        ----------
+        d50 : float, optional
+            Median grain diameter [m] to use instead of the scene's :attr:`d50`.
+
+        Returns
+        -------
+        float
+            ``analysis.cell_size_d50 * d50`` [m].
+
+        Raises
+        ------
+        ValueError
+            Neither ``d50`` nor the scene gives a grain diameter.
+
+        Examples
+        --------
+        >>> Scene(None, None, None).cell_size(1e-3)
+        0.002
+        >>> Scene(None, None, None).cell_size()      # a DEM scene without [specimen] knows no d50
+        Traceback (most recent call last):
+        ...
+        ValueError: cell_size: this scene does not give d50; pass the one measured from the grains
+        """
         d50 = d50 if d50 is not None else self.d50
         if d50 is None:
             raise ValueError("cell_size: this scene does not give d50; pass the one measured from the grains")
@@ -320,7 +430,28 @@ def _file_stamp(name: str, path: Path) -> dict:
 
 
 def hash_json(obj: Any) -> str:
-    """SHA-256 hex digest of the canonical JSON of ``obj``."""
+    """SHA-256 hex digest of the canonical JSON of ``obj``.
+
+    Parameters
+    ----------
+    obj : object
+        Anything :func:`json.dumps` accepts; dict keys are sorted, so their order does not matter.
+
+    Returns
+    -------
+    str
+        The SHA-256 of the canonical JSON text, in hexadecimal.
+
+    Raises
+    ------
+    TypeError
+        From :func:`json.dumps`, when ``obj`` holds something JSON has no type for.
+
+    Examples
+    --------
+    >>> hash_json({"b": 1, "a": [2, 3]}) == hash_json({"a": [2, 3], "b": 1}), len(hash_json(None))
+    (True, 64)
+    """
     text = json.dumps(obj, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()
 
@@ -427,6 +558,9 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "lbm_precision": _Key("str", _one_of(("float32", "float64")), "float32 is faster, within 0.5 % of float64"),
         "lbm_walls": _Key("str", _one_of(LBM_WALLS), "interpolated puts walls at the grain surface (sub-voxel, "
                           "second order); halfway on the voxel staircase (first order)"),
+        "lbm_tau": _Key("float", _open_interval(0.5, 10.0),
+                        "TRT relaxation time; k does not depend on it (Lambda fixed), the steps to converge do: "
+                        "0.65 takes 0.3-0.7x the steps of 1.0 in DEM cells (README trade-off)"),
         "fem_refine": _Key("int", _at_least(1), "finite elements per unit cell per direction"),
         "fem_bc": _Key("str", _one_of(FEM_BOUNDARY_CONDITIONS),
                        "no-flow gives the diagonal, linear and periodic the full tensor"),
@@ -544,6 +678,21 @@ def _parse_section(section: str, table: Any) -> dict[str, Any]:
 
 def from_dict(data: dict[str, Any], name: str = "scene", path: str | None = None) -> Scene:
     """Validate a parsed TOML document and build the :class:`Scene`.
+
+    Parameters
+    ----------
+    data : dict
+        The document: section name -> dict of keys (as :func:`tomllib.loads` or
+        :meth:`Scene.content` give it; ``None`` sections and ``source_files`` are ignored).
+    name : str
+        The scene's name (a file's stem).
+    path : str, optional
+        Where the scene was read; relative ``[source]`` paths are resolved from its folder.
+
+    Returns
+    -------
+    Scene
+        The validated scene, ``run.fidelity`` presets filled in where the scene sets no value.
 
     Raises
     ------

@@ -31,6 +31,18 @@ IDENTITY = ("name", "path", "content_hash")
 
 
 def _always(scene: Scene) -> bool:
+    """The default :attr:`Stage.applies`: every scene needs the stage.
+
+    Parameters
+    ----------
+    scene : Scene
+        The run's scene (not read).
+
+    Returns
+    -------
+    bool
+        Always ``True``.
+    """
     return True
 
 
@@ -107,12 +119,29 @@ def settings(keys: tuple[str, ...], scene: Scene) -> dict:
     A whole section is its :meth:`Scene.content` dict (``"source"`` adds ``"source_files"``, the
     stamps of the files it reads); single keys are grouped under their section.
 
+    Parameters
+    ----------
+    keys : tuple of str
+        A stage's declared keys (``"section"`` or ``"section.key"``).
+    scene : Scene
+        The run's scene.
+
+    Returns
+    -------
+    dict
+        Section name -> its content dict (whole sections) or the dict of the named keys, plus
+        ``"source_files"`` (the :meth:`Scene.source_stamps`) when the whole ``source`` is declared.
+
+    Raises
+    ------
+    KeyError
+        A key names no section or key of :meth:`Scene.content`.
+
     Examples
     --------
-    >>> from multiscale.scene import from_dict
-    >>> s = from_dict({"source": {"kind": "image", "path": "x.npy", "voxel_size": 1e-5}}) # doctest: +SKIP
-    >>> settings(("analysis.lbm_tol",), s)                                                # doctest: +SKIP
-    {'analysis': {'lbm_tol': 1e-06}}
+    >>> s = Scene(None, None, None)                  # the defaults: analysis.lbm_tol = 1e-6
+    >>> settings(("analysis.lbm_tol", "run.dem_ranks"), s)
+    {'analysis': {'lbm_tol': 1e-06}, 'run': {'dem_ranks': 1}}
     """
     content = scene.content()
     out: dict = {}
@@ -132,6 +161,22 @@ def settings(keys: tuple[str, ...], scene: Scene) -> dict:
 def key_covers(declared: str, key: str) -> bool:
     """Whether the declared entry (a section or ``section.key``) includes ``key`` (``section.key``).
 
+    Parameters
+    ----------
+    declared : str
+        A declared entry: a whole section (``"analysis"``) or one key (``"analysis.lbm_tol"``).
+    key : str
+        The key read, ``"section.key"``.
+
+    Returns
+    -------
+    bool
+        ``True`` when ``declared`` is ``key`` itself or the section ``key`` lies in.
+
+    Examples
+    --------
+    >>> key_covers("analysis.lbm_tol", "analysis.lbm_tol"), key_covers("analysis", "analysisx.lbm_tol")
+    (True, False)
     >>> key_covers("analysis", "analysis.lbm_tol"), key_covers("analysis.lbm_tol", "analysis.lbm_walls")
     (True, False)
     """

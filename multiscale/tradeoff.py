@@ -226,7 +226,40 @@ def _measure(scene: Scene, out: Path, probe: _Probe, knob: str, value, comm) -> 
 def tradeoff(scene: Scene, out, knobs: Sequence[str] | None = None, comm=None) -> list[dict]:
     """Sweep ``knobs`` (default :data:`DEFAULT_KNOBS`) and write the tables and figures.
 
-    Returns the rows written to ``tradeoff.json``. Collective under MPI (rank 0 writes).
+    Collective under MPI (rank 0 writes). A setting that fails is logged and kept as a row with
+    ``failed`` set, not raised.
+
+    Parameters
+    ----------
+    scene : Scene
+        The scene whose own settings the sweep starts from.
+    out : str or Path
+        Output folder: ``base/`` (the scene's pipeline), ``tradeoff.json``, ``tradeoff.md``,
+        ``figures/pareto_<knob>.png``.
+    knobs : sequence of str, optional
+        Keys of :data:`KNOBS`; default :data:`DEFAULT_KNOBS` (``IMAGE_KNOBS`` for an image scene).
+    comm : mpi4py communicator, optional
+        Default :func:`multiscale.mpi.world`.
+
+    Returns
+    -------
+    list of dict
+        The rows written to ``tradeoff.json``: ``knob``, ``value``, ``seconds`` [s], ``quantity``,
+        ``measured`` (in the quantity's unit, e.g. m^2 for a permeability), ``error`` (relative to
+        ``reference``), ``reference``, and ``failed`` for a setting that raised.
+
+    Raises
+    ------
+    ValueError
+        A knob is not in :data:`KNOBS`, is a ``dem_`` knob of a dump or image scene, or re-voxelises
+        grains in an image scene.
+    Exception
+        Whatever the base pipeline run raised (:class:`~multiscale.errors.StageFailed`, ...).
+
+    References
+    ----------
+    .. [1] Zick, A. A. and Homsy, G. M. (1982). Stokes flow through periodic arrays of spheres.
+       J. Fluid Mech. 115, 13-26 (the exact reference of the ``lbm_tau`` knob).
     """
     from multiscale import pipeline
 

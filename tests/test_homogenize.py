@@ -88,5 +88,16 @@ def test_specimen_stress_between_platens_of_a_uniform_lattice():
     # x and y contacts: the 4 interior layers; z contacts touching an interior grain: 5 (of the 6,
     # the periodic wrap-around one joins the two platen layers); volume k a x k a x (k - 1) a
     np.testing.assert_allclose(np.diag(sigma), -f / a**2 * np.array([4, 4, 5]) / (k - 1), rtol=1e-12)
+    # the DEM's way (the glued grains and the logged platen distance) is the same rule
+    z = particles.x[:, 2]
+    glued = (z < z.min() + 0.6 * a) | (z > z.max() - 0.6 * a)
+    np.testing.assert_array_equal(specimen_stress(particles, contacts, platens=glued, height=(k - 1) * a), sigma)
+    # platens twice as far apart: the same contacts over twice the volume
+    np.testing.assert_allclose(specimen_stress(particles, contacts, platens=glued, height=2 * (k - 1) * a),
+                               sigma / 2, rtol=1e-14)
+    with pytest.raises(ValueError, match="platen_layer"):
+        specimen_stress(particles, contacts)
+    with pytest.raises(ValueError, match="one flag per grain"):
+        specimen_stress(particles, contacts, platens=glued[:-1])
     with pytest.raises(ValueError, match="hi must exceed lo"):
         slab_stress(particles, contacts, 0.02, 0.01)

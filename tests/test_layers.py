@@ -12,6 +12,8 @@ from conftest import ROOT
 PACKAGE = ROOT / "multiscale"
 ENGINE = {"multiscale.pipeline", "multiscale.registry"}
 LEAVES = {"multiscale.errors", "multiscale.atomic", "multiscale.mpi"}
+#: The validation package checks the numerics, so only it and the drivers above it may import it.
+VALIDATION, ABOVE_VALIDATION = "validation", {"cli", "tradeoff"}
 
 
 def modules(root: Path) -> dict[str, Path]:
@@ -121,6 +123,11 @@ def layer_problems(root: Path) -> list[str]:
                 problems.append(f"stage module {m} imports {w} ({mods[m].name}:{edges[m].get(w, 'indirectly')})")
     for m in sorted(LEAVES & set(mods)):
         problems += [f"leaf module {m} imports {w}" for w in edges[m]]
+    validation, above = f"{root.name}.{VALIDATION}", {f"{root.name}.{m}" for m in ABOVE_VALIDATION}
+    for m in sorted(mods):
+        if m != validation and not m.startswith(validation + ".") and m not in above:
+            problems += [f"{m} imports {w}: the numerics never import the validation that checks them"
+                         for w in edges[m] if w == validation or w.startswith(validation + ".")]
     for w in sorted(set(edges.get("multiscale.pipeline", {})) & stages):
         problems.append(f"the engine imports stage module {w}")
     return problems
@@ -144,9 +151,12 @@ def test_every_registered_stage_is_found_by_the_scan():
     ({"s1.py": "STAGE = Stage()\nfrom pkg import s2", "s2.py": "STAGE = Stage()"}, "stage module pkg.s1 imports pkg.s2"),
     ({"s1.py": "STAGE = Stage()\ndef run():\n    from pkg import h", "h.py": "import pkg.s2",
       "s2.py": "STAGE = Stage()"}, "stage module pkg.s1 imports pkg.s2 (s1.py:indirectly)"),
+    ({"voxel.py": "def cases():\n    from pkg.validation import CaseResult", "validation.py": ""},
+     "pkg.voxel imports pkg.validation"),
 ])
 def test_the_checker_finds_what_it_forbids(tmp_path, files, expected):
-    """A cycle made by a function-level import and stage-to-stage imports (direct or not) are caught."""
+    """A cycle made by a function-level import, stage-to-stage imports (direct or not) and numerics that
+    import their validation are caught."""
     root = tmp_path / "pkg"
     root.mkdir()
     (root / "__init__.py").write_text("")

@@ -227,9 +227,9 @@ PINNED = {
     "tiny": {"dem": "fad5d8284f4bc723d055dbec14df7cc73c45c4924e6c9c583ab31672d9a1c54b",
              "cells": "cf32b06664a1d5c95a59c644de9be956ba78d29a9f9c2e0eb44d498724e5b176",
              "topology": "8ed0c79ed83fff261945fb44ada413970d3c0217b24bb3696162fe0e85702978",
-             "lbm": "6d987ca9e53344313037f238baa44995d6f00e3c9f3ce892293488d2693dcd72",
-             "upscale": "a25204c91f86e89dc0436f45adfcc8b3de72c080683d40ec522adb4899aae63d",
-             "report": "817e12a9c6355695fd17b450c90f2e8792912aecdb10fdbbb7e6a760f1f5ec38"},
+             "lbm": "66dae14d7b1f7871d9424a102d6559fa8712b260c3c806ff96b9d7f5b5a4de7e",
+             "upscale": "04c93d00657d7a4786a6b12d940e996d73ce4639ad028593c466e591e8ff4c40",
+             "report": "5cb4eece9a4e6746eb48511fa8d0ab968ea798b32fa570e83031fad1e8aaa5ce"},
 }
 
 

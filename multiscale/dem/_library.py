@@ -42,7 +42,14 @@ _hook = None
 
 
 def library_path() -> str | None:
-    """Path or soname of the LIGGGHTS shared library, ``None`` when none can be loaded."""
+    """Path or soname of the LIGGGHTS shared library, ``None`` when none can be loaded.
+
+    Returns
+    -------
+    str or None
+        The first of ``ctypes.util.find_library("liggghts")``, ``libliggghts.so.3`` and
+        ``libliggghts.so`` that ``ctypes.CDLL`` loads (``RTLD_GLOBAL``), or ``None``.
+    """
     found = ctypes.util.find_library("liggghts")
     for name in ((found,) if found else ()) + _NAMES:
         try:
@@ -179,7 +186,24 @@ _USED = re.compile(r"\$\{(\w+)\}|\bv_(\w+)|\$([A-Za-z])\b")
 
 def precheck_deck(deck: Path, variables: dict) -> None:
     """Raise :class:`DemError` naming the file and line of a variable that the deck (with its
-    ``include`` files) uses and neither a ``variable`` command nor a ``-var`` value defines."""
+    ``include`` files) uses and neither a ``variable`` command nor a ``-var`` value defines.
+
+    Uses are ``${name}``, ``v_name`` and one-letter ``$x``, outside ``#`` comments; an
+    ``include`` whose path holds ``${name}`` is resolved with ``variables``.
+
+    Parameters
+    ----------
+    deck : Path
+        The LIGGGHTS input deck.
+    variables : dict
+        The ``-var`` values the deck will be run with, by name.
+
+    Raises
+    ------
+    DemError
+        When the deck or an included file does not exist, or a used variable is defined nowhere
+        (naming the file, the line number and the line).
+    """
     defined = set(variables)
     files, texts = [Path(deck)], {}
     while files:
@@ -300,11 +324,23 @@ class Liggghts:
             self.handle = None
 
     def file(self, deck: Path) -> None:
-        """Run a deck file (``jump SELF`` loops work as with ``-in``)."""
+        """Run a deck file (``jump SELF`` loops work as with ``-in``).
+
+        Parameters
+        ----------
+        deck : Path
+            The LIGGGHTS input deck, read by ``lammps_file``.
+        """
         self._call(deck, self.lib.lammps_file, self.handle, str(deck).encode())
 
     def command(self, text: str) -> None:
-        """Run one input command."""
+        """Run one input command.
+
+        Parameters
+        ----------
+        text : str
+            One LIGGGHTS command line, e.g. ``"run 1000"``.
+        """
         self._call(Path("command"), self.lib.lammps_command, self.handle, text.encode())
 
     @property
@@ -320,7 +356,19 @@ class Liggghts:
 
     def atoms(self, root: int = 0) -> dict | None:
         """Atoms by id (needs ``atom_modify map array`` and ids 1..N): ``id``, ``x`` [m], ``radius``
-        [m], ``omega`` [rad/s], ``f`` [N] on rank ``root``, ``None`` on the others (collective)."""
+        [m], ``omega`` [rad/s], ``f`` [N] on rank ``root``, ``None`` on the others (collective).
+
+        Parameters
+        ----------
+        root : int
+            Rank of ``comm`` that receives the arrays.
+
+        Returns
+        -------
+        dict or None
+            On ``root``: ``id`` (N,) int64, ``x`` (N, 3) [m], ``radius`` (N,) [m], ``omega``
+            (N, 3) [rad/s] and ``f`` (N, 3) [N], row k for atom id k + 1; ``None`` elsewhere.
+        """
         out = {"id": self._gather("id", np.int32, 1).astype(np.int64), "x": self._gather("x", np.float64, 3),
                "radius": self._gather("radius", np.float64, 1), "omega": self._gather("omega", np.float64, 3),
                "f": self._gather("f", np.float64, 3)}
@@ -344,6 +392,19 @@ class Liggghts:
         the compute's own rule (overlapping pairs of a local grain with a local one, or with a ghost
         of lower id, as with ``newton off``) and checks that the compute's rows hold exactly those
         pairs of ids.
+
+        Parameters
+        ----------
+        compute : str
+            ID of the ``compute pair/gran/local pos id force`` in the deck.
+        root : int
+            Rank of ``comm`` that receives the rows.
+
+        Returns
+        -------
+        (M, 12) ndarray or None
+            On ``root``: the rows of every rank (positions [m], ids, periodic flag, force [N]);
+            ``None`` elsewhere.
 
         Raises
         ------

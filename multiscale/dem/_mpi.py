@@ -21,7 +21,27 @@ on_root = collective
 
 
 def effective_ranks(comm: Any, wanted: int) -> int:
-    """``run.dem_ranks`` capped at the job's size; rank 0 says in one line what it chose."""
+    """``run.dem_ranks`` capped at the job's size; rank 0 says in one line what it chose.
+
+    Parameters
+    ----------
+    comm : mpi4py.MPI.Comm
+        The job's communicator (only its ``size`` and ``rank`` are read).
+    wanted : int
+        The ranks asked for (``run.dem_ranks``).
+
+    Returns
+    -------
+    int
+        ``wanted`` clipped to ``1 .. comm.size``.
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace
+    >>> job = SimpleNamespace(size=4, rank=1)
+    >>> effective_ranks(job, 8), effective_ranks(job, 2), effective_ranks(job, 0)
+    (4, 2, 1)
+    """
     ranks = max(1, min(int(wanted), comm.size))
     if comm.rank == 0 and comm.size == 1:
         log.info("DEM: LIGGGHTS runs in this process on 1 rank (run.dem_ranks = %d); to use N ranks start the "
@@ -34,7 +54,20 @@ def effective_ranks(comm: Any, wanted: int) -> int:
 
 def dem_communicator(comm: Any, ranks: int) -> Any:
     """The first ``ranks`` ranks of ``comm`` as a new communicator, ``None`` on the ranks left out
-    (collective over ``comm``; free it after use)."""
+    (collective over ``comm``; free it after use).
+
+    Parameters
+    ----------
+    comm : mpi4py.MPI.Comm
+        The communicator to split.
+    ranks : int
+        How many of its first ranks LIGGGHTS runs on.
+
+    Returns
+    -------
+    mpi4py.MPI.Comm or None
+        The sub-communicator on ranks ``0 .. ranks - 1``, ``None`` on the others.
+    """
     sub = comm.Split(0 if comm.rank < ranks else 1, comm.rank)
     if comm.rank >= ranks:
         sub.Free()

@@ -128,7 +128,11 @@ class Progress:
 
 
 def _marker_step(line: str) -> int:
-    """N of a ``MULTISCALE <what> at step N ...`` line."""
+    """N of a ``MULTISCALE <what> at step N ...`` line.
+
+    >>> _marker_step("MULTISCALE snapshot 3 at step 120000 strain 0.05")
+    120000
+    """
     words = line.split()
     return int(words[words.index("step") + 1])
 
@@ -167,6 +171,11 @@ class _Watcher(threading.Thread):
 
 
 def _clock(seconds: float) -> str:
+    """``m:ss``, or ``h:mm:ss`` from one hour, of a duration [s]; ``?`` when not finite.
+
+    >>> _clock(75.4), _clock(3725), _clock(float("inf"))
+    ('1:15', '1:02:05', '?')
+    """
     if not math.isfinite(seconds):
         return "?"
     seconds = int(round(seconds))
@@ -195,6 +204,12 @@ def watch(deck: str, work: Path, variables: dict, active: bool = True):
         See :class:`Progress`.
     active : bool
         ``False`` on every rank but rank 0: nothing is reported.
+
+    Yields
+    ------
+    Progress or None
+        The :class:`Progress` a background thread updates (and reports every
+        ``MULTISCALE_PROGRESS_SECONDS``, default :data:`INTERVAL` [s]); ``None`` when not ``active``.
     """
     if not active:
         yield None

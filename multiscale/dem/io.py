@@ -159,8 +159,23 @@ def read_particles(path, rotation=None) -> Particles:
 
     Rows are sorted by id. ``rotation`` (N, 3) [rad], ordered by id, defaults to zero.
 
+    Parameters
+    ----------
+    path : str or Path
+        The dump (plain text, or gzip-compressed ``.gz``); its last snapshot is read.
+    rotation : array_like (N, 3), optional
+        Accumulated rotation vectors [rad] of the grains, ordered by id (default: zero).
+
+    Returns
+    -------
+    Particles
+        The grains sorted by id: centres [m], radii [m], velocities [m/s], angular velocities
+        [rad/s], the dump's box [m] and its periodic flags (``pp`` bounds).
+
     Raises
     ------
+    FileNotFoundError
+        No such file.
     ValueError
         See :func:`read_dump`; also no box, no grains, ids repeated or below 1, NaN, radii <= 0.
     """
@@ -200,8 +215,24 @@ def read_contacts(path, particles: Particles) -> Contacts:
     Expected columns (in this order): x1 y1 z1 x2 y2 z2, id1 id2 periodic, fx fy fz (force on
     grain 1). The branch vector from 1 to 2 takes the minimum image across periodic faces.
 
+    Parameters
+    ----------
+    path : str or Path
+        The ``dump local`` file (plain text, or gzip-compressed ``.gz``); its last snapshot is read.
+    particles : Particles
+        The grains of the same snapshot (from :func:`read_particles`), whose ids the contacts name.
+
+    Returns
+    -------
+    Contacts
+        Indices into ``particles``, force on grain 1 [N], branch vectors [m] (minimum image), and
+        whether each contact crosses a periodic face (its flag, or positions that disagree with
+        the branch).
+
     Raises
     ------
+    FileNotFoundError
+        No such file.
     ValueError
         See :func:`read_dump`; also fewer than 12 columns, no contacts, ids of absent grains.
     """

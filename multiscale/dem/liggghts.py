@@ -74,6 +74,27 @@ def packing_bulk_modulus(scene: Scene, pressure: float) -> float:
     K = (Z^2 phi^2 E*^2 p / (18 pi^2))^(1/3), E* = E / (2 (1 - nu^2)), with coordination Z = 6 and
     solid fraction phi = 0.64 (frictionless random close packing). Reference: Walton, K. (1987),
     The effective elastic moduli of a random packing of spheres, J. Mech. Phys. Solids 35, 213-226.
+
+    Parameters
+    ----------
+    scene : Scene
+        Its ``material`` gives Young's modulus E [Pa] and Poisson's ratio nu [-].
+    pressure : float
+        Confining pressure p [Pa].
+
+    Returns
+    -------
+    float
+        Bulk modulus K [Pa].
+
+    Examples
+    --------
+    Glass beads (E = 70 GPa, nu = 0.25) at 100 kPa:
+
+    >>> from multiscale.scene import Material, Scene
+    >>> glass = Scene(None, Material(7e10, 0.25, 0.5, 0.9, 2500.0), None)
+    >>> f"{packing_bulk_modulus(glass, 1e5):.4g}"
+    '2.262e+08'
     """
     m = scene.material
     e_star = m.youngs_modulus / (2 * (1 - m.poisson**2))
@@ -105,6 +126,29 @@ def rayleigh_timestep(radius: float, density: float, youngs_modulus: float, pois
     dt_R = pi r sqrt(rho / G) / (0.1631 nu + 0.8766), G = E / (2 (1 + nu)).
     Reference: Li, Y., Xu, Y. and Thornton, C. (2005), A comparison of discrete element simulations
     and experiments for 'sandpiles' composed of spherical particles, Powder Technol. 160, 219-228.
+
+    Parameters
+    ----------
+    radius : float
+        Radius r of the smallest grain [m].
+    density : float
+        Grain density rho [kg/m^3].
+    youngs_modulus : float
+        Young's modulus E [Pa].
+    poisson : float
+        Poisson's ratio nu [-].
+
+    Returns
+    -------
+    float
+        dt_R [s].
+
+    Examples
+    --------
+    A 1 mm glass bead (rho = 2500 kg/m^3, E = 70 GPa, nu = 0.25):
+
+    >>> f"{rayleigh_timestep(1e-3, 2500.0, 7e10, 0.25):.4g}"
+    '1.023e-06'
     """
     shear_modulus = youngs_modulus / (2 * (1 + poisson))
     return math.pi * radius * math.sqrt(density / shear_modulus) / (0.1631 * poisson + 0.8766)
@@ -140,6 +184,21 @@ class DemPlan:
     snapshot_labels: tuple
 
     def pack_vars(self, scene: Scene, out: Path) -> dict:
+        """The ``-var`` values of ``dem_inputs/in.pack``.
+
+        Parameters
+        ----------
+        scene : Scene
+            Material and loading (contact constants, target pressure [Pa]).
+        out : Path
+            Absolute folder the deck writes its packed file and dumps to.
+
+        Returns
+        -------
+        dict
+            Values by deck variable name (SI units; tuples for index variables), with the
+            fields of :class:`PackServo` (the compaction servo).
+        """
         m = scene.material
         return {"deck_dir": DECKS, "out": out, "E": m.youngs_modulus, "nu": m.poisson, "e": m.restitution,
                 "mu": m.friction, "rho": m.density, "dt": self.timestep, "skin": 0.1 * scene.specimen.d50,
@@ -148,6 +207,23 @@ class DemPlan:
                 "p_target": scene.loading.normal_stress, **dataclasses.asdict(self.pack)}
 
     def shear_vars(self, scene: Scene, packed: Path, out: Path) -> dict:
+        """The ``-var`` values of ``dem_inputs/in.shear``.
+
+        Parameters
+        ----------
+        scene : Scene
+            Material, specimen and loading (contact constants, d50 [m], normal stress [Pa]).
+        packed : Path
+            Absolute path of the packing written by ``in.pack``.
+        out : Path
+            Absolute folder the deck writes its snapshots and curves to.
+
+        Returns
+        -------
+        dict
+            Values by deck variable name (SI units; tuples for the snapshot labels and the
+            shear steps before each snapshot).
+        """
         m = scene.material
         return {"deck_dir": DECKS, "packed": packed, "out": out, "E": m.youngs_modulus, "nu": m.poisson,
                 "e": m.restitution, "mu": m.friction, "dt": self.timestep, "skin": 0.1 * scene.specimen.d50,
@@ -165,7 +241,24 @@ def _damping(scene: Scene, timestep: float) -> float:
 
 
 def plan(scene: Scene) -> DemPlan:
-    """Derive the deck parameters from a scene."""
+    """Derive the deck parameters from a scene.
+
+    The time step is ``loading.timestep_fraction`` of the Rayleigh step of the smallest grain
+    (:func:`rayleigh_timestep`); the shear rate is ``loading.strain_rate`` or follows from the
+    inertial number I = rate d50 sqrt(rho / sigma); the shear steps before each snapshot are
+    whole multiples of :data:`SEGMENT_STEPS`.
+
+    Parameters
+    ----------
+    scene : Scene
+        A DEM scene (``specimen``, ``material`` and ``loading`` set).
+
+    Returns
+    -------
+    DemPlan
+        Time steps [s], shear rate [1/s], box [m], radius classes [m] and counts, prime seeds,
+        servo settings and step counts of both decks.
+    """
     spec, mat, load = scene.specimen, scene.material, scene.loading
     radii, fractions = spec.grading()
     counts = [int(round(f * spec.grains)) for f in fractions]
@@ -218,6 +311,11 @@ ENGINES = ("library", "subprocess")
 def default_engine() -> str:
     """The engine ``run_deck`` uses when none is given: ``$MULTISCALE_DEM_ENGINE`` or ``library``.
 
+    Returns
+    -------
+    str
+        ``"library"`` or ``"subprocess"`` (an empty variable means ``"library"``).
+
     Raises
     ------
     DemError
@@ -236,14 +334,55 @@ on_root = _mpi.on_root
 
 def dem_ranks(comm, wanted: int, engine: str | None = None) -> int:
     """The LIGGGHTS rank count for ``run.dem_ranks = wanted``: capped at ``comm.size`` in this
-    process (said in one line), as asked for the subprocess engine's nested ``mpirun``."""
+    process (said in one line), as asked for the subprocess engine's nested ``mpirun``.
+
+    Parameters
+    ----------
+    comm : mpi4py.MPI.Comm
+        The job's communicator.
+    wanted : int
+        ``run.dem_ranks``.
+    engine : {"library", "subprocess"}, optional
+        Default :func:`default_engine`.
+
+    Returns
+    -------
+    int
+        The ranks LIGGGHTS will run on.
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace
+    >>> job = SimpleNamespace(size=2, rank=0)
+    >>> dem_ranks(job, 4, engine="subprocess"), dem_ranks(job, 4, engine="library")
+    (4, 2)
+    """
     if (engine or default_engine()) == "subprocess":
         return int(wanted)
     return _mpi.effective_ranks(comm, wanted)
 
 
 def deck_args(deck: str, variables: dict) -> list[str]:
-    """``-var name value...`` arguments of a deck, exactly as the ``liggghts`` command line takes them."""
+    """``-var name value...`` arguments of a deck, exactly as the ``liggghts`` command line takes them.
+
+    Parameters
+    ----------
+    deck : str
+        File name of the deck in ``dem_inputs/`` (not used in the arguments).
+    variables : dict
+        Values by variable name; a list or tuple gives an index variable's values; floats are
+        written with ``repr`` (no digits lost).
+
+    Returns
+    -------
+    list of str
+        ``["-var", name, value, ...]`` for every variable, in order.
+
+    Examples
+    --------
+    >>> deck_args("in.pack", {"dt": 1e-6, "radii": (1e-3, 2e-3), "n": 3})
+    ['-var', 'dt', '1e-06', '-var', 'radii', '0.001', '0.002', '-var', 'n', '3']
+    """
     args = []
     for name, value in variables.items():
         args += ["-var", name, *_format(value)]
@@ -277,6 +416,11 @@ def run_deck(deck: str, variables: dict, work: Path, ranks: int = 1, done_marker
         Default ``MPI.COMM_WORLD``.
     engine : {"library", "subprocess"}, optional
         Default :func:`default_engine`.
+
+    Returns
+    -------
+    float
+        Wall time of the LIGGGHTS run [s] (on every rank).
 
     Raises
     ------

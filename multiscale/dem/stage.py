@@ -143,7 +143,23 @@ def run_dem(scene: Scene, out: Path, ranks: int | None = None, comm=None) -> dic
     first ``ranks`` of them (default ``run.dem_ranks``, capped at ``comm.size`` in this process),
     rank 0 alone post-processes the files while the others sleep.
 
-    Returns the summary dict (also written to ``out/summary.json``) on every rank.
+    Parameters
+    ----------
+    scene : Scene
+        A DEM scene (``specimen``, ``material``, ``loading``, ``run``).
+    out : Path
+        The stage's folder: ``pack/``, ``shear/``, snapshot folders, curves, summary, figures.
+    ranks : int, optional
+        LIGGGHTS ranks (default ``run.dem_ranks``).
+    comm : mpi4py.MPI.Comm, optional
+        Default ``MPI.COMM_WORLD``.
+
+    Returns
+    -------
+    dict
+        The summary (also written to ``out/summary.json``) on every rank: porosities, stress
+        ratios, Love-Weber stresses [Pa] of each snapshot against the platens', band, steps,
+        time steps [s] and LIGGGHTS wall times [s].
     """
     comm = comm if comm is not None else liggghts.world()
     out = Path(out).resolve()  # LIGGGHTS runs in its own folder: every path it is given must be absolute
@@ -208,10 +224,10 @@ def _shear_curves(scene: Scene, plan, raw: dict, packed: Particles) -> tuple[dic
     return curves, consolidated, porosity_ok
 
 
-def _snapshots(scene: Scene, out: Path, plan, raw: dict, mobile: np.ndarray, area: float, step_of: list) -> dict:
+def _snapshots(scene: Scene, out: Path, plan, raw: dict, mobile: np.ndarray, step_of: list) -> dict:
     """Read, save and homogenise every snapshot: particles by strain, Love-Weber stresses against the
     platens', their asymmetry, and the first snapshot's mean overlap and coordination."""
-    from multiscale.homogenize import love_weber
+    from multiscale.homogenize import specimen_stress
 
     shear_dir = out / "shear"
     rotations = _rotations(shear_dir / "omega_avg.dump", plan.timestep, scene.specimen.grains, step_of)
@@ -223,10 +239,9 @@ def _snapshots(scene: Scene, out: Path, plan, raw: dict, mobile: np.ndarray, are
         save_snapshot(folder, particles, contacts)
         write_snapshot_vtk(folder, particles, contacts)
         got["particles"][strain] = particles
-        # whole specimen: contacts touching a mobile grain, volume between the platen layers
+        # whole specimen: contacts touching a mobile grain, volume between the platens the deck logged
         row = int(np.argmin(np.abs(raw["step"] - step)))
-        mask = mobile[contacts.i] | mobile[contacts.j]
-        stress = love_weber(contacts, area * raw["height"][row], mask=mask)
+        stress = specimen_stress(particles, contacts, platens=~mobile, height=float(raw["height"][row]))
         platen_zz, platen_xz = raw["sigma_zz"][row], raw["tau"][row]
         got["errors"].append(max(abs(-stress[2, 2] - platen_zz) / platen_zz,
                                  abs(stress[0, 2] - platen_xz) / platen_zz))
@@ -236,7 +251,8 @@ def _snapshots(scene: Scene, out: Path, plan, raw: dict, mobile: np.ndarray, are
         if got["overlap"] is None:
             got["overlap"] = _mean_overlap(particles, contacts) / scene.specimen.d50
             loaded = contacts.normal_force() > 0
-            got["coordination"] = 2.0 * int(loaded[mask].sum()) / max(1, int(mobile.sum()))
+            got["coordination"] = 2.0 * int(loaded[mobile[contacts.i] | mobile[contacts.j]].sum()) / max(
+                1, int(mobile.sum()))
     write_series(out, [(strain, snapshot_dir(out, strain)) for strain in sorted(got["particles"])])
     return got
 
@@ -285,8 +301,7 @@ def _shear_summary(scene: Scene, out: Path, plan, ranks: int, pack_seconds: floa
     step_of = [shear_marks[f"snapshot_{label}"] for label in plan.snapshot_labels]
     # grains not glued to a platen; every dump is read sorted by id, so one mask serves all snapshots
     mobile = ~np.isin(packed.ids, _platen_ids(pack_dir / "packed.dump", d50))
-    area = float(packed.period[0] * packed.period[1])  # the packing's box: the servo chose its size
-    snaps = _snapshots(scene, out, plan, raw, mobile, area, step_of)
+    snaps = _snapshots(scene, out, plan, raw, mobile, step_of)
     band, ratio, band_json = _band_summary(snaps["particles"][max(snaps["particles"])], mobile)
     figures = _figures(out, {k: np.asarray(v) for k, v in curves.items()}, snaps["particles"], band, d50)
     steps = {"pack_fast": plan.pack.fast_steps, "pack_frictionless": pack_steps["compacted"] - plan.pack.fast_steps,
@@ -323,7 +338,27 @@ def _shear_summary(scene: Scene, out: Path, plan, ranks: int, pack_seconds: floa
 
 
 def mass_median_diameter(particles: Particles) -> float:
-    """d50 by mass [m]: the diameter below which half the grain volume lies."""
+    """d50 by mass [m]: the diameter below which half the grain volume lies.
+
+    Parameters
+    ----------
+    particles : Particles
+        The grains (radii [m]).
+
+    Returns
+    -------
+    float
+        The smallest grain diameter [m] at which the volume of the grains up to that size reaches
+        half the total.
+
+    Examples
+    --------
+    Two 2 mm grains and one 4 mm grain: the large one holds 8/10 of the volume.
+
+    >>> p = Particles.from_spheres(np.zeros((3, 3)), [1e-3, 1e-3, 2e-3], [0, 0, 0], [1, 1, 1])
+    >>> mass_median_diameter(p)
+    0.004
+    """
     d = 2.0 * np.sort(particles.radius)
     cumulative = np.cumsum(d**3)
     return float(d[np.searchsorted(cumulative, 0.5 * cumulative[-1])])
@@ -346,6 +381,24 @@ def import_dumps(scene: Scene, out: Path) -> dict:
     with the d50 measured from the grains and, with contacts, the Love-Weber stress of the
     specimen between its platens (grains within one d50 of the extremes) at each snapshot.
     No DEM runs.
+
+    Parameters
+    ----------
+    scene : Scene
+        A scene with ``source.kind = "dump"`` (its particle and contact files, strains, d50 and band).
+    out : Path
+        The stage's folder.
+
+    Returns
+    -------
+    dict
+        The summary also written to ``out/summary.json``: ``source``, ``files``, ``d50`` [m],
+        ``grains``, ``snapshots`` (strain and stress [Pa], with contacts) and ``band`` [m].
+
+    Raises
+    ------
+    InputDataError
+        (from the readers) A dump that cannot be read, named by its scene key.
     """
     from multiscale.homogenize import specimen_stress
     from multiscale.atomic import write_json_atomic
@@ -386,7 +439,18 @@ _MANIFEST_KEYS = {"dump": ("source", "d50", "grains"),
 
 def run(ctx: StageContext) -> dict:
     """The ``dem`` stage (every rank calls it): LIGGGHTS in this process on the first ``run.dem_ranks``
-    ranks of the job, or the user's dumps read on rank 0."""
+    ranks of the job, or the user's dumps read on rank 0.
+
+    Parameters
+    ----------
+    ctx : StageContext
+        The scene, the stage's work folder and the job's communicator.
+
+    Returns
+    -------
+    dict
+        The summary keys the manifest keeps (:data:`_MANIFEST_KEYS` of the source kind).
+    """
     kind = ctx.scene.source.kind
     summary = liggghts.on_root(ctx.comm, lambda: import_dumps(ctx.scene, ctx.work_dir)) if kind == "dump" \
         else run_dem(ctx.scene, ctx.work_dir, comm=ctx.comm)

@@ -39,7 +39,31 @@ _TYPES = {np.dtype("float64"): "Float64", np.dtype("int64"): "Int64", np.dtype("
 
 
 def coordination(particles: Particles, contacts: Contacts) -> np.ndarray:
-    """Number of contacts (N,) of each grain that carry a compressive normal force."""
+    """Number of contacts (N,) of each grain that carry a compressive normal force.
+
+    Parameters
+    ----------
+    particles : Particles
+        The grains (only their count is used).
+    contacts : Contacts
+        Each contact listed once; both its grains count it.
+
+    Returns
+    -------
+    (N,) int64 ndarray
+        Contacts with :meth:`Contacts.normal_force` > 0 [N] per grain.
+
+    Examples
+    --------
+    Grains 0-1 pressed together, grains 1-2 pulled apart:
+
+    >>> from multiscale.dem.data import Contacts, Particles
+    >>> p = Particles.from_spheres(np.zeros((3, 3)), [1e-3] * 3, [0, 0, 0], [1, 1, 1])
+    >>> c = Contacts(i=[0, 1], j=[1, 2], force=[[0, 0, -1.0], [0, 0, 1.0]],
+    ...              branch=[[0, 0, 2e-3], [0, 0, 2e-3]], periodic=[False, False])
+    >>> coordination(p, c)
+    array([1, 1, 0])
+    """
     loaded = contacts.normal_force() > 0
     return (np.bincount(contacts.i[loaded], minlength=particles.n)
             + np.bincount(contacts.j[loaded], minlength=particles.n)).astype(np.int64)
@@ -149,7 +173,17 @@ def write_pvd(path: str | Path, files: Sequence[tuple[float, str]]) -> None:
 
 
 def write_snapshot_vtk(folder: str | Path, particles: Particles, contacts: Contacts | None) -> None:
-    """``folder/particles.vtp`` and, with contacts, ``folder/contacts.vtp`` of one snapshot."""
+    """``folder/particles.vtp`` and, with contacts, ``folder/contacts.vtp`` of one snapshot.
+
+    Parameters
+    ----------
+    folder : str or Path
+        The snapshot folder (existing), conventionally ``snap_<strain %>``.
+    particles : Particles
+        The grains.
+    contacts : Contacts or None
+        The contacts; ``None`` writes the grains alone (without ``coordination``).
+    """
     folder = Path(folder)
     write_vtk_particles(folder / "particles.vtp", particles, contacts)
     if contacts is not None:
@@ -158,7 +192,15 @@ def write_snapshot_vtk(folder: str | Path, particles: Particles, contacts: Conta
 
 def write_series(out: str | Path, snapshots: Sequence[tuple[float, Path]]) -> None:
     """``out/particles.pvd`` (and ``out/contacts.pvd`` when every snapshot has contacts) over the
-    snapshot folders ``(shear strain, folder)`` written by :func:`write_snapshot_vtk`."""
+    snapshot folders ``(shear strain, folder)`` written by :func:`write_snapshot_vtk`.
+
+    Parameters
+    ----------
+    out : str or Path
+        The stage's folder, holding the snapshot folders.
+    snapshots : sequence of (float, Path)
+        Shear strain [-] (the series' time) and folder of each snapshot, inside ``out``.
+    """
     out = Path(out)
     for name in ("particles", "contacts"):
         files = [(strain, Path(folder).relative_to(out) / f"{name}.vtp") for strain, folder in snapshots]

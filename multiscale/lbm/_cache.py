@@ -129,7 +129,18 @@ def load_generated(name: str, source: str) -> dict:
 
 def jit(**options):
     """Decorator: ``numba.njit(cache=True, **options)``, or without the cache where numba finds no
-    writable cache folder for the function (it would raise at decoration)."""
+    writable cache folder for the function (it would raise at decoration).
+
+    Parameters
+    ----------
+    **options
+        Passed to :func:`numba.njit` (e.g. ``parallel=True``, ``fastmath=True``).
+
+    Returns
+    -------
+    callable
+        The decorator: it takes a Python function and returns its numba dispatcher.
+    """
     def decorate(func):
         try:
             return nb.njit(cache=True, **options)(func)

@@ -5,6 +5,18 @@ array of structures ``h[node, q]`` over fluid nodes only, so float32 keeps its d
 and memory follows the pore volume. Node-major storage of the populations and of the
 streaming table keeps the number of memory streams of a step small (19 gathers, one
 write, one index row) where a q-major layout needs 56, which the prefetchers cannot follow.
+
+Examples
+--------
+The D3Q19 lattice: the weights sum to 1, their second moment is c_s^2 I with c_s^2 = 1/3 (the
+isotropy the Stokes limit needs), and ``OPPOSITE`` reverses every velocity:
+
+>>> float(W.sum()), E.shape
+(1.0, (19, 3))
+>>> np.allclose(np.einsum("q,qa,qb->ab", W, E, E), np.eye(3) / 3)
+True
+>>> bool((E[OPPOSITE] == -E).all()), len(PAIRS)
+(True, 9)
 """
 
 import numba as nb

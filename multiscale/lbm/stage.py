@@ -38,7 +38,26 @@ def _row(result) -> dict:
 
 
 def lbm_stage(scene: Scene, out: Path, cells_dir: Path, comm) -> dict:
-    """Run the ``lbm`` stage into ``out`` (collective over ``comm``); returns its summary."""
+    """Run the ``lbm`` stage into ``out`` (collective over ``comm``); returns its summary.
+
+    Parameters
+    ----------
+    scene : Scene
+        The run's scene (``analysis.lbm_tol``, ``analysis.lbm_precision``, ``analysis.lbm_tau``,
+        ``analysis.lbm_walls``).
+    out : Path
+        Folder to write ``lbm.json``, the VTK files and the streamline figures into.
+    cells_dir : Path
+        The ``cells`` stage's folder.
+    comm : mpi4py communicator
+        The ranks the cells are spread over.
+
+    Returns
+    -------
+    dict
+        ``cells_solved``, ``unconverged`` (cells short of ``tol``), ``median_mflups`` and ``max_mach``,
+        on every rank.
+    """
     from multiscale.lbm import permeability_cells, plot_streamlines, write_vtk
 
     out = Path(out)
@@ -54,7 +73,9 @@ def lbm_stage(scene: Scene, out: Path, cells_dir: Path, comm) -> dict:
     tol = scene.analysis.lbm_tol
     voxel = meta["voxel_size"]
     precision = scene.analysis.lbm_precision
-    results = permeability_cells(flat, voxel, comm=comm, tol=tol, precision=precision, wall_levels=flat_levels)
+    tau = scene.analysis.lbm_tau
+    results = permeability_cells(flat, voxel, comm=comm, tol=tol, precision=precision, tau=tau,
+                                 wall_levels=flat_levels)
     last = meta["snapshots"][-1]
     regions = cell_regions(last["cells"])
     chosen = []  # (name, cell index) for the streamline figures
@@ -65,8 +86,8 @@ def lbm_stage(scene: Scene, out: Path, cells_dir: Path, comm) -> dict:
         chosen = [(f"cell{c}", c) for c in range(min(2, len(regions)))]
     solids = [images[last["label"]][c] for _, c in chosen]
     chosen_levels = [None if levels is None else levels[last["label"]][c] for _, c in chosen]
-    flows = permeability_cells(solids, voxel, comm=comm, tol=tol, precision=precision, directions=(STREAMLINE_AXIS,),
-                               keep_velocity=True, wall_levels=chosen_levels)
+    flows = permeability_cells(solids, voxel, comm=comm, tol=tol, precision=precision, tau=tau,
+                               directions=(STREAMLINE_AXIS,), keep_velocity=True, wall_levels=chosen_levels)
 
     def write() -> dict:
         snapshots = [{"strain": snap["strain"], "label": snap["label"], "cells": []} for snap in meta["snapshots"]]
@@ -88,6 +109,7 @@ def lbm_stage(scene: Scene, out: Path, cells_dir: Path, comm) -> dict:
             log.warning("lbm: %d of %d cells did not converge to tol %g within max_steps (flagged in lbm.json)",
                         unconverged, len(results), tol)
         write_json_atomic(out / "lbm.json", {"voxel_size": voxel, "tol": tol, "precision": precision, "walls": walls,
+                                             "tau": tau,
                                              "snapshots": snapshots,
                                              "streamlines": streamlines})
         return {"cells_solved": len(results), "unconverged": unconverged,
@@ -101,10 +123,21 @@ def lbm_stage(scene: Scene, out: Path, cells_dir: Path, comm) -> dict:
 
 
 def run(ctx: StageContext) -> dict:
-    """The ``lbm`` stage (see the module doc); every rank calls it."""
+    """The ``lbm`` stage (see the module doc); every rank calls it.
+
+    Parameters
+    ----------
+    ctx : StageContext
+        Scene, work folder, the ``cells`` input folder and the communicator.
+
+    Returns
+    -------
+    dict
+        The summary of :func:`lbm_stage`.
+    """
     return lbm_stage(ctx.scene, ctx.work_dir, ctx.inputs["cells"], ctx.comm)
 
 
 STAGE = Stage(name="lbm", requires=("cells",),
-              keys=("analysis.lbm_tol", "analysis.lbm_precision", "analysis.lbm_walls"), function=run, collective=True,
-              version="0.2.0")
+              keys=("analysis.lbm_tol", "analysis.lbm_precision", "analysis.lbm_walls", "analysis.lbm_tau"),
+              function=run, collective=True, version="0.3.0")

@@ -113,7 +113,25 @@ def _region_results(region: str, cells: list, lbm_cells, topo, up) -> dict | Non
 
 
 def build_results(scene: Scene, inputs: dict, manifest: dict | None) -> dict:
-    """The ``results.json`` document from the finished stages' folders (``inputs``: name -> folder)."""
+    """The ``results.json`` document from the finished stages' folders (``inputs``: name -> folder).
+
+    Parameters
+    ----------
+    scene : Scene
+        The run's scene (name, path, content hash, source kind).
+    inputs : dict of str to Path
+        Stage name -> finished output folder; ``cells`` is required, ``dem``, ``topology``,
+        ``lbm`` and ``upscale`` are used where present.
+    manifest : dict or None
+        The run's manifest (stage timings); ``None`` gives empty timings.
+
+    Returns
+    -------
+    dict
+        The document (layout in the module docstring and ``results.schema.json``): stresses in
+        [Pa], lengths in [m], cell tensors in [m^2], upscaled and mean permeabilities in [darcy];
+        ``null`` where a stage did not run.
+    """
     from multiscale.versions import versions
 
     get = lambda stage, load: load(inputs[stage]) if stage in inputs else None  # noqa: E731
@@ -148,7 +166,8 @@ def build_results(scene: Scene, inputs: dict, manifest: dict | None) -> dict:
         "snapshots": snapshots,
         "band": None if band is None else {k: band[k] for k in ("center", "thickness", "normal", "contrast")},
         "d50": d50, "cell_size": cells["cell_size"], "voxel_size": cells["voxel_size"],
-        "lbm_walls": lbm.get("walls") if lbm else None,
+        "lbm_walls": lbm.get("walls") if lbm else None, "lbm_tau": lbm.get("tau") if lbm else None,
+        "lbm_tol": lbm.get("tol") if lbm else None,
         "timings": timings, "versions": versions(),
     }
     if d50:
@@ -168,7 +187,25 @@ def build_results(scene: Scene, inputs: dict, manifest: dict | None) -> dict:
 
 
 def report_stage(scene: Scene, out: Path, inputs: dict, manifest: dict | None) -> dict:
-    """Write ``results.json``, ``report.md``, ``report.html`` and ``figures/`` into ``out``."""
+    """Write ``results.json``, ``report.md``, ``report.html`` and ``figures/`` into ``out``.
+
+    Parameters
+    ----------
+    scene : Scene
+        The run's scene.
+    out : Path
+        The report's (temporary) folder; it must exist.
+    inputs : dict of str to Path
+        Stage name -> finished output folder, as for :func:`build_results`; the figures of
+        ``dem``, ``topology`` and ``lbm`` are copied into ``out/figures``.
+    manifest : dict or None
+        The run's manifest (stage timings).
+
+    Returns
+    -------
+    dict
+        The stage's summary: ``figures`` (number of figures in the report) and ``snapshots``.
+    """
     from multiscale.report.figures import evolution_figure, k_porosity_figure
     from multiscale.report.text import html_report, markdown_report
 
@@ -203,10 +240,21 @@ def report_stage(scene: Scene, out: Path, inputs: dict, manifest: dict | None) -
 
 
 def run(ctx: StageContext) -> dict:
-    """The ``report`` stage: reads what ran (and what finished earlier and is still valid)."""
+    """The ``report`` stage: reads what ran (and what finished earlier and is still valid).
+
+    Parameters
+    ----------
+    ctx : StageContext
+        The engine's context: scene, work folder, input folders, manifest.
+
+    Returns
+    -------
+    dict
+        The summary of :func:`report_stage`.
+    """
     return report_stage(ctx.scene, ctx.work_dir, dict(ctx.inputs), ctx.manifest)
 
 
 STAGE = Stage(name="report", requires=("cells",), keys=(), optional=("dem", "topology", "lbm", "upscale"),
               upstream_keys=("source.kind",), function=run, collective=False,
-              version="0.3.0")  # 0.3.0: units table, Cheeger by size, exact chi, DEM start state
+              version="0.4.0")  # 0.4.0: the LBM's tau and tol in results.json and the header

@@ -19,7 +19,16 @@ def _figure(**kwargs):
 
 
 def evolution_figure(results: dict, path) -> None:
-    """Porosity, mean Euler characteristic and k (normal, parallel) vs shear strain, band and host."""
+    """Porosity, mean Euler characteristic and k (normal, parallel) vs shear strain, band and host.
+
+    Parameters
+    ----------
+    results : dict
+        The ``results.json`` document (:func:`multiscale.report.build_results`); every snapshot
+        needs its ``band`` and ``host`` rows. Strains [-] are plotted in percent, k in [darcy].
+    path : str or Path
+        The image file to write (format from its suffix, e.g. ``.png``).
+    """
     snaps = results["snapshots"]
     strain = [100 * s["strain"] for s in snaps]
     fig = _figure(figsize=(13, 3.8), dpi=120)
@@ -47,7 +56,22 @@ def evolution_figure(results: dict, path) -> None:
 
 
 def k_porosity_figure(results: dict, path) -> None:
-    """Cell permeability (mean of the diagonal) vs porosity at every snapshot, with Kozeny-Carman."""
+    """Cell permeability (mean of the diagonal) vs porosity at every snapshot, with Kozeny-Carman.
+
+    Parameters
+    ----------
+    results : dict
+        The ``results.json`` document: the cells' LBM tensors ``k_cells`` [m^2] (plotted as
+        trace/3 in [darcy]) and porosities ``porosity_cells`` per region, and ``d50`` [m] for the
+        Kozeny-Carman curve (drawn when ``d50`` is known).
+    path : str or Path
+        The image file to write (format from its suffix, e.g. ``.png``).
+
+    References
+    ----------
+    .. [1] Carman, P. C. (1937). Fluid flow through granular beds. Trans. Inst. Chem. Eng. 15,
+       150-166.
+    """
     from multiscale.upscale import kozeny_carman
 
     fig = _figure(figsize=(5.5, 4.2), dpi=130)

@@ -21,7 +21,31 @@ def _pair(a, b, fmt: str = ".3g") -> str:
 
 
 def checks(results: dict) -> list[tuple[str, bool | None, str]]:
-    """The shear-band expectations (issue 6's "done when"), each ``(what, passed, measured)``."""
+    """The shear-band expectations (issue 6's "done when"), each ``(what, passed, measured)``.
+
+    Parameters
+    ----------
+    results : dict
+        The ``results.json`` document (permeabilities in [darcy]).
+
+    Returns
+    -------
+    list of tuple
+        ``(what, passed, measured)``: the expectation (str), whether it holds (bool), the numbers
+        it was judged on (str). Empty when the last snapshot has no band or no host.
+
+    Examples
+    --------
+    The paper's last-snapshot permeabilities (band 900 and 823 D, host 480 and 460 D):
+
+    >>> row = lambda normal, parallel: {"k_normal_darcy": normal, "k_parallel_darcy": parallel}
+    >>> results = {"snapshots": [{"band": row(900.0, 823.0), "host": row(480.0, 460.0)}]}
+    >>> for what, passed, measured in checks(results):
+    ...     print(passed, measured)
+    True normal 900 vs 480 D, parallel 823 vs 460 D
+    True ratio 1.094
+    True ratio 1.043
+    """
     snaps = results["snapshots"]
     first, last = snaps[0], snaps[-1]
     if not (last.get("band") and last.get("host")):
@@ -136,7 +160,9 @@ def _header_lines(results: dict) -> list[str]:
     lines = [f"# multiscale report: scene `{sc['name']}`", "",
              f"Source: **{sc['source']}**; scene hash `{sc['hash'][:12]}`; d50 = {_f(results['d50'], '.4g')} m; "
              f"unit cell {results['cell_size']:.4g} m; voxel {results['voxel_size']:.4g} m"
-             + (f"; LBM walls {_WALLS[results['lbm_walls']]}" if results.get("lbm_walls") else "") + ".", ""]
+             + (f"; LBM walls {_WALLS[results['lbm_walls']]}" if results.get("lbm_walls") else "")
+             + (f", TRT tau {results['lbm_tau']:g}, tol {results['lbm_tol']:g}" if results.get("lbm_tau") else "")
+             + ".", ""]
     if results.get("image"):
         im = results["image"]
         lines += [f"Image: {' x '.join(map(str, im['image_shape']))} voxels, porosity {im['image_porosity']:.4f}; "
@@ -275,7 +301,35 @@ def _inline(text: str) -> str:
 
 
 def html_report(markdown: str, images: dict[str, str]) -> str:
-    """A self-contained HTML page of the markdown (figures embedded as base64 PNG)."""
+    r"""A self-contained HTML page of the markdown (figures embedded as base64 PNG).
+
+    Only the markdown :func:`markdown_report` writes is understood: ``#`` headings, ``- `` items,
+    ``|`` tables, ``**bold**``, back-quoted code and ``![name](figures/<file>)`` images.
+
+    Parameters
+    ----------
+    markdown : str
+        The report's markdown.
+    images : dict of str to str
+        Figure file name -> its PNG as base64 text; an image line naming another file stays a
+        paragraph of text.
+
+    Returns
+    -------
+    str
+        The HTML document (UTF-8, inline style sheet), text HTML-escaped.
+
+    Examples
+    --------
+    >>> page = html_report("# Results\n- **k** = `5` D\n| a | b |\n|---|---|\n| 1 | 2 |", {})
+    >>> print("\n".join(page.splitlines()[2:-1]))
+    <h1>Results</h1>
+    <li><b>k</b> = <code>5</code> D</li>
+    <table>
+    <tr><th>a</th><th>b</th></tr>
+    <tr><td>1</td><td>2</td></tr>
+    </table>
+    """
     body, table = [], []
 
     def flush_table() -> None:

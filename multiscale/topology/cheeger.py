@@ -39,6 +39,35 @@ def contact_graph(contacts: Contacts, n_particles: int) -> nx.Graph:
 
     A contact is an edge when its compressive normal force (:meth:`Contacts.normal_force`)
     is > 0; grains without such a contact stay in the graph as isolated nodes (rattlers).
+
+    Parameters
+    ----------
+    contacts : Contacts
+        The contacts of one snapshot; ``i`` and ``j`` index the grains.
+    n_particles : int
+        Number of grains N (nodes ``0..N-1``).
+
+    Returns
+    -------
+    networkx.Graph
+        N nodes, one edge per grain pair with a compressive contact (self-loops dropped).
+
+    Raises
+    ------
+    ValueError
+        A negative ``n_particles``, or a contact index outside ``[0, n_particles)``.
+
+    Examples
+    --------
+    Three grains in a row: 0-1 pressed together (the force on 0 points away from 1), 1-2 pulled:
+
+    >>> from multiscale.dem.data import Contacts
+    >>> contacts = Contacts(i=np.array([0, 1]), j=np.array([1, 2]),
+    ...                     force=np.array([[-1.0, 0, 0], [1.0, 0, 0]]),
+    ...                     branch=np.array([[1.0, 0, 0], [1.0, 0, 0]]), periodic=np.zeros(2, bool))
+    >>> graph = contact_graph(contacts, 3)
+    >>> graph.number_of_nodes(), list(graph.edges)
+    (3, [(0, 1)])
     """
     if n_particles < 0:
         raise ValueError(f"n_particles = {n_particles!r}: must be >= 0")
@@ -92,12 +121,40 @@ class CheegerSamples:
     n_too_large: int
 
     def mean_quotient(self, inside: bool) -> float | None:
-        """Mean quotient of the band (``inside=True``) or host samples, ``None`` when there are none."""
+        """Mean quotient of the band (``inside=True``) or host samples, ``None`` when there are none.
+
+        Parameters
+        ----------
+        inside : bool
+            ``True`` for the boxes centred in the band, ``False`` for those in the host.
+
+        Returns
+        -------
+        float or None
+            Mean of |dA| / |A| over those boxes (dimensionless), ``None`` without such a box.
+
+        Examples
+        --------
+        >>> samples = CheegerSamples(size=np.array([1e-9, 1e-9, 1e-9]), inside=np.array([True, True, False]),
+        ...                          n_particles=np.array([4, 2, 5]), n_cut=np.array([2, 2, 10]),
+        ...                          quotient=np.array([0.5, 1.0, 2.0]), n_empty=0, n_too_large=0)
+        >>> samples.mean_quotient(True), samples.mean_quotient(False)
+        (0.75, 2.0)
+        >>> samples.rows()[0]
+        {'size': 1e-09, 'inside': True, 'n_particles': 4, 'n_cut': 2, 'quotient': 0.5}
+        """
         sel = self.inside == inside
         return float(self.quotient[sel].mean()) if sel.any() else None
 
     def rows(self) -> list[dict]:
-        """The table as JSON-able dicts."""
+        """The table as JSON-able dicts.
+
+        Returns
+        -------
+        list of dict
+            One per sample: ``size`` [m^3], ``inside``, ``n_particles``, ``n_cut`` and ``quotient``
+            (see :meth:`mean_quotient` for an example).
+        """
         return [{"size": float(s), "inside": bool(i), "n_particles": int(n), "n_cut": int(c), "quotient": float(q)}
                 for s, i, n, c, q in zip(self.size, self.inside, self.n_particles, self.n_cut, self.quotient)]
 
@@ -125,6 +182,18 @@ def cheeger_sampling(graph: nx.Graph, particles: Particles, centers_in, centers_
         Boxes per size and side (the paper: 200).
     seed : int
         Seed of the random choice of centres.
+
+    Returns
+    -------
+    CheegerSamples
+        One row per box that holds at least one grain and at most half of them.
+
+    Raises
+    ------
+    ValueError
+        Graph nodes that are not ``0..N-1``, ``samples < 1``, box volumes that are not finite and
+        positive or whose edge reaches the specimen's smallest length, or no candidate centre
+        on a side.
     """
     n = particles.n
     if graph.number_of_nodes() != n or (n and set(graph.nodes) != set(range(n))):
@@ -282,14 +351,35 @@ def cheeger_bounds(graph: nx.Graph) -> CheegerBounds:
     counts are reported beside it.  Sparse throughout (Lanczos on the deflated normalised adjacency),
     so a 129,000-grain contact graph takes tens of seconds.
 
+    Parameters
+    ----------
+    graph : networkx.Graph
+        Undirected graph, e.g. the contact graph (:func:`contact_graph`).
+
     Returns
     -------
     CheegerBounds
         Unpacks as ``lambda2, lower, upper, sweep``.
 
+    Raises
+    ------
+    ValueError
+        When the graph has no edge.
+
     References
     ----------
     Chung, F. R. K. (1997), Spectral Graph Theory, AMS, ch. 2 (Cheeger inequality, sweep).
+
+    Examples
+    --------
+    The cycle C30: lambda2 = 1 - cos(2 pi / 30), and the best sweep cuts it into two paths of 15
+    nodes (h = 2/15, the exact edge expansion):
+
+    >>> bounds = cheeger_bounds(nx.cycle_graph(30))
+    >>> round(bounds.lambda2, 6), round(1 - math.cos(2 * math.pi / 30), 6)
+    (0.021852, 0.021852)
+    >>> round(bounds.sweep.edge_expansion, 6), len(bounds.sweep.nodes)
+    (0.133333, 15)
     """
     n = graph.number_of_nodes()
     components = sorted(nx.connected_components(graph), key=len, reverse=True) if n else []
@@ -328,6 +418,33 @@ def cheeger_exact(graph: nx.Graph) -> CheegerExact:
     """Exact edge expansion and conductance by enumerating all vertex subsets.
 
     For graphs of at most :data:`EXACT_MAX_NODES` nodes (2^n subsets); the oracle of the tests.
+
+    Parameters
+    ----------
+    graph : networkx.Graph
+        Undirected graph of 2 to :data:`EXACT_MAX_NODES` nodes (self-loops are ignored).
+
+    Returns
+    -------
+    CheegerExact
+        The edge expansion min |dA| / |A| (0 < |A| <= n/2) and the conductance
+        min |dS| / min(vol S, vol V\\S), each with a minimising vertex set.
+
+    Raises
+    ------
+    ValueError
+        A graph of fewer than 2 or more than :data:`EXACT_MAX_NODES` nodes.
+
+    Examples
+    --------
+    Two triangles joined by one edge: cutting that edge gives h = 1/3 and phi = 1/7 (each side
+    has volume 2 + 2 + 3 = 7):
+
+    >>> graph = nx.disjoint_union(nx.complete_graph(3), nx.complete_graph(3))
+    >>> graph.add_edge(0, 3)
+    >>> exact = cheeger_exact(graph)
+    >>> round(exact.edge_expansion, 12), round(exact.conductance, 12), len(exact.expansion_set)
+    (0.333333333333, 0.142857142857, 3)
     """
     n = graph.number_of_nodes()
     if n < 2:
@@ -357,6 +474,15 @@ def plot_cheeger(samples: CheegerSamples, path, title: str = "") -> None:
     Each sampled box is a dot; the mean quotient and mean grain count of each box size are joined
     by a line per region, and the quotient 1 is marked (the paper: below 1 in and out of the band).
     Drawn on a :class:`matplotlib.figure.Figure` (no pyplot state, no backend switch).
+
+    Parameters
+    ----------
+    samples : CheegerSamples
+        The sampled boxes (:func:`cheeger_sampling`).
+    path : str or Path
+        Image file to write (the format follows its suffix, e.g. ``.png``).
+    title : str
+        Figure title; a default title when empty.
     """
     from matplotlib.figure import Figure
 

@@ -29,6 +29,31 @@ def euler_lut(connectivity: int) -> np.ndarray:
       The window owns the voxel at its (0,0,0) corner and the cells spanned from it.
 
     chi = vertices - edges + faces - cubes in both cases.
+
+    Parameters
+    ----------
+    connectivity : {6, 26}
+        Foreground neighbourhood: 6 (faces) or 26 (faces, edges and corners).
+
+    Returns
+    -------
+    ndarray of int64, shape (256,)
+        The contribution of configuration ``c``, whose voxel ``[dx, dy, dz]`` is set when bit
+        ``dx + 2 dy + 4 dz`` of ``c`` is.
+
+    Raises
+    ------
+    ValueError
+        A connectivity other than 6 or 26.
+
+    Examples
+    --------
+    A window with its (0,0,0) voxel alone counts one vertex; a full window owns a vertex, three
+    edges, three faces and a cube (1 - 3 + 3 - 1 = 0):
+
+    >>> lut = euler_lut(26)
+    >>> lut.shape, int(lut[0]), int(lut[1]), int(lut[255])
+    ((256,), 0, 1, 0)
     """
     if connectivity not in (6, 26):
         raise ValueError(f"connectivity = {connectivity!r}: must be 6 or 26 (face or full 3-D neighbourhood)")
@@ -72,6 +97,12 @@ def euler_characteristic(image: np.ndarray, connectivity: int = 26) -> int:
     Returns
     -------
     int
+        chi of the foreground (dimensionless).
+
+    Raises
+    ------
+    ValueError
+        An image that is not 3-D or not binary, or a connectivity other than 6 or 26.
 
     References
     ----------
@@ -79,6 +110,30 @@ def euler_characteristic(image: np.ndarray, connectivity: int = 26) -> int:
     Materials Science, Wiley, ch. 4 (counting on the cubic lattice);
     Vogel, H.-J. (2002), Topological characterization of porous media, in Morphology of
     Condensed Matter, Springer, pp. 75-92.
+
+    Examples
+    --------
+    One voxel is one component (chi = 1); a cube with an enclosed cavity has chi = 1 + 1 = 2; a
+    ring of 8 voxels around a hole has one tunnel (chi = 1 - 1 = 0):
+
+    >>> voxel = np.ones((1, 1, 1), bool)
+    >>> euler_characteristic(voxel)
+    1
+    >>> hollow = np.ones((3, 3, 3), bool)
+    >>> hollow[1, 1, 1] = False
+    >>> euler_characteristic(hollow, 6)
+    2
+    >>> ring = np.ones((3, 3, 1), bool)
+    >>> ring[1, 1, 0] = False
+    >>> euler_characteristic(ring, 6), euler_characteristic(ring, 26)
+    (0, 0)
+
+    Two voxels that share only a corner are one component with 26-connectivity, two with 6:
+
+    >>> corner = np.zeros((2, 2, 2), bool)
+    >>> corner[0, 0, 0] = corner[1, 1, 1] = True
+    >>> euler_characteristic(corner, 26), euler_characteristic(corner, 6)
+    (1, 2)
     """
     image = np.asarray(image)
     if image.ndim != 3:

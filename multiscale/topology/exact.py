@@ -246,7 +246,33 @@ def stable_subset(centers, radii, lo, hi, delta: float) -> np.ndarray:
 
 def periodic_images(particles: Particles, lo, hi) -> tuple[np.ndarray, np.ndarray]:
     """Centres and radii of the grains, and of their images across the periodic faces, that reach
-    the box ``[lo, hi]`` (bounding-box test; as many periods away as the box needs)."""
+    the box ``[lo, hi]`` (bounding-box test; as many periods away as the box needs).
+
+    Parameters
+    ----------
+    particles : Particles
+        The grains; images are taken along the axes where ``particles.periodic`` is set, with the
+        period ``box_hi - box_lo``.
+    lo, hi : array_like (3,)
+        Corners of the box [m].
+
+    Returns
+    -------
+    centers : ndarray (M, 3)
+        Centres [m] of the grains and images whose bounding cube meets the box.
+    radii : ndarray (M,)
+        Their radii [m].
+
+    Examples
+    --------
+    A grain near the x = 0 face of a periodic unit box also reaches the box through its image
+    one period along +x:
+
+    >>> grain = Particles.from_spheres([[0.1, 0.5, 0.5]], np.array([0.2]), np.zeros(3), np.ones(3))
+    >>> centers, radii = periodic_images(grain, [0, 0, 0], [1, 1, 1])
+    >>> np.round(centers[:, 0], 12), radii
+    (array([0.1, 1.1]), array([0.2, 0.2]))
+    """
     lo = np.asarray(lo, dtype=np.float64)
     hi = np.asarray(hi, dtype=np.float64)
     x, r, period = particles.x, particles.radius, particles.period

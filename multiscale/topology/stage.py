@@ -33,6 +33,18 @@ def cheeger_box_volumes(d50: float, smallest_length: float) -> list[float]:
     paper is 1 d50 (README, "Reading the paper"), so its boxes are cubes of side 1 to 8 d50. Only
     edges shorter than the specimen's smallest length are kept.
 
+    Parameters
+    ----------
+    d50 : float
+        Median grain diameter [m].
+    smallest_length : float
+        The specimen's smallest horizontal period [m]; a box edge must stay below it.
+
+    Returns
+    -------
+    list of float
+        Box volumes [m^3], increasing.
+
     Examples
     --------
     >>> [round(v / 0.01**3) for v in cheeger_box_volumes(0.01, 0.055)]
@@ -43,7 +55,22 @@ def cheeger_box_volumes(d50: float, smallest_length: float) -> list[float]:
 
 def cheeger_by_size(samples, d50: float) -> list[dict]:
     """Per box size: edge [d50], mean grains and mean Cheeger quotient in the band and the host,
-    and whether the band's mean lies below the host's (the paper's Fig. 3 read size by size)."""
+    and whether the band's mean lies below the host's (the paper's Fig. 3 read size by size).
+
+    Parameters
+    ----------
+    samples : CheegerSamples
+        The sampled boxes (:func:`multiscale.topology.cheeger_sampling`).
+    d50 : float
+        Median grain diameter [m], the unit of the box edges reported.
+
+    Returns
+    -------
+    list of dict
+        One row per box volume, increasing: ``edge_d50``; per region (``band``, ``host``)
+        ``<region>_samples``, ``<region>_grains_mean`` and ``<region>_mean`` (``None`` without
+        samples); and ``band_below_host`` (``None`` unless both regions have samples).
+    """
     rows = []
     for size in np.unique(samples.size):
         row = {"edge_d50": round(float(size) ** (1 / 3) / d50, 6)}
@@ -60,7 +87,29 @@ def cheeger_by_size(samples, d50: float) -> list[dict]:
 
 def first_below_one(by_size: list[dict], region: str) -> dict | None:
     """The smallest box size at which the region's mean quotient is below 1 and stays below 1 for
-    every larger size: ``{"edge_d50", "grains_mean"}``, or ``None`` when it never does."""
+    every larger size: ``{"edge_d50", "grains_mean"}``, or ``None`` when it never does.
+
+    Parameters
+    ----------
+    by_size : list of dict
+        Rows of :func:`cheeger_by_size`, by increasing box size.
+    region : {"band", "host"}
+        Which region's mean quotient to read.
+
+    Returns
+    -------
+    dict or None
+        ``{"edge_d50": float, "grains_mean": float}`` of that size, or ``None``.
+
+    Examples
+    --------
+    >>> rows = [{"edge_d50": e, "band_mean": q, "band_grains_mean": 10.0 * e ** 3}
+    ...         for e, q in ((1.0, 1.4), (2.0, 0.9), (3.0, 1.1), (4.0, 0.8), (5.0, 0.7))]
+    >>> first_below_one(rows, "band")
+    {'edge_d50': 4.0, 'grains_mean': 640.0}
+    >>> first_below_one(rows[:3], "band") is None
+    True
+    """
     found = None
     for row in reversed(by_size):
         mean = row[f"{region}_mean"]
@@ -120,6 +169,28 @@ def topology_stage(scene: Scene, out: Path, cells_dir: Path, dem_dir: Path | Non
     and, where the grains are known (DEM and dump sources), the exact value of the box minus the
     balls (:func:`multiscale.topology.euler_exact_cell`). The Cheeger
     quotients need contacts: for an image, or a dump without contact dumps, they are ``None``.
+
+    Parameters
+    ----------
+    scene : Scene
+        The run's scene (``analysis.platen_margin_d50``, ``analysis.cheeger_samples``, ``seed``).
+    out : Path
+        Folder to write ``topology.json``, the ``cheeger_<label>.json`` and the figure into.
+    cells_dir : Path
+        The ``cells`` stage's folder.
+    dem_dir : Path or None
+        The ``dem`` stage's folder (grains and contacts), ``None`` for an image.
+
+    Returns
+    -------
+    dict
+        Summary: ``euler_<region>_last`` (and ``euler_exact_<region>_last``) for the last
+        snapshot, and ``cheeger_band_last``, ``cheeger_host_last`` where contacts are known.
+
+    Raises
+    ------
+    ValueError
+        When the band or the host holds no grain centre for the Cheeger sampling.
     """
     from multiscale._console import progress
 
@@ -159,7 +230,18 @@ def topology_stage(scene: Scene, out: Path, cells_dir: Path, dem_dir: Path | Non
 
 
 def run(ctx: StageContext) -> dict:
-    """The ``topology`` stage (see the module doc)."""
+    """The ``topology`` stage (see the module doc).
+
+    Parameters
+    ----------
+    ctx : StageContext
+        Scene, work folder and the ``cells`` (and ``dem``) input folders.
+
+    Returns
+    -------
+    dict
+        The summary of :func:`topology_stage`.
+    """
     return topology_stage(ctx.scene, ctx.work_dir, ctx.inputs["cells"], ctx.inputs.get("dem"))
 
 

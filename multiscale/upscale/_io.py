@@ -45,7 +45,17 @@ class XdmfLoads:
     def write(self, solution, axis: int, gradient: np.ndarray | None = None) -> None:
         """Write load case ``axis`` (the mixed flux/pressure ``solution``, solved for K / k_ref). For a
         periodic solve ``gradient`` is the imposed mean gradient G [Pa/m]: the pressure written is then
-        the total p = -G.x + p' (at the cell midpoints) instead of the periodic fluctuation p'."""
+        the total p = -G.x + p' (at the cell midpoints) instead of the periodic fluctuation p'.
+
+        Parameters
+        ----------
+        solution : dolfinx.fem.Function
+            The mixed (flux, pressure) solution of the problem scaled by ``k_ref``.
+        axis : int
+            Load case 0, 1 or 2 (the direction of the mean gradient); the "time" of its step.
+        gradient : ndarray (3,), optional
+            The mean pressure gradient G [Pa/m] of a periodic solve, ``None`` otherwise.
+        """
         import ufl
         from dolfinx import fem
 
@@ -63,4 +73,5 @@ class XdmfLoads:
         self.file.write_function(flux, float(axis))
 
     def close(self) -> None:
+        """Close the XDMF file (collective); call it once after the last :meth:`write`."""
         self.file.close()

@@ -40,7 +40,23 @@ DIRECT_LIMIT = 4096
 
 
 def layer_shape(n: int) -> tuple[int, int, int]:
-    """The near-square ``(a, b, 1)`` block of ``n`` cells (``a >= b``, ``a b = n``)."""
+    """The near-square ``(a, b, 1)`` block of ``n`` cells (``a >= b``, ``a b = n``).
+
+    Parameters
+    ----------
+    n : int
+        Number of cells, >= 1.
+
+    Returns
+    -------
+    tuple of int
+        ``(a, b, 1)`` with ``b`` the largest divisor of ``n`` not above sqrt(n).
+
+    Examples
+    --------
+    >>> layer_shape(12), layer_shape(16), layer_shape(7)
+    ((4, 3, 1), (4, 4, 1), (7, 1, 1))
+    """
     b = max(d for d in range(1, int(math.isqrt(n)) + 1) if n % d == 0)
     return (n // b, b, 1)
 
@@ -50,6 +66,37 @@ def specimen_field(box_lo, box_hi, cell: float, band: dict, band_k, host_k, seed
 
     Counts per axis ``max(1, round(length / cell))``; a cell whose centre lies in the band
     (``|z - center| <= thickness / 2``) takes a tensor drawn from ``band_k``, else from ``host_k``.
+
+    Parameters
+    ----------
+    box_lo, box_hi : array_like (3,)
+        Corners of the specimen box [m].
+    cell : float
+        Target cell edge [m] (the unit-cell size).
+    band : dict
+        ``{"center": float, "thickness": float}`` of the band along z [m].
+    band_k, host_k : sequence of ndarray (3, 3)
+        The tensors [m^2] to draw from for band and host cells.
+    seed : int
+        Seed of the random draws.
+
+    Returns
+    -------
+    field : ndarray (nx, ny, nz, 3, 3)
+        Cell tensors [m^2].
+    size : ndarray (3,)
+        Cell edge lengths [m] (the box divided by the counts).
+    inside : ndarray (nz,) of bool
+        Which layers of cells lie in the band.
+
+    Examples
+    --------
+    >>> field, size, inside = specimen_field([0, 0, 0], [2, 2, 3], 1.0, {"center": 1.5, "thickness": 1.0},
+    ...                                      [2 * np.eye(3)], [np.eye(3)], seed=0)
+    >>> field.shape, size, inside
+    ((2, 2, 3, 3, 3), array([1., 1., 1.]), array([False,  True, False]))
+    >>> field[0, 0, :, 0, 0]
+    array([1., 2., 1.])
     """
     lo, hi = np.asarray(box_lo, float), np.asarray(box_hi, float)
     counts = np.maximum(1, np.rint((hi - lo) / cell)).astype(int)
@@ -66,13 +113,48 @@ def specimen_field(box_lo, box_hi, cell: float, band: dict, band_k, host_k, seed
 
 
 def choose_solver(cells: int, refine: int) -> str:
-    """MUMPS LU up to :data:`DIRECT_LIMIT` FEM cells (cells x refine^3), GMRES + AMG above."""
+    """MUMPS LU up to :data:`DIRECT_LIMIT` FEM cells (cells x refine^3), GMRES + AMG above.
+
+    Parameters
+    ----------
+    cells : int
+        Number of cells of the tensor field.
+    refine : int
+        Hexahedral subdivisions per cell edge (``analysis.fem_refine``).
+
+    Returns
+    -------
+    str
+        ``"direct"`` or ``"iterative"`` (the ``solver`` of :func:`multiscale.upscale.effective_permeability`).
+
+    Examples
+    --------
+    >>> choose_solver(64, 4), choose_solver(65, 4)
+    ('direct', 'iterative')
+    """
     return "direct" if cells * refine**3 <= DIRECT_LIMIT else "iterative"
 
 
 def snapshot_field(meta: dict, k_sym, regions, seed: int):
     """The specimen's tensor field of one snapshot (see :func:`specimen_field`), from ``cells.json``
-    (``meta``), the cells' tensors and their regions; ``None`` where the snapshot lacks band or host cells."""
+    (``meta``), the cells' tensors and their regions; ``None`` where the snapshot lacks band or host cells.
+
+    Parameters
+    ----------
+    meta : dict
+        ``cells.json`` (``band``, ``specimen_box`` [m], ``cell_size`` [m]).
+    k_sym : sequence of ndarray (3, 3)
+        The symmetric LBM tensor [m^2] of every cell of the snapshot.
+    regions : sequence of str
+        Region of each cell (:func:`multiscale.rundir.cell_regions`).
+    seed : int
+        Seed of the draws (:func:`specimen_field`).
+
+    Returns
+    -------
+    tuple or None
+        ``(field, size, inside)`` of :func:`specimen_field`, or ``None``.
+    """
     band = [k_sym[i] for i in region_indices(regions, "band")]
     host = [k_sym[i] for i in region_indices(regions, "host")]
     if meta["band"] is None or not band or not host:
@@ -112,7 +194,25 @@ def _region(k_cells, porosities, d50, scene, comm, shape=None) -> dict:
 
 
 def upscale_stage(scene: Scene, out: Path, cells_dir: Path, lbm_dir: Path, comm) -> dict:
-    """Run the ``upscale`` stage into ``out`` (collective over ``comm``); returns its summary."""
+    """Run the ``upscale`` stage into ``out`` (collective over ``comm``); returns its summary.
+
+    Parameters
+    ----------
+    scene : Scene
+        The run's scene (``analysis.fem_refine``, ``analysis.fem_bc``, ``seed``).
+    out : Path
+        Folder to write ``upscale.json`` and ``specimen.xdmf`` into.
+    cells_dir, lbm_dir : Path
+        The ``cells`` and ``lbm`` stages' folders.
+    comm : mpi4py communicator
+        The ranks that share the FEM solves.
+
+    Returns
+    -------
+    dict
+        ``k_<region>_darcy_last`` and ``k_specimen_darcy_last``: diagonals of the effective tensors
+        of the last snapshot [darcy], on every rank.
+    """
     out = Path(out)
     meta = collective(comm, lambda: load_cells(cells_dir)[0])
     tensors = collective(comm, lambda: load_lbm(lbm_dir))
@@ -156,7 +256,18 @@ def upscale_stage(scene: Scene, out: Path, cells_dir: Path, lbm_dir: Path, comm)
 
 
 def run(ctx: StageContext) -> dict:
-    """The ``upscale`` stage (see the module doc); every rank calls it."""
+    """The ``upscale`` stage (see the module doc); every rank calls it.
+
+    Parameters
+    ----------
+    ctx : StageContext
+        Scene, work folder, the ``cells`` and ``lbm`` input folders and the communicator.
+
+    Returns
+    -------
+    dict
+        The summary of :func:`upscale_stage`.
+    """
     return upscale_stage(ctx.scene, ctx.work_dir, ctx.inputs["cells"], ctx.inputs["lbm"], ctx.comm)
 
 

@@ -2,7 +2,7 @@
 
 ``python3 -m multiscale validate`` runs every case in :data:`CASES` and prints a
 table (case, value, reference, error, pass).  A case is a function returning a
-:class:`CaseResult`; stage modules provide them in their own ``validation_cases``
+:class:`CaseResult`; the modules of this package provide them in their own ``validation_cases``
 function, listed here by module name so that nothing heavy is imported until a
 case runs. The lattice-Boltzmann references (sphere arrays after Zick & Homsy, the Poiseuille
 slit) and cases live in :mod:`multiscale.validation._lbm_cases`; this package imports the
@@ -26,7 +26,7 @@ __all__ = ["CaseResult", "CASE_MODULES", "cases", "run_cases", "format_table", "
 log = logging.getLogger(__name__)
 
 #: Modules whose ``validation_cases()`` return ``{name: callable}``.
-CASE_MODULES = ("multiscale.voxel", "multiscale.topology", "multiscale.validation._lbm_cases",
+CASE_MODULES = ("multiscale.validation._geometry_cases", "multiscale.validation._lbm_cases",
                 "multiscale.validation._upscale_cases", "multiscale.validation._blocks")
 
 
@@ -36,6 +36,13 @@ class CaseResult:
 
     ``error`` is relative to ``reference`` when ``relative`` else absolute; the
     case passes when ``error <= tolerance``.
+
+    Examples
+    --------
+    >>> round(CaseResult(1.02, 1.0, 0.05).error, 12)
+    0.02
+    >>> round(CaseResult(0.003, 0.0, 0.01, relative=False).error, 12)
+    0.003
     """
 
     value: float
@@ -53,7 +60,14 @@ class CaseResult:
 
 
 def cases() -> dict[str, Callable[[], CaseResult]]:
-    """Every registered case, ``name -> function``, in a stable order."""
+    """Every registered case, ``name -> function``, in a stable order.
+
+    Returns
+    -------
+    dict of str to callable
+        The cases of the modules of :data:`CASE_MODULES`, in that order; each callable takes no
+        argument and returns a :class:`CaseResult`.
+    """
     out: dict[str, Callable[[], CaseResult]] = {}
     for module in CASE_MODULES:
         out.update(importlib.import_module(module).validation_cases())
@@ -61,7 +75,24 @@ def cases() -> dict[str, Callable[[], CaseResult]]:
 
 
 def run_cases(names: Sequence[str] | None = None) -> list[dict]:
-    """Run cases (all by default) and return one row dict per case."""
+    """Run cases (all by default) and return one row dict per case.
+
+    Parameters
+    ----------
+    names : sequence of str, optional
+        Names of the cases to run (keys of :func:`cases`); all of them when ``None`` or empty.
+
+    Returns
+    -------
+    list of dict
+        One row per case, in order: ``case``, the fields of its :class:`CaseResult`, ``error``
+        and ``pass`` (a finite error within the tolerance).
+
+    Raises
+    ------
+    multiscale.errors.PipelineError
+        A name that is not a registered case (the message lists the allowed ones).
+    """
     available = cases()
     if names:
         unknown = [n for n in names if n not in available]
@@ -80,7 +111,28 @@ def run_cases(names: Sequence[str] | None = None) -> list[dict]:
 
 
 def format_table(rows: Sequence[dict]) -> str:
-    """Plain-text table of :func:`run_cases` rows."""
+    """Plain-text table of :func:`run_cases` rows.
+
+    Parameters
+    ----------
+    rows : sequence of dict
+        Rows as :func:`run_cases` returns them.
+
+    Returns
+    -------
+    str
+        One line per case under a header, and a last line counting the cases that pass.
+
+    Examples
+    --------
+    >>> row = {"case": "slit", "value": 1.001, "reference": 1.0, "error": 1e-3, "tolerance": 0.01,
+    ...        "relative": True, "pass": True}
+    >>> print(format_table([row]))
+    case  value  reference  error     tolerance  pass
+    ----  -----  ---------  --------  ---------  ----
+    slit  1.001  1          1.00e-03  1.0e-02    yes
+    1 of 1 cases pass
+    """
     head = ("case", "value", "reference", "error", "tolerance", "pass")
     body = [(r["case"], f"{r['value']:.6g}", f"{r['reference']:.6g}",
              f"{r['error']:.2e}{'' if r['relative'] else ' abs'}", f"{r['tolerance']:.1e}",

@@ -282,6 +282,12 @@ def boolean_packing(box, d50: float, porosity: float, *, spread: float = 0.2, se
     Returns
     -------
     Particles
+        ``tiles`` copies of the grains, in the periodic box ``[0, tiles * box]``.
+
+    Raises
+    ------
+    ValueError
+        A porosity outside (0, 1).
     """
     box = np.asarray(box, dtype=np.float64).reshape(3)
     if not 0 < porosity < 1:

@@ -15,7 +15,26 @@ __all__ = ["rotated_tensor", "laminate_tensor", "validation_cases"]
 
 
 def rotated_tensor(eigenvalues, seed: int = 0) -> np.ndarray:
-    """Q diag(eigenvalues) Q^T for a random orthogonal Q (seeded): a full SPD tensor [m^2]."""
+    """Q diag(eigenvalues) Q^T for a random orthogonal Q (seeded): a full SPD tensor [m^2].
+
+    Parameters
+    ----------
+    eigenvalues : array_like (3,)
+        The principal permeabilities [m^2] (> 0 for an SPD tensor).
+    seed : int
+        Seed of the random rotation.
+
+    Returns
+    -------
+    ndarray (3, 3)
+        The symmetric tensor [m^2] with those eigenvalues.
+
+    Examples
+    --------
+    >>> k = rotated_tensor([1.0, 3.0, 7.0], seed=1)
+    >>> np.allclose(k, k.T), np.allclose(np.linalg.eigvalsh(k), [1.0, 3.0, 7.0])
+    (True, True)
+    """
     q = np.linalg.qr(np.random.default_rng(seed).standard_normal((3, 3)))[0]
     return q @ np.diag(np.asarray(eigenvalues, float)) @ q.T
 
@@ -40,6 +59,14 @@ def laminate_tensor(k_layers, thickness=None) -> np.ndarray:
     ndarray (3, 3)
         The effective tensor [m^2], mapping the mean gradient G to the mean flux <u> (mu = 1).
 
+    Examples
+    --------
+    Two equal isotropic layers of 1 and 4: harmonic mean 1.6 across (z), arithmetic 2.5 along:
+
+    >>> k = laminate_tensor([np.eye(3), 4 * np.eye(3)])
+    >>> print(np.round(np.diag(k), 12))
+    [2.5 2.5 1.6]
+
     References
     ----------
     Milton, G. W. (2002), The Theory of Composites, Cambridge University Press, ch. 9 (laminates).
@@ -63,7 +90,14 @@ def _layered_field(k_layers, shape=(3, 3)) -> np.ndarray:
 
 
 def validation_cases() -> dict:
-    """Cases for ``python3 -m multiscale validate`` (serial meshes, exact references)."""
+    """Cases for ``python3 -m multiscale validate`` (serial meshes, exact references).
+
+    Returns
+    -------
+    dict of str to callable
+        Case name -> function returning a :class:`multiscale.validation.CaseResult` (each solves
+        a small FEM problem on ``MPI.COMM_SELF`` when called).
+    """
     from mpi4py import MPI
 
     from multiscale.upscale import effective_permeability, harmonic_mean

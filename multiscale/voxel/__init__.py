@@ -7,10 +7,9 @@ import logging
 import numpy as np
 
 from multiscale.dem.data import Particles
-from multiscale.validation import CaseResult
 from multiscale.voxel import _kernels
 
-__all__ = ["voxelize", "wall_distance", "grid_shape", "porosity", "validation_cases"]
+__all__ = ["voxelize", "wall_distance", "grid_shape", "porosity"]
 
 log = logging.getLogger(__name__)
 
@@ -24,10 +23,33 @@ def grid_shape(lo, hi, voxel_size: float) -> tuple[tuple[int, int, int], np.ndar
     The count per axis is ``round((hi - lo) / voxel_size)``; the voxel edge is
     then adjusted to ``(hi - lo) / count`` so that the grid covers the box exactly.
 
+    Parameters
+    ----------
+    lo, hi : array_like (3,)
+        Box corners [m].
+    voxel_size : float
+        Target voxel edge [m].
+
+    Returns
+    -------
+    shape : tuple of 3 int
+        Voxels (nx, ny, nz), at least 1 per axis.
+    h : (3,) ndarray
+        Voxel edge per axis [m], ``(hi - lo) / shape``.
+
     Raises
     ------
     ValueError
-        Non-positive ``voxel_size``, an empty box, or an image above :data:`MAX_VOXELS`.
+        Corners not of 3 coordinates, a non-positive or non-finite ``voxel_size``, an empty box,
+        or an image above :data:`MAX_VOXELS`.
+
+    Examples
+    --------
+    A 1 x 1 x 2 mm box at 0.3 mm voxels:
+
+    >>> shape, h = grid_shape([0, 0, 0], [1e-3, 1e-3, 2e-3], 3e-4)
+    >>> shape, (h * 1e6).round(2)
+    ((3, 3, 7), array([333.33, 333.33, 285.71]))
     """
     lo = np.asarray(lo, dtype=np.float64)
     hi = np.asarray(hi, dtype=np.float64)
@@ -99,6 +121,12 @@ def wall_distance(particles: Particles, lo, hi, voxel_size: float, solid: np.nda
     Returns
     -------
     ndarray of float64, shape (nx, ny, nz)
+        Signed distance [m]: > 0 in the pore (at most two voxel edges), <= 0 in a grain.
+
+    Raises
+    ------
+    ValueError
+        ``solid`` not of the grid's shape; the errors of :func:`grid_shape`.
     """
     shape, h = grid_shape(lo, hi, voxel_size)
     lo = np.asarray(lo, dtype=np.float64)
@@ -118,21 +146,29 @@ def wall_distance(particles: Particles, lo, hi, voxel_size: float, solid: np.nda
 
 
 def porosity(solid: np.ndarray) -> float:
-    """Pore fraction of a binary image (``True`` = solid)."""
+    """Pore fraction of a binary image (``True`` = solid).
+
+    Parameters
+    ----------
+    solid : array_like of bool
+        The image, ``True`` = solid (any shape).
+
+    Returns
+    -------
+    float
+        Pore voxels over all voxels [-].
+
+    Raises
+    ------
+    ValueError
+        An empty image.
+
+    Examples
+    --------
+    >>> porosity(np.array([[[True, False], [False, False]]]))
+    0.75
+    """
     solid = np.asarray(solid, dtype=bool)
     if solid.size == 0:
         raise ValueError("porosity: the image is empty")
     return 1.0 - float(np.count_nonzero(solid)) / solid.size
-
-
-def validation_cases() -> dict:
-    """Cases for ``python3 -m multiscale validate``."""
-
-    def sphere_volume() -> CaseResult:
-        r = 20.0
-        grains = Particles.from_spheres([[32.0, 32.0, 32.0]], [r], [0, 0, 0], [64, 64, 64], (False,) * 3)
-        image = voxelize(grains, [0, 0, 0], [64, 64, 64], 1.0)
-        return CaseResult(float(image.sum()), 4.0 / 3.0 * np.pi * r**3, 0.01,
-                          source="sphere of radius 20 voxels vs 4/3 pi r^3")
-
-    return {"voxel_sphere_volume_r20": sphere_volume}

@@ -13,6 +13,18 @@ def _span(centre, reach, lo, h, n):  # pragma: no cover - compiled
             min(n - 1, int(math.floor((centre + reach - lo) / h - 0.5))))
 
 
+@nb.njit(cache=True)
+def _image_box(centers, shifts, p, s, reach, lo, h, shape):  # pragma: no cover - compiled
+    """Centre of the periodic image ``s`` of sphere ``p`` and the voxel index ranges within ``reach`` of it."""
+    cx = centers[p, 0] + shifts[s, 0]
+    cy = centers[p, 1] + shifts[s, 1]
+    cz = centers[p, 2] + shifts[s, 2]
+    i0, i1 = _span(cx, reach, lo[0], h[0], shape[0])
+    j0, j1 = _span(cy, reach, lo[1], h[1], shape[1])
+    k0, k1 = _span(cz, reach, lo[2], h[2], shape[2])
+    return cx, cy, cz, i0, i1, j0, j1, k0, k1
+
+
 @nb.njit(parallel=True, cache=True)
 def paint_spheres(centers, radii, shifts, lo, h, out):  # pragma: no cover - compiled
     """Set ``out[i,j,k] = True`` where voxel centre ``lo + (idx + 0.5) h`` lies in a sphere.
@@ -20,17 +32,11 @@ def paint_spheres(centers, radii, shifts, lo, h, out):  # pragma: no cover - com
     ``shifts`` (S, 3) are the periodic image offsets tried for every sphere.
     Different threads may write True to the same voxel; that race is benign.
     """
-    nx, ny, nz = out.shape
     for p in nb.prange(centers.shape[0]):
         r = radii[p]
         r2 = r * r
         for s in range(shifts.shape[0]):
-            cx = centers[p, 0] + shifts[s, 0]
-            cy = centers[p, 1] + shifts[s, 1]
-            cz = centers[p, 2] + shifts[s, 2]
-            i0, i1 = _span(cx, r, lo[0], h[0], nx)
-            j0, j1 = _span(cy, r, lo[1], h[1], ny)
-            k0, k1 = _span(cz, r, lo[2], h[2], nz)
+            cx, cy, cz, i0, i1, j0, j1, k0, k1 = _image_box(centers, shifts, p, s, r, lo, h, out.shape)
             for i in range(i0, i1 + 1):
                 dx = lo[0] + (i + 0.5) * h[0] - cx
                 for j in range(j0, j1 + 1):
@@ -72,17 +78,10 @@ def signed_distance(centers, radii, shifts, lo, h, reach, out):  # pragma: no co
 
     Serial: spheres overlap, and a minimum written by several threads would race.
     """
-    nx, ny, nz = out.shape
     for p in range(centers.shape[0]):
         r = radii[p]
-        big = r + reach
         for s in range(shifts.shape[0]):
-            cx = centers[p, 0] + shifts[s, 0]
-            cy = centers[p, 1] + shifts[s, 1]
-            cz = centers[p, 2] + shifts[s, 2]
-            i0, i1 = _span(cx, big, lo[0], h[0], nx)
-            j0, j1 = _span(cy, big, lo[1], h[1], ny)
-            k0, k1 = _span(cz, big, lo[2], h[2], nz)
+            cx, cy, cz, i0, i1, j0, j1, k0, k1 = _image_box(centers, shifts, p, s, r + reach, lo, h, out.shape)
             for i in range(i0, i1 + 1):
                 dx = lo[0] + (i + 0.5) * h[0] - cx
                 for j in range(j0, j1 + 1):

@@ -66,10 +66,24 @@ def _read_npy(path: Path) -> np.ndarray:
 def check_grey(image: np.ndarray, where: str) -> None:
     """Refuse an image whose values are not finite real numbers (``where`` names it in the message).
 
+    Parameters
+    ----------
+    image : ndarray
+        The grey (or binary) image.
+    where : str
+        What the message calls the image (its path, or a scene key).
+
     Raises
     ------
     ValueError
         Complex, text or object elements, or NaN / infinite voxels (with their count).
+
+    Examples
+    --------
+    >>> check_grey(np.array([1.0, np.nan]), "rock.npy")
+    Traceback (most recent call last):
+    ...
+    ValueError: rock.npy: 1 of 2 voxels are NaN or infinite; allowed: finite grey values only ...
     """
     kind = image.dtype.kind
     if kind == "c":
@@ -99,6 +113,11 @@ def read_image(path, shape=None, dtype: str = "uint8") -> np.ndarray:
         Needed for ``.raw``.
     dtype : str
         Element type of a ``.raw`` file.
+
+    Returns
+    -------
+    ndarray, shape (nx, ny, nz)
+        The image, of the file's element type (bool, integer or real).
 
     Raises
     ------
@@ -131,11 +150,32 @@ def read_image(path, shape=None, dtype: str = "uint8") -> np.ndarray:
 def segment(image: np.ndarray, threshold: float, solid: str = "above") -> np.ndarray:
     """Binary solid mask: voxels above (or below) ``threshold`` are solid.
 
+    Parameters
+    ----------
+    image : ndarray
+        Grey image.
+    threshold : float
+        Grey value between the pore and grain levels (voxels equal to it are pore).
+    solid : {"above", "below"}
+        Which side of the threshold is solid.
+
+    Returns
+    -------
+    ndarray of bool, shaped like ``image``
+        ``True`` = solid.
+
     Raises
     ------
     ValueError
-        When every voxel lands on one side (the threshold is outside the grey range), or the
-        image is not of finite real numbers (:func:`check_grey`).
+        When ``solid`` is neither "above" nor "below", every voxel lands on one side (the
+        threshold is outside the grey range), or the image is not of finite real numbers
+        (:func:`check_grey`).
+
+    Examples
+    --------
+    >>> segment(np.array([[[10, 200], [50, 220]]]), 100)
+    array([[[False,  True],
+            [False,  True]]])
     """
     if solid not in ("above", "below"):
         raise ValueError(f"solid = {solid!r}: must be 'above' or 'below'")
@@ -158,6 +198,27 @@ def grey_level(image: np.ndarray, threshold: float, solid: str = "above") -> np.
     the grey value interpolated between the voxel centres passes the threshold, the classic
     sub-voxel surface of a CT image.  A two-level image with its threshold midway gives the
     halfway walls of the voxel staircase.
+
+    Parameters
+    ----------
+    image : ndarray
+        Grey image.
+    threshold : float
+        Grey value of the wall.
+    solid : {"above", "below"}
+        Which side of the threshold is solid (as for :func:`segment`).
+
+    Returns
+    -------
+    ndarray of float64, shaped like ``image``
+        Level [grey steps]: > 0 in the pore, <= 0 in the solid.
+
+    Examples
+    --------
+    A two-level image (0 pore, 100 grain) with its threshold midway: levels +-1/2.
+
+    >>> grey_level(np.array([0, 100] * 5).reshape(2, 5, 1), 50)[0, :2, 0]
+    array([ 0.5, -0.5])
     """
     grey = np.asarray(image, dtype=np.float64)
     step = float(np.percentile(grey, 95) - np.percentile(grey, 5)) or 1.0
@@ -168,14 +229,37 @@ def grey_level(image: np.ndarray, threshold: float, solid: str = "above") -> np.
 def tile_cells(solid: np.ndarray, cell_voxels: int, max_cells: int | None = None):
     """Cubic cells of ``cell_voxels`` tiling the image (a centred block of them).
 
-    Returns ``(grid, cells)``: the block's cell counts (nx, ny, nz) and the cell images in
-    C order of their grid index.  With ``max_cells`` the block shrinks, its longest side
-    first, until it holds at most that many cells.
+    With ``max_cells`` the block shrinks, its longest side first, until it holds at most that
+    many cells.
+
+    Parameters
+    ----------
+    solid : ndarray, shape (nx, ny, nz)
+        The image (a mask or a level set).
+    cell_voxels : int
+        Cell edge [voxels].
+    max_cells : int, optional
+        Most cells kept.
+
+    Returns
+    -------
+    grid : tuple of 3 int
+        The block's cell counts (nx, ny, nz).
+    cells : list of ndarray
+        The cell images (``cell_voxels`` cubed, contiguous copies) in C order of their grid index.
 
     Raises
     ------
     ValueError
         When not one cell fits in the image.
+
+    Examples
+    --------
+    >>> grid, cells = tile_cells(np.zeros((5, 4, 4), dtype=bool), 2)
+    >>> grid, len(cells), cells[0].shape
+    ((2, 2, 2), 8, (2, 2, 2))
+    >>> tile_cells(np.zeros((5, 4, 4), dtype=bool), 2, max_cells=4)[0]
+    (1, 2, 2)
     """
     counts = [n // cell_voxels for n in solid.shape]
     if min(counts) < 1:
@@ -199,6 +283,33 @@ def synthetic_rock(shape=(64, 64, 64), porosity: float = 0.25, grain_radius: flo
 
     Grains are added at random until the pore fraction falls to ``porosity``: a stand-in for
     a micro-CT image of a well-sorted sandstone, for demos and tests.
+
+    Parameters
+    ----------
+    shape : tuple of 3 int
+        Voxels (nx, ny, nz).
+    porosity : float
+        Pore fraction to reach [-], in [0.05, 1); the image's is at most this.
+    grain_radius : float
+        Mean grain radius [voxels] (each grain drawn within 0.8 to 1.2 times it).
+    seed : int
+        Seed of the random generator (the image is reproducible).
+
+    Returns
+    -------
+    ndarray of uint8, shape ``shape``
+        200 in the grains, 50 in the pores.
+
+    Raises
+    ------
+    ValueError
+        ``porosity`` outside [0.05, 1).
+
+    Examples
+    --------
+    >>> rock = synthetic_rock((16, 16, 16), porosity=0.3, grain_radius=3.0)
+    >>> rock.dtype, np.unique(rock).tolist(), bool(0.25 < (rock == 50).mean() <= 0.3)
+    (dtype('uint8'), [50, 200], True)
     """
     if not 0.05 <= porosity < 1:
         raise ValueError(f"porosity = {porosity!r}: must lie in [0.05, 1)")
@@ -216,7 +327,15 @@ def synthetic_rock(shape=(64, 64, 64), porosity: float = 0.25, grain_radius: flo
 
 
 def write_tiff_stack(path, image: np.ndarray) -> None:
-    """Write a 3-D ``[x, y, z]`` uint8 image as a multi-page TIFF (one page per z), as :func:`read_image` reads it."""
+    """Write a 3-D ``[x, y, z]`` uint8 image as a multi-page TIFF (one page per z), as :func:`read_image` reads it.
+
+    Parameters
+    ----------
+    path : str or Path
+        Destination ``.tif`` (LZW-compressed).
+    image : ndarray, shape (nx, ny, nz)
+        The image; each z slice is a page of rows y and columns x.
+    """
     from PIL import Image
 
     pages = [Image.fromarray(np.ascontiguousarray(image[:, :, k].T)) for k in range(image.shape[2])]

@@ -126,6 +126,22 @@ def _grain_cells(scene: Scene, dem_dir: Path, out: Path) -> dict:
 def cells_stage(scene: Scene, out: Path, dem_dir: Path | None) -> dict:
     """Run the ``cells`` stage into ``out``; returns its summary (``cells.json`` is written too).
 
+    Parameters
+    ----------
+    scene : Scene
+        The scene (its ``source`` and ``analysis`` settings).
+    out : Path
+        The stage's folder (``cells.json`` and ``snap_<label>/solid.npz``).
+    dem_dir : Path or None
+        The ``dem`` stage's folder (its snapshots and summary); ``None`` for an image scene.
+
+    Returns
+    -------
+    dict
+        ``cells``, ``voxels_per_cell``, ``voxel_size`` [m], the mean porosity [-] of each region
+        of the last snapshot (``porosity_<region>_last``) and, with a band, its ``center`` and
+        ``thickness`` [m] and ``contrast``.
+
     Raises
     ------
     InputDataError
@@ -152,7 +168,18 @@ def cells_stage(scene: Scene, out: Path, dem_dir: Path | None) -> dict:
 
 
 def run(ctx: StageContext) -> dict:
-    """The ``cells`` stage (see the module doc)."""
+    """The ``cells`` stage (see the module doc).
+
+    Parameters
+    ----------
+    ctx : StageContext
+        The scene, the stage's work folder and the ``dem`` stage's folder (``inputs["dem"]``).
+
+    Returns
+    -------
+    dict
+        The summary of :func:`cells_stage`.
+    """
     return cells_stage(ctx.scene, ctx.work_dir, ctx.inputs.get("dem"))
 
 
