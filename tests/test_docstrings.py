@@ -114,4 +114,4 @@ def test_docstring_examples_run():
     result = runner.summarize(verbose=False)
     assert result.failed == 0, f"{result.failed} of {result.attempted} docstring examples failed (see above)"
     # the examples are part of the documentation: losing them (a renamed module, a broken finder) fails
-    assert examples >= 20, f"only {examples} docstring examples found"
+    assert examples >= 150, f"only {examples} docstring examples found"
