@@ -119,7 +119,7 @@ def test_tau_independence(small_array):
 def test_interpolated_walls_tau_independent_and_float32():
     image, level = sphere_array(12, 0.216)[0], sphere_array_level(12, 0.216)
     values = [lbm.permeability(image, 1.0, directions=(0,), tau=tau, tol=1e-8, wall_level=level).k[0, 0]
-              for tau in (0.55, 1.0, 5.0)]
+              for tau in (0.55, 0.65, 1.0, 5.0)]
     # CLI keeps the steady state a function of Lambda only: the same to 1e-4, as halfway walls
     assert max(values) / min(values) - 1 < 1e-3
     single = lbm.permeability(image, 1.0, directions=(0,), tol=1e-7, precision="float32", wall_level=level)

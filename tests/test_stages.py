@@ -163,7 +163,7 @@ def test_image_pipeline_on_all_ranks_matches_serial_lbm(shared_tmp):
     results = json.loads((shared_tmp / "run" / "report" / "results.json").read_text())
     cells = results["snapshots"][0]["image"]["k_cells"]
     _, images = tile_cells(rock > 125, 16)
-    serial = lbm.permeability(images[1], 1e-5, tol=1e-4)
+    serial = lbm.permeability(images[1], 1e-5, tol=1e-4, tau=sc.analysis.lbm_tau)
     assert_collective(np.allclose(cells[1], serial.k_sym, rtol=1e-12, atol=0), "cell 1 (rank 1's) as in serial")
 
 

@@ -49,6 +49,7 @@ def permeability_cells(images: Sequence[np.ndarray], voxel_size: float, *, comm=
 
         comm = MPI.COMM_WORLD
     from multiscale._console import progress
+    from multiscale.mpi import quiet_barrier
 
     mine = {}
     error = None
@@ -59,6 +60,7 @@ def permeability_cells(images: Sequence[np.ndarray], voxel_size: float, *, comm=
         except Exception as exc:  # noqa: BLE001 - raised on every rank below
             error = f"cell {i}: {type(exc).__name__}: {exc}"
             break
+    quiet_barrier(comm)  # a rank done first sleeps here instead of spinning in the allgather
     errors = [e for e in comm.allgather(error) if e]
     if errors:
         raise ValueError(errors[0])

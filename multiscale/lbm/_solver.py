@@ -330,8 +330,9 @@ class _Cell:
         isolated = ~self.node_wraps.any(axis=1)
         self.isolated_porosity = float(isolated.sum()) / solid.size
         if isolated.any():
-            log.info("lbm: %d pore voxels (porosity %.3g) lie in clusters that percolate in no direction; "
-                     "removed", int(isolated.sum()), self.isolated_porosity)
+            # debug: the lbm stage sums them up in one line (isolated_porosity of each result)
+            log.debug("lbm: %d pore voxels (porosity %.3g) lie in clusters that percolate in no direction; "
+                      "removed", int(isolated.sum()), self.isolated_porosity)
         self._lattices: dict[bytes, _Lattice] = {}
 
     def load_case(self, axis: int) -> tuple[_Lattice | None, int]:

@@ -104,6 +104,11 @@ def lbm_stage(scene: Scene, out: Path, cells_dir: Path, comm) -> dict:
                                    f"flow along x, porosity {flow.porosity:.3f}")
             streamlines.append({"region": name, "cell": c, "figure": f"figures/streamlines_{name}.png",
                                 "vtk": f"velocity_{name}.vtk"})
+        isolated = [r.isolated_porosity for r in results if r.isolated_porosity > 0]
+        if isolated:
+            log.info("lbm: %d of %d cells hold pore voxels that percolate in no direction (at most porosity "
+                     "%.3g); removed before solving (isolated_porosity in lbm.json)", len(isolated), len(results),
+                     max(isolated))
         unconverged = sum(not r.all_converged for r in results)
         if unconverged:
             log.warning("lbm: %d of %d cells did not converge to tol %g within max_steps (flagged in lbm.json)",

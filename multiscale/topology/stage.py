@@ -119,8 +119,9 @@ def first_below_one(by_size: list[dict], region: str) -> dict | None:
     return found
 
 
-def _cheeger(particles, contacts, band: dict, d50: float, scene: Scene, label: str, out: Path, figure: bool) -> dict:
-    from multiscale.topology import cheeger_bounds, cheeger_sampling, contact_graph, plot_cheeger
+def _cheeger(particles, contacts, band: dict, d50: float, scene: Scene) -> tuple[dict, dict]:
+    """The Cheeger results of one snapshot, and what :func:`_write_cheeger` writes of it."""
+    from multiscale.topology import cheeger_bounds, cheeger_sampling, contact_graph
 
     graph = contact_graph(contacts, particles.n)
     z = particles.x[:, 2]
@@ -135,12 +136,6 @@ def _cheeger(particles, contacts, band: dict, d50: float, scene: Scene, label: s
     sizes = cheeger_box_volumes(d50, float(particles.period[:2].min()))
     samples = cheeger_sampling(graph, particles, centers_in, centers_out, sizes,
                                samples=scene.analysis.cheeger_samples, seed=scene.seed)
-    write_json_atomic(out / f"cheeger_{label}.json", {"box_volumes_m3": sizes, "samples": samples.rows(),
-                                                       "n_empty": samples.n_empty, "n_too_large": samples.n_too_large})
-    if figure:
-        (out / "figures").mkdir(exist_ok=True)
-        plot_cheeger(samples, out / "figures" / f"cheeger_{label}.png",
-                     title=f"Cheeger quotient vs grains, {label} % shear strain (boxes of 1-8 d50)")
     bounds = cheeger_bounds(graph)
     largest = samples.size == max(sizes)
 
@@ -149,7 +144,7 @@ def _cheeger(particles, contacts, band: dict, d50: float, scene: Scene, label: s
         return float(samples.quotient[sel].mean()) if sel.any() else None
 
     by_size = cheeger_by_size(samples, d50)
-    return {"band_mean": samples.mean_quotient(True), "host_mean": samples.mean_quotient(False),
+    return ({"band_mean": samples.mean_quotient(True), "host_mean": samples.mean_quotient(False),
             "band_largest_boxes": mean_of_largest(True), "host_largest_boxes": mean_of_largest(False),
             "largest_box_edge_d50": max(sizes) ** (1 / 3) / d50, "by_size": by_size,
             "band_below_one": first_below_one(by_size, "band"), "host_below_one": first_below_one(by_size, "host"),
@@ -158,10 +153,64 @@ def _cheeger(particles, contacts, band: dict, d50: float, scene: Scene, label: s
             "spectral": {"lambda2": bounds.lambda2, "conductance_lower": bounds.lower,
                          "conductance_upper": bounds.upper, "sweep_conductance": bounds.sweep.conductance,
                          "sweep_edge_expansion": bounds.sweep.edge_expansion, "n_components": bounds.n_components,
-                         "n_isolated": bounds.n_isolated, "analysed_nodes": bounds.analysed_nodes}}
+                         "n_isolated": bounds.n_isolated, "analysed_nodes": bounds.analysed_nodes}},
+            {"sizes": sizes, "samples": samples})
 
 
-def topology_stage(scene: Scene, out: Path, cells_dir: Path, dem_dir: Path | None) -> dict:
+def _write_cheeger(out: Path, label: str, files: dict, figure: bool) -> None:
+    """``cheeger_<label>.json`` (the sampled boxes) and, with ``figure``, the paper's Fig. 3."""
+    from multiscale.topology import plot_cheeger
+
+    samples = files["samples"]
+    write_json_atomic(out / f"cheeger_{label}.json", {"box_volumes_m3": files["sizes"], "samples": samples.rows(),
+                                                       "n_empty": samples.n_empty, "n_too_large": samples.n_too_large})
+    if figure:
+        (out / "figures").mkdir(exist_ok=True)
+        plot_cheeger(samples, out / "figures" / f"cheeger_{label}.png",
+                     title=f"Cheeger quotient vs grains, {label} % shear strain (boxes of 1-8 d50)")
+
+
+def _snapshot(scene: Scene, meta: dict, solids, snap: dict, dem_dir: Path | None) -> tuple[dict, dict | None]:
+    """The row of ``topology.json`` of one snapshot, and its Cheeger files (``None`` without contacts)."""
+    from multiscale.topology import euler_characteristic, euler_exact_cell
+
+    euler = [int(euler_characteristic(~solid)) for solid in solids]
+    cheeger = exact = files = None
+    if dem_dir is not None:
+        particles, contacts = load_snapshot(dem_dir, snap["strain"])
+        # the resolution-free value from the spheres themselves, beside the voxel count
+        exact = [euler_exact_cell(particles, c["lo"], c["hi"]) for c in snap["cells"]]
+        if contacts is not None and meta["band"] is not None:
+            cheeger, files = _cheeger(particles, contacts, meta["band"], meta["d50"], scene)
+    return ({"strain": snap["strain"], "label": snap["label"], "euler_cells": euler, "euler_exact_cells": exact,
+             "cheeger": cheeger}, files)
+
+
+def _spread(comm, n: int, work) -> list:
+    """``work(k)`` for k in 0 .. n-1, snapshot k on rank ``k % size``; the results in order on rank 0 (the
+    other ranks get ``None``). An error on any rank is raised on every rank."""
+    from multiscale._console import progress
+    from multiscale.mpi import quiet_barrier
+
+    mine, error = {}, None
+    for k in progress(range(comm.rank, n, comm.size), "topology", disable=comm.rank != 0):
+        try:
+            mine[k] = work(k)
+        except Exception as exc:  # noqa: BLE001 - raised on every rank below
+            error = exc
+            break
+    quiet_barrier(comm)  # ranks that finish first sleep instead of spinning in the gather
+    first = next((e for e in comm.allgather(error) if e is not None), None)
+    if first is not None:
+        raise first
+    parts = comm.gather(mine, root=0)
+    if comm.rank != 0:
+        return None
+    merged = {k: v for part in parts for k, v in part.items()}
+    return [merged[k] for k in range(n)]
+
+
+def topology_stage(scene: Scene, out: Path, cells_dir: Path, dem_dir: Path | None, comm=None) -> dict:
     """Run the ``topology`` stage into ``out``; returns its summary.
 
     The Euler-Poincare characteristic is that of each cell's pore space: the voxel count of the
@@ -169,6 +218,8 @@ def topology_stage(scene: Scene, out: Path, cells_dir: Path, dem_dir: Path | Non
     and, where the grains are known (DEM and dump sources), the exact value of the box minus the
     balls (:func:`multiscale.topology.euler_exact_cell`). The Cheeger
     quotients need contacts: for an image, or a dump without contact dumps, they are ``None``.
+    Collective: the snapshots are spread over the ranks of ``comm`` (each is seeded alike, so the
+    results do not depend on the number of ranks); rank 0 writes.
 
     Parameters
     ----------
@@ -180,37 +231,36 @@ def topology_stage(scene: Scene, out: Path, cells_dir: Path, dem_dir: Path | Non
         The ``cells`` stage's folder.
     dem_dir : Path or None
         The ``dem`` stage's folder (grains and contacts), ``None`` for an image.
+    comm : mpi4py communicator, optional
+        Default :func:`multiscale.mpi.world`.
 
     Returns
     -------
     dict
-        Summary: ``euler_<region>_last`` (and ``euler_exact_<region>_last``) for the last
-        snapshot, and ``cheeger_band_last``, ``cheeger_host_last`` where contacts are known.
+        Summary (on every rank): ``euler_<region>_last`` (and ``euler_exact_<region>_last``) for the
+        last snapshot, and ``cheeger_band_last``, ``cheeger_host_last`` where contacts are known.
 
     Raises
     ------
     ValueError
         When the band or the host holds no grain centre for the Cheeger sampling.
     """
-    from multiscale._console import progress
+    from multiscale.mpi import collective, world
 
-    from multiscale.topology import euler_characteristic, euler_exact_cell
-
+    comm = comm or world()
     out = Path(out)
     meta, images = load_cells(cells_dir)
-    rows = []
-    for k, snap in enumerate(progress(meta["snapshots"], "topology")):
-        euler = [int(euler_characteristic(~solid)) for solid in images[snap["label"]]]
-        cheeger = exact = None
-        if dem_dir is not None:
-            particles, contacts = load_snapshot(dem_dir, snap["strain"])
-            # the resolution-free value from the spheres themselves, beside the voxel count
-            exact = [euler_exact_cell(particles, c["lo"], c["hi"]) for c in snap["cells"]]
-            if contacts is not None and meta["band"] is not None:
-                cheeger = _cheeger(particles, contacts, meta["band"], meta["d50"], scene, snap["label"], out,
-                                   figure=k == len(meta["snapshots"]) - 1)
-        rows.append({"strain": snap["strain"], "label": snap["label"], "euler_cells": euler,
-                     "euler_exact_cells": exact, "cheeger": cheeger})
+    snaps = meta["snapshots"]
+    done = _spread(comm, len(snaps), lambda k: _snapshot(scene, meta, images[snaps[k]["label"]], snaps[k], dem_dir))
+    return collective(comm, lambda: _write(out, meta, done))
+
+
+def _write(out: Path, meta: dict, done: list) -> dict:
+    """Write ``topology.json`` and the Cheeger files of every snapshot; the stage's summary."""
+    rows = [row for row, _ in done]
+    for k, (row, files) in enumerate(done):
+        if files is not None:
+            _write_cheeger(out, row["label"], files, figure=k == len(done) - 1)
     vox = meta["d50"] / meta["voxel_size"] if meta.get("d50") else None
     write_json_atomic(out / "topology.json", {"connectivity": 26, "voxels_per_d50": vox, "snapshots": rows})
     regions = cell_regions(meta["snapshots"][-1]["cells"])
@@ -242,10 +292,10 @@ def run(ctx: StageContext) -> dict:
     dict
         The summary of :func:`topology_stage`.
     """
-    return topology_stage(ctx.scene, ctx.work_dir, ctx.inputs["cells"], ctx.inputs.get("dem"))
+    return topology_stage(ctx.scene, ctx.work_dir, ctx.inputs["cells"], ctx.inputs.get("dem"), ctx.comm)
 
 
 STAGE = Stage(name="topology", requires=("dem", "cells"),
               keys=("analysis.platen_margin_d50", "analysis.cheeger_samples"),
-              upstream_keys=("specimen.seed",), function=run, collective=False,
+              upstream_keys=("specimen.seed",), function=run, collective=True,
               version="0.3.0")  # 0.3.0: Cheeger boxes of side 1-8 d50, exact Euler characteristic
