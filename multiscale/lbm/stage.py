@@ -37,6 +37,20 @@ def _row(result) -> dict:
             "mach_max": result.mach_max, "asymmetry": result.asymmetry, "mflups": result.mflups}
 
 
+def _log_outcome(results, tol: float) -> int:
+    """One line for the cells whose isolated pores were removed, one warning for those short of ``tol``;
+    the number of the latter."""
+    isolated = [r.isolated_porosity for r in results if r.isolated_porosity > 0]
+    if isolated:
+        log.info("lbm: %d of %d cells hold pore voxels that percolate in no direction (at most porosity %.3g); "
+                 "removed before solving (isolated_porosity in lbm.json)", len(isolated), len(results), max(isolated))
+    unconverged = sum(not r.all_converged for r in results)
+    if unconverged:
+        log.warning("lbm: %d of %d cells did not converge to tol %g within max_steps (flagged in lbm.json)",
+                    unconverged, len(results), tol)
+    return unconverged
+
+
 def lbm_stage(scene: Scene, out: Path, cells_dir: Path, comm) -> dict:
     """Run the ``lbm`` stage into ``out`` (collective over ``comm``); returns its summary.
 
@@ -104,19 +118,9 @@ def lbm_stage(scene: Scene, out: Path, cells_dir: Path, comm) -> dict:
                                    f"flow along x, porosity {flow.porosity:.3f}")
             streamlines.append({"region": name, "cell": c, "figure": f"figures/streamlines_{name}.png",
                                 "vtk": f"velocity_{name}.vtk"})
-        isolated = [r.isolated_porosity for r in results if r.isolated_porosity > 0]
-        if isolated:
-            log.info("lbm: %d of %d cells hold pore voxels that percolate in no direction (at most porosity "
-                     "%.3g); removed before solving (isolated_porosity in lbm.json)", len(isolated), len(results),
-                     max(isolated))
-        unconverged = sum(not r.all_converged for r in results)
-        if unconverged:
-            log.warning("lbm: %d of %d cells did not converge to tol %g within max_steps (flagged in lbm.json)",
-                        unconverged, len(results), tol)
+        unconverged = _log_outcome(results, tol)
         write_json_atomic(out / "lbm.json", {"voxel_size": voxel, "tol": tol, "precision": precision, "walls": walls,
-                                             "tau": tau,
-                                             "snapshots": snapshots,
-                                             "streamlines": streamlines})
+                                             "tau": tau, "snapshots": snapshots, "streamlines": streamlines})
         return {"cells_solved": len(results), "unconverged": unconverged,
                 "median_mflups": float(np.median([r.mflups for r in results])),
                 "max_mach": float(max(r.mach_max for r in results))}
