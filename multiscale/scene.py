@@ -558,7 +558,8 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "lbm_precision": _Key("str", _one_of(("float32", "float64")), "float32 is faster, within 0.5 % of float64"),
         "lbm_walls": _Key("str", _one_of(LBM_WALLS), "interpolated puts walls at the grain surface (sub-voxel, "
                           "second order); halfway on the voxel staircase (first order)"),
-        "lbm_tau": _Key("float", _open_interval(0.5, 10.0),
+        "lbm_tau": _Key("float", lambda v: None if 0.5 < v <= 5.0 else "a value in (0.5, 5] (the range the LBM's "
+                        "stability tests cover)",
                         "TRT relaxation time; k does not depend on it (Lambda fixed), the steps to converge do: "
                         "0.65 takes 0.3-0.7x the steps of 1.0 in DEM cells (README trade-off)"),
         "fem_refine": _Key("int", _at_least(1), "finite elements per unit cell per direction"),

@@ -139,6 +139,19 @@ def test_interpolated_walls_on_a_packing_converge_like_halfway_walls():
     assert 0 < sealed.k[0, 0] < walls.k[0, 0]
 
 
+def test_scene_tau_gives_the_tau_one_permeability_on_a_packing():
+    """The scenes' tau = 0.65 (chosen for its speed in DEM cells) is stable with sub-voxel walls in a
+    packing and gives the k of tau = 1: with Lambda fixed the steady state does not depend on tau, and
+    each solve stops within tol = 1e-6 of it, so they agree to a few 1e-6 (1e-5 allowed)."""
+    grains = random_grains(290, 6.0, 48, seed=1)
+    image = voxelize(grains, [0, 0, 0], [48] * 3, 1.0)
+    level = wall_distance(grains, [0, 0, 0], [48] * 3, 1.0, image)
+    one, scene_tau = (lbm.permeability(image, 1.0, directions=(0,), tol=1e-6, tau=tau, wall_level=level)
+                      for tau in (1.0, 0.65))
+    assert one.converged[0] and scene_tau.converged[0]
+    assert scene_tau.k[0, 0] == pytest.approx(one.k[0, 0], rel=1e-5)
+
+
 def test_bad_wall_levels(small_array):
     level = sphere_array_level(12, 0.216)
     with pytest.raises(ValueError, match="wall_level: shape"):

@@ -156,6 +156,8 @@ def test_wrong_type(section, key, value, fragment):
     ("specimen", "grains", "1", ">= 2"),
     ("analysis", "fem_bc", '"dirichlet"', "'no-flow'"),
     ("analysis", "lbm_walls", '"bouzidi"', "'interpolated'"),
+    ("analysis", "lbm_tau", "0.5", "(0.5, 5]"),  # tau = 1/2: zero viscosity
+    ("analysis", "lbm_tau", "6.0", "(0.5, 5]"),
     ("run", "stages", '["dem", "lmb"]', "unknown: lmb"),
     ("loading", "timestep_fraction", "0.5", "(0, 0.2]"),
 ])
