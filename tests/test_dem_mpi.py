@@ -98,11 +98,20 @@ def test_atoms_and_contacts_gathered_from_two_ranks(small_runs, shared_tmp):
 
 def test_tiny_pipeline_dem_to_report(shared_tmp):
     """The whole pipeline under ``mpirun -n 2``: the DEM in this process (tiny: run.dem_ranks = 1),
-    the cells over both ranks, dolfinx on both, one report."""
+    the cells and the topology's snapshots over both ranks, dolfinx on both, one report. The
+    topology's files are those of one rank alone."""
+    from multiscale.topology.stage import topology_stage
+
     s = scene.load(ROOT / "scenes" / "tiny.toml")
-    report = pipeline.run(s, shared_tmp / "run")
+    run = shared_tmp / "run"
+    report = pipeline.run(s, run)
     ok = all(report[name]["action"] == "run" for name in s.run.stages)
     if COMM.rank == 0:
-        results = json.loads((shared_tmp / "run" / "report" / "results.json").read_text())
+        results = json.loads((run / "report" / "results.json").read_text())
         ok &= bool(results)
-    assert_collective(ok, f"pipeline report {report}")
+        alone = shared_tmp / "topology_one_rank"
+        alone.mkdir()
+        topology_stage(s, alone, run / "cells", run / "dem", comm=MPI.COMM_SELF)
+        for name in ["topology.json"] + [p.name for p in (run / "topology").glob("cheeger_*.json")]:
+            ok &= json.loads((alone / name).read_text()) == json.loads((run / "topology" / name).read_text())
+    assert_collective(ok, f"pipeline report {report}, or topology files that differ from one rank's")
