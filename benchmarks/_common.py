@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 from typing import Callable
 
-from multiscale.pipeline import write_json_atomic
+from multiscale.atomic import write_json_atomic
 from multiscale.versions import versions
 
 RESULTS = Path(__file__).resolve().parent / "results"

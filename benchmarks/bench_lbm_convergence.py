@@ -75,11 +75,12 @@ def main() -> None:
             print(f"{cell['snapshot']:>3} {cell['region']}: tau {tau:g} tol {args.tol:g}: {steps} steps, "
                   f"{seconds:.1f} s, error {error:.2e} (reference {ref_steps} steps)", flush=True)
     summary = {}
+    # --taus includes 1.0 (checked above): the steps of each cell at tau = 1 and --tol
+    base = {(r["snapshot"], r["region"]): r["steps"] for r in rows if r["tau"] == 1.0 and r["tol"] == args.tol}
     for tau in taus:
         mine = [r for r in rows if r["tau"] == tau and r["tol"] == args.tol]
-        base = {(r["snapshot"], r["region"]): r["steps"] for r in rows if r["tau"] == 1.0 and r["tol"] == args.tol}
-        summary[str(tau)] = {"steps_over_tau_1_median": statistics.median(r["steps"] / base[(r["snapshot"], r["region"])]
-                                                                          for r in mine) if base else None,
+        ratios = [r["steps"] / base[(r["snapshot"], r["region"])] for r in mine]
+        summary[str(tau)] = {"steps_over_tau_1_median": statistics.median(ratios),
                              "error_max": max(r["error"] for r in mine)}
         print(f"tau {tau:g}: steps / tau-1 steps (median) {summary[str(tau)]['steps_over_tau_1_median']}, "
               f"largest error {summary[str(tau)]['error_max']:.2e}")

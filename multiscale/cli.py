@@ -244,7 +244,7 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     if _rank() == 0:
         print(validation.format_table(rows))
         if args.json:
-            from multiscale.pipeline import write_json_atomic
+            from multiscale.atomic import write_json_atomic
 
             write_json_atomic(Path(args.json), {"cases": rows})
     return EXIT_OK if all(r["pass"] for r in rows) else EXIT_FAILED

@@ -489,6 +489,10 @@ def _open_interval(lo: float, hi: float) -> _Check:
     return lambda v: None if lo < v < hi else f"a value in the open interval ({lo}, {hi})"
 
 
+def _left_open(lo: float, hi: float) -> _Check:
+    return lambda v: None if lo < v <= hi else f"a value in ({lo}, {hi}]"
+
+
 def _at_least(lo: float) -> _Check:
     return lambda v: None if v >= lo else f"a value >= {lo}"
 
@@ -526,7 +530,7 @@ SCHEMA: dict[str, dict[str, _Key]] = {
                                required=True),
         "poisson": _Key("float", _open_interval(-1.0, 0.5), "quartz has 0.25", required=True),
         "friction": _Key("float", _non_negative, "Coulomb coefficient; sand is 0.3-0.6", required=True),
-        "restitution": _Key("float", lambda v: None if 0 < v <= 1 else "a value in (0, 1]",
+        "restitution": _Key("float", _left_open(0, 1),
                             "coefficient of restitution; 0.5 damps well", required=True),
         "density": _Key("float", _positive, "grain density in kg/m3, quartz 2650", required=True),
     },
@@ -542,7 +546,7 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "inertial_number": _Key("float", _open_interval(0.0, 1.0),
                                 "I = rate d50 sqrt(rho/sigma_n); <= 1e-3 is quasi-static"),
         "snapshot_strains": _Key("float_list", None, "increasing shear strains, e.g. [0.0, 0.06, 0.12]"),
-        "timestep_fraction": _Key("float", lambda v: None if 0 < v <= 0.2 else "a value in (0, 0.2]",
+        "timestep_fraction": _Key("float", _left_open(0, 0.2),
                                   "fraction of the Rayleigh critical step; above 0.2 the explicit "
                                   "Hertz integration is not reliably stable"),
     },
@@ -558,9 +562,9 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "lbm_precision": _Key("str", _one_of(("float32", "float64")), "float32 is faster, within 0.5 % of float64"),
         "lbm_walls": _Key("str", _one_of(LBM_WALLS), "interpolated puts walls at the grain surface (sub-voxel, "
                           "second order); halfway on the voxel staircase (first order)"),
-        "lbm_tau": _Key("float", lambda v: None if 0.5 < v <= 5.0 else "a value in (0.5, 5] (the range the LBM's "
-                        "stability tests cover)",
-                        "TRT relaxation time; k does not depend on it (Lambda fixed), the steps to converge do: "
+        "lbm_tau": _Key("float", _left_open(0.5, 5),
+                        "TRT relaxation time (the range above is what the stability tests cover); k does not "
+                        "depend on it (Lambda fixed), the steps to converge do: "
                         "0.65 takes 0.3-0.7x the steps of 1.0 in DEM cells (README trade-off)"),
         "fem_refine": _Key("int", _at_least(1), "finite elements per unit cell per direction"),
         "fem_bc": _Key("str", _one_of(FEM_BOUNDARY_CONDITIONS),

@@ -26,7 +26,7 @@ import re
 from pathlib import Path
 
 from multiscale import pipeline, scene
-from multiscale.pipeline import write_json_atomic
+from multiscale.atomic import write_json_atomic
 from multiscale.scene import FIDELITY
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -251,8 +251,8 @@ def _snapshots(scene: Scene, out: Path, plan, raw: dict, mobile: np.ndarray, ste
         if got["overlap"] is None:
             got["overlap"] = _mean_overlap(particles, contacts) / scene.specimen.d50
             loaded = contacts.normal_force() > 0
-            got["coordination"] = 2.0 * int(loaded[mobile[contacts.i] | mobile[contacts.j]].sum()) / max(
-                1, int(mobile.sum()))
+            touching = mobile[contacts.i] | mobile[contacts.j]  # the contacts specimen_stress counts
+            got["coordination"] = 2.0 * int(loaded[touching].sum()) / max(1, int(mobile.sum()))
     write_series(out, [(strain, snapshot_dir(out, strain)) for strain in sorted(got["particles"])])
     return got
 

@@ -84,12 +84,10 @@ def lbm_stage(scene: Scene, out: Path, cells_dir: Path, comm) -> dict:
             flat.append(solid)
             flat_levels.append(None if levels is None else levels[snap["label"]][c])
             where.append((s, c))
-    tol = scene.analysis.lbm_tol
+    tol, precision, tau = scene.analysis.lbm_tol, scene.analysis.lbm_precision, scene.analysis.lbm_tau
+    solver = {"comm": comm, "tol": tol, "precision": precision, "tau": tau}
     voxel = meta["voxel_size"]
-    precision = scene.analysis.lbm_precision
-    tau = scene.analysis.lbm_tau
-    results = permeability_cells(flat, voxel, comm=comm, tol=tol, precision=precision, tau=tau,
-                                 wall_levels=flat_levels)
+    results = permeability_cells(flat, voxel, wall_levels=flat_levels, **solver)
     last = meta["snapshots"][-1]
     regions = cell_regions(last["cells"])
     chosen = []  # (name, cell index) for the streamline figures
@@ -100,8 +98,8 @@ def lbm_stage(scene: Scene, out: Path, cells_dir: Path, comm) -> dict:
         chosen = [(f"cell{c}", c) for c in range(min(2, len(regions)))]
     solids = [images[last["label"]][c] for _, c in chosen]
     chosen_levels = [None if levels is None else levels[last["label"]][c] for _, c in chosen]
-    flows = permeability_cells(solids, voxel, comm=comm, tol=tol, precision=precision, tau=tau,
-                               directions=(STREAMLINE_AXIS,), keep_velocity=True, wall_levels=chosen_levels)
+    flows = permeability_cells(solids, voxel, directions=(STREAMLINE_AXIS,), keep_velocity=True,
+                               wall_levels=chosen_levels, **solver)
 
     def write() -> dict:
         snapshots = [{"strain": snap["strain"], "label": snap["label"], "cells": []} for snap in meta["snapshots"]]
