@@ -8,7 +8,13 @@ In one run:
       float32, halfway and sub-voxel (interpolated) walls, 1 and 2 numba threads; ``--runs`` runs
       each, each beside its own bandwidth measurement with the same thread count, and the fraction
       of the roofline as the median of those pairs (the shared host's bandwidth drifts);
-(iii) the time to a converged 3-direction tensor of a 64^3 cell at porosity about 0.35.
+(iii) the time to a converged 3-direction tensor of a 64^3 cell at porosity about 0.35;
+(iv)  beside each run of (ii), the pull ceiling: a kernel that moves exactly the populations a time
+      step moves (19 gathers through the same streaming table, 19 stores) and computes nothing, with
+      the same thread count and precision -- the speed no collision can beat in this data layout;
+(v)   with ``--run`` (default ``runs/demo`` when it exists), halfway against sub-voxel walls on the
+      first band cell of its last snapshot, one thread: the resolution (12 voxels per d50) and the
+      wall-link density of the DEM cells the scenes solve, which the Boolean packing does not have.
 Goals (issue: the paper scene in under an hour): >= 35 M fluid-node updates/s on one thread and
 >= 60 M/s on two (float64, halfway walls, 128^3); the interpolated kernel within 15 % of the
 halfway one; float32 >= 1.6x float64; 64^3 tensor <= 30 s.
@@ -22,6 +28,7 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
+from pathlib import Path
 
 import numba
 import numpy as np
@@ -56,6 +63,35 @@ def bandwidth(threads: int, megabytes: int = 400, repeats: int = 5) -> float:
     return 2 * a.nbytes / statistics.median(times)
 
 
+@numba.njit(parallel=True, cache=True)
+def _pull(h_in, h_out, src, opposite):  # pragma: no cover - compiled
+    for n in numba.prange(h_in.shape[0]):
+        for q in range(19):
+            s = src[n, q]
+            h_out[n, q] = h_in[s, q] if s >= 0 else h_in[n, opposite[q]]
+
+
+def pull_ceiling(image, threads: int, precision: str, steps: int = 50) -> float:
+    """M fluid-node updates/s of the streaming alone: every population gathered through the
+    solver's own table of ``image`` and stored, no collision (median of 3 runs of ``steps``)."""
+    from multiscale.lbm import _kernels as K
+
+    numba.set_num_threads(threads)
+    index, coords = K.node_index(np.ascontiguousarray(~image))
+    src = K.source_table(index, coords, K.E)
+    h_in = np.zeros((coords.shape[0], 19), dtype=precision)
+    h_out = np.zeros_like(h_in)
+    _pull(h_in, h_out, src, K.OPPOSITE)
+    rates = []
+    for _ in range(3):
+        start = time.perf_counter()
+        for _ in range(steps):
+            _pull(h_in, h_out, src, K.OPPOSITE)
+            h_in, h_out = h_out, h_in
+        rates.append(coords.shape[0] * steps / (time.perf_counter() - start) / 1e6)
+    return statistics.median(rates)
+
+
 def roofline(bytes_per_s: float, precision: str) -> float:
     """Fluid-node updates/s [M/s] that move 2 x 19 values of ``precision`` per update at ``bytes_per_s``."""
     return bytes_per_s / (2 * 19 * np.dtype(precision).itemsize) / 1e6
@@ -80,15 +116,46 @@ def speed_row(image, level, threads: int, walls: str, precision: str, runs: int,
     numba.set_num_threads(threads)
     lbm.permeability(image, 1.0, directions=(0,), precision=precision, max_steps=20, tol=1e-15,
                      wall_level=wall_level)
-    mflups, fractions = [], []
+    mflups, fractions, ceilings = [], [], []
     for _ in range(runs):
         roof = roofline(bandwidth(threads, repeats=3), precision)
+        ceilings.append(pull_ceiling(image, threads, precision))
         numba.set_num_threads(threads)
         mflups.append(lbm.permeability(image, 1.0, directions=(0,), precision=precision, max_steps=steps,
                                        tol=1e-15, window=100, wall_level=wall_level).mflups)
         fractions.append(mflups[-1] / roof)
     return {"threads": threads, "walls": walls, "precision": precision, "mflups_median": statistics.median(mflups),
-            "mflups_runs": mflups, "fraction_of_roofline": statistics.median(fractions), "fraction_runs": fractions}
+            "mflups_runs": mflups, "fraction_of_roofline": statistics.median(fractions), "fraction_runs": fractions,
+            "pull_ceiling_mflups_median": statistics.median(ceilings),
+            "fraction_of_pull_ceiling": statistics.median(m / c for m, c in zip(mflups, ceilings))}
+
+
+def wall_links_per_node(image) -> float:
+    """Mean number of the 18 D3Q19 links of a pore voxel that end in the solid (periodic)."""
+    from multiscale.lbm import _kernels as K
+
+    solid = np.asarray(image, bool)
+    count = sum(np.roll(solid, tuple(e), axis=(0, 1, 2))[~solid].sum() for e in K.E[1:])
+    return float(count) / float((~solid).sum())
+
+
+def dem_cell_rows(run, runs: int, steps: int) -> dict | None:
+    """Halfway against sub-voxel walls, float64, one thread, on the first band cell of the last
+    snapshot of the finished run directory ``run`` (None if it has no cells stage)."""
+    from multiscale.rundir import cell_regions, load_cells, load_levels, stage_dir
+
+    cells = stage_dir(run, "cells")
+    if not (cells / "cells.json").exists():
+        return None
+    meta, images = load_cells(cells)
+    snap = meta["snapshots"][-1]
+    c = cell_regions(snap["cells"]).index("band")
+    image, level = images[snap["label"]][c], load_levels(cells)[snap["label"]][c]
+    rows = {walls: speed_row(image, level, 1, walls, "float64", runs, steps) for walls in ("halfway", "interpolated")}
+    return {"run": str(run), "snapshot": snap["label"], "cell": c, "shape": list(image.shape),
+            "porosity": float(1 - image.mean()), "wall_links_per_node": wall_links_per_node(image),
+            "rows": rows, "interpolated_over_halfway": rows["interpolated"]["mflups_median"]
+            / rows["halfway"]["mflups_median"]}
 
 
 def goals(rows: list[dict], tensor_s: float) -> dict:
@@ -113,6 +180,8 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="64^3 and 32^3 instead of 128^3 and 64^3")
     parser.add_argument("--runs", type=int, default=5, help="runs per configuration (median)")
     parser.add_argument("--steps", type=int, default=300, help="time steps per run")
+    parser.add_argument("--run", type=Path, default=Path("runs/demo"),
+                        help="finished run directory whose DEM cell is measured too (skipped if it has none)")
     args = parser.parse_args()
     big, small = (64, 32) if args.quick else (128, 64)
     thread_counts = sorted({1, min(2, numba.config.NUMBA_NUM_THREADS)})
@@ -132,7 +201,17 @@ def main() -> None:
                 rows.append(speed_row(image, level, threads, walls, precision, args.runs, args.steps))
                 r = rows[-1]
                 print(f"{threads} thread(s) {walls:12s} {precision}: {r['mflups_median']:6.1f} M/s "
-                      f"({100 * r['fraction_of_roofline']:.0f} % of the roofline)", flush=True)
+                      f"({100 * r['fraction_of_roofline']:.0f} % of the roofline, "
+                      f"{100 * r['fraction_of_pull_ceiling']:.0f} % of the pull ceiling "
+                      f"{r['pull_ceiling_mflups_median']:.1f} M/s)", flush=True)
+    dem_cell = dem_cell_rows(args.run, args.runs, args.steps)
+    if dem_cell is None:
+        print(f"{args.run}: no cells stage, DEM cell not measured")
+    else:
+        print(f"DEM cell {dem_cell['shape']} ({dem_cell['wall_links_per_node']:.1f} wall links per pore voxel), "
+              f"1 thread float64: halfway {dem_cell['rows']['halfway']['mflups_median']:.1f} M/s, sub-voxel "
+              f"{dem_cell['rows']['interpolated']['mflups_median']:.1f} M/s "
+              f"({dem_cell['interpolated_over_halfway']:.2f}x)", flush=True)
     numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
 
     cell, cell_level = boolean_packing(small, small / 6, 0.35, seed=2)
@@ -147,7 +226,9 @@ def main() -> None:
         print(f"goal {name}: {goal['measured']:.3g} (goal {goal['goal']:g}) {'met' if goal['met'] else 'NOT met'}")
     write_result("bench_lbm", {
         "rooflines": {str(t): r for t, r in rooflines.items()},
-        "packing": {"shape": list(image.shape), "porosity": float(1 - image.mean())},
+        "packing": {"shape": list(image.shape), "porosity": float(1 - image.mean()),
+                    "wall_links_per_node": wall_links_per_node(image)},
+        "dem_cell": dem_cell,
         "mflups": rows,
         "goals": checked,
         "tensor": {"shape": list(cell.shape), "porosity": tensor.porosity, **tensors},

@@ -257,6 +257,18 @@ def test_a_growing_mode_is_an_error_not_hidden_by_rescaling(monkeypatch, small_a
         lbm.permeability(small_array, 1.0, directions=(0,), max_steps=100_000)
 
 
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_a_diverged_flow_is_an_error_not_a_result(monkeypatch, small_array, bad):
+    # the check sums the velocity without storing it: a NaN anywhere must still stop the solve
+    def diverging(h_in, h_out, src, omega_plus, omega_minus, force):
+        h_out[:] = h_in
+        h_out[7, 3] = bad
+
+    monkeypatch.setattr(_kernels, "trt_step", diverging)
+    with pytest.raises(FloatingPointError, match="diverged after 50 steps"):
+        lbm.permeability(small_array, 1.0, directions=(0,), window=50)
+
+
 def test_not_converged_is_reported():
     image = sphere_array(12, 0.216)[0]
     result = lbm.permeability(image, 1.0, directions=(0,), tol=1e-12, max_steps=100)
@@ -304,6 +316,17 @@ def test_cells_spread_over_ranks_match_serial():
     assert_collective(same and len(spread) == 3, "spread and serial tensors differ")
 
 
+@pytest.mark.parametrize("precision", ["float64", "float32"])
+def test_kept_field_averages_to_the_column_the_check_summed(precision):
+    # k comes from the check's velocity sums, the kept field from the per-node kernel: with
+    # sub-voxel walls (both pull through the wall links) they must agree to round-off
+    image = sphere_array(16, 0.216)[0]
+    result = lbm.permeability(image, 1.0, directions=(1,), tol=1e-6, keep_velocity=True, precision=precision,
+                              wall_level=sphere_array_level(16, 0.216))
+    rel = 1e-12 if precision == "float64" else 1e-6
+    assert result.velocity[1].reshape(-1, 3).mean(axis=0) == pytest.approx(result.k[:, 1], rel=rel, abs=rel * result.k[1, 1])
+
+
 def test_velocity_field_for_paraview_and_streamline_figure(tmp_path, small_array):
     result = lbm.permeability(small_array, 2e-4, directions=(0,), tol=1e-6, keep_velocity=True)
     velocity = result.velocity[0]
@@ -337,7 +360,7 @@ lbm.permeability(image, 1.0, directions=(0,), max_steps=100, precision="float32"
                  wall_level=sphere_array_level(8, 0.216))
 stats = {name: [sum(getattr(_kernels, name).stats.cache_hits.values()),
                 sum(getattr(_kernels, name).stats.cache_misses.values())]
-         for name in ("trt_step", "trt_step_interpolated", "velocities")}
+         for name in ("trt_step", "trt_step_interpolated", "velocity_moments")}
 print(json.dumps({"stats": stats, "file": _kernels.trt_step.py_func.__code__.co_filename}))
 """
 

@@ -227,9 +227,9 @@ PINNED = {
     "tiny": {"dem": "fad5d8284f4bc723d055dbec14df7cc73c45c4924e6c9c583ab31672d9a1c54b",
              "cells": "cf32b06664a1d5c95a59c644de9be956ba78d29a9f9c2e0eb44d498724e5b176",
              "topology": "8ed0c79ed83fff261945fb44ada413970d3c0217b24bb3696162fe0e85702978",
-             "lbm": "66dae14d7b1f7871d9424a102d6559fa8712b260c3c806ff96b9d7f5b5a4de7e",
-             "upscale": "04c93d00657d7a4786a6b12d940e996d73ce4639ad028593c466e591e8ff4c40",
-             "report": "5cb4eece9a4e6746eb48511fa8d0ab968ea798b32fa570e83031fad1e8aaa5ce"},
+             "lbm": "ec1e4c84ffe584927fea849e02b883178561de8c5612061c1cb830e833196c45",
+             "upscale": "6b0efc41db963a2f91df6ae7fcfedfe55ddc40a578b1ec00fc8761bf67c31e81",
+             "report": "ccee46ad93770f390cf207dbe3bd67a84873a1fb10546389e76db7dcd9ee972d"},
 }
 
 

@@ -198,9 +198,9 @@ class _Flow:
         self.force[axis] = self.g
         self.h_a = np.zeros((lattice.nodes, 19), dtype=dtype)
         self.h_b = np.zeros_like(self.h_a)
-        self.u = np.zeros((lattice.nodes, 3), dtype=dtype)
-        self.u_before = np.zeros_like(self.u)
         self.kappa = lattice.kappa.astype(dtype)
+        # per-chunk sums of the convergence check (64 chunks balance two to a few dozen threads)
+        self.partial = np.zeros((64, 4))
         self.rescales = 0
 
     def advance(self, steps: int) -> float:
@@ -216,31 +216,40 @@ class _Flow:
             self.h_a, self.h_b = self.h_b, self.h_a
         return time.perf_counter() - start
 
-    def velocity(self) -> float:
-        """Set ``u`` to the mean velocity of the last two steps; the largest speed.
+    def velocity(self) -> tuple[np.ndarray, float]:
+        """Sum over the nodes of the velocity averaged over the last two steps, and its largest speed
+        (NaN if the flow diverged).
 
         A fluid node whose links along an axis all end in solid (a slot under a voxel wide) swaps
         those populations every step, an undamped period-2 mode in which its velocity flips
-        between +F/2 and -F/2 about the true 0; sampled every ``window`` (even) steps it read F/2
+        between +F/2 and -F/2 about the true 0; sampled every ``window`` steps it read F/2
         and biased k by nu F/2 per such node (2 % between tau = 1 and 3 in a DEM cell at 8 voxels
         per d50). ``h_b`` still holds the state one step before ``h_a``.
         """
+        lattice = self.lattice
+        K.velocity_moments(self.h_a, self.h_b, lattice.src, self.kappa, lattice.far, self.force, self.partial)
+        total = self.partial[:, :3].sum(axis=0)
+        u_max = math.sqrt(self.partial[:, 3].max())
+        return total, u_max if np.isfinite(total).all() else math.nan
+
+    def velocity_field(self) -> np.ndarray:
+        """(N, 3) velocity at every node averaged over the last two steps, as :meth:`velocity` sums it."""
         lattice, dt = self.lattice, self.dtype
         force = self.force.astype(dt)
-        K.velocities(self.h_a, lattice.src, self.kappa, lattice.far, force, self.u)
-        K.velocities(self.h_b, lattice.src, self.kappa, lattice.far, force, self.u_before)
-        self.u += self.u_before
-        self.u *= dt(0.5)
-        return float(np.sqrt((self.u.astype(np.float64) ** 2).sum(axis=1)).max())
+        u = np.empty((lattice.nodes, 3), dtype=dt)
+        u_before = np.empty_like(u)
+        K.velocities(self.h_a, lattice.src, self.kappa, lattice.far, force, u)
+        K.velocities(self.h_b, lattice.src, self.kappa, lattice.far, force, u_before)
+        return 0.5 * (u.astype(np.float64) + u_before)
 
     def limit_speed(self, u_max: float, steps: int) -> float:
-        """Raise on divergence; rescale the flow if faster than U_MAX. The (new) largest speed."""
+        """Raise on divergence; rescale the flow if faster than U_MAX. The factor applied (1: none)."""
         name = np.dtype(self.dtype).name
         if not math.isfinite(u_max):
             raise FloatingPointError(f"lattice Boltzmann diverged after {steps} steps (tau = {self.tau}, "
                                      f"precision {name}). Hint: use tau in [0.55, 5]")
         if u_max <= U_MAX:
-            return u_max
+            return 1.0
         self.rescales += 1
         if self.rescales > MAX_RESCALES:
             # a steady flow needs one or two; a growing mode would be hidden by rescaling
@@ -249,11 +258,12 @@ class _Flow:
                                      f"{name}). Hint: use tau in [0.55, 5], or halfway walls")
         # the scheme is linear in the force: scaling populations and force together is exact
         scale = U_TARGET / u_max
+        # both time levels, so that the velocity of the last two steps stays consistent
         self.h_a *= self.dtype(scale)
-        self.u *= self.dtype(scale)
+        self.h_b *= self.dtype(scale)
         self.force *= scale
         self.g *= scale
-        return u_max * scale
+        return scale
 
 
 class _Convergence:
@@ -287,19 +297,23 @@ def _solve(lattice: _Lattice, axis: int, cell_voxels: int, tau: float, magic: fl
         todo = min(window, max_steps - steps)
         seconds += flow.advance(todo)
         steps += todo
-        u_max = flow.limit_speed(flow.velocity(), steps)
-        converged = check.update(flow.u.astype(np.float64).sum(axis=0) / cell_voxels / flow.g)  # per unit force
+        total, u_max = flow.velocity()
+        scale = flow.limit_speed(u_max, steps)
+        u_max *= scale
+        converged = check.update(total * scale / cell_voxels / flow.g)  # per unit force
     velocity = None
     if keep_velocity:
         velocity = np.zeros(lattice.shape + (3,))
-        velocity[tuple(lattice.coords.T)] = flow.u.astype(np.float64) / flow.g
+        velocity[tuple(lattice.coords.T)] = flow.velocity_field() / flow.g
     mean_u = check.previous if check.previous is not None else np.zeros(3)
     return _Case(mean_u=mean_u, steps=steps, converged=converged, residuals=check.residuals, u_max=u_max,
                  seconds=seconds, velocity=velocity)
 
 
 def _default_window(shape) -> int:
-    return int(min(500, max(50, 2 * max(shape))))
+    # the longest side: against twice that, 11-15 % fewer steps on DEM cells with the error still
+    # under tol/2 (benchmarks/bench_lbm_window.py); a check costs about one step
+    return int(min(250, max(25, max(shape))))
 
 
 def _sealed_cell(solid: np.ndarray, axis: int, wall=True) -> np.ndarray:
@@ -392,7 +406,8 @@ def permeability(solid, voxel_size: float, *, directions: Sequence[int] = (0, 1,
         set-up for comparison -- for each axis the cell is mirrored along it and closed by
         solid walls on the four other faces, giving the diagonal only.
     window : int, optional
-        Steps between convergence checks (default from the cell size).
+        Steps between convergence checks (default: the cell's longest side in voxels, within
+        [25, 250]); a check costs about one time step.
     wall_level : ndarray of float (nx, ny, nz), optional
         A level set of the wall: > 0 in the pore, <= 0 in the solid (any length unit), e.g.
         the signed distance to the grains (:func:`multiscale.voxel.wall_distance`) or
