@@ -3,7 +3,7 @@
 The solver checks convergence every ``window`` steps: it estimates the remaining relative error of
 the mean velocity from the last two changes (extrapolated geometrically) and stops below ``tol``.
 A shorter window stops closer to the step where the estimate first falls below ``tol``, and costs
-one check (about one time step: two pulls, no collision, no field stored) per window. For each
+one check (about two time steps: two pulls, no collision, no field stored) per window. For each
 chosen cell of a finished run directory (the first and the last snapshot, a band and a host cell
 each) this solves the full tensor at the scene's ``lbm_tau`` and ``--tol`` with the window set to
 each multiple of the cell's longest side in ``--windows`` (1: the default since solver 0.4; 2: the

@@ -311,8 +311,8 @@ def _solve(lattice: _Lattice, axis: int, cell_voxels: int, tau: float, magic: fl
 
 
 def _default_window(shape) -> int:
-    # the longest side: against twice that, 11-15 % fewer steps on DEM cells with the error still
-    # under tol/2 (benchmarks/bench_lbm_window.py); a check costs about one step
+    # the longest side: against twice that, 13-15 % fewer steps (median) on DEM cells with the error
+    # still under tol/2 (benchmarks/bench_lbm_window.py); a check costs about two steps
     return int(min(250, max(25, max(shape))))
 
 
@@ -407,7 +407,7 @@ def permeability(solid, voxel_size: float, *, directions: Sequence[int] = (0, 1,
         solid walls on the four other faces, giving the diagonal only.
     window : int, optional
         Steps between convergence checks (default: the cell's longest side in voxels, within
-        [25, 250]); a check costs about one time step.
+        [25, 250]); a check costs about two time steps.
     wall_level : ndarray of float (nx, ny, nz), optional
         A level set of the wall: > 0 in the pore, <= 0 in the solid (any length unit), e.g.
         the signed distance to the grains (:func:`multiscale.voxel.wall_distance`) or
