@@ -78,10 +78,11 @@ def test_one_and_two_ranks_differ_only_by_the_decomposition(small_runs):
 
 
 def test_waiting_rank_sleeps(small_runs):
-    """Rank 1 waits while LIGGGHTS runs on rank 0 alone: under 5 % of a core (OpenMPI's blocking
-    bcast would spin at 100 %)."""
+    """Rank 1 waits while LIGGGHTS runs on rank 0 alone: under 20 % of a core (OpenMPI's blocking
+    bcast would spin at 100 %). Under 5 % on a quiet machine; 5.9 % was seen with another job on
+    the same two cores, so the bound leaves room for load and still tells sleeping from spinning."""
     waiting = small_runs[-1]
-    assert_collective(COMM.rank == 0 or waiting < 0.05, f"rank {COMM.rank} used {100 * waiting:.1f} % of a core")
+    assert_collective(COMM.rank == 0 or waiting < 0.2, f"rank {COMM.rank} used {100 * waiting:.1f} % of a core")
 
 
 def test_atoms_and_contacts_gathered_from_two_ranks(small_runs, shared_tmp):
