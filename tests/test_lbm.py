@@ -290,6 +290,8 @@ def test_sealed_setup_gives_the_diagonal_below_the_periodic_value(small_array):
     ({"tol": 0}, "tol = 0"),
     ({"setup": "open"}, "setup = 'open'"),
     ({"magic": -1}, "magic = -1"),
+    ({"window": 0}, "window = 0"),  # stepped 0 steps per check forever before
+    ({"window": 2.5}, "window = 2.5"),
 ])
 def test_bad_arguments(kwargs, fragment, small_array):
     with pytest.raises(ValueError, match=fragment.replace("(", r"\(")):

@@ -103,7 +103,7 @@ def _check_image(solid) -> np.ndarray:
     return solid
 
 
-def _check_options(voxel_size, directions, tau, magic, tol, max_steps, precision, setup) -> None:
+def _check_options(voxel_size, directions, tau, magic, tol, max_steps, precision, setup, window) -> None:
     if not (isinstance(voxel_size, (int, float)) and math.isfinite(voxel_size) and voxel_size > 0):
         raise ValueError(f"voxel_size = {voxel_size!r}: must be a finite length > 0 [m]")
     if not directions or any(d not in (0, 1, 2) for d in directions) or len(set(directions)) != len(directions):
@@ -117,6 +117,9 @@ def _check_options(voxel_size, directions, tau, magic, tol, max_steps, precision
         raise ValueError(f"tol = {tol!r}: must lie in (0, 1), e.g. 1e-6")
     if max_steps < 1:
         raise ValueError(f"max_steps = {max_steps!r}: must be >= 1")
+    if window is not None and (isinstance(window, bool) or not isinstance(window, (int, np.integer)) or window < 1):
+        raise ValueError(f"window = {window!r}: must be a whole number of steps >= 1, or None for the "
+                         "default (the cell's longest side)")
     if precision not in ("float32", "float64"):
         raise ValueError(f"precision = {precision!r}: must be 'float32' or 'float64'")
     if setup not in ("periodic", "sealed"):
@@ -437,7 +440,7 @@ def permeability(solid, voxel_size: float, *, directions: Sequence[int] = (0, 1,
     Guo, Zheng and Shi (2002), Phys. Rev. E 65, 046308 (forcing).
     """
     solid = _check_image(solid)
-    _check_options(voxel_size, tuple(directions), tau, magic, tol, max_steps, precision, setup)
+    _check_options(voxel_size, tuple(directions), tau, magic, tol, max_steps, precision, setup, window)
     level = None if wall_level is None else _check_level(wall_level, solid)
     dtype = np.float64 if precision == "float64" else np.float32
     cell = _Cell(solid, level, setup)
