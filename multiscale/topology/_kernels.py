@@ -84,3 +84,17 @@ def box_members(x, lo, edge, period, periodic, out):  # pragma: no cover - compi
                 inside = False
                 break
         out[p] = inside
+
+
+@nb.njit(cache=True)
+def box_cut(indptr, indices, member):  # pragma: no cover - compiled
+    """Grains with ``member`` set, and the edges from them to grains without (CSR adjacency)."""
+    count = 0
+    cut = 0
+    for i in range(member.shape[0]):
+        if member[i]:
+            count += 1
+            for k in range(indptr[i], indptr[i + 1]):
+                if not member[indices[k]]:
+                    cut += 1
+    return count, cut

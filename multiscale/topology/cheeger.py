@@ -220,17 +220,14 @@ def cheeger_sampling(graph: nx.Graph, particles: Particles, centers_in, centers_
         for size, edge in zip(sizes, edges):
             for c in centers[rng.integers(0, len(centers), samples)]:
                 _kernels.box_members(particles.x, c - edge / 2, edge, particles.period, particles.periodic, member)
-                idx = np.flatnonzero(member)
-                if idx.size == 0:
+                count, cut = _kernels.box_cut(adjacency.indptr, adjacency.indices, member)
+                if count == 0:
                     n_empty += 1
                     continue
-                if 2 * idx.size > n:
+                if 2 * count > n:
                     n_large += 1
                     continue
-                neighbours = adjacency.indices[np.concatenate(
-                    [np.arange(adjacency.indptr[i], adjacency.indptr[i + 1]) for i in idx])]
-                cut = int(np.count_nonzero(~member[neighbours]))
-                rows.append((size, inside, idx.size, cut, cut / idx.size))
+                rows.append((size, inside, count, cut, cut / count))
     if n_empty:
         log.info("cheeger_sampling: %d of %d boxes held no grain and were left out", n_empty,
                  2 * samples * len(sizes))
