@@ -12,7 +12,7 @@ reports steps, seconds and the error |k - k_ref| / |k_ref| (Frobenius), and per 
 cells of the steps and seconds relative to the last window of ``--windows``.
 
 Run: ``python3 benchmarks/bench_lbm_window.py [--run runs/demo] [--tol 1e-5] [--tau 0.65] [--windows 1,2]``;
-writes ``benchmarks/results/bench_lbm_window_<run name>.json``.
+writes ``benchmarks/results/bench_lbm_window_<run name>_tol<tol>.json``.
 """
 
 from __future__ import annotations
@@ -80,7 +80,7 @@ def main() -> None:
         print(f"window {multiple:g} x side: steps {summary[f'{multiple:g}']['steps_ratio_median']:.2f}x, "
               f"seconds {summary[f'{multiple:g}']['seconds_ratio_median']:.2f}x of {multiples[-1]:g} x side "
               f"(median), largest error {summary[f'{multiple:g}']['error_max']:.2e}")
-    write_result(f"bench_lbm_window_{args.run.name}", {
+    write_result(f"bench_lbm_window_{args.run.name}_tol{args.tol:g}", {
         "run": str(args.run), "voxel_size": voxel, "tol": args.tol, "tau": args.tau, "reference": REFERENCE,
         "repeats": args.repeats,
         "rows": rows, "summary": summary, "machine": machine()})

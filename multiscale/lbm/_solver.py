@@ -7,6 +7,7 @@ import logging
 import math
 import time
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Sequence
 
 import numpy as np
@@ -165,8 +166,10 @@ class _Lattice:
     def nodes(self) -> int:
         return self.coords.shape[0]
 
+    @cached_property
     def widest_pore(self) -> float:
-        """Largest distance from a fluid voxel to the solid [voxels], at least 1."""
+        """Largest distance from a fluid voxel to the solid [voxels], at least 1 (once per lattice:
+        the load cases of a cell share it)."""
         from scipy.ndimage import distance_transform_edt
 
         fluid = np.zeros(self.shape, bool)
@@ -196,7 +199,7 @@ class _Flow:
         self.omega_plus = 1.0 / tau
         self.omega_minus = 1.0 / (0.5 + magic / (tau - 0.5))
         # body force for a lattice speed near U_TARGET in the widest pore (pipe estimate g r^2 / (4 nu))
-        self.g = U_TARGET * 4.0 * nu / lattice.widest_pore() ** 2
+        self.g = U_TARGET * 4.0 * nu / lattice.widest_pore ** 2
         self.force = np.zeros(3)
         self.force[axis] = self.g
         self.h_a = np.zeros((lattice.nodes, 19), dtype=dtype)
