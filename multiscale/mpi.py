@@ -9,9 +9,9 @@ waiting forever in the next collective call.
 from __future__ import annotations
 
 import time
-from typing import Any, Callable
+from typing import Any, Callable, Iterable
 
-__all__ = ["world", "collective", "quiet_barrier", "allreduce_max", "gather_errors"]
+__all__ = ["world", "collective", "round_robin", "quiet_barrier", "allreduce_max", "gather_errors"]
 
 #: Sleep between two polls of a waiting rank [s]: about 0.1 % of a core.
 POLL = 0.05
@@ -82,6 +82,68 @@ def collective(comm: Any, fn: Callable[[], Any]) -> Any:
     if error is not None:
         raise error
     return result
+
+
+def round_robin(comm: Any, n: int, work: Callable[[int], Any], *, root: int | None = None,
+                loop: Callable[[range], Iterable[int]] | None = None) -> list | None:
+    """``work(k)`` for k = 0 .. n-1, item k on rank ``k % size``; the results in order.
+
+    A rank stops at its first error; after every rank is done (those done first sleep in
+    :func:`quiet_barrier`) the error of the lowest such rank is raised on every rank, so that no
+    rank waits forever in a later collective call.
+
+    Parameters
+    ----------
+    comm : mpi4py communicator
+        The ranks; every one of them must call this.
+    n : int
+        Number of items.
+    work : callable
+        ``work(k)`` computes item k on the rank that owns it; its result and its errors must pickle.
+    root : int, optional
+        The rank that gets the results (the others get ``None``); every rank by default.
+    loop : callable, optional
+        Wraps this rank's ``range`` of items, e.g. in a progress bar.
+
+    Returns
+    -------
+    list or None
+        ``[work(0), ..., work(n - 1)]`` on every rank, or on ``root`` only.
+
+    Raises
+    ------
+    Exception
+        The first error ``work`` raised (lowest rank), on every rank.
+
+    Examples
+    --------
+    >>> class One:  # a one-rank communicator
+    ...     rank, size = 0, 1
+    ...     def allgather(self, value):
+    ...         return [value]
+    >>> round_robin(One(), 3, lambda k: k * k)
+    [0, 1, 4]
+    """
+    mine, error = {}, None
+    items = range(comm.rank, n, comm.size)
+    for k in items if loop is None else loop(items):
+        try:
+            mine[k] = work(k)
+        except Exception as exc:  # noqa: BLE001 - raised on every rank below
+            error = exc
+            break
+    quiet_barrier(comm)  # ranks done first sleep here instead of spinning in the gather
+    first = next((e for e in comm.allgather(error) if e is not None), None)
+    if first is not None:
+        raise first
+    if root is None:
+        parts = comm.allgather(mine)
+    else:
+        parts = comm.gather(mine, root=root)
+        if comm.rank != root:
+            return None
+    merged = {k: v for part in parts for k, v in part.items()}
+    return [merged[k] for k in range(n)]
 
 
 def allreduce_max(comm: Any, value: float) -> float:

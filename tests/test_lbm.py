@@ -307,6 +307,14 @@ def test_bad_images():
         lbm.permeability(np.ones((4, 4, 4), bool), -1.0)
 
 
+def test_a_failing_cell_is_named_in_the_error():
+    from mpi4py import MPI
+
+    cells = [sphere_array(8, 0.216)[0], np.zeros((8, 8, 8), bool), sphere_array(8, 0.125)[0]]
+    with pytest.raises(ValueError, match="^cell 1: ValueError: solid: the cell has no solid voxel"):
+        lbm.permeability_cells(cells, 1e-4, comm=MPI.COMM_SELF, tol=1e-3)
+
+
 @pytest.mark.mpi
 def test_cells_spread_over_ranks_match_serial():
     from mpi4py import MPI

@@ -49,22 +49,14 @@ def permeability_cells(images: Sequence[np.ndarray], voxel_size: float, *, comm=
 
         comm = MPI.COMM_WORLD
     from multiscale._console import progress
-    from multiscale.mpi import quiet_barrier
+    from multiscale.mpi import round_robin
 
-    mine = {}
-    error = None
-    for i in progress(range(comm.rank, len(images), comm.size), "lbm cells", disable=comm.rank != 0):
+    def solve(i: int) -> PermeabilityResult:
         try:
             level = None if wall_levels is None else wall_levels[i]
-            mine[i] = permeability(images[i], voxel_size, wall_level=level, **kwargs)
-        except Exception as exc:  # noqa: BLE001 - raised on every rank below
-            error = f"cell {i}: {type(exc).__name__}: {exc}"
-            break
-    quiet_barrier(comm)  # a rank done first sleeps here instead of spinning in the allgather
-    errors = [e for e in comm.allgather(error) if e]
-    if errors:
-        raise ValueError(errors[0])
-    merged = {}
-    for part in comm.allgather(mine):
-        merged.update(part)
-    return [merged[i] for i in range(len(images))]
+            return permeability(images[i], voxel_size, wall_level=level, **kwargs)
+        except Exception as exc:  # noqa: BLE001 - named by its cell, raised on every rank
+            raise ValueError(f"cell {i}: {type(exc).__name__}: {exc}") from None
+
+    return round_robin(comm, len(images), solve,
+                       loop=lambda items: progress(items, "lbm cells", disable=comm.rank != 0))

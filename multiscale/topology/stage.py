@@ -186,30 +186,6 @@ def _snapshot(scene: Scene, meta: dict, solids, snap: dict, dem_dir: Path | None
              "cheeger": cheeger}, files)
 
 
-def _spread(comm, n: int, work) -> list:
-    """``work(k)`` for k in 0 .. n-1, snapshot k on rank ``k % size``; the results in order on rank 0 (the
-    other ranks get ``None``). An error on any rank is raised on every rank."""
-    from multiscale._console import progress
-    from multiscale.mpi import quiet_barrier
-
-    mine, error = {}, None
-    for k in progress(range(comm.rank, n, comm.size), "topology", disable=comm.rank != 0):
-        try:
-            mine[k] = work(k)
-        except Exception as exc:  # noqa: BLE001 - raised on every rank below
-            error = exc
-            break
-    quiet_barrier(comm)  # ranks that finish first sleep instead of spinning in the gather
-    first = next((e for e in comm.allgather(error) if e is not None), None)
-    if first is not None:
-        raise first
-    parts = comm.gather(mine, root=0)
-    if comm.rank != 0:
-        return None
-    merged = {k: v for part in parts for k, v in part.items()}
-    return [merged[k] for k in range(n)]
-
-
 def topology_stage(scene: Scene, out: Path, cells_dir: Path, dem_dir: Path | None, comm=None) -> dict:
     """Run the ``topology`` stage into ``out``; returns its summary.
 
@@ -245,13 +221,17 @@ def topology_stage(scene: Scene, out: Path, cells_dir: Path, dem_dir: Path | Non
     ValueError
         When the band or the host holds no grain centre for the Cheeger sampling.
     """
-    from multiscale.mpi import collective, world
+    from multiscale._console import progress
+    from multiscale.mpi import collective, round_robin, world
 
     comm = comm or world()
     out = Path(out)
     meta, images = load_cells(cells_dir)
     snaps = meta["snapshots"]
-    done = _spread(comm, len(snaps), lambda k: _snapshot(scene, meta, images[snaps[k]["label"]], snaps[k], dem_dir))
+    # snapshot k on rank k % size, the results on rank 0, which writes them
+    done = round_robin(comm, len(snaps), lambda k: _snapshot(scene, meta, images[snaps[k]["label"]], snaps[k],
+                                                             dem_dir),
+                       root=0, loop=lambda items: progress(items, "topology", disable=comm.rank != 0))
     return collective(comm, lambda: _write(out, meta, done))
 
 
