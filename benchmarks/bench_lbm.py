@@ -71,15 +71,21 @@ def _pull(h_in, h_out, src, opposite):  # pragma: no cover - compiled
             h_out[n, q] = h_in[s, q] if s >= 0 else h_in[n, opposite[q]]
 
 
-def pull_ceiling(image, threads: int, precision: str, steps: int = 50) -> float:
+def streaming_table(image) -> np.ndarray:
+    """The solver's streaming table of ``image`` (``src[n, q]``, -1 at a solid link)."""
+    from multiscale.lbm import _kernels as K
+
+    index, coords = K.node_index(np.ascontiguousarray(~image))
+    return K.source_table(index, coords, K.E)
+
+
+def pull_ceiling(src, threads: int, precision: str, steps: int = 50) -> float:
     """M fluid-node updates/s of the streaming alone: every population gathered through the
-    solver's own table of ``image`` and stored, no collision (median of 3 runs of ``steps``)."""
+    streaming table ``src`` and stored, no collision (median of 3 runs of ``steps``)."""
     from multiscale.lbm import _kernels as K
 
     numba.set_num_threads(threads)
-    index, coords = K.node_index(np.ascontiguousarray(~image))
-    src = K.source_table(index, coords, K.E)
-    h_in = np.zeros((coords.shape[0], 19), dtype=precision)
+    h_in = np.zeros((src.shape[0], 19), dtype=precision)
     h_out = np.zeros_like(h_in)
     _pull(h_in, h_out, src, K.OPPOSITE)
     rates = []
@@ -88,7 +94,7 @@ def pull_ceiling(image, threads: int, precision: str, steps: int = 50) -> float:
         for _ in range(steps):
             _pull(h_in, h_out, src, K.OPPOSITE)
             h_in, h_out = h_out, h_in
-        rates.append(coords.shape[0] * steps / (time.perf_counter() - start) / 1e6)
+        rates.append(src.shape[0] * steps / (time.perf_counter() - start) / 1e6)
     return statistics.median(rates)
 
 
@@ -110,8 +116,9 @@ def boolean_packing(side: int, diameter: float, porosity: float, seed: int) -> t
 
 
 def speed_row(image, level, threads: int, walls: str, precision: str, runs: int, steps: int) -> dict:
-    """MFLUPS of ``runs`` runs of ``steps`` steps, each paired with a bandwidth measurement."""
+    """MFLUPS of ``runs`` runs of ``steps`` steps, each paired with a bandwidth and a pull-ceiling measurement."""
     wall_level = level if walls == "interpolated" else None
+    src = streaming_table(image)
     # a fixed number of steps: tol is unreachable, max_steps bounds the run; the first run compiles
     numba.set_num_threads(threads)
     lbm.permeability(image, 1.0, directions=(0,), precision=precision, max_steps=20, tol=1e-15,
@@ -119,7 +126,7 @@ def speed_row(image, level, threads: int, walls: str, precision: str, runs: int,
     mflups, fractions, ceilings = [], [], []
     for _ in range(runs):
         roof = roofline(bandwidth(threads, repeats=3), precision)
-        ceilings.append(pull_ceiling(image, threads, precision))
+        ceilings.append(pull_ceiling(src, threads, precision))
         numba.set_num_threads(threads)
         mflups.append(lbm.permeability(image, 1.0, directions=(0,), precision=precision, max_steps=steps,
                                        tol=1e-15, window=100, wall_level=wall_level).mflups)

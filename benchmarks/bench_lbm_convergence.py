@@ -45,11 +45,16 @@ def chosen_cells(run: Path, last_only: bool) -> tuple[list[dict], float]:
     return cells, meta["voxel_size"]
 
 
-def solve(cell: dict, voxel: float, tau: float, tol: float) -> tuple[np.ndarray, int, float]:
-    """k [m^2], total steps of the three load cases and seconds of one tensor."""
-    start = time.perf_counter()
-    result = permeability(cell["solid"], voxel, tau=tau, tol=tol, wall_level=cell["level"])
-    return result.k, sum(result.steps.values()), time.perf_counter() - start
+def solve(cell: dict, voxel: float, tau: float, tol: float, window: int | None = None,
+          repeats: int = 1) -> tuple[np.ndarray, int, float]:
+    """k [m^2], total steps of the three load cases and seconds of one tensor (median of ``repeats``
+    solves; ``window``: the solver's check interval, its default if None)."""
+    seconds = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        result = permeability(cell["solid"], voxel, tau=tau, tol=tol, wall_level=cell["level"], window=window)
+        seconds.append(time.perf_counter() - start)
+    return result.k, sum(result.steps.values()), statistics.median(seconds)
 
 
 def main() -> None:

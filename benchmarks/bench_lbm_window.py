@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import logging
 import statistics
-import time
 from pathlib import Path
 
 import numpy as np
@@ -28,18 +27,7 @@ import numpy as np
 from multiscale.lbm import permeability
 
 from _common import machine, write_result
-from bench_lbm_convergence import REFERENCE, chosen_cells
-
-
-def solve(cell: dict, voxel: float, tau: float, tol: float, window: int | None,
-          repeats: int = 1) -> tuple[np.ndarray, int, float]:
-    """k [m^2], total steps of the three load cases and seconds of one tensor (median of ``repeats``)."""
-    seconds = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        result = permeability(cell["solid"], voxel, tau=tau, tol=tol, wall_level=cell["level"], window=window)
-        seconds.append(time.perf_counter() - start)
-    return result.k, sum(result.steps.values()), statistics.median(seconds)
+from bench_lbm_convergence import REFERENCE, chosen_cells, solve
 
 
 def main() -> None:
