@@ -315,6 +315,22 @@ def test_a_failing_cell_is_named_in_the_error():
         lbm.permeability_cells(cells, 1e-4, comm=MPI.COMM_SELF, tol=1e-3)
 
 
+def test_only_the_kept_cells_keep_their_fields():
+    # the lbm stage's figures take their fields from the one solve of every cell: the kept cell's
+    # result is the plain one plus its field
+    from mpi4py import MPI
+
+    cells = [sphere_array(8, 0.216)[0], sphere_array(8, 0.125)[0]]
+    plain, kept = lbm.permeability_cells(cells, 1e-4, comm=MPI.COMM_SELF, tol=1e-5, keep=[1])
+    assert plain.velocity is None and sorted(kept.velocity) == [0, 1, 2]
+    assert np.array_equal(kept.k, lbm.permeability(cells[1], 1e-4, tol=1e-5).k)
+    assert kept.velocity[0].reshape(-1, 3).mean(axis=0) == pytest.approx(kept.k[:, 0], rel=1e-12)
+    for bad, fragment in (({"keep": [2]}, r"keep = \[2\]: indices must lie in \[0, 2\)"),
+                          ({"keep": [0], "keep_velocity": True}, "pass one")):
+        with pytest.raises(ValueError, match=fragment):
+            lbm.permeability_cells(cells, 1e-4, comm=MPI.COMM_SELF, **bad)
+
+
 @pytest.mark.mpi
 def test_cells_spread_over_ranks_match_serial():
     from mpi4py import MPI

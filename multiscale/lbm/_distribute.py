@@ -12,7 +12,8 @@ __all__ = ["permeability_cells"]
 
 
 def permeability_cells(images: Sequence[np.ndarray], voxel_size: float, *, comm=None,
-                       wall_levels: Sequence[np.ndarray] | None = None, **kwargs) -> list[PermeabilityResult]:
+                       wall_levels: Sequence[np.ndarray] | None = None, keep: Sequence[int] = (),
+                       **kwargs) -> list[PermeabilityResult]:
     """:func:`~multiscale.lbm.permeability` of many independent unit cells, spread over the ranks of ``comm``.
 
     Cell i runs on rank ``i % size`` (numba threads inside each rank); every rank returns
@@ -28,6 +29,9 @@ def permeability_cells(images: Sequence[np.ndarray], voxel_size: float, *, comm=
         Default ``MPI.COMM_WORLD``.
     wall_levels : sequence of ndarray, optional
         Each cell's ``wall_level`` (sub-voxel walls); one per image.
+    keep : sequence of int
+        Indices of the images whose velocity fields are kept (``keep_velocity`` for those alone),
+        e.g. the cells a figure shows: their flows need no second solve.
     **kwargs
         Passed to :func:`~multiscale.lbm.permeability`.
 
@@ -40,10 +44,15 @@ def permeability_cells(images: Sequence[np.ndarray], voxel_size: float, *, comm=
     ------
     ValueError
         On every rank, with the first failing cell's index and error, or when ``wall_levels``
-        and ``images`` differ in length.
+        and ``images`` differ in length, or ``keep`` names no image.
     """
     if wall_levels is not None and len(wall_levels) != len(images):
         raise ValueError(f"wall_levels: {len(wall_levels)} level sets for {len(images)} images")
+    keep = set(keep)
+    if any(not 0 <= i < len(images) for i in keep):
+        raise ValueError(f"keep = {sorted(keep)}: indices must lie in [0, {len(images)}) (one per image)")
+    if keep and "keep_velocity" in kwargs:
+        raise ValueError("keep and keep_velocity: pass one (keep_velocity keeps every image's field)")
     if comm is None:
         from mpi4py import MPI
 
@@ -54,7 +63,8 @@ def permeability_cells(images: Sequence[np.ndarray], voxel_size: float, *, comm=
     def solve(i: int) -> PermeabilityResult:
         try:
             level = None if wall_levels is None else wall_levels[i]
-            return permeability(images[i], voxel_size, wall_level=level, **kwargs)
+            kept = {"keep_velocity": True} if i in keep else {}
+            return permeability(images[i], voxel_size, wall_level=level, **kept, **kwargs)
         except Exception as exc:  # noqa: BLE001 - named by its cell, raised on every rank
             raise ValueError(f"cell {i}: {type(exc).__name__}: {exc}") from None
 

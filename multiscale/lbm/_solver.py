@@ -190,6 +190,20 @@ class _Case:
     velocity: np.ndarray | None
 
 
+def _velocities(h: np.ndarray, lattice: _Lattice, kappa: np.ndarray, force: np.ndarray) -> np.ndarray:
+    """(N, 3) velocity ``u = sum h e + F/2`` (float64) of the populations that the next step pulls
+    from the post-collision ``h``, through the same streaming and wall rule as the step kernels.
+    numpy: only the kept fields of a few cells need it, and a compiled kernel took 3 s to compile."""
+    src, nodes, q = lattice.src, np.arange(lattice.nodes)[:, None], np.arange(19)[None, :]
+    fluid = src >= 0
+    pulled = np.where(fluid, h[np.where(fluid, src, nodes), q], h[nodes, K.OPPOSITE[q]]).astype(np.float64)
+    if len(kappa):
+        link = np.where(fluid, 0, -src - 1)
+        # CLI at the wall links (kappa = 0: halfway), as in the step kernels
+        pulled += np.where(fluid, 0.0, kappa[link] * (h[lattice.far[link], K.OPPOSITE[q]] - h[nodes, q]))
+    return pulled @ K.E.astype(np.float64) + 0.5 * force
+
+
 class _Flow:
     """Populations of one load case, two time levels, and the force driving them (lattice units)."""
 
@@ -240,13 +254,8 @@ class _Flow:
 
     def velocity_field(self) -> np.ndarray:
         """(N, 3) velocity at every node averaged over the last two steps, as :meth:`velocity` sums it."""
-        lattice, dt = self.lattice, self.dtype
-        force = self.force.astype(dt)
-        u = np.empty((lattice.nodes, 3), dtype=dt)
-        u_before = np.empty_like(u)
-        K.velocities(self.h_a, lattice.src, self.kappa, lattice.far, force, u)
-        K.velocities(self.h_b, lattice.src, self.kappa, lattice.far, force, u_before)
-        return 0.5 * (u.astype(np.float64) + u_before)
+        return 0.5 * (_velocities(self.h_a, self.lattice, self.kappa, self.force)
+                      + _velocities(self.h_b, self.lattice, self.kappa, self.force))
 
     def limit_speed(self, u_max: float, steps: int) -> float:
         """Raise on divergence; rescale the flow if faster than U_MAX. The factor applied (1: none)."""

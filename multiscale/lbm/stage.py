@@ -87,8 +87,8 @@ def lbm_stage(scene: Scene, out: Path, cells_dir: Path, comm) -> dict:
     tol, precision, tau = scene.analysis.lbm_tol, scene.analysis.lbm_precision, scene.analysis.lbm_tau
     solver = {"comm": comm, "tol": tol, "precision": precision, "tau": tau}
     voxel = meta["voxel_size"]
-    results = permeability_cells(flat, voxel, wall_levels=flat_levels, **solver)
-    last = meta["snapshots"][-1]
+    last_s = len(meta["snapshots"]) - 1
+    last = meta["snapshots"][last_s]
     regions = cell_regions(last["cells"])
     chosen = []  # (name, cell index) for the streamline figures
     for region in ("band", "host"):
@@ -96,10 +96,11 @@ def lbm_stage(scene: Scene, out: Path, cells_dir: Path, comm) -> dict:
             chosen.append((region, regions.index(region)))
     if not chosen:
         chosen = [(f"cell{c}", c) for c in range(min(2, len(regions)))]
-    solids = [images[last["label"]][c] for _, c in chosen]
-    chosen_levels = [None if levels is None else levels[last["label"]][c] for _, c in chosen]
-    flows = permeability_cells(solids, voxel, directions=(STREAMLINE_AXIS,), keep_velocity=True,
-                               wall_levels=chosen_levels, **solver)
+    # the figures' cells keep their fields in the one solve of every cell
+    shown = [where.index((last_s, c)) for _, c in chosen]
+    results = permeability_cells(flat, voxel, wall_levels=flat_levels, keep=shown, **solver)
+    solids = [flat[i] for i in shown]
+    flows = [results[i] for i in shown]
 
     def write() -> dict:
         snapshots = [{"strain": snap["strain"], "label": snap["label"], "cells": []} for snap in meta["snapshots"]]
