@@ -408,6 +408,23 @@ def test_generated_kernels_are_cached_on_disk_for_the_next_process():
     assert all(hits > 0 and misses == 0 for hits, misses in runs[1]["stats"].values()), runs[1]
 
 
+@pytest.mark.parametrize("precision,walls", [("float64", "interpolated"), ("float32", "halfway")])
+def test_compile_jobs_compile_what_a_solve_runs(precision, walls):
+    # permeability_cells lets each rank compile some kernels and load the others' from the disk
+    # cache: a job that compiled another signature than a solve calls would help no rank
+    dispatchers = [getattr(_kernels, name) for name in ("trt_step", "trt_step_interpolated", "velocity_moments",
+                                                        "wrap_labels", "node_index", "source_table", "boundary_links")]
+    image = sphere_array(8, 0.216)[0]
+    level = sphere_array_level(8, 0.216) if walls == "interpolated" else None
+    lbm.permeability(image, 1.0, directions=(0,), max_steps=10, precision=precision, wall_level=level)
+    used = [set(d.signatures) for d in dispatchers]
+    jobs = _kernels.compile_jobs(precision, walls == "interpolated")
+    for job in jobs:
+        job()
+    assert [set(d.signatures) for d in dispatchers] == used
+    assert len(jobs) == 6
+
+
 def test_kernel_cache_folder_falls_back_and_refuses_shared_folders(tmp_path, monkeypatch):
     from multiscale.lbm import _cache
 

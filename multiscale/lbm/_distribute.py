@@ -58,7 +58,14 @@ def permeability_cells(images: Sequence[np.ndarray], voxel_size: float, *, comm=
 
         comm = MPI.COMM_WORLD
     from multiscale._console import progress
+    from multiscale.lbm._kernels import compile_jobs
     from multiscale.mpi import round_robin
+
+    # on a fresh kernel cache each rank compiles some kernels and loads the others' from disk
+    precision = kwargs.get("precision", "float64")
+    if precision in ("float64", "float32"):  # others fail in permeability, named by their cell
+        jobs = compile_jobs(precision, wall_levels is not None)
+        round_robin(comm, len(jobs), lambda i: jobs[i]())
 
     def solve(i: int) -> PermeabilityResult:
         try:

@@ -285,3 +285,41 @@ trt_step_interpolated = _compile(_namespace["trt_step_interpolated"])
 #: ``partial[c] = (sum u_x, sum u_y, sum u_z, max |u|^2)`` over chunk c of the nodes, u the velocity
 #: averaged over the time levels in ``h_a`` and ``h_b`` (float64 sums whatever the precision).
 velocity_moments = _compile(_namespace["velocity_moments"])
+
+
+def compile_jobs(precision: str, interpolated: bool) -> list:
+    """One call per kernel that a cell solve of ``precision`` compiles, on a one-node dummy lattice
+    with the argument types the driver passes, costliest first: ranks that share a cache can
+    compile one each and load the others' from disk (``permeability_cells``) instead of every rank
+    compiling them all on a fresh cache (10.5 s on this machine; about 5 s split over 2 ranks).
+
+    Parameters
+    ----------
+    precision : {"float64", "float32"}
+        Floating type of the populations.
+    interpolated : bool
+        Sub-voxel walls (the interpolated step) or halfway walls (the plain step).
+
+    Returns
+    -------
+    list of callable
+        Each compiles (or loads) one kernel when called; results are discarded.
+    """
+    dt = np.dtype(precision).type
+    h = np.zeros((1, 19), dtype=dt)
+    src = np.zeros((1, 19), dtype=np.int32)  # the node streams into itself: every link fluid
+    kappa, far = np.zeros(1, dtype=dt), np.zeros(1, dtype=np.int32)
+    force, partial = np.zeros(3), np.zeros((64, 4))
+    coords, shape = np.zeros((1, 3), dtype=np.int32), np.ones(3, dtype=np.int64)
+    if interpolated:
+        def step():
+            trt_step_interpolated(h, h.copy(), src, kappa, far, 1.0, 1.0, force)
+    else:
+        def step():
+            trt_step(h, h.copy(), src, 1.0, 1.0, force)
+    return [step,
+            lambda: velocity_moments(h, h, src, kappa, far, force, partial),
+            lambda: wrap_labels(src, E, coords, shape),
+            lambda: node_index(np.ones((1, 1, 1), dtype=np.bool_)),
+            lambda: source_table(np.zeros((1, 1, 1), dtype=np.int32), coords, E),
+            lambda: boundary_links(src, coords, np.zeros((1, 1, 1)), shape, E, OPPOSITE)]
