@@ -33,7 +33,7 @@ from multiscale.lbm import _kernels as K
 from multiscale.lbm._solver import _Cell, _Convergence, _default_window, _Flow
 from multiscale.rundir import cell_regions, load_cells, load_levels, stage_dir
 
-from _common import machine, write_result
+from _common import write_result
 
 REFERENCE = {"tau": 1.0, "tol": 1e-7}
 MAGIC = 3 / 16
@@ -147,11 +147,9 @@ def main() -> None:
     summary = {"snapshot_over_cold_median": statistics.median(r["snapshot_over_cold"] for r in rows),
                "coarse_over_cold_median": statistics.median(r["coarse_over_cold"] for r in rows),
                "largest_error": {k: max(r[f"{k}_error"] for r in rows) for k in ("cold", "snapshot", "coarse_start")}}
-    print(summary)
-    path = write_result(f"bench_lbm_warm_start_{args.run.name}",
+    write_result(f"bench_lbm_warm_start_{args.run.name}",
                         {"run": str(args.run), "snapshots": [before, now], "tau": args.tau, "tol": args.tol,
-                         "reference": REFERENCE, "rows": rows, "summary": summary, "machine": machine()})
-    print(f"wrote {path}")
+                         "reference": REFERENCE, "rows": rows, "summary": summary})
 
 
 if __name__ == "__main__":
