@@ -30,12 +30,12 @@ from pathlib import Path
 import numpy as np
 
 from multiscale.lbm import _kernels as K
-from multiscale.lbm._solver import _Cell, _Convergence, _default_window, _Flow
+from multiscale.lbm._solver import _Cell, _default_window, _drive, _Flow
 from multiscale.rundir import cell_regions, load_cells, load_levels, stage_dir
 
 from _common import write_result
+from bench_lbm_convergence import REFERENCE
 
-REFERENCE = {"tau": 1.0, "tol": 1e-7}
 MAGIC = 3 / 16
 
 
@@ -49,19 +49,9 @@ def solve_case(lattice, axis: int, cell_voxels: int, tau: float, tol: float, sta
         # post-collision populations at the linear equilibrium of u (the pull then gives u - F/2 + F/2)
         flow.h_a[:] = 3.0 * K.W[None, :] * ((u - 0.5 * flow.force) @ K.E.T.astype(float))
         flow.h_b[:] = flow.h_a
-    check = _Convergence(tol)
-    window, steps, converged = _default_window(lattice.shape), 0, False
-    while not converged and steps < 200_000:
-        flow.advance(window)
-        steps += window
-        total, u_max = flow.velocity()
-        scale = flow.limit_speed(u_max, steps)
-        converged = check.update(total * scale / cell_voxels / flow.g)
-    field = None
-    if keep:
-        field = np.zeros(lattice.shape + (3,))
-        field[tuple(lattice.coords.T)] = flow.velocity_field() / flow.g
-    return check.previous, steps, field
+    # the solver's own loop and check from this state
+    case = _drive(flow, cell_voxels, tol, 200_000, keep, _default_window(lattice.shape))
+    return case.mean_u, case.steps, case.velocity
 
 
 def solve_cell(solid, level, tau: float, tol: float, starts=None, keep: bool = False) -> dict:

@@ -291,7 +291,7 @@ def compile_jobs(precision: str, interpolated: bool) -> list:
     """One call per kernel that a cell solve of ``precision`` compiles, on a one-node dummy lattice
     with the argument types the driver passes, costliest first: ranks that share a cache can
     compile one each and load the others' from disk (``permeability_cells``) instead of every rank
-    compiling them all on a fresh cache (10.5 s on this machine; about 5 s split over 2 ranks).
+    compiling them all on a fresh cache (on 2 ranks here: 4.5-4.9 s split, 8.8-10.0 s each compiling all).
 
     Parameters
     ----------

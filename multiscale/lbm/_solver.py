@@ -304,8 +304,13 @@ class _Convergence:
 
 def _solve(lattice: _Lattice, axis: int, cell_voxels: int, tau: float, magic: float, tol: float,
            max_steps: int, dtype, keep_velocity: bool, window: int) -> _Case:
-    """Drive the flow along ``axis`` to steady state; mean velocity over ``cell_voxels`` voxels."""
-    flow = _Flow(lattice, axis, tau, magic, dtype)
+    """Drive the flow along ``axis`` from rest to steady state; mean velocity over ``cell_voxels`` voxels."""
+    return _drive(_Flow(lattice, axis, tau, magic, dtype), cell_voxels, tol, max_steps, keep_velocity, window)
+
+
+def _drive(flow: _Flow, cell_voxels: int, tol: float, max_steps: int, keep_velocity: bool, window: int) -> _Case:
+    """Advance ``flow`` from its present state until the check meets ``tol`` or ``max_steps`` is reached."""
+    lattice = flow.lattice
     check = _Convergence(tol)
     steps, seconds, u_max, converged = 0, 0.0, 0.0, False
     while steps < max_steps and not converged:
