@@ -2,14 +2,16 @@
 
 In one run (each a median of ``--repeats`` where cheap):
 (i)   LBM: time of one converged load case (tol 1e-4) vs cell voxels, sides 32 ... 160 at porosity
-      0.35 and 12 voxels per grain; and vs porosity at 64^3;
+      0.35, with the paper scene's voxels per d50 as the grain diameter and its LBM settings (tau,
+      wall rule, precision); and vs porosity at 64^3;
 (ii)  FEM: time of the upscaling vs dofs, direct (MUMPS) and iterative (GMRES + AMG);
 (iii) DEM: wall time of the DEM stage vs grain count (tiny-like scenes, 1 LIGGGHTS rank, 2 % shear);
 (iv)  end to end: the whole pipeline vs grain count (tiny-like scenes, 12 % shear).
 Exponents are least-squares slopes in log-log. The paper scene (scenes/paper.toml: 129,000 grains,
 18 cells of 64^3 voxels, 7 snapshots) is extrapolated from them: DEM time ~ N^b, LBM time = cells x
 snapshots x (time of a 64^3 tensor, measured here), split over ranks with the parallel fraction of
-LIGGGHTS measured from 1 and 2 ranks (Amdahl) and ideal for the independent LBM cells.
+LIGGGHTS measured from 1 and 2 ranks (Amdahl) and ideal for the independent LBM cells. The
+measured end-to-end run of the paper scene (``reproductions/paper``) is the check of this model.
 
 Run: ``python3 benchmarks/bench_scaling.py [--quick]``; writes ``benchmarks/results/bench_scaling.json``
 and ``bench_scaling.png``.
@@ -19,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import tempfile
 import time
 from pathlib import Path
@@ -40,10 +43,17 @@ def slope(x, y) -> float:
     return float(np.polyfit(np.log(x), np.log(y), 1)[0])
 
 
+PAPER = scene.load(ROOT / "scenes" / "paper.toml")
+TINY = scene.load(ROOT / "scenes" / "tiny.toml")
+
+
 def lbm_case(side: int, porosity: float, tol: float = 1e-4) -> dict:
-    image = boolean_packing(side, 12.0, porosity, seed=side)
+    """One load case of a Boolean packing solved with the paper scene's LBM settings."""
+    a = PAPER.analysis
+    image, level = boolean_packing(side, float(a.voxels_per_d50), porosity, seed=side)
     start = time.perf_counter()
-    result = lbm.permeability(image, 1.0, directions=(0,), tol=tol)
+    result = lbm.permeability(image, 1.0, directions=(0,), tol=tol, tau=a.lbm_tau, precision=a.lbm_precision,
+                              wall_level=level if a.lbm_walls == "interpolated" else None)
     seconds = time.perf_counter() - start
     return {"side": side, "voxels": side**3, "porosity": result.porosity, "seconds": seconds,
             "steps": result.steps[0], "mflups": result.mflups}
@@ -58,7 +68,7 @@ def fem_case(n: int, solver: str) -> dict:
 
 
 def tiny_like(grains: int, strain: float) -> scene.Scene:
-    base = scene.load(ROOT / "scenes" / "tiny.toml")
+    base = TINY
     snaps = (0.0, strain / 2, strain)
     return dataclasses.replace(base, specimen=dataclasses.replace(base.specimen, grains=grains),
                                loading=dataclasses.replace(base.loading, shear_strain=strain, snapshot_strains=snaps),
@@ -67,13 +77,13 @@ def tiny_like(grains: int, strain: float) -> scene.Scene:
 
 def extrapolate(data: dict, tol_cost: float) -> dict:
     """The paper scene's hours on N cores of this machine's speed, from the measurements in ``data``."""
-    paper = scene.load(ROOT / "scenes" / "paper.toml")
+    paper = PAPER
     largest = data["end_to_end"][-1]
     dem_tiny_like = largest["stages"]["dem"] * (paper.specimen.grains / largest["grains"]) ** \
         data["exponents"]["dem_time_vs_grains"]
-    # the tiny-like runs shear at I = 1e-3, the paper scene at 5e-4: twice the shear steps
-    # (about 3/4 of their DEM time is shear)
-    dem_one_core = dem_tiny_like * (1 + 0.75 * (1e-3 / paper.loading.inertial_number - 1))
+    # shear steps scale as 1 / I (about 3/4 of the tiny-like runs' DEM time is shear)
+    shear_factor = TINY.loading.inertial_number / paper.loading.inertial_number
+    dem_one_core = dem_tiny_like * (1 + 0.75 * (shear_factor - 1))
     speedup_2 = data["dem"][-1]["seconds"] / data["dem_two_ranks"][0]["seconds"]
     parallel = min(1.0, max(0.0, 2 * (1 - 1 / speedup_2)))  # Amdahl: S2 = 1 / (1 - p + p / 2)
     cell_voxels = int(round(paper.analysis.cell_size_d50 * paper.analysis.voxels_per_d50))
@@ -83,16 +93,32 @@ def extrapolate(data: dict, tol_cost: float) -> dict:
     lbm_machine = tensors * 3 * one_case * tol_cost  # measured with numba on both cores
     cores = (2, 8, 32, 128)
     return {
-        "assumptions": "DEM ~ N^b from the 1-rank DEM runs, doubled shear for I = 5e-4, Amdahl parallel fraction "
+        "assumptions": f"DEM ~ N^b from the 1-rank DEM runs, shear steps x {shear_factor:g} for I = "
+                       f"{paper.loading.inertial_number:g}, Amdahl parallel fraction "
                        "from 1 vs 2 LIGGGHTS ranks at the largest grain count; LBM = "
-                       f"{tensors} tensors of {cell_voxels}^3 (3 load cases at tol 1e-6, from the measured tol 1e-4 "
-                       "time and the measured 1e-6 / 1e-4 cost), cells spread evenly over cores of this "
-                       "machine's speed; FEM and topology negligible",
+                       f"{tensors} tensors of {cell_voxels}^3 (3 load cases at tol {paper.analysis.lbm_tol:g}, from "
+                       f"the measured tol 1e-4 time and the measured {paper.analysis.lbm_tol:g} / 1e-4 cost, "
+                       f"tau {paper.analysis.lbm_tau:g}, {paper.analysis.lbm_walls} walls), cells spread evenly "
+                       "over cores of this machine's speed; FEM and topology negligible",
         "dem_speedup_two_ranks": speedup_2,
         "dem_parallel_fraction": parallel,
         "hours": {str(n): {"dem": dem_one_core * (1 - parallel + parallel / n) / 3600,
                            "lbm": lbm_machine * 2 / min(n, 3 * tensors) / 3600} for n in cores},
     }
+
+
+def measured_paper(extrapolation: dict) -> dict | None:
+    """The recorded end-to-end paper run on this machine's 2 cores (``reproductions/paper/timings.json``)
+    beside the extrapolation to 2 cores; None if the record is missing."""
+    path = ROOT / "reproductions" / "paper" / "timings.json"
+    if not path.exists():
+        return None
+    stages = {name: s["seconds"] for name, s in json.loads(path.read_text())["stages"].items()}
+    hours = {"dem": stages["dem"] / 3600, "lbm": stages["lbm"] / 3600, "total": sum(stages.values()) / 3600}
+    two = extrapolation["hours"]["2"]
+    return {"record": str(path.relative_to(ROOT)), "hours": hours,
+            "extrapolated_over_measured": {"dem": two["dem"] / hours["dem"], "lbm": two["lbm"] / hours["lbm"],
+                                           "total": (two["dem"] + two["lbm"]) / hours["total"]}}
 
 
 def main() -> None:
@@ -104,10 +130,10 @@ def main() -> None:
     grain_counts = (500, 1000) if args.quick else (500, 1000, 2000, 4000)
     e2e_counts = (1500, 2250) if args.quick else (1500, 2250, 3000)
 
-    lbm.permeability(boolean_packing(16, 6.0, 0.35, 0), 1.0, directions=(0,), tol=1e-3)  # compile
+    lbm_case(16, 0.35, tol=1e-3)  # compile
     lbm_size = [lbm_case(s, 0.35) for s in sides]
     lbm_porosity = [lbm_case(64, p) for p in (0.25, 0.35, 0.45, 0.6)]
-    tight = lbm_case(64, 0.35, tol=1e-6)
+    tight = lbm_case(64, 0.35, tol=PAPER.analysis.lbm_tol)
     tol_cost = tight["seconds"] / next(r["seconds"] for r in lbm_size if r["side"] == 64)
     fem_case(2, "direct"), fem_case(2, "iterative")  # compile the forms
     fem = [fem_case(n, "direct") for n in fem_sizes if n <= 12] + [fem_case(n, "iterative") for n in fem_sizes]
@@ -145,6 +171,7 @@ def main() -> None:
     data = {"lbm_size": lbm_size, "lbm_porosity": lbm_porosity, "fem": fem, "dem": dem, "dem_two_ranks": dem_two,
             "end_to_end": e2e, "exponents": exponents}
     data["paper_extrapolation"] = extrapolate(data, tol_cost)
+    data["paper_measured"] = measured_paper(data["paper_extrapolation"])
     write_result("bench_scaling", data)
     plot(data, RESULTS / "bench_scaling.png")
 

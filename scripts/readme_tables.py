@@ -105,6 +105,13 @@ def scaling_table(path: Path) -> list[str]:
              "| cores (this machine: 2) | DEM [h] | LBM [h] | total [h] |", "| --- | --- | --- | --- |"]
     for cores, h in sorted(paper["hours"].items(), key=lambda item: int(item[0])):
         lines.append(f"| {cores} | {h['dem']:.2f} | {h['lbm']:.2f} | {h['dem'] + h['lbm']:.2f} |")
+    measured = data.get("paper_measured")
+    if measured:
+        h, ratio = measured["hours"], measured["extrapolated_over_measured"]
+        lines += [f"| 2, measured end to end (`{measured['record']}`) | {h['dem']:.2f} | {h['lbm']:.2f} | "
+                  f"{h['total']:.2f} |", "",
+                  f"Extrapolated over measured on 2 cores: DEM {ratio['dem']:.2f}, LBM {ratio['lbm']:.2f}, "
+                  f"total {ratio['total']:.2f}."]
     return lines
 
 
