@@ -3,9 +3,11 @@
 Before: rank 0 starts ``mpirun -n 2 liggghts`` (the ``subprocess`` engine) while rank 1 waits in
 the pipeline's blocking ``bcast`` (OpenMPI spins there). After: LIGGGHTS runs in the two Python
 ranks on the job's communicator, and a rank that waits (for rank 0's post-processing) polls a
-non-blocking barrier with a sleep. Reported per way: the stage's wall time, LIGGGHTS's
-particle-steps per second per core (2 cores), the CPU use and peak memory of each Python rank, and
-for the waiting rank its CPU while it waits (goal < 5 %). The machine's load average is recorded before and after.
+non-blocking barrier with a sleep. Reported per way: the stage's wall time, the time steps of each
+phase of the protocol (they end on criteria: packing stress and kinetic energy, consolidation
+stress), LIGGGHTS's particle-steps per second per core (2 cores), the CPU use and peak memory of
+each Python rank, and for the waiting rank its CPU while it waits (goal < 5 %). The machine's load
+average is recorded before and after.
 
 Run: ``python3 benchmarks/bench_dem.py [--scene demo]`` (it starts ``mpirun -n 2`` itself);
 writes ``benchmarks/results/bench_dem.json``.
@@ -78,7 +80,8 @@ def _one_way(way: str, s, out: Path) -> dict:
     wall, cpu = time.perf_counter() - wall, _cpu() - cpu
     return {"rank": comm.rank, "stage_seconds": wall, "cpu_fraction": cpu / wall,
             "waiting_seconds": meter.wall, "waiting_cpu_fraction": meter.cpu / meter.wall if meter.wall else None,
-            "liggghts_seconds": summary["liggghts_seconds"], "particle_steps_per_s": summary["particle_steps_per_s"],
+            "liggghts_seconds": summary["liggghts_seconds"], "steps": summary["steps"],
+            "particle_steps_per_s": summary["particle_steps_per_s"],
             "particle_steps_per_s_per_core": summary["particle_steps_per_s"] / 2,
             "peak_stress_ratio": summary["peak_stress_ratio"], "consolidated_porosity": summary["consolidated_porosity"],
             "max_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
@@ -109,6 +112,8 @@ def worker(name: str) -> None:
         before, after = rows["nested"], rows["in_process"]
         write_result("bench_dem", {
             "scene": name, "grains": s.specimen.grains, "mpi_ranks": 2, "ways": rows,
+            "steps_per_phase": after[0]["steps"], "steps_total": sum(after[0]["steps"].values()),
+            "particle_steps_per_s_per_core": after[0]["particle_steps_per_s_per_core"],
             "speedup_stage": before[0]["stage_seconds"] / after[0]["stage_seconds"],
             "speedup_particle_steps_per_core": after[0]["particle_steps_per_s_per_core"]
             / before[0]["particle_steps_per_s_per_core"],
