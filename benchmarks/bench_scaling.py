@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import tempfile
 import time
 from pathlib import Path
@@ -29,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from multiscale import DARCY, lbm, pipeline, scene
+from multiscale.dem.liggghts import ENGINE_VARIABLE
 from multiscale.dem.stage import run_dem
 from multiscale.upscale import effective_permeability
 
@@ -65,6 +67,15 @@ def fem_case(n: int, solver: str) -> dict:
     start = time.perf_counter()
     result = effective_permeability(k, 1e-3, solver=solver)
     return {"cells": n**3, "solver": solver, "dofs": result.dofs, "seconds": time.perf_counter() - start}
+
+
+def dem_case(grains: int, ranks: int) -> dict:
+    """The DEM stage of a tiny-like scene sheared 2 % on ``ranks`` LIGGGHTS ranks."""
+    with tempfile.TemporaryDirectory() as tmp:
+        start = time.perf_counter()
+        summary = run_dem(tiny_like(grains, 0.02), Path(tmp) / "dem", ranks=ranks)
+        return {"grains": grains, "ranks": ranks, "seconds": time.perf_counter() - start,
+                "steps": summary["steps"], "particle_steps_per_s": summary["particle_steps_per_s"]}
 
 
 def tiny_like(grains: int, strain: float) -> scene.Scene:
@@ -138,18 +149,14 @@ def main() -> None:
     fem_case(2, "direct"), fem_case(2, "iterative")  # compile the forms
     fem = [fem_case(n, "direct") for n in fem_sizes if n <= 12] + [fem_case(n, "iterative") for n in fem_sizes]
 
-    dem = []
-    for grains in grain_counts:
-        with tempfile.TemporaryDirectory() as tmp:
-            start = time.perf_counter()
-            summary = run_dem(tiny_like(grains, 0.02), Path(tmp) / "dem", ranks=1)
-            dem.append({"grains": grains, "seconds": time.perf_counter() - start,
-                        "particle_steps_per_s": summary["particle_steps_per_s"]})
-    dem_two = []
-    with tempfile.TemporaryDirectory() as tmp:
-        start = time.perf_counter()
-        run_dem(tiny_like(grain_counts[-1], 0.02), Path(tmp) / "dem", ranks=2)
-        dem_two.append({"grains": grain_counts[-1], "seconds": time.perf_counter() - start})
+    # LIGGGHTS as a child process (a nested mpirun for 2 ranks): in this one-rank process the
+    # in-process engine would cap run_dem at one LIGGGHTS rank
+    os.environ[ENGINE_VARIABLE] = "subprocess"
+    dem = [dem_case(grains, 1) for grains in grain_counts]
+    dem_two = [dem_case(grain_counts[-1], 2)]
+    del os.environ[ENGINE_VARIABLE]
+    with tempfile.TemporaryDirectory() as tmp:  # warm-up, not measured: the topology kernels compile
+        pipeline.run(tiny_like(e2e_counts[0], 0.12), Path(tmp) / "run")
     e2e = []
     for grains in e2e_counts:
         with tempfile.TemporaryDirectory() as tmp:
