@@ -47,6 +47,7 @@ def slope(x, y) -> float:
 
 PAPER = scene.load(ROOT / "scenes" / "paper.toml")
 TINY = scene.load(ROOT / "scenes" / "tiny.toml")
+DEM_STRAIN = 0.02  # shear strain of the DEM cases
 
 
 def lbm_case(side: int, porosity: float, tol: float = 1e-4) -> dict:
@@ -73,7 +74,7 @@ def dem_case(grains: int, ranks: int) -> dict:
     """The DEM stage of a tiny-like scene sheared 2 % on ``ranks`` LIGGGHTS ranks."""
     with tempfile.TemporaryDirectory() as tmp:
         start = time.perf_counter()
-        summary = run_dem(tiny_like(grains, 0.02), Path(tmp) / "dem", ranks=ranks)
+        summary = run_dem(tiny_like(grains, DEM_STRAIN), Path(tmp) / "dem", ranks=ranks)
         return {"grains": grains, "ranks": ranks, "seconds": time.perf_counter() - start,
                 "steps": summary["steps"], "particle_steps_per_s": summary["particle_steps_per_s"]}
 
@@ -86,16 +87,24 @@ def tiny_like(grains: int, strain: float) -> scene.Scene:
                                run=dataclasses.replace(base.run, dem_ranks=1))
 
 
+def paper_dem_steps(dem_row: dict) -> dict:
+    """Time steps per phase the paper scene's DEM is assumed to take, from a 2 %-shear tiny-like run:
+    packing and consolidation as many as there (they end on criteria, assumed independent of the
+    grain count), shear scaled to the paper's strain and inertial number (steps ~ strain / I)."""
+    steps = dict(dem_row["steps"])
+    steps["shear"] = int(round(steps["shear"] * PAPER.loading.shear_strain / DEM_STRAIN
+                               * TINY.loading.inertial_number / PAPER.loading.inertial_number))
+    return steps
+
+
 def extrapolate(data: dict, tol_cost: float) -> dict:
     """The paper scene's hours on N cores of this machine's speed, from the measurements in ``data``."""
     paper = PAPER
-    largest = data["end_to_end"][-1]
-    dem_tiny_like = largest["stages"]["dem"] * (paper.specimen.grains / largest["grains"]) ** \
-        data["exponents"]["dem_time_vs_grains"]
-    # shear steps scale as 1 / I (about 3/4 of the tiny-like runs' DEM time is shear)
-    shear_factor = TINY.loading.inertial_number / paper.loading.inertial_number
-    dem_one_core = dem_tiny_like * (1 + 0.75 * (shear_factor - 1))
-    speedup_2 = data["dem"][-1]["seconds"] / data["dem_two_ranks"][0]["seconds"]
+    largest = data["dem"][-1]  # one LIGGGHTS rank
+    steps = paper_dem_steps(largest)
+    per_particle_step = largest["seconds"] / (largest["grains"] * sum(largest["steps"].values()))
+    dem_one_core = per_particle_step * paper.specimen.grains * sum(steps.values())
+    speedup_2 = largest["seconds"] / data["dem_two_ranks"][0]["seconds"]
     parallel = min(1.0, max(0.0, 2 * (1 - 1 / speedup_2)))  # Amdahl: S2 = 1 / (1 - p + p / 2)
     cell_voxels = int(round(paper.analysis.cell_size_d50 * paper.analysis.voxels_per_d50))
     sizes = [r["voxels"] for r in data["lbm_size"]]
@@ -104,13 +113,15 @@ def extrapolate(data: dict, tol_cost: float) -> dict:
     lbm_machine = tensors * 3 * one_case * tol_cost  # measured with numba on both cores
     cores = (2, 8, 32, 128)
     return {
-        "assumptions": f"DEM ~ N^b from the 1-rank DEM runs, shear steps x {shear_factor:g} for I = "
-                       f"{paper.loading.inertial_number:g}, Amdahl parallel fraction "
-                       "from 1 vs 2 LIGGGHTS ranks at the largest grain count; LBM = "
-                       f"{tensors} tensors of {cell_voxels}^3 (3 load cases at tol {paper.analysis.lbm_tol:g}, from "
-                       f"the measured tol 1e-4 time and the measured {paper.analysis.lbm_tol:g} / 1e-4 cost, "
+        "assumptions": f"DEM: the {largest['grains']}-grain 1-rank run's seconds per particle-step, its packing "
+                       f"steps, shear steps scaled to {paper.loading.shear_strain:g} strain at I = "
+                       f"{paper.loading.inertial_number:g}, Amdahl parallel fraction from 1 vs 2 LIGGGHTS ranks; "
+                       f"LBM = {tensors} tensors of {cell_voxels}^3 (3 load cases at tol {paper.analysis.lbm_tol:g}, "
+                       f"from the measured tol 1e-4 time and the measured {paper.analysis.lbm_tol:g} / 1e-4 cost, "
                        f"tau {paper.analysis.lbm_tau:g}, {paper.analysis.lbm_walls} walls), cells spread evenly "
                        "over cores of this machine's speed; FEM and topology negligible",
+        "dem_steps": steps,
+        "dem_particle_steps_per_s_per_core": 1 / per_particle_step,
         "dem_speedup_two_ranks": speedup_2,
         "dem_parallel_fraction": parallel,
         "hours": {str(n): {"dem": dem_one_core * (1 - parallel + parallel / n) / 3600,
@@ -124,10 +135,12 @@ def measured_paper(extrapolation: dict) -> dict | None:
     path = ROOT / "reproductions" / "paper" / "timings.json"
     if not path.exists():
         return None
-    stages = {name: s["seconds"] for name, s in json.loads(path.read_text())["stages"].items()}
+    record = json.loads(path.read_text())
+    stages = {name: s["seconds"] for name, s in record["stages"].items()}
     hours = {"dem": stages["dem"] / 3600, "lbm": stages["lbm"] / 3600, "total": sum(stages.values()) / 3600}
     two = extrapolation["hours"]["2"]
-    return {"record": str(path.relative_to(ROOT)), "hours": hours,
+    return {"record": str(path.relative_to(ROOT)), "hours": hours, "dem_steps": record["dem_steps"],
+            "dem_particle_steps_per_s_per_core": record["dem_particle_steps_per_s_per_core"],
             "extrapolated_over_measured": {"dem": two["dem"] / hours["dem"], "lbm": two["lbm"] / hours["lbm"],
                                            "total": (two["dem"] + two["lbm"]) / hours["total"]}}
 
@@ -135,7 +148,15 @@ def measured_paper(extrapolation: dict) -> dict | None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="smaller sizes (a smoke run)")
+    parser.add_argument("--recompute", action="store_true",
+                        help="no runs: recompute the extrapolation of the existing bench_scaling.json")
     args = parser.parse_args()
+    if args.recompute:
+        data = json.loads((RESULTS / "bench_scaling.json").read_text())
+        data["paper_extrapolation"] = extrapolate(data, data["exponents"]["lbm_tol_1e-6_over_1e-4_time"])
+        data["paper_measured"] = measured_paper(data["paper_extrapolation"])
+        write_result("bench_scaling", {k: v for k, v in data.items() if k not in ("benchmark", "machine")})
+        return
     sides = (32, 48, 64) if args.quick else (32, 48, 64, 96, 128, 160)
     fem_sizes = (4, 6, 8) if args.quick else (4, 8, 12, 16, 24)
     grain_counts = (500, 1000) if args.quick else (500, 1000, 2000, 4000)
