@@ -8,8 +8,10 @@ In one run (each a median of ``--repeats`` where cheap):
 (iii) DEM: wall time of the DEM stage vs grain count (tiny-like scenes, 1 LIGGGHTS rank, 2 % shear);
 (iv)  end to end: the whole pipeline vs grain count (tiny-like scenes, 12 % shear).
 Exponents are least-squares slopes in log-log. The paper scene (scenes/paper.toml: 129,000 grains,
-18 cells of 64^3 voxels, 7 snapshots) is extrapolated from them: DEM time ~ N^b, LBM time = cells x
-snapshots x (time of a 64^3 tensor, measured here), split over ranks with the parallel fraction of
+18 cells of 64^3 voxels, 7 snapshots) is extrapolated from them: DEM time = the largest 1-rank
+run's seconds per particle-step x the paper's grains x its steps (packing as in that run, shear
+scaled to the paper's strain and inertial number), LBM time = cells x snapshots x (time of a 64^3
+tensor, measured here), split over ranks with the parallel fraction of
 LIGGGHTS measured from 1 and 2 ranks (Amdahl) and ideal for the independent LBM cells. The
 measured end-to-end run of the paper scene (``reproductions/paper``) is the check of this model.
 
