@@ -77,3 +77,5 @@ def test_friction_zero_and_one(tmp_path, friction):
     # frictionless spheres still resist shear through geometry (about 0.1); rough ones more, by 1 % strain
     assert np.isfinite(ratio) and (0.03 < ratio < 0.2 if friction == 0 else 0.12 < ratio < 0.8)
     assert summary["normal_stress_max_rel_dev"] < 0.25
+    contrast = summary["rotation_band_over_host"]  # None where a side has no rotating grain, never NaN
+    assert contrast is None or np.isfinite(contrast)

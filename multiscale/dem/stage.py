@@ -259,7 +259,8 @@ def _snapshots(scene: Scene, out: Path, plan, raw: dict, mobile: np.ndarray, ste
 
 def _band_summary(last: Particles, mobile: np.ndarray):
     """The band of the last snapshot (its rotation peak, whatever its contrast: the cells stage applies
-    the scene's) and the rotation of band grains over host grains; ``None``s without a band."""
+    the scene's) and the rotation of band grains over host grains; ``None``s without a band, and the
+    ratio ``None`` (never NaN) where the band or the host holds no rotating mobile grain."""
     from multiscale import band as bandmod
 
     try:
@@ -269,7 +270,13 @@ def _band_summary(last: Particles, mobile: np.ndarray):
         return None, None, None
     in_band = band.contains(last.x[:, 2])
     magnitude = np.linalg.norm(last.rotation, axis=1)
-    ratio = float(magnitude[in_band & mobile].mean() / magnitude[~in_band & mobile].mean())
+    inside, outside = magnitude[in_band & mobile], magnitude[~in_band & mobile]
+    ratio = None
+    if len(inside) and len(outside) and outside.mean() > 0:
+        ratio = float(inside.mean() / outside.mean())
+    else:
+        log.warning("DEM: no rotation contrast: the band (centre %.4g m, thickness %.4g m) leaves %d mobile "
+                    "grains inside and %d outside", band.center, band.thickness, len(inside), len(outside))
     return band, ratio, {"center": band.center, "thickness": band.thickness, "normal": list(band.normal)}
 
 
