@@ -21,6 +21,7 @@ Run: ``python3 benchmarks/bench_euler_exact.py [--quick] [--fine] [--particles P
 from __future__ import annotations
 
 import argparse
+import os
 import time
 from pathlib import Path
 
@@ -33,7 +34,8 @@ from multiscale.voxel import voxelize
 
 from _common import median_seconds, write_result
 
-DEMO = Path("/tmp/demo2/dem/snap_0/particles.npz")
+# the demo run of `make demo` (its 0 % snapshot), else a synthetic packing
+DEMO = Path(__file__).resolve().parent.parent / "runs" / "demo" / "dem" / "snap_0" / "particles.npz"
 
 
 def fcc_packing(cells: int = 6, d50: float = 0.01, overlap: float = 0.004, seed: int = 0) -> Particles:
@@ -123,8 +125,8 @@ def main() -> None:
             for lo, hi in cells_of(p, d50, 1 if args.quick else 3)]
     write_result("bench_euler_exact", {
         "packing": source, "grains": p.n, "d50": d50, "cell_d50": 4, "voxels_per_d50": resolutions,
-        "note": "timings taken beside a long DEM run on the 2 cores: wall times are inflated, "
-                "process_s is the CPU time of one call",
+        "note": "process_s is the CPU time of one call; wall times depend on the machine's load",
+        "load_average": os.getloadavg()[0],
         "lattice": lattice_case(resolutions), "cells": rows})
 
 

@@ -31,7 +31,7 @@ from multiscale.validation._blocks import DIRECTIONS, PAIRINGS, compare_block
 
 from _common import write_result
 
-DEMO = Path("/tmp/demo4")
+DEMO = Path(__file__).resolve().parent.parent / "runs" / "demo"  # the run of `make demo`
 
 
 def block_origin(snapshot: dict, region: str) -> np.ndarray:
