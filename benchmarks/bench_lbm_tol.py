@@ -28,16 +28,13 @@ REFERENCE_TOL = 1e-7
 def cells_of(run: Path) -> tuple[list, list, float, dict]:
     """Every cell of every snapshot of ``run`` (images, level sets or None) in the lbm stage's order,
     the voxel size and the stage's settings from its ``lbm.json``."""
+    from multiscale.lbm.stage import cell_list
     from multiscale.rundir import load_cells, load_levels, stage_dir
 
     meta, images = load_cells(stage_dir(run, "cells"))
     settings = json.loads((stage_dir(run, "lbm") / "lbm.json").read_text())
     levels = load_levels(stage_dir(run, "cells")) if settings["walls"] == "interpolated" else None
-    flat, flat_levels = [], []
-    for snap in meta["snapshots"]:
-        for c, solid in enumerate(images[snap["label"]]):
-            flat.append(solid)
-            flat_levels.append(None if levels is None else levels[snap["label"]][c])
+    flat, flat_levels, _ = cell_list(meta, images, levels)
     return flat, (None if levels is None else flat_levels), meta["voxel_size"], settings
 
 

@@ -99,9 +99,10 @@ def paper_dem_steps(dem_row: dict) -> dict:
     return steps
 
 
-def extrapolate(data: dict, tol_cost: float) -> dict:
+def extrapolate(data: dict) -> dict:
     """The paper scene's hours on N cores of this machine's speed, from the measurements in ``data``."""
     paper = PAPER
+    tol_cost = data["exponents"]["lbm_tol_1e-6_over_1e-4_time"]
     largest = data["dem"][-1]  # one LIGGGHTS rank
     steps = paper_dem_steps(largest)
     per_particle_step = largest["seconds"] / (largest["grains"] * sum(largest["steps"].values()))
@@ -147,6 +148,13 @@ def measured_paper(extrapolation: dict) -> dict | None:
                                            "total": (two["dem"] + two["lbm"]) / hours["total"]}}
 
 
+def add_model(data: dict) -> dict:
+    """``data`` with the paper extrapolation and the recorded paper run beside it."""
+    data["paper_extrapolation"] = extrapolate(data)
+    data["paper_measured"] = measured_paper(data["paper_extrapolation"])
+    return data
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="smaller sizes (a smoke run)")
@@ -154,9 +162,7 @@ def main() -> None:
                         help="no runs: recompute the extrapolation of the existing bench_scaling.json")
     args = parser.parse_args()
     if args.recompute:
-        data = json.loads((RESULTS / "bench_scaling.json").read_text())
-        data["paper_extrapolation"] = extrapolate(data, data["exponents"]["lbm_tol_1e-6_over_1e-4_time"])
-        data["paper_measured"] = measured_paper(data["paper_extrapolation"])
+        data = add_model(json.loads((RESULTS / "bench_scaling.json").read_text()))
         write_result("bench_scaling", {k: v for k, v in data.items() if k not in ("benchmark", "machine")})
         return
     sides = (32, 48, 64) if args.quick else (32, 48, 64, 96, 128, 160)
@@ -200,9 +206,7 @@ def main() -> None:
     }
     data = {"lbm_size": lbm_size, "lbm_porosity": lbm_porosity, "fem": fem, "dem": dem, "dem_two_ranks": dem_two,
             "end_to_end": e2e, "exponents": exponents}
-    data["paper_extrapolation"] = extrapolate(data, tol_cost)
-    data["paper_measured"] = measured_paper(data["paper_extrapolation"])
-    write_result("bench_scaling", data)
+    write_result("bench_scaling", add_model(data))
     plot(data, RESULTS / "bench_scaling.png")
 
 

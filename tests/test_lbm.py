@@ -331,6 +331,23 @@ def test_only_the_kept_cells_keep_their_fields():
             lbm.permeability_cells(cells, 1e-4, comm=MPI.COMM_SELF, **bad)
 
 
+@pytest.mark.parametrize("levels,interpolated", [(None, False), ([None, None], False), ("given", True)])
+def test_cells_compile_the_step_their_walls_use(monkeypatch, levels, interpolated):
+    # the lbm stage passes one None per cell for halfway walls: compiling the interpolated step
+    # for those would leave the plain one they run to be compiled during the solves
+    from mpi4py import MPI
+
+    asked = []
+    real = _kernels.compile_jobs
+    monkeypatch.setattr(_kernels, "compile_jobs", lambda precision, interp: asked.append(interp) or
+                        real(precision, interp))
+    cells = [sphere_array(8, 0.216)[0]] * 2
+    if levels == "given":
+        levels = [sphere_array_level(8, 0.216)] * 2
+    lbm.permeability_cells(cells, 1e-4, comm=MPI.COMM_SELF, wall_levels=levels, tol=1e-2)
+    assert asked == [interpolated]
+
+
 @pytest.mark.mpi
 def test_cells_spread_over_ranks_match_serial():
     from mpi4py import MPI

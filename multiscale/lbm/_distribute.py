@@ -64,7 +64,9 @@ def permeability_cells(images: Sequence[np.ndarray], voxel_size: float, *, comm=
     # on a fresh kernel cache each rank compiles some kernels and loads the others' from disk
     precision = kwargs.get("precision", "float64")
     if precision in ("float64", "float32"):  # others fail in permeability, named by their cell
-        jobs = compile_jobs(precision, wall_levels is not None)
+        # the lbm stage passes one None per cell for halfway walls: those solve with the plain step
+        interpolated = wall_levels is not None and any(level is not None for level in wall_levels)
+        jobs = compile_jobs(precision, interpolated)
         round_robin(comm, len(jobs), lambda i: jobs[i]())
 
     def solve(i: int) -> PermeabilityResult:

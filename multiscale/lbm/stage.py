@@ -22,7 +22,7 @@ from multiscale.rundir import load_lbm as load_tensors
 from multiscale.scene import Scene
 from multiscale.stagedef import Stage, StageContext
 
-__all__ = ["lbm_stage", "load_tensors", "STAGE"]
+__all__ = ["lbm_stage", "cell_list", "load_tensors", "STAGE"]
 
 log = logging.getLogger(__name__)
 
@@ -49,6 +49,32 @@ def _log_outcome(results, tol: float) -> int:
         log.warning("lbm: %d of %d cells did not converge to tol %g within max_steps (flagged in lbm.json)",
                     unconverged, len(results), tol)
     return unconverged
+
+
+def cell_list(meta: dict, images: dict, levels: dict | None) -> tuple[list, list, list]:
+    """Every cell of every snapshot of a ``cells`` stage in the order the lbm stage solves them.
+
+    Parameters
+    ----------
+    meta, images : dict
+        ``cells.json`` and the solid masks per snapshot label (:func:`multiscale.rundir.load_cells`).
+    levels : dict or None
+        The wall level sets per snapshot label (:func:`multiscale.rundir.load_levels`), or None for
+        halfway walls.
+
+    Returns
+    -------
+    tuple of list
+        The solid masks, their level sets (None each without ``levels``) and (snapshot index, cell index)
+        of each.
+    """
+    flat, flat_levels, where = [], [], []
+    for s, snap in enumerate(meta["snapshots"]):
+        for c, solid in enumerate(images[snap["label"]]):
+            flat.append(solid)
+            flat_levels.append(None if levels is None else levels[snap["label"]][c])
+            where.append((s, c))
+    return flat, flat_levels, where
 
 
 def lbm_stage(scene: Scene, out: Path, cells_dir: Path, comm) -> dict:
@@ -78,12 +104,7 @@ def lbm_stage(scene: Scene, out: Path, cells_dir: Path, comm) -> dict:
     walls = scene.analysis.lbm_walls
     meta, images = collective(comm, lambda: load_cells(cells_dir))
     levels = collective(comm, lambda: load_levels(cells_dir)) if walls == "interpolated" else None
-    flat, flat_levels, where = [], [], []
-    for s, snap in enumerate(meta["snapshots"]):
-        for c, solid in enumerate(images[snap["label"]]):
-            flat.append(solid)
-            flat_levels.append(None if levels is None else levels[snap["label"]][c])
-            where.append((s, c))
+    flat, flat_levels, where = cell_list(meta, images, levels)
     tol, precision, tau = scene.analysis.lbm_tol, scene.analysis.lbm_precision, scene.analysis.lbm_tau
     solver = {"comm": comm, "tol": tol, "precision": precision, "tau": tau}
     voxel = meta["voxel_size"]
