@@ -96,6 +96,25 @@ def test_dump_rerun_reuses_every_stage(dump_run):
     assert {v["action"] for v in again.values()} == {"skip"}
 
 
+def test_topology_compile_jobs_compile_what_a_snapshot_runs(dump_run):
+    # the topology stage lets each rank compile one group of kernels and load the other's from the
+    # disk cache: a job that compiled another signature than the stage's snapshots (run by the
+    # fixture) call would help no rank
+    from numba.core.registry import CPUDispatcher
+
+    from multiscale.topology import _kernels, _nerve_kernels
+    from multiscale.topology.stage import compile_jobs
+
+    dispatchers = [f for m in (_kernels, _nerve_kernels) for f in vars(m).values() if isinstance(f, CPUDispatcher)]
+    used = [set(d.signatures) for d in dispatchers]
+    assert sum(map(len, used)) >= 5  # the fixture's snapshots ran the kernels
+    jobs = compile_jobs()
+    for job in jobs:
+        job()
+    assert [set(d.signatures) for d in dispatchers] == used
+    assert len(jobs) == 2
+
+
 def test_dump_without_contacts_has_no_stress_or_cheeger(tmp_path):
     data = {"source": {"kind": "dump", "particles": [str(ROOT / "scenes/data/sheared_12_particles.dump.gz")],
                        "strains": [0.12], "band_center": 0.069, "band_thickness": 0.027},

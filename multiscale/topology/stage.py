@@ -17,7 +17,7 @@ from multiscale.rundir import cell_regions, load_cells, load_snapshot, region_in
 from multiscale.scene import Scene
 from multiscale.stagedef import Stage, StageContext
 
-__all__ = ["topology_stage", "cheeger_box_volumes"]
+__all__ = ["topology_stage", "cheeger_box_volumes", "compile_jobs"]
 
 log = logging.getLogger(__name__)
 
@@ -186,6 +186,35 @@ def _snapshot(scene: Scene, meta: dict, solids, snap: dict, dem_dir: Path | None
              "cheeger": cheeger}, files)
 
 
+def compile_jobs() -> list:
+    """One call per group of the stage's numba kernels, on four overlapping grains with the argument
+    types a snapshot passes, costliest first: the nerve kernels of the exact Euler characteristic, then
+    the voxel count and the Cheeger boxes. Ranks that share a kernel cache compile one group each and
+    load the other's from disk (numba ``cache=True``), as the lbm stage does, instead of every rank
+    compiling all of them on a fresh cache.
+
+    Returns
+    -------
+    list of callable
+        Each compiles (or loads) one group of kernels when called; results are discarded.
+    """
+    from multiscale.dem.data import Contacts, Particles
+    from multiscale.topology import cheeger_sampling, contact_graph, euler_characteristic, euler_exact_cell
+
+    # every pair, triple and the four overlap, across the box's faces: every nerve kernel runs
+    x = np.array([[0.2, 0.2, 0.5], [0.6, 0.3, 0.5], [0.4, 0.65, 0.5], [0.45, 0.4, 0.8]])
+    grains = Particles.from_spheres(x, np.full(4, 0.3), [0, 0, 0], [1, 1, 1])
+    pairs = np.array([[0, 1], [0, 2], [1, 2], [2, 3]])
+    contacts = Contacts(i=pairs[:, 0], j=pairs[:, 1], force=np.zeros((4, 3)), branch=x[pairs[:, 1]] - x[pairs[:, 0]],
+                        periodic=np.zeros(4, dtype=bool))
+
+    def voxel_and_cheeger() -> None:
+        euler_characteristic(np.zeros((2, 2, 2), dtype=bool))
+        cheeger_sampling(contact_graph(contacts, grains.n), grains, x[:2], x[2:], [0.1], samples=2, seed=0)
+
+    return [lambda: euler_exact_cell(grains, [0.0, 0.0, 0.0], [1.0, 1.0, 1.0]), voxel_and_cheeger]
+
+
 def topology_stage(scene: Scene, out: Path, cells_dir: Path, dem_dir: Path | None, comm=None) -> dict:
     """Run the ``topology`` stage into ``out``; returns its summary.
 
@@ -228,6 +257,9 @@ def topology_stage(scene: Scene, out: Path, cells_dir: Path, dem_dir: Path | Non
     out = Path(out)
     meta, images = load_cells(cells_dir)
     snaps = meta["snapshots"]
+    if len(snaps) > 1 and comm.size > 1:  # on a fresh kernel cache each rank compiles some kernels
+        jobs = compile_jobs()
+        round_robin(comm, len(jobs), lambda i: jobs[i]())
     # snapshot k on rank k % size, the results on rank 0, which writes them
     done = round_robin(comm, len(snaps), lambda k: _snapshot(scene, meta, images[snaps[k]["label"]], snaps[k],
                                                              dem_dir),
