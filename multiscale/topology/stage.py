@@ -257,7 +257,9 @@ def topology_stage(scene: Scene, out: Path, cells_dir: Path, dem_dir: Path | Non
     out = Path(out)
     meta, images = load_cells(cells_dir)
     snaps = meta["snapshots"]
-    if len(snaps) > 1 and comm.size > 1:  # on a fresh kernel cache each rank compiles some kernels
+    # on a fresh kernel cache each rank compiles some kernels; an image has no grains: its snapshots
+    # run the voxel count alone
+    if dem_dir is not None and len(snaps) > 1 and comm.size > 1:
         jobs = compile_jobs()
         round_robin(comm, len(jobs), lambda i: jobs[i]())
     # snapshot k on rank k % size, the results on rank 0, which writes them
