@@ -94,7 +94,8 @@ def main() -> None:
               f"max {out[-1]['from_first_max']:.2e}", flush=True)
     suffix = ("_" + "_".join(precisions) if args.precisions else "") + ("_last" if args.last else "")
     write_result(f"bench_lbm_tol_{args.run.name}{suffix}", {
-        "run": str(args.run), "snapshots": "last" if args.last else "all", "cells": len(images), "ranks": comm.size, "voxel_size": voxel,
+        "run": str(args.run), "snapshots": "last" if args.last else "all", "cells": len(images), "ranks": comm.size,
+        "voxel_size": voxel,
         "tau": settings["tau"], "walls": settings["walls"], "precision": settings["precision"],
         "reference": {"tol": REFERENCE_TOL, "precision": "float64", "seconds": reference["seconds"],
                       "steps": reference["steps"]},
