@@ -10,8 +10,8 @@ In one run:
       of the roofline as the median of those pairs (the shared host's bandwidth drifts);
 (iii) the time to a converged 3-direction tensor of a 64^3 cell at porosity about 0.35;
 (iv)  beside each run of (ii), the pull ceiling: a kernel that moves exactly the populations a time
-      step moves (19 gathers through the same streaming table, 19 stores) and computes nothing, with
-      the same thread count and precision -- the speed no collision can beat in this data layout;
+      step moves (19 gathers through the same streaming table, 19 stores, the same prefetch) and
+      computes nothing, with the same thread count and precision -- the speed no collision can beat in this data layout;
 (v)   with ``--run`` (default ``runs/demo`` when it exists), halfway against sub-voxel walls on the
       first band cell of its last snapshot, one thread: the resolution (12 voxels per d50) and the
       wall-link density of the DEM cells the scenes solve, which the Boolean packing does not have.
@@ -35,6 +35,8 @@ import numpy as np
 
 from multiscale import lbm
 from multiscale.dem.data import Particles
+from multiscale.lbm._intrinsics import prefetch_row
+from multiscale.lbm._kernels import PREFETCH_AHEAD
 from multiscale.voxel import voxelize, wall_distance
 
 from _common import write_result
@@ -65,7 +67,11 @@ def bandwidth(threads: int, megabytes: int = 400, repeats: int = 5) -> float:
 
 @numba.njit(parallel=True, cache=True)
 def _pull(h_in, h_out, src, opposite):  # pragma: no cover - compiled
-    for n in numba.prange(h_in.shape[0]):
+    n_nodes = h_in.shape[0]
+    for n in numba.prange(n_nodes):
+        ahead = src[min(n + PREFETCH_AHEAD, n_nodes - 1), 8]  # the step's prefetch (float64 only)
+        if ahead >= 0:
+            prefetch_row(h_in, ahead)
         for q in range(19):
             s = src[n, q]
             h_out[n, q] = h_in[s, q] if s >= 0 else h_in[n, opposite[q]]
@@ -146,9 +152,9 @@ def wall_links_per_node(image) -> float:
     return float(count) / float((~solid).sum())
 
 
-def dem_cell_rows(run, runs: int, steps: int) -> dict | None:
-    """Halfway against sub-voxel walls, float64, one thread, on the first band cell of the last
-    snapshot of the finished run directory ``run`` (None if it has no cells stage)."""
+def band_cell(run) -> tuple[str, int, np.ndarray, np.ndarray] | None:
+    """The first band cell of the last snapshot of the finished run directory ``run``: snapshot
+    label, cell index, image and wall level set (None if it has no cells stage)."""
     from multiscale.rundir import cell_regions, load_cells, load_levels, stage_dir
 
     cells = stage_dir(run, "cells")
@@ -157,9 +163,18 @@ def dem_cell_rows(run, runs: int, steps: int) -> dict | None:
     meta, images = load_cells(cells)
     snap = meta["snapshots"][-1]
     c = cell_regions(snap["cells"]).index("band")
-    image, level = images[snap["label"]][c], load_levels(cells)[snap["label"]][c]
+    return snap["label"], c, images[snap["label"]][c], load_levels(cells)[snap["label"]][c]
+
+
+def dem_cell_rows(run, runs: int, steps: int) -> dict | None:
+    """Halfway against sub-voxel walls, float64, one thread, on the first band cell of the last
+    snapshot of the finished run directory ``run`` (None if it has no cells stage)."""
+    found = band_cell(run)
+    if found is None:
+        return None
+    label, c, image, level = found
     rows = {walls: speed_row(image, level, 1, walls, "float64", runs, steps) for walls in ("halfway", "interpolated")}
-    return {"run": str(run), "snapshot": snap["label"], "cell": c, "shape": list(image.shape),
+    return {"run": str(run), "snapshot": label, "cell": c, "shape": list(image.shape),
             "porosity": float(1 - image.mean()), "wall_links_per_node": wall_links_per_node(image),
             "rows": rows, "interpolated_over_halfway": rows["interpolated"]["mflups_median"]
             / rows["halfway"]["mflups_median"]}

@@ -425,6 +425,27 @@ def test_generated_kernels_are_cached_on_disk_for_the_next_process():
     assert all(hits > 0 and misses == 0 for hits, misses in runs[1]["stats"].values()), runs[1]
 
 
+def test_prefetch_is_emitted_for_float64_rows_only():
+    # the steps' software prefetch makes float64 1.4-1.7x faster on cells out of cache
+    # (benchmarks/bench_lbm_prefetch.py) but slowed the demo's float32 cells: it must ask for
+    # every line of a 152-byte row in float64, compile to nothing in float32, and change no value
+    import numba
+
+    from multiscale.lbm._intrinsics import prefetch_row
+
+    @numba.njit
+    def ask(h, i):
+        prefetch_row(h, i)
+        return h[i, 0]
+
+    for dtype in (np.float64, np.float32):
+        assert ask(np.arange(38, dtype=dtype).reshape(2, 19), 1) == 19
+    calls = {sig[0].dtype.name: ask.inspect_llvm(sig).count("call void @llvm.prefetch") for sig in ask.signatures}
+    assert calls == {"float64": 4, "float32": 0}
+    assert "prefetch_row(h_in, ahead)" in _kernels._trt_source(True)
+    assert "prefetch_row" not in _kernels._trt_source(True, prefetch=False)
+
+
 @pytest.mark.parametrize("precision,walls", [("float64", "interpolated"), ("float32", "halfway")])
 def test_compile_jobs_compile_what_a_solve_runs(precision, walls):
     # permeability_cells lets each rank compile some kernels and load the others' from the disk
