@@ -32,7 +32,7 @@ Zick, A. A. and Homsy, G. M. (1982), Stokes flow through periodic arrays of sphe
 J. Fluid Mech. 115, 13-26.
 
 Layout (private modules by job): ``_kernels`` (numba: lattice, tables, TRT steps, generated and
-cached on disk by ``_cache``), ``_solver`` (checks, time loop, :func:`permeability`),
+cached on disk by ``_cache``), ``_intrinsics`` (the steps' software prefetch), ``_solver`` (checks, time loop, :func:`permeability`),
 ``_distribute`` (cells over MPI ranks), ``_io`` (VTK), ``_plot`` (figures). The reference
 geometries and validation cases (Zick & Homsy, slit) are in :mod:`multiscale.validation`, which
 imports this package, never the reverse.
