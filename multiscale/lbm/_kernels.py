@@ -197,7 +197,7 @@ def _trt_source(interpolated: bool, prefetch: bool = True) -> str:
     ``PREFETCH_AHEAD`` nodes ahead (float64 only, see :mod:`multiscale.lbm._intrinsics`): in C
     order that node's populations are first read through link 8, e = (-1, -1, 0), so one
     request per node covers the leading edge of the stencil, whose misses the hardware
-    prefetchers leave exposed."""
+    prefetchers presumably leave exposed (1.29-2.16x, ``benchmarks/bench_lbm_prefetch.py``)."""
     name = "trt_step_interpolated" if interpolated else "trt_step"
     extra = ", kappa, far" if interpolated else ""
     lines = [
