@@ -32,9 +32,10 @@ import numba
 import numpy as np
 
 from multiscale.lbm import _kernels as K
+from multiscale.lbm._solver import _Lattice
 
 from _common import write_result
-from bench_lbm import band_cell, boolean_packing, streaming_table
+from bench_lbm import band_cell, boolean_packing
 
 _OPTIONS = {"parallel": True, "fastmath": True, "error_model": "numpy", "boundscheck": False}
 
@@ -49,14 +50,11 @@ def without_prefetch() -> dict:
 
 
 def kernel_arguments(image, level, walls: str, precision: str) -> tuple:
-    """The table arguments a step of ``walls`` takes on ``image``: (src,) or (code, kappa, far)."""
-    src = streaming_table(image)
+    """The table arguments the solver passes a step of ``walls`` on ``image``: (src,) or (src, kappa, far)."""
+    lattice = _Lattice.build(~np.asarray(image, bool), level if walls == "interpolated" else None)
     if walls == "halfway":
-        return (src,)
-    coords = K.node_index(np.ascontiguousarray(~np.asarray(image, bool)))[1]
-    code, kappa, far = K.boundary_links(src, coords, np.asarray(level, float), np.array(image.shape), K.E,
-                                        K.OPPOSITE)
-    return code, kappa.astype(precision), far
+        return (lattice.src,)
+    return lattice.src, lattice.kappa.astype(precision), lattice.far
 
 
 def rate(step, h0: np.ndarray, tables: tuple, steps: int) -> tuple[float, np.ndarray]:
