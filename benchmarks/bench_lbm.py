@@ -9,9 +9,10 @@ In one run:
       each, each beside its own bandwidth measurement with the same thread count, and the fraction
       of the roofline as the median of those pairs (the shared host's bandwidth drifts);
 (iii) the time to a converged 3-direction tensor of a 64^3 cell at porosity about 0.35;
-(iv)  beside each run of (ii), the pull ceiling: a kernel that moves exactly the populations a time
-      step moves (19 gathers through the same streaming table, 19 stores, the same prefetch) and
-      computes nothing, with the same thread count and precision -- the speed no collision can beat in this data layout;
+(iv)  beside each run of (ii), the move ceiling: kernels that move exactly the populations the
+      in-place steps move (the even step's swaps within each row, the odd step's through the same
+      streaming table with the same prefetch) and compute nothing, with the same thread count and
+      precision -- the speed no collision can beat in this data layout;
 (v)   with ``--run`` (default ``runs/demo`` when it exists), halfway against sub-voxel walls on the
       first band cell of its last snapshot, one thread: the resolution (12 voxels per d50) and the
       wall-link density of the DEM cells the scenes solve, which the Boolean packing does not have.
@@ -37,6 +38,7 @@ from multiscale import lbm
 from multiscale.dem.data import Particles
 from multiscale.lbm._intrinsics import prefetch_row
 from multiscale.lbm._kernels import PREFETCH_AHEAD
+from multiscale.lbm._solver import _Lattice
 from multiscale.voxel import voxelize, wall_distance
 
 from _common import write_result
@@ -65,42 +67,55 @@ def bandwidth(threads: int, megabytes: int = 400, repeats: int = 5) -> float:
     return 2 * a.nbytes / statistics.median(times)
 
 
-@numba.njit(parallel=True, cache=True)
-def _pull(h_in, h_out, src, opposite):  # pragma: no cover - compiled
-    n_nodes = h_in.shape[0]
+# compiled in each process: numba 0.56 loads a parallel kernel that scatters like the odd step from
+# its disk cache as slower code than it compiles (see multiscale.lbm._kernels)
+@numba.njit(parallel=True)
+def _move_even(h, opposite):  # pragma: no cover - compiled
+    for n in numba.prange(h.shape[0]):
+        for q in range(1, 19):
+            r = opposite[q]
+            if q < r:
+                h[n, q], h[n, r] = h[n, r], h[n, q]
+
+
+@numba.njit(parallel=True)
+def _move_odd(h, src, opposite):  # pragma: no cover - compiled
+    n_nodes = h.shape[0]
     for n in numba.prange(n_nodes):
-        ahead = src[min(n + PREFETCH_AHEAD, n_nodes - 1), 8]  # the step's prefetch (float64 only)
+        ahead = src[min(n + PREFETCH_AHEAD, n_nodes - 1), 8]  # the odd step's prefetch (float64 only)
         if ahead >= 0:
-            prefetch_row(h_in, ahead)
-        for q in range(19):
-            s = src[n, q]
-            h_out[n, q] = h_in[s, q] if s >= 0 else h_in[n, opposite[q]]
+            prefetch_row(h, ahead)
+        for q in range(1, 19):
+            r = opposite[q]
+            if q < r:  # the slots the odd step reads h_q and h_r from, each rewritten with the other
+                row_q, col_q = np.int64(n), q
+                if src[n, q] >= 0:
+                    row_q, col_q = np.int64(src[n, q]), r
+                row_r, col_r = np.int64(n), r
+                if src[n, r] >= 0:
+                    row_r, col_r = np.int64(src[n, r]), q
+                value = h[row_q, col_q]
+                h[row_q, col_q] = h[row_r, col_r]
+                h[row_r, col_r] = value
 
 
-def streaming_table(image) -> np.ndarray:
-    """The solver's streaming table of ``image`` (``src[n, q]``, -1 at a solid link)."""
-    from multiscale.lbm import _kernels as K
-
-    index, coords = K.node_index(np.ascontiguousarray(~image))
-    return K.source_table(index, coords, K.E)
-
-
-def pull_ceiling(src, threads: int, precision: str, steps: int = 50) -> float:
-    """M fluid-node updates/s of the streaming alone: every population gathered through the
-    streaming table ``src`` and stored, no collision (median of 3 runs of ``steps``)."""
+def move_ceiling(src, threads: int, precision: str, steps: int = 50) -> float:
+    """M fluid-node updates/s of the in-place steps' data movement alone: pairs of even and odd
+    steps that read and rewrite exactly the slots the library's steps do (through the streaming
+    table ``src`` with its prefetch in the odd one) and compute nothing (median of 3 runs of ``steps``)."""
     from multiscale.lbm import _kernels as K
 
     numba.set_num_threads(threads)
-    h_in = np.zeros((src.shape[0], 19), dtype=precision)
-    h_out = np.zeros_like(h_in)
-    _pull(h_in, h_out, src, K.OPPOSITE)
+    h = np.zeros((src.shape[0], 19), dtype=precision)
+    _move_even(h, K.OPPOSITE)
+    _move_odd(h, src, K.OPPOSITE)
     rates = []
     for _ in range(3):
         start = time.perf_counter()
-        for _ in range(steps):
-            _pull(h_in, h_out, src, K.OPPOSITE)
-            h_in, h_out = h_out, h_in
-        rates.append(src.shape[0] * steps / (time.perf_counter() - start) / 1e6)
+        for _ in range(steps // 2):
+            _move_even(h, K.OPPOSITE)
+            _move_odd(h, src, K.OPPOSITE)
+        rates.append(src.shape[0] * 2 * (steps // 2) / (time.perf_counter() - start) / 1e6)
     return statistics.median(rates)
 
 
@@ -122,9 +137,9 @@ def boolean_packing(side: int, diameter: float, porosity: float, seed: int) -> t
 
 
 def speed_row(image, level, threads: int, walls: str, precision: str, runs: int, steps: int) -> dict:
-    """MFLUPS of ``runs`` runs of ``steps`` steps, each paired with a bandwidth and a pull-ceiling measurement."""
+    """MFLUPS of ``runs`` runs of ``steps`` steps, each paired with a bandwidth and a move-ceiling measurement."""
     wall_level = level if walls == "interpolated" else None
-    src = streaming_table(image)
+    src = _Lattice.build(~np.asarray(image, bool)).src
     # a fixed number of steps: tol is unreachable, max_steps bounds the run; the first run compiles
     numba.set_num_threads(threads)
     lbm.permeability(image, 1.0, directions=(0,), precision=precision, max_steps=20, tol=1e-15,
@@ -132,15 +147,15 @@ def speed_row(image, level, threads: int, walls: str, precision: str, runs: int,
     mflups, fractions, ceilings = [], [], []
     for _ in range(runs):
         roof = roofline(bandwidth(threads, repeats=3), precision)
-        ceilings.append(pull_ceiling(src, threads, precision))
+        ceilings.append(move_ceiling(src, threads, precision))
         numba.set_num_threads(threads)
         mflups.append(lbm.permeability(image, 1.0, directions=(0,), precision=precision, max_steps=steps,
                                        tol=1e-15, window=100, wall_level=wall_level).mflups)
         fractions.append(mflups[-1] / roof)
     return {"threads": threads, "walls": walls, "precision": precision, "mflups_median": statistics.median(mflups),
             "mflups_runs": mflups, "fraction_of_roofline": statistics.median(fractions), "fraction_runs": fractions,
-            "pull_ceiling_mflups_median": statistics.median(ceilings),
-            "fraction_of_pull_ceiling": statistics.median(m / c for m, c in zip(mflups, ceilings))}
+            "move_ceiling_mflups_median": statistics.median(ceilings),
+            "fraction_of_move_ceiling": statistics.median(m / c for m, c in zip(mflups, ceilings))}
 
 
 def wall_links_per_node(image) -> float:
@@ -224,8 +239,8 @@ def main() -> None:
                 r = rows[-1]
                 print(f"{threads} thread(s) {walls:12s} {precision}: {r['mflups_median']:6.1f} M/s "
                       f"({100 * r['fraction_of_roofline']:.0f} % of the roofline, "
-                      f"{100 * r['fraction_of_pull_ceiling']:.0f} % of the pull ceiling "
-                      f"{r['pull_ceiling_mflups_median']:.1f} M/s)", flush=True)
+                      f"{100 * r['fraction_of_move_ceiling']:.0f} % of the move ceiling "
+                      f"{r['move_ceiling_mflups_median']:.1f} M/s)", flush=True)
     dem_cell = dem_cell_rows(args.run, args.runs, args.steps)
     if dem_cell is None:
         print(f"{args.run}: no cells stage, DEM cell not measured")

@@ -43,14 +43,13 @@ def solve_case(lattice, axis: int, cell_voxels: int, tau: float, tol: float, sta
                keep: bool = False) -> tuple[np.ndarray, int, np.ndarray | None]:
     """Mean velocity per unit force (lattice units), steps, and with ``keep`` the (nx, ny, nz, 3)
     velocity per unit force, of one load case started from rest or from ``start`` (the same)."""
-    flow = _Flow(lattice, axis, tau, MAGIC, np.float64)
+    flow = _Flow(lattice, axis, tau, MAGIC, np.float64, keep)
     if start is not None:
         u = start[tuple(lattice.coords.T)] * flow.g
-        # post-collision populations at the linear equilibrium of u (the pull then gives u - F/2 + F/2)
-        flow.h_a[:] = 3.0 * K.W[None, :] * ((u - 0.5 * flow.force) @ K.E.T.astype(float))
-        flow.h_b[:] = flow.h_a
+        # populations at the linear equilibrium of u, to be collided (their velocity is u - F/2 + F/2)
+        flow.start(3.0 * K.W[None, :] * ((u - 0.5 * flow.force) @ K.E.T.astype(float)))
     # the solver's own loop and check from this state
-    case = _drive(flow, cell_voxels, tol, 200_000, keep, _default_window(lattice.shape))
+    case = _drive(flow, cell_voxels, tol, 200_000, _default_window(lattice.shape))
     return case.mean_u, case.steps, case.velocity
 
 

@@ -248,11 +248,13 @@ def test_high_porosity_small_cells(side):
 def test_a_growing_mode_is_an_error_not_hidden_by_rescaling(monkeypatch, small_array):
     # the force is rescaled to keep the Mach number low; a step that amplifies (as an unstable
     # boundary rule would) must not be rescaled forever into k = inf
-    def amplifying(h_in, h_out, src, omega_plus, omega_minus, force):
-        h_out[:] = 1.05 * h_in  # x 11 per 50-step window: never inf within one
-        h_out[:, 1] += 1e-3  # seed momentum along +x
+    def amplifying(h, *tables_parameters_and_range):
+        start, stop = tables_parameters_and_range[-2:]
+        h[start:stop] *= 1.05  # x 11 per 50-step window: never inf within one
+        h[start:stop, 1] += 1e-3  # seed momentum along +x
 
-    monkeypatch.setattr(_kernels, "trt_step", amplifying)
+    for name in ("trt_even", "trt_odd"):
+        monkeypatch.setattr(_kernels, name, amplifying)
     with pytest.raises(FloatingPointError, match="unstable: the velocity kept growing"):
         lbm.permeability(small_array, 1.0, directions=(0,), max_steps=100_000)
 
@@ -260,11 +262,11 @@ def test_a_growing_mode_is_an_error_not_hidden_by_rescaling(monkeypatch, small_a
 @pytest.mark.parametrize("bad", [np.nan, np.inf])
 def test_a_diverged_flow_is_an_error_not_a_result(monkeypatch, small_array, bad):
     # the check sums the velocity without storing it: a NaN anywhere must still stop the solve
-    def diverging(h_in, h_out, src, omega_plus, omega_minus, force):
-        h_out[:] = h_in
-        h_out[7, 3] = bad
+    def diverging(h, *tables_parameters_and_range):
+        h[7, 3] = bad
 
-    monkeypatch.setattr(_kernels, "trt_step", diverging)
+    for name in ("trt_even", "trt_odd"):
+        monkeypatch.setattr(_kernels, name, diverging)
     with pytest.raises(FloatingPointError, match="diverged after 50 steps"):
         lbm.permeability(small_array, 1.0, directions=(0,), window=50)
 
@@ -403,8 +405,8 @@ lbm.permeability(image, 1.0, directions=(0,), max_steps=100, precision="float32"
                  wall_level=sphere_array_level(8, 0.216))
 stats = {name: [sum(getattr(_kernels, name).stats.cache_hits.values()),
                 sum(getattr(_kernels, name).stats.cache_misses.values())]
-         for name in ("trt_step", "trt_step_interpolated", "velocity_moments")}
-print(json.dumps({"stats": stats, "file": _kernels.trt_step.py_func.__code__.co_filename}))
+         for name in ("trt_even", "trt_odd", "trt_even_interpolated", "trt_odd_interpolated", "velocity_moments")}
+print(json.dumps({"stats": stats, "file": _kernels.trt_odd.py_func.__code__.co_filename}))
 """
 
 
@@ -426,8 +428,8 @@ def test_generated_kernels_are_cached_on_disk_for_the_next_process():
 
 
 def test_prefetch_is_emitted_for_float64_rows_only():
-    # the steps' software prefetch makes float64 1.4-1.7x faster on cells out of cache
-    # (benchmarks/bench_lbm_prefetch.py) but slowed the demo's float32 cells: it must ask for
+    # the odd step's software prefetch makes float64 faster on cells out of cache
+    # (benchmarks/bench_lbm_inplace.py) but slowed the demo's float32 cells: it must ask for
     # every line of a 152-byte row in float64, compile to nothing in float32, and change no value
     import numba
 
@@ -442,16 +444,19 @@ def test_prefetch_is_emitted_for_float64_rows_only():
         assert ask(np.arange(38, dtype=dtype).reshape(2, 19), 1) == 19
     calls = {sig[0].dtype.name: ask.inspect_llvm(sig).count("call void @llvm.prefetch") for sig in ask.signatures}
     assert calls == {"float64": 4, "float32": 0}
-    assert "prefetch_row(h_in, ahead)" in _kernels._trt_source(True)
-    assert "prefetch_row" not in _kernels._trt_source(True, prefetch=False)
+    for interpolated in (False, True):
+        assert "prefetch_row(h, ahead)" in _kernels._inplace_source(True, interpolated)
+        assert "prefetch_row" not in _kernels._inplace_source(True, interpolated, prefetch=False)
+        assert "prefetch_row" not in _kernels._inplace_source(False, interpolated)  # contiguous rows
 
 
 @pytest.mark.parametrize("precision,walls", [("float64", "interpolated"), ("float32", "halfway")])
 def test_compile_jobs_compile_what_a_solve_runs(precision, walls):
     # permeability_cells lets each rank compile some kernels and load the others' from the disk
     # cache: a job that compiled another signature than a solve calls would help no rank
-    dispatchers = [getattr(_kernels, name) for name in ("trt_step", "trt_step_interpolated", "velocity_moments",
-                                                        "wrap_labels", "node_index", "source_table", "boundary_links")]
+    dispatchers = [getattr(_kernels, name) for name in ("trt_even", "trt_odd", "trt_even_interpolated",
+                                                        "trt_odd_interpolated", "velocity_moments", "wrap_labels",
+                                                        "node_index", "source_table", "boundary_links")]
     image = sphere_array(8, 0.216)[0]
     level = sphere_array_level(8, 0.216) if walls == "interpolated" else None
     lbm.permeability(image, 1.0, directions=(0,), max_steps=10, precision=precision, wall_level=level)
@@ -460,7 +465,7 @@ def test_compile_jobs_compile_what_a_solve_runs(precision, walls):
     for job in jobs:
         job()
     assert [set(d.signatures) for d in dispatchers] == used
-    assert len(jobs) == 6
+    assert len(jobs) == 7
 
 
 def test_kernel_cache_folder_falls_back_and_refuses_shared_folders(tmp_path, monkeypatch):
@@ -481,3 +486,87 @@ def test_kernel_cache_folder_falls_back_and_refuses_shared_folders(tmp_path, mon
     stamp = next((tmp_path / "xdg" / "multiscale" / "kernels").glob("probe_*.py")).stat().st_mtime_ns
     _cache.load_generated("probe", "def f():\n    return 42\n")  # unchanged text: not rewritten
     assert next((tmp_path / "xdg" / "multiscale" / "kernels").glob("probe_*.py")).stat().st_mtime_ns == stamp
+
+
+def _pull_reference(interpolated: bool):
+    """The two-array pull step the in-place steps replaced, from the library's generator."""
+    import numba
+
+    from multiscale.lbm._intrinsics import prefetch_row
+
+    namespace = {"nb": numba, "prefetch_row": prefetch_row}
+    exec(_kernels._pull_source(interpolated), namespace)  # noqa: S102 - the library's generator
+    return numba.njit(fastmath=True, error_model="numpy")(
+        namespace["trt_interpolated_pull" if interpolated else "trt_pull"])
+
+
+@pytest.mark.parametrize("interpolated", [False, True])
+def test_inplace_steps_match_the_two_array_pull_step(interpolated):
+    # the in-place (AA) steps rewrite one array in a swapped layout every other step, and fold the
+    # CLI rule into the bounce-back slots; after 2, 3 and 8 steps they must hold what the textbook
+    # two-array pull step (collide(stream(h))) computes, to round-off (fastmath orders each kernel's
+    # float operations its own way), from the same random populations, in both layouts
+    from multiscale.lbm._solver import _Flow, _Lattice
+
+    image, level = sphere_array(12, 0.216)[0], sphere_array_level(12, 0.216)
+    lattice = _Lattice.build(~image, level if interpolated else None)
+    assert lattice.interpolated == interpolated
+    h0 = np.random.default_rng(3).standard_normal((lattice.nodes, 19)) * 1e-3
+    src, nodes, q = lattice.src, np.arange(lattice.nodes)[:, None], np.arange(19)[None, :]
+    fluid = src >= 0
+    cli_nodes, cli_q, opposite = lattice.link_nodes, lattice.link, _kernels.OPPOSITE
+
+    def layout(h, swapped):  # the pull step's post-collision h as the in-place array holds it
+        if swapped:
+            out = h[:, opposite]
+        else:
+            out = np.where(fluid, h[np.where(fluid, src, nodes), q], h[nodes, opposite[q]])
+        out[cli_nodes, cli_q] -= lattice.kappa * h[cli_nodes, cli_q]  # bounce-back slots less kappa h~_q
+        return out
+
+    walls = (src, *pull_tables(lattice)) if interpolated else (src,)
+    pull = _pull_reference(interpolated)
+    flow = _Flow(lattice, 0, 0.8, 3 / 16, np.float64)
+    flow.force = np.array([1e-4, -2e-5, 3e-5])
+    flow.h[:] = layout(h0, False)
+    a, b = h0.copy(), np.empty_like(h0)
+    done = 0
+    for steps in (2, 3, 8):
+        flow.advance(steps - done)
+        for _ in range(steps - done):
+            pull(a, b, *walls, flow.omega_plus, flow.omega_minus, flow.force)
+            a, b = b, a
+        done = steps
+        expected = layout(a, flow.swapped)
+        assert flow.swapped == (steps % 2 == 1)
+        assert np.abs(flow.h - expected).max() <= 1e-13 * np.abs(expected).max()
+
+
+def pull_tables(lattice):
+    """kappa and far of every wall link in the streaming table's numbering (0 and the node itself at halfway ones)."""
+    nodes, q = np.nonzero(lattice.src < 0)
+    cli = np.searchsorted(nodes * 19 + q, lattice.link_nodes * 19 + lattice.link)
+    kappa, far = np.zeros(len(nodes)), nodes.astype(np.int32)
+    kappa[cli], far[cli] = lattice.kappa, lattice.far
+    return kappa, far
+
+
+def test_results_do_not_depend_on_the_thread_count():
+    # the steps split the nodes over threads (each node owns the slots it rewrites) and the check
+    # sums fixed chunks: one thread and two must give the same bits
+    import numba
+
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("needs two numba threads")
+    image, level = sphere_array(24, 0.216)[0], sphere_array_level(24, 0.216)
+    results = []
+    for threads in (1, 2):
+        numba.set_num_threads(threads)
+        try:
+            results.append(lbm.permeability(image, 1.0, directions=(0, 1), tol=1e-4, wall_level=level,
+                                            keep_velocity=True))
+        finally:
+            numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    assert (~image).sum() >= 2 * 4096  # two threads do run
+    assert np.array_equal(results[0].k, results[1].k) and results[0].steps == results[1].steps
+    assert np.array_equal(results[0].velocity[0], results[1].velocity[0])

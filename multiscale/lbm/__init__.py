@@ -15,7 +15,8 @@ instead, by Ginzburg's central linear interpolation (CLI), whose steady solution
 also depends on Lambda only; on curved walls it is second-order accurate where the
 voxel staircase is first order.
 
-Only fluid nodes are stored (a neighbour-index table replaces the grid), and
+Only fluid nodes are stored (a neighbour-index table replaces the grid), in one array
+that each time step rewrites in place (the AA pattern of Bailey et al. 2009), and
 pore clusters that percolate in no direction are removed first: a load case
 whose direction has no percolating path gets ``k[:, j] = 0`` exactly.
 
@@ -24,6 +25,8 @@ References
 Ginzburg, I., Verhaeghe, F. and d'Humieres, D. (2008), Two-relaxation-time lattice
 Boltzmann scheme: about parametrization, velocity, pressure and mixed boundary
 conditions, Commun. Comput. Phys. 3, 427-478.
+Bailey, P., Myre, J., Walsh, S. D. C., Lilja, D. J. and Saar, M. O. (2009), Accelerating lattice
+Boltzmann fluid flow simulations using graphics processors, Proc. ICPP 2009, 550-557 (the AA pattern).
 Ginzburg, I. and d'Humieres, D. (2003), Multireflection boundary conditions for lattice
 Boltzmann models, Phys. Rev. E 68, 066614 (the linear interpolations, CLI among them).
 Guo, Z., Zheng, C. and Shi, B. (2002), Discrete lattice effects on the forcing term in

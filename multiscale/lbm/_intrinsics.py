@@ -1,12 +1,15 @@
 """Compile-time helpers of the LBM kernels: a software prefetch that numba does not expose.
 
-The fused pull step of :mod:`multiscale.lbm._kernels` reads each node's 19 populations from up
-to three planes of the lattice; in float64, presumably, the out-of-order core does not look far
-enough ahead to hide the misses of the leading plane, and the hardware prefetchers lose the nine
-row streams of the compressed (fluid-only) storage at every 4 KiB page. Asking, 64 nodes ahead, for the lines
-of the node that link 8 will first read removes most of that wait: 1.29-2.16x in float64 on the
-128^3 packing and the demo's and the paper's DEM cells, the same bits
-(``benchmarks/bench_lbm_prefetch.py``).
+The odd in-place step of :mod:`multiscale.lbm._kernels` (like the two-array pull step before it)
+reads each node's 19 populations from up to three planes of the lattice; in float64, presumably,
+the out-of-order core does not look far enough ahead to hide the misses of the leading plane, and
+the hardware prefetchers lose the nine row streams of the compressed (fluid-only) storage at every
+4 KiB page. Asking, 64 nodes ahead, for the lines of the node that link 8 will first read removes
+most of that wait: 1.29-2.16x in float64 on the pull step (the 128^3 packing and the demo's and the
+paper's DEM cells; ``benchmarks/bench_lbm_prefetch.py`` up to commit d152ded). On the odd
+in-place step it gains 1.16-1.30x at 128^3 (halfway and sub-voxel walls, 1 and 2 threads) and
+0.97-1.04x on the DEM cells, which the single array's rows now mostly find in cache
+(``benchmarks/bench_lbm_inplace.py``).
 """
 
 from llvmlite import ir

@@ -6,10 +6,12 @@ from __future__ import annotations
 import logging
 import math
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Sequence
 
+import numba
 import numpy as np
 
 from multiscale import DARCY
@@ -25,6 +27,8 @@ U_MAX = 0.05
 U_TARGET = 0.01
 #: Rescalings of the force (to stay below U_MAX) after which a load case counts as unstable.
 MAX_RESCALES = 20
+#: Fewest nodes a thread of a time step gets: below it a step runs on fewer threads.
+MIN_NODES_PER_THREAD = 4096
 
 
 @dataclass(frozen=True)
@@ -147,10 +151,22 @@ class _Lattice:
 
     shape: tuple
     coords: np.ndarray  # (N, 3) int32
-    src: np.ndarray  # (N, 19) int32: source node, or -(l + 1) for wall link l
-    kappa: np.ndarray  # (L,) CLI coefficient of each wall link, 0 for halfway (see _kernels.boundary_links)
-    far: np.ndarray  # (L,) int32: the fluid node behind n, away from the wall
-    interpolated: bool  # some wall link is not halfway
+    src: np.ndarray  # (N, 19) int32: source node, or < 0 at a wall link
+    # the interpolated (CLI) wall links l, by node then q (see _kernels.boundary_links)
+    first: np.ndarray  # (N + 1,) int32: node n's links are first[n] .. first[n + 1] - 1
+    link: np.ndarray  # (L,) int8: the link's q (the wall lies at x_n - e_q)
+    kappa: np.ndarray  # (L,) CLI coefficient, not 0
+    far: np.ndarray  # (L,) int32: the fluid node x_n + e_q, behind n away from the wall
+
+    @property
+    def interpolated(self) -> bool:
+        """Some wall link is not halfway."""
+        return len(self.kappa) > 0
+
+    @property
+    def link_nodes(self) -> np.ndarray:
+        """(L,) the node of each interpolated link."""
+        return np.repeat(np.arange(self.nodes), np.diff(self.first))
 
     @classmethod
     def build(cls, fluid: np.ndarray, level: np.ndarray | None = None) -> "_Lattice":
@@ -158,9 +174,13 @@ class _Lattice:
         src = K.source_table(index, coords, K.E)
         # without a level set every wall link gets kappa = 0 (halfway)
         level = np.full(fluid.shape, np.nan) if level is None else np.ascontiguousarray(level, dtype=np.float64)
-        code, kappa, far = K.boundary_links(src, coords, level, np.array(fluid.shape, dtype=np.int64), K.E,
-                                            K.OPPOSITE)
-        return cls(fluid.shape, coords, code, kappa, far, bool(np.any(kappa != 0)))
+        code, kappa = K.boundary_links(src, coords, level, np.array(fluid.shape, dtype=np.int64), K.E, K.OPPOSITE)
+        nodes, q = np.nonzero(code < 0)  # every wall link, in the table's numbering
+        cli = kappa != 0
+        nodes, q = nodes[cli], q[cli]
+        first = np.searchsorted(nodes, np.arange(len(coords) + 1)).astype(np.int32)
+        return cls(fluid.shape, coords, code, first, q.astype(np.int8), kappa[cli],
+                   code[nodes, K.OPPOSITE[q]].astype(np.int32))
 
     @property
     def nodes(self) -> int:
@@ -190,24 +210,17 @@ class _Case:
     velocity: np.ndarray | None
 
 
-def _velocities(h: np.ndarray, lattice: _Lattice, kappa: np.ndarray, force: np.ndarray) -> np.ndarray:
-    """(N, 3) velocity ``u = sum h e + F/2`` (float64) of the populations that the next step pulls
-    from the post-collision ``h``, through the same streaming and wall rule as the step kernels.
-    numpy: only the kept fields of a few cells need it, and a compiled kernel took 3 s to compile."""
-    src, nodes, q = lattice.src, np.arange(lattice.nodes)[:, None], np.arange(19)[None, :]
-    fluid = src >= 0
-    pulled = np.where(fluid, h[np.where(fluid, src, nodes), q], h[nodes, K.OPPOSITE[q]]).astype(np.float64)
-    if len(kappa):
-        link = np.where(fluid, 0, -src - 1)
-        # CLI at the wall links (kappa = 0: halfway), as in the step kernels
-        pulled += np.where(fluid, 0.0, kappa[link] * (h[lattice.far[link], K.OPPOSITE[q]] - h[nodes, q]))
-    return pulled @ K.E.astype(np.float64) + 0.5 * force
-
-
 class _Flow:
-    """Populations of one load case, two time levels, and the force driving them (lattice units)."""
+    """Populations of one load case, in place (see :func:`multiscale.lbm._kernels._inplace_source`),
+    and the force driving them (lattice units).
 
-    def __init__(self, lattice: _Lattice, axis: int, tau: float, magic: float, dtype):
+    ``h`` holds one time level: after an odd step (or at rest) each node's row holds the
+    populations streamed to it (the natural layout); after an even step it holds the node's
+    post-collision populations with q and qbar swapped. The bounce-back slot of an interpolated
+    wall link holds its CLI value less the term the next step adds.
+    """
+
+    def __init__(self, lattice: _Lattice, axis: int, tau: float, magic: float, dtype, keep_velocity: bool = False):
         self.lattice, self.dtype, self.tau = lattice, dtype, tau
         nu = (tau - 0.5) / 3.0
         self.omega_plus = 1.0 / tau
@@ -216,46 +229,88 @@ class _Flow:
         self.g = U_TARGET * 4.0 * nu / lattice.widest_pore ** 2
         self.force = np.zeros(3)
         self.force[axis] = self.g
-        self.h_a = np.zeros((lattice.nodes, 19), dtype=dtype)
-        self.h_b = np.zeros_like(self.h_a)
+        self.h = np.zeros((lattice.nodes, 19), dtype=dtype)
         self.kappa = lattice.kappa.astype(dtype)
+        self.swapped = False  # True after an even step: the next step is odd
         # per-chunk sums of the convergence check (64 chunks balance two to a few dozen threads)
         self.partial = np.zeros((64, 4))
+        # the velocity at the two time levels of the last check (rows only with keep_velocity)
+        rows = lattice.nodes if keep_velocity else 0
+        self.fields = (np.zeros((rows, 3)), np.zeros((rows, 3)))
         self.rescales = 0
 
+    def start(self, h: np.ndarray) -> None:
+        """Start from the populations ``h`` (N, 19) that the next step collides, e.g. an equilibrium.
+
+        The bounce-back slot of each interpolated wall link (n, q) gets h[n, q] - kappa h[n, qbar], to
+        which the step adds kappa h[n, qbar] back."""
+        nodes, q = self.lattice.link_nodes, self.lattice.link
+        self.h[:] = h
+        self.h[nodes, q] -= self.kappa * h[nodes, K.OPPOSITE[q]]
+        self.swapped = False
+
+    def _kernel(self) -> tuple:
+        """The kernel of the next step and its arguments before the node range."""
+        lattice, parameters = self.lattice, (self.omega_plus, self.omega_minus, self.force)
+        links = (lattice.first, lattice.link, self.kappa, lattice.far)
+        if lattice.interpolated and self.swapped:
+            return K.trt_odd_interpolated, (self.h, lattice.src, *links, *parameters)
+        if lattice.interpolated:
+            return K.trt_even_interpolated, (self.h, *links, *parameters)
+        if self.swapped:
+            return K.trt_odd, (self.h, lattice.src, *parameters)
+        return K.trt_even, (self.h, *parameters)
+
     def advance(self, steps: int) -> float:
-        """``steps`` time steps; the seconds they took."""
-        lattice = self.lattice
+        """``steps`` time steps on numba's thread count (``numba.get_num_threads()``, each thread a
+        range of at least ``MIN_NODES_PER_THREAD`` nodes); the seconds they took."""
         start = time.perf_counter()
-        for _ in range(steps):
-            if lattice.interpolated:
-                K.trt_step_interpolated(self.h_a, self.h_b, lattice.src, self.kappa, lattice.far, self.omega_plus,
-                                        self.omega_minus, self.force)
-            else:
-                K.trt_step(self.h_a, self.h_b, lattice.src, self.omega_plus, self.omega_minus, self.force)
-            self.h_a, self.h_b = self.h_b, self.h_a
+        nodes = self.lattice.nodes
+        threads = max(1, min(numba.get_num_threads(), nodes // MIN_NODES_PER_THREAD))
+        if threads == 1:
+            for _ in range(steps):
+                kernel, arguments = self._kernel()
+                kernel(*arguments, 0, nodes)
+                self.swapped = not self.swapped
+            return time.perf_counter() - start
+        bounds = np.linspace(0, nodes, threads + 1).astype(np.int64)
+        with ThreadPoolExecutor(threads) as pool:
+            for _ in range(steps):
+                kernel, arguments = self._kernel()
+                # a step ends when all its ranges have: the next one reads what they wrote
+                list(pool.map(lambda i: kernel(*arguments, bounds[i], bounds[i + 1]), range(threads)))
+                self.swapped = not self.swapped
         return time.perf_counter() - start
 
-    def velocity(self) -> tuple[np.ndarray, float]:
-        """Sum over the nodes of the velocity averaged over the last two steps, and its largest speed
-        (NaN if the flow diverged).
+    def _moments(self, field: np.ndarray) -> tuple[np.ndarray, float]:
+        lattice = self.lattice
+        K.velocity_moments(self.h, self.swapped, lattice.src, lattice.first, lattice.link, self.kappa, lattice.far,
+                           K.E, self.force, self.partial, field)
+        return self.partial[:, :3].sum(axis=0), float(self.partial[:, 3].max())
+
+    def window(self, steps: int) -> tuple[float, np.ndarray, float]:
+        """``steps`` (>= 1) time steps, then the check: the seconds the steps took, the sum over the
+        nodes of the velocity averaged over the last two time levels, and the largest speed at
+        either level (NaN if the flow diverged).
 
         A fluid node whose links along an axis all end in solid (a slot under a voxel wide) swaps
         those populations every step, an undamped period-2 mode in which its velocity flips
         between +F/2 and -F/2 about the true 0; sampled every ``window`` steps it read F/2
         and biased k by nu F/2 per such node (2 % between tau = 1 and 3 in a DEM cell at 8 voxels
-        per d50). ``h_b`` still holds the state one step before ``h_a``.
+        per d50). The level before the last is measured before the last step, since the step
+        overwrites it.
         """
-        lattice = self.lattice
-        K.velocity_moments(self.h_a, self.h_b, lattice.src, self.kappa, lattice.far, self.force, self.partial)
-        total = self.partial[:, :3].sum(axis=0)
-        u_max = math.sqrt(self.partial[:, 3].max())
-        return total, u_max if np.isfinite(total).all() else math.nan
+        seconds = self.advance(steps - 1)
+        before, top_before = self._moments(self.fields[0])
+        seconds += self.advance(1)
+        after, top = self._moments(self.fields[1])
+        if not (np.isfinite(before).all() and np.isfinite(after).all()):
+            return seconds, after, math.nan
+        return seconds, 0.5 * (before + after), math.sqrt(max(top, top_before))
 
     def velocity_field(self) -> np.ndarray:
-        """(N, 3) velocity at every node averaged over the last two steps, as :meth:`velocity` sums it."""
-        return 0.5 * (_velocities(self.h_a, self.lattice, self.kappa, self.force)
-                      + _velocities(self.h_b, self.lattice, self.kappa, self.force))
+        """(N, 3) velocity at every node averaged over the two levels of the last check (``keep_velocity``)."""
+        return 0.5 * (self.fields[0] + self.fields[1])
 
     def limit_speed(self, u_max: float, steps: int) -> float:
         """Raise on divergence; rescale the flow if faster than U_MAX. The factor applied (1: none)."""
@@ -273,9 +328,9 @@ class _Flow:
                                      f"{name}). Hint: use tau in [0.55, 5], or halfway walls")
         # the scheme is linear in the force: scaling populations and force together is exact
         scale = U_TARGET / u_max
-        # both time levels, so that the velocity of the last two steps stays consistent
-        self.h_a *= self.dtype(scale)
-        self.h_b *= self.dtype(scale)
+        self.h *= self.dtype(scale)
+        for field in self.fields:  # the kept velocity of this check, to go with the new force
+            field *= scale
         self.force *= scale
         self.g *= scale
         return scale
@@ -305,24 +360,25 @@ class _Convergence:
 def _solve(lattice: _Lattice, axis: int, cell_voxels: int, tau: float, magic: float, tol: float,
            max_steps: int, dtype, keep_velocity: bool, window: int) -> _Case:
     """Drive the flow along ``axis`` from rest to steady state; mean velocity over ``cell_voxels`` voxels."""
-    return _drive(_Flow(lattice, axis, tau, magic, dtype), cell_voxels, tol, max_steps, keep_velocity, window)
+    return _drive(_Flow(lattice, axis, tau, magic, dtype, keep_velocity), cell_voxels, tol, max_steps, window)
 
 
-def _drive(flow: _Flow, cell_voxels: int, tol: float, max_steps: int, keep_velocity: bool, window: int) -> _Case:
-    """Advance ``flow`` from its present state until the check meets ``tol`` or ``max_steps`` is reached."""
+def _drive(flow: _Flow, cell_voxels: int, tol: float, max_steps: int, window: int) -> _Case:
+    """Advance ``flow`` from its present state until the check meets ``tol`` or ``max_steps`` is reached;
+    the velocity field is kept if ``flow`` keeps it."""
     lattice = flow.lattice
     check = _Convergence(tol)
     steps, seconds, u_max, converged = 0, 0.0, 0.0, False
     while steps < max_steps and not converged:
         todo = min(window, max_steps - steps)
-        seconds += flow.advance(todo)
+        took, total, u_max = flow.window(todo)
+        seconds += took
         steps += todo
-        total, u_max = flow.velocity()
         scale = flow.limit_speed(u_max, steps)
         u_max *= scale
         converged = check.update(total * scale / cell_voxels / flow.g)  # per unit force
     velocity = None
-    if keep_velocity:
+    if len(flow.fields[0]):
         velocity = np.zeros(lattice.shape + (3,))
         velocity[tuple(lattice.coords.T)] = flow.velocity_field() / flow.g
     mean_u = check.previous if check.previous is not None else np.zeros(3)
