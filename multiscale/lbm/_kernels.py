@@ -212,15 +212,15 @@ def _collision() -> list:
     return lines
 
 
-def _head(name: str, arguments: str, table: str | None, prefetch: bool) -> list:
-    """Signature, relaxation constants and node loop of a step; with ``prefetch`` and a ``table``,
-    each node first asks for the populations of the node at x + (1, 1, 0), ``PREFETCH_AHEAD``
-    nodes ahead (float64 only, see :mod:`multiscale.lbm._intrinsics`): in C order that node's
+def _head(name: str, arguments: str, table: str | None, prefetch: bool, pull: bool = False) -> list:
+    """Signature, relaxation constants and node loop of a step (``pull``: the two-array step, over
+    every node in a ``prange``; else an in-place step, over ``start .. stop``). With ``prefetch``
+    and a ``table``, each node first asks for the populations of the node at x + (1, 1, 0),
+    ``PREFETCH_AHEAD`` nodes ahead (float64 only, see :mod:`multiscale.lbm._intrinsics`): in C order that node's
     populations are first read through link 8, e = (-1, -1, 0), so one request per node covers the
     leading edge of the stencil, whose misses the hardware prefetchers presumably leave exposed
     (1.29-2.16x on the two-array step, ``benchmarks/bench_lbm_prefetch.py`` up to d152ded;
     1.16-1.30x on the odd in-place step at 128^3, ``benchmarks/bench_lbm_inplace.py``)."""
-    pull = name.endswith("pull")
     array = "h_in" if pull else "h"
     # the in-place steps run over a range of nodes, one range per thread (see _solver._Flow.advance)
     lines = [f"def {name}({arguments}, omega_plus, omega_minus, force{'' if pull else ', start, stop'}):",
@@ -245,7 +245,7 @@ def _pull_source(interpolated: bool, prefetch: bool = True) -> str:
     the benchmarks compile it as their reference (``benchmarks/bench_lbm_inplace.py``)."""
     name = "trt_interpolated_pull" if interpolated else "trt_pull"
     extra = ", kappa, far" if interpolated else ""
-    lines = _head(name, f"h_in, h_out, src{extra}", "src", prefetch) + ["        h0 = h_in[n, 0]"]
+    lines = _head(name, f"h_in, h_out, src{extra}", "src", prefetch, pull=True) + ["        h0 = h_in[n, 0]"]
     for q in range(1, 19):
         lines += [f"        s = src[n, {q}]", f"        h{q} = {_pulled(q, interpolated)}"]
     lines += _collision()
