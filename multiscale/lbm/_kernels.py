@@ -325,8 +325,8 @@ def _inplace_source(odd: bool, interpolated: bool, prefetch: bool = True) -> str
 def _moments_source() -> str:
     """Source of the convergence check: per chunk of nodes, the sum and the largest square of the
     velocity of the populations the next step collides, in either layout, with no velocity field
-    stored unless ``field`` has rows (a check of two time levels then costs about two time steps on
-    a DEM cell)."""
+    stored unless ``field`` has rows (a check, one pass per time level, costs 1.6 time steps on the
+    demo's and the paper's DEM cells)."""
     lines = [
         "def velocity_moments(h, swapped, src, first, link, kappa, far, e, force, partial, field):",
         "    n_nodes = h.shape[0]",
