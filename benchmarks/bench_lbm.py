@@ -10,8 +10,8 @@ In one run:
       of the roofline as the median of those pairs (the shared host's bandwidth drifts);
 (iii) the time to a converged 3-direction tensor of a 64^3 cell at porosity about 0.35;
 (iv)  beside each run of (ii), the move ceiling: kernels that move exactly the populations the
-      in-place steps move (the even step's swaps within each row, the odd step's through the same
-      streaming table with the same prefetch) and compute nothing, with the same thread count and
+      in-place steps move (the even step's swaps within each block row, the odd step's through the
+      same slot table with the same prefetch) and compute nothing, with the same thread count and
       precision -- the speed no collision can beat in this data layout;
 (v)   with ``--run`` (default ``runs/demo`` when it exists), halfway against sub-voxel walls on the
       first band cell of its last snapshot, one thread: the resolution (12 voxels per d50) and the
@@ -36,8 +36,8 @@ import numpy as np
 
 from multiscale import lbm
 from multiscale.dem.data import Particles
-from multiscale.lbm._intrinsics import prefetch_row
-from multiscale.lbm._kernels import PREFETCH_AHEAD
+from multiscale.lbm._intrinsics import prefetch_at, prefetch_at_float64
+from multiscale.lbm._kernels import LANES, PREFETCH_AHEAD
 from multiscale.lbm._solver import _Lattice
 from multiscale.voxel import voxelize, wall_distance
 
@@ -71,51 +71,50 @@ def bandwidth(threads: int, megabytes: int = 400, repeats: int = 5) -> float:
 # its disk cache as slower code than it compiles (see multiscale.lbm._kernels)
 @numba.njit(parallel=True)
 def _move_even(h, opposite):  # pragma: no cover - compiled
-    for n in numba.prange(h.shape[0]):
+    for b in numba.prange(h.shape[0]):
         for q in range(1, 19):
             r = opposite[q]
             if q < r:
-                h[n, q], h[n, r] = h[n, r], h[n, q]
+                for lane in range(LANES):
+                    i, j = q * LANES + lane, r * LANES + lane
+                    h[b, i], h[b, j] = h[b, j], h[b, i]
 
 
 @numba.njit(parallel=True)
-def _move_odd(h, src, opposite):  # pragma: no cover - compiled
-    n_nodes = h.shape[0]
-    for n in numba.prange(n_nodes):
-        ahead = src[min(n + PREFETCH_AHEAD, n_nodes - 1), 8]  # the odd step's prefetch (float64 only)
-        if ahead >= 0:
-            prefetch_row(h, ahead)
+def _move_odd(h, slot, opposite, leading, trailing):  # pragma: no cover - compiled
+    flat = h.reshape(-1)
+    last = slot.shape[0] - 1
+    for n in numba.prange(slot.shape[0]):
+        for q in leading:  # the odd step's prefetch
+            prefetch_at(flat, slot[min(n + PREFETCH_AHEAD, last), q])
+        for q in trailing:
+            prefetch_at_float64(flat, slot[min(n + PREFETCH_AHEAD, last), q])
         for q in range(1, 19):
             r = opposite[q]
             if q < r:  # the slots the odd step reads h_q and h_r from, each rewritten with the other
-                row_q, col_q = np.int64(n), q
-                if src[n, q] >= 0:
-                    row_q, col_q = np.int64(src[n, q]), r
-                row_r, col_r = np.int64(n), r
-                if src[n, r] >= 0:
-                    row_r, col_r = np.int64(src[n, r]), q
-                value = h[row_q, col_q]
-                h[row_q, col_q] = h[row_r, col_r]
-                h[row_r, col_r] = value
+                i, j = slot[n, q], slot[n, r]
+                flat[i], flat[j] = flat[j], flat[i]
 
 
-def move_ceiling(src, threads: int, precision: str, steps: int = 50) -> float:
+def move_ceiling(slot, threads: int, precision: str, steps: int = 50) -> float:
     """M fluid-node updates/s of the in-place steps' data movement alone: pairs of even and odd
-    steps that read and rewrite exactly the slots the library's steps do (through the streaming
-    table ``src`` with its prefetch in the odd one) and compute nothing (median of 3 runs of ``steps``)."""
+    steps that read and rewrite exactly the slots the library's steps do (the blocked rows in the
+    even one; through the slot table ``slot`` with its prefetch in the odd one) and compute nothing
+    (median of 3 runs of ``steps``; padding nodes included)."""
     from multiscale.lbm import _kernels as K
 
     numba.set_num_threads(threads)
-    h = np.zeros((src.shape[0], 19), dtype=precision)
+    h = np.zeros((slot.shape[0] // LANES, K.ROW), dtype=precision)
+    tables = (K.OPPOSITE, np.array(K.LEADING), np.array(K.TRAILING))
     _move_even(h, K.OPPOSITE)
-    _move_odd(h, src, K.OPPOSITE)
+    _move_odd(h, slot, *tables)
     rates = []
     for _ in range(3):
         start = time.perf_counter()
         for _ in range(steps // 2):
             _move_even(h, K.OPPOSITE)
-            _move_odd(h, src, K.OPPOSITE)
-        rates.append(src.shape[0] * 2 * (steps // 2) / (time.perf_counter() - start) / 1e6)
+            _move_odd(h, slot, *tables)
+        rates.append(slot.shape[0] * 2 * (steps // 2) / (time.perf_counter() - start) / 1e6)
     return statistics.median(rates)
 
 
@@ -139,7 +138,7 @@ def boolean_packing(side: int, diameter: float, porosity: float, seed: int) -> t
 def speed_row(image, level, threads: int, walls: str, precision: str, runs: int, steps: int) -> dict:
     """MFLUPS of ``runs`` runs of ``steps`` steps, each paired with a bandwidth and a move-ceiling measurement."""
     wall_level = level if walls == "interpolated" else None
-    src = _Lattice.build(~np.asarray(image, bool)).src
+    slot = _Lattice.build(~np.asarray(image, bool)).slot
     # a fixed number of steps: tol is unreachable, max_steps bounds the run; the first run compiles
     numba.set_num_threads(threads)
     lbm.permeability(image, 1.0, directions=(0,), precision=precision, max_steps=20, tol=1e-15,
@@ -147,7 +146,7 @@ def speed_row(image, level, threads: int, walls: str, precision: str, runs: int,
     mflups, fractions, ceilings = [], [], []
     for _ in range(runs):
         roof = roofline(bandwidth(threads, repeats=3), precision)
-        ceilings.append(move_ceiling(src, threads, precision))
+        ceilings.append(move_ceiling(slot, threads, precision))
         numba.set_num_threads(threads)
         mflups.append(lbm.permeability(image, 1.0, directions=(0,), precision=precision, max_steps=steps,
                                        tol=1e-15, window=100, wall_level=wall_level).mflups)

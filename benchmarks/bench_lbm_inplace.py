@@ -1,8 +1,8 @@
 """The in-place (AA-pattern) TRT steps against the two-array pull step they replaced, and their prefetch.
 
 The library's steps (``multiscale.lbm._kernels.trt_even``/``trt_odd`` and their ``_interpolated``
-variants) rewrite one array of populations where they read it, alternating a local even step and an
-odd step through the streaming table (``_kernels._inplace_source``). Two references are generated
+variants) rewrite one array of populations (blocks of ``LANES`` nodes) where they read it,
+alternating a local even step and an odd step through the slot table (``_kernels._inplace_source``). Two references are generated
 here by the library's generator and compiled with the same options: the two-array pull step
 (``_pull_source``, with its software prefetch: the library's step up to commit d152ded) and the odd
 in-place step without the prefetch. Each configuration runs ``--runs`` alternated triples of
@@ -29,7 +29,7 @@ import numba
 import numpy as np
 
 from multiscale.lbm import _kernels as K
-from multiscale.lbm._intrinsics import prefetch_row
+from multiscale.lbm._intrinsics import prefetch_at, prefetch_at_float64, prefetch_row
 from multiscale.lbm._solver import _Flow, _Lattice
 
 from _common import write_result
@@ -42,7 +42,8 @@ OMEGA_PLUS, OMEGA_MINUS = 1.2, 1.5
 
 def references() -> dict:
     """The two-array pull steps and the odd in-place steps without prefetch, compiled like the library's."""
-    namespace = {"nb": numba, "prefetch_row": prefetch_row}
+    namespace = {"nb": numba, "prefetch_row": prefetch_row, "prefetch_at": prefetch_at,
+                 "prefetch_at_float64": prefetch_at_float64, "LANES": K.LANES}
     for interpolated in (False, True):
         exec(K._pull_source(interpolated), namespace)  # noqa: S102 - the library's generator
         exec(K._inplace_source(True, interpolated, prefetch=False), namespace)  # noqa: S102
@@ -82,7 +83,7 @@ def run_inplace(lattice: _Lattice, h0: np.ndarray, steps: int, odd=None) -> tupl
     or with ``odd`` as the odd step), and the final populations."""
     flow = _Flow(lattice, 0, 1.0 / OMEGA_PLUS, 3 / 16, h0.dtype.type)
     flow.omega_plus, flow.omega_minus, flow.force = OMEGA_PLUS, OMEGA_MINUS, FORCE
-    flow.h[:] = streamed(h0, lattice)  # the pull step's state as the in-place steps hold it
+    flow.h[:] = K.to_blocks(streamed(h0, lattice))  # the pull step's state as the in-place steps hold it
     library = K.trt_odd_interpolated if lattice.interpolated else K.trt_odd
     if odd is not None:
         setattr(K, library.__name__, odd)
@@ -92,7 +93,7 @@ def run_inplace(lattice: _Lattice, h0: np.ndarray, steps: int, odd=None) -> tupl
         seconds = time.perf_counter() - start
     finally:
         setattr(K, library.__name__, library)
-    return lattice.nodes * steps / seconds / 1e6, flow.h
+    return lattice.nodes * steps / seconds / 1e6, flow.populations()
 
 
 def run_pull(step, lattice: _Lattice, h0: np.ndarray, steps: int) -> tuple[float, np.ndarray]:

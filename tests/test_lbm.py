@@ -251,7 +251,7 @@ def test_a_growing_mode_is_an_error_not_hidden_by_rescaling(monkeypatch, small_a
     def amplifying(h, *tables_parameters_and_range):
         start, stop = tables_parameters_and_range[-2:]
         h[start:stop] *= 1.05  # x 11 per 50-step window: never inf within one
-        h[start:stop, 1] += 1e-3  # seed momentum along +x
+        h[start:stop, _kernels.LANES] += 1e-3  # seed momentum along +x (q = 1, lane 0)
 
     for name in ("trt_even", "trt_odd"):
         monkeypatch.setattr(_kernels, name, amplifying)
@@ -263,7 +263,7 @@ def test_a_growing_mode_is_an_error_not_hidden_by_rescaling(monkeypatch, small_a
 def test_a_diverged_flow_is_an_error_not_a_result(monkeypatch, small_array, bad):
     # the check sums the velocity without storing it: a NaN anywhere must still stop the solve
     def diverging(h, *tables_parameters_and_range):
-        h[7, 3] = bad
+        h[7, 3 * _kernels.LANES] = bad  # population q = 3 of node 28
 
     for name in ("trt_even", "trt_odd"):
         monkeypatch.setattr(_kernels, name, diverging)
@@ -427,27 +427,39 @@ def test_generated_kernels_are_cached_on_disk_for_the_next_process():
     assert all(hits > 0 and misses == 0 for hits, misses in runs[1]["stats"].values()), runs[1]
 
 
-def test_prefetch_is_emitted_for_float64_rows_only():
-    # the odd step's software prefetch makes float64 faster on cells out of cache
-    # (benchmarks/bench_lbm_inplace.py) but slowed the demo's float32 cells: it must ask for
-    # every line of a 152-byte row in float64, compile to nothing in float32, and change no value
+def test_prefetches_ask_for_lines_and_change_no_value():
+    # the odd step asks for the line of each leading link's slot ahead (prefetch_at, every type)
+    # and in float64 of every other link's too (prefetch_at_float64);
+    # the two-array reference step asked for every line of a 152-byte row in float64 only
+    # (prefetch_row: it slowed the demo's float32 cells). A prefetch must change no value
     import numba
 
-    from multiscale.lbm._intrinsics import prefetch_row
+    from multiscale.lbm._intrinsics import prefetch_at, prefetch_at_float64, prefetch_row
 
     @numba.njit
-    def ask(h, i):
+    def ask_row(h, i):
         prefetch_row(h, i)
         return h[i, 0]
 
+    @numba.njit
+    def ask_at(a, i):
+        prefetch_at(a, i)
+        prefetch_at_float64(a, i + 1)
+        return a[i]
+
     for dtype in (np.float64, np.float32):
-        assert ask(np.arange(38, dtype=dtype).reshape(2, 19), 1) == 19
-    calls = {sig[0].dtype.name: ask.inspect_llvm(sig).count("call void @llvm.prefetch") for sig in ask.signatures}
+        assert ask_row(np.arange(38, dtype=dtype).reshape(2, 19), 1) == 19
+        assert ask_at(np.arange(38, dtype=dtype), np.uint32(20)) == 20
+    calls = {sig[0].dtype.name: ask_row.inspect_llvm(sig).count("call void @llvm.prefetch") for sig in ask_row.signatures}
     assert calls == {"float64": 4, "float32": 0}
+    calls = {sig[0].dtype.name: ask_at.inspect_llvm(sig).count("call void @llvm.prefetch") for sig in ask_at.signatures}
+    assert calls == {"float64": 2, "float32": 1}
     for interpolated in (False, True):
-        assert "prefetch_row(h, ahead)" in _kernels._inplace_source(True, interpolated)
-        assert "prefetch_row" not in _kernels._inplace_source(True, interpolated, prefetch=False)
-        assert "prefetch_row" not in _kernels._inplace_source(False, interpolated)  # contiguous rows
+        odd = _kernels._inplace_source(True, interpolated)
+        assert odd.count("prefetch_at(flat, slot[") == len(_kernels.LEADING) == 5
+        assert odd.count("prefetch_at_float64(flat, slot[") == len(_kernels.TRAILING) == 13
+        assert "prefetch_at" not in _kernels._inplace_source(True, interpolated, prefetch=False)
+        assert "prefetch_at" not in _kernels._inplace_source(False, interpolated)  # contiguous rows
 
 
 @pytest.mark.parametrize("precision,walls", [("float64", "interpolated"), ("float32", "halfway")])
@@ -456,7 +468,8 @@ def test_compile_jobs_compile_what_a_solve_runs(precision, walls):
     # cache: a job that compiled another signature than a solve calls would help no rank
     dispatchers = [getattr(_kernels, name) for name in ("trt_even", "trt_odd", "trt_even_interpolated",
                                                         "trt_odd_interpolated", "velocity_moments", "wrap_labels",
-                                                        "node_index", "source_table", "boundary_links")]
+                                                        "node_index", "source_table", "boundary_links",
+                                                        "slot_table")]
     image = sphere_array(8, 0.216)[0]
     level = sphere_array_level(8, 0.216) if walls == "interpolated" else None
     lbm.permeability(image, 1.0, directions=(0,), max_steps=10, precision=precision, wall_level=level)
@@ -465,7 +478,7 @@ def test_compile_jobs_compile_what_a_solve_runs(precision, walls):
     for job in jobs:
         job()
     assert [set(d.signatures) for d in dispatchers] == used
-    assert len(jobs) == 7
+    assert len(jobs) == 8
 
 
 def test_kernel_cache_folder_falls_back_and_refuses_shared_folders(tmp_path, monkeypatch):
@@ -528,7 +541,7 @@ def test_inplace_steps_match_the_two_array_pull_step(interpolated):
     pull = _pull_reference(interpolated)
     flow = _Flow(lattice, 0, 0.8, 3 / 16, np.float64)
     flow.force = np.array([1e-4, -2e-5, 3e-5])
-    flow.h[:] = layout(h0, False)
+    flow.h[:] = _kernels.to_blocks(layout(h0, False))
     a, b = h0.copy(), np.empty_like(h0)
     done = 0
     for steps in (2, 3, 8):
@@ -539,7 +552,7 @@ def test_inplace_steps_match_the_two_array_pull_step(interpolated):
         done = steps
         expected = layout(a, flow.swapped)
         assert flow.swapped == (steps % 2 == 1)
-        assert np.abs(flow.h - expected).max() <= 1e-13 * np.abs(expected).max()
+        assert np.abs(flow.populations() - expected).max() <= 1e-13 * np.abs(expected).max()
 
 
 def pull_tables(lattice):

@@ -16,7 +16,7 @@ from llvmlite import ir
 from numba.core import cgutils, types
 from numba.extending import intrinsic
 
-__all__ = ["prefetch_row"]
+__all__ = ["prefetch_at", "prefetch_at_float64", "prefetch_row"]
 
 _LINE = 64  # bytes per cache line on x86-64 and most AArch64 cores
 
@@ -63,3 +63,41 @@ def prefetch_row(typingctx, array, row):  # pragma: no cover - runs inside the c
         return context.get_dummy_value()
 
     return sig, codegen
+
+
+
+def _line_request(context, builder, aryty, indexty, ary_value, index_value):
+    """Emit ``llvm.prefetch`` (read, keep in all levels, data cache) of element ``index`` of a 1-D array."""
+    ary = context.make_array(aryty)(context, builder, ary_value)
+    i = context.cast(builder, index_value, indexty, types.intp)
+    byte = ir.IntType(8).as_pointer()
+    int32 = ir.IntType(32)
+    fn = cgutils.get_or_insert_function(
+        builder.module, ir.FunctionType(ir.VoidType(), [byte, int32, int32, int32]), "llvm.prefetch.p0i8")
+    builder.call(fn, [builder.bitcast(builder.gep(ary.data, [i]), byte), int32(0), int32(3), int32(1)])
+
+
+def _prefetch_at(float64_only: bool):
+    def typer(typingctx, array, index):
+        if not (isinstance(array, types.Array) and array.ndim == 1 and isinstance(index, types.Integer)):
+            return None
+
+        def codegen(context, builder, signature, args):
+            if not float64_only or signature.args[0].dtype == types.float64:
+                _line_request(context, builder, *signature.args, *args)
+            return context.get_dummy_value()
+
+        return types.void(array, index), codegen
+
+    return typer
+
+
+#: ``prefetch_at(a, i)``: ask for the cache line that holds element ``i`` of the 1-D array ``a``,
+#: whatever its type. The odd step of the blocked layout (:mod:`multiscale.lbm._kernels`) reads
+#: each population of a node from its own line, so it asks for one line per link. A prefetch never
+#: faults and changes no value.
+prefetch_at = intrinsic(_prefetch_at(False))
+#: ``prefetch_at_float64(a, i)``: :data:`prefetch_at` if ``a`` holds 64-bit floats, no code
+#: otherwise. On the 128^3 packing (one and two threads), the odd step asking for all 18 links'
+#: lines against the 5 leading ones ran 1.07-1.6x as fast in float64, 0.84-0.98x in float32.
+prefetch_at_float64 = intrinsic(_prefetch_at(True))

@@ -1,11 +1,13 @@
 """Numba kernels of :mod:`multiscale.lbm`: D3Q19 lattice, fluid-node streaming tables, TRT step.
 
-Populations are stored as deviations ``h_q = f_q - w_q rho_0`` (rho_0 = 1) in one
-array of structures ``h[node, q]`` over fluid nodes only, so float32 keeps its digits
-and memory follows the pore volume; the steps rewrite it in place (the AA pattern, see
-:func:`_inplace_source`). Node-major storage of the populations and of the streaming table
-keeps the number of memory streams of a step small (19 gathers, one index row) where a
-q-major layout needs 56, which the prefetchers cannot follow.
+Populations are stored as deviations ``h_q = f_q - w_q rho_0`` (rho_0 = 1) over fluid nodes only,
+so float32 keeps its digits and memory follows the pore volume, in blocks of ``LANES`` nodes:
+``h[b, q * LANES + l]`` is population q of node b * LANES + l (the nodes in C order of their
+voxels). The steps rewrite the array in place (the AA pattern, see :func:`_inplace_source`): the
+even step collides a block's nodes as vectors, the odd step gathers each node's populations through
+the slot table (:func:`slot_table`). Against the node-major layout ``h[node, q]`` of commit 578df04
+this ran the pair of steps 1.25-1.48x as fast on the 128^3 packing (float64 and float32, halfway and
+sub-voxel walls, one and two threads; README, "LBM kernel speed").
 
 Examples
 --------
@@ -173,6 +175,79 @@ def boundary_links(src, coords, level, shape, e, opposite):  # pragma: no cover 
     return code, kappa[:count]
 
 
+#: Nodes per block of the population array: ``h[b, q * LANES + l]`` holds population q of node
+#: b * LANES + l, so the even step's loads and stores of a block's LANES nodes are vectors.
+LANES = 4
+_SHIFT = LANES.bit_length() - 1
+assert 1 << _SHIFT == LANES  # the flat index uses a shift and a mask
+#: Values of one block (a row of the population array).
+ROW = 19 * LANES
+#: Links whose source x_n - e_q lies in the next x plane, where the odd step's reads first land.
+LEADING = [int(q) for q in range(1, 19) if E[q, 0] < 0]
+#: The other links, whose lines the odd step asks for in float64 only (see _intrinsics).
+TRAILING = [q for q in range(1, 19) if q not in LEADING]
+# Prefetch distance in nodes (the odd step's; the two-array reference's, as it was)
+PREFETCH_AHEAD = 64
+
+
+def _flat(node: str, q: str) -> str:
+    """Expression of the flat index (into ``h.reshape(-1)``) of population ``q`` of ``node``."""
+    return f"(({node}) >> {_SHIFT}) * {ROW} + ({q}) * {LANES} + (({node}) & {LANES - 1})"
+
+
+# In the generated text: the flat offset from slot (n, q) to slot (n, qbar) (q and qbar = q + 1 for an
+# odd q are neighbours, see OPPOSITE), of a runtime q
+_MIRROR = f"({LANES} - {2 * LANES} * ((q - 1) & 1))"
+
+
+def _constants(array: str) -> list:
+    """Lines of a step's head that set the relaxation constants of :func:`_collision` once per call."""
+    lines = [f"    dt = {array}.dtype.type", "    op = dt(omega_plus)", "    om = dt(omega_minus)",
+             "    fcoef = dt(3.0) * (dt(1.0) - om * dt(0.5))",
+             "    hop = dt(0.5) * op", "    hom = dt(0.5) * om", f"    opw0 = op * dt({W[0]!r})"]
+    for name, w in (("1", W[1]), ("2", W[7])):  # the faces' and the edges' weights
+        lines += [f"    opw{name} = op * dt({w!r})", f"    om3w{name} = om * dt(3.0) * dt({w!r})"]
+    for d, axis in enumerate("xyz"):
+        lines += [f"    f{axis} = dt(force[{d}])", f"    hf{axis} = dt(0.5) * f{axis}"]
+    for q in PAIRS:  # the Guo force term of each pair: constant over a step
+        ef = " ".join(("+" if E[q, d] > 0 else "-") + f" f{'xyz'[d]}" for d in range(3) if E[q, d] != 0)
+        lines.append(f"    fm{q} = fcoef * dt({W[q]!r}) * ({ef.removeprefix('+ ')})")
+    return lines
+
+
+def _collision(lane: str = "", indent: str = "        ") -> list:
+    """Lines that relax the populations ``h0 .. h18`` (suffixed ``lane``) a node collides into
+    ``new0 .. new18`` (TRT, Stokes equilibrium, Guo force), with no per-node array, so that LLVM
+    keeps them in registers, or vectors across a block's lanes.
+
+    Each pair (q, qbar) enters through its sum p and difference m: rho and j come from 9 and 12
+    additions instead of 18 and 30, and h_eq's symmetric and antisymmetric parts need one
+    multiply-add each. On the 128^3 packing this made the odd step 1.2x as fast (one thread).
+    """
+    x = lane
+    lines = []
+    for q in PAIRS:
+        r = OPPOSITE[q]
+        lines += [f"p{q}{x} = h{q}{x} + h{r}{x}", f"m{q}{x} = h{q}{x} - h{r}{x}"]
+    lines.append(f"rho{x} = h0{x} + " + " + ".join(f"p{q}{x}" for q in PAIRS))
+    for d, axis in enumerate("xyz"):
+        terms = " ".join(("+" if E[q, d] > 0 else "-") + f" m{q}{x}" for q in PAIRS if E[q, d] != 0)
+        lines.append(f"j{axis}{x} = hf{axis} {terms}")
+    lines += [f"new0{x} = h0{x} - op * h0{x} + opw0 * rho{x}",
+              f"a1{x} = opw1 * rho{x}", f"a2{x} = opw2 * rho{x}"]
+    for q in PAIRS:
+        r = OPPOSITE[q]
+        weight = "1" if W[q] == W[1] else "2"
+        # no integer literal in the sums: numba would promote float32 terms to float64 with it
+        ej = " ".join(("+" if E[q, d] > 0 else "-") + f" j{'xyz'[d]}{x}" for d in range(3) if E[q, d] != 0)
+        # new_q = h_q - op (p/2 - w rho) - om (m/2 - 3 w e.j) + fm, new_qbar with the antisymmetric part reversed
+        lines += [f"base{q}{x} = a{weight}{x} - hop * p{q}{x}",
+                  f"odd{q}{x} = hom * m{q}{x} - om3w{weight} * ({ej.removeprefix('+ ')}) - fm{q}",
+                  f"new{q}{x} = h{q}{x} + base{q}{x} - odd{q}{x}",
+                  f"new{r}{x} = h{r}{x} + base{q}{x} + odd{q}{x}"]
+    return [indent + line for line in lines]
+
+
 def _pulled(q: int, interpolated: bool) -> str:
     """Expression of the population arriving at node n along q in the two-array pull step (the
     benchmarks' reference): bounce-back at walls, CLI at the interpolated ones."""
@@ -183,69 +258,17 @@ def _pulled(q: int, interpolated: bool) -> str:
             f"kappa[-s - 1] * (h_in[far[-s - 1], {r}] - h_in[n, {q}])")
 
 
-# Prefetch distance in nodes: 16 to 256 all gave 1.4-1.5x on the 128^3 packing in float64
-PREFETCH_AHEAD = 64
-
-
-def _collision() -> list:
-    """Lines that relax the populations ``h0 .. h18`` a node collides into ``new0 .. new18`` (TRT,
-    Stokes equilibrium, Guo force), with no per-node array, so that LLVM keeps them in registers."""
-    lines = ["        rho = " + " + ".join(f"h{q}" for q in range(19))]
-    for d, axis in enumerate("xyz"):
-        terms = [("+" if E[q, d] > 0 else "-") + f" h{q}" for q in range(1, 19) if E[q, d] != 0]
-        lines.append(f"        j{axis} = dt(0.5) * f{axis} " + " ".join(terms))
-    lines.append(f"        new0 = h0 - op * (h0 - dt({W[0]!r}) * rho)")
-    for q in PAIRS:
-        r = OPPOSITE[q]
-        # no integer literal in the sums: numba would promote float32 terms to float64 with it
-        ej = " ".join(("+" if E[q, d] > 0 else "-") + f" j{'xyz'[d]}" for d in range(3) if E[q, d] != 0)
-        ef = " ".join(("+" if E[q, d] > 0 else "-") + f" f{'xyz'[d]}" for d in range(3) if E[q, d] != 0)
-        ej, ef = ej.removeprefix("+ "), ef.removeprefix("+ ")
-        lines += [
-            f"        wq = dt({W[q]!r})",
-            f"        plus = dt(0.5) * (h{q} + h{r}) - wq * rho",
-            f"        minus = dt(0.5) * (h{q} - h{r}) - dt(3.0) * wq * ({ej})",
-            f"        fm = fcoef * wq * ({ef})",
-            f"        new{q} = h{q} - op * plus - om * minus + fm",
-            f"        new{r} = h{r} - op * plus + om * minus - fm",
-        ]
-    return lines
-
-
-def _head(name: str, arguments: str, table: str | None, prefetch: bool, pull: bool = False) -> list:
-    """Signature, relaxation constants and node loop of a step (``pull``: the two-array step, over
-    every node in a ``prange``; else an in-place step, over ``start .. stop``). With ``prefetch``
-    and a ``table``, each node first asks for the populations of the node at x + (1, 1, 0),
-    ``PREFETCH_AHEAD`` nodes ahead (float64 only, see :mod:`multiscale.lbm._intrinsics`): in C order that node's
-    populations are first read through link 8, e = (-1, -1, 0), so one request per node covers the
-    leading edge of the stencil, whose misses the hardware prefetchers presumably leave exposed
-    (1.29-2.16x on the two-array step, ``benchmarks/bench_lbm_prefetch.py`` up to d152ded;
-    1.16-1.30x on the odd in-place step at 128^3, ``benchmarks/bench_lbm_inplace.py``)."""
-    array = "h_in" if pull else "h"
-    # the in-place steps run over a range of nodes, one range per thread (see _solver._Flow.advance)
-    lines = [f"def {name}({arguments}, omega_plus, omega_minus, force{'' if pull else ', start, stop'}):",
-             f"    n_nodes = {array}.shape[0]",
-             f"    dt = {array}.dtype.type",
-             "    op = dt(omega_plus)",
-             "    om = dt(omega_minus)",
-             "    fx = dt(force[0])",
-             "    fy = dt(force[1])",
-             "    fz = dt(force[2])",
-             "    fcoef = dt(3.0) * (dt(1.0) - om * dt(0.5))",
-             "    for n in nb.prange(n_nodes):" if pull else "    for n in range(start, stop):"]
-    if prefetch and table is not None:
-        lines += [f"        ahead = {table}[min(n + {PREFETCH_AHEAD}, n_nodes - 1), 8]",
-                  "        if ahead >= 0:",
-                  f"            prefetch_row({array}, ahead)"]
-    return lines
-
-
-def _pull_source(interpolated: bool, prefetch: bool = True) -> str:
-    """Source of the two-array pull step (``h_out`` from ``h_in``) that the in-place steps replaced;
-    the benchmarks compile it as their reference (``benchmarks/bench_lbm_inplace.py``)."""
+def _pull_source(interpolated: bool) -> str:
+    """Source of the two-array pull step (``h_out[node, q]`` from ``h_in``, node-major, over every node
+    in a ``prange``) that the in-place steps replaced, with its software prefetch (float64 only, see
+    :func:`multiscale.lbm._intrinsics.prefetch_row`); the benchmarks and the tests compile it as
+    their reference. ``src`` carries wall link l as ``-(l + 1)`` (:func:`boundary_links`)."""
     name = "trt_interpolated_pull" if interpolated else "trt_pull"
     extra = ", kappa, far" if interpolated else ""
-    lines = _head(name, f"h_in, h_out, src{extra}", "src", prefetch, pull=True) + ["        h0 = h_in[n, 0]"]
+    lines = [f"def {name}(h_in, h_out, src{extra}, omega_plus, omega_minus, force):",
+             "    n_nodes = h_in.shape[0]", *_constants("h_in"), "    for n in nb.prange(n_nodes):",
+             f"        ahead = src[min(n + {PREFETCH_AHEAD}, n_nodes - 1), 8]",
+             "        if ahead >= 0:", "            prefetch_row(h_in, ahead)", "        h0 = h_in[n, 0]"]
     for q in range(1, 19):
         lines += [f"        s = src[n, {q}]", f"        h{q} = {_pulled(q, interpolated)}"]
     lines += _collision()
@@ -253,83 +276,92 @@ def _pull_source(interpolated: bool, prefetch: bool = True) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _reads(odd: bool, indent: str = "        ") -> list:
-    """Lines loading the populations node n collides: in the natural layout (after an odd step) its
-    own row; in the swapped layout (after an even step) along q the slot (x_n - e_q, qbar), where
-    that node put its post-collision h~_q, or at a wall link its own slot (x_n, q), bounce-back."""
-    if not odd:
-        return [f"{indent}h{q} = h[n, {q}]" for q in range(19)]
-    lines = [f"{indent}h0 = h[n, 0]"]
-    for q in range(1, 19):
-        lines += [f"{indent}s{q} = src[n, {q}]", f"{indent}h{q} = h[s{q}, {OPPOSITE[q]}] if s{q} >= 0 else h[n, {q}]"]
-    return lines
-
-
-# In the generated text: the opposite of a runtime q (1 <-> 2, 3 <-> 4, ..., 17 <-> 18; see OPPOSITE)
-_OPPOSITE_OF = "(((q - 1) ^ 1) + 1)"
+def _links(block: str, sign: str, odd: bool, indent: str = "        ") -> list:
+    """The CLI halves of the interpolated links of ``block`` (see :func:`_inplace_source`): slot
+    (n, q) += or -= kappa times the slot :func:`_behind` names."""
+    return [f"{indent}for l in range(block_first[{block}], block_first[{block} + 1]):",
+            f"{indent}    a = at[l]",
+            f"{indent}    flat[a] {sign}= kappa[l] * {_behind(odd)}"]
 
 
 def _behind(odd: bool) -> str:
-    """For link l of direction q of node n, the slot where a step reads h_qbar (in the even step row
-    n at qbar, in the odd one row ``far[l]`` at q) and writes its new h~_q(n): before the collision
-    it holds h~_qbar(x_n + e_q), the CLI rule's far value."""
-    return "h[far[l], q]" if odd else f"h[n, {_OPPOSITE_OF}]"
+    """For link l of direction q of node n (slot ``a`` = (n, q)), the slot where a step reads h_qbar
+    (in the even step (n, qbar), in the odd one (far[l], q)) and writes its new h~_q(n): before the
+    collision it holds h~_qbar(x_n + e_q), the CLI rule's far value."""
+    return f"flat[{_flat('far[l]', 'link[l]')}]" if odd else "flat[a + " + _MIRROR.replace("q", "link[l]") + "]"
 
 
 def _inplace_source(odd: bool, interpolated: bool, prefetch: bool = True) -> str:
     """Source of one step of the in-place (AA) pattern (Bailey et al. 2009): one array of
-    populations, rewritten where it is read, in steps that alternate.
+    populations, rewritten where it is read, in steps that alternate, over the blocks
+    ``start .. stop`` of ``LANES`` nodes.
 
-    - even: node n reads its own row (the populations streamed to it) and writes each new h~_q
-      into its own row at qbar: no table, no neighbour, contiguous rows.
-    - odd: node n reads along q the slot (x_n - e_q, qbar) and writes h~_qbar back into that same
-      slot, which is the slot (x_n + e_qbar, qbar) that h~_qbar streams to; at a wall the slot is
-      its own (x_n, q), i.e. bounce-back.
+    - even: node n reads its own populations (those streamed to it) and writes each new h~_q into
+      its own slot at qbar: no table, no neighbour. The block's lanes collide side by side, written
+      out lane by lane so that LLVM's SLP vectoriser turns them into vector loads, arithmetic and
+      stores (1.9x as fast in float64 and 2.2x in float32 as a node at a time, one thread, 128^3).
+    - odd: node n reads along q the slot ``slot[n, q]`` = (x_n - e_q, qbar) and writes h~_qbar back
+      into that same slot, which is the slot (x_n + e_qbar, qbar) that h~_qbar streams to; at a wall
+      the slot is its own (x_n, q), i.e. bounce-back. The reads are gathers, a node at a time; with
+      ``prefetch`` a node first asks for the lines that the node ``PREFETCH_AHEAD`` nodes ahead
+      reads: along the ``LEADING`` links, whose reads land first in the next x plane, and in
+      float64 along all the others too (the hardware prefetchers do not follow the blocked rows;
+      on the 128^3 packing, against no prefetch: 1.5-1.8x in float64 with all 18 links, 1.2-1.5x
+      with the 5 leading ones, one and two threads).
 
     Every slot is read and written by one node of a step, so the nodes run in any order, ranges of
-    them on separate threads, and the population array is not doubled. Against the two-array pull
-    step this moves 304 or 376 bytes per float64 node-step instead of 528 (the pull step's write to
-    a second array also reads it, write-allocate).
+    blocks on separate threads, and the population array is not doubled: 304 or 376 bytes per
+    float64 node-step against the two-array pull step's 528 (its write also reads, write-allocate).
 
     With CLI walls (``interpolated``) the bounce-back slot (x_n, q) of an interpolated link
-    l = first[n] .. first[n + 1] - 1 (direction q = ``link[l]``) carries the rule of
-    :func:`boundary_links`, h_q(n) = h~_qbar(n) + kappa (h~_qbar(x_n + e_q) - h~_q(n)), in two
-    halves: after its collision node n subtracts kappa h~_q(n), its own new value, from the
-    h~_qbar(n) it put in that slot, and before the next collision adds kappa h~_qbar(x_n + e_q)
-    (:func:`_behind`). Both slots belong to node n alone in a step. Measured on the paper's DEM
-    cell (one thread, float64, alternated): this loop over a node's links runs the pair of steps at
-    0.61-0.62x the halfway pair; the coefficients of all 18 links read per node (no loop, no test)
-    at 0.57-0.58x, a test of each of the 18 links at about 0.47x (README, "LBM kernel speed").
+    l (direction q = ``link[l]``, flat slot ``at[l]``; a block's links are ``block_first[b] ..
+    block_first[b + 1] - 1``) carries the rule of :func:`boundary_links`, h_q(n) = h~_qbar(n) +
+    kappa (h~_qbar(x_n + e_q) - h~_q(n)), in two halves: after its collision node n subtracts kappa
+    h~_q(n), its own new value, from the h~_qbar(n) it put in that slot, and before the next
+    collision adds kappa h~_qbar(x_n + e_q) (:func:`_behind`). Both slots belong to node n alone in
+    a step, so a block applies its links' halves before and after its collisions.
     """
     name = ("trt_odd" if odd else "trt_even") + ("_interpolated" if interpolated else "")
-    arguments = "h" + (", src" if odd else "") + (", first, link, kappa, far" if interpolated else "")
-    lines = _head(name, arguments, "src" if odd else None, prefetch)
-    cli = ["        for l in range(first[n], first[n + 1]):", "            q = link[l]"]
+    arguments = "h" + (", slot" if odd else "") + (", block_first, at, link, kappa, far" if interpolated else "")
+    lines = [f"def {name}({arguments}, omega_plus, omega_minus, force, start, stop):", *_constants("h")]
+    if odd or interpolated:
+        lines.append("    flat = h.reshape(-1)")
+    if odd:
+        lines.append("    last = h.shape[0] * LANES - 1")
+    lines.append("    for b in range(start, stop):")
     if interpolated:
-        lines += cli + [f"            h[n, q] += kappa[l] * {_behind(odd)}"]
-    lines += _reads(odd)
-    lines += _collision()
-    lines.append("        h[n, 0] = new0")
-    for q in range(1, 19):
-        r = OPPOSITE[q]
-        if not odd:
-            lines.append(f"        h[n, {q}] = new{r}")
-        else:
-            lines += [f"        if s{q} >= 0:", f"            h[s{q}, {r}] = new{r}", "        else:",
-                      f"            h[n, {q}] = new{r}"]
+        lines += _links("b", "+", odd)
+    if odd:
+        lines.append("        for n in range(b * LANES, b * LANES + LANES):")
+        if prefetch:
+            ahead = f"slot[min(n + {PREFETCH_AHEAD}, last), {{}}]"
+            lines += [f"            prefetch_at(flat, {ahead.format(q)})" for q in LEADING]
+            lines += [f"            prefetch_at_float64(flat, {ahead.format(q)})" for q in TRAILING]
+        lines += [f"            s{q} = slot[n, {q}]" for q in range(19)]
+        lines += [f"            h{q} = flat[s{q}]" for q in range(19)]
+        lines += _collision(indent="            ")
+        lines += [f"            flat[s{q}] = new{OPPOSITE[q]}" for q in range(19)]
+    else:
+        for lane in range(LANES):
+            lines += [f"        h{q}_{lane} = h[b, {q * LANES + lane}]" for q in range(19)]
+        for lane in range(LANES):
+            lines += _collision(f"_{lane}")
+        for lane in range(LANES):
+            lines += [f"        h[b, {q * LANES + lane}] = new{OPPOSITE[q]}_{lane}" for q in range(19)]
     if interpolated:  # the new h~_q(n) went where h_qbar was read, the slot _behind names
-        lines += cli + [f"            h[n, q] -= kappa[l] * {_behind(odd)}"]
+        lines += _links("b", "-", odd)
     return "\n".join(lines) + "\n"
 
 
 def _moments_source() -> str:
     """Source of the convergence check: per chunk of nodes, the sum and the largest square of the
     velocity of the populations the next step collides, in either layout, with no velocity field
-    stored unless ``field`` has rows (a check, one pass per time level, costs 1.6 time steps on the
-    demo's and the paper's DEM cells)."""
+    stored unless ``field`` has rows (a check, one pass per time level, costs about 1.6 time
+    steps on the demo's and the paper's DEM cells)."""
     lines = [
-        "def velocity_moments(h, swapped, src, first, link, kappa, far, e, force, partial, field):",
-        "    n_nodes = h.shape[0]",
+        "def velocity_moments(h, swapped, slot, first, at, link, kappa, far, e, force, partial, field):",
+        "    flat = h.reshape(-1)",
+        "    n_nodes = first.shape[0] - 1",
         "    chunk = (n_nodes + partial.shape[0] - 1) // partial.shape[0]",
         "    keep = field.shape[0] > 0",
         "    for c in nb.prange(partial.shape[0]):",
@@ -337,13 +369,16 @@ def _moments_source() -> str:
         "        for n in range(c * chunk, min(n_nodes, (c + 1) * chunk)):",
         "            if swapped:",
     ]
-    lines += _reads(True, " " * 16) + ["            else:"] + _reads(False, " " * 16)
+    lines += [f"                h{q} = flat[slot[n, {q}]]" for q in range(19)]
+    lines += ["            else:", f"                own = {_flat('n', '0')}"]
+    lines += [f"                h{q} = flat[own + {q * LANES}]" for q in range(19)]
     for d, axis in enumerate("xyz"):
         terms = [("+" if E[q, d] > 0 else "-") + f" h{q}" for q in range(1, 19) if E[q, d] != 0]
         lines.append(f"            u{axis} = 0.5 * force[{d}] + float(" + " ".join(terms).removeprefix("+ ") + ")")
     lines += [
         "            for l in range(first[n], first[n + 1]):  # the CLI terms the next step adds",
         "                q = link[l]",
+        "                a = at[l]",
         f"                term = float(kappa[l] * ({_behind(True)} if swapped else {_behind(False)}))",
         "                ux += e[q, 0] * term",
         "                uy += e[q, 1] * term",
@@ -368,7 +403,8 @@ def _module_source() -> str:
     """Text of the generated module: the four in-place steps and the check."""
     head = ('"""TRT kernels generated by multiscale.lbm._kernels, loaded as the module '
             'multiscale.lbm._generated_lbm_trt (do not edit: rewritten when the generator changes)."""\n\n'
-            'import numba as nb\n\nfrom multiscale.lbm._intrinsics import prefetch_row\n\n')
+            'import numba as nb\n\nfrom multiscale.lbm._intrinsics import prefetch_at, prefetch_at_float64\n\n'
+            f'LANES = {LANES}\n')
     # numba's cache does not see a change of the intrinsics' code generation: their hash in the
     # text names a new file, hence a new cache entry
     digest = hashlib.sha256(Path(_intrinsics.__file__).read_bytes()).hexdigest()[:16]
@@ -377,20 +413,62 @@ def _module_source() -> str:
     return head + "\n\n".join(steps + [_moments_source()])
 
 
+@jit()
+def slot_table(code, opposite):  # pragma: no cover - compiled
+    """``slot[n, q]``: the flat index (into the blocked population array, see ``LANES``) of the slot
+    that node n reads and rewrites along q in an odd step: (x_n - e_q, qbar) where that node is
+    fluid (``code[n, q] >= 0``), else its own (n, q), bounce-back. The rows of the padding nodes
+    that fill the last block point at their own slots: those nodes bounce back on every link and
+    no fluid node reads them.
+
+    Returns a (blocks * LANES, 19) uint32 table: unsigned, so that numba emits no negative-index
+    wraparound for the odd step's gathers (the flat index stays below 2**32 up to 226 million nodes).
+    """
+    n_nodes = code.shape[0]
+    padded = (n_nodes + LANES - 1) // LANES * LANES
+    slot = np.empty((padded, 19), dtype=np.uint32)
+    for n in range(padded):
+        for q in range(19):
+            s = code[n, q] if n < n_nodes and q > 0 else -1
+            if s >= 0:
+                slot[n, q] = (s >> _SHIFT) * ROW + opposite[q] * LANES + (s & (LANES - 1))
+            else:
+                slot[n, q] = (n >> _SHIFT) * ROW + q * LANES + (n & (LANES - 1))
+    return slot
+
+
+def to_blocks(h: np.ndarray) -> np.ndarray:
+    """(N, 19) populations, node-major, as the blocked array (ceil(N / LANES), ROW); padding zero."""
+    blocks = -(-h.shape[0] // LANES)
+    out = np.zeros((blocks * LANES, 19), dtype=h.dtype)
+    out[:h.shape[0]] = h
+    return np.ascontiguousarray(out.reshape(blocks, LANES, 19).transpose(0, 2, 1)).reshape(blocks, ROW)
+
+
+def from_blocks(h: np.ndarray, nodes: int) -> np.ndarray:
+    """The blocked array ``h`` as (nodes, 19) populations, node-major (a copy)."""
+    return h.reshape(-1, 19, LANES).transpose(0, 2, 1).reshape(-1, 19)[:nodes].copy()
+
+
+def flat_slots(nodes: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Flat indices (int64) of the slots (nodes, q) in the blocked array."""
+    nodes, q = np.asarray(nodes, dtype=np.int64), np.asarray(q, dtype=np.int64)
+    return (nodes >> _SHIFT) * ROW + q * LANES + (nodes & (LANES - 1))
+
+
 _namespace = load_generated("lbm_trt", _module_source())
 # fused stream + TRT collision over all fluid nodes, in place (see _inplace_source): linear (Stokes)
 # equilibrium h_eq = w (drho + 3 e.j) with j = sum h e + F/2, and the Guo body force
 # (1 - omega_minus/2) 3 w e.F in the antisymmetric part; halfway bounce-back at solid links, or CLI
 # interpolated bounce-back at the links of the wall table. fastmath and numpy's error model (no
-# zero-division checks) let LLVM vectorise the collision (52 -> 57 % of the float64 roofline at 128^3
-# when introduced, benchmarks/bench_lbm.py); divergence is still caught by the driver. The halfway
-# steps read no wall table, so cells without sub-voxel walls pay nothing for the interpolated
-# variant. Cached on disk (see multiscale.lbm._cache): a process after the first loads the machine
-# code in < 1 s.
-# The steps are serial over a node range, without the GIL, and the driver runs the ranges on its own
-# threads: numba 0.56 loads a parallel (prange) odd step from its disk cache as slower machine code
+# zero-division checks) let LLVM vectorise the even step's lanes; divergence is still caught by the
+# driver. The halfway steps read no wall table, so cells without sub-voxel walls pay nothing for the
+# interpolated variant. Cached on disk (see multiscale.lbm._cache): a process after the first loads
+# the machine code in < 1 s.
+# The steps are serial over a range of blocks, without the GIL, and the driver runs the ranges on its
+# own threads: numba 0.56 loads a parallel (prange) odd step from its disk cache as slower machine code
 # than it compiles (18.9 against 33.5 M/s in float64, 17.5 against 38.9 in float32, one thread, the
-# paper's DEM cell), which a serial kernel does not suffer (34.7 against 34.1 M/s).
+# paper's DEM cell, node-major layout), which a serial kernel does not suffer (34.7 against 34.1 M/s).
 _compile_step = jit(fastmath=True, error_model="numpy", boundscheck=False, nogil=True)
 _compile = jit(parallel=True, fastmath=True, error_model="numpy", boundscheck=False)
 trt_even = _compile_step(_namespace["trt_even"])
@@ -407,7 +485,7 @@ def compile_jobs(precision: str, interpolated: bool) -> list:
     """One call per kernel that a cell solve of ``precision`` compiles, on a one-node dummy lattice
     with the argument types the driver passes, costliest first: ranks that share a cache can
     compile one each and load the others' from disk (``permeability_cells``) instead of every rank
-    compiling them all on a fresh cache (on 2 ranks here: 4.5-4.9 s split, 8.8-10.0 s each compiling all).
+    compiling them all on a fresh cache.
 
     Parameters
     ----------
@@ -422,20 +500,24 @@ def compile_jobs(precision: str, interpolated: bool) -> list:
         Each compiles (or loads) one kernel when called; results are discarded.
     """
     dt = np.dtype(precision).type
-    h = np.zeros((1, 19), dtype=dt)
-    src = np.zeros((1, 19), dtype=np.int32)  # the node streams into itself: every link fluid
-    first, link = np.zeros(2, dtype=np.int32), np.zeros(0, dtype=np.int8)
+    h = np.zeros((1, ROW), dtype=dt)
+    code = np.full((1, 19), -1, dtype=np.int32)  # one node, every link a wall
+    slot = np.zeros((LANES, 19), dtype=np.uint32)
+    first, block_first = np.zeros(2, dtype=np.int32), np.zeros(2, dtype=np.int32)
+    at, link = np.zeros(0, dtype=np.int32), np.zeros(0, dtype=np.int8)
     kappa, far = np.zeros(0, dtype=dt), np.zeros(0, dtype=np.int32)
     force, partial, field = np.zeros(3), np.zeros((64, 4)), np.zeros((0, 3))
     coords, shape = np.zeros((1, 3), dtype=np.int32), np.ones(3, dtype=np.int64)
+    links = (block_first, at, link, kappa, far)
     if interpolated:
-        steps = [lambda: trt_odd_interpolated(h, src, first, link, kappa, far, 1.0, 1.0, force, 0, 1),
-                 lambda: trt_even_interpolated(h, first, link, kappa, far, 1.0, 1.0, force, 0, 1)]
+        steps = [lambda: trt_even_interpolated(h, *links, 1.0, 1.0, force, 0, 1),
+                 lambda: trt_odd_interpolated(h, slot, *links, 1.0, 1.0, force, 0, 1)]
     else:
-        steps = [lambda: trt_odd(h, src, 1.0, 1.0, force, 0, 1), lambda: trt_even(h, 1.0, 1.0, force, 0, 1)]
-    return [lambda: velocity_moments(h, True, src, first, link, kappa, far, E, force, partial, field),
-            *steps,
-            lambda: wrap_labels(src, E, coords, shape),
+        steps = [lambda: trt_even(h, 1.0, 1.0, force, 0, 1), lambda: trt_odd(h, slot, 1.0, 1.0, force, 0, 1)]
+    return [*steps,
+            lambda: velocity_moments(h, True, slot, first, at, link, kappa, far, E, force, partial, field),
+            lambda: wrap_labels(code, E, coords, shape),
             lambda: node_index(np.ones((1, 1, 1), dtype=np.bool_)),
             lambda: source_table(np.zeros((1, 1, 1), dtype=np.int32), coords, E),
-            lambda: boundary_links(src, coords, np.zeros((1, 1, 1)), shape, E, OPPOSITE)]
+            lambda: boundary_links(code, coords, np.zeros((1, 1, 1)), shape, E, OPPOSITE),
+            lambda: slot_table(code, OPPOSITE)]

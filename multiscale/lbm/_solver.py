@@ -29,6 +29,8 @@ U_TARGET = 0.01
 MAX_RESCALES = 20
 #: Fewest nodes a thread of a time step gets: below it a step runs on fewer threads.
 MIN_NODES_PER_THREAD = 4096
+#: Most pore voxels of one cell: the slot table's flat indices are 32-bit unsigned.
+MAX_NODES = (2**32 - 1) // 19 - 4
 
 
 @dataclass(frozen=True)
@@ -147,13 +149,17 @@ def _check_level(wall_level, solid: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class _Lattice:
-    """Fluid nodes of one node set, their streaming table and its wall links."""
+    """Fluid nodes of one node set, their streaming tables and their wall links."""
 
     shape: tuple
     coords: np.ndarray  # (N, 3) int32
     src: np.ndarray  # (N, 19) int32: source node, or < 0 at a wall link
+    # (blocks * LANES, 19) uint32: the flat slot each node reads and rewrites along q in an odd step
+    slot: np.ndarray
     # the interpolated (CLI) wall links l, by node then q (see _kernels.boundary_links)
     first: np.ndarray  # (N + 1,) int32: node n's links are first[n] .. first[n + 1] - 1
+    block_first: np.ndarray  # (blocks + 1,) int32: block b's links are block_first[b] .. block_first[b + 1] - 1
+    at: np.ndarray  # (L,) int32: the flat slot (n, q) of the link in the blocked population array
     link: np.ndarray  # (L,) int8: the link's q (the wall lies at x_n - e_q)
     kappa: np.ndarray  # (L,) CLI coefficient, not 0
     far: np.ndarray  # (L,) int32: the fluid node x_n + e_q, behind n away from the wall
@@ -168,9 +174,17 @@ class _Lattice:
         """(L,) the node of each interpolated link."""
         return np.repeat(np.arange(self.nodes), np.diff(self.first))
 
+    @property
+    def blocks(self) -> int:
+        """Rows of the population array: LANES nodes each, the last padded."""
+        return self.slot.shape[0] // K.LANES
+
     @classmethod
     def build(cls, fluid: np.ndarray, level: np.ndarray | None = None) -> "_Lattice":
         index, coords = K.node_index(np.ascontiguousarray(fluid))
+        if len(coords) > MAX_NODES:
+            raise ValueError(f"solid: {len(coords)} pore voxels in one cell, more than the {MAX_NODES} the "
+                             "32-bit slot table addresses. Hint: cut smaller unit cells")
         src = K.source_table(index, coords, K.E)
         # without a level set every wall link gets kappa = 0 (halfway)
         level = np.full(fluid.shape, np.nan) if level is None else np.ascontiguousarray(level, dtype=np.float64)
@@ -179,8 +193,10 @@ class _Lattice:
         cli = kappa != 0
         nodes, q = nodes[cli], q[cli]
         first = np.searchsorted(nodes, np.arange(len(coords) + 1)).astype(np.int32)
-        return cls(fluid.shape, coords, code, first, q.astype(np.int8), kappa[cli],
-                   code[nodes, K.OPPOSITE[q]].astype(np.int32))
+        slot = K.slot_table(code, K.OPPOSITE)
+        block_first = first[np.minimum(np.arange(len(slot) // K.LANES + 1) * K.LANES, len(coords))]
+        return cls(fluid.shape, coords, code, slot, first, block_first, K.flat_slots(nodes, q).astype(np.int32),
+                   q.astype(np.int8), kappa[cli], code[nodes, K.OPPOSITE[q]].astype(np.int32))
 
     @property
     def nodes(self) -> int:
@@ -214,10 +230,12 @@ class _Flow:
     """Populations of one load case, in place (see :func:`multiscale.lbm._kernels._inplace_source`),
     and the force driving them (lattice units).
 
-    ``h`` holds one time level: after an odd step (or at rest) each node's row holds the
-    populations streamed to it (the natural layout); after an even step it holds the node's
+    ``h`` holds one time level, in blocks of ``LANES`` nodes (``h[b, q * LANES + l]``, see
+    :mod:`multiscale.lbm._kernels`): after an odd step (or at rest) each node's slots hold the
+    populations streamed to it (the natural layout); after an even step they hold the node's
     post-collision populations with q and qbar swapped. The bounce-back slot of an interpolated
-    wall link holds its CLI value less the term the next step adds.
+    wall link holds its CLI value less the term the next step adds. :meth:`populations` gives
+    the array node-major.
     """
 
     def __init__(self, lattice: _Lattice, axis: int, tau: float, magic: float, dtype, keep_velocity: bool = False):
@@ -229,7 +247,7 @@ class _Flow:
         self.g = U_TARGET * 4.0 * nu / lattice.widest_pore ** 2
         self.force = np.zeros(3)
         self.force[axis] = self.g
-        self.h = np.zeros((lattice.nodes, 19), dtype=dtype)
+        self.h = np.zeros((lattice.blocks, K.ROW), dtype=dtype)
         self.kappa = lattice.kappa.astype(dtype)
         self.swapped = False  # True after an even step: the next step is odd
         # per-chunk sums of the convergence check (64 chunks balance two to a few dozen threads)
@@ -245,35 +263,41 @@ class _Flow:
         The bounce-back slot of each interpolated wall link (n, q) gets h[n, q] - kappa h[n, qbar], to
         which the step adds kappa h[n, qbar] back."""
         nodes, q = self.lattice.link_nodes, self.lattice.link
-        self.h[:] = h
-        self.h[nodes, q] -= self.kappa * h[nodes, K.OPPOSITE[q]]
+        h = np.array(h, dtype=self.dtype)
+        h[nodes, q] -= self.kappa * h[nodes, K.OPPOSITE[q]]
+        self.h[:] = K.to_blocks(h)
         self.swapped = False
+
+    def populations(self) -> np.ndarray:
+        """(N, 19) the population array as the nodes hold it, node-major (a copy): after an even step
+        each row is the node's post-collision populations with q and qbar swapped."""
+        return K.from_blocks(self.h, self.lattice.nodes)
 
     def _kernel(self) -> tuple:
         """The kernel of the next step and its arguments before the node range."""
         lattice, parameters = self.lattice, (self.omega_plus, self.omega_minus, self.force)
-        links = (lattice.first, lattice.link, self.kappa, lattice.far)
+        links = (lattice.block_first, lattice.at, lattice.link, self.kappa, lattice.far)
         if lattice.interpolated and self.swapped:
-            return K.trt_odd_interpolated, (self.h, lattice.src, *links, *parameters)
+            return K.trt_odd_interpolated, (self.h, lattice.slot, *links, *parameters)
         if lattice.interpolated:
             return K.trt_even_interpolated, (self.h, *links, *parameters)
         if self.swapped:
-            return K.trt_odd, (self.h, lattice.src, *parameters)
+            return K.trt_odd, (self.h, lattice.slot, *parameters)
         return K.trt_even, (self.h, *parameters)
 
     def advance(self, steps: int) -> float:
         """``steps`` time steps on numba's thread count (``numba.get_num_threads()``, each thread a
-        range of at least ``MIN_NODES_PER_THREAD`` nodes); the seconds they took."""
+        range of blocks of at least ``MIN_NODES_PER_THREAD`` nodes); the seconds they took."""
         start = time.perf_counter()
-        nodes = self.lattice.nodes
-        threads = max(1, min(numba.get_num_threads(), nodes // MIN_NODES_PER_THREAD))
+        blocks = self.lattice.blocks
+        threads = max(1, min(numba.get_num_threads(), self.lattice.nodes // MIN_NODES_PER_THREAD))
         if threads == 1:
             for _ in range(steps):
                 kernel, arguments = self._kernel()
-                kernel(*arguments, 0, nodes)
+                kernel(*arguments, 0, blocks)
                 self.swapped = not self.swapped
             return time.perf_counter() - start
-        bounds = np.linspace(0, nodes, threads + 1).astype(np.int64)
+        bounds = np.linspace(0, blocks, threads + 1).astype(np.int64)
         with ThreadPoolExecutor(threads) as pool:
             for _ in range(steps):
                 kernel, arguments = self._kernel()
@@ -284,8 +308,8 @@ class _Flow:
 
     def _moments(self, field: np.ndarray) -> tuple[np.ndarray, float]:
         lattice = self.lattice
-        K.velocity_moments(self.h, self.swapped, lattice.src, lattice.first, lattice.link, self.kappa, lattice.far,
-                           K.E, self.force, self.partial, field)
+        K.velocity_moments(self.h, self.swapped, lattice.slot, lattice.first, lattice.at, lattice.link, self.kappa,
+                           lattice.far, K.E, self.force, self.partial, field)
         return self.partial[:, :3].sum(axis=0), float(self.partial[:, 3].max())
 
     def window(self, steps: int) -> tuple[float, np.ndarray, float]:
