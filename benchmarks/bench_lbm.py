@@ -9,10 +9,10 @@ In one run:
       each, each beside its own bandwidth measurement with the same thread count, and the fraction
       of the roofline as the median of those pairs (the shared host's bandwidth drifts);
 (iii) the time to a converged 3-direction tensor of a 64^3 cell at porosity about 0.35;
-(iv)  beside each run of (ii), the move ceiling: kernels that move exactly the populations the
-      in-place steps move (the even step's swaps within each block row, the odd step's through the
-      same slot table with the same prefetch) and compute nothing, with the same thread count and
-      precision -- the speed no collision can beat in this data layout;
+(iv)  beside each run of (ii), the move ceiling: the library's halfway steps with the collision
+      taken out (each node writes back what it read, into the slots the step writes; the same code,
+      prefetch and thread pool), with the same thread count and precision -- the speed no collision
+      can beat in this data layout;
 (v)   with ``--run`` (default ``runs/demo`` when it exists), halfway against sub-voxel walls on the
       first band cell of its last snapshot, one thread: the resolution (12 voxels per d50) and the
       wall-link density of the DEM cells the scenes solve, which the Boolean packing does not have.
@@ -27,6 +27,8 @@ and writes ``benchmarks/results/bench_lbm.json``.
 from __future__ import annotations
 
 import argparse
+import functools
+import re
 import statistics
 import time
 from pathlib import Path
@@ -37,8 +39,7 @@ import numpy as np
 from multiscale import lbm
 from multiscale.dem.data import Particles
 from multiscale.lbm._intrinsics import prefetch_at, prefetch_at_float64
-from multiscale.lbm._kernels import LANES, PREFETCH_AHEAD
-from multiscale.lbm._solver import _Lattice
+from multiscale.lbm._solver import _Flow, _Lattice
 from multiscale.voxel import voxelize, wall_distance
 
 from _common import write_result
@@ -67,54 +68,48 @@ def bandwidth(threads: int, megabytes: int = 400, repeats: int = 5) -> float:
     return 2 * a.nbytes / statistics.median(times)
 
 
-# compiled in each process: numba 0.56 loads a parallel kernel that scatters like the odd step from
-# its disk cache as slower code than it compiles (see multiscale.lbm._kernels)
-@numba.njit(parallel=True)
-def _move_even(h, opposite):  # pragma: no cover - compiled
-    for b in numba.prange(h.shape[0]):
-        for q in range(1, 19):
-            r = opposite[q]
-            if q < r:
-                for lane in range(LANES):
-                    i, j = q * LANES + lane, r * LANES + lane
-                    h[b, i], h[b, j] = h[b, j], h[b, i]
-
-
-@numba.njit(parallel=True)
-def _move_odd(h, slot, opposite, leading, trailing):  # pragma: no cover - compiled
-    flat = h.reshape(-1)
-    last = slot.shape[0] - 1
-    for n in numba.prange(slot.shape[0]):
-        for q in leading:  # the odd step's prefetch
-            prefetch_at(flat, slot[min(n + PREFETCH_AHEAD, last), q])
-        for q in trailing:
-            prefetch_at_float64(flat, slot[min(n + PREFETCH_AHEAD, last), q])
-        for q in range(1, 19):
-            r = opposite[q]
-            if q < r:  # the slots the odd step reads h_q and h_r from, each rewritten with the other
-                i, j = slot[n, q], slot[n, r]
-                flat[i], flat[j] = flat[j], flat[i]
-
-
-def move_ceiling(slot, threads: int, precision: str, steps: int = 50) -> float:
-    """M fluid-node updates/s of the in-place steps' data movement alone: pairs of even and odd
-    steps that read and rewrite exactly the slots the library's steps do (the blocked rows in the
-    even one; through the slot table ``slot`` with its prefetch in the odd one) and compute nothing
-    (median of 3 runs of ``steps``; padding nodes included)."""
+@functools.lru_cache(maxsize=None)
+def _move_kernels() -> dict:
+    """The library's halfway in-place steps (``multiscale.lbm._kernels._inplace_source``, with their
+    prefetch) with the collision taken out: each node writes back the populations it read, into the
+    slots the step writes them to. Compiled in this process, like the library's steps."""
     from multiscale.lbm import _kernels as K
 
+    collision = {line.strip() for line in K._collision()} | {line.strip() for lane in range(K.LANES)
+                                                              for line in K._collision(f"_{lane}")}
+    namespace = {"nb": numba, "prefetch_at": prefetch_at, "prefetch_at_float64": prefetch_at_float64,
+                 "LANES": K.LANES}
+    kernels = {}
+    for odd, name in ((False, "trt_even"), (True, "trt_odd")):
+        lines = [line for line in K._inplace_source(odd, False).splitlines() if line.strip() not in collision]
+        # the collision's outputs are its inputs: new{q} = h{q} (and per lane)
+        text = "\n".join(lines)
+        text = re.sub(r"\bnew(\d+(?:_\d+)?)\b", r"h\1", text)
+        exec(text + "\n", namespace)  # noqa: S102 - the library's generator
+        kernels[name] = numba.njit(fastmath=True, error_model="numpy", boundscheck=False, nogil=True)(namespace[name])
+    return kernels
+
+
+def move_ceiling(lattice: _Lattice, threads: int, precision: str, steps: int = 50) -> float:
+    """M fluid-node updates/s of the in-place steps' data movement alone: pairs of even and odd
+    steps that read and rewrite exactly the slots the library's halfway steps do, with the same
+    code, prefetch and thread pool (``_Flow.advance``) but no collision (median of 3 runs of ``steps``)."""
+    from multiscale.lbm import _kernels as K
+
+    kernels = _move_kernels()
+    saved = {name: getattr(K, name) for name in kernels}
     numba.set_num_threads(threads)
-    h = np.zeros((slot.shape[0] // LANES, K.ROW), dtype=precision)
-    tables = (K.OPPOSITE, np.array(K.LEADING), np.array(K.TRAILING))
-    _move_even(h, K.OPPOSITE)
-    _move_odd(h, slot, *tables)
+    flow = _Flow(lattice, 0, 1.0, 3 / 16, np.dtype(precision).type)
     rates = []
-    for _ in range(3):
-        start = time.perf_counter()
-        for _ in range(steps // 2):
-            _move_even(h, K.OPPOSITE)
-            _move_odd(h, slot, *tables)
-        rates.append(slot.shape[0] * 2 * (steps // 2) / (time.perf_counter() - start) / 1e6)
+    try:
+        for name, kernel in kernels.items():
+            setattr(K, name, kernel)
+        flow.advance(2)
+        for _ in range(3):
+            rates.append(lattice.nodes * 2 * (steps // 2) / flow.advance(2 * (steps // 2)) / 1e6)
+    finally:
+        for name, kernel in saved.items():
+            setattr(K, name, kernel)
     return statistics.median(rates)
 
 
@@ -138,7 +133,7 @@ def boolean_packing(side: int, diameter: float, porosity: float, seed: int) -> t
 def speed_row(image, level, threads: int, walls: str, precision: str, runs: int, steps: int) -> dict:
     """MFLUPS of ``runs`` runs of ``steps`` steps, each paired with a bandwidth and a move-ceiling measurement."""
     wall_level = level if walls == "interpolated" else None
-    slot = _Lattice.build(~np.asarray(image, bool)).slot
+    halfway = _Lattice.build(~np.asarray(image, bool))
     # a fixed number of steps: tol is unreachable, max_steps bounds the run; the first run compiles
     numba.set_num_threads(threads)
     lbm.permeability(image, 1.0, directions=(0,), precision=precision, max_steps=20, tol=1e-15,
@@ -146,7 +141,7 @@ def speed_row(image, level, threads: int, walls: str, precision: str, runs: int,
     mflups, fractions, ceilings = [], [], []
     for _ in range(runs):
         roof = roofline(bandwidth(threads, repeats=3), precision)
-        ceilings.append(move_ceiling(slot, threads, precision))
+        ceilings.append(move_ceiling(halfway, threads, precision))
         numba.set_num_threads(threads)
         mflups.append(lbm.permeability(image, 1.0, directions=(0,), precision=precision, max_steps=steps,
                                        tol=1e-15, window=100, wall_level=wall_level).mflups)

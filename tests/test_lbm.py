@@ -583,3 +583,31 @@ def test_results_do_not_depend_on_the_thread_count():
     assert (~image).sum() >= 2 * 4096  # two threads do run
     assert np.array_equal(results[0].k, results[1].k) and results[0].steps == results[1].steps
     assert np.array_equal(results[0].velocity[0], results[1].velocity[0])
+
+
+def test_blocked_layout_round_trip_and_slots():
+    # population q of node n sits at flat_slots(n, q) of the blocked array; the padding of the last
+    # block is zero; a wall link's slot is the node's own, a fluid link's the sender's at qbar
+    h = np.random.default_rng(5).standard_normal((10, 19))
+    blocks = _kernels.to_blocks(h)
+    assert blocks.shape == (3, 19 * _kernels.LANES)
+    assert np.array_equal(_kernels.from_blocks(blocks, 10), h)
+    nodes, q = np.meshgrid(np.arange(10), np.arange(19), indexing="ij")
+    assert np.array_equal(blocks.reshape(-1)[_kernels.flat_slots(nodes, q)], h)
+    assert np.count_nonzero(blocks) == h.size  # two padding nodes, all zero
+    code = np.full((10, 19), -1, dtype=np.int32)
+    code[3, 5] = 7  # node 7 sends along q = 5 to node 3
+    slot = _kernels.slot_table(code, _kernels.OPPOSITE)
+    assert slot.shape == (12, 19) and slot.dtype == np.uint32
+    own = _kernels.flat_slots(*np.meshgrid(np.arange(12), np.arange(19), indexing="ij"))
+    expected = own.copy()
+    expected[3, 5] = _kernels.flat_slots(7, _kernels.OPPOSITE[5])
+    assert np.array_equal(slot, expected)
+
+
+def test_a_cell_beyond_the_slot_table_is_refused(monkeypatch, small_array):
+    from multiscale.lbm import _solver
+
+    monkeypatch.setattr(_solver, "MAX_NODES", 10)
+    with pytest.raises(ValueError, match="more than the 10 the 32-bit slot table addresses"):
+        lbm.permeability(small_array, 1.0, directions=(0,))

@@ -356,8 +356,8 @@ def _inplace_source(odd: bool, interpolated: bool, prefetch: bool = True) -> str
 def _moments_source() -> str:
     """Source of the convergence check: per chunk of nodes, the sum and the largest square of the
     velocity of the populations the next step collides, in either layout, with no velocity field
-    stored unless ``field`` has rows (a check, one pass per time level, costs about 1.6 time
-    steps on the demo's and the paper's DEM cells)."""
+    stored unless ``field`` has rows (a check, one pass per time level, cost 1.6 node-major time
+    steps on the demo's and the paper's DEM cells; not re-measured with the blocked layout)."""
     lines = [
         "def velocity_moments(h, swapped, slot, first, at, link, kappa, far, e, force, partial, field):",
         "    flat = h.reshape(-1)",
@@ -504,7 +504,7 @@ def compile_jobs(precision: str, interpolated: bool) -> list:
     code = np.full((1, 19), -1, dtype=np.int32)  # one node, every link a wall
     slot = np.zeros((LANES, 19), dtype=np.uint32)
     first, block_first = np.zeros(2, dtype=np.int32), np.zeros(2, dtype=np.int32)
-    at, link = np.zeros(0, dtype=np.int32), np.zeros(0, dtype=np.int8)
+    at, link = np.zeros(0, dtype=np.uint32), np.zeros(0, dtype=np.int8)
     kappa, far = np.zeros(0, dtype=dt), np.zeros(0, dtype=np.int32)
     force, partial, field = np.zeros(3), np.zeros((64, 4)), np.zeros((0, 3))
     coords, shape = np.zeros((1, 3), dtype=np.int32), np.ones(3, dtype=np.int64)

@@ -159,7 +159,7 @@ class _Lattice:
     # the interpolated (CLI) wall links l, by node then q (see _kernels.boundary_links)
     first: np.ndarray  # (N + 1,) int32: node n's links are first[n] .. first[n + 1] - 1
     block_first: np.ndarray  # (blocks + 1,) int32: block b's links are block_first[b] .. block_first[b + 1] - 1
-    at: np.ndarray  # (L,) int32: the flat slot (n, q) of the link in the blocked population array
+    at: np.ndarray  # (L,) uint32: the flat slot (n, q) of the link in the blocked population array
     link: np.ndarray  # (L,) int8: the link's q (the wall lies at x_n - e_q)
     kappa: np.ndarray  # (L,) CLI coefficient, not 0
     far: np.ndarray  # (L,) int32: the fluid node x_n + e_q, behind n away from the wall
@@ -195,7 +195,7 @@ class _Lattice:
         first = np.searchsorted(nodes, np.arange(len(coords) + 1)).astype(np.int32)
         slot = K.slot_table(code, K.OPPOSITE)
         block_first = first[np.minimum(np.arange(len(slot) // K.LANES + 1) * K.LANES, len(coords))]
-        return cls(fluid.shape, coords, code, slot, first, block_first, K.flat_slots(nodes, q).astype(np.int32),
+        return cls(fluid.shape, coords, code, slot, first, block_first, K.flat_slots(nodes, q).astype(np.uint32),
                    q.astype(np.int8), kappa[cli], code[nodes, K.OPPOSITE[q]].astype(np.int32))
 
     @property
