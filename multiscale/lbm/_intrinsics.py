@@ -21,6 +21,15 @@ __all__ = ["prefetch_at", "prefetch_at_float64", "prefetch_row"]
 _LINE = 64  # bytes per cache line on x86-64 and most AArch64 cores
 
 
+def _request(builder, pointer) -> None:
+    """Emit ``llvm.prefetch`` of the line at ``pointer``: read, keep in all levels, data cache."""
+    byte = ir.IntType(8).as_pointer()
+    int32 = ir.IntType(32)
+    fn = cgutils.get_or_insert_function(
+        builder.module, ir.FunctionType(ir.VoidType(), [byte, int32, int32, int32]), "llvm.prefetch.p0i8")
+    builder.call(fn, [builder.bitcast(pointer, byte), int32(0), int32(3), int32(1)])
+
+
 @intrinsic
 def prefetch_row(typingctx, array, row):  # pragma: no cover - runs inside the compiler
     """``prefetch_row(h, i)``: ask for the cache lines of row ``i`` of the C-contiguous 2-D array
@@ -48,33 +57,24 @@ def prefetch_row(typingctx, array, row):  # pragma: no cover - runs inside the c
                                         strides=cgutils.unpack_tuple(builder, ary.strides),
                                         layout=aryty.layout, inds=[i, context.get_constant(types.intp, 0)],
                                         wraparound=False)
-        byte = ir.IntType(8).as_pointer()
-        int32 = ir.IntType(32)
-        fn = cgutils.get_or_insert_function(
-            builder.module, ir.FunctionType(ir.VoidType(), [byte, int32, int32, int32]), "llvm.prefetch.p0i8")
-        base = builder.bitcast(ptr, byte)
+        base = builder.bitcast(ptr, ir.IntType(8).as_pointer())
         width = builder.extract_value(ary.shape, 1)
         last = builder.sub(builder.mul(width, context.get_constant(types.intp, 8)),
                            context.get_constant(types.intp, 1))
         # the lines of bytes 0, 64, 128 and the row's last byte: a 152-byte row spans 3 or 4 lines;
         # a second request for a line costs one instruction
         for offset in [context.get_constant(types.intp, k * _LINE) for k in range(3)] + [last]:
-            builder.call(fn, [builder.gep(base, [offset]), int32(0), int32(3), int32(1)])
+            _request(builder, builder.gep(base, [offset]))
         return context.get_dummy_value()
 
     return sig, codegen
 
 
-
 def _line_request(context, builder, aryty, indexty, ary_value, index_value):
-    """Emit ``llvm.prefetch`` (read, keep in all levels, data cache) of element ``index`` of a 1-D array."""
+    """Emit a prefetch of the line of element ``index`` of a 1-D array."""
     ary = context.make_array(aryty)(context, builder, ary_value)
     i = context.cast(builder, index_value, indexty, types.intp)
-    byte = ir.IntType(8).as_pointer()
-    int32 = ir.IntType(32)
-    fn = cgutils.get_or_insert_function(
-        builder.module, ir.FunctionType(ir.VoidType(), [byte, int32, int32, int32]), "llvm.prefetch.p0i8")
-    builder.call(fn, [builder.bitcast(builder.gep(ary.data, [i]), byte), int32(0), int32(3), int32(1)])
+    _request(builder, builder.gep(ary.data, [i]))
 
 
 def _prefetch_at(float64_only: bool):

@@ -326,7 +326,7 @@ def _inplace_source(odd: bool, interpolated: bool, prefetch: bool = True) -> str
     lines = [f"def {name}({arguments}, omega_plus, omega_minus, force, start, stop):", *_constants("h")]
     if odd or interpolated:
         lines.append("    flat = h.reshape(-1)")
-    if odd:
+    if odd and prefetch:
         lines.append("    last = h.shape[0] * LANES - 1")
     lines.append("    for b in range(start, stop):")
     if interpolated:
@@ -510,12 +510,15 @@ def compile_jobs(precision: str, interpolated: bool) -> list:
     coords, shape = np.zeros((1, 3), dtype=np.int32), np.ones(3, dtype=np.int64)
     links = (block_first, at, link, kappa, far)
     if interpolated:
-        steps = [lambda: trt_even_interpolated(h, *links, 1.0, 1.0, force, 0, 1),
-                 lambda: trt_odd_interpolated(h, slot, *links, 1.0, 1.0, force, 0, 1)]
+        even = lambda: trt_even_interpolated(h, *links, 1.0, 1.0, force, 0, 1)  # noqa: E731
+        odd = lambda: trt_odd_interpolated(h, slot, *links, 1.0, 1.0, force, 0, 1)  # noqa: E731
     else:
-        steps = [lambda: trt_even(h, 1.0, 1.0, force, 0, 1), lambda: trt_odd(h, slot, 1.0, 1.0, force, 0, 1)]
-    return [*steps,
+        even = lambda: trt_even(h, 1.0, 1.0, force, 0, 1)  # noqa: E731
+        odd = lambda: trt_odd(h, slot, 1.0, 1.0, force, 0, 1)  # noqa: E731
+    # compile seconds on an empty cache, float64 sub-voxel set: even 3.4, check 2.5, odd 1.4
+    return [even,
             lambda: velocity_moments(h, True, slot, first, at, link, kappa, far, E, force, partial, field),
+            odd,
             lambda: wrap_labels(code, E, coords, shape),
             lambda: node_index(np.ones((1, 1, 1), dtype=np.bool_)),
             lambda: source_table(np.zeros((1, 1, 1), dtype=np.int32), coords, E),
