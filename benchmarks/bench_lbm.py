@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import functools
-import re
 import statistics
 import time
 from pathlib import Path
@@ -71,21 +70,16 @@ def bandwidth(threads: int, megabytes: int = 400, repeats: int = 5) -> float:
 @functools.lru_cache(maxsize=None)
 def _move_kernels() -> dict:
     """The library's halfway in-place steps (``multiscale.lbm._kernels._inplace_source``, with their
-    prefetch) with the collision taken out: each node writes back the populations it read, into the
-    slots the step writes them to. Compiled in this process, like the library's steps."""
+    prefetch) with the collision taken out (``collide=False``): each node writes back the
+    populations it read, into the slots the step writes them to. Compiled in this process, like
+    the library's steps."""
     from multiscale.lbm import _kernels as K
 
-    collision = {line.strip() for line in K._collision()} | {line.strip() for lane in range(K.LANES)
-                                                              for line in K._collision(f"_{lane}")}
     namespace = {"nb": numba, "prefetch_at": prefetch_at, "prefetch_at_float64": prefetch_at_float64,
                  "LANES": K.LANES}
     kernels = {}
     for odd, name in ((False, "trt_even"), (True, "trt_odd")):
-        lines = [line for line in K._inplace_source(odd, False).splitlines() if line.strip() not in collision]
-        # the collision's outputs are its inputs: new{q} = h{q} (and per lane)
-        text = "\n".join(lines)
-        text = re.sub(r"\bnew(\d+(?:_\d+)?)\b", r"h\1", text)
-        exec(text + "\n", namespace)  # noqa: S102 - the library's generator
+        exec(K._inplace_source(odd, False, collide=False), namespace)  # noqa: S102 - the library's generator
         kernels[name] = numba.njit(fastmath=True, error_model="numpy", boundscheck=False, nogil=True)(namespace[name])
     return kernels
 

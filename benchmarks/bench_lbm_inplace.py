@@ -5,8 +5,9 @@ variants) rewrite one array of populations (blocks of ``LANES`` nodes) where the
 alternating a local even step and an odd step through the slot table (``_kernels._inplace_source``).
 Two references are generated here by the library's generator and compiled with the same options:
 the two-array pull step (``_pull_source``, with its software prefetch: the library's step up to
-commit d152ded, with today's collision arithmetic) and the odd in-place step without the prefetch. Each configuration runs ``--runs`` alternated triples of
-``--steps`` time steps (an even number) from the same random populations, and checks that the
+commit d152ded, with today's collision arithmetic in one pass, its pulled values loaded once into
+locals) and the odd in-place step without the prefetch. Each configuration runs ``--runs``
+alternated triples of ``--steps`` time steps (an even number) from the same random populations, and checks that the
 in-place populations equal the pull step's, and those with and without the prefetch each other
 (relative to their largest value; round-off only: fastmath lets LLVM order a collision's float
 operations differently in each compiled kernel). Configurations: the 128^3

@@ -7,7 +7,8 @@ voxels). The steps rewrite the array in place (the AA pattern, see :func:`_inpla
 even step collides a block's nodes as vectors, the odd step gathers each node's populations through
 the slot table (:func:`slot_table`). Against the node-major layout ``h[node, q]`` of commit 578df04
 this ran the pair of steps 1.25-1.48x as fast on the 128^3 packing (float64 and float32, halfway and
-sub-voxel walls, one and two threads; README, "LBM kernel speed").
+sub-voxel walls, one and two threads; README, "LBM kernel speed"), and the two-pass collision of
+:func:`_relax` 1.06-1.42x as fast again.
 
 Examples
 --------
@@ -201,7 +202,7 @@ _MIRROR = f"({LANES} - {2 * LANES} * ((q - 1) & 1))"
 
 
 def _constants(array: str) -> list:
-    """Lines of a step's head that set the relaxation constants of :func:`_collision` once per call."""
+    """Lines of a step's head that set the relaxation constants of :func:`_relax` once per call."""
     lines = [f"    dt = {array}.dtype.type", "    op = dt(omega_plus)", "    om = dt(omega_minus)",
              "    fcoef = dt(3.0) * (dt(1.0) - om * dt(0.5))",
              "    hop = dt(0.5) * op", "    hom = dt(0.5) * om", f"    opw0 = op * dt({W[0]!r})"]
@@ -215,36 +216,54 @@ def _constants(array: str) -> list:
     return lines
 
 
-def _collision(lane: str = "", indent: str = "        ") -> list:
-    """Lines that relax the populations ``h0 .. h18`` (suffixed ``lane``) a node collides into
-    ``new0 .. new18`` (TRT, Stokes equilibrium, Guo force), with no per-node array, so that LLVM
-    keeps them in registers, or vectors across a block's lanes.
+def _relax(load, store, lanes=("",), indent: str = "        ") -> list:
+    """Lines of the TRT collision (Stokes equilibrium, Guo force) of the populations that
+    ``load(q, x, again)`` reads for lane suffix ``x``; ``store(q, x, value)`` gives the statement
+    that keeps the new h~_q. No per-node array: LLVM keeps the values in registers, or in vectors
+    across a block's lanes.
 
-    Each pair (q, qbar) enters through its sum p and difference m: rho and j come from 9 and 12
-    additions instead of 18 and 30, and h_eq's symmetric and antisymmetric parts need one
-    multiply-add each. On the 128^3 packing this made the odd step 1.2x as fast (one thread).
+    Two passes. The first sums rho and j from each pair's (q, qbar) sum p and difference m (9 and 12
+    additions where the 19 populations take 18 and 30). The second reads each pair again
+    (``again``), relaxes it (each equilibrium part one multiply-add) and stores it at once. Where
+    ``load`` reads memory, a lane holds about ten values instead of the 19 populations with their
+    sums, differences and new values, which did not fit the 16 vector registers of x86-64: in
+    their machine code here (AVX2) the odd steps stored 55-63 spilled values per node and the even
+    steps 46-50 spilled vectors per block, now 1-9 (halfway and sub-voxel walls, float64 and
+    float32; the speed gained is in the README, "LBM kernel speed").
     """
-    x = lane
     lines = []
-    for q in PAIRS:
-        r = OPPOSITE[q]
-        lines += [f"p{q}{x} = h{q}{x} + h{r}{x}", f"m{q}{x} = h{q}{x} - h{r}{x}"]
-    lines.append(f"rho{x} = h0{x} + " + " + ".join(f"p{q}{x}" for q in PAIRS))
-    for d, axis in enumerate("xyz"):
-        terms = " ".join(("+" if E[q, d] > 0 else "-") + f" m{q}{x}" for q in PAIRS if E[q, d] != 0)
-        lines.append(f"j{axis}{x} = hf{axis} {terms}")
-    lines += [f"new0{x} = h0{x} - op * h0{x} + opw0 * rho{x}",
-              f"a1{x} = opw1 * rho{x}", f"a2{x} = opw2 * rho{x}"]
+    for x in lanes:
+        lines.append(f"h0{x} = {load(0, x, False)}")
+        for q in PAIRS:
+            a, b = load(q, x, False), load(OPPOSITE[q], x, False)
+            lines += [f"p{q}{x} = {a} + {b}", f"m{q}{x} = {a} - {b}"]
+        lines.append(f"rho{x} = h0{x} + " + " + ".join(f"p{q}{x}" for q in PAIRS))
+        for d, axis in enumerate("xyz"):
+            terms = " ".join(("+" if E[q, d] > 0 else "-") + f" m{q}{x}" for q in PAIRS if E[q, d] != 0)
+            lines.append(f"j{axis}{x} = hf{axis} {terms}")
+    for x in lanes:  # after every lane's first reads, which a store before them would keep apart
+        lines += [store(0, x, f"h0{x} - op * h0{x} + opw0 * rho{x}"),
+                  f"a1{x} = opw1 * rho{x}", f"a2{x} = opw2 * rho{x}"]
     for q in PAIRS:
         r = OPPOSITE[q]
         weight = "1" if W[q] == W[1] else "2"
-        # no integer literal in the sums: numba would promote float32 terms to float64 with it
-        ej = " ".join(("+" if E[q, d] > 0 else "-") + f" j{'xyz'[d]}{x}" for d in range(3) if E[q, d] != 0)
-        # new_q = h_q - op (p/2 - w rho) - om (m/2 - 3 w e.j) + fm, new_qbar with the antisymmetric part reversed
-        lines += [f"base{q}{x} = a{weight}{x} - hop * p{q}{x}",
-                  f"odd{q}{x} = hom * m{q}{x} - om3w{weight} * ({ej.removeprefix('+ ')}) - fm{q}",
-                  f"new{q}{x} = h{q}{x} + base{q}{x} - odd{q}{x}",
-                  f"new{r}{x} = h{r}{x} + base{q}{x} + odd{q}{x}"]
+        for x in lanes:
+            # no integer literal in the sums: numba would promote float32 terms to float64 with it
+            ej = " ".join(("+" if E[q, d] > 0 else "-") + f" j{'xyz'[d]}{x}" for d in range(3) if E[q, d] != 0)
+            # new_q = h_q - op (p/2 - w rho) - om (m/2 - 3 w e.j) + fm, new_qbar with the antisymmetric part reversed
+            lines += [f"g{x} = {load(q, x, True)}", f"gbar{x} = {load(r, x, True)}",
+                      f"base{x} = a{weight}{x} - hop * (g{x} + gbar{x})",
+                      f"odd{x} = hom * (g{x} - gbar{x}) - om3w{weight} * ({ej.removeprefix('+ ')}) - fm{q}"]
+        for x in lanes:
+            lines += [store(q, x, f"g{x} + base{x} - odd{x}"), store(r, x, f"gbar{x} + base{x} + odd{x}")]
+    return [indent + line for line in lines]
+
+
+def _move(load, store, lanes=("",), indent: str = "        ") -> list:
+    """The lines of :func:`_relax` without the collision: each new h~_q is the h_q read (the
+    benchmarks' move ceiling)."""
+    lines = [f"h{q}{x} = {load(q, x, False)}" for x in lanes for q in range(19)]
+    lines += [store(q, x, f"h{q}{x}") for x in lanes for q in range(19)]
     return [indent + line for line in lines]
 
 
@@ -271,8 +290,8 @@ def _pull_source(interpolated: bool) -> str:
              "        if ahead >= 0:", "            prefetch_row(h_in, ahead)", "        h0 = h_in[n, 0]"]
     for q in range(1, 19):
         lines += [f"        s = src[n, {q}]", f"        h{q} = {_pulled(q, interpolated)}"]
-    lines += _collision()
-    lines += [f"        h_out[n, {q}] = new{q}" for q in range(19)]
+    # the pulled values are loaded once, into locals: this step keeps the one-pass collision
+    lines += _relax(lambda q, x, again: f"h{q}", lambda q, x, value: f"h_out[n, {q}] = {value}")
     return "\n".join(lines) + "\n"
 
 
@@ -291,7 +310,7 @@ def _behind(odd: bool) -> str:
     return f"flat[{_flat('far[l]', 'link[l]')}]" if odd else "flat[a + " + _MIRROR.replace("q", "link[l]") + "]"
 
 
-def _inplace_source(odd: bool, interpolated: bool, prefetch: bool = True) -> str:
+def _inplace_source(odd: bool, interpolated: bool, prefetch: bool = True, collide: bool = True) -> str:
     """Source of one step of the in-place (AA) pattern (Bailey et al. 2009): one array of
     populations, rewritten where it is read, in steps that alternate, over the blocks
     ``start .. stop`` of ``LANES`` nodes.
@@ -331,23 +350,24 @@ def _inplace_source(odd: bool, interpolated: bool, prefetch: bool = True) -> str
     lines.append("    for b in range(start, stop):")
     if interpolated:
         lines += _links("b", "+", odd)
+    relax = _relax if collide else _move
     if odd:
         lines.append("        for n in range(b * LANES, b * LANES + LANES):")
         if prefetch:
             ahead = f"slot[min(n + {PREFETCH_AHEAD}, last), {{}}]"
             lines += [f"            prefetch_at(flat, {ahead.format(q)})" for q in LEADING]
             lines += [f"            prefetch_at_float64(flat, {ahead.format(q)})" for q in TRAILING]
-        lines += [f"            s{q} = slot[n, {q}]" for q in range(19)]
-        lines += [f"            h{q} = flat[s{q}]" for q in range(19)]
-        lines += _collision(indent="            ")
-        lines += [f"            flat[s{q}] = new{OPPOSITE[q]}" for q in range(19)]
+        # the slot table is read again for every access: between the stores LLVM must load it anew,
+        # which costs less than keeping 19 indices in registers (they spilled)
+        lines += relax(lambda q, x, again: f"flat[slot[n, {q}]]",
+                       lambda q, x, value: f"flat[slot[n, {OPPOSITE[q]}]] = {value}", indent="            ")
     else:
-        for lane in range(LANES):
-            lines += [f"        h{q}_{lane} = h[b, {q * LANES + lane}]" for q in range(19)]
-        for lane in range(LANES):
-            lines += _collision(f"_{lane}")
-        for lane in range(LANES):
-            lines += [f"        h[b, {q * LANES + lane}] = new{OPPOSITE[q]}_{lane}" for q in range(19)]
+        # `again` is b (b < 2**30), written so that LLVM cannot prove it: it then reads each pair a
+        # second time rather than keep the first pass's values of all four lanes in registers
+        lines.append("        again = b + (b >> 40)")
+        lines += relax(lambda q, x, again: f"h[{'again' if again else 'b'}, {q * LANES + int(x[1:])}]",
+                       lambda q, x, value: f"h[again, {OPPOSITE[q] * LANES + int(x[1:])}] = {value}",
+                       lanes=[f"_{lane}" for lane in range(LANES)])
     if interpolated:  # the new h~_q(n) went where h_qbar was read, the slot _behind names
         lines += _links("b", "-", odd)
     return "\n".join(lines) + "\n"
