@@ -7,10 +7,10 @@ Two references are generated here by the library's generator and compiled with t
 the two-array pull step (``_pull_source``, with its software prefetch: the library's step up to
 commit d152ded, with today's collision arithmetic in one pass, its pulled values loaded once into
 locals) and the odd in-place step without the prefetch. Each configuration runs ``--runs``
-alternated triples of ``--steps`` time steps (an even number) from the same random populations, and checks that the
-in-place populations equal the pull step's, and those with and without the prefetch each other
-(relative to their largest value; round-off only: fastmath lets LLVM order a collision's float
-operations differently in each compiled kernel). Configurations: the 128^3
+alternated triples of ``--steps`` time steps (an even number) from the same random populations,
+and checks that the in-place populations equal the pull step's, and those with and without the
+prefetch each other (relative to their largest value; round-off only: fastmath lets LLVM order a
+collision's float operations differently in each compiled kernel). Configurations: the 128^3
 Boolean packing of ``bench_lbm.py`` (porosity 0.35), halfway and sub-voxel walls, float64 and
 float32, 1 and 2 threads; and, one thread, the first band cell of the last snapshot of each
 ``--run`` directory that has a cells stage (the demo's and the paper's DEM cells).

@@ -339,6 +339,8 @@ def _inplace_source(odd: bool, interpolated: bool, prefetch: bool = True, collid
     h~_q(n), its own new value, from the h~_qbar(n) it put in that slot, and before the next
     collision adds kappa h~_qbar(x_n + e_q) (:func:`_behind`). Both slots belong to node n alone in
     a step, so a block applies its links' halves before and after its collisions.
+
+    ``collide=False`` leaves the collision out (:func:`_move`): the benchmarks' move ceiling.
     """
     name = ("trt_odd" if odd else "trt_even") + ("_interpolated" if interpolated else "")
     arguments = "h" + (", slot" if odd else "") + (", block_first, at, link, kappa, far" if interpolated else "")
