@@ -37,7 +37,6 @@ import numpy as np
 
 from multiscale import lbm
 from multiscale.dem.data import Particles
-from multiscale.lbm._intrinsics import prefetch_at, prefetch_at_float64
 from multiscale.lbm._solver import _Flow, _Lattice
 from multiscale.voxel import voxelize, wall_distance
 
@@ -68,43 +67,29 @@ def bandwidth(threads: int, megabytes: int = 400, repeats: int = 5) -> float:
 
 
 @functools.lru_cache(maxsize=None)
-def _move_kernels() -> dict:
+def _move_steps() -> dict:
     """The library's halfway in-place steps (``multiscale.lbm._kernels._inplace_source``, with their
     prefetch) with the collision taken out (``collide=False``): each node writes back the
-    populations it read, into the slots the step writes them to. Compiled in this process, like
-    the library's steps."""
+    populations it read, into the slots the step writes them to. Compiled in this process with the
+    library's options, as ``_Flow.steps`` (keyed by interpolated walls, odd step)."""
     from multiscale.lbm import _kernels as K
 
-    namespace = {"nb": numba, "prefetch_at": prefetch_at, "prefetch_at_float64": prefetch_at_float64,
-                 "LANES": K.LANES}
-    kernels = {}
+    steps = {}
     for odd, name in ((False, "trt_even"), (True, "trt_odd")):
-        exec(K._inplace_source(odd, False, collide=False), namespace)  # noqa: S102 - the library's generator
-        kernels[name] = numba.njit(fastmath=True, error_model="numpy", boundscheck=False, nogil=True)(namespace[name])
-    return kernels
+        steps[False, odd] = K.compile_source(K._inplace_source(odd, False, collide=False), [name])[name]
+    return steps
 
 
 def move_ceiling(lattice: _Lattice, threads: int, precision: str, steps: int = 50) -> float:
     """M fluid-node updates/s of the in-place steps' data movement alone: pairs of even and odd
     steps that read and rewrite exactly the slots the library's halfway steps do, with the same
     code, prefetch and thread pool (``_Flow.advance``) but no collision (median of 3 runs of ``steps``)."""
-    from multiscale.lbm import _kernels as K
-
-    kernels = _move_kernels()
-    saved = {name: getattr(K, name) for name in kernels}
     numba.set_num_threads(threads)
     flow = _Flow(lattice, 0, 1.0, 3 / 16, np.dtype(precision).type)
-    rates = []
-    try:
-        for name, kernel in kernels.items():
-            setattr(K, name, kernel)
-        flow.advance(2)
-        for _ in range(3):
-            rates.append(lattice.nodes * 2 * (steps // 2) / flow.advance(2 * (steps // 2)) / 1e6)
-    finally:
-        for name, kernel in saved.items():
-            setattr(K, name, kernel)
-    return statistics.median(rates)
+    flow.steps = _move_steps()
+    flow.advance(2)
+    return statistics.median(lattice.nodes * 2 * (steps // 2) / flow.advance(2 * (steps // 2)) / 1e6
+                             for _ in range(3))
 
 
 def roofline(bytes_per_s: float, precision: str) -> float:

@@ -30,29 +30,24 @@ import numba
 import numpy as np
 
 from multiscale.lbm import _kernels as K
-from multiscale.lbm._intrinsics import prefetch_at, prefetch_at_float64, prefetch_row
 from multiscale.lbm._solver import _Flow, _Lattice
 
 from _common import write_result
 from bench_lbm import band_cell, boolean_packing
 
-_OPTIONS = {"fastmath": True, "error_model": "numpy", "boundscheck": False}
 FORCE = np.array([1e-5, 0.0, 0.0])
 OMEGA_PLUS, OMEGA_MINUS = 1.2, 1.5
 
 
 def references() -> dict:
     """The two-array pull steps and the odd in-place steps without prefetch, compiled like the library's."""
-    namespace = {"nb": numba, "prefetch_row": prefetch_row, "prefetch_at": prefetch_at,
-                 "prefetch_at_float64": prefetch_at_float64, "LANES": K.LANES}
-    for interpolated in (False, True):
-        exec(K._pull_source(interpolated), namespace)  # noqa: S102 - the library's generator
-        exec(K._inplace_source(True, interpolated, prefetch=False), namespace)  # noqa: S102
     # the pull step is parallel (prange), the in-place steps serial over a node range (as the library's)
-    compiled = {name: numba.njit(**_OPTIONS, parallel=name.endswith("pull"), nogil=True)(namespace[name])
-                for name in ("trt_pull", "trt_interpolated_pull", "trt_odd", "trt_odd_interpolated")}
-    return {"pull": {"halfway": compiled["trt_pull"], "interpolated": compiled["trt_interpolated_pull"]},
-            "odd_without_prefetch": {"halfway": compiled["trt_odd"], "interpolated": compiled["trt_odd_interpolated"]}}
+    pull = {**K.compile_source(K._pull_source(False), ["trt_pull"], parallel=True),
+            **K.compile_source(K._pull_source(True), ["trt_interpolated_pull"], parallel=True)}
+    odd = {interpolated: K.compile_source(K._inplace_source(True, interpolated, prefetch=False), [name])[name]
+           for interpolated, name in ((False, "trt_odd"), (True, "trt_odd_interpolated"))}
+    return {"pull": {"halfway": pull["trt_pull"], "interpolated": pull["trt_interpolated_pull"]},
+            "odd_without_prefetch": {"halfway": odd[False], "interpolated": odd[True]}}
 
 
 def streamed(h: np.ndarray, lattice: _Lattice) -> np.ndarray:
@@ -85,15 +80,9 @@ def run_inplace(lattice: _Lattice, h0: np.ndarray, steps: int, odd=None) -> tupl
     flow = _Flow(lattice, 0, 1.0 / OMEGA_PLUS, 3 / 16, h0.dtype.type)
     flow.omega_plus, flow.omega_minus, flow.force = OMEGA_PLUS, OMEGA_MINUS, FORCE
     flow.h[:] = K.to_blocks(streamed(h0, lattice))  # the pull step's state as the in-place steps hold it
-    library = K.trt_odd_interpolated if lattice.interpolated else K.trt_odd
     if odd is not None:
-        setattr(K, library.__name__, odd)
-    try:
-        start = time.perf_counter()
-        flow.advance(steps)
-        seconds = time.perf_counter() - start
-    finally:
-        setattr(K, library.__name__, library)
+        flow.steps = {**K.STEPS, (lattice.interpolated, True): odd}
+    seconds = flow.advance(steps)
     return lattice.nodes * steps / seconds / 1e6, flow.populations()
 
 

@@ -7,6 +7,9 @@ a barrier (as DOLFINx's own conftest does).
 """
 
 import gc
+import os
+import shutil
+import subprocess
 import sys
 from pathlib import Path
 
@@ -42,3 +45,23 @@ def shared_tmp(tmp_path):
 def root():
     """The checkout's top folder."""
     return ROOT
+
+
+@pytest.fixture(scope="session")
+def tiny_dem_run(tmp_path_factory):
+    """A run folder whose DEM stage is the tiny scene's, run once per session as a user runs it
+    (``python3 -m multiscale run scenes/tiny.toml --stages dem``, one LIGGGHTS rank, about a minute):
+    the tests that need a finished tiny DEM share it. Read it, or copy it with :func:`copy_run`
+    before changing it."""
+    out = tmp_path_factory.mktemp("tiny_dem") / "run"
+    done = subprocess.run([sys.executable, "-m", "multiscale", "run", "scenes/tiny.toml", "--out", str(out),
+                           "--stages", "dem"], capture_output=True, text=True, cwd=ROOT, timeout=900,
+                          env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert done.returncode == 0, done.stderr[-3000:]
+    return out
+
+
+def copy_run(run: Path, to: Path) -> Path:
+    """A copy of the run folder ``run`` at ``to`` (times kept: a finished stage stays finished)."""
+    shutil.copytree(run, to, symlinks=True)
+    return to

@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from conftest import ROOT
+from conftest import ROOT, copy_run
 
 ENV = {**os.environ, "PYTHONPATH": str(ROOT)}
 
@@ -37,15 +37,18 @@ def test_negative_friction_names_the_key(tmp_path):
 def test_run_prints_where_the_report_is(tmp_path):
     import numpy as np
 
+    from multiscale.lbm import _cache
     from multiscale.voxel.image import synthetic_rock
 
     np.save(tmp_path / "rock.npy", synthetic_rock((32, 32, 32), porosity=0.3, grain_radius=4, seed=2))
     (tmp_path / "rock.toml").write_text('[source]\nkind = "image"\npath = "rock.npy"\nthreshold = 125\n'
                                         'voxel_size = 1e-5\ncell_voxels = 16\nmax_cells = 2\n'
                                         '[analysis]\nlbm_tol = 1e-3\n')
-    # a fresh FEM JIT cache: its build log (INFO:root:running build_ext, gcc lines) must shrink to one line
-    result = cli("run", str(tmp_path / "rock.toml"), "--out", str(tmp_path / "run"),
-                 env={"XDG_CACHE_HOME": str(tmp_path / "cache")}, umask=0o022)
+    # a fresh FEM JIT cache: its build log (INFO:root:running build_ext, gcc lines) must shrink to one
+    # line; the LBM kernels' cache stays this user's (a fresh one would add 40 s of numba compiling)
+    kernels = _cache.cache_root()
+    result = cli("run", str(tmp_path / "rock.toml"), "--out", str(tmp_path / "run"), umask=0o022,
+                 env={"XDG_CACHE_HOME": str(tmp_path / "cache"), **({_cache.ENV: str(kernels)} if kernels else {})})
     assert result.returncode == 0, result.stderr
     assert f"report: {tmp_path / 'run' / 'report' / 'report.html'}" in result.stderr
     assert "ran cells, topology, lbm, upscale, report" in result.stderr
@@ -59,10 +62,8 @@ def test_run_prints_where_the_report_is(tmp_path):
     check_results_schema(json.loads((tmp_path / "run" / "report" / "results.json").read_text()))
 
 
-def test_finished_stage_is_reused_by_a_rerun(tmp_path):
-    out = tmp_path / "run"
-    first = cli("run", "scenes/tiny.toml", "--out", str(out), "--stages", "dem")
-    assert first.returncode == 0, first.stderr
+def test_finished_stage_is_reused_by_a_rerun(tiny_dem_run, tmp_path):
+    out = copy_run(tiny_dem_run, tmp_path / "run")  # a finished run, also once moved to another folder
     manifest = (out / "manifest.json").read_text()
     summary_mtime = (out / "dem" / "summary.json").stat().st_mtime_ns
     again = cli("run", "scenes/tiny.toml", "--out", str(out), "--stages", "dem")

@@ -123,10 +123,9 @@ def test_target_porosity_is_a_check_not_a_target(tmp_path, caplog):
 
 
 @pytest.fixture(scope="module")
-def tiny_dem(tmp_path_factory):
-    out = tmp_path_factory.mktemp("dem")
-    s = scene.load(ROOT / "scenes" / "tiny.toml")
-    return s, out, run_dem(s, out, ranks=1)
+def tiny_dem(tiny_dem_run):
+    out = tiny_dem_run / "dem"
+    return scene.load(ROOT / "scenes" / "tiny.toml"), out, json.loads((out / "summary.json").read_text())
 
 
 def test_tiny_outputs(tiny_dem):

@@ -10,7 +10,7 @@ import pytest
 
 from multiscale._subprocess import mpi_free_env
 
-from conftest import ROOT
+from conftest import ROOT, copy_run
 from test_stages import check_contract
 
 MPIRUN = shutil.which("mpirun")
@@ -30,10 +30,11 @@ def run_demo(name, *args, ranks=1, timeout=600):
 
 
 @pytest.mark.skipif(MPIRUN is None, reason="needs mpirun")
-def test_demo_shear_band_tiny_end_to_end_then_reused(tmp_path):
-    out = tmp_path / "tiny"
+def test_demo_shear_band_tiny_end_to_end_then_reused(tiny_dem_run, tmp_path):
+    # from the session's finished tiny DEM (the DEM stage itself is test_dem's and test_cli's)
+    out = copy_run(tiny_dem_run, tmp_path / "tiny")
     first = run_demo("demo_shear_band.py", "--scene", "scenes/tiny.toml", "--out", str(out), ranks=2)
-    assert "dem run" in first and "report run" in first
+    assert "dem skip" in first and "cells run" in first and "report run" in first, first
     results = json.loads((out / "report" / "results.json").read_text())
     check_contract(results)
     assert [s["strain"] for s in results["snapshots"]] == [0.0, 0.06, 0.12]

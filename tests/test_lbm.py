@@ -503,14 +503,8 @@ def test_kernel_cache_folder_falls_back_and_refuses_shared_folders(tmp_path, mon
 
 def _pull_reference(interpolated: bool):
     """The two-array pull step the in-place steps replaced, from the library's generator."""
-    import numba
-
-    from multiscale.lbm._intrinsics import prefetch_row
-
-    namespace = {"nb": numba, "prefetch_row": prefetch_row}
-    exec(_kernels._pull_source(interpolated), namespace)  # noqa: S102 - the library's generator
-    return numba.njit(fastmath=True, error_model="numpy")(
-        namespace["trt_interpolated_pull" if interpolated else "trt_pull"])
+    name = "trt_interpolated_pull" if interpolated else "trt_pull"
+    return _kernels.compile_source(_kernels._pull_source(interpolated), [name])[name]
 
 
 @pytest.mark.parametrize("interpolated", [False, True])

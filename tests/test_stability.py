@@ -63,8 +63,10 @@ def test_stress_so_low_that_contacts_vanish_is_refused_before_running(tmp_path):
 
 def test_stress_the_servo_cannot_reach_is_an_error_not_a_result(tmp_path):
     """100 Pa on grains of 5e8 Pa (overlaps of 1e-5 d50): the isotropic pressure servo of in.pack cannot
-    settle there, and says so before any shear."""
-    (tmp_path / "s.toml").write_text(SMALL.format(porosity=0.36).replace("normal_stress = 1e5", "normal_stress = 100.0"))
+    settle there, and says so before any shear (150 grains: the fast compaction at that stress alone
+    takes some 230,000 steps)."""
+    text = SMALL.format(porosity=0.36).replace("normal_stress = 1e5", "normal_stress = 100.0")
+    (tmp_path / "s.toml").write_text(text.replace("grains = 400", "grains = 150"))
     with pytest.raises(DemError, match=r"loading.normal_stress = 100: in.pack's isotropic servo did not settle at it"):
         run_dem(scene.load(tmp_path / "s.toml"), tmp_path / "out", ranks=1)
 

@@ -4,18 +4,20 @@ import json
 
 import pytest
 
-from multiscale import scene
+from multiscale import scene, tradeoff
 from multiscale.scene import FIDELITY, SceneError
 
-from test_cli import cli
+from test_cli import ROOT, cli
 from test_scene import edited
 
 
-def test_tradeoff_writes_rows_table_and_pareto_plots(tmp_path):
+def test_tradeoff_writes_rows_table_and_pareto_plots(tmp_path, monkeypatch):
+    # in this process, with lbm_tol swept down to 1e-5 only: its own reference, 1e-7, takes 100 of
+    # the sweep's 150 s on this scene's probe cells (bench_lbm_tol measures the tolerances' errors)
+    monkeypatch.setitem(tradeoff.KNOBS, "lbm_tol", {"values": (1e-3, 1e-4, 1e-5), "reference": 1e-5})
     out = tmp_path / "to"
-    result = cli("tradeoff", "scenes/from_dump.toml", "--out", str(out), "--knobs",
-                 "lbm_tol,fem_solver,lbm_tau,lbm_walls")
-    assert result.returncode == 0, result.stderr
+    tradeoff.tradeoff(scene.load(ROOT / "scenes" / "from_dump.toml"), out,
+                      ["lbm_tol", "fem_solver", "lbm_tau", "lbm_walls"])
     data = json.loads((out / "tradeoff.json").read_text())
     rows = data["rows"]
     assert {r["knob"] for r in rows} == {"lbm_tol", "fem_solver", "lbm_tau", "lbm_walls"}
@@ -23,7 +25,7 @@ def test_tradeoff_writes_rows_table_and_pareto_plots(tmp_path):
         assert {"knob", "value", "seconds", "quantity", "measured", "error", "reference"} <= set(r)
         assert r["seconds"] > 0 and r["error"] >= 0
     tol = {r["value"]: r["error"] for r in rows if r["knob"] == "lbm_tol"}
-    assert tol[1e-7] == 0 and tol[1e-3] < 0.05  # the reference itself, and a loose tolerance still close
+    assert tol[1e-5] == 0 and tol[1e-3] < 0.05  # the reference itself, and a loose tolerance still close
     solver = [r["error"] for r in rows if r["knob"] == "fem_solver" and r["value"] == "iterative"]
     assert max(solver) < 1e-6  # GMRES to rtol 1e-10 against LU
     tau = [r for r in rows if r["knob"] == "lbm_tau"]

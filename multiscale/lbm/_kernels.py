@@ -216,11 +216,16 @@ def _constants(array: str) -> list:
     return lines
 
 
-def _relax(load, store, lanes=("",), indent: str = "        ") -> list:
+def _suffix(lane) -> str:
+    """Suffix of the generated names of ``lane`` (an int, or None for a node on its own)."""
+    return "" if lane is None else f"_{lane}"
+
+
+def _relax(load, store, lanes=(None,), indent: str = "        ") -> list:
     """Lines of the TRT collision (Stokes equilibrium, Guo force) of the populations that
-    ``load(q, x, again)`` reads for lane suffix ``x``; ``store(q, x, value)`` gives the statement
-    that keeps the new h~_q. No per-node array: LLVM keeps the values in registers, or in vectors
-    across a block's lanes.
+    ``load(q, lane, again)`` reads (``lane`` one of ``lanes``: a block's lane numbers, or None for
+    a node on its own); ``store(q, lane, value)`` gives the statement that keeps the new h~_q. No
+    per-node array: LLVM keeps the values in registers, or in vectors across a block's lanes.
 
     Two passes. The first sums rho and j from each pair's (q, qbar) sum p and difference m (9 and 12
     additions where the 19 populations take 18 and 30). The second reads each pair again
@@ -232,38 +237,42 @@ def _relax(load, store, lanes=("",), indent: str = "        ") -> list:
     float32; the speed gained is in the README, "LBM kernel speed").
     """
     lines = []
-    for x in lanes:
-        lines.append(f"h0{x} = {load(0, x, False)}")
+    for lane in lanes:
+        x = _suffix(lane)
+        lines.append(f"h0{x} = {load(0, lane, False)}")
         for q in PAIRS:
-            a, b = load(q, x, False), load(OPPOSITE[q], x, False)
+            a, b = load(q, lane, False), load(OPPOSITE[q], lane, False)
             lines += [f"p{q}{x} = {a} + {b}", f"m{q}{x} = {a} - {b}"]
         lines.append(f"rho{x} = h0{x} + " + " + ".join(f"p{q}{x}" for q in PAIRS))
         for d, axis in enumerate("xyz"):
             terms = " ".join(("+" if E[q, d] > 0 else "-") + f" m{q}{x}" for q in PAIRS if E[q, d] != 0)
             lines.append(f"j{axis}{x} = hf{axis} {terms}")
-    for x in lanes:  # after every lane's first reads, which a store before them would keep apart
-        lines += [store(0, x, f"h0{x} - op * h0{x} + opw0 * rho{x}"),
+    for lane in lanes:  # after every lane's first reads, which a store before them would keep apart
+        x = _suffix(lane)
+        lines += [store(0, lane, f"h0{x} - op * h0{x} + opw0 * rho{x}"),
                   f"a1{x} = opw1 * rho{x}", f"a2{x} = opw2 * rho{x}"]
     for q in PAIRS:
         r = OPPOSITE[q]
         weight = "1" if W[q] == W[1] else "2"
-        for x in lanes:
+        for lane in lanes:
+            x = _suffix(lane)
             # no integer literal in the sums: numba would promote float32 terms to float64 with it
             ej = " ".join(("+" if E[q, d] > 0 else "-") + f" j{'xyz'[d]}{x}" for d in range(3) if E[q, d] != 0)
             # new_q = h_q - op (p/2 - w rho) - om (m/2 - 3 w e.j) + fm, new_qbar with the antisymmetric part reversed
-            lines += [f"g{x} = {load(q, x, True)}", f"gbar{x} = {load(r, x, True)}",
+            lines += [f"g{x} = {load(q, lane, True)}", f"gbar{x} = {load(r, lane, True)}",
                       f"base{x} = a{weight}{x} - hop * (g{x} + gbar{x})",
                       f"odd{x} = hom * (g{x} - gbar{x}) - om3w{weight} * ({ej.removeprefix('+ ')}) - fm{q}"]
-        for x in lanes:
-            lines += [store(q, x, f"g{x} + base{x} - odd{x}"), store(r, x, f"gbar{x} + base{x} + odd{x}")]
+        for lane in lanes:
+            x = _suffix(lane)
+            lines += [store(q, lane, f"g{x} + base{x} - odd{x}"), store(r, lane, f"gbar{x} + base{x} + odd{x}")]
     return [indent + line for line in lines]
 
 
-def _move(load, store, lanes=("",), indent: str = "        ") -> list:
+def _move(load, store, lanes=(None,), indent: str = "        ") -> list:
     """The lines of :func:`_relax` without the collision: each new h~_q is the h_q read (the
     benchmarks' move ceiling)."""
-    lines = [f"h{q}{x} = {load(q, x, False)}" for x in lanes for q in range(19)]
-    lines += [store(q, x, f"h{q}{x}") for x in lanes for q in range(19)]
+    lines = [f"h{q}{_suffix(lane)} = {load(q, lane, False)}" for lane in lanes for q in range(19)]
+    lines += [store(q, lane, f"h{q}{_suffix(lane)}") for lane in lanes for q in range(19)]
     return [indent + line for line in lines]
 
 
@@ -291,7 +300,7 @@ def _pull_source(interpolated: bool) -> str:
     for q in range(1, 19):
         lines += [f"        s = src[n, {q}]", f"        h{q} = {_pulled(q, interpolated)}"]
     # the pulled values are loaded once, into locals: this step keeps the one-pass collision
-    lines += _relax(lambda q, x, again: f"h{q}", lambda q, x, value: f"h_out[n, {q}] = {value}")
+    lines += _relax(lambda q, lane, again: f"h{q}", lambda q, lane, value: f"h_out[n, {q}] = {value}")
     return "\n".join(lines) + "\n"
 
 
@@ -361,15 +370,15 @@ def _inplace_source(odd: bool, interpolated: bool, prefetch: bool = True, collid
             lines += [f"            prefetch_at_float64(flat, {ahead.format(q)})" for q in TRAILING]
         # the slot table is read again for every access: between the stores LLVM must load it anew,
         # which costs less than keeping 19 indices in registers (they spilled)
-        lines += relax(lambda q, x, again: f"flat[slot[n, {q}]]",
-                       lambda q, x, value: f"flat[slot[n, {OPPOSITE[q]}]] = {value}", indent="            ")
+        lines += relax(lambda q, lane, again: f"flat[slot[n, {q}]]",
+                       lambda q, lane, value: f"flat[slot[n, {OPPOSITE[q]}]] = {value}", indent="            ")
     else:
         # `again` is b (b < 2**30), written so that LLVM cannot prove it: it then reads each pair a
         # second time rather than keep the first pass's values of all four lanes in registers
         lines.append("        again = b + (b >> 40)")
-        lines += relax(lambda q, x, again: f"h[{'again' if again else 'b'}, {q * LANES + int(x[1:])}]",
-                       lambda q, x, value: f"h[again, {OPPOSITE[q] * LANES + int(x[1:])}] = {value}",
-                       lanes=[f"_{lane}" for lane in range(LANES)])
+        lines += relax(lambda q, lane, again: f"h[{'again' if again else 'b'}, {q * LANES + lane}]",
+                       lambda q, lane, value: f"h[again, {OPPOSITE[q] * LANES + lane}] = {value}",
+                       lanes=range(LANES))
     if interpolated:  # the new h~_q(n) went where h_qbar was read, the slot _behind names
         lines += _links("b", "-", odd)
     return "\n".join(lines) + "\n"
@@ -491,16 +500,45 @@ _namespace = load_generated("lbm_trt", _module_source())
 # own threads: numba 0.56 loads a parallel (prange) odd step from its disk cache as slower machine code
 # than it compiles (18.9 against 33.5 M/s in float64, 17.5 against 38.9 in float32, one thread, the
 # paper's DEM cell, node-major layout), which a serial kernel does not suffer (34.7 against 34.1 M/s).
-_compile_step = jit(fastmath=True, error_model="numpy", boundscheck=False, nogil=True)
+#: numba options of the generated steps (also the references' that :func:`compile_source` compiles)
+STEP_OPTIONS = {"fastmath": True, "error_model": "numpy", "boundscheck": False, "nogil": True}
+_compile_step = jit(**STEP_OPTIONS)
 _compile = jit(parallel=True, fastmath=True, error_model="numpy", boundscheck=False)
 trt_even = _compile_step(_namespace["trt_even"])
 trt_odd = _compile_step(_namespace["trt_odd"])
 trt_even_interpolated = _compile_step(_namespace["trt_even_interpolated"])
 trt_odd_interpolated = _compile_step(_namespace["trt_odd_interpolated"])
+#: the step of each (interpolated walls, odd step)
+STEPS = {(False, False): trt_even, (False, True): trt_odd,
+         (True, False): trt_even_interpolated, (True, True): trt_odd_interpolated}
 #: ``partial[c] = (sum u_x, sum u_y, sum u_z, max |u|^2)`` over chunk c of the nodes, u the velocity
 #: of the populations in ``h`` that the next step collides (``swapped``: the next step is odd);
 #: float64 sums whatever the precision; u itself in ``field[n]`` if ``field`` has rows.
 velocity_moments = _compile(_namespace["velocity_moments"])
+
+
+def compile_source(source: str, names, parallel: bool = False) -> dict:
+    """Compile generated text (:func:`_inplace_source`, :func:`_pull_source`) in this process with the
+    steps' options, without the disk cache: the references of the tests and the benchmarks.
+
+    Parameters
+    ----------
+    source : str
+        Text of one or more functions, which may use ``nb``, ``LANES`` and the prefetch intrinsics.
+    names : iterable of str
+        The functions to compile.
+    parallel : bool
+        Compile with ``parallel=True`` (the pull step's ``prange``); else ``prange`` is ``range``.
+
+    Returns
+    -------
+    dict
+        ``{name: numba dispatcher}``.
+    """
+    namespace = {"nb": nb, "LANES": LANES, "prefetch_row": _intrinsics.prefetch_row,
+                 "prefetch_at": _intrinsics.prefetch_at, "prefetch_at_float64": _intrinsics.prefetch_at_float64}
+    exec(source, namespace)  # noqa: S102 - this module's generator
+    return {name: nb.njit(parallel=parallel, **STEP_OPTIONS)(namespace[name]) for name in names}
 
 
 def compile_jobs(precision: str, interpolated: bool) -> list:

@@ -250,6 +250,7 @@ class _Flow:
         self.h = np.zeros((lattice.blocks, K.ROW), dtype=dtype)
         self.kappa = lattice.kappa.astype(dtype)
         self.swapped = False  # True after an even step: the next step is odd
+        self.steps = K.STEPS  # the step kernels (the benchmarks' move ceiling hands its own)
         # per-chunk sums of the convergence check (64 chunks balance two to a few dozen threads)
         self.partial = np.zeros((64, 4))
         # the velocity at the two time levels of the last check (rows only with keep_velocity)
@@ -274,16 +275,12 @@ class _Flow:
         return K.from_blocks(self.h, self.lattice.nodes)
 
     def _kernel(self) -> tuple:
-        """The kernel of the next step and its arguments before the node range."""
-        lattice, parameters = self.lattice, (self.omega_plus, self.omega_minus, self.force)
-        links = (lattice.block_first, lattice.at, lattice.link, self.kappa, lattice.far)
-        if lattice.interpolated and self.swapped:
-            return K.trt_odd_interpolated, (self.h, lattice.slot, *links, *parameters)
-        if lattice.interpolated:
-            return K.trt_even_interpolated, (self.h, *links, *parameters)
-        if self.swapped:
-            return K.trt_odd, (self.h, lattice.slot, *parameters)
-        return K.trt_even, (self.h, *parameters)
+        """The kernel of the next step (from ``steps``) and its arguments before the node range."""
+        lattice = self.lattice
+        head = (self.h, lattice.slot) if self.swapped else (self.h,)
+        links = (lattice.block_first, lattice.at, lattice.link, self.kappa, lattice.far) if lattice.interpolated else ()
+        return self.steps[lattice.interpolated, self.swapped], (*head, *links, self.omega_plus, self.omega_minus,
+                                                                 self.force)
 
     def advance(self, steps: int) -> float:
         """``steps`` time steps on numba's thread count (``numba.get_num_threads()``, each thread a
