@@ -26,8 +26,10 @@ test: install
 # pytest's exit 5 means it collected no test: a selection that matches nothing fails, and says so
 NO_TESTS = { rc=$$?; [ $$rc -ne 5 ] || echo "make $@: pytest collected no tests (exit 5)" >&2; exit $$rc; }
 
+# two pytest-xdist workers fill the two cores (the tests reading the session's tiny DEM share one
+# worker: tests/conftest.py); 7 min instead of 11 here
 test-serial:
-	$(PYTEST) -m "not mpi and not slow" tests || $(NO_TESTS)
+	$(PYTEST) -n $(NP) --dist loadgroup -m "not mpi and not slow" tests || $(NO_TESTS)
 
 # one numba thread per rank: two ranks already fill the two cores
 test-mpi:

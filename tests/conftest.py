@@ -65,3 +65,11 @@ def copy_run(run: Path, to: Path) -> Path:
     """A copy of the run folder ``run`` at ``to`` (times kept: a finished stage stays finished)."""
     shutil.copytree(run, to, symlinks=True)
     return to
+
+
+def pytest_collection_modifyitems(config, items):
+    """``make test`` runs the serial suite on two pytest-xdist workers (``--dist loadgroup``): the
+    tests that read the session's tiny DEM go to one of them, so that it is run once."""
+    for item in items:
+        if "tiny_dem_run" in item.fixturenames:
+            item.add_marker(pytest.mark.xdist_group("tiny_dem"))

@@ -407,10 +407,11 @@ def _cmdline(pid: int) -> str:
 
 
 def _cli_env(**extra):
-    import os
+    from multiscale._subprocess import mpi_free_env
 
-    return {**os.environ, "PYTHONPATH": str(ROOT), "OMPI_ALLOW_RUN_AS_ROOT": "1",
-            "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM": "1", **extra}
+    # without this process's MPI wiring: under pytest-xdist a child mpirun inheriting it never started
+    return mpi_free_env({"PYTHONPATH": str(ROOT), "OMPI_ALLOW_RUN_AS_ROOT": "1",
+                         "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM": "1", **extra})
 
 
 def test_sigterm_to_mpirun_during_the_dem_leaves_nothing_running(tmp_path):

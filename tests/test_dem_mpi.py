@@ -98,12 +98,15 @@ def test_atoms_and_contacts_gathered_from_two_ranks(small_runs, shared_tmp):
 
 
 def test_tiny_pipeline_dem_to_report(shared_tmp):
-    """The whole pipeline under ``mpirun -n 2``: the DEM in this process (tiny: run.dem_ranks = 1),
-    the cells and the topology's snapshots over both ranks, dolfinx on both, one report. The
-    topology's files are those of one rank alone."""
+    """The whole pipeline under ``mpirun -n 2``: the DEM in this process on both ranks (tiny with
+    run.dem_ranks = 2), the cells and the topology's snapshots over both ranks, dolfinx on both,
+    one report. The topology's files are those of one rank alone."""
+    import dataclasses
+
     from multiscale.topology.stage import topology_stage
 
     s = scene.load(ROOT / "scenes" / "tiny.toml")
+    s = dataclasses.replace(s, run=dataclasses.replace(s.run, dem_ranks=2))
     run = shared_tmp / "run"
     report = pipeline.run(s, run)
     ok = all(report[name]["action"] == "run" for name in s.run.stages)

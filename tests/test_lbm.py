@@ -253,8 +253,8 @@ def test_a_growing_mode_is_an_error_not_hidden_by_rescaling(monkeypatch, small_a
         h[start:stop] *= 1.05  # x 11 per 50-step window: never inf within one
         h[start:stop, _kernels.LANES] += 1e-3  # seed momentum along +x (q = 1, lane 0)
 
-    for name in ("trt_even", "trt_odd"):
-        monkeypatch.setattr(_kernels, name, amplifying)
+    for odd in (False, True):  # the halfway steps (_Flow's steps)
+        monkeypatch.setitem(_kernels.STEPS, (False, odd), amplifying)
     with pytest.raises(FloatingPointError, match="unstable: the velocity kept growing"):
         lbm.permeability(small_array, 1.0, directions=(0,), max_steps=100_000)
 
@@ -265,8 +265,8 @@ def test_a_diverged_flow_is_an_error_not_a_result(monkeypatch, small_array, bad)
     def diverging(h, *tables_parameters_and_range):
         h[7, 3 * _kernels.LANES] = bad  # population q = 3 of node 28
 
-    for name in ("trt_even", "trt_odd"):
-        monkeypatch.setattr(_kernels, name, diverging)
+    for odd in (False, True):  # the halfway steps (_Flow's steps)
+        monkeypatch.setitem(_kernels.STEPS, (False, odd), diverging)
     with pytest.raises(FloatingPointError, match="diverged after 50 steps"):
         lbm.permeability(small_array, 1.0, directions=(0,), window=50)
 
