@@ -27,7 +27,7 @@ test: install
 NO_TESTS = { rc=$$?; [ $$rc -ne 5 ] || echo "make $@: pytest collected no tests (exit 5)" >&2; exit $$rc; }
 
 # two pytest-xdist workers fill the two cores (the tests reading the session's tiny DEM share one
-# worker: tests/conftest.py); 7 min instead of 11 here
+# worker: tests/conftest.py): 7 min 51 s on this 2-core machine, against 10 min 42 s on one worker
 test-serial:
 	$(PYTEST) -n $(NP) --dist loadgroup -m "not mpi and not slow" tests || $(NO_TESTS)
 

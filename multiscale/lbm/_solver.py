@@ -250,7 +250,7 @@ class _Flow:
         self.h = np.zeros((lattice.blocks, K.ROW), dtype=dtype)
         self.kappa = lattice.kappa.astype(dtype)
         self.swapped = False  # True after an even step: the next step is odd
-        self.steps = K.STEPS  # the step kernels (the benchmarks' move ceiling hands its own)
+        self.steps = K.STEPS  # the step kernels by (interpolated, odd); benchmarks and tests hand their own
         # per-chunk sums of the convergence check (64 chunks balance two to a few dozen threads)
         self.partial = np.zeros((64, 4))
         # the velocity at the two time levels of the last check (rows only with keep_velocity)
