@@ -74,10 +74,8 @@ def _move_steps() -> dict:
     library's options, as ``_Flow.steps`` (keyed by interpolated walls, odd step)."""
     from multiscale.lbm import _kernels as K
 
-    steps = {}
-    for odd, name in ((False, "trt_even"), (True, "trt_odd")):
-        steps[False, odd] = K.compile_source(K._inplace_source(odd, False, collide=False), [name])[name]
-    return steps
+    return {(False, odd): K.compile_source(K._inplace_source(odd, False, collide=False), name)
+            for odd, name in ((False, "trt_even"), (True, "trt_odd"))}
 
 
 def move_ceiling(lattice: _Lattice, threads: int, precision: str, steps: int = 50) -> float:

@@ -42,12 +42,11 @@ OMEGA_PLUS, OMEGA_MINUS = 1.2, 1.5
 def references() -> dict:
     """The two-array pull steps and the odd in-place steps without prefetch, compiled like the library's."""
     # the pull step is parallel (prange), the in-place steps serial over a node range (as the library's)
-    pull = {**K.compile_source(K._pull_source(False), ["trt_pull"], parallel=True),
-            **K.compile_source(K._pull_source(True), ["trt_interpolated_pull"], parallel=True)}
-    odd = {interpolated: K.compile_source(K._inplace_source(True, interpolated, prefetch=False), [name])[name]
-           for interpolated, name in ((False, "trt_odd"), (True, "trt_odd_interpolated"))}
-    return {"pull": {"halfway": pull["trt_pull"], "interpolated": pull["trt_interpolated_pull"]},
-            "odd_without_prefetch": {"halfway": odd[False], "interpolated": odd[True]}}
+    pull = {"halfway": K.compile_source(K._pull_source(False), "trt_pull", parallel=True),
+            "interpolated": K.compile_source(K._pull_source(True), "trt_interpolated_pull", parallel=True)}
+    odd = {"halfway": K.compile_source(K._inplace_source(True, False, prefetch=False), "trt_odd"),
+           "interpolated": K.compile_source(K._inplace_source(True, True, prefetch=False), "trt_odd_interpolated")}
+    return {"pull": pull, "odd_without_prefetch": odd}
 
 
 def streamed(h: np.ndarray, lattice: _Lattice) -> np.ndarray:

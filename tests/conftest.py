@@ -47,6 +47,14 @@ def root():
     return ROOT
 
 
+def cli(*args, cwd=None, env=None, umask=None):
+    """``python3 -m multiscale ARGS`` as a user runs it, from the checkout (or ``cwd``); the finished
+    process, its output captured."""
+    return subprocess.run([sys.executable, "-m", "multiscale", *args], capture_output=True, text=True,
+                          env={**os.environ, "PYTHONPATH": str(ROOT), **(env or {})}, cwd=cwd or ROOT, timeout=600,
+                          preexec_fn=None if umask is None else lambda: os.umask(umask))
+
+
 @pytest.fixture(scope="session")
 def tiny_dem_run(tmp_path_factory):
     """A run folder whose DEM stage is the tiny scene's, run once per session as a user runs it
@@ -54,9 +62,7 @@ def tiny_dem_run(tmp_path_factory):
     the tests that need a finished tiny DEM share it. Read it, or copy it with :func:`copy_run`
     before changing it."""
     out = tmp_path_factory.mktemp("tiny_dem") / "run"
-    done = subprocess.run([sys.executable, "-m", "multiscale", "run", "scenes/tiny.toml", "--out", str(out),
-                           "--stages", "dem"], capture_output=True, text=True, cwd=ROOT, timeout=900,
-                          env={**os.environ, "PYTHONPATH": str(ROOT)})
+    done = cli("run", "scenes/tiny.toml", "--out", str(out), "--stages", "dem")
     assert done.returncode == 0, done.stderr[-3000:]
     return out
 

@@ -1,21 +1,10 @@
 """The command line: one-line errors with exit 2, info, validate, scenes, dry runs, readable output."""
 
 import json
-import os
-import subprocess
-import sys
 
 import pytest
 
-from conftest import ROOT, copy_run
-
-ENV = {**os.environ, "PYTHONPATH": str(ROOT)}
-
-
-def cli(*args, cwd=None, env=None, umask=None):
-    return subprocess.run([sys.executable, "-m", "multiscale", *args], capture_output=True, text=True,
-                          env={**ENV, **(env or {})}, cwd=cwd or ROOT, timeout=600,
-                          preexec_fn=None if umask is None else lambda: os.umask(umask))
+from conftest import ROOT, cli, copy_run
 
 
 def test_missing_scene_exits_2_with_one_line(tmp_path):

@@ -503,8 +503,8 @@ def test_kernel_cache_folder_falls_back_and_refuses_shared_folders(tmp_path, mon
 
 def _pull_reference(interpolated: bool):
     """The two-array pull step the in-place steps replaced, from the library's generator."""
-    name = "trt_interpolated_pull" if interpolated else "trt_pull"
-    return _kernels.compile_source(_kernels._pull_source(interpolated), [name])[name]
+    return _kernels.compile_source(_kernels._pull_source(interpolated),
+                                   "trt_interpolated_pull" if interpolated else "trt_pull")
 
 
 @pytest.mark.parametrize("interpolated", [False, True])

@@ -7,7 +7,7 @@ import pytest
 from multiscale import scene, tradeoff
 from multiscale.scene import FIDELITY, SceneError
 
-from test_cli import ROOT, cli
+from conftest import ROOT, cli
 from test_scene import edited
 
 

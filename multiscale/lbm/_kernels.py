@@ -236,9 +236,8 @@ def _relax(load, store, lanes=(None,), indent: str = "        ") -> list:
     steps 46-50 spilled vectors per block, now 1-9 (halfway and sub-voxel walls, float64 and
     float32; the speed gained is in the README, "LBM kernel speed").
     """
-    lines = []
-    for lane in lanes:
-        x = _suffix(lane)
+    lines, named = [], [(lane, _suffix(lane)) for lane in lanes]
+    for lane, x in named:
         lines.append(f"h0{x} = {load(0, lane, False)}")
         for q in PAIRS:
             a, b = load(q, lane, False), load(OPPOSITE[q], lane, False)
@@ -247,23 +246,20 @@ def _relax(load, store, lanes=(None,), indent: str = "        ") -> list:
         for d, axis in enumerate("xyz"):
             terms = " ".join(("+" if E[q, d] > 0 else "-") + f" m{q}{x}" for q in PAIRS if E[q, d] != 0)
             lines.append(f"j{axis}{x} = hf{axis} {terms}")
-    for lane in lanes:  # after every lane's first reads, which a store before them would keep apart
-        x = _suffix(lane)
+    for lane, x in named:  # after every lane's first reads, which a store before them would keep apart
         lines += [store(0, lane, f"h0{x} - op * h0{x} + opw0 * rho{x}"),
                   f"a1{x} = opw1 * rho{x}", f"a2{x} = opw2 * rho{x}"]
     for q in PAIRS:
         r = OPPOSITE[q]
         weight = "1" if W[q] == W[1] else "2"
-        for lane in lanes:
-            x = _suffix(lane)
+        for lane, x in named:
             # no integer literal in the sums: numba would promote float32 terms to float64 with it
             ej = " ".join(("+" if E[q, d] > 0 else "-") + f" j{'xyz'[d]}{x}" for d in range(3) if E[q, d] != 0)
             # new_q = h_q - op (p/2 - w rho) - om (m/2 - 3 w e.j) + fm, new_qbar with the antisymmetric part reversed
             lines += [f"g{x} = {load(q, lane, True)}", f"gbar{x} = {load(r, lane, True)}",
                       f"base{x} = a{weight}{x} - hop * (g{x} + gbar{x})",
                       f"odd{x} = hom * (g{x} - gbar{x}) - om3w{weight} * ({ej.removeprefix('+ ')}) - fm{q}"]
-        for lane in lanes:
-            x = _suffix(lane)
+        for lane, x in named:
             lines += [store(q, lane, f"g{x} + base{x} - odd{x}"), store(r, lane, f"gbar{x} + base{x} + odd{x}")]
     return [indent + line for line in lines]
 
@@ -517,28 +513,28 @@ STEPS = {(False, False): trt_even, (False, True): trt_odd,
 velocity_moments = _compile(_namespace["velocity_moments"])
 
 
-def compile_source(source: str, names, parallel: bool = False) -> dict:
-    """Compile generated text (:func:`_inplace_source`, :func:`_pull_source`) in this process with the
-    steps' options, without the disk cache: the references of the tests and the benchmarks.
+def compile_source(source: str, name: str, parallel: bool = False):
+    """Compile one function of generated text (:func:`_inplace_source`, :func:`_pull_source`) in this
+    process with the steps' options, without the disk cache: the references of the tests and the
+    benchmarks.
 
     Parameters
     ----------
     source : str
-        Text of one or more functions, which may use ``nb``, ``LANES`` and the prefetch intrinsics.
-    names : iterable of str
-        The functions to compile.
+        Text of the function, which may use ``nb``, ``LANES`` and the prefetch intrinsics.
+    name : str
+        The function's name in ``source``.
     parallel : bool
         Compile with ``parallel=True`` (the pull step's ``prange``); else ``prange`` is ``range``.
 
     Returns
     -------
-    dict
-        ``{name: numba dispatcher}``.
+    numba dispatcher
     """
     namespace = {"nb": nb, "LANES": LANES, "prefetch_row": _intrinsics.prefetch_row,
                  "prefetch_at": _intrinsics.prefetch_at, "prefetch_at_float64": _intrinsics.prefetch_at_float64}
     exec(source, namespace)  # noqa: S102 - this module's generator
-    return {name: nb.njit(parallel=parallel, **STEP_OPTIONS)(namespace[name]) for name in names}
+    return nb.njit(parallel=parallel, **STEP_OPTIONS)(namespace[name])
 
 
 def compile_jobs(precision: str, interpolated: bool) -> list:
