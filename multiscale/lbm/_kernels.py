@@ -196,10 +196,6 @@ def _flat(node: str, q: str) -> str:
     return f"(({node}) >> {_SHIFT}) * {ROW} + ({q}) * {LANES} + (({node}) & {LANES - 1})"
 
 
-# In the generated text: the flat offset from slot (n, q) to slot (n, qbar) (q and qbar = q + 1 for an
-# odd q are neighbours, see OPPOSITE), of a runtime q
-_MIRROR = f"({LANES} - {2 * LANES} * ((q - 1) & 1))"
-
 
 def _constants(array: str) -> list:
     """Lines of a step's head that set the relaxation constants of :func:`_relax` once per call."""
@@ -300,19 +296,15 @@ def _pull_source(interpolated: bool) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _links(block: str, sign: str, odd: bool, indent: str = "        ") -> list:
+def _links(block: str, sign: str, indent: str = "        ") -> list:
     """The CLI halves of the interpolated links of ``block`` (see :func:`_inplace_source`): slot
-    (n, q) += or -= kappa times the slot :func:`_behind` names."""
+    ``at[l]`` = (n, q) += or -= kappa times the slot ``behind[l]``, where the step reads h_qbar
+    for node n and writes its new h~_q(n): (n, qbar) in an even step, (x_n + e_q, q) in an odd one
+    (:func:`behind_slots`). Before the collision that slot holds h~_qbar(x_n + e_q), the CLI rule's
+    far value."""
     return [f"{indent}for l in range(block_first[{block}], block_first[{block} + 1]):",
             f"{indent}    a = at[l]",
-            f"{indent}    flat[a] {sign}= kappa[l] * {_behind(odd)}"]
-
-
-def _behind(odd: bool) -> str:
-    """For link l of direction q of node n (slot ``a`` = (n, q)), the slot where a step reads h_qbar
-    (in the even step (n, qbar), in the odd one (far[l], q)) and writes its new h~_q(n): before the
-    collision it holds h~_qbar(x_n + e_q), the CLI rule's far value."""
-    return f"flat[{_flat('far[l]', 'link[l]')}]" if odd else "flat[a + " + _MIRROR.replace("q", "link[l]") + "]"
+            f"{indent}    flat[a] {sign}= kappa[l] * flat[behind[l]]"]
 
 
 def _inplace_source(odd: bool, interpolated: bool, prefetch: bool = True, collide: bool = True) -> str:
@@ -338,17 +330,17 @@ def _inplace_source(odd: bool, interpolated: bool, prefetch: bool = True, collid
     float64 node-step against the two-array pull step's 528 (its write also reads, write-allocate).
 
     With CLI walls (``interpolated``) the bounce-back slot (x_n, q) of an interpolated link
-    l (direction q = ``link[l]``, flat slot ``at[l]``; a block's links are ``block_first[b] ..
-    block_first[b + 1] - 1``) carries the rule of :func:`boundary_links`, h_q(n) = h~_qbar(n) +
+    l (flat slot ``at[l]``; a block's links are ``block_first[b] .. block_first[b + 1] - 1``) carries the rule of :func:`boundary_links`, h_q(n) = h~_qbar(n) +
     kappa (h~_qbar(x_n + e_q) - h~_q(n)), in two halves: after its collision node n subtracts kappa
     h~_q(n), its own new value, from the h~_qbar(n) it put in that slot, and before the next
-    collision adds kappa h~_qbar(x_n + e_q) (:func:`_behind`). Both slots belong to node n alone in
-    a step, so a block applies its links' halves before and after its collisions.
+    collision adds kappa h~_qbar(x_n + e_q) (the slot ``behind[l]``, :func:`behind_slots`, this
+    step's row of the table). Both slots belong to node n alone in a step, so a block applies its
+    links' halves before and after its collisions.
 
     ``collide=False`` leaves the collision out (:func:`_move`): the benchmarks' move ceiling.
     """
     name = ("trt_odd" if odd else "trt_even") + ("_interpolated" if interpolated else "")
-    arguments = "h" + (", slot" if odd else "") + (", block_first, at, link, kappa, far" if interpolated else "")
+    arguments = "h" + (", slot" if odd else "") + (", block_first, at, behind, kappa" if interpolated else "")
     lines = [f"def {name}({arguments}, omega_plus, omega_minus, force, start, stop):", *_constants("h")]
     if odd or interpolated:
         lines.append("    flat = h.reshape(-1)")
@@ -356,7 +348,7 @@ def _inplace_source(odd: bool, interpolated: bool, prefetch: bool = True, collid
         lines.append("    last = h.shape[0] * LANES - 1")
     lines.append("    for b in range(start, stop):")
     if interpolated:
-        lines += _links("b", "+", odd)
+        lines += _links("b", "+")
     relax = _relax if collide else _move
     if odd:
         lines.append("        for n in range(b * LANES, b * LANES + LANES):")
@@ -375,8 +367,8 @@ def _inplace_source(odd: bool, interpolated: bool, prefetch: bool = True, collid
         lines += relax(lambda q, lane, again: f"h[{'again' if again else 'b'}, {q * LANES + lane}]",
                        lambda q, lane, value: f"h[again, {OPPOSITE[q] * LANES + lane}] = {value}",
                        lanes=range(LANES))
-    if interpolated:  # the new h~_q(n) went where h_qbar was read, the slot _behind names
-        lines += _links("b", "-", odd)
+    if interpolated:  # the new h~_q(n) went where h_qbar was read, the slot behind[l]
+        lines += _links("b", "-")
     return "\n".join(lines) + "\n"
 
 
@@ -386,7 +378,7 @@ def _moments_source() -> str:
     stored unless ``field`` has rows (a check, one pass per time level, cost 1.6 node-major time
     steps on the demo's and the paper's DEM cells; not re-measured with the blocked layout)."""
     lines = [
-        "def velocity_moments(h, swapped, slot, first, at, link, kappa, far, e, force, partial, field):",
+        "def velocity_moments(h, swapped, slot, first, link, kappa, behind, e, force, partial, field):",
         "    flat = h.reshape(-1)",
         "    n_nodes = first.shape[0] - 1",
         "    chunk = (n_nodes + partial.shape[0] - 1) // partial.shape[0]",
@@ -405,8 +397,7 @@ def _moments_source() -> str:
     lines += [
         "            for l in range(first[n], first[n + 1]):  # the CLI terms the next step adds",
         "                q = link[l]",
-        "                a = at[l]",
-        f"                term = float(kappa[l] * ({_behind(True)} if swapped else {_behind(False)}))",
+        "                term = float(kappa[l] * flat[behind[l]])",
         "                ux += e[q, 0] * term",
         "                uy += e[q, 1] * term",
         "                uz += e[q, 2] * term",
@@ -481,6 +472,16 @@ def flat_slots(nodes: np.ndarray, q: np.ndarray) -> np.ndarray:
     """Flat indices (int64) of the slots (nodes, q) in the blocked array."""
     nodes, q = np.asarray(nodes, dtype=np.int64), np.asarray(q, dtype=np.int64)
     return (nodes >> _SHIFT) * ROW + q * LANES + (nodes & (LANES - 1))
+
+
+def behind_slots(nodes: np.ndarray, q: np.ndarray, far: np.ndarray) -> np.ndarray:
+    """(2, L) uint32: for the interpolated links (n, q) whose fluid node x_n + e_q is ``far``, the
+    flat slot whose value the CLI halves multiply by kappa, in an even step (row 0: (n, qbar)) and
+    an odd one (row 1: (far, q)); see :func:`_inplace_source`. A table instead of index arithmetic
+    in the steps ran the sub-voxel even step 0.86x and the odd 0.79x as long (one thread, float64,
+    a cell of the paper's last snapshot; README, "LBM kernel speed")."""
+    q = np.asarray(q, dtype=np.int64)
+    return np.stack([flat_slots(nodes, OPPOSITE[q]), flat_slots(far, q)]).astype(np.uint32)
 
 
 _namespace = load_generated("lbm_trt", _module_source())
@@ -561,10 +562,10 @@ def compile_jobs(precision: str, interpolated: bool) -> list:
     slot = np.zeros((LANES, 19), dtype=np.uint32)
     first, block_first = np.zeros(2, dtype=np.int32), np.zeros(2, dtype=np.int32)
     at, link = np.zeros(0, dtype=np.uint32), np.zeros(0, dtype=np.int8)
-    kappa, far = np.zeros(0, dtype=dt), np.zeros(0, dtype=np.int32)
+    kappa, behind = np.zeros(0, dtype=dt), np.zeros(0, dtype=np.uint32)
     force, partial, field = np.zeros(3), np.zeros((64, 4)), np.zeros((0, 3))
     coords, shape = np.zeros((1, 3), dtype=np.int32), np.ones(3, dtype=np.int64)
-    links = (block_first, at, link, kappa, far)
+    links = (block_first, at, behind, kappa)
     if interpolated:
         even = lambda: trt_even_interpolated(h, *links, 1.0, 1.0, force, 0, 1)  # noqa: E731
         odd = lambda: trt_odd_interpolated(h, slot, *links, 1.0, 1.0, force, 0, 1)  # noqa: E731
@@ -573,7 +574,7 @@ def compile_jobs(precision: str, interpolated: bool) -> list:
         odd = lambda: trt_odd(h, slot, 1.0, 1.0, force, 0, 1)  # noqa: E731
     # compile seconds on an empty cache, float64 sub-voxel set: even 3.4, check 2.5, odd 1.4
     return [even,
-            lambda: velocity_moments(h, True, slot, first, at, link, kappa, far, E, force, partial, field),
+            lambda: velocity_moments(h, True, slot, first, link, kappa, behind, E, force, partial, field),
             odd,
             lambda: wrap_labels(code, E, coords, shape),
             lambda: node_index(np.ones((1, 1, 1), dtype=np.bool_)),

@@ -163,6 +163,7 @@ class _Lattice:
     link: np.ndarray  # (L,) int8: the link's q (the wall lies at x_n - e_q)
     kappa: np.ndarray  # (L,) CLI coefficient, not 0
     far: np.ndarray  # (L,) int32: the fluid node x_n + e_q, behind n away from the wall
+    behind: np.ndarray  # (2, L) uint32: the slot of the CLI term in an even (row 0) and an odd step
 
     @property
     def interpolated(self) -> bool:
@@ -195,8 +196,9 @@ class _Lattice:
         first = np.searchsorted(nodes, np.arange(len(coords) + 1)).astype(np.int32)
         slot = K.slot_table(code, K.OPPOSITE)
         block_first = first[np.minimum(np.arange(len(slot) // K.LANES + 1) * K.LANES, len(coords))]
+        far = code[nodes, K.OPPOSITE[q]].astype(np.int32)
         return cls(fluid.shape, coords, code, slot, first, block_first, K.flat_slots(nodes, q).astype(np.uint32),
-                   q.astype(np.int8), kappa[cli], code[nodes, K.OPPOSITE[q]].astype(np.int32))
+                   q.astype(np.int8), kappa[cli], far, K.behind_slots(nodes, q, far))
 
     @property
     def nodes(self) -> int:
@@ -278,7 +280,8 @@ class _Flow:
         """The kernel of the next step (from ``steps``) and its arguments before the node range."""
         lattice = self.lattice
         head = (self.h, lattice.slot) if self.swapped else (self.h,)
-        links = (lattice.block_first, lattice.at, lattice.link, self.kappa, lattice.far) if lattice.interpolated else ()
+        behind = lattice.behind[int(self.swapped)]
+        links = (lattice.block_first, lattice.at, behind, self.kappa) if lattice.interpolated else ()
         return self.steps[lattice.interpolated, self.swapped], (*head, *links, self.omega_plus, self.omega_minus,
                                                                  self.force)
 
@@ -305,8 +308,8 @@ class _Flow:
 
     def _moments(self, field: np.ndarray) -> tuple[np.ndarray, float]:
         lattice = self.lattice
-        K.velocity_moments(self.h, self.swapped, lattice.slot, lattice.first, lattice.at, lattice.link, self.kappa,
-                           lattice.far, K.E, self.force, self.partial, field)
+        K.velocity_moments(self.h, self.swapped, lattice.slot, lattice.first, lattice.link, self.kappa,
+                           lattice.behind[int(self.swapped)], K.E, self.force, self.partial, field)
         return self.partial[:, :3].sum(axis=0), float(self.partial[:, 3].max())
 
     def window(self, steps: int) -> tuple[float, np.ndarray, float]:
