@@ -271,10 +271,16 @@ def test_a_diverged_flow_is_an_error_not_a_result(monkeypatch, small_array, bad)
         lbm.permeability(small_array, 1.0, directions=(0,), window=50)
 
 
-def test_not_converged_is_reported():
+def test_not_converged_is_reported(caplog):
     image = sphere_array(12, 0.216)[0]
-    result = lbm.permeability(image, 1.0, directions=(0,), tol=1e-12, max_steps=100)
+    with caplog.at_level("WARNING", logger="multiscale.lbm._solver"):
+        result = lbm.permeability(image, 1.0, directions=(0,), tol=1e-12, max_steps=100)
+        short = lbm.permeability(image, 1.0, directions=(0,), max_steps=20, window=50)  # one check only
     assert result.converged == {0: False} and result.steps[0] == 100 and np.isfinite(result.k).all()
+    assert short.converged == {0: False} and short.steps[0] == 20 and np.isfinite(short.k).all()
+    first, second = (r.getMessage() for r in caplog.records)
+    assert "did not converge in 100 steps (estimated error" in first and "> tol 1e-12" in first
+    assert "did not converge in 20 steps (too few steps for an error estimate" in second and "nan" not in second
 
 
 def test_sealed_setup_gives_the_diagonal_below_the_periodic_value(small_array):

@@ -479,7 +479,16 @@ def behind_slots(nodes: np.ndarray, q: np.ndarray, far: np.ndarray) -> np.ndarra
     flat slot whose value the CLI halves multiply by kappa, in an even step (row 0: (n, qbar)) and
     an odd one (row 1: (far, q)); see :func:`_inplace_source`. A table instead of index arithmetic
     in the steps ran the sub-voxel even step 0.86x and the odd 0.79x as long (one thread, float64,
-    a cell of the paper's last snapshot; README, "LBM kernel speed")."""
+    a cell of the paper's last snapshot; README, "LBM kernel speed").
+
+    Examples
+    --------
+    Link q = 1 (+x) of node 0, whose fluid node x_0 + e_1 is node 5: the even step reads slot
+    (0, 2) = 2 LANES, the odd step slot (5, 1) = ROW + LANES + 1 (node 5 is lane 1 of block 1):
+
+    >>> behind_slots([0], [1], [5]).tolist()
+    [[8], [81]]
+    """
     q = np.asarray(q, dtype=np.int64)
     return np.stack([flat_slots(nodes, OPPOSITE[q]), flat_slots(far, q)]).astype(np.uint32)
 
@@ -565,13 +574,9 @@ def compile_jobs(precision: str, interpolated: bool) -> list:
     kappa, behind = np.zeros(0, dtype=dt), np.zeros(0, dtype=np.uint32)
     force, partial, field = np.zeros(3), np.zeros((64, 4)), np.zeros((0, 3))
     coords, shape = np.zeros((1, 3), dtype=np.int32), np.ones(3, dtype=np.int64)
-    links = (block_first, at, behind, kappa)
-    if interpolated:
-        even = lambda: trt_even_interpolated(h, *links, 1.0, 1.0, force, 0, 1)  # noqa: E731
-        odd = lambda: trt_odd_interpolated(h, slot, *links, 1.0, 1.0, force, 0, 1)  # noqa: E731
-    else:
-        even = lambda: trt_even(h, 1.0, 1.0, force, 0, 1)  # noqa: E731
-        odd = lambda: trt_odd(h, slot, 1.0, 1.0, force, 0, 1)  # noqa: E731
+    links = (block_first, at, behind, kappa) if interpolated else ()
+    even = lambda: STEPS[interpolated, False](h, *links, 1.0, 1.0, force, 0, 1)  # noqa: E731
+    odd = lambda: STEPS[interpolated, True](h, slot, *links, 1.0, 1.0, force, 0, 1)  # noqa: E731
     # compile seconds on an empty cache, float64 sub-voxel set: even 3.4, check 2.5, odd 1.4
     return [even,
             lambda: velocity_moments(h, True, slot, first, link, kappa, behind, E, force, partial, field),

@@ -581,8 +581,10 @@ class _Tensor:
         self.seconds += case.seconds
         self.updates += case.steps * nodes
         if not case.converged:
-            log.warning("lbm: load case %d did not converge in %d steps (estimated error %.2g > tol %.2g)",
-                        axis, case.steps, case.residuals[-1] if case.residuals else float("nan"), tol)
+            # an estimate needs two checks, i.e. more than one window of steps
+            detail = (f"estimated error {case.residuals[-1]:.2g} > tol {tol:.2g}" if case.residuals else
+                      "too few steps for an error estimate: max_steps must exceed one check window")
+            log.warning("lbm: load case %d did not converge in %d steps (%s)", axis, case.steps, detail)
 
     def result(self, porosity: float) -> PermeabilityResult:
         k, cell = self.k.copy(), self.cell
