@@ -196,7 +196,6 @@ def _flat(node: str, q: str) -> str:
     return f"(({node}) >> {_SHIFT}) * {ROW} + ({q}) * {LANES} + (({node}) & {LANES - 1})"
 
 
-
 def _constants(array: str) -> list:
     """Lines of a step's head that set the relaxation constants of :func:`_relax` once per call."""
     lines = [f"    dt = {array}.dtype.type", "    op = dt(omega_plus)", "    om = dt(omega_minus)",
@@ -330,8 +329,9 @@ def _inplace_source(odd: bool, interpolated: bool, prefetch: bool = True, collid
     float64 node-step against the two-array pull step's 528 (its write also reads, write-allocate).
 
     With CLI walls (``interpolated``) the bounce-back slot (x_n, q) of an interpolated link
-    l (flat slot ``at[l]``; a block's links are ``block_first[b] .. block_first[b + 1] - 1``) carries the rule of :func:`boundary_links`, h_q(n) = h~_qbar(n) +
-    kappa (h~_qbar(x_n + e_q) - h~_q(n)), in two halves: after its collision node n subtracts kappa
+    l (flat slot ``at[l]``; a block's links are ``block_first[b] .. block_first[b + 1] - 1``)
+    carries the rule of :func:`boundary_links`, h_q(n) = h~_qbar(n) + kappa (h~_qbar(x_n + e_q) -
+    h~_q(n)), in two halves: after its collision node n subtracts kappa
     h~_q(n), its own new value, from the h~_qbar(n) it put in that slot, and before the next
     collision adds kappa h~_qbar(x_n + e_q) (the slot ``behind[l]``, :func:`behind_slots`, this
     step's row of the table). Both slots belong to node n alone in a step, so a block applies its
