@@ -162,7 +162,6 @@ class _Lattice:
     at: np.ndarray  # (L,) uint32: the flat slot (n, q) of the link in the blocked population array
     link: np.ndarray  # (L,) int8: the link's q (the wall lies at x_n - e_q)
     kappa: np.ndarray  # (L,) CLI coefficient, not 0
-    far: np.ndarray  # (L,) int32: the fluid node x_n + e_q, behind n away from the wall
     behind: np.ndarray  # (2, L) uint32: the slot of the CLI term in an even (row 0) and an odd step
 
     @property
@@ -174,6 +173,12 @@ class _Lattice:
     def link_nodes(self) -> np.ndarray:
         """(L,) the node of each interpolated link."""
         return np.repeat(np.arange(self.nodes), np.diff(self.first))
+
+    @property
+    def far(self) -> np.ndarray:
+        """(L,) int32: the fluid node x_n + e_q of each interpolated link, behind n away from the wall
+        (the steps read its slot from ``behind``; the references of the tests and benchmarks read this)."""
+        return self.src[self.link_nodes, K.OPPOSITE[self.link]]
 
     @property
     def blocks(self) -> int:
@@ -198,7 +203,7 @@ class _Lattice:
         block_first = first[np.minimum(np.arange(len(slot) // K.LANES + 1) * K.LANES, len(coords))]
         far = code[nodes, K.OPPOSITE[q]].astype(np.int32)
         return cls(fluid.shape, coords, code, slot, first, block_first, K.flat_slots(nodes, q).astype(np.uint32),
-                   q.astype(np.int8), kappa[cli], far, K.behind_slots(nodes, q, far))
+                   q.astype(np.int8), kappa[cli], K.behind_slots(nodes, q, far))
 
     @property
     def nodes(self) -> int:
