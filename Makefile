@@ -27,7 +27,8 @@ test: install
 NO_TESTS = { rc=$$?; [ $$rc -ne 5 ] || echo "make $@: pytest collected no tests (exit 5)" >&2; exit $$rc; }
 
 # two pytest-xdist workers fill the two cores (the tests reading the session's tiny DEM share one
-# worker: tests/conftest.py): 7 min 51 s on this 2-core machine, against 10 min 42 s on one worker
+# worker: tests/conftest.py): 3 min 39-46 s in .ci/run at d72e0fe on this 2-core machine, 7 min 51 s
+# in a very slow hour at 7430b34 (README, "Set-up")
 test-serial:
 	$(PYTEST) -n $(NP) --dist loadgroup -m "not mpi and not slow" tests || $(NO_TESTS)
 
