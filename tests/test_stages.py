@@ -113,6 +113,9 @@ def test_topology_compile_jobs_compile_what_a_snapshot_runs(dump_run):
         job()
     assert [set(d.signatures) for d in dispatchers] == used
     assert len(jobs) == 2
+    # one version of each kernel, callees included: a literal argument (meets(..., 2, ...)) makes
+    # numba compile the callee again for Literal[int](2), 1-2 s more on an empty cache
+    assert {d.py_func.__name__: len(d.signatures) for d in dispatchers if len(d.signatures) > 1} == {}
 
 
 def test_dump_without_contacts_has_no_stress_or_cheeger(tmp_path):

@@ -549,9 +549,10 @@ def compile_source(source: str, name: str, parallel: bool = False):
 
 def compile_jobs(precision: str, interpolated: bool) -> list:
     """One call per kernel that a cell solve of ``precision`` compiles, on a one-node dummy lattice
-    with the argument types the driver passes, costliest first: ranks that share a cache can
-    compile one each and load the others' from disk (``permeability_cells``) instead of every rank
-    compiling them all on a fresh cache.
+    with the argument types the driver passes, in an order that shares their compile time evenly
+    when dealt round robin to two ranks: ranks that share a cache can compile some each and load the
+    others' from disk (``permeability_cells``) instead of every rank compiling them all on a fresh
+    cache.
 
     Parameters
     ----------
@@ -577,12 +578,15 @@ def compile_jobs(precision: str, interpolated: bool) -> list:
     links = (block_first, at, behind, kappa) if interpolated else ()
     even = lambda: STEPS[interpolated, False](h, *links, 1.0, 1.0, force, 0, 1)  # noqa: E731
     odd = lambda: STEPS[interpolated, True](h, slot, *links, 1.0, 1.0, force, 0, 1)  # noqa: E731
-    # compile seconds on an empty cache, float64 sub-voxel set: even 3.4, check 2.5, odd 1.4
+    # compile seconds on an empty cache (one process, sub-voxel set): even 3.1-3.2, check 1.7,
+    # wrap 1.0, source 1.7, node 0.6, odd 1.2, slot 0.2-0.3, links 0.5: in this order two ranks
+    # (make demo) compile 4.8-5.1 and 5.0-5.1 s each, round robin (5.7-5.8 and 4.8-5.2 costliest
+    # first), three ranks 5.2 s at most
     return [even,
             lambda: velocity_moments(h, True, slot, first, link, kappa, behind, E, force, partial, field),
-            odd,
             lambda: wrap_labels(code, E, coords, shape),
-            lambda: node_index(np.ones((1, 1, 1), dtype=np.bool_)),
             lambda: source_table(np.zeros((1, 1, 1), dtype=np.int32), coords, E),
-            lambda: boundary_links(code, coords, np.zeros((1, 1, 1)), shape, E, OPPOSITE),
-            lambda: slot_table(code, OPPOSITE)]
+            lambda: node_index(np.ones((1, 1, 1), dtype=np.bool_)),
+            odd,
+            lambda: slot_table(code, OPPOSITE),
+            lambda: boundary_links(code, coords, np.zeros((1, 1, 1)), shape, E, OPPOSITE)]

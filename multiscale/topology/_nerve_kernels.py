@@ -79,7 +79,7 @@ def _support_point(c, rho2, members, pick, na, code, lo, hi, x):  # pragma: no c
     rows = np.empty((3, 3))
     rhs = np.empty(3)
     a = members[pick[0]]
-    q = 0
+    q = np.int64(0)  # not the literal 0: numba would also compile _min_norm for q = Literal[int](0)
     for t in range(1, na):
         i = members[pick[t]]
         if q == 3:
@@ -248,7 +248,7 @@ def ball_masks(c, rho2, lo, hi, codes):  # pragma: no cover - compiled
         members[0] = i
         for k in range(codes.shape[0]):
             _region(lo, hi, codes[k], rlo, rhi)
-            if meets(c, rho2, members, 1, rlo, rhi):
+            if meets(c, rho2, members, members.shape[0], rlo, rhi):
                 out[i] |= np.int64(1) << k
     return out
 
@@ -261,5 +261,5 @@ def pairs_meeting(pairs, c, rho2, lo, hi):  # pragma: no cover - compiled
     for p in range(pairs.shape[0]):
         members[0] = pairs[p, 0]
         members[1] = pairs[p, 1]
-        out[p] = meets(c, rho2, members, 2, lo, hi)
+        out[p] = meets(c, rho2, members, members.shape[0], lo, hi)
     return out
