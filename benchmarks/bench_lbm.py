@@ -27,7 +27,9 @@ and writes ``benchmarks/results/bench_lbm.json``.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import functools
+import logging
 import statistics
 import time
 from pathlib import Path
@@ -107,6 +109,19 @@ def boolean_packing(side: int, diameter: float, porosity: float, seed: int) -> t
     return image, wall_distance(grains, [0, 0, 0], [side] * 3, 1.0, image)
 
 
+@contextlib.contextmanager
+def _unconverged_quietly():
+    """The speed runs stop at ``max_steps`` on purpose: their "did not converge" warnings say nothing."""
+    logger = logging.getLogger("multiscale.lbm")
+    level = logger.level
+    logger.setLevel(logging.ERROR)
+    try:
+        yield
+    finally:
+        logger.setLevel(level)
+
+
+@_unconverged_quietly()
 def speed_row(image, level, threads: int, walls: str, precision: str, runs: int, steps: int) -> dict:
     """MFLUPS of ``runs`` runs of ``steps`` steps, each paired with a bandwidth and a move-ceiling measurement."""
     wall_level = level if walls == "interpolated" else None
