@@ -191,8 +191,9 @@ def detect(particles: Particles, axis: int = 2, bin_width: float | None = None,
     normal = tuple(float(i == axis) for i in range(3))
     band = Band(center=center, thickness=float((b - a + 1) * width), normal=normal, contrast=float(contrast),
                 axis=axis)
-    log.info("band: centre %.4g m, thickness %.4g m, rotation contrast %.3g", band.center, band.thickness,
-             band.contrast)
+    # debug: a library call says nothing; the dem stage and the cells summary line report the band
+    log.debug("band: centre %.4g m, thickness %.4g m, rotation contrast %.3g", band.center, band.thickness,
+              band.contrast)
     return band
 
 

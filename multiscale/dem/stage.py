@@ -268,6 +268,8 @@ def _band_summary(last: Particles, mobile: np.ndarray):
     except ValueError as exc:
         log.warning("DEM: %s", exc)
         return None, None, None
+    log.info("DEM: band at %.4g m, thickness %.4g m, rotation contrast %.3g", band.center, band.thickness,
+             band.contrast)
     in_band = band.contains(last.x[:, 2])
     magnitude = np.linalg.norm(last.rotation, axis=1)
     inside, outside = magnitude[in_band & mobile], magnitude[~in_band & mobile]
