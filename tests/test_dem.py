@@ -335,6 +335,27 @@ def test_progress_lines_from_the_files(tmp_path):
     assert q.detail == "strain 0.50 % of 1 %, snapshots 1/2"
 
 
+def test_progress_keeps_the_last_rate_between_two_thermo_lines(tmp_path, caplog, monkeypatch):
+    # the paper scene's log grows one thermo line per servo chunk (20 s), less often than a progress
+    # line (10 s): a progress line between two must not say 0 steps/s
+    import logging
+
+    from multiscale.dem import _progress
+
+    log = tmp_path / "in.pack.log"
+    log.write_text("Step Atoms KinEng rke Volume c_p f_pavg v_calm_now\n")
+    monkeypatch.setenv("MULTISCALE_PROGRESS_SECONDS", "0.05")
+    with caplog.at_level(logging.INFO, logger="multiscale.dem"):
+        with _progress.watch("in.pack", tmp_path, {"fast_steps": 100, "p_target": 1e5, "max_chunks": 10, "chunk": 100}):
+            time.sleep(0.2)
+            with open(log, "a") as f:
+                f.write("  1200 400 1 0 1 5e4 5e4 0.1\n")
+            time.sleep(0.6)
+    rates = [int(m.split(" steps/s")[0].rsplit(" ", 1)[1]) for m in caplog.messages if " steps/s" in m]
+    moving = [r for r in rates if r > 0]
+    assert len(moving) >= 2 and rates[rates.index(moving[0]):] == moving, rates
+
+
 # --------------------------------------------------------------------------- killing the job
 
 def _descendants(pid: int) -> set[int]:

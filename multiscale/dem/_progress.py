@@ -145,7 +145,7 @@ class _Watcher(threading.Thread):
         self.start_time = time.monotonic()
 
     def run(self) -> None:
-        last_step, last_time, last_line = 0, self.start_time, self.start_time
+        last_step, last_time, last_line, rate = 0, self.start_time, self.start_time, 0.0
         tick = 1.0 if self.bar is not None else self.interval
         while not self.done.wait(tick):
             p = self.progress
@@ -153,8 +153,10 @@ class _Watcher(threading.Thread):
             now = time.monotonic()
             if now - last_line < self.interval and self.bar is None:
                 continue
-            rate = (p.step - last_step) / max(now - last_time, 1e-9)
             if p.step > last_step:
+                # the log grows a thermo line at a time (one per servo chunk, 20 s on the paper
+                # scene): between two, keep the last rate instead of showing 0 steps/s
+                rate = (p.step - last_step) / max(now - last_time, 1e-9)
                 last_step, last_time = p.step, now
             left = ""
             if p.total and rate > 0 and p.total > p.step:
