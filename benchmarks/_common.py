@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
+import logging
 import os
 import platform
 import statistics
@@ -26,6 +28,19 @@ def median_seconds(fn: Callable[[], object], repeats: int = 5, warmup: int = 1) 
         fn()
         times.append(time.perf_counter() - start)
     return {"median_s": statistics.median(times), "min_s": min(times), "max_s": max(times), "repeats": repeats}
+
+
+@contextlib.contextmanager
+def unconverged_quietly():
+    """Runs stopped at ``max_steps`` on purpose (speed runs, compile runs): their "did not converge"
+    warnings say nothing, so the ``multiscale.lbm`` logger passes only errors meanwhile."""
+    logger = logging.getLogger("multiscale.lbm")
+    level = logger.level
+    logger.setLevel(logging.ERROR)
+    try:
+        yield
+    finally:
+        logger.setLevel(level)
 
 
 def machine() -> dict:

@@ -27,9 +27,7 @@ and writes ``benchmarks/results/bench_lbm.json``.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import functools
-import logging
 import statistics
 import time
 from pathlib import Path
@@ -42,7 +40,7 @@ from multiscale.dem.data import Particles
 from multiscale.lbm._solver import _Flow, _Lattice
 from multiscale.voxel import voxelize, wall_distance
 
-from _common import write_result
+from _common import unconverged_quietly, write_result
 
 GOALS = {"halfway_float64_1_thread_mflups": 35.0, "halfway_float64_2_threads_mflups": 60.0,
          "interpolated_over_halfway_min": 0.85, "float32_over_float64_min": 1.6, "tensor_64_s": 30.0}
@@ -109,19 +107,7 @@ def boolean_packing(side: int, diameter: float, porosity: float, seed: int) -> t
     return image, wall_distance(grains, [0, 0, 0], [side] * 3, 1.0, image)
 
 
-@contextlib.contextmanager
-def _unconverged_quietly():
-    """The speed runs stop at ``max_steps`` on purpose: their "did not converge" warnings say nothing."""
-    logger = logging.getLogger("multiscale.lbm")
-    level = logger.level
-    logger.setLevel(logging.ERROR)
-    try:
-        yield
-    finally:
-        logger.setLevel(level)
-
-
-@_unconverged_quietly()
+@unconverged_quietly()
 def speed_row(image, level, threads: int, walls: str, precision: str, runs: int, steps: int) -> dict:
     """MFLUPS of ``runs`` runs of ``steps`` steps, each paired with a bandwidth and a move-ceiling measurement."""
     wall_level = level if walls == "interpolated" else None

@@ -18,7 +18,6 @@ writes ``benchmarks/results/bench_lbm_window_<run name>_tol<tol>.json``.
 from __future__ import annotations
 
 import argparse
-import logging
 import statistics
 from pathlib import Path
 
@@ -26,7 +25,7 @@ import numpy as np
 
 from multiscale.lbm import permeability
 
-from _common import machine, write_result
+from _common import machine, unconverged_quietly, write_result
 from bench_lbm_convergence import REFERENCE, chosen_cells, solve
 
 
@@ -41,9 +40,8 @@ def main() -> None:
     multiples = [float(m) for m in args.windows.split(",")]
     cells, voxel = chosen_cells(args.run, last_only=False)
     # compile outside the timings (quietly: 4 steps do not converge)
-    logging.getLogger("multiscale").setLevel(logging.ERROR)
-    permeability(cells[0]["solid"], voxel, tau=args.tau, max_steps=4, window=2, wall_level=cells[0]["level"])
-    logging.getLogger("multiscale").setLevel(logging.NOTSET)
+    with unconverged_quietly():
+        permeability(cells[0]["solid"], voxel, tau=args.tau, max_steps=4, window=2, wall_level=cells[0]["level"])
     rows = []
     for cell in cells:
         k_ref, ref_steps, _ = solve(cell, voxel, REFERENCE["tau"], REFERENCE["tol"], None)
