@@ -165,8 +165,9 @@ class Loading:
     """Packing and simple-shear loading.
 
     Exactly one of ``strain_rate`` [1/s] and ``inertial_number`` [-] is set
-    (the other is ``None``); ``timestep_fraction`` is the DEM step as a
-    fraction of the Rayleigh critical step.
+    (the other is ``None``); ``timestep_fraction`` is the DEM step of the shear (in.shear) and
+    ``packing_timestep_fraction`` that of the isotropic compaction (in.pack), each a fraction of the
+    Rayleigh critical step.
     """
 
     normal_stress: float
@@ -176,6 +177,7 @@ class Loading:
     strain_rate: float | None = None
     inertial_number: float | None = None
     timestep_fraction: float = 0.1
+    packing_timestep_fraction: float = 0.3
 
 
 @dataclass(frozen=True)
@@ -549,6 +551,12 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "timestep_fraction": _Key("float", _left_open(0, 0.2),
                                   "fraction of the Rayleigh critical step; above 0.2 the explicit "
                                   "Hertz integration is not reliably stable"),
+        # frictionless until its last 200-300 steps: no tangential springs, whose rotational mode sets
+        # the shear's limit; 0.3 packs the demo in 2/3 of 0.2's steps, the same porosity within the
+        # spread of seeds (README, The LIGGGHTS decks)
+        "packing_timestep_fraction": _Key("float", _left_open(0, 0.3),
+                                          "fraction of the Rayleigh critical step during the isotropic "
+                                          "compaction; above 0.3 it was not measured stable"),
     },
     "analysis": {
         "cell_size_d50": _Key("float", _positive, "unit-cell edge in grain diameters, e.g. 2"),

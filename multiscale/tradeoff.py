@@ -183,8 +183,10 @@ def _fem_knob(scene: Scene, probe: _Probe, knob: str, value, comm) -> list[tuple
 def _dem_variant(scene: Scene, knob: str, value) -> Scene:
     spec, mat, load = scene.specimen, scene.material, scene.loading
     if knob == "dem_timestep_fraction":
-        # values above the scene schema's 0.2 are measured on purpose: replace() skips validation
-        return dataclasses.replace(scene, loading=dataclasses.replace(load, timestep_fraction=value))
+        # the step of both decks, as before in.pack had a key of its own; values above the scene
+        # schema's 0.2 and 0.3 are measured on purpose: replace() skips validation
+        return dataclasses.replace(scene, loading=dataclasses.replace(load, timestep_fraction=value,
+                                                                      packing_timestep_fraction=value))
     if knob == "dem_inertial_number":
         return dataclasses.replace(scene, loading=dataclasses.replace(load, inertial_number=value, strain_rate=None))
     if knob == "dem_stiffness":

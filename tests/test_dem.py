@@ -28,6 +28,11 @@ def test_plan_follows_the_scene():
     p = liggghts.plan(s)
     assert p.timestep == pytest.approx(s.loading.timestep_fraction * p.critical_timestep)
     assert p.timestep <= 0.2 * p.critical_timestep
+    assert p.pack_timestep == pytest.approx(s.loading.packing_timestep_fraction * p.critical_timestep)
+    # in.pack takes its own step; its drag keeps the shear step's time scale (physics, not steps)
+    pack = p.pack_vars(s, ROOT)
+    assert pack["dt"] == p.pack_timestep and pack["dt"] > p.timestep
+    assert pack["damp"] == pytest.approx(liggghts._damping(s, p.timestep))
     assert p.inertial_number == pytest.approx(s.loading.inertial_number) and p.inertial_number <= 1e-3
     assert sum(p.counts) == s.specimen.grains and len(p.radii) >= 5
     assert all(n % liggghts.SEGMENT_STEPS == 0 for n in p.shear_steps)

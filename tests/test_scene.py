@@ -160,6 +160,7 @@ def test_wrong_type(section, key, value, fragment):
     ("analysis", "lbm_tau", "6.0", "(0.5, 5]"),
     ("run", "stages", '["dem", "lmb"]', "unknown: lmb"),
     ("loading", "timestep_fraction", "0.5", "(0, 0.2]"),
+    ("loading", "packing_timestep_fraction", "0.4", "(0, 0.3]"),
 ])
 def test_value_out_of_range(section, key, value, allowed):
     message = assert_scene_error(edited(section, key, value), f"{section}.{key}", allowed)

@@ -168,7 +168,7 @@ def _primes(seed: int, count: int) -> list[int]:
 class DemPlan:
     """Numbers the decks need, derived from a scene (SI units)."""
 
-    timestep: float
+    timestep: float         # of in.shear [s]
     critical_timestep: float
     shear_rate: float
     inertial_number: float
@@ -182,6 +182,7 @@ class DemPlan:
     consolidate_segments: int
     shear_steps: tuple  # steps before each snapshot (multiples of SEGMENT_STEPS)
     snapshot_labels: tuple
+    pack_timestep: float    # of in.pack [s]
 
     def pack_vars(self, scene: Scene, out: Path) -> dict:
         """The ``-var`` values of ``dem_inputs/in.pack``.
@@ -201,7 +202,7 @@ class DemPlan:
         """
         m = scene.material
         return {"deck_dir": DECKS, "out": out, "E": m.youngs_modulus, "nu": m.poisson, "e": m.restitution,
-                "mu": m.friction, "rho": m.density, "dt": self.timestep, "skin": 0.1 * scene.specimen.d50,
+                "mu": m.friction, "rho": m.density, "dt": self.pack_timestep, "skin": 0.1 * scene.specimen.d50,
                 "seeds": self.seeds, "lx": self.box[0], "ly": self.box[1], "lz": self.box[2], "grow": GROW,
                 "radii": self.radii, "counts": self.counts, "damp": _damping(scene, self.timestep),
                 "p_target": scene.loading.normal_stress, **dataclasses.asdict(self.pack)}
@@ -235,7 +236,9 @@ class DemPlan:
 
 def _damping(scene: Scene, timestep: float) -> float:
     """Coefficient [kg/s] of the viscous drag ``-c v`` applied during compaction only: it takes the
-    kinetic energy of a median grain away in about 300 steps, so the packing settles."""
+    kinetic energy of a median grain away in about 300 shear steps ``timestep``, so the packing
+    settles. in.pack gets it for its own, longer step too: the drag's time scale is physics (a weaker
+    drag lets the packing creep denser), not a number of steps."""
     mass = scene.material.density * math.pi / 6 * scene.specimen.d50**3
     return mass / (300 * timestep)
 
@@ -243,7 +246,8 @@ def _damping(scene: Scene, timestep: float) -> float:
 def plan(scene: Scene) -> DemPlan:
     """Derive the deck parameters from a scene.
 
-    The time step is ``loading.timestep_fraction`` of the Rayleigh step of the smallest grain
+    The time step of in.shear is ``loading.timestep_fraction`` and that of in.pack
+    ``loading.packing_timestep_fraction`` of the Rayleigh step of the smallest grain
     (:func:`rayleigh_timestep`); the shear rate is ``loading.strain_rate`` or follows from the
     inertial number I = rate d50 sqrt(rho / sigma); the shear steps before each snapshot are
     whole multiples of :data:`SEGMENT_STEPS`.
@@ -265,6 +269,7 @@ def plan(scene: Scene) -> DemPlan:
     counts[-1] += spec.grains - sum(counts)  # exact total
     critical = rayleigh_timestep(min(radii), mat.density, mat.youngs_modulus, mat.poisson)
     dt = load.timestep_fraction * critical
+    pack_dt = load.packing_timestep_fraction * critical
     root = math.sqrt(mat.density / load.normal_stress)
     rate = load.strain_rate if load.strain_rate is not None else load.inertial_number / (spec.d50 * root)
     inertial = rate * spec.d50 * root
@@ -288,8 +293,8 @@ def plan(scene: Scene) -> DemPlan:
     labels = tuple(f"{s:g}" for s in load.snapshot_strains)
     return DemPlan(timestep=dt, critical_timestep=critical, shear_rate=rate, inertial_number=inertial, box=box,
                    radii=tuple(radii), counts=tuple(counts), seeds=tuple(_primes(spec.seed, 3 * len(radii))),
-                   servo_speed=servo, servo_reset_time=reset_time, pack=_pack_servo(scene, box, dt), consolidate_segments=consolidate,
-                   shear_steps=tuple(steps), snapshot_labels=labels)
+                   servo_speed=servo, servo_reset_time=reset_time, pack=_pack_servo(scene, box, pack_dt), consolidate_segments=consolidate,
+                   shear_steps=tuple(steps), snapshot_labels=labels, pack_timestep=pack_dt)
 
 
 def _format(value) -> list[str]:

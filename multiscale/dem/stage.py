@@ -166,9 +166,9 @@ def run_dem(scene: Scene, out: Path, ranks: int | None = None, comm=None) -> dic
     ranks = liggghts.dem_ranks(comm, ranks or scene.run.dem_ranks)
     plan = liggghts.plan(scene)
     if comm.rank == 0:
-        log.info("DEM: dt = %.3g s (%.2f of the Rayleigh step %.3g s), shear rate %.3g 1/s, I = %.2g",
-                 plan.timestep, scene.loading.timestep_fraction, plan.critical_timestep, plan.shear_rate,
-                 plan.inertial_number)
+        log.info("DEM: dt = %.3g s packing, %.3g s shear (%.2f and %.2f of the Rayleigh step %.3g s), shear rate "
+                 "%.3g 1/s, I = %.2g", plan.pack_timestep, plan.timestep, scene.loading.packing_timestep_fraction,
+                 scene.loading.timestep_fraction, plan.critical_timestep, plan.shear_rate, plan.inertial_number)
     pack_dir, shear_dir = out / "pack", out / "shear"
     pack_seconds = liggghts.run_deck("in.pack", plan.pack_vars(scene, pack_dir), pack_dir, ranks,
                                      "MULTISCALE pack done", comm=comm)
@@ -336,7 +336,7 @@ def _shear_summary(scene: Scene, out: Path, plan, ranks: int, pack_seconds: floa
         "final_volumetric_strain": curves["volumetric_strain"][-1],
         "normal_stress_max_rel_dev": float(np.max(np.abs(np.asarray(curves["normal_stress"][1:])
                                                          / scene.loading.normal_stress - 1))),
-        "timestep": plan.timestep, "critical_timestep": plan.critical_timestep,
+        "timestep": plan.timestep, "packing_timestep": plan.pack_timestep, "critical_timestep": plan.critical_timestep,
         "shear_rate": plan.shear_rate, "inertial_number": plan.inertial_number,
         "liggghts_seconds": {"pack": pack_seconds, "shear": shear_seconds}, "ranks": ranks,
         "figures": figures, "snapshots": snaps["stresses"],
