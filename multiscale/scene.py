@@ -552,11 +552,12 @@ SCHEMA: dict[str, dict[str, _Key]] = {
                                   "fraction of the Rayleigh critical step; above 0.2 the explicit "
                                   "Hertz integration is not reliably stable"),
         # frictionless until its last 200-300 steps: no tangential springs, whose rotational mode sets
-        # the shear's limit; 0.3 packs the demo in 2/3 of 0.2's steps, the same porosity within the
-        # spread of seeds (README, The LIGGGHTS decks)
+        # the shear's limit; 0.3 packs the demo in 0.65x the steps of 0.2, porosity, coordination and
+        # fabric within the spread of seeds (benchmarks/bench_dem_pack_step.py; README, The LIGGGHTS decks)
         "packing_timestep_fraction": _Key("float", _left_open(0, 0.3),
                                           "fraction of the Rayleigh critical step during the isotropic "
-                                          "compaction; above 0.3 it was not measured stable"),
+                                          "compaction; its last phase has friction, and at 0.4 the "
+                                          "frictional shear breaks (README trade-off)"),
     },
     "analysis": {
         "cell_size_d50": _Key("float", _positive, "unit-cell edge in grain diameters, e.g. 2"),

@@ -58,3 +58,10 @@ def test_fidelity_presets_set_the_knobs_and_explicit_keys_win(preset):
 def test_unknown_fidelity_is_refused():
     with pytest.raises(SceneError, match=r"run.fidelity = 'fastest': must be one of 'fast', 'balanced', 'accurate'"):
         scene.from_dict(edited("run", "fidelity", '"fastest"'))
+
+
+def test_dem_timestep_knob_sets_the_step_of_both_decks():
+    s = scene.load(ROOT / "scenes" / "tiny.toml")
+    variant = tradeoff._dem_variant(s, "dem_timestep_fraction", 0.05)
+    assert variant.loading.timestep_fraction == variant.loading.packing_timestep_fraction == 0.05
+    assert s.loading.packing_timestep_fraction == 0.3 and s.loading.timestep_fraction == 0.2  # scene untouched
