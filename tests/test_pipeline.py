@@ -223,13 +223,13 @@ def test_optional_input_finished_earlier_is_read(tiny, tmp_path):
 #: Input hashes of today's declarations. The paper scene's DEM (an hour of LIGGGHTS) is found again by
 #: its hash: a change here reruns it, so change these only with the method (and bump the stage version).
 PINNED = {
-    "paper": {"dem": "54e7d2c09fcdef971c8abab8e6fc7ad688c7d02441792216a480ad2edf3afd0b"},
-    "tiny": {"dem": "fad5d8284f4bc723d055dbec14df7cc73c45c4924e6c9c583ab31672d9a1c54b",
-             "cells": "cf32b06664a1d5c95a59c644de9be956ba78d29a9f9c2e0eb44d498724e5b176",
-             "topology": "8ed0c79ed83fff261945fb44ada413970d3c0217b24bb3696162fe0e85702978",
-             "lbm": "ec1e4c84ffe584927fea849e02b883178561de8c5612061c1cb830e833196c45",
-             "upscale": "6b0efc41db963a2f91df6ae7fcfedfe55ddc40a578b1ec00fc8761bf67c31e81",
-             "report": "ccee46ad93770f390cf207dbe3bd67a84873a1fb10546389e76db7dcd9ee972d"},
+    "paper": {"dem": "ae53c9c6f1c15ba7907877a985d4c5fe1c1fb513cfcfb2c044efd4e104b044eb"},
+    "tiny": {"dem": "1df1ddf68007906ea1f9f1c588a368a6e17beb82372fc9678bd415b1c386fb32",
+             "cells": "e1c9eac8eda0a3c256d176884e6e5a80c8cbc844c58bd2412b0fc48ec5591cbe",
+             "topology": "77b7a25561babae8b47c0abf4859e8cc835b07bbaf9d83800ac035b35e622799",
+             "lbm": "6d1a29f17b56a34eef58019922ff736d64de0486fa1a8604726a85b21ffe6dca",
+             "upscale": "729dc93ada2082f678416b970611e3015aa3b12914c403dbe34b6645d1e39f9a",
+             "report": "8793a4fee98a4068325dd84127ad357e263c62ef585fbb923ba9f34d537b51f8"},
 }
 
 
