@@ -1,5 +1,6 @@
 """DEM stage: deck parameters, dump readers, rotation accumulation, LIGGGHTS runs and their physics."""
 
+import dataclasses
 import json
 import math
 import time
@@ -29,10 +30,14 @@ def test_plan_follows_the_scene():
     assert p.timestep == pytest.approx(s.loading.timestep_fraction * p.critical_timestep)
     assert p.timestep <= 0.2 * p.critical_timestep
     assert p.pack_timestep == pytest.approx(s.loading.packing_timestep_fraction * p.critical_timestep)
-    # in.pack takes its own step; its drag keeps the shear step's time scale (physics, not steps)
+    # in.pack takes its own step; its drag has a time of its own (physics), whatever the steps
     pack = p.pack_vars(s, ROOT)
     assert pack["dt"] == p.pack_timestep and pack["dt"] > p.timestep
-    assert pack["damp"] == pytest.approx(liggghts._damping(s, p.timestep))
+    finer = dataclasses.replace(s, loading=dataclasses.replace(s.loading, timestep_fraction=0.05,
+                                                               packing_timestep_fraction=0.1))
+    assert liggghts.plan(finer).pack_vars(finer, ROOT)["damp"] == pack["damp"]
+    mass = s.material.density * math.pi / 6 * s.specimen.d50**3
+    assert pack["damp"] == pytest.approx(mass / (60 * p.critical_timestep), rel=1e-12)
     assert p.inertial_number == pytest.approx(s.loading.inertial_number) and p.inertial_number <= 1e-3
     assert sum(p.counts) == s.specimen.grains and len(p.radii) >= 5
     assert all(n % liggghts.SEGMENT_STEPS == 0 for n in p.shear_steps)

@@ -223,13 +223,13 @@ def test_optional_input_finished_earlier_is_read(tiny, tmp_path):
 #: Input hashes of today's declarations. The paper scene's DEM (an hour of LIGGGHTS) is found again by
 #: its hash: a change here reruns it, so change these only with the method (and bump the stage version).
 PINNED = {
-    "paper": {"dem": "ae53c9c6f1c15ba7907877a985d4c5fe1c1fb513cfcfb2c044efd4e104b044eb"},
-    "tiny": {"dem": "1df1ddf68007906ea1f9f1c588a368a6e17beb82372fc9678bd415b1c386fb32",
-             "cells": "e1c9eac8eda0a3c256d176884e6e5a80c8cbc844c58bd2412b0fc48ec5591cbe",
-             "topology": "77b7a25561babae8b47c0abf4859e8cc835b07bbaf9d83800ac035b35e622799",
-             "lbm": "6d1a29f17b56a34eef58019922ff736d64de0486fa1a8604726a85b21ffe6dca",
-             "upscale": "729dc93ada2082f678416b970611e3015aa3b12914c403dbe34b6645d1e39f9a",
-             "report": "8793a4fee98a4068325dd84127ad357e263c62ef585fbb923ba9f34d537b51f8"},
+    "paper": {"dem": "31acf8b21a57cf9d147caefc206d909737630181c27ada2030aa84c3188afbd5"},
+    "tiny": {"dem": "3d728041e4e3cdbd6ccb74612ac18e83cf72a03a70ef159361f284d68319c5b6",
+             "cells": "18f96ebd918994f4a4a6f333363f7005511d659591b6dc5cc1d1608ccce5da38",
+             "topology": "11744df5c0cad0505f9adc830adb7f715b6440fbc819d9ee49118b03ccbcb68b",
+             "lbm": "e07a2bca0ffe1e78655916e7b2f5671ed17d286ee4c19d916cdc6c219abf7d58",
+             "upscale": "5968d4a25bd2db2e97fd021335dfa18fd926754724eacb660e4bf6f74c8be64d",
+             "report": "03823a0639828c63e6cad697ce77d6fa961a24c16453b25f0e3552a63a9e453b"},
 }
 
 

@@ -52,6 +52,9 @@ PRESSURE_SETTLED = 0.02
 CALM_SETTLED = 1e-3
 #: Relative error of the mean platen stress over one segment that ends the consolidation of in.shear.
 STRESS_SETTLED = 0.02
+#: The compaction drag's time: DRAG_STEPS steps of DRAG_FRACTION of the Rayleigh step (the shipped
+#: scenes' shear step; written as that product so that they keep the same bits).
+DRAG_STEPS, DRAG_FRACTION = 300, 0.2
 
 
 @dataclass(frozen=True)
@@ -204,7 +207,7 @@ class DemPlan:
         return {"deck_dir": DECKS, "out": out, "E": m.youngs_modulus, "nu": m.poisson, "e": m.restitution,
                 "mu": m.friction, "rho": m.density, "dt": self.pack_timestep, "skin": 0.1 * scene.specimen.d50,
                 "seeds": self.seeds, "lx": self.box[0], "ly": self.box[1], "lz": self.box[2], "grow": GROW,
-                "radii": self.radii, "counts": self.counts, "damp": _damping(scene, self.timestep),
+                "radii": self.radii, "counts": self.counts, "damp": _damping(scene, self.critical_timestep),
                 "p_target": scene.loading.normal_stress, **dataclasses.asdict(self.pack)}
 
     def shear_vars(self, scene: Scene, packed: Path, out: Path) -> dict:
@@ -234,13 +237,14 @@ class DemPlan:
                 "snaps": self.snapshot_labels, "steps": self.shear_steps}
 
 
-def _damping(scene: Scene, timestep: float) -> float:
+def _damping(scene: Scene, critical: float) -> float:
     """Coefficient [kg/s] of the viscous drag ``-c v`` applied during compaction only: it takes the
-    kinetic energy of a median grain away in about 300 shear steps ``timestep``, so the packing
-    settles. in.pack gets it for its own, longer step too: the drag's time scale is physics (a weaker
-    drag lets the packing creep denser), not a number of steps."""
+    kinetic energy of a median grain away in :data:`DRAG_STEPS` steps of :data:`DRAG_FRACTION` of
+    the Rayleigh step ``critical`` [s] (60 Rayleigh steps), so the packing settles. Its time scale is
+    physics, whatever steps the decks take: a weaker drag lets the frictionless packing creep denser
+    (README, The LIGGGHTS decks)."""
     mass = scene.material.density * math.pi / 6 * scene.specimen.d50**3
-    return mass / (300 * timestep)
+    return mass / (DRAG_STEPS * (DRAG_FRACTION * critical))
 
 
 def plan(scene: Scene) -> DemPlan:
