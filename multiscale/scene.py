@@ -551,7 +551,7 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "timestep_fraction": _Key("float", _left_open(0, 0.2),
                                   "fraction of the Rayleigh critical step; above 0.2 the explicit "
                                   "Hertz integration is not reliably stable"),
-        # frictionless until its last 200-300 steps: no tangential springs, whose rotational mode sets
+        # frictionless until its last 200-500 steps: no tangential springs, whose rotational mode sets
         # the shear's limit; 0.3 packs the demo in 0.65x the steps of 0.2, porosity, coordination and
         # fabric within the spread of seeds (benchmarks/bench_dem_pack_step.py; README, The LIGGGHTS decks)
         "packing_timestep_fraction": _Key("float", _left_open(0, 0.3),
