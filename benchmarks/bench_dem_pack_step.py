@@ -2,8 +2,7 @@
 
 ``loading.packing_timestep_fraction`` sets in.pack's step apart from the shear's. For every seed and
 step fraction this packs the scene's specimen with the library's own plan (only the fraction
-changed; the compaction drag keeps the shear step's time scale, so the protocol is the same in
-physical time) and records the steps of each phase, LIGGGHTS's wall time on 2 ranks, the porosity,
+changed; the compaction drag has a time of its own, so the protocol is the same in physical time) and records the steps of each phase, LIGGGHTS's wall time on 2 ranks, the porosity,
 the coordination number, the mean overlap and the contact fabric's anisotropy of the packing. A
 step is as good as a smaller one when its packings differ from theirs by no more than packings of
 different seeds differ from each other (the spread over seeds at each fraction is reported).
@@ -27,7 +26,7 @@ from scipy.spatial import cKDTree
 from multiscale import scene
 from multiscale.dem import liggghts
 from multiscale.dem.io import read_particles
-from multiscale.dem.stage import _markers
+from multiscale.dem.stage import _markers, _pack_phase_steps
 
 from _common import write_result
 
@@ -63,8 +62,7 @@ def _pack(s, fraction: float, seed: int, work: Path) -> dict:
     seconds = liggghts.run_deck("in.pack", plan.pack_vars(variant, out), out, ranks=2,
                                 done_marker="MULTISCALE pack done", engine="subprocess")
     marks = _markers(out / "in.pack.log")
-    steps = {"pack_fast": plan.pack.fast_steps, "pack_frictionless": marks["compacted"] - plan.pack.fast_steps,
-             "pack_friction": marks["relaxed"] - marks["compacted"]}
+    steps = _pack_phase_steps(plan, marks)
     row = {"fraction": fraction, "seed": seed, "timestep_s": plan.pack_timestep, "chunk_steps": plan.pack.chunk,
            "steps": steps, "steps_total": sum(steps.values()), "liggghts_seconds": seconds,
            "pressure_pa": marks["relaxed_pressure"], **_contacts(out / "packed.dump")}

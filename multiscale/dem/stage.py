@@ -71,6 +71,13 @@ def _markers(logfile: Path) -> dict:
     return out
 
 
+def _pack_phase_steps(plan, marks: dict) -> dict:
+    """Steps of each phase of in.pack (fast compaction, servo without and with friction) from the
+    plan and the markers of its log (:func:`_markers`)."""
+    return {"pack_fast": plan.pack.fast_steps, "pack_frictionless": marks["compacted"] - plan.pack.fast_steps,
+            "pack_friction": marks["relaxed"] - marks["compacted"]}
+
+
 def _curves(path: Path) -> dict:
     data = np.loadtxt(path, ndmin=2)
     cols = ["step", "time", "gamma", "sigma_zz", "tau", "z_bottom", "z_top", "height", "shear_rate", "coordination"]
@@ -313,8 +320,7 @@ def _shear_summary(scene: Scene, out: Path, plan, ranks: int, pack_seconds: floa
     snaps = _snapshots(scene, out, plan, raw, mobile, step_of)
     band, ratio, band_json = _band_summary(snaps["particles"][max(snaps["particles"])], mobile)
     figures = _figures(out, {k: np.asarray(v) for k, v in curves.items()}, snaps["particles"], band, d50)
-    steps = {"pack_fast": plan.pack.fast_steps, "pack_frictionless": pack_steps["compacted"] - plan.pack.fast_steps,
-             "pack_friction": pack_steps["relaxed"] - pack_steps["compacted"],
+    steps = {**_pack_phase_steps(plan, pack_steps),
              "consolidation": shear_marks["consolidated"], "shear": step_of[-1] - shear_marks["consolidated"]}
     ratio_curve, gamma = np.asarray(curves["stress_ratio"]), np.asarray(curves["shear_strain"])
     residual = gamma >= gamma[0] + (1 - RESIDUAL_FRACTION) * (gamma[-1] - gamma[0])
