@@ -6,17 +6,21 @@ peak and residual stress ratio, the final dilatancy and the band thickness; the 
 run-to-run scatter the README's trade-off table measured for the DEM knobs (peak 2 %, residual 3 %,
 dilatancy 7 %, band one slab of 1 d50). The fastest I within all of them is reported.
 
-Run: ``python3 benchmarks/bench_dem_inertial.py [--scene tiny] [--candidates 2e-3,1e-3]``;
-writes ``benchmarks/results/bench_dem_inertial.json``.
+Run: ``python3 benchmarks/bench_dem_inertial.py [--scene tiny] [--candidates 2e-3,1e-3]``, or under
+``mpirun -n 2`` for LIGGGHTS on two ranks (the demo scene); writes
+``benchmarks/results/bench_dem_inertial.json`` (tiny) or ``bench_dem_inertial_<scene>.json``.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import shutil
 import tempfile
 import time
 from pathlib import Path
+
+from mpi4py import MPI
 
 from multiscale import scene
 from multiscale.dem.stage import run_dem
@@ -28,16 +32,23 @@ ROOT = Path(__file__).resolve().parent.parent
 TOLERANCE = {"peak_stress_ratio": 0.02, "residual_stress_ratio": 0.03, "final_volumetric_strain": 0.07}
 
 
-def _run(s: scene.Scene, inertial: float) -> dict:
+def _run(s: scene.Scene, inertial: float, comm: MPI.Comm) -> dict:
+    """One DEM stage at ``inertial`` on every rank of ``comm`` (collective: one folder for all)."""
     loading = dataclasses.replace(s.loading, inertial_number=inertial, strain_rate=None)
-    with tempfile.TemporaryDirectory() as tmp:
-        start = time.perf_counter()
-        summary = run_dem(dataclasses.replace(s, loading=loading), Path(tmp) / "dem", ranks=1)
-        seconds = time.perf_counter() - start
+    tmp = Path(comm.bcast(tempfile.mkdtemp(prefix="bench_dem_inertial-") if comm.rank == 0 else None))
+    comm.Barrier()
+    start = time.perf_counter()
+    summary = run_dem(dataclasses.replace(s, loading=loading), tmp / "dem", ranks=comm.size, comm=comm)
+    seconds = time.perf_counter() - start
+    comm.Barrier()
+    if comm.rank == 0:
+        shutil.rmtree(tmp)
     out = {k: summary[k] for k in TOLERANCE}
-    out.update(inertial_number=inertial, seconds=seconds, shear_steps=summary["steps"]["shear"],
+    out.update(inertial_number=inertial, seconds=seconds, ranks=comm.size, shear_steps=summary["steps"]["shear"],
+               packing_steps=sum(v for k, v in summary["steps"].items() if k.startswith("pack")),
                band_thickness_d50=summary["band"]["thickness"] / s.specimen.d50 if summary["band"] else None)
-    print(out, flush=True)
+    if comm.rank == 0:
+        print(out, flush=True)
     return out
 
 
@@ -46,10 +57,11 @@ def main() -> None:
     parser.add_argument("--scene", default="tiny")
     parser.add_argument("--candidates", default="2e-3,1e-3")
     args = parser.parse_args()
+    comm = MPI.COMM_WORLD
     s = scene.load(ROOT / "scenes" / f"{args.scene}.toml")
     rows = []
     for inertial in sorted((float(c) for c in args.candidates.split(",")), reverse=True):
-        fast, slow = _run(s, inertial), _run(s, inertial / 4)
+        fast, slow = _run(s, inertial, comm), _run(s, inertial / 4, comm)
         errors = {k: abs(fast[k] - slow[k]) / abs(slow[k]) for k in TOLERANCE}
         band_ok = (fast["band_thickness_d50"] is not None and slow["band_thickness_d50"] is not None
                    and abs(fast["band_thickness_d50"] - slow["band_thickness_d50"]) <= 1.0)
@@ -57,8 +69,10 @@ def main() -> None:
                      "band_within_one_d50": band_ok, "speed_up": slow["seconds"] / fast["seconds"],
                      "within_tolerance": band_ok and all(errors[k] <= TOLERANCE[k] for k in TOLERANCE)})
     passing = [r["inertial_number"] for r in rows if r["within_tolerance"]]
-    write_result("bench_dem_inertial", {"scene": args.scene, "tolerance": TOLERANCE, "rows": rows,
-                                        "fastest_within_tolerance": max(passing) if passing else None})
+    if comm.rank == 0:
+        name = "bench_dem_inertial" if args.scene == "tiny" else f"bench_dem_inertial_{args.scene}"
+        write_result(name, {"scene": args.scene, "tolerance": TOLERANCE, "rows": rows,
+                            "fastest_within_tolerance": max(passing) if passing else None})
 
 
 if __name__ == "__main__":
