@@ -44,7 +44,9 @@ def _run(s: scene.Scene, inertial: float, comm: MPI.Comm) -> dict:
     if comm.rank == 0:
         shutil.rmtree(tmp)
     out = {k: summary[k] for k in TOLERANCE}
+    # the servo's largest stray from the normal stress while shearing: its lag grows with height x rate
     out.update(inertial_number=inertial, seconds=seconds, ranks=comm.size, shear_steps=summary["steps"]["shear"],
+               normal_stress_max_rel_dev=summary["normal_stress_max_rel_dev"],
                packing_steps=sum(v for k, v in summary["steps"].items() if k.startswith("pack")),
                band_thickness_d50=summary["band"]["thickness"] / s.specimen.d50 if summary["band"] else None)
     if comm.rank == 0:
