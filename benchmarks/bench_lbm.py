@@ -5,9 +5,11 @@ In one run:
       many threads (bytes read + bytes written), and the D3Q19 roofline in fluid-node updates/s =
       bandwidth / (2 x 19 x bytes per value) -- each update reads and writes 19 values;
 (ii)  this solver's MFLUPS on a random sphere packing (porosity about 0.35, 128^3), float64 and
-      float32, halfway and sub-voxel (interpolated) walls, 1 and 2 numba threads; ``--runs`` runs
-      each, each beside its own bandwidth measurement with the same thread count, and the fraction
-      of the roofline as the median of those pairs (the shared host's bandwidth drifts);
+      float32, halfway and sub-voxel (interpolated) walls, 1 and 2 numba threads; ``--runs`` rounds
+      that run each of the four once, each run beside its own bandwidth measurement with the same
+      thread count, and the fraction of the roofline as the median of those pairs; the ratios of
+      the goals (sub-voxel / halfway, float32 / float64) are medians of the ratios within a round
+      (the shared host's bandwidth drifts between rounds, on two threads by up to 2x);
 (iii) the time to a converged 3-direction tensor of a 64^3 cell at porosity about 0.35;
 (iv)  beside each run of (ii), the move ceiling: the library's halfway steps with the collision
       taken out (each node writes back what it read, into the slots the step writes; the same code,
@@ -107,27 +109,56 @@ def boolean_packing(side: int, diameter: float, porosity: float, seed: int) -> t
     return image, wall_distance(grains, [0, 0, 0], [side] * 3, 1.0, image)
 
 
+CONFIGS = tuple((walls, precision) for walls in ("halfway", "interpolated") for precision in ("float64", "float32"))
+
+
+def _solve(image, level, walls: str, precision: str, steps: int, window: int = 100) -> float:
+    """M fluid-node updates/s of ``steps`` steps of one load case (tol unreachable: max_steps ends it)."""
+    return lbm.permeability(image, 1.0, directions=(0,), precision=precision, max_steps=steps, tol=1e-15,
+                            window=window, wall_level=level if walls == "interpolated" else None).mflups
+
+
 @unconverged_quietly()
-def speed_row(image, level, threads: int, walls: str, precision: str, runs: int, steps: int) -> dict:
-    """MFLUPS of ``runs`` runs of ``steps`` steps, each paired with a bandwidth and a move-ceiling measurement."""
-    wall_level = level if walls == "interpolated" else None
+def speed_rows(image, level, threads: int, runs: int, steps: int, configs=CONFIGS) -> tuple[list[dict], dict]:
+    """MFLUPS of each (walls, precision) in ``configs``: ``runs`` rounds, each running every
+    configuration once, beside a bandwidth and a move-ceiling measurement with the same thread count.
+
+    The rounds interleave the configurations, so each ratio of two of them is also taken within
+    each round (the ratio's median over the rounds): the shared host's bandwidth drifts between
+    rounds by up to 2x on two threads, far more than it does within one.
+    """
     halfway = _Lattice.build(~np.asarray(image, bool))
-    # a fixed number of steps: tol is unreachable, max_steps bounds the run; the first run compiles
     numba.set_num_threads(threads)
-    lbm.permeability(image, 1.0, directions=(0,), precision=precision, max_steps=20, tol=1e-15,
-                     wall_level=wall_level)
-    mflups, fractions, ceilings = [], [], []
+    for walls, precision in configs:  # the first run compiles (or loads) the steps
+        _solve(image, level, walls, precision, 20, window=20)
+    runs_of = {c: {"mflups": [], "fractions": [], "ceilings": []} for c in configs}
     for _ in range(runs):
-        roof = roofline(bandwidth(threads, repeats=3), precision)
-        ceilings.append(move_ceiling(halfway, threads, precision))
-        numba.set_num_threads(threads)
-        mflups.append(lbm.permeability(image, 1.0, directions=(0,), precision=precision, max_steps=steps,
-                                       tol=1e-15, window=100, wall_level=wall_level).mflups)
-        fractions.append(mflups[-1] / roof)
-    return {"threads": threads, "walls": walls, "precision": precision, "mflups_median": statistics.median(mflups),
-            "mflups_runs": mflups, "fraction_of_roofline": statistics.median(fractions), "fraction_runs": fractions,
-            "move_ceiling_mflups_median": statistics.median(ceilings),
-            "fraction_of_move_ceiling": statistics.median(m / c for m, c in zip(mflups, ceilings))}
+        for walls, precision in configs:
+            r = runs_of[(walls, precision)]
+            roof = roofline(bandwidth(threads, repeats=3), precision)
+            r["ceilings"].append(move_ceiling(halfway, threads, precision))
+            numba.set_num_threads(threads)
+            r["mflups"].append(_solve(image, level, walls, precision, steps))
+            r["fractions"].append(r["mflups"][-1] / roof)
+    rows = [{"threads": threads, "walls": w, "precision": p, "mflups_median": statistics.median(r["mflups"]),
+             "mflups_runs": r["mflups"], "fraction_of_roofline": statistics.median(r["fractions"]),
+             "fraction_runs": r["fractions"], "move_ceiling_mflups_median": statistics.median(r["ceilings"]),
+             "fraction_of_move_ceiling": statistics.median(m / c for m, c in zip(r["mflups"], r["ceilings"]))}
+            for (w, p), r in runs_of.items()]
+    return rows, _round_ratios(threads, {c: r["mflups"] for c, r in runs_of.items()})
+
+
+def _round_ratios(threads: int, mflups: dict) -> dict:
+    """Sub-voxel over halfway (each precision) and float32 over float64 (each wall rule), per round
+    and as the median over the rounds, of the configurations measured in ``mflups``."""
+    pairs = {f"interpolated_over_halfway_{p}": (("interpolated", p), ("halfway", p)) for p in ("float64", "float32")}
+    pairs.update({f"float32_over_float64_{w}": ((w, "float32"), (w, "float64")) for w in ("halfway", "interpolated")})
+    out = {}
+    for name, (top, bottom) in pairs.items():
+        if top in mflups and bottom in mflups:
+            rounds = [a / b for a, b in zip(mflups[top], mflups[bottom])]
+            out[name] = {"threads": threads, "median": statistics.median(rounds), "rounds": rounds}
+    return out
 
 
 def wall_links_per_node(image) -> float:
@@ -160,23 +191,23 @@ def dem_cell_rows(run, runs: int, steps: int) -> dict | None:
     if found is None:
         return None
     label, c, image, level = found
-    rows = {walls: speed_row(image, level, 1, walls, "float64", runs, steps) for walls in ("halfway", "interpolated")}
+    measured, ratios = speed_rows(image, level, 1, runs, steps, configs=(("halfway", "float64"), ("interpolated", "float64")))
     return {"run": str(run), "snapshot": label, "cell": c, "shape": list(image.shape),
             "porosity": float(1 - image.mean()), "wall_links_per_node": wall_links_per_node(image),
-            "rows": rows, "interpolated_over_halfway": rows["interpolated"]["mflups_median"]
-            / rows["halfway"]["mflups_median"]}
+            "rows": {r["walls"]: r for r in measured},
+            "interpolated_over_halfway": ratios["interpolated_over_halfway_float64"]["median"]}
 
 
-def goals(rows: list[dict], tensor_s: float) -> dict:
-    """Each goal with its measured value and whether it is met."""
+def goals(rows: list[dict], ratios: dict, tensor_s: float) -> dict:
+    """Each goal with its measured value and whether it is met; the ratio goals from the ratios
+    within rounds (:func:`speed_rows`), the least over thread counts, precisions and wall rules."""
     speed = {(r["threads"], r["walls"], r["precision"]): r["mflups_median"] for r in rows}
     two = max(r["threads"] for r in rows)
     measured = {
         "halfway_float64_1_thread_mflups": speed[(1, "halfway", "float64")],
         "halfway_float64_2_threads_mflups": speed[(two, "halfway", "float64")],
-        "interpolated_over_halfway_min": min(speed[(t, "interpolated", p)] / speed[(t, "halfway", p)]
-                                             for t, _, p in speed),
-        "float32_over_float64_min": min(speed[(t, w, "float32")] / speed[(t, w, "float64")] for t, w, _ in speed),
+        "interpolated_over_halfway_min": min(r["median"] for k, r in ratios.items() if k.startswith("interpolated")),
+        "float32_over_float64_min": min(r["median"] for k, r in ratios.items() if k.startswith("float32")),
         "tensor_64_s": tensor_s,
     }
     return {name: {"goal": GOALS[name], "measured": value,
@@ -203,16 +234,19 @@ def main() -> None:
               f"{rooflines[threads]['float64']:.1f} M/s float64, {rooflines[threads]['float32']:.1f} M/s float32",
               flush=True)
     image, level = boolean_packing(big, big / 8, 0.35, seed=1)
-    rows = []
+    rows, ratios = [], {}
     for threads in thread_counts:
-        for walls in ("halfway", "interpolated"):
-            for precision in ("float64", "float32"):
-                rows.append(speed_row(image, level, threads, walls, precision, args.runs, args.steps))
-                r = rows[-1]
-                print(f"{threads} thread(s) {walls:12s} {precision}: {r['mflups_median']:6.1f} M/s "
-                      f"({100 * r['fraction_of_roofline']:.0f} % of the roofline, "
-                      f"{100 * r['fraction_of_move_ceiling']:.0f} % of the move ceiling "
-                      f"{r['move_ceiling_mflups_median']:.1f} M/s)", flush=True)
+        measured, within = speed_rows(image, level, threads, args.runs, args.steps)
+        rows += measured
+        ratios.update({f"{name}_{threads}_threads": r for name, r in within.items()})
+        for r in measured:
+            print(f"{threads} thread(s) {r['walls']:12s} {r['precision']}: {r['mflups_median']:6.1f} M/s "
+                  f"({100 * r['fraction_of_roofline']:.0f} % of the roofline, "
+                  f"{100 * r['fraction_of_move_ceiling']:.0f} % of the move ceiling "
+                  f"{r['move_ceiling_mflups_median']:.1f} M/s)", flush=True)
+        for name, r in within.items():
+            print(f"{threads} thread(s) {name}: {r['median']:.2f} (median of the rounds' ratios, "
+                  f"{min(r['rounds']):.2f}-{max(r['rounds']):.2f})", flush=True)
     dem_cell = dem_cell_rows(args.run, args.runs, args.steps)
     if dem_cell is None:
         print(f"{args.run}: no cells stage, DEM cell not measured")
@@ -230,7 +264,7 @@ def main() -> None:
         tensor = lbm.permeability(cell, 1.0, tol=1e-6, wall_level=wall_level)
         tensors[walls] = {"seconds": time.perf_counter() - start, "steps": tensor.steps,
                           "converged": tensor.converged, "k_lattice": tensor.k.tolist(), "asymmetry": tensor.asymmetry}
-    checked = goals(rows, tensors["interpolated"]["seconds"])
+    checked = goals(rows, ratios, tensors["interpolated"]["seconds"])
     for name, goal in checked.items():
         print(f"goal {name}: {goal['measured']:.3g} (goal {goal['goal']:g}) {'met' if goal['met'] else 'NOT met'}")
     write_result("bench_lbm", {
@@ -239,6 +273,7 @@ def main() -> None:
                     "wall_links_per_node": wall_links_per_node(image)},
         "dem_cell": dem_cell,
         "mflups": rows,
+        "ratios_within_rounds": ratios,
         "goals": checked,
         "tensor": {"shape": list(cell.shape), "porosity": tensor.porosity, **tensors},
     })
