@@ -37,12 +37,14 @@ def _run(s: scene.Scene, inertial: float, comm: MPI.Comm) -> dict:
     loading = dataclasses.replace(s.loading, inertial_number=inertial, strain_rate=None)
     tmp = Path(comm.bcast(tempfile.mkdtemp(prefix="bench_dem_inertial-") if comm.rank == 0 else None))
     comm.Barrier()
-    start = time.perf_counter()
-    summary = run_dem(dataclasses.replace(s, loading=loading), tmp / "dem", ranks=comm.size, comm=comm)
-    seconds = time.perf_counter() - start
-    comm.Barrier()
-    if comm.rank == 0:
-        shutil.rmtree(tmp)
+    try:
+        start = time.perf_counter()
+        summary = run_dem(dataclasses.replace(s, loading=loading), tmp / "dem", ranks=comm.size, comm=comm)
+        seconds = time.perf_counter() - start
+        comm.Barrier()
+    finally:
+        if comm.rank == 0:
+            shutil.rmtree(tmp, ignore_errors=True)
     out = {k: summary[k] for k in TOLERANCE}
     # the servo's largest stray from the normal stress while shearing: its lag grows with height x rate
     out.update(inertial_number=inertial, seconds=seconds, ranks=comm.size, shear_steps=summary["steps"]["shear"],
