@@ -113,6 +113,10 @@ def test_tiny_pipeline_dem_to_report(shared_tmp):
     if COMM.rank == 0:
         results = json.loads((run / "report" / "results.json").read_text())
         ok &= bool(results)
+        # the report says how well the servo held the normal stress (the summary's largest stray)
+        stray = json.loads((run / "dem" / "summary.json").read_text())["normal_stress_max_rel_dev"]
+        ok &= f"the platen stress within {stray:.1%} of the normal stress" in \
+            (run / "report" / "report.md").read_text()
         alone = shared_tmp / "topology_one_rank"
         alone.mkdir()
         topology_stage(s, alone, run / "cells", run / "dem", comm=MPI.COMM_SELF)

@@ -257,4 +257,4 @@ def run(ctx: StageContext) -> dict:
 
 STAGE = Stage(name="report", requires=("cells",), keys=(), optional=("dem", "topology", "lbm", "upscale"),
               upstream_keys=("source.kind",), function=run, collective=False,
-              version="0.4.0")  # 0.4.0: the LBM's tau and tol in results.json and the header
+              version="0.4.1")  # 0.4.0: the LBM's tau and tol in results.json and the header; 0.4.1: the servo's stray
