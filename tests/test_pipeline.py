@@ -229,7 +229,7 @@ PINNED = {
              "topology": "11744df5c0cad0505f9adc830adb7f715b6440fbc819d9ee49118b03ccbcb68b",
              "lbm": "e07a2bca0ffe1e78655916e7b2f5671ed17d286ee4c19d916cdc6c219abf7d58",
              "upscale": "5968d4a25bd2db2e97fd021335dfa18fd926754724eacb660e4bf6f74c8be64d",
-             "report": "03823a0639828c63e6cad697ce77d6fa961a24c16453b25f0e3552a63a9e453b"},
+             "report": "906e391db74bdfb35739617187c1bdd0e34e4cf1d300de4dd56b878971257219"},
 }
 
 
