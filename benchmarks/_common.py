@@ -7,7 +7,9 @@ import json
 import logging
 import os
 import platform
+import shutil
 import statistics
+import tempfile
 import time
 from pathlib import Path
 from typing import Callable
@@ -28,6 +30,19 @@ def median_seconds(fn: Callable[[], object], repeats: int = 5, warmup: int = 1) 
         fn()
         times.append(time.perf_counter() - start)
     return {"median_s": statistics.median(times), "min_s": min(times), "max_s": max(times), "repeats": repeats}
+
+
+@contextlib.contextmanager
+def collective_tmpdir(comm, prefix: str):
+    """A scratch folder that every rank of ``comm`` shares (collective): rank 0 makes it, and removes
+    it once every rank is done with it, or at once if a rank raised."""
+    path = Path(comm.bcast(tempfile.mkdtemp(prefix=prefix) if comm.rank == 0 else None))
+    try:
+        yield path
+        comm.Barrier()
+    finally:
+        if comm.rank == 0:
+            shutil.rmtree(path, ignore_errors=True)
 
 
 @contextlib.contextmanager

@@ -21,7 +21,6 @@ import resource
 import shutil
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -95,19 +94,16 @@ def worker(name: str) -> None:
 
     comm = MPI.COMM_WORLD
     s = scene.load(name if name.endswith(".toml") else ROOT / "scenes" / f"{name}.toml")
+    from _common import collective_tmpdir, write_result
+
     rows = {}
-    tmp = comm.bcast(tempfile.mkdtemp(prefix="bench_dem_") if comm.rank == 0 else None)
-    try:
+    with collective_tmpdir(comm, "bench_dem_") as tmp:
         for way in ("nested", "in_process"):
-            ranks = comm.gather(_one_way(way, s, Path(tmp) / way), root=0)
+            ranks = comm.gather(_one_way(way, s, tmp / way), root=0)
             rows[way] = ranks
             if comm.rank == 0:
                 print(way, ranks, flush=True)
-    finally:
-        if comm.rank == 0:
-            shutil.rmtree(tmp, ignore_errors=True)
     if comm.rank == 0:
-        from _common import write_result
 
         before, after = rows["nested"], rows["in_process"]
         write_result("bench_dem", {

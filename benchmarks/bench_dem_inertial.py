@@ -15,8 +15,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import shutil
-import tempfile
 import time
 from pathlib import Path
 
@@ -25,7 +23,7 @@ from mpi4py import MPI
 from multiscale import scene
 from multiscale.dem.stage import run_dem
 
-from _common import write_result
+from _common import collective_tmpdir, write_result
 
 ROOT = Path(__file__).resolve().parent.parent
 #: Largest relative differences to the 4x slower run that count as "the same result".
@@ -35,16 +33,11 @@ TOLERANCE = {"peak_stress_ratio": 0.02, "residual_stress_ratio": 0.03, "final_vo
 def _run(s: scene.Scene, inertial: float, comm: MPI.Comm) -> dict:
     """One DEM stage at ``inertial`` on every rank of ``comm`` (collective: one folder for all)."""
     loading = dataclasses.replace(s.loading, inertial_number=inertial, strain_rate=None)
-    tmp = Path(comm.bcast(tempfile.mkdtemp(prefix="bench_dem_inertial-") if comm.rank == 0 else None))
-    comm.Barrier()
-    try:
+    with collective_tmpdir(comm, "bench_dem_inertial-") as tmp:
+        comm.Barrier()
         start = time.perf_counter()
         summary = run_dem(dataclasses.replace(s, loading=loading), tmp / "dem", ranks=comm.size, comm=comm)
         seconds = time.perf_counter() - start
-        comm.Barrier()
-    finally:
-        if comm.rank == 0:
-            shutil.rmtree(tmp, ignore_errors=True)
     out = {k: summary[k] for k in TOLERANCE}
     # the servo's largest stray from the normal stress while shearing: its lag grows with height x rate
     out.update(inertial_number=inertial, seconds=seconds, ranks=comm.size, shear_steps=summary["steps"]["shear"],

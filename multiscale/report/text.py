@@ -284,10 +284,10 @@ def markdown_report(results: dict, figures: list[str], dem_summary: dict | None)
         dem_lines[-1:-1] = [f"- mean overlap {d['mean_overlap_d50']:.2%} of d50; Love–Weber vs platen stress "
                             f"{d['love_weber_vs_platen_max_rel_err']:.2%}; time step {d['timestep']:.3g} s "
                             f"({d['timestep'] / d['critical_timestep']:.2f} of critical); inertial number "
-                            f"{d['inertial_number']:.2g}; {d['ranks']} LIGGGHTS rank(s)"]
-        if "normal_stress_max_rel_dev" in d:  # the servo lags dilation by about height x shear rate
-            dem_lines[-1:-1] = [f"- the platen stress within {d['normal_stress_max_rel_dev']:.1%} of the normal "
-                                "stress while shearing (largest stray)"]
+                            f"{d['inertial_number']:.2g}; {d['ranks']} LIGGGHTS rank(s)",
+                            # the servo lags dilation by about height x shear rate
+                            f"- the platen stress within {d['normal_stress_max_rel_dev']:.1%} of the normal "
+                            "stress while shearing (largest stray)"]
     lines += dem_lines
     lines += ["## Timings [s]", "", "| stage | seconds |", "| --- | --- |"]
     lines += [f"| {k} | {_f(v, '.1f')} |" for k, v in results["timings"].items()]
