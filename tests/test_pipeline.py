@@ -223,13 +223,13 @@ def test_optional_input_finished_earlier_is_read(tiny, tmp_path):
 #: Input hashes of today's declarations. The paper scene's DEM (an hour of LIGGGHTS) is found again by
 #: its hash: a change here reruns it, so change these only with the method (and bump the stage version).
 PINNED = {
-    "paper": {"dem": "31acf8b21a57cf9d147caefc206d909737630181c27ada2030aa84c3188afbd5"},
-    "tiny": {"dem": "3d728041e4e3cdbd6ccb74612ac18e83cf72a03a70ef159361f284d68319c5b6",
-             "cells": "18f96ebd918994f4a4a6f333363f7005511d659591b6dc5cc1d1608ccce5da38",
-             "topology": "11744df5c0cad0505f9adc830adb7f715b6440fbc819d9ee49118b03ccbcb68b",
-             "lbm": "e07a2bca0ffe1e78655916e7b2f5671ed17d286ee4c19d916cdc6c219abf7d58",
-             "upscale": "5968d4a25bd2db2e97fd021335dfa18fd926754724eacb660e4bf6f74c8be64d",
-             "report": "906e391db74bdfb35739617187c1bdd0e34e4cf1d300de4dd56b878971257219"},
+    "paper": {"dem": "c85cb0dfa215d731adcd01997b63b0cb06f2b07826f392bf7632f4972076c8e8"},
+    "tiny": {"dem": "43509439d5681069fcce7470e5892b67a64ddd2926c92a04ffa3d2f1c1310246",
+             "cells": "b5ca5b8529ccc5fae91e5889e20058afef7cfaf6bf9348efc1551c4ebbb4da4b",
+             "topology": "62d0aa0984e3d1af74c609b3f3859713b402c2810fe8f0dfa861ce629cbe5057",
+             "lbm": "27d9ede13c07e13fc91bb11ae7b2bb19d293fa4392e2ba018014be0364d3a801",
+             "upscale": "2e075bc75763b49d3bc96d42db26b741c47afa0f2bc0bd2b68d2dc7d717d39b5",
+             "report": "39459b2574377de5201e2e8b605b4f60d41f723d6253c8339ed03357c8d3b183"},
 }
 
 

@@ -41,6 +41,13 @@ SEGMENT_STEPS = 500
 GROW = 1.6
 #: Porosity at the end of the fast compaction: loose enough that no frictionless packing has jammed.
 LOOSE_POROSITY = 0.45
+#: Integral (reset) time of the shear servo in platen response times H sigma / (M servo). The servo
+#: lags a dilating specimen by about height x shear rate; on the demo's specimen (21 d50 tall) its
+#: largest stray from sigma_n while shearing was 6.4 / 2.4 / 1.3 % at a reset of 20 / 5 / 2 response
+#: times (I = 2e-3), 10.3 / 5.3 / 2.7 % at 2.8e-3 (the paper's height x 1e-3) and 30 / 19 / 12 % at
+#: 5.6e-3, with no oscillation; peak and dilatancy within 1.0 %, the residual within its scatter.
+#: For a first-order platen response a reset of 2 damps the loop to zeta = 0.71 (4 % overshoot).
+SERVO_RESET = 2.0
 #: Inertial numbers I = rate d50 sqrt(rho / p) of the fast compaction and the servo's largest rate.
 FAST_INERTIAL = 1e-2
 SERVO_INERTIAL = 5e-3
@@ -284,8 +291,9 @@ def plan(scene: Scene) -> DemPlan:
     # specimen dilates, about (dilation rate) / servo, is taken up by an integral term (in.shear).
     packing_modulus = mat.youngs_modulus ** (2 / 3) * load.normal_stress ** (1 / 3)
     servo = 2.5 * load.normal_stress / math.sqrt(packing_modulus * mat.density)
-    # the platen answers a stress error within H sigma / (M servo); the integral term resets over 20 of those
-    reset_time = 20 * box[2] * load.normal_stress / (packing_modulus * servo)
+    # the platen answers a stress error within H sigma / (M servo); the integral term resets over
+    # SERVO_RESET of those
+    reset_time = SERVO_RESET * box[2] * load.normal_stress / (packing_modulus * servo)
     wave_steps = box[2] / math.sqrt(packing_modulus / mat.density) / dt
     # at most 100 wave crossings of consolidation; it ends when the platen stress has settled
     consolidate = max(4, int(math.ceil(100 * wave_steps / SEGMENT_STEPS)))
