@@ -163,7 +163,8 @@ def test_tiny_physics(tiny_dem):
     assert summary["love_weber_vs_platen_max_rel_err"] <= 0.05
     assert summary["love_weber_max_asymmetry"] <= 1e-2  # symmetric in equilibrium
     assert summary["mean_overlap_d50"] <= 0.005
-    assert summary["normal_stress_max_rel_dev"] <= 0.05  # servo within 5 % once shearing
+    # the servo within 1 % of sigma_n once shearing (0.46 % measured; 0.81 % with the integral over 20 response times)
+    assert summary["normal_stress_max_rel_dev"] <= 0.01
     assert max(curves["inertial_number"]) <= 1.1e-3
     # isotropic start (the paper's "initial isotropic fabric"): K = sigma_xx / sigma_zz near 1
     assert abs(summary["start_stress_ratio_xx_zz"] - 1) <= 0.05
