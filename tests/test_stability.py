@@ -81,3 +81,15 @@ def test_friction_zero_and_one(tmp_path, friction):
     assert summary["normal_stress_max_rel_dev"] < 0.25
     contrast = summary["rotation_band_over_host"]  # None where a side has no rotating grain, never NaN
     assert contrast is None or np.isfinite(contrast)
+
+
+def test_the_shear_servo_holds_the_normal_stress_at_ten_times_the_scenes_rate(tmp_path):
+    """I = 1e-2 (the scenes shear at 1e-3 or 2e-3) over 6 % shear of 400 grains: the servo's integral
+    over 2 platen response times keeps the platen stress within 3 % of sigma_n, no oscillation (0.82 %
+    measured; 9.3 % with the integral over 20 response times, the setting before 027b26b)."""
+    text = SMALL.format(porosity=0.36).replace("inertial_number = 1e-3", "inertial_number = 1e-2")
+    text = text.replace("shear_strain = 0.01", "shear_strain = 0.06").replace("[0.0, 0.01]", "[0.0, 0.06]")
+    (tmp_path / "s.toml").write_text(text)
+    summary = run_dem(scene.load(tmp_path / "s.toml"), tmp_path / "out", ranks=1)
+    assert summary["normal_stress_max_rel_dev"] <= 0.03
+    assert 0.3 < summary["peak_stress_ratio"] < 0.9  # sheared, not a repeat of the start

@@ -47,6 +47,8 @@ LOOSE_POROSITY = 0.45
 #: times (I = 2e-3), 10.3 / 5.3 / 2.7 % at 2.8e-3 (the paper's height x 1e-3) and 30 / 19 / 12 % at
 #: 5.6e-3, with no oscillation; peak and dilatancy within 1.0 %, the residual within its scatter.
 #: For a first-order platen response a reset of 2 damps the loop to zeta = 0.71 (4 % overshoot).
+#: At 2: the demo 6.8 / 1.3 / 1.5 / 0.9 / 0.5 % at I = 4 / 2 / 1 / 0.5 / 0.25 x 1e-3 (bench_dem_inertial),
+#: the paper's specimen 4.6 % at 1e-3 (11.5 % at 20), tiny 0.46 % (0.81 %).
 SERVO_RESET = 2.0
 #: Inertial numbers I = rate d50 sqrt(rho / p) of the fast compaction and the servo's largest rate.
 FAST_INERTIAL = 1e-2
@@ -297,16 +299,34 @@ def plan(scene: Scene) -> DemPlan:
     wave_steps = box[2] / math.sqrt(packing_modulus / mat.density) / dt
     # at most 100 wave crossings of consolidation; it ends when the platen stress has settled
     consolidate = max(4, int(math.ceil(100 * wave_steps / SEGMENT_STEPS)))
-    steps, done = [], 0
-    for strain in load.snapshot_strains:
-        target = SEGMENT_STEPS * int(round(strain / (rate * dt) / SEGMENT_STEPS))
-        steps.append(max(0, target - done))
-        done = max(done, target)
+    steps = _shear_steps(load, rate, dt)
     labels = tuple(f"{s:g}" for s in load.snapshot_strains)
     return DemPlan(timestep=dt, critical_timestep=critical, shear_rate=rate, inertial_number=inertial, box=box,
                    radii=tuple(radii), counts=tuple(counts), seeds=tuple(_primes(spec.seed, 3 * len(radii))),
                    servo_speed=servo, servo_reset_time=reset_time, pack=_pack_servo(scene, box, pack_dt), consolidate_segments=consolidate,
                    shear_steps=tuple(steps), snapshot_labels=labels, pack_timestep=pack_dt)
+
+
+def _shear_steps(load, rate: float, dt: float) -> list[int]:
+    """Shear steps before each snapshot (multiples of SEGMENT_STEPS, the strain rounded to the nearest
+    segment); a rate at which two snapshots lie less than one segment apart is refused, since the later
+    one would repeat the earlier (no shear between them) instead of being a result."""
+    steps, done, previous = [], 0, 0.0
+    for strain in load.snapshot_strains:
+        exact = (strain - previous) / (rate * dt)
+        if strain > previous and exact < SEGMENT_STEPS:
+            key, value = (("loading.strain_rate", load.strain_rate) if load.strain_rate is not None
+                          else ("loading.inertial_number", load.inertial_number))
+            fastest = value * exact / SEGMENT_STEPS
+            scale = 10.0 ** (2 - math.floor(math.log10(fastest)))  # 3 digits, rounded down: itself allowed
+            raise DemError(f"{key} = {value:g}: the shear from strain {previous:g} to the snapshot at {strain:g} "
+                           f"would take {exact:.0f} time steps, under the {SEGMENT_STEPS} of one segment, so that "
+                           f"snapshot would not be sheared. Allowed: at most {math.floor(fastest * scale) / scale:.3g} "
+                           "for these snapshot strains. Hint: lower it, or space loading.snapshot_strains further apart")
+        target = SEGMENT_STEPS * int(round(strain / (rate * dt) / SEGMENT_STEPS))
+        steps.append(max(0, target - done))
+        done, previous = max(done, target), max(previous, strain)
+    return steps
 
 
 def _format(value) -> list[str]:
