@@ -43,6 +43,10 @@ __all__ = [
     "from_dict",
     "check_dump_band",
     "STAGE_NAMES",
+    "SEGMENT_STEPS",
+    "rayleigh_timestep",
+    "shear_steps",
+    "shear_timing",
 ]
 
 #: Pipeline stages in execution order (names are used by ``--stages`` and ``run.stages``).
@@ -750,6 +754,7 @@ def from_dict(data: dict[str, Any], name: str = "scene", path: str | None = None
     )
     if kind == "dem":
         _check_stiffness(scene)
+        _check_shear_rate(scene)
         _check_cells_fit(scene)
     elif kind == "dump":
         _check_dump_source(scene)
@@ -899,6 +904,104 @@ def _check_raw_size(scene: Scene) -> None:
     raise SceneError(f"source.path = {src.path!r}: the .raw file has {size} bytes, expected {voxels * item} "
                      f"(source.shape = {list(src.shape)} = {voxels} voxels x {item} bytes of source.dtype = "
                      f"{src.dtype!r}). Hint: {hint}")
+
+
+#: Steps of each averaging segment of the grain angular velocity (accumulated rotation) and of the
+#: shear's outputs (in.shear's ``seg``): the shear between snapshots is a whole number of them.
+SEGMENT_STEPS = 500
+
+
+def rayleigh_timestep(radius: float, density: float, youngs_modulus: float, poisson: float) -> float:
+    """Rayleigh critical time step [s] of the smallest grain.
+
+    dt_R = pi r sqrt(rho / G) / (0.1631 nu + 0.8766), G = E / (2 (1 + nu)).
+    Reference: Li, Y., Xu, Y. and Thornton, C. (2005), A comparison of discrete element simulations
+    and experiments for 'sandpiles' composed of spherical particles, Powder Technol. 160, 219-228.
+
+    Parameters
+    ----------
+    radius : float
+        Radius r of the smallest grain [m].
+    density : float
+        Grain density rho [kg/m^3].
+    youngs_modulus : float
+        Young's modulus E [Pa].
+    poisson : float
+        Poisson's ratio nu [-].
+
+    Returns
+    -------
+    float
+        dt_R [s].
+
+    Examples
+    --------
+    A 1 mm glass bead (rho = 2500 kg/m^3, E = 70 GPa, nu = 0.25):
+
+    >>> f"{rayleigh_timestep(1e-3, 2500.0, 7e10, 0.25):.4g}"
+    '1.023e-06'
+    """
+    shear_modulus = youngs_modulus / (2 * (1 + poisson))
+    return math.pi * radius * math.sqrt(density / shear_modulus) / (0.1631 * poisson + 0.8766)
+
+
+def shear_steps(load: Loading, rate: float, dt: float) -> list[int]:
+    """Shear steps of in.shear before each snapshot, in whole segments of SEGMENT_STEPS (each strain
+    rounded to the nearest segment).
+
+    Parameters
+    ----------
+    load : Loading
+        Its ``snapshot_strains`` [-] and the rate key the scene set (named in the error).
+    rate : float
+        Shear rate [1/s].
+    dt : float
+        in.shear's time step [s].
+
+    Returns
+    -------
+    list of int
+        Steps from each snapshot to the next (the first from the start of shear).
+
+    Raises
+    ------
+    SceneError
+        Two snapshots less than one segment apart: the later would repeat the earlier unsheared
+        instead of being a result. The message gives the fastest rate allowed.
+    """
+    steps, done, previous = [], 0, 0.0
+    for strain in load.snapshot_strains:
+        exact = (strain - previous) / (rate * dt)
+        if strain > previous and exact < SEGMENT_STEPS:
+            key, value = (("loading.strain_rate", load.strain_rate) if load.strain_rate is not None
+                          else ("loading.inertial_number", load.inertial_number))
+            fastest = value * exact / SEGMENT_STEPS
+            scale = 10.0 ** (2 - math.floor(math.log10(fastest)))  # 3 digits, rounded down: itself allowed
+            raise SceneError(f"{key} = {value:g}: the shear from strain {previous:g} to the snapshot at {strain:g} "
+                             f"would take {exact:.0f} time steps, under the {SEGMENT_STEPS} of one segment, so that "
+                             f"snapshot would not be sheared. Allowed: at most {math.floor(fastest * scale) / scale:.3g} "
+                             "for these snapshot strains. Hint: lower it, or space loading.snapshot_strains further apart")
+        target = SEGMENT_STEPS * int(round(strain / (rate * dt) / SEGMENT_STEPS))
+        steps.append(max(0, target - done))
+        done, previous = max(done, target), max(previous, strain)
+    return steps
+
+
+def shear_timing(scene: Scene) -> tuple[float, float, float]:
+    """The Rayleigh critical time step of the smallest grain [s], in.shear's time step [s] and the
+    shear rate [1/s] (``loading.strain_rate``, or from ``loading.inertial_number``,
+    I = rate d50 sqrt(rho / sigma_n))."""
+    mat, load = scene.material, scene.loading
+    radii, _ = scene.specimen.grading()
+    critical = rayleigh_timestep(min(radii), mat.density, mat.youngs_modulus, mat.poisson)
+    root = math.sqrt(mat.density / load.normal_stress)
+    rate = load.strain_rate if load.strain_rate is not None else load.inertial_number / (scene.specimen.d50 * root)
+    return critical, load.timestep_fraction * critical, rate
+
+
+def _check_shear_rate(scene: Scene) -> None:
+    _, dt, rate = shear_timing(scene)
+    shear_steps(scene.loading, rate, dt)
 
 
 #: Smallest normal_stress / youngs_modulus: below it the Hertzian overlaps are ~1e-5 d50 and the

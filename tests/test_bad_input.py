@@ -193,6 +193,8 @@ CASES = [
     Case("rate-and-inertial-number", lambda t: tiny(t, ("inertial_number = 1e-3", "inertial_number = 1e-3\n"
                                                                                    "strain_rate = 0.5")),
          ("loading.strain_rate", "give only one")),
+    Case("shear-too-fast-for-a-segment", lambda t: tiny(t, ("inertial_number = 1e-3", "inertial_number = 0.5")),
+         ("loading.inertial_number = 0.5", "would take 21 time steps", "Allowed: at most 0.0207", "Hint")),
     Case("empty-run-stages", lambda t: tiny(t, ("dem_ranks = 1", "dem_ranks = 1\nstages = []")),
          ("run.stages = []", "at least one stage")),
     Case("stages-empty-string", lambda t: tiny(t) + ["--stages", ""],

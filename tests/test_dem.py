@@ -49,19 +49,21 @@ def test_plan_follows_the_scene():
 
 def test_a_rate_too_fast_for_one_segment_between_snapshots_is_refused_not_run():
     """At I = 0.5 tiny's 6 % between snapshots would take 21 time steps, which round to no segment of
-    500: the snapshot would repeat the one before (no shear) and read as a result. The plan refuses
-    it, naming the key and the fastest value that gives every snapshot one segment or more."""
+    500: the snapshot would repeat the one before (no shear) and read as a result. The scene's load
+    refuses it (tests/test_bad_input.py), and so does the plan of a scene built in Python, naming the
+    key and the fastest value that gives every snapshot one segment or more."""
     s = scene.load(ROOT / "scenes" / "tiny.toml")
     fast = dataclasses.replace(s, loading=dataclasses.replace(s.loading, inertial_number=0.5))
-    with pytest.raises(liggghts.DemError, match=r"loading.inertial_number = 0.5: the shear from strain 0 to the "
+    with pytest.raises(scene.SceneError, match=r"loading.inertial_number = 0.5: the shear from strain 0 to the "
                        r"snapshot at 0.06 would take 21 time steps, .* Allowed: at most 0.0207 "):
         liggghts.plan(fast)
     by_rate = dataclasses.replace(s, loading=dataclasses.replace(s.loading, inertial_number=None, strain_rate=300.0))
-    with pytest.raises(liggghts.DemError, match=r"loading.strain_rate = 300: .* Allowed: at most 12.7 "):
+    with pytest.raises(scene.SceneError, match=r"loading.strain_rate = 300: .* Allowed: at most 12.7 "):
         liggghts.plan(by_rate)
     # the fastest value allowed plans one segment for each 6 %
     edge = dataclasses.replace(s, loading=dataclasses.replace(s.loading, inertial_number=0.0207))
     assert liggghts.plan(edge).shear_steps == (0, 500, 500)
+
 
 def test_rotation_of_a_spinning_grain_is_omega_t(tmp_path):
     omega, dt, seg = np.array([3.0, -1.0, 0.5]), 1e-5, 500

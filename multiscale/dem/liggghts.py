@@ -25,7 +25,7 @@ from multiscale._subprocess import mpi_free_env
 from multiscale.dem import _library, _mpi, _progress
 from multiscale.dem._errors import DemError
 from multiscale.dem._library import Liggghts
-from multiscale.scene import Scene
+from multiscale.scene import SEGMENT_STEPS, Scene, rayleigh_timestep, shear_steps, shear_timing
 
 __all__ = ["DemError", "DemPlan", "Liggghts", "plan", "rayleigh_timestep", "run_deck", "deck_args", "default_engine",
            "dem_ranks", "on_root", "world", "DECKS", "ENGINE_VARIABLE"]
@@ -33,8 +33,6 @@ __all__ = ["DemError", "DemPlan", "Liggghts", "plan", "rayleigh_timestep", "run_
 log = logging.getLogger(__name__)
 
 from multiscale._shipped import DECKS  # noqa: E402 - dem_inputs/: in the installed package or the checkout
-#: Steps of each averaging segment of the grain angular velocity (accumulated rotation).
-SEGMENT_STEPS = 500
 
 
 #: The sparse insertion box is the estimated packed box times GROW in each length.
@@ -130,40 +128,6 @@ def _pack_servo(scene: Scene, box: tuple, dt: float) -> PackServo:
     gain = SERVO_GAIN * load.normal_stress / (3 * modulus * chunk_time)
     return PackServo(loose=loose, fast_steps=fast_steps, gain=gain, max_rate=SERVO_INERTIAL / (spec.d50 * root),
                      chunk=chunk, p_tol=PRESSURE_SETTLED, calm_tol=CALM_SETTLED, max_chunks=400)
-
-
-def rayleigh_timestep(radius: float, density: float, youngs_modulus: float, poisson: float) -> float:
-    """Rayleigh critical time step [s] of the smallest grain.
-
-    dt_R = pi r sqrt(rho / G) / (0.1631 nu + 0.8766), G = E / (2 (1 + nu)).
-    Reference: Li, Y., Xu, Y. and Thornton, C. (2005), A comparison of discrete element simulations
-    and experiments for 'sandpiles' composed of spherical particles, Powder Technol. 160, 219-228.
-
-    Parameters
-    ----------
-    radius : float
-        Radius r of the smallest grain [m].
-    density : float
-        Grain density rho [kg/m^3].
-    youngs_modulus : float
-        Young's modulus E [Pa].
-    poisson : float
-        Poisson's ratio nu [-].
-
-    Returns
-    -------
-    float
-        dt_R [s].
-
-    Examples
-    --------
-    A 1 mm glass bead (rho = 2500 kg/m^3, E = 70 GPa, nu = 0.25):
-
-    >>> f"{rayleigh_timestep(1e-3, 2500.0, 7e10, 0.25):.4g}"
-    '1.023e-06'
-    """
-    shear_modulus = youngs_modulus / (2 * (1 + poisson))
-    return math.pi * radius * math.sqrt(density / shear_modulus) / (0.1631 * poisson + 0.8766)
 
 
 def _primes(seed: int, count: int) -> list[int]:
@@ -280,12 +244,9 @@ def plan(scene: Scene) -> DemPlan:
     radii, fractions = spec.grading()
     counts = [int(round(f * spec.grains)) for f in fractions]
     counts[-1] += spec.grains - sum(counts)  # exact total
-    critical = rayleigh_timestep(min(radii), mat.density, mat.youngs_modulus, mat.poisson)
-    dt = load.timestep_fraction * critical
+    critical, dt, rate = shear_timing(scene)
     pack_dt = load.packing_timestep_fraction * critical
-    root = math.sqrt(mat.density / load.normal_stress)
-    rate = load.strain_rate if load.strain_rate is not None else load.inertial_number / (spec.d50 * root)
-    inertial = rate * spec.d50 * root
+    inertial = rate * spec.d50 * math.sqrt(mat.density / load.normal_stress)
     box = scene.specimen_size()
     # servo speed: the platen's proportional answer to a stress error. Its stability limit scales
     # with sigma / sqrt(M rho), M = E^(2/3) sigma^(1/3) the Hertzian packing modulus: 2.5 times it
@@ -299,34 +260,12 @@ def plan(scene: Scene) -> DemPlan:
     wave_steps = box[2] / math.sqrt(packing_modulus / mat.density) / dt
     # at most 100 wave crossings of consolidation; it ends when the platen stress has settled
     consolidate = max(4, int(math.ceil(100 * wave_steps / SEGMENT_STEPS)))
-    steps = _shear_steps(load, rate, dt)
+    steps = shear_steps(load, rate, dt)
     labels = tuple(f"{s:g}" for s in load.snapshot_strains)
     return DemPlan(timestep=dt, critical_timestep=critical, shear_rate=rate, inertial_number=inertial, box=box,
                    radii=tuple(radii), counts=tuple(counts), seeds=tuple(_primes(spec.seed, 3 * len(radii))),
                    servo_speed=servo, servo_reset_time=reset_time, pack=_pack_servo(scene, box, pack_dt), consolidate_segments=consolidate,
                    shear_steps=tuple(steps), snapshot_labels=labels, pack_timestep=pack_dt)
-
-
-def _shear_steps(load, rate: float, dt: float) -> list[int]:
-    """Shear steps before each snapshot (multiples of SEGMENT_STEPS, the strain rounded to the nearest
-    segment); a rate at which two snapshots lie less than one segment apart is refused, since the later
-    one would repeat the earlier (no shear between them) instead of being a result."""
-    steps, done, previous = [], 0, 0.0
-    for strain in load.snapshot_strains:
-        exact = (strain - previous) / (rate * dt)
-        if strain > previous and exact < SEGMENT_STEPS:
-            key, value = (("loading.strain_rate", load.strain_rate) if load.strain_rate is not None
-                          else ("loading.inertial_number", load.inertial_number))
-            fastest = value * exact / SEGMENT_STEPS
-            scale = 10.0 ** (2 - math.floor(math.log10(fastest)))  # 3 digits, rounded down: itself allowed
-            raise DemError(f"{key} = {value:g}: the shear from strain {previous:g} to the snapshot at {strain:g} "
-                           f"would take {exact:.0f} time steps, under the {SEGMENT_STEPS} of one segment, so that "
-                           f"snapshot would not be sheared. Allowed: at most {math.floor(fastest * scale) / scale:.3g} "
-                           "for these snapshot strains. Hint: lower it, or space loading.snapshot_strains further apart")
-        target = SEGMENT_STEPS * int(round(strain / (rate * dt) / SEGMENT_STEPS))
-        steps.append(max(0, target - done))
-        done, previous = max(done, target), max(previous, strain)
-    return steps
 
 
 def _format(value) -> list[str]:
