@@ -988,9 +988,20 @@ def shear_steps(load: Loading, rate: float, dt: float) -> list[int]:
 
 
 def shear_timing(scene: Scene) -> tuple[float, float, float]:
-    """The Rayleigh critical time step of the smallest grain [s], in.shear's time step [s] and the
-    shear rate [1/s] (``loading.strain_rate``, or from ``loading.inertial_number``,
-    I = rate d50 sqrt(rho / sigma_n))."""
+    """The Rayleigh critical time step of the smallest grain, in.shear's time step and the shear rate.
+
+    Parameters
+    ----------
+    scene : Scene
+        A DEM scene: its grading, material and loading.
+
+    Returns
+    -------
+    tuple of float
+        The critical step [s] (:func:`rayleigh_timestep`), ``loading.timestep_fraction`` of it [s],
+        and the rate [1/s]: ``loading.strain_rate``, or from ``loading.inertial_number``,
+        I = rate d50 sqrt(rho / sigma_n).
+    """
     mat, load = scene.material, scene.loading
     radii, _ = scene.specimen.grading()
     critical = rayleigh_timestep(min(radii), mat.density, mat.youngs_modulus, mat.poisson)
