@@ -46,7 +46,6 @@ def test_plan_follows_the_scene():
     assert all(n > 10000 and all(n % d for d in range(2, 100)) for n in p.seeds)  # primes above 10,000
 
 
-
 def test_a_rate_too_fast_for_one_segment_between_snapshots_is_refused_not_run():
     """At I = 0.5 tiny's 6 % between snapshots would take 21 time steps, which round to no segment of
     500: the snapshot would repeat the one before (no shear) and read as a result. The scene's load
