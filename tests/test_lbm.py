@@ -462,8 +462,8 @@ def test_prefetches_ask_for_lines_and_change_no_value():
     assert calls == {"float64": 2, "float32": 1}
     for interpolated in (False, True):
         odd = _kernels._inplace_source(True, interpolated)
-        assert odd.count("prefetch_at(flat, slot[") == len(_kernels.LEADING) == 5
-        assert odd.count("prefetch_at_float64(flat, slot[") == len(_kernels.TRAILING) == 13
+        assert odd.count("prefetch_at(flat, (slot[") == len(_kernels.LEADING) == 5
+        assert odd.count("prefetch_at_float64(flat, (slot[") == len(_kernels.TRAILING) == 13
         assert "prefetch_at" not in _kernels._inplace_source(True, interpolated, prefetch=False)
         assert "prefetch_at" not in _kernels._inplace_source(False, interpolated)  # contiguous rows
 
@@ -597,8 +597,12 @@ def test_blocked_layout_round_trip_and_slots():
     assert np.count_nonzero(blocks) == h.size  # two padding nodes, all zero
     code = np.full((10, 19), -1, dtype=np.int32)
     code[3, 5] = 7  # node 7 sends along q = 5 to node 3
-    slot = _kernels.slot_table(code, _kernels.OPPOSITE)
-    assert slot.shape == (12, 19) and slot.dtype == np.uint32
+    words = _kernels.slot_table(code, _kernels.OPPOSITE)
+    assert words.shape == (12, 10) and words.dtype == np.uint64
+    # word k holds the slots of q = 2k + 1 (low half) and of its opposite 2k + 2 (high), word 9 q = 0's
+    low, high = words & np.uint64(0xFFFFFFFF), words >> np.uint64(32)
+    slot = np.column_stack([low[:, 9]] + [half[:, k] for k in range(9) for half in (low, high)])
+    assert not high[:, 9].any()
     own = _kernels.flat_slots(*np.meshgrid(np.arange(12), np.arange(19), indexing="ij"))
     expected = own.copy()
     expected[3, 5] = _kernels.flat_slots(7, _kernels.OPPOSITE[5])

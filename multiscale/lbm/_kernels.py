@@ -196,18 +196,33 @@ def _flat(node: str, q: str) -> str:
     return f"(({node}) >> {_SHIFT}) * {ROW} + ({q}) * {LANES} + (({node}) & {LANES - 1})"
 
 
+#: Words of a node's row of the slot table (:func:`slot_table`): word k holds the slots of the pair
+#: q = 2k + 1 (low 32 bits) and its opposite 2k + 2 (high 32 bits), word 9 the slot of q = 0.
+SLOT_WORDS = 10
+assert all(OPPOSITE[2 * k + 1] == 2 * k + 2 for k in range(9))  # E lists each pair side by side
+#: A word's low half, and the shift to its high half (uint64 constants: numba would turn a mix of
+#: uint64 and an int64 literal into float64)
+M32, S32 = np.uint64(0xFFFFFFFF), np.uint64(32)
+
+
+def _slot(node: str, q: int) -> str:
+    """Expression of the slot (a flat index) that ``node`` reads and rewrites along ``q`` in an odd
+    step: a half of its word in the slot table (the generated module defines :data:`M32` and
+    :data:`S32`)."""
+    if q == 0:
+        return f"(slot[{node}, 9] & M32)"
+    return f"(slot[{node}, {(q - 1) // 2}] {'& M32' if q % 2 else '>> S32'})"
+
+
 def _constants(array: str) -> list:
     """Lines of a step's head that set the relaxation constants of :func:`_relax` once per call."""
     lines = [f"    dt = {array}.dtype.type", "    op = dt(omega_plus)", "    om = dt(omega_minus)",
-             "    fcoef = dt(3.0) * (dt(1.0) - om * dt(0.5))",
              "    hop = dt(0.5) * op", "    hom = dt(0.5) * om", f"    opw0 = op * dt({W[0]!r})"]
     for name, w in (("1", W[1]), ("2", W[7])):  # the faces' and the edges' weights
         lines += [f"    opw{name} = op * dt({w!r})", f"    om3w{name} = om * dt(3.0) * dt({w!r})"]
-    for d, axis in enumerate("xyz"):
-        lines += [f"    f{axis} = dt(force[{d}])", f"    hf{axis} = dt(0.5) * f{axis}"]
-    for q in PAIRS:  # the Guo force term of each pair: constant over a step
-        ef = " ".join(("+" if E[q, d] > 0 else "-") + f" f{'xyz'[d]}" for d in range(3) if E[q, d] != 0)
-        lines.append(f"    fm{q} = fcoef * dt({W[q]!r}) * ({ef.removeprefix('+ ')})")
+    # Guo's force term of a pair's antisymmetric part, (1 - om/2) 3 w e.F, is om 3 w e.(1/om - 1/2) F:
+    # folded into the momentum j = sum m + F/2 of its equilibrium, it makes j' = sum m + F/om
+    lines += [f"    jf{axis} = dt(force[{d}]) / om" for d, axis in enumerate("xyz")]
     return lines
 
 
@@ -222,8 +237,9 @@ def _relax(load, store, lanes=(None,), indent: str = "        ") -> list:
     a node on its own); ``store(q, lane, value)`` gives the statement that keeps the new h~_q. No
     per-node array: LLVM keeps the values in registers, or in vectors across a block's lanes.
 
-    Two passes. The first sums rho and j from each pair's (q, qbar) sum p and difference m (9 and 12
-    additions where the 19 populations take 18 and 30). The second reads each pair again
+    Two passes. The first sums rho and j' (the momentum with the force term folded in, see
+    :func:`_constants`) from each pair's (q, qbar) sum p and difference m (9 and 12 additions where
+    the 19 populations take 18 and 30). The second reads each pair again
     (``again``), relaxes it (each equilibrium part one multiply-add) and stores it at once. Where
     ``load`` reads memory, a lane holds about ten values instead of the 19 populations with their
     sums, differences and new values, which did not fit the 16 vector registers of x86-64: in
@@ -240,7 +256,7 @@ def _relax(load, store, lanes=(None,), indent: str = "        ") -> list:
         lines.append(f"rho{x} = h0{x} + " + " + ".join(f"p{q}{x}" for q in PAIRS))
         for d, axis in enumerate("xyz"):
             terms = " ".join(("+" if E[q, d] > 0 else "-") + f" m{q}{x}" for q in PAIRS if E[q, d] != 0)
-            lines.append(f"j{axis}{x} = hf{axis} {terms}")
+            lines.append(f"j{axis}{x} = jf{axis} {terms}")
     for lane, x in named:  # after every lane's first reads, which a store before them would keep apart
         lines += [store(0, lane, f"h0{x} - op * h0{x} + opw0 * rho{x}"),
                   f"a1{x} = opw1 * rho{x}", f"a2{x} = opw2 * rho{x}"]
@@ -250,10 +266,10 @@ def _relax(load, store, lanes=(None,), indent: str = "        ") -> list:
         for lane, x in named:
             # no integer literal in the sums: numba would promote float32 terms to float64 with it
             ej = " ".join(("+" if E[q, d] > 0 else "-") + f" j{'xyz'[d]}{x}" for d in range(3) if E[q, d] != 0)
-            # new_q = h_q - op (p/2 - w rho) - om (m/2 - 3 w e.j) + fm, new_qbar with the antisymmetric part reversed
+            # new_q = h_q - op (p/2 - w rho) - om (m/2 - 3 w e.j'), new_qbar with the antisymmetric part reversed
             lines += [f"g{x} = {load(q, lane, True)}", f"gbar{x} = {load(r, lane, True)}",
                       f"base{x} = a{weight}{x} - hop * (g{x} + gbar{x})",
-                      f"odd{x} = hom * (g{x} - gbar{x}) - om3w{weight} * ({ej.removeprefix('+ ')}) - fm{q}"]
+                      f"odd{x} = hom * (g{x} - gbar{x}) - om3w{weight} * ({ej.removeprefix('+ ')})"]
         for lane, x in named:
             lines += [store(q, lane, f"g{x} + base{x} - odd{x}"), store(r, lane, f"gbar{x} + base{x} + odd{x}")]
     return [indent + line for line in lines]
@@ -315,9 +331,9 @@ def _inplace_source(odd: bool, interpolated: bool, prefetch: bool = True, collid
       its own slot at qbar: no table, no neighbour. The block's lanes collide side by side, written
       out lane by lane so that LLVM's SLP vectoriser turns them into vector loads, arithmetic and
       stores (1.9x as fast in float64 and 2.2x in float32 as a node at a time, one thread, 128^3).
-    - odd: node n reads along q the slot ``slot[n, q]`` = (x_n - e_q, qbar) and writes h~_qbar back
-      into that same slot, which is the slot (x_n + e_qbar, qbar) that h~_qbar streams to; at a wall
-      the slot is its own (x_n, q), i.e. bounce-back. The reads are gathers, a node at a time; with
+    - odd: node n reads along q the slot (x_n - e_q, qbar) (:func:`slot_table`) and writes h~_qbar
+      back into that same slot, which is the slot (x_n + e_qbar, qbar) that h~_qbar streams to; at a
+      wall the slot is its own (x_n, q), i.e. bounce-back. The reads are gathers, a node at a time; with
       ``prefetch`` a node first asks for the lines that the node ``PREFETCH_AHEAD`` nodes ahead
       reads: along the ``LEADING`` links, whose reads land first in the next x plane, and in
       float64 along all the others too (the hardware prefetchers do not follow the blocked rows;
@@ -325,7 +341,7 @@ def _inplace_source(odd: bool, interpolated: bool, prefetch: bool = True, collid
       with the 5 leading ones, one and two threads).
 
     Every slot is read and written by one node of a step, so the nodes run in any order, ranges of
-    blocks on separate threads, and the population array is not doubled: 304 or 376 bytes per
+    blocks on separate threads, and the population array is not doubled: 304 or 384 bytes per
     float64 node-step against the two-array pull step's 528 (its write also reads, write-allocate).
 
     With CLI walls (``interpolated``) the bounce-back slot (x_n, q) of an interpolated link
@@ -353,13 +369,14 @@ def _inplace_source(odd: bool, interpolated: bool, prefetch: bool = True, collid
     if odd:
         lines.append("        for n in range(b * LANES, b * LANES + LANES):")
         if prefetch:
-            ahead = f"slot[min(n + {PREFETCH_AHEAD}, last), {{}}]"
-            lines += [f"            prefetch_at(flat, {ahead.format(q)})" for q in LEADING]
-            lines += [f"            prefetch_at_float64(flat, {ahead.format(q)})" for q in TRAILING]
+            ahead = f"min(n + {PREFETCH_AHEAD}, last)"
+            lines += [f"            prefetch_at(flat, {_slot(ahead, q)})" for q in LEADING]
+            lines += [f"            prefetch_at_float64(flat, {_slot(ahead, q)})" for q in TRAILING]
         # the slot table is read again for every access: between the stores LLVM must load it anew,
-        # which costs less than keeping 19 indices in registers (they spilled)
-        lines += relax(lambda q, lane, again: f"flat[slot[n, {q}]]",
-                       lambda q, lane, value: f"flat[slot[n, {OPPOSITE[q]}]] = {value}", indent="            ")
+        # which costs less than keeping 19 indices in registers (they spilled); a pair's two reads
+        # share one load of their word
+        lines += relax(lambda q, lane, again: f"flat[{_slot('n', q)}]",
+                       lambda q, lane, value: f"flat[{_slot('n', OPPOSITE[q])}] = {value}", indent="            ")
     else:
         # `again` is b (b < 2**30), written so that LLVM cannot prove it: it then reads each pair a
         # second time rather than keep the first pass's values of all four lanes in registers
@@ -388,7 +405,7 @@ def _moments_source() -> str:
         "        for n in range(c * chunk, min(n_nodes, (c + 1) * chunk)):",
         "            if swapped:",
     ]
-    lines += [f"                h{q} = flat[slot[n, {q}]]" for q in range(19)]
+    lines += [f"                h{q} = flat[{_slot('n', q)}]" for q in range(19)]
     lines += ["            else:", f"                own = {_flat('n', '0')}"]
     lines += [f"                h{q} = flat[own + {q * LANES}]" for q in range(19)]
     for d, axis in enumerate("xyz"):
@@ -421,8 +438,9 @@ def _module_source() -> str:
     """Text of the generated module: the four in-place steps and the check."""
     head = ('"""TRT kernels generated by multiscale.lbm._kernels, loaded as the module '
             'multiscale.lbm._generated_lbm_trt (do not edit: rewritten when the generator changes)."""\n\n'
-            'import numba as nb\n\nfrom multiscale.lbm._intrinsics import prefetch_at, prefetch_at_float64\n\n'
-            f'LANES = {LANES}\n')
+            'import numba as nb\nimport numpy as np\n\n'
+            'from multiscale.lbm._intrinsics import prefetch_at, prefetch_at_float64\n\n'
+            f'LANES = {LANES}\nM32 = np.uint64({int(M32)})\nS32 = np.uint64({int(S32)})\n')
     # numba's cache does not see a change of the intrinsics' code generation: their hash in the
     # text names a new file, hence a new cache entry
     digest = hashlib.sha256(Path(_intrinsics.__file__).read_bytes()).hexdigest()[:16]
@@ -433,25 +451,36 @@ def _module_source() -> str:
 
 @jit()
 def slot_table(code, opposite):  # pragma: no cover - compiled
-    """``slot[n, q]``: the flat index (into the blocked population array, see ``LANES``) of the slot
-    that node n reads and rewrites along q in an odd step: (x_n - e_q, qbar) where that node is
-    fluid (``code[n, q] >= 0``), else its own (n, q), bounce-back. The rows of the padding nodes
-    that fill the last block point at their own slots: those nodes bounce back on every link and
-    no fluid node reads them.
+    """The flat index (into the blocked population array, see ``LANES``) of the slot that node n
+    reads and rewrites along q in an odd step: (x_n - e_q, qbar) where that node is fluid
+    (``code[n, q] >= 0``), else its own (n, q), bounce-back. The rows of the padding nodes that
+    fill the last block point at their own slots: those nodes bounce back on every link and no
+    fluid node reads them.
 
-    Returns a (blocks * LANES, 19) uint32 table: unsigned, so that numba emits no negative-index
-    wraparound for the odd step's gathers (the flat index stays below 2**32 up to 226 million nodes).
+    Returns a (blocks * LANES, ``SLOT_WORDS``) uint64 table: word k of row n holds the slot of
+    q = 2k + 1 in its low 32 bits and that of its opposite q = 2k + 2 in its high 32 bits, word 9
+    the slot of q = 0 (its high half 0), so that one load gives the odd step both indices of a
+    pair. Against one uint32 per link (76 bytes per node, 80 now) the odd step's loop issues 109 loads
+    per node instead of 135 in float64 (127 in float32) and the pair of steps ran 1.11x as fast with
+    halfway walls and 1.08x with sub-voxel walls, 1.06x and 1.03x in float32 (128^3 packing, one
+    thread, alternated in one process, the same bits; README, "LBM kernel speed"). Unsigned, so that
+    numba emits no negative-index wraparound for the gathers (a flat index stays below 2**32 up to
+    226 million nodes).
     """
     n_nodes = code.shape[0]
     padded = (n_nodes + LANES - 1) // LANES * LANES
-    slot = np.empty((padded, 19), dtype=np.uint32)
+    slot = np.zeros((padded, SLOT_WORDS), dtype=np.uint64)
     for n in range(padded):
         for q in range(19):
             s = code[n, q] if n < n_nodes and q > 0 else -1
             if s >= 0:
-                slot[n, q] = (s >> _SHIFT) * ROW + opposite[q] * LANES + (s & (LANES - 1))
+                flat = (s >> _SHIFT) * ROW + opposite[q] * LANES + (s & (LANES - 1))
             else:
-                slot[n, q] = (n >> _SHIFT) * ROW + q * LANES + (n & (LANES - 1))
+                flat = (n >> _SHIFT) * ROW + q * LANES + (n & (LANES - 1))
+            if q > 0 and q % 2 == 0:
+                slot[n, (q - 1) // 2] |= np.uint64(flat) << S32
+            else:
+                slot[n, 9 if q == 0 else (q - 1) // 2] |= np.uint64(flat)
     return slot
 
 
@@ -531,7 +560,8 @@ def compile_source(source: str, name: str, parallel: bool = False):
     Parameters
     ----------
     source : str
-        Text of the function, which may use ``nb``, ``LANES`` and the prefetch intrinsics.
+        Text of the function, which may use ``nb``, ``LANES``, ``M32``, ``S32`` and the prefetch
+        intrinsics.
     name : str
         The function's name in ``source``.
     parallel : bool
@@ -541,7 +571,7 @@ def compile_source(source: str, name: str, parallel: bool = False):
     -------
     numba dispatcher
     """
-    namespace = {"nb": nb, "LANES": LANES, "prefetch_row": _intrinsics.prefetch_row,
+    namespace = {"nb": nb, "LANES": LANES, "M32": M32, "S32": S32, "prefetch_row": _intrinsics.prefetch_row,
                  "prefetch_at": _intrinsics.prefetch_at, "prefetch_at_float64": _intrinsics.prefetch_at_float64}
     exec(source, namespace)  # noqa: S102 - this module's generator
     return nb.njit(parallel=parallel, **STEP_OPTIONS)(namespace[name])
@@ -569,7 +599,7 @@ def compile_jobs(precision: str, interpolated: bool) -> list:
     dt = np.dtype(precision).type
     h = np.zeros((1, ROW), dtype=dt)
     code = np.full((1, 19), -1, dtype=np.int32)  # one node, every link a wall
-    slot = np.zeros((LANES, 19), dtype=np.uint32)
+    slot = np.zeros((LANES, SLOT_WORDS), dtype=np.uint64)
     first, block_first = np.zeros(2, dtype=np.int32), np.zeros(2, dtype=np.int32)
     at, link = np.zeros(0, dtype=np.uint32), np.zeros(0, dtype=np.int8)
     kappa, behind = np.zeros(0, dtype=dt), np.zeros(0, dtype=np.uint32)

@@ -154,7 +154,7 @@ class _Lattice:
     shape: tuple
     coords: np.ndarray  # (N, 3) int32
     src: np.ndarray  # (N, 19) int32: source node, or < 0 at a wall link
-    # (blocks * LANES, 19) uint32: the flat slot each node reads and rewrites along q in an odd step
+    # (blocks * LANES, 10) uint64: the flat slots a node reads and rewrites in an odd step, a pair a word
     slot: np.ndarray
     # the interpolated (CLI) wall links l, by node then q (see _kernels.boundary_links)
     first: np.ndarray  # (N + 1,) int32: node n's links are first[n] .. first[n + 1] - 1
