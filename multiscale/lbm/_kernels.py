@@ -600,7 +600,7 @@ def compile_jobs(precision: str, interpolated: bool) -> list:
     h = np.zeros((1, ROW), dtype=dt)
     code = np.full((1, 19), -1, dtype=np.int32)  # one node, every link a wall
     slot = np.zeros((LANES, SLOT_WORDS), dtype=np.uint64)
-    first, block_first = np.zeros(2, dtype=np.int32), np.zeros(2, dtype=np.int32)
+    first, block_first = np.zeros(2, dtype=np.int32), np.zeros(2, dtype=np.uint64)
     at, link = np.zeros(0, dtype=np.uint32), np.zeros(0, dtype=np.int8)
     kappa, behind = np.zeros(0, dtype=dt), np.zeros(0, dtype=np.uint32)
     force, partial, field = np.zeros(3), np.zeros((64, 4)), np.zeros((0, 3))

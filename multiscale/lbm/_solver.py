@@ -158,7 +158,9 @@ class _Lattice:
     slot: np.ndarray
     # the interpolated (CLI) wall links l, by node then q (see _kernels.boundary_links)
     first: np.ndarray  # (N + 1,) int32: node n's links are first[n] .. first[n + 1] - 1
-    block_first: np.ndarray  # (blocks + 1,) int32: block b's links are block_first[b] .. block_first[b + 1] - 1
+    # (blocks + 1,) uint64: block b's links are block_first[b] .. block_first[b + 1] - 1 (unsigned, so that
+    # the link loops index without numba's negative-index check: 10 instructions a link instead of 22)
+    block_first: np.ndarray
     at: np.ndarray  # (L,) uint32: the flat slot (n, q) of the link in the blocked population array
     link: np.ndarray  # (L,) int8: the link's q (the wall lies at x_n - e_q)
     kappa: np.ndarray  # (L,) CLI coefficient, not 0
@@ -200,7 +202,7 @@ class _Lattice:
         nodes, q = nodes[cli], q[cli]
         first = np.searchsorted(nodes, np.arange(len(coords) + 1)).astype(np.int32)
         slot = K.slot_table(code, K.OPPOSITE)
-        block_first = first[np.minimum(np.arange(len(slot) // K.LANES + 1) * K.LANES, len(coords))]
+        block_first = first[np.minimum(np.arange(len(slot) // K.LANES + 1) * K.LANES, len(coords))].astype(np.uint64)
         far = code[nodes, K.OPPOSITE[q]].astype(np.int32)
         return cls(fluid.shape, coords, code, slot, first, block_first, K.flat_slots(nodes, q).astype(np.uint32),
                    q.astype(np.int8), kappa[cli], K.behind_slots(nodes, q, far))
