@@ -333,8 +333,8 @@ def _inplace_source(odd: bool, interpolated: bool, prefetch: bool = True, collid
       stores (1.9x as fast in float64 and 2.2x in float32 as a node at a time, one thread, 128^3).
     - odd: node n reads along q the slot (x_n - e_q, qbar) (:func:`slot_table`) and writes h~_qbar
       back into that same slot, which is the slot (x_n + e_qbar, qbar) that h~_qbar streams to; at a
-      wall the slot is its own (x_n, q), i.e. bounce-back. The reads are gathers, a node at a time; with
-      ``prefetch`` a node first asks for the lines that the node ``PREFETCH_AHEAD`` nodes ahead
+      wall the slot is its own (x_n, q), i.e. bounce-back. The reads are gathers, a node at a time;
+      with ``prefetch`` a node first asks for the lines that the node ``PREFETCH_AHEAD`` nodes ahead
       reads: along the ``LEADING`` links, whose reads land first in the next x plane, and in
       float64 along all the others too (the hardware prefetchers do not follow the blocked rows;
       on the 128^3 packing, against no prefetch: 1.5-1.8x in float64 with all 18 links, 1.2-1.5x
