@@ -203,15 +203,16 @@ assert all(OPPOSITE[2 * k + 1] == 2 * k + 2 for k in range(9))  # E lists each p
 #: A word's low half, and the shift to its high half (uint64 constants: numba would turn a mix of
 #: uint64 and an int64 literal into float64)
 M32, S32 = np.uint64(0xFFFFFFFF), np.uint64(32)
+#: The word of q's slot in a row of the slot table, and the shift of its half (0 low, 32 high)
+SLOT_WORD = np.array([9] + [(q - 1) // 2 for q in range(1, 19)], dtype=np.int64)
+SLOT_SHIFT = np.array([0] + [0 if q % 2 else 32 for q in range(1, 19)], dtype=np.uint64)
 
 
 def _slot(node: str, q: int) -> str:
     """Expression of the slot (a flat index) that ``node`` reads and rewrites along ``q`` in an odd
     step: a half of its word in the slot table (the generated module defines :data:`M32` and
     :data:`S32`)."""
-    if q == 0:
-        return f"(slot[{node}, 9] & M32)"
-    return f"(slot[{node}, {(q - 1) // 2}] {'& M32' if q % 2 else '>> S32'})"
+    return f"(slot[{node}, {SLOT_WORD[q]}] {'>> S32' if SLOT_SHIFT[q] else '& M32'})"
 
 
 def _constants(array: str) -> list:
@@ -477,10 +478,7 @@ def slot_table(code, opposite):  # pragma: no cover - compiled
                 flat = (s >> _SHIFT) * ROW + opposite[q] * LANES + (s & (LANES - 1))
             else:
                 flat = (n >> _SHIFT) * ROW + q * LANES + (n & (LANES - 1))
-            if q > 0 and q % 2 == 0:
-                slot[n, (q - 1) // 2] |= np.uint64(flat) << S32
-            else:
-                slot[n, 9 if q == 0 else (q - 1) // 2] |= np.uint64(flat)
+            slot[n, SLOT_WORD[q]] |= np.uint64(flat) << SLOT_SHIFT[q]
     return slot
 
 
