@@ -203,6 +203,12 @@ assert all(OPPOSITE[2 * k + 1] == 2 * k + 2 for k in range(9))  # E lists each p
 #: A word's low half, and the shift to its high half (uint64 constants: numba would turn a mix of
 #: uint64 and an int64 literal into float64)
 M32, S32 = np.uint64(0xFFFFFFFF), np.uint64(32)
+#: The uint64 constants of the generated steps, whose block and node indices are unsigned so that numba
+#: emits no negative-index wraparound for them: defined in the generated module and in the namespace of
+#: :func:`compile_source`. ``U1`` and ``ULANES`` are 1 and ``LANES``, ``UAHEAD`` ``PREFETCH_AHEAD``,
+#: ``U40`` the shift of the even step's ``again``.
+UNSIGNED = {"M32": M32, "S32": S32, "U1": np.uint64(1), "ULANES": np.uint64(LANES),
+            "UAHEAD": np.uint64(PREFETCH_AHEAD), "U40": np.uint64(40)}
 #: The word of q's slot in a row of the slot table, and the shift of its half (0 low, 32 high)
 SLOT_WORD = np.array([9] + [(q - 1) // 2 for q in range(1, 19)], dtype=np.int64)
 SLOT_SHIFT = np.array([0] + [0 if q % 2 else 32 for q in range(1, 19)], dtype=np.uint64)
@@ -318,7 +324,7 @@ def _links(block: str, sign: str, indent: str = "        ") -> list:
     for node n and writes its new h~_q(n): (n, qbar) in an even step, (x_n + e_q, q) in an odd one
     (:func:`behind_slots`). Before the collision that slot holds h~_qbar(x_n + e_q), the CLI rule's
     far value."""
-    return [f"{indent}for l in range(block_first[{block}], block_first[{block} + 1]):",
+    return [f"{indent}for l in range(block_first[{block}], block_first[{block} + U1]):",
             f"{indent}    a = at[l]",
             f"{indent}    flat[a] {sign}= kappa[l] * flat[behind[l]]"]
 
@@ -362,15 +368,17 @@ def _inplace_source(odd: bool, interpolated: bool, prefetch: bool = True, collid
     if odd or interpolated:
         lines.append("    flat = h.reshape(-1)")
     if odd and prefetch:
-        lines.append("    last = h.shape[0] * LANES - 1")
-    lines.append("    for b in range(start, stop):")
+        lines.append("    last = np.uint64(h.shape[0] * LANES - 1)")
+    # unsigned block and node indices (every constant they meet is one of UNSIGNED): with signed ones
+    # numba checks each index into h and slot for a negative value
+    lines.append("    for b in range(np.uint64(start), np.uint64(stop)):")
     if interpolated:
         lines += _links("b", "+")
     relax = _relax if collide else _move
     if odd:
-        lines.append("        for n in range(b * LANES, b * LANES + LANES):")
+        lines.append("        for n in range(b * ULANES, b * ULANES + ULANES):")
         if prefetch:
-            ahead = f"min(n + {PREFETCH_AHEAD}, last)"
+            ahead = "min(n + UAHEAD, last)"
             lines += [f"            prefetch_at(flat, {_slot(ahead, q)})" for q in LEADING]
             lines += [f"            prefetch_at_float64(flat, {_slot(ahead, q)})" for q in TRAILING]
         # the slot table is read again for every access: between the stores LLVM must load it anew,
@@ -381,7 +389,7 @@ def _inplace_source(odd: bool, interpolated: bool, prefetch: bool = True, collid
     else:
         # `again` is b (b < 2**30), written so that LLVM cannot prove it: it then reads each pair a
         # second time rather than keep the first pass's values of all four lanes in registers
-        lines.append("        again = b + (b >> 40)")
+        lines.append("        again = b + (b >> U40)")
         lines += relax(lambda q, lane, again: f"h[{'again' if again else 'b'}, {q * LANES + lane}]",
                        lambda q, lane, value: f"h[again, {OPPOSITE[q] * LANES + lane}] = {value}",
                        lanes=range(LANES))
@@ -441,7 +449,7 @@ def _module_source() -> str:
             'multiscale.lbm._generated_lbm_trt (do not edit: rewritten when the generator changes)."""\n\n'
             'import numba as nb\nimport numpy as np\n\n'
             'from multiscale.lbm._intrinsics import prefetch_at, prefetch_at_float64\n\n'
-            f'LANES = {LANES}\nM32 = np.uint64({int(M32)})\nS32 = np.uint64({int(S32)})\n')
+            f'LANES = {LANES}\n' + "".join(f"{name} = np.uint64({int(value)})\n" for name, value in UNSIGNED.items()))
     # numba's cache does not see a change of the intrinsics' code generation: their hash in the
     # text names a new file, hence a new cache entry
     digest = hashlib.sha256(Path(_intrinsics.__file__).read_bytes()).hexdigest()[:16]
@@ -558,8 +566,8 @@ def compile_source(source: str, name: str, parallel: bool = False):
     Parameters
     ----------
     source : str
-        Text of the function, which may use ``nb``, ``LANES``, ``M32``, ``S32`` and the prefetch
-        intrinsics.
+        Text of the function, which may use ``nb``, ``np``, ``LANES``, the constants of
+        :data:`UNSIGNED` and the prefetch intrinsics.
     name : str
         The function's name in ``source``.
     parallel : bool
@@ -569,7 +577,7 @@ def compile_source(source: str, name: str, parallel: bool = False):
     -------
     numba dispatcher
     """
-    namespace = {"nb": nb, "LANES": LANES, "M32": M32, "S32": S32, "prefetch_row": _intrinsics.prefetch_row,
+    namespace = {"nb": nb, "np": np, "LANES": LANES, **UNSIGNED, "prefetch_row": _intrinsics.prefetch_row,
                  "prefetch_at": _intrinsics.prefetch_at, "prefetch_at_float64": _intrinsics.prefetch_at_float64}
     exec(source, namespace)  # noqa: S102 - this module's generator
     return nb.njit(parallel=parallel, **STEP_OPTIONS)(namespace[name])
