@@ -52,12 +52,12 @@ def references() -> dict:
 def streamed(h: np.ndarray, lattice: _Lattice) -> np.ndarray:
     """What the in-place array holds after an even number of steps, from the pull step's
     post-collision ``h``: the populations streamed to each node, the bounce-back value at a wall
-    link, less kappa h~_q(n) at an interpolated one (``_kernels._inplace_source``)."""
+    link, the CLI value at an interpolated one (``_kernels._inplace_source``)."""
     src, nodes, q = lattice.src, np.arange(lattice.nodes)[:, None], np.arange(19)[None, :]
     fluid = src >= 0
     out = np.where(fluid, h[np.where(fluid, src, nodes), q], h[nodes, K.OPPOSITE[q]])
     nodes, q = lattice.link_nodes, lattice.link
-    out[nodes, q] -= lattice.kappa.astype(h.dtype) * h[nodes, q]
+    out[nodes, q] += lattice.kappa.astype(h.dtype) * (h[lattice.far, K.OPPOSITE[q]] - h[nodes, q])
     return out
 
 

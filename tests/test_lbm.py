@@ -515,7 +515,7 @@ def _pull_reference(interpolated: bool):
 
 @pytest.mark.parametrize("interpolated", [False, True])
 def test_inplace_steps_match_the_two_array_pull_step(interpolated):
-    # the in-place (AA) steps rewrite one array in a swapped layout every other step, and fold the
+    # the in-place (AA) steps rewrite one array in a swapped layout every other step, and put the
     # CLI rule into the bounce-back slots; after 2, 3 and 8 steps they must hold what the textbook
     # two-array pull step (collide(stream(h))) computes, to round-off (fastmath orders each kernel's
     # float operations its own way), from the same random populations, in both layouts
@@ -534,7 +534,8 @@ def test_inplace_steps_match_the_two_array_pull_step(interpolated):
             out = h[:, opposite]
         else:
             out = np.where(fluid, h[np.where(fluid, src, nodes), q], h[nodes, opposite[q]])
-        out[cli_nodes, cli_q] -= lattice.kappa * h[cli_nodes, cli_q]  # bounce-back slots less kappa h~_q
+        # the CLI rule at the interpolated links' bounce-back slots
+        out[cli_nodes, cli_q] += lattice.kappa * (h[lattice.far, opposite[cli_q]] - h[cli_nodes, cli_q])
         return out
 
     walls = (src, *pull_tables(lattice)) if interpolated else (src,)

@@ -318,15 +318,13 @@ def _pull_source(interpolated: bool) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _links(block: str, sign: str, indent: str = "        ") -> list:
-    """The CLI halves of the interpolated links of ``block`` (see :func:`_inplace_source`): slot
-    ``at[l]`` = (n, q) += or -= kappa times the slot ``behind[l]``, where the step reads h_qbar
-    for node n and writes its new h~_q(n): (n, qbar) in an even step, (x_n + e_q, q) in an odd one
-    (:func:`behind_slots`). Before the collision that slot holds h~_qbar(x_n + e_q), the CLI rule's
-    far value."""
-    return [f"{indent}for l in range(block_first[{block}], block_first[{block} + U1]):",
-            f"{indent}    a = at[l]",
-            f"{indent}    flat[a] {sign}= kappa[l] * flat[behind[l]]"]
+def _links(block: str, indent: str = "        ") -> list:
+    """The CLI updates done at the end of ``block`` (see :func:`_inplace_source`): for the links
+    ``done_first[b] .. done_first[b + 1] - 1``, whose node n and far node x_n + e_q have both collided
+    by then, slot ``at[l]`` = (n, q), which holds n's new h~_qbar, += kappa (the slot ``far[l]``, the
+    far node's new h~_qbar, less the slot ``own[l]``, n's new h~_q) (:func:`behind_slots`)."""
+    return [f"{indent}for l in range(done_first[{block}], done_first[{block} + U1]):",
+            f"{indent}    flat[at[l]] += kappa[l] * (flat[far[l]] - flat[own[l]])"]
 
 
 def _inplace_source(odd: bool, interpolated: bool, prefetch: bool = True, collide: bool = True) -> str:
@@ -352,18 +350,22 @@ def _inplace_source(odd: bool, interpolated: bool, prefetch: bool = True, collid
     float64 node-step against the two-array pull step's 528 (its write also reads, write-allocate).
 
     With CLI walls (``interpolated``) the bounce-back slot (x_n, q) of an interpolated link
-    l (flat slot ``at[l]``; a block's links are ``block_first[b] .. block_first[b + 1] - 1``)
-    carries the rule of :func:`boundary_links`, h_q(n) = h~_qbar(n) + kappa (h~_qbar(x_n + e_q) -
-    h~_q(n)), in two halves: after its collision node n subtracts kappa
-    h~_q(n), its own new value, from the h~_qbar(n) it put in that slot, and before the next
-    collision adds kappa h~_qbar(x_n + e_q) (the slot ``behind[l]``, :func:`behind_slots`, this
-    step's row of the table). Both slots belong to node n alone in a step, so a block applies its
-    links' halves before and after its collisions.
+    l (flat slot ``at[l]``) gets the rule of :func:`boundary_links`, h_q(n) = h~_qbar(n) + kappa
+    (h~_qbar(x_n + e_q) - h~_q(n)), from three post-collision values of the step, in one update at
+    the end of the block where node n and its far node x_n + e_q have both collided (the links
+    ``done_first[b] .. done_first[b + 1] - 1``, :func:`_links`; :func:`merged_links` orders them).
+    The three slots belong to n or to its far node alone in a step, so no other node reads or
+    writes them in between, and after each step the array holds what the next step collides (the
+    CLI values included). A link whose two nodes lie in the ranges of two threads is left to
+    :func:`cli_links` after the step. Against the two halves of the links before and after each
+    block's collisions (10 loads and 2 stores a link and step, now 7 and 1): the sub-voxel steps
+    1.05-1.08x as fast in float64 and 1.12-1.14x in float32 (one thread, the paper's and the demo's
+    DEM cells; README, "LBM kernel speed").
 
     ``collide=False`` leaves the collision out (:func:`_move`): the benchmarks' move ceiling.
     """
     name = ("trt_odd" if odd else "trt_even") + ("_interpolated" if interpolated else "")
-    arguments = "h" + (", slot" if odd else "") + (", block_first, at, behind, kappa" if interpolated else "")
+    arguments = "h" + (", slot" if odd else "") + (", done_first, at, own, far, kappa" if interpolated else "")
     lines = [f"def {name}({arguments}, omega_plus, omega_minus, force, start, stop):", *_constants("h")]
     if odd or interpolated:
         lines.append("    flat = h.reshape(-1)")
@@ -372,8 +374,6 @@ def _inplace_source(odd: bool, interpolated: bool, prefetch: bool = True, collid
     # unsigned block and node indices (every constant they meet is one of UNSIGNED): with signed ones
     # numba checks each index into h and slot for a negative value
     lines.append("    for b in range(np.uint64(start), np.uint64(stop)):")
-    if interpolated:
-        lines += _links("b", "+")
     relax = _relax if collide else _move
     if odd:
         lines.append("        for n in range(b * ULANES, b * ULANES + ULANES):")
@@ -393,8 +393,8 @@ def _inplace_source(odd: bool, interpolated: bool, prefetch: bool = True, collid
         lines += relax(lambda q, lane, again: f"h[{'again' if again else 'b'}, {q * LANES + lane}]",
                        lambda q, lane, value: f"h[again, {OPPOSITE[q] * LANES + lane}] = {value}",
                        lanes=range(LANES))
-    if interpolated:  # the new h~_q(n) went where h_qbar was read, the slot behind[l]
-        lines += _links("b", "-")
+    if interpolated:
+        lines += _links("b")
     return "\n".join(lines) + "\n"
 
 
@@ -404,9 +404,8 @@ def _moments_source() -> str:
     stored unless ``field`` has rows (a check, one pass per time level, cost 1.6 node-major time
     steps on the demo's and the paper's DEM cells; not re-measured with the blocked layout)."""
     lines = [
-        "def velocity_moments(h, swapped, slot, first, link, kappa, behind, e, force, partial, field):",
+        "def velocity_moments(h, swapped, slot, n_nodes, force, partial, field):",
         "    flat = h.reshape(-1)",
-        "    n_nodes = first.shape[0] - 1",
         "    chunk = (n_nodes + partial.shape[0] - 1) // partial.shape[0]",
         "    keep = field.shape[0] > 0",
         "    for c in nb.prange(partial.shape[0]):",
@@ -421,12 +420,6 @@ def _moments_source() -> str:
         terms = [("+" if E[q, d] > 0 else "-") + f" h{q}" for q in range(1, 19) if E[q, d] != 0]
         lines.append(f"            u{axis} = 0.5 * force[{d}] + float(" + " ".join(terms).removeprefix("+ ") + ")")
     lines += [
-        "            for l in range(first[n], first[n + 1]):  # the CLI terms the next step adds",
-        "                q = link[l]",
-        "                term = float(kappa[l] * flat[behind[l]])",
-        "                ux += e[q, 0] * term",
-        "                uy += e[q, 1] * term",
-        "                uz += e[q, 2] * term",
         "            sx += ux",
         "            sy += uy",
         "            sz += uz",
@@ -511,8 +504,9 @@ def flat_slots(nodes: np.ndarray, q: np.ndarray) -> np.ndarray:
 
 def behind_slots(nodes: np.ndarray, q: np.ndarray, far: np.ndarray) -> np.ndarray:
     """(2, L) uint32: for the interpolated links (n, q) whose fluid node x_n + e_q is ``far``, the
-    flat slot whose value the CLI halves multiply by kappa, in an even step (row 0: (n, qbar)) and
-    an odd one (row 1: (far, q)); see :func:`_inplace_source`. A table instead of index arithmetic
+    flat slots (n, qbar) (row 0) and (far, q) (row 1). An even step puts n's new h~_q in the first and
+    the far node's new h~_qbar in the second, an odd step the other way round: the two values of the
+    CLI update (:func:`_links`). A table instead of index arithmetic
     in the steps ran the sub-voxel even step 0.86x and the odd 0.79x as long (one thread, float64,
     a cell of the paper's last snapshot; README, "LBM kernel speed").
 
@@ -526,6 +520,50 @@ def behind_slots(nodes: np.ndarray, q: np.ndarray, far: np.ndarray) -> np.ndarra
     """
     q = np.asarray(q, dtype=np.int64)
     return np.stack([flat_slots(nodes, OPPOSITE[q]), flat_slots(far, q)]).astype(np.uint32)
+
+
+def merged_links(node: np.ndarray, far: np.ndarray, bounds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The order in which the in-place steps update the CLI links (see :func:`_inplace_source`), for
+    the threads' ranges of blocks ``bounds`` (``bounds[i] .. bounds[i + 1] - 1`` on thread i).
+
+    A link is done at the end of the block of its node or of its far node, whichever comes later,
+    by the thread of that block; a link whose two blocks lie in two threads' ranges is done after
+    the step by :func:`cli_links`.
+
+    Parameters
+    ----------
+    node, far : ndarray of int
+        (L,) each link's node n and far node x_n + e_q.
+    bounds : ndarray of int
+        (threads + 1,) the ranges' first blocks, then the number of blocks.
+
+    Returns
+    -------
+    order : ndarray of int64
+        (L,) the links in the order of their updates, the ranges' crossing links last.
+    done_first : ndarray of uint64
+        (blocks + 2,) the links done at the end of block b are ``order[done_first[b] .. done_first[b + 1] - 1]``;
+        the crossing links ``done_first[blocks] .. L - 1``.
+
+    Examples
+    --------
+    Two links, from node 0 to far node 9 (blocks 0 and 2) and from node 5 to 4 (both in block 1), on
+    one thread and on two, whose ranges are blocks 0-1 and 2:
+
+    >>> order, first = merged_links(np.array([0, 5]), np.array([9, 4]), np.array([0, 3]))
+    >>> order.tolist(), first.tolist()
+    ([1, 0], [0, 0, 1, 2, 2])
+    >>> order, first = merged_links(np.array([0, 5]), np.array([9, 4]), np.array([0, 2, 3]))
+    >>> order.tolist(), first.tolist()
+    ([1, 0], [0, 0, 1, 1, 2])
+    """
+    blocks = int(bounds[-1])
+    low = np.minimum(node, far) // LANES
+    done = np.maximum(node, far) // LANES
+    crossing = np.searchsorted(bounds, low, side="right") != np.searchsorted(bounds, done, side="right")
+    key = np.where(crossing, blocks, done)
+    order = np.argsort(key, kind="stable")
+    return order, np.searchsorted(key[order], np.arange(blocks + 2)).astype(np.uint64)
 
 
 _namespace = load_generated("lbm_trt", _module_source())
@@ -552,6 +590,17 @@ trt_odd_interpolated = _compile_step(_namespace["trt_odd_interpolated"])
 #: the step of each (interpolated walls, odd step)
 STEPS = {(False, False): trt_even, (False, True): trt_odd,
          (True, False): trt_even_interpolated, (True, True): trt_odd_interpolated}
+
+
+@_compile_step
+def cli_links(h, at, own, far, kappa, first):  # pragma: no cover - compiled
+    """The CLI updates of :func:`_links` for the links ``first .. len(at) - 1`` of a step (those whose
+    node and far node lie in two threads' ranges), after the step."""
+    flat = h.reshape(-1)
+    for l in range(first, at.shape[0]):
+        flat[at[l]] += kappa[l] * (flat[far[l]] - flat[own[l]])
+
+
 #: ``partial[c] = (sum u_x, sum u_y, sum u_z, max |u|^2)`` over chunk c of the nodes, u the velocity
 #: of the populations in ``h`` that the next step collides (``swapped``: the next step is odd);
 #: float64 sums whatever the precision; u itself in ``field[n]`` if ``field`` has rows.
@@ -606,12 +655,10 @@ def compile_jobs(precision: str, interpolated: bool) -> list:
     h = np.zeros((1, ROW), dtype=dt)
     code = np.full((1, 19), -1, dtype=np.int32)  # one node, every link a wall
     slot = np.zeros((LANES, SLOT_WORDS), dtype=np.uint64)
-    first, block_first = np.zeros(2, dtype=np.int32), np.zeros(2, dtype=np.uint64)
-    at, link = np.zeros(0, dtype=np.uint32), np.zeros(0, dtype=np.int8)
-    kappa, behind = np.zeros(0, dtype=dt), np.zeros(0, dtype=np.uint32)
+    done_first, at, kappa = np.zeros(2, dtype=np.uint64), np.zeros(0, dtype=np.uint32), np.zeros(0, dtype=dt)
     force, partial, field = np.zeros(3), np.zeros((64, 4)), np.zeros((0, 3))
     coords, shape = np.zeros((1, 3), dtype=np.int32), np.ones(3, dtype=np.int64)
-    links = (block_first, at, behind, kappa) if interpolated else ()
+    links = (done_first, at, at, at, kappa) if interpolated else ()
     even = lambda: STEPS[interpolated, False](h, *links, 1.0, 1.0, force, 0, 1)  # noqa: E731
     odd = lambda: STEPS[interpolated, True](h, slot, *links, 1.0, 1.0, force, 0, 1)  # noqa: E731
     # compile seconds on an empty cache (one process, sub-voxel set): even 3.1-3.2, check 1.7,
@@ -619,7 +666,7 @@ def compile_jobs(precision: str, interpolated: bool) -> list:
     # (make demo) compile 4.8-5.1 and 5.0-5.1 s each, round robin (5.7-5.8 and 4.8-5.2 costliest
     # first), three ranks 5.2 s at most
     return [even,
-            lambda: velocity_moments(h, True, slot, first, link, kappa, behind, E, force, partial, field),
+            lambda: velocity_moments(h, True, slot, 1, force, partial, field),
             lambda: wrap_labels(code, E, coords, shape),
             lambda: source_table(np.zeros((1, 1, 1), dtype=np.int32), coords, E),
             lambda: node_index(np.ones((1, 1, 1), dtype=np.bool_)),

@@ -158,13 +158,10 @@ class _Lattice:
     slot: np.ndarray
     # the interpolated (CLI) wall links l, by node then q (see _kernels.boundary_links)
     first: np.ndarray  # (N + 1,) int32: node n's links are first[n] .. first[n + 1] - 1
-    # (blocks + 1,) uint64: block b's links are block_first[b] .. block_first[b + 1] - 1 (unsigned, so that
-    # the link loops index without numba's negative-index check: 10 instructions a link instead of 22)
-    block_first: np.ndarray
     at: np.ndarray  # (L,) uint32: the flat slot (n, q) of the link in the blocked population array
     link: np.ndarray  # (L,) int8: the link's q (the wall lies at x_n - e_q)
     kappa: np.ndarray  # (L,) CLI coefficient, not 0
-    behind: np.ndarray  # (2, L) uint32: the slot of the CLI term in an even (row 0) and an odd step
+    behind: np.ndarray  # (2, L) uint32: the slots (n, qbar) and (far, q) of the CLI update (K.behind_slots)
 
     @property
     def interpolated(self) -> bool:
@@ -202,9 +199,8 @@ class _Lattice:
         nodes, q = nodes[cli], q[cli]
         first = np.searchsorted(nodes, np.arange(len(coords) + 1)).astype(np.int32)
         slot = K.slot_table(code, K.OPPOSITE)
-        block_first = first[np.minimum(np.arange(len(slot) // K.LANES + 1) * K.LANES, len(coords))].astype(np.uint64)
         far = code[nodes, K.OPPOSITE[q]].astype(np.int32)
-        return cls(fluid.shape, coords, code, slot, first, block_first, K.flat_slots(nodes, q).astype(np.uint32),
+        return cls(fluid.shape, coords, code, slot, first, K.flat_slots(nodes, q).astype(np.uint32),
                    q.astype(np.int8), kappa[cli], K.behind_slots(nodes, q, far))
 
     @property
@@ -242,9 +238,8 @@ class _Flow:
     ``h`` holds one time level, in blocks of ``LANES`` nodes (``h[b, q * LANES + l]``, see
     :mod:`multiscale.lbm._kernels`): after an odd step (or at rest) each node's slots hold the
     populations streamed to it (the natural layout); after an even step they hold the node's
-    post-collision populations with q and qbar swapped. The bounce-back slot of an interpolated
-    wall link holds its CLI value less the term the next step adds. :meth:`populations` gives
-    the array node-major.
+    post-collision populations with q and qbar swapped; the bounce-back slot of an interpolated
+    wall link holds its CLI value in both. :meth:`populations` gives the array node-major.
     """
 
     def __init__(self, lattice: _Lattice, axis: int, tau: float, magic: float, dtype, keep_velocity: bool = False):
@@ -266,16 +261,11 @@ class _Flow:
         rows = lattice.nodes if keep_velocity else 0
         self.fields = (np.zeros((rows, 3)), np.zeros((rows, 3)))
         self.rescales = 0
+        self._links = {}  # the CLI links' tables by thread count (see _link_tables)
 
     def start(self, h: np.ndarray) -> None:
-        """Start from the populations ``h`` (N, 19) that the next step collides, e.g. an equilibrium.
-
-        The bounce-back slot of each interpolated wall link (n, q) gets h[n, q] - kappa h[n, qbar], to
-        which the step adds kappa h[n, qbar] back."""
-        nodes, q = self.lattice.link_nodes, self.lattice.link
-        h = np.array(h, dtype=self.dtype)
-        h[nodes, q] -= self.kappa * h[nodes, K.OPPOSITE[q]]
-        self.h[:] = K.to_blocks(h)
+        """Start from the populations ``h`` (N, 19) that the next step collides, e.g. an equilibrium."""
+        self.h[:] = K.to_blocks(np.asarray(h, dtype=self.dtype))
         self.swapped = False
 
     def populations(self) -> np.ndarray:
@@ -283,14 +273,38 @@ class _Flow:
         each row is the node's post-collision populations with q and qbar swapped."""
         return K.from_blocks(self.h, self.lattice.nodes)
 
-    def _kernel(self) -> tuple:
-        """The kernel of the next step (from ``steps``) and its arguments before the node range."""
+    def _link_tables(self, bounds: np.ndarray) -> tuple:
+        """The CLI links in the order the steps update them on the threads' ranges of blocks ``bounds``
+        (:func:`multiscale.lbm._kernels.merged_links`): done_first, at, own and far (by step parity) and
+        kappa, then the first of the links that cross two ranges."""
+        threads = len(bounds) - 1
+        if threads not in self._links:
+            lattice = self.lattice
+            order, done_first = K.merged_links(lattice.link_nodes, lattice.far, bounds)
+            # a step of parity s finds n's new h~_q at behind[s] and the far node's new h~_qbar at behind[1 - s]
+            own = np.ascontiguousarray(lattice.behind[:, order])  # rows C-contiguous, as the kernels were compiled
+            self._links[threads] = (done_first, lattice.at[order], own, own[::-1].copy(), self.kappa[order],
+                                    int(done_first[-2]))
+        return self._links[threads]
+
+    def _kernel(self, bounds: np.ndarray) -> tuple:
+        """The kernel of the next step (from ``steps``) and its arguments before the block range."""
         lattice = self.lattice
         head = (self.h, lattice.slot) if self.swapped else (self.h,)
-        behind = lattice.behind[int(self.swapped)]
-        links = (lattice.block_first, lattice.at, behind, self.kappa) if lattice.interpolated else ()
+        links = ()
+        if lattice.interpolated:
+            done_first, at, own, far, kappa, _ = self._link_tables(bounds)
+            s = int(self.swapped)
+            links = (done_first, at, own[s], far[s], kappa)
         return self.steps[lattice.interpolated, self.swapped], (*head, *links, self.omega_plus, self.omega_minus,
                                                                  self.force)
+
+    def _crossing_links(self, bounds: np.ndarray) -> None:
+        """The CLI updates of the step just run that its threads left (links across two ranges)."""
+        if self.lattice.interpolated:
+            _, at, own, far, kappa, first = self._link_tables(bounds)
+            s = int(self.swapped)
+            K.cli_links(self.h, at, own[s], far[s], kappa, first)
 
     def advance(self, steps: int) -> float:
         """``steps`` time steps on numba's thread count (``numba.get_num_threads()``, each thread a
@@ -298,25 +312,25 @@ class _Flow:
         start = time.perf_counter()
         blocks = self.lattice.blocks
         threads = max(1, min(numba.get_num_threads(), self.lattice.nodes // MIN_NODES_PER_THREAD))
-        if threads == 1:
+        bounds = np.linspace(0, blocks, threads + 1).astype(np.int64)
+        if threads == 1:  # no link crosses two ranges
             for _ in range(steps):
-                kernel, arguments = self._kernel()
+                kernel, arguments = self._kernel(bounds)
                 kernel(*arguments, 0, blocks)
                 self.swapped = not self.swapped
             return time.perf_counter() - start
-        bounds = np.linspace(0, blocks, threads + 1).astype(np.int64)
         with ThreadPoolExecutor(threads) as pool:
             for _ in range(steps):
-                kernel, arguments = self._kernel()
+                kernel, arguments = self._kernel(bounds)
                 # a step ends when all its ranges have: the next one reads what they wrote
                 list(pool.map(lambda i: kernel(*arguments, bounds[i], bounds[i + 1]), range(threads)))
+                self._crossing_links(bounds)
                 self.swapped = not self.swapped
         return time.perf_counter() - start
 
     def _moments(self, field: np.ndarray) -> tuple[np.ndarray, float]:
         lattice = self.lattice
-        K.velocity_moments(self.h, self.swapped, lattice.slot, lattice.first, lattice.link, self.kappa,
-                           lattice.behind[int(self.swapped)], K.E, self.force, self.partial, field)
+        K.velocity_moments(self.h, self.swapped, lattice.slot, lattice.nodes, self.force, self.partial, field)
         return self.partial[:, :3].sum(axis=0), float(self.partial[:, 3].max())
 
     def window(self, steps: int) -> tuple[float, np.ndarray, float]:
