@@ -359,7 +359,7 @@ def _inplace_source(odd: bool, interpolated: bool, prefetch: bool = True, collid
     CLI values included). A link whose two nodes lie in the ranges of two threads is left to
     :func:`cli_links` after the step. Against the two halves of the links before and after each
     block's collisions (10 loads and 2 stores a link and step, now 7 and 1): the sub-voxel steps
-    1.05-1.08x as fast in float64 and 1.12-1.14x in float32 (one thread, the paper's and the demo's
+    1.05-1.10x as fast in float64 and 1.10-1.14x in float32 (one thread, the paper's and the demo's
     DEM cells; README, "LBM kernel speed").
 
     ``collide=False`` leaves the collision out (:func:`_move`): the benchmarks' move ceiling.
