@@ -340,8 +340,11 @@ def test_liggghts_error_in_process_names_the_deck_line(tmp_path):
     result = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, errors="replace",
                             env={**__import__("os").environ, "PYTHONPATH": str(ROOT)}, timeout=120)
     assert result.returncode == 1, result.stderr
-    last = result.stderr.strip().splitlines()[-1]
-    assert "DemError: LIGGGHTS stops this process in in.shear: ERROR" in last
+    # the last log record: OpenMPI may print a banner of its own after it (seen once in .ci/run, at 11eb975)
+    levels = ("INFO", "WARNING", "CRITICAL")
+    records = [line for line in result.stderr.splitlines() if line.split(":", 1)[0] in levels]
+    last = records[-1] if records else ""
+    assert "DemError: LIGGGHTS stops this process in in.shear: ERROR" in last, result.stderr[-3000:]
     assert "in.shear line 29: read_data" in last or "at in.shear line" in last
     assert "collision detected" not in result.stderr  # the second instance's noise is filtered
 
