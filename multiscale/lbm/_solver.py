@@ -275,16 +275,15 @@ class _Flow:
 
     def _link_tables(self, bounds: np.ndarray) -> tuple:
         """The CLI links in the order the steps update them on the threads' ranges of blocks ``bounds``
-        (:func:`multiscale.lbm._kernels.merged_links`): done_first, at, own and far (by step parity) and
-        kappa, then the first of the links that cross two ranges."""
+        (:func:`multiscale.lbm._kernels.merged_links`): done_first, at, the two rows of ``behind``, kappa,
+        then the first of the links that cross two ranges. A step of parity s finds n's new h~_q at
+        row s and the far node's new h~_qbar at row 1 - s."""
         threads = len(bounds) - 1
         if threads not in self._links:
             lattice = self.lattice
             order, done_first = K.merged_links(lattice.link_nodes, lattice.far, bounds)
-            # a step of parity s finds n's new h~_q at behind[s] and the far node's new h~_qbar at behind[1 - s]
-            own = np.ascontiguousarray(lattice.behind[:, order])  # rows C-contiguous, as the kernels were compiled
-            self._links[threads] = (done_first, lattice.at[order], own, own[::-1].copy(), self.kappa[order],
-                                    int(done_first[-2]))
+            behind = np.ascontiguousarray(lattice.behind[:, order])  # rows C-contiguous, as the kernels were compiled
+            self._links[threads] = (done_first, lattice.at[order], behind, self.kappa[order], int(done_first[-2]))
         return self._links[threads]
 
     def _kernel(self, bounds: np.ndarray) -> tuple:
@@ -293,18 +292,18 @@ class _Flow:
         head = (self.h, lattice.slot) if self.swapped else (self.h,)
         links = ()
         if lattice.interpolated:
-            done_first, at, own, far, kappa, _ = self._link_tables(bounds)
+            done_first, at, behind, kappa, _ = self._link_tables(bounds)
             s = int(self.swapped)
-            links = (done_first, at, own[s], far[s], kappa)
+            links = (done_first, at, behind[s], behind[1 - s], kappa)
         return self.steps[lattice.interpolated, self.swapped], (*head, *links, self.omega_plus, self.omega_minus,
                                                                  self.force)
 
     def _crossing_links(self, bounds: np.ndarray) -> None:
         """The CLI updates of the step just run that its threads left (links across two ranges)."""
         if self.lattice.interpolated:
-            _, at, own, far, kappa, first = self._link_tables(bounds)
+            _, at, behind, kappa, first = self._link_tables(bounds)
             s = int(self.swapped)
-            K.cli_links(self.h, at, own[s], far[s], kappa, first)
+            K.cli_links(self.h, at, behind[s], behind[1 - s], kappa, first)
 
     def advance(self, steps: int) -> float:
         """``steps`` time steps on numba's thread count (``numba.get_num_threads()``, each thread a
