@@ -88,8 +88,7 @@ class Progress:
         fast = int(self.vars.get("fast_steps", 0))
         target = float(self.vars["p_target"])
         if self.step <= fast:
-            self.phase, self.total = "packing: fast compaction", fast
-            self.detail = f"step {self.step} of {fast}"
+            self.phase, self.total, self.detail = "packing: fast compaction", fast, ""
             return
         done = [m for m in self.markers if m.startswith("MULTISCALE compacted")]
         self.phase = "packing: servo with friction" if done else "packing: servo, frictionless"
@@ -145,7 +144,7 @@ class _Watcher(threading.Thread):
         self.start_time = time.monotonic()
 
     def run(self) -> None:
-        last_step, last_time, last_line, rate = 0, self.start_time, self.start_time, 0.0
+        last_step, last_line, rate = 0, self.start_time, 0.0
         tick = 1.0 if self.bar is not None else self.interval
         while not self.done.wait(tick):
             p = self.progress
@@ -154,16 +153,17 @@ class _Watcher(threading.Thread):
             if now - last_line < self.interval and self.bar is None:
                 continue
             if p.step > last_step:
-                # the log grows a thermo line at a time (one per servo chunk, 20 s on the paper
-                # scene): between two, keep the last rate instead of showing 0 steps/s
-                rate = (p.step - last_step) / max(now - last_time, 1e-9)
-                last_step, last_time = p.step, now
+                # the deck's mean rate since it started: the log grows a thermo line at a time (every
+                # 10-20 s on the paper scene), so a rate between two polls would read 0 or jump 2x
+                rate = p.step / max(now - self.start_time, 1e-9)
+                last_step = p.step
             left = ""
             if p.total and rate > 0 and p.total > p.step:
                 left = f", about {_clock((p.total - p.step) / rate)} left"
             elif p.bound and rate > 0 and p.bound > p.step:
                 left = f", at most {_clock((p.bound - p.step) / rate)} left"
-            line = f"{p.phase}: {p.detail + ', ' if p.detail else ''}step {p.step}, {rate:.0f} steps/s{left}"
+            of = f" of {p.total}" if p.total else ""
+            line = f"{p.phase}: {p.detail + ', ' if p.detail else ''}step {p.step}{of}, {rate:.0f} steps/s{left}"
             if self.bar is not None:
                 self.bar.set_description_str(f"DEM {p.deck}", refresh=False)
                 self.bar.set_postfix_str(line, refresh=True)
