@@ -164,6 +164,8 @@ class _Watcher(threading.Thread):
                 left = f", at most {_clock((p.bound - p.step) / rate)} left"
             of = f" of {p.total}" if p.total else ""
             line = f"{p.phase}: {p.detail + ', ' if p.detail else ''}step {p.step}{of}, {rate:.0f} steps/s{left}"
+            if not p.step:  # LIGGGHTS still setting up (reading the data file, first neighbour lists)
+                line = p.phase
             if self.bar is not None:
                 self.bar.set_description_str(f"DEM {p.deck}", refresh=False)
                 self.bar.set_postfix_str(line, refresh=True)
