@@ -388,7 +388,6 @@ def test_progress_keeps_the_last_rate_between_two_thermo_lines(tmp_path, caplog,
     assert len(moving) >= 2 and rates[rates.index(moving[0]):] == moving, rates
 
 
-
 def test_progress_lines_name_the_step_once_and_wait_quietly_for_the_first(tmp_path, caplog, monkeypatch):
     import logging
 
@@ -399,15 +398,16 @@ def test_progress_lines_name_the_step_once_and_wait_quietly_for_the_first(tmp_pa
     monkeypatch.setenv("MULTISCALE_PROGRESS_SECONDS", "0.05")
     with caplog.at_level(logging.INFO, logger="multiscale.dem"):
         with _progress.watch("in.pack", tmp_path, {"fast_steps": 1000, "p_target": 1e5, "max_chunks": 10, "chunk": 100}):
-            time.sleep(0.2)
+            time.sleep(0.5)  # polls every 0.05 s: several before the first step, even on a loaded machine
             with open(log, "a") as f:
                 f.write("  500 400 1 0 1 5e3 5e3 0.1\n")
-            time.sleep(0.3)
+            time.sleep(0.5)
     lines = [m.removeprefix("DEM in.pack: ") for m in caplog.messages if not m.startswith("DEM in.pack: live log")]
     assert lines[0] == "starting", lines  # no "step 0, 0 steps/s" while LIGGGHTS sets up
     moving = [m for m in lines if m != "starting"]
     assert moving and all(m.startswith("packing: fast compaction: step 500 of 1000, ") for m in moving), moving
     assert all(" left" in m and m.count("step 500") == 1 for m in moving), moving
+
 
 # --------------------------------------------------------------------------- killing the job
 
