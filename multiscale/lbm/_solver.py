@@ -157,7 +157,7 @@ class _Lattice:
     # (blocks * LANES, 10) uint64: the flat slots a node reads and rewrites in an odd step, a pair a word
     slot: np.ndarray
     # the interpolated (CLI) wall links l, by node then q (see _kernels.boundary_links)
-    first: np.ndarray  # (N + 1,) int32: node n's links are first[n] .. first[n + 1] - 1
+    link_nodes: np.ndarray  # (L,) int64: the link's node n
     at: np.ndarray  # (L,) uint32: the flat slot (n, q) of the link in the blocked population array
     link: np.ndarray  # (L,) int8: the link's q (the wall lies at x_n - e_q)
     kappa: np.ndarray  # (L,) CLI coefficient, not 0
@@ -167,11 +167,6 @@ class _Lattice:
     def interpolated(self) -> bool:
         """Some wall link is not halfway."""
         return len(self.kappa) > 0
-
-    @property
-    def link_nodes(self) -> np.ndarray:
-        """(L,) the node of each interpolated link."""
-        return np.repeat(np.arange(self.nodes), np.diff(self.first))
 
     @property
     def far(self) -> np.ndarray:
@@ -197,10 +192,9 @@ class _Lattice:
         nodes, q = np.nonzero(code < 0)  # every wall link, in the table's numbering
         cli = kappa != 0
         nodes, q = nodes[cli], q[cli]
-        first = np.searchsorted(nodes, np.arange(len(coords) + 1)).astype(np.int32)
         slot = K.slot_table(code, K.OPPOSITE)
         far = code[nodes, K.OPPOSITE[q]].astype(np.int32)
-        return cls(fluid.shape, coords, code, slot, first, K.flat_slots(nodes, q).astype(np.uint32),
+        return cls(fluid.shape, coords, code, slot, nodes, K.flat_slots(nodes, q).astype(np.uint32),
                    q.astype(np.int8), kappa[cli], K.behind_slots(nodes, q, far))
 
     @property
