@@ -367,9 +367,10 @@ def test_progress_lines_from_the_files(tmp_path):
     assert q.detail == "strain 0.50 % of 1 %, snapshots 1/2"
 
 
-def test_progress_keeps_the_last_rate_between_two_thermo_lines(tmp_path, caplog, monkeypatch):
-    # the paper scene's log grows one thermo line per servo chunk (20 s), less often than a progress
-    # line (10 s): a progress line between two must not say 0 steps/s
+def _watched_pack_lines(tmp_path, caplog, monkeypatch, fast_steps, row, before, after):
+    """The progress lines (less the ``DEM in.pack: `` prefix and the live-log line) that
+    :func:`multiscale.dem._progress.watch` logs, polling every 0.05 s, for an in.pack log that gains
+    the thermo ``row`` ``before`` s after the watch starts and is watched ``after`` s more."""
     import logging
 
     from multiscale.dem import _progress
@@ -377,32 +378,28 @@ def test_progress_keeps_the_last_rate_between_two_thermo_lines(tmp_path, caplog,
     log = tmp_path / "in.pack.log"
     log.write_text("Step Atoms KinEng rke Volume c_p f_pavg v_calm_now\n")
     monkeypatch.setenv("MULTISCALE_PROGRESS_SECONDS", "0.05")
+    variables = {"fast_steps": fast_steps, "p_target": 1e5, "max_chunks": 10, "chunk": 100}
     with caplog.at_level(logging.INFO, logger="multiscale.dem"):
-        with _progress.watch("in.pack", tmp_path, {"fast_steps": 100, "p_target": 1e5, "max_chunks": 10, "chunk": 100}):
-            time.sleep(0.2)
+        with _progress.watch("in.pack", tmp_path, variables):
+            time.sleep(before)
             with open(log, "a") as f:
-                f.write("  1200 400 1 0 1 5e4 5e4 0.1\n")
-            time.sleep(0.6)
-    rates = [int(m.split(" steps/s")[0].rsplit(" ", 1)[1]) for m in caplog.messages if " steps/s" in m]
+                f.write(row + "\n")
+            time.sleep(after)
+    return [m.removeprefix("DEM in.pack: ") for m in caplog.messages if not m.startswith("DEM in.pack: live log")]
+
+
+def test_progress_keeps_the_last_rate_between_two_thermo_lines(tmp_path, caplog, monkeypatch):
+    # the paper scene's log grows one thermo line per servo chunk (20 s), less often than a progress
+    # line (10 s): a progress line between two must not say 0 steps/s
+    lines = _watched_pack_lines(tmp_path, caplog, monkeypatch, 100, "  1200 400 1 0 1 5e4 5e4 0.1", 0.2, 0.6)
+    rates = [int(m.split(" steps/s")[0].rsplit(" ", 1)[1]) for m in lines if " steps/s" in m]
     moving = [r for r in rates if r > 0]
     assert len(moving) >= 2 and rates[rates.index(moving[0]):] == moving, rates
 
 
 def test_progress_lines_name_the_step_once_and_wait_quietly_for_the_first(tmp_path, caplog, monkeypatch):
-    import logging
-
-    from multiscale.dem import _progress
-
-    log = tmp_path / "in.pack.log"
-    log.write_text("Step Atoms KinEng rke Volume c_p f_pavg v_calm_now\n")
-    monkeypatch.setenv("MULTISCALE_PROGRESS_SECONDS", "0.05")
-    with caplog.at_level(logging.INFO, logger="multiscale.dem"):
-        with _progress.watch("in.pack", tmp_path, {"fast_steps": 1000, "p_target": 1e5, "max_chunks": 10, "chunk": 100}):
-            time.sleep(0.5)  # polls every 0.05 s: several before the first step, even on a loaded machine
-            with open(log, "a") as f:
-                f.write("  500 400 1 0 1 5e3 5e3 0.1\n")
-            time.sleep(0.5)
-    lines = [m.removeprefix("DEM in.pack: ") for m in caplog.messages if not m.startswith("DEM in.pack: live log")]
+    # 0.5 s of polls every 0.05 s: several before the first step, even on a loaded machine
+    lines = _watched_pack_lines(tmp_path, caplog, monkeypatch, 1000, "  500 400 1 0 1 5e3 5e3 0.1", 0.5, 0.5)
     assert lines[0] == "starting", lines  # no "step 0, 0 steps/s" while LIGGGHTS sets up
     moving = [m for m in lines if m != "starting"]
     assert moving and all(m.startswith("packing: fast compaction: step 500 of 1000, ") for m in moving), moving

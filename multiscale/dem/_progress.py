@@ -157,21 +157,25 @@ class _Watcher(threading.Thread):
                 # 10-20 s on the paper scene), so a rate between two polls would read 0 or jump 2x
                 rate = p.step / max(now - self.start_time, 1e-9)
                 last_step = p.step
-            left = ""
-            if p.total and rate > 0 and p.total > p.step:
-                left = f", about {_clock((p.total - p.step) / rate)} left"
-            elif p.bound and rate > 0 and p.bound > p.step:
-                left = f", at most {_clock((p.bound - p.step) / rate)} left"
-            of = f" of {p.total}" if p.total else ""
-            line = f"{p.phase}: {p.detail + ', ' if p.detail else ''}step {p.step}{of}, {rate:.0f} steps/s{left}"
-            if not p.step:  # LIGGGHTS still setting up (reading the data file, first neighbour lists)
-                line = p.phase
+            # before the first step LIGGGHTS is still setting up (the data file, first neighbour lists)
+            line = _line(p, rate) if p.step else p.phase
             if self.bar is not None:
                 self.bar.set_description_str(f"DEM {p.deck}", refresh=False)
                 self.bar.set_postfix_str(line, refresh=True)
             else:
                 log.info("DEM %s: %s", p.deck, line)
             last_line = now
+
+
+def _line(p: Progress, rate: float) -> str:
+    """A progress line: phase, detail, step (of the phase's total), rate [steps/s] and time left."""
+    left = ""
+    if p.total and rate > 0 and p.total > p.step:
+        left = f", about {_clock((p.total - p.step) / rate)} left"
+    elif p.bound and rate > 0 and p.bound > p.step:
+        left = f", at most {_clock((p.bound - p.step) / rate)} left"
+    of = f" of {p.total}" if p.total else ""
+    return f"{p.phase}: {p.detail + ', ' if p.detail else ''}step {p.step}{of}, {rate:.0f} steps/s{left}"
 
 
 def _clock(seconds: float) -> str:
