@@ -173,9 +173,11 @@ def _check_out(out: Path) -> None:
 
 def _check_owner(out: Path, manifest: dict | None, scene: Scene, force: bool) -> None:
     # a lock alone is what a run killed before its first manifest leaves (or a run starting now)
-    if manifest is None and out.is_dir() and any(not p.name.startswith(LOCK) for p in out.iterdir()) and not force:
+    # not even with force: it replaces a run's stages and clears its .tmp-* folders, never other files
+    if manifest is None and out.is_dir() and any(not p.name.startswith(LOCK) for p in out.iterdir()):
         raise PipelineError(f"--out {out}: the folder is not empty and has no {MANIFEST}, so it is not a "
-                            "multiscale run. Hint: choose an empty or new folder, or pass --force")
+                            "multiscale run (--force reruns a run's stages; it never writes into other folders). "
+                            "Hint: choose an empty or new folder")
     owner = (manifest or {}).get("scene")
     if manifest is not None and (owner or {}).get("hash") != scene.content_hash() and not force:
         diff = _differences(manifest.get("scene_content") or {}, scene.content())

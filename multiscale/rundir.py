@@ -174,7 +174,8 @@ def read_manifest(out: str | Path) -> dict | None:
     Raises
     ------
     PipelineError
-        The manifest is unreadable, not JSON, or not a JSON object.
+        The manifest is unreadable, not JSON, not a JSON object, or its ``stages``, ``scene`` or
+        ``scene_content`` is not an object.
     """
     path = Path(out) / MANIFEST
     if not path.is_file():
@@ -190,6 +191,11 @@ def read_manifest(out: str | Path) -> dict | None:
     stages = data.get("stages", {})
     if not isinstance(stages, dict) or not all(isinstance(v, dict) for v in stages.values()):
         raise PipelineError(f"{path}: 'stages' is not an object of stage records. {hint}")
+    for key in ("scene", "scene_content"):
+        value = data.get(key, {})
+        if not isinstance(value, dict):
+            kind = _JSON_TYPES.get(type(value), type(value).__name__)
+            raise PipelineError(f"{path}: '{key}' is a JSON {kind}, expected a JSON object. {hint}")
     return data
 
 

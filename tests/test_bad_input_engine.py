@@ -75,12 +75,30 @@ CLI_CASES = {
     "manifest is a string": (_manifest('"run"'), 2, ["holds a JSON string, expected a JSON object"]),
     "manifest stages not an object": (_manifest('{"stages": [1]}'), 2, ["'stages' is not an object", "Hint"]),
     "manifest is not JSON": (_manifest("{"), 2, ["manifest.json is unreadable", "Hint: remove it"]),
+    "manifest scene a string": (_manifest('{"scene": "x"}'), 2, ["'scene' is a JSON string, expected a JSON object"]),
+    "manifest scene content a list": (_manifest('{"scene_content": [1, 2]}'), 2,
+                                      ["'scene_content' is a JSON array", "Hint: remove it"]),
     "folder of something else": (lambda tmp: _file(tmp).parent, 2, ["not a multiscale run", "Hint"]),
     "run directory in use": (_lock(_live_holder), 2, ["is in use by pid", f"on host {socket.gethostname()}",
                                                       "since 2026-12-13T12:00:00", "Hint: wait"]),
     "in use from another host": (_lock(lambda tmp: {"pid": 1, "host": "elsewhere", "started": "yesterday"}), 2,
                                  ["in use by pid 1 on host elsewhere since yesterday", "only if that run is dead"]),
 }
+
+
+def test_force_never_writes_into_a_folder_that_is_not_a_run(tmp_path, capsys):
+    """--force reruns a run's stages: a folder without a manifest keeps every file, and the message
+    does not suggest --force."""
+    out = tmp_path / "mine"
+    (out / "cells").mkdir(parents=True)
+    (out / "cells" / "important.txt").write_text("mine")
+    (out / ".tmp-notes").mkdir()
+    before = sorted(str(p.relative_to(out)) for p in out.rglob("*"))
+    rc = cli.main(["run", str(TINY), "--out", str(out), "--stages", "dem", "--force"])
+    err = [line for line in capsys.readouterr().err.splitlines() if line.startswith("error:")]
+    assert rc == 2 and len(err) == 1 and "not a multiscale run" in err[0], err
+    assert "pass --force" not in err[0]
+    assert sorted(str(p.relative_to(out)) for p in out.rglob("*")) == before
 
 
 @pytest.mark.parametrize("case", sorted(CLI_CASES))

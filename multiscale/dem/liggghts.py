@@ -59,6 +59,10 @@ PRESSURE_SETTLED = 0.02
 CALM_SETTLED = 1e-3
 #: Relative error of the mean platen stress over one segment that ends the consolidation of in.shear.
 STRESS_SETTLED = 0.02
+#: Neighbour-list skin of both decks in d50 (lists rebuilt when a grain has moved half of it). On the
+#: demo's decks (2 ranks, by hand) 0.05, 0.2 and 0.3 ran 0.88-1.10x as many steps per second, within
+#: the host's noise (README, The LIGGGHTS decks).
+SKIN_D50 = 0.1
 #: The compaction drag's time: DRAG_STEPS steps of DRAG_FRACTION of the Rayleigh step (the shipped
 #: scenes' shear step; written as that product so that they keep the same bits).
 DRAG_STEPS, DRAG_FRACTION = 300, 0.2
@@ -178,7 +182,7 @@ class DemPlan:
         """
         m = scene.material
         return {"deck_dir": DECKS, "out": out, "E": m.youngs_modulus, "nu": m.poisson, "e": m.restitution,
-                "mu": m.friction, "rho": m.density, "dt": self.pack_timestep, "skin": 0.1 * scene.specimen.d50,
+                "mu": m.friction, "rho": m.density, "dt": self.pack_timestep, "skin": SKIN_D50 * scene.specimen.d50,
                 "seeds": self.seeds, "lx": self.box[0], "ly": self.box[1], "lz": self.box[2], "grow": GROW,
                 "radii": self.radii, "counts": self.counts, "damp": _damping(scene, self.critical_timestep),
                 "p_target": scene.loading.normal_stress, **dataclasses.asdict(self.pack)}
@@ -203,7 +207,7 @@ class DemPlan:
         """
         m = scene.material
         return {"deck_dir": DECKS, "packed": packed, "out": out, "E": m.youngs_modulus, "nu": m.poisson,
-                "e": m.restitution, "mu": m.friction, "dt": self.timestep, "skin": 0.1 * scene.specimen.d50,
+                "e": m.restitution, "mu": m.friction, "dt": self.timestep, "skin": SKIN_D50 * scene.specimen.d50,
                 "d50": scene.specimen.d50, "sigma": scene.loading.normal_stress, "rate": self.shear_rate,
                 "servo_speed": self.servo_speed, "servo_ti": self.servo_reset_time, "consolidate": self.consolidate_segments,
                 "stress_tol": STRESS_SETTLED, "seg": SEGMENT_STEPS,
