@@ -9,13 +9,15 @@ Under MPI only rank 0 prints.
 from __future__ import annotations
 
 import argparse
+import errno
 import logging
+import os
 import sys
 from pathlib import Path
 from typing import Sequence
 
 from multiscale._console import quiet_compilers
-from multiscale._shipped import find_scene, shipped_scenes
+from multiscale._shipped import find_scene, path_kind, shipped_scenes
 
 __all__ = ["main"]
 
@@ -77,16 +79,18 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("scene", help="scene TOML file, or the name of a shipped scene, e.g. tiny")
     t.add_argument("--out", required=True, help="folder for tradeoff.json, tradeoff.md, figures/ and the runs")
     t.add_argument("--knobs", help="comma-separated knobs (default: all but dem_grains); see README")
+    t.add_argument("--force", action="store_true",
+                   help="rerun the base run's finished stages; accept a base/ made by another scene")
 
     sub.add_parser("info", help="versions of multiscale and its stack, MPI size")
     return p
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from multiscale import pipeline, scene
+    from multiscale import pipeline
 
-    sc = scene.load(find_scene(args.scene))
-    out = Path(args.out) if args.out else Path("runs") / sc.name
+    sc = _load_scene(args.scene)
+    out = _out_path(args.out, f", or leave --out out to use runs/{sc.name}") or Path("runs") / sc.name
     stages = _stage_list(args.stages)
     _check_report_inputs(sc, out, stages, args.force)
     if args.dry_run:
@@ -103,18 +107,50 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _stage_list(text: str | None) -> list[str] | None:
-    """``--stages a,b`` as a list (``None`` when not given); an empty name is refused."""
+def _load_scene(text: str):
+    """The scene ``text`` names (a file, or a preset's name), loaded; a scene file nested too deeply
+    for the TOML reader (a list or inline table thousands of levels deep) is a one-line error."""
+    from multiscale import scene
+
+    path = find_scene(text)
+    try:
+        return scene.load(path)
+    except RecursionError:
+        raise UsageError(f"scene file '{text}' is nested too deeply to be read (a list or inline table inside "
+                         "hundreds of others). Hint: a scene holds sections of plain keys, e.g. scenes/tiny.toml"
+                         ) from None
+
+
+def _out_path(text: str | None, default: str = "") -> Path | None:
+    """``--out DIR`` as a path (``None`` when not given); an empty or blank name is refused (``default``
+    ends the hint: what leaving ``--out`` out does, if anything)."""
+    if text is None:
+        return None
+    if not text.strip():
+        raise UsageError(f"--out {text!r}: the folder name is {'empty' if not text else 'only spaces'}. Hint: name "
+                         f"a folder, e.g. --out runs/mine{default}")
+    return Path(text)
+
+
+def _name_list(option: str, text: str | None, what: str, allowed: Sequence[str], example: str,
+               default: str) -> list[str] | None:
+    """``--option a,b`` as a list of names (``None`` when not given); naming nothing, or an empty
+    name between commas, is refused (never read as the default, which ``default`` describes)."""
     if text is None:
         return None
     names = [s.strip() for s in text.split(",")]
     if not any(names) or not all(names):
-        from multiscale.scene import STAGE_NAMES
-
-        raise UsageError(f"--stages {text!r}: {'names no stage' if not any(names) else 'holds an empty name'}; "
-                         f"allowed: comma-separated names from {','.join(STAGE_NAMES)}. Hint: e.g. --stages "
-                         "dem,cells, or leave --stages out to run the scene's run.stages")
+        raise UsageError(f"{option} {text!r}: {f'names no {what}' if not any(names) else 'holds an empty name'}; "
+                         f"allowed: comma-separated names from {','.join(allowed)}. Hint: e.g. {option} "
+                         f"{example}, or leave {option} out to {default}")
     return names
+
+
+def _stage_list(text: str | None) -> list[str] | None:
+    """``--stages a,b`` as a list (``None`` when not given); an empty name is refused."""
+    from multiscale.scene import STAGE_NAMES
+
+    return _name_list("--stages", text, "stage", STAGE_NAMES, "dem,cells", "run the scene's run.stages")
 
 
 def _check_report_inputs(sc, out: Path, stages: list[str] | None, force: bool) -> None:
@@ -239,29 +275,78 @@ def _cmd_scenes(_: argparse.Namespace) -> int:
 def _cmd_validate(args: argparse.Namespace) -> int:
     from multiscale import validation
 
-    names = [s.strip() for s in args.cases.split(",")] if args.cases else None
+    names = _name_list("--cases", args.cases, "case", list(validation.cases()), "euler_torus,lbm_poiseuille_slit",
+                       "run every case")
+    target = _json_target(args.json) if args.json is not None else None  # before any case runs
     rows = validation.run_cases(names)
     if _rank() == 0:
         print(validation.format_table(rows))
-        if args.json:
+        if target is not None:
             from multiscale.atomic import write_json_atomic
 
-            write_json_atomic(Path(args.json), {"cases": rows})
+            try:
+                write_json_atomic(target, {"cases": rows})
+            except OSError as exc:
+                raise UsageError(f"--json {args.json}: could not be written ({exc.strerror or exc}); the table above "
+                                 "is all there is. Hint: free disk space or choose another --json") from None
     return EXIT_OK if all(r["pass"] for r in rows) else EXIT_FAILED
 
 
-def _cmd_tradeoff(args: argparse.Namespace) -> int:
-    from multiscale import scene, tradeoff
+def _json_target(text: str) -> Path:
+    """``validate --json FILE`` checked before any case runs: a name, not a folder or a device, in an
+    existing folder this process can write in (a file is made there and removed)."""
+    import uuid
 
-    sc = scene.load(find_scene(args.scene))
-    knobs = [k.strip() for k in args.knobs.split(",") if k.strip()] if args.knobs else None
+    from multiscale.pipeline import FORBIDDEN_ROOTS
+
+    if not text.strip():
+        raise UsageError(f"--json {text!r}: the file name is empty. Hint: e.g. --json validation.json")
+    path = Path(text)
     try:
-        tradeoff.tradeoff(sc, Path(args.out), knobs)
+        kind, folder = path_kind(path), path_kind(path.parent)
+        root = next((r for r in FORBIDDEN_ROOTS if r == path.parent.resolve() or r in path.parent.resolve().parents),
+                    None)
+    except (OSError, RuntimeError) as exc:  # a name too long; a symlink loop (RuntimeError before Python 3.13)
+        fix = "shorten it (a file system allows at most 255 characters in one name)" if \
+            getattr(exc, "errno", None) == errno.ENAMETOOLONG else "choose another --json, e.g. validation.json"
+        raise UsageError(f"--json {text}: cannot be looked up ({getattr(exc, 'strerror', None) or exc}). "
+                         f"Hint: {fix}") from None
+    if kind == "directory":
+        raise UsageError(f"--json {text}: is a directory, expected a file. Hint: e.g. --json "
+                         f"{path / 'validation.json'}")
+    if kind not in ("file", "missing"):
+        raise UsageError(f"--json {text}: is {kind}, not a regular file. Hint: e.g. --json validation.json")
+    if folder != "directory":
+        what = "does not exist" if folder == "missing" else f"is {'a file' if folder == 'file' else folder}"
+        raise UsageError(f"--json {text}: its folder {path.parent} {what}, so the file cannot be written. Hint: "
+                         f"{'make the folder first, or ' if folder == 'missing' else ''}choose another --json")
+    if root is not None:
+        raise UsageError(f"--json {text}: lies in {root}, a kernel file system, not a folder for results. Hint: "
+                         "choose a folder on a disk, e.g. --json validation.json")
+    probe = path.with_name(f".{path.name}.{uuid.uuid4().hex[:12]}.probe")
+    try:
+        os.close(os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+        probe.unlink()
+    except OSError as exc:
+        raise UsageError(f"--json {text}: cannot write in {path.parent} ({exc.strerror or exc}). Hint: choose a "
+                         "writable folder") from None
+    return path
+
+
+def _cmd_tradeoff(args: argparse.Namespace) -> int:
+    from multiscale import tradeoff
+
+    sc = _load_scene(args.scene)
+    out = _out_path(args.out)
+    knobs = _name_list("--knobs", args.knobs, "knob", list(tradeoff.KNOBS), "lbm_tol,fem_bc",
+                       "sweep the default knobs (all but dem_grains)")
+    try:
+        tradeoff.tradeoff(sc, out, knobs, force=args.force)
     except ValueError as exc:
-        if str(exc).startswith("--knobs"):
+        if str(exc).startswith(("--knobs", "--out")):
             raise UsageError(str(exc)) from None
         raise
-    log.info("trade-off table: %s", (Path(args.out) / "tradeoff.md").resolve())
+    log.info("trade-off table: %s", (out / "tradeoff.md").resolve())
     return EXIT_OK
 
 

@@ -16,6 +16,7 @@ scene keys it declares and the hashes of the stages it reads. Under MPI every ra
 from __future__ import annotations
 
 import dataclasses
+import errno
 import json
 import logging
 import os
@@ -154,12 +155,31 @@ class PlannedStage:
 
 
 def _check_out(out: Path) -> None:
-    """A one-line PipelineError for an ``--out`` that cannot be a run directory."""
+    """A one-line PipelineError for an ``--out`` that cannot be a run directory (also one the file
+    system cannot look at: a name too long, a symlink loop)."""
+    loop = PipelineError(f"--out {out}: is a symlink loop (links that lead back to each other), not a folder. "
+                         "Hint: remove the link, or choose another --out")
+    try:
+        _check_out_path(out)
+    except RuntimeError:  # Path.resolve meeting a symlink loop (before Python 3.13)
+        raise loop from None
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise loop from None
+        fix = "shorten it (a file system allows at most 255 characters in one name)" if \
+            exc.errno == errno.ENAMETOOLONG else "choose another --out"
+        raise PipelineError(f"--out {out}: cannot be looked up ({exc.strerror or exc}). Hint: {fix}") from None
+
+
+def _check_out_path(out: Path) -> None:
     resolved = out.resolve()
     for root in FORBIDDEN_ROOTS:
         if resolved == root or root in resolved.parents:
             raise PipelineError(f"--out {out}: lies in {root}, a kernel file system, not a folder for results. "
                                 "Hint: choose a folder on a disk, e.g. runs/<scene>")
+    if out.is_symlink() and not out.exists():
+        raise PipelineError(f"--out {out}: is a symlink to '{os.readlink(out)}', which does not exist. Hint: "
+                            "make that folder, remove the link, or choose another --out")
     if out.exists() and not out.is_dir():
         raise PipelineError(f"--out {out}: is a file, expected a folder. Hint: choose another --out, or move the "
                             "file away")
@@ -307,6 +327,22 @@ def _alive(holder: Mapping) -> bool:
     return started is None or _process_start(pid) in (None, started)
 
 
+def _read_lock(lock: Path) -> tuple[str | None, dict]:
+    """The lock's text (``None`` when unreadable) and its holder: ``{}`` when the lock names no
+    process (unreadable, not JSON, not a JSON object, or no integer ``pid``), so it counts as stale."""
+    try:
+        text = lock.read_text()
+    except (OSError, UnicodeDecodeError):
+        return None, {}
+    try:
+        holder = json.loads(text)
+    except ValueError:
+        return text, {}
+    if not isinstance(holder, dict) or not isinstance(holder.get("pid"), int) or isinstance(holder["pid"], bool):
+        return text, {}
+    return text, holder
+
+
 def _acquire(out: Path) -> Path:
     """Create ``out/.lock`` naming this process, taking over a stale one; returns its path.
 
@@ -327,35 +363,36 @@ def _acquire(out: Path) -> Path:
                 return lock
             except FileExistsError:
                 pass
-            try:
-                holder = json.loads(lock.read_text())
-            except (OSError, ValueError):
-                holder = {}
-            if not isinstance(holder, dict):
-                holder = {}
+            text, holder = _read_lock(lock)
+            if text is None and not os.path.lexists(lock):
+                continue  # released in the meantime: try again
             if holder.get("host") not in (None, me["host"]) or (holder.get("host") and _alive(holder)):
+                since = f" since {holder['started']}" if holder.get("started") is not None else ""
                 raise RunDirLocked(
-                    f"--out {out} is in use by pid {holder.get('pid')} on host {holder.get('host')} since "
-                    f"{holder.get('started')} ({lock}). Hint: wait for that run to finish, or use another --out; "
-                    "remove the lock file only if that run is dead")
-            log.warning("taking over the stale lock of pid %s (not running) in %s", holder.get("pid"), out)
-            _remove_stale(lock, holder)
+                    f"--out {out} is in use by pid {holder.get('pid')} on host {holder.get('host')}{since} ({lock}). "
+                    "Hint: wait for that run to finish, or use another --out; remove the lock file only if that "
+                    "run is dead")
+            if holder:
+                log.warning("taking over the stale lock of pid %s (not running) in %s", holder["pid"], out)
+            else:
+                log.warning("taking over the lock %s, which names no process (not a JSON object with a pid)", lock)
+            _remove_stale(lock, text)
         raise RunDirLocked(f"--out {out}: could not take the lock {lock}. Hint: another run keeps taking it")
     finally:
         tmp.unlink(missing_ok=True)
 
 
-def _remove_stale(lock: Path, holder: dict) -> None:
-    """Remove the lock that was read as ``holder``; a fresh lock that another run put there since is
-    put back (two runs taking over the same stale lock cannot both win)."""
+def _remove_stale(lock: Path, text: str | None) -> None:
+    """Remove the lock that was read as ``text`` (``None``: it could not be read); a fresh lock that
+    another run put there since is put back (two runs taking over the same stale lock cannot both win)."""
     aside = lock.with_name(f"{LOCK}.stale.{uuid.uuid4().hex[:12]}")
     try:
         os.rename(lock, aside)
     except FileNotFoundError:
         return
     try:
-        fresh = json.loads(aside.read_text()) != holder
-    except (OSError, ValueError):
+        fresh = aside.read_text() != text
+    except (OSError, UnicodeDecodeError):
         fresh = False
     if fresh:
         try:

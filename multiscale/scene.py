@@ -73,6 +73,14 @@ FIDELITY: dict[str, dict[str, dict[str, Any]]] = {
 #: Element types of a headerless ``.raw`` image (``source.dtype``).
 RAW_DTYPES = ("uint8", "uint16", "int16", "int32", "float32", "float64", "bool")
 
+#: The ``[source]`` keys each kind reads besides ``kind``: the dump import (``multiscale/dem/stage.py``)
+#: and the image's cells (``multiscale/voxel/stage.py``); a DEM scene reads none. Another is refused.
+SOURCE_KEYS = {
+    "dem": (),
+    "dump": ("particles", "contacts", "strains", "band_center", "band_thickness", "d50"),
+    "image": ("path", "shape", "dtype", "threshold", "solid", "voxel_size", "cell_voxels", "max_cells", "grain_size"),
+}
+
 #: Image files the ``image`` entry point reads.
 IMAGE_SUFFIXES = (".npy", ".raw", ".tif", ".tiff")
 
@@ -503,12 +511,29 @@ def _at_least(lo: float) -> _Check:
     return lambda v: None if v >= lo else f"a value >= {lo}"
 
 
+def _num(x: float) -> str:
+    return str(x) if isinstance(x, int) else f"{x:g}"
+
+
+def _between(lo: float, hi: float, hi_open: bool = False) -> _Check:
+    """Closed range [lo, hi] (or [lo, hi) with ``hi_open``); the message states both ends."""
+    top = f"< {_num(hi)}" if hi_open else f"<= {_num(hi)}"
+    return lambda v: (None if lo <= v and (v < hi if hi_open else v <= hi)
+                      else f"a value >= {_num(lo)} and {top}")
+
+
 def _one_of(options: tuple[str, ...]) -> _Check:
     return lambda v: None if v in options else "one of " + ", ".join(repr(o) for o in options)
 
 
-def _all_positive(v: tuple[float, ...]) -> str | None:
-    return None if all(x > 0 for x in v) else "three values > 0"
+#: Most a specimen.aspect value, least its inverse, and most its largest over its smallest.
+MAX_ASPECT = 1000.0
+
+
+def _aspect(v: tuple[float, ...]) -> str | None:
+    fine = all(1 / MAX_ASPECT <= x <= MAX_ASPECT for x in v) and max(v) <= MAX_ASPECT * min(v)
+    return None if fine else (f"three values from {1 / MAX_ASPECT:g} to {MAX_ASPECT:g}, the largest at most "
+                              f"{MAX_ASPECT:g} times the smallest")
 
 
 def _stages(v: tuple[str, ...]) -> str | None:
@@ -522,23 +547,29 @@ def _stages(v: tuple[str, ...]) -> str | None:
 
 SCHEMA: dict[str, dict[str, _Key]] = {
     "specimen": {
-        "grains": _Key("int", _at_least(2), "a specimen needs at least 2 grains; tiny.toml uses 1500",
-                       required=True),
-        "d50": _Key("float", _positive, "median grain diameter in metres, e.g. 0.01 for 10 mm",
-                    required=True),
-        "cu": _Key("float", _at_least(1.0), "Cu = d60/d10 >= 1; the paper's sand has 1.4"),
+        "grains": _Key("int", _between(2, 2**31 - 1), "a specimen needs at least 2 grains; tiny.toml uses 1500; "
+                       "LIGGGHTS numbers atoms with 32-bit ids", required=True),
+        "d50": _Key("float", _between(1e-7, 10.0), "median grain diameter in metres, e.g. 0.01 for 10 mm; "
+                    "from 1e-7 (clay platelets, 0.1 um) to 10 (boulders)", required=True),
+        "cu": _Key("float", _between(1.0, 20.0), "Cu = d60/d10 >= 1; the paper's sand has 1.4, well-graded sands "
+                   "and gravels 4-20; at 20 the 5 radius classes already span 150x in diameter"),
         "seed": _Key("int", _non_negative, "any non-negative integer"),
-        "aspect": _Key("float3", _all_positive, "relative box lengths [x, y, z], e.g. [1, 1, 1]"),
-        "radius_classes": _Key("int", _at_least(1), "LIGGGHTS needs discrete radii; 5 or more is smooth"),
+        "aspect": _Key("float3", _aspect, "relative box lengths [x, y, z], e.g. [1, 1, 1]; a box 1000 times "
+                       "longer than wide is a column, not a shear specimen"),
+        "radius_classes": _Key("int", _between(1, 100), "LIGGGHTS needs discrete radii; 5 or more is smooth; "
+                               "100 equal-mass classes of 1 % each are finer than any sieve analysis"),
     },
     "material": {
-        "youngs_modulus": _Key("float", _positive, "Young's modulus in Pa, e.g. 7e7 (softened quartz)",
-                               required=True),
+        "youngs_modulus": _Key("float", _between(1e3, 1e13), "Young's modulus in Pa, e.g. 7e7 (softened quartz); "
+                               "from 1e3 (hydrogel beads) to 1e13 (8x diamond)", required=True),
         "poisson": _Key("float", _open_interval(-1.0, 0.5), "quartz has 0.25", required=True),
-        "friction": _Key("float", _non_negative, "Coulomb coefficient; sand is 0.3-0.6", required=True),
+        "friction": _Key("float", _between(0.0, 10.0), "Coulomb coefficient; sand is 0.3-0.6, rough rock about 1; "
+                         "at 10 (an 84-degree friction angle) contacts practically never slide", required=True),
         "restitution": _Key("float", _left_open(0, 1),
                             "coefficient of restitution; 0.5 damps well", required=True),
-        "density": _Key("float", _positive, "grain density in kg/m3, quartz 2650", required=True),
+        "density": _Key("float", _between(1.0, 1e5), "grain density in kg/m3, quartz 2650; from 1 (aerogel) to "
+                        "1e5 (4x osmium); for density scaling use loading.inertial_number, with which the shear's "
+                        "step count does not depend on density", required=True),
     },
     "loading": {
         "normal_stress": _Key("float", _positive, "confining normal stress in Pa, e.g. 1e5",
@@ -558,20 +589,24 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         # frictionless until its last 200-500 steps: no tangential springs, whose rotational mode sets
         # the shear's limit; 0.3 packs the demo in 0.65x the steps of 0.2, porosity, coordination and
         # fabric within the spread of seeds (benchmarks/bench_dem_pack_step.py; README, The LIGGGHTS decks)
-        "packing_timestep_fraction": _Key("float", _left_open(0, 0.3),
+        "packing_timestep_fraction": _Key("float", _between(1e-3, 0.3),
                                           "fraction of the Rayleigh critical step during the isotropic "
                                           "compaction; its last phase has friction, and at 0.4 the "
-                                          "frictional shear breaks (README trade-off)"),
+                                          "frictional shear breaks (README trade-off); below 1e-3 it only "
+                                          "costs steps (the trade-off's reference is 0.05)"),
     },
     "analysis": {
-        "cell_size_d50": _Key("float", _positive, "unit-cell edge in grain diameters, e.g. 2"),
+        "cell_size_d50": _Key("float", _at_least(0.5), "unit-cell edge in grain diameters, e.g. 2; a cell under "
+                              "half a grain holds a piece of one pore, not a packing (the trade-off sweeps 2-6)"),
         "cells_in_band": _Key("int", _at_least(1), "the report compares band and host cells, so each needs "
                               "at least 1; the paper uses 9"),
         "cells_in_host": _Key("int", _at_least(1), "the report compares band and host cells, so each needs "
                               "at least 1; the paper uses 9"),
         "voxels_per_d50": _Key("int", _at_least(4), "below 4 voxels per diameter throats vanish; in packings k "
                                "at 8 / 12 / 16 is about 24 / 10 / 4 % above 24 (README trade-off)"),
-        "lbm_tol": _Key("float", _open_interval(0.0, 1.0), "relative change of mean velocity, e.g. 1e-6"),
+        "lbm_tol": _Key("float", _between(1e-12, 1.0, hi_open=True), "relative change of mean velocity, e.g. 1e-6; "
+                        "below 1e-12 float64 round-off of the mean velocity stops its change falling, so every "
+                        "cell would run to max_steps"),
         "lbm_precision": _Key("str", _one_of(("float32", "float64")), "float32 is faster, within 0.5 % of float64"),
         "lbm_walls": _Key("str", _one_of(LBM_WALLS), "interpolated puts walls at the grain surface (sub-voxel, "
                           "second order); halfway on the voxel staircase (first order)"),
@@ -579,7 +614,9 @@ SCHEMA: dict[str, dict[str, _Key]] = {
                         "TRT relaxation time (the range above is what the stability tests cover); k does not "
                         "depend on it (Lambda fixed), the steps to converge do: "
                         "0.65 takes 0.3-0.7x the steps of 1.0 in DEM cells (README trade-off)"),
-        "fem_refine": _Key("int", _at_least(1), "finite elements per unit cell per direction"),
+        "fem_refine": _Key("int", _between(1, 16), "finite elements per unit cell per direction; k is constant in "
+                           "a cell, so k_eff converges early (1 is within 0.7 % of 4, README trade-off); 16 is "
+                           "already 4096 elements per cell"),
         "fem_bc": _Key("str", _one_of(FEM_BOUNDARY_CONDITIONS),
                        "no-flow gives the diagonal, linear and periodic the full tensor"),
         "min_band_contrast": _Key("float", _at_least(1.0),
@@ -588,7 +625,9 @@ SCHEMA: dict[str, dict[str, _Key]] = {
                          "gap between band edge and host cells, in band thicknesses (paper-like: 1; small "
                          "specimens: 0)"),
         "platen_margin_d50": _Key("float", _non_negative, "distance of host cells from the platens in d50, e.g. 3"),
-        "cheeger_samples": _Key("int", _at_least(1), "boxes per size and side; the paper uses 200"),
+        "cheeger_samples": _Key("int", _between(1, 10_000), "boxes per size and side; the paper uses 200; 10000 "
+                                "makes the mean's standard error 7x smaller than 200 does, and every box scans "
+                                "all grains"),
     },
     "source": {
         "kind": _Key("str", _one_of(SOURCE_KINDS), "dem runs LIGGGHTS; dump reads your LIGGGHTS dumps; image a "
@@ -634,18 +673,19 @@ def _coerce(where: str, value: Any, key: _Key) -> Any:
         return SceneError(f"{where} = {value!r}: wrong type {type(value).__name__}, expected {expected}. "
                           f"Hint: {key.hint}")
 
-    def number(v: Any, integer: bool) -> Any:
-        if isinstance(v, bool):
-            raise wrong("an integer" if integer else "a number")
+    def number(v: Any, integer: bool, item: int | None = None) -> Any:
+        expected = "an integer" if integer else "a number"
+        # an element of a list is named by its index, with the whole list beside it
+        lhs = f"{where} = {v!r}" if item is None else f"{where}[{item}] = {v!r} (in {where} = {value!r})"
+        if isinstance(v, bool) or not isinstance(v, int if integer else (int, float)):
+            if item is None:
+                raise wrong(expected)
+            raise SceneError(f"{lhs}: wrong type {type(v).__name__}, expected {expected}. Hint: {key.hint}")
         if integer:
-            if isinstance(v, int):
-                return v
-            raise wrong("an integer")
-        if isinstance(v, (int, float)):
-            if not math.isfinite(v):
-                raise SceneError(f"{where} = {v!r}: must be finite. Hint: {key.hint}")
-            return float(v)
-        raise wrong("a number")
+            return v
+        if not math.isfinite(v):
+            raise SceneError(f"{lhs}: must be finite. Hint: {key.hint}")
+        return float(v)
 
     if key.kind == "int":
         return number(value, True)
@@ -658,12 +698,12 @@ def _coerce(where: str, value: Any, key: _Key) -> Any:
     if not isinstance(value, list):
         raise wrong("a list")
     if key.kind == "int_list":
-        return tuple(number(v, True) for v in value)
+        return tuple(number(v, True, i) for i, v in enumerate(value))
     if key.kind == "str_list":
         if not all(isinstance(v, str) for v in value):
             raise wrong("a list of strings")
         return tuple(value)
-    items = tuple(number(v, False) for v in value)
+    items = tuple(number(v, False, i) for i, v in enumerate(value))
     if key.kind == "float3" and len(items) != 3:
         raise SceneError(f"{where} = {value!r}: needs exactly 3 numbers. Hint: {key.hint}")
     return items
@@ -727,6 +767,7 @@ def from_dict(data: dict[str, Any], name: str = "scene", path: str | None = None
         raise SceneError(f"[{section}]: unknown section; {_suggest(section, list(SCHEMA))}")
     source = _parse_section("source", data.get("source", {}))
     kind = source.get("kind", "dem")
+    _check_source_keys(kind, source, data.get("source", {}))
     dem_sections = ("specimen", "material", "loading")
     for section in dem_sections:
         if kind == "dem" and section not in data:
@@ -752,8 +793,11 @@ def from_dict(data: dict[str, Any], name: str = "scene", path: str | None = None
         name=name,
         path=path,
     )
+    if kind != "image":
+        _check_cell_voxels(scene)
     if kind == "dem":
         _check_stiffness(scene)
+        _check_dem_cost(scene)
         _check_shear_rate(scene)
         _check_cells_fit(scene)
     elif kind == "dump":
@@ -761,6 +805,19 @@ def from_dict(data: dict[str, Any], name: str = "scene", path: str | None = None
     else:
         _check_image_source(scene)
     return scene
+
+
+def _check_source_keys(kind: str, source: dict[str, Any], table: dict[str, Any]) -> None:
+    """Refuse a ``[source]`` key that ``kind`` does not read (it would be ignored without a word)."""
+    for name in source:
+        if name == "kind" or name in SOURCE_KEYS[kind]:
+            continue
+        owner = next(k for k, keys in SOURCE_KEYS.items() if name in keys)
+        grain = {"dem": "specimen.d50", "dump": "source.d50", "image": "source.grain_size"}[kind]
+        other = f"this scene's grain size is {grain}; " if name in ("d50", "grain_size") else ""
+        raise SceneError(f"source.{name} = {table[name]!r}: not used when source.kind = {kind!r} (only a "
+                         f"source.kind = {owner!r} scene reads it). Hint: {other}remove the key, or set "
+                         f"source.kind = {owner!r}")
 
 
 def _outside_sections(name: str, value: Any) -> str:
@@ -975,11 +1032,10 @@ def shear_steps(load: Loading, rate: float, dt: float) -> list[int]:
         if strain > previous and exact < SEGMENT_STEPS:
             key, value = (("loading.strain_rate", load.strain_rate) if load.strain_rate is not None
                           else ("loading.inertial_number", load.inertial_number))
-            fastest = value * exact / SEGMENT_STEPS
-            scale = 10.0 ** (2 - math.floor(math.log10(fastest)))  # 3 digits, rounded down: itself allowed
+            fastest = _round_down(value * exact / SEGMENT_STEPS)  # 3 digits, rounded down: itself allowed
             raise SceneError(f"{key} = {value:g}: the shear from strain {previous:g} to the snapshot at {strain:g} "
                              f"would take {exact:.0f} time steps, under the {SEGMENT_STEPS} of one segment, so that "
-                             f"snapshot would not be sheared. Allowed: at most {math.floor(fastest * scale) / scale:.3g} "
+                             f"snapshot would not be sheared. Allowed: at most {fastest:.3g} "
                              "for these snapshot strains. Hint: lower it, or space loading.snapshot_strains further apart")
         target = SEGMENT_STEPS * int(round(strain / (rate * dt) / SEGMENT_STEPS))
         steps.append(max(0, target - done))
@@ -1010,9 +1066,98 @@ def shear_timing(scene: Scene) -> tuple[float, float, float]:
     return critical, load.timestep_fraction * critical, rate
 
 
+def _round_down(x: float) -> float:
+    """``x`` >= 0 rounded down to 3 significant digits, exactly (subnormal floats too)."""
+    from decimal import ROUND_FLOOR, Decimal
+
+    if not x > 0:
+        return 0.0
+    d = Decimal(x)
+    shift = 2 - d.adjusted()
+    return float(d.scaleb(shift).to_integral_value(rounding=ROUND_FLOOR).scaleb(-shift))
+
+
 def _check_shear_rate(scene: Scene) -> None:
     _, dt, rate = shear_timing(scene)
     shear_steps(scene.loading, rate, dt)
+
+
+#: Most time steps the shear (in.shear) may take, and most grain-steps (grains x those steps); at
+#: :data:`PARTICLE_STEPS_PER_S` per core they are 5.8 core-days per 1000 grains and 5,800 core-days.
+#: The paper's scene takes 3e4 shear steps of 129,000 grains (4e9 grain-steps).
+MAX_SHEAR_STEPS = 1e9
+MAX_PARTICLE_STEPS = 1e15
+#: LIGGGHTS speed assumed for the cost in those messages (the README measures 1.3-3.1 million).
+PARTICLE_STEPS_PER_S = 2e6
+
+
+def _sci(log10_value: float) -> str:
+    """10 ** log10_value in ``%.2g`` style, also where the float would overflow or underflow."""
+    if abs(log10_value) < 300:
+        return f"{10.0 ** log10_value:.2g}"
+    exponent = math.floor(log10_value)
+    mantissa = 10.0 ** (log10_value - exponent)
+    if f"{mantissa:.2g}" == "10":
+        mantissa, exponent = 1.0, exponent + 1
+    return f"{mantissa:.2g}e{exponent:+d}"
+
+
+def _check_dem_cost(scene: Scene) -> None:
+    """Refuse a shear whose time steps (or grains x steps) no machine would finish: the steps to the last
+    snapshot, strain / (rate dt), are computed from logarithms (no overflow or division by zero)."""
+    spec, mat, load = scene.specimen, scene.material, scene.loading
+    strain = load.snapshot_strains[-1]
+    if strain <= 0:
+        return
+    radii, _ = spec.grading()
+    critical = rayleigh_timestep(min(radii), mat.density, mat.youngs_modulus, mat.poisson)
+    if load.strain_rate is not None:
+        key, value = "loading.strain_rate", load.strain_rate
+        log_rate = math.log10(value)
+    else:  # I = rate d50 sqrt(rho / sigma_n)
+        key, value = "loading.inertial_number", load.inertial_number
+        log_rate = (math.log10(value) - math.log10(spec.d50)
+                    - 0.5 * (math.log10(mat.density) - math.log10(load.normal_stress)))
+    log_steps = math.log10(strain) - log_rate - math.log10(load.timestep_fraction) - math.log10(critical)
+    log_work = log_steps + math.log10(spec.grains)
+    if log_steps <= math.log10(MAX_SHEAR_STEPS) and log_work <= math.log10(MAX_PARTICLE_STEPS):
+        return
+    day = math.log10(PARTICLE_STEPS_PER_S * 86400.0)  # particle-steps of one core-day
+    most = min(MAX_SHEAR_STEPS, MAX_PARTICLE_STEPS / spec.grains)
+    names = f"{key} = {value!r}, loading.timestep_fraction = {load.timestep_fraction!r}"
+    if log_steps <= math.log10(MAX_SHEAR_STEPS):  # the steps would do; the grains make it too much
+        names += f", specimen.grains = {spec.grains}"
+    faster = ("a faster loading.strain_rate (or inertial_number = 1e-3, still quasi-static)" if load.strain_rate
+              is not None else "a faster shear (inertial_number = 1e-3 is still quasi-static)")
+    raise SceneError(
+        f"{names}: the shear to strain {strain:g} would take {_sci(log_steps)} time steps of {spec.grains} grains, "
+        f"{_sci(log_work - day)} core-days at {PARTICLE_STEPS_PER_S / 1e6:g} M particle-steps/s per core. Allowed: "
+        f"at most {MAX_SHEAR_STEPS:.0e} steps and {MAX_PARTICLE_STEPS:.0e} particle-steps ({most:.2g} steps, "
+        f"{_sci(math.log10(most * spec.grains) - day)} core-days, for these grains). Hint: {faster}, a "
+        "timestep_fraction nearer 0.2, softer grains (material.youngs_modulus), a narrower grading (specimen.cu) "
+        "or fewer grains")
+
+
+#: Fewest and most voxels along a unit cell's edge (``cell_size_d50 x voxels_per_d50``): as few as an
+#: image cell may have (``source.cell_voxels``), and as many as 512^3 voxels, whose lattice Boltzmann
+#: populations alone (19 float64 per pore voxel at porosity 0.35) fill 7 GB per cell.
+CELL_VOXELS = (8, 512)
+
+
+def _check_cell_voxels(scene: Scene) -> None:
+    a = scene.analysis
+    log_edge = math.log10(a.cell_size_d50) + math.log10(a.voxels_per_d50)  # no overflow
+    lo, hi = CELL_VOXELS
+    if math.log10(lo) - 1e-12 <= log_edge <= math.log10(hi) + 1e-12:
+        return
+    if log_edge > math.log10(hi):
+        why, hint = (f"{_sci(3 * log_edge)} voxels per cell, where {hi}^3 already needs 7 GB of LBM populations "
+                     "in float64"), "lower voxels_per_d50 or cell_size_d50"
+    else:
+        why, hint = "too few to resolve a pore", "raise voxels_per_d50 or cell_size_d50"
+    raise SceneError(f"analysis.cell_size_d50 = {a.cell_size_d50!r} x analysis.voxels_per_d50 = {a.voxels_per_d50}: "
+                     f"cells of {_sci(log_edge)} voxels along an edge, {why}. Allowed: {lo} to {hi} voxels per edge. "
+                     f"Hint: {hint} (the paper has 4 x 16 = 64)")
 
 
 #: Smallest normal_stress / youngs_modulus: below it the Hertzian overlaps are ~1e-5 d50 and the
@@ -1100,7 +1245,10 @@ def load(path: str | Path) -> Scene:
         hint = f"presets in scenes/: {', '.join(presets)}" if presets else "give the path of a .toml file"
         raise SceneError(f"scene file '{path}' not found. Hint: {hint}")
     try:
-        text = p.read_text(encoding="utf-8")
+        text = p.read_text(encoding="utf-8-sig")  # a byte-order mark (Windows editors write one) is dropped
+    except PermissionError as exc:
+        raise SceneError(f"scene file '{path}' cannot be read: {exc}. Hint: this user may not read it; check "
+                         f"its permissions (ls -l {path}) or copy it somewhere readable") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise SceneError(f"scene file '{path}' cannot be read: {exc}. Hint: is it a UTF-8 text file?") from None
     try:

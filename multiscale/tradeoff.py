@@ -225,7 +225,44 @@ def _measure(scene: Scene, out: Path, probe: _Probe, knob: str, value, comm) -> 
     return _lbm_knob(scene, probe, knob, value)
 
 
-def tradeoff(scene: Scene, out, knobs: Sequence[str] | None = None, comm=None) -> list[dict]:
+#: What a trade-off folder holds: tradeoff writes nothing else into its ``out``
+CONTENTS = ("base", "runs", "figures", "tradeoff.json", "tradeoff.md")
+
+
+def _check_out(out: Path, force: bool) -> None:
+    """A ValueError for an ``out`` that holds anything but a trade-off's files (even with ``force``:
+    they are not ours to overwrite), or a finished trade-off (``tradeoff.json``) without ``force``."""
+    if not out.is_dir():
+        return
+    other = sorted(p.name for p in out.iterdir() if p.name not in CONTENTS)
+    if other:
+        shown = ", ".join(other[:3]) + (f" and {len(other) - 3} more" if len(other) > 3 else "")
+        raise ValueError(f"--out {out}: holds {shown}, so it is not a trade-off folder (only {', '.join(CONTENTS)}; "
+                         "--force never writes into other folders). Hint: choose an empty or new folder")
+    if (out / "tradeoff.json").exists() and not force:
+        raise ValueError(f"--out {out}: holds a finished trade-off (tradeoff.json). Hint: choose another --out, "
+                         "or pass --force to sweep again")
+
+
+def _check_knobs(scene: Scene, knobs: Sequence[str] | None) -> list[str]:
+    """The knobs to sweep: ``knobs``, or the default of the scene's source when ``None``; an empty
+    list, an unknown knob or one the scene's source cannot vary is a ValueError."""
+    if knobs is not None and not list(knobs):
+        raise ValueError(f"--knobs: names no knob; allowed: {', '.join(KNOBS)}. Hint: leave --knobs out to sweep "
+                         "the default knobs")
+    knobs = list(knobs) if knobs is not None else list(DEFAULT_KNOBS if scene.source.kind != "image" else IMAGE_KNOBS)
+    for knob in knobs:
+        if knob not in KNOBS:
+            raise ValueError(f"--knobs: unknown knob '{knob}'; allowed: {', '.join(KNOBS)}")
+        if scene.source.kind != "dem" and knob.startswith("dem_"):
+            raise ValueError(f"--knobs: '{knob}' needs a DEM scene (source.kind = 'dem'), this one is "
+                             f"'{scene.source.kind}'")
+        if scene.source.kind == "image" and knob not in IMAGE_KNOBS:
+            raise ValueError(f"--knobs: '{knob}' re-voxelises grains; an image scene allows {', '.join(IMAGE_KNOBS)}")
+    return knobs
+
+
+def tradeoff(scene: Scene, out, knobs: Sequence[str] | None = None, comm=None, force: bool = False) -> list[dict]:
     """Sweep ``knobs`` (default :data:`DEFAULT_KNOBS`) and write the tables and figures.
 
     Collective under MPI (rank 0 writes). A setting that fails is logged and kept as a row with
@@ -242,6 +279,9 @@ def tradeoff(scene: Scene, out, knobs: Sequence[str] | None = None, comm=None) -
         Keys of :data:`KNOBS`; default :data:`DEFAULT_KNOBS` (``IMAGE_KNOBS`` for an image scene).
     comm : mpi4py communicator, optional
         Default :func:`multiscale.mpi.world`.
+    force : bool
+        As ``multiscale run --force`` for ``out/base``: rerun its finished stages, and accept a
+        ``base/`` made by another scene (never a folder that is not a run).
 
     Returns
     -------
@@ -253,8 +293,9 @@ def tradeoff(scene: Scene, out, knobs: Sequence[str] | None = None, comm=None) -
     Raises
     ------
     ValueError
-        A knob is not in :data:`KNOBS`, is a ``dem_`` knob of a dump or image scene, or re-voxelises
-        grains in an image scene.
+        ``knobs`` is empty, a knob is not in :data:`KNOBS`, is a ``dem_`` knob of a dump or image
+        scene, or re-voxelises grains in an image scene; ``out`` holds files of its own (not those of
+        :data:`CONTENTS`), or a finished trade-off without ``force``.
     Exception
         Whatever the base pipeline run raised (:class:`~multiscale.errors.StageFailed`, ...).
 
@@ -266,17 +307,10 @@ def tradeoff(scene: Scene, out, knobs: Sequence[str] | None = None, comm=None) -
     from multiscale import pipeline
 
     comm = comm if comm is not None else world()
-    knobs = list(knobs) if knobs else list(DEFAULT_KNOBS if scene.source.kind != "image" else IMAGE_KNOBS)
-    for knob in knobs:
-        if knob not in KNOBS:
-            raise ValueError(f"--knobs: unknown knob '{knob}'; allowed: {', '.join(KNOBS)}")
-        if scene.source.kind != "dem" and knob.startswith("dem_"):
-            raise ValueError(f"--knobs: '{knob}' needs a DEM scene (source.kind = 'dem'), this one is "
-                             f"'{scene.source.kind}'")
-        if scene.source.kind == "image" and knob not in IMAGE_KNOBS:
-            raise ValueError(f"--knobs: '{knob}' re-voxelises grains; an image scene allows {', '.join(IMAGE_KNOBS)}")
+    knobs = _check_knobs(scene, knobs)
     out = Path(out)
-    pipeline.run(scene, out / "base", stages=["upscale"], comm=comm)
+    collective(comm, lambda: _check_out(out, force))
+    pipeline.run(scene, out / "base", stages=["upscale"], force=force, comm=comm)
     probe = _probe(out / "base")
     rows = []
     for knob in knobs:

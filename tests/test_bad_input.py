@@ -106,6 +106,13 @@ def dump_scene(tmp: Path, particles: str | bytes | None = None, *, name: str = "
     return ["run", tmp / "s.toml", "--out", tmp / "run"]
 
 
+def appended(argv: list, text: str) -> list:
+    """``argv`` of a dump or image scene with ``text`` added to its scene file's last section, [analysis]."""
+    with open(argv[1], "a") as f:
+        f.write(text)
+    return argv
+
+
 GREY = np.where(np.random.default_rng(5).random((16, 16, 16)) < 0.3, 50, 200).astype(np.uint8)
 
 
@@ -185,7 +192,7 @@ CASES = [
          ("material.friction = nan", "must be finite", "Hint")),
     Case("inf-value", lambda t: tiny(t, ("normal_stress = 1e5", "normal_stress = inf")),
          ("loading.normal_stress = inf", "must be finite")),
-    Case("negative-d50", lambda t: tiny(t, ("d50 = 0.01", "d50 = -0.01")), ("specimen.d50 = -0.01", "> 0", "Hint")),
+    Case("negative-d50", lambda t: tiny(t, ("d50 = 0.01", "d50 = -0.01")), ("specimen.d50 = -0.01", ">= 1e-07", "Hint")),
     Case("wrong-type", lambda t: tiny(t, ("grains = 1500", 'grains = "many"')),
          ("specimen.grains = 'many'", "expected an integer")),
     Case("cell-larger-than-specimen", lambda t: tiny(t, ("cell_size_d50 = 2.0", "cell_size_d50 = 20.0")),
@@ -304,6 +311,88 @@ CASES = [
     Case("run-stages-report-without-lbm",
          lambda t: image_scene(t, GREY, analysis='[run]\nstages = ["cells", "report"]\n'),
          ("run.stages cells,report", "no topology, lbm, upscale results")),
+    # ---- finite but extreme values: a physical range per key, or the cost they would make
+    Case("d50-1e300", lambda t: tiny(t, ("d50 = 0.01", "d50 = 1e300")),
+         ("specimen.d50 = 1e+300", "a value >= 1e-07 and <= 10", "boulders", "Hint")),
+    Case("d50-1e-300", lambda t: tiny(t, ("d50 = 0.01", "d50 = 1e-300")), ("specimen.d50 = 1e-300", ">= 1e-07")),
+    Case("d50-5e-324", lambda t: tiny(t, ("d50 = 0.01", "d50 = 5e-324")), ("specimen.d50 = 5e-324", ">= 1e-07")),
+    Case("cu-1e300", lambda t: tiny(t, ("cu = 1.4", "cu = 1e300")),
+         ("specimen.cu = 1e+300", "a value >= 1 and <= 20", "150x in diameter", "Hint")),
+    Case("radius-classes-1e8", lambda t: tiny(t, ("cu = 1.4", "cu = 1.4\nradius_classes = 100000000")),
+         ("specimen.radius_classes = 100000000", "a value >= 1 and <= 100", "sieve", "Hint")),
+    Case("grains-1e23", lambda t: tiny(t, ("grains = 1500", "grains = 99999999999999999999999")),
+         ("specimen.grains = 99999999999999999999999", "a value >= 2 and <= 2147483647", "32-bit ids")),
+    Case("aspect-5e-324", lambda t: tiny(t, ("aspect = [1.0, 1.0, 1.5]", "aspect = [1, 1, 5e-324]")),
+         ("specimen.aspect = [1, 1, 5e-324]", "from 0.001 to 1000", "1000 times the smallest", "Hint")),
+    Case("youngs-modulus-5e-324", lambda t: tiny(t, ("youngs_modulus = 5e8", "youngs_modulus = 5e-324")),
+         ("material.youngs_modulus = 5e-324", "a value >= 1000 and <= 1e+13", "hydrogel", "Hint")),
+    Case("density-5e-324", lambda t: tiny(t, ("density = 2650.0", "density = 5e-324")),
+         ("material.density = 5e-324", "a value >= 1 and <= 100000", "osmium", "Hint")),
+    Case("friction-1e308", lambda t: tiny(t, ("friction = 0.5", "friction = 1e308")),
+         ("material.friction = 1e+308", "a value >= 0 and <= 10", "never slide", "Hint")),
+    Case("inertial-number-5e-324", lambda t: tiny(t, ("inertial_number = 1e-3", "inertial_number = 5e-324")),
+         ("loading.inertial_number = 5e-324, loading.timestep_fraction = 0.2", "would take 4.2e+324 time steps",
+          "core-days", "Allowed: at most 1e+09 steps", "Hint: a faster shear")),
+    Case("strain-rate-5e-324", lambda t: tiny(t, ("inertial_number = 1e-3", "strain_rate = 5e-324")),
+         ("loading.strain_rate = 5e-324", "time steps of 1500 grains", "Allowed: at most 1e+09 steps",
+          "Hint: a faster loading.strain_rate")),
+    Case("strain-rate-1e-300", lambda t: tiny(t, ("inertial_number = 1e-3", "strain_rate = 1e-300")),
+         ("loading.strain_rate = 1e-300", "would take 1.3e+304 time steps", "1.1e+296 core-days")),
+    Case("timestep-fraction-5e-324", lambda t: tiny(t, ("timestep_fraction = 0.2\n", "timestep_fraction = 5e-324\n")),
+         ("loading.timestep_fraction = 5e-324", "would take 8.4e+326 time steps", "Allowed")),
+    Case("timestep-fraction-1e-300", lambda t: tiny(t, ("timestep_fraction = 0.2\n", "timestep_fraction = 1e-300\n")),
+         ("loading.inertial_number = 0.001, loading.timestep_fraction = 1e-300", "4.2e+303 time steps",
+          "8.7 core-days, for these grains", "Hint")),
+    Case("grain-steps-too-many", lambda t: tiny(t, ("grains = 1500", "grains = 2000000000"),
+                                                ("inertial_number = 1e-3", "inertial_number = 1e-5")),
+         ("specimen.grains = 2000000000", "would take 2.1e+06 time steps of 2000000000 grains",
+          "1e+15 particle-steps (5e+05 steps")),
+    Case("packing-timestep-fraction-5e-324",
+         lambda t: tiny(t, ("packing_timestep_fraction = 0.3", "packing_timestep_fraction = 5e-324")),
+         ("loading.packing_timestep_fraction = 5e-324", "a value >= 0.001 and <= 0.3", "Hint")),
+    Case("snapshot-strains-1e-320-apart",
+         lambda t: tiny(t, ("snapshot_strains = [0.0, 0.06, 0.12]", "snapshot_strains = [0.0, 1e-320, 0.12]")),
+         ("loading.inertial_number = 0.001", "would take 0 time steps", "Allowed: at most 3.45e-321")),
+    Case("cell-size-5e-324", lambda t: tiny(t, ("cell_size_d50 = 2.0", "cell_size_d50 = 5e-324")),
+         ("analysis.cell_size_d50 = 5e-324", "a value >= 0.5", "Hint")),
+    Case("cell-size-1e-300", lambda t: tiny(t, ("cell_size_d50 = 2.0", "cell_size_d50 = 1e-300")),
+         ("analysis.cell_size_d50 = 1e-300", ">= 0.5")),
+    Case("voxels-per-d50-1e9", lambda t: tiny(t, ("voxels_per_d50 = 8", "voxels_per_d50 = 1000000000")),
+         ("analysis.cell_size_d50 = 2.0 x analysis.voxels_per_d50 = 1000000000", "2e+09 voxels along an edge",
+          "8e+27 voxels per cell", "Allowed: 8 to 512", "Hint: lower")),
+    Case("cell-voxels-too-few", lambda t: tiny(t, ("cell_size_d50 = 2.0", "cell_size_d50 = 1.0"),
+                                               ("voxels_per_d50 = 8", "voxels_per_d50 = 4")),
+         ("cells of 4 voxels along an edge", "too few to resolve a pore", "Hint: raise")),
+    Case("dump-voxels-per-d50-1e9", lambda t: appended(dump_scene(t, dump_text(GRAINS)), "voxels_per_d50 = 1000000000\n"),
+         ("analysis.voxels_per_d50 = 1000000000", "Allowed: 8 to 512")),
+    Case("fem-refine-1e6", lambda t: tiny(t, ("fem_refine = 1", "fem_refine = 1000000")),
+         ("analysis.fem_refine = 1000000", "a value >= 1 and <= 16", "Hint")),
+    Case("cheeger-samples-1e9", lambda t: tiny(t, ("platen_margin_d50 = 1.5", "platen_margin_d50 = 1.5\n"
+                                                                             "cheeger_samples = 1000000000")),
+         ("analysis.cheeger_samples = 1000000000", "a value >= 1 and <= 10000", "standard error")),
+    Case("lbm-tol-5e-324", lambda t: tiny(t, ("lbm_tol = 1e-4", "lbm_tol = 5e-324")),
+         ("analysis.lbm_tol = 5e-324", "a value >= 1e-12 and < 1", "round-off", "Hint")),
+    Case("snapshot-strains-nan", lambda t: tiny(t, ("snapshot_strains = [0.0, 0.06, 0.12]",
+                                                    "snapshot_strains = [0.0, nan]")),
+         ("loading.snapshot_strains[1] = nan (in loading.snapshot_strains = [0.0, nan])", "must be finite", "Hint")),
+    Case("aspect-element-text", lambda t: tiny(t, ("aspect = [1.0, 1.0, 1.5]", 'aspect = [1.0, "1", 1.5]')),
+         ("specimen.aspect[1] = '1' (in specimen.aspect = [1.0, '1', 1.5])", "wrong type str, expected a number")),
+    # ---- [source] keys the kind does not read
+    *(Case(f"dem-source-{key}", lambda t, line=line: tiny(t, ("[run]", f"[source]\n{line}\n\n[run]")),
+           (f"source.{key} = ", "not used when source.kind = 'dem'", f"only a source.kind = '{owner}' scene",
+            f"Hint: {grain}remove the key, or set source.kind = '{owner}'"))
+      for key, line, owner, grain in [
+          ("path", 'path = "rock.npy"', "image", ""),
+          ("d50", "d50 = 0.01", "dump", "this scene's grain size is specimen.d50; "),
+          ("band_center", "band_center = 0.07", "dump", ""),
+          ("particles", 'particles = ["p.dump"]', "dump", ""),
+          ("threshold", "threshold = 125", "image", "")]),
+    Case("image-source-particles", lambda t: image_scene(t, GREY, keys={"particles": '["p.dump"]'}),
+         ("source.particles = ['p.dump']", "not used when source.kind = 'image'", "set source.kind = 'dump'")),
+    Case("dump-source-path", lambda t: dump_scene(t, dump_text(GRAINS), keys={"path": '"rock.npy"'}),
+         ("source.path = 'rock.npy'", "not used when source.kind = 'dump'", "set source.kind = 'image'")),
+    Case("dump-source-voxel-size", lambda t: dump_scene(t, dump_text(GRAINS), keys={"voxel_size": "1e-5"}),
+         ("source.voxel_size = 1e-05", "not used when source.kind = 'dump'")),
 ]
 
 
@@ -339,6 +428,23 @@ def test_report_after_an_analysis_edit_with_force_is_refused_until_its_inputs_ru
     (tmp_path / "s.toml").write_text((tmp_path / "s.toml").read_text().replace("lbm_tol = 1e-3", "lbm_tol = 1e-4"))
     code, line = run_cli(argv + ["--force", "--stages", "report"], capsys)
     assert code == 2 and "no lbm, upscale results" in line and "--stages lbm,upscale,report" in line, line
+
+
+def test_an_unreadable_scene_file_gets_a_permission_hint(tmp_path, capsys, monkeypatch):
+    """Root reads any file, so the refusal is mocked: read_text raises what a mode-600 file of another
+    user gives (checked by hand with setpriv --reuid 65534)."""
+    argv = tiny(tmp_path)
+    read_text = Path.read_text
+
+    def denied(self, *args, **kwargs):
+        if self.name == "s.toml":
+            raise PermissionError(13, "Permission denied", str(self))
+        return read_text(self, *args, **kwargs)
+
+    monkeypatch.setattr(Path, "read_text", denied)
+    code, line = run_cli(argv, capsys)
+    assert code == 2 and "s.toml' cannot be read: [Errno 13] Permission denied" in line, line
+    assert "Hint: this user may not read it; check its permissions" in line and "UTF-8" not in line
 
 
 def write_same_size_same_mtime(path: Path, text: str) -> None:

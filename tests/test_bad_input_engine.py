@@ -83,6 +83,8 @@ CLI_CASES = {
                                                       "since 2026-12-13T12:00:00", "Hint: wait"]),
     "in use from another host": (_lock(lambda tmp: {"pid": 1, "host": "elsewhere", "started": "yesterday"}), 2,
                                  ["in use by pid 1 on host elsewhere since yesterday", "only if that run is dead"]),
+    "in use, no start time": (_lock(lambda tmp: {"pid": 1, "host": "elsewhere"}), 2,
+                              ["in use by pid 1 on host elsewhere (", "Hint: wait"]),
 }
 
 
@@ -117,7 +119,7 @@ def test_bad_run_directory_is_one_line(case, tmp_path, capsys):
     assert rc == status and len(err) == 1, err
     for word in words:
         assert word in err[0], (word, err[0])
-    assert "Traceback" not in err[0]
+    assert "Traceback" not in err[0] and "None" not in err[0]
     if before is not None:
         assert sorted(p.name for p in out.iterdir()) == before  # nothing written, the lock left alone
 
@@ -131,6 +133,20 @@ def test_stale_lock_of_a_dead_process_is_taken_over(tmp_path):
     tiny = scene.load(TINY)
     report = pipeline.run(tiny, out, stages=["b"], registry=cheap_stages())
     assert [r["action"] for r in report.values()] == ["run", "run"] and not (out / ".lock").exists()
+
+
+@pytest.mark.parametrize("text", ["[1, 2]", '"run"', "{}", '{"host": "elsewhere"}', '{"pid": "7", "host": "x"}', "{"])
+def test_lock_that_names_no_process_is_taken_over(text, tmp_path, caplog):
+    """Not a JSON object, or no integer pid: like an unreadable lock, stale (it was never written by a
+    run), taken over once with a warning that names no 'pid None'."""
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / ".lock").write_text(text)
+    with caplog.at_level("WARNING", logger="multiscale"):
+        report = pipeline.run(scene.load(TINY), out, stages=["b"], registry=cheap_stages())
+    assert [r["action"] for r in report.values()] == ["run", "run"] and not (out / ".lock").exists()
+    warnings = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
+    assert len(warnings) == 1 and "which names no process" in warnings[0] and "None" not in warnings[0], warnings
 
 
 def test_lock_of_a_reused_pid_is_stale(tmp_path):

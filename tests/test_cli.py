@@ -1,6 +1,7 @@
 """The command line: one-line errors with exit 2, info, validate, scenes, dry runs, readable output."""
 
 import json
+import os
 
 import pytest
 
@@ -202,3 +203,130 @@ def test_progress_is_plain_log_lines_off_a_terminal(monkeypatch, caplog):
     assert lines and all(line.startswith("lbm cells: ") and " of 4 " in line and "\r" not in line for line in lines)
     assert "lbm cells: 1 of 4 (25 %)" in lines[0] and len(lines) == 3  # none for the last item: the stage says done
     assert summary_line({"cells": 4, "band": {"center": 0.06912345}}) == "cells 4, band (center 0.06912)"
+
+
+def _deep(text):
+    def make(tmp):
+        (tmp / "deep.toml").write_text(f"[specimen]\nx = {text}\n")
+        return ["run", str(tmp / "deep.toml"), "--dry-run"]
+    return make
+
+
+def _linked(target, name="link.toml"):
+    def make(tmp):
+        (tmp / name).symlink_to(target if target != "itself" else tmp / name)
+        return tmp / name
+    return make
+
+
+def _fifo(tmp):
+    os.mkfifo(tmp / "pipe.toml")
+    return tmp / "pipe.toml"
+
+
+def _another_scenes_base(tmp):
+    (tmp / "to" / "base").mkdir(parents=True)
+    (tmp / "to" / "base" / "manifest.json").write_text(json.dumps({"scene": {"name": "other", "hash": "0"}}))
+    return ["tradeoff", str(TINY), "--out", str(tmp / "to"), "--knobs", "lbm_tol"]
+
+
+TINY = ROOT / "scenes" / "tiny.toml"
+RUN = ["run", str(TINY), "--dry-run"]
+LONG = "a" * 300
+
+ARG_CASES = {
+    # name: (the arguments, made from tmp_path; words of the one-line message)
+    "scene name too long": (lambda t: ["run", f"{LONG}.toml", "--dry-run"],
+                            [f"scene file '{LONG}.toml' cannot be looked up (File name too long)", "Hint: shorten"]),
+    "scene nested lists": (_deep("[" * 5000 + "]" * 5000), ["deep.toml' is nested too deeply", "Hint"]),
+    "scene nested inline tables": (_deep("{a=" * 5000 + "1" + "}" * 5000), ["deep.toml' is nested too deeply"]),
+    "scene /dev/null": (lambda t: ["run", "/dev/null"], ["'/dev/null' is a character device, not a regular file",
+                                                          "Hint: presets in scenes/"]),
+    "scene a FIFO": (lambda t: ["run", str(_fifo(t))], ["pipe.toml' is a FIFO (named pipe), not a regular file"]),
+    "scene a symlink loop": (lambda t: ["run", str(_linked("itself")(t))], ["link.toml' is a symlink loop", "Hint"]),
+    "scene a dangling link": (lambda t: ["run", str(_linked("gone.toml")(t))],
+                              ["link.toml' is a symlink to 'gone.toml', which does not exist. Hint"]),
+    "scene name empty": (lambda t: ["run", ""], ["scene file '': the name is empty", "Hint: presets in scenes/"]),
+    "out name too long": (lambda t: RUN + ["--out", str(t / LONG)],
+                          [f"{LONG}: cannot be looked up (File name too long)", "Hint: shorten"]),
+    "out under a name too long": (lambda t: RUN + ["--out", str(t / LONG / "run")], ["File name too long", "Hint"]),
+    "out a symlink loop": (lambda t: RUN + ["--out", str(_linked("itself")(t))],
+                           ["link.toml: is a symlink loop", "not a folder", "Hint"]),
+    "out empty": (lambda t: RUN + ["--out", ""], ["--out '': the folder name is empty", "runs/tiny"]),
+    "out blank": (lambda t: RUN + ["--out", " "], ["--out ' ': the folder name is only spaces", "Hint"]),
+    "tradeoff out empty": (lambda t: ["tradeoff", str(TINY), "--out", ""], ["--out '': the folder name is empty"]),
+    "knobs only a comma": (lambda t: ["tradeoff", str(TINY), "--out", str(t / "to"), "--knobs", ","],
+                           ["--knobs ',': names no knob", "allowed: comma-separated names from voxels_per_d50",
+                            "Hint: e.g. --knobs lbm_tol,fem_bc, or leave --knobs out"]),
+    "knobs empty": (lambda t: ["tradeoff", str(TINY), "--out", str(t / "to"), "--knobs", ""],
+                    ["--knobs '': names no knob"]),
+    "knobs an empty name": (lambda t: ["tradeoff", str(TINY), "--out", str(t / "to"), "--knobs", "lbm_tol,,fem_bc"],
+                            ["--knobs 'lbm_tol,,fem_bc': holds an empty name"]),
+    "cases empty": (lambda t: ["validate", "--cases", ""], ["--cases '': names no case", "euler_torus", "Hint"]),
+    "cases an empty name": (lambda t: ["validate", "--cases", "euler_torus,"], ["holds an empty name"]),
+    "json under a file": (lambda t: _validate_json(_file(t) / "x.json"),
+                          ["f.txt/x.json: its folder", "f.txt is a file, so the file cannot be written", "Hint"]),
+    "json a directory": (lambda t: _validate_json(t), ["is a directory, expected a file", "Hint: e.g. --json"]),
+    "json in /proc": (lambda t: _validate_json("/proc/x.json"), ["--json /proc/x.json: lies in /proc", "Hint"]),
+    "json a device": (lambda t: _validate_json("/dev/null"), ["--json /dev/null: is a character device", "Hint"]),
+    "json in a missing folder": (lambda t: _validate_json(t / "no" / "x.json"),
+                                 ["its folder", "does not exist", "Hint: make the folder first"]),
+    "json name too long": (lambda t: _validate_json(t / f"{LONG}.json"), ["File name too long", "Hint: shorten"]),
+    "json empty": (lambda t: _validate_json(""), ["--json '': the file name is empty", "Hint"]),
+}
+
+
+def _file(tmp):
+    (tmp / "f.txt").write_text("mine")
+    return tmp / "f.txt"
+
+
+def _validate_json(path):
+    return ["validate", "--cases", "euler_torus", "--json", str(path)]
+
+
+def _nothing_may_run(monkeypatch):
+    """Bad input is refused before any stage, sweep or validation case runs."""
+    from multiscale import pipeline, validation
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("ran although the input is bad")
+
+    monkeypatch.setattr(pipeline, "run", refuse)
+    monkeypatch.setattr(validation, "run_cases", refuse)
+
+
+@pytest.mark.parametrize("case", sorted(ARG_CASES))
+def test_bad_argument_is_one_line(case, tmp_path, capsys, monkeypatch):
+    from multiscale.cli import main
+
+    make, words = ARG_CASES[case]
+    _nothing_may_run(monkeypatch)
+    monkeypatch.chdir(tmp_path)
+    rc = main(make(tmp_path))
+    captured = capsys.readouterr()
+    assert rc == 2 and captured.err.count("\n") == 1 and captured.err.startswith("error: "), captured.err[-2000:]
+    for word in words:
+        assert word in captured.err, (word, captured.err)
+    assert "Traceback" not in captured.err and not captured.out
+
+
+def test_tradeoff_has_the_force_its_hint_names(tmp_path, capsys, monkeypatch):
+    """A base/ made by another scene: the hint names --force, which tradeoff takes and passes on as
+    run's --force for base/."""
+    from multiscale import pipeline
+    from multiscale.cli import main
+
+    args = _another_scenes_base(tmp_path)
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "was made by scene 'other'" in err and "Hint: use another --out, or --force to rerun" in err
+    seen = {}
+
+    def run(scene, out, **kwargs):
+        seen.update(out=out, **kwargs)
+        raise pipeline.PipelineError("stop here")
+
+    monkeypatch.setattr(pipeline, "run", run)
+    assert main(args + ["--force"]) == 2
+    assert seen["out"] == tmp_path / "to" / "base" and seen["force"] is True and seen["stages"] == ["upscale"]

@@ -140,10 +140,11 @@ def test_wrong_type(section, key, value, fragment):
 
 
 @pytest.mark.parametrize("section,key,value,allowed", [
-    ("specimen", "d50", "0.0", "> 0"),
-    ("specimen", "d50", "-0.01", "> 0"),
-    ("material", "youngs_modulus", "0", "> 0"),
-    ("material", "density", "-2650", "> 0"),
+    ("specimen", "d50", "0.0", ">= 1e-07 and <= 10"),
+    ("specimen", "d50", "-0.01", ">= 1e-07"),
+    ("specimen", "d50", "20.0", "<= 10"),
+    ("material", "youngs_modulus", "0", ">= 1000 and <= 1e+13"),
+    ("material", "density", "-2650", ">= 1 and <= 100000"),
     ("loading", "normal_stress", "0", "> 0"),
     ("material", "poisson", "0.5", "(-1.0, 0.5)"),
     ("material", "poisson", "-1.0", "(-1.0, 0.5)"),
@@ -160,11 +161,80 @@ def test_wrong_type(section, key, value, fragment):
     ("analysis", "lbm_tau", "6.0", "(0.5, 5]"),
     ("run", "stages", '["dem", "lmb"]', "unknown: lmb"),
     ("loading", "timestep_fraction", "0.5", "(0, 0.2]"),
-    ("loading", "packing_timestep_fraction", "0.4", "(0, 0.3]"),
+    ("loading", "packing_timestep_fraction", "0.4", ">= 0.001 and <= 0.3"),
+    ("specimen", "cu", "21.0", ">= 1 and <= 20"),
+    ("specimen", "radius_classes", "101", ">= 1 and <= 100"),
+    ("specimen", "grains", "2147483648", "<= 2147483647"),
+    ("specimen", "aspect", "[1.0, 1.0, 1001.0]", "from 0.001 to 1000"),
+    ("specimen", "aspect", "[0.02, 1.0, 40.0]", "the largest at most 1000 times the smallest"),
+    ("material", "friction", "10.5", ">= 0 and <= 10"),
+    ("analysis", "lbm_tol", "1e-13", ">= 1e-12 and < 1"),
+    ("analysis", "lbm_tol", "1.0", ">= 1e-12 and < 1"),
+    ("analysis", "fem_refine", "17", "<= 16"),
+    ("analysis", "cheeger_samples", "10001", "<= 10000"),
+    ("analysis", "cell_size_d50", "0.4", ">= 0.5"),
 ])
 def test_value_out_of_range(section, key, value, allowed):
     message = assert_scene_error(edited(section, key, value), f"{section}.{key}", allowed)
     assert value.strip('"[]').split(",")[0].strip('"') in message
+
+
+#: Each bounded key at its ends (allowed) and just past them (refused): the ends are part of the range.
+RANGE_ENDS = [("specimen", "d50", 1e-7, 10.0), ("specimen", "cu", 1.0, 20.0), ("specimen", "radius_classes", 1, 100),
+              ("specimen", "grains", 2, 2**31 - 1), ("material", "youngs_modulus", 1e3, 1e13),
+              ("material", "density", 1.0, 1e5), ("material", "friction", 0.0, 10.0),
+              ("loading", "packing_timestep_fraction", 1e-3, 0.3), ("analysis", "fem_refine", 1, 16),
+              ("analysis", "cheeger_samples", 1, 10_000)]
+
+
+@pytest.mark.parametrize("section,key,lo,hi", RANGE_ENDS)
+def test_range_ends_are_allowed_and_beyond_them_refused(section, key, lo, hi):
+    check = scene.SCHEMA[section][key].check
+    assert check(lo) is None and check(hi) is None
+    below, above = (lo - 1, hi + 1) if isinstance(lo, int) else (lo * (1 - 1e-9) - 1e-300, hi * (1 + 1e-9))
+    assert check(below) is not None and check(above) is not None
+
+
+def test_lbm_tol_and_aspect_ends():
+    lbm_tol = scene.SCHEMA["analysis"]["lbm_tol"].check
+    assert lbm_tol(1e-12) is None and lbm_tol(0.999) is None and lbm_tol(1.0) is not None
+    aspect = scene.SCHEMA["specimen"]["aspect"].check
+    assert aspect((1.0, 1.0, 1000.0)) is None and aspect((0.001, 0.001, 1.0)) is None
+    assert aspect((0.001, 1.0, 1.001)) is not None and aspect((1.0, 1.0, 1000.5)) is not None
+
+
+def test_the_shipped_decks_values_lie_inside_the_ranges(root):
+    """What the shipped scenes, the fidelity presets and the trade-off sweep set, the schema allows."""
+    from multiscale.tradeoff import KNOBS
+
+    for name in ("tiny", "demo", "paper"):
+        s = scene.load(root / "scenes" / f"{name}.toml")
+        edge = s.analysis.cell_size_d50 * s.analysis.voxels_per_d50
+        assert scene.CELL_VOXELS[0] <= edge <= scene.CELL_VOXELS[1]
+    for preset in scene.FIDELITY.values():
+        for key, value in preset["analysis"].items():
+            check = scene.SCHEMA["analysis"][key].check
+            assert check is None or check(value) is None, (key, value)
+    for knob in ("voxels_per_d50", "lbm_tol", "cell_size_d50", "fem_refine"):
+        assert all(scene.SCHEMA["analysis"][knob].check(v) is None for v in KNOBS[knob]["values"]), knob
+
+
+def test_a_byte_order_mark_is_dropped(tmp_path):
+    """Windows editors may start a UTF-8 file with U+FEFF, which tomllib refuses: the loader drops it."""
+    plain = scene.load(write(tmp_path, TINY, "a.toml"))
+    (tmp_path / "b.toml").write_bytes(b"\xef\xbb\xbf" + TINY.encode())
+    assert scene.load(tmp_path / "b.toml").content_hash() == plain.content_hash()
+
+
+def test_a_shear_too_long_for_any_machine_is_refused_with_its_cost():
+    message = assert_scene_error(edited("loading", "timestep_fraction", "1e-300"),
+                                 "loading.inertial_number = 0.001, loading.timestep_fraction = 1e-300",
+                                 "would take 4.2e+303 time steps of 1500 grains", "core-days",
+                                 "Allowed: at most 1e+09 steps")
+    assert "inf" not in message and "nan" not in message
+    # about the cap: 4.2e4 steps at I = 1e-3 (timestep_fraction 0.1); 1e-8 makes 4.2e9 (refused), 1e-7 4.2e8
+    assert_scene_error(edited("loading", "inertial_number", "1e-8"), "would take 4.2e+09 time steps")
+    assert scene.from_dict(edited("loading", "inertial_number", "1e-7")).loading.inertial_number == 1e-7
 
 
 def test_friction_minus_one_names_the_key():

@@ -251,6 +251,21 @@ def test_every_key_a_stage_module_reads_is_declared(stage):
     assert not undeclared, f"stage '{stage.name}' reads {sorted(undeclared)} without declaring them"
 
 
+def test_every_source_key_belongs_to_the_kind_whose_stage_reads_it():
+    """scene.SOURCE_KEYS (from_dict refuses a [source] key of another kind) against the static reads of
+    the dump import (the dem stage) and of the image's cells (the cells stage): every key has one kind."""
+    from multiscale.dem import stage as dem_stage
+    from multiscale.voxel import stage as voxel_stage
+
+    def reads(module) -> set[str]:
+        return {k.split(".")[1] for k in scanned_keys(open(module.__file__).read()) if k.startswith("source.")}
+
+    kinds = scene.SOURCE_KEYS
+    listed = [k for keys in kinds.values() for k in keys]
+    assert sorted(listed) == sorted(set(SCHEMA["source"]) - {"kind"}) and len(listed) == len(set(listed))
+    assert kinds["dem"] == () and set(kinds["dump"]) <= reads(dem_stage) and set(kinds["image"]) <= reads(voxel_stage)
+
+
 def test_the_scene_view_pickles_as_a_view():
     import pickle
 

@@ -44,6 +44,25 @@ def test_tradeoff_bad_knobs_exit_2(tmp_path, knobs, message):
     assert result.returncode == 2 and message in result.stderr
 
 
+def test_tradeoff_never_writes_into_another_folder(tmp_path):
+    """A folder with files of its own is refused even with --force, and a finished trade-off is not
+    swept again without it; nothing runs and every file stays."""
+    mine = tmp_path / "mine"
+    (mine / "base").mkdir(parents=True)
+    (mine / "notes.txt").write_text("mine")
+    for force in ((), ("--force",)):
+        result = cli("tradeoff", "scenes/from_dump.toml", "--out", str(mine), "--knobs", "lbm_tol", *force)
+        err = [line for line in result.stderr.splitlines() if line.startswith("error:")]
+        assert result.returncode == 2 and len(err) == 1 and "holds notes.txt, so it is not a trade-off folder" in err[0]
+    assert sorted(p.name for p in mine.iterdir()) == ["base", "notes.txt"] and not any((mine / "base").iterdir())
+    done = tmp_path / "done"
+    done.mkdir()
+    (done / "tradeoff.json").write_text("{}")
+    result = cli("tradeoff", "scenes/from_dump.toml", "--out", str(done), "--knobs", "lbm_tol")
+    assert result.returncode == 2 and "holds a finished trade-off" in result.stderr and "--force" in result.stderr
+    assert [p.name for p in done.iterdir()] == ["tradeoff.json"]
+
+
 @pytest.mark.parametrize("preset", sorted(FIDELITY))
 def test_fidelity_presets_set_the_knobs_and_explicit_keys_win(preset):
     data = edited("run", "fidelity", f'"{preset}"')
