@@ -14,14 +14,12 @@ Examples
 
 from __future__ import annotations
 
-import errno
-import os
-import stat
 from pathlib import Path
 
+from multiscale._paths import path_kind
 from multiscale.errors import SceneError
 
-__all__ = ["shipped_folder", "DECKS", "SCENES", "shipped_scenes", "find_scene", "path_kind"]
+__all__ = ["shipped_folder", "DECKS", "SCENES", "shipped_scenes", "find_scene"]
 
 _PACKAGE = Path(__file__).resolve().parent
 
@@ -67,51 +65,6 @@ def shipped_scenes() -> dict[str, Path]:
     return {p.stem: p for p in sorted(SCENES.glob("*.toml"))}
 
 
-def path_kind(path: str | Path) -> str:
-    """What a path is, in the words an error message uses.
-
-    Parameters
-    ----------
-    path : str or Path
-        Any path; links are followed.
-
-    Returns
-    -------
-    str
-        ``"file"`` (a regular file, or a link to one), ``"directory"``, ``"missing"``, or what else
-        it is: ``"a character device"``, ``"a FIFO (named pipe)"``, ``"a socket"``, ``"a block
-        device"``, ``"a symlink loop"``, ``"a symlink to 'x', which does not exist"``.
-
-    Raises
-    ------
-    OSError
-        The path cannot be looked at (a name too long, a folder without search permission).
-
-    Examples
-    --------
-    >>> path_kind("/dev/null"), path_kind(SCENES), path_kind(SCENES / "tiny.toml"), path_kind(SCENES / "no")
-    ('a character device', 'directory', 'file', 'missing')
-    """
-    try:
-        mode = os.stat(path).st_mode
-    except OSError as exc:
-        if exc.errno == errno.ELOOP:
-            return "a symlink loop"
-        if exc.errno not in (errno.ENOENT, errno.ENOTDIR):
-            raise
-        try:
-            return f"a symlink to '{os.readlink(path)}', which does not exist"
-        except OSError:
-            return "missing"
-    if stat.S_ISREG(mode):
-        return "file"
-    if stat.S_ISDIR(mode):
-        return "directory"
-    kinds = ((stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
-             (stat.S_ISFIFO, "a FIFO (named pipe)"), (stat.S_ISSOCK, "a socket"))
-    return next((words for test, words in kinds if test(mode)), "not a regular file")
-
-
 def find_scene(name_or_path: str) -> Path:
     """A scene file: ``name_or_path`` itself when it is a file, else the preset of that name.
 
@@ -126,33 +79,23 @@ def find_scene(name_or_path: str) -> Path:
     Returns
     -------
     Path
-        The path given when no preset has that name and it is missing or a directory (the scene
-        loader reports it).
+        The path given when no preset has that name (:func:`multiscale.scene.load` says what is
+        wrong with it, if anything).
 
     Raises
     ------
     SceneError
-        An empty name, a path that cannot be looked at (a name too long), or one that exists but
-        is no regular file (a device, a FIFO, a symlink loop or a dangling link).
+        An empty name.
     """
-    presets = shipped_scenes()
-    hint = f"presets in scenes/: {', '.join(p.name for p in presets.values())}, or the path of a .toml file"
     if not name_or_path.strip():
-        raise SceneError(f"scene file {name_or_path!r}: the name is empty. Hint: {hint}")
+        raise SceneError(f"scene file {name_or_path!r}: the name is empty. Hint: presets in scenes/: "
+                         f"{', '.join(p.name for p in shipped_scenes().values())}, or the path of a .toml file")
     path = Path(name_or_path)
-    try:
-        kind = path_kind(path)
-    except OSError as exc:
-        fix = "shorten it (a file system allows at most 255 characters in one name)" if \
-            exc.errno == errno.ENAMETOOLONG else hint
-        raise SceneError(f"scene file '{name_or_path}' cannot be looked up ({exc.strerror or exc}). "
-                         f"Hint: {fix}") from None
-    if kind == "file":
-        return path
     stem = path.name[:-5] if path.name.endswith(".toml") else path.name
-    if path.parent == Path(".") and stem in presets:
+    presets = shipped_scenes()
+    if path.parent != Path(".") or stem not in presets:
+        return path
+    try:
+        return path if path_kind(path) == "file" else presets[stem]  # a file of that name here wins
+    except OSError:
         return presets[stem]
-    if kind not in ("missing", "directory"):
-        tail = "" if kind.startswith("a symlink to") else ", not a regular file"
-        raise SceneError(f"scene file '{name_or_path}' is {kind}{tail}. Hint: {hint}")
-    return path

@@ -9,7 +9,6 @@ Under MPI only rank 0 prints.
 from __future__ import annotations
 
 import argparse
-import errno
 import logging
 import os
 import sys
@@ -17,7 +16,8 @@ from pathlib import Path
 from typing import Sequence
 
 from multiscale._console import quiet_compilers
-from multiscale._shipped import find_scene, path_kind, shipped_scenes
+from multiscale._paths import forbidden_root, lookup_hint, not_regular, path_kind
+from multiscale._shipped import find_scene, shipped_scenes
 
 __all__ = ["main"]
 
@@ -80,7 +80,8 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--out", required=True, help="folder for tradeoff.json, tradeoff.md, figures/ and the runs")
     t.add_argument("--knobs", help="comma-separated knobs (default: all but dem_grains); see README")
     t.add_argument("--force", action="store_true",
-                   help="rerun the base run's finished stages; accept a base/ made by another scene")
+                   help="sweep a finished trade-off again, rerunning its runs (base/, runs/); accept runs made "
+                        "by another scene")
 
     sub.add_parser("info", help="versions of multiscale and its stack, MPI size")
     return p
@@ -108,17 +109,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _load_scene(text: str):
-    """The scene ``text`` names (a file, or a preset's name), loaded; a scene file nested too deeply
-    for the TOML reader (a list or inline table thousands of levels deep) is a one-line error."""
+    """The scene ``text`` names (a file, or a preset's name), loaded."""
     from multiscale import scene
 
-    path = find_scene(text)
-    try:
-        return scene.load(path)
-    except RecursionError:
-        raise UsageError(f"scene file '{text}' is nested too deeply to be read (a list or inline table inside "
-                         "hundreds of others). Hint: a scene holds sections of plain keys, e.g. scenes/tiny.toml"
-                         ) from None
+    return scene.load(find_scene(text))
 
 
 def _out_path(text: str | None, default: str = "") -> Path | None:
@@ -274,10 +268,12 @@ def _cmd_scenes(_: argparse.Namespace) -> int:
 
 def _cmd_validate(args: argparse.Namespace) -> int:
     from multiscale import validation
+    from multiscale.mpi import collective, world
 
     names = _name_list("--cases", args.cases, "case", list(validation.cases()), "euler_torus,lbm_poiseuille_slit",
                        "run every case")
-    target = _json_target(args.json) if args.json is not None else None  # before any case runs
+    # before any case runs; rank 0 looks (one probe file), every rank gets its verdict
+    target = collective(world(), lambda: _json_target(args.json)) if args.json is not None else None
     rows = validation.run_cases(names)
     if _rank() == 0:
         print(validation.format_table(rows))
@@ -294,28 +290,22 @@ def _cmd_validate(args: argparse.Namespace) -> int:
 
 def _json_target(text: str) -> Path:
     """``validate --json FILE`` checked before any case runs: a name, not a folder or a device, in an
-    existing folder this process can write in (a file is made there and removed)."""
+    existing folder on a disk that this process can write in (a file is made there and removed)."""
     import uuid
-
-    from multiscale.pipeline import FORBIDDEN_ROOTS
 
     if not text.strip():
         raise UsageError(f"--json {text!r}: the file name is empty. Hint: e.g. --json validation.json")
     path = Path(text)
     try:
-        kind, folder = path_kind(path), path_kind(path.parent)
-        root = next((r for r in FORBIDDEN_ROOTS if r == path.parent.resolve() or r in path.parent.resolve().parents),
-                    None)
+        kind, folder, root = path_kind(path), path_kind(path.parent), forbidden_root(path.parent)
     except (OSError, RuntimeError) as exc:  # a name too long; a symlink loop (RuntimeError before Python 3.13)
-        fix = "shorten it (a file system allows at most 255 characters in one name)" if \
-            getattr(exc, "errno", None) == errno.ENAMETOOLONG else "choose another --json, e.g. validation.json"
         raise UsageError(f"--json {text}: cannot be looked up ({getattr(exc, 'strerror', None) or exc}). "
-                         f"Hint: {fix}") from None
+                         f"Hint: {lookup_hint(exc, 'choose another --json, e.g. validation.json')}") from None
     if kind == "directory":
         raise UsageError(f"--json {text}: is a directory, expected a file. Hint: e.g. --json "
                          f"{path / 'validation.json'}")
     if kind not in ("file", "missing"):
-        raise UsageError(f"--json {text}: is {kind}, not a regular file. Hint: e.g. --json validation.json")
+        raise UsageError(f"--json {text}: is {not_regular(kind)}. Hint: e.g. --json validation.json")
     if folder != "directory":
         what = "does not exist" if folder == "missing" else f"is {'a file' if folder == 'file' else folder}"
         raise UsageError(f"--json {text}: its folder {path.parent} {what}, so the file cannot be written. Hint: "
@@ -324,7 +314,7 @@ def _json_target(text: str) -> Path:
         raise UsageError(f"--json {text}: lies in {root}, a kernel file system, not a folder for results. Hint: "
                          "choose a folder on a disk, e.g. --json validation.json")
     probe = path.with_name(f".{path.name}.{uuid.uuid4().hex[:12]}.probe")
-    try:
+    try:  # os.access says yes to root on a read-only mount
         os.close(os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
         probe.unlink()
     except OSError as exc:
@@ -343,7 +333,7 @@ def _cmd_tradeoff(args: argparse.Namespace) -> int:
     try:
         tradeoff.tradeoff(sc, out, knobs, force=args.force)
     except ValueError as exc:
-        if str(exc).startswith(("--knobs", "--out")):
+        if str(exc).startswith("--knobs"):
             raise UsageError(str(exc)) from None
         raise
     log.info("trade-off table: %s", (out / "tradeoff.md").resolve())

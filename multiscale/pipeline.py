@@ -16,7 +16,6 @@ scene keys it declares and the hashes of the stages it reads. Under MPI every ra
 from __future__ import annotations
 
 import dataclasses
-import errno
 import json
 import logging
 import os
@@ -30,6 +29,7 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 from multiscale import __version__
+from multiscale._paths import forbidden_root, lookup_hint, path_kind
 from multiscale.atomic import write_json_atomic, write_text_atomic
 from multiscale.errors import (DeclarationError, PipelineError, RunDirLocked, SceneError, StageFailed,
                                StageNotAvailable)
@@ -44,10 +44,6 @@ __all__ = ["PipelineError", "StageNotAvailable", "StageFailed", "RunDirLocked", 
            "collective", "write_json_atomic", "write_text_atomic"]
 
 log = logging.getLogger(__name__)
-
-#: Folders no run directory may lie in (kernel file systems).
-FORBIDDEN_ROOTS = (Path("/proc"), Path("/sys"), Path("/dev"))
-
 
 def _default_registry() -> tuple[Stage, ...]:
     from multiscale.registry import STAGES
@@ -157,38 +153,28 @@ class PlannedStage:
 def _check_out(out: Path) -> None:
     """A one-line PipelineError for an ``--out`` that cannot be a run directory (also one the file
     system cannot look at: a name too long, a symlink loop)."""
-    loop = PipelineError(f"--out {out}: is a symlink loop (links that lead back to each other), not a folder. "
-                         "Hint: remove the link, or choose another --out")
     try:
-        _check_out_path(out)
-    except RuntimeError:  # Path.resolve meeting a symlink loop (before Python 3.13)
-        raise loop from None
-    except OSError as exc:
-        if exc.errno == errno.ELOOP:
-            raise loop from None
-        fix = "shorten it (a file system allows at most 255 characters in one name)" if \
-            exc.errno == errno.ENAMETOOLONG else "choose another --out"
-        raise PipelineError(f"--out {out}: cannot be looked up ({exc.strerror or exc}). Hint: {fix}") from None
-
-
-def _check_out_path(out: Path) -> None:
-    resolved = out.resolve()
-    for root in FORBIDDEN_ROOTS:
-        if resolved == root or root in resolved.parents:
-            raise PipelineError(f"--out {out}: lies in {root}, a kernel file system, not a folder for results. "
-                                "Hint: choose a folder on a disk, e.g. runs/<scene>")
-    if out.is_symlink() and not out.exists():
-        raise PipelineError(f"--out {out}: is a symlink to '{os.readlink(out)}', which does not exist. Hint: "
-                            "make that folder, remove the link, or choose another --out")
-    if out.exists() and not out.is_dir():
+        kind = path_kind(out)
+        looped = kind == "a symlink loop"
+        root = None if looped else forbidden_root(out)
+        first = None if looped else next((q for q in out.resolve().parents if q.exists()), None)
+    except (OSError, RuntimeError) as exc:  # a name too long; a loop further up (RuntimeError before Python 3.13)
+        raise PipelineError(f"--out {out}: cannot be looked up ({getattr(exc, 'strerror', None) or exc}). "
+                            f"Hint: {lookup_hint(exc, 'choose another --out')}") from None
+    if root is not None:
+        raise PipelineError(f"--out {out}: lies in {root}, a kernel file system, not a folder for results. "
+                            "Hint: choose a folder on a disk, e.g. runs/<scene>")
+    if kind == "file":
         raise PipelineError(f"--out {out}: is a file, expected a folder. Hint: choose another --out, or move the "
                             "file away")
-    for parent in resolved.parents:
-        if parent.exists():
-            if not parent.is_dir():
-                raise PipelineError(f"--out {out}: {parent} is a file, so no folder can be made under it. "
-                                    "Hint: choose another --out")
-            break
+    if kind.startswith("a symlink to"):
+        raise PipelineError(f"--out {out}: is {kind}. Hint: make that folder, remove the link, or choose another "
+                            "--out")
+    if kind not in ("missing", "directory"):
+        raise PipelineError(f"--out {out}: is {kind}, not a folder. Hint: remove it, or choose another --out")
+    if first is not None and not first.is_dir():
+        raise PipelineError(f"--out {out}: {first} is a file, so no folder can be made under it. "
+                            "Hint: choose another --out")
 
 
 def _check_owner(out: Path, manifest: dict | None, scene: Scene, force: bool) -> None:

@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from multiscale._filestamp import file_sha256
+from multiscale._paths import lookup_hint, not_regular, path_kind
 from multiscale.errors import InputDataError, SceneError  # the leaf module defines them; re-exported here
 
 __all__ = [
@@ -545,6 +546,12 @@ def _stages(v: tuple[str, ...]) -> str | None:
     return None
 
 
+#: Fewest and most voxels along a unit cell's edge (``cell_size_d50 x voxels_per_d50``): as few as an
+#: image cell may have (``source.cell_voxels``), and as many as 512^3 voxels, whose lattice Boltzmann
+#: populations alone (19 float64 per pore voxel at porosity 0.35) fill 7 GB per cell.
+CELL_VOXELS = (8, 512)
+
+
 SCHEMA: dict[str, dict[str, _Key]] = {
     "specimen": {
         "grains": _Key("int", _between(2, 2**31 - 1), "a specimen needs at least 2 grains; tiny.toml uses 1500; "
@@ -637,7 +644,8 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "strains": _Key("float_list", None, "the shear strain of each dump, e.g. [0.0, 0.12]"),
         "band_center": _Key("float", None, "z of the band's mid-plane [m]"),
         "band_thickness": _Key("float", _positive, "band thickness [m]"),
-        "d50": _Key("float", _positive, "median grain diameter [m]; default: mass median of the dump"),
+        "d50": _Key("float", _between(1e-7, 10.0), "median grain diameter [m], from 1e-7 (clay) to 10 (boulders); "
+                    "default: mass median of the dump"),
         "path": _Key("str", None, "image file: .npy, .raw (with shape and dtype) or .tif stack"),
         "shape": _Key("int_list", lambda v: None if len(v) == 3 and all(n > 0 for n in v) else "three counts > 0",
                       "voxels [nx, ny, nz] of a .raw file"),
@@ -645,10 +653,13 @@ SCHEMA: dict[str, dict[str, _Key]] = {
                       "element type of a .raw file"),
         "threshold": _Key("float", None, "grey value separating pore and solid"),
         "solid": _Key("str", _one_of(("above", "below")), "which side of the threshold is solid"),
-        "voxel_size": _Key("float", _positive, "voxel edge of the image [m], e.g. 5e-6"),
-        "cell_voxels": _Key("int", _at_least(8), "unit-cell edge in voxels; 8 or more"),
+        "voxel_size": _Key("float", _between(1e-10, 1.0), "voxel edge of the image [m], e.g. 5e-6; from 1e-10 "
+                           "(electron tomography) to 1"),
+        "cell_voxels": _Key("int", _between(*CELL_VOXELS), "unit-cell edge in voxels, 8 to 512 (512^3 voxels already "
+                            "need 7 GB of LBM populations in float64)"),
         "max_cells": _Key("int", _at_least(1), "analyse at most this many cells (spread over the image)"),
-        "grain_size": _Key("float", _positive, "a grain diameter of the rock [m], to report k / d^2"),
+        "grain_size": _Key("float", _between(1e-7, 10.0), "a grain diameter of the rock [m], to report k / d^2; from "
+                           "1e-7 to 10"),
     },
     "run": {
         "stages": _Key("str_list", _stages, "e.g. [\"dem\"] or all: " + str(list(STAGE_NAMES))),
@@ -1024,7 +1035,8 @@ def shear_steps(load: Loading, rate: float, dt: float) -> list[int]:
     ------
     SceneError
         Two snapshots less than one segment apart: the later would repeat the earlier unsheared
-        instead of being a result. The message gives the fastest rate allowed.
+        instead of being a result. The message gives the fastest rate allowed, or the gap between
+        the snapshots where no rate within :data:`MAX_SHEAR_STEPS` parts them.
     """
     steps, done, previous = [], 0, 0.0
     for strain in load.snapshot_strains:
@@ -1032,6 +1044,13 @@ def shear_steps(load: Loading, rate: float, dt: float) -> list[int]:
         if strain > previous and exact < SEGMENT_STEPS:
             key, value = (("loading.strain_rate", load.strain_rate) if load.strain_rate is not None
                           else ("loading.inertial_number", load.inertial_number))
+            last = load.snapshot_strains[-1]
+            if last * SEGMENT_STEPS / (strain - previous) > MAX_SHEAR_STEPS:  # no affordable rate parts them
+                raise SceneError(f"loading.snapshot_strains = {list(load.snapshot_strains)}: the snapshots at strain "
+                                 f"{previous:g} and {strain:g} are closer than one segment of {SEGMENT_STEPS} time "
+                                 f"steps at any rate whose shear to {last:g} takes at most {MAX_SHEAR_STEPS:.0e} "
+                                 f"steps. Hint: space them at least {SEGMENT_STEPS * rate * dt:.3g} apart (one "
+                                 f"segment at this {key})")
             fastest = _round_down(value * exact / SEGMENT_STEPS)  # 3 digits, rounded down: itself allowed
             raise SceneError(f"{key} = {value:g}: the shear from strain {previous:g} to the snapshot at {strain:g} "
                              f"would take {exact:.0f} time steps, under the {SEGMENT_STEPS} of one segment, so that "
@@ -1138,10 +1157,6 @@ def _check_dem_cost(scene: Scene) -> None:
         "or fewer grains")
 
 
-#: Fewest and most voxels along a unit cell's edge (``cell_size_d50 x voxels_per_d50``): as few as an
-#: image cell may have (``source.cell_voxels``), and as many as 512^3 voxels, whose lattice Boltzmann
-#: populations alone (19 float64 per pore voxel at porosity 0.35) fill 7 GB per cell.
-CELL_VOXELS = (8, 512)
 
 
 def _check_cell_voxels(scene: Scene) -> None:
@@ -1231,24 +1246,32 @@ def load(path: str | Path) -> Scene:
     Raises
     ------
     SceneError
-        Missing or unreadable file, invalid TOML (with its line number), unknown
-        section or key (with the closest name), wrong type or a value out of range.
+        Missing, unreadable or not a regular file (a device, a FIFO, a symlink loop), invalid TOML
+        (with its line number) or nested too deeply, unknown section or key (with the closest
+        name), wrong type or a value out of range.
     """
     p = Path(path)
-    if p.is_dir():
+    from multiscale._shipped import SCENES  # the checkout's scenes/, or the installed package's
+
+    presets = sorted(q.name for q in SCENES.glob("*.toml"))
+    hint = f"presets in scenes/: {', '.join(presets)}" if presets else "give the path of a .toml file"
+    try:
+        kind = path_kind(p)
+    except OSError as exc:  # a name too long, a folder that may not be searched
+        raise SceneError(f"scene file '{path}' cannot be looked up ({exc.strerror or exc}). "
+                         f"Hint: {lookup_hint(exc, hint)}") from None
+    if kind == "directory":
         raise SceneError(f"scene file '{path}' is a directory, not a file. Hint: name a .toml file in it, "
                          "e.g. scenes/tiny.toml")
-    if not p.is_file():
-        from multiscale._shipped import SCENES  # the checkout's scenes/, or the installed package's
-
-        presets = sorted(q.name for q in SCENES.glob("*.toml"))
-        hint = f"presets in scenes/: {', '.join(presets)}" if presets else "give the path of a .toml file"
+    if kind == "missing":
         raise SceneError(f"scene file '{path}' not found. Hint: {hint}")
+    if kind != "file":
+        raise SceneError(f"scene file '{path}' is {not_regular(kind)}. Hint: {hint}")
     try:
         text = p.read_text(encoding="utf-8-sig")  # a byte-order mark (Windows editors write one) is dropped
     except PermissionError as exc:
-        raise SceneError(f"scene file '{path}' cannot be read: {exc}. Hint: this user may not read it; check "
-                         f"its permissions (ls -l {path}) or copy it somewhere readable") from None
+        raise SceneError(f"scene file '{path}' cannot be read ({exc.strerror}). Hint: this user may not read it; "
+                         f"check its permissions (ls -l {path}) or copy it somewhere readable") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise SceneError(f"scene file '{path}' cannot be read: {exc}. Hint: is it a UTF-8 text file?") from None
     try:
@@ -1256,4 +1279,8 @@ def load(path: str | Path) -> Scene:
     except tomllib.TOMLDecodeError as exc:
         raise SceneError(f"scene file '{path}' is not valid TOML: {exc}. "
                          "Hint: strings need quotes, lists brackets, one key per line") from None
+    except RecursionError:  # tomllib's parser recurses once per level of nesting
+        raise SceneError(f"scene file '{path}' is nested too deeply to be read (a list or inline table inside "
+                         "hundreds of others). Hint: a scene holds sections of plain keys, e.g. scenes/tiny.toml"
+                         ) from None
     return from_dict(data, name=p.stem, path=str(p.resolve()))

@@ -24,8 +24,9 @@ import numpy as np
 
 from multiscale.atomic import write_json_atomic, write_text_atomic
 from multiscale.mpi import collective, world
+from multiscale.errors import PipelineError
 from multiscale.rundir import (REGIONS, cell_regions, load_cells, load_cells_meta, load_dem_summary, load_lbm,
-                               load_levels, load_snapshot, load_upscale, region_indices, stage_dir)
+                               load_levels, load_snapshot, load_upscale, read_manifest, region_indices, stage_dir)
 from multiscale.scene import Scene
 
 __all__ = ["KNOBS", "DEFAULT_KNOBS", "tradeoff"]
@@ -194,13 +195,14 @@ def _dem_variant(scene: Scene, knob: str, value) -> Scene:
     return dataclasses.replace(scene, specimen=dataclasses.replace(spec, grains=int(round(spec.grains * value))))
 
 
-def _dem_knob(scene: Scene, out: Path, knob: str, value, comm) -> list[tuple[str, float, float]]:
+def _dem_knob(scene: Scene, out: Path, knob: str, value, comm, force: bool) -> list[tuple[str, float, float]]:
     from multiscale import pipeline
 
     variant = _dem_variant(scene, knob, value)
     folder = out / "runs" / f"{knob}_{value:g}"
-    steps = pipeline.run(variant, folder, stages=["upscale"], force=True, comm=comm)
-    seconds = sum(s["seconds"] for s in steps.values())
+    pipeline.run(variant, folder, stages=["upscale"], force=force, comm=comm)
+    # the seconds each stage took when it ran: a resumed sweep reuses the finished runs
+    seconds = sum(s["seconds"] for s in read_manifest(folder)["stages"].values())
     dem = load_dem_summary(stage_dir(folder, "dem"))
     cells = load_cells_meta(stage_dir(folder, "cells"))
     up = load_upscale(stage_dir(folder, "upscale"))["snapshots"][-1]["regions"]
@@ -215,9 +217,9 @@ def _dem_knob(scene: Scene, out: Path, knob: str, value, comm) -> list[tuple[str
 # --------------------------------------------------------------------------- driver
 
 
-def _measure(scene: Scene, out: Path, probe: _Probe, knob: str, value, comm) -> list[tuple]:
+def _measure(scene: Scene, out: Path, probe: _Probe, knob: str, value, comm, force: bool) -> list[tuple]:
     if knob.startswith("dem_"):
-        return _dem_knob(scene, out, knob, value, comm)
+        return _dem_knob(scene, out, knob, value, comm, force)
     if knob.startswith("fem_"):
         return _fem_knob(scene, probe, knob, value, comm)
     if knob == "lbm_tau":
@@ -230,18 +232,22 @@ CONTENTS = ("base", "runs", "figures", "tradeoff.json", "tradeoff.md")
 
 
 def _check_out(out: Path, force: bool) -> None:
-    """A ValueError for an ``out`` that holds anything but a trade-off's files (even with ``force``:
+    """A PipelineError for an ``out`` that holds anything but a trade-off's files (even with ``force``:
     they are not ours to overwrite), or a finished trade-off (``tradeoff.json``) without ``force``."""
-    if not out.is_dir():
-        return
-    other = sorted(p.name for p in out.iterdir() if p.name not in CONTENTS)
+    leftovers = tuple(f".{name}." for name in CONTENTS)  # an atomic write's .NAME.*.tmp, left by a kill
+    try:
+        other = sorted(p.name for p in out.iterdir() if p.name not in CONTENTS and not p.name.startswith(leftovers)
+                       ) if out.is_dir() else []
+    except OSError as exc:
+        raise PipelineError(f"--out {out}: cannot be listed ({exc.strerror or exc}). Hint: choose a folder this "
+                            "user may read and write") from None
     if other:
         shown = ", ".join(other[:3]) + (f" and {len(other) - 3} more" if len(other) > 3 else "")
-        raise ValueError(f"--out {out}: holds {shown}, so it is not a trade-off folder (only {', '.join(CONTENTS)}; "
-                         "--force never writes into other folders). Hint: choose an empty or new folder")
+        raise PipelineError(f"--out {out}: holds {shown}, so it is not a trade-off folder (only {', '.join(CONTENTS)}; "
+                            "--force never writes into other folders). Hint: choose an empty or new folder")
     if (out / "tradeoff.json").exists() and not force:
-        raise ValueError(f"--out {out}: holds a finished trade-off (tradeoff.json). Hint: choose another --out, "
-                         "or pass --force to sweep again")
+        raise PipelineError(f"--out {out}: holds a finished trade-off (tradeoff.json). Hint: choose another --out, "
+                            "or pass --force to sweep again")
 
 
 def _check_knobs(scene: Scene, knobs: Sequence[str] | None) -> list[str]:
@@ -294,8 +300,10 @@ def tradeoff(scene: Scene, out, knobs: Sequence[str] | None = None, comm=None, f
     ------
     ValueError
         ``knobs`` is empty, a knob is not in :data:`KNOBS`, is a ``dem_`` knob of a dump or image
-        scene, or re-voxelises grains in an image scene; ``out`` holds files of its own (not those of
-        :data:`CONTENTS`), or a finished trade-off without ``force``.
+        scene, or re-voxelises grains in an image scene.
+    PipelineError
+        ``out`` holds files of its own (not those of :data:`CONTENTS`), or a finished trade-off
+        without ``force``.
     Exception
         Whatever the base pipeline run raised (:class:`~multiscale.errors.StageFailed`, ...).
 
@@ -317,11 +325,11 @@ def tradeoff(scene: Scene, out, knobs: Sequence[str] | None = None, comm=None, f
         spec = KNOBS[knob]
         measured: dict = {}
         if not knob.startswith("dem_"):  # compile the numba kernels and forms before timing
-            _measure(scene, out, probe, knob, spec["values"][0], comm)
+            _measure(scene, out, probe, knob, spec["values"][0], comm, force)
         for value in spec["values"]:
             log.info("tradeoff: %s = %s", knob, value)
             try:
-                measured[value] = _measure(scene, out, probe, knob, value, comm)
+                measured[value] = _measure(scene, out, probe, knob, value, comm, force)
             except Exception as exc:  # noqa: BLE001 - a setting that fails is a result of the sweep
                 log.warning("tradeoff: %s = %s failed: %s", knob, value, exc)
                 measured[value] = exc

@@ -352,7 +352,8 @@ CASES = [
          ("loading.packing_timestep_fraction = 5e-324", "a value >= 0.001 and <= 0.3", "Hint")),
     Case("snapshot-strains-1e-320-apart",
          lambda t: tiny(t, ("snapshot_strains = [0.0, 0.06, 0.12]", "snapshot_strains = [0.0, 1e-320, 0.12]")),
-         ("loading.inertial_number = 0.001", "would take 0 time steps", "Allowed: at most 3.45e-321")),
+         ("loading.snapshot_strains = [0.0, 1e-320, 0.12]", "are closer than one segment", "at most 1e+09 steps",
+          "Hint: space them at least")),
     Case("cell-size-5e-324", lambda t: tiny(t, ("cell_size_d50 = 2.0", "cell_size_d50 = 5e-324")),
          ("analysis.cell_size_d50 = 5e-324", "a value >= 0.5", "Hint")),
     Case("cell-size-1e-300", lambda t: tiny(t, ("cell_size_d50 = 2.0", "cell_size_d50 = 1e-300")),
@@ -443,7 +444,7 @@ def test_an_unreadable_scene_file_gets_a_permission_hint(tmp_path, capsys, monke
 
     monkeypatch.setattr(Path, "read_text", denied)
     code, line = run_cli(argv, capsys)
-    assert code == 2 and "s.toml' cannot be read: [Errno 13] Permission denied" in line, line
+    assert code == 2 and "s.toml' cannot be read (Permission denied)" in line, line
     assert "Hint: this user may not read it; check its permissions" in line and "UTF-8" not in line
 
 

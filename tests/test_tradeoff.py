@@ -61,6 +61,10 @@ def test_tradeoff_never_writes_into_another_folder(tmp_path):
     result = cli("tradeoff", "scenes/from_dump.toml", "--out", str(done), "--knobs", "lbm_tol")
     assert result.returncode == 2 and "holds a finished trade-off" in result.stderr and "--force" in result.stderr
     assert [p.name for p in done.iterdir()] == ["tradeoff.json"]
+    (done / ".tradeoff.json.0123456789ab.tmp").write_text("")  # a killed write's leftover is ours
+    (done / "basement").mkdir()  # a name that merely begins like ours is not
+    result = cli("tradeoff", "scenes/from_dump.toml", "--out", str(done), "--knobs", "lbm_tol")
+    assert result.returncode == 2 and "holds basement, so" in result.stderr
 
 
 @pytest.mark.parametrize("preset", sorted(FIDELITY))
