@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from multiscale.dem.data import Particles
+from multiscale.dem.data import Particles, real_number, whole_number
 
 __all__ = ["Band", "UnitCell", "rotation_profile", "detect", "place_cells"]
 
@@ -21,6 +21,14 @@ log = logging.getLogger(__name__)
 
 #: Smallest peak / host ratio of the rotation profile accepted as a band.
 MIN_CONTRAST = 1.5
+
+#: Most slabs of a rotation profile (a bin width a million times under the specimen is a units slip).
+MAX_BINS = 1_000_000
+
+
+def _axis_of(axis, name: str = "axis") -> int:
+    return whole_number(name, axis, "0, 1 or 2 (x, y or z)", "the shear-gradient axis is 2 (z)",
+                        lambda a: a in (0, 1, 2))
 
 
 @dataclass(frozen=True)
@@ -35,17 +43,45 @@ class Band:
         Full width at half height of the rotation profile above the host level [m].
     normal : tuple of float
         Unit normal (the shear-gradient axis).
-    contrast : float
-        Peak / host (median) of the profile.
+    contrast : float or None
+        Peak / host (median) of the profile, finite and >= 1; ``None`` for a band given rather
+        than detected.
     axis : int
-        Index of the normal axis.
+        Index of the normal axis (0, 1 or 2).
+
+    Raises
+    ------
+    ValueError
+        (on construction) A centre that is not finite, a thickness that is not finite and > 0, a
+        normal that is not the unit vector of ``axis``, a contrast not ``None`` nor finite >= 1,
+        or an axis not 0, 1 or 2. Whether the centre lies in the specimen is checked by
+        :func:`place_cells`, which knows the specimen.
     """
 
     center: float
     thickness: float
     normal: tuple
-    contrast: float
+    contrast: float | None
     axis: int = 2
+
+    def __post_init__(self) -> None:
+        axis = _axis_of(self.axis, "Band.axis")
+        real_number("Band.center", self.center, "a finite position [m]", "give the band's mid-plane in m")
+        real_number("Band.thickness", self.thickness, "a finite thickness > 0 [m]", "give the band's width in m",
+                    lambda t: t > 0)
+        if self.contrast is not None:
+            real_number("Band.contrast", self.contrast, "None (a given band) or a finite ratio >= 1",
+                        "the peak / host rotation ratio, or None", lambda c: c >= 1)
+        unit = tuple(float(d == axis) for d in range(3))
+        try:
+            normal = np.asarray(self.normal, dtype=float)
+        except (TypeError, ValueError):
+            normal = np.full(1, np.nan)
+        if normal.shape != (3,) or not np.allclose(normal, unit, rtol=0, atol=1e-9):
+            raise ValueError(f"Band.normal = {self.normal!r}: allowed: the unit vector of axis {axis}, {unit}. Hint: "
+                             "the band is normal to its axis; give both consistently")
+        object.__setattr__(self, "normal", unit)
+        object.__setattr__(self, "axis", axis)
 
     def contains(self, z) -> np.ndarray:
         """Whether positions along the axis lie within the band.
@@ -109,7 +145,8 @@ def rotation_profile(particles: Particles, axis: int = 2, bin_width: float | Non
     Raises
     ------
     ValueError
-        When ``axis`` is not 0, 1 or 2, there are no grains, or ``bin_width`` is not positive.
+        When ``axis`` is not 0, 1 or 2, there are no grains, ``bin_width`` is not a finite number
+        > 0, or it would cut the spread of the grain centres into more than :data:`MAX_BINS` slabs.
 
     Examples
     --------
@@ -118,15 +155,18 @@ def rotation_profile(particles: Particles, axis: int = 2, bin_width: float | Non
     >>> np.allclose(centres, [0.001, 0.002]), counts.tolist()
     (True, [1, 1])
     """
-    if axis not in (0, 1, 2):
-        raise ValueError(f"axis = {axis!r}: must be 0, 1 or 2")
+    axis = _axis_of(axis)
     if particles.n == 0:
         raise ValueError("particles: no grains to build a rotation profile from")
     width = bin_width if bin_width is not None else 2.0 * float(particles.radius.mean())
-    if not (np.isfinite(width) and width > 0):
-        raise ValueError(f"bin_width = {bin_width!r}: must be > 0 [m]")
+    width = real_number("bin_width", width, "a finite slab width > 0 [m]", "about one grain diameter (the default)",
+                        lambda w: w > 0)
     z = particles.x[:, axis]
     lo, hi = float(z.min()), float(z.max())
+    if (hi - lo) / width > MAX_BINS:
+        raise ValueError(f"bin_width = {bin_width!r}: cuts the {hi - lo:.4g} m spread of grain centres into "
+                         f"{(hi - lo) / width:.3g} slabs; allowed: at most {MAX_BINS} (bin_width >= "
+                         f"{(hi - lo) / MAX_BINS:.3g} m). Hint: about one grain diameter (the default)")
     n_bins = max(1, int(np.ceil((hi - lo) / width)))
     edges = lo + width * np.arange(n_bins + 1)
     which = np.clip(((z - lo) / width).astype(int), 0, n_bins - 1)
@@ -150,51 +190,82 @@ def detect(particles: Particles, axis: int = 2, bin_width: float | None = None,
     bin_width : float, optional
         Slab width [m] (default: one mean grain diameter).
     platen_layers : int
-        Slabs next to each platen left out (grains glued to the platens do not rotate).
+        Slabs next to each platen left out (grains glued to the platens do not rotate); an
+        integer >= 0 (all slabs are kept when too few remain).
     min_contrast : float
-        Smallest peak / host ratio accepted (default :data:`MIN_CONTRAST`; 1 accepts the peak
-        of any profile, for specimens too small to localise clearly -- check ``Band.contrast``).
+        Smallest peak / host ratio accepted, finite and >= 1 (default :data:`MIN_CONTRAST`; 1
+        accepts the peak of any profile, for specimens too small to localise clearly -- check
+        ``Band.contrast``).
 
     Returns
     -------
     Band
         Mid-plane, thickness (full width at half height above the host median of the
-        3-slab smoothed profile), normal and contrast of the band.
+        3-slab smoothed profile), normal and contrast (finite) of the band.
 
     Raises
     ------
     ValueError
-        When the profile has no peak of at least ``min_contrast`` times the host level.
+        When the profile has no peak of at least ``min_contrast`` times the host level; when no
+        grain rotates at all; when the host level (the median slab) is 0 while the peak is not, so
+        the contrast is unbounded (refused rather than reported as inf, which JSON cannot hold
+        and no threshold can compare honestly); or for ``platen_layers``, ``min_contrast`` out of
+        range (and see :func:`rotation_profile`).
     """
+    layers = whole_number("platen_layers", platen_layers, "an integer >= 0 (slabs left out at each platen)",
+                          "the platens glue one layer of grains: 1", lambda k: k >= 0)
+    min_contrast = real_number("min_contrast", min_contrast, "a finite ratio >= 1", "1.5 (the default); 1 "
+                               "accepts the peak of any profile", lambda c: c >= 1)
     centres, values, counts = rotation_profile(particles, axis, bin_width)
-    keep = slice(platen_layers, len(values) - platen_layers) if len(values) > 2 * platen_layers + 2 else slice(None)
+    keep = slice(layers, len(values) - layers) if len(values) > 2 * layers + 2 else slice(None)
     centres, values, counts = centres[keep], values[keep], counts[keep]
     width = centres[1] - centres[0] if len(centres) > 1 else 2.0 * float(particles.radius.mean())
     smooth = np.convolve(np.pad(values, 1, mode="edge"), np.ones(3) / 3, mode="valid")
     host = float(np.median(smooth))
     peak_at = int(np.argmax(smooth))
     peak = float(smooth[peak_at])
-    contrast = peak / host if host > 0 else (np.inf if peak > 0 else 0.0)
+    contrast = _contrast(peak, host, min_contrast)
+    a, b = _half_height(smooth, peak_at, host + 0.5 * (peak - host))
+    weights = np.clip(smooth[a:b + 1] - host, 0, None)
+    # a flat profile (accepted with min_contrast 1) weighs every slab of the run alike
+    center = float(np.average(centres[a:b + 1], weights=weights if weights.sum() > 0 else None))
+    normal = tuple(float(i == axis) for i in range(3))
+    band = Band(center=center, thickness=float((b - a + 1) * width), normal=normal, contrast=contrast, axis=axis)
+    # debug: a library call says nothing; the dem stage and the cells summary line report the band
+    log.debug("band: centre %.4g m, thickness %.4g m, rotation contrast %.3g", band.center, band.thickness,
+              band.contrast)
+    return band
+
+
+def _contrast(peak: float, host: float, min_contrast: float) -> float:
+    """Peak / host of the smoothed profile [-], finite, or the one-line refusal."""
+    hint = ("Hint: detect the band on the last, most sheared snapshot, shear further, or lower "
+            "analysis.min_band_contrast")
+    if not peak > 0:
+        raise ValueError("no shear band: no grain rotates (the rotation profile is 0 rad everywhere); allowed: "
+                         "accumulated rotations that are not all zero. Hint: pass the rotations (read_particles("
+                         "..., rotation=...)) of a sheared snapshot")
+    if not host > 0:
+        raise ValueError(f"no shear band contrast: the rotation profile peaks at {peak:.3g} rad but its host level "
+                         "(the median slab) is 0 rad, so the peak / host ratio is unbounded; allowed: a host that "
+                         "rotates. Hint: check that every grain carries its accumulated rotation, or widen bin_width "
+                         "if most slabs are empty")
+    contrast = peak / host
     if not contrast >= min_contrast:
         raise ValueError(f"no shear band: the rotation profile peaks at {peak:.3g} rad against a host level of "
-                         f"{host:.3g} rad (ratio {contrast:.3g} < {min_contrast}). Hint: detect the band on the "
-                         "last, most sheared snapshot, shear further, or lower analysis.min_band_contrast")
-    half = host + 0.5 * (peak - host)
+                         f"{host:.3g} rad (ratio {contrast:.3g} < {min_contrast}). {hint}")
+    return float(contrast)
+
+
+def _half_height(smooth: np.ndarray, peak_at: int, half: float) -> tuple[int, int]:
+    """First and last slab of the run around ``peak_at`` at or above ``half``."""
     a = peak_at
     while a > 0 and smooth[a - 1] >= half:
         a -= 1
     b = peak_at
     while b < len(smooth) - 1 and smooth[b + 1] >= half:
         b += 1
-    weights = np.clip(smooth[a:b + 1] - host, 0, None)
-    center = float(np.average(centres[a:b + 1], weights=weights))
-    normal = tuple(float(i == axis) for i in range(3))
-    band = Band(center=center, thickness=float((b - a + 1) * width), normal=normal, contrast=float(contrast),
-                axis=axis)
-    # debug: a library call says nothing; the dem stage and the cells summary line report the band
-    log.debug("band: centre %.4g m, thickness %.4g m, rotation contrast %.3g", band.center, band.thickness,
-              band.contrast)
-    return band
+    return a, b
 
 
 def _slots(lo: np.ndarray, hi: np.ndarray, cell: float, axes: tuple) -> list:
@@ -218,14 +289,57 @@ def _spread(items: list, n: int) -> list:
 def _specimen_box(band: Band, box, d50: float | None) -> tuple[np.ndarray, np.ndarray, float]:
     """Corners [m] of the specimen between the platens and its d50, from grains or from corners."""
     if isinstance(box, Particles):
+        if box.n == 0:
+            raise ValueError("box: a Particles snapshot without grains; allowed: the grains of the specimen. Hint: "
+                             "pass a packed snapshot, or the corners (lo, hi) [m] and d50")
         lo, hi = box.box_lo.copy(), box.box_hi.copy()
         lo[band.axis], hi[band.axis] = box.x[:, band.axis].min(), box.x[:, band.axis].max()
         d50 = d50 if d50 is not None else 2.0 * float(np.median(box.radius))
     else:
-        lo, hi = (np.asarray(corner, float) for corner in box)
+        lo, hi = _corners(box)
     if d50 is None:
         raise ValueError("d50: needed to keep host cells 3 d50 from the platens when box is (lo, hi)")
     return lo, hi, d50
+
+
+def _corners(box) -> tuple[np.ndarray, np.ndarray]:
+    """The corners ``(lo, hi)`` [m] of a box given as a pair, checked: (3,) each, finite, hi > lo."""
+    try:
+        lo, hi = (np.asarray(corner, dtype=float) for corner in box)
+    except (TypeError, ValueError):
+        raise ValueError(f"box = {box!r}: allowed: Particles, or a pair (lo, hi) of 3 coordinates [m] each. Hint: "
+                         "box=([0, 0, 0], [lx, ly, lz])") from None
+    if lo.shape != (3,) or hi.shape != (3,) or not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        raise ValueError(f"box = ({lo.tolist()}, {hi.tolist()}): allowed: two corners of 3 finite coordinates [m]. "
+                         "Hint: box=([0, 0, 0], [lx, ly, lz])")
+    if not np.all(hi > lo):
+        raise ValueError(f"box = ({lo.tolist()}, {hi.tolist()}): allowed: hi > lo on every axis. Hint: swap or fix "
+                         "the corners")
+    return lo, hi
+
+
+def _check_request(band: Band, lo: np.ndarray, hi: np.ndarray, cell_size, d50, n_in, n_out, margin, host_gap):
+    """The arguments of :func:`place_cells` as numbers, checked; the band's centre and cells inside the box."""
+    cell_size = real_number("cell_size", cell_size, "a finite edge > 0 [m]", "analysis.cell_size_d50 x d50",
+                            lambda c: c > 0)
+    d50 = real_number("d50", d50, "a finite diameter > 0 [m]", "the median grain diameter in m", lambda d: d > 0)
+    n_in, n_out = (whole_number(name, n, "an integer >= 0", "a number of cells", lambda k: k >= 0)
+                   for name, n in (("n_in", n_in), ("n_out", n_out)))
+    margin = real_number("platen_margin_d50", margin, "a finite number >= 0 (grain diameters)",
+                         "3 keeps host cells 3 d50 from the platens", lambda m: m >= 0)
+    host_gap = real_number("host_gap", host_gap, "a finite number >= 0 (band thicknesses)",
+                           "1 keeps host cells one band thickness from the band", lambda g: g >= 0)
+    axis = band.axis
+    bottom, top = float(lo[axis]), float(hi[axis])
+    if not bottom <= band.center <= top:
+        raise ValueError(f"band.center = {band.center!r}: outside the specimen, {bottom:.6g} .. {top:.6g} m along "
+                         f"axis {axis}; allowed: a centre between the platens. Hint: detect the band on this "
+                         "specimen (band.detect), or give its centre in m")
+    if n_in and not (bottom <= band.center - cell_size / 2 and band.center + cell_size / 2 <= top):
+        raise ValueError(f"cells_in_band = {n_in}: band cells of {cell_size:.3g} m centred at {band.center:.6g} m "
+                         f"reach past the specimen, {bottom:.6g} .. {top:.6g} m along axis {axis}; allowed: cells "
+                         "inside the specimen. Hint: use smaller cells (analysis.cell_size_d50)")
+    return cell_size, d50, n_in, n_out, margin, host_gap
 
 
 def _host_layers(band: Band, bottom: float, top: float, cell: float, margin: float, gap: float) -> list[float]:
@@ -269,6 +383,10 @@ def place_cells(band: Band, box, cell_size: float, n_in: int, n_out: int, *, d50
         Cells in the band and in the host matrix.
     d50 : float, optional
         Median grain diameter [m]; required when ``box`` is a pair of corners.
+    platen_margin_d50 : float
+        Least distance of host cells from the platens [d50], >= 0.
+    host_gap : float
+        Least distance of host cells from the band's edges [band thicknesses], >= 0.
 
     Returns
     -------
@@ -278,13 +396,17 @@ def place_cells(band: Band, box, cell_size: float, n_in: int, n_out: int, *, d50
     Raises
     ------
     ValueError
-        When the requested cells do not fit, saying how many do.
+        When the requested cells do not fit, saying how many do; when the band's centre lies
+        outside the specimen along its axis, or the band cells would reach past it; for a box
+        that is not Particles with grains or two finite corners (3,) with hi > lo; for
+        ``cell_size``, ``d50`` not finite > 0, ``n_in``, ``n_out`` not integers >= 0, or
+        ``platen_margin_d50``, ``host_gap`` not finite >= 0.
     """
+    if not isinstance(band, Band):
+        raise ValueError(f"band = {band!r}: allowed: a Band. Hint: band.detect(particles) or Band(...)")
     lo, hi, d50 = _specimen_box(band, box, d50)
-    if not (cell_size > 0 and d50 > 0):
-        raise ValueError(f"cell_size = {cell_size!r}, d50 = {d50!r}: must be > 0 [m]")
-    if n_in < 0 or n_out < 0:
-        raise ValueError(f"n_in = {n_in}, n_out = {n_out}: must be >= 0")
+    cell_size, d50, n_in, n_out, platen_margin_d50, host_gap = _check_request(
+        band, lo, hi, cell_size, d50, n_in, n_out, platen_margin_d50, host_gap)
     axis = band.axis
     tangential = tuple(d for d in range(3) if d != axis)
     slots = _slots(lo, hi, cell_size, tangential)
@@ -299,8 +421,6 @@ def place_cells(band: Band, box, cell_size: float, n_in: int, n_out: int, *, d50
                          "in the band. Hint: use smaller cells or fewer")
     band_cells = [make(band.center, a, b, True) for a, b in _spread(slots, n_in)]
 
-    if not host_gap >= 0:
-        raise ValueError(f"host_gap = {host_gap!r}: must be >= 0 (band thicknesses)")
     layers = _host_layers(band, lo[axis], hi[axis], cell_size, platen_margin_d50 * d50, host_gap * band.thickness)
     capacity = len(layers) * len(slots)
     if n_out > capacity:

@@ -4,9 +4,38 @@ from __future__ import annotations
 
 import numpy as np
 
-from multiscale.dem.data import Contacts
+from multiscale.dem.data import Contacts, real_number, whole_number
 
 __all__ = ["love_weber", "mean_pressure", "slab_stress", "specimen_stress"]
+
+#: Volumes [m^3] :func:`love_weber` accepts: far beyond any specimen or sub-volume at either end,
+#: but a volume outside it (1e-320, a denormal) is a units slip that would give inf.
+VOLUME_RANGE = (1e-30, 1e30)
+
+
+def _mask(name: str, flags, count: int, what: str) -> np.ndarray:
+    """``flags`` checked as a boolean array of ``count`` flags (never an index array reinterpreted)."""
+    arr = np.asarray(flags)
+    if arr.dtype != np.bool_ and not (arr.size == 0 and arr.ndim == 1):
+        raise ValueError(f"{name}: dtype {arr.dtype}, expected bool, one flag per {what}; allowed: a boolean array "
+                         f"of length {count}. Hint: for indices idx pass np.isin(np.arange({count}), idx)")
+    arr = arr.astype(bool)
+    if arr.shape != (count,):
+        raise ValueError(f"{name}: shape {arr.shape}, expected ({count},), one flag per {what}")
+    return arr
+
+
+def _axis(axis) -> int:
+    return whole_number("axis", axis, "0, 1 or 2 (x, y or z)", "the axis normal to the platens is 2 (z)",
+                        lambda a: a in (0, 1, 2))
+
+
+def _grains(particles, contacts: Contacts) -> None:
+    """Refuse an empty specimen and contacts that index grains it does not have."""
+    if particles.n == 0:
+        raise ValueError("particles: no grains (N = 0); allowed: a snapshot with grains. Hint: read the particle "
+                         "dump of a packed specimen")
+    contacts.check_against(particles)
 
 
 def love_weber(contacts: Contacts, volume: float, mask=None) -> np.ndarray:
@@ -23,7 +52,8 @@ def love_weber(contacts: Contacts, volume: float, mask=None) -> np.ndarray:
     volume : float
         Volume [m^3] the contacts belong to (the specimen, or a band or host sub-volume).
     mask : array_like of bool (M,), optional
-        Contacts to include (e.g. those with both grains inside a sub-volume).
+        Contacts to include (e.g. those with both grains inside a sub-volume). Booleans only: an
+        index array or 0/1 numbers are refused, not reinterpreted as flags.
 
     Returns
     -------
@@ -33,7 +63,8 @@ def love_weber(contacts: Contacts, volume: float, mask=None) -> np.ndarray:
     Raises
     ------
     ValueError
-        When ``volume`` is not a finite positive number, or ``mask`` has not one flag per contact.
+        When ``volume`` is not a real number within :data:`VOLUME_RANGE` [m^3], ``mask`` is not a
+        boolean array of one flag per contact, or the stress overflows (never returned as inf).
 
     References
     ----------
@@ -54,15 +85,20 @@ def love_weber(contacts: Contacts, volume: float, mask=None) -> np.ndarray:
     >>> round(float(sigma[2, 2]), 6), round(mean_pressure(sigma), 6)
     (-4000.0, 1333.333333)
     """
-    if not (np.isfinite(volume) and volume > 0):
-        raise ValueError(f"volume = {volume!r}: must be a finite volume > 0 [m^3]")
+    lo, hi = VOLUME_RANGE
+    volume = real_number("volume", volume, f"a finite volume in [{lo:g}, {hi:g}] m^3",
+                         "give the volume in m^3 (1 cm^3 is 1e-6)", lambda v: lo <= v <= hi)
     force, branch = contacts.force, contacts.branch
     if mask is not None:
-        mask = np.asarray(mask, dtype=bool)
-        if mask.shape != (contacts.m,):
-            raise ValueError(f"mask: shape {mask.shape}, expected ({contacts.m},), one flag per contact")
+        mask = _mask("mask", mask, contacts.m, "contact")
         force, branch = force[mask], branch[mask]
-    return np.einsum("ci,cj->ij", force, branch) / volume
+    with np.errstate(over="ignore", invalid="ignore"):
+        sigma = np.einsum("ci,cj->ij", force, branch) / volume
+    if not np.all(np.isfinite(sigma)):
+        raise ValueError(f"volume = {volume!r}: the stress overflows float64 (forces up to "
+                         f"{np.abs(force).max():.3g} N); allowed: a finite stress. Hint: check the units of "
+                         "the forces, branch vectors and volume")
+    return sigma
 
 
 def mean_pressure(stress: np.ndarray) -> float:
@@ -78,12 +114,27 @@ def mean_pressure(stress: np.ndarray) -> float:
     float
         Mean pressure p [Pa], positive in compression.
 
+    Raises
+    ------
+    ValueError
+        ``stress`` not a (3, 3) array of finite real numbers.
+
     Examples
     --------
     >>> mean_pressure(np.diag([-1e5, -2e5, -3e5]))
     200000.0
     """
-    return -float(np.trace(np.asarray(stress))) / 3.0
+    try:
+        arr = np.asarray(stress)
+    except (TypeError, ValueError):  # ragged nested lists
+        arr = np.asarray(None)
+    if arr.shape != (3, 3) or arr.dtype.kind not in "iuf":
+        raise ValueError(f"stress: shape {arr.shape}, dtype {arr.dtype}; allowed: a (3, 3) array of real numbers "
+                         "[Pa]. Hint: pass the tensor love_weber returns")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError("stress: holds NaN or infinite values; allowed: finite [Pa]. Hint: compute it again "
+                         "from finite contact forces (love_weber refuses to return them)")
+    return -float(np.trace(arr)) / 3.0
 
 
 def _contact_points(particles, contacts: Contacts) -> np.ndarray:
@@ -117,14 +168,19 @@ def slab_stress(particles, contacts: Contacts, lo: float, hi: float, axis: int =
     Raises
     ------
     ValueError
-        When ``hi <= lo``.
+        When ``lo`` or ``hi`` is not a finite number or ``hi <= lo``, ``axis`` is not 0, 1 or 2,
+        there are no grains, or a contact indexes a grain ``particles`` does not have.
 
     References
     ----------
     Love (1927), Weber (1966), Christoffersen et al. (1981): see :func:`love_weber`.
     """
+    for name, value in (("lo", lo), ("hi", hi)):
+        real_number(name, value, "a finite position [m]", "give the slab bounds along axis in m")
     if not hi > lo:
         raise ValueError(f"slab [{lo!r}, {hi!r}]: hi must exceed lo [m]")
+    axis = _axis(axis)
+    _grains(particles, contacts)
     z = _contact_points(particles, contacts)[:, axis]
     area = float(np.prod([particles.period[d] for d in range(3) if d != axis]))
     return love_weber(contacts, area * (hi - lo), mask=(z >= lo) & (z < hi))
@@ -147,7 +203,8 @@ def specimen_stress(particles, contacts: Contacts, platen_layer: float | None = 
         Each contact listed once.
     platen_layer : float, optional
         Without ``platens``: the platens are the grains within this distance [m] of the lowest
-        and the highest grain centre (the rule of ``dem_inputs/in.shear``, one d50).
+        and the highest grain centre (the rule of ``dem_inputs/in.shear``, one d50); at least 0 and
+        less than half the spread of the grain centres along ``axis``.
     axis : int
         The axis normal to the platens (2: z).
     platens : array_like of bool (N,), optional
@@ -163,24 +220,45 @@ def specimen_stress(particles, contacts: Contacts, platen_layer: float | None = 
     Raises
     ------
     ValueError
-        Neither ``platen_layer`` nor ``platens`` given, ``platens`` of the wrong shape, or a
-        volume that is not positive.
+        Neither ``platen_layer`` nor ``platens`` given, ``platen_layer`` out of its range,
+        ``platens`` not a boolean array of one flag per grain, no mobile grain, a ``height`` that is
+        not a finite number > 0, ``axis`` not 0, 1 or 2, no grains, or a contact index ``>= N``.
 
     References
     ----------
     Love (1927), Weber (1966), Christoffersen et al. (1981): see :func:`love_weber`.
     """
+    axis = _axis(axis)
+    _grains(particles, contacts)
     z = particles.x[:, axis]
+    span = float(z.max() - z.min())
+    mobile = _mobile(particles, z, span, platen_layer, platens)
+    if height is None:
+        if not span > 0:
+            raise ValueError(f"height = None: the grain centres all lie at {float(z[0]):.6g} m along axis {axis}, "
+                             "so the distance between the platens is 0; allowed: a specimen with height. Hint: "
+                             "give height [m]")
+        height = span
+    height = real_number("height", height, "a finite distance > 0 [m]", "the distance between the platens in m",
+                         lambda h: h > 0)
+    area = float(np.prod([particles.period[d] for d in range(3) if d != axis]))
+    return love_weber(contacts, area * height, mask=mobile[contacts.i] | mobile[contacts.j])
+
+
+def _mobile(particles, z: np.ndarray, span: float, platen_layer, platens) -> np.ndarray:
+    """The grains (N,) bool not part of a platen: by the flags ``platens``, else by ``platen_layer`` [m]."""
     if platens is None:
         if platen_layer is None:
             raise ValueError("specimen_stress: give platen_layer [m] (grains that near the extremes form the "
                              "platens) or platens (a flag per grain)")
-        mobile = (z >= z.min() + platen_layer) & (z <= z.max() - platen_layer)
+        layer = real_number("platen_layer", platen_layer,
+                            f"a distance [m] in [0, {span / 2:.4g}) (half the {span:.4g} m spread of the grain "
+                            "centres)", "the deck's rule is one d50", lambda t: 0 <= t < span / 2)
+        mobile = (z >= z.min() + layer) & (z <= z.max() - layer)
     else:
-        mobile = ~np.asarray(platens, dtype=bool)
-        if mobile.shape != (particles.n,):
-            raise ValueError(f"platens: shape {mobile.shape}, expected ({particles.n},), one flag per grain")
-    if height is None:
-        height = float(z.max() - z.min())
-    area = float(np.prod([particles.period[d] for d in range(3) if d != axis]))
-    return love_weber(contacts, area * height, mask=mobile[contacts.i] | mobile[contacts.j])
+        mobile = ~_mask("platens", platens, particles.n, "grain")
+    if not mobile.any():
+        name = "platens" if platens is not None else f"platen_layer = {platen_layer!r}"
+        raise ValueError(f"{name}: all {particles.n} grains are platen grains, none lies between the platens; "
+                         "allowed: at least one mobile grain. Hint: flag only the grains glued to the platens")
+    return mobile

@@ -617,8 +617,8 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "lbm_precision": _Key("str", _one_of(("float32", "float64")), "float32 is faster, within 0.5 % of float64"),
         "lbm_walls": _Key("str", _one_of(LBM_WALLS), "interpolated puts walls at the grain surface (sub-voxel, "
                           "second order); halfway on the voxel staircase (first order)"),
-        "lbm_tau": _Key("float", _left_open(0.5, 5),
-                        "TRT relaxation time (the range above is what the stability tests cover); k does not "
+        "lbm_tau": _Key("float", _between(0.51, 5.0),
+                        "TRT relaxation time (0.51, the solver's least, is what the stability tests cover); k does not "
                         "depend on it (Lambda fixed), the steps to converge do: "
                         "0.65 takes 0.3-0.7x the steps of 1.0 in DEM cells (README trade-off)"),
         "fem_refine": _Key("int", _between(1, 16), "finite elements per unit cell per direction; k is constant in "

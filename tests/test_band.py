@@ -86,3 +86,124 @@ def test_host_gap_is_kept(gap):
     assert nearest == pytest.approx(gap * 0.1, abs=1e-12)
     with pytest.raises(ValueError, match="host_gap = -1"):
         bandmod.place_cells(found, ([0, 0, 0], [0.4, 0.4, 1.0]), 0.08, 2, 8, d50=0.01, host_gap=-1)
+
+
+# --------------------------------------------------------------------------- bad input: one line, never NaN/inf
+
+BOX = ([0, 0, 0], [0.4, 0.4, 1.0])
+
+
+def _one_line(excinfo, *words):
+    msg = str(excinfo.value)
+    assert "\n" not in msg, msg
+    for w in words:
+        assert w in msg, (w, msg)
+
+
+def test_resting_host_is_refused_not_an_infinite_contrast():
+    with pytest.raises(ValueError) as e:
+        bandmod.detect(sheared(host_rotation=0.0), min_contrast=1.0)
+    _one_line(e, "host level", "unbounded", "Hint")
+
+
+@pytest.mark.parametrize("min_contrast", [1.0, 1.5])
+def test_no_rotation_at_all_is_no_band(min_contrast):
+    with pytest.raises(ValueError) as e:
+        bandmod.detect(sheared(host_rotation=0.0, band_rotation=0.0), min_contrast=min_contrast)
+    _one_line(e, "no shear band", "no grain rotates")
+
+
+@pytest.mark.parametrize("value", [0, 0.5, np.nan, np.inf, "2"])
+def test_min_contrast_must_be_finite_and_at_least_1(value):
+    with pytest.raises(ValueError) as e:
+        bandmod.detect(sheared(), min_contrast=value)
+    _one_line(e, "min_contrast = ", ">= 1")
+
+
+@pytest.mark.parametrize("layers", [-3, 1.5, np.nan, True])
+def test_platen_layers_must_be_a_non_negative_integer(layers):
+    with pytest.raises(ValueError) as e:
+        bandmod.detect(sheared(), platen_layers=layers)
+    _one_line(e, "platen_layers = ", "integer >= 0")
+
+
+def test_exactly_flat_profile_accepted_at_contrast_1_gives_a_finite_band():
+    """Every grain rotated alike (0.5 rad: the smoothed profile is exact where no slab is empty): the
+    old code divided by zero weights; the band is the half-height run, its slabs weighed alike."""
+    grains = sheared(n=200)
+    flat = bandmod.Particles(ids=grains.ids, x=grains.x, radius=grains.radius, v=grains.v, omega=grains.omega,
+                             rotation=np.tile([0.0, 0.0, 0.5], (grains.n, 1)), box_lo=grains.box_lo,
+                             box_hi=grains.box_hi, periodic=grains.periodic)
+    found = bandmod.detect(flat, min_contrast=1.0)
+    assert found.contrast == 1.0 and 0 < found.center < 1 and 0 < found.thickness <= 1
+
+
+def test_too_many_slabs_are_refused_before_allocating():
+    with pytest.raises(ValueError) as e:
+        bandmod.rotation_profile(sheared(n=100), bin_width=1e-12)
+    _one_line(e, "bin_width = 1e-12", "at most 1000000", "Hint")
+    with pytest.raises(ValueError) as e:
+        bandmod.rotation_profile(sheared(n=100), bin_width="0.01")
+    _one_line(e, "bin_width = ")
+
+
+@pytest.mark.parametrize("kwargs,words", [
+    ({"center": np.nan}, "Band.center = nan"),
+    ({"thickness": -1.0}, "Band.thickness = -1.0"),
+    ({"thickness": np.inf}, "Band.thickness = inf"),
+    ({"contrast": np.inf}, "Band.contrast = inf"),
+    ({"contrast": 0.5}, "Band.contrast = 0.5"),
+    ({"axis": 5}, "Band.axis = 5"),
+    ({"axis": 0}, "Band.normal = (0, 0, 1)"),
+    ({"normal": (0, 1)}, "Band.normal = (0, 1)"),
+])
+def test_band_fields_are_checked(kwargs, words):
+    fields = {"center": 0.5, "thickness": 0.1, "normal": (0, 0, 1), "contrast": 5.0, **kwargs}
+    with pytest.raises(ValueError) as e:
+        bandmod.Band(**fields)
+    _one_line(e, words, "allowed")
+
+
+def test_given_band_without_contrast_is_accepted():
+    assert bandmod.Band(center=0.5, thickness=0.1, normal=(0, 0, 1), contrast=None).normal == (0.0, 0.0, 1.0)
+
+
+@pytest.mark.parametrize("center", [3.0, -0.1])
+def test_band_outside_the_specimen_is_refused(center):
+    found = bandmod.Band(center=center, thickness=0.1, normal=(0, 0, 1), contrast=5.0)
+    with pytest.raises(ValueError) as e:
+        bandmod.place_cells(found, BOX, 0.08, 1, 1, d50=0.01)
+    _one_line(e, f"band.center = {center}", "outside the specimen")
+    with pytest.raises(ValueError) as e:
+        bandmod.place_cells(found, sheared(n=500), 0.08, 1, 1)
+    _one_line(e, "outside the specimen")
+
+
+def test_band_cells_reaching_past_the_specimen_are_refused():
+    found = bandmod.Band(center=0.02, thickness=0.01, normal=(0, 0, 1), contrast=5.0)
+    with pytest.raises(ValueError) as e:
+        bandmod.place_cells(found, BOX, 0.08, 1, 0, d50=0.01)
+    _one_line(e, "cells_in_band = 1", "reach past the specimen")
+
+
+@pytest.mark.parametrize("kwargs,words", [
+    ({"platen_margin_d50": -10}, "platen_margin_d50 = -10"),
+    ({"platen_margin_d50": np.nan}, "platen_margin_d50 = nan"),
+    ({"n_in": np.nan}, "n_in = nan"),
+    ({"n_in": 2.0}, "n_in = 2.0"),
+    ({"n_out": -1}, "n_out = -1"),
+    ({"cell_size": np.inf}, "cell_size = inf"),
+    ({"d50": np.nan}, "d50 = nan"),
+    ({"host_gap": np.nan}, "host_gap = nan"),
+    ({"box": ([0, 0], [0.4, 0.4])}, "3 finite coordinates"),
+    ({"box": ([0, 0, np.nan], [0.4, 0.4, 1.0])}, "3 finite coordinates"),
+    ({"box": ([0, 0, 1.0], [0.4, 0.4, 0.0])}, "hi > lo"),
+    ({"box": 5}, "box = 5"),
+])
+def test_place_cells_arguments_are_checked(kwargs, words):
+    found = bandmod.Band(center=0.5, thickness=0.1, normal=(0, 0, 1), contrast=5.0)
+    args = {"box": BOX, "cell_size": 0.08, "n_in": 2, "n_out": 4, "d50": 0.01, **kwargs}
+    with pytest.raises(ValueError) as e:
+        bandmod.place_cells(found, args.pop("box"), args.pop("cell_size"), args.pop("n_in"), args.pop("n_out"),
+                            **args)
+    _one_line(e, words)

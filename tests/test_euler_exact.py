@@ -185,3 +185,51 @@ def test_cell_across_a_periodic_face(lattice_packing):
     assert euler_exact_cell(grains, lo - [5, 5, 0], hi - [5, 5, 0]) == exact
     voxel = euler_characteristic(~voxelize(grains, lo, hi, 1.0 / 32), 26)
     assert abs(voxel - exact) <= 0.02 * abs(exact)
+
+
+@pytest.mark.parametrize("bad, match", [
+    (dict(tol="a"), r"tol = 'a': must be a finite real number"),
+    (dict(centers=[[5 + 1j, 5, 5]]), r"centers: elements of type complex128; allowed: real numbers"),
+    (dict(lo=[0, 0]), r"lo, hi: need 3 coordinates each"),
+    (dict(lo=[np.nan] * 3), r"hold NaN or infinite values; allowed: finite coordinates"),
+])
+def test_bad_types_are_one_line_errors(bad, match):
+    args = dict(centers=[[5, 5, 5]], radii=[1.0], lo=LO, hi=HI, tol=1e-9) | bad
+    with pytest.raises(ValueError, match=match) as info:
+        euler_exact(args["centers"], args["radii"], args["lo"], args["hi"], tol=args["tol"])
+    assert "\n" not in str(info.value)
+
+
+def test_a_nerve_above_max_cliques_is_refused_early():
+    # 24 balls around one point: 2^24 - 1 cliques (the old code ran out of memory)
+    centers = 0.5 + 1e-3 * np.random.default_rng(0).standard_normal((24, 3))
+    with pytest.raises(ValueError, match=r"nerve has more than max_cliques = 4000000 cliques .* Hint"):
+        euler_exact(centers, np.full(24, 0.3), [0] * 3, [1] * 3)
+    # six balls: 63 cliques, refused below that and counted exactly above
+    six = 5.0 + np.random.default_rng(0).normal(0.0, 0.1, (6, 3))
+    with pytest.raises(ValueError, match="max_cliques = 62"):
+        euler_exact(six, [1.0] * 6, LO, HI, max_cliques=62)
+    assert euler_exact(six, [1.0] * 6, LO, HI, max_cliques=63) == 2
+    with pytest.raises(ValueError, match="max_cliques = 0: must be an int >= 1"):
+        euler_exact(six, [1.0] * 6, LO, HI, max_cliques=0)
+
+
+def test_cell_corners_are_checked_before_the_images():
+    grains = Particles.from_spheres([[0.5, 0.5, 0.5]], [0.3], [0] * 3, [1] * 3, (True, True, True))
+    with pytest.raises(ValueError, match=r"box lo = \[nan, nan, nan\].*finite coordinates"):
+        euler_exact_cell(grains, [np.nan] * 3, [1] * 3)
+    with pytest.raises(ValueError, match=r"lo, hi: need 3 coordinates each, got shapes \(2,\) and \(3,\)"):
+        euler_exact_cell(grains, [0, 0], [1] * 3)
+
+
+def test_voxelize_and_exact_agree_on_a_cell_periods_away():
+    """A cell three periods along every periodic axis sees the grain (old voxelize: 0 voxels, chi 2),
+    and a grain given periods outside the box is wrapped into it by both."""
+    grains = Particles.from_spheres([[0.5, 0.5, 0.5]], [0.3], [0] * 3, [1] * 3, (True, True, True))
+    far = np.array([3.0] * 3)
+    assert euler_exact_cell(grains, far, far + 1) == 2
+    assert voxelize(grains, far, far + 1, 0.1).sum() == voxelize(grains, [0] * 3, [1] * 3, 0.1).sum() > 0
+    moved = Particles.from_spheres([[0.5, 0.5, 0.5]], [0.3], [0] * 3, [1] * 3, (True, True, True))
+    object.__setattr__(moved, "x", np.array([[3.5, -4.5, 0.5]]))  # as a record read without checks could hold
+    assert euler_exact_cell(moved, [0] * 3, [1] * 3) == 2
+    assert np.array_equal(voxelize(moved, [0] * 3, [1] * 3, 0.1), voxelize(grains, [0] * 3, [1] * 3, 0.1))

@@ -101,3 +101,99 @@ def test_specimen_stress_between_platens_of_a_uniform_lattice():
         specimen_stress(particles, contacts, platens=glued[:-1])
     with pytest.raises(ValueError, match="hi must exceed lo"):
         slab_stress(particles, contacts, 0.02, 0.01)
+
+
+# --------------------------------------------------------------------------- bad input: one line, never NaN/inf
+
+
+def _one_line(excinfo, *words):
+    msg = str(excinfo.value)
+    assert "\n" not in msg, msg
+    for w in words:
+        assert w in msg, (w, msg)
+
+
+def test_mask_must_be_boolean_never_an_index_array():
+    contacts = lattice_contacts(3, 1.0, 1.0)
+    for mask in (np.arange(contacts.m), np.full(contacts.m, 0.5), np.full(contacts.m, np.nan)):
+        with pytest.raises(ValueError) as e:
+            love_weber(contacts, 27.0, mask=mask)
+        _one_line(e, "mask", "expected bool", "np.isin")
+    assert np.array_equal(love_weber(contacts, 27.0, mask=np.ones(contacts.m, bool)), love_weber(contacts, 27.0))
+
+
+@pytest.mark.parametrize("volume", [1e-320, "1", np.nan, np.inf, -1.0, True, 1e31])
+def test_volume_must_be_a_sane_finite_number(volume):
+    with pytest.raises(ValueError) as e:
+        love_weber(lattice_contacts(2, 1.0, 1.0), volume)
+    _one_line(e, "volume = ", "allowed", "Hint")
+
+
+def test_overflowing_stress_is_refused_not_inf():
+    c = Contacts(i=[0], j=[1], force=[[0, 0, -1e300]], branch=[[0, 0, 1e10]], periodic=[False])
+    with pytest.raises(ValueError) as e:
+        love_weber(c, 1e-3)
+    _one_line(e, "overflows")
+
+
+@pytest.mark.parametrize("stress", [np.eye(2), np.full((3, 3), np.nan), [[1, 2, 3]] * 2, np.full((3, 3), "a")])
+def test_mean_pressure_needs_a_finite_3x3(stress):
+    with pytest.raises(ValueError) as e:
+        mean_pressure(stress)
+    _one_line(e, "stress", "allowed")
+
+
+@pytest.mark.parametrize("axis", [-1, 3, 1.0, True])
+def test_slab_axis_must_be_0_1_or_2(axis):
+    particles, contacts = lattice_particles(4, 0.01), lattice_contacts(4, 0.01, 20.0)
+    with pytest.raises(ValueError) as e:
+        slab_stress(particles, contacts, 0.01, 0.03, axis=axis)
+    _one_line(e, "axis = ", "0, 1 or 2")
+    with pytest.raises(ValueError) as e:
+        specimen_stress(particles, contacts, 0.006, axis=axis)
+    _one_line(e, "axis = ")
+
+
+@pytest.mark.parametrize("lo,hi", [(np.nan, 0.02), (0.0, np.inf), ("0", 0.02)])
+def test_slab_bounds_must_be_finite(lo, hi):
+    with pytest.raises(ValueError) as e:
+        slab_stress(lattice_particles(4, 0.01), lattice_contacts(4, 0.01, 20.0), lo, hi)
+    _one_line(e, "allowed: a finite position")
+
+
+@pytest.mark.parametrize("layer", [np.nan, 1.0, -1e-3, 0.025, "0.006"])
+def test_platen_layer_must_leave_mobile_grains(layer):
+    with pytest.raises(ValueError) as e:
+        specimen_stress(lattice_particles(6, 0.01), lattice_contacts(6, 0.01, 20.0), platen_layer=layer)
+    _one_line(e, "platen_layer = ", "allowed", "d50")
+
+
+def test_platen_flags_are_booleans_with_a_mobile_grain():
+    particles, contacts = lattice_particles(4, 0.01), lattice_contacts(4, 0.01, 20.0)
+    with pytest.raises(ValueError) as e:
+        specimen_stress(particles, contacts, platens=np.arange(particles.n))
+    _one_line(e, "platens", "expected bool")
+    with pytest.raises(ValueError) as e:
+        specimen_stress(particles, contacts, platens=np.ones(particles.n, bool))
+    _one_line(e, "platens", "none lies between the platens")
+    with pytest.raises(ValueError) as e:
+        specimen_stress(particles, contacts, platens=np.zeros(particles.n, bool), height=np.nan)
+    _one_line(e, "height = nan")
+
+
+def test_contacts_must_index_the_particles():
+    particles, contacts = lattice_particles(3, 0.01), lattice_contacts(4, 0.01, 20.0)  # 64-grain contacts, 27 grains
+    with pytest.raises(ValueError) as e:
+        slab_stress(particles, contacts, 0.0, 0.02)
+    _one_line(e, "contacts: grain index 63", "27 grains", "same snapshot")
+    with pytest.raises(ValueError) as e:
+        specimen_stress(particles, contacts, 0.006)
+    _one_line(e, "contacts: grain index 63")
+
+
+def test_no_grains_is_one_line():
+    empty = Particles.from_spheres(np.zeros((0, 3)), np.zeros(0), [0, 0, 0], [1, 1, 1])
+    none = Contacts(i=[], j=[], force=np.zeros((0, 3)), branch=np.zeros((0, 3)), periodic=[])
+    with pytest.raises(ValueError) as e:
+        specimen_stress(empty, none, 1e-3)
+    _one_line(e, "particles: no grains")

@@ -1,5 +1,7 @@
 """Lattice Boltzmann permeability: exact slit flow, Zick & Homsy spheres, tau independence, extremes."""
 
+import re
+
 import numpy as np
 import pytest
 
@@ -164,6 +166,25 @@ def test_bad_wall_levels(small_array):
         lbm.permeability_cells([small_array] * 2, 1.0, wall_levels=[level])
 
 
+@pytest.mark.parametrize("bad,fragment", [
+    # a pore voxel at 0 put the wall on the fluid node itself (kappa = 1): k 30 % low, no error
+    (lambda image, level: np.where(image, level, 0.0), "sign disagrees with solid at 1424 voxels, 1424 of them "
+                                                        "pore voxels at 0"),
+    (lambda image, level: np.where(np.arange(image.size).reshape(image.shape) == np.argmax(level), 0.0, level),
+     "at 1 voxels, 1 of them pore voxels at 0"),
+    # numpy dropped the imaginary part with only a ComplexWarning
+    (lambda image, level: level + 1j, "wall_level: dtype complex128, must hold real numbers"),
+    (lambda image, level: ~image, "wall_level: dtype bool"),
+])
+def test_a_wall_level_at_zero_in_the_pore_or_not_real_is_refused(bad, fragment):
+    g = np.indices((12,) * 3).transpose(1, 2, 3, 0) + 0.5
+    level = np.linalg.norm(g - 6, axis=-1) - 4.2
+    image = level < 0
+    with pytest.raises(ValueError, match=re.escape(fragment)) as error:
+        lbm.permeability(image, 1e-4, tol=1e-4, wall_level=bad(image, level))
+    assert "\n" not in str(error.value) and "Hint:" in str(error.value)
+
+
 def test_float32_matches_float64(small_array):
     a = lbm.permeability(small_array, 1.0, directions=(0,), tol=1e-7, precision="float64")
     b = lbm.permeability(small_array, 1.0, directions=(0,), tol=1e-7, precision="float32")
@@ -300,10 +321,62 @@ def test_sealed_setup_gives_the_diagonal_below_the_periodic_value(small_array):
     ({"magic": -1}, "magic = -1"),
     ({"window": 0}, "window = 0"),  # stepped 0 steps per check forever before
     ({"window": 2.5}, "window = 2.5"),
+    # each of these ran to max_steps and returned a k (converged False), or failed deep inside
+    ({"tau": 1e6}, "tau = 1000000.0: must be > 0.5 (viscosity (tau - 1/2)/3 must be positive), within [0.51, 20]"),
+    ({"tau": 0.5000001}, "tau = 0.5000001: must be > 0.5"),
+    ({"tau": "1"}, "tau = '1': must be a real number, not str"),
+    ({"magic": 1e6}, "magic = 1000000.0: must lie in [1/12, 1/4]"),
+    ({"magic": 0.01}, "magic = 0.01: must lie in [1/12, 1/4]"),
+    ({"max_steps": np.nan}, "max_steps = nan: must be a whole number of steps >= 1"),  # gave k = 0
+    ({"max_steps": 2.5}, "max_steps = 2.5: must be a whole number"),
+    ({"max_steps": True}, "max_steps = True: must be a whole number"),
+    ({"directions": (0.0,)}, "directions = (0.0,): must be a sequence of distinct axes from 0, 1, 2 (ints)"),
+    ({"directions": (True,)}, "directions = (True,): must be a sequence"),  # IndexError before
+    ({"directions": 0}, "directions = 0: must be a sequence"),  # TypeError before
+    ({"directions": ()}, "directions = (): must be a sequence"),
+    ({"tol": "x"}, "tol = 'x': must be a real number, not str"),
+    ({"tol": np.array([1e-4, 1e-5])}, "tol: an array of shape (2,), must be one real number"),
 ])
 def test_bad_arguments(kwargs, fragment, small_array):
-    with pytest.raises(ValueError, match=fragment.replace("(", r"\(")):
+    with pytest.raises(ValueError, match=re.escape(fragment)) as error:
         lbm.permeability(small_array, 1.0, **kwargs)
+    assert "\n" not in str(error.value)
+
+
+@pytest.mark.parametrize("voxel_size,fragment", [
+    (1e-300, "voxel_size = 1e-300: must lie in [1e-10, 1] m"),  # gave k = 0, converged
+    (1e300, "voxel_size = 1e+300: must lie in [1e-10, 1] m"),  # OverflowError
+    (True, "voxel_size = True: must be a real number, not bool"),  # taken as 1 m
+    ("1e-4", "voxel_size = '1e-4': must be a real number, not str"),
+    (np.array([1e-4]), "voxel_size: an array of shape (1,), must be one real number"),
+    (np.nan, "voxel_size = nan: must be a finite length > 0 [m]"),
+])
+def test_voxel_size_is_a_physical_length(voxel_size, fragment):
+    with pytest.raises(ValueError, match=re.escape(fragment)) as error:
+        lbm.permeability(sphere_array(8, 0.216)[0], voxel_size)
+    assert "\n" not in str(error.value) and "Hint:" in str(error.value)
+
+
+def test_numpy_scalars_and_whole_float_step_counts_are_taken():
+    # np.float32(1e-4) and np.array(1e-4) were refused as "must be a finite length > 0", max_steps = 10.0
+    # raised "'float' object cannot be interpreted as an integer"
+    image = sphere_array(8, 0.216)[0]
+    options = {"directions": (0,), "tol": 1e-4}
+    plain = lbm.permeability(image, 1e-4, **options).k
+    assert np.array_equal(lbm.permeability(image, np.array(1e-4), **options).k, plain)
+    assert np.array_equal(lbm.permeability(image, np.float64(1e-4), tau=np.float64(1.0), **options).k, plain)
+    single = lbm.permeability(image, np.float32(1e-4), **options)
+    assert single.voxel_size == float(np.float32(1e-4)) and single.k[0, 0] == pytest.approx(plain[0, 0], rel=1e-6)
+    assert np.array_equal(lbm.permeability(image, 1e-4, max_steps=60.0, **options).k,
+                          lbm.permeability(image, 1e-4, max_steps=60, **options).k)
+
+
+@pytest.mark.parametrize("magic", [1 / 12, 1 / 4])
+def test_the_ends_of_the_magic_range_converge(small_array, magic):
+    reference = lbm.permeability(small_array, 1.0, directions=(0,), tol=1e-6).k[0, 0]
+    result = lbm.permeability(small_array, 1.0, directions=(0,), tol=1e-6, magic=magic)
+    # Lambda moves the halfway wall: k depends on it by a few per cent over the range
+    assert result.converged[0] and result.k[0, 0] == pytest.approx(reference, rel=0.1)
 
 
 def test_bad_images():
@@ -390,6 +463,32 @@ def test_velocity_field_for_paraview_and_streamline_figure(tmp_path, small_array
     assert len(data) > small_array.size * (1 + 24)
     lbm.plot_streamlines(tmp_path / "streamlines.png", small_array, velocity, axis=0)
     assert (tmp_path / "streamlines.png").stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("call,fragment", [
+    # write_vtk wrote the bad voxel size and NaN velocities, and a 0.5 solid as 0
+    (lambda w, p, s, v: w(s, v, -1.0), "voxel_size = -1.0: must be a finite length > 0 [m]"),
+    (lambda w, p, s, v: w(s, v, np.nan), "voxel_size = nan: must be a finite length > 0"),
+    (lambda w, p, s, v: w(s, np.where(s[..., None], np.nan, v), 1e-5), "velocity: 48 values are not finite"),
+    (lambda w, p, s, v: w(s * 0.5, v, 1e-5), "solid: must be binary (True or 1 = solid"),
+    # plot_streamlines checked nothing: IndexError, or "string index out of range" for axis 5
+    (lambda w, p, s, v: p(s, v[..., :2], 0), "velocity: shape (4, 4, 4, 2), expected (4, 4, 4, 3)"),
+    (lambda w, p, s, v: p(s, v[:2], 0), "velocity: shape (2, 4, 4, 3), expected (4, 4, 4, 3)"),
+    (lambda w, p, s, v: p(s, v, 5), "axis = 5: must be 0, 1 or 2"),
+    (lambda w, p, s, v: p(s, v, 0.0), "axis = 0.0: must be 0, 1 or 2"),
+    (lambda w, p, s, v: p(s[0], v[0], 0), "solid: must be a 3-D image, got shape (4, 4)"),
+])
+def test_outputs_refuse_bad_fields(tmp_path, call, fragment):
+    solid = np.zeros((4, 4, 4), bool)
+    solid[0] = True
+    def write(*args):
+        return lbm.write_vtk(tmp_path / "cell.vtk", *args)
+    def plot(*args):
+        return lbm.plot_streamlines(tmp_path / "cell.png", *args)
+    with pytest.raises(ValueError, match=re.escape(fragment)) as error:
+        call(write, plot, solid, np.ones(solid.shape + (3,)))
+    assert "\n" not in str(error.value) and "Hint:" in str(error.value)
+    assert not list(tmp_path.iterdir())
 
 
 def test_reference_geometry_examples():

@@ -157,8 +157,9 @@ def test_wrong_type(section, key, value, fragment):
     ("specimen", "grains", "1", ">= 2"),
     ("analysis", "fem_bc", '"dirichlet"', "'no-flow'"),
     ("analysis", "lbm_walls", '"bouzidi"', "'interpolated'"),
-    ("analysis", "lbm_tau", "0.5", "(0.5, 5]"),  # tau = 1/2: zero viscosity
-    ("analysis", "lbm_tau", "6.0", "(0.5, 5]"),
+    ("analysis", "lbm_tau", "0.5", ">= 0.51 and <= 5"),  # tau = 1/2: zero viscosity
+    ("analysis", "lbm_tau", "0.505", ">= 0.51 and <= 5"),  # under what lbm.permeability takes
+    ("analysis", "lbm_tau", "6.0", ">= 0.51 and <= 5"),
     ("run", "stages", '["dem", "lmb"]', "unknown: lmb"),
     ("loading", "timestep_fraction", "0.5", "(0, 0.2]"),
     ("loading", "packing_timestep_fraction", "0.4", ">= 0.001 and <= 0.3"),
@@ -357,7 +358,7 @@ def test_cell_counts_refused_before_the_dem_are_those_no_dem_box_can_hold():
     # host cells: the bound is reached by a band of no thickness at the lower platen margin (every
     # host layer above it); a real band, thicker and further in, leaves fewer
     margin = s.analysis.platen_margin_d50 * s.specimen.d50
-    low = Band(center=margin, thickness=0.0, normal=(0.0, 0.0, 1.0), contrast=None)
+    low = Band(center=margin, thickness=1e-9, normal=(0.0, 0.0, 1.0), contrast=None)
     host = dict(d50=s.specimen.d50, platen_margin_d50=s.analysis.platen_margin_d50, host_gap=0.0)
     assert len(place_cells(low, ((0.0, 0.0, 0.0), box), s.cell_size(), 1, most_host, **host)) == 1 + most_host
     with pytest.raises(ValueError, match="cells_in_host"):

@@ -188,3 +188,45 @@ def test_sampling_handles_empty_and_bad_input():
         cheeger_sampling(graph, particles, np.zeros((0, 3)), far, sizes=[1.0])
     with pytest.raises(ValueError, match="nodes must be"):
         cheeger_sampling(nx.path_graph(3), particles, far, far, sizes=[1.0])
+
+
+def test_edgeless_and_directed_graphs_are_refused():
+    with pytest.raises(ValueError, match="has 3 nodes and no edge between them; the conductance"):
+        cheeger_exact(nx.empty_graph(3))  # old: conductance inf with an empty set
+    for func in (cheeger_exact, cheeger_bounds):
+        with pytest.raises(ValueError, match="graph: a directed DiGraph; .* Hint: pass graph.to_undirected"):
+            func(nx.DiGraph([(0, 1), (1, 2), (2, 0)]))
+    exact = cheeger_exact(nx.path_graph(2))
+    assert np.isfinite(exact.conductance) and exact.conductance == 1.0
+
+
+def test_contact_graph_needs_an_int_count():
+    particles, contacts = lattice(2)
+    with pytest.raises(ValueError, match=r"n_particles = 200.0: must be an int >= 0"):
+        contact_graph(contacts, 200.0)
+    assert contact_graph(contacts, np.int64(8)).number_of_nodes() == 8
+
+
+@pytest.mark.parametrize("centers, kwargs, fragment", [
+    (np.zeros((6, 2)), {}, r"centers_in: shape \(6, 2\)"),  # old: reshaped to (4, 3)
+    (np.full((2, 3), np.nan), {}, "2 of 2 centres are NaN or infinite"),  # old: an empty table
+    (None, dict(samples=1.5), "samples = 1.5: must be an int >= 1"),
+    (None, dict(seed=-1), "seed = -1: must be an int >= 0"),
+])
+def test_sampling_refuses_bad_centres_and_counts(centers, kwargs, fragment):
+    particles, contacts = lattice(4)
+    graph = contact_graph(contacts, particles.n)
+    centers = particles.x if centers is None else centers
+    with pytest.raises(ValueError, match=fragment):
+        cheeger_sampling(graph, particles, centers, particles.x, sizes=[1.0], **kwargs)
+
+
+def test_sampling_refuses_centres_outside_a_non_periodic_axis():
+    x = np.array([[0.5, 0.5, 0.5], [1.5, 0.5, 0.5]])
+    particles = Particles.from_spheres(x, [0.5, 0.5], [0, 0, 0], [4, 4, 4], (True, True, False))
+    graph = nx.Graph([(0, 1)])
+    with pytest.raises(ValueError, match=r"outside the specimen box along a non-periodic axis \(row 0: z = 9.0"):
+        cheeger_sampling(graph, particles, [[0.5, 0.5, 9.0]], x, sizes=[1.0])
+    # a periodic axis wraps: 4 m along x is the same place
+    table = cheeger_sampling(graph, particles, x + [4.0, 0, 0], x, sizes=[1.0], samples=2)
+    assert len(table.quotient) == 4

@@ -95,3 +95,12 @@ def test_region_means():
     assert out["band"] == {"euler_cells": [1, 0], "euler_mean": 0.5}
     assert out["host"]["euler_cells"] == [2]
     assert region_euler(images[:1], [True])["host"] == {"euler_cells": [], "euler_mean": None}
+
+
+def test_region_flags_must_be_bools():
+    pore = np.ones((2, 2, 2), bool)
+    with pytest.raises(ValueError, match="in_band = 'ab': must be a 1-D sequence of bools"):
+        region_euler([pore, pore], "ab")
+    with pytest.raises(ValueError, match=r"in_band = \[1, 2\]"):
+        region_euler([pore, pore], [1, 2])
+    assert region_euler([pore, pore], [1, 0])["band"]["euler_cells"] == [1]

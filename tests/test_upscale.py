@@ -100,8 +100,11 @@ def test_zero_permeability_cells_refused_or_floored():
     k[1, 0, 1] = 0.0
     with pytest.raises(ValueError, match=r"cell \(1, 0, 1\) is not positive definite.*floor"):
         upscale.effective_permeability(k, 0.01, comm=MPI.COMM_SELF)
-    result = upscale.effective_permeability(k, 0.01, floor=1e-12, comm=MPI.COMM_SELF)
+    result = upscale.effective_permeability(k, 0.01, floor=1e-9, comm=MPI.COMM_SELF)
     assert np.isfinite(result.k_eff).all() and 0 < result.k_eff[0, 0] < 1e-12
+    # a floor below the resolvable eigenvalue ratio is refused, naming it (1e-12 gave 1e-5 errors)
+    with pytest.raises(ValueError, match=r"cell \(1, 0, 1\) has eigenvalue 1e-24 m\^2, 1e-12 .*floor >= 1e-09"):
+        upscale.effective_permeability(k, 0.01, floor=1e-12, comm=MPI.COMM_SELF)
 
 
 @pytest.mark.parametrize("bad,fragment", [
@@ -137,6 +140,109 @@ def test_means_and_kozeny_carman():
         upscale.kozeny_carman(1.2, 1e-3)
     table = upscale.averages_table(k, porosity=0.35, d50=0.01, k_eff=np.eye(3) * 2.0)
     assert [r["method"] for r in table] == ["fem", "arithmetic", "harmonic", "geometric", "kozeny-carman"]
+
+
+def _one_line(excinfo, *fragments):
+    message = str(excinfo.value)
+    assert "\n" not in message and all(f in message for f in fragments), message
+
+
+@pytest.mark.parametrize("tensors,fragments", [
+    ([np.diag([1e-12, 1e-12, 1e-28])], ["cell (0, 0, 0) has eigenvalue 1e-28", "within the cell 1e-16", ">= 1e-09"]),
+    ([np.diag([1.0, 1.0, 1e-320])], ["cell (0, 0, 0) has eigenvalue 1e-320", ">= 1e-09"]),
+    ([np.diag([1e-12, 1e-12, 1e-22])], ["within the cell 1e-10"]),  # k_eff error 1.5e-6 of the largest
+    ([np.eye(3) * 1e-12, np.eye(3) * 1e-23], ["cell (0, 0, 1) has eigenvalue 1e-23", "1e-11 of the field's "
+                                              "largest 1e-12 m^2 (cell (0, 0, 0); within the cell 1)"]),
+], ids=["anisotropic-1e-16", "subnormal", "anisotropic-1e-10", "layers-1e-11"])
+def test_unresolvable_eigenvalue_ratios_are_refused(tensors, fragments):
+    # within a cell K^-1's stiff entries swamp the others (old: k_yy = -4.2e-12 for the first);
+    # between layers the harmonic mean is off by about 1e-16 / ratio (old: 1e-3 at 1e-14)
+    k = np.asarray(tensors).reshape(1, 1, len(tensors), 3, 3)
+    for solver in upscale.SOLVERS:
+        with pytest.raises(ValueError) as excinfo:
+            upscale.effective_permeability(k, 1e-3, solver=solver, comm=MPI.COMM_SELF)
+        _one_line(excinfo, *fragments)
+
+
+@pytest.mark.parametrize("bc", upscale.BOUNDARY_CONDITIONS)
+def test_at_the_eigenvalue_ratio_limit_k_eff_is_accurate_with_both_solvers(bc):
+    # no-flow is exact for a diagonal tensor only; the others for any homogeneous tensor
+    tensor = np.diag([1.0, 1.0, 1e-9]) * 1e-12 if bc == "no-flow" else rotated(np.array([1.0, 1e-9, 1e-9]) * 1e-12, seed=2)
+    k, exact = field((2, 1, 1), tensor), tensor
+    result = upscale.effective_permeability(k, 1e-3, bc=bc, solver="direct", comm=MPI.COMM_SELF)
+    assert np.abs(result.k_eff - exact).max() <= 1e-6 * 1e-12, result.k_eff  # measured 3e-7
+    # iterative: an accurate k_eff or a one-line failure, never a wrong result (it returned errors
+    # of 1 when it stopped on the preconditioned residual)
+    try:
+        result = upscale.effective_permeability(k, 1e-3, bc=bc, solver="iterative", comm=MPI.COMM_SELF)
+    except RuntimeError as error:
+        assert "\n" not in str(error) and "Hint" in str(error)
+    else:
+        assert np.abs(result.k_eff - exact).max() <= 1e-6 * 1e-12, result.k_eff
+    layers = np.stack([np.eye(3) * 1e-12, np.eye(3) * 1e-21]).reshape(1, 1, 2, 3, 3)
+    across = upscale.harmonic_mean(layers)[2, 2]
+    for solver in upscale.SOLVERS:
+        result = upscale.effective_permeability(layers, 1e-3, bc=bc, solver=solver, comm=MPI.COMM_SELF)
+        assert result.k_eff[2, 2] == pytest.approx(across, rel=1e-6), solver
+
+
+def test_tiny_permeability_field_is_refused():
+    with pytest.raises(ValueError) as excinfo:
+        upscale.effective_permeability(field((1, 1, 1), np.eye(3) * 1e-31), 1e-3, comm=MPI.COMM_SELF)
+    _one_line(excinfo, "largest eigenvalue 1e-31 m^2", ">= 1e-30 m^2", "Hint")
+
+
+def test_floor_does_not_clamp_negative_eigenvalues():
+    k = field((2, 1, 1), np.eye(3) * 1e-12)
+    k[0, 0, 0, 0, 0] = -1e-12  # old: accepted with floor, k_xx = 2e-24
+    for call in (lambda: upscale.effective_permeability(k, 1e-3, floor=1e-9, comm=MPI.COMM_SELF),
+                 lambda: upscale.check_tensors(k, floor=1e-9)):
+        with pytest.raises(ValueError) as excinfo:
+            call()
+        _one_line(excinfo, "cell (0, 0, 0) has a negative eigenvalue -1e-12", "floor raises only zero", "Hint")
+    k[0, 0, 0] = -np.eye(3) * 1e-25  # round-off of a zero tensor (1e-13 of the largest): floored
+    assert upscale.check_tensors(k, floor=1e-9)[0, 0, 0, 0, 0] == pytest.approx(1e-21)
+
+
+@pytest.mark.parametrize("args,fragment", [
+    ((np.nan, 1e-3), "porosity = nan"), ((np.array([0.3, np.nan]), 1e-3), "porosity = array of shape (2,)"),
+    ((0.4, 1e-3, 0.0), "constant = 0.0"), ((0.4, 1e-3, -180.0), "constant = -180.0"), ((0.4, np.inf), "d = inf"),
+    ((0.4, 1e200), "k = inf"), ((0.4, 1e-200), "k = 0.0"), ((0.4, "1 mm"), "d = '1 mm'"),
+])
+def test_kozeny_carman_refuses_what_is_not_a_permeability(args, fragment):
+    with pytest.raises(ValueError) as excinfo:  # old: nan, inf, a negative k, an OverflowError
+        upscale.kozeny_carman(*args)
+    _one_line(excinfo, fragment)
+
+
+@pytest.mark.parametrize("kwargs,fragment", [
+    ({"porosity": np.nan, "d50": 1e-3}, "porosity = nan"), ({"porosity": 0.4, "d50": -1.0}, "d = -1.0"),
+    ({"k_eff": np.full((3, 3), np.nan)}, "k_eff: shape (3, 3), diagonal [nan, nan, nan]"),
+    ({"k_eff": np.eye(2)}, "k_eff: shape (2, 2)"),
+])
+def test_averages_table_refuses_nan_rows(kwargs, fragment):
+    k = field((2, 1, 1), np.eye(3) * 1e-12)
+    with pytest.raises(ValueError) as excinfo:
+        upscale.averages_table(k, **kwargs)
+    _one_line(excinfo, fragment)
+
+
+@pytest.mark.parametrize("cell_size,fragment", [
+    (1e-300, "cell_size = [1e-300, 1e-300, 1e-300]"), (1e300, "in [1e-06, 1000] m"),
+    (1e-7, "cell_size = [1e-07"), ([1e-3, 1e-3], "cell_size: shape (2,)"), ("1 mm", "cell_size = '1 mm'"),
+    ([1e-6, 1e-6, 1e-2], "edge ratio 1e+04, must be <= 1000"),
+])
+def test_cell_size_outside_what_the_mesher_handles_is_refused(cell_size, fragment):
+    with pytest.raises(ValueError) as excinfo:  # old: gmsh "OpenCASCADE exception", a numpy broadcast error
+        upscale.effective_permeability(field((1, 1, 1), np.eye(3) * 1e-12), cell_size, comm=MPI.COMM_SELF)
+    _one_line(excinfo, fragment, "Hint" if "shape" not in fragment and "'" not in fragment else "")
+
+
+@pytest.mark.parametrize("cell_size", [1e-6, 1e3, [1e-3, 1e-3, 1.0]])
+def test_cell_sizes_at_the_limits_give_exact_k(cell_size):
+    tensor = rotated([1e-12, 2e-12, 5e-12], seed=1)
+    result = upscale.effective_permeability(field((2, 1, 1), tensor), cell_size, bc="periodic", comm=MPI.COMM_SELF)
+    assert np.abs(result.k_eff - tensor).max() <= 1e-9 * 5e-12
 
 
 def test_xdmf_output(tmp_path):

@@ -1,6 +1,7 @@
 """Voxelisation: sphere volume, periodic images, porosity of a packing."""
 
 import hashlib
+import re
 
 import numpy as np
 import pytest
@@ -122,3 +123,33 @@ def test_voxelize_same_on_every_rank():
     image = voxel.voxelize(grains, [0, 0, 0], [4, 4, 4], 0.1)
     digests = MPI.COMM_WORLD.allgather(hashlib.sha256(image.tobytes()).hexdigest())
     assert_collective(len(set(digests)) == 1, "ranks disagree")
+
+
+@pytest.mark.parametrize("lo,hi,h,fragment", [
+    ([float("nan")] * 3, [1, 1, 1], 0.1, "hold NaN or infinite values"),
+    ([0, 0, 0], [1, 1, 1], "a", "voxel_size = 'a': must be a finite length"),
+    ([0, 0, 0], [1, 1, 1], None, "voxel_size = None"),
+    ([0, 0, 0], [1, 1, 1], np.array([0.1, 0.1, 0.1]), "voxel_size = <array of shape (3,),"),
+    ([0, 0], [1, 1, 1], 0.1, "lo = [0, 0]: need 3 real coordinates"),
+])
+def test_bad_grid_arguments_are_one_line_errors(lo, hi, h, fragment):
+    with pytest.raises(ValueError, match=re.escape(fragment)) as info:
+        voxel.grid_shape(lo, hi, h)
+    assert "\n" not in str(info.value)
+
+
+@pytest.mark.parametrize("image, fragment", [
+    (np.full((2, 2, 2), 0.3), r"values in \[0.3, 0.3\]"),
+    (np.full((2, 2, 2), np.nan), "with NaN"),
+    ("abc", "elements of <U3"),
+])
+def test_porosity_needs_a_binary_image(image, fragment):
+    with pytest.raises(ValueError, match="solid: must be binary .*" + fragment):
+        voxel.porosity(image)
+    assert voxel.porosity(np.array([0.0, 1.0, 1.0, 1.0])) == 0.25
+
+
+def test_a_box_over_too_many_periods_is_refused():
+    grains = Particles.from_spheres([[0.5, 0.5, 0.5]], [0.3], [0] * 3, [1] * 3, (True, True, True))
+    with pytest.raises(ValueError, match="periodic images of the specimen .* allowed: at most 9261"):
+        voxel.voxelize(grains, [0] * 3, [100] * 3, 1.0)

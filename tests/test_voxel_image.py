@@ -43,7 +43,8 @@ def test_threshold_sides_and_a_threshold_outside_the_grey_range():
 def test_grey_level_agrees_with_segment_and_crosses_zero_at_the_threshold(side):
     grey = np.random.default_rng(2).integers(0, 256, (6, 6, 6)).astype(np.uint8)
     level = grey_level(grey, 100, side)
-    assert np.array_equal(level <= 0, segment(grey, 100, side) | (grey == 100))
+    assert np.array_equal(level <= 0, segment(grey, 100, side))  # a voxel at the threshold is pore, level > 0
+    assert np.all(level[grey == 100] > 0)
     # along a ramp 40, 80, 120, 160 the threshold 100 is passed halfway between the 2nd and 3rd voxel
     ramp = np.array([40, 80, 120, 160], dtype=np.uint8).reshape(1, 1, 4)
     a, b = grey_level(ramp, 100, "above")[0, 0, 1:3]
@@ -90,3 +91,35 @@ def test_a_raw_bool_image_must_hold_only_zeros_and_ones(tmp_path):
     np.full(27, 200, np.uint8).tofile(tmp_path / "grey.raw")
     with pytest.raises(ValueError, match="dtype = 'bool' needs bytes 0 and 1, the file holds values up to 200"):
         read_image(tmp_path / "grey.raw", shape=(3, 3, 3), dtype="bool")
+
+
+@pytest.mark.parametrize("kwargs, fragment", [
+    (dict(grain_radius=0.0), "grain_radius = 0.0: must be a finite radius >= 1 voxel"),
+    (dict(grain_radius=float("nan")), "grain_radius = nan"),
+    (dict(shape=(8, 8)), r"shape = \(8, 8\): must be 3 ints"),
+    (dict(seed=-1), "seed = -1: must be an int >= 0"),
+])
+def test_synthetic_rock_refuses_arguments_that_would_hang(kwargs, fragment):
+    with pytest.raises(ValueError, match=fragment):
+        synthetic_rock(**(dict(shape=(8, 8, 8), porosity=0.3, grain_radius=2.0) | kwargs))
+
+
+def test_tiling_refuses_a_cell_size_of_zero():
+    with pytest.raises(ValueError, match="cell_voxels = 0: must be an int >= 1"):
+        tile_cells(np.zeros((8, 8, 8), bool), 0)
+    with pytest.raises(ValueError, match="max_cells = 0: must be an int >= 1"):
+        tile_cells(np.zeros((8, 8, 8), bool), 2, max_cells=0)
+
+
+def test_grey_level_refuses_nan_and_a_misspelt_side():
+    grey = np.arange(27.0).reshape(3, 3, 3)
+    nan = grey.copy()
+    nan[0, 0, 0] = np.nan
+    with pytest.raises(ValueError, match="1 of 27 voxels are NaN or infinite"):
+        grey_level(nan, 10)
+    with pytest.raises(ValueError, match="threshold = nan: must be a finite grey value"):
+        grey_level(grey, np.nan)
+    with pytest.raises(ValueError, match="threshold = nan"):
+        segment(grey, np.nan)
+    with pytest.raises(ValueError, match="solid = 'abov': must be 'above' or 'below'"):
+        grey_level(grey, 10, "abov")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+import numbers
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -10,8 +12,105 @@ import numpy as np
 __all__ = ["Particles", "Contacts"]
 
 
+def real_number(name: str, value, allowed: str, hint: str, ok=None) -> float:
+    """``value`` as a float, checked: a real number (not a bool or a string), finite, and ``ok(value)``.
+
+    Parameters
+    ----------
+    name : str
+        The argument's name, for the message.
+    value : object
+        The value given.
+    allowed : str
+        What is allowed, for the message (e.g. ``"a finite number > 0 [m]"``).
+    hint : str
+        What to do instead, for the message.
+    ok : callable, optional
+        A further condition on the float.
+
+    Returns
+    -------
+    float
+        The value.
+
+    Raises
+    ------
+    ValueError
+        One line naming ``name``, the value, what is allowed and the hint.
+
+    Examples
+    --------
+    >>> real_number("volume", 2, "a number > 0 [m^3]", "give m^3", lambda v: v > 0)
+    2.0
+    """
+    if isinstance(value, np.ndarray) and value.ndim == 0:
+        value = value.item()
+    good = isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
+    if good:
+        v = float(value)
+        if math.isfinite(v) and (ok is None or ok(v)):
+            return v
+    raise ValueError(f"{name} = {value!r}: allowed: {allowed}. Hint: {hint}")
+
+
+def whole_number(name: str, value, allowed: str, hint: str, ok=None) -> int:
+    """``value`` as an int, checked: an integer (not a bool, a float or a string) with ``ok(value)``.
+
+    Parameters
+    ----------
+    name, value, allowed, hint, ok
+        As for :func:`real_number`.
+
+    Returns
+    -------
+    int
+        The value.
+
+    Raises
+    ------
+    ValueError
+        One line naming ``name``, the value, what is allowed and the hint.
+
+    Examples
+    --------
+    >>> whole_number("n_in", 3, "an integer >= 0", "give a count", lambda v: v >= 0)
+    3
+    """
+    if isinstance(value, np.ndarray) and value.ndim == 0:
+        value = value.item()
+    if isinstance(value, numbers.Integral) and not isinstance(value, (bool, np.bool_)):
+        if ok is None or ok(int(value)):
+            return int(value)
+    raise ValueError(f"{name} = {value!r}: allowed: {allowed}. Hint: {hint}")
+
+
+def _convert(name: str, raw: np.ndarray, dtype) -> np.ndarray:
+    """``raw`` as ``dtype``, refusing what a cast would silently change: fractional or non-finite
+    indices, booleans as indices, flags other than 0 and 1, text."""
+    kind = raw.dtype.kind
+    if dtype is np.int64 and raw.size and kind not in "iu":
+        if kind != "f":
+            raise ValueError(f"{name}: dtype {raw.dtype}, expected integers. Hint: pass whole-number indices or ids")
+        bad = ~np.isfinite(raw) | (raw != np.round(raw))
+        if bad.any():
+            raise ValueError(f"{name}: {raw[bad].ravel()[0]!r} is not a whole number; allowed: integers (a cast "
+                             "would truncate it). Hint: pass integer indices or ids")
+    if dtype is np.bool_ and raw.size and kind != "b":
+        bad = ~((raw == 0) | (raw == 1)) if kind in "iuf" else np.ones(raw.shape, bool)
+        if bad.any():
+            raise ValueError(f"{name}: holds {raw[bad].ravel()[0]!r}; allowed: flags (bool, or 0 and 1). Hint: "
+                             "pass a boolean array")
+    if dtype is np.float64 and kind not in "iufb":
+        raise ValueError(f"{name}: dtype {raw.dtype}, expected numbers. Hint: pass a numeric array")
+    return np.ascontiguousarray(raw, dtype=dtype)
+
+
 def _array(name: str, value, shape: tuple, dtype) -> np.ndarray:
-    arr = np.ascontiguousarray(value, dtype=dtype)
+    try:
+        raw = np.asarray(value)
+    except (TypeError, ValueError) as exc:  # ragged nested lists
+        raise ValueError(f"{name}: not an array ({str(exc).splitlines()[0]}). Hint: pass a rectangular array") from None
+    arr = _convert(name, raw, dtype)
     if arr.ndim != len(shape) or any(s is not None and a != s for a, s in zip(arr.shape, shape)):
         raise ValueError(f"{name}: shape {arr.shape}, expected {tuple('N' if s is None else s for s in shape)}")
     if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
@@ -59,6 +158,16 @@ class Particles(_Arrays):
     box_lo, box_hi : (3,) float64
         Specimen box [m]; a periodic axis repeats with period ``box_hi - box_lo``.
     periodic : (3,) bool
+
+    Notes
+    -----
+    Centres are kept as given, also outside the box: a periodic grain that crossed a face is the
+    same grain any number of periods away, and its consumers wrap or take minimum images (the
+    voxeliser via :func:`multiscale.voxel.wrapped_positions`, the contact reader's branch vectors);
+    along a non-periodic axis the specimen is bounded by the grain centres, not by the box.
+    Wrapping here would change the positions of valid snapshots that LIGGGHTS dumps slightly
+    outside their box, and refusing would reject valid periodic data. Integer fields refuse
+    fractional values, and flag fields values other than 0 and 1, rather than casting them.
     """
 
     ids: np.ndarray
@@ -134,9 +243,12 @@ class Particles(_Arrays):
 
     def _check(self) -> None:
         if np.any(self.radius <= 0):
-            raise ValueError(f"Particles.radius: {int(np.sum(self.radius <= 0))} radii are <= 0")
+            raise ValueError(f"Particles.radius: {int(np.sum(self.radius <= 0))} radii are <= 0, e.g. "
+                             f"{float(self.radius[self.radius <= 0][0])!r}; allowed: > 0 [m]. Hint: drop "
+                             "or fix those grains")
         if np.any(self.box_hi <= self.box_lo):
-            raise ValueError(f"Particles.box: box_hi {self.box_hi} must exceed box_lo {self.box_lo}")
+            raise ValueError(f"Particles.box: box_hi {self.box_hi.tolist()} must exceed box_lo "
+                             f"{self.box_lo.tolist()} on every axis. Hint: check the box bounds (lo before hi)")
 
     _rows = ("x", 2)
     _spec = (("ids", ("N",), np.int64), ("x", ("N", 3), np.float64), ("radius", ("N",), np.float64),
@@ -147,6 +259,9 @@ class Particles(_Arrays):
 @dataclass(frozen=True)
 class Contacts(_Arrays):
     """Grain contacts of one snapshot.
+
+    Indices must be whole numbers >= 0 (a fractional one is refused, not truncated); whether they
+    are below the number of grains is checked where both are at hand (:meth:`check_against`).
 
     Attributes
     ----------
@@ -190,6 +305,38 @@ class Contacts(_Arrays):
         with np.errstate(invalid="ignore", divide="ignore"):
             fn = -np.einsum("ij,ij->i", self.force, self.branch) / length
         return np.where(length > 0, fn, 0.0)
+
+    def _check(self) -> None:
+        for name in ("i", "j"):
+            index = getattr(self, name)
+            if index.size and index.min() < 0:
+                raise ValueError(f"Contacts.{name}: index {int(index.min())} is negative; allowed: indices 0..N-1 "
+                                 "into the Particles arrays (not atom ids). Hint: map atom ids to indices "
+                                 "(multiscale.dem.io.read_contacts does)")
+
+    def check_against(self, particles) -> None:
+        """Check that the contacts index the grains of ``particles``.
+
+        Parameters
+        ----------
+        particles : Particles
+            The grains of the same snapshot.
+
+        Raises
+        ------
+        ValueError
+            A contact index ``>= particles.n``: the contacts belong to another snapshot.
+
+        Examples
+        --------
+        >>> c = Contacts(i=[0], j=[2], force=[[0.0, 0.0, 1.0]], branch=[[0.0, 0.0, 1e-3]], periodic=[False])
+        >>> c.check_against(Particles.from_spheres(np.zeros((3, 3)), [1e-3] * 3, [0, 0, 0], [1, 1, 1]))
+        """
+        top = max(int(self.i.max()), int(self.j.max())) if self.m else -1
+        if top >= particles.n:
+            raise ValueError(f"contacts: grain index {top} but particles hold {particles.n} grains; allowed: "
+                             f"indices 0..{particles.n - 1}. Hint: pass the contacts and particles of the same "
+                             "snapshot (read_contacts(path, particles))")
 
     _rows = ("i", 1)
     _spec = (("i", ("N",), np.int64), ("j", ("N",), np.int64), ("force", ("N", 3), np.float64),

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from multiscale.atomic import write_atomic
+from multiscale.lbm._solver import _check_mask, _check_velocity, _check_voxel_size
 
 __all__ = ["write_vtk"]
 
@@ -26,21 +27,22 @@ def write_vtk(path, solid: np.ndarray, velocity: np.ndarray, voxel_size: float) 
     path : str or Path
         Output ``.vtk`` file.
     solid : ndarray of bool (nx, ny, nz)
-        Solid mask, written as the ``solid`` scalar (0/1).
+        Solid mask (bool, or 0/1 values), written as the ``solid`` scalar (0/1).
     velocity : ndarray (nx, ny, nz, 3)
-        Velocity per unit gradient [m^2].
+        Velocity per unit gradient [m^2], finite.
     voxel_size : float
         Voxel edge [m]: the point spacing; points sit at the voxel centres.
 
     Raises
     ------
     ValueError
-        ``velocity`` does not have the shape ``solid.shape + (3,)``.
+        ``solid`` is not a 3-D binary mask, ``velocity`` does not have the shape ``solid.shape + (3,)``
+        or holds values that are not finite real numbers, or ``voxel_size`` is not a length in
+        [1e-10, 1] m (as for :func:`permeability`).
     """
-    solid = np.asarray(solid)
-    velocity = np.asarray(velocity)
-    if velocity.shape != solid.shape + (3,):
-        raise ValueError(f"velocity: shape {velocity.shape}, expected {solid.shape + (3,)} (the solid's plus 3)")
+    solid = _check_mask(solid)
+    velocity = _check_velocity(velocity, solid.shape)
+    voxel_size = _check_voxel_size(voxel_size)
     nx, ny, nz = solid.shape
     header = (f"# vtk DataFile Version 3.0\nmultiscale lbm: {FIELD} = u mu / G [m^2]\nBINARY\n"
               f"DATASET STRUCTURED_POINTS\nDIMENSIONS {nx} {ny} {nz}\nORIGIN {voxel_size / 2} {voxel_size / 2} "

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from multiscale.lbm._solver import _check_mask, _check_velocity, _shown
+
 __all__ = ["plot_streamlines"]
 
 
@@ -37,15 +39,31 @@ def plot_streamlines(path, solid: np.ndarray, velocity: np.ndarray, axis: int, t
     path : str or Path
         Output image (format from the suffix, e.g. ``.png``).
     solid : ndarray of bool (nx, ny, nz)
-        Solid mask, drawn in grey.
+        Solid mask (bool, or 0/1 values), drawn in grey.
     velocity : ndarray (nx, ny, nz, 3)
         Velocity per unit driving gradient [m^2] (:attr:`PermeabilityResult.velocity`).
     axis : int
         Direction of the driving force (0, 1, 2), for the default title.
     title : str
-        Figure title.
+        Figure title (empty: "flow driven along" the axis).
+
+    Raises
+    ------
+    ValueError
+        ``solid`` is not a 3-D binary mask, ``velocity`` does not have the shape ``solid.shape + (3,)``
+        or holds values that are not finite real numbers, ``axis`` is not 0, 1 or 2, or ``title``
+        is not a string.
     """
     from matplotlib.figure import Figure
+
+    solid = _check_mask(solid)
+    velocity = _check_velocity(velocity, solid.shape)
+    if isinstance(axis, (bool, np.bool_)) or not isinstance(axis, (int, np.integer)) or axis not in (0, 1, 2):
+        raise ValueError(f"axis = {_shown(axis)}: must be 0, 1 or 2 (an int: the direction of the driving force). "
+                         "Hint: the key of PermeabilityResult.velocity the field came from")
+    if not isinstance(title, str):
+        raise ValueError(f"title = {_shown(title)}: must be a string, not {type(title).__name__}. Hint: \"\" for "
+                         "the default title")
 
     speed = np.linalg.norm(velocity, axis=-1)
     vmax = float(speed.max()) or 1.0

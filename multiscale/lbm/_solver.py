@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import logging
 import math
+import numbers
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -110,20 +111,99 @@ def _check_image(solid) -> np.ndarray:
     return solid
 
 
-def _check_options(voxel_size, directions, tau, magic, tol, max_steps, precision, setup, window) -> None:
-    if not (isinstance(voxel_size, (int, float)) and math.isfinite(voxel_size) and voxel_size > 0):
-        raise ValueError(f"voxel_size = {voxel_size!r}: must be a finite length > 0 [m]")
-    if not directions or any(d not in (0, 1, 2) for d in directions) or len(set(directions)) != len(directions):
-        raise ValueError(f"directions = {directions!r}: must be distinct axes from 0, 1, 2")
-    if not (math.isfinite(tau) and tau > 0.5):
-        raise ValueError(f"tau = {tau!r}: must be > 0.5 (viscosity (tau - 1/2)/3 must be positive). "
-                         "Hint: 1.0 is a good default; with Lambda fixed k does not depend on tau")
-    if not (math.isfinite(magic) and magic > 0):
-        raise ValueError(f"magic = {magic!r}: must be > 0. Hint: 3/16 puts walls exactly halfway")
-    if not (0 < tol < 1):
-        raise ValueError(f"tol = {tol!r}: must lie in (0, 1), e.g. 1e-6")
-    if max_steps < 1:
-        raise ValueError(f"max_steps = {max_steps!r}: must be >= 1")
+#: Voxel edges accepted [m]: 0.1 nm (below any imaging resolution) to 1 m (1.0 also gives k in voxel units).
+VOXEL_SIZE_RANGE = (1e-10, 1.0)
+#: Relaxation times accepted: the range the stability tests cover (tests/test_stability.py: 0.51 and 20
+#: give the k of tau = 1); nearer 1/2 the steps to converge grow without bound, far above it the slow modes.
+TAU_RANGE = (0.51, 20.0)
+#: TRT Lambda accepted: from 1/12 to 1/4, Ginzburg's special values (test_lbm covers both ends); the
+#: steady state depends on it (where walls sit), so far outside it k is off and the relaxation stalls.
+MAGIC_RANGE = (1 / 12, 1 / 4)
+
+
+def _shown(value) -> str:
+    """``value`` for an error message, on one line (a numpy scalar as the Python number it holds)."""
+    if isinstance(value, (np.generic, np.ndarray)) and np.ndim(value) == 0:
+        value = value.item()
+    text = " ".join(repr(value).split())
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _real(name: str, value, hint: str) -> float:
+    """``value`` (a real number, numpy scalar or 0-d array, not a bool) as a float, else ValueError."""
+    if isinstance(value, np.ndarray) and value.ndim:
+        raise ValueError(f"{name}: an array of shape {value.shape}, must be one real number. Hint: {hint}")
+    if isinstance(value, np.ndarray):
+        value = value[()]
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise ValueError(f"{name} = {_shown(value)}: must be a real number, not {type(value).__name__}. "
+                         f"Hint: {hint}")
+    return float(value)
+
+
+def _check_voxel_size(voxel_size) -> float:
+    """The voxel edge [m] as a float, within VOXEL_SIZE_RANGE (see :func:`permeability`)."""
+    hint = "the voxel edge in metres, e.g. 1e-5 for 10 um (1.0 gives k in voxel units)"
+    size = _real("voxel_size", voxel_size, hint)
+    lo, hi = VOXEL_SIZE_RANGE
+    if not (math.isfinite(size) and size > 0):
+        raise ValueError(f"voxel_size = {_shown(voxel_size)}: must be a finite length > 0 [m]. Hint: {hint}")
+    if not lo <= size <= hi:
+        raise ValueError(f"voxel_size = {_shown(voxel_size)}: must lie in [{lo:g}, {hi:g}] m (k scales with its "
+                         f"square). Hint: {hint}")
+    return size
+
+
+def _check_directions(directions) -> tuple:
+    """The load-case axes as a tuple of distinct ints from 0, 1, 2."""
+    message = (f"directions = {_shown(directions)}: must be a sequence of distinct axes from 0, 1, 2 (ints). "
+               "Hint: (0, 1, 2) for the full tensor, (0,) for one column")
+    if isinstance(directions, (str, bytes)) or not np.iterable(directions):
+        raise ValueError(message)
+    axes = tuple(directions)
+    if (not axes or len(set(axes)) != len(axes)
+            or any(isinstance(d, (bool, np.bool_)) or not isinstance(d, (int, np.integer)) or d not in (0, 1, 2)
+                   for d in axes)):
+        raise ValueError(message)
+    return tuple(int(d) for d in axes)
+
+
+def _check_max_steps(max_steps) -> int:
+    """``max_steps`` as an int >= 1 (an int, or a float holding a whole number such as 2e5)."""
+    message = (f"max_steps = {_shown(max_steps)}: must be a whole number of steps >= 1. Hint: the default "
+               "200_000 lets a 64^3 cell converge; write 2e5 or 200_000")
+    whole = isinstance(max_steps, (int, np.integer)) or (
+        isinstance(max_steps, (float, np.floating)) and math.isfinite(max_steps) and float(max_steps).is_integer())
+    if isinstance(max_steps, (bool, np.bool_)) or not whole or max_steps < 1:
+        raise ValueError(message)
+    return int(max_steps)
+
+
+def _check_relaxation(tau, magic) -> tuple[float, float]:
+    """tau and the TRT Lambda as floats, within TAU_RANGE and MAGIC_RANGE."""
+    tau_hint = "1.0 is a good default, the scenes use 0.65; with Lambda fixed k does not depend on tau"
+    value = _real("tau", tau, tau_hint)
+    lo, hi = TAU_RANGE
+    if not (math.isfinite(value) and lo <= value <= hi):
+        raise ValueError(f"tau = {_shown(tau)}: must be > 0.5 (viscosity (tau - 1/2)/3 must be positive), within "
+                         f"[{lo:g}, {hi:g}], the range the stability tests cover. Hint: {tau_hint}")
+    magic_hint = "3/16 puts walls exactly halfway"
+    lam = _real("magic", magic, magic_hint)
+    lo, hi = MAGIC_RANGE
+    if not (math.isfinite(lam) and lo <= lam <= hi):
+        raise ValueError(f"magic = {_shown(magic)}: must lie in [1/12, 1/4] (the TRT Lambda the tests cover; k "
+                         f"depends on it, and far outside the relaxation stalls). Hint: {magic_hint}")
+    return value, lam
+
+
+def _check_options(voxel_size, directions, tau, magic, tol, max_steps, precision, setup, window) -> dict:
+    """The numeric options as plain Python numbers (same values), or ValueError naming the bad one."""
+    checked = {"voxel_size": _check_voxel_size(voxel_size), "directions": _check_directions(directions)}
+    checked["tau"], checked["magic"] = _check_relaxation(tau, magic)
+    checked["tol"] = _real("tol", tol, "1e-6; 1e-4 for a quick estimate")
+    if not (0 < checked["tol"] < 1):
+        raise ValueError(f"tol = {_shown(tol)}: must lie in (0, 1), e.g. 1e-6")
+    checked["max_steps"] = _check_max_steps(max_steps)
     if window is not None and (isinstance(window, bool) or not isinstance(window, (int, np.integer)) or window < 1):
         raise ValueError(f"window = {window!r}: must be a whole number of steps >= 1, or None for the "
                          "default (the cell's longest side)")
@@ -132,19 +212,58 @@ def _check_options(voxel_size, directions, tau, magic, tol, max_steps, precision
     if setup not in ("periodic", "sealed"):
         raise ValueError(f"setup = {setup!r}: must be 'periodic' (full tensor) or 'sealed' (diagonal, "
                          "mirrored cell with closed sides)")
+    return checked
 
 
 def _check_level(wall_level, solid: np.ndarray) -> np.ndarray:
-    level = np.asarray(wall_level, dtype=np.float64)
+    level = np.asarray(wall_level)
+    if level.dtype.kind not in "iuf":
+        raise ValueError(f"wall_level: dtype {level.dtype}, must hold real numbers (a float level set). Hint: pass "
+                         "the signed distance or threshold - grey, not its complex or boolean form")
+    level = level.astype(np.float64, copy=False)
     if level.shape != solid.shape:
         raise ValueError(f"wall_level: shape {level.shape} differs from the image's {solid.shape}")
     if not np.isfinite(level).all():
         raise ValueError(f"wall_level: {int((~np.isfinite(level)).sum())} values are not finite")
-    wrong = int(np.count_nonzero(level[solid] > 0) + np.count_nonzero(level[~solid] < 0))
+    # a pore node at level 0 would put the wall on the node itself (delta = 0 in K.boundary_links)
+    zero = int(np.count_nonzero(level[~solid] == 0))
+    wrong = int(np.count_nonzero(level[solid] > 0) + np.count_nonzero(level[~solid] < 0)) + zero
     if wrong:
-        raise ValueError(f"wall_level: its sign disagrees with solid at {wrong} voxels (it must be > 0 in the "
-                         "pore and <= 0 in the solid). Hint: pass the level set the image was segmented from")
+        zeros = f", {zero} of them pore voxels at 0" if zero else ""
+        raise ValueError(f"wall_level: its sign disagrees with solid at {wrong} voxels{zeros} (it must be > 0 in the "
+                         "pore and <= 0 in the solid). Hint: pass the level set the image was segmented from, with "
+                         "the voxels at level 0 in the solid")
     return level
+
+
+def _check_mask(solid) -> np.ndarray:
+    """A 3-D binary solid mask (bool or 0/1 values) as bool, for the outputs (:mod:`._io`, :mod:`._plot`)."""
+    solid = np.asarray(solid)
+    if solid.ndim != 3:
+        raise ValueError(f"solid: must be a 3-D image, got shape {solid.shape}. Hint: pass the cell's mask, "
+                         "not a slice of it")
+    if solid.dtype != np.bool_:
+        if solid.dtype.kind not in "iuf" or not np.isin(solid, (0, 1)).all():
+            raise ValueError(f"solid: must be binary (True or 1 = solid, False or 0 = pore), got dtype {solid.dtype} "
+                             "with other values. Hint: threshold the image first")
+        solid = solid.astype(bool)
+    return solid
+
+
+def _check_velocity(velocity, shape: tuple) -> np.ndarray:
+    """A finite real velocity field of shape ``shape + (3,)``, as float64."""
+    velocity = np.asarray(velocity)
+    if velocity.shape != shape + (3,):
+        raise ValueError(f"velocity: shape {velocity.shape}, expected {shape + (3,)} (the solid's plus 3). Hint: "
+                         "pass one load case of PermeabilityResult.velocity, e.g. result.velocity[0]")
+    if velocity.dtype.kind not in "iuf":
+        raise ValueError(f"velocity: dtype {velocity.dtype}, must hold real numbers. Hint: pass one load case of "
+                         "PermeabilityResult.velocity")
+    velocity = velocity.astype(np.float64, copy=False)
+    if not np.isfinite(velocity).all():
+        raise ValueError(f"velocity: {int((~np.isfinite(velocity)).sum())} values are not finite. Hint: a diverged "
+                         "solve has no field to show; pass a converged PermeabilityResult.velocity")
+    return velocity
 
 
 @dataclass(frozen=True)
@@ -499,18 +618,20 @@ def permeability(solid, voxel_size: float, *, directions: Sequence[int] = (0, 1,
     solid : ndarray of bool (nx, ny, nz)
         ``True`` = solid voxel; the cell is periodic in every axis.
     voxel_size : float
-        Voxel edge [m]; k scales with its square.
+        Voxel edge [m], in [1e-10, 1] (a number, numpy scalar or 0-d array); k scales with its square.
     directions : sequence of int
-        Load cases (force axes) to run; the other columns of k stay 0.
+        Load cases (force axes, distinct ints from 0, 1, 2) to run; the other columns of k stay 0.
     tau : float
-        Symmetric relaxation time (> 0.5); with ``magic`` fixed k does not depend on it.
+        Symmetric relaxation time, in [0.51, 20] (the range the stability tests cover); with
+        ``magic`` fixed k does not depend on it.
     magic : float
-        TRT parameter Lambda (3/16: exact halfway walls for Poiseuille flow).
+        TRT parameter Lambda, in [1/12, 1/4] (3/16: exact halfway walls for Poiseuille flow).
     tol : float
         Stop when the estimated relative error of <v> (from the change over successive
         windows of steps, extrapolated geometrically) is below ``tol``.
     max_steps : int
-        Step limit per load case; a case that reaches it is reported as not converged.
+        Step limit per load case (>= 1; a float holding a whole number, such as 2e5, is taken); a
+        case that reaches it is reported as not converged.
     precision : {"float64", "float32"}
         Floating type of the populations.
     keep_velocity : bool
@@ -531,7 +652,8 @@ def permeability(solid, voxel_size: float, *, directions: Sequence[int] = (0, 1,
         between the voxel centres (first order on curved walls): Zick & Homsy's arrays at 16
         voxels per diameter are within 1.5 % instead of 3-10 %, at 32 within 0.4 % instead of
         1-5 % (benchmarks/bench_lbm_validation.py).
-        Its sign must agree with ``solid``.
+        Its sign must agree with ``solid``: a pore voxel at exactly 0 is refused (the wall would
+        sit on the fluid node itself).
 
     Returns
     -------
@@ -541,7 +663,8 @@ def permeability(solid, voxel_size: float, *, directions: Sequence[int] = (0, 1,
     Raises
     ------
     ValueError
-        Bad arguments, or a cell without solid (unbounded k).
+        Bad arguments (of the wrong type, shape or range; the message names the argument), or a
+        cell without solid (unbounded k).
     FloatingPointError
         The flow diverged or kept growing past the Mach limit.
 
@@ -551,18 +674,18 @@ def permeability(solid, voxel_size: float, *, directions: Sequence[int] = (0, 1,
     Guo, Zheng and Shi (2002), Phys. Rev. E 65, 046308 (forcing).
     """
     solid = _check_image(solid)
-    _check_options(voxel_size, tuple(directions), tau, magic, tol, max_steps, precision, setup, window)
+    o = _check_options(voxel_size, directions, tau, magic, tol, max_steps, precision, setup, window)
     level = None if wall_level is None else _check_level(wall_level, solid)
     dtype = np.float64 if precision == "float64" else np.float32
     cell = _Cell(solid, level, setup)
-    tensor = _Tensor(cell, voxel_size, tau, keep_velocity)
-    for axis in directions:
+    tensor = _Tensor(cell, o["voxel_size"], o["tau"], keep_velocity)
+    for axis in o["directions"]:
         lattice, cell_voxels = cell.load_case(axis)
         case = None
         if lattice is not None and lattice.nodes > 0:
-            case = _solve(lattice, axis, cell_voxels, tau, magic, tol, max_steps, dtype, keep_velocity,
-                          window or _default_window(solid.shape))
-        tensor.add(axis, case, 0 if lattice is None else lattice.nodes, tol)
+            case = _solve(lattice, axis, cell_voxels, o["tau"], o["magic"], o["tol"], o["max_steps"], dtype,
+                          keep_velocity, window or _default_window(solid.shape))
+        tensor.add(axis, case, 0 if lattice is None else lattice.nodes, o["tol"])
     return tensor.result(porosity=1.0 - float(solid.mean()))
 
 

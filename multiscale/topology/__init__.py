@@ -14,6 +14,21 @@ __all__ = ["euler_characteristic", "euler_exact", "euler_exact_cell", "region_eu
            "CheegerExact", "SweepCut"]
 
 
+def _flags(in_band) -> list[bool]:
+    """``in_band`` as a list of bools: a 1-D sequence of bools or of the integers 0 and 1."""
+    try:
+        flags = np.asarray(in_band)
+    except (ValueError, TypeError):
+        flags = np.asarray(None)
+    ok = flags.ndim == 1 and (flags.size == 0 or flags.dtype == np.bool_
+                              or (flags.dtype.kind in "iu" and np.isin(flags, (0, 1)).all()))
+    if not ok:
+        shown = repr(in_band) if len(repr(in_band)) <= 60 else f"<{type(in_band).__name__}>"
+        raise ValueError(f"in_band = {shown}: must be a 1-D sequence of bools (or 0/1), one per image; got "
+                         f"shape {flags.shape} of {flags.dtype}. Hint: pass e.g. [True, False, ...]")
+    return [bool(b) for b in flags]
+
+
 def region_euler(pore_images, in_band, connectivity: int = 26) -> dict:
     """Euler characteristic of each unit cell's pore space, and its mean in the band and the host.
 
@@ -22,7 +37,7 @@ def region_euler(pore_images, in_band, connectivity: int = 26) -> dict:
     pore_images : sequence of 3-D bool arrays
         Pore masks (``~solid``) of the unit cells.
     in_band : sequence of bool
-        Whether each cell lies in the band.
+        Whether each cell lies in the band, one flag per image (bool, or the integers 0 and 1).
     connectivity : {6, 26}
         Foreground neighbourhood of the pore space (:func:`euler_characteristic`).
 
@@ -35,7 +50,8 @@ def region_euler(pore_images, in_band, connectivity: int = 26) -> dict:
     Raises
     ------
     ValueError
-        When ``in_band`` and ``pore_images`` differ in length, or from :func:`euler_characteristic`
+        When ``in_band`` is not a 1-D sequence of bools (text, None, numbers other than 0 and 1),
+        when it and ``pore_images`` differ in length, or from :func:`euler_characteristic`
         (an image that is not 3-D and binary, a connectivity other than 6 or 26).
 
     Examples
@@ -48,7 +64,10 @@ def region_euler(pore_images, in_band, connectivity: int = 26) -> dict:
     >>> out["band"], out["host"]
     ({'euler_cells': [1], 'euler_mean': 1.0}, {'euler_cells': [0], 'euler_mean': 0.0})
     """
-    in_band = [bool(b) for b in in_band]
+    in_band = _flags(in_band)
+    if isinstance(pore_images, np.ndarray) and pore_images.ndim == 3:
+        raise ValueError(f"pore_images: one 3-D array of shape {pore_images.shape}; allowed: a sequence of 3-D "
+                         "images, one per cell. Hint: pass [pore] for a single cell")
     if len(in_band) != len(pore_images):
         raise ValueError(f"in_band: {len(in_band)} flags for {len(pore_images)} images")
     chis = [euler_characteristic(img, connectivity) for img in pore_images]

@@ -34,6 +34,25 @@ log = logging.getLogger(__name__)
 EXACT_MAX_NODES = 20
 
 
+def _count(name: str, value, least: int) -> int:
+    """``value`` as an int >= ``least`` (an integer type: 2.0 is refused, not truncated), or a one-line ValueError."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < least:
+        shown = repr(value) if len(repr(value)) <= 60 else f"<{type(value).__name__}>"
+        raise ValueError(f"{name} = {shown}: must be an int >= {least}. Hint: pass a whole number as an int "
+                         "(a float is not truncated)")
+    return int(value)
+
+
+def _undirected(graph, what: str) -> None:
+    """Refuse a graph that is not an undirected :class:`networkx.Graph` (``what`` names the caller)."""
+    if not isinstance(graph, nx.Graph):
+        raise ValueError(f"graph: a {type(graph).__name__}, not a networkx graph; allowed: an undirected "
+                         f"networkx.Graph. Hint: build it with contact_graph")
+    if graph.is_directed():
+        raise ValueError(f"graph: a directed {type(graph).__name__}; {what} is defined on undirected graphs only "
+                         "(a contact is symmetric). Hint: pass graph.to_undirected()")
+
+
 def contact_graph(contacts: Contacts, n_particles: int) -> nx.Graph:
     """Undirected contact graph: grains are nodes ``0..n_particles-1``, load-bearing contacts edges.
 
@@ -55,7 +74,8 @@ def contact_graph(contacts: Contacts, n_particles: int) -> nx.Graph:
     Raises
     ------
     ValueError
-        A negative ``n_particles``, or a contact index outside ``[0, n_particles)``.
+        An ``n_particles`` that is not an int >= 0 (2.0 included), or a contact index outside
+        ``[0, n_particles)``.
 
     Examples
     --------
@@ -69,8 +89,7 @@ def contact_graph(contacts: Contacts, n_particles: int) -> nx.Graph:
     >>> graph.number_of_nodes(), list(graph.edges)
     (3, [(0, 1)])
     """
-    if n_particles < 0:
-        raise ValueError(f"n_particles = {n_particles!r}: must be >= 0")
+    n_particles = _count("n_particles", n_particles, 0)
     if contacts.m and (contacts.i.min() < 0 or contacts.j.min() < 0
                        or max(contacts.i.max(), contacts.j.max()) >= n_particles):
         raise ValueError(f"contacts: indices must lie in [0, {n_particles}); got "
@@ -159,6 +178,32 @@ class CheegerSamples:
                 for s, i, n, c, q in zip(self.size, self.inside, self.n_particles, self.n_cut, self.quotient)]
 
 
+def _centres(name: str, centers, particles: Particles) -> np.ndarray:
+    """Candidate box centres as a (K, 3) float array: finite, K >= 1, inside the box on non-periodic axes."""
+    try:
+        c = np.asarray(centers)
+    except (ValueError, TypeError):
+        c = np.asarray(None)
+    if c.dtype.kind not in "iuf" or c.ndim != 2 or c.shape[1] != 3:
+        raise ValueError(f"{name}: shape {c.shape} of {c.dtype}; allowed: a (K, 3) array of real coordinates [m]. "
+                         "Hint: pass particles.x[mask], one row per centre")
+    c = c.astype(np.float64)
+    if len(c) == 0:
+        raise ValueError(f"{name}: no candidate centres given")
+    bad = ~np.all(np.isfinite(c), axis=1)
+    if bad.any():
+        raise ValueError(f"{name}: {int(bad.sum())} of {len(c)} centres are NaN or infinite (row "
+                         f"{int(np.argmax(bad))}); allowed: finite coordinates [m]. Hint: drop those rows")
+    out = ~particles.periodic & ((c < particles.box_lo) | (c > particles.box_hi))
+    if out.any():
+        row, axis = (int(v[0]) for v in np.nonzero(out))
+        raise ValueError(f"{name}: {int(out.any(axis=1).sum())} of {len(c)} centres lie outside the specimen box "
+                         f"along a non-periodic axis (row {row}: {'xyz'[axis]} = {c[row, axis]!r} m, box "
+                         f"{particles.box_lo[axis]!r} .. {particles.box_hi[axis]!r} m); their boxes would hold no "
+                         "grain. Hint: centres are in metres, like particles.x")
+    return c
+
+
 def cheeger_sampling(graph: nx.Graph, particles: Particles, centers_in, centers_out, sizes: Sequence[float],
                      samples: int = 200, seed: int = 0) -> CheegerSamples:
     """Sampled Cheeger quotients |dA|/|A| of boxes in and out of the band (the paper's Fig. 3).
@@ -175,13 +220,14 @@ def cheeger_sampling(graph: nx.Graph, particles: Particles, centers_in, centers_
     particles : Particles
         The N grains (positions and periodic box).
     centers_in, centers_out : array_like (K, 3)
-        Candidate box centres [m] in the band and in the host (e.g. their grain centres).
+        Candidate box centres [m] in the band and in the host (e.g. their grain centres), within
+        the specimen box along its non-periodic axes (periodic axes wrap).
     sizes : sequence of float
         Box volumes [m^3].
     samples : int
-        Boxes per size and side (the paper: 200).
+        Boxes per size and side (the paper: 200), >= 1.
     seed : int
-        Seed of the random choice of centres.
+        Seed of the random choice of centres, >= 0.
 
     Returns
     -------
@@ -191,15 +237,20 @@ def cheeger_sampling(graph: nx.Graph, particles: Particles, centers_in, centers_
     Raises
     ------
     ValueError
-        Graph nodes that are not ``0..N-1``, ``samples < 1``, box volumes that are not finite and
-        positive or whose edge reaches the specimen's smallest length, or no candidate centre
-        on a side.
+        A directed graph or nodes that are not ``0..N-1``; ``samples`` not an int >= 1 or ``seed``
+        not an int >= 0; box volumes that are not finite and positive or whose edge reaches the
+        specimen's smallest length; candidate centres that are not an (K, 3) array of finite
+        numbers, that lie outside the specimen box along a non-periodic axis (their boxes would
+        hold no grain), or none on a side.
     """
     n = particles.n
+    _undirected(graph, "the Cheeger quotient")
     if graph.number_of_nodes() != n or (n and set(graph.nodes) != set(range(n))):
         raise ValueError(f"graph: nodes must be 0..{n - 1} (one per grain), got {graph.number_of_nodes()} nodes")
-    if samples < 1:
-        raise ValueError(f"samples = {samples!r}: must be >= 1")
+    samples = _count("samples", samples, 1)
+    seed = _count("seed", seed, 0)
+    sides = {inside: _centres(f"centers_{'in' if inside else 'out'}", centers, particles)
+             for inside, centers in ((True, centers_in), (False, centers_out))}
     sizes = np.asarray(sizes, dtype=np.float64).ravel()
     if sizes.size == 0 or np.any(~np.isfinite(sizes)) or np.any(sizes <= 0):
         raise ValueError(f"sizes = {sizes.tolist()}: box volumes must be finite and > 0 [m^3]")
@@ -213,10 +264,7 @@ def cheeger_sampling(graph: nx.Graph, particles: Particles, centers_in, centers_
     rows: list[tuple] = []
     n_empty = n_large = 0
     member = np.zeros(n, dtype=np.bool_)
-    for inside, centers in ((True, centers_in), (False, centers_out)):
-        centers = np.asarray(centers, dtype=np.float64).reshape(-1, 3)
-        if len(centers) == 0:
-            raise ValueError(f"centers_{'in' if inside else 'out'}: no candidate centres given")
+    for inside, centers in sides.items():
         for size, edge in zip(sizes, edges):
             for c in centers[rng.integers(0, len(centers), samples)]:
                 _kernels.box_members(particles.x, c - edge / 2, edge, particles.period, particles.periodic, member)
@@ -361,7 +409,7 @@ def cheeger_bounds(graph: nx.Graph) -> CheegerBounds:
     Raises
     ------
     ValueError
-        When the graph has no edge.
+        When the graph is directed (or not a networkx graph) or has no edge.
 
     References
     ----------
@@ -378,6 +426,7 @@ def cheeger_bounds(graph: nx.Graph) -> CheegerBounds:
     >>> round(bounds.sweep.edge_expansion, 6), len(bounds.sweep.nodes)
     (0.133333, 15)
     """
+    _undirected(graph, "the Cheeger constant")
     n = graph.number_of_nodes()
     components = sorted(nx.connected_components(graph), key=len, reverse=True) if n else []
     isolated = sum(1 for c in components if len(c) == 1)
@@ -419,18 +468,22 @@ def cheeger_exact(graph: nx.Graph) -> CheegerExact:
     Parameters
     ----------
     graph : networkx.Graph
-        Undirected graph of 2 to :data:`EXACT_MAX_NODES` nodes (self-loops are ignored).
+        Undirected graph of 2 to :data:`EXACT_MAX_NODES` nodes with at least one edge
+        (self-loops are ignored).
 
     Returns
     -------
     CheegerExact
         The edge expansion min |dA| / |A| (0 < |A| <= n/2) and the conductance
-        min |dS| / min(vol S, vol V\\S), each with a minimising vertex set.
+        min |dS| / min(vol S, vol V\\S) over the sets with vol S > 0 and vol V\\S > 0, each with a
+        minimising vertex set.
 
     Raises
     ------
     ValueError
-        A graph of fewer than 2 or more than :data:`EXACT_MAX_NODES` nodes.
+        A directed graph (or not a networkx graph), one of fewer than 2 or more than
+        :data:`EXACT_MAX_NODES` nodes, or one without an edge (other than self-loops): every
+        volume is then 0 and the conductance is undefined.
 
     Examples
     --------
@@ -443,6 +496,7 @@ def cheeger_exact(graph: nx.Graph) -> CheegerExact:
     >>> round(exact.edge_expansion, 12), round(exact.conductance, 12), len(exact.expansion_set)
     (0.333333333333, 0.142857142857, 3)
     """
+    _undirected(graph, "the Cheeger constant")
     n = graph.number_of_nodes()
     if n < 2:
         raise ValueError(f"graph: has {n} node(s); the Cheeger constant needs at least 2")
@@ -453,6 +507,10 @@ def cheeger_exact(graph: nx.Graph) -> CheegerExact:
     index = {v: i for i, v in enumerate(nodes)}
     u = np.array([index[a] for a, b in graph.edges if a != b], dtype=np.int64)
     v = np.array([index[b] for a, b in graph.edges if a != b], dtype=np.int64)
+    if len(u) == 0:
+        raise ValueError(f"graph: has {n} nodes and no edge between them; the conductance min |dS| / min(vol S, "
+                         "vol V\\S) needs one (every volume is 0). Hint: was the normal stress high enough to keep "
+                         "contacts?")
     degree = np.bincount(np.concatenate([u, v]), minlength=n).astype(np.float64)
     e, me, c, mc = _kernels.exact_cuts(n, u, v, degree)
 

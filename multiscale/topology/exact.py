@@ -35,6 +35,7 @@ from scipy.spatial import cKDTree
 
 from multiscale.dem.data import Particles
 from multiscale.topology import _nerve_kernels as _k
+from multiscale.voxel import check_shift_count, wrapped_positions
 
 __all__ = ["euler_exact", "euler_exact_cell", "nerve_stable", "periodic_images", "stable_subset"]
 
@@ -54,35 +55,108 @@ def _boundary_cells() -> tuple[np.ndarray, np.ndarray]:
 _CODES, _DIMS = _boundary_cells()
 
 
+#: Most cliques (sets of balls with a common point in the box, of every size) :func:`euler_exact`
+#: enumerates by default: ~0.7 us and at most ~100 bytes each, so about 3 s and a few hundred MB.  A
+#: DEM unit cell of 10^5 grains has about 5 cliques per grain (grains, contacts, a few triples); only
+#: balls overlapping far more than grains do (k of them sharing a point give 2^k - 1 cliques) go past it.
+MAX_CLIQUES = 4_000_000
+
+#: Rows of cliques :func:`_k.extend` may allocate at once (its output is bounded by the parents' degrees).
+_CHUNK_ROWS = 1 << 20
+
+
+def _real_array(name: str, value) -> np.ndarray:
+    """``value`` as a float64 array; refuse text, complex, objects or ragged nesting (one line, named)."""
+    try:
+        arr = np.asarray(value)
+    except (ValueError, TypeError) as exc:
+        raise ValueError(f"{name}: not a numeric array ({str(exc).splitlines()[0]}); allowed: real numbers. "
+                         "Hint: pass a float array of regular shape") from None
+    if arr.dtype.kind not in "iuf":
+        raise ValueError(f"{name}: elements of type {arr.dtype}; allowed: real numbers (int or float). "
+                         f"Hint: pass a float array{', e.g. its .real part' if arr.dtype.kind == 'c' else ''}")
+    return arr.astype(np.float64)
+
+
+def _brief(value) -> str:
+    """A one-line, short description of ``value`` for a message (arrays by shape and type)."""
+    if isinstance(value, np.ndarray) and value.size > 1:
+        return f"<array of shape {value.shape}, {value.dtype}>"
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def _real_scalar(name: str, value) -> float:
+    """``value`` as a finite float, or a one-line ValueError naming it."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)) \
+            or not np.isfinite(value):
+        raise ValueError(f"{name} = {_brief(value)}: must be a finite real number. Hint: pass a float")
+    return float(value)
+
+
+def _box(lo, hi) -> tuple[np.ndarray, np.ndarray]:
+    """The box corners as float64 (3,) arrays, finite, ``hi > lo``."""
+    lo, hi = _real_array("lo", lo), _real_array("hi", hi)
+    if lo.shape != (3,) or hi.shape != (3,):
+        raise ValueError(f"lo, hi: need 3 coordinates each, got shapes {lo.shape} and {hi.shape}. "
+                         "Hint: pass [x, y, z] corners")
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        raise ValueError(f"box lo = {lo.tolist()}, hi = {hi.tolist()}: hold NaN or infinite values; allowed: "
+                         "finite coordinates. Hint: check the cell corners")
+    if np.any(hi <= lo):
+        raise ValueError(f"box lo = {lo.tolist()}, hi = {hi.tolist()}: every hi must exceed lo")
+    return lo, hi
+
+
 def _validated(centers, radii, lo, hi, tol) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    c = np.asarray(centers, dtype=np.float64)
-    r = np.asarray(radii, dtype=np.float64)
-    lo = np.asarray(lo, dtype=np.float64)
-    hi = np.asarray(hi, dtype=np.float64)
+    c = _real_array("centers", centers)
+    r = _real_array("radii", radii)
     if c.ndim != 2 or c.shape[1] != 3:
         raise ValueError(f"centers: shape {c.shape}, expected (N, 3)")
     if r.shape != (c.shape[0],):
         raise ValueError(f"radii: shape {r.shape}, expected ({c.shape[0]},) like centers")
-    if lo.shape != (3,) or hi.shape != (3,):
-        raise ValueError(f"lo, hi: need 3 coordinates each, got shapes {lo.shape} and {hi.shape}")
-    if not (np.all(np.isfinite(c)) and np.all(np.isfinite(r)) and np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
-        raise ValueError("centers, radii, lo, hi: hold NaN or infinite values")
+    lo, hi = _box(lo, hi)
+    if not (np.all(np.isfinite(c)) and np.all(np.isfinite(r))):
+        raise ValueError("centers, radii: hold NaN or infinite values")
     if np.any(r <= 0):
         raise ValueError(f"radii: {int(np.sum(r <= 0))} are <= 0 (smallest {float(r.min())!r}); must be > 0")
-    if np.any(hi <= lo):
-        raise ValueError(f"box lo = {lo.tolist()}, hi = {hi.tolist()}: every hi must exceed lo")
-    if not (np.isfinite(tol) and 0 <= tol < 1e-3):
+    tol = _real_scalar("tol", tol)
+    if not 0 <= tol < 1e-3:
         raise ValueError(f"tol = {tol!r}: must lie in [0, 1e-3) (a fraction of the box's longest edge)")
     return c, r, lo, hi
 
 
-def _euler_terms(centers, radii, lo, hi, tol: float = 1e-9) -> dict:
+def _max_cliques(value) -> int:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ValueError(f"max_cliques = {_brief(value)}: must be an int >= 1. Hint: the default is {MAX_CLIQUES}")
+    return int(value)
+
+
+def _next_level(level, ptr, idx, c, rho2, lo, hi, room: int, max_cliques: int) -> np.ndarray:
+    """:func:`_k.extend` of ``level`` in chunks of bounded allocation, refusing more than ``room`` new cliques."""
+    step = max(1, _CHUNK_ROWS // max(1, int(np.max(np.diff(ptr)))))
+    parts, made = [], 0
+    for start in range(0, len(level), step):
+        part = _k.extend(np.ascontiguousarray(level[start:start + step]), ptr, idx, c, rho2, lo, hi)
+        made += len(part)
+        if made > room:
+            raise ValueError(f"centers, radii: the nerve has more than max_cliques = {max_cliques} cliques (sets "
+                             f"of balls with a common point in the box; already {max_cliques - room + made} up "
+                             f"to {level.shape[1] + 1} balls each); allowed: at most max_cliques. Hint: the "
+                             "balls overlap far more than grains do (check the radii's unit), or pass a larger "
+                             "max_cliques for the time and memory (~1 us, ~100 bytes a clique)")
+        parts.append(part)
+    return np.concatenate(parts) if parts else np.zeros((0, level.shape[1] + 1), dtype=np.int64)
+
+
+def _euler_terms(centers, radii, lo, hi, tol: float = 1e-9, max_cliques: int = MAX_CLIQUES) -> dict:
     """:func:`euler_exact` with its parts: ``{"chi", "balls", "simplices"}``, the last one row per
     clique size ``k = 1, 2, ...``: ``[cliques meeting in the box, (clique, face) pairs meeting,
     (clique, edge) pairs, (clique, corner) pairs]``.  Each count only grows with the radii, so
     equal ``simplices`` at radii ``r - delta`` and ``r + delta`` certify that the nerve -- hence
     chi -- is the same for every radius offset in between."""
     c, r, lo, hi = _validated(centers, radii, lo, hi, tol)
+    max_cliques = _max_cliques(max_cliques)
     scale = float(np.max(hi - lo))
     c = (c - lo) / scale  # O(1) numbers: the tolerance is relative to the box
     rho = r / scale - tol
@@ -102,17 +176,21 @@ def _euler_terms(centers, radii, lo, hi, tol: float = 1e-9) -> dict:
     idx = np.ascontiguousarray(both[:, 1])
     masks = _k.ball_masks(c, rho2, lo, hi, _CODES)
     level = np.arange(n, dtype=np.int64)[:, None]
-    total, counts = 0, []
+    if n > max_cliques:
+        raise ValueError(f"centers: {n} balls meet the box, above max_cliques = {max_cliques}; allowed: at most "
+                         "max_cliques cliques in all. Hint: pass a larger max_cliques, or a smaller box")
+    total, counts, made = 0, [], n
     while len(level):
         corners, edges, faces = (int(v) for v in _k.boundary_counts(level, masks, c, rho2, lo, hi, _CODES, _DIMS))
         counts.append([len(level), faces, edges, corners])
         total += (-1) ** (level.shape[1] + 1) * (len(level) - faces + edges - corners)
-        level = _k.extend(level, ptr, idx, c, rho2, lo, hi)
+        level = _next_level(level, ptr, idx, c, rho2, lo, hi, max_cliques - made, max_cliques)
+        made += len(level)
     log.debug("euler_exact: %d balls meet the box; [cliques, on faces, edges, corners] per size %s", n, counts)
     return {"chi": 1 + total, "balls": n, "simplices": counts}
 
 
-def euler_exact(centers, radii, lo, hi, *, tol: float = 1e-9) -> int:
+def euler_exact(centers, radii, lo, hi, *, tol: float = 1e-9, max_cliques: int = MAX_CLIQUES) -> int:
     """Euler characteristic of the closed box ``[lo, hi]`` minus a union of balls, exactly.
 
     chi = 1 + chi(S) - chi(S ∩ ∂B) for the solid ``S`` (the balls cut by the box ``B``), each
@@ -139,6 +217,10 @@ def euler_exact(centers, radii, lo, hi, *, tol: float = 1e-9) -> int:
         Box corners, ``hi > lo``.
     tol : float
         Contact tolerance as a fraction of the box's longest edge, in ``[0, 1e-3)``.
+    max_cliques : int
+        Most cliques (sets of balls with a common point in the box, of every size, single balls
+        included) to enumerate, :data:`MAX_CLIQUES` by default: ``k`` balls sharing a point make
+        ``2^k - 1`` of them, so heavily overlapping balls would take exponential time and memory.
 
     Returns
     -------
@@ -148,7 +230,9 @@ def euler_exact(centers, radii, lo, hi, *, tol: float = 1e-9) -> int:
     Raises
     ------
     ValueError
-        Wrong shapes, non-finite values, radii <= 0, an empty box, or ``tol`` out of range.
+        Wrong shapes, elements that are not real numbers (complex, text), non-finite values,
+        radii <= 0, an empty box, ``tol`` out of range or not a number, or a nerve of more than
+        ``max_cliques`` cliques (counted as they are enumerated, so refused early).
 
     References
     ----------
@@ -156,7 +240,7 @@ def euler_exact(centers, radii, lo, hi, *, tol: float = 1e-9) -> int:
     and IV (Euler characteristic with compact supports); Borsuk, K. (1948), On the imbedding of
     systems of compacta in simplicial complexes, Fund. Math. 35, 217-234.
     """
-    return int(_euler_terms(centers, radii, lo, hi, tol)["chi"])
+    return int(_euler_terms(centers, radii, lo, hi, tol, max_cliques)["chi"])
 
 
 def nerve_stable(centers, radii, lo, hi, delta: float) -> bool:
@@ -183,8 +267,8 @@ def nerve_stable(centers, radii, lo, hi, delta: float) -> bool:
     ValueError
         ``delta`` out of range, or bad input as for :func:`euler_exact`.
     """
-    r = np.asarray(radii, dtype=np.float64)
-    if not (np.isfinite(delta) and 0 <= delta < (r.min() if r.size else np.inf)):
+    r = _real_array("radii", radii)
+    if not 0 <= _real_scalar("delta", delta) < (r.min() if r.size else np.inf):
         raise ValueError(f"delta = {delta!r}: must lie in [0, smallest radius)")
     low = _euler_terms(centers, r - delta, lo, hi, 0.0)
     high = _euler_terms(centers, r + delta, lo, hi, 0.0)
@@ -230,7 +314,7 @@ def stable_subset(centers, radii, lo, hi, delta: float) -> np.ndarray:
         ``delta`` out of range, or bad input as for :func:`euler_exact`.
     """
     c, r, lo, hi = _validated(centers, radii, lo, hi, 0.0)
-    if not (np.isfinite(delta) and 0 <= delta < (r.min() if r.size else np.inf)):
+    if not 0 <= _real_scalar("delta", delta) < (r.min() if r.size else np.inf):
         raise ValueError(f"delta = {delta!r}: must lie in [0, smallest radius)")
     keep = np.zeros(len(r), dtype=bool)
     if not len(r):
@@ -259,9 +343,17 @@ def periodic_images(particles: Particles, lo, hi) -> tuple[np.ndarray, np.ndarra
     Returns
     -------
     centers : ndarray (M, 3)
-        Centres [m] of the grains and images whose bounding cube meets the box.
+        Centres [m] of the grains and images whose bounding cube meets the box; a grain outside the
+        specimen box along a periodic axis is first wrapped into it (:func:`multiscale.voxel.wrapped_positions`),
+        so it counts once however many periods away it was given.
     radii : ndarray (M,)
         Their radii [m].
+
+    Raises
+    ------
+    ValueError
+        Corners that are not 3 finite coordinates with ``hi > lo``, or a box spanning more than
+        :data:`multiscale.voxel.MAX_SHIFTS` periodic images.
 
     Examples
     --------
@@ -273,9 +365,8 @@ def periodic_images(particles: Particles, lo, hi) -> tuple[np.ndarray, np.ndarra
     >>> np.round(centers[:, 0], 12), radii
     (array([0.1, 1.1]), array([0.2, 0.2]))
     """
-    lo = np.asarray(lo, dtype=np.float64)
-    hi = np.asarray(hi, dtype=np.float64)
-    x, r, period = particles.x, particles.radius, particles.period
+    lo, hi = _box(lo, hi)
+    x, r, period = wrapped_positions(particles), particles.radius, particles.period
     ranges = []
     for d in range(3):
         if not particles.periodic[d] or particles.n == 0:
@@ -284,6 +375,7 @@ def periodic_images(particles: Particles, lo, hi) -> tuple[np.ndarray, np.ndarra
         first = int(np.floor(np.min((lo[d] - r - x[:, d]) / period[d])))
         last = int(np.ceil(np.max((hi[d] + r - x[:, d]) / period[d])))
         ranges.append(range(first, last + 1))
+    check_shift_count(ranges, lo, hi, particles)
     centers, radii = [], []
     for a in ranges[0]:
         for b in ranges[1]:
@@ -295,11 +387,12 @@ def periodic_images(particles: Particles, lo, hi) -> tuple[np.ndarray, np.ndarra
     return np.concatenate(centers), np.concatenate(radii)
 
 
-def euler_exact_cell(particles: Particles, lo, hi, *, tol: float = 1e-9) -> int:
+def euler_exact_cell(particles: Particles, lo, hi, *, tol: float = 1e-9, max_cliques: int = MAX_CLIQUES) -> int:
     """Exact Euler characteristic of the pore space of a unit cell ``[lo, hi]`` [m] of a packing.
 
     The grains and their periodic images across the specimen's periodic faces (as
-    :func:`multiscale.voxel.voxelize` paints them) are passed to :func:`euler_exact`; the voxel
+    :func:`multiscale.voxel.voxelize` paints them; both wrap a grain given outside the specimen box
+    along a periodic axis into it first) are passed to :func:`euler_exact`; the voxel
     counterpart is ``euler_characteristic(~voxelize(particles, lo, hi, h))``.
 
     Parameters
@@ -307,7 +400,7 @@ def euler_exact_cell(particles: Particles, lo, hi, *, tol: float = 1e-9) -> int:
     particles : Particles
     lo, hi : (3,) array_like
         Cell corners [m].
-    tol : float
+    tol, max_cliques :
         As for :func:`euler_exact`.
 
     Returns
@@ -317,7 +410,7 @@ def euler_exact_cell(particles: Particles, lo, hi, *, tol: float = 1e-9) -> int:
     Raises
     ------
     ValueError
-        As for :func:`euler_exact`.
+        As for :func:`periodic_images` and :func:`euler_exact`.
     """
     centers, radii = periodic_images(particles, lo, hi)
-    return euler_exact(centers, radii, lo, hi, tol=tol)
+    return euler_exact(centers, radii, lo, hi, tol=tol, max_cliques=max_cliques)

@@ -22,14 +22,35 @@ from multiscale.upscale._io import XdmfLoads
 from multiscale.upscale._mesh import FACE_TAGS, box_mesh
 from multiscale.upscale._tensors import check_tensors
 
-__all__ = ["UpscaleResult", "effective_permeability", "BOUNDARY_CONDITIONS", "SOLVERS", "ITERATIVE_RTOL"]
+__all__ = ["UpscaleResult", "effective_permeability", "BOUNDARY_CONDITIONS", "SOLVERS", "ITERATIVE_RTOL",
+           "MIN_EIGENVALUE_RATIO", "MIN_PERMEABILITY", "CELL_SIZE_RANGE", "CELL_ASPECT_LIMIT", "RESIDUAL_LIMIT"]
 
 log = logging.getLogger(__name__)
 
 BOUNDARY_CONDITIONS = ("no-flow", "linear", "periodic")
 SOLVERS = ("direct", "iterative")
-#: Relative tolerance of the iterative solver (preconditioned residual); checked against LU to 1e-6.
+#: Relative tolerance of the iterative solver (true residual: right preconditioning); checked against LU to 1e-6.
 ITERATIVE_RTOL = 1e-10
+#: Smallest eigenvalue of any cell over the largest of the field that the solve resolves. The mixed
+#: mass matrix holds K^-1: where a cell's eigenvalues differ by a ratio r its entries of the stiff
+#: direction are 1/r times the others, whose information round-off then loses, so k_eff errs by
+#: about 1e-15 / r of the largest eigenvalue (measured, both solvers and all bc: 6e-7 at r = 1e-9,
+#: 1.5e-6 at 1e-10, 2e-4 at 1e-12, negative k at 1e-16); between isotropic cells the error is
+#: about 1e-16 of the largest, i.e. 1e-16 / r relative to a harmonic mean of order r (1.3e-8 at
+#: 1e-8, 7e-7 at 1e-10, 2e-5 at 1e-12). 1e-9 keeps both below 1e-6, a decade inside the ratio
+#: where 1e-6 is reached, and admits the stage's floor (:data:`multiscale.upscale.stage.FLOOR`).
+MIN_EIGENVALUE_RATIO = 1e-9
+#: Smallest accepted largest eigenvalue of a field [m^2]: no pore space is this tight (shales and
+#: salt reach about 1e-24 m^2), and below it the ratio limit leads towards subnormal numbers.
+MIN_PERMEABILITY = 1e-30
+#: Accepted unit-cell edge lengths [m]: gmsh's OpenCASCADE kernel (tolerance 1e-7 m) fails at
+#: 1e-7 m and below (also at 1e300 m); k_eff of a homogeneous field is exact to 2e-15 at 3e-7 .. 1e3 m.
+CELL_SIZE_RANGE = (1e-6, 1e3)
+#: Largest ratio of a unit cell's edges: the error of a homogeneous rotated tensor grows from
+#: 2e-11 at 1e3 to 2e-9 at 1e4; at 1e9 the solve and the periodic matching fail.
+CELL_ASPECT_LIMIT = 1e3
+#: A load whose true relative residual ||A x - b|| / ||b|| exceeds this is an error, not a result.
+RESIDUAL_LIMIT = 1e-6
 
 
 @dataclass(frozen=True)
@@ -106,10 +127,51 @@ def _check_arguments(bc: str, solver: str, refine, cell_size) -> np.ndarray:
         raise ValueError(f"solver = {solver!r}: must be 'direct' (MUMPS LU) or 'iterative' (GMRES + AMG)")
     if not (isinstance(refine, (int, np.integer)) and refine >= 1):
         raise ValueError(f"refine = {refine!r}: must be an integer >= 1 (elements per cell edge)")
-    size = np.broadcast_to(np.asarray(cell_size, dtype=np.float64), (3,)).copy()
-    if not (np.isfinite(size).all() and (size > 0).all()):
-        raise ValueError(f"cell_size = {cell_size!r}: must be positive lengths [m]")
+    return _check_cell_size(cell_size)
+
+
+def _check_cell_size(cell_size) -> np.ndarray:
+    """The unit-cell edge lengths (3,) [m], or a one-line ValueError naming the value."""
+    lo, hi = CELL_SIZE_RANGE
+    allowed = f"one length or 3 lengths in [{lo:g}, {hi:g}] m"
+    try:
+        size = np.asarray(cell_size, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"cell_size = {cell_size!r}: must be {allowed}") from None
+    if size.shape not in ((), (1,), (3,)):
+        raise ValueError(f"cell_size: shape {size.shape}, must be {allowed}. Hint: (dx, dy, dz) of one unit cell")
+    size = np.broadcast_to(size.reshape(-1), (3,)).copy()
+    if not (np.isfinite(size).all() and (size >= lo).all() and (size <= hi).all()):
+        raise ValueError(f"cell_size = {size.tolist()}: must be {allowed} (finite, positive lengths [m]). Hint: "
+                         "the size of one unit cell in m, e.g. 1e-3; k_eff does not depend on the scale")
+    if size.max() > CELL_ASPECT_LIMIT * size.min():
+        raise ValueError(f"cell_size = {size.tolist()}: edge ratio {size.max() / size.min():.3g}, must be <= "
+                         f"{CELL_ASPECT_LIMIT:g}. Hint: split a long cell into several cells of the field")
     return size
+
+
+def _check_field(k: np.ndarray, floor) -> float:
+    """The field's largest eigenvalue [m^2]; refuse a field the solve cannot resolve (one line)."""
+    flat = k.reshape(-1, 3, 3)
+    values = np.linalg.eigvalsh(flat)
+    top = float(values.max())
+    where = np.unravel_index(int(np.argmax(values.max(axis=1))), k.shape[:3])
+    if top < MIN_PERMEABILITY:
+        raise ValueError(f"k_cells: largest eigenvalue {top:.3g} m^2 (cell {where}): must be >= "
+                         f"{MIN_PERMEABILITY:g} m^2. Hint: k is in m^2 (1 darcy = {DARCY:.3g} m^2)")
+    low = values.min(axis=1)
+    i = int(np.argmin(low))
+    ratio = float(low[i]) / top
+    if ratio < MIN_EIGENVALUE_RATIO * (1 - 1e-4):  # slack: eigh round-off of floored cells
+        cell = np.unravel_index(i, k.shape[:3])
+        own = float(values[i].max())
+        hint = (f"floor = {floor!r} is below it, use floor >= {MIN_EIGENVALUE_RATIO:g}" if floor is not None
+                and floor < MIN_EIGENVALUE_RATIO else f"raise the small eigenvalues (floor={MIN_EIGENVALUE_RATIO:g} "
+                "for impermeable cells) or upscale the tight region on its own")
+        raise ValueError(f"k_cells: cell {cell} has eigenvalue {low[i]:.3g} m^2, {ratio:.3g} of the field's largest "
+                         f"{top:.3g} m^2 (cell {where}; within the cell {low[i] / own:.3g}): the mixed FEM resolves "
+                         f"ratios >= {MIN_EIGENVALUE_RATIO:g} only (round-off in K^-1). Hint: {hint}")
+    return top
 
 
 def effective_permeability(k_cells, cell_size, *, bc: str = "no-flow", refine: int = 1, solver: str = "direct",
@@ -121,7 +183,7 @@ def effective_permeability(k_cells, cell_size, *, bc: str = "no-flow", refine: i
     k_cells : array_like (nx, ny, nz, 3, 3)
         Cell permeability tensors [m^2], symmetric positive definite (see :func:`check_tensors`).
     cell_size : float or (3,)
-        Unit-cell edge lengths [m].
+        Unit-cell edge lengths [m], each in :data:`CELL_SIZE_RANGE`.
     bc : {"no-flow", "linear", "periodic"}
         Boundary conditions (details and references in the package docstring):
         ``"no-flow"`` -- a unit pressure drop along j, u.n = 0 on the other faces: the diagonal
@@ -138,7 +200,8 @@ def effective_permeability(k_cells, cell_size, *, bc: str = "no-flow", refine: i
     comm : mpi4py communicator
         Defaults to ``MPI.COMM_WORLD``; the mesh is distributed over its ranks. Collective.
     floor : float, optional
-        Relative eigenvalue floor for zero-permeability cells (:func:`check_tensors`).
+        Relative eigenvalue floor for zero-permeability cells (:func:`check_tensors`); at least
+        :data:`MIN_EIGENVALUE_RATIO` where it raises any eigenvalue.
     xdmf : str, optional
         Write K [m^2] and, for each of the three load cases (time 0, 1, 2 = mean gradient along x, y,
         z), the pressure [Pa] and flux [m/s] to this XDMF file (ParaView; :class:`XdmfLoads`).
@@ -151,10 +214,13 @@ def effective_permeability(k_cells, cell_size, *, bc: str = "no-flow", refine: i
     Raises
     ------
     ValueError
-        A bad option or tensor field (one line naming it).
+        A bad option or tensor field (one line naming it): a ``cell_size`` outside
+        :data:`CELL_SIZE_RANGE`, with an edge ratio above :data:`CELL_ASPECT_LIMIT` or of another
+        shape, an eigenvalue below :data:`MIN_EIGENVALUE_RATIO` times the field's largest (within a cell or between cells), a largest eigenvalue below
+        :data:`MIN_PERMEABILITY`.
     RuntimeError
-        A failed factorisation or iterative solve (with a hint), or a periodic mesh whose faces
-        do not match.
+        A failed factorisation or iterative solve, a true residual above :data:`RESIDUAL_LIMIT`
+        (with a hint), a k_eff that is not finite, or a periodic mesh whose faces do not match.
     """
     from mpi4py import MPI
 
@@ -163,7 +229,7 @@ def effective_permeability(k_cells, cell_size, *, bc: str = "no-flow", refine: i
     k = check_tensors(k_cells, floor)
     cells = k.shape[:3]
     # solve for K / k_ref (the problem is linear in K): keeps the matrix entries of order one
-    k_ref = float(np.linalg.eigvalsh(k.reshape(-1, 3, 3)).max())
+    k_ref = _check_field(k, floor)
     kinv = np.linalg.inv(k.reshape(-1, 3, 3) / k_ref).reshape(cells + (9,))
 
     start = time.perf_counter()
@@ -178,6 +244,9 @@ def effective_permeability(k_cells, cell_size, *, bc: str = "no-flow", refine: i
         k_eff = np.diag([fluxes[j, j] * lengths[j] / drops[j] for j in range(3)])
     else:
         k_eff = fluxes.copy()  # G = e_j, mu = 1: column j is <u>
+    if not np.isfinite(k_eff).all():
+        raise RuntimeError(f"upscale: k_eff {np.diag(k_eff).tolist()} m^2 is not finite (largest cell eigenvalue "
+                           f"{k_ref:.3g} m^2). Hint: check the field's magnitude (k in m^2)")
     log.debug("upscale: %s, %d dofs, k_eff diagonal %s m^2", bc, problem.dofs, np.diag(k_eff))
     return UpscaleResult(k_eff=k_eff, fluxes=fluxes, pressure_drops=drops, dofs=problem.dofs,
                          solve_seconds=solve_seconds, mesh_seconds=mesh_seconds, solver_info=info, bc=bc,
@@ -285,7 +354,10 @@ def _create_ksp(comm, solver: str):
     if solver == "direct":
         settings = {"ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "mumps"}
     else:
-        settings = {"ksp_type": "gmres", "ksp_gmres_restart": 200, "ksp_rtol": ITERATIVE_RTOL, "ksp_atol": 0.0,
+        # right preconditioning: the tolerance bounds the true residual (the preconditioned one,
+        # PETSc's default, passed with k_eff 1e-2 off for anisotropic or layered fields)
+        settings = {"ksp_type": "gmres", "ksp_pc_side": "right", "ksp_norm_type": "unpreconditioned",
+                    "ksp_gmres_restart": 200, "ksp_rtol": ITERATIVE_RTOL, "ksp_atol": 0.0,
                     "ksp_max_it": 5000, "pc_type": "fieldsplit",
                     # the pressure rows are those with a zero diagonal (the allocated, zero p-p block)
                     "pc_fieldsplit_detect_saddle_point": None, "pc_fieldsplit_type": "schur",
@@ -364,6 +436,14 @@ def _check_converged(ksp, solver: str, axis: int, dofs: int) -> None:
                        "Hint: try solver='direct', or check the permeability contrast")
 
 
+def _check_residual(residual: float, rhs: float, solver: str, axis: int) -> None:
+    """Raise a one-line RuntimeError when the solution's true relative residual is too large."""
+    if not (np.isfinite(residual) and residual <= RESIDUAL_LIMIT * max(rhs, 1e-300)):
+        raise RuntimeError(f"upscale: load {axis} solved ({solver}) to a relative residual {residual / rhs:.3g} only "
+                           f"(allowed <= {RESIDUAL_LIMIT:g}). Hint: try solver='direct', or reduce the permeability "
+                           "contrast")
+
+
 def _solve_load(problem: _Darcy, ksp, A, L, bcs: list, solution, solver: str, axis: int) -> dict:
     """Solve one load into ``solution``; its record (iterations, residual, timings)."""
     start = time.perf_counter()
@@ -377,6 +457,7 @@ def _solve_load(problem: _Darcy, ksp, A, L, bcs: list, solution, solver: str, ax
         r = b.copy()
         A.mult(solution.vector, r)  # the residual of the (condensed) system that was solved
         r.axpy(-1.0, b)
+        _check_residual(r.norm(), b.norm(), solver, axis)
         if problem.mpc is not None:
             problem.mpc.backsubstitution(solution.vector)  # the slave (high-face) fluxes
         return {"axis": axis, "iterations": ksp.getIterationNumber(), "assemble_seconds": assembled - start,

@@ -20,7 +20,12 @@ import numpy as np
 from multiscale import DARCY
 
 __all__ = ["check_tensors", "arithmetic_mean", "harmonic_mean", "geometric_mean", "kozeny_carman",
-           "averages_table"]
+           "averages_table", "NEGATIVE_TOLERANCE"]
+
+#: A negative eigenvalue down to this fraction of the field's largest is round-off of a zero tensor
+#: (eigh is accurate to about 1e-15 of a tensor's norm, which is at most the field's largest
+#: eigenvalue); ``floor`` raises it. Below, the tensor is refused even with ``floor``.
+NEGATIVE_TOLERANCE = 1e-12
 
 
 def check_tensors(k_cells, floor: float | None = None, positive: bool = True) -> np.ndarray:
@@ -32,9 +37,11 @@ def check_tensors(k_cells, floor: float | None = None, positive: bool = True) ->
         Cell permeability tensors [m^2]. They must be finite and symmetric (to 1e-8 of their
         norm) and, with ``positive``, positive definite.
     floor : float, optional
-        A fraction in (0, 1), e.g. 1e-12: eigenvalues below ``floor`` times the largest eigenvalue
+        A fraction in (0, 1), e.g. 1e-9: eigenvalues below ``floor`` times the largest eigenvalue
         of the field are raised to it, so zero-permeability cells (no percolating pore) become
-        nearly impermeable instead of singular. Without it such cells are refused.
+        nearly impermeable instead of singular. Without it such cells are refused. It is meant
+        for zero eigenvalues: a negative one below -:data:`NEGATIVE_TOLERANCE` times the largest
+        (more than round-off) is refused also with ``floor``.
     positive : bool
         Check (and floor) the eigenvalues; ``False`` checks only shape, finiteness and symmetry.
 
@@ -46,7 +53,8 @@ def check_tensors(k_cells, floor: float | None = None, positive: bool = True) ->
     Raises
     ------
     ValueError
-        Naming the first offending cell index and what is wrong with it, or a bad ``floor``.
+        Naming the first offending cell index and what is wrong with it (also a negative
+        eigenvalue with ``floor``), or a bad ``floor``.
 
     Examples
     --------
@@ -77,8 +85,16 @@ def check_tensors(k_cells, floor: float | None = None, positive: bool = True) ->
     if top <= 0:
         raise ValueError("k_cells: no cell has a positive permeability; the specimen is impermeable")
     if floor is not None:
-        if not (0 < floor < 1):
-            raise ValueError(f"floor = {floor!r}: must be a fraction in (0, 1), e.g. 1e-12")
+        if not (isinstance(floor, (int, float, np.floating, np.integer)) and 0 < floor < 1):
+            raise ValueError(f"floor = {floor!r}: must be a fraction in (0, 1), e.g. 1e-9")
+        negative = values.min(axis=1) < -NEGATIVE_TOLERANCE * top
+        if negative.any():
+            i = np.flatnonzero(negative)[0]
+            raise ValueError(f"k_cells: cell {np.unravel_index(i, cells)} has a negative eigenvalue "
+                             f"{values[i].min():.3g} m^2 ({values[i].min() / top:.3g} of the field's largest "
+                             f"{top:.3g} m^2); floor raises only zero eigenvalues (down to -{NEGATIVE_TOLERANCE:g} "
+                             "of the largest, round-off). Hint: a cell's tensor must be positive semi-definite; "
+                             "check its sign and symmetric part")
         values = np.maximum(values, floor * top)
     else:
         low = values.min(axis=1) <= 0
@@ -86,7 +102,7 @@ def check_tensors(k_cells, floor: float | None = None, positive: bool = True) ->
             i = np.flatnonzero(low)[0]
             raise ValueError(f"k_cells: cell {np.unravel_index(i, cells)} is not positive definite (eigenvalues "
                              f"{values[i].tolist()}). Hint: a cell without a percolating path has k = 0; pass "
-                             "floor=1e-12 to treat it as nearly impermeable")
+                             "floor=1e-9 to treat it as nearly impermeable")
     flat = np.einsum("cij,cj,ckj->cik", vectors, values, vectors)
     return flat.reshape(k.shape)
 
@@ -193,6 +209,17 @@ def geometric_mean(k_cells) -> np.ndarray:
     return (lvec * np.exp(lv)) @ lvec.T
 
 
+def _positive_scalar(name: str, value, what: str) -> float:
+    """``value`` as a finite float > 0, or a one-line ValueError naming ``name``."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} = {value!r}: must be one number, {what}") from None
+    if isinstance(value, (bool, np.bool_)) or not (np.isfinite(number) and number > 0):
+        raise ValueError(f"{name} = {value!r}: must be a finite number > 0, {what}")
+    return number
+
+
 def kozeny_carman(porosity, d, constant: float = 180.0):
     """Kozeny-Carman permeability k = d^2 n^3 / (C (1 - n)^2).
 
@@ -201,19 +228,20 @@ def kozeny_carman(porosity, d, constant: float = 180.0):
     porosity : float or array_like
         n in (0, 1).
     d : float
-        Grain diameter [m] (for a graded sand, d50 or the Sauter mean).
+        Grain diameter [m] (for a graded sand, d50 or the Sauter mean), finite and > 0.
     constant : float
-        C = 180 for packed spheres (Carman 1937: 5 x 36 with the Kozeny constant 5).
+        C = 180 for packed spheres (Carman 1937: 5 x 36 with the Kozeny constant 5); finite, > 0.
 
     Returns
     -------
     float or ndarray
-        Permeability [m^2].
+        Permeability [m^2], finite and > 0.
 
     Raises
     ------
     ValueError
-        A porosity outside (0, 1) or a diameter that is not positive.
+        A porosity outside (0, 1) or NaN, a diameter or constant that is not finite and positive,
+        or a permeability that overflows or underflows float64.
 
     References
     ----------
@@ -224,12 +252,38 @@ def kozeny_carman(porosity, d, constant: float = 180.0):
     >>> f"{kozeny_carman(0.4, 1e-3):.4e}"
     '9.8765e-10'
     """
-    n = np.asarray(porosity, dtype=np.float64)
-    if np.any((n <= 0) | (n >= 1)):
-        raise ValueError(f"porosity = {porosity!r}: must lie in (0, 1)")
-    if not d > 0:
-        raise ValueError(f"d = {d!r}: grain diameter must be > 0 [m]")
-    return d**2 * n**3 / (constant * (1 - n) ** 2)
+    try:
+        n = np.asarray(porosity, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"porosity = {porosity!r}: must be a number or an array of numbers in (0, 1)") from None
+    if not np.all((n > 0) & (n < 1)):
+        bad = n.ravel()[np.flatnonzero(~((n > 0) & (n < 1)).ravel())[0]]
+        shown = repr(porosity) if n.ndim == 0 else f"array of shape {n.shape}"
+        raise ValueError(f"porosity = {shown}: must lie in (0, 1), found {float(bad)!r}. Hint: a pore fraction, "
+                         "e.g. 0.4 (not percent)")
+    d = _positive_scalar("d", d, "the grain diameter [m], e.g. 1e-3")
+    constant = _positive_scalar("constant", constant, "the Kozeny-Carman constant, e.g. 180 for spheres")
+    with np.errstate(over="ignore", under="ignore"):
+        k = np.float64(d) ** 2 * n**3 / (constant * (1 - n) ** 2)
+    if not np.all(np.isfinite(k) & (k > 0)):
+        bad = k.ravel()[np.flatnonzero(~(np.isfinite(k) & (k > 0)).ravel())[0]]
+        raise ValueError(f"kozeny_carman: d = {d!r} m, constant = {constant!r} give k = {float(bad)!r} m^2, "
+                         "outside float64 (allowed: finite and > 0). Hint: d in m "
+                         "(e.g. 1e-3 for 1 mm sand)")
+    return float(k) if k.ndim == 0 else k
+
+
+def _check_k_eff(k_eff) -> np.ndarray:
+    """``k_eff`` as a finite (3, 3) float array, or a one-line ValueError."""
+    try:
+        tensor = np.asarray(k_eff, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"k_eff = {k_eff!r}: must be a (3, 3) array of numbers [m^2]") from None
+    if tensor.shape != (3, 3) or not np.isfinite(tensor).all():
+        raise ValueError(f"k_eff: shape {tensor.shape}, diagonal {np.diag(tensor).tolist() if tensor.ndim == 2 else '-'}"
+                         ": must be a finite (3, 3) tensor [m^2]. Hint: pass UpscaleResult.k_eff of a run that "
+                         "finished")
+    return tensor
 
 
 def averages_table(k_cells, porosity: float | None = None, d50: float | None = None,
@@ -241,9 +295,9 @@ def averages_table(k_cells, porosity: float | None = None, d50: float | None = N
     k_cells : array_like, shape (nx, ny, nz, 3, 3)
         Cell tensors [m^2].
     porosity, d50 : float, optional
-        Mean porosity and grain diameter [m]; both given add a Kozeny-Carman row.
+        Mean porosity in (0, 1) and grain diameter [m] > 0; both given add a Kozeny-Carman row.
     k_eff : ndarray (3, 3), optional
-        An effective tensor [m^2] (e.g. ``UpscaleResult.k_eff``), listed first as ``"fem"``.
+        A finite effective tensor [m^2] (e.g. ``UpscaleResult.k_eff``), listed first as ``"fem"``.
 
     Returns
     -------
@@ -253,16 +307,17 @@ def averages_table(k_cells, porosity: float | None = None, d50: float | None = N
     Raises
     ------
     ValueError
-        As :func:`check_tensors` and :func:`kozeny_carman`.
+        As :func:`check_tensors` and :func:`kozeny_carman`; a ``k_eff`` that is not a finite (3, 3)
+        tensor.
     """
     rows = []
-    entries = [("fem", k_eff)] if k_eff is not None else []
+    entries = [("fem", _check_k_eff(k_eff))] if k_eff is not None else []
     entries += [("arithmetic", arithmetic_mean(k_cells)), ("harmonic", harmonic_mean(k_cells)),
                 ("geometric", geometric_mean(k_cells))]
+    kc = float(kozeny_carman(porosity, d50)) if porosity is not None and d50 is not None else None
     for name, tensor in entries:
         diag = np.diag(tensor)
         rows.append({"method": name, "k_m2": diag.tolist(), "k_darcy": (diag / DARCY).tolist()})
-    if porosity is not None and d50 is not None:
-        kc = float(kozeny_carman(porosity, d50))
+    if kc is not None:
         rows.append({"method": "kozeny-carman", "k_m2": [kc] * 3, "k_darcy": [kc / DARCY] * 3})
     return rows

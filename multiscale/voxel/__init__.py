@@ -9,12 +9,131 @@ import numpy as np
 from multiscale.dem.data import Particles
 from multiscale.voxel import _kernels
 
-__all__ = ["voxelize", "wall_distance", "grid_shape", "porosity"]
+__all__ = ["voxelize", "wall_distance", "grid_shape", "porosity", "wrapped_positions", "check_shift_count"]
 
 log = logging.getLogger(__name__)
 
 #: Largest image voxelize makes (about 8 GB as bool); larger is almost surely a units mistake.
 MAX_VOXELS = 2048**3
+
+#: Most periodic images of the specimen a box may reach (a box 20 periods long on each axis); more is
+#: almost surely a units mistake, and each image is one more pass over the grains.
+MAX_SHIFTS = 21**3
+
+
+def _brief(value) -> str:
+    """A one-line, short description of ``value`` for a message (arrays by shape and type)."""
+    if isinstance(value, np.ndarray) and value.size > 1:
+        return f"<array of shape {value.shape}, {value.dtype}>"
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def _corners(lo, hi) -> tuple[np.ndarray, np.ndarray]:
+    """Box corners as float64 (3,) arrays: real, finite, ``hi > lo`` (one-line ValueError otherwise)."""
+    out = []
+    for name, value in (("lo", lo), ("hi", hi)):
+        try:
+            arr = np.asarray(value)
+        except (ValueError, TypeError):
+            arr = np.asarray(None)
+        if arr.dtype.kind not in "iuf" or arr.shape != (3,):
+            raise ValueError(f"{name} = {_brief(value)}: need 3 real coordinates [m], got shape {arr.shape} of "
+                             f"{arr.dtype}. Hint: pass [x, y, z]")
+        out.append(arr.astype(np.float64))
+    lo, hi = out
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        raise ValueError(f"box lo = {lo.tolist()}, hi = {hi.tolist()}: hold NaN or infinite values; allowed: "
+                         "finite coordinates [m]. Hint: check the cell corners")
+    if np.any(hi <= lo):
+        raise ValueError(f"box lo = {lo.tolist()}, hi = {hi.tolist()}: every hi must exceed lo")
+    return lo, hi
+
+
+def wrapped_positions(particles: Particles) -> np.ndarray:
+    """Grain centres [m] with those outside the specimen box along a periodic axis wrapped into it.
+
+    A periodic axis repeats with the period ``box_hi - box_lo``, so a centre any number of periods
+    away is the same grain; centres already in ``[box_lo, box_hi]`` are returned bit for bit.
+
+    Parameters
+    ----------
+    particles : Particles
+
+    Returns
+    -------
+    ndarray (N, 3)
+        Centres [m].
+
+    Examples
+    --------
+    >>> grains = Particles.from_spheres([[2.25, 0.5, 3.0]], [0.1], [0, 0, 0], [1, 1, 1], (True, True, False))
+    >>> wrapped_positions(grains).tolist()
+    [[0.25, 0.5, 3.0]]
+    """
+    x, lo, hi, period = particles.x, particles.box_lo, particles.box_hi, particles.period
+    outside = particles.periodic & ((x < lo) | (x > hi))
+    if not outside.any():
+        return x
+    return np.where(outside, lo + np.mod(x - lo, period), x)
+
+
+def check_shift_count(ranges, lo, hi, particles: Particles) -> None:
+    """Refuse a box that reaches more than :data:`MAX_SHIFTS` periodic images of the specimen.
+
+    Parameters
+    ----------
+    ranges : sequence of 3 ranges
+        The image offsets (in periods) tried along each axis.
+    lo, hi : (3,) ndarray
+        The box [m] (for the message).
+    particles : Particles
+        The specimen (for the message).
+
+    Raises
+    ------
+    ValueError
+        More than :data:`MAX_SHIFTS` images.
+    """
+    count = int(np.prod([len(r) for r in ranges]))
+    if count > MAX_SHIFTS:
+        raise ValueError(f"box lo = {lo.tolist()}, hi = {hi.tolist()}: reaches {count} periodic images of the "
+                         f"specimen (period {particles.period.tolist()} m, largest grain radius "
+                         f"{float(particles.radius.max())!r} m); allowed: at most {MAX_SHIFTS}. Hint: the box "
+                         "and the grains must be in the same unit (metres)")
+
+
+def _shifts(particles: Particles, x: np.ndarray, lo: np.ndarray, hi: np.ndarray, reach: float) -> np.ndarray:
+    """Periodic image offsets (S, 3) [m] whose shifted bounding box of the centres ``x`` (grown by
+    ``reach``) meets ``[lo, hi]``: as many periods as the box needs, in the order of the axes."""
+    ranges = []
+    for d in range(3):
+        if not particles.periodic[d]:
+            ranges.append(range(0, 1))
+            continue
+        p = particles.period[d]
+        first = int(np.ceil((lo[d] - reach - x[:, d].max()) / p)) - 1
+        last = int(np.floor((hi[d] + reach - x[:, d].min()) / p)) + 1
+        ranges.append(range(first, last + 1))
+    check_shift_count(ranges, lo, hi, particles)
+    grid = np.stack(np.meshgrid(*[np.arange(r.start, r.stop) for r in ranges], indexing="ij"), -1).reshape(-1, 3)
+    off = grid * particles.period
+    near = np.all((x.min(axis=0) + off - reach <= hi) & (x.max(axis=0) + off + reach >= lo), axis=1)
+    return np.ascontiguousarray(off[near])
+
+
+def _binary(image, name: str) -> np.ndarray:
+    """``image`` as a bool array: bool, or numbers that are all 0 or 1 (one-line ValueError otherwise)."""
+    arr = np.asarray(image)
+    if arr.dtype == np.bool_:
+        return arr
+    if arr.dtype.kind not in "iuf" or not np.isin(arr, (0, 1)).all():
+        shown = (f"values in [{arr.min()!r}, {arr.max()!r}]" if arr.dtype.kind in "iuf" and arr.size
+                 and not np.isnan(arr).any() else f"elements of {arr.dtype}")
+        raise ValueError(f"{name}: must be binary (bool, or 0/1 numbers; True = solid), got {shown}"
+                         f"{' with NaN' if arr.dtype.kind == 'f' and np.isnan(arr).any() else ''}. "
+                         "Hint: threshold a grey image first, e.g. multiscale.voxel.image.segment")
+    return arr.astype(np.bool_)
 
 
 def grid_shape(lo, hi, voxel_size: float) -> tuple[tuple[int, int, int], np.ndarray]:
@@ -40,8 +159,8 @@ def grid_shape(lo, hi, voxel_size: float) -> tuple[tuple[int, int, int], np.ndar
     Raises
     ------
     ValueError
-        Corners not of 3 coordinates, a non-positive or non-finite ``voxel_size``, an empty box,
-        or an image above :data:`MAX_VOXELS`.
+        Corners not of 3 finite real coordinates, a ``voxel_size`` that is not one finite number
+        > 0, an empty box (some ``hi <= lo``), or an image above :data:`MAX_VOXELS`.
 
     Examples
     --------
@@ -51,15 +170,12 @@ def grid_shape(lo, hi, voxel_size: float) -> tuple[tuple[int, int, int], np.ndar
     >>> shape, (h * 1e6).round(2)
     ((3, 3, 7), array([333.33, 333.33, 285.71]))
     """
-    lo = np.asarray(lo, dtype=np.float64)
-    hi = np.asarray(hi, dtype=np.float64)
-    if lo.shape != (3,) or hi.shape != (3,):
-        raise ValueError(f"lo, hi: need 3 coordinates each, got shapes {lo.shape} and {hi.shape}")
-    if not (np.isfinite(voxel_size) and voxel_size > 0):
-        raise ValueError(f"voxel_size = {voxel_size!r}: must be a finite length > 0 [m]")
+    lo, hi = _corners(lo, hi)
+    if isinstance(voxel_size, (bool, np.bool_)) or not isinstance(voxel_size, (int, float, np.integer, np.floating)) \
+            or not (np.isfinite(voxel_size) and voxel_size > 0):
+        raise ValueError(f"voxel_size = {_brief(voxel_size)}: must be a finite length > 0 [m] (one number). "
+                         "Hint: pass a float such as d50 / 12")
     length = hi - lo
-    if np.any(length <= 0):
-        raise ValueError(f"box lo = {lo.tolist()}, hi = {hi.tolist()}: every hi must exceed lo")
     counts = np.maximum(1, np.rint(length / voxel_size)).astype(np.int64)
     if np.prod(counts.astype(float)) > MAX_VOXELS:
         raise ValueError(f"voxel_size = {voxel_size!r}: gives {counts.tolist()} voxels, above the "
@@ -73,7 +189,9 @@ def voxelize(particles: Particles, lo, hi, voxel_size: float) -> np.ndarray:
     A voxel is solid when its centre lies in (or on) a grain.  Grains near a
     periodic face of the specimen also paint their periodic images, so a grain
     cut by the face appears whole and a box reaching past the face sees the
-    grains on the other side.
+    grains on the other side (as many periods away as the box needs).  A grain
+    given outside the specimen box along a periodic axis is first wrapped into it
+    (:func:`wrapped_positions`), as :func:`multiscale.topology.euler_exact_cell` does.
 
     Parameters
     ----------
@@ -87,16 +205,20 @@ def voxelize(particles: Particles, lo, hi, voxel_size: float) -> np.ndarray:
     -------
     ndarray of bool, shape (nx, ny, nz)
         ``True`` = solid, indexed ``[x, y, z]``.
+
+    Raises
+    ------
+    ValueError
+        The errors of :func:`grid_shape` and :func:`check_shift_count`.
     """
     shape, h = grid_shape(lo, hi, voxel_size)
-    lo = np.asarray(lo, dtype=np.float64)
-    hi = np.asarray(hi, dtype=np.float64)
+    lo, hi = _corners(lo, hi)
     out = np.zeros(shape, dtype=np.bool_)
     if particles.n == 0:
         return out
-    shifts = _kernels.cell_shifts(particles.periodic, particles.period, lo, hi, particles.x.min(axis=0),
-                                  particles.x.max(axis=0), float(particles.radius.max()))
-    _kernels.paint_spheres(particles.x, particles.radius, shifts, lo, h, out)
+    x = np.ascontiguousarray(wrapped_positions(particles))
+    shifts = _shifts(particles, x, lo, hi, float(particles.radius.max()))
+    _kernels.paint_spheres(x, particles.radius, shifts, lo, h, out)
     log.debug("voxelised %d grains into %s voxels (h = %s m)", particles.n, shape, h)
     return out
 
@@ -126,21 +248,22 @@ def wall_distance(particles: Particles, lo, hi, voxel_size: float, solid: np.nda
     Raises
     ------
     ValueError
-        ``solid`` not of the grid's shape; the errors of :func:`grid_shape`.
+        ``solid`` not binary or not of the grid's shape; the errors of :func:`grid_shape`.
     """
     shape, h = grid_shape(lo, hi, voxel_size)
-    lo = np.asarray(lo, dtype=np.float64)
-    hi = np.asarray(hi, dtype=np.float64)
+    lo, hi = _corners(lo, hi)
     reach = 2.0 * float(h.max())
     out = np.full(shape, reach)
     if solid is None:
         solid = voxelize(particles, lo, hi, voxel_size)
-    elif solid.shape != shape:
-        raise ValueError(f"solid: shape {solid.shape} differs from the grid {shape} of the box")
+    else:
+        solid = _binary(solid, "solid")
+        if solid.shape != shape:
+            raise ValueError(f"solid: shape {solid.shape} differs from the grid {shape} of the box")
     if particles.n:
-        shifts = _kernels.cell_shifts(particles.periodic, particles.period, lo, hi, particles.x.min(axis=0),
-                                      particles.x.max(axis=0), float(particles.radius.max()) + reach)
-        _kernels.signed_distance(particles.x, particles.radius, shifts, lo, h, reach, out)
+        x = np.ascontiguousarray(wrapped_positions(particles))
+        shifts = _shifts(particles, x, lo, hi, float(particles.radius.max()) + reach)
+        _kernels.signed_distance(x, particles.radius, shifts, lo, h, reach, out)
     # voxelize decides from the squared distance: agree with it to the last bit at surface voxels
     return np.where(solid, np.minimum(out, 0.0), np.maximum(out, 0.0))
 
@@ -151,7 +274,7 @@ def porosity(solid: np.ndarray) -> float:
     Parameters
     ----------
     solid : array_like of bool
-        The image, ``True`` = solid (any shape).
+        The image, ``True`` = solid (any shape); integers or floats only as the values 0 and 1.
 
     Returns
     -------
@@ -161,14 +284,14 @@ def porosity(solid: np.ndarray) -> float:
     Raises
     ------
     ValueError
-        An empty image.
+        An empty image, or one that is not binary (grey values, NaN, text).
 
     Examples
     --------
     >>> porosity(np.array([[[True, False], [False, False]]]))
     0.75
     """
-    solid = np.asarray(solid, dtype=bool)
+    solid = _binary(solid, "solid")
     if solid.size == 0:
         raise ValueError("porosity: the image is empty")
     return 1.0 - float(np.count_nonzero(solid)) / solid.size

@@ -51,27 +51,6 @@ def paint_spheres(centers, radii, shifts, lo, h, out):  # pragma: no cover - com
 
 
 @nb.njit(cache=True)
-def cell_shifts(periodic, period, lo, hi, centers_lo, centers_hi, rmax):  # pragma: no cover - compiled
-    """Periodic image offsets (S, 3) whose shifted grain bounding box meets [lo, hi]."""
-    out = np.zeros((27, 3))
-    n = 0
-    for a in range(-1, 2):
-        for b in range(-1, 2):
-            for c in range(-1, 2):
-                off = np.array([a * period[0], b * period[1], c * period[2]])
-                ok = True
-                for d, m in enumerate((a, b, c)):
-                    if m != 0 and not periodic[d]:
-                        ok = False
-                    elif centers_lo[d] + off[d] - rmax > hi[d] or centers_hi[d] + off[d] + rmax < lo[d]:
-                        ok = False
-                if ok:
-                    out[n] = off
-                    n += 1
-    return out[:n]
-
-
-@nb.njit(cache=True)
 def signed_distance(centers, radii, shifts, lo, h, reach, out):  # pragma: no cover - compiled
     """``out = min(out, |x - c| - r)`` over the spheres (and their periodic ``shifts``), at the voxel
     centres ``x = lo + (idx + 0.5) h`` within ``reach`` of a sphere's surface.

@@ -63,6 +63,35 @@ def _read_npy(path: Path) -> np.ndarray:
                          "with numpy.save") from None
 
 
+def _brief(value) -> str:
+    """A one-line, short description of ``value`` for a message (arrays by shape and type)."""
+    if isinstance(value, np.ndarray) and value.size > 1:
+        return f"<array of shape {value.shape}, {value.dtype}>"
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _side(solid) -> str:
+    if not (isinstance(solid, str) and solid in ("above", "below")):
+        raise ValueError(f"solid = {_brief(solid)}: must be 'above' or 'below' (which side of the threshold is "
+                         "grain). Hint: 'above' for bright grains, as in most micro-CT images")
+    return solid
+
+
+def _threshold(threshold) -> float:
+    if isinstance(threshold, (bool, np.bool_)) or not isinstance(threshold, (int, float, np.integer, np.floating)) \
+            or not np.isfinite(threshold):
+        raise ValueError(f"threshold = {_brief(threshold)}: must be a finite grey value (one real number). Hint: "
+                         "pick a value between the pore and grain grey levels")
+    return float(threshold)
+
+
+def _whole(name: str, value, least: int) -> int:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < least:
+        raise ValueError(f"{name} = {_brief(value)}: must be an int >= {least}. Hint: pass a whole number")
+    return int(value)
+
+
 def check_grey(image: np.ndarray, where: str) -> None:
     """Refuse an image whose values are not finite real numbers (``where`` names it in the message).
 
@@ -167,9 +196,9 @@ def segment(image: np.ndarray, threshold: float, solid: str = "above") -> np.nda
     Raises
     ------
     ValueError
-        When ``solid`` is neither "above" nor "below", every voxel lands on one side (the
-        threshold is outside the grey range), or the image is not of finite real numbers
-        (:func:`check_grey`).
+        When ``solid`` is neither "above" nor "below", ``threshold`` is not a finite number,
+        every voxel lands on one side (the threshold is outside the grey range), or the image is
+        not of finite real numbers (:func:`check_grey`).
 
     Examples
     --------
@@ -177,9 +206,10 @@ def segment(image: np.ndarray, threshold: float, solid: str = "above") -> np.nda
     array([[[False,  True],
             [False,  True]]])
     """
-    if solid not in ("above", "below"):
-        raise ValueError(f"solid = {solid!r}: must be 'above' or 'below'")
-    check_grey(np.asarray(image), "image")
+    _side(solid)
+    _threshold(threshold)
+    image = np.asarray(image)
+    check_grey(image, "image")
     mask = image > threshold if solid == "above" else image < threshold
     fraction = float(mask.mean())
     if fraction in (0.0, 1.0):
@@ -211,7 +241,14 @@ def grey_level(image: np.ndarray, threshold: float, solid: str = "above") -> np.
     Returns
     -------
     ndarray of float64, shaped like ``image``
-        Level [grey steps]: > 0 in the pore, <= 0 in the solid.
+        Level [grey steps]: > 0 in the pore, <= 0 in the solid; a pore voxel at the threshold gets
+        :data:`TIE_LEVEL` (its wall passes through its centre).
+
+    Raises
+    ------
+    ValueError
+        When ``solid`` is neither "above" nor "below", ``threshold`` is not a finite number, or
+        the image is empty or not of finite real numbers (:func:`check_grey`).
 
     Examples
     --------
@@ -220,10 +257,24 @@ def grey_level(image: np.ndarray, threshold: float, solid: str = "above") -> np.
     >>> grey_level(np.array([0, 100] * 5).reshape(2, 5, 1), 50)[0, :2, 0]
     array([ 0.5, -0.5])
     """
-    grey = np.asarray(image, dtype=np.float64)
+    _side(solid)
+    threshold = _threshold(threshold)
+    image = np.asarray(image)
+    check_grey(image, "image")
+    if image.size == 0:
+        raise ValueError("image: empty (no voxel); allowed: at least one voxel. Hint: check the crop")
+    grey = image.astype(np.float64)
     step = float(np.percentile(grey, 95) - np.percentile(grey, 5)) or 1.0
     # segment: solid where grey > threshold ("above"), so the pore has threshold - grey >= 0
-    return ((threshold - grey) if solid == "above" else (grey - threshold)) / step
+    level = ((threshold - grey) if solid == "above" else (grey - threshold)) / step
+    # a grey value at the threshold is pore, whose level must be > 0 (lbm.permeability refuses 0 there):
+    # the wall passes through that voxel's centre, TIE_LEVEL of a grey step beside it
+    level[level == 0] = TIE_LEVEL
+    return level
+
+
+#: Level [grey steps] of a pore voxel whose grey value equals the threshold (see :func:`grey_level`)
+TIE_LEVEL = 1e-6
 
 
 def tile_cells(solid: np.ndarray, cell_voxels: int, max_cells: int | None = None):
@@ -251,7 +302,8 @@ def tile_cells(solid: np.ndarray, cell_voxels: int, max_cells: int | None = None
     Raises
     ------
     ValueError
-        When not one cell fits in the image.
+        When ``solid`` is not 3-D, ``cell_voxels`` is not an int >= 1, ``max_cells`` is neither
+        None nor an int >= 1, or not one cell fits in the image.
 
     Examples
     --------
@@ -261,6 +313,13 @@ def tile_cells(solid: np.ndarray, cell_voxels: int, max_cells: int | None = None
     >>> tile_cells(np.zeros((5, 4, 4), dtype=bool), 2, max_cells=4)[0]
     (1, 2, 2)
     """
+    solid = np.asarray(solid)
+    if solid.ndim != 3:
+        raise ValueError(f"solid: a {solid.ndim}-D array of shape {list(solid.shape)}; allowed: a 3-D image. "
+                         "Hint: stack the slices into one [x, y, z] array")
+    cell_voxels = _whole("source.cell_voxels", cell_voxels, 1)
+    if max_cells is not None:
+        max_cells = _whole("source.max_cells", max_cells, 1)
     counts = [n // cell_voxels for n in solid.shape]
     if min(counts) < 1:
         raise ValueError(f"source.cell_voxels = {cell_voxels}: larger than the image {list(solid.shape)}. "
@@ -278,22 +337,52 @@ def tile_cells(solid: np.ndarray, cell_voxels: int, max_cells: int | None = None
     return tuple(counts), cells
 
 
+def _rock_args(shape, porosity, grain_radius, seed) -> tuple:
+    """Validated arguments of :func:`synthetic_rock` (one-line ValueError naming the bad one)."""
+    try:
+        dims = tuple(shape)
+    except TypeError:
+        dims = ()
+    if len(dims) != 3 or any(isinstance(n, (bool, np.bool_)) or not isinstance(n, (int, np.integer)) or n < 1
+                             for n in dims):
+        raise ValueError(f"shape = {_brief(shape)}: must be 3 ints >= 1 (voxels nx, ny, nz). Hint: e.g. (64, 64, 64)")
+    if isinstance(porosity, (bool, np.bool_)) or not isinstance(porosity, (int, float, np.integer, np.floating)) \
+            or not 0.05 <= porosity < 1:
+        raise ValueError(f"porosity = {_brief(porosity)}: must be a pore fraction in [0.05, 1). Hint: e.g. 0.25")
+    if isinstance(grain_radius, (bool, np.bool_)) \
+            or not isinstance(grain_radius, (int, float, np.integer, np.floating)) \
+            or not (np.isfinite(grain_radius) and grain_radius >= 1):
+        raise ValueError(f"grain_radius = {_brief(grain_radius)}: must be a finite radius >= 1 voxel (a smaller "
+                         "grain covers few voxel centres or none, so the pore fraction would fall ever more slowly "
+                         "or never). Hint: e.g. min(shape) / 10")
+    return tuple(int(n) for n in dims), float(porosity), float(grain_radius), _whole("seed", seed, 0)
+
+
+def _window(centre: float, r: float, n: int) -> np.ndarray:
+    """Voxel indices along one periodic axis of ``n`` voxels within ``r`` of ``centre`` (a superset, no repeats)."""
+    first, last = int(np.floor(centre - r)), int(np.ceil(centre + r))
+    return np.arange(n) if last - first + 1 >= n else np.arange(first, last + 1) % n
+
+
 def synthetic_rock(shape=(64, 64, 64), porosity: float = 0.25, grain_radius: float = 6.0, seed: int = 0) -> np.ndarray:
     """A grey image (uint8, grains 200, pores 50) of overlapping spherical grains, periodic.
 
     Grains are added at random until the pore fraction falls to ``porosity``: a stand-in for
-    a micro-CT image of a well-sorted sandstone, for demos and tests.
+    a micro-CT image of a well-sorted sandstone, for demos and tests.  Each grain paints only the
+    voxels near it, so the time grows with the image's voxels, not with their square.
 
     Parameters
     ----------
     shape : tuple of 3 int
-        Voxels (nx, ny, nz).
+        Voxels (nx, ny, nz), each >= 1.
     porosity : float
         Pore fraction to reach [-], in [0.05, 1); the image's is at most this.
     grain_radius : float
-        Mean grain radius [voxels] (each grain drawn within 0.8 to 1.2 times it).
+        Mean grain radius [voxels], finite and >= 1 (each grain drawn within 0.8 to 1.2 times it;
+        smaller grains cover few voxel centres or none, and the pore fraction would fall ever
+        more slowly, or never at radius 0).
     seed : int
-        Seed of the random generator (the image is reproducible).
+        Seed of the random generator (the image is reproducible), >= 0.
 
     Returns
     -------
@@ -303,7 +392,8 @@ def synthetic_rock(shape=(64, 64, 64), porosity: float = 0.25, grain_radius: flo
     Raises
     ------
     ValueError
-        ``porosity`` outside [0.05, 1).
+        ``shape`` not 3 ints >= 1, ``porosity`` outside [0.05, 1), ``grain_radius`` not finite or
+        below 1 voxel, or ``seed`` not an int >= 0.
 
     Examples
     --------
@@ -311,18 +401,19 @@ def synthetic_rock(shape=(64, 64, 64), porosity: float = 0.25, grain_radius: flo
     >>> rock.dtype, np.unique(rock).tolist(), bool(0.25 < (rock == 50).mean() <= 0.3)
     (dtype('uint8'), [50, 200], True)
     """
-    if not 0.05 <= porosity < 1:
-        raise ValueError(f"porosity = {porosity!r}: must lie in [0.05, 1)")
+    shape, porosity, grain_radius, seed = _rock_args(shape, porosity, grain_radius, seed)
     rng = np.random.default_rng(seed)
-    shape = tuple(int(n) for n in shape)
     solid = np.zeros(shape, dtype=bool)
-    grid = np.ogrid[tuple(slice(0, n) for n in shape)]
-    while 1.0 - solid.mean() > porosity:
+    total, count = solid.size, 0
+    while 1.0 - count / total > porosity:
         centre = rng.uniform(0, 1, 3) * np.asarray(shape)
         r = grain_radius * rng.uniform(0.8, 1.2)
+        window = np.ix_(*(_window(c, r, n) for c, n in zip(centre, shape)))
         # minimum-image distance: the image is periodic like a unit cell
-        d2 = sum(((g - c + n / 2) % n - n / 2) ** 2 for g, c, n in zip(grid, centre, shape))
-        solid |= d2 <= r * r
+        d2 = sum(((g - c + n / 2) % n - n / 2) ** 2 for g, c, n in zip(window, centre, shape))
+        old = solid[window]
+        count += int(np.count_nonzero((d2 <= r * r) & ~old))
+        solid[window] = old | (d2 <= r * r)
     return np.where(solid, 200, 50).astype(np.uint8)
 
 
