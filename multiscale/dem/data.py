@@ -12,6 +12,31 @@ import numpy as np
 __all__ = ["Particles", "Contacts"]
 
 
+def brief(value, width: int = 80) -> str:
+    """A one-line, short description of ``value`` for an error message: arrays by shape and type.
+
+    Parameters
+    ----------
+    value : object
+        What the caller passed.
+    width : int
+        Most characters of the ``repr`` kept (longer ones end in "...").
+
+    Returns
+    -------
+    str
+
+    Examples
+    --------
+    >>> brief(np.zeros((2, 3))), brief("x" * 100, 10)
+    ('<array of shape (2, 3), float64>', "'xxxxxx...")
+    """
+    if isinstance(value, np.ndarray) and value.size > 1:
+        return f"<array of shape {value.shape}, {value.dtype}>"
+    text = repr(value)
+    return text if len(text) <= width else text[:width - 3] + "..."
+
+
 def real_number(name: str, value, allowed: str, hint: str, ok=None) -> float:
     """``value`` as a float, checked: a real number (not a bool or a string), finite, and ``ok(value)``.
 

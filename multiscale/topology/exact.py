@@ -33,7 +33,7 @@ import logging
 import numpy as np
 from scipy.spatial import cKDTree
 
-from multiscale.dem.data import Particles
+from multiscale.dem.data import Particles, brief
 from multiscale.topology import _nerve_kernels as _k
 from multiscale.voxel import check_shift_count, wrapped_positions
 
@@ -78,19 +78,11 @@ def _real_array(name: str, value) -> np.ndarray:
     return arr.astype(np.float64)
 
 
-def _brief(value) -> str:
-    """A one-line, short description of ``value`` for a message (arrays by shape and type)."""
-    if isinstance(value, np.ndarray) and value.size > 1:
-        return f"<array of shape {value.shape}, {value.dtype}>"
-    text = repr(value)
-    return text if len(text) <= 80 else text[:77] + "..."
-
-
 def _real_scalar(name: str, value) -> float:
     """``value`` as a finite float, or a one-line ValueError naming it."""
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)) \
             or not np.isfinite(value):
-        raise ValueError(f"{name} = {_brief(value)}: must be a finite real number. Hint: pass a float")
+        raise ValueError(f"{name} = {brief(value)}: must be a finite real number. Hint: pass a float")
     return float(value)
 
 
@@ -128,7 +120,7 @@ def _validated(centers, radii, lo, hi, tol) -> tuple[np.ndarray, np.ndarray, np.
 
 def _max_cliques(value) -> int:
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise ValueError(f"max_cliques = {_brief(value)}: must be an int >= 1. Hint: the default is {MAX_CLIQUES}")
+        raise ValueError(f"max_cliques = {brief(value)}: must be an int >= 1. Hint: the default is {MAX_CLIQUES}")
     return int(value)
 
 

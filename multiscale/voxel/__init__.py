@@ -6,7 +6,7 @@ import logging
 
 import numpy as np
 
-from multiscale.dem.data import Particles
+from multiscale.dem.data import Particles, brief
 from multiscale.voxel import _kernels
 
 __all__ = ["voxelize", "wall_distance", "grid_shape", "porosity", "wrapped_positions", "check_shift_count"]
@@ -21,14 +21,6 @@ MAX_VOXELS = 2048**3
 MAX_SHIFTS = 21**3
 
 
-def _brief(value) -> str:
-    """A one-line, short description of ``value`` for a message (arrays by shape and type)."""
-    if isinstance(value, np.ndarray) and value.size > 1:
-        return f"<array of shape {value.shape}, {value.dtype}>"
-    text = repr(value)
-    return text if len(text) <= 80 else text[:77] + "..."
-
-
 def _corners(lo, hi) -> tuple[np.ndarray, np.ndarray]:
     """Box corners as float64 (3,) arrays: real, finite, ``hi > lo`` (one-line ValueError otherwise)."""
     out = []
@@ -38,7 +30,7 @@ def _corners(lo, hi) -> tuple[np.ndarray, np.ndarray]:
         except (ValueError, TypeError):
             arr = np.asarray(None)
         if arr.dtype.kind not in "iuf" or arr.shape != (3,):
-            raise ValueError(f"{name} = {_brief(value)}: need 3 real coordinates [m], got shape {arr.shape} of "
+            raise ValueError(f"{name} = {brief(value)}: need 3 real coordinates [m], got shape {arr.shape} of "
                              f"{arr.dtype}. Hint: pass [x, y, z]")
         out.append(arr.astype(np.float64))
     lo, hi = out
@@ -173,7 +165,7 @@ def grid_shape(lo, hi, voxel_size: float) -> tuple[tuple[int, int, int], np.ndar
     lo, hi = _corners(lo, hi)
     if isinstance(voxel_size, (bool, np.bool_)) or not isinstance(voxel_size, (int, float, np.integer, np.floating)) \
             or not (np.isfinite(voxel_size) and voxel_size > 0):
-        raise ValueError(f"voxel_size = {_brief(voxel_size)}: must be a finite length > 0 [m] (one number). "
+        raise ValueError(f"voxel_size = {brief(voxel_size)}: must be a finite length > 0 [m] (one number). "
                          "Hint: pass a float such as d50 / 12")
     length = hi - lo
     counts = np.maximum(1, np.rint(length / voxel_size)).astype(np.int64)

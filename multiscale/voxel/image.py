@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from multiscale.dem.data import brief
+
 __all__ = ["read_image", "check_grey", "segment", "tile_cells", "synthetic_rock", "write_tiff_stack"]
 
 log = logging.getLogger(__name__)
@@ -63,17 +65,9 @@ def _read_npy(path: Path) -> np.ndarray:
                          "with numpy.save") from None
 
 
-def _brief(value) -> str:
-    """A one-line, short description of ``value`` for a message (arrays by shape and type)."""
-    if isinstance(value, np.ndarray) and value.size > 1:
-        return f"<array of shape {value.shape}, {value.dtype}>"
-    text = repr(value)
-    return text if len(text) <= 60 else text[:57] + "..."
-
-
 def _side(solid) -> str:
     if not (isinstance(solid, str) and solid in ("above", "below")):
-        raise ValueError(f"solid = {_brief(solid)}: must be 'above' or 'below' (which side of the threshold is "
+        raise ValueError(f"solid = {brief(solid, 60)}: must be 'above' or 'below' (which side of the threshold is "
                          "grain). Hint: 'above' for bright grains, as in most micro-CT images")
     return solid
 
@@ -81,14 +75,14 @@ def _side(solid) -> str:
 def _threshold(threshold) -> float:
     if isinstance(threshold, (bool, np.bool_)) or not isinstance(threshold, (int, float, np.integer, np.floating)) \
             or not np.isfinite(threshold):
-        raise ValueError(f"threshold = {_brief(threshold)}: must be a finite grey value (one real number). Hint: "
+        raise ValueError(f"threshold = {brief(threshold, 60)}: must be a finite grey value (one real number). Hint: "
                          "pick a value between the pore and grain grey levels")
     return float(threshold)
 
 
 def _whole(name: str, value, least: int) -> int:
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < least:
-        raise ValueError(f"{name} = {_brief(value)}: must be an int >= {least}. Hint: pass a whole number")
+        raise ValueError(f"{name} = {brief(value, 60)}: must be an int >= {least}. Hint: pass a whole number")
     return int(value)
 
 
@@ -345,14 +339,14 @@ def _rock_args(shape, porosity, grain_radius, seed) -> tuple:
         dims = ()
     if len(dims) != 3 or any(isinstance(n, (bool, np.bool_)) or not isinstance(n, (int, np.integer)) or n < 1
                              for n in dims):
-        raise ValueError(f"shape = {_brief(shape)}: must be 3 ints >= 1 (voxels nx, ny, nz). Hint: e.g. (64, 64, 64)")
+        raise ValueError(f"shape = {brief(shape, 60)}: must be 3 ints >= 1 (voxels nx, ny, nz). Hint: e.g. (64, 64, 64)")
     if isinstance(porosity, (bool, np.bool_)) or not isinstance(porosity, (int, float, np.integer, np.floating)) \
             or not 0.05 <= porosity < 1:
-        raise ValueError(f"porosity = {_brief(porosity)}: must be a pore fraction in [0.05, 1). Hint: e.g. 0.25")
+        raise ValueError(f"porosity = {brief(porosity, 60)}: must be a pore fraction in [0.05, 1). Hint: e.g. 0.25")
     if isinstance(grain_radius, (bool, np.bool_)) \
             or not isinstance(grain_radius, (int, float, np.integer, np.floating)) \
             or not (np.isfinite(grain_radius) and grain_radius >= 1):
-        raise ValueError(f"grain_radius = {_brief(grain_radius)}: must be a finite radius >= 1 voxel (a smaller "
+        raise ValueError(f"grain_radius = {brief(grain_radius, 60)}: must be a finite radius >= 1 voxel (a smaller "
                          "grain covers few voxel centres or none, so the pore fraction would fall ever more slowly "
                          "or never). Hint: e.g. min(shape) / 10")
     return tuple(int(n) for n in dims), float(porosity), float(grain_radius), _whole("seed", seed, 0)
