@@ -312,6 +312,13 @@ def test_sealed_setup_gives_the_diagonal_below_the_periodic_value(small_array):
     assert sealed.velocity[1].shape == small_array.shape + (3,)
 
 
+def test_window_takes_a_whole_float_like_max_steps(small_array):
+    # refused before ("window = 30.0: must be a whole number") while max_steps took 2e5
+    whole = lbm.permeability(small_array, 1.0, directions=(0,), max_steps=60, window=30)
+    floated = lbm.permeability(small_array, 1.0, directions=(0,), max_steps=60.0, window=30.0)
+    assert np.array_equal(whole.k, floated.k) and whole.residuals == floated.residuals
+
+
 @pytest.mark.parametrize("kwargs,fragment", [
     ({"tau": 0.5}, "tau = 0.5"),
     ({"precision": "float16"}, "precision = 'float16'"),

@@ -196,6 +196,9 @@ def test_edgeless_and_directed_graphs_are_refused():
     for func in (cheeger_exact, cheeger_bounds):
         with pytest.raises(ValueError, match="graph: a directed DiGraph; .* Hint: pass graph.to_undirected"):
             func(nx.DiGraph([(0, 1), (1, 2), (2, 0)]))
+        # old: "too many values to unpack" from cheeger_exact
+        with pytest.raises(ValueError, match=r"graph: a MultiGraph \(parallel edges\); .* Hint: pass networkx.Graph"):
+            func(nx.MultiGraph([(0, 1), (0, 1), (1, 2)]))
     exact = cheeger_exact(nx.path_graph(2))
     assert np.isfinite(exact.conductance) and exact.conductance == 1.0
 

@@ -219,6 +219,9 @@ def test_kozeny_carman_refuses_what_is_not_a_permeability(args, fragment):
     ({"porosity": np.nan, "d50": 1e-3}, "porosity = nan"), ({"porosity": 0.4, "d50": -1.0}, "d = -1.0"),
     ({"k_eff": np.full((3, 3), np.nan)}, "k_eff: shape (3, 3), diagonal [nan, nan, nan]"),
     ({"k_eff": np.eye(2)}, "k_eff: shape (2, 2)"),
+    # one without the other: the Kozeny-Carman row was dropped without a word
+    ({"porosity": 0.4}, "porosity = 0.4 without d50: the Kozeny-Carman row needs both"),
+    ({"d50": 1e-3}, "d50 = 0.001 without porosity"),
 ])
 def test_averages_table_refuses_nan_rows(kwargs, fragment):
     k = field((2, 1, 1), np.eye(3) * 1e-12)
@@ -228,9 +231,9 @@ def test_averages_table_refuses_nan_rows(kwargs, fragment):
 
 
 @pytest.mark.parametrize("cell_size,fragment", [
-    (1e-300, "cell_size = [1e-300, 1e-300, 1e-300]"), (1e300, "in [1e-06, 1000] m"),
-    (1e-7, "cell_size = [1e-07"), ([1e-3, 1e-3], "cell_size: shape (2,)"), ("1 mm", "cell_size = '1 mm'"),
-    ([1e-6, 1e-6, 1e-2], "edge ratio 1e+04, must be <= 1000"),
+    (1e-300, "cell_size = [1e-300, 1e-300, 1e-300]"), (1e300, "in [1e-12, 1e+06] m"),
+    (1e-13, "cell_size = [1e-13"), (1e7, "cell_size = [10000000.0"), ([1e-3, 1e-3], "cell_size: shape (2,)"),
+    ("1 mm", "cell_size = '1 mm'"), ([1e-6, 1e-6, 1e-2], "edge ratio 1e+04, must be <= 1000"),
 ])
 def test_cell_size_outside_what_the_mesher_handles_is_refused(cell_size, fragment):
     with pytest.raises(ValueError) as excinfo:  # old: gmsh "OpenCASCADE exception", a numpy broadcast error
@@ -238,11 +241,20 @@ def test_cell_size_outside_what_the_mesher_handles_is_refused(cell_size, fragmen
     _one_line(excinfo, fragment, "Hint" if "shape" not in fragment and "'" not in fragment else "")
 
 
-@pytest.mark.parametrize("cell_size", [1e-6, 1e3, [1e-3, 1e-3, 1.0]])
-def test_cell_sizes_at_the_limits_give_exact_k(cell_size):
+# 1e-7 m and below: gmsh's "OpenCASCADE exception" before the box was meshed at a shortest edge near 1
+# the iterative solver breaks down (PETSc reason -5, one line) on cells 1000 times longer than wide
+@pytest.mark.parametrize("cell_size,solver", [(s, "direct") for s in (1e-12, 1e-8, 1e6, [1e-3, 1e-3, 1.0],
+                                                                     [1e-10, 1e-10, 1e-7])]
+                         + [(s, "iterative") for s in (1e-12, 1e-8, 1e6, [1e-6, 2e-6, 1e-5])])
+def test_cell_sizes_at_the_limits_give_exact_k(cell_size, solver):
     tensor = rotated([1e-12, 2e-12, 5e-12], seed=1)
-    result = upscale.effective_permeability(field((2, 1, 1), tensor), cell_size, bc="periodic", comm=MPI.COMM_SELF)
+    result = upscale.effective_permeability(field((2, 1, 1), tensor), cell_size, bc="periodic", solver=solver,
+                                            comm=MPI.COMM_SELF)
     assert np.abs(result.k_eff - tensor).max() <= 1e-9 * 5e-12
+    layers = np.stack([field((1, 1, 1), np.eye(3) * k)[0] for k in (1e-12, 1e-10)])  # two layers along x
+    noflow = np.diag(upscale.effective_permeability(layers, cell_size, solver=solver, comm=MPI.COMM_SELF).k_eff)
+    exact = [2 / (1e12 + 1e10), 0.5 * (1e-12 + 1e-10), 0.5 * (1e-12 + 1e-10)]  # harmonic across, arithmetic along
+    assert np.allclose(noflow, exact, rtol=1e-8, atol=0)
 
 
 def test_xdmf_output(tmp_path):
@@ -378,3 +390,16 @@ def test_periodic_same_tensor_on_one_and_two_ranks():
     homogeneous = upscale.effective_permeability(field((3, 2, 2), tensor), 0.01, bc="periodic", comm=MPI.COMM_WORLD)
     assert_collective(np.abs(homogeneous.k_eff - tensor).max() <= 1e-10 * np.abs(tensor).max(),
                       f"{homogeneous.k_eff} vs {tensor}")
+
+
+@pytest.mark.parametrize("cell_size", [1e-9, 3e-3, 2e5])
+def test_box_mesh_is_in_metres_at_any_scale(cell_size):
+    # gmsh meshes a box of shortest edge near 1; the coordinates (and the XDMF's) come back in metres
+    from multiscale.upscale._mesh import box_mesh
+
+    size = np.array([1.0, 2.0, 1.5]) * cell_size
+    mesh, _, lengths = box_mesh((3, 2, 1), size, 2, MPI.COMM_SELF)
+    x = mesh.geometry.x
+    assert np.allclose(lengths, [3, 2, 1] * size, rtol=1e-15)
+    assert np.allclose(x.min(axis=0), 0.0, atol=1e-15 * cell_size) and np.allclose(x.max(axis=0), lengths, rtol=1e-14)
+    assert len(np.unique(np.round(x[:, 0] / size[0] * 2, 9))) == 3 * 2 + 1  # refine 2: 7 planes along x

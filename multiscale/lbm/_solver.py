@@ -168,15 +168,13 @@ def _check_directions(directions) -> tuple:
     return tuple(int(d) for d in axes)
 
 
-def _check_max_steps(max_steps) -> int:
-    """``max_steps`` as an int >= 1 (an int, or a float holding a whole number such as 2e5)."""
-    message = (f"max_steps = {_shown(max_steps)}: must be a whole number of steps >= 1. Hint: the default "
-               "200_000 lets a 64^3 cell converge; write 2e5 or 200_000")
-    whole = isinstance(max_steps, (int, np.integer)) or (
-        isinstance(max_steps, (float, np.floating)) and math.isfinite(max_steps) and float(max_steps).is_integer())
-    if isinstance(max_steps, (bool, np.bool_)) or not whole or max_steps < 1:
-        raise ValueError(message)
-    return int(max_steps)
+def _check_steps(name: str, steps, hint: str) -> int:
+    """``steps`` as an int >= 1 (an int, or a float holding a whole number such as 2e5)."""
+    whole = isinstance(steps, (int, np.integer)) or (
+        isinstance(steps, (float, np.floating)) and math.isfinite(steps) and float(steps).is_integer())
+    if isinstance(steps, (bool, np.bool_)) or not whole or steps < 1:
+        raise ValueError(f"{name} = {_shown(steps)}: must be a whole number of steps >= 1. Hint: {hint}")
+    return int(steps)
 
 
 def _check_relaxation(tau, magic) -> tuple[float, float]:
@@ -203,10 +201,10 @@ def _check_options(voxel_size, directions, tau, magic, tol, max_steps, precision
     checked["tol"] = _real("tol", tol, "1e-6; 1e-4 for a quick estimate")
     if not (0 < checked["tol"] < 1):
         raise ValueError(f"tol = {_shown(tol)}: must lie in (0, 1), e.g. 1e-6")
-    checked["max_steps"] = _check_max_steps(max_steps)
-    if window is not None and (isinstance(window, bool) or not isinstance(window, (int, np.integer)) or window < 1):
-        raise ValueError(f"window = {window!r}: must be a whole number of steps >= 1, or None for the "
-                         "default (the cell's longest side)")
+    checked["max_steps"] = _check_steps("max_steps", max_steps, "the default 200_000 lets a 64^3 cell converge; "
+                                        "write 2e5 or 200_000")
+    if window is not None:
+        checked["window"] = _check_steps("window", window, "or None for the default (the cell's longest side)")
     if precision not in ("float32", "float64"):
         raise ValueError(f"precision = {precision!r}: must be 'float32' or 'float64'")
     if setup not in ("periodic", "sealed"):
@@ -684,7 +682,7 @@ def permeability(solid, voxel_size: float, *, directions: Sequence[int] = (0, 1,
         case = None
         if lattice is not None and lattice.nodes > 0:
             case = _solve(lattice, axis, cell_voxels, o["tau"], o["magic"], o["tol"], o["max_steps"], dtype,
-                          keep_velocity, window or _default_window(solid.shape))
+                          keep_velocity, o.get("window") or _default_window(solid.shape))
         tensor.add(axis, case, 0 if lattice is None else lattice.nodes, o["tol"])
     return tensor.result(porosity=1.0 - float(solid.mean()))
 

@@ -44,13 +44,16 @@ def _count(name: str, value, least: int) -> int:
 
 
 def _undirected(graph, what: str) -> None:
-    """Refuse a graph that is not an undirected :class:`networkx.Graph` (``what`` names the caller)."""
+    """Refuse a graph that is not a simple undirected :class:`networkx.Graph` (``what`` names the caller)."""
     if not isinstance(graph, nx.Graph):
         raise ValueError(f"graph: a {type(graph).__name__}, not a networkx graph; allowed: an undirected "
                          f"networkx.Graph. Hint: build it with contact_graph")
     if graph.is_directed():
         raise ValueError(f"graph: a directed {type(graph).__name__}; {what} is defined on undirected graphs only "
                          "(a contact is symmetric). Hint: pass graph.to_undirected()")
+    if graph.is_multigraph():
+        raise ValueError(f"graph: a {type(graph).__name__} (parallel edges); {what} counts each contacting pair "
+                         "once. Hint: pass networkx.Graph(graph), or build it with contact_graph")
 
 
 def contact_graph(contacts: Contacts, n_particles: int) -> nx.Graph:

@@ -60,11 +60,16 @@ def box_mesh(cells: tuple, cell_size: np.ndarray, refine: int, comm: Any, period
     from dolfinx.io import gmshio
 
     lengths = np.asarray(cells) * cell_size
+    # gmsh's OpenCASCADE kernel works to an absolute tolerance (1e-7 m; it failed on cells of 1e-7 m):
+    # mesh a box whose shortest edge is within a factor 1.5 of 1, then scale the coordinates back by
+    # that power of two (exact in binary floating point)
+    scale = 2.0 ** np.round(np.log2(lengths.min()))
+    unit = lengths / scale
     if comm.rank == 0:
         gmsh.initialize(readConfigFiles=False)
         gmsh.option.setNumber("General.Terminal", 0)
         gmsh.model.add("specimen")
-        box = gmsh.model.occ.addBox(0, 0, 0, *lengths)
+        box = gmsh.model.occ.addBox(0, 0, 0, *unit)
         gmsh.model.occ.synchronize()
         for dim, tag in gmsh.model.getEntities(1):
             lo = np.array(gmsh.model.getBoundingBox(dim, tag)[:3])
@@ -77,15 +82,16 @@ def box_mesh(cells: tuple, cell_size: np.ndarray, refine: int, comm: Any, period
         gmsh.model.addPhysicalGroup(3, [box], 1)
         surfaces = {}
         for dim, tag in gmsh.model.getEntities(2):
-            key = _face_key(np.array(gmsh.model.occ.getCenterOfMass(dim, tag)), lengths)
+            key = _face_key(np.array(gmsh.model.occ.getCenterOfMass(dim, tag)), unit)
             gmsh.model.addPhysicalGroup(2, [tag], FACE_TAGS[key])
             surfaces[key] = tag
         if periodic:
-            _set_periodic(surfaces, lengths)
+            _set_periodic(surfaces, unit)
         gmsh.model.mesh.generate(3)
     try:
         mesh, _, facet_tags = gmshio.model_to_mesh(gmsh.model, comm, 0, gdim=3)
     finally:
         if comm.rank == 0:
             gmsh.finalize()
+    mesh.geometry.x[:] *= scale
     return mesh, facet_tags, lengths

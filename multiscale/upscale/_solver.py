@@ -43,9 +43,13 @@ MIN_EIGENVALUE_RATIO = 1e-9
 #: Smallest accepted largest eigenvalue of a field [m^2]: no pore space is this tight (shales and
 #: salt reach about 1e-24 m^2), and below it the ratio limit leads towards subnormal numbers.
 MIN_PERMEABILITY = 1e-30
-#: Accepted unit-cell edge lengths [m]: gmsh's OpenCASCADE kernel (tolerance 1e-7 m) fails at
-#: 1e-7 m and below (also at 1e300 m); k_eff of a homogeneous field is exact to 2e-15 at 3e-7 .. 1e3 m.
-CELL_SIZE_RANGE = (1e-6, 1e3)
+#: Accepted unit-cell edge lengths [m]. gmsh meshes a box of shortest edge about 1, scaled to metres
+#: after (its OpenCASCADE kernel failed on cells of 1e-7 m and below), and k_eff does not depend on
+#: the scale: measured on a homogeneous rotated tensor (periodic) and on four layers (no-flow), the
+#: direct solver's k_eff is exact to 2e-14 from 1e-30 to 1e7 m (1e9 fails), the iterative one's to
+#: 4e-10 from 1e-30 to 1e7 m (1e8 fails). From 1e-12 m (below any voxel the LBM takes, 1e-10 m) to
+#: 1e6 m, a decade inside the first failure.
+CELL_SIZE_RANGE = (1e-12, 1e6)
 #: Largest ratio of a unit cell's edges: the error of a homogeneous rotated tensor grows from
 #: 2e-11 at 1e3 to 2e-9 at 1e4; at 1e9 the solve and the periodic matching fail.
 CELL_ASPECT_LIMIT = 1e3

@@ -295,7 +295,8 @@ def averages_table(k_cells, porosity: float | None = None, d50: float | None = N
     k_cells : array_like, shape (nx, ny, nz, 3, 3)
         Cell tensors [m^2].
     porosity, d50 : float, optional
-        Mean porosity in (0, 1) and grain diameter [m] > 0; both given add a Kozeny-Carman row.
+        Mean porosity in (0, 1) and grain diameter [m] > 0; both given add a Kozeny-Carman row
+        (one without the other is refused).
     k_eff : ndarray (3, 3), optional
         A finite effective tensor [m^2] (e.g. ``UpscaleResult.k_eff``), listed first as ``"fem"``.
 
@@ -308,8 +309,12 @@ def averages_table(k_cells, porosity: float | None = None, d50: float | None = N
     ------
     ValueError
         As :func:`check_tensors` and :func:`kozeny_carman`; a ``k_eff`` that is not a finite (3, 3)
-        tensor.
+        tensor; ``porosity`` without ``d50`` or ``d50`` without ``porosity``.
     """
+    if (porosity is None) != (d50 is None):
+        given, missing = ("porosity", "d50") if d50 is None else ("d50", "porosity")
+        raise ValueError(f"{given} = {porosity if d50 is None else d50!r} without {missing}: the Kozeny-Carman row "
+                         f"needs both. Hint: pass {missing} too, or neither")
     rows = []
     entries = [("fem", _check_k_eff(k_eff))] if k_eff is not None else []
     entries += [("arithmetic", arithmetic_mean(k_cells)), ("harmonic", harmonic_mean(k_cells)),
