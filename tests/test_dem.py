@@ -150,6 +150,16 @@ def test_target_porosity_is_a_check_not_a_target(tmp_path, caplog):
     assert summary["packing_pressure"] == pytest.approx(1e5, rel=0.02)
 
 
+def test_fine_grains_pack_and_shear(tmp_path):
+    """Grains of 0.2 um (the scenes take d50 from 0.1 um): LIGGGHTS's default volume limits, 1e-12 m^3
+    per grain template and 1e-10 m^3 per region, stopped in.pack for grains under 0.12 mm and boxes
+    under 0.46 mm; the deck now sets its own. The DEM is scale-free: the same statistics as 1 cm grains."""
+    (tmp_path / "s.toml").write_text(SMALL.format(porosity=0.35).replace("d50 = 0.01", "d50 = 2e-7"))
+    summary = run_dem(scene.load(tmp_path / "s.toml"), tmp_path / "out", ranks=1)
+    assert 0.3 < summary["consolidated_porosity"] < 0.4 and 0.3 < summary["peak_stress_ratio"] < 1.0
+    assert summary["packing_pressure"] == pytest.approx(1e5, rel=0.02)
+
+
 @pytest.fixture(scope="module")
 def tiny_dem(tiny_dem_run):
     out = tiny_dem_run / "dem"
@@ -347,6 +357,30 @@ def test_liggghts_error_in_process_names_the_deck_line(tmp_path):
     assert "DemError: LIGGGHTS stops this process in in.shear: ERROR" in last, result.stderr[-3000:]
     assert "in.shear line 29: read_data" in last or "at in.shear line" in last
     assert "collision detected" not in result.stderr  # the second instance's noise is filtered
+
+
+def test_liggghts_error_on_part_of_the_job_ends_the_job(tmp_path):
+    """LIGGGHTS on rank 0 alone (as the DEM of a small specimen runs) stops at an ERROR while rank 1
+    waits: the job ends (it hung before, rank 0 in MPI_Finalize and rank 1 in its barrier)."""
+    import shutil
+    import subprocess
+    import sys
+
+    script = tmp_path / "part.py"
+    script.write_text(
+        "import logging, sys\nfrom pathlib import Path\nfrom mpi4py import MPI\nlogging.basicConfig(level=logging.INFO)\n"
+        "from multiscale.dem._library import Liggghts\n"
+        f"out = Path({str(tmp_path)!r})\n"
+        "if MPI.COMM_WORLD.rank == 0:\n"
+        "    (out / 'in.bad').write_text('units si\\nno_such_command 1\\n')\n"
+        "    with Liggghts(MPI.COMM_SELF, out / 'bad.log', out / 'bad.screen') as lmp:\n"
+        "        lmp.file(out / 'in.bad')\n"
+        "MPI.COMM_WORLD.barrier()\n")
+    result = subprocess.run([shutil.which("mpirun"), "-n", "2", sys.executable, str(script)], capture_output=True,
+                            text=True, errors="replace", env=_cli_env(), timeout=120)
+    assert result.returncode != 0, result.stderr[-3000:]
+    assert "DemError: LIGGGHTS stops this process in in.bad: ERROR" in result.stderr, result.stderr[-3000:]
+    assert "no_such_command" in result.stderr
 
 
 def test_progress_lines_from_the_files(tmp_path):

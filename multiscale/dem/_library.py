@@ -13,7 +13,8 @@ commonest deck error), with its file and line; and while a call runs, a hook log
 line and the deck line it came from (LIGGGHTS echoes each command to the screen file) before the
 process goes: an ``MPI_COMM_SELF`` attribute whose delete callback runs in the ``MPI_Finalize``
 that precedes LIGGGHTS's ``exit``. After ``MPI_Abort`` only the screen and log files tell. The run directory stays resumable (stages are written to
-``.tmp`` folders).
+``.tmp`` folders). When LIGGGHTS runs on fewer ranks than the job, the hook then aborts the job
+(``MPI_Abort``): the other ranks would wait for the finalizing one for ever.
 """
 
 from __future__ import annotations
@@ -167,6 +168,13 @@ def _at_finalize(_comm, _key, _value) -> None:
                      _last_error(_active["screen"], _active["deck"]), _active["screen"])
         for handler in logging.getLogger().handlers:
             handler.flush()
+    if _active.get("partial"):
+        from mpi4py import MPI
+
+        # the ranks outside LIGGGHTS's communicator never reach MPI_Finalize, and this rank's
+        # finalize waits for them: without the abort the job hangs (MPI still works here, as
+        # MPI_Finalize frees MPI_COMM_SELF's attributes first)
+        MPI.COMM_WORLD.Abort(1)
 
 
 def _install_hook() -> None:
@@ -285,6 +293,7 @@ class Liggghts:
         from mpi4py import MPI
 
         self.lib, self.comm = _load(), comm
+        self._partial = comm.Get_size() < MPI.COMM_WORLD.Get_size()  # other ranks wait outside LIGGGHTS
         self.screen = Path(screen_path)
         _install_hook()
         argv = ["liggghts", "-echo", "screen", "-log", str(log_path), "-screen", str(screen_path), *args]
@@ -298,7 +307,8 @@ class Liggghts:
 
     def _call(self, deck, fn, *args):
         """One library call, with the finalize hook armed (its ``exit`` cannot be caught)."""
-        _active.update(deck=Path(deck or "lammps_open"), screen=self.screen, report=self.comm.rank == 0)
+        _active.update(deck=Path(deck or "lammps_open"), screen=self.screen, report=self.comm.rank == 0,
+                       partial=self._partial)
         # Python sees Ctrl-C only when the call returns, maybe an hour later: let it end the process
         # at once instead (the run directory is resumable)
         main = threading.current_thread() is threading.main_thread()
