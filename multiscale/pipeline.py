@@ -495,12 +495,16 @@ def _run_step(scene: Scene, out: Path, step: PlannedStage, stage: Stage, manifes
     errors = gather_errors(comm, error)
     seconds = allreduce_max(comm, time.perf_counter() - start)
     if any(errors):
-        if comm.rank == 0:
+        bad_input = isinstance(error, (PipelineError, SceneError, StageNotAvailable))
+        if comm.rank == 0 and bad_input:
             shutil.rmtree(work, ignore_errors=True)
         comm.barrier()
-        if isinstance(error, (PipelineError, SceneError, StageNotAvailable)):
+        if bad_input:
             raise error  # bad input found inside the stage: its own one-line message
-        raise StageFailed(f"stage '{stage.name}' failed: {next(e for e in errors if e)}") from error
+        # the failed stage's files stay for the user to read (the error may name its logs); the
+        # next run of this folder removes them with the other .tmp-* leftovers
+        raise StageFailed(f"stage '{stage.name}' failed: {next(e for e in errors if e)} (its files are kept in "
+                          f"{work} until the next run)") from error
     collective(comm, lambda: _commit(out, work, step, manifest, summary, seconds))
     log.info("stage %s: done in %.1f s", stage.name, seconds)
     return seconds

@@ -1178,10 +1178,20 @@ def _check_cell_voxels(scene: Scene) -> None:
 #: Smallest normal_stress / youngs_modulus: below it the Hertzian overlaps are ~1e-5 d50 and the
 #: constant-stress servo cannot bring a compacted packing to the stress (tiny: 2e-4; quartz at 100 kPa: 1.4e-6).
 MIN_STRESS_OVER_STIFFNESS = 1e-7
+#: Largest normal_stress / youngs_modulus: Hertzian overlaps of about 3 % of d50 at 3e-3, where tiny
+#: packs and shears; at 1e-2 (overlaps ~5 %) its shear lost grains through the platens ("Lost atoms"
+#: after the packing had run).
+MAX_STRESS_OVER_STIFFNESS = 3e-3
 
 
 def _check_stiffness(scene: Scene) -> None:
     ratio = scene.loading.normal_stress / scene.material.youngs_modulus
+    if ratio > MAX_STRESS_OVER_STIFFNESS:
+        raise SceneError(f"loading.normal_stress = {scene.loading.normal_stress!r}: {ratio:.2g} of "
+                         f"material.youngs_modulus = {scene.material.youngs_modulus!r} (allowed <= "
+                         f"{MAX_STRESS_OVER_STIFFNESS:g}); the grains would overlap by several % of d50 and the "
+                         "shear loses grains through its platens. Hint: stiffer grains or a lower normal_stress "
+                         f"(at most {MAX_STRESS_OVER_STIFFNESS * scene.material.youngs_modulus:.3g} Pa here)")
     if ratio < MIN_STRESS_OVER_STIFFNESS:
         raise SceneError(f"loading.normal_stress = {scene.loading.normal_stress!r}: only {ratio:.2g} of "
                          f"material.youngs_modulus = {scene.material.youngs_modulus!r} (allowed >= "

@@ -160,6 +160,28 @@ def test_fine_grains_pack_and_shear(tmp_path):
     assert summary["packing_pressure"] == pytest.approx(1e5, rel=0.02)
 
 
+def test_well_graded_specimen_inserts_every_grain(tmp_path):
+    """cu = 3 (smallest class first: 'in.pack inserted 1477 of 1500 grains' on tiny before): the
+    largest class goes first and every grain is placed."""
+    text = SMALL.format(porosity=0.35).replace("seed = 7", "seed = 7\ncu = 3.0")
+    (tmp_path / "s.toml").write_text(text)
+    s = scene.load(tmp_path / "s.toml")
+    radii, counts = liggghts.insertion_classes(s.specimen)
+    assert radii[0] > radii[-1] and sum(counts) == 400
+    summary = run_dem(s, tmp_path / "out", ranks=1)
+    assert 0.25 < summary["consolidated_porosity"] < 0.4
+
+
+def test_insertion_classes_keep_the_recorded_order_and_drop_empty_ones():
+    from multiscale.scene import Specimen
+
+    shipped = liggghts.insertion_classes(Specimen(grains=6000, d50=1e-3, cu=1.4))  # the demo's grading
+    assert list(shipped[0]) == sorted(shipped[0]) and sum(shipped[1]) == 6000 and min(shipped[1]) > 0
+    wide = liggghts.insertion_classes(Specimen(grains=1500, d50=1e-3, cu=20.0, radius_classes=100))
+    assert list(wide[0]) == sorted(wide[0], reverse=True) and sum(wide[1]) == 1500 and min(wide[1]) > 0
+    assert len(wide[0]) < 100  # the coarse classes round to no grain (LIGGGHTS refuses inserting none)
+
+
 @pytest.fixture(scope="module")
 def tiny_dem(tiny_dem_run):
     out = tiny_dem_run / "dem"

@@ -351,8 +351,8 @@ def test_bad_arguments(kwargs, fragment, small_array):
 
 
 @pytest.mark.parametrize("voxel_size,fragment", [
-    (1e-300, "voxel_size = 1e-300: must lie in [1e-10, 1] m"),  # gave k = 0, converged
-    (1e300, "voxel_size = 1e+300: must lie in [1e-10, 1] m"),  # OverflowError
+    (1e-300, "voxel_size = 1e-300: must lie in [1e-10, 10] m"),  # gave k = 0, converged
+    (1e300, "voxel_size = 1e+300: must lie in [1e-10, 10] m"),  # OverflowError
     (True, "voxel_size = True: must be a real number, not bool"),  # taken as 1 m
     ("1e-4", "voxel_size = '1e-4': must be a real number, not str"),
     (np.array([1e-4]), "voxel_size: an array of shape (1,), must be one real number"),
@@ -722,3 +722,11 @@ def test_a_cell_beyond_the_slot_table_is_refused(monkeypatch, small_array):
     monkeypatch.setattr(_solver, "MAX_NODES", 10)
     with pytest.raises(ValueError, match="more than the 10 the 32-bit slot table addresses"):
         lbm.permeability(small_array, 1.0, directions=(0,))
+
+
+def test_boulder_voxels_scale_k():
+    # a scene of 10 m boulders at 4 voxels per d50 takes 2.5 m voxels (refused above 1 m before, after the DEM)
+    image = sphere_array(8, 0.216)[0]
+    unit = lbm.permeability(image, 1.0, directions=(0,), tol=1e-4)
+    boulder = lbm.permeability(image, 2.5, directions=(0,), tol=1e-4)
+    assert boulder.k[0, 0] == pytest.approx(6.25 * unit.k[0, 0], rel=1e-12)

@@ -98,17 +98,22 @@ def test_non_run_folder_is_refused(tiny, tmp_path):
         pipeline.run(tiny, tmp_path, stages=["a"], registry=counting_stages(tmp_path / "log"))
 
 
-def test_failed_stage_leaves_nothing(tiny, tmp_path):
+def test_failed_stage_keeps_its_files_until_the_next_run(tiny, tmp_path):
     def broken(ctx):
         (ctx.work_dir / "half.txt").write_text("half")
-        raise RuntimeError("boom")
+        raise RuntimeError(f"boom, see {ctx.work_dir / 'half.txt'}")
 
     stages = pipeline.replace_stage(counting_stages(tmp_path / "log"), "b", function=broken)
-    with pytest.raises(StageFailed, match="stage 'b' failed: RuntimeError: boom"):
+    with pytest.raises(StageFailed, match="stage 'b' failed: RuntimeError: boom") as excinfo:
         pipeline.run(tiny, tmp_path / "run", stages=["c"], registry=stages)
     assert (tmp_path / "run" / "a").is_dir() and not (tmp_path / "run" / "b").exists()
-    assert not list((tmp_path / "run").glob(".tmp-*"))
     assert set(json.loads((tmp_path / "run" / "manifest.json").read_text())["stages"]) == {"a"}
+    # the file the error names is there to read (it was deleted with the stage's folder before)
+    kept = list((tmp_path / "run").glob(".tmp-b-*"))
+    assert len(kept) == 1 and (kept[0] / "half.txt").read_text() == "half"
+    assert f"its files are kept in {kept[0]} until the next run" in str(excinfo.value)
+    pipeline.run(tiny, tmp_path / "run", stages=["c"], registry=counting_stages(tmp_path / "log"))
+    assert not list((tmp_path / "run").glob(".tmp-*")) and (tmp_path / "run" / "c").is_dir()
 
 
 def test_unbuilt_stage_says_so_and_writes_nothing(tiny, tmp_path):

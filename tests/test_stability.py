@@ -61,10 +61,22 @@ def test_stress_so_low_that_contacts_vanish_is_refused_before_running(tmp_path):
         scene.load(tmp_path / "s.toml")
 
 
-def test_stress_the_servo_cannot_reach_is_an_error_not_a_result(tmp_path):
-    """100 Pa on grains of 5e8 Pa (overlaps of 1e-5 d50): the isotropic pressure servo of in.pack cannot
-    settle there, and says so before any shear (150 grains: the fast compaction at that stress alone
-    takes some 230,000 steps)."""
+def test_stress_so_high_that_grains_overlap_far_is_refused_before_running(tmp_path):
+    # 5 MPa on grains of 5e8 Pa: tiny packed, then its shear lost grains ("Lost atoms") after the packing
+    (tmp_path / "s.toml").write_text(SMALL.format(porosity=0.36).replace("normal_stress = 1e5", "normal_stress = 5e6"))
+    with pytest.raises(SceneError, match=r"loading.normal_stress = 5000000.0: 0.01 of material.youngs_modulus = "
+                                         r"500000000.0 \(allowed <= 0.003\).*at most 1.5e\+06 Pa here"):
+        scene.load(tmp_path / "s.toml")
+
+
+def test_stress_the_servo_cannot_reach_is_an_error_not_a_result(tmp_path, monkeypatch):
+    """100 Pa on grains of 5e8 Pa (overlaps of 1e-5 d50): the isotropic pressure servo of in.pack does
+    not settle within its chunk budget, and says so before any shear (150 grains: the fast compaction
+    at that stress alone takes some 230,000 steps). The budget is held at 400 chunks here (the plan
+    gives this scene 18,239, about 3.6 million steps)."""
+    from multiscale.dem import liggghts
+
+    monkeypatch.setattr(liggghts, "PACK_CHUNKS_MARGIN", 0.0)
     text = SMALL.format(porosity=0.36).replace("normal_stress = 1e5", "normal_stress = 100.0")
     (tmp_path / "s.toml").write_text(text.replace("grains = 400", "grains = 150"))
     with pytest.raises(DemError, match=r"loading.normal_stress = 100: in.pack's isotropic servo did not settle at it"):

@@ -27,7 +27,7 @@ from multiscale.dem._errors import DemError
 from multiscale.dem._library import Liggghts
 from multiscale.scene import SEGMENT_STEPS, Scene, rayleigh_timestep, shear_steps, shear_timing
 
-__all__ = ["DemError", "DemPlan", "Liggghts", "plan", "rayleigh_timestep", "run_deck", "deck_args", "default_engine",
+__all__ = ["DemError", "DemPlan", "Liggghts", "plan", "insertion_classes", "rayleigh_timestep", "run_deck", "deck_args", "default_engine",
            "dem_ranks", "on_root", "world", "DECKS", "ENGINE_VARIABLE"]
 
 log = logging.getLogger(__name__)
@@ -37,6 +37,13 @@ from multiscale._shipped import DECKS  # noqa: E402 - dem_inputs/: in the instal
 
 #: The sparse insertion box is the estimated packed box times GROW in each length.
 GROW = 1.6
+#: The servo's chunk budget per packing phase: at least MIN_PACK_CHUNKS, and PACK_CHUNKS_MARGIN times
+#: the chunks it needs at its rate before the grains touch (stiff grains compact in more, shorter
+#: steps: quartz, E = 7e10 Pa, at 100 kPa needs 606 of them and stopped at the fixed 400 before).
+MIN_PACK_CHUNKS, PACK_CHUNKS_MARGIN = 400, 10.0
+#: Largest-to-smallest radius ratio above which in.pack inserts the largest class first
+#: (:func:`insertion_classes`; the shipped scenes, cu = 1.4, have 1.75).
+LARGEST_FIRST_RATIO = 2.5
 #: Porosity at the end of the fast compaction: loose enough that no frictionless packing has jammed.
 LOOSE_POROSITY = 0.45
 #: Integral (reset) time of the shear servo in platen response times H sigma / (M servo). The servo
@@ -130,8 +137,14 @@ def _pack_servo(scene: Scene, box: tuple, dt: float) -> PackServo:
     # a pressure error e changes the volumetric strain by 3 rate chunk_time, i.e. the pressure by
     # 3 K rate chunk_time: remove SERVO_GAIN of e per chunk
     gain = SERVO_GAIN * load.normal_stress / (3 * modulus * chunk_time)
-    return PackServo(loose=loose, fast_steps=fast_steps, gain=gain, max_rate=SERVO_INERTIAL / (spec.d50 * root),
-                     chunk=chunk, p_tol=PRESSURE_SETTLED, calm_tol=CALM_SETTLED, max_chunks=400)
+    max_rate = SERVO_INERTIAL / (spec.d50 * root)
+    # the chunks the servo needs from the loose box at its rate before the grains touch (the deck's
+    # w at p = p_target / 1000); tiny, demo and the paper used 2.4-2.6 times these, 33-55
+    untouched = 10 * gain * max_rate / (max_rate + 10 * gain)
+    chunks = 3 * math.log(loose) / (untouched * chunk_time)
+    return PackServo(loose=loose, fast_steps=fast_steps, gain=gain, max_rate=max_rate, chunk=chunk,
+                     p_tol=PRESSURE_SETTLED, calm_tol=CALM_SETTLED,
+                     max_chunks=max(MIN_PACK_CHUNKS, int(math.ceil(PACK_CHUNKS_MARGIN * chunks))))
 
 
 def _primes(seed: int, count: int) -> list[int]:
@@ -245,9 +258,7 @@ def plan(scene: Scene) -> DemPlan:
         servo settings and step counts of both decks.
     """
     spec, mat, load = scene.specimen, scene.material, scene.loading
-    radii, fractions = spec.grading()
-    counts = [int(round(f * spec.grains)) for f in fractions]
-    counts[-1] += spec.grains - sum(counts)  # exact total
+    radii, counts = insertion_classes(spec)
     critical, dt, rate = shear_timing(scene)
     pack_dt = load.packing_timestep_fraction * critical
     inertial = rate * spec.d50 * math.sqrt(mat.density / load.normal_stress)
@@ -270,6 +281,46 @@ def plan(scene: Scene) -> DemPlan:
                    radii=tuple(radii), counts=tuple(counts), seeds=tuple(_primes(spec.seed, 3 * len(radii))),
                    servo_speed=servo, servo_reset_time=reset_time, pack=_pack_servo(scene, box, pack_dt), consolidate_segments=consolidate,
                    shear_steps=tuple(steps), snapshot_labels=labels, pack_timestep=pack_dt)
+
+
+def insertion_classes(spec) -> tuple[tuple[float, ...], tuple[int, ...]]:
+    """The radius classes [m] and grain counts in the order in.pack inserts them.
+
+    Classes that round to no grain are left out (LIGGGHTS refuses an insertion of none). Up to a
+    largest-to-smallest radius ratio of :data:`LARGEST_FIRST_RATIO` the smallest class goes first,
+    as in the shipped scenes' recorded runs; beyond it the largest does, since a large grain
+    inserted last finds no room among the small ones (tiny's 1,500 grains: smallest first placed
+    every grain at ratios 1.75 and 2.36, missed 15-24 from 3.18 to 34.5 (cu 2 to 4); largest first
+    placed every grain from 1.75 to 34.5).
+
+    Parameters
+    ----------
+    spec : Specimen
+        ``grains`` and the grading (:meth:`~multiscale.scene.Specimen.grading`).
+
+    Returns
+    -------
+    radii : tuple of float
+        Class radii [m], in insertion order.
+    counts : tuple of int
+        Grains per class (summing to ``grains``).
+
+    Examples
+    --------
+    >>> from multiscale.scene import Specimen
+    >>> insertion_classes(Specimen(grains=100, d50=0.01, cu=1.0, radius_classes=1))
+    ((0.005,), (100,))
+    """
+    radii, fractions = spec.grading()
+    counts = [int(round(f * spec.grains)) for f in fractions]
+    # the exact total: the rounding's remainder to the largest class (the recorded runs'), or to the
+    # most numerous one where the largest cannot give it up
+    remainder = spec.grains - sum(counts)
+    counts[-1 if counts[-1] + remainder >= 0 else counts.index(max(counts))] += remainder
+    classes = [(r, c) for r, c in zip(radii, counts) if c > 0]
+    if classes[-1][0] > LARGEST_FIRST_RATIO * classes[0][0]:
+        classes.reverse()
+    return tuple(r for r, _ in classes), tuple(c for _, c in classes)
 
 
 def _format(value) -> list[str]:

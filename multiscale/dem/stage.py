@@ -176,6 +176,12 @@ def run_dem(scene: Scene, out: Path, ranks: int | None = None, comm=None) -> dic
         log.info("DEM: dt = %.3g s packing, %.3g s shear (%.2f and %.2f of the Rayleigh step %.3g s), shear rate "
                  "%.3g 1/s, I = %.2g", plan.pack_timestep, plan.timestep, scene.loading.packing_timestep_fraction,
                  scene.loading.timestep_fraction, plan.critical_timestep, plan.shear_rate, plan.inertial_number)
+        empty = scene.specimen.radius_classes - len(plan.radii)
+        if empty:
+            log.warning("DEM: %d of the %d radius classes round to no grain at %d grains (diameters %.3g to %.3g "
+                        "m are inserted): the specimen misses the grading's tail. Hint: more grains or fewer "
+                        "specimen.radius_classes", empty, scene.specimen.radius_classes, scene.specimen.grains,
+                        2 * min(plan.radii), 2 * max(plan.radii))
     pack_dir, shear_dir = out / "pack", out / "shear"
     pack_seconds = liggghts.run_deck("in.pack", plan.pack_vars(scene, pack_dir), pack_dir, ranks,
                                      "MULTISCALE pack done", comm=comm)

@@ -38,7 +38,7 @@ def write_vtk(path, solid: np.ndarray, velocity: np.ndarray, voxel_size: float) 
     ValueError
         ``solid`` is not a 3-D binary mask, ``velocity`` does not have the shape ``solid.shape + (3,)``
         or holds values that are not finite real numbers, or ``voxel_size`` is not a length in
-        [1e-10, 1] m (as for :func:`permeability`).
+        [1e-10, 10] m (as for :func:`permeability`).
     """
     solid = _check_mask(solid)
     velocity = _check_velocity(velocity, solid.shape)

@@ -111,8 +111,9 @@ def _check_image(solid) -> np.ndarray:
     return solid
 
 
-#: Voxel edges accepted [m]: 0.1 nm (below any imaging resolution) to 1 m (1.0 also gives k in voxel units).
-VOXEL_SIZE_RANGE = (1e-10, 1.0)
+#: Voxel edges accepted [m]: 0.1 nm (below any imaging resolution) to 10 m (a DEM scene's boulders, d50 up
+#: to 10 m at 4 or more voxels per d50, take voxels up to 2.5 m; 1.0 also gives k in voxel units).
+VOXEL_SIZE_RANGE = (1e-10, 10.0)
 #: Relaxation times accepted: the range the stability tests cover (tests/test_stability.py: 0.51 and 20
 #: give the k of tau = 1); nearer 1/2 the steps to converge grow without bound, far above it the slow modes.
 TAU_RANGE = (0.51, 20.0)
@@ -616,7 +617,7 @@ def permeability(solid, voxel_size: float, *, directions: Sequence[int] = (0, 1,
     solid : ndarray of bool (nx, ny, nz)
         ``True`` = solid voxel; the cell is periodic in every axis.
     voxel_size : float
-        Voxel edge [m], in [1e-10, 1] (a number, numpy scalar or 0-d array); k scales with its square.
+        Voxel edge [m], in [1e-10, 10] (a number, numpy scalar or 0-d array); k scales with its square.
     directions : sequence of int
         Load cases (force axes, distinct ints from 0, 1, 2) to run; the other columns of k stay 0.
     tau : float

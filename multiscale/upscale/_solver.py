@@ -356,7 +356,11 @@ def _create_ksp(comm, solver: str):
     prefix = f"upscale_{uuid.uuid4().hex[:12]}_"
     opts = PETSc.Options()
     if solver == "direct":
-        settings = {"ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "mumps"}
+        # ICNTL(14): MUMPS's workspace margin over its estimate, 100 % instead of 20 %: the pivots
+        # of the saddle-point system outgrew 20 % on two ranks for a uniform 3 x 3 x 11 field
+        # (INFOG(1) = -9 on the z load; a tall specimen's field)
+        settings = {"ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "mumps",
+                    "mat_mumps_icntl_14": 100}
     else:
         # right preconditioning: the tolerance bounds the true residual (the preconditioned one,
         # PETSc's default, passed with k_eff 1e-2 off for anisotropic or layered fields)
@@ -432,8 +436,8 @@ def _check_converged(ksp, solver: str, axis: int, dofs: int) -> None:
         return
     if solver == "direct":
         infog = ksp.getPC().getFactorMatrix().getMumpsInfog(1)
-        cause = {-9: "out of memory", -13: "out of memory", -10: "singular matrix"}.get(
-            infog, f"MUMPS INFOG(1) = {infog}")
+        cause = {-9: "MUMPS's workspace too small, INFOG(1) = -9", -13: "out of memory",
+                 -10: "singular matrix"}.get(infog, f"MUMPS INFOG(1) = {infog}")
         raise RuntimeError(f"upscale: the LU factorisation failed on load {axis} ({cause}; "
                            f"{dofs} dofs). Hint: use solver='iterative' for large fields")
     raise RuntimeError(f"upscale: the iterative solver failed on load {axis} (PETSc reason {reason}). "
