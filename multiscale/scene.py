@@ -1176,7 +1176,8 @@ def _check_cell_voxels(scene: Scene) -> None:
 
 
 #: Smallest normal_stress / youngs_modulus: below it the Hertzian overlaps are ~1e-5 d50 and the
-#: constant-stress servo cannot bring a compacted packing to the stress (tiny: 2e-4; quartz at 100 kPa: 1.4e-6).
+#: constant-stress servo cannot bring a compacted packing to the stress (tiny: 2e-4; quartz at 100 kPa,
+#: 1.4e-6, packs in 1,600 chunks: liggghts.PACK_CHUNKS_MARGIN).
 MIN_STRESS_OVER_STIFFNESS = 1e-7
 #: Largest normal_stress / youngs_modulus: Hertzian overlaps of about 3 % of d50 at 3e-3, where tiny
 #: packs and shears; at 1e-2 (overlaps ~5 %) its shear lost grains through the platens ("Lost atoms"

@@ -153,7 +153,7 @@ def test_target_porosity_is_a_check_not_a_target(tmp_path, caplog):
 def test_fine_grains_pack_and_shear(tmp_path):
     """Grains of 0.2 um (the scenes take d50 from 0.1 um): LIGGGHTS's default volume limits, 1e-12 m^3
     per grain template and 1e-10 m^3 per region, stopped in.pack for grains under 0.12 mm and boxes
-    under 0.46 mm; the deck now sets its own. The DEM is scale-free: the same statistics as 1 cm grains."""
+    under 0.46 mm; the deck now sets its own. The packing and the shear stay in the ranges of 1-cm grains."""
     (tmp_path / "s.toml").write_text(SMALL.format(porosity=0.35).replace("d50 = 0.01", "d50 = 2e-7"))
     summary = run_dem(scene.load(tmp_path / "s.toml"), tmp_path / "out", ranks=1)
     assert 0.3 < summary["consolidated_porosity"] < 0.4 and 0.3 < summary["peak_stress_ratio"] < 1.0

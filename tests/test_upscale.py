@@ -269,7 +269,7 @@ def test_xdmf_output(tmp_path):
 @pytest.mark.mpi
 def test_direct_solver_on_a_tall_field_over_the_ranks():
     # MUMPS stopped with INFOG(1) = -9 (workspace) on the z load of this field on two ranks, at its
-    # default workspace margin (a tall specimen's field in the lbm stage)
+    # default workspace margin (a tall specimen's field in the upscale stage)
     k = field((3, 3, 11), np.eye(3) * 1e-7)
     result = upscale.effective_permeability(k, [0.0232, 0.0232, 0.0196], comm=MPI.COMM_WORLD)
     assert np.allclose(np.diag(result.k_eff), 1e-7, rtol=1e-12, atol=0)

@@ -290,7 +290,7 @@ def insertion_classes(spec) -> tuple[tuple[float, ...], tuple[int, ...]]:
     largest-to-smallest radius ratio of :data:`LARGEST_FIRST_RATIO` the smallest class goes first,
     as in the shipped scenes' recorded runs; beyond it the largest does, since a large grain
     inserted last finds no room among the small ones (tiny's 1,500 grains: smallest first placed
-    every grain at ratios 1.75 and 2.36, missed 15-24 from 3.18 to 34.5 (cu 2 to 4); largest first
+    every grain at ratios 1.75 and 2.36, missed 11-24 from 3.18 to 34.5 (cu 2 to 4); largest first
     placed every grain from 1.75 to 34.5).
 
     Parameters
