@@ -417,8 +417,10 @@ def place_cells(band: Band, box, cell_size: float, n_in: int, n_out: int, *, d50
         return UnitCell(lo=tuple(c - cell_size / 2), hi=tuple(c + cell_size / 2), in_band=inside)
 
     if n_in > len(slots):
+        plane = " x ".join(f"{hi[d] - lo[d]:.3g}" for d in tangential)
         raise ValueError(f"cells_in_band = {n_in}: only {len(slots)} cells of {cell_size:.3g} m fit side by side "
-                         "in the band. Hint: use smaller cells or fewer")
+                         f"in the band (its plane {plane} m). Hint: fewer cells_in_band, smaller cells "
+                         "(analysis.cell_size_d50), or more grains / a wider specimen.aspect")
     band_cells = [make(band.center, a, b, True) for a, b in _spread(slots, n_in)]
 
     layers = _host_layers(band, lo[axis], hi[axis], cell_size, platen_margin_d50 * d50, host_gap * band.thickness)
