@@ -35,7 +35,7 @@ from scipy.spatial import cKDTree
 
 from multiscale.dem.data import Particles, brief
 from multiscale.topology import _nerve_kernels as _k
-from multiscale.voxel import check_shift_count, wrapped_positions
+from multiscale.voxel import check_box, check_shift_count, wrapped_positions
 
 __all__ = ["euler_exact", "euler_exact_cell", "nerve_stable", "periodic_images", "stable_subset"]
 
@@ -92,11 +92,7 @@ def _box(lo, hi) -> tuple[np.ndarray, np.ndarray]:
     if lo.shape != (3,) or hi.shape != (3,):
         raise ValueError(f"lo, hi: need 3 coordinates each, got shapes {lo.shape} and {hi.shape}. "
                          "Hint: pass [x, y, z] corners")
-    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
-        raise ValueError(f"box lo = {lo.tolist()}, hi = {hi.tolist()}: hold NaN or infinite values; allowed: "
-                         "finite coordinates. Hint: check the cell corners")
-    if np.any(hi <= lo):
-        raise ValueError(f"box lo = {lo.tolist()}, hi = {hi.tolist()}: every hi must exceed lo")
+    check_box(lo, hi, unit="")  # any length unit here
     return lo, hi
 
 

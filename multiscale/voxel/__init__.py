@@ -9,7 +9,7 @@ import numpy as np
 from multiscale.dem.data import Particles, brief
 from multiscale.voxel import _kernels
 
-__all__ = ["voxelize", "wall_distance", "grid_shape", "porosity", "wrapped_positions", "check_shift_count"]
+__all__ = ["voxelize", "wall_distance", "grid_shape", "porosity", "wrapped_positions", "check_shift_count", "check_box"]
 
 log = logging.getLogger(__name__)
 
@@ -34,12 +34,30 @@ def _corners(lo, hi) -> tuple[np.ndarray, np.ndarray]:
                              f"{arr.dtype}. Hint: pass [x, y, z]")
         out.append(arr.astype(np.float64))
     lo, hi = out
+    check_box(lo, hi)
+    return lo, hi
+
+
+def check_box(lo: np.ndarray, hi: np.ndarray, unit: str = " [m]") -> None:
+    """Refuse box corners that are not finite or not ``hi > lo`` in every axis.
+
+    Parameters
+    ----------
+    lo, hi : (3,) ndarray of float
+        The box corners (their shapes already checked).
+    unit : str
+        The coordinates' unit as the message writes it (``""`` for any unit).
+
+    Raises
+    ------
+    ValueError
+        One line naming both corners.
+    """
     if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
         raise ValueError(f"box lo = {lo.tolist()}, hi = {hi.tolist()}: hold NaN or infinite values; allowed: "
-                         "finite coordinates [m]. Hint: check the cell corners")
+                         f"finite coordinates{unit}. Hint: check the cell corners")
     if np.any(hi <= lo):
         raise ValueError(f"box lo = {lo.tolist()}, hi = {hi.tolist()}: every hi must exceed lo")
-    return lo, hi
 
 
 def wrapped_positions(particles: Particles) -> np.ndarray:
