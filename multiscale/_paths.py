@@ -10,10 +10,15 @@ from __future__ import annotations
 
 import errno
 import os
+import re
 import stat
 from pathlib import Path
 
-__all__ = ["FORBIDDEN_ROOTS", "path_kind", "not_regular", "forbidden_root", "lookup_hint"]
+__all__ = ["FORBIDDEN_ROOTS", "TIFF_SUFFIXES", "path_kind", "not_regular", "forbidden_root", "lookup_hint",
+           "image_slices"]
+
+#: File name endings of TIFF images (any case).
+TIFF_SUFFIXES = (".tif", ".tiff")
 
 #: Kernel file systems, which hold no results (``--out``, ``--json`` under them are refused).
 FORBIDDEN_ROOTS = (Path("/proc"), Path("/sys"), Path("/dev"))
@@ -114,3 +119,39 @@ def lookup_hint(exc: OSError, otherwise: str) -> str:
     if getattr(exc, "errno", None) == errno.ENAMETOOLONG:
         return "shorten it (a file system allows at most 255 characters in one name)"
     return otherwise
+
+
+def _natural_key(path: Path) -> list:
+    # digits compare as numbers, so that slice_2 comes before slice_10 (unpadded numbering)
+    return [(0, int(part), part) if part.isdigit() else (1, 0, part) for part in re.split(r"(\d+)", path.name)]
+
+
+def image_slices(folder: str | Path) -> list[Path]:
+    """The 2-D TIFF slices of an image folder, in z order: its ``.tif`` / ``.tiff`` files (any case;
+    hidden files, such as macOS's ``._`` copies, left out), numbers in the names compared as numbers.
+
+    Parameters
+    ----------
+    folder : str or Path
+        A folder of slices, one file per z, as micro-CT reconstructions and Fiji's "Image Sequence"
+        export write them.
+
+    Returns
+    -------
+    list of Path
+        The slice files, the first one z = 0; empty when the folder holds none.
+
+    Raises
+    ------
+    OSError
+        The folder cannot be listed.
+
+    Examples
+    --------
+    >>> sorted(["s10.tif", "s9.tif", "s010.tif"], key=lambda name: _natural_key(Path(name)))
+    ['s9.tif', 's010.tif', 's10.tif']
+    """
+    folder = Path(folder)
+    files = [p for p in folder.iterdir() if p.suffix.lower() in TIFF_SUFFIXES and not p.name.startswith(".")
+             and p.is_file()]
+    return sorted(files, key=_natural_key)

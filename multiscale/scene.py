@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from multiscale._filestamp import file_sha256
-from multiscale._paths import lookup_hint, not_regular, path_kind
+from multiscale._paths import image_slices, lookup_hint, not_regular, path_kind
 from multiscale.errors import InputDataError, SceneError  # the leaf module defines them; re-exported here
 
 __all__ = [
@@ -79,10 +79,11 @@ RAW_DTYPES = ("uint8", "uint16", "int16", "int32", "float32", "float64", "bool")
 SOURCE_KEYS = {
     "dem": (),
     "dump": ("particles", "contacts", "strains", "band_center", "band_thickness", "d50"),
-    "image": ("path", "shape", "dtype", "threshold", "solid", "voxel_size", "cell_voxels", "max_cells", "grain_size"),
+    "image": ("path", "shape", "dtype", "byte_order", "threshold", "solid", "voxel_size", "cell_voxels", "max_cells",
+              "grain_size"),
 }
 
-#: Image files the ``image`` entry point reads.
+#: Image files the ``image`` entry point reads (besides a folder of TIFF slices).
 IMAGE_SUFFIXES = (".npy", ".raw", ".tif", ".tiff")
 
 
@@ -222,8 +223,8 @@ class Source:
     snapshot, with columns id, x, y, z, radius), optional ``contacts`` (``compute
     pair/gran/local`` dumps, needed for stress and the Cheeger constant), their shear
     ``strains``, and the band (``band_center``, ``band_thickness`` [m] along z).
-    ``kind = "image"`` reads a 3-D image (``path``: .npy, .raw with ``shape`` and
-    ``dtype``, or a TIFF stack), calls voxels with value above ``threshold`` solid
+    ``kind = "image"`` reads a 3-D image (``path``: .npy, .raw with ``shape``, ``dtype``
+    and ``byte_order``, a TIFF stack, or a folder of 2-D TIFF slices), calls voxels with value above ``threshold`` solid
     (``solid = "above"``, or ``"below"``), and tiles it into cubic cells of
     ``cell_voxels`` voxels of ``voxel_size`` [m]. Relative paths are relative to the
     scene file.
@@ -239,6 +240,7 @@ class Source:
     path: str | None = None
     shape: tuple[int, ...] = ()
     dtype: str = "uint8"
+    byte_order: str = "little"
     threshold: float = 0.5
     solid: str = "above"
     voxel_size: float | None = None
@@ -312,7 +314,8 @@ class Scene:
         Returns
         -------
         list of str
-            ``source.particles``, then ``source.contacts``, then ``source.path`` when set.
+            ``source.particles``, then ``source.contacts``, then ``source.path`` when set (each of
+            its slices, ``path/name``, when it is a folder of TIFF slices).
 
         Examples
         --------
@@ -321,7 +324,13 @@ class Scene:
         ['p0.txt', 'p1.txt', 'c0.txt']
         """
         src = self.source
-        return list(src.particles) + list(src.contacts) + ([src.path] if src.path else [])
+        image = [src.path] if src.path else []
+        if src.path and self.resolve(src.path).is_dir():
+            try:
+                image = [f"{src.path.rstrip('/')}/{p.name}" for p in image_slices(self.resolve(src.path))]
+            except OSError:  # an unreadable folder: load() names it
+                pass
+        return list(src.particles) + list(src.contacts) + image
 
     def source_files(self) -> list[Path]:
         """The files ``[source]`` reads (absolute paths).
@@ -646,11 +655,14 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "band_thickness": _Key("float", _positive, "band thickness [m]"),
         "d50": _Key("float", _between(1e-7, 10.0), "median grain diameter [m], from 1e-7 (clay) to 10 (boulders); "
                     "default: mass median of the dump"),
-        "path": _Key("str", None, "image file: .npy, .raw (with shape and dtype) or .tif stack"),
+        "path": _Key("str", None, "image file: .npy, .raw (with shape and dtype), .tif stack, or a folder of 2-D "
+                     ".tif slices (one per z, in the natural order of their names)"),
         "shape": _Key("int_list", lambda v: None if len(v) == 3 and all(n > 0 for n in v) else "three counts > 0",
                       "voxels [nx, ny, nz] of a .raw file"),
         "dtype": _Key("str", _one_of(RAW_DTYPES),
                       "element type of a .raw file"),
+        "byte_order": _Key("str", _one_of(("little", "big")), "byte order of a .raw file's 16-, 32- and 64-bit "
+                           "values; Fiji's Save As > Raw Data writes 'big' unless its Intel byte order is set"),
         "threshold": _Key("float", None, "grey value separating pore and solid"),
         "solid": _Key("str", _one_of(("above", "below")), "which side of the threshold is solid"),
         "voxel_size": _Key("float", _between(1e-10, 1.0), "voxel edge of the image [m], e.g. 5e-6; from 1e-10 "
@@ -939,11 +951,15 @@ def _check_image_source(scene: Scene) -> None:
     if src.path is None:
         raise SceneError("source.path is missing: source.kind = 'image' needs an image file. "
                          "Hint: path = \"rock.npy\" (.npy, .raw or .tif stack)")
-    suffix = Path(src.path).suffix.lower()
-    if suffix not in IMAGE_SUFFIXES:
+    folder = scene.resolve(src.path).is_dir()
+    suffix = "" if folder else Path(src.path).suffix.lower()
+    if folder:
+        _check_slice_folder(scene)
+    elif suffix not in IMAGE_SUFFIXES:
         raise SceneError(f"source.path = {src.path!r}: unknown image type {suffix!r}; allowed: "
-                         f"{', '.join(IMAGE_SUFFIXES)}. Hint: convert it to .npy")
-    _check_files(scene, "path", (src.path,))
+                         f"{', '.join(IMAGE_SUFFIXES)} or a folder of .tif slices. Hint: convert it to .npy")
+    else:
+        _check_files(scene, "path", (src.path,))
     if suffix == ".raw" and not src.shape:
         raise SceneError(f"source.shape is missing: a .raw file ({src.path}) needs its voxel counts. "
                          "Hint: shape = [nx, ny, nz] and dtype = \"uint8\"")
@@ -954,6 +970,23 @@ def _check_image_source(scene: Scene) -> None:
                              f"{list(src.shape)}); allowed: at most {min(src.shape)}. Hint: smaller cells")
     if src.voxel_size is None:
         raise SceneError("source.voxel_size is missing: the image's voxel edge in metres. Hint: e.g. 5e-6")
+
+
+def _check_slice_folder(scene: Scene) -> None:
+    src = scene.source
+    folder = scene.resolve(src.path)
+    try:
+        slices = image_slices(folder)
+    except OSError as exc:
+        raise SceneError(f"source.path: the folder '{src.path}' cannot be listed ({exc.strerror}). Hint: "
+                         "check its permissions") from None
+    if not slices:
+        raise SceneError(f"source.path: '{src.path}' is a directory ({folder}) with no .tif or .tiff slices in "
+                         "it. Hint: name the image file itself, or a folder of 2-D TIFF slices (one per z); "
+                         "relative paths are relative to the scene file")
+    if src.cell_voxels > len(slices):
+        raise SceneError(f"source.cell_voxels = {src.cell_voxels}: larger than the image ({len(slices)} slices in "
+                         f"'{src.path}'); allowed: at most {len(slices)}. Hint: smaller cells")
 
 
 def _check_raw_size(scene: Scene) -> None:

@@ -25,6 +25,8 @@ _DISTRIBUTIONS = {
     "numba": "numba",
     "scipy": "scipy",
     "networkx": "networkx",
+    "tifffile": "tifffile",  # the image entry point's TIFF reader, and Pillow its decoder of LZW pages
+    "pillow": "pillow",
 }
 
 

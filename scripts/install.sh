@@ -20,7 +20,7 @@ packages=(
   python3-dolfinx python3-petsc4py python3-mpi4py liggghts libliggghts3 python3-numba python3-gmsh
   python3-networkx python3-pytest python3-scipy python3-matplotlib python3-tqdm
   python3-skimage openmpi-bin make
-  python3-dolfinx-mpc python3-pytest-mpi python3-pytest-xdist python3-tifffile python3-pip python3-venv
+  python3-dolfinx-mpc python3-pytest-mpi python3-pytest-xdist python3-tifffile python3-pil python3-pip python3-venv
   python3-vtk9 python3-jsonschema
 )
 

@@ -20,6 +20,7 @@ from typing import Callable
 
 import numpy as np
 import pytest
+import tifffile
 
 from conftest import ROOT
 from multiscale import cli, pipeline, scene
@@ -131,6 +132,14 @@ def image_scene(tmp: Path, image=None, *, name: str = "rock.npy", keys: dict | N
     (tmp / "s.toml").write_text("[source]\n" + "".join(f"{k} = {v}\n" for k, v in lines.items()) +
                                 "[analysis]\nlbm_tol = 1e-3\n" + analysis)
     return ["run", tmp / "s.toml", "--out", tmp / "run", *(extra or [])]
+
+
+def slice_folder(tmp: Path, pages: list) -> list:
+    """``run`` of an image scene reading the folder ``ct`` of one TIFF slice per page."""
+    (tmp / "ct").mkdir()
+    for k, page in enumerate(pages):
+        tifffile.imwrite(tmp / "ct" / f"z{k}.tif", page)
+    return image_scene(tmp, name="ct")
 
 
 def with_nan(count_block: int = 4, value=np.nan):
@@ -300,6 +309,11 @@ CASES = [
          ("source.path: 'rock.npy' is a directory", "Hint")),
     Case("image-bad-tiff", lambda t: image_scene(t, b"not a TIFF at all", name="rock.tif"),
          ("source.path = 'rock.tif'", "not a readable TIFF stack", "Hint")),
+    Case("image-slices-differ", lambda t: slice_folder(t, [GREY[:, :, k].T for k in range(15)] + [GREY[:8, :, 0].T]),
+         ("source.path = 'ct'", "ct/z15.tif: a slice of [16, 8] uint8, but z0.tif is of [16, 16] uint8", "Hint")),
+    Case("image-tiff-colour", lambda t: tifffile.imwrite(t / "rock.tif", np.zeros((16, 16, 16, 3), np.uint8),
+                                                         photometric="rgb") or image_scene(t, name="rock.tif"),
+         ("source.path = 'rock.tif'", "colour pages (3 samples per voxel", "Hint")),
     Case("image-unknown-suffix", lambda t: image_scene(t, b"\x89PNG", name="rock.png"),
          ("source.path = 'rock.png'", "unknown image type '.png'")),
     # ---- a selection whose report would hold nulls

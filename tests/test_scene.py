@@ -325,6 +325,32 @@ def test_image_scene_needs_voxel_size_and_raw_shape(tmp_path):
     assert scene.load(write(tmp_path, IMAGE)).source.cell_voxels == 32
 
 
+def test_a_folder_of_slices_stamps_each_slice(tmp_path):
+    folder = tmp_path / "ct"
+    folder.mkdir()
+    for k in (2, 10, 1):
+        (folder / f"z{k}.tif").write_bytes(bytes(k))
+    (folder / "log.txt").write_text("the scanner's notes are no slice")
+    text = IMAGE.replace("rock.npy", "ct/") + "cell_voxels = 8\n"
+    with pytest.raises(SceneError, match=r"source.cell_voxels = 8: larger than the image \(3 slices in 'ct/'\)"):
+        scene.load(write(tmp_path, text))
+    for k in range(3, 8):
+        (folder / f"z{k}.tif").write_bytes(bytes(k))
+    s = scene.load(write(tmp_path, text))
+    assert s.source_names() == [f"ct/z{k}.tif" for k in (1, 2, 3, 4, 5, 6, 7, 10)]
+    assert [f["bytes"] for f in s.source_stamps()] == [1, 2, 3, 4, 5, 6, 7, 10]
+    before = s.content_hash()
+    (folder / "z5.tif").write_bytes(b"other")  # an edited slice, or one more, is another image
+    assert scene.load(tmp_path / "s.toml").content_hash() != before
+    (folder / "z5.tif").write_bytes(bytes(5))
+    assert scene.load(tmp_path / "s.toml").content_hash() == before
+    (folder / "z11.tif").write_bytes(bytes(1))
+    assert scene.load(tmp_path / "s.toml").content_hash() != before
+    (tmp_path / "none").mkdir()
+    with pytest.raises(SceneError, match=r"source.path: 'none' is a directory .* with no .tif or .tiff slices"):
+        scene.load(write(tmp_path, IMAGE.replace("rock.npy", "none")))
+
+
 # --------------------------------------------------------------------------- cells checked before the DEM
 
 

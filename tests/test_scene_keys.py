@@ -23,6 +23,7 @@ SCENES = ("tiny", "from_dump", "rock_image")
 NOT_ALONE = {"source.kind"}
 STRINGS = {"analysis.lbm_precision": ("float32", "float64"), "analysis.lbm_walls": scene.LBM_WALLS,
            "analysis.fem_bc": scene.FEM_BOUNDARY_CONDITIONS, "source.dtype": scene.RAW_DTYPES,
+           "source.byte_order": ("little", "big"),
            "source.solid": ("above", "below"), "run.fidelity": tuple(scene.FIDELITY)}
 #: Setting one of these unsets the other (the schema wants exactly one).
 EXCLUSIVE = {"loading.strain_rate": "inertial_number", "loading.inertial_number": "strain_rate"}

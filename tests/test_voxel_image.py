@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+import tifffile
 
 from multiscale.voxel.image import grey_level, read_image, segment, synthetic_rock, tile_cells, write_tiff_stack
 
@@ -123,3 +124,76 @@ def test_grey_level_refuses_nan_and_a_misspelt_side():
         segment(grey, np.nan)
     with pytest.raises(ValueError, match="solid = 'abov': must be 'above' or 'below'"):
         grey_level(grey, 10, "abov")
+
+
+def _zyx(image):
+    """The [x, y, z] image as the pages of a TIFF stack: [z, row = y, column = x]."""
+    return np.ascontiguousarray(image.transpose(2, 1, 0))
+
+
+_LAYOUTS = {"plain": {}, "bigtiff": {"bigtiff": True}, "imagej": {"imagej": True, "metadata": {"axes": "ZYX"}},
+            "deflate": {"compression": "zlib"}, "tiled": {"tile": (16, 16)}, "ome-axes": {"metadata": {"axes": "ZYX"}}}
+
+
+@pytest.mark.parametrize("layout, dtype", [(layout, dtype) for layout in _LAYOUTS
+                                           for dtype in ("uint8", "uint16", "float32", "float64")
+                                           if not (layout == "imagej" and dtype == "float64")])  # ImageJ: 32 bits
+def test_tiff_stacks_as_fiji_and_tifffile_write_them_read_the_same_image(grey, tmp_path, layout, dtype):
+    options = _LAYOUTS[layout]
+    image = (grey % 256).astype(dtype) if dtype == "uint8" else grey.astype(dtype)
+    tifffile.imwrite(tmp_path / "a.tif", _zyx(image), **options)
+    read = read_image(tmp_path / "a.tif")
+    assert read.dtype == image.dtype and read.flags.c_contiguous and np.array_equal(read, image)
+
+
+def test_an_imagej_stack_with_one_page_header_reads_every_slice(grey, tmp_path):
+    # Fiji writes stacks over 4 GB with a single page header, "images=N" in its description and all
+    # slices' data one after the other: a reader of page headers saw one slice (a 2-D image)
+    pages = _zyx(grey)
+    description = f"ImageJ=1.54f\nimages={len(pages)}\nslices={len(pages)}\nloop=false\n"
+    tifffile.imwrite(tmp_path / "big.tif", pages[0], description=description, metadata=None)
+    with open(tmp_path / "big.tif", "ab") as f:
+        f.write(pages[1:].tobytes())
+    assert np.array_equal(read_image(tmp_path / "big.tif"), grey)
+
+
+def test_a_folder_of_slices_is_stacked_in_the_natural_order_of_their_names(grey, tmp_path):
+    folder = tmp_path / "slices"
+    folder.mkdir()
+    for k in reversed(range(grey.shape[2])):  # unpadded numbers: s10 after s9, not after s1
+        tifffile.imwrite(folder / f"s{k + 5}.tif", grey[:, :, k].T)
+    (folder / "notes.txt").write_text("not a slice")
+    (folder / "._s5.tif").write_bytes(b"macOS resource fork")
+    assert np.array_equal(read_image(folder), grey)
+    tifffile.imwrite(folder / "s99.tif", grey[:, :4, 0].T)
+    with pytest.raises(ValueError, match=r"s99.tif: a slice of \[4, 5\] uint16, but s5.tif is of \[6, 5\] uint16"):
+        read_image(folder)
+    tifffile.imwrite(folder / "s99.tif", _zyx(grey))
+    with pytest.raises(ValueError, match="s99.tif: 7 pages; a folder of slices needs one 2-D page per file"):
+        read_image(folder)
+    empty = tmp_path / "empty.tif"
+    empty.mkdir()
+    with pytest.raises(ValueError, match="is a directory with no .tif or .tiff slices in it"):
+        read_image(empty)
+
+
+def test_colour_single_page_hyperstack_and_broken_tiffs_are_refused_in_one_line(grey, tmp_path):
+    tifffile.imwrite(tmp_path / "rgb.tif", np.zeros((3, 4, 5, 3), np.uint8), photometric="rgb")
+    tifffile.imwrite(tmp_path / "one.tif", grey[:, :, 0].T)
+    tifffile.imwrite(tmp_path / "tz.tif", np.zeros((2, 3, 4, 5), np.uint8), imagej=True, metadata={"axes": "TZYX"})
+    (tmp_path / "junk.tif").write_bytes(b"II*\x00" + b"\xff" * 40)
+    expected = {"rgb": r"colour pages \(3 samples per voxel", "one": r"one page \(a 2-D image of 6 rows and 5 columns\)",
+                "tz": r"a 4-D image \(axes TZYX, shape \[2, 3, 4, 5\]\)", "junk": "not a readable TIFF stack"}
+    for name, fragment in expected.items():
+        with pytest.raises(ValueError, match=fragment) as info:
+            read_image(tmp_path / f"{name}.tif")
+        assert "\n" not in str(info.value) and "Hint: " in str(info.value)
+
+
+def test_a_big_endian_raw_file_reads_with_byte_order_big(grey, tmp_path):
+    grey.astype(">u2").tofile(tmp_path / "be.raw")
+    image = read_image(tmp_path / "be.raw", shape=(5, 6, 7), dtype="uint16", byte_order="big")
+    assert np.array_equal(image, grey) and image.dtype == np.dtype("uint16")  # native order again
+    assert not np.array_equal(read_image(tmp_path / "be.raw", shape=(5, 6, 7), dtype="uint16"), grey)
+    with pytest.raises(ValueError, match="byte_order = 'motorola': must be 'little' or 'big'"):
+        read_image(tmp_path / "be.raw", shape=(5, 6, 7), dtype="uint16", byte_order="motorola")

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from multiscale._paths import image_slices
 from multiscale.dem.data import brief
 
 __all__ = ["read_image", "check_grey", "segment", "tile_cells", "synthetic_rock", "write_tiff_stack"]
@@ -14,7 +15,7 @@ __all__ = ["read_image", "check_grey", "segment", "tile_cells", "synthetic_rock"
 log = logging.getLogger(__name__)
 
 
-def _read_raw(path: Path, shape, dtype: str) -> np.ndarray:
+def _read_raw(path: Path, shape, dtype: str, byte_order: str) -> np.ndarray:
     if shape is None or len(shape) != 3:
         raise ValueError(f"{path}: a .raw image needs shape = [nx, ny, nz]. Hint: set source.shape")
     item = np.dtype(dtype).itemsize
@@ -29,22 +30,134 @@ def _read_raw(path: Path, shape, dtype: str) -> np.ndarray:
             raise ValueError(f"{path}: dtype = 'bool' needs bytes 0 and 1, the file holds values up to "
                              f"{int(raw.max())}. Hint: dtype = 'uint8' with a threshold between its grey levels")
         return (raw != 0).reshape(tuple(shape))
-    return np.fromfile(path, dtype=dtype).reshape(tuple(shape))
+    stored = np.dtype(dtype).newbyteorder("<" if byte_order == "little" else ">")
+    return np.fromfile(path, dtype=stored).astype(np.dtype(dtype), copy=False).reshape(tuple(shape))
 
 
-def _read_tiff(path: Path) -> np.ndarray:
+def _unreadable(path: Path, exc) -> ValueError:
+    return ValueError(f"{path}: not a readable TIFF stack ({exc}). Hint: save the slices as one multi-page "
+                      "TIFF, or the array as .npy")
+
+
+def _pillow_pages(path: Path, shape: tuple) -> np.ndarray:
+    """The pages of ``path`` decoded by Pillow, for compressions (LZW, JPEG) that tifffile decodes only
+    with the imagecodecs package, which Debian does not ship."""
     from PIL import Image, ImageSequence, UnidentifiedImageError
 
     try:
         with Image.open(path) as tif:
-            slices = [np.asarray(page).T for page in ImageSequence.Iterator(tif)]
-    except (UnidentifiedImageError, OSError, SyntaxError) as exc:
-        raise ValueError(f"{path}: not a readable TIFF stack ({exc}). Hint: save the slices as one multi-page "
-                         "TIFF, or the array as .npy") from None
-    if len({s.shape for s in slices}) > 1:
-        raise ValueError(f"{path}: its pages differ in size ({sorted({s.shape for s in slices})}); a 3-D stack "
-                         "needs one size. Hint: crop every slice to the same rows and columns")
-    return np.stack(slices, axis=2)
+            pages = np.stack([np.asarray(page) for page in ImageSequence.Iterator(tif)])
+    except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as exc:
+        raise ValueError(f"{path}: its pages' compression is decoded neither by tifffile (without the imagecodecs "
+                         f"package) nor by Pillow ({exc}). Hint: save it uncompressed or with LZW or deflate, "
+                         "or as .npy") from None
+    if pages.size != int(np.prod(shape)):
+        raise _unreadable(path, f"Pillow decoded {pages.shape[0]} pages of {list(pages.shape[1:])}, the file "
+                                f"describes {list(shape)}")
+    return pages.reshape(shape)
+
+
+class _Notes(logging.Handler):
+    """Keeps what tifffile logs while it parses a file, for the one-line error (or a warning) of ours."""
+
+    def __init__(self):
+        super().__init__(logging.WARNING)
+        self.notes: list[str] = []
+
+    def emit(self, record):
+        self.notes.append(record.getMessage())
+
+
+def _tiff_pages(path: Path) -> np.ndarray:
+    """The one image of a TIFF file as ``[page, row, column]`` (``[row, column]`` for one page).
+
+    tifffile reads the file's layout: ImageJ's stacks over 4 GB keep one page header for all their
+    slices (a reader of page headers sees one slice), and OME-TIFF and ImageJ hyperstacks name their
+    axes, so that colour, channels and time points are refused rather than taken for slices."""
+    tifflog, notes = logging.getLogger("tifffile"), _Notes()
+    tifflog.addHandler(notes)
+    propagate, tifflog.propagate = tifflog.propagate, False
+    try:
+        pages, shape = _parse_tiff(path, notes.notes)
+    finally:
+        tifflog.removeHandler(notes)
+        tifflog.propagate = propagate
+    for note in notes.notes:
+        log.warning("%s: tifffile: %s", path, note)
+    return pages if pages is not None else _pillow_pages(path, shape)
+
+
+def _parse_tiff(path: Path, notes: list) -> tuple:
+    """``(pages, shape)`` of :func:`_tiff_pages`; pages ``None`` where tifffile lacks the codec."""
+    import tifffile
+
+    try:
+        with tifffile.TiffFile(path) as tif:
+            series = tif.series
+            if not series:
+                raise _unreadable(path, "; ".join(notes) or "no image in it")
+            if len(series) != 1:
+                raise ValueError(f"{path}: holds {len(series)} images (pages of different sizes or kinds: "
+                                 f"{[list(s.shape) for s in series][:4]}); a 3-D stack needs one size. Hint: crop "
+                                 "every slice to the same rows and columns, or save one image per file")
+            axes, shape = series[0].axes, series[0].shape
+            kept = [(a, n) for a, n in zip(axes, shape) if n > 1 or a in "YX"]
+            if "S" in dict(kept):
+                raise ValueError(f"{path}: colour pages ({dict(kept)['S']} samples per voxel, axes {axes}); "
+                                 "allowed: one grey value per voxel. Hint: convert it to grey, e.g. Fiji's Image > "
+                                 "Type > 8-bit")
+            if len(kept) > 3 or [a for a, _ in kept[-2:]] != ["Y", "X"]:
+                raise ValueError(f"{path}: a {len(kept)}-D image (axes {axes}, shape {list(shape)}); expected "
+                                 "one stack of slices (z, rows, columns). Hint: save each channel or time point "
+                                 "as a stack of its own")
+            shape = tuple(n for _, n in kept)
+            try:
+                pages = series[0].asarray().reshape(shape)
+            except ValueError as exc:
+                if "imagecodecs" not in str(exc):
+                    raise
+                pages = None
+    except ValueError as exc:
+        if str(exc).startswith(f"{path}:"):
+            raise
+        raise _unreadable(path, exc) from None
+    except MemoryError:
+        raise ValueError(f"{path}: does not fit in this machine's memory. Hint: crop the image to the region to "
+                         "analyse") from None
+    except Exception as exc:  # tifffile parsing foreign bytes: TiffFileError, struct.error, KeyError, EOFError, ...
+        raise _unreadable(path, str(exc) or type(exc).__name__) from None
+    return pages, shape
+
+
+def _read_tiff(path: Path) -> np.ndarray:
+    pages = _tiff_pages(path)
+    if pages.ndim == 2:
+        raise ValueError(f"{path}: one page (a 2-D image of {pages.shape[0]} rows and {pages.shape[1]} columns), "
+                         "expected a 3-D stack. Hint: save all slices as one multi-page TIFF, or give the folder "
+                         "of slices as source.path")
+    return np.ascontiguousarray(pages.transpose(2, 1, 0))  # [z, y, x] -> [x, y, z]
+
+
+def _read_slices(folder: Path) -> np.ndarray:
+    files = image_slices(folder)
+    if not files:
+        raise ValueError(f"{folder}: is a directory with no .tif or .tiff slices in it. Hint: name the image file "
+                         "itself, or a folder of 2-D TIFF slices (one per z)")
+    stack = None
+    for k, name in enumerate(files):
+        page = _tiff_pages(name)
+        if page.ndim != 2:
+            raise ValueError(f"{name}: {page.shape[0]} pages; a folder of slices needs one 2-D page per file. "
+                             "Hint: give a multi-page TIFF itself as source.path")
+        if stack is None:
+            stack = np.empty((len(files),) + page.shape, page.dtype)
+        elif page.shape != stack.shape[1:] or page.dtype != stack.dtype:
+            raise ValueError(f"{name}: a slice of {list(page.shape)} {page.dtype}, but {files[0].name} is of "
+                             f"{list(stack.shape[1:])} {stack.dtype}; the slices of a folder must match. Hint: "
+                             "keep only one image's slices in the folder")
+        stack[k] = page
+    log.info("image %s: %d slices (%s .. %s)", folder, len(files), files[0].name, files[-1].name)
+    return np.ascontiguousarray(stack.transpose(2, 1, 0))
 
 
 def _read_npy(path: Path) -> np.ndarray:
@@ -123,7 +236,7 @@ def check_grey(image: np.ndarray, where: str) -> None:
                              "or crop them away")
 
 
-def read_image(path, shape=None, dtype: str = "uint8") -> np.ndarray:
+def read_image(path, shape=None, dtype: str = "uint8", byte_order: str = "little") -> np.ndarray:
     """A 3-D grey (or binary) image indexed ``[x, y, z]``.
 
     Parameters
@@ -131,33 +244,41 @@ def read_image(path, shape=None, dtype: str = "uint8") -> np.ndarray:
     path : str or Path
         ``.npy`` (array as saved, ``[x, y, z]``); ``.raw`` (no header, C order with ``shape``
         ``[nx, ny, nz]`` and ``dtype``, so x varies slowest); ``.tif``/``.tiff`` stack (one
-        page per z slice, rows = y, columns = x).
+        page per z slice, rows = y, columns = x; ImageJ and OME-TIFF stacks, BigTIFF); or a folder
+        of 2-D TIFF slices, one file per z in the natural order of their names
+        (:func:`multiscale._paths.image_slices`).
     shape : sequence of 3 int
         Needed for ``.raw``.
     dtype : str
         Element type of a ``.raw`` file.
+    byte_order : {"little", "big"}
+        Byte order of a ``.raw`` file's multi-byte elements: Fiji's "Save As > Raw Data" writes
+        big-endian unless its Intel byte order option is set.
 
     Returns
     -------
     ndarray, shape (nx, ny, nz)
-        The image, of the file's element type (bool, integer or real).
+        The image, of the file's element type (bool, integer or real; in the machine's byte order).
 
     Raises
     ------
     ValueError
-        Wrong size, not 3-D, empty, an unreadable file, elements that are not finite real
-        numbers (see :func:`check_grey`), with the reason and the path.
+        Wrong size, not 3-D (a single page, colour, channels or time points), empty, an unreadable
+        file, slices of a folder that differ, elements that are not finite real numbers (see
+        :func:`check_grey`), with the reason and the path.
     """
     path = Path(path)
     suffix = path.suffix.lower()
-    if path.is_dir():
-        raise ValueError(f"{path}: is a directory, expected an image file. Hint: name the .npy, .raw or .tif "
-                         "file itself")
-    readers = {".npy": _read_npy, ".raw": lambda p: _read_raw(p, shape, dtype), ".tif": _read_tiff,
+    if byte_order not in ("little", "big"):
+        raise ValueError(f"byte_order = {brief(byte_order, 60)}: must be 'little' or 'big'. Hint: 'big' for "
+                         "Fiji's default raw data")
+    readers = {".npy": _read_npy, ".raw": lambda p: _read_raw(p, shape, dtype, byte_order), ".tif": _read_tiff,
                ".tiff": _read_tiff}
-    if suffix not in readers:
-        raise ValueError(f"{path}: unknown image type {suffix!r}; allowed: .npy, .raw, .tif, .tiff. Hint: save it "
-                         "as .npy")
+    if path.is_dir():
+        readers = {suffix: _read_slices}
+    elif suffix not in readers:
+        raise ValueError(f"{path}: unknown image type {suffix!r}; allowed: .npy, .raw, .tif, .tiff or a folder of "
+                         ".tif slices. Hint: save it as .npy")
     image = readers[suffix](path)
     if image.ndim != 3:
         raise ValueError(f"{path}: a {image.ndim}-D array of shape {list(image.shape)}, expected a 3-D image. "
