@@ -22,7 +22,7 @@ def check_contract(results, regions=("band", "host")):
     assert {"scene", "snapshots", "band", "timings", "versions"} <= set(results)
     for snap in results["snapshots"]:
         assert {"strain", "stress", "stress_ratio", "band", "host", "specimen"} <= set(snap)
-        assert set(snap["specimen"]) == {"k_eff_darcy"}
+        assert set(snap["specimen"]) == {"k_eff_darcy", "floor_limited"} and snap["specimen"]["floor_limited"] == [False] * 3
         for region in regions:
             assert REGION_KEYS <= set(snap[region]), set(snap[region]) ^ REGION_KEYS
             r = snap[region]
@@ -160,6 +160,39 @@ def test_image_entry_point_runs_no_dem(image_run):
         assert k_cells[:, axis, axis].min() <= k_eff[axis] <= k_cells[:, axis, axis].max()
     assert (out / "lbm" / "velocity_cell0.vtk").is_file()
     assert results["k_over_d50_squared"]["image"]["normal"] == pytest.approx(image["k_normal_darcy"] * DARCY / 8e-5**2)
+
+
+def _image_scene(folder, grey):
+    np.save(folder / "rock.npy", grey)
+    return scene.from_dict({"source": {"kind": "image", "path": str(folder / "rock.npy"), "threshold": 125,
+                                       "voxel_size": 1e-5, "cell_voxels": 16},
+                            "analysis": {"lbm_tol": 1e-4, "fem_bc": "no-flow"}}, name="rock")
+
+
+def test_values_the_impermeable_cells_floor_sets_are_flagged_and_an_impermeable_image_gives_zero(tmp_path):
+    from multiscale.report.text import FLOOR_NOTE
+
+    duct = np.full((32, 16, 16), 200, np.uint8)  # two cells along x; one duct along x through both
+    duct[:, 6:10, 6:10] = 50
+    steps = pipeline.run(_image_scene(tmp_path, duct), tmp_path / "duct")
+    assert list(steps) == ["cells", "topology", "lbm", "upscale", "report"]
+    results = json.loads((tmp_path / "duct" / "report" / "results.json").read_text())
+    snap = results["snapshots"][0]
+    k = np.diag(snap["specimen"]["k_eff_darcy"])
+    # y and z: no path, the floor (1e-9 of k_xx) is all there is; x: the ducts' k, not the floor's
+    assert snap["specimen"]["floor_limited"] == [False, True, True] and k[1] < 1e-8 * k[0]
+    assert snap["image"]["k_floor_limited"] == {"fem": [False, True, True], "arithmetic": [False, True, True],
+                                                "harmonic": [False, True, True], "geometric": [False, True, True]}
+    report = (tmp_path / "duct" / "report" / "report.md").read_text()
+    assert f"{k[0]:.4g}, ≈0 (≤ {k[1]:.4g}), ≈0 (≤ {k[2]:.4g})" in report and FLOOR_NOTE in report
+
+    pores = np.full((32, 16, 16), 200, np.uint8)
+    pores[::4, ::4, ::4] = 50  # isolated pore voxels: no cell percolates
+    pipeline.run(_image_scene(tmp_path, pores), tmp_path / "tight")
+    snap = json.loads((tmp_path / "tight" / "report" / "results.json").read_text())["snapshots"][0]
+    assert np.array_equal(snap["specimen"]["k_eff_darcy"], np.zeros((3, 3)))
+    assert snap["specimen"]["floor_limited"] == [False] * 3 and snap["image"]["k_harmonic_darcy"] == [[0.0] * 3] * 3
+    assert FLOOR_NOTE not in (tmp_path / "tight" / "report" / "report.md").read_text()
 
 
 @pytest.mark.mpi

@@ -109,6 +109,7 @@ def _region_results(region: str, cells: list, lbm_cells, topo, up) -> dict | Non
         out["k_geometric_darcy"] = _darcy(r["geometric"])
         out["k_kozeny_carman_darcy"] = None if r["kozeny_carman"] is None else r["kozeny_carman"] / DARCY
         out["floored_cells"] = r["fem"]["floored_cells"]
+        out["k_floor_limited"] = r.get("floor_limited")  # absent in upscale.json before it was measured
     return out
 
 
@@ -154,7 +155,8 @@ def build_results(scene: Scene, inputs: dict, manifest: dict | None) -> dict:
             if r is not None or region != "image":
                 row[region] = r
         spec = up_s["specimen"] if up_s else None
-        row["specimen"] = {"k_eff_darcy": _darcy(spec["k_eff"]) if spec else None}
+        row["specimen"] = {"k_eff_darcy": _darcy(spec["k_eff"]) if spec else None,
+                           "floor_limited": spec.get("floor_limited") if spec else None}
         snapshots.append(row)
     d50 = cells["d50"]
     band = cells["band"]

@@ -86,13 +86,19 @@ def k_porosity_figure(results: dict, path) -> None:
             xs += r["porosity_cells"]
             ys += [float(np.trace(np.asarray(k))) / 3 / DARCY for k in r["k_cells"]]
         if xs:
-            ax.scatter(xs, ys, s=12, color=COLOURS[region], alpha=0.7, label=f"{region} cells (LBM)")
+            # a log axis has no place for k = 0 (cells without a percolating path): counted in the legend
+            shown = [(x, y) for x, y in zip(xs, ys) if y > 0]
+            zero = f", {len(xs) - len(shown)} with k = 0 not shown" if len(shown) < len(xs) else ""
+            ax.scatter([x for x, _ in shown], [y for _, y in shown], s=12, color=COLOURS[region], alpha=0.7,
+                       label=f"{region} cells (LBM){zero}")
             porosities += xs
     d50 = results.get("d50")
     if d50 and porosities:
         n = np.linspace(max(0.05, min(porosities) - 0.03), min(0.9, max(porosities) + 0.03), 100)
         ax.plot(n, kozeny_carman(n, d50) / DARCY, "k-", lw=1, label=f"Kozeny-Carman, d = d50 = {d50:.3g} m")
-    ax.set_yscale("log")
+    if any(np.any(np.asarray(line.get_ydata()) > 0) for line in ax.lines) or \
+            any(len(c.get_offsets()) for c in ax.collections):
+        ax.set_yscale("log")
     ax.set_xlabel("cell porosity")
     ax.set_ylabel("k = trace/3 [D]")
     ax.legend(fontsize=7)

@@ -16,6 +16,26 @@ def _f(value, fmt: str = ".3g") -> str:
     return "–" if value is None else format(value, fmt)
 
 
+def _k(value, limited: bool = False) -> str:
+    """A permeability [D]; one the impermeable cells' floor sets is shown as the upper bound it is."""
+    return "–" if value is None else f"≈0 (≤ {value:.4g})" if limited else f"{value:.4g}"
+
+
+def _limits(entry: dict | None, key: str) -> list:
+    return list((entry or {}).get(key) or [False] * 3)
+
+
+#: The note under a table that shows a floor-set value (upscale.stage.floor_limited).
+FLOOR_NOTE = ("≈0 (≤ k): no percolating path of cells carries the flow along that axis; the value is set by the "
+              "floor given to impermeable cells (1e-9 of the field's largest eigenvalue, `floored_cells` and "
+              "`floor_limited` in `upscale/upscale.json`) and goes to 0 with it: an upper bound.")
+
+
+def _with_floor_note(lines: list[str]) -> list[str]:
+    """A table's lines, then :data:`FLOOR_NOTE` where a value in it is floor-set, then a blank line."""
+    return lines + (["", FLOOR_NOTE] if any("≈0 (≤" in line for line in lines) else []) + [""]
+
+
 def _pair(a, b, fmt: str = ".3g") -> str:
     return f"{_f(a, fmt)} → {_f(b, fmt)}"
 
@@ -233,26 +253,30 @@ def _snapshot_lines(results: dict, regions: list[str]) -> list[str]:
                  _f(s["stress_ratio"])]
         for r in regions:
             x = s[r]
+            fem = _limits(x.get("k_floor_limited"), "fem")
             cells += [_f(x["porosity"], ".4f"), _f(x["euler_mean"], ".4g"), _f(x.get("euler_exact_mean"), ".4g"),
-                      _f(x["cheeger_mean"]), _f(x["k_normal_darcy"], ".4g"), _f(x["k_parallel_darcy"], ".4g")]
-        k = s["specimen"]["k_eff_darcy"]
-        cells.append("–" if k is None else ", ".join(f"{k[i][i]:.4g}" for i in range(3)))
+                      _f(x["cheeger_mean"]), _k(x["k_normal_darcy"], fem[2]), _k(x["k_parallel_darcy"], fem[0])]
+        k, limited = s["specimen"]["k_eff_darcy"], _limits(s["specimen"], "floor_limited")
+        cells.append("–" if k is None else ", ".join(_k(k[i][i], limited[i]) for i in range(3)))
         lines.append("| " + " | ".join(cells) + " |")
-    return lines + [""]
+    return _with_floor_note(lines)
 
 
 def _averages_lines(last: dict, regions: list[str]) -> list[str]:
     lines = ["## Averages at the last snapshot (diagonal xx, yy, zz, darcy)", "",
              "| region | FEM | arithmetic | harmonic | geometric | Kozeny–Carman |", "| --- | --- | --- | --- | --- | --- |"]
-    diag = lambda t: ", ".join(f"{t[i][i]:.4g}" for i in range(3))  # noqa: E731
     for r in regions:
         x = last[r]
         if x["k_arithmetic_darcy"] is None:
             continue
-        fem = f"{x['k_parallel_darcy']:.4g}, –, {x['k_normal_darcy']:.4g}"
-        lines.append(f"| {r} | {fem} | {diag(x['k_arithmetic_darcy'])} | {diag(x['k_harmonic_darcy'])} | "
-                     f"{diag(x['k_geometric_darcy'])} | {_f(x['k_kozeny_carman_darcy'], '.4g')} |")
-    return lines + [""]
+        limits = x.get("k_floor_limited")
+        diag = lambda mean: ", ".join(_k(x[f"k_{mean}_darcy"][i][i], _limits(limits, mean)[i])  # noqa: E731
+                                      for i in range(3))
+        fem = _limits(limits, "fem")
+        lines.append(f"| {r} | {_k(x['k_parallel_darcy'], fem[0])}, –, {_k(x['k_normal_darcy'], fem[2])} | "
+                     f"{diag('arithmetic')} | {diag('harmonic')} | {diag('geometric')} | "
+                     f"{_f(x['k_kozeny_carman_darcy'], '.4g')} |")
+    return _with_floor_note(lines)
 
 
 def markdown_report(results: dict, figures: list[str], dem_summary: dict | None) -> str:

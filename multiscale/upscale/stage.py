@@ -7,7 +7,10 @@ Kozeny-Carman. The specimen's cell field tiles the whole specimen with cells of 
 size; a cell whose centre lies in the band takes the tensor of a band cell, any other that of a
 host cell (drawn with the scene's seed), so the band sits in the host as in the specimen.
 An image's cells are upscaled in their own grid. Cells without a percolating path (k = 0) are
-given eigenvalues of :data:`FLOOR` times the field's largest (counted in ``floored_cells``).
+given eigenvalues of :data:`FLOOR` times the field's largest (counted in ``floored_cells``); such
+a field is solved again with the floor raised :data:`FLOOR_RAISE` times, and each diagonal value
+that grows with it is flagged in ``floor_limited`` (the FEM and the means): no percolating path of
+cells carries it, so it is an upper bound of a zero permeability, not a measurement.
 
 Output (``DIR/upscale/``): ``upscale.json`` and, for the last snapshot, ``specimen.xdmf``
 (K in m^2 and, per load case as time steps 0, 1, 2, pressure in Pa and flux in m/s; ParaView).
@@ -28,12 +31,18 @@ from multiscale.rundir import REGIONS, cell_regions, load_cells, load_lbm, regio
 from multiscale.scene import Scene
 from multiscale.stagedef import Stage, StageContext
 
-__all__ = ["upscale_stage", "FLOOR", "layer_shape", "specimen_field", "snapshot_field", "choose_solver"]
+__all__ = ["upscale_stage", "FLOOR", "FLOOR_RAISE", "FLOOR_LIMITED_SHARE", "floor_limited", "layer_shape", "specimen_field", "snapshot_field", "choose_solver"]
 
 log = logging.getLogger(__name__)
 
 #: Relative eigenvalue floor for impermeable cells.
 FLOOR = 1e-9
+#: A field with floored cells is upscaled again with the floor this many times higher: a value that
+#: grows with it comes from the floor, not from a percolating path of the cells.
+FLOOR_RAISE = 10.0
+#: The part of a value that grows with the floor above which it is flagged ``floor_limited``. A value
+#: carried by a percolating path of cells changes by about FLOOR relative; one set by the floor by 1.
+FLOOR_LIMITED_SHARE = 1e-3
 
 #: Fields with more FEM cells than this use the iterative solver (MUMPS LU is slow beyond).
 DIRECT_LIMIT = 4096
@@ -162,35 +171,89 @@ def snapshot_field(meta: dict, k_sym, regions, seed: int):
     return specimen_field(*meta["specimen_box"], meta["cell_size"], meta["band"], band, host, seed)
 
 
+def floor_limited(value, raised) -> list[bool]:
+    """Which diagonal values of an upscaled or mean tensor the impermeable cells' floor sets.
+
+    Parameters
+    ----------
+    value, raised : array_like, shape (3, 3)
+        The tensor [m^2] of the field floored at :data:`FLOOR` and at ``FLOOR_RAISE * FLOOR``.
+
+    Returns
+    -------
+    list of 3 bool
+        Per axis, whether more than :data:`FLOOR_LIMITED_SHARE` of the value grows with the floor:
+        no percolating path of cells carries it, so it is an upper bound of a zero permeability.
+
+    Examples
+    --------
+    >>> floor_limited(np.diag([2e-12, 1e-21, 3e-12]), np.diag([2e-12, 1e-20, 3e-12 * (1 + 1e-8)]))
+    [False, True, False]
+    """
+    a, b = np.diag(np.asarray(value, dtype=float)), np.diag(np.asarray(raised, dtype=float))
+    return [bool(b_i - a_i > FLOOR_LIMITED_SHARE * (FLOOR_RAISE - 1) * a_i) for a_i, b_i in zip(a, b)]
+
+
 def _upscale(k_field, size, scene: Scene, comm, xdmf=None) -> tuple[dict, np.ndarray]:
-    """FEM upscaling of a field (floored); its JSON record and the floored tensors."""
+    """FEM upscaling of a field (floored); its JSON record and the floored tensors. A field with
+    floored cells is solved again with the floor raised, to tell which values the floor sets."""
     from multiscale.upscale import check_tensors, effective_permeability
 
+    values = np.linalg.eigvalsh(check_tensors(k_field, positive=False).reshape(-1, 3, 3))
+    if values.max() <= 0:  # no cell percolates: k = 0 exactly, nothing to solve (a floor needs a largest k)
+        log.info("upscale: no cell of a %s field percolates: k_eff = 0", "x".join(map(str, np.shape(k_field)[:3])))
+        return {"k_eff": np.zeros((3, 3)).tolist(), "cells": list(np.shape(k_field)[:3]),
+                "cell_size": np.asarray(size).tolist(), "floored_cells": len(values), "floor_limited": [False] * 3,
+                "solver": None, "dofs": 0, "seconds": 0.0}, np.zeros(np.shape(k_field))
     floored = check_tensors(k_field, FLOOR)
-    values = np.linalg.eigvalsh(np.asarray(k_field).reshape(-1, 3, 3))
     n_floored = int(np.count_nonzero(values.min(axis=1) < FLOOR * values.max()))
     solver = choose_solver(int(np.prod(floored.shape[:3])), scene.analysis.fem_refine)
-    result = effective_permeability(floored, size, bc=scene.analysis.fem_bc, refine=scene.analysis.fem_refine,
-                                    solver=solver, comm=comm, xdmf=xdmf)
+    solve = lambda k, out=None: effective_permeability(  # noqa: E731
+        k, size, bc=scene.analysis.fem_bc, refine=scene.analysis.fem_refine, solver=solver, comm=comm, xdmf=out)
+    result = solve(floored, xdmf)
+    seconds = result.mesh_seconds + result.solve_seconds
+    limited = [False] * 3
+    if n_floored:
+        again = solve(check_tensors(k_field, FLOOR_RAISE * FLOOR))
+        limited, seconds = floor_limited(result.k_eff, again.k_eff), seconds + again.mesh_seconds + again.solve_seconds
     return {"k_eff": result.k_eff.tolist(), "cells": list(floored.shape[:3]), "cell_size": np.asarray(size).tolist(),
-            "floored_cells": n_floored, "solver": solver, "dofs": result.dofs,
-            "seconds": result.mesh_seconds + result.solve_seconds}, floored
+            "floored_cells": n_floored, "floor_limited": limited, "solver": solver, "dofs": result.dofs,
+            "seconds": seconds}, floored
 
 
 def _region(k_cells, porosities, d50, scene, comm, shape=None) -> dict:
-    from multiscale.upscale import arithmetic_mean, geometric_mean, harmonic_mean, kozeny_carman
+    from multiscale.upscale import arithmetic_mean, check_tensors, geometric_mean, harmonic_mean, kozeny_carman
 
     k_cells = np.asarray(k_cells)
     shape = shape or layer_shape(len(k_cells))
-    fem, floored = _upscale(k_cells.reshape(tuple(shape) + (3, 3)), 1.0, scene, comm)
+    field = k_cells.reshape(tuple(shape) + (3, 3))
+    fem, floored = _upscale(field, 1.0, scene, comm)
     # the cell edge cancels in k_eff of a uniform-size block; 1 m keeps the mesh well scaled
     porosity = float(np.mean(porosities))
-    out = {"fem": fem, "porosity": porosity,
-           "arithmetic": arithmetic_mean(floored).tolist(), "harmonic": harmonic_mean(floored).tolist(),
-           "geometric": geometric_mean(floored).tolist(), "kozeny_carman": None}
+    means = {"arithmetic": arithmetic_mean, "harmonic": harmonic_mean, "geometric": geometric_mean}
+    out = {"fem": fem, "porosity": porosity, "kozeny_carman": None, "floor_limited": {"fem": fem["floor_limited"]}}
+    impermeable = fem["solver"] is None  # every cell k = 0: so are the means
+    raised = check_tensors(field, FLOOR_RAISE * FLOOR) if fem["floored_cells"] and not impermeable else floored
+    for name, mean in means.items():
+        value = np.zeros((3, 3)) if impermeable else mean(floored)
+        out[name] = value.tolist()
+        out["floor_limited"][name] = floor_limited(value, mean(raised)) if raised is not floored else [False] * 3
     if d50 is not None and 0 < porosity < 1:
         out["kozeny_carman"] = float(kozeny_carman(porosity, d50))
     return out
+
+
+def _warn_floor_limited(row: dict, comm) -> None:
+    fields = {f"{region} cells": r["fem"] for region, r in row["regions"].items()}
+    if row["specimen"] is not None and "image" not in row["regions"]:
+        fields["specimen"] = row["specimen"]
+    for name, fem in fields.items():
+        axes = [axis for axis, limited in zip("xyz", fem["floor_limited"]) if limited]
+        if axes and (comm is None or comm.rank == 0):
+            log.warning("upscale: %s%s: k_eff along %s is set by the floor given to impermeable cells (no percolating "
+                        "path of cells; %d of %d floored): an upper bound, read it as 0", name,
+                        "" if row["strain"] is None else f" at {100 * row['strain']:g} % strain", ", ".join(axes),
+                        fem["floored_cells"], int(np.prod(fem["cells"])))
 
 
 def upscale_stage(scene: Scene, out: Path, cells_dir: Path, lbm_dir: Path, comm) -> dict:
@@ -237,6 +300,7 @@ def upscale_stage(scene: Scene, out: Path, cells_dir: Path, lbm_dir: Path, comm)
             row["specimen"]["band_layers"] = [bool(b) for b in inside]
         elif "image" in row["regions"]:
             row["specimen"] = row["regions"]["image"]["fem"]
+        _warn_floor_limited(row, comm)
         rows.append(row)
 
     def write() -> dict:
