@@ -97,6 +97,47 @@ def test_readers_give_minimum_image_branches(tmp_path):
     assert contacts.normal_force()[0] == pytest.approx(5.0)  # pushes grain 1 away from grain 2
 
 
+def _local_dump(path, rows, names):
+    head = f"ITEM: TIMESTEP\n13500\nITEM: NUMBER OF ENTRIES\n{len(rows)}\nITEM: BOX BOUNDS pp pp ff\n0 1\n0 1\n0 2\n"
+    body = "".join(" ".join(f"{v:.9g}" for v in row) + "\n" for row in rows)
+    path.write_text(head + "ITEM: ENTRIES " + " ".join(names) + "\n" + body)
+
+
+def test_contact_dumps_of_any_keyword_set_and_column_order_read_the_same_contacts(tmp_path):
+    from multiscale.dem.io import read_dump
+
+    data = ROOT / "scenes" / "data"
+    particles = read_particles(data / "sheared_12_particles.dump.gz")
+    reference = read_contacts(data / "sheared_12_contacts.dump.gz", particles)  # pos id force, as in.shear dumps
+    _, pif, _ = read_dump(data / "sheared_12_contacts.dump.gz")
+    rng = np.random.default_rng(1)
+    m = len(pif)
+    # the compute without keywords: pos vel id force torque history (3) contactArea, 25 values
+    full = np.hstack([pif[:, :6], rng.normal(size=(m, 6)), pif[:, 6:12], rng.normal(size=(m, 7))])
+    variants = {"default": (full, [f"c_cpgl[{k}]" for k in range(1, 26)]),
+                "unnamed": (full, [f"v{k}" for k in range(25)]),  # no c_ names: the values in order
+                "ids-and-force-reordered": (pif[:, [9, 10, 11, 6, 7, 8]], [f"c_c[{k}]" for k in (10, 11, 12, 7, 8, 9)]),
+                "index-first": (np.hstack([np.arange(m)[:, None], pif]), ["index"] + [f"c_p[{k}]" for k in range(1, 13)])}
+    for name, (rows, names) in variants.items():
+        _local_dump(tmp_path / f"{name}.dump", rows, names)
+        got = read_contacts(tmp_path / f"{name}.dump", particles)
+        for key in ("i", "j", "force", "branch", "periodic"):
+            assert np.allclose(getattr(got, key), getattr(reference, key), rtol=1e-8, atol=0), (name, key)
+    # positions of another step (the packing before shear) with the same grains' ids: refused, not averaged
+    before = read_particles(data / "sheared_0_particles.dump.gz")
+    with pytest.raises(ValueError, match=r"grain positions of \d+ of 3369 contacts \(columns 1-6\) differ from the "
+                                         r"particle dump's .* other time steps or runs"):
+        read_contacts(data / "sheared_12_contacts.dump.gz", before)
+    # velocities where the ids of 'pos id force' would be, 18 columns: read as 'pos vel id force'
+    _local_dump(tmp_path / "pvif.dump", full[:, :18], [f"c_x[{k}]" for k in range(1, 19)])
+    assert np.array_equal(read_contacts(tmp_path / "pvif.dump", particles).j, reference.j)
+    _local_dump(tmp_path / "bad.dump", full[:, :12], [f"c_x[{k}]" for k in range(1, 13)])  # pos vel, no ids
+    with pytest.raises(ValueError, match=r"no grain ids of the particle dump where compute pair/gran/local writes "
+                                         r"them: contact grain ids \(columns 7 and 8, read as 'pos id force'\) must "
+                                         r"be whole numbers.*read as 'id force'"):
+        read_contacts(tmp_path / "bad.dump", particles)
+
+
 def test_missing_liggghts_binary(tmp_path):
     with pytest.raises(liggghts.DemError, match="not on PATH"):
         liggghts.run_deck("in.pack", {}, tmp_path, executable="liggghts-not-installed", engine="subprocess")

@@ -9,6 +9,7 @@ that repeat or are below 1, NaN coordinates, radii <= 0, contacts naming absent 
 from __future__ import annotations
 
 import gzip
+import re
 import zlib
 from pathlib import Path
 
@@ -16,7 +17,7 @@ import numpy as np
 
 from multiscale.dem.data import Contacts, Particles
 
-__all__ = ["read_dump", "read_particles", "read_contacts"]
+__all__ = ["read_dump", "read_particles", "read_contacts", "CPGL_WIDTHS", "CPGL_LAYOUTS", "POSITION_TOLERANCE"]
 
 
 def _lines(path: Path) -> list[str]:
@@ -209,11 +210,106 @@ def read_particles(path, rotation=None) -> Particles:
         raise ValueError(f"{path}: {exc}") from None
 
 
-def read_contacts(path, particles: Particles) -> Contacts:
-    """Contacts of a ``dump local`` of ``compute pair/gran/local pos id force``.
+#: Where ``compute pair/gran/local`` puts its values: always in this order, each keyword's values only
+#: when it is given (LIGGGHTS 3.8, compute_pair_gran_local.cpp; without keywords it writes pos, vel,
+#: id, force, torque, history and contactArea).
+CPGL_WIDTHS = (("pos", 6), ("vel", 6), ("id", 3), ("force", 3))
+#: The keyword sets whose grain ids and forces the reader looks for, the documented one first.
+CPGL_LAYOUTS = (("pos", "id", "force"), ("pos", "vel", "id", "force"), ("id", "force"), ("vel", "id", "force"))
+#: A contact's grain positions and the particle dump's agree to this fraction of the box (both dumps
+#: write 6 significant digits, LIGGGHTS's %g).
+POSITION_TOLERANCE = 2e-5
 
-    Expected columns (in this order): x1 y1 z1 x2 y2 z2, id1 id2 periodic, fx fy fz (force on
-    grain 1). The branch vector from 1 to 2 takes the minimum image across periodic faces.
+
+def _compute_columns(columns: list[str]) -> list[int]:
+    """The compute value (1-based) each column holds: ``c_NAME[k]`` names it; without such names
+    the columns are taken as values 1, 2, ... in order (``index`` and other columns: 0)."""
+    named = [re.fullmatch(r"c_[^\[\]]+\[(\d+)\]", name) for name in columns]
+    if not any(named):
+        return list(range(1, len(columns) + 1))
+    return [int(m.group(1)) if m else 0 for m in named]
+
+
+def _layout_columns(layout: tuple, values: list[int]) -> dict | None:
+    """File columns of the layout's pos (6, or None), ids (2), periodic flag and force (3); None when
+    the file lacks one of the ids', flag's or force's values."""
+    offset, at = 1, {}
+    for key, width in CPGL_WIDTHS:
+        if key in layout:
+            at[key] = [values.index(k) if k in values else None for k in range(offset, offset + width)]
+            offset += width
+    if None in at["id"] + at["force"]:
+        return None
+    pos = at.get("pos")
+    return {"pos": pos if pos and None not in pos else None, "ids": at["id"][:2], "flag": at["id"][2],
+            "force": at["force"], "name": " ".join(layout)}
+
+
+def _contact_grains(path, rows: np.ndarray, where: dict, particles: Particles) -> tuple:
+    """Indices i, j into ``particles`` of the ids in ``where["ids"]``, or a ValueError naming the layout."""
+    names = f"columns {where['ids'][0] + 1} and {where['ids'][1] + 1}"
+    ids = _ids(rows[:, where["ids"]], path, f"contact grain ids ({names}, read as '{where['name']}')")
+    flags = rows[:, where["flag"]]
+    if not np.all((flags == 0) | (flags == 1)):
+        raise ValueError(f"{path}: column {where['flag'] + 1}, the periodic flag of '{where['name']}', holds "
+                         f"{flags[(flags != 0) & (flags != 1)][0]!r}; allowed: 0 or 1")
+    order = np.argsort(particles.ids)
+    sorted_ids = particles.ids[order]
+    pos = np.minimum(np.searchsorted(sorted_ids, ids), len(sorted_ids) - 1)
+    absent = sorted_ids[pos] != ids
+    if absent.any():
+        raise ValueError(f"{path}: {int(np.count_nonzero(absent.any(axis=1)))} contacts name grains that are not "
+                         f"in the particle dump, e.g. id {int(ids[absent][0])} ({names}, read as '{where['name']}')")
+    return order[pos[:, 0]], order[pos[:, 1]]
+
+
+def _check_positions(path, rows: np.ndarray, cols: list, i, j, particles: Particles) -> None:
+    """Refuse contact positions that are not the grains' (another time step's or run's particle dump)."""
+    scale = float(np.max(np.abs(np.concatenate([particles.box_lo, particles.box_hi]))))
+    tol = POSITION_TOLERANCE * max(scale, float(np.max(particles.period)))
+    off = np.concatenate([rows[:, cols[:3]] - particles.x[i], rows[:, cols[3:]] - particles.x[j]], axis=1)
+    period = np.tile(particles.period, 2)
+    wrap = np.tile(particles.periodic, 2)
+    off[:, wrap] -= np.rint(off[:, wrap] / period[wrap]) * period[wrap]  # x = lo and x = hi are one place
+    bad = np.abs(off).max(axis=1) > tol
+    if bad.any():
+        raise ValueError(f"{path}: the grain positions of {int(bad.sum())} of {len(rows)} contacts (columns "
+                         f"{cols[0] + 1}-{cols[-1] + 1}) differ from the particle dump's by up to "
+                         f"{float(np.abs(off).max()):.3g} m (allowed {tol:.2g}): the dumps are of other time steps or "
+                         "runs. Hint: dump the particles and the contacts at the same step")
+
+
+def _contact_layout(path, rows: np.ndarray, columns: list[str], particles: Particles) -> tuple:
+    """The layout of :data:`CPGL_LAYOUTS` whose columns hold the particle dump's grain ids, and its i, j."""
+    values = _compute_columns(columns)
+    candidates = [w for w in (_layout_columns(layout, values) for layout in CPGL_LAYOUTS) if w is not None]
+    if not candidates:
+        raise ValueError(f"{path}: no grain ids and forces among its {len(columns)} columns: compute pair/gran/local "
+                         "writes pos (6 values), vel (6), id (3: two grain ids, a periodic flag), force (3), ... in "
+                         "this order, so 'pos id force' needs 12 columns. Hint: compute pair/gran/local pos id "
+                         "force, and dump local all 12 of its values")
+    errors = []
+    for where in candidates:
+        try:
+            return where, _contact_grains(path, rows, where, particles)
+        except ValueError as exc:
+            errors.append(str(exc).removeprefix(f"{path}: "))
+    short = "" if candidates[0]["name"] == "pos id force" else \
+        f"; 'pos id force' needs 12 columns, the file has {len(columns)}"
+    raise ValueError(f"{path}: no grain ids of the particle dump where compute pair/gran/local writes them: "
+                     + "; ".join(errors) + short)
+
+
+def read_contacts(path, particles: Particles) -> Contacts:
+    """Contacts of a ``dump local`` of ``compute pair/gran/local``.
+
+    The values are found where LIGGGHTS writes them (:data:`CPGL_WIDTHS`): pos (x1 y1 z1 x2 y2 z2),
+    vel, id (id1 id2 periodic), force (fx fy fz, on grain 1), ...; the keyword sets of
+    :data:`CPGL_LAYOUTS` are tried in turn ("pos id force" first; "pos vel id force" is what the
+    compute writes without keywords) and the one whose id columns name the particle dump's grains is
+    read. Columns named ``c_NAME[k]`` are value k of the compute, so a dump of some of its values, in
+    any order, is read too. Where the positions are dumped they must be the grains' (the same time
+    step). The branch vector from 1 to 2 takes the minimum image across periodic faces.
 
     Parameters
     ----------
@@ -234,27 +330,23 @@ def read_contacts(path, particles: Particles) -> Contacts:
     FileNotFoundError
         No such file.
     ValueError
-        See :func:`read_dump`; also fewer than 12 columns, no contacts, ids of absent grains.
+        See :func:`read_dump`; also no columns of ids and forces, no contacts, ids of absent grains
+        (in every layout tried), positions that are not the grains'.
     """
-    _, rows, _ = read_dump(path)
-    if rows.shape[1] < 12:
-        raise ValueError(f"{path}: a contact dump needs 12 columns (pos, id, force), has {rows.shape[1]}")
+    _, rows, columns = read_dump(path)
     if len(rows) == 0:
         raise ValueError(f"{path}: holds no contacts ('ITEM: NUMBER OF ENTRIES' is 0), so no stress can be "
                          "computed; leave source.contacts out instead")
-    ids = _ids(rows[:, 6:8], path, "contact grain ids (columns 7 and 8)")
-    order = np.argsort(particles.ids)
-    sorted_ids = particles.ids[order]
-    pos = np.minimum(np.searchsorted(sorted_ids, ids), len(sorted_ids) - 1)
-    absent = sorted_ids[pos] != ids
-    if absent.any():
-        raise ValueError(f"{path}: {int(np.count_nonzero(absent.any(axis=1)))} contacts name grains that are not "
-                         f"in the particle dump, e.g. id {int(ids[absent][0])}")
-    i, j = order[pos[:, 0]], order[pos[:, 1]]
+    where, (i, j) = _contact_layout(path, rows, columns, particles)
     branch = particles.x[j] - particles.x[i]
     period = particles.period
     for d in range(3):
         if particles.periodic[d]:
             branch[:, d] -= np.rint(branch[:, d] / period[d]) * period[d]
-    crossed = np.any(np.abs(rows[:, 3:6] - rows[:, 0:3] - branch) > 1e-9 + 1e-6 * period, axis=1)
-    return Contacts(i=i, j=j, force=rows[:, 9:12], branch=branch, periodic=(rows[:, 8] != 0) | crossed)
+    crossed = np.zeros(len(rows), dtype=bool)
+    if where["pos"] is not None:
+        pos = where["pos"]
+        _check_positions(path, rows, pos, i, j, particles)
+        crossed = np.any(np.abs(rows[:, pos[3:]] - rows[:, pos[:3]] - branch) > 1e-9 + 1e-6 * period, axis=1)
+    return Contacts(i=i, j=j, force=rows[:, where["force"]], branch=branch,
+                    periodic=(rows[:, where["flag"]] != 0) | crossed)

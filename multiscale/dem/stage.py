@@ -390,8 +390,10 @@ def _read_source(key: str, name: str, reader, scene: Scene):
     try:
         return reader(scene.resolve(name))
     except (OSError, ValueError) as exc:
-        raise InputDataError(f"{key} = {name!r}: {exc}. Hint: particles from dump custom with id x y z radius, "
-                             "contacts from compute pair/gran/local pos id force (plain text or gzip)") from None
+        hint = "" if "Hint: " in str(exc) else (". Hint: particles from dump custom with id x y z radius, contacts "
+                                                "from dump local of compute pair/gran/local (pos id force, or its "
+                                                "default without keywords; plain text or gzip)")
+        raise InputDataError(f"{key} = {name!r}: {exc}{hint}") from None
 
 
 def import_dumps(scene: Scene, out: Path) -> dict:
