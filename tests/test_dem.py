@@ -138,6 +138,29 @@ def test_contact_dumps_of_any_keyword_set_and_column_order_read_the_same_contact
         read_contacts(tmp_path / "bad.dump", particles)
 
 
+def test_particle_dumps_with_diameters_scaled_or_unwrapped_centres_read_the_same_grains(tmp_path):
+    from multiscale.dem.io import read_dump
+
+    path = ROOT / "scenes" / "data" / "sheared_12_particles.dump.gz"
+    reference = read_particles(path)
+    header, rows, columns = read_dump(path)
+    lo, size = header["box_lo"], header["box_hi"] - header["box_lo"]
+    x, r = rows[:, [columns.index(c) for c in "xyz"]], rows[:, [columns.index("radius")]]
+    shift = np.random.default_rng(3).integers(-2, 3, size=(len(rows), 3)) * size * [1, 1, 0]  # periodic x, y only
+    variants = {"id x y z diameter": np.hstack([rows[:, :1], x, 2 * r]),
+                "id xs ys zs radius": np.hstack([rows[:, :1], (x - lo) / size, r]),
+                "id xu yu zu radius": np.hstack([rows[:, :1], x + shift, r]),
+                "id xsu ysu zsu radius": np.hstack([rows[:, :1], (x + shift - lo) / size, r])}
+    for names, table in variants.items():
+        text = (f"ITEM: TIMESTEP\n1\nITEM: NUMBER OF ATOMS\n{len(table)}\nITEM: BOX BOUNDS pp pp ff\n"
+                + "".join(f"{a!r} {b!r}\n" for a, b in zip(header["box_lo"], header["box_hi"]))
+                + f"ITEM: ATOMS {names}\n" + "".join(" ".join(repr(v) for v in row) + "\n" for row in table))
+        (tmp_path / "p.dump").write_text(text)
+        got = read_particles(tmp_path / "p.dump")
+        assert np.allclose(got.x, reference.x, rtol=0, atol=1e-12 * size.max()), names
+        assert np.allclose(got.radius, reference.radius, rtol=1e-15, atol=0), names
+
+
 def test_missing_liggghts_binary(tmp_path):
     with pytest.raises(liggghts.DemError, match="not on PATH"):
         liggghts.run_deck("in.pack", {}, tmp_path, executable="liggghts-not-installed", engine="subprocess")

@@ -17,7 +17,8 @@ import numpy as np
 
 from multiscale.dem.data import Contacts, Particles
 
-__all__ = ["read_dump", "read_particles", "read_contacts", "CPGL_WIDTHS", "CPGL_LAYOUTS", "POSITION_TOLERANCE"]
+__all__ = ["read_dump", "read_particles", "read_contacts", "CPGL_WIDTHS", "CPGL_LAYOUTS", "POSITION_TOLERANCE",
+           "POSITION_COLUMNS"]
 
 
 def _lines(path: Path) -> list[str]:
@@ -143,6 +144,36 @@ def _column(rows: np.ndarray, columns: list[str], names: list[str], path) -> np.
     return rows[:, [columns.index(n) for n in names]]
 
 
+#: The columns of a grain's centre that ``dump custom`` may write: wrapped, scaled to the box (what
+#: ``dump atom`` writes), unwrapped (through periodic faces), scaled and unwrapped.
+POSITION_COLUMNS = (("x", "y", "z"), ("xs", "ys", "zs"), ("xu", "yu", "zu"), ("xsu", "ysu", "zsu"))
+
+
+def _centres(rows: np.ndarray, columns: list[str], header: dict, path) -> np.ndarray:
+    """Grain centres [m] inside the box: scaled columns times the box, unwrapped ones wrapped back
+    across the periodic faces (the stress and the cells see each grain once, in the box)."""
+    names = next((n for n in POSITION_COLUMNS if all(c in columns for c in n)), None)
+    if names is None:
+        raise ValueError(f"{path}: no grain centres: columns {list(POSITION_COLUMNS[0])} missing (has {columns}); "
+                         "allowed: x y z, xs ys zs, xu yu zu or xsu ysu zsu")
+    x = rows[:, [columns.index(n) for n in names]]
+    lo, hi = header["box_lo"], header["box_hi"]
+    if names[0].startswith("xs"):
+        x = lo + x * (hi - lo)
+    if names[0].endswith("u"):
+        wrap = header["periodic"]
+        x[:, wrap] = lo[wrap] + np.mod(x[:, wrap] - lo[wrap], (hi - lo)[wrap])
+    return x
+
+
+def _radii(rows: np.ndarray, columns: list[str], path) -> np.ndarray:
+    if "radius" in columns:
+        return rows[:, columns.index("radius")]
+    if "diameter" in columns:
+        return 0.5 * rows[:, columns.index("diameter")]
+    raise ValueError(f"{path}: columns ['radius'] missing (has {columns}); allowed: radius or diameter")
+
+
 def _ids(values: np.ndarray, path, what: str) -> np.ndarray:
     """Atom ids as int64: whole numbers >= 1 (LIGGGHTS numbers atoms from 1)."""
     ids = values.astype(np.int64)
@@ -156,7 +187,9 @@ def _ids(values: np.ndarray, path, what: str) -> np.ndarray:
 
 def read_particles(path, rotation=None) -> Particles:
     """Grains of a ``dump custom`` file with ``id x y z radius`` (and, if present, ``vx vy vz
-    omegax omegay omegaz``; zero otherwise).
+    omegax omegay omegaz``; zero otherwise). ``diameter`` may stand for ``radius``, and scaled or
+    unwrapped centres (``xs ys zs``, ``xu yu zu``, ``xsu ysu zsu``) for ``x y z``: they are put back in
+    the box.
 
     Rows are sorted by id. ``rotation`` (N, 3) [rad], ordered by id, defaults to zero.
 
@@ -201,7 +234,7 @@ def read_particles(path, rotation=None) -> Particles:
 
     rot = np.zeros((n, 3)) if rotation is None else np.asarray(rotation, dtype=float)
     try:
-        return Particles(ids=ids, x=get(["x", "y", "z"]), radius=get(["radius"])[:, 0],
+        return Particles(ids=ids, x=_centres(rows, columns, header, path), radius=_radii(rows, columns, path),
                          v=optional(["vx", "vy", "vz"]), omega=optional(["omegax", "omegay", "omegaz"]),
                          rotation=rot, box_lo=header["box_lo"], box_hi=header["box_hi"], periodic=header["periodic"])
     except ValueError as exc:
