@@ -159,6 +159,12 @@ def test_image_entry_point_runs_no_dem(image_run):
     for axis in range(3):
         assert k_cells[:, axis, axis].min() <= k_eff[axis] <= k_cells[:, axis, axis].max()
     assert (out / "lbm" / "velocity_cell0.vtk").is_file()
+    from dolfinx import io  # the image's FEM field for ParaView, in metres: 2 x 2 x 2 cells of 16 voxels
+    from mpi4py import MPI
+
+    with io.XDMFFile(MPI.COMM_SELF, str(out / "upscale" / "specimen.xdmf"), "r") as f:
+        corner = f.read_mesh(name="mesh").geometry.x.max(axis=0)
+    assert np.allclose(corner, 2 * 16 * 1e-5, rtol=1e-12)
     assert results["k_over_d50_squared"]["image"]["normal"] == pytest.approx(image["k_normal_darcy"] * DARCY / 8e-5**2)
 
 

@@ -12,8 +12,9 @@ a field is solved again with the floor raised :data:`FLOOR_RAISE` times, and eac
 that grows with it is flagged in ``floor_limited`` (the FEM and the means): no percolating path of
 cells carries it, so it is an upper bound of a zero permeability, not a measurement.
 
-Output (``DIR/upscale/``): ``upscale.json`` and, for the last snapshot, ``specimen.xdmf``
-(K in m^2 and, per load case as time steps 0, 1, 2, pressure in Pa and flux in m/s; ParaView).
+Output (``DIR/upscale/``): ``upscale.json`` and, for the last snapshot, ``specimen.xdmf`` of the
+specimen's or the image's field (K in m^2 and, per load case as time steps 0, 1, 2, pressure in Pa
+and flux in m/s; ParaView).
 """
 
 from __future__ import annotations
@@ -221,14 +222,15 @@ def _upscale(k_field, size, scene: Scene, comm, xdmf=None) -> tuple[dict, np.nda
             "seconds": seconds}, floored
 
 
-def _region(k_cells, porosities, d50, scene, comm, shape=None) -> dict:
+def _region(k_cells, porosities, d50, scene, comm, shape=None, size=1.0, xdmf=None) -> dict:
     from multiscale.upscale import arithmetic_mean, check_tensors, geometric_mean, harmonic_mean, kozeny_carman
 
     k_cells = np.asarray(k_cells)
     shape = shape or layer_shape(len(k_cells))
     field = k_cells.reshape(tuple(shape) + (3, 3))
-    fem, floored = _upscale(field, 1.0, scene, comm)
-    # the cell edge cancels in k_eff of a uniform-size block; 1 m keeps the mesh well scaled
+    # the cell edge cancels in k_eff of a uniform-size block: a layer of band or host cells (placed side by
+    # side, not where they lie) takes 1 m; an image's grid, written for ParaView, its own cells' edge
+    fem, floored = _upscale(field, size, scene, comm, xdmf=xdmf)
     porosity = float(np.mean(porosities))
     means = {"arithmetic": arithmetic_mean, "harmonic": harmonic_mean, "geometric": geometric_mean}
     out = {"fem": fem, "porosity": porosity, "kozeny_carman": None, "floor_limited": {"fem": fem["floor_limited"]}}
@@ -288,9 +290,11 @@ def upscale_stage(scene: Scene, out: Path, cells_dir: Path, lbm_dir: Path, comm)
             idx = region_indices(regions, region)
             if not idx:
                 continue
-            shape = tuple(meta["grid"]) if region == "image" else None
+            last = s == len(meta["snapshots"]) - 1
+            image = {"shape": tuple(meta["grid"]), "size": meta["cell_size"],
+                     "xdmf": str(out / "specimen.xdmf") if last else None} if region == "image" else {}
             row["regions"][region] = _region([k_sym[i] for i in idx], [lbm["cells"][i]["porosity"] for i in idx],
-                                             meta["d50"], scene, comm, shape)
+                                             meta["d50"], scene, comm, **image)
         last = s == len(meta["snapshots"]) - 1
         specimen = snapshot_field(meta, k_sym, regions, scene.seed)
         if specimen is not None:
