@@ -78,7 +78,7 @@ RAW_DTYPES = ("uint8", "uint16", "int16", "int32", "float32", "float64", "bool")
 #: and the image's cells (``multiscale/voxel/stage.py``); a DEM scene reads none. Another is refused.
 SOURCE_KEYS = {
     "dem": (),
-    "dump": ("particles", "contacts", "strains", "band_center", "band_thickness", "d50"),
+    "dump": ("particles", "contacts", "strains", "timesteps", "band_center", "band_thickness", "d50"),
     "image": ("path", "shape", "dtype", "byte_order", "threshold", "solid", "voxel_size", "cell_voxels", "max_cells",
               "grain_size"),
 }
@@ -220,7 +220,7 @@ class Source:
 
     ``kind = "dem"`` runs LIGGGHTS from ``[specimen]``, ``[material]`` and ``[loading]``.
     ``kind = "dump"`` reads LIGGGHTS dumps the user made: ``particles`` (one dump per
-    snapshot, with columns id, x, y, z, radius), optional ``contacts`` (``compute
+    snapshot, with columns id, x, y, z, radius; its last snapshot, or the one at ``timesteps``), optional ``contacts`` (``compute
     pair/gran/local`` dumps, needed for stress and the Cheeger constant), their shear
     ``strains``, and the band (``band_center``, ``band_thickness`` [m] along z).
     ``kind = "image"`` reads a 3-D image (``path``: .npy, .raw with ``shape``, ``dtype``
@@ -234,6 +234,7 @@ class Source:
     particles: tuple[str, ...] = ()
     contacts: tuple[str, ...] = ()
     strains: tuple[float, ...] = ()
+    timesteps: tuple[int, ...] = ()
     band_center: float | None = None
     band_thickness: float | None = None
     d50: float | None = None
@@ -651,6 +652,9 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "particles": _Key("str_list", None, "one LIGGGHTS particle dump per snapshot (id x y z radius ...)"),
         "contacts": _Key("str_list", None, "one compute pair/gran/local dump per snapshot, or none"),
         "strains": _Key("float_list", None, "the shear strain of each dump, e.g. [0.0, 0.12]"),
+        "timesteps": _Key("int_list", lambda v: None if all(t >= 0 for t in v) else "time steps >= 0",
+                          "the ITEM: TIMESTEP of each snapshot to read, one per particle dump (default: each file's "
+                          "last), e.g. [0, 13500] with particles = [\"dump.all\", \"dump.all\"]"),
         "band_center": _Key("float", None, "z of the band's mid-plane [m]"),
         "band_thickness": _Key("float", _positive, "band thickness [m]"),
         "d50": _Key("float", _between(1e-7, 10.0), "median grain diameter [m], from 1e-7 (clay) to 10 (boulders); "
@@ -911,6 +915,10 @@ def _check_dump_source(scene: Scene) -> None:
     if src.contacts and len(src.contacts) != len(src.particles):
         raise SceneError(f"source.contacts: {len(src.contacts)} files for {len(src.particles)} particle dumps. "
                          "Hint: one contact dump per particle dump, or none")
+    if src.timesteps and len(src.timesteps) != len(src.particles):
+        raise SceneError(f"source.timesteps = {list(src.timesteps)!r}: needs one time step per particle dump "
+                         f"({len(src.particles)}). Hint: name a file again to read another of its snapshots, e.g. "
+                         "particles = [\"dump.all\", \"dump.all\"] with timesteps = [0, 13500]")
     if len(src.strains) != len(src.particles):
         raise SceneError(f"source.strains = {list(src.strains)!r}: needs one shear strain per particle dump "
                          f"({len(src.particles)}). Hint: e.g. strains = [0.12]")

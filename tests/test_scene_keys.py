@@ -51,7 +51,7 @@ def candidates(base: scene.Scene, key: str) -> list:
     if kind == "float3":
         return [[value[0] * 1.1, value[1], value[2]]]
     if kind == "int_list":
-        return [[16, 16, 16]]
+        return [[16, 16, 16], [0, 0]]  # source.shape; source.timesteps of a two-dump scene
     if kind == "float_list":
         return [list(value[:-1]), [v * 0.9 for v in value]] if value else [[0.0, 0.1]]
     return [list(value[:-1]), list(reversed(value)), []] if value else []  # str_list

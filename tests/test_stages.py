@@ -90,6 +90,33 @@ def test_dump_entry_point_end_to_end(dump_run):
     assert "| porosity, first → last snapshot |" in (out / "report" / "report.md").read_text()
 
 
+def test_one_dump_file_of_many_snapshots_reads_the_named_time_steps(dump_run, tmp_path):
+    import gzip
+
+    _, out, _ = dump_run
+    data = ROOT / "scenes" / "data"
+    for kind in ("particles", "contacts"):  # what dump custom and dump local write without * in the name
+        with gzip.open(tmp_path / f"all_{kind}.dump.gz", "wt") as f:
+            for strain in (0, 12):
+                f.write(gzip.open(data / f"sheared_{strain}_{kind}.dump.gz", "rt").read())
+    text = (ROOT / "scenes" / "from_dump.toml").read_text()
+    for kind in ("particles", "contacts"):
+        text = text.replace(f'["data/sheared_0_{kind}.dump.gz", "data/sheared_12_{kind}.dump.gz"]',
+                            f'["all_{kind}.dump.gz", "all_{kind}.dump.gz"]')
+    (tmp_path / "one_file.toml").write_text(text.replace("strains = [0.0, 0.12]",
+                                                         "strains = [0.0, 0.12]\ntimesteps = [13500, 34500]"))
+    pipeline.run(scene.load(tmp_path / "one_file.toml"), tmp_path / "run", stages=["dem"])
+    for strain in ("0", "12"):
+        for name in ("particles.npz", "contacts.npz"):
+            a, b = np.load(out / "dem" / f"snap_{strain}" / name), np.load(tmp_path / "run" / "dem" / f"snap_{strain}" / name)
+            assert set(a) == set(b) and all(np.array_equal(a[k], b[k]) for k in a), (strain, name)
+    (tmp_path / "bad.toml").write_text(text.replace("strains = [0.0, 0.12]",
+                                                    "strains = [0.0, 0.12]\ntimesteps = [13500, 30000]"))
+    with pytest.raises(scene.InputDataError, match=r"no snapshot at time step 30000; the file holds 2 \(time steps "
+                                                   r"13500, 34500\)"):
+        pipeline.run(scene.load(tmp_path / "bad.toml"), tmp_path / "bad", stages=["dem"])
+
+
 def test_dump_rerun_reuses_every_stage(dump_run):
     sc, out, _ = dump_run
     again = pipeline.run(sc, out)

@@ -21,17 +21,38 @@ __all__ = ["read_dump", "read_particles", "read_contacts", "CPGL_WIDTHS", "CPGL_
            "POSITION_COLUMNS"]
 
 
-def _lines(path: Path) -> list[str]:
-    """The text lines of a plain or gzip-compressed dump, or a ValueError naming the file."""
+def _open_text(path: Path):
+    """The dump as a text stream (plain, or gzip for a ``.gz`` name), or a ValueError naming the file."""
     if path.is_dir():
         raise ValueError(f"{path}: is a directory, expected a LIGGGHTS dump file")
     if not path.is_file():
         raise FileNotFoundError(f"LIGGGHTS dump '{path}' not found")
+    if path.suffix == ".gz":
+        return gzip.open(path, "rt", encoding="utf-8")
+    return open(path, encoding="utf-8")
+
+
+def _snapshot(path: Path, timestep: int | None) -> tuple[int, list[str], list[int]]:
+    """The lines of the last snapshot (or the one at ``timestep``), its first line's number, and the
+    time steps the file holds, read in one pass that keeps one snapshot in memory (a dump of many
+    snapshots, as ``dump custom`` writes without ``*`` in its name, may be larger than memory)."""
+    steps, block, first, found, number = [], None, 0, None, -1
     try:
-        if path.suffix == ".gz":
-            with gzip.open(path, "rt", encoding="utf-8") as f:
-                return f.read().splitlines()
-        return path.read_text(encoding="utf-8").splitlines()
+        with _open_text(path) as f:
+            for number, line in enumerate(f):
+                line = line.rstrip("\n")
+                if line.startswith("ITEM: TIMESTEP"):
+                    if found is not None:
+                        break  # the block asked for is complete
+                    block, first = [line], number
+                    continue
+                if block is None:
+                    continue
+                block.append(line)
+                if len(block) == 2:  # the time step's line
+                    steps.append(block[1].split()[0] if block[1].split() else block[1])
+                    if timestep is not None and steps[-1] == str(timestep):
+                        found = (first, block)
     except EOFError:
         raise ValueError(f"{path}: the gzip file is truncated (it ends before its compressed stream does); "
                          "was it still being written or copied?") from None
@@ -43,6 +64,15 @@ def _lines(path: Path) -> list[str]:
     except UnicodeDecodeError as exc:
         raise ValueError(f"{path}: not a text dump (byte {exc.start} is not UTF-8 text); LIGGGHTS binary "
                          "dumps are not read") from None
+    if block is None:
+        raise ValueError(f"{path}: not a LIGGGHTS dump (no 'ITEM: TIMESTEP' line"
+                         f"{'; the file is empty' if number < 0 else ''})")
+    if timestep is not None and found is None:
+        shown = ", ".join(steps if len(steps) <= 6 else steps[:3] + ["..."] + steps[-3:])
+        raise ValueError(f"{path}: no snapshot at time step {timestep}; the file holds {len(steps)} (time steps "
+                         f"{shown}). Hint: source.timesteps names the ITEM: TIMESTEP values")
+    first, block = found if found is not None else (first, block)
+    return first, block, steps
 
 
 def _integer(path: Path, block: list[str], i: int, what: str) -> int:
@@ -87,12 +117,15 @@ def _rows(path: Path, block: list[str], i: int, count: int, columns: list[str], 
     return rows
 
 
-def read_dump(path) -> tuple[dict, np.ndarray, list[str]]:
-    """The last snapshot of a LAMMPS/LIGGGHTS text dump (plain, or gzip-compressed ``.gz``).
+def read_dump(path, timestep: int | None = None) -> tuple[dict, np.ndarray, list[str]]:
+    """One snapshot of a LAMMPS/LIGGGHTS text dump (plain, or gzip-compressed ``.gz``): the last, or
+    the one at ``timestep``.
 
     Parameters
     ----------
     path : str or Path
+    timestep : int, optional
+        The ``ITEM: TIMESTEP`` value of the snapshot to read (default: the file's last snapshot).
 
     Returns
     -------
@@ -108,15 +141,11 @@ def read_dump(path) -> tuple[dict, np.ndarray, list[str]]:
     FileNotFoundError
         No such file.
     ValueError
-        Anything else (see the module doc), the message starting with the path.
+        Anything else (see the module doc), the message starting with the path; no snapshot at
+        ``timestep`` (with the steps the file holds).
     """
     path = Path(path)
-    lines = _lines(path)
-    starts = [i for i, line in enumerate(lines) if line.startswith("ITEM: TIMESTEP")]
-    if not starts:
-        raise ValueError(f"{path}: not a LIGGGHTS dump (no 'ITEM: TIMESTEP' line"
-                         f"{'; the file is empty' if not lines else ''})")
-    block = lines[starts[-1]:]
+    first_line, block, _ = _snapshot(path, timestep)
     header: dict = {"timestep": _integer(path, block, 1, "time step")}
     i, count = 2, None
     while i < len(block):
@@ -131,7 +160,7 @@ def read_dump(path) -> tuple[dict, np.ndarray, list[str]]:
             if count is None:
                 raise ValueError(f"{path}: no 'ITEM: NUMBER OF ATOMS/ENTRIES' line before {item.split(':')[1]!r}")
             columns = item.split()[2:]
-            return header, _rows(path, block, i, count, columns, starts[-1]), columns
+            return header, _rows(path, block, i, count, columns, first_line), columns
         else:
             i += 1
     raise ValueError(f"{path}: no 'ITEM: ATOMS' or 'ITEM: ENTRIES' section in the last snapshot")
@@ -185,7 +214,7 @@ def _ids(values: np.ndarray, path, what: str) -> np.ndarray:
     return ids
 
 
-def read_particles(path, rotation=None) -> Particles:
+def read_particles(path, rotation=None, timestep: int | None = None) -> Particles:
     """Grains of a ``dump custom`` file with ``id x y z radius`` (and, if present, ``vx vy vz
     omegax omegay omegaz``; zero otherwise). ``diameter`` may stand for ``radius``, and scaled or
     unwrapped centres (``xs ys zs``, ``xu yu zu``, ``xsu ysu zsu``) for ``x y z``: they are put back in
@@ -196,9 +225,11 @@ def read_particles(path, rotation=None) -> Particles:
     Parameters
     ----------
     path : str or Path
-        The dump (plain text, or gzip-compressed ``.gz``); its last snapshot is read.
+        The dump (plain text, or gzip-compressed ``.gz``).
     rotation : array_like (N, 3), optional
         Accumulated rotation vectors [rad] of the grains, ordered by id (default: zero).
+    timestep : int, optional
+        The snapshot to read, by its ``ITEM: TIMESTEP`` (default: the last).
 
     Returns
     -------
@@ -213,9 +244,9 @@ def read_particles(path, rotation=None) -> Particles:
     ValueError
         See :func:`read_dump`; also no box, no grains, ids repeated or below 1, NaN, radii <= 0.
     """
-    header, rows, columns = read_dump(path)
+    header, rows, columns = read_dump(path, timestep)
     if "box_lo" not in header:
-        raise ValueError(f"{path}: no 'ITEM: BOX BOUNDS' section in the last snapshot; a particle dump needs the "
+        raise ValueError(f"{path}: no 'ITEM: BOX BOUNDS' section in the snapshot; a particle dump needs the "
                          "box (dump custom writes it)")
     if len(rows) == 0:
         raise ValueError(f"{path}: holds no grains ('ITEM: NUMBER OF ATOMS' is 0)")
@@ -333,7 +364,7 @@ def _contact_layout(path, rows: np.ndarray, columns: list[str], particles: Parti
                      + "; ".join(errors) + short)
 
 
-def read_contacts(path, particles: Particles) -> Contacts:
+def read_contacts(path, particles: Particles, timestep: int | None = None) -> Contacts:
     """Contacts of a ``dump local`` of ``compute pair/gran/local``.
 
     The values are found where LIGGGHTS writes them (:data:`CPGL_WIDTHS`): pos (x1 y1 z1 x2 y2 z2),
@@ -347,9 +378,11 @@ def read_contacts(path, particles: Particles) -> Contacts:
     Parameters
     ----------
     path : str or Path
-        The ``dump local`` file (plain text, or gzip-compressed ``.gz``); its last snapshot is read.
+        The ``dump local`` file (plain text, or gzip-compressed ``.gz``).
     particles : Particles
         The grains of the same snapshot (from :func:`read_particles`), whose ids the contacts name.
+    timestep : int, optional
+        The snapshot to read, by its ``ITEM: TIMESTEP`` (default: the last).
 
     Returns
     -------
@@ -366,7 +399,7 @@ def read_contacts(path, particles: Particles) -> Contacts:
         See :func:`read_dump`; also no columns of ids and forces, no contacts, ids of absent grains
         (in every layout tried), positions that are not the grains'.
     """
-    _, rows, columns = read_dump(path)
+    _, rows, columns = read_dump(path, timestep)
     if len(rows) == 0:
         raise ValueError(f"{path}: holds no contacts ('ITEM: NUMBER OF ENTRIES' is 0), so no stress can be "
                          "computed; leave source.contacts out instead")

@@ -430,9 +430,10 @@ def import_dumps(scene: Scene, out: Path) -> dict:
     src = scene.source
     stresses, d50s = [], []
     for k, (strain, name) in enumerate(zip(src.strains, src.particles)):
-        particles = _read_source(f"source.particles[{k}]", name, read_particles, scene)
+        step = src.timesteps[k] if src.timesteps else None
+        particles = _read_source(f"source.particles[{k}]", name, lambda p: read_particles(p, timestep=step), scene)
         contacts = None if not src.contacts else _read_source(f"source.contacts[{k}]", src.contacts[k],
-                                                               lambda p: read_contacts(p, particles), scene)
+                                                               lambda p: read_contacts(p, particles, step), scene)
         check_dump_band(scene, float(particles.x[:, 2].min()), float(particles.x[:, 2].max()), name)
         d50 = src.d50 if src.d50 is not None else mass_median_diameter(particles)
         d50s.append(d50)
