@@ -968,6 +968,12 @@ def _check_image_source(scene: Scene) -> None:
                          f"{', '.join(IMAGE_SUFFIXES)} or a folder of .tif slices. Hint: convert it to .npy")
     else:
         _check_files(scene, "path", (src.path,))
+    raw_only = [(k, v) for k, v in (("shape", src.shape), ("dtype", src.dtype), ("byte_order", src.byte_order))
+                if suffix != ".raw" and v != getattr(Source, k)]
+    if raw_only:  # they would be ignored without a word: the file names its own layout and type
+        key, value = raw_only[0]
+        raise SceneError(f"source.{key} = {list(value) if key == 'shape' else value!r}: only a .raw image reads it; "
+                         f"source.path = {src.path!r} holds its own shape and element type. Hint: remove the key")
     if suffix == ".raw" and not src.shape:
         raise SceneError(f"source.shape is missing: a .raw file ({src.path}) needs its voxel counts. "
                          "Hint: shape = [nx, ny, nz] and dtype = \"uint8\"")

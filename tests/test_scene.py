@@ -325,6 +325,14 @@ def test_image_scene_needs_voxel_size_and_raw_shape(tmp_path):
     assert scene.load(write(tmp_path, IMAGE)).source.cell_voxels == 32
 
 
+@pytest.mark.parametrize("key, value", [("dtype", '"uint16"'), ("byte_order", '"big"'), ("shape", "[4, 4, 4]")])
+def test_raw_keys_are_refused_for_an_image_file_that_names_its_own_type(tmp_path, key, value):
+    (tmp_path / "rock.npy").write_text("x")
+    with pytest.raises(SceneError, match=rf"source.{key} = .*: only a .raw image reads it; source.path = 'rock.npy' "
+                                         "holds its own shape and element type. Hint: remove the key"):
+        scene.load(write(tmp_path, IMAGE + f"{key} = {value}\n"))
+
+
 def test_a_folder_of_slices_stamps_each_slice(tmp_path):
     folder = tmp_path / "ct"
     folder.mkdir()

@@ -6,6 +6,7 @@ import copy
 import json
 import sys
 import textwrap
+from pathlib import Path
 
 import pytest
 
@@ -51,7 +52,9 @@ def candidates(base: scene.Scene, key: str) -> list:
     if kind == "float3":
         return [[value[0] * 1.1, value[1], value[2]]]
     if kind == "int_list":
-        return [[16, 16, 16], [0, 0]]  # source.shape; source.timesteps of a two-dump scene
+        # source.shape (the same byte count when a .raw file is given); source.timesteps of a two-dump scene
+        same_size = [[value[0] * 2, value[1], value[2] // 2]] if len(value) == 3 and value[2] % 2 == 0 else []
+        return same_size + [[16, 16, 16], [0, 0]]
     if kind == "float_list":
         return [list(value[:-1]), [v * 0.9 for v in value]] if value else [[0.0, 0.1]]
     return [list(value[:-1]), list(reversed(value)), []] if value else []  # str_list
@@ -121,10 +124,22 @@ def adopt(out, sc: scene.Scene, records: dict) -> None:
         "stages": records}))
 
 
+def raw_image_scene(folder) -> Path:
+    """rock_image with its image as a .raw file, the one kind of image that reads shape, dtype and byte_order."""
+    from multiscale.voxel.image import read_image
+
+    read_image(ROOT / "scenes" / "data" / "rock.tif").tofile(folder / "rock.raw")
+    text = (ROOT / "scenes" / "rock_image.toml").read_text().replace(
+        'path = "data/rock.tif"', f'path = "{folder / "rock.raw"}"\nshape = [64, 64, 64]')
+    (folder / "rock_raw.toml").write_text(text)
+    return folder / "rock_raw.toml"
+
+
 def test_a_changed_key_reruns_exactly_its_stages_and_their_downstream(tmp_path):
     covered, checked = set(), []
-    for name in SCENES:
-        base = scene.load(ROOT / "scenes" / f"{name}.toml")
+    paths = {name: ROOT / "scenes" / f"{name}.toml" for name in SCENES} | {"rock_raw": raw_image_scene(tmp_path)}
+    for name, path in paths.items():
+        base = scene.load(path)
         out = tmp_path / name
         records = fake_finished_run(base, out)
         adopt(out, base, records)
