@@ -123,7 +123,8 @@ def lookup_hint(exc: OSError, otherwise: str) -> str:
 
 def _natural_key(path: Path) -> list:
     # digits compare as numbers, so that slice_2 comes before slice_10 (unpadded numbering)
-    return [(0, int(part), part) if part.isdigit() else (1, 0, part) for part in re.split(r"(\d+)", path.name)]
+    # re.split with a group puts the runs of digits at the odd places
+    return [(0, int(part), part) if k % 2 else (1, 0, part) for k, part in enumerate(re.split(r"(\d+)", path.name))]
 
 
 def image_slices(folder: str | Path) -> list[Path]:

@@ -308,7 +308,7 @@ CASES = [
     Case("image-is-a-directory", lambda t: (t / "rock.npy").mkdir() or image_scene(t),
          ("source.path: 'rock.npy' is a directory", "Hint")),
     Case("image-bad-tiff", lambda t: image_scene(t, b"not a TIFF at all", name="rock.tif"),
-         ("source.path = 'rock.tif'", "not a readable TIFF stack", "Hint")),
+         ("source.path = 'rock.tif'", "not a readable TIFF image", "Hint")),
     Case("image-slices-differ", lambda t: slice_folder(t, [GREY[:, :, k].T for k in range(15)] + [GREY[:8, :, 0].T]),
          ("source.path = 'ct'", "ct/z15.tif: a slice of [16, 8] uint8, but z0.tif is of [16, 16] uint8", "Hint")),
     Case("image-tiff-colour", lambda t: tifffile.imwrite(t / "rock.tif", np.zeros((16, 16, 16, 3), np.uint8),

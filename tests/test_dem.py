@@ -125,9 +125,14 @@ def test_contact_dumps_of_any_keyword_set_and_column_order_read_the_same_contact
             assert np.allclose(getattr(got, key), getattr(reference, key), rtol=1e-8, atol=0), (name, key)
     # positions of another step (the packing before shear) with the same grains' ids: refused, not averaged
     before = read_particles(data / "sheared_0_particles.dump.gz")
-    with pytest.raises(ValueError, match=r"grain positions of \d+ of 3369 contacts \(columns 1-6\) differ from the "
-                                         r"particle dump's .* other time steps or runs"):
+    with pytest.raises(ValueError, match=r"grain positions of \d+ of 3369 contacts \(columns 1-6, read as 'pos id "
+                                         r"force'\) differ from the particle dump's .* other time steps or runs"):
         read_contacts(data / "sheared_12_contacts.dump.gz", before)
+    # 'vel id force' has the ids and forces where 'pos id force' has them: told apart by the grains' velocities
+    velocities = np.hstack([particles.v[reference.i], particles.v[reference.j], pif[:, 6:12]])
+    _local_dump(tmp_path / "vif.dump", velocities, [f"c_v[{k}]" for k in range(1, 13)])
+    got = read_contacts(tmp_path / "vif.dump", particles)
+    assert np.array_equal(got.j, reference.j) and np.array_equal(got.force, reference.force)
     # velocities where the ids of 'pos id force' would be, 18 columns: read as 'pos vel id force'
     _local_dump(tmp_path / "pvif.dump", full[:, :18], [f"c_x[{k}]" for k in range(1, 19)])
     assert np.array_equal(read_contacts(tmp_path / "pvif.dump", particles).j, reference.j)
@@ -159,6 +164,21 @@ def test_particle_dumps_with_diameters_scaled_or_unwrapped_centres_read_the_same
         got = read_particles(tmp_path / "p.dump")
         assert np.allclose(got.x, reference.x, rtol=0, atol=1e-12 * size.max()), names
         assert np.allclose(got.radius, reference.radius, rtol=1e-15, atol=0), names
+
+
+def test_a_dump_of_many_snapshots_reads_the_last_or_the_named_one_and_a_repeated_step_at_its_last(tmp_path):
+    from multiscale.dem.io import read_dump
+
+    def snapshot(step, x):
+        return (f"ITEM: TIMESTEP\n{step}\nITEM: NUMBER OF ATOMS\n1\nITEM: BOX BOUNDS pp pp ff\n0 1\n0 1\n0 1\n"
+                f"ITEM: ATOMS id x y z radius\n1 {x} 0.5 0.5 0.1\n")
+
+    # a run restarted at step 100 appends to the same file: step 100 twice, the later one the restart's
+    (tmp_path / "all.dump").write_text(snapshot(0, 0.1) + snapshot(100, 0.2) + snapshot(100, 0.3) + snapshot(200, 0.4))
+    x = {step: read_dump(tmp_path / "all.dump", step)[1][0, 1] for step in (0, 100, 200, None)}
+    assert x == {0: 0.1, 100: 0.3, 200: 0.4, None: 0.4}
+    with pytest.raises(ValueError, match=r"no snapshot at time step 50; the file holds 4 \(time steps 0, 100, 100, 200\)"):
+        read_dump(tmp_path / "all.dump", 50)
 
 
 def test_missing_liggghts_binary(tmp_path):

@@ -181,9 +181,12 @@ def test_colour_single_page_hyperstack_and_broken_tiffs_are_refused_in_one_line(
     tifffile.imwrite(tmp_path / "rgb.tif", np.zeros((3, 4, 5, 3), np.uint8), photometric="rgb")
     tifffile.imwrite(tmp_path / "one.tif", grey[:, :, 0].T)
     tifffile.imwrite(tmp_path / "tz.tif", np.zeros((2, 3, 4, 5), np.uint8), imagej=True, metadata={"axes": "TZYX"})
+    for axes in ("CYX", "TYX"):  # three channels or time points of one slice are no stack of slices
+        tifffile.imwrite(tmp_path / f"{axes}.tif", np.zeros((3, 4, 5), np.uint8), imagej=True, metadata={"axes": axes})
     (tmp_path / "junk.tif").write_bytes(b"II*\x00" + b"\xff" * 40)
     expected = {"rgb": r"colour pages \(3 samples per voxel", "one": r"one page \(a 2-D image of 6 rows and 5 columns\)",
-                "tz": r"a 4-D image \(axes TZYX, shape \[2, 3, 4, 5\]\)", "junk": "not a readable TIFF stack"}
+                "tz": r"a 4-D image \(axes TZYX, shape \[2, 3, 4, 5\]\)", "junk": "not a readable TIFF image",
+                "CYX": r"a 3-D image \(axes CYX", "TYX": r"a 3-D image \(axes TYX"}
     for name, fragment in expected.items():
         with pytest.raises(ValueError, match=fragment) as info:
             read_image(tmp_path / f"{name}.tif")

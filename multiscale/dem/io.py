@@ -32,18 +32,17 @@ def _open_text(path: Path):
     return open(path, encoding="utf-8")
 
 
-def _snapshot(path: Path, timestep: int | None) -> tuple[int, list[str], list[int]]:
-    """The lines of the last snapshot (or the one at ``timestep``), its first line's number, and the
-    time steps the file holds, read in one pass that keeps one snapshot in memory (a dump of many
-    snapshots, as ``dump custom`` writes without ``*`` in its name, may be larger than memory)."""
+def _snapshot(path: Path, timestep: int | None) -> tuple[int, list[str], list[str]]:
+    """The lines of the last snapshot (or the last one at ``timestep``: a run restarted into the same
+    file repeats steps), its first line's number, and the time steps the file holds, read in one
+    pass that keeps at most two snapshots in memory (a dump of many snapshots, as ``dump custom``
+    writes without ``*`` in its name, may be larger than memory)."""
     steps, block, first, found, number = [], None, 0, None, -1
     try:
         with _open_text(path) as f:
             for number, line in enumerate(f):
                 line = line.rstrip("\n")
                 if line.startswith("ITEM: TIMESTEP"):
-                    if found is not None:
-                        break  # the block asked for is complete
                     block, first = [line], number
                     continue
                 if block is None:
@@ -163,7 +162,7 @@ def read_dump(path, timestep: int | None = None) -> tuple[dict, np.ndarray, list
             return header, _rows(path, block, i, count, columns, first_line), columns
         else:
             i += 1
-    raise ValueError(f"{path}: no 'ITEM: ATOMS' or 'ITEM: ENTRIES' section in the last snapshot")
+    raise ValueError(f"{path}: no 'ITEM: ATOMS' or 'ITEM: ENTRIES' section in the snapshot read")
 
 
 def _column(rows: np.ndarray, columns: list[str], names: list[str], path) -> np.ndarray:
@@ -246,7 +245,7 @@ def read_particles(path, rotation=None, timestep: int | None = None) -> Particle
     """
     header, rows, columns = read_dump(path, timestep)
     if "box_lo" not in header:
-        raise ValueError(f"{path}: no 'ITEM: BOX BOUNDS' section in the snapshot; a particle dump needs the "
+        raise ValueError(f"{path}: no 'ITEM: BOX BOUNDS' section in the snapshot read; a particle dump needs the "
                          "box (dump custom writes it)")
     if len(rows) == 0:
         raise ValueError(f"{path}: holds no grains ('ITEM: NUMBER OF ATOMS' is 0)")
@@ -316,7 +315,7 @@ def _contact_grains(path, rows: np.ndarray, where: dict, particles: Particles) -
     flags = rows[:, where["flag"]]
     if not np.all((flags == 0) | (flags == 1)):
         raise ValueError(f"{path}: column {where['flag'] + 1}, the periodic flag of '{where['name']}', holds "
-                         f"{flags[(flags != 0) & (flags != 1)][0]!r}; allowed: 0 or 1")
+                         f"{float(flags[(flags != 0) & (flags != 1)][0])!r}; allowed: 0 or 1")
     order = np.argsort(particles.ids)
     sorted_ids = particles.ids[order]
     pos = np.minimum(np.searchsorted(sorted_ids, ids), len(sorted_ids) - 1)
@@ -327,20 +326,35 @@ def _contact_grains(path, rows: np.ndarray, where: dict, particles: Particles) -
     return order[pos[:, 0]], order[pos[:, 1]]
 
 
-def _check_positions(path, rows: np.ndarray, cols: list, i, j, particles: Particles) -> None:
-    """Refuse contact positions that are not the grains' (another time step's or run's particle dump)."""
+def _largest_offset(rows: np.ndarray, cols: list, i, j, values: np.ndarray, period=None) -> np.ndarray:
+    """Per contact, the largest difference of the six columns ``cols`` from ``values`` of grains i and j
+    (with ``period``, the minimum image across the periodic faces: x = lo and x = hi are one place)."""
+    off = np.concatenate([rows[:, cols[:3]] - values[i], rows[:, cols[3:]] - values[j]], axis=1)
+    if period is not None:
+        length, wrap = np.tile(period[0], 2), np.tile(period[1], 2)
+        off[:, wrap] -= np.rint(off[:, wrap] / length[wrap]) * length[wrap]
+    return np.abs(off).max(axis=1)
+
+
+def _check_positions(path, rows: np.ndarray, where: dict, i, j, particles: Particles) -> dict:
+    """``where`` as read, or as 'vel id force' where its columns 1-6 hold the grains' velocities (the
+    same places as 'pos id force''s positions); refuse positions that are not the grains' (another
+    time step's or run's particle dump)."""
+    cols = where["pos"]
     scale = float(np.max(np.abs(np.concatenate([particles.box_lo, particles.box_hi]))))
     tol = POSITION_TOLERANCE * max(scale, float(np.max(particles.period)))
-    off = np.concatenate([rows[:, cols[:3]] - particles.x[i], rows[:, cols[3:]] - particles.x[j]], axis=1)
-    period = np.tile(particles.period, 2)
-    wrap = np.tile(particles.periodic, 2)
-    off[:, wrap] -= np.rint(off[:, wrap] / period[wrap]) * period[wrap]  # x = lo and x = hi are one place
-    bad = np.abs(off).max(axis=1) > tol
-    if bad.any():
-        raise ValueError(f"{path}: the grain positions of {int(bad.sum())} of {len(rows)} contacts (columns "
-                         f"{cols[0] + 1}-{cols[-1] + 1}) differ from the particle dump's by up to "
-                         f"{float(np.abs(off).max()):.3g} m (allowed {tol:.2g}): the dumps are of other time steps or "
-                         "runs. Hint: dump the particles and the contacts at the same step")
+    off = _largest_offset(rows, cols, i, j, particles.x, (particles.period, particles.periodic))
+    if not np.any(off > tol):
+        return where
+    speed = float(np.abs(particles.v).max())
+    if where["name"] == "pos id force" and speed > 0 and \
+            _largest_offset(rows, cols, i, j, particles.v).max() <= POSITION_TOLERANCE * speed:
+        return {**where, "pos": None, "name": "vel id force"}
+    raise ValueError(f"{path}: the grain positions of {int(np.count_nonzero(off > tol))} of {len(rows)} contacts "
+                     f"(columns {cols[0] + 1}-{cols[-1] + 1}, read as '{where['name']}') differ from the particle "
+                     f"dump's by up to {float(off.max()):.3g} m (allowed {tol:.2g}): the dumps are of other time steps "
+                     "or runs (or, with 12 columns, of 'vel id force', whose velocities sit there: dump vx vy vz with "
+                     "the grains to tell). Hint: dump the particles and the contacts at the same step")
 
 
 def _contact_layout(path, rows: np.ndarray, columns: list[str], particles: Particles) -> tuple:
@@ -410,9 +424,9 @@ def read_contacts(path, particles: Particles, timestep: int | None = None) -> Co
         if particles.periodic[d]:
             branch[:, d] -= np.rint(branch[:, d] / period[d]) * period[d]
     crossed = np.zeros(len(rows), dtype=bool)
+    where = _check_positions(path, rows, where, i, j, particles) if where["pos"] is not None else where
     if where["pos"] is not None:
         pos = where["pos"]
-        _check_positions(path, rows, pos, i, j, particles)
         crossed = np.any(np.abs(rows[:, pos[3:]] - rows[:, pos[:3]] - branch) > 1e-9 + 1e-6 * period, axis=1)
     return Contacts(i=i, j=j, force=rows[:, where["force"]], branch=branch,
                     periodic=(rows[:, where["flag"]] != 0) | crossed)

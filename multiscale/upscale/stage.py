@@ -195,17 +195,28 @@ def floor_limited(value, raised) -> list[bool]:
     return [bool(b_i - a_i > FLOOR_LIMITED_SHARE * (FLOOR_RAISE - 1) * a_i) for a_i, b_i in zip(a, b)]
 
 
-def _upscale(k_field, size, scene: Scene, comm, xdmf=None) -> tuple[dict, np.ndarray]:
-    """FEM upscaling of a field (floored); its JSON record and the floored tensors. A field with
-    floored cells is solved again with the floor raised, to tell which values the floor sets."""
+def _raised_floor(k_field) -> np.ndarray:
+    """The field as :func:`check_tensors` floors it at :data:`FLOOR`, but with the floored eigenvalues
+    :data:`FLOOR_RAISE` times higher: a cell's real small eigenvalues (above the floor) stay as they are."""
+    k = np.asarray(k_field, dtype=float)
+    values, vectors = np.linalg.eigh(k.reshape(-1, 3, 3))
+    top = values.max()
+    values = np.where(values < FLOOR * top, FLOOR_RAISE * FLOOR * top, values)
+    return np.einsum("cij,cj,ckj->cik", vectors, values, vectors).reshape(k.shape)
+
+
+def _upscale(k_field, size, scene: Scene, comm, xdmf=None) -> tuple[dict, np.ndarray, np.ndarray | None]:
+    """FEM upscaling of a field: its JSON record, the floored tensors and, where cells were floored,
+    the field with a raised floor (solved again, to tell which values the floor sets; else None)."""
     from multiscale.upscale import check_tensors, effective_permeability
 
     values = np.linalg.eigvalsh(check_tensors(k_field, positive=False).reshape(-1, 3, 3))
     if values.max() <= 0:  # no cell percolates: k = 0 exactly, nothing to solve (a floor needs a largest k)
-        log.info("upscale: no cell of a %s field percolates: k_eff = 0", "x".join(map(str, np.shape(k_field)[:3])))
+        log.info("upscale: no cell of a %s field percolates: k_eff = 0 (no specimen.xdmf)",
+                 "x".join(map(str, np.shape(k_field)[:3])))
         return {"k_eff": np.zeros((3, 3)).tolist(), "cells": list(np.shape(k_field)[:3]),
                 "cell_size": np.asarray(size).tolist(), "floored_cells": len(values), "floor_limited": [False] * 3,
-                "solver": None, "dofs": 0, "seconds": 0.0}, np.zeros(np.shape(k_field))
+                "solver": None, "dofs": 0, "seconds": 0.0}, np.zeros(np.shape(k_field)), None
     floored = check_tensors(k_field, FLOOR)
     n_floored = int(np.count_nonzero(values.min(axis=1) < FLOOR * values.max()))
     solver = choose_solver(int(np.prod(floored.shape[:3])), scene.analysis.fem_refine)
@@ -213,33 +224,33 @@ def _upscale(k_field, size, scene: Scene, comm, xdmf=None) -> tuple[dict, np.nda
         k, size, bc=scene.analysis.fem_bc, refine=scene.analysis.fem_refine, solver=solver, comm=comm, xdmf=out)
     result = solve(floored, xdmf)
     seconds = result.mesh_seconds + result.solve_seconds
-    limited = [False] * 3
+    limited, raised = [False] * 3, None
     if n_floored:
-        again = solve(check_tensors(k_field, FLOOR_RAISE * FLOOR))
+        raised = _raised_floor(k_field)
+        again = solve(raised)
         limited, seconds = floor_limited(result.k_eff, again.k_eff), seconds + again.mesh_seconds + again.solve_seconds
     return {"k_eff": result.k_eff.tolist(), "cells": list(floored.shape[:3]), "cell_size": np.asarray(size).tolist(),
             "floored_cells": n_floored, "floor_limited": limited, "solver": solver, "dofs": result.dofs,
-            "seconds": seconds}, floored
+            "seconds": seconds}, floored, raised
 
 
 def _region(k_cells, porosities, d50, scene, comm, shape=None, size=1.0, xdmf=None) -> dict:
-    from multiscale.upscale import arithmetic_mean, check_tensors, geometric_mean, harmonic_mean, kozeny_carman
+    from multiscale.upscale import arithmetic_mean, geometric_mean, harmonic_mean, kozeny_carman
 
     k_cells = np.asarray(k_cells)
     shape = shape or layer_shape(len(k_cells))
     field = k_cells.reshape(tuple(shape) + (3, 3))
     # the cell edge cancels in k_eff of a uniform-size block: a layer of band or host cells (placed side by
     # side, not where they lie) takes 1 m; an image's grid, written for ParaView, its own cells' edge
-    fem, floored = _upscale(field, size, scene, comm, xdmf=xdmf)
+    fem, floored, raised = _upscale(field, size, scene, comm, xdmf=xdmf)
     porosity = float(np.mean(porosities))
     means = {"arithmetic": arithmetic_mean, "harmonic": harmonic_mean, "geometric": geometric_mean}
     out = {"fem": fem, "porosity": porosity, "kozeny_carman": None, "floor_limited": {"fem": fem["floor_limited"]}}
     impermeable = fem["solver"] is None  # every cell k = 0: so are the means
-    raised = check_tensors(field, FLOOR_RAISE * FLOOR) if fem["floored_cells"] and not impermeable else floored
     for name, mean in means.items():
         value = np.zeros((3, 3)) if impermeable else mean(floored)
         out[name] = value.tolist()
-        out["floor_limited"][name] = floor_limited(value, mean(raised)) if raised is not floored else [False] * 3
+        out["floor_limited"][name] = floor_limited(value, mean(raised)) if raised is not None else [False] * 3
     if d50 is not None and 0 < porosity < 1:
         out["kozeny_carman"] = float(kozeny_carman(porosity, d50))
     return out
@@ -286,21 +297,20 @@ def upscale_stage(scene: Scene, out: Path, cells_dir: Path, lbm_dir: Path, comm)
         regions = cell_regions(snap["cells"])
         k_sym = [np.asarray(c["k_sym"]) for c in lbm["cells"]]
         row = {"strain": snap["strain"], "label": snap["label"], "regions": {}, "specimen": None}
+        last = s == len(meta["snapshots"]) - 1
         for region in REGIONS:
             idx = region_indices(regions, region)
             if not idx:
                 continue
-            last = s == len(meta["snapshots"]) - 1
             image = {"shape": tuple(meta["grid"]), "size": meta["cell_size"],
                      "xdmf": str(out / "specimen.xdmf") if last else None} if region == "image" else {}
             row["regions"][region] = _region([k_sym[i] for i in idx], [lbm["cells"][i]["porosity"] for i in idx],
                                              meta["d50"], scene, comm, **image)
-        last = s == len(meta["snapshots"]) - 1
         specimen = snapshot_field(meta, k_sym, regions, scene.seed)
         if specimen is not None:
             field, size, inside = specimen
             xdmf = str(out / "specimen.xdmf") if last else None
-            row["specimen"], _ = _upscale(field, size, scene, comm, xdmf=xdmf)
+            row["specimen"] = _upscale(field, size, scene, comm, xdmf=xdmf)[0]
             row["specimen"]["band_layers"] = [bool(b) for b in inside]
         elif "image" in row["regions"]:
             row["specimen"] = row["regions"]["image"]["fem"]
@@ -341,4 +351,4 @@ def run(ctx: StageContext) -> dict:
 
 STAGE = Stage(name="upscale", requires=("cells", "lbm"), keys=("analysis.fem_refine", "analysis.fem_bc"),
               upstream_keys=("specimen.seed",), function=run, collective=True,
-              version="0.2.0")
+              version="0.3.0")  # 0.3.0: floor_limited, k_eff = 0 without a percolating cell, an image's xdmf

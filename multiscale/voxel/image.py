@@ -35,8 +35,8 @@ def _read_raw(path: Path, shape, dtype: str, byte_order: str) -> np.ndarray:
 
 
 def _unreadable(path: Path, exc) -> ValueError:
-    return ValueError(f"{path}: not a readable TIFF stack ({exc}). Hint: save the slices as one multi-page "
-                      "TIFF, or the array as .npy")
+    return ValueError(f"{path}: not a readable TIFF image ({exc}). Hint: check that the file was written "
+                      "completely, or save the image as .npy")
 
 
 def _pillow_pages(path: Path, shape: tuple) -> np.ndarray:
@@ -106,7 +106,7 @@ def _parse_tiff(path: Path, notes: list) -> tuple:
                 raise ValueError(f"{path}: colour pages ({dict(kept)['S']} samples per voxel, axes {axes}); "
                                  "allowed: one grey value per voxel. Hint: convert it to grey, e.g. Fiji's Image > "
                                  "Type > 8-bit")
-            if len(kept) > 3 or [a for a, _ in kept[-2:]] != ["Y", "X"]:
+            if len(kept) > 3 or [a for a, _ in kept[-2:]] != ["Y", "X"] or (len(kept) == 3 and kept[0][0] not in "ZIQ"):
                 raise ValueError(f"{path}: a {len(kept)}-D image (axes {axes}, shape {list(shape)}); expected "
                                  "one stack of slices (z, rows, columns). Hint: save each channel or time point "
                                  "as a stack of its own")
@@ -274,12 +274,10 @@ def read_image(path, shape=None, dtype: str = "uint8", byte_order: str = "little
                          "Fiji's default raw data")
     readers = {".npy": _read_npy, ".raw": lambda p: _read_raw(p, shape, dtype, byte_order), ".tif": _read_tiff,
                ".tiff": _read_tiff}
-    if path.is_dir():
-        readers = {suffix: _read_slices}
-    elif suffix not in readers:
+    if not path.is_dir() and suffix not in readers:
         raise ValueError(f"{path}: unknown image type {suffix!r}; allowed: .npy, .raw, .tif, .tiff or a folder of "
                          ".tif slices. Hint: save it as .npy")
-    image = readers[suffix](path)
+    image = _read_slices(path) if path.is_dir() else readers[suffix](path)
     if image.ndim != 3:
         raise ValueError(f"{path}: a {image.ndim}-D array of shape {list(image.shape)}, expected a 3-D image. "
                          "Hint: stack the slices into one [x, y, z] array")
