@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from multiscale._console import progress
 from multiscale._paths import image_slices
 from multiscale.dem.data import brief
 
@@ -144,7 +145,7 @@ def _read_slices(folder: Path) -> np.ndarray:
         raise ValueError(f"{folder}: is a directory with no .tif or .tiff slices in it. Hint: name the image file "
                          "itself, or a folder of 2-D TIFF slices (one per z)")
     stack = None
-    for k, name in enumerate(files):
+    for k, name in enumerate(progress(files, "image slices")):  # thousands of slices take minutes
         page = _tiff_pages(name)
         if page.ndim != 2:
             raise ValueError(f"{name}: {page.shape[0]} pages; a folder of slices needs one 2-D page per file. "
