@@ -220,12 +220,13 @@ class Source:
 
     ``kind = "dem"`` runs LIGGGHTS from ``[specimen]``, ``[material]`` and ``[loading]``.
     ``kind = "dump"`` reads LIGGGHTS dumps the user made: ``particles`` (one dump per
-    snapshot, with columns id, x, y, z, radius; its last snapshot, or the one at ``timesteps``), optional ``contacts`` (``compute
-    pair/gran/local`` dumps, needed for stress and the Cheeger constant), their shear
-    ``strains``, and the band (``band_center``, ``band_thickness`` [m] along z).
+    snapshot, with columns id, x, y, z, radius; its last snapshot, or the one at
+    ``timesteps``), optional ``contacts`` (``compute pair/gran/local`` dumps, needed for
+    stress and the Cheeger constant), their shear ``strains``, and the band
+    (``band_center``, ``band_thickness`` [m] along z).
     ``kind = "image"`` reads a 3-D image (``path``: .npy, .raw with ``shape``, ``dtype``
-    and ``byte_order``, a TIFF stack, or a folder of 2-D TIFF slices), calls voxels with value above ``threshold`` solid
-    (``solid = "above"``, or ``"below"``), and tiles it into cubic cells of
+    and ``byte_order``, a TIFF stack, or a folder of 2-D TIFF slices), calls voxels with
+    value above ``threshold`` solid (``solid = "above"``, or ``"below"``), and tiles it into cubic cells of
     ``cell_voxels`` voxels of ``voxel_size`` [m]. Relative paths are relative to the
     scene file.
     """

@@ -117,7 +117,8 @@ def test_contact_dumps_of_any_keyword_set_and_column_order_read_the_same_contact
     variants = {"default": (full, [f"c_cpgl[{k}]" for k in range(1, 26)]),
                 "unnamed": (full, [f"v{k}" for k in range(25)]),  # no c_ names: the values in order
                 "ids-and-force-reordered": (pif[:, [9, 10, 11, 6, 7, 8]], [f"c_c[{k}]" for k in (10, 11, 12, 7, 8, 9)]),
-                "index-first": (np.hstack([np.arange(m)[:, None], pif]), ["index"] + [f"c_p[{k}]" for k in range(1, 13)])}
+                "index-first": (np.hstack([np.arange(m)[:, None], pif]),
+                                ["index"] + [f"c_p[{k}]" for k in range(1, 13)])}
     for name, (rows, names) in variants.items():
         _local_dump(tmp_path / f"{name}.dump", rows, names)
         got = read_contacts(tmp_path / f"{name}.dump", particles)
@@ -177,7 +178,8 @@ def test_a_dump_of_many_snapshots_reads_the_last_or_the_named_one_and_a_repeated
     (tmp_path / "all.dump").write_text(snapshot(0, 0.1) + snapshot(100, 0.2) + snapshot(100, 0.3) + snapshot(200, 0.4))
     x = {step: read_dump(tmp_path / "all.dump", step)[1][0, 1] for step in (0, 100, 200, None)}
     assert x == {0: 0.1, 100: 0.3, 200: 0.4, None: 0.4}
-    with pytest.raises(ValueError, match=r"no snapshot at time step 50; the file holds 4 \(time steps 0, 100, 100, 200\)"):
+    with pytest.raises(ValueError, match=r"no snapshot at time step 50; the file holds 4 "
+                                         r"\(time steps 0, 100, 100, 200\)"):
         read_dump(tmp_path / "all.dump", 50)
 
 

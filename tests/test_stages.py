@@ -22,7 +22,8 @@ def check_contract(results, regions=("band", "host")):
     assert {"scene", "snapshots", "band", "timings", "versions"} <= set(results)
     for snap in results["snapshots"]:
         assert {"strain", "stress", "stress_ratio", "band", "host", "specimen"} <= set(snap)
-        assert set(snap["specimen"]) == {"k_eff_darcy", "floor_limited"} and snap["specimen"]["floor_limited"] == [False] * 3
+        assert set(snap["specimen"]) == {"k_eff_darcy", "floor_limited"}
+        assert snap["specimen"]["floor_limited"] == [False] * 3
         for region in regions:
             assert REGION_KEYS <= set(snap[region]), set(snap[region]) ^ REGION_KEYS
             r = snap[region]
@@ -108,7 +109,8 @@ def test_one_dump_file_of_many_snapshots_reads_the_named_time_steps(dump_run, tm
     pipeline.run(scene.load(tmp_path / "one_file.toml"), tmp_path / "run", stages=["dem"])
     for strain in ("0", "12"):
         for name in ("particles.npz", "contacts.npz"):
-            a, b = np.load(out / "dem" / f"snap_{strain}" / name), np.load(tmp_path / "run" / "dem" / f"snap_{strain}" / name)
+            a = np.load(out / "dem" / f"snap_{strain}" / name)
+            b = np.load(tmp_path / "run" / "dem" / f"snap_{strain}" / name)
             assert set(a) == set(b) and all(np.array_equal(a[k], b[k]) for k in a), (strain, name)
     (tmp_path / "bad.toml").write_text(text.replace("strains = [0.0, 0.12]",
                                                     "strains = [0.0, 0.12]\ntimesteps = [13500, 30000]"))

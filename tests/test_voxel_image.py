@@ -184,7 +184,8 @@ def test_colour_single_page_hyperstack_and_broken_tiffs_are_refused_in_one_line(
     for axes in ("CYX", "TYX"):  # three channels or time points of one slice are no stack of slices
         tifffile.imwrite(tmp_path / f"{axes}.tif", np.zeros((3, 4, 5), np.uint8), imagej=True, metadata={"axes": axes})
     (tmp_path / "junk.tif").write_bytes(b"II*\x00" + b"\xff" * 40)
-    expected = {"rgb": r"colour pages \(3 samples per voxel", "one": r"one page \(a 2-D image of 6 rows and 5 columns\)",
+    expected = {"rgb": r"colour pages \(3 samples per voxel",
+                "one": r"one page \(a 2-D image of 6 rows and 5 columns\)",
                 "tz": r"a 4-D image \(axes TZYX, shape \[2, 3, 4, 5\]\)", "junk": "not a readable TIFF image",
                 "CYX": r"a 3-D image \(axes CYX", "TYX": r"a 3-D image \(axes TYX"}
     for name, fragment in expected.items():

@@ -259,7 +259,7 @@ def run(ctx: StageContext) -> dict:
 
 STAGE = Stage(name="report", requires=("cells",), keys=(), optional=("dem", "topology", "lbm", "upscale"),
               upstream_keys=("source.kind",), function=run, collective=False,
-              # 0.4.0: the LBM's tau and tol in results.json and the header; 0.4.1: the servo's largest stray of the platen
-              # stress;
+              # 0.4.0: the LBM's tau and tol in results.json and the header; 0.4.1: the servo's largest
+              # stray of the platen stress;
               # 0.4.2: floor_limited values shown as upper bounds of zero
               version="0.4.2")

@@ -32,7 +32,8 @@ from multiscale.rundir import REGIONS, cell_regions, load_cells, load_lbm, regio
 from multiscale.scene import Scene
 from multiscale.stagedef import Stage, StageContext
 
-__all__ = ["upscale_stage", "FLOOR", "FLOOR_RAISE", "FLOOR_LIMITED_SHARE", "floor_limited", "layer_shape", "specimen_field", "snapshot_field", "choose_solver"]
+__all__ = ["upscale_stage", "FLOOR", "FLOOR_RAISE", "FLOOR_LIMITED_SHARE", "floor_limited", "layer_shape",
+           "specimen_field", "snapshot_field", "choose_solver"]
 
 log = logging.getLogger(__name__)
 
