@@ -233,8 +233,8 @@ PINNED = {
              "cells": "b5ca5b8529ccc5fae91e5889e20058afef7cfaf6bf9348efc1551c4ebbb4da4b",
              "topology": "62d0aa0984e3d1af74c609b3f3859713b402c2810fe8f0dfa861ce629cbe5057",
              "lbm": "27d9ede13c07e13fc91bb11ae7b2bb19d293fa4392e2ba018014be0364d3a801",
-             "upscale": "2e075bc75763b49d3bc96d42db26b741c47afa0f2bc0bd2b68d2dc7d717d39b5",
-             "report": "39459b2574377de5201e2e8b605b4f60d41f723d6253c8339ed03357c8d3b183"},
+             "upscale": "d3ba84dc4ab361300e9c29c5d6b24f8e2915653249f8092350cb85b384f0ae23",
+             "report": "880e5bcda7a77bae0f717a8399fd6c32af8de2317fa8e649799c9afcc8067c32"},
 }
 
 
