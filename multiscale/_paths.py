@@ -153,6 +153,7 @@ def image_slices(folder: str | Path) -> list[Path]:
     ['s9.tif', 's010.tif', 's10.tif']
     """
     folder = Path(folder)
+    # a dangling link or a device named like a slice is listed too: left out, the image would lose a z plane
     files = [p for p in folder.iterdir() if p.suffix.lower() in TIFF_SUFFIXES and not p.name.startswith(".")
-             and p.is_file()]
+             and not p.is_dir()]
     return sorted(files, key=_natural_key)

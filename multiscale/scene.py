@@ -831,7 +831,7 @@ def from_dict(data: dict[str, Any], name: str = "scene", path: str | None = None
     elif kind == "dump":
         _check_dump_source(scene)
     else:
-        _check_image_source(scene)
+        _check_image_source(scene, set(source))
     return scene
 
 
@@ -920,6 +920,14 @@ def _check_dump_source(scene: Scene) -> None:
         raise SceneError(f"source.timesteps = {list(src.timesteps)!r}: needs one time step per particle dump "
                          f"({len(src.particles)}). Hint: name a file again to read another of its snapshots, e.g. "
                          "particles = [\"dump.all\", \"dump.all\"] with timesteps = [0, 13500]")
+    read = [(str(scene.resolve(name).resolve()), src.timesteps[k] if src.timesteps else None)
+            for k, name in enumerate(src.particles)]
+    twice = next((k for k in range(len(read)) if read[k] in read[:k]), None)
+    if twice is not None:
+        step = "its last snapshot" if read[twice][1] is None else f"time step {read[twice][1]}"
+        raise SceneError(f"source.particles[{twice}] = {src.particles[twice]!r}: reads the same snapshot ({step}) as "
+                         f"source.particles[{read.index(read[twice])}], so two strains would get one packing. Hint: "
+                         "name each snapshot's own file, or its time step in source.timesteps")
     if len(src.strains) != len(src.particles):
         raise SceneError(f"source.strains = {list(src.strains)!r}: needs one shear strain per particle dump "
                          f"({len(src.particles)}). Hint: e.g. strains = [0.12]")
@@ -955,22 +963,26 @@ def check_dump_band(scene: Scene, z_min: float, z_max: float, name: str) -> None
                              f"allowed: < {z_max - z_min:.4g} m). Hint: a shear band is typically 10-20 d50 thick")
 
 
-def _check_image_source(scene: Scene) -> None:
+def _check_image_source(scene: Scene, given: set = frozenset()) -> None:
+    """The image scene's path and keys; ``given`` the ``[source]`` keys the scene file sets."""
     src = scene.source
     if src.path is None:
         raise SceneError("source.path is missing: source.kind = 'image' needs an image file. "
                          "Hint: path = \"rock.npy\" (.npy, .raw or .tif stack)")
+    if not src.path.strip():
+        raise SceneError(f"source.path = {src.path!r}: must name an image file or a folder of slices. Hint: e.g. "
+                         "path = \"rock.tif\"; relative paths are relative to the scene file")
     folder = scene.resolve(src.path).is_dir()
     suffix = "" if folder else Path(src.path).suffix.lower()
     if folder:
         _check_slice_folder(scene)
-    elif suffix not in IMAGE_SUFFIXES:
+    elif suffix not in IMAGE_SUFFIXES and (suffix or scene.resolve(src.path).exists()):
         raise SceneError(f"source.path = {src.path!r}: unknown image type {suffix!r}; allowed: "
                          f"{', '.join(IMAGE_SUFFIXES)} or a folder of .tif slices. Hint: convert it to .npy")
-    else:
+    else:  # a file, or a missing folder or file: named as missing (or as the dangling link it is)
         _check_files(scene, "path", (src.path,))
     raw_only = [(k, v) for k, v in (("shape", src.shape), ("dtype", src.dtype), ("byte_order", src.byte_order))
-                if suffix != ".raw" and v != getattr(Source, k)]
+                if suffix != ".raw" and (k in given or v != getattr(Source, k))]
     if raw_only:  # they would be ignored without a word: the file names its own layout and type
         key, value = raw_only[0]
         raise SceneError(f"source.{key} = {list(value) if key == 'shape' else value!r}: only a .raw image reads it; "
@@ -999,6 +1011,11 @@ def _check_slice_folder(scene: Scene) -> None:
         raise SceneError(f"source.path: '{src.path}' is a directory ({folder}) with no .tif or .tiff slices in "
                          "it. Hint: name the image file itself, or a folder of 2-D TIFF slices (one per z); "
                          "relative paths are relative to the scene file")
+    for name in slices:
+        kind = path_kind(name)
+        if kind != "file":
+            raise SceneError(f"source.path: the slice '{name.name}' in '{src.path}' is {not_regular(kind)}. Hint: "
+                             "every .tif in the folder is a slice of the image; mend or remove it")
     if src.cell_voxels > len(slices):
         raise SceneError(f"source.cell_voxels = {src.cell_voxels}: larger than the image ({len(slices)} slices in "
                          f"'{src.path}'); allowed: at most {len(slices)}. Hint: smaller cells")

@@ -165,6 +165,11 @@ def test_particle_dumps_with_diameters_scaled_or_unwrapped_centres_read_the_same
         got = read_particles(tmp_path / "p.dump")
         assert np.allclose(got.x, reference.x, rtol=0, atol=1e-12 * size.max()), names
         assert np.allclose(got.radius, reference.radius, rtol=1e-15, atol=0), names
+    both = np.hstack([rows[:, :1], x, r, 6 * r])  # a diameter column that is not twice the radius: which one?
+    (tmp_path / "both.dump").write_text(text.split("ITEM: ATOMS")[0] + "ITEM: ATOMS id x y z radius diameter\n"
+                                        + "".join(" ".join(repr(v) for v in row) + "\n" for row in both))
+    with pytest.raises(ValueError, match="its diameter column is not twice its radius column"):
+        read_particles(tmp_path / "both.dump")
 
 
 def test_a_dump_of_many_snapshots_reads_the_last_or_the_named_one_and_a_repeated_step_at_its_last(tmp_path):

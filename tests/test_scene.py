@@ -333,6 +333,35 @@ def test_raw_keys_are_refused_for_an_image_file_that_names_its_own_type(tmp_path
         scene.load(write(tmp_path, IMAGE + f"{key} = {value}\n"))
 
 
+def test_image_paths_that_name_nothing_or_a_dangling_slice_and_raw_keys_given_for_a_tiff(tmp_path):
+    with pytest.raises(SceneError, match=r"source.path = '': must name an image file or a folder of slices"):
+        scene.load(write(tmp_path, IMAGE.replace('"rock.npy"', '""')))
+    with pytest.raises(SceneError, match=r"source.path: file 'ct' not found"):  # a missing folder is no file type
+        scene.load(write(tmp_path, IMAGE.replace("rock.npy", "ct")))
+    (tmp_path / "ct").mkdir()
+    for k in range(8):
+        (tmp_path / "ct" / f"z{k}.tif").write_bytes(b"x")
+    (tmp_path / "ct" / "z8.tif").symlink_to(tmp_path / "gone.tif")
+    with pytest.raises(SceneError, match=r"the slice 'z8.tif' in 'ct' is a symlink to '.*gone.tif', which does not "
+                                         r"exist. Hint"):
+        scene.load(write(tmp_path, IMAGE.replace("rock.npy", "ct") + "cell_voxels = 8\n"))
+    (tmp_path / "rock.tif").write_bytes(b"x")
+    with pytest.raises(SceneError, match="source.dtype = 'uint8': only a .raw image reads it"):  # given, if default
+        scene.load(write(tmp_path, IMAGE.replace("rock.npy", "rock.tif") + 'dtype = "uint8"\n'))
+
+
+def test_a_dump_scene_that_reads_one_snapshot_for_two_strains_is_refused(tmp_path):
+    for name in ("p0.dump", "p1.dump"):
+        (tmp_path / name).write_text("x")
+    twice = DUMP.replace('"p1.dump"', '"p0.dump"')
+    with pytest.raises(SceneError, match=r"source.particles\[1\] = 'p0.dump': reads the same snapshot \(its last "
+                                         r"snapshot\) as source.particles\[0\]"):
+        scene.load(write(tmp_path, twice))
+    with pytest.raises(SceneError, match=r"reads the same snapshot \(time step 5\)"):
+        scene.load(write(tmp_path, twice + "timesteps = [5, 5]\n"))
+    assert scene.load(write(tmp_path, twice + "timesteps = [5, 9]\n")).source.timesteps == (5, 9)
+
+
 def test_a_folder_of_slices_stamps_each_slice(tmp_path):
     folder = tmp_path / "ct"
     folder.mkdir()

@@ -201,3 +201,20 @@ def test_a_big_endian_raw_file_reads_with_byte_order_big(grey, tmp_path):
     assert not np.array_equal(read_image(tmp_path / "be.raw", shape=(5, 6, 7), dtype="uint16"), grey)
     with pytest.raises(ValueError, match="byte_order = 'motorola': must be 'little' or 'big'"):
         read_image(tmp_path / "be.raw", shape=(5, 6, 7), dtype="uint16", byte_order="motorola")
+
+
+def test_a_tiff_cut_short_and_a_dangling_slice_are_refused_not_read_with_a_plane_less(grey, tmp_path):
+    tifffile.imwrite(tmp_path / "a.tif", _zyx(grey))
+    with tifffile.TiffFile(tmp_path / "a.tif") as tif:
+        last = tif.pages[-1].offset  # the last page's header: a copy that stopped there holds 6 of 7 pages
+    (tmp_path / "cut.tif").write_bytes((tmp_path / "a.tif").read_bytes()[:last])
+    with pytest.raises(ValueError, match=r"cut.tif: not a readable TIFF image \(.*invalid page offset"):
+        read_image(tmp_path / "cut.tif")
+    folder = tmp_path / "slices"
+    folder.mkdir()
+    for k in range(grey.shape[2]):
+        tifffile.imwrite(folder / f"z{k}.tif", grey[:, :, k].T)
+    (folder / "z3.tif").unlink()
+    (folder / "z3.tif").symlink_to(tmp_path / "gone.tif")
+    with pytest.raises(ValueError, match=r"z3.tif: not a readable TIFF image"):
+        read_image(folder)

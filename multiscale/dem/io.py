@@ -196,7 +196,12 @@ def _centres(rows: np.ndarray, columns: list[str], header: dict, path) -> np.nda
 
 def _radii(rows: np.ndarray, columns: list[str], path) -> np.ndarray:
     if "radius" in columns:
-        return rows[:, columns.index("radius")]
+        radius = rows[:, columns.index("radius")]
+        if "diameter" in columns and not np.allclose(rows[:, columns.index("diameter")], 2 * radius, rtol=1e-5):
+            raise ValueError(f"{path}: its diameter column is not twice its radius column (e.g. grain row "
+                             f"{int(np.argmax(~np.isclose(rows[:, columns.index('diameter')], 2 * radius)))}); allowed: "
+                             "one of them, or both agreeing. Hint: dump radius alone")
+        return radius
     if "diameter" in columns:
         return 0.5 * rows[:, columns.index("diameter")]
     raise ValueError(f"{path}: columns ['radius'] missing (has {columns}); allowed: radius or diameter")

@@ -40,22 +40,35 @@ def _unreadable(path: Path, exc) -> ValueError:
                       "completely, or save the image as .npy")
 
 
-def _pillow_pages(path: Path, shape: tuple) -> np.ndarray:
+def _pillow_pages(path: Path, shape: tuple, compression: str) -> np.ndarray:
     """The pages of ``path`` decoded by Pillow, for compressions (LZW, JPEG) that tifffile decodes only
     with the imagecodecs package, which Debian does not ship."""
-    from PIL import Image, ImageSequence, UnidentifiedImageError
+    import warnings
+
+    from PIL import Image, ImageSequence
 
     try:
-        with Image.open(path) as tif:
-            pages = np.stack([np.asarray(page) for page in ImageSequence.Iterator(tif)])
-    except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as exc:
-        raise ValueError(f"{path}: its pages' compression is decoded neither by tifffile (without the imagecodecs "
-                         f"package) nor by Pillow ({exc}). Hint: save it uncompressed or with LZW or deflate, "
-                         "or as .npy") from None
+        with warnings.catch_warnings(), Image.open(path) as tif:
+            warnings.simplefilter("ignore")  # "Corrupt EXIF data" and the like: the decoding says what matters
+            pages = [np.asarray(page) for page in ImageSequence.Iterator(tif)]
+    except Exception as exc:  # Pillow decoding damaged bytes raises OSError, ValueError, TypeError, SyntaxError...
+        raise ValueError(f"{path}: its {compression} pages could not be decoded (tifffile decodes them only with the "
+                         f"imagecodecs package, which is not installed; Pillow: {_pillow_reason(exc)}). "
+                         "Hint: check that the file was written completely, or save it uncompressed or with "
+                         "deflate") from None
+    if len({p.shape for p in pages}) > 1:
+        raise ValueError(f"{path}: its pages differ in size ({sorted({p.shape for p in pages})[:4]}); a 3-D stack "
+                         "needs one size. Hint: crop every slice to the same rows and columns")
+    pages = np.stack(pages)
     if pages.size != int(np.prod(shape)):
         raise _unreadable(path, f"Pillow decoded {pages.shape[0]} pages of {list(pages.shape[1:])}, the file "
                                 f"describes {list(shape)}")
     return pages.reshape(shape)
+
+
+def _pillow_reason(exc: Exception) -> str:
+    text = str(exc) or type(exc).__name__
+    return f"decoder error {text}" if text.lstrip("-").isdigit() else text  # libtiff's codes come bare, e.g. -2
 
 
 class _Notes(logging.Handler):
@@ -79,17 +92,18 @@ def _tiff_pages(path: Path) -> np.ndarray:
     tifflog.addHandler(notes)
     propagate, tifflog.propagate = tifflog.propagate, False
     try:
-        pages, shape = _parse_tiff(path, notes.notes)
+        pages, shape, compression = _parse_tiff(path, notes.notes)
     finally:
         tifflog.removeHandler(notes)
         tifflog.propagate = propagate
     for note in notes.notes:
         log.warning("%s: tifffile: %s", path, note)
-    return pages if pages is not None else _pillow_pages(path, shape)
+    return pages if pages is not None else _pillow_pages(path, shape, compression)
 
 
 def _parse_tiff(path: Path, notes: list) -> tuple:
-    """``(pages, shape)`` of :func:`_tiff_pages`; pages ``None`` where tifffile lacks the codec."""
+    """``(pages, shape, compression)`` of :func:`_tiff_pages`; pages ``None`` where tifffile lacks the codec.
+    A page that tifffile cannot reach (a file cut short) is an error: the series would end without a word."""
     import tifffile
 
     try:
@@ -101,7 +115,11 @@ def _parse_tiff(path: Path, notes: list) -> tuple:
                 raise ValueError(f"{path}: holds {len(series)} images (pages of different sizes or kinds: "
                                  f"{[list(s.shape) for s in series][:4]}); a 3-D stack needs one size. Hint: crop "
                                  "every slice to the same rows and columns, or save one image per file")
+            damage = [note for note in notes if any(w in note for w in ("offset", "truncat", "corrupt"))]
+            if damage:
+                raise _unreadable(path, "; ".join(damage))
             axes, shape = series[0].axes, series[0].shape
+            compression = getattr(tif.pages[0].compression, "name", str(tif.pages[0].compression))
             kept = [(a, n) for a, n in zip(axes, shape) if n > 1 or a in "YX"]
             if "S" in dict(kept):
                 raise ValueError(f"{path}: colour pages ({dict(kept)['S']} samples per voxel, axes {axes}); "
@@ -110,7 +128,8 @@ def _parse_tiff(path: Path, notes: list) -> tuple:
             if len(kept) > 3 or [a for a, _ in kept[-2:]] != ["Y", "X"] or (len(kept) == 3 and kept[0][0] not in "ZIQ"):
                 raise ValueError(f"{path}: a {len(kept)}-D image (axes {axes}, shape {list(shape)}); expected "
                                  "one stack of slices (z, rows, columns). Hint: save each channel or time point "
-                                 "as a stack of its own")
+                                 "as a stack of its own; a z stack that Fiji shows as channels or frames: Image > "
+                                 "Properties, or tifffile.imwrite(..., imagej=True, metadata={'axes': 'ZYX'})")
             shape = tuple(n for _, n in kept)
             try:
                 pages = series[0].asarray().reshape(shape)
@@ -122,12 +141,14 @@ def _parse_tiff(path: Path, notes: list) -> tuple:
         if str(exc).startswith(f"{path}:"):
             raise
         raise _unreadable(path, exc) from None
+    except PermissionError:
+        raise
     except MemoryError:
         raise ValueError(f"{path}: does not fit in this machine's memory. Hint: crop the image to the region to "
                          "analyse") from None
     except Exception as exc:  # tifffile parsing foreign bytes: TiffFileError, struct.error, KeyError, EOFError, ...
         raise _unreadable(path, str(exc) or type(exc).__name__) from None
-    return pages, shape
+    return pages, shape, compression
 
 
 def _read_tiff(path: Path) -> np.ndarray:
@@ -436,8 +457,8 @@ def tile_cells(solid: np.ndarray, cell_voxels: int, max_cells: int | None = None
         max_cells = _whole("source.max_cells", max_cells, 1)
     counts = [n // cell_voxels for n in solid.shape]
     if min(counts) < 1:
-        raise ValueError(f"source.cell_voxels = {cell_voxels}: larger than the image {list(solid.shape)}. "
-                         "Hint: smaller cells")
+        raise ValueError(f"source.cell_voxels = {cell_voxels}: larger than the image {list(solid.shape)}; allowed: "
+                         f"at most {min(solid.shape)}. Hint: smaller cells")
     while max_cells is not None and int(np.prod(counts)) > max_cells:
         counts[int(np.argmax(counts))] -= 1
     start = [(n - c * cell_voxels) // 2 for n, c in zip(solid.shape, counts)]

@@ -55,10 +55,14 @@ def _image_cells(scene: Scene, out: Path) -> dict:
         solid = segment(grey, src.threshold, src.solid)
         grid, cells = tile_cells(solid, src.cell_voxels, src.max_cells)
     except (OSError, ValueError) as exc:
-        raw = (f" The image was read as source.dtype = {src.dtype!r}, source.byte_order = {src.byte_order!r}: a "
-               ".raw file of another type with the same byte count, or of the other byte order, decodes to other "
-               "grey values." if src.path.lower().endswith(".raw") and "threshold" in str(exc) else "")
-        raise InputDataError(f"source.path = {src.path!r}: {exc}{raw}") from None
+        text = str(exc).rstrip(".")
+        if isinstance(exc, PermissionError):
+            text += ". Hint: the run's user must be able to read the file (check its permissions and its folder's)"
+        elif src.path.lower().endswith(".raw") and "threshold" in text and src.dtype != "bool":
+            text += (f". The image was read as source.dtype = {src.dtype!r}, source.byte_order = {src.byte_order!r}: "
+                     "a .raw file of another type with the same byte count, or of the other byte order, decodes to "
+                     "other grey values")
+        raise InputDataError(f"source.path = {src.path!r}: {text}") from None
     _, levels = tile_cells(grey_level(grey, src.threshold, src.solid), src.cell_voxels, src.max_cells)
     edge = src.cell_voxels * src.voxel_size
     rows = []
