@@ -15,7 +15,7 @@ import stat
 from pathlib import Path
 
 __all__ = ["FORBIDDEN_ROOTS", "TIFF_SUFFIXES", "path_kind", "not_regular", "forbidden_root", "lookup_hint",
-           "image_slices"]
+           "image_slices", "same_number"]
 
 #: File name endings of TIFF images (any case).
 TIFF_SUFFIXES = (".tif", ".tiff")
@@ -157,3 +157,31 @@ def image_slices(folder: str | Path) -> list[Path]:
     files = [p for p in folder.iterdir() if p.suffix.lower() in TIFF_SUFFIXES and not p.name.startswith(".")
              and not p.is_dir()]
     return sorted(files, key=_natural_key)
+
+
+def same_number(slices: list[Path]) -> tuple[Path, Path] | None:
+    """Two slices whose names differ only in the zeros that pad their numbers (z1.tif, z01.tif): their
+    order is no z order, so a folder of them holds more than one numbering.
+
+    Parameters
+    ----------
+    slices : list of Path
+        The folder's slices (:func:`image_slices`).
+
+    Returns
+    -------
+    tuple of Path or None
+        The first such pair, or None.
+
+    Examples
+    --------
+    >>> same_number([Path("z1.tif"), Path("z01.tif"), Path("z2.tif")])
+    (PosixPath('z1.tif'), PosixPath('z01.tif'))
+    """
+    seen: dict = {}
+    for path in slices:
+        key = tuple(part[:2] for part in _natural_key(path))
+        if key in seen:
+            return seen[key], path
+        seen[key] = path
+    return None

@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from multiscale._filestamp import file_sha256
-from multiscale._paths import image_slices, lookup_hint, not_regular, path_kind
+from multiscale._paths import image_slices, lookup_hint, not_regular, path_kind, same_number
 from multiscale.errors import InputDataError, SceneError  # the leaf module defines them; re-exported here
 
 __all__ = [
@@ -829,7 +829,7 @@ def from_dict(data: dict[str, Any], name: str = "scene", path: str | None = None
         _check_shear_rate(scene)
         _check_cells_fit(scene)
     elif kind == "dump":
-        _check_dump_source(scene)
+        _check_dump_source(scene, set(source))
     else:
         _check_image_source(scene, set(source))
     return scene
@@ -906,7 +906,8 @@ def _check_files(scene: Scene, key: str, names: tuple) -> None:
                              "Hint: relative paths are relative to the scene file")
 
 
-def _check_dump_source(scene: Scene) -> None:
+def _check_dump_source(scene: Scene, given: set = frozenset()) -> None:
+    """The dump scene's files and keys; ``given`` the ``[source]`` keys the scene file sets."""
     src = scene.source
     if not src.particles:
         raise SceneError("source.particles is missing: source.kind = 'dump' needs one particle dump per snapshot. "
@@ -916,7 +917,7 @@ def _check_dump_source(scene: Scene) -> None:
     if src.contacts and len(src.contacts) != len(src.particles):
         raise SceneError(f"source.contacts: {len(src.contacts)} files for {len(src.particles)} particle dumps. "
                          "Hint: one contact dump per particle dump, or none")
-    if src.timesteps and len(src.timesteps) != len(src.particles):
+    if "timesteps" in given and len(src.timesteps) != len(src.particles):
         raise SceneError(f"source.timesteps = {list(src.timesteps)!r}: needs one time step per particle dump "
                          f"({len(src.particles)}). Hint: name a file again to read another of its snapshots, e.g. "
                          "particles = [\"dump.all\", \"dump.all\"] with timesteps = [0, 13500]")
@@ -1016,6 +1017,11 @@ def _check_slice_folder(scene: Scene) -> None:
         if kind != "file":
             raise SceneError(f"source.path: the slice '{name.name}' in '{src.path}' is {not_regular(kind)}. Hint: "
                              "every .tif in the folder is a slice of the image; mend or remove it")
+    pair = same_number(slices)
+    if pair:
+        raise SceneError(f"source.path: the slices '{pair[0].name}' and '{pair[1].name}' in '{src.path}' have one "
+                         "number (padded differently), so their z order is unknown. Hint: keep one image's slices, "
+                         "numbered once, in the folder")
     if src.cell_voxels > len(slices):
         raise SceneError(f"source.cell_voxels = {src.cell_voxels}: larger than the image ({len(slices)} slices in "
                          f"'{src.path}'); allowed: at most {len(slices)}. Hint: smaller cells")

@@ -345,6 +345,10 @@ def test_image_paths_that_name_nothing_or_a_dangling_slice_and_raw_keys_given_fo
     with pytest.raises(SceneError, match=r"the slice 'z8.tif' in 'ct' is a symlink to '.*gone.tif', which does not "
                                          r"exist. Hint"):
         scene.load(write(tmp_path, IMAGE.replace("rock.npy", "ct") + "cell_voxels = 8\n"))
+    (tmp_path / "ct" / "z8.tif").unlink()
+    (tmp_path / "ct" / "z01.tif").write_bytes(b"x")  # z1 and z01: two numberings in one folder
+    with pytest.raises(SceneError, match=r"the slices 'z01.tif' and 'z1.tif' in 'ct' have one number"):
+        scene.load(write(tmp_path, IMAGE.replace("rock.npy", "ct") + "cell_voxels = 8\n"))
     (tmp_path / "rock.tif").write_bytes(b"x")
     with pytest.raises(SceneError, match="source.dtype = 'uint8': only a .raw image reads it"):  # given, if default
         scene.load(write(tmp_path, IMAGE.replace("rock.npy", "rock.tif") + 'dtype = "uint8"\n'))
@@ -360,6 +364,8 @@ def test_a_dump_scene_that_reads_one_snapshot_for_two_strains_is_refused(tmp_pat
     with pytest.raises(SceneError, match=r"reads the same snapshot \(time step 5\)"):
         scene.load(write(tmp_path, twice + "timesteps = [5, 5]\n"))
     assert scene.load(write(tmp_path, twice + "timesteps = [5, 9]\n")).source.timesteps == (5, 9)
+    with pytest.raises(SceneError, match=r"source.timesteps = \[\]: needs one time step per particle dump \(2\)"):
+        scene.load(write(tmp_path, DUMP + "timesteps = []\n"))
 
 
 def test_a_folder_of_slices_stamps_each_slice(tmp_path):

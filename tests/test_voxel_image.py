@@ -218,3 +218,6 @@ def test_a_tiff_cut_short_and_a_dangling_slice_are_refused_not_read_with_a_plane
     (folder / "z3.tif").symlink_to(tmp_path / "gone.tif")
     with pytest.raises(ValueError, match=r"z3.tif: not a readable TIFF image"):
         read_image(folder)
+    tifffile.imwrite(folder / "z3.tif", np.full(grey[:, :, 3].T.shape, np.nan, np.float32))
+    with pytest.raises(ValueError, match=r"z3.tif: 30 of 30 voxels are NaN"):  # the slice, not only the folder
+        read_image(folder)

@@ -168,6 +168,7 @@ def _read_slices(folder: Path) -> np.ndarray:
     stack = None
     for k, name in enumerate(progress(files, "image slices")):  # thousands of slices take minutes
         page = _tiff_pages(name)
+        check_grey(page, str(name))  # names the slice that holds a NaN
         if page.ndim != 2:
             raise ValueError(f"{name}: {page.shape[0]} pages; a folder of slices needs one 2-D page per file. "
                              "Hint: give a multi-page TIFF itself as source.path")
