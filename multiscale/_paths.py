@@ -177,10 +177,12 @@ def same_number(slices: list[Path]) -> tuple[Path, Path] | None:
     --------
     >>> same_number([Path("z1.tif"), Path("z01.tif"), Path("z2.tif")])
     (PosixPath('z1.tif'), PosixPath('z01.tif'))
+    >>> same_number([Path("a1.tif"), Path("b1.tif"), Path("a10.tif")]) is None
+    True
     """
     seen: dict = {}
     for path in slices:
-        key = tuple(part[:2] for part in _natural_key(path))
+        key = tuple(part[:2] if part[0] == 0 else part for part in _natural_key(path))  # numbers by value
         if key in seen:
             return seen[key], path
         seen[key] = path
