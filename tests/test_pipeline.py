@@ -234,7 +234,7 @@ PINNED = {
              "topology": "62d0aa0984e3d1af74c609b3f3859713b402c2810fe8f0dfa861ce629cbe5057",
              "lbm": "27d9ede13c07e13fc91bb11ae7b2bb19d293fa4392e2ba018014be0364d3a801",
              "upscale": "d3ba84dc4ab361300e9c29c5d6b24f8e2915653249f8092350cb85b384f0ae23",
-             "report": "880e5bcda7a77bae0f717a8399fd6c32af8de2317fa8e649799c9afcc8067c32"},
+             "report": "298a11ea68fdd0e1f67316b5cfe2e027474cfd42b4acac655f47aceea93064f2"},
 }
 
 

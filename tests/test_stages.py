@@ -119,6 +119,24 @@ def test_one_dump_file_of_many_snapshots_reads_the_named_time_steps(dump_run, tm
         pipeline.run(scene.load(tmp_path / "bad.toml"), tmp_path / "bad", stages=["dem"])
 
 
+def test_the_report_beside_the_paper_marks_a_floor_set_band_value(dump_run):
+    from multiscale.report.text import FLOOR_NOTE, markdown_report
+
+    _, out, _ = dump_run
+    results = json.loads((out / "report" / "results.json").read_text())
+    assert FLOOR_NOTE not in markdown_report(results, [], None)  # the dump's cells all percolate
+    last = results["snapshots"][-1]
+    last["band"]["k_floor_limited"]["fem"] = [False, False, True]  # as if no band path crossed the band
+    lines = markdown_report(results, [], None).splitlines()
+    normal = next(line for line in lines if line.startswith("| k normal to the band [D], last |"))
+    assert f"| ≈0 (≤ {last['band']['k_normal_darcy']:.4g}) |" in normal
+    assert next(line for line in lines if line.startswith("| k normal to the band / d50², last |")).split(" | ")[2] == "≈0"
+    parallel = next(line for line in lines if line.startswith("| k parallel (shear direction) [D], last |"))
+    assert "≈0" not in parallel
+    cheeger = next(k for k, line in enumerate(lines) if line.startswith("| Cheeger quotient"))
+    assert lines[cheeger + 1: cheeger + 3] == ["", FLOOR_NOTE]  # after the table, not inside it
+
+
 def test_dump_rerun_reuses_every_stage(dump_run):
     sc, out, _ = dump_run
     again = pipeline.run(sc, out)

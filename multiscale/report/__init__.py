@@ -261,5 +261,5 @@ STAGE = Stage(name="report", requires=("cells",), keys=(), optional=("dem", "top
               upstream_keys=("source.kind",), function=run, collective=False,
               # 0.4.0: the LBM's tau and tol in results.json and the header; 0.4.1: the servo's largest
               # stray of the platen stress;
-              # 0.4.2: floor_limited values shown as upper bounds of zero
-              version="0.4.2")
+              # 0.4.2: floor_limited values shown as upper bounds of zero; 0.4.3: beside the paper too
+              version="0.4.3")

@@ -216,18 +216,19 @@ def _beside_paper_lines(results: dict) -> list[str]:
         p = PAPER.get(key, {"band": (None, None), "host": (None, None)})
         lines.append(f"| {label} | {_pair(*p['band'], fmt)} | {_pair(first['band'][key], last['band'][key], fmt)} | "
                      f"{_pair(*p['host'], fmt)} | {_pair(first['host'][key], last['host'][key], fmt)} |")
-    for key, label in (("k_normal_darcy", "k normal to the band [D], last"),
-                       ("k_parallel_darcy", "k parallel (shear direction) [D], last")):
+    for key, label, axis in (("k_normal_darcy", "k normal to the band [D], last", 2),
+                             ("k_parallel_darcy", "k parallel (shear direction) [D], last", 0)):
         p = PAPER[key]
-        lines.append(f"| {label} | {p['band']:g} | {_f(last['band'][key], '.4g')} | {p['host']:g} | "
-                     f"{_f(last['host'][key], '.4g')} |")
+        limited = {r: _limits(last[r].get("k_floor_limited"), "fem")[axis] for r in ("band", "host")}
+        ours = {r: "≈0" if limited[r] else per_d50(last[r][key]) for r in ("band", "host")}
+        lines.append(f"| {label} | {p['band']:g} | {_k(last['band'][key], limited['band'])} | {p['host']:g} | "
+                     f"{_k(last['host'][key], limited['host'])} |")
         lines.append(f"| {label.split(' [')[0]} / d50², last | {p['band'] * DARCY / implied**2:.3g} | "
-                     f"{per_d50(last['band'][key])} | {p['host'] * DARCY / implied**2:.3g} | "
-                     f"{per_d50(last['host'][key])} |")
+                     f"{ours['band']} | {p['host'] * DARCY / implied**2:.3g} | {ours['host']} |")
     lines.append(f"| Cheeger quotient of sampled boxes, last: mean over all sizes (largest boxes) | < 1, lower | "
                  f"{_f(last['band']['cheeger_mean'])} ({_f(last['band'].get('cheeger_largest_boxes'))}) | < 1 | "
                  f"{_f(last['host']['cheeger_mean'])} ({_f(last['host'].get('cheeger_largest_boxes'))}) |")
-    lines += [""] + reading + _cheeger_lines(results)
+    lines = _with_floor_note(lines) + reading + _cheeger_lines(results)
     verdicts = checks(results)
     if verdicts:
         lines += ["## Checks", ""]
