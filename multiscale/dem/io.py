@@ -197,10 +197,12 @@ def _centres(rows: np.ndarray, columns: list[str], header: dict, path) -> np.nda
 def _radii(rows: np.ndarray, columns: list[str], path) -> np.ndarray:
     if "radius" in columns:
         radius = rows[:, columns.index("radius")]
-        if "diameter" in columns and not np.allclose(rows[:, columns.index("diameter")], 2 * radius, rtol=1e-5):
+        agree = np.isclose(rows[:, columns.index("diameter")], 2 * radius, rtol=1e-5) if "diameter" in columns \
+            else np.ones(len(radius), bool)
+        if not agree.all():
             raise ValueError(f"{path}: its diameter column is not twice its radius column (e.g. grain row "
-                             f"{int(np.argmax(~np.isclose(rows[:, columns.index('diameter')], 2 * radius)))}); allowed: "
-                             "one of them, or both agreeing. Hint: dump radius alone")
+                             f"{int(np.argmin(agree))}); allowed: one of them, or both agreeing. Hint: dump "
+                             "radius alone")
         return radius
     if "diameter" in columns:
         return 0.5 * rows[:, columns.index("diameter")]
@@ -331,14 +333,22 @@ def _contact_grains(path, rows: np.ndarray, where: dict, particles: Particles) -
     return order[pos[:, 0]], order[pos[:, 1]]
 
 
-def _largest_offset(rows: np.ndarray, cols: list, i, j, values: np.ndarray, period=None) -> np.ndarray:
+def _minimum_image(d: np.ndarray, particles: Particles) -> np.ndarray:
+    """Differences of positions (M, 3) [m] taken to their nearest image across the periodic faces."""
+    d = np.array(d, dtype=float)
+    for axis in np.flatnonzero(particles.periodic):
+        d[:, axis] -= np.rint(d[:, axis] / particles.period[axis]) * particles.period[axis]
+    return d
+
+
+def _largest_offset(rows: np.ndarray, cols: list, i, j, values: np.ndarray, wrap=None) -> np.ndarray:
     """Per contact, the largest difference of the six columns ``cols`` from ``values`` of grains i and j
-    (with ``period``, the minimum image across the periodic faces: x = lo and x = hi are one place)."""
-    off = np.concatenate([rows[:, cols[:3]] - values[i], rows[:, cols[3:]] - values[j]], axis=1)
-    if period is not None:
-        length, wrap = np.tile(period[0], 2), np.tile(period[1], 2)
-        off[:, wrap] -= np.rint(off[:, wrap] / length[wrap]) * length[wrap]
-    return np.abs(off).max(axis=1)
+    (with ``wrap``, the particles whose periodic faces the differences wrap across: x = lo and x = hi
+    are one place)."""
+    off = [rows[:, cols[:3]] - values[i], rows[:, cols[3:]] - values[j]]
+    if wrap is not None:
+        off = [_minimum_image(d, wrap) for d in off]
+    return np.abs(np.concatenate(off, axis=1)).max(axis=1)
 
 
 def _check_positions(path, rows: np.ndarray, where: dict, i, j, particles: Particles) -> dict:
@@ -348,7 +358,7 @@ def _check_positions(path, rows: np.ndarray, where: dict, i, j, particles: Parti
     cols = where["pos"]
     scale = float(np.max(np.abs(np.concatenate([particles.box_lo, particles.box_hi]))))
     tol = POSITION_TOLERANCE * max(scale, float(np.max(particles.period)))
-    off = _largest_offset(rows, cols, i, j, particles.x, (particles.period, particles.periodic))
+    off = _largest_offset(rows, cols, i, j, particles.x, particles)
     if not np.any(off > tol):
         return where
     speed = float(np.abs(particles.v).max())
@@ -423,15 +433,12 @@ def read_contacts(path, particles: Particles, timestep: int | None = None) -> Co
         raise ValueError(f"{path}: holds no contacts ('ITEM: NUMBER OF ENTRIES' is 0), so no stress can be "
                          "computed; leave source.contacts out instead")
     where, (i, j) = _contact_layout(path, rows, columns, particles)
-    branch = particles.x[j] - particles.x[i]
-    period = particles.period
-    for d in range(3):
-        if particles.periodic[d]:
-            branch[:, d] -= np.rint(branch[:, d] / period[d]) * period[d]
+    branch = _minimum_image(particles.x[j] - particles.x[i], particles)
     crossed = np.zeros(len(rows), dtype=bool)
     where = _check_positions(path, rows, where, i, j, particles) if where["pos"] is not None else where
     if where["pos"] is not None:
         pos = where["pos"]
-        crossed = np.any(np.abs(rows[:, pos[3:]] - rows[:, pos[:3]] - branch) > 1e-9 + 1e-6 * period, axis=1)
+        crossed = np.any(np.abs(rows[:, pos[3:]] - rows[:, pos[:3]] - branch) > 1e-9 + 1e-6 * particles.period,
+                         axis=1)
     return Contacts(i=i, j=j, force=rows[:, where["force"]], branch=branch,
                     periodic=(rows[:, where["flag"]] != 0) | crossed)

@@ -76,7 +76,7 @@ def k_porosity_figure(results: dict, path) -> None:
 
     fig = _figure(figsize=(5.5, 4.2), dpi=130)
     ax = fig.add_subplot()
-    porosities = []
+    porosities, drawn = [], False
     for region in ("band", "host", "image"):
         xs, ys = [], []
         for snap in results["snapshots"]:
@@ -91,13 +91,13 @@ def k_porosity_figure(results: dict, path) -> None:
             zero = f", {len(xs) - len(shown)} with k = 0 not shown" if len(shown) < len(xs) else ""
             ax.scatter([x for x, _ in shown], [y for _, y in shown], s=12, color=COLOURS[region], alpha=0.7,
                        label=f"{region} cells (LBM){zero}")
-            porosities += xs
+            porosities, drawn = porosities + xs, drawn or bool(shown)
     d50 = results.get("d50")
     if d50 and porosities:
         n = np.linspace(max(0.05, min(porosities) - 0.03), min(0.9, max(porosities) + 0.03), 100)
         ax.plot(n, kozeny_carman(n, d50) / DARCY, "k-", lw=1, label=f"Kozeny-Carman, d = d50 = {d50:.3g} m")
-    if any(np.any(np.asarray(line.get_ydata()) > 0) for line in ax.lines) or \
-            any(len(c.get_offsets()) for c in ax.collections):
+        drawn = True
+    if drawn:  # only positive values are drawn; with none, a log axis would warn
         ax.set_yscale("log")
     ax.set_xlabel("cell porosity")
     ax.set_ylabel("k = trace/3 [D]")

@@ -28,7 +28,7 @@ __all__ = ["check_tensors", "arithmetic_mean", "harmonic_mean", "geometric_mean"
 NEGATIVE_TOLERANCE = 1e-12
 
 
-def check_tensors(k_cells, floor: float | None = None, positive: bool = True) -> np.ndarray:
+def check_tensors(k_cells, floor: float | None = None, positive: bool = True, lift: float | None = None) -> np.ndarray:
     """Validate a field of permeability tensors and return a float64 copy.
 
     Parameters
@@ -44,6 +44,9 @@ def check_tensors(k_cells, floor: float | None = None, positive: bool = True) ->
         (more than round-off) is refused also with ``floor``.
     positive : bool
         Check (and floor) the eigenvalues; ``False`` checks only shape, finiteness and symmetry.
+    lift : float, optional
+        With ``floor``: the fraction of the largest eigenvalue given to those below ``floor`` times it
+        (default ``floor``; higher shows what the floored cells set, ``upscale.stage.floor_limited``).
 
     Returns
     -------
@@ -95,7 +98,7 @@ def check_tensors(k_cells, floor: float | None = None, positive: bool = True) ->
                              f"{top:.3g} m^2); floor raises only zero eigenvalues (down to -{NEGATIVE_TOLERANCE:g} "
                              "of the largest, round-off). Hint: a cell's tensor must be positive semi-definite; "
                              "check its sign and symmetric part")
-        values = np.maximum(values, floor * top)
+        values = np.where(values < floor * top, (floor if lift is None else lift) * top, values)
     else:
         low = values.min(axis=1) <= 0
         if low.any():

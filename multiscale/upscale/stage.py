@@ -196,16 +196,6 @@ def floor_limited(value, raised) -> list[bool]:
     return [bool(b_i - a_i > FLOOR_LIMITED_SHARE * (FLOOR_RAISE - 1) * a_i) for a_i, b_i in zip(a, b)]
 
 
-def _raised_floor(k_field) -> np.ndarray:
-    """The field as :func:`check_tensors` floors it at :data:`FLOOR`, but with the floored eigenvalues
-    :data:`FLOOR_RAISE` times higher: a cell's real small eigenvalues (above the floor) stay as they are."""
-    k = np.asarray(k_field, dtype=float)
-    values, vectors = np.linalg.eigh(k.reshape(-1, 3, 3))
-    top = values.max()
-    values = np.where(values < FLOOR * top, FLOOR_RAISE * FLOOR * top, values)
-    return np.einsum("cij,cj,ckj->cik", vectors, values, vectors).reshape(k.shape)
-
-
 def _upscale(k_field, size, scene: Scene, comm, xdmf=None) -> tuple[dict, np.ndarray, np.ndarray | None]:
     """FEM upscaling of a field: its JSON record, the floored tensors and, where cells were floored,
     the field with a raised floor (solved again, to tell which values the floor sets; else None)."""
@@ -227,7 +217,8 @@ def _upscale(k_field, size, scene: Scene, comm, xdmf=None) -> tuple[dict, np.nda
     seconds = result.mesh_seconds + result.solve_seconds
     limited, raised = [False] * 3, None
     if n_floored:
-        raised = _raised_floor(k_field)
+        # only the floored eigenvalues raised: a cell's real small ones (above the floor) stay
+        raised = check_tensors(k_field, FLOOR, lift=FLOOR_RAISE * FLOOR)
         again = solve(raised)
         limited, seconds = floor_limited(result.k_eff, again.k_eff), seconds + again.mesh_seconds + again.solve_seconds
     return {"k_eff": result.k_eff.tolist(), "cells": list(floored.shape[:3]), "cell_size": np.asarray(size).tolist(),

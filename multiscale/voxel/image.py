@@ -307,7 +307,8 @@ def read_image(path, shape=None, dtype: str = "uint8", byte_order: str = "little
     if image.size == 0:
         raise ValueError(f"{path}: an empty image (shape {list(image.shape)}); allowed: at least one voxel per "
                          "axis. Hint: check the file was written completely")
-    check_grey(image, str(path))
+    if not path.is_dir():  # a folder's slices were checked one by one, each named
+        check_grey(image, str(path))
     log.info("image %s: %s voxels of %s", path.name, list(image.shape), image.dtype)
     return image
 
