@@ -170,6 +170,12 @@ def test_particle_dumps_with_diameters_scaled_or_unwrapped_centres_read_the_same
                                         + "".join(" ".join(repr(v) for v in row) + "\n" for row in both))
     with pytest.raises(ValueError, match="its diameter column is not twice its radius column"):
         read_particles(tmp_path / "both.dump")
+    clay = both.copy()
+    clay[:, 4], clay[:, 5] = 5e-8, 1.08e-7  # clay grains, 8 % apart
+    (tmp_path / "clay.dump").write_text(text.split("ITEM: ATOMS")[0] + "ITEM: ATOMS id x y z radius diameter\n"
+                                        + "".join(" ".join(repr(v) for v in row) + "\n" for row in clay))
+    with pytest.raises(ValueError, match="its diameter column is not twice its radius column"):
+        read_particles(tmp_path / "clay.dump")
 
 
 def test_a_dump_of_many_snapshots_reads_the_last_or_the_named_one_and_a_repeated_step_at_its_last(tmp_path):

@@ -197,7 +197,8 @@ def _centres(rows: np.ndarray, columns: list[str], header: dict, path) -> np.nda
 def _radii(rows: np.ndarray, columns: list[str], path) -> np.ndarray:
     if "radius" in columns:
         radius = rows[:, columns.index("radius")]
-        agree = np.isclose(rows[:, columns.index("diameter")], 2 * radius, rtol=1e-5) if "diameter" in columns \
+        # relative only: numpy's default atol of 1e-8 would pass clay grains (radius 5e-8 m) up to 10 % apart
+        agree = np.isclose(rows[:, columns.index("diameter")], 2 * radius, rtol=1e-5, atol=0) if "diameter" in columns \
             else np.ones(len(radius), bool)
         if not agree.all():
             raise ValueError(f"{path}: its diameter column is not twice its radius column (e.g. grain row "
