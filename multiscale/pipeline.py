@@ -177,20 +177,30 @@ def _check_out(out: Path) -> None:
                             "Hint: choose another --out")
 
 
-def _check_owner(out: Path, manifest: dict | None, scene: Scene, force: bool) -> None:
+def _check_folder(out: Path, manifest: dict | None) -> None:
     # a lock alone is what a run killed before its first manifest leaves (or a run starting now)
     # not even with force: it replaces a run's stages and clears its .tmp-* folders, never other files
     if manifest is None and out.is_dir() and any(not p.name.startswith(LOCK) for p in out.iterdir()):
         raise PipelineError(f"--out {out}: the folder is not empty and has no {MANIFEST}, so it is not a "
                             "multiscale run (--force reruns a run's stages; it never writes into other folders). "
                             "Hint: choose an empty or new folder")
+
+
+def _check_owner(out: Path, manifest: dict | None, scene: Scene, changed: list[str], kept: list[str]) -> None:
+    """Refuse a run directory made by another scene (``force`` skips this check). ``changed`` are the
+    stages this scene would run (inputs changed, or not finished) and ``kept`` the finished ones it leaves
+    as they are: where there are both, the hint names the ``--stages`` that rerun only the changed ones."""
     owner = (manifest or {}).get("scene")
-    if manifest is not None and (owner or {}).get("hash") != scene.content_hash() and not force:
-        diff = _differences(manifest.get("scene_content") or {}, scene.content())
-        shown = "; ".join(diff[:4]) + (f"; ... {len(diff) - 4} more" if len(diff) > 4 else "")
-        raise PipelineError(
-            f"--out {out} was made by scene '{(owner or {}).get('name')}' and this scene "
-            f"'{scene.name}' differs ({shown or 'content'}). Hint: use another --out, or --force to rerun")
+    if manifest is None or (owner or {}).get("hash") == scene.content_hash():
+        return
+    diff = _differences(manifest.get("scene_content") or {}, scene.content())
+    shown = "; ".join(diff[:4]) + (f"; ... {len(diff) - 4} more" if len(diff) > 4 else "")
+    hint = "use another --out, or --force to rerun"
+    if changed and kept:
+        hint += (f" (--force --stages {','.join(changed)} reruns only the stages this change touches and "
+                 f"keeps {', '.join(kept)})")
+    raise PipelineError(f"--out {out} was made by scene '{(owner or {}).get('name')}' and this scene "
+                        f"'{scene.name}' differs ({shown or 'content'}). Hint: {hint}")
 
 
 def _closure(wanted: Sequence[str], registry: Sequence[Stage], scene: Scene) -> list[Stage]:
@@ -253,7 +263,7 @@ def plan(scene: Scene, out_dir: str | Path, stages: Sequence[str] | None = None,
     out = Path(out_dir)
     _check_out(out)
     manifest = read_manifest(out)
-    _check_owner(out, manifest, scene, force)
+    _check_folder(out, manifest)
     done = (manifest or {}).get("stages", {})
     wanted = list(stages) if stages is not None else list(scene.run.stages)
     if not wanted:
@@ -283,6 +293,9 @@ def plan(scene: Scene, out_dir: str | Path, stages: Sequence[str] | None = None,
             forced = force and stage.name in wanted
             action = "skip" if finished(stage.name, h) and not forced else "run"
             planned.append(PlannedStage(stage.name, h, action, inputs))
+    if not force:  # after the plan, so that the refusal can name the stages the change reruns
+        rerun = [p.name for p in planned if p.action == "run"] if stages is None else []
+        _check_owner(out, manifest, scene, rerun, [p.name for p in planned if p.action == "skip"])
     return planned
 
 

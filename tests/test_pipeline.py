@@ -92,6 +92,35 @@ def test_force_reruns_and_other_scene_is_refused(tiny, tmp_path):
     assert {k: r["action"] for k, r in report.items()} == {"a": "skip", "b": "skip", "c": "run"}
 
 
+def test_refusal_names_the_stages_a_change_reruns(tiny, tmp_path):
+    """A changed lbm_tol in a finished run's folder: the refusal's hint names the --stages that rerun
+    only what the change touches, and with them --force reruns those and reuses the DEM and cells."""
+    log_file = tmp_path / "calls.txt"
+    names = {"a": "dem", "b": "lbm", "c": "report"}
+    stages = [dataclasses.replace(s, name=names[s.name], requires=tuple(names[r] for r in s.requires))
+              for s in counting_stages(log_file)]
+    def cells(ctx):
+        (ctx.work_dir / "out.txt").write_text("cells")
+        return {}
+
+    stages.insert(1, Stage("cells", ("dem",), (), cells))
+    stages[2] = dataclasses.replace(stages[2], requires=("cells",))
+    out = tmp_path / "run"
+    sc = dataclasses.replace(tiny, run=dataclasses.replace(tiny.run, stages=("dem", "cells", "lbm", "report")))
+    pipeline.run(sc, out, registry=stages)
+    other = scene.from_dict({**sc.content(), "analysis": {**sc.content()["analysis"], "lbm_tol": 1e-3}}, name="other")
+    hint = r"--force --stages lbm,report reruns only the stages this change touches and keeps dem, cells\)"
+    with pytest.raises(PipelineError, match=hint):
+        pipeline.run(other, out, registry=stages)
+    # an explicit stage list: --force reruns what it names, so the hint says no more than that
+    with pytest.raises(PipelineError, match=r"--force to rerun$"):
+        pipeline.run(other, out, stages=["report"], registry=stages)
+    report = pipeline.run(other, out, stages=["lbm", "report"], force=True, registry=stages)
+    assert {k: r["action"] for k, r in report.items()} == {"dem": "skip", "cells": "skip", "lbm": "run",
+                                                           "report": "run"}
+    assert calls(log_file) == ["a", "b", "c", "b", "c"]  # the functions log their own names
+
+
 def test_non_run_folder_is_refused(tiny, tmp_path):
     (tmp_path / "precious.txt").write_text("mine")
     with pytest.raises(PipelineError, match="not a multiscale run"):
