@@ -620,8 +620,8 @@ SCHEMA: dict[str, dict[str, _Key]] = {
                               "at least 1; the paper uses 9"),
         "cells_in_host": _Key("int", _at_least(1), "the report compares band and host cells, so each needs "
                               "at least 1; the paper uses 9"),
-        "voxels_per_d50": _Key("int", _at_least(4), "below 4 voxels per diameter throats vanish; in packings k "
-                               "at 8 / 12 / 16 is about 24 / 10 / 4 % above 24 (README trade-off)"),
+        "voxels_per_d50": _Key("int", _at_least(4), "below 4 voxels per diameter throats vanish; the tiny scene's mean "
+                               "k at 8 / 12 / 16 is 34 / 14 / 6 % off its value at 24 (README trade-off)"),
         "lbm_tol": _Key("float", _between(1e-12, 1.0, hi_open=True), "relative change of mean velocity, e.g. 1e-6; "
                         "below 1e-12 float64 round-off of the mean velocity stops its change falling, so every "
                         "cell would run to max_steps"),
@@ -1346,6 +1346,13 @@ def load(path: str | Path) -> Scene:
         raise SceneError(f"scene file '{path}' is a directory, not a file. Hint: name a .toml file in it, "
                          "e.g. scenes/tiny.toml")
     if kind == "missing":
+        stem = p.name.removesuffix(".toml")
+        if (SCENES / f"{stem}.toml").is_file():  # e.g. scenes/tiny.toml given outside the checkout
+            hint = (f"the shipped scene '{stem}' is found by its name alone ('{stem}'), here or anywhere, "
+                    f"or by its path {SCENES / (stem + '.toml')}")
+        elif presets:
+            hint = (f"a shipped scene is named without a folder: {', '.join(q[:-5] for q in presets)} "
+                    "(multiscale scenes lists them); else give the path of a .toml file")
         raise SceneError(f"scene file '{path}' not found. Hint: {hint}")
     if kind != "file":
         raise SceneError(f"scene file '{path}' is {not_regular(kind)}. Hint: {hint}")

@@ -3,7 +3,7 @@
 The commands are taken from the deck files themselves (the comment lines after ``Run by hand``,
 ``\\`` continuations joined) and run with ``bash -e`` in an empty folder that links
 ``dem_inputs/``, in.pack first (in.shear reads its packing). The header's grain counts are small
-(1,210 grains), so both take about as long as the tiny scene's DEM.
+(the tiny scene's 1,500 grains), so both take about as long as its DEM.
 """
 
 import os
@@ -11,6 +11,7 @@ import re
 import shutil
 import subprocess
 
+import numpy as np
 import pytest
 
 from multiscale._subprocess import mpi_free_env
@@ -49,6 +50,72 @@ def test_headers_are_commands_for_these_decks():
         assert not missing, f"{deck}: the header gives no -var {sorted(missing)}"
 
 
+def header_values(deck: str) -> dict:
+    """``-var`` values of a deck's header command, by name (a list of words each)."""
+    words = header_command(deck).split()
+    starts = [k for k, w in enumerate(words) if w == "-var"] + [len(words)]
+    return {words[a + 1]: words[a + 2:b] for a, b in zip(starts, starts[1:])}
+
+
+def test_header_values_are_the_plan_of_the_tiny_scene():
+    """The header's numbers are what multiscale.dem.liggghts.plan gives the tiny scene (to the header's
+    4 significant digits; integers, seeds and labels exactly), so that a run by hand shears like the
+    pipeline's tiny run (a servo of an older plan let the platen stress stray by 15-22 %)."""
+    from multiscale import scene
+    from multiscale.dem import liggghts
+
+    tiny = scene.load(ROOT / "scenes" / "tiny.toml")
+    plan = liggghts.plan(tiny)
+    wanted = {"in.pack": plan.pack_vars(tiny, DECKS), "in.shear": plan.shear_vars(tiny, DECKS, DECKS)}
+    for deck, variables in wanted.items():
+        given = header_values(deck)
+        for name, value in variables.items():
+            if name in ("deck_dir", "out", "packed"):
+                continue
+            values = value if isinstance(value, tuple) else (value,)
+            assert len(given[name]) == len(values), (deck, name, given[name], values)
+            for word, v in zip(given[name], values):
+                if isinstance(v, float):
+                    assert float(word) == pytest.approx(v, rel=5e-4), (deck, name, word, v)
+                else:
+                    assert word == str(v), (deck, name, word, v)
+
+
+def test_hand_script_gives_liggghts_the_runs_values(tmp_path):
+    """DIR/dem/shear/in.shear.sh, started from another folder, hands LIGGGHTS (a stub that records its
+    arguments) exactly the run's -var values, with the run's packing found beside the script even after
+    the run's folder is renamed, and its outputs and log in the folder it is started from."""
+    from multiscale import scene
+    from multiscale.dem import liggghts
+
+    tiny = scene.load(ROOT / "scenes" / "tiny.toml")
+    plan = liggghts.plan(tiny)
+    work = tmp_path / ".tmp-dem-1" / "shear"
+    variables = plan.shear_vars(tiny, work.parent / "pack" / "packed.data", work)
+    work.mkdir(parents=True)
+    (work.parent / "pack").mkdir()
+    (work.parent / "pack" / "packed.data").write_text("a packing")
+    (work / "in.shear.sh").write_text(liggghts.hand_script("in.shear", variables, work, ranks=2))
+    (tmp_path / ".tmp-dem-1").rename(tmp_path / "dem")  # as the engine commits a finished stage
+    stub = tmp_path / "bin"
+    stub.mkdir()
+    (stub / "liggghts").write_text('#!/bin/sh\nprintf "%s\\n" "$@" > args.txt\n')
+    (stub / "mpirun").write_text('#!/bin/sh\necho "$1 $2" > mpirun.txt\nshift 2\nexec "$@"\n')
+    for f in stub.iterdir():
+        f.chmod(0o755)
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    env = {**os.environ, "PATH": f"{stub}:{os.environ['PATH']}"}
+    subprocess.run(["sh", str(tmp_path / "dem" / "shear" / "in.shear.sh")], cwd=mine, env=env, check=True)
+    args = (mine / "args.txt").read_text().splitlines()
+    assert (mine / "mpirun.txt").read_text().split() == ["-np", "2"]
+    assert args[:4] == ["-in", str(DECKS / "in.shear"), "-log", "in.shear.log"]
+    packed = args.index("packed") + 1
+    assert os.path.samefile(args[packed], tmp_path / "dem" / "pack" / "packed.data")
+    variables.update(out=".", packed=args[packed])
+    assert args[4:] == liggghts.deck_args("in.shear", variables)
+
+
 def run(command, cwd):
     env = mpi_free_env({"OMPI_MCA_btl_base_warn_component_unused": "0"})
     if os.geteuid() == 0:  # CI and containers run as root, which OpenMPI refuses unless told
@@ -67,12 +134,18 @@ def test_header_commands_run_as_written(tmp_path):
     for phase in ("compacted", "relaxed"):
         assert re.search(rf"^MULTISCALE {phase} at step \d+ pressure \S+", log, re.M), phase
     dump = (pack / "packed.dump").read_text().splitlines()
-    assert int(dump[dump.index("ITEM: NUMBER OF ATOMS") + 1]) == 600 + 360 + 250  # the header's counts
+    counts = sum(int(c) for c in header_values("in.pack")["counts"])
+    assert int(dump[dump.index("ITEM: NUMBER OF ATOMS") + 1]) == counts == 1500  # the header's, tiny's
 
     command = header_command("in.shear")
     run(command, tmp_path)
     shear = tmp_path / "runs" / "shear"
     assert (shear / "curves.txt").is_file() and (shear / "omega_avg.dump").is_file()
+    # the servo holds the normal stress as in the pipeline's tiny run (0.5 % there, 0.6 % here; the
+    # header's older servo values strayed by 15-22 %)
+    curves = np.loadtxt(shear / "curves.txt")
+    sigma = float(header_values("in.shear")["sigma"][0])
+    assert np.abs(curves[curves[:, 2] > 0, 3] / sigma - 1).max() < 0.03
     labels = re.search(r"-var snaps ((?:[\d.]+ ?)+)", command).group(1).split()
     assert len(labels) == 3
     for label in labels:  # the deck names each snapshot by its -var snaps word

@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import logging
 import math
 import time
 
@@ -374,6 +375,9 @@ def test_in_process_equals_subprocess_on_one_rank(small_both):
     assert {k: lib[k] for k in same} == {k: sub[k] for k in same}
     for name in ("pack/in.pack.log", "shear/in.shear.log", "shear/curves.txt", "shear/snap_0.02_particles.dump"):
         assert (tmp / "library" / name).is_file(), name
+    for name in ("pack/in.pack.sh", "shear/in.shear.sh"):  # the commands to run by hand, the same by both engines
+        assert (tmp / "library" / name).read_text() == (tmp / "subprocess" / name).read_text().replace(
+            str(tmp / "subprocess"), str(tmp / "library")), name
     markers = [line for line in (tmp / "library" / "shear" / "in.shear.log").read_text().splitlines()
                if line.startswith("MULTISCALE")]
     assert markers == [line for line in (tmp / "subprocess" / "shear" / "in.shear.log").read_text().splitlines()
@@ -668,3 +672,22 @@ def test_sigterm_to_the_parent_takes_a_liggghts_subprocess_down(tmp_path):
                                    _cli_env(**{liggghts.ENGINE_VARIABLE: "subprocess"}))
     assert sum(c.startswith("/usr/bin/liggghts") for c in tree) == 2, tree
     assert not left, f"still running after SIGTERM to the parent: {left}"
+
+
+def test_rank_lines_name_run_dem_ranks(caplog):
+    """The DEM's rank line names run.dem_ranks whichever way it differs from the job: a serial run's
+    hint to use more ranks, and a job of more ranks than the scene gives LIGGGHTS (tiny's 1 under
+    mpirun -n 2 said nothing)."""
+    from types import SimpleNamespace
+
+    from multiscale.dem import _mpi
+
+    caplog.set_level(logging.INFO, logger="multiscale.dem._mpi")
+    assert _mpi.effective_ranks(SimpleNamespace(size=1, rank=0), 2) == 1
+    assert "set run.dem_ranks = N and start the run as: mpirun -n N" in caplog.text
+    caplog.clear()
+    assert _mpi.effective_ranks(SimpleNamespace(size=2, rank=0), 1) == 1
+    assert "LIGGGHTS runs on 1 of the job's 2 ranks (run.dem_ranks = 1" in caplog.text
+    assert "Hint: run.dem_ranks = 2" in caplog.text
+    caplog.clear()
+    assert _mpi.effective_ranks(SimpleNamespace(size=2, rank=1), 1) == 1 and not caplog.text  # rank 0 alone

@@ -6,6 +6,7 @@ import shutil
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from multiscale._subprocess import mpi_free_env
@@ -43,8 +44,35 @@ def test_demo_shear_band_tiny_end_to_end_then_reused(tiny_dem_run, tmp_path):
                    "streamlines_host.png", "evolution.png", "k_vs_porosity.png"):
         assert (out / "report" / "figures" / figure).is_file(), figure
     assert set(results["timings"]) == {"dem", "cells", "topology", "lbm", "upscale"}
+    # the deck's own strain beside the nominal one (tiny: 0.0601 at 0.06, 0.1190 at 0.12, as its height changes)
+    measured = [s["measured_strain"] for s in results["snapshots"]]
+    assert abs(measured[0]) < 1e-12 and np.allclose(measured[1:], [0.06, 0.12], rtol=0.02, atol=0), measured
+    assert measured[2] != 0.12
+    band = results["snapshots"][-1]["band"]
+    assert np.diag(band["k_fem_darcy"])[[0, 2]].tolist() == [band["k_parallel_darcy"], band["k_normal_darcy"]]
+    _check_paraview_frames(out)
     second = run_demo("demo_shear_band.py", "--scene", "scenes/tiny.toml", "--out", str(out), ranks=2)
     assert "run" not in second.split("stages:")[1].split("\n")[0], second
+
+
+def _check_paraview_frames(out):
+    """The LBM's and the FEM's ParaView files lie where their cells are among the DEM's grains: a cell's
+    velocity image at its box's corner, the specimen's field on the specimen's box (cells.json)."""
+    from dolfinx import io
+    from mpi4py import MPI
+
+    cells = json.loads((out / "cells" / "cells.json").read_text())
+    lbm = json.loads((out / "lbm" / "lbm.json").read_text())
+    voxel = cells["voxel_size"]
+    for shown in lbm["streamlines"]:
+        head = (out / "lbm" / shown["vtk"]).read_bytes()[:400].decode(errors="replace")
+        origin = [float(v) for v in head.split("ORIGIN ")[1].split("\n")[0].split()]
+        lo = cells["snapshots"][-1]["cells"][shown["cell"]]["lo"]
+        assert np.allclose(origin, np.asarray(lo) + voxel / 2, rtol=0, atol=1e-15), (origin, lo)
+        assert "12 % (the last snapshot), flow along x" in head
+    with io.XDMFFile(MPI.COMM_SELF, str(out / "upscale" / "specimen.xdmf"), "r") as f:
+        x = f.read_mesh(name="mesh").geometry.x
+    assert np.allclose([x.min(axis=0), x.max(axis=0)], cells["specimen_box"], rtol=1e-12, atol=0)
 
 
 def test_demo_sphere_arrays(tmp_path):

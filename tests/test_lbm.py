@@ -467,6 +467,12 @@ def test_velocity_field_for_paraview_and_streamline_figure(tmp_path, small_array
     lbm.write_vtk(tmp_path / "cell.vtk", small_array, velocity, 2e-4)
     data = (tmp_path / "cell.vtk").read_bytes()
     assert data.startswith(b"# vtk DataFile") and b"VECTORS velocity_per_gradient double" in data
+    assert b"\nORIGIN 0.0001 0.0001 0.0001\n" in data  # the voxel centres of an image from 0
+    # at a cell's corner in the specimen, its title line saying what it shows
+    lbm.write_vtk(tmp_path / "placed.vtk", small_array, velocity, 2e-4, origin=(0.01, 0.02, 0.5), title="band cell 0")
+    lines = (tmp_path / "placed.vtk").read_bytes().split(b"\n")
+    assert lines[1].endswith(b"[m^2]; band cell 0") and lines[5] == b"ORIGIN 0.0101 0.0201 0.5001"
+    assert (tmp_path / "placed.vtk").read_bytes().split(b"POINT_DATA")[1] == data.split(b"POINT_DATA")[1]
     assert len(data) > small_array.size * (1 + 24)
     lbm.plot_streamlines(tmp_path / "streamlines.png", small_array, velocity, axis=0)
     assert (tmp_path / "streamlines.png").stat().st_size > 10_000
@@ -478,6 +484,10 @@ def test_velocity_field_for_paraview_and_streamline_figure(tmp_path, small_array
     (lambda w, p, s, v: w(s, v, np.nan), "voxel_size = nan: must be a finite length > 0"),
     (lambda w, p, s, v: w(s, np.where(s[..., None], np.nan, v), 1e-5), "velocity: 48 values are not finite"),
     (lambda w, p, s, v: w(s * 0.5, v, 1e-5), "solid: must be binary (True or 1 = solid"),
+    (lambda w, p, s, v: w(s, v, 1e-5, (1.0, 2.0)), "origin = (1.0, 2.0): allowed 3 finite numbers"),
+    (lambda w, p, s, v: w(s, v, 1e-5, (0, 0, np.inf)), "origin = (0, 0, inf): allowed 3 finite numbers"),
+    (lambda w, p, s, v: w(s, v, 1e-5, (0, 0, 0), "two\nlines"), "title = 'two\\nlines': allowed a string of one line"),
+    (lambda w, p, s, v: w(s, v, 1e-5, (0, 0, 0), "x" * 250), "at most 200 characters"),
     # plot_streamlines checked nothing: IndexError, or "string index out of range" for axis 5
     (lambda w, p, s, v: p(s, v[..., :2], 0), "velocity: shape (4, 4, 4, 2), expected (4, 4, 4, 3)"),
     (lambda w, p, s, v: p(s, v[:2], 0), "velocity: shape (2, 4, 4, 3), expected (4, 4, 4, 3)"),

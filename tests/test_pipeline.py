@@ -262,8 +262,8 @@ PINNED = {
              "cells": "b5ca5b8529ccc5fae91e5889e20058afef7cfaf6bf9348efc1551c4ebbb4da4b",
              "topology": "62d0aa0984e3d1af74c609b3f3859713b402c2810fe8f0dfa861ce629cbe5057",
              "lbm": "27d9ede13c07e13fc91bb11ae7b2bb19d293fa4392e2ba018014be0364d3a801",
-             "upscale": "d3ba84dc4ab361300e9c29c5d6b24f8e2915653249f8092350cb85b384f0ae23",
-             "report": "298a11ea68fdd0e1f67316b5cfe2e027474cfd42b4acac655f47aceea93064f2"},
+             "upscale": "71afd11c03ff58af8139668d9c257e5a01a0b0fa7cb7f310dd5e1b2a16898507",
+             "report": "178c3fd8a5aee98a5f0d69f695e8d6e41b2a398537eb3df19570fb4f35f83dd6"},
 }
 
 

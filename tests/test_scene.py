@@ -106,7 +106,12 @@ def assert_scene_error(data_or_path, *fragments):
 
 
 def test_missing_file(tmp_path):
-    assert_scene_error(tmp_path / "missing.toml", "missing.toml", "not found", "tiny.toml")
+    assert_scene_error(tmp_path / "missing.toml", "missing.toml", "not found", "named without a folder", "tiny")
+    # a shipped scene's checkout path given where there is no scenes/ folder: its name is the way
+    message = assert_scene_error(tmp_path / "scenes" / "tiny.toml", "not found", "the shipped scene 'tiny'")
+    from multiscale._shipped import SCENES
+
+    assert str(SCENES / "tiny.toml") in message
 
 
 def test_invalid_toml_gives_line_number(tmp_path):

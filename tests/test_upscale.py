@@ -1,5 +1,7 @@
 """Finite-element upscaling: exact answers for homogeneous and layered fields, bounds, MPI, extremes."""
 
+import re
+
 import numpy as np
 import pytest
 from mpi4py import MPI
@@ -264,6 +266,20 @@ def test_xdmf_output(tmp_path):
     assert all(name in text for name in ("pressure_Pa", "flux_m_per_s", "permeability_m2"))
     # every load case: the gradient along x, y and z as the time steps 0, 1, 2
     assert all(f'<Time Value="{t}"' in text for t in (0, 1, 2)), text[:2000]
+    # placed at a corner in the caller's frame (the specimen's among the grains): the file's mesh is
+    # moved, the solves are not (the same bits)
+    corner = np.array([0.1234567, 2.5e-3, 7.77])
+    placed = upscale.effective_permeability(k, 0.01, comm=MPI.COMM_SELF, xdmf=str(tmp_path / "placed.xdmf"),
+                                            origin=corner)
+    plain = upscale.effective_permeability(k, 0.01, comm=MPI.COMM_SELF)
+    assert np.array_equal(placed.k_eff, plain.k_eff)
+    from dolfinx import io
+
+    with io.XDMFFile(MPI.COMM_SELF, str(tmp_path / "placed.xdmf"), "r") as f:
+        x = f.read_mesh(name="mesh").geometry.x
+    assert np.allclose([x.min(axis=0), x.max(axis=0)], [corner, corner + 0.02], rtol=1e-14, atol=0)
+    with pytest.raises(ValueError, match=re.escape("origin = (1, 2): allowed 3 finite numbers")):
+        upscale.effective_permeability(k, 0.01, comm=MPI.COMM_SELF, origin=(1, 2))
 
 
 @pytest.mark.mpi

@@ -44,11 +44,15 @@ def effective_ranks(comm: Any, wanted: int) -> int:
     """
     ranks = max(1, min(int(wanted), comm.size))
     if comm.rank == 0 and comm.size == 1:
-        log.info("DEM: LIGGGHTS runs in this process on 1 rank (run.dem_ranks = %d); to use N ranks start the "
-                 "run as: mpirun -n N python3 -m multiscale run ...", wanted)
+        log.info("DEM: LIGGGHTS runs in this process on 1 rank (run.dem_ranks = %d); to use N ranks set "
+                 "run.dem_ranks = N and start the run as: mpirun -n N python3 -m multiscale run ...", wanted)
     elif comm.rank == 0 and wanted > comm.size:
         log.info("DEM: run.dem_ranks = %d is more than the job's %d ranks: LIGGGHTS runs on %d", wanted,
                  comm.size, ranks)
+    elif comm.rank == 0 and wanted < comm.size:  # the other ranks wait for the DEM: say why
+        log.info("DEM: LIGGGHTS runs on %d of the job's %d ranks (run.dem_ranks = %d; the others wait, and "
+                 "the LBM and FEM use them all). Hint: run.dem_ranks = %d in a copy of the scene for all",
+                 ranks, comm.size, wanted, comm.size)
     return ranks
 
 

@@ -2,111 +2,14 @@
 
 from __future__ import annotations
 
-import math
-import numbers
 from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
 
+from multiscale._checks import brief, real_number, whole_number  # noqa: F401 - re-exported
+
 __all__ = ["Particles", "Contacts"]
-
-
-def brief(value, width: int = 80) -> str:
-    """A one-line, short description of ``value`` for an error message: arrays by shape and type.
-
-    Parameters
-    ----------
-    value : object
-        What the caller passed.
-    width : int
-        Most characters of the ``repr`` kept (longer ones end in "...").
-
-    Returns
-    -------
-    str
-
-    Examples
-    --------
-    >>> brief(np.zeros((2, 3))), brief("x" * 100, 10)
-    ('<array of shape (2, 3), float64>', "'xxxxxx...")
-    """
-    if isinstance(value, np.ndarray) and value.size > 1:
-        return f"<array of shape {value.shape}, {value.dtype}>"
-    text = repr(value)
-    return text if len(text) <= width else text[:width - 3] + "..."
-
-
-def real_number(name: str, value, allowed: str, hint: str, ok=None) -> float:
-    """``value`` as a float, checked: a real number (not a bool or a string), finite, and ``ok(value)``.
-
-    Parameters
-    ----------
-    name : str
-        The argument's name, for the message.
-    value : object
-        The value given.
-    allowed : str
-        What is allowed, for the message (e.g. ``"a finite number > 0 [m]"``).
-    hint : str
-        What to do instead, for the message.
-    ok : callable, optional
-        A further condition on the float.
-
-    Returns
-    -------
-    float
-        The value.
-
-    Raises
-    ------
-    ValueError
-        One line naming ``name``, the value, what is allowed and the hint.
-
-    Examples
-    --------
-    >>> real_number("volume", 2, "a number > 0 [m^3]", "give m^3", lambda v: v > 0)
-    2.0
-    """
-    if isinstance(value, np.ndarray) and value.ndim == 0:
-        value = value.item()
-    good = isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
-    if good:
-        v = float(value)
-        if math.isfinite(v) and (ok is None or ok(v)):
-            return v
-    raise ValueError(f"{name} = {value!r}: allowed: {allowed}. Hint: {hint}")
-
-
-def whole_number(name: str, value, allowed: str, hint: str, ok=None) -> int:
-    """``value`` as an int, checked: an integer (not a bool, a float or a string) with ``ok(value)``.
-
-    Parameters
-    ----------
-    name, value, allowed, hint, ok
-        As for :func:`real_number`.
-
-    Returns
-    -------
-    int
-        The value.
-
-    Raises
-    ------
-    ValueError
-        One line naming ``name``, the value, what is allowed and the hint.
-
-    Examples
-    --------
-    >>> whole_number("n_in", 3, "an integer >= 0", "give a count", lambda v: v >= 0)
-    3
-    """
-    if isinstance(value, np.ndarray) and value.ndim == 0:
-        value = value.item()
-    if isinstance(value, numbers.Integral) and not isinstance(value, (bool, np.bool_)):
-        if ok is None or ok(int(value)):
-            return int(value)
-    raise ValueError(f"{name} = {value!r}: allowed: {allowed}. Hint: {hint}")
 
 
 def _convert(name: str, raw: np.ndarray, dtype) -> np.ndarray:
@@ -228,7 +131,8 @@ class Particles(_Arrays):
         Raises
         ------
         ValueError
-            (from the checks of the record) Arrays of the wrong shape, NaN, radii <= 0 or an empty box.
+            (from the checks of the record) Arrays of the wrong shape or not of numbers (None, text,
+            ragged lists), NaN, radii <= 0 or an empty box.
 
         Examples
         --------
@@ -241,7 +145,7 @@ class Particles(_Arrays):
         >>> f"{p.solid_volume():.4e}"
         '8.3776e-09'
         """
-        x = np.asarray(x, dtype=np.float64)
+        x = _array("Particles.x", x, (None, 3), np.float64)  # refuses None, text and ragged lists in one line
         zeros = np.zeros_like(x)
         return cls(ids=np.arange(1, len(x) + 1), x=x, radius=radius, v=zeros, omega=zeros, rotation=zeros,
                    box_lo=box_lo, box_hi=box_hi, periodic=periodic)

@@ -9,12 +9,14 @@ that repeat or are below 1, NaN coordinates, radii <= 0, contacts naming absent 
 from __future__ import annotations
 
 import gzip
+import os
 import re
 import zlib
 from pathlib import Path
 
 import numpy as np
 
+from multiscale._checks import check_record, file_name, real_array
 from multiscale.dem.data import Contacts, Particles
 
 __all__ = ["read_dump", "read_particles", "read_contacts", "CPGL_WIDTHS", "CPGL_LAYOUTS", "POSITION_TOLERANCE",
@@ -67,9 +69,9 @@ def _snapshot(path: Path, timestep: int | None) -> tuple[int, list[str], list[st
         raise ValueError(f"{path}: not a LIGGGHTS dump (no 'ITEM: TIMESTEP' line"
                          f"{'; the file is empty' if number < 0 else ''})")
     if timestep is not None and found is None:
-        shown = ", ".join(steps if len(steps) <= 6 else steps[:3] + ["..."] + steps[-3:])
+        brief = ", ".join(steps if len(steps) <= 6 else steps[:3] + ["..."] + steps[-3:])
         raise ValueError(f"{path}: no snapshot at time step {timestep}; the file holds {len(steps)} (time steps "
-                         f"{shown}). Hint: source.timesteps names the ITEM: TIMESTEP values")
+                         f"{brief}). Hint: source.timesteps names the ITEM: TIMESTEP values")
     first, block = found if found is not None else (first, block)
     return first, block, steps
 
@@ -140,9 +142,10 @@ def read_dump(path, timestep: int | None = None) -> tuple[dict, np.ndarray, list
     FileNotFoundError
         No such file.
     ValueError
-        Anything else (see the module doc), the message starting with the path; no snapshot at
-        ``timestep`` (with the steps the file holds).
+        A ``path`` that is not a file name (str or Path); anything else (see the module doc), the
+        message starting with the path; no snapshot at ``timestep`` (with the steps the file holds).
     """
+    file_name(path, "pass the LIGGGHTS dump's path, e.g. 'post/dump.liggghts'")
     path = Path(path)
     first_line, block, _ = _snapshot(path, timestep)
     header: dict = {"timestep": _integer(path, block, 1, "time step")}
@@ -249,7 +252,8 @@ def read_particles(path, rotation=None, timestep: int | None = None) -> Particle
     FileNotFoundError
         No such file.
     ValueError
-        See :func:`read_dump`; also no box, no grains, ids repeated or below 1, NaN, radii <= 0.
+        See :func:`read_dump`; also no box, no grains, ids repeated or below 1, NaN, radii <= 0, a
+        ``rotation`` that is not (N, 3) finite real numbers.
     """
     header, rows, columns = read_dump(path, timestep)
     if "box_lo" not in header:
@@ -270,7 +274,8 @@ def read_particles(path, rotation=None, timestep: int | None = None) -> Particle
     def optional(names: list[str]) -> np.ndarray:  # velocities are not needed downstream
         return get(names) if all(c in columns for c in names) else np.zeros((n, 3))
 
-    rot = np.zeros((n, 3)) if rotation is None else np.asarray(rotation, dtype=float)
+    rot = np.zeros((n, 3)) if rotation is None else real_array(
+        "rotation", rotation, "an (N, 3) array of rotation vectors [rad]", "pass a float array, one row per grain")
     try:
         return Particles(ids=ids, x=_centres(rows, columns, header, path), radius=_radii(rows, columns, path),
                          v=optional(["vx", "vy", "vz"]), omega=optional(["omegax", "omegay", "omegaz"]),
@@ -426,9 +431,15 @@ def read_contacts(path, particles: Particles, timestep: int | None = None) -> Co
     FileNotFoundError
         No such file.
     ValueError
-        See :func:`read_dump`; also no columns of ids and forces, no contacts, ids of absent grains
+        ``particles`` that is not a :class:`Particles` (e.g. the particle dump's path); see
+        :func:`read_dump`; also no columns of ids and forces, no contacts, ids of absent grains
         (in every layout tried), positions that are not the grains'.
     """
+    if isinstance(particles, (str, os.PathLike)):  # a plausible mistake: the particle dump's name, not its grains
+        hint = f"pass read_particles({str(particles)!r}), the grains that dump holds"
+    else:
+        hint = "pass the grains of the same snapshot, read_particles(particle_dump)"
+    check_record("particles", particles, Particles, hint)
     _, rows, columns = read_dump(path, timestep)
     if len(rows) == 0:
         raise ValueError(f"{path}: holds no contacts ('ITEM: NUMBER OF ENTRIES' is 0), so no stress can be "

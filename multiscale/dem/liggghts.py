@@ -14,6 +14,7 @@ import dataclasses
 import logging
 import math
 import os
+import shlex
 import shutil
 import signal
 import subprocess
@@ -22,13 +23,14 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from multiscale._subprocess import mpi_free_env
+from multiscale.atomic import write_text_atomic
 from multiscale.dem import _library, _mpi, _progress
 from multiscale.dem._errors import DemError
 from multiscale.dem._library import Liggghts
 from multiscale.scene import SEGMENT_STEPS, Scene, rayleigh_timestep, shear_steps, shear_timing
 
-__all__ = ["DemError", "DemPlan", "Liggghts", "plan", "insertion_classes", "rayleigh_timestep", "run_deck", "deck_args", "default_engine",
-           "dem_ranks", "on_root", "world", "DECKS", "ENGINE_VARIABLE"]
+__all__ = ["DemError", "DemPlan", "Liggghts", "plan", "insertion_classes", "rayleigh_timestep", "run_deck",
+           "deck_args", "hand_script", "default_engine", "dem_ranks", "on_root", "world", "DECKS", "ENGINE_VARIABLE"]
 
 log = logging.getLogger(__name__)
 
@@ -420,6 +422,54 @@ def deck_args(deck: str, variables: dict) -> list[str]:
     return args
 
 
+def hand_script(deck: str, variables: dict, work: Path, ranks: int = 1) -> str:
+    """Text of a shell script that runs ``dem_inputs/<deck>`` by hand with the ``-var`` values a run gave it.
+
+    The script writes the deck's outputs (and its log) into the folder it is started from, never into
+    the run it was written for; files of that run that the deck reads (paths under ``work``'s parent,
+    the DEM stage's folder: in.shear's packing) are named relative to the script's own place, so that
+    the run's folder may be moved or renamed; other paths stay absolute.
+
+    Parameters
+    ----------
+    deck : str
+        File name in ``dem_inputs/``.
+    variables : dict
+        The ``-var`` values :func:`run_deck` was given (absolute paths).
+    work : Path
+        The folder the deck ran in (its ``out``), where the script is kept.
+    ranks : int
+        LIGGGHTS ranks of the run: ``mpirun -np ranks`` for more than one.
+
+    Returns
+    -------
+    str
+        The script (POSIX sh).
+    """
+    work = Path(work).resolve()
+    lines = [(f"mpirun -np {int(ranks)} " if ranks > 1 else "") + f"liggghts -in {shlex.quote(str(DECKS / deck))} "
+             f"-log {deck}.log"]
+    for name, value in variables.items():  # one -var a line
+        if isinstance(value, Path) and Path(value).resolve() == work:
+            words = ["."]
+        elif isinstance(value, Path) and work.parent in Path(value).resolve().parents:
+            words = ['"$here"/' + shlex.quote(os.path.relpath(Path(value).resolve(), work))]
+        else:
+            words = [shlex.quote(w) for w in _format(str(value) if isinstance(value, Path) else value)]
+        lines.append(f"    -var {name} " + " ".join(words))
+    return ("#!/bin/sh\n"
+            f"# The LIGGGHTS command multiscale ran here ({deck}, {int(ranks)} rank{'s' if ranks > 1 else ''}), to run or\n"
+            f"# edit by hand: started from an empty folder (sh PATH/{deck}.sh), it writes the deck's outputs and\n"
+            "# log there; this run's files are only read. The deck's header explains each value; for an\n"
+            "# edited copy of the decks, change the -in and deck_dir paths.\n"
+            'here=$(cd "$(dirname "$0")" && pwd)\n' + " \\\n".join(lines) + "\n")
+
+
+def _write_hand_script(deck: str, variables: dict, work: Path, ranks: int) -> None:
+    work.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(work / f"{deck}.sh", hand_script(deck, variables, work, ranks))
+
+
 def run_deck(deck: str, variables: dict, work: Path, ranks: int = 1, done_marker: str = "",
              executable: str = "liggghts", comm=None, engine: str | None = None) -> float:
     """Run ``dem_inputs/<deck>`` with ``-var`` values in ``work``; return the wall time [s].
@@ -427,7 +477,8 @@ def run_deck(deck: str, variables: dict, work: Path, ranks: int = 1, done_marker
     Every rank of ``comm`` calls it. With the ``library`` engine LIGGGHTS runs in this process on
     the first ``ranks`` ranks of ``comm`` (capped at its size) while the others sleep; with the
     ``subprocess`` engine rank 0 starts ``[mpirun -n ranks] liggghts``. Both write
-    ``work/<deck>.log`` and ``work/<deck>.screen``; rank 0 logs the progress as it runs.
+    ``work/<deck>.log``, ``work/<deck>.screen`` and ``work/<deck>.sh``, the command to run it by hand
+    (:func:`hand_script`); rank 0 logs the progress as it runs.
 
     Parameters
     ----------
@@ -464,11 +515,12 @@ def run_deck(deck: str, variables: dict, work: Path, ranks: int = 1, done_marker
     if engine not in ENGINES:
         raise DemError(f"engine = {engine!r}: allowed {', '.join(ENGINES)}")
     work = Path(work).resolve()  # LIGGGHTS resolves relative paths against the cwd
+    if engine != "subprocess":
+        ranks = max(1, min(int(ranks), comm.size))
+    _mpi.on_root(comm, lambda: _write_hand_script(deck, variables, work, ranks))
     if engine == "subprocess":
         return _mpi.on_root(comm, lambda: _run_subprocess(deck, variables, work, ranks, done_marker, executable))
-    _mpi.on_root(comm, lambda: (work.mkdir(parents=True, exist_ok=True),
-                                _library.precheck_deck(DECKS / deck, variables)))
-    ranks = max(1, min(int(ranks), comm.size))
+    _mpi.on_root(comm, lambda: _library.precheck_deck(DECKS / deck, variables))
     sub = _mpi.dem_communicator(comm, ranks)
     seconds, failure = 0.0, None
     if sub is not None:

@@ -258,8 +258,10 @@ def _snapshots(scene: Scene, out: Path, plan, raw: dict, mobile: np.ndarray, ste
         platen_zz, platen_xz = raw["sigma_zz"][row], raw["tau"][row]
         got["errors"].append(max(abs(-stress[2, 2] - platen_zz) / platen_zz,
                                  abs(stress[0, 2] - platen_xz) / platen_zz))
-        got["stresses"].append({"strain": strain, "stress": stress.tolist(), "platen_sigma_zz": float(platen_zz),
-                                "platen_tau": float(platen_xz)})
+        # gamma: the strain the deck measured (platen displacement / current height), off the nominal
+        # strain that set the steps as the height changes (tiny: 0.0601 at 0.06, 0.1190 at 0.12)
+        got["stresses"].append({"strain": strain, "gamma": float(raw["gamma"][row]), "stress": stress.tolist(),
+                                "platen_sigma_zz": float(platen_zz), "platen_tau": float(platen_xz)})
         got["asymmetry"].append(float(np.linalg.norm(stress - stress.T) / np.linalg.norm(stress)))
         if got["overlap"] is None:
             got["overlap"] = _mean_overlap(particles, contacts) / scene.specimen.d50

@@ -6,9 +6,17 @@ from typing import Sequence
 
 import numpy as np
 
+from multiscale._checks import brief
 from multiscale.lbm._solver import PermeabilityResult, permeability
 
 __all__ = ["permeability_cells"]
+
+
+def _check_sequence(name: str, value) -> None:
+    """Refuse a ``value`` that is not a sequence of per-cell arrays (None, a number, text)."""
+    if isinstance(value, (str, bytes)) or not hasattr(value, "__len__"):
+        raise ValueError(f"{name} = {brief(value, 60)}: a {type(value).__name__}; allowed: a sequence of 3-D arrays, one "
+                         "per cell. Hint: pass a list, e.g. [solid] for one cell")
 
 
 def permeability_cells(images: Sequence[np.ndarray], voxel_size: float, *, comm=None,
@@ -43,12 +51,20 @@ def permeability_cells(images: Sequence[np.ndarray], voxel_size: float, *, comm=
     Raises
     ------
     ValueError
-        On every rank, with the first failing cell's index and error, or when ``wall_levels``
-        and ``images`` differ in length, or ``keep`` names no image.
+        On every rank, with the first failing cell's index and error; when ``images`` or
+        ``wall_levels`` is not a sequence, when they differ in length, or when ``keep`` is not a
+        sequence of ints naming images.
     """
+    _check_sequence("images", images)
+    if wall_levels is not None:
+        _check_sequence("wall_levels", wall_levels)
     if wall_levels is not None and len(wall_levels) != len(images):
         raise ValueError(f"wall_levels: {len(wall_levels)} level sets for {len(images)} images")
-    keep = set(keep)
+    indices = list(keep) if np.iterable(keep) and not isinstance(keep, (str, bytes)) else [None]
+    if any(isinstance(i, (bool, np.bool_)) or not isinstance(i, (int, np.integer)) for i in indices):
+        raise ValueError(f"keep = {brief(keep, 60)}: must be a sequence of int indices of images. Hint: e.g. [0] keeps "
+                         "the first cell's velocity field")
+    keep = {int(i) for i in indices}
     if any(not 0 <= i < len(images) for i in keep):
         raise ValueError(f"keep = {sorted(keep)}: indices must lie in [0, {len(images)}) (one per image)")
     if keep and "keep_velocity" in kwargs:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from multiscale._checks import file_name, point3
 from multiscale.atomic import write_atomic
 from multiscale.lbm._solver import _check_mask, _check_velocity, _check_voxel_size
 
@@ -13,7 +14,8 @@ __all__ = ["write_vtk"]
 FIELD = "velocity_per_gradient"
 
 
-def write_vtk(path, solid: np.ndarray, velocity: np.ndarray, voxel_size: float) -> None:
+def write_vtk(path, solid: np.ndarray, velocity: np.ndarray, voxel_size: float, origin=(0.0, 0.0, 0.0),
+              title: str = "") -> None:
     """Legacy-VTK image (ParaView) of the solid mask and one load case's velocity field.
 
     The vector field is ``velocity_per_gradient``: the velocity per unit driving gradient,
@@ -32,21 +34,36 @@ def write_vtk(path, solid: np.ndarray, velocity: np.ndarray, voxel_size: float) 
         Velocity per unit gradient [m^2], finite.
     voxel_size : float
         Voxel edge [m]: the point spacing; points sit at the voxel centres.
+    origin : array_like (3,)
+        Lower corner [m] of the image in the frame it is shown in (the pipeline gives a unit cell's
+        corner in the specimen, so that the file lies where the cell was cut from the grains'
+        files): point (i, j, k) sits at ``origin + (i + 1/2, j + 1/2, k + 1/2) voxel_size``.
+    title : str
+        Said on the file's title line after the field's name and units (one line; with the field
+        name at most 256 characters, the legacy format's limit), e.g. the snapshot and load case.
 
     Raises
     ------
     ValueError
-        ``solid`` is not a 3-D binary mask, ``velocity`` does not have the shape ``solid.shape + (3,)``
-        or holds values that are not finite real numbers, or ``voxel_size`` is not a length in
-        [1e-10, 10] m (as for :func:`permeability`).
+        ``path`` is not a file name, ``solid`` is not a 3-D binary mask, ``velocity`` does not have the shape ``solid.shape + (3,)``
+        or holds values that are not finite real numbers, ``voxel_size`` is not a length in
+        [1e-10, 10] m (as for :func:`permeability`), ``origin`` is not 3 finite numbers, or ``title``
+        is not a string of one line that fits the title line.
     """
+    file_name(path, "e.g. 'velocity.vtk'")
     solid = _check_mask(solid)
     velocity = _check_velocity(velocity, solid.shape)
     voxel_size = _check_voxel_size(voxel_size)
+    corner = point3("origin", origin, "the image's lower corner [m]")
+    line = f"multiscale lbm: {FIELD} = u mu / G [m^2]" + (f"; {title}" if title else "")
+    if not isinstance(title, str) or "\n" in title or "\r" in title or len(line) > 256:
+        raise ValueError(f"title = {title!r}: allowed a string of one line, at most {256 - len(line) + len(title)} "
+                         "characters (the VTK title line holds 256 with the field's name). Hint: shorten it")
     nx, ny, nz = solid.shape
-    header = (f"# vtk DataFile Version 3.0\nmultiscale lbm: {FIELD} = u mu / G [m^2]\nBINARY\n"
-              f"DATASET STRUCTURED_POINTS\nDIMENSIONS {nx} {ny} {nz}\nORIGIN {voxel_size / 2} {voxel_size / 2} "
-              f"{voxel_size / 2}\nSPACING {voxel_size} {voxel_size} {voxel_size}\nPOINT_DATA {solid.size}\n")
+    centre = corner + voxel_size / 2
+    header = (f"# vtk DataFile Version 3.0\n{line}\nBINARY\n"
+              f"DATASET STRUCTURED_POINTS\nDIMENSIONS {nx} {ny} {nz}\nORIGIN {centre[0]!r} {centre[1]!r} "
+              f"{centre[2]!r}\nSPACING {voxel_size} {voxel_size} {voxel_size}\nPOINT_DATA {solid.size}\n")
 
     def write(f) -> None:
         f.write(header.encode())

@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from multiscale.lbm._solver import _check_mask, _check_velocity, _shown
+from multiscale._checks import brief, figure_path
+from multiscale.lbm._solver import _check_mask, _check_velocity
 
 __all__ = ["plot_streamlines"]
 
@@ -37,7 +38,7 @@ def plot_streamlines(path, solid: np.ndarray, velocity: np.ndarray, axis: int, t
     Parameters
     ----------
     path : str or Path
-        Output image (format from the suffix, e.g. ``.png``).
+        Output image (format from the suffix, e.g. ``.png``), in an existing folder.
     solid : ndarray of bool (nx, ny, nz)
         Solid mask (bool, or 0/1 values), drawn in grey.
     velocity : ndarray (nx, ny, nz, 3)
@@ -51,23 +52,25 @@ def plot_streamlines(path, solid: np.ndarray, velocity: np.ndarray, axis: int, t
     ------
     ValueError
         ``solid`` is not a 3-D binary mask, ``velocity`` does not have the shape ``solid.shape + (3,)``
-        or holds values that are not finite real numbers, ``axis`` is not 0, 1 or 2, or ``title``
-        is not a string.
+        or holds values that are not finite real numbers, ``axis`` is not 0, 1 or 2, ``title``
+        is not a string, or ``path`` is not a file name, names no format matplotlib writes or lies
+        in a folder that does not exist.
     """
     from matplotlib.figure import Figure
 
     solid = _check_mask(solid)
     velocity = _check_velocity(velocity, solid.shape)
     if isinstance(axis, (bool, np.bool_)) or not isinstance(axis, (int, np.integer)) or axis not in (0, 1, 2):
-        raise ValueError(f"axis = {_shown(axis)}: must be 0, 1 or 2 (an int: the direction of the driving force). "
+        raise ValueError(f"axis = {brief(axis, 60)}: must be 0, 1 or 2 (an int: the direction of the driving force). "
                          "Hint: the key of PermeabilityResult.velocity the field came from")
     if not isinstance(title, str):
-        raise ValueError(f"title = {_shown(title)}: must be a string, not {type(title).__name__}. Hint: \"\" for "
+        raise ValueError(f"title = {brief(title, 60)}: must be a string, not {type(title).__name__}. Hint: \"\" for "
                          "the default title")
 
+    fig = Figure(figsize=(12, 4), dpi=120)
+    figure_path(path, fig)
     speed = np.linalg.norm(velocity, axis=-1)
     vmax = float(speed.max()) or 1.0
-    fig = Figure(figsize=(12, 4), dpi=120)
     axes = fig.subplots(1, 3)
     images = [_slice(ax, solid, velocity, speed, normal, vmax) for ax, normal in zip(axes, range(3))]
     fig.colorbar(images[-1], ax=axes, shrink=0.8, label="|u| mu / G [m^2]")

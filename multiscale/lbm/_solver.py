@@ -16,6 +16,7 @@ import numba
 import numpy as np
 
 from multiscale import DARCY
+from multiscale._checks import brief, ndarray
 from multiscale.lbm import _kernels as K
 
 __all__ = ["PermeabilityResult", "permeability"]
@@ -96,13 +97,14 @@ class PermeabilityResult:
 
 
 def _check_image(solid) -> np.ndarray:
-    solid = np.asarray(solid)
+    solid = ndarray("solid", solid, "a 3-D binary image (True = solid)", "pass a numpy bool array")
     if solid.ndim != 3:
         raise ValueError(f"solid: must be a 3-D image, got shape {solid.shape}")
     if min(solid.shape) < 2:
-        raise ValueError(f"solid: shape {solid.shape}: every side needs >= 2 voxels")
+        raise ValueError(f"solid: shape {solid.shape}: every side needs >= 2 voxels. Hint: a periodic cell repeated "
+                         "along an axis is the same medium, e.g. np.repeat(solid, 2, axis=1)")
     if solid.dtype != np.bool_:
-        if not np.isin(solid, (0, 1)).all():
+        if solid.dtype.kind not in "iuf" or not np.isin(solid, (0, 1)).all():  # complex 0/1 passes isin
             raise ValueError(f"solid: must be binary (True = solid), got dtype {solid.dtype}")
         solid = solid.astype(bool)
     if not solid.any():
@@ -122,14 +124,6 @@ TAU_RANGE = (0.51, 20.0)
 MAGIC_RANGE = (1 / 12, 1 / 4)
 
 
-def _shown(value) -> str:
-    """``value`` for an error message, on one line (a numpy scalar as the Python number it holds)."""
-    if isinstance(value, (np.generic, np.ndarray)) and np.ndim(value) == 0:
-        value = value.item()
-    text = " ".join(repr(value).split())
-    return text if len(text) <= 60 else text[:57] + "..."
-
-
 def _real(name: str, value, hint: str) -> float:
     """``value`` (a real number, numpy scalar or 0-d array, not a bool) as a float, else ValueError."""
     if isinstance(value, np.ndarray) and value.ndim:
@@ -137,7 +131,7 @@ def _real(name: str, value, hint: str) -> float:
     if isinstance(value, np.ndarray):
         value = value[()]
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
-        raise ValueError(f"{name} = {_shown(value)}: must be a real number, not {type(value).__name__}. "
+        raise ValueError(f"{name} = {brief(value, 60)}: must be a real number, not {type(value).__name__}. "
                          f"Hint: {hint}")
     return float(value)
 
@@ -148,16 +142,16 @@ def _check_voxel_size(voxel_size) -> float:
     size = _real("voxel_size", voxel_size, hint)
     lo, hi = VOXEL_SIZE_RANGE
     if not (math.isfinite(size) and size > 0):
-        raise ValueError(f"voxel_size = {_shown(voxel_size)}: must be a finite length > 0 [m]. Hint: {hint}")
+        raise ValueError(f"voxel_size = {brief(voxel_size, 60)}: must be a finite length > 0 [m]. Hint: {hint}")
     if not lo <= size <= hi:
-        raise ValueError(f"voxel_size = {_shown(voxel_size)}: must lie in [{lo:g}, {hi:g}] m (k scales with its "
+        raise ValueError(f"voxel_size = {brief(voxel_size, 60)}: must lie in [{lo:g}, {hi:g}] m (k scales with its "
                          f"square). Hint: {hint}")
     return size
 
 
 def _check_directions(directions) -> tuple:
     """The load-case axes as a tuple of distinct ints from 0, 1, 2."""
-    message = (f"directions = {_shown(directions)}: must be a sequence of distinct axes from 0, 1, 2 (ints). "
+    message = (f"directions = {brief(directions, 60)}: must be a sequence of distinct axes from 0, 1, 2 (ints). "
                "Hint: (0, 1, 2) for the full tensor, (0,) for one column")
     if isinstance(directions, (str, bytes)) or not np.iterable(directions):
         raise ValueError(message)
@@ -174,7 +168,7 @@ def _check_steps(name: str, steps, hint: str) -> int:
     whole = isinstance(steps, (int, np.integer)) or (
         isinstance(steps, (float, np.floating)) and math.isfinite(steps) and float(steps).is_integer())
     if isinstance(steps, (bool, np.bool_)) or not whole or steps < 1:
-        raise ValueError(f"{name} = {_shown(steps)}: must be a whole number of steps >= 1. Hint: {hint}")
+        raise ValueError(f"{name} = {brief(steps, 60)}: must be a whole number of steps >= 1. Hint: {hint}")
     return int(steps)
 
 
@@ -184,13 +178,13 @@ def _check_relaxation(tau, magic) -> tuple[float, float]:
     value = _real("tau", tau, tau_hint)
     lo, hi = TAU_RANGE
     if not (math.isfinite(value) and lo <= value <= hi):
-        raise ValueError(f"tau = {_shown(tau)}: must be > 0.5 (viscosity (tau - 1/2)/3 must be positive), within "
+        raise ValueError(f"tau = {brief(tau, 60)}: must be > 0.5 (viscosity (tau - 1/2)/3 must be positive), within "
                          f"[{lo:g}, {hi:g}], the range the stability tests cover. Hint: {tau_hint}")
     magic_hint = "3/16 puts walls exactly halfway"
     lam = _real("magic", magic, magic_hint)
     lo, hi = MAGIC_RANGE
     if not (math.isfinite(lam) and lo <= lam <= hi):
-        raise ValueError(f"magic = {_shown(magic)}: must lie in [1/12, 1/4] (the TRT Lambda the tests cover; k "
+        raise ValueError(f"magic = {brief(magic, 60)}: must lie in [1/12, 1/4] (the TRT Lambda the tests cover; k "
                          f"depends on it, and far outside the relaxation stalls). Hint: {magic_hint}")
     return value, lam
 
@@ -201,7 +195,7 @@ def _check_options(voxel_size, directions, tau, magic, tol, max_steps, precision
     checked["tau"], checked["magic"] = _check_relaxation(tau, magic)
     checked["tol"] = _real("tol", tol, "1e-6; 1e-4 for a quick estimate")
     if not (0 < checked["tol"] < 1):
-        raise ValueError(f"tol = {_shown(tol)}: must lie in (0, 1), e.g. 1e-6")
+        raise ValueError(f"tol = {brief(tol, 60)}: must lie in (0, 1), e.g. 1e-6")
     checked["max_steps"] = _check_steps("max_steps", max_steps, "the default 200_000 lets a 64^3 cell converge; "
                                         "write 2e5 or 200_000")
     if window is not None:
@@ -215,7 +209,7 @@ def _check_options(voxel_size, directions, tau, magic, tol, max_steps, precision
 
 
 def _check_level(wall_level, solid: np.ndarray) -> np.ndarray:
-    level = np.asarray(wall_level)
+    level = ndarray("wall_level", wall_level, "a float level set of the image's shape", "pass a numpy float array")
     if level.dtype.kind not in "iuf":
         raise ValueError(f"wall_level: dtype {level.dtype}, must hold real numbers (a float level set). Hint: pass "
                          "the signed distance or threshold - grey, not its complex or boolean form")
@@ -237,7 +231,7 @@ def _check_level(wall_level, solid: np.ndarray) -> np.ndarray:
 
 def _check_mask(solid) -> np.ndarray:
     """A 3-D binary solid mask (bool or 0/1 values) as bool, for the outputs (:mod:`._io`, :mod:`._plot`)."""
-    solid = np.asarray(solid)
+    solid = ndarray("solid", solid, "a 3-D binary mask (True = solid)", "pass the cell's numpy bool array")
     if solid.ndim != 3:
         raise ValueError(f"solid: must be a 3-D image, got shape {solid.shape}. Hint: pass the cell's mask, "
                          "not a slice of it")
@@ -251,7 +245,8 @@ def _check_mask(solid) -> np.ndarray:
 
 def _check_velocity(velocity, shape: tuple) -> np.ndarray:
     """A finite real velocity field of shape ``shape + (3,)``, as float64."""
-    velocity = np.asarray(velocity)
+    velocity = ndarray("velocity", velocity, f"a real array of shape {shape + (3,)}",
+                       "pass one load case of PermeabilityResult.velocity")
     if velocity.shape != shape + (3,):
         raise ValueError(f"velocity: shape {velocity.shape}, expected {shape + (3,)} (the solid's plus 3). Hint: "
                          "pass one load case of PermeabilityResult.velocity, e.g. result.velocity[0]")
@@ -615,7 +610,7 @@ def permeability(solid, voxel_size: float, *, directions: Sequence[int] = (0, 1,
     Parameters
     ----------
     solid : ndarray of bool (nx, ny, nz)
-        ``True`` = solid voxel; the cell is periodic in every axis.
+        ``True`` = solid voxel; the cell is periodic in every axis and needs >= 2 voxels along each.
     voxel_size : float
         Voxel edge [m], in [1e-10, 10] (a number, numpy scalar or 0-d array); k scales with its square.
     directions : sequence of int
@@ -662,8 +657,8 @@ def permeability(solid, voxel_size: float, *, directions: Sequence[int] = (0, 1,
     Raises
     ------
     ValueError
-        Bad arguments (of the wrong type, shape or range; the message names the argument), or a
-        cell without solid (unbounded k).
+        Bad arguments (of the wrong type, shape or range; the message names the argument), a cell
+        without solid (unbounded k) or 1 voxel thick (``np.repeat(solid, 2, axis)`` is the same medium).
     FloatingPointError
         The flow diverged or kept growing past the Mach limit.
 

@@ -132,10 +132,12 @@ def lbm_stage(scene: Scene, out: Path, cells_dir: Path, comm) -> dict:
         streamlines = []
         for (name, c), solid, flow in zip(chosen, solids, flows):
             velocity = flow.velocity[STREAMLINE_AXIS]
-            write_vtk(out / f"velocity_{name}.vtk", solid, velocity, voxel)
+            what = f"{name} cell {c}, {last['label']}{'' if last['strain'] is None else ' %'}"
+            # at the cell's corner in the specimen, so that it lies among the DEM's grains in ParaView
+            write_vtk(out / f"velocity_{name}.vtk", solid, velocity, voxel, origin=last["cells"][c].get("lo", (0, 0, 0)),
+                      title=f"{what} (the last snapshot), flow along x")
             plot_streamlines(figures / f"streamlines_{name}.png", solid, velocity, STREAMLINE_AXIS,
-                             title=f"{name} cell {c}, {last['label']}{'' if last['strain'] is None else ' %'}: "
-                                   f"flow along x, porosity {flow.porosity:.3f}")
+                             title=f"{what}: flow along x, porosity {flow.porosity:.3f}")
             streamlines.append({"region": name, "cell": c, "figure": f"figures/streamlines_{name}.png",
                                 "vtk": f"velocity_{name}.vtk"})
         unconverged = _log_outcome(results, tol)

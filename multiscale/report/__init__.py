@@ -104,6 +104,7 @@ def _region_results(region: str, cells: list, lbm_cells, topo, up) -> dict | Non
         r = up["regions"][region]
         k_eff = np.asarray(r["fem"]["k_eff"])
         out["k_normal_darcy"], out["k_parallel_darcy"] = k_eff[2, 2] / DARCY, k_eff[0, 0] / DARCY
+        out["k_fem_darcy"] = _darcy(k_eff)
         out["k_arithmetic_darcy"] = _darcy(r["arithmetic"])
         out["k_harmonic_darcy"] = _darcy(r["harmonic"])
         out["k_geometric_darcy"] = _darcy(r["geometric"])
@@ -140,11 +141,14 @@ def build_results(scene: Scene, inputs: dict, manifest: dict | None) -> dict:
     topo = get("topology", load_topology)
     lbm = get("lbm", load_lbm)
     up = get("upscale", load_upscale)
+    dem = get("dem", load_dem_summary)
+    measured = {round(r["strain"], 12): r.get("gamma") for r in (dem or {}).get("snapshots", [])}
     snapshots = []
     for s, snap in enumerate(cells["snapshots"]):
         stress = snap["stress"]["specimen"] if snap["stress"] else None
-        row = {"strain": snap["strain"], "stress": stress,
-               "stress_ratio": None if stress is None else float(stress[0][2] / -stress[2][2])}
+        row = {"strain": snap["strain"],
+               "measured_strain": None if snap["strain"] is None else measured.get(round(snap["strain"], 12)),
+               "stress": stress, "stress_ratio": None if stress is None else float(stress[0][2] / -stress[2][2])}
         topo_s = topo["snapshots"][s] if topo else None
         lbm_s = lbm["snapshots"][s]["cells"] if lbm else None
         up_s = up["snapshots"][s] if up else None
@@ -175,7 +179,7 @@ def build_results(scene: Scene, inputs: dict, manifest: dict | None) -> dict:
     if d50:
         results["euler_voxels_per_d50"] = round(d50 / cells["voxel_size"], 6)
     results["cheeger"] = _cheeger_results(topo)
-    results["dem"] = _dem_results(get("dem", load_dem_summary))
+    results["dem"] = _dem_results(dem)
     if cells["source"] == "image":
         results["image"] = {k: cells[k] for k in ("image_shape", "image_porosity", "grid", "voxels_per_cell")}
     last = snapshots[-1]
@@ -261,5 +265,6 @@ STAGE = Stage(name="report", requires=("cells",), keys=(), optional=("dem", "top
               upstream_keys=("source.kind",), function=run, collective=False,
               # 0.4.0: the LBM's tau and tol in results.json and the header; 0.4.1: the servo's largest
               # stray of the platen stress;
-              # 0.4.2: floor_limited values shown as upper bounds of zero; 0.4.3: beside the paper too
-              version="0.4.3")
+              # 0.4.2: floor_limited values shown as upper bounds of zero; 0.4.3: beside the paper too;
+              # 0.4.4: the measured strain of each snapshot, the FEM's whole tensor of each region
+              version="0.4.4")

@@ -250,8 +250,10 @@ def _snapshot_lines(results: dict, regions: list[str]) -> list[str]:
     head.append("specimen k_eff diag [D]")
     lines += ["## Snapshots", "", "| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
     for s in snaps:
-        cells = [_f(None if s["strain"] is None else 100 * s["strain"], "g") + (" %" if s["strain"] is not None else ""),
-                 _f(s["stress_ratio"])]
+        strain = "–" if s["strain"] is None else f"{100 * s['strain']:g} %"
+        if s.get("measured_strain") is not None and s["strain"] > 0:  # the deck's own γ beside the nominal strain
+            strain += f" (γ {s['measured_strain']:.4f})"
+        cells = [strain, _f(s["stress_ratio"])]
         for r in regions:
             x = s[r]
             fem = _limits(x.get("k_floor_limited"), "fem")
@@ -274,7 +276,11 @@ def _averages_lines(last: dict, regions: list[str]) -> list[str]:
         diag = lambda mean: ", ".join(_k(x[f"k_{mean}_darcy"][i][i], _limits(limits, mean)[i])  # noqa: E731
                                       for i in range(3))
         fem = _limits(limits, "fem")
-        lines.append(f"| {r} | {_k(x['k_parallel_darcy'], fem[0])}, –, {_k(x['k_normal_darcy'], fem[2])} | "
+        if x.get("k_fem_darcy") is not None:
+            fem_diag = diag("fem")
+        else:  # results.json before the FEM's whole tensor was kept: xx and zz only
+            fem_diag = f"{_k(x['k_parallel_darcy'], fem[0])}, –, {_k(x['k_normal_darcy'], fem[2])}"
+        lines.append(f"| {r} | {fem_diag} | "
                      f"{diag('arithmetic')} | {diag('harmonic')} | {diag('geometric')} | "
                      f"{_f(x['k_kozeny_carman_darcy'], '.4g')} |")
     return _with_floor_note(lines)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from multiscale._checks import brief
 from multiscale.topology.cheeger import (CheegerBounds, CheegerExact, CheegerSamples, SweepCut, cheeger_bounds,
                                          cheeger_exact, cheeger_sampling, contact_graph, plot_cheeger)
 from multiscale.topology.euler import euler_characteristic
@@ -23,8 +24,8 @@ def _flags(in_band) -> list[bool]:
     ok = flags.ndim == 1 and (flags.size == 0 or flags.dtype == np.bool_
                               or (flags.dtype.kind in "iu" and np.isin(flags, (0, 1)).all()))
     if not ok:
-        shown = repr(in_band) if len(repr(in_band)) <= 60 else f"<{type(in_band).__name__}>"
-        raise ValueError(f"in_band = {shown}: must be a 1-D sequence of bools (or 0/1), one per image; got "
+        brief = repr(in_band) if len(repr(in_band)) <= 60 else f"<{type(in_band).__name__}>"
+        raise ValueError(f"in_band = {brief}: must be a 1-D sequence of bools (or 0/1), one per image; got "
                          f"shape {flags.shape} of {flags.dtype}. Hint: pass e.g. [True, False, ...]")
     return [bool(b) for b in flags]
 
@@ -50,7 +51,8 @@ def region_euler(pore_images, in_band, connectivity: int = 26) -> dict:
     Raises
     ------
     ValueError
-        When ``in_band`` is not a 1-D sequence of bools (text, None, numbers other than 0 and 1),
+        When ``pore_images`` is not a sequence of images (None, text, one 3-D array), when
+        ``in_band`` is not a 1-D sequence of bools (text, None, numbers other than 0 and 1),
         when it and ``pore_images`` differ in length, or from :func:`euler_characteristic`
         (an image that is not 3-D and binary, a connectivity other than 6 or 26).
 
@@ -65,6 +67,9 @@ def region_euler(pore_images, in_band, connectivity: int = 26) -> dict:
     ({'euler_cells': [1], 'euler_mean': 1.0}, {'euler_cells': [0], 'euler_mean': 0.0})
     """
     in_band = _flags(in_band)
+    if isinstance(pore_images, (str, bytes)) or not hasattr(pore_images, "__len__"):
+        raise ValueError(f"pore_images = {brief(pore_images)}: a {type(pore_images).__name__}; allowed: a sequence "
+                         "of 3-D images, one per cell. Hint: pass a list of pore masks (~solid)")
     if isinstance(pore_images, np.ndarray) and pore_images.ndim == 3:
         raise ValueError(f"pore_images: one 3-D array of shape {pore_images.shape}; allowed: a sequence of 3-D "
                          "images, one per cell. Hint: pass [pore] for a single cell")

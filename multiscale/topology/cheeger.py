@@ -22,6 +22,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from multiscale._checks import check_record, figure_path, real_array
 from multiscale.dem.data import Contacts, Particles
 from multiscale.topology import _kernels
 
@@ -77,8 +78,8 @@ def contact_graph(contacts: Contacts, n_particles: int) -> nx.Graph:
     Raises
     ------
     ValueError
-        An ``n_particles`` that is not an int >= 0 (2.0 included), or a contact index outside
-        ``[0, n_particles)``.
+        ``contacts`` that is not a :class:`Contacts`, an ``n_particles`` that is not an int >= 0
+        (2.0 included), or a contact index outside ``[0, n_particles)``.
 
     Examples
     --------
@@ -92,6 +93,7 @@ def contact_graph(contacts: Contacts, n_particles: int) -> nx.Graph:
     >>> graph.number_of_nodes(), list(graph.edges)
     (3, [(0, 1)])
     """
+    check_record("contacts", contacts, Contacts, "read them with multiscale.dem.read_contacts(path, particles)")
     n_particles = _count("n_particles", n_particles, 0)
     if contacts.m and (contacts.i.min() < 0 or contacts.j.min() < 0
                        or max(contacts.i.max(), contacts.j.max()) >= n_particles):
@@ -106,6 +108,11 @@ def contact_graph(contacts: Contacts, n_particles: int) -> nx.Graph:
 
 
 def _csr(graph: nx.Graph) -> tuple[sp.csr_matrix, list]:
+    """The adjacency (CSR, without the self-loops: a grain does not touch itself) and its node order."""
+    loops = list(nx.selfloop_edges(graph))
+    if loops:  # copied only then: a graph without self-loops keeps its matrix bit for bit
+        graph = nx.Graph(graph)
+        graph.remove_edges_from(loops)
     nodes = list(graph.nodes)
     adjacency = nx.to_scipy_sparse_array(graph, nodelist=nodes, weight=None, format="csr", dtype=np.float64)
     return sp.csr_matrix(adjacency), nodes
@@ -240,12 +247,13 @@ def cheeger_sampling(graph: nx.Graph, particles: Particles, centers_in, centers_
     Raises
     ------
     ValueError
-        A directed graph or nodes that are not ``0..N-1``; ``samples`` not an int >= 1 or ``seed``
-        not an int >= 0; box volumes that are not finite and positive or whose edge reaches the
-        specimen's smallest length; candidate centres that are not an (K, 3) array of finite
-        numbers, that lie outside the specimen box along a non-periodic axis (their boxes would
-        hold no grain), or none on a side.
+        ``particles`` not a :class:`Particles`; a directed graph or nodes not ``0..N-1``; ``samples``
+        not an int >= 1 or ``seed`` not an int >= 0; box volumes not finite positive real numbers or
+        whose edge reaches the specimen's smallest length; candidate centres not an (K, 3) array of
+        finite numbers, outside the specimen box along a non-periodic axis (their boxes would hold
+        no grain), or none on a side.
     """
+    check_record("particles", particles, Particles, "read them with multiscale.dem.read_particles(path)")
     n = particles.n
     _undirected(graph, "the Cheeger quotient")
     if graph.number_of_nodes() != n or (n and set(graph.nodes) != set(range(n))):
@@ -254,7 +262,7 @@ def cheeger_sampling(graph: nx.Graph, particles: Particles, centers_in, centers_
     seed = _count("seed", seed, 0)
     sides = {inside: _centres(f"centers_{'in' if inside else 'out'}", centers, particles)
              for inside, centers in ((True, centers_in), (False, centers_out))}
-    sizes = np.asarray(sizes, dtype=np.float64).ravel()
+    sizes = real_array("sizes", sizes, "box volumes [m^3]", "pass floats, e.g. [1e-9, 8e-9]").ravel()
     if sizes.size == 0 or np.any(~np.isfinite(sizes)) or np.any(sizes <= 0):
         raise ValueError(f"sizes = {sizes.tolist()}: box volumes must be finite and > 0 [m^3]")
     edges = sizes ** (1.0 / 3.0)
@@ -402,7 +410,8 @@ def cheeger_bounds(graph: nx.Graph) -> CheegerBounds:
     Parameters
     ----------
     graph : networkx.Graph
-        Undirected graph, e.g. the contact graph (:func:`contact_graph`).
+        Undirected graph, e.g. the contact graph (:func:`contact_graph`); self-loops are ignored,
+        as in :func:`cheeger_exact` (they would add to the degrees, never to a cut).
 
     Returns
     -------
@@ -412,7 +421,7 @@ def cheeger_bounds(graph: nx.Graph) -> CheegerBounds:
     Raises
     ------
     ValueError
-        When the graph is directed (or not a networkx graph) or has no edge.
+        When the graph is directed (or not a networkx graph) or has no edge (other than self-loops).
 
     References
     ----------
@@ -531,22 +540,32 @@ def plot_cheeger(samples: CheegerSamples, path, title: str = "") -> None:
 
     Each sampled box is a dot; the mean quotient and mean grain count of each box size are joined
     by a line per region, and the quotient 1 is marked (the paper: below 1 in and out of the band).
-    Drawn on a :class:`matplotlib.figure.Figure` (no pyplot state, no backend switch).
+    Without a row (every box empty or holding more than half the grains) the axes are linear and
+    say so. Drawn on a :class:`matplotlib.figure.Figure` (no pyplot state, no backend switch).
 
     Parameters
     ----------
     samples : CheegerSamples
         The sampled boxes (:func:`cheeger_sampling`).
     path : str or Path
-        Image file to write (the format follows its suffix, e.g. ``.png``).
+        Image file to write (the format follows its suffix, e.g. ``.png``), in an existing folder.
     title : str
         Figure title; a default title when empty.
+
+    Raises
+    ------
+    ValueError
+        ``samples`` that is not a :class:`CheegerSamples`; a ``path`` that is not a file name, whose
+        suffix names no format matplotlib writes, or whose folder does not exist.
     """
     from matplotlib.figure import Figure
 
+    check_record("samples", samples, CheegerSamples, "pass the result of cheeger_sampling")
     fig = Figure(figsize=(5.5, 4.0), dpi=150)
+    figure_path(path, fig)
     ax = fig.add_subplot()
-    for inside, colour, label in ((True, "tab:blue", "inside band"), (False, "tab:red", "host matrix")):
+    regions = ((True, "tab:blue", "inside band"), (False, "tab:red", "host matrix")) if len(samples.quotient) else ()
+    for inside, colour, label in regions:
         sel = samples.inside == inside
         ax.scatter(samples.n_particles[sel], samples.quotient[sel], s=5, c=colour, alpha=0.35, edgecolors="none")
         sizes = np.unique(samples.size[sel])
@@ -554,10 +573,15 @@ def plot_cheeger(samples: CheegerSamples, path, title: str = "") -> None:
         means = [samples.quotient[sel & (samples.size == v)].mean() for v in sizes]
         ax.plot(grains, means, "o-", color=colour, ms=4, lw=1.2, label=f"{label}: mean per box size")
     ax.axhline(1.0, color="k", lw=0.8, ls=":")
-    ax.set_xscale("log")
+    if regions:
+        ax.set_xscale("log")
+    else:  # a log axis without a positive value fails in matplotlib: say why the figure is empty
+        ax.text(0.5, 0.5, f"no box held a valid sample\n({samples.n_empty} empty, {samples.n_too_large} with more "
+                "than half of the grains)", ha="center", va="center", transform=ax.transAxes, fontsize=8)
     ax.set_xlabel("grains in sample |A|")
     ax.set_ylabel("Cheeger quotient |dA| / |A|")
     ax.set_title(title or "Sampled Cheeger quotient (edge expansion)", fontsize=9)
-    ax.legend(fontsize=7)
+    if regions:
+        ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path)

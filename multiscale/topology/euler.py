@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import numbers
+
 import numpy as np
 
+from multiscale._checks import ndarray
 from multiscale.topology import _kernels
 
 __all__ = ["euler_characteristic", "euler_lut"]
@@ -55,7 +58,9 @@ def euler_lut(connectivity: int) -> np.ndarray:
     >>> lut.shape, int(lut[0]), int(lut[1]), int(lut[255])
     ((256,), 0, 1, 0)
     """
-    if connectivity not in (6, 26):
+    # a list or an array would make ``in`` compare elementwise (or fail), not refuse
+    if isinstance(connectivity, (bool, np.bool_)) or not isinstance(connectivity, numbers.Real) \
+            or connectivity not in (6, 26):
         raise ValueError(f"connectivity = {connectivity!r}: must be 6 or 26 (face or full 3-D neighbourhood)")
     lut = np.zeros(256, dtype=np.int64)
     for config in range(256):
@@ -135,14 +140,15 @@ def euler_characteristic(image: np.ndarray, connectivity: int = 26) -> int:
     >>> euler_characteristic(corner, 26), euler_characteristic(corner, 6)
     (1, 2)
     """
-    image = np.asarray(image)
+    image = ndarray("image", image, "a 3-D binary image", "pass a bool array, e.g. ~solid")
     if image.ndim != 3:
         raise ValueError(f"image: must be 3-D, got {image.ndim}-D with shape {image.shape}")
     if image.dtype != np.bool_:
-        if not np.isin(image, (0, 1)).all():
+        # complex 0/1 would pass isin: refuse it with text and objects
+        if image.dtype.kind not in "iuf" or not np.isin(image, (0, 1)).all():
             raise ValueError(f"image: must be binary (bool or 0/1), got values of dtype {image.dtype}")
         image = image.astype(np.bool_)
-    lut = _LUTS.get(connectivity)
+    lut = _LUTS.get(connectivity) if isinstance(connectivity, numbers.Real) else None  # [26] is unhashable
     if lut is None:
         euler_lut(connectivity)  # raises the clear error
     return int(_kernels.euler_sum(np.ascontiguousarray(image), lut))

@@ -28,15 +28,24 @@ class XdmfLoads:
         The scale [m^2] the problem was solved in; flux and K are written in SI units.
     comm : mpi4py communicator
         Collective.
+    origin : array_like (3,)
+        Offset [m] of the written mesh (the box's corner in the caller's frame). The mesh is moved for
+        the write only and then given back its coordinates exactly, so the solves never see it.
     """
 
-    def __init__(self, path, mesh, kinv_fn, k_ref: float, comm: Any) -> None:
+    def __init__(self, path, mesh, kinv_fn, k_ref: float, comm: Any, origin=(0.0, 0.0, 0.0)) -> None:
         from dolfinx import fem
         from dolfinx.io import XDMFFile
 
         self.mesh, self.k_ref = mesh, k_ref
         self.file = XDMFFile(comm, str(path), "w")
-        self.file.write_mesh(mesh)
+        x = mesh.geometry.x
+        kept = x.copy()  # x + o - o need not be x in floating point: the copy is
+        x[:, :3] += np.asarray(origin, dtype=float)
+        try:
+            self.file.write_mesh(mesh)
+        finally:
+            x[:] = kept
         perm = fem.Function(kinv_fn.function_space, name="permeability_m2")
         values = kinv_fn.x.array.reshape(-1, 3, 3)
         perm.x.array[:] = (np.linalg.inv(values) * k_ref).reshape(-1)

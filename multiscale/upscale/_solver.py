@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from multiscale import DARCY
+from multiscale._checks import point3
 from multiscale.upscale._io import XdmfLoads
 from multiscale.upscale._mesh import FACE_TAGS, box_mesh
 from multiscale.upscale._tensors import check_tensors
@@ -139,9 +140,11 @@ def _check_cell_size(cell_size) -> np.ndarray:
     lo, hi = CELL_SIZE_RANGE
     allowed = f"one length or 3 lengths in [{lo:g}, {hi:g}] m"
     try:
+        if isinstance(cell_size, (str, bytes)) or np.asarray(cell_size).dtype.kind not in "iuf":
+            raise TypeError  # text, complex, bools and objects are not lengths (numpy would cast some)
         size = np.asarray(cell_size, dtype=np.float64)
     except (TypeError, ValueError):
-        raise ValueError(f"cell_size = {cell_size!r}: must be {allowed}") from None
+        raise ValueError(f"cell_size = {cell_size!r}: must be {allowed}. Hint: numbers, e.g. 1e-3") from None
     if size.shape not in ((), (1,), (3,)):
         raise ValueError(f"cell_size: shape {size.shape}, must be {allowed}. Hint: (dx, dy, dz) of one unit cell")
     size = np.broadcast_to(size.reshape(-1), (3,)).copy()
@@ -179,7 +182,8 @@ def _check_field(k: np.ndarray, floor) -> float:
 
 
 def effective_permeability(k_cells, cell_size, *, bc: str = "no-flow", refine: int = 1, solver: str = "direct",
-                           comm: Any = None, floor: float | None = None, xdmf: str | None = None) -> UpscaleResult:
+                           comm: Any = None, floor: float | None = None, xdmf: str | None = None,
+                           origin=(0.0, 0.0, 0.0)) -> UpscaleResult:
     """Effective permeability of a box of unit cells with uniform tensors, by mixed FEM.
 
     Parameters
@@ -209,6 +213,8 @@ def effective_permeability(k_cells, cell_size, *, bc: str = "no-flow", refine: i
     xdmf : str, optional
         Write K [m^2] and, for each of the three load cases (time 0, 1, 2 = mean gradient along x, y,
         z), the pressure [Pa] and flux [m/s] to this XDMF file (ParaView; :class:`XdmfLoads`).
+    origin : array_like (3,)
+        The box's lower corner [m] in the XDMF file (the solve does not depend on it).
 
     Returns
     -------
@@ -230,6 +236,7 @@ def effective_permeability(k_cells, cell_size, *, bc: str = "no-flow", refine: i
 
     comm = comm if comm is not None else MPI.COMM_WORLD
     size = _check_arguments(bc, solver, refine, cell_size)
+    corner = point3("origin", origin, "the box's lower corner [m] in the XDMF file")
     k = check_tensors(k_cells, floor)
     cells = k.shape[:3]
     # solve for K / k_ref (the problem is linear in K): keeps the matrix entries of order one
@@ -238,10 +245,9 @@ def effective_permeability(k_cells, cell_size, *, bc: str = "no-flow", refine: i
 
     start = time.perf_counter()
     mesh, facet_tags, lengths = box_mesh(cells, size, int(refine), comm, periodic=bc == "periodic")
-    mesh_seconds = time.perf_counter() - start
-    start = time.perf_counter()
+    mesh_seconds, start = time.perf_counter() - start, time.perf_counter()
     problem = _darcy_problem(mesh, facet_tags, lengths, size, kinv, bc, comm)
-    fluxes, drops, info = _solve_loads(problem, bc, solver, xdmf, k_ref)
+    fluxes, drops, info = _solve_loads(problem, bc, solver, xdmf, k_ref, corner)
     solve_seconds = time.perf_counter() - start
     fluxes = fluxes * k_ref
     if bc == "no-flow":
@@ -486,13 +492,13 @@ def _mean_flux(problem: _Darcy, solution) -> np.ndarray:
                      for i in range(3)])
 
 
-def _solve_loads(problem: _Darcy, bc: str, solver: str, xdmf, k_ref: float):
+def _solve_loads(problem: _Darcy, bc: str, solver: str, xdmf, k_ref: float, origin: np.ndarray):
     """The three load cases: mean fluxes (3, 3) (column = load), pressure drops (3,), solver record."""
     from dolfinx import fem
 
     ksp, prefix = _create_ksp(problem.comm, solver)
     A = None
-    out = XdmfLoads(xdmf, problem.mesh, problem.kinv_fn, k_ref, problem.comm) if xdmf else None
+    out = XdmfLoads(xdmf, problem.mesh, problem.kinv_fn, k_ref, problem.comm, origin=origin) if xdmf else None
     try:
         fluxes, drops = np.zeros((3, 3)), np.zeros(3)
         info: dict = {"solver": solver, "loads": []}

@@ -18,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from multiscale import DARCY
+from multiscale._checks import brief, real_array
 
 __all__ = ["check_tensors", "arithmetic_mean", "harmonic_mean", "geometric_mean", "kozeny_carman",
            "averages_table", "NEGATIVE_TOLERANCE"]
@@ -45,8 +46,8 @@ def check_tensors(k_cells, floor: float | None = None, positive: bool = True, li
     positive : bool
         Check (and floor) the eigenvalues; ``False`` checks only shape, finiteness and symmetry.
     lift : float, optional
-        With ``floor``: the fraction of the largest eigenvalue given to those below ``floor`` times it
-        (default ``floor``; higher shows what the floored cells set, ``upscale.stage.floor_limited``).
+        With ``floor``: the fraction in [``floor``, 1) of the largest eigenvalue given to those below ``floor``
+        times it (default ``floor``; higher shows what the floored cells set, ``upscale.stage.floor_limited``).
 
     Returns
     -------
@@ -56,8 +57,8 @@ def check_tensors(k_cells, floor: float | None = None, positive: bool = True, li
     Raises
     ------
     ValueError
-        Naming the first offending cell index and what is wrong with it (also a negative
-        eigenvalue with ``floor``), or a bad ``floor``.
+        Naming the first offending cell index and what is wrong with it (also a negative eigenvalue with
+        ``floor``), tensors not of real numbers, a bad ``floor``, or a ``lift`` outside [floor, 1) or without it.
 
     Examples
     --------
@@ -67,7 +68,7 @@ def check_tensors(k_cells, floor: float | None = None, positive: bool = True, li
     >>> f"{check_tensors(k, floor=1e-6)[0, 0, 1, 0, 0]:.3g}"
     '1e-18'
     """
-    k = np.array(k_cells, dtype=np.float64)
+    k = real_array("k_cells", k_cells, "permeability tensors [m^2]", "pass a float array of shape (nx, ny, nz, 3, 3)")
     if k.ndim != 5 or k.shape[3:] != (3, 3) or min(k.shape[:3]) < 1:
         raise ValueError(f"k_cells: shape {k.shape}, expected (nx, ny, nz, 3, 3) with nx, ny, nz >= 1")
     flat = k.reshape(-1, 3, 3)
@@ -87,9 +88,8 @@ def check_tensors(k_cells, floor: float | None = None, positive: bool = True, li
     top = float(values.max())
     if top <= 0:
         raise ValueError("k_cells: no cell has a positive permeability; the specimen is impermeable")
+    _check_floor(floor, lift)
     if floor is not None:
-        if not (isinstance(floor, (int, float, np.floating, np.integer)) and 0 < floor < 1):
-            raise ValueError(f"floor = {floor!r}: must be a fraction in (0, 1), e.g. 1e-9")
         negative = values.min(axis=1) < -NEGATIVE_TOLERANCE * top
         if negative.any():
             i = np.flatnonzero(negative)[0]
@@ -110,6 +110,22 @@ def check_tensors(k_cells, floor: float | None = None, positive: bool = True, li
     return flat.reshape(k.shape)
 
 
+def _check_floor(floor, lift) -> None:
+    """Refuse a ``floor`` that is not a fraction in (0, 1), and a ``lift`` given without it or outside
+    [floor, 1) (NaN or a negative one would return NaN tensors or negative eigenvalues)."""
+    if floor is not None and not (isinstance(floor, (int, float, np.floating, np.integer)) and 0 < floor < 1):
+        raise ValueError(f"floor = {floor!r}: must be a fraction in (0, 1), e.g. 1e-9")
+    if lift is None:
+        return
+    if floor is None:
+        raise ValueError(f"lift = {brief(lift)} without floor: lift is what floor raises the eigenvalues to. "
+                         "Hint: pass floor too, or leave lift out")
+    real = isinstance(lift, (int, float, np.floating, np.integer)) and not isinstance(lift, (bool, np.bool_))
+    if not (real and floor <= lift < 1):  # False for NaN
+        raise ValueError(f"lift = {brief(lift)}: must be a fraction in [floor, 1) = [{floor!r}, 1), the share of the "
+                         "largest eigenvalue given to the floored ones. Hint: leave it out (it defaults to floor)")
+
+
 def arithmetic_mean(k_cells) -> np.ndarray:
     """Mean of the tensors: the upper Wiener bound, exact for flow along layers.
 
@@ -126,7 +142,7 @@ def arithmetic_mean(k_cells) -> np.ndarray:
     Raises
     ------
     ValueError
-        As :func:`check_tensors`.
+        As :func:`check_tensors`; a mean beyond float64 (entries near its largest value).
 
     References
     ----------
@@ -139,7 +155,13 @@ def arithmetic_mean(k_cells) -> np.ndarray:
     >>> float(arithmetic_mean(k)[0, 0])
     2.5
     """
-    return check_tensors(k_cells, positive=False).reshape(-1, 3, 3).mean(axis=0)
+    flat = check_tensors(k_cells, positive=False).reshape(-1, 3, 3)
+    with np.errstate(over="ignore"):  # caught below
+        mean = flat.mean(axis=0)
+    if not np.isfinite(mean).all():  # finite cells whose sum overflows: no permeability in m^2 is near 1e308
+        raise ValueError(f"k_cells: the mean of tensors up to {np.abs(flat).max():.3g} m^2 overflows float64. "
+                         "Hint: k in m^2 (a darcy is 9.87e-13 m^2)")
+    return mean
 
 
 def harmonic_mean(k_cells) -> np.ndarray:
@@ -215,9 +237,11 @@ def geometric_mean(k_cells) -> np.ndarray:
 def _positive_scalar(name: str, value, what: str) -> float:
     """``value`` as a finite float > 0, or a one-line ValueError naming ``name``."""
     try:
+        if isinstance(value, (str, bytes)) or np.iscomplexobj(value):  # float() would parse "1e-3"
+            raise TypeError
         number = float(value)
     except (TypeError, ValueError):
-        raise ValueError(f"{name} = {value!r}: must be one number, {what}") from None
+        raise ValueError(f"{name} = {value!r}: must be one real number, {what}") from None
     if isinstance(value, (bool, np.bool_)) or not (np.isfinite(number) and number > 0):
         raise ValueError(f"{name} = {value!r}: must be a finite number > 0, {what}")
     return number
@@ -243,8 +267,9 @@ def kozeny_carman(porosity, d, constant: float = 180.0):
     Raises
     ------
     ValueError
-        A porosity outside (0, 1) or NaN, a diameter or constant that is not finite and positive,
-        or a permeability that overflows or underflows float64.
+        A porosity outside (0, 1), NaN, empty or not real numbers (text, complex), a diameter or
+        constant that is not one finite positive real number, or a permeability that overflows or
+        underflows float64.
 
     References
     ----------
@@ -255,14 +280,14 @@ def kozeny_carman(porosity, d, constant: float = 180.0):
     >>> f"{kozeny_carman(0.4, 1e-3):.4e}"
     '9.8765e-10'
     """
-    try:
-        n = np.asarray(porosity, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"porosity = {porosity!r}: must be a number or an array of numbers in (0, 1)") from None
+    n = real_array("porosity", porosity, "a number or an array of numbers in (0, 1)", "a pore fraction, e.g. 0.4")
+    if n.size == 0:
+        raise ValueError(f"porosity = {porosity!r}: empty; allowed: a number or a non-empty array of numbers in "
+                         "(0, 1). Hint: a pore fraction, e.g. 0.4")
     if not np.all((n > 0) & (n < 1)):
         bad = n.ravel()[np.flatnonzero(~((n > 0) & (n < 1)).ravel())[0]]
-        shown = repr(porosity) if n.ndim == 0 else f"array of shape {n.shape}"
-        raise ValueError(f"porosity = {shown}: must lie in (0, 1), found {float(bad)!r}. Hint: a pore fraction, "
+        brief = repr(porosity) if n.ndim == 0 else f"array of shape {n.shape}"
+        raise ValueError(f"porosity = {brief}: must lie in (0, 1), found {float(bad)!r}. Hint: a pore fraction, "
                          "e.g. 0.4 (not percent)")
     d = _positive_scalar("d", d, "the grain diameter [m], e.g. 1e-3")
     constant = _positive_scalar("constant", constant, "the Kozeny-Carman constant, e.g. 180 for spheres")
@@ -278,10 +303,7 @@ def kozeny_carman(porosity, d, constant: float = 180.0):
 
 def _check_k_eff(k_eff) -> np.ndarray:
     """``k_eff`` as a finite (3, 3) float array, or a one-line ValueError."""
-    try:
-        tensor = np.asarray(k_eff, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"k_eff = {k_eff!r}: must be a (3, 3) array of numbers [m^2]") from None
+    tensor = real_array("k_eff", k_eff, "a (3, 3) array of numbers [m^2]", "pass UpscaleResult.k_eff")
     if tensor.shape != (3, 3) or not np.isfinite(tensor).all():
         raise ValueError(f"k_eff: shape {tensor.shape}, diagonal {np.diag(tensor).tolist() if tensor.ndim == 2 else '-'}"
                          ": must be a finite (3, 3) tensor [m^2]. Hint: pass UpscaleResult.k_eff of a run that "
@@ -312,12 +334,17 @@ def averages_table(k_cells, porosity: float | None = None, d50: float | None = N
     ------
     ValueError
         As :func:`check_tensors` and :func:`kozeny_carman`; a ``k_eff`` that is not a finite (3, 3)
-        tensor; ``porosity`` without ``d50`` or ``d50`` without ``porosity``.
+        tensor; a ``porosity`` that is not one number; ``porosity`` without ``d50`` or ``d50``
+        without ``porosity``.
     """
     if (porosity is None) != (d50 is None):
         given, missing = ("porosity", "d50") if d50 is None else ("d50", "porosity")
         raise ValueError(f"{given} = {porosity if d50 is None else d50!r} without {missing}: the Kozeny-Carman row "
                          f"needs both. Hint: pass {missing} too, or neither")
+    # kozeny_carman takes arrays of porosities; the table's row is of one, the mean
+    if porosity is not None and real_array("porosity", porosity, "one number in (0, 1)", "e.g. 0.4").ndim:
+        raise ValueError(f"porosity = {brief(porosity)}: an array; allowed: one number in (0, 1), the mean porosity. "
+                         "Hint: pass float(np.mean(porosity))")
     rows = []
     entries = [("fem", _check_k_eff(k_eff))] if k_eff is not None else []
     entries += [("arithmetic", arithmetic_mean(k_cells)), ("harmonic", harmonic_mean(k_cells)),

@@ -196,9 +196,11 @@ def floor_limited(value, raised) -> list[bool]:
     return [bool(b_i - a_i > FLOOR_LIMITED_SHARE * (FLOOR_RAISE - 1) * a_i) for a_i, b_i in zip(a, b)]
 
 
-def _upscale(k_field, size, scene: Scene, comm, xdmf=None) -> tuple[dict, np.ndarray, np.ndarray | None]:
+def _upscale(k_field, size, scene: Scene, comm, xdmf=None, origin=(0.0, 0.0, 0.0)) -> tuple[dict, np.ndarray,
+                                                                                          np.ndarray | None]:
     """FEM upscaling of a field: its JSON record, the floored tensors and, where cells were floored,
-    the field with a raised floor (solved again, to tell which values the floor sets; else None)."""
+    the field with a raised floor (solved again, to tell which values the floor sets; else None).
+    ``origin`` [m] places the field's mesh in the ``xdmf`` file (the specimen's corner)."""
     from multiscale.upscale import check_tensors, effective_permeability
 
     values = np.linalg.eigvalsh(check_tensors(k_field, positive=False).reshape(-1, 3, 3))
@@ -212,7 +214,8 @@ def _upscale(k_field, size, scene: Scene, comm, xdmf=None) -> tuple[dict, np.nda
     n_floored = int(np.count_nonzero(values.min(axis=1) < FLOOR * values.max()))
     solver = choose_solver(int(np.prod(floored.shape[:3])), scene.analysis.fem_refine)
     solve = lambda k, out=None: effective_permeability(  # noqa: E731
-        k, size, bc=scene.analysis.fem_bc, refine=scene.analysis.fem_refine, solver=solver, comm=comm, xdmf=out)
+        k, size, bc=scene.analysis.fem_bc, refine=scene.analysis.fem_refine, solver=solver, comm=comm, xdmf=out,
+        origin=origin)
     result = solve(floored, xdmf)
     seconds = result.mesh_seconds + result.solve_seconds
     limited, raised = [False] * 3, None
@@ -302,7 +305,8 @@ def upscale_stage(scene: Scene, out: Path, cells_dir: Path, lbm_dir: Path, comm)
         if specimen is not None:
             field, size, inside = specimen
             xdmf = str(out / "specimen.xdmf") if last else None
-            row["specimen"] = _upscale(field, size, scene, comm, xdmf=xdmf)[0]
+            # in the grains' frame, where ParaView shows dem/particles.pvd
+            row["specimen"] = _upscale(field, size, scene, comm, xdmf=xdmf, origin=meta["specimen_box"][0])[0]
             row["specimen"]["band_layers"] = [bool(b) for b in inside]
         elif "image" in row["regions"]:
             row["specimen"] = row["regions"]["image"]["fem"]
@@ -343,4 +347,6 @@ def run(ctx: StageContext) -> dict:
 
 STAGE = Stage(name="upscale", requires=("cells", "lbm"), keys=("analysis.fem_refine", "analysis.fem_bc"),
               upstream_keys=("specimen.seed",), function=run, collective=True,
-              version="0.3.0")  # 0.3.0: floor_limited, k_eff = 0 without a percolating cell, an image's xdmf
+              # 0.3.0: floor_limited, k_eff = 0 without a percolating cell, an image's xdmf; 0.3.1: the
+              # specimen's xdmf at the specimen's place among the grains
+              version="0.3.1")

@@ -17,11 +17,15 @@ import math
 from dataclasses import asdict, dataclass
 from typing import Callable, Sequence
 
-from multiscale.validation._lbm_cases import (ZICK_HOMSY, poiseuille_reference, poiseuille_slit, sphere_array,
-                                              sphere_array_level, zick_homsy_permeability)
+from multiscale._checks import brief
+from multiscale.validation._lbm_cases import (ZICK_HOMSY, UntabulatedFraction, poiseuille_reference, poiseuille_slit,
+                                              sphere_array, sphere_array_level, zick_homsy_permeability)
 
-__all__ = ["CaseResult", "CASE_MODULES", "cases", "run_cases", "format_table", "ZICK_HOMSY", "sphere_array",
-           "sphere_array_level", "zick_homsy_permeability", "poiseuille_slit", "poiseuille_reference"]
+__all__ = ["CaseResult", "CASE_MODULES", "cases", "run_cases", "format_table", "ZICK_HOMSY", "UntabulatedFraction",
+           "sphere_array", "sphere_array_level", "zick_homsy_permeability", "poiseuille_slit", "poiseuille_reference"]
+
+#: The keys of a :func:`run_cases` row that :func:`format_table` prints.
+ROW_KEYS = ("case", "value", "reference", "error", "tolerance", "relative", "pass")
 
 log = logging.getLogger(__name__)
 
@@ -123,6 +127,12 @@ def format_table(rows: Sequence[dict]) -> str:
     str
         One line per case under a header, and a last line counting the cases that pass.
 
+    Raises
+    ------
+    ValueError
+        ``rows`` that is not a sequence of dicts, or a row without one of the keys
+        :data:`ROW_KEYS`.
+
     Examples
     --------
     >>> row = {"case": "slit", "value": 1.001, "reference": 1.0, "error": 1e-3, "tolerance": 0.01,
@@ -133,6 +143,14 @@ def format_table(rows: Sequence[dict]) -> str:
     slit  1.001  1          1.00e-03  1.0e-02    yes
     1 of 1 cases pass
     """
+    if isinstance(rows, (str, bytes, dict)) or not isinstance(rows, Sequence):
+        raise ValueError(f"rows = {brief(rows)}: a {type(rows).__name__}; allowed: a sequence of dicts. Hint: pass "
+                         "the list run_cases returns")
+    for i, row in enumerate(rows):
+        missing = [k for k in ROW_KEYS if k not in row] if isinstance(row, dict) else list(ROW_KEYS)
+        if missing:
+            raise ValueError(f"rows[{i}]: a {type(row).__name__} without {', '.join(map(repr, missing))}; allowed: "
+                             f"dicts with the keys {', '.join(ROW_KEYS)}. Hint: pass the rows run_cases returns")
     head = ("case", "value", "reference", "error", "tolerance", "pass")
     body = [(r["case"], f"{r['value']:.6g}", f"{r['reference']:.6g}",
              f"{r['error']:.2e}{'' if r['relative'] else ' abs'}", f"{r['tolerance']:.1e}",

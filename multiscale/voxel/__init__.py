@@ -6,6 +6,7 @@ import logging
 
 import numpy as np
 
+from multiscale._checks import check_record, ndarray, real_array
 from multiscale.dem.data import Particles, brief
 from multiscale.voxel import _kernels
 
@@ -38,21 +39,32 @@ def _corners(lo, hi) -> tuple[np.ndarray, np.ndarray]:
     return lo, hi
 
 
-def check_box(lo: np.ndarray, hi: np.ndarray, unit: str = " [m]") -> None:
-    """Refuse box corners that are not finite or not ``hi > lo`` in every axis.
+def check_box(lo, hi, unit: str = " [m]") -> None:
+    """Refuse box corners that are not 3 real numbers each, not finite or not ``hi > lo`` in every axis.
 
     Parameters
     ----------
-    lo, hi : (3,) ndarray of float
-        The box corners (their shapes already checked).
+    lo, hi : array_like (3,)
+        The box corners (arrays, lists or tuples of real numbers).
     unit : str
         The coordinates' unit as the message writes it (``""`` for any unit).
 
     Raises
     ------
     ValueError
-        One line naming both corners.
+        One line naming the corner of the wrong shape or type, or both corners.
+
+    Examples
+    --------
+    >>> check_box([0, 0, 0], [1, 1, 2])
     """
+    # lists compare as sequences (and have no .tolist): compare elementwise as float arrays
+    lo, hi = (real_array(name, value, f"3 real coordinates{unit}", "pass [x, y, z]")
+              for name, value in (("lo", lo), ("hi", hi)))
+    for name, arr in (("lo", lo), ("hi", hi)):
+        if arr.shape != (3,):
+            raise ValueError(f"{name} = {arr.tolist()}: need 3 real coordinates{unit}, got shape {arr.shape}. "
+                             "Hint: pass [x, y, z]")
     if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
         raise ValueError(f"box lo = {lo.tolist()}, hi = {hi.tolist()}: hold NaN or infinite values; allowed: "
                          f"finite coordinates{unit}. Hint: check the cell corners")
@@ -75,17 +87,29 @@ def wrapped_positions(particles: Particles) -> np.ndarray:
     ndarray (N, 3)
         Centres [m].
 
+    Raises
+    ------
+    ValueError
+        ``particles`` that is not a :class:`~multiscale.dem.Particles`.
+
     Examples
     --------
     >>> grains = Particles.from_spheres([[2.25, 0.5, 3.0]], [0.1], [0, 0, 0], [1, 1, 1], (True, True, False))
     >>> wrapped_positions(grains).tolist()
     [[0.25, 0.5, 3.0]]
     """
+    _check_particles(particles)
     x, lo, hi, period = particles.x, particles.box_lo, particles.box_hi, particles.period
     outside = particles.periodic & ((x < lo) | (x > hi))
     if not outside.any():
         return x
     return np.where(outside, lo + np.mod(x - lo, period), x)
+
+
+def _check_particles(particles) -> None:
+    """Refuse ``particles`` that is not a :class:`Particles` record (before its fields are read)."""
+    check_record("particles", particles, Particles, "read them with multiscale.dem.read_particles(path), or "
+                 "build them with Particles.from_spheres(centres, radii, box_lo, box_hi)")
 
 
 def check_shift_count(ranges, lo, hi, particles: Particles) -> None:
@@ -134,7 +158,7 @@ def _shifts(particles: Particles, x: np.ndarray, lo: np.ndarray, hi: np.ndarray,
 
 def _binary(image, name: str) -> np.ndarray:
     """``image`` as a bool array: bool, or numbers that are all 0 or 1 (one-line ValueError otherwise)."""
-    arr = np.asarray(image)
+    arr = ndarray(name, image, "a binary image (bool, or 0/1 numbers; True = solid)", "pass a numpy bool array")
     if arr.dtype == np.bool_:
         return arr
     if arr.dtype.kind not in "iuf" or not np.isin(arr, (0, 1)).all():
@@ -219,8 +243,10 @@ def voxelize(particles: Particles, lo, hi, voxel_size: float) -> np.ndarray:
     Raises
     ------
     ValueError
-        The errors of :func:`grid_shape` and :func:`check_shift_count`.
+        ``particles`` that is not a :class:`~multiscale.dem.Particles`; the errors of
+        :func:`grid_shape` and :func:`check_shift_count`.
     """
+    _check_particles(particles)
     shape, h = grid_shape(lo, hi, voxel_size)
     lo, hi = _corners(lo, hi)
     out = np.zeros(shape, dtype=np.bool_)
@@ -258,8 +284,10 @@ def wall_distance(particles: Particles, lo, hi, voxel_size: float, solid: np.nda
     Raises
     ------
     ValueError
-        ``solid`` not binary or not of the grid's shape; the errors of :func:`grid_shape`.
+        ``particles`` that is not a :class:`~multiscale.dem.Particles`; ``solid`` not binary or
+        not of the grid's shape; the errors of :func:`grid_shape`.
     """
+    _check_particles(particles)
     shape, h = grid_shape(lo, hi, voxel_size)
     lo, hi = _corners(lo, hi)
     reach = 2.0 * float(h.max())

@@ -1,0 +1,294 @@
+"""Input checks shared by the stage subpackages, in one leaf module that imports nothing of the package.
+
+Each raises one ``ValueError`` whose message is one line naming the argument, what was given, what
+is allowed and a hint: the checks numpy and matplotlib would otherwise make with their own words
+(a ragged list, a figure format) or not at all (a complex or text array taken as real numbers).
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+import os
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["brief", "real_number", "whole_number", "ndarray", "real_array", "point3", "check_record",
+           "file_name", "figure_path"]
+
+
+def brief(value, width: int = 80) -> str:
+    """A one-line, short description of ``value`` for an error message: an array of more than one element
+    by its shape and type, a numpy scalar as the number it holds.
+
+    Parameters
+    ----------
+    value : object
+        What the caller passed.
+    width : int
+        Most characters kept (a longer text ends in "...").
+
+    Returns
+    -------
+    str
+
+    Examples
+    --------
+    >>> brief(np.zeros((2, 3))), brief("x" * 100, 10), brief(np.float32(0.5))
+    ('<array of shape (2, 3), float64>', "'xxxxxx...", '0.5')
+    """
+    if isinstance(value, np.ndarray) and value.size > 1:
+        return f"<array of shape {value.shape}, {value.dtype}>"
+    if isinstance(value, (np.generic, np.ndarray)) and np.ndim(value) == 0:
+        value = value.item()
+    text = " ".join(repr(value).split())
+    return text if len(text) <= width else text[:width - 3] + "..."
+
+
+def real_number(name: str, value, allowed: str, hint: str, ok=None) -> float:
+    """``value`` as a float, checked: a real number (not a bool or a string), finite, and ``ok(value)``.
+
+    Parameters
+    ----------
+    name : str
+        The argument's name, for the message.
+    value : object
+        The value given.
+    allowed : str
+        What is allowed, for the message (e.g. ``"a finite number > 0 [m]"``).
+    hint : str
+        What to do instead, for the message.
+    ok : callable, optional
+        A further condition on the float.
+
+    Returns
+    -------
+    float
+        The value.
+
+    Raises
+    ------
+    ValueError
+        One line naming ``name``, the value, what is allowed and the hint.
+
+    Examples
+    --------
+    >>> real_number("volume", 2, "a number > 0 [m^3]", "give m^3", lambda v: v > 0)
+    2.0
+    """
+    if isinstance(value, np.ndarray) and value.ndim == 0:
+        value = value.item()
+    good = isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
+    if good:
+        v = float(value)
+        if math.isfinite(v) and (ok is None or ok(v)):
+            return v
+    raise ValueError(f"{name} = {value!r}: allowed: {allowed}. Hint: {hint}")
+
+
+def whole_number(name: str, value, allowed: str, hint: str, ok=None) -> int:
+    """``value`` as an int, checked: an integer (not a bool, a float or a string) with ``ok(value)``.
+
+    Parameters
+    ----------
+    name, value, allowed, hint, ok
+        As for :func:`real_number`.
+
+    Returns
+    -------
+    int
+        The value.
+
+    Raises
+    ------
+    ValueError
+        One line naming ``name``, the value, what is allowed and the hint.
+
+    Examples
+    --------
+    >>> whole_number("n_in", 3, "an integer >= 0", "give a count", lambda v: v >= 0)
+    3
+    """
+    if isinstance(value, np.ndarray) and value.ndim == 0:
+        value = value.item()
+    if isinstance(value, numbers.Integral) and not isinstance(value, (bool, np.bool_)):
+        if ok is None or ok(int(value)):
+            return int(value)
+    raise ValueError(f"{name} = {value!r}: allowed: {allowed}. Hint: {hint}")
+
+
+def ndarray(name: str, value, allowed: str, hint: str) -> np.ndarray:
+    """``value`` as a numpy array (``np.asarray``: no copy, no cast), refusing a ragged nested list.
+
+    Parameters
+    ----------
+    name : str
+        The argument's name, for the message.
+    value : object
+        The value given.
+    allowed, hint : str
+        What is allowed and what to do instead, for the message.
+
+    Returns
+    -------
+    ndarray
+
+    Raises
+    ------
+    ValueError
+        A nested list whose rows differ in length (numpy's own message names no argument).
+
+    Examples
+    --------
+    >>> ndarray("solid", [[0, 1], [1, 0]], "a binary image", "pass an array").shape
+    (2, 2)
+    """
+    try:
+        return np.asarray(value)
+    except (TypeError, ValueError):  # numpy >= 1.24 refuses ragged nested lists
+        raise ValueError(f"{name} = {brief(value)}: a ragged nested list (rows of different lengths); allowed: "
+                         f"{allowed}. Hint: {hint}") from None
+
+
+def real_array(name: str, value, allowed: str, hint: str) -> np.ndarray:
+    """``value`` as a new float64 array of real numbers (ints or floats, also as lists or numpy scalars).
+
+    Text, complex numbers (a cast drops the imaginary part), bools, None and other objects are refused
+    rather than converted.
+
+    Parameters
+    ----------
+    name, value, allowed, hint
+        As for :func:`ndarray`.
+
+    Returns
+    -------
+    ndarray of float64
+        A copy (the caller may modify it).
+
+    Raises
+    ------
+    ValueError
+        One line naming ``name``, what its elements are, what is allowed and the hint.
+
+    Examples
+    --------
+    >>> real_array("sizes", [1, 2.5], "box volumes [m^3]", "pass floats")
+    array([1. , 2.5])
+    """
+    arr = ndarray(name, value, allowed, hint)
+    if arr.dtype.kind not in "iuf":
+        raise ValueError(f"{name} = {brief(value)}: elements of {arr.dtype}; allowed: {allowed} (int or float "
+                         f"numbers, not text, complex or bool). Hint: {hint}")
+    return arr.astype(np.float64)
+
+
+def point3(name: str, value, what: str) -> np.ndarray:
+    """``value`` as a point of 3 finite real coordinates (float64), e.g. a corner in metres.
+
+    Parameters
+    ----------
+    name : str
+        The argument's name, for the message.
+    value : array_like (3,)
+        The value given.
+    what : str
+        What the point is, for the message (e.g. "the image's lower corner [m]").
+
+    Returns
+    -------
+    ndarray of float64, shape (3,)
+
+    Raises
+    ------
+    ValueError
+        Not 3 finite real numbers (text, complex and bools included).
+
+    Examples
+    --------
+    >>> point3("origin", (0, 1, 2), "a corner [m]")
+    array([0., 1., 2.])
+    """
+    allowed = f"3 finite numbers, {what}"
+    point = real_array(name, value, allowed, "e.g. (0.0, 0.0, 0.0)")
+    if point.shape != (3,) or not np.isfinite(point).all():
+        raise ValueError(f"{name} = {brief(value)}: allowed {allowed}. Hint: e.g. (0.0, 0.0, 0.0)")
+    return point
+
+
+def check_record(name: str, value, kind: type, hint: str) -> None:
+    """Refuse a ``value`` that is not an instance of ``kind`` (before an attribute of it is read).
+
+    Parameters
+    ----------
+    name : str
+        The argument's name, for the message.
+    value : object
+        The value given.
+    kind : type
+        The record type expected.
+    hint : str
+        Where such a record comes from, for the message.
+
+    Raises
+    ------
+    ValueError
+        One line naming ``name``, the type given and the type expected.
+
+    Examples
+    --------
+    >>> check_record("path", "a.png", str, "pass the file name")
+    """
+    if not isinstance(value, kind):
+        raise ValueError(f"{name} = {brief(value)}: a {type(value).__name__}; allowed: a {kind.__name__}. "
+                         f"Hint: {hint}")
+
+
+def file_name(path, hint: str) -> None:
+    """Refuse a ``path`` argument that is not a file name (a str or an ``os.PathLike``): pathlib's own
+    TypeError names no argument.
+
+    Parameters
+    ----------
+    path : object
+        The value given.
+    hint : str
+        An example of a file name, for the message.
+
+    Raises
+    ------
+    ValueError
+        One line naming the type given.
+    """
+    if not isinstance(path, (str, os.PathLike)):
+        raise ValueError(f"path = {brief(path)}: a {type(path).__name__}; allowed: a file name (str or Path). "
+                         f"Hint: {hint}")
+
+
+def figure_path(path, figure) -> None:
+    """Refuse an image path ``figure.savefig`` cannot write: not a path, a suffix of no format it knows,
+    or a folder that does not exist.
+
+    Parameters
+    ----------
+    path : object
+        The ``path`` argument of the plotting function.
+    figure : matplotlib.figure.Figure
+        The figure to be saved (its canvas lists the formats).
+
+    Raises
+    ------
+    ValueError
+        One line naming the path and the allowed suffixes, or the missing folder.
+    """
+    file_name(path, "e.g. 'figure.png'")
+    target = Path(path)
+    formats = sorted(figure.canvas.get_supported_filetypes())
+    suffix = target.suffix[1:].lower()
+    if suffix and suffix not in formats:  # no suffix: matplotlib writes its default format (png)
+        raise ValueError(f"path = {str(path)!r}: the suffix '.{suffix}' names no image format; allowed: "
+                         f"{', '.join('.' + f for f in formats)}. Hint: e.g. '{target.with_suffix('.png').name}'")
+    if not target.parent.is_dir():
+        raise ValueError(f"path = {str(path)!r}: the folder '{target.parent}' does not exist. Hint: create it "
+                         "first, or write into an existing folder")
