@@ -19,8 +19,8 @@ __all__ = ["brief", "real_number", "whole_number", "ndarray", "real_array", "poi
 
 
 def brief(value, width: int = 80) -> str:
-    """A one-line, short description of ``value`` for an error message: an array of more than one element
-    by its shape and type, a numpy scalar as the number it holds.
+    """A one-line, short description of ``value`` for an error message: an array of more than ten elements
+    by its shape and type (a shorter one by its values), a numpy scalar as the number it holds.
 
     Parameters
     ----------
@@ -35,10 +35,10 @@ def brief(value, width: int = 80) -> str:
 
     Examples
     --------
-    >>> brief(np.zeros((2, 3))), brief("x" * 100, 10), brief(np.float32(0.5))
-    ('<array of shape (2, 3), float64>', "'xxxxxx...", '0.5')
+    >>> brief(np.zeros((4, 3))), brief(np.array([0, 0])), brief("x" * 100, 10), brief(np.float32(0.5))
+    ('<array of shape (4, 3), float64>', 'array([0, 0])', "'xxxxxx...", '0.5')
     """
-    if isinstance(value, np.ndarray) and value.size > 1:
+    if isinstance(value, np.ndarray) and value.size > 10:
         return f"<array of shape {value.shape}, {value.dtype}>"
     if isinstance(value, (np.generic, np.ndarray)) and np.ndim(value) == 0:
         value = value.item()
@@ -268,12 +268,12 @@ def file_name(path, hint: str) -> None:
 
 def figure_path(path, figure) -> None:
     """Refuse an image path ``figure.savefig`` cannot write: not a path, a suffix of no format it knows,
-    or a folder that does not exist.
+    or a folder that does not exist. A file object (with a ``write`` method) passes as it is.
 
     Parameters
     ----------
     path : object
-        The ``path`` argument of the plotting function.
+        The ``path`` argument of the plotting function: a file name or a file object.
     figure : matplotlib.figure.Figure
         The figure to be saved (its canvas lists the formats).
 
@@ -282,6 +282,8 @@ def figure_path(path, figure) -> None:
     ValueError
         One line naming the path and the allowed suffixes, or the missing folder.
     """
+    if hasattr(path, "write"):  # a file object (io.BytesIO): savefig writes its default format into it
+        return
     file_name(path, "e.g. 'figure.png'")
     target = Path(path)
     formats = sorted(figure.canvas.get_supported_filetypes())

@@ -1319,7 +1319,8 @@ def load(path: str | Path) -> Scene:
     Parameters
     ----------
     path : str or Path
-        A TOML scene file.
+        A TOML scene file, or the name of a shipped scene (``"tiny"``, ``"tiny.toml"``: a file of that
+        name in the current folder wins, as on the command line).
 
     Returns
     -------
@@ -1328,12 +1329,13 @@ def load(path: str | Path) -> Scene:
     Raises
     ------
     SceneError
-        Missing, unreadable or not a regular file (a device, a FIFO, a symlink loop), invalid TOML
+        An empty name; missing, unreadable or not a regular file (a device, a FIFO, a symlink loop), invalid TOML
         (with its line number) or nested too deeply, unknown section or key (with the closest
         name), wrong type or a value out of range.
     """
-    p = Path(path)
-    from multiscale._shipped import SCENES  # the checkout's scenes/, or the installed package's
+    from multiscale._shipped import SCENES, find_scene  # the checkout's scenes/, or the installed package's
+
+    p = find_scene(str(path))  # a shipped scene by its name, as on the command line
 
     presets = sorted(q.name for q in SCENES.glob("*.toml"))
     hint = f"presets in scenes/: {', '.join(presets)}" if presets else "give the path of a .toml file"

@@ -304,3 +304,23 @@ def test_slit_and_table_valid_edges():
 def test_upscale_and_vtk_arguments_of_the_wrong_kind_are_refused(call, fragments):
     # numpy took the text "1e-3" as a length, and write_vtk(None) raised from pathlib
     refused(call, *fragments)
+
+
+def test_valid_forms_the_checks_keep_taking(tmp_path, monkeypatch):
+    """What the checks must not refuse: a 0-d connectivity, a file object for a figure, a shipped scene
+    by its name from any folder (as the command line takes it), small arrays shown by their values."""
+    import io
+
+    from multiscale import scene
+    from multiscale._checks import brief
+    from multiscale.topology.euler import euler_lut
+
+    assert np.array_equal(euler_lut(np.array(26)), euler_lut(26))
+    samples = CheegerSamples(size=np.zeros(0), inside=np.zeros(0, bool), n_particles=np.zeros(0, int),
+                             n_cut=np.zeros(0, int), quotient=np.zeros(0), n_empty=5, n_too_large=0)
+    buffer = io.BytesIO()
+    plot_cheeger(samples, buffer)
+    assert buffer.getvalue().startswith(b"\x89PNG")
+    monkeypatch.chdir(tmp_path)
+    assert scene.load("tiny").name == scene.load("tiny.toml").name == "tiny"
+    assert brief(np.array([0, 0])) == "array([0, 0])"  # a repeated axis stays visible in the message

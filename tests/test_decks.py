@@ -114,6 +114,13 @@ def test_hand_script_gives_liggghts_the_runs_values(tmp_path):
     assert os.path.samefile(args[packed], tmp_path / "dem" / "pack" / "packed.data")
     variables.update(out=".", packed=args[packed])
     assert args[4:] == liggghts.deck_args("in.shear", variables)
+    # started by a relative path with CDPATH set (cd then prints the folder it went to): the same run
+    (mine / "run").symlink_to(tmp_path / "dem")
+    (tmp_path / "elsewhere" / "run" / "shear").mkdir(parents=True)
+    subprocess.run(["sh", "run/shear/in.shear.sh"], cwd=mine, env={**env, "CDPATH": str(tmp_path / "elsewhere")},
+                   check=True)
+    again = (mine / "args.txt").read_text().splitlines()
+    assert os.path.samefile(again[packed], tmp_path / "dem" / "pack" / "packed.data")
 
 
 def run(command, cwd):

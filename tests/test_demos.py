@@ -11,7 +11,7 @@ import pytest
 
 from multiscale._subprocess import mpi_free_env
 
-from conftest import ROOT, copy_run
+from conftest import ROOT, cli, copy_run
 from test_stages import check_contract
 
 MPIRUN = shutil.which("mpirun")
@@ -51,6 +51,11 @@ def test_demo_shear_band_tiny_end_to_end_then_reused(tiny_dem_run, tmp_path):
     band = results["snapshots"][-1]["band"]
     assert np.diag(band["k_fem_darcy"])[[0, 2]].tolist() == [band["k_parallel_darcy"], band["k_normal_darcy"]]
     _check_paraview_frames(out)
+    # the report run again: its own time (now in the manifest) is not among the stages' before it
+    done = cli("run", "scenes/tiny.toml", "--out", str(out), "--stages", "report", "--force")
+    assert done.returncode == 0, done.stderr[-2000:]
+    again = json.loads((out / "report" / "results.json").read_text())
+    assert set(again["timings"]) == {"dem", "cells", "topology", "lbm", "upscale"}
     second = run_demo("demo_shear_band.py", "--scene", "scenes/tiny.toml", "--out", str(out), ranks=2)
     assert "run" not in second.split("stages:")[1].split("\n")[0], second
 

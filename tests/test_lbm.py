@@ -487,7 +487,9 @@ def test_velocity_field_for_paraview_and_streamline_figure(tmp_path, small_array
     (lambda w, p, s, v: w(s, v, 1e-5, (1.0, 2.0)), "origin = (1.0, 2.0): allowed 3 finite numbers"),
     (lambda w, p, s, v: w(s, v, 1e-5, (0, 0, np.inf)), "origin = (0, 0, inf): allowed 3 finite numbers"),
     (lambda w, p, s, v: w(s, v, 1e-5, (0, 0, 0), "two\nlines"), "title = 'two\\nlines': allowed a string of one line"),
-    (lambda w, p, s, v: w(s, v, 1e-5, (0, 0, 0), "x" * 250), "at most 200 characters"),
+    (lambda w, p, s, v: w(s, v, 1e-5, (0, 0, 0), "x" * 250), "at most 200 bytes in UTF-8"),
+    (lambda w, p, s, v: w(s, v, 1e-5, (0, 0, 0), "é" * 150), "at most 200 bytes in UTF-8"),  # 300 bytes
+    (lambda w, p, s, v: w(s, v, 1e-5, (0, 0, 0), None), "title = None: allowed a string of one line"),
     # plot_streamlines checked nothing: IndexError, or "string index out of range" for axis 5
     (lambda w, p, s, v: p(s, v[..., :2], 0), "velocity: shape (4, 4, 4, 2), expected (4, 4, 4, 3)"),
     (lambda w, p, s, v: p(s, v[:2], 0), "velocity: shape (2, 4, 4, 3), expected (4, 4, 4, 3)"),

@@ -462,7 +462,7 @@ def hand_script(deck: str, variables: dict, work: Path, ranks: int = 1) -> str:
             f"# edit by hand: started from an empty folder (sh PATH/{deck}.sh), it writes the deck's outputs and\n"
             "# log there; this run's files are only read. The deck's header explains each value; for an\n"
             "# edited copy of the decks, change the -in and deck_dir paths.\n"
-            'here=$(cd "$(dirname "$0")" && pwd)\n' + " \\\n".join(lines) + "\n")
+            'here=$(CDPATH= cd -- "$(dirname -- "$0")" && pwd)\n' + " \\\n".join(lines) + "\n")
 
 
 def _write_hand_script(deck: str, variables: dict, work: Path, ranks: int) -> None:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from multiscale._checks import file_name, point3
+from multiscale._checks import brief, file_name, point3
 from multiscale.atomic import write_atomic
 from multiscale.lbm._solver import _check_mask, _check_velocity, _check_voxel_size
 
@@ -55,15 +55,17 @@ def write_vtk(path, solid: np.ndarray, velocity: np.ndarray, voxel_size: float, 
     velocity = _check_velocity(velocity, solid.shape)
     voxel_size = _check_voxel_size(voxel_size)
     corner = point3("origin", origin, "the image's lower corner [m]")
-    line = f"multiscale lbm: {FIELD} = u mu / G [m^2]" + (f"; {title}" if title else "")
-    if not isinstance(title, str) or "\n" in title or "\r" in title or len(line) > 256:
-        raise ValueError(f"title = {title!r}: allowed a string of one line, at most {256 - len(line) + len(title)} "
-                         "characters (the VTK title line holds 256 with the field's name). Hint: shorten it")
+    head = f"multiscale lbm: {FIELD} = u mu / G [m^2]"
+    room = 256 - len(head) - 2  # the legacy format's title line: 256 bytes with the field's name and "; "
+    if not isinstance(title, str) or "\n" in title or "\r" in title or len(title.encode()) > room:
+        raise ValueError(f"title = {brief(title)}: allowed a string of one line, at most {room} bytes in UTF-8 (the "
+                         "VTK title line holds 256 with the field's name). Hint: shorten it")
+    line = head + (f"; {title}" if title else "")
     nx, ny, nz = solid.shape
     centre = corner + voxel_size / 2
     header = (f"# vtk DataFile Version 3.0\n{line}\nBINARY\n"
-              f"DATASET STRUCTURED_POINTS\nDIMENSIONS {nx} {ny} {nz}\nORIGIN {centre[0]!r} {centre[1]!r} "
-              f"{centre[2]!r}\nSPACING {voxel_size} {voxel_size} {voxel_size}\nPOINT_DATA {solid.size}\n")
+              f"DATASET STRUCTURED_POINTS\nDIMENSIONS {nx} {ny} {nz}\nORIGIN {float(centre[0])!r} "
+              f"{float(centre[1])!r} {float(centre[2])!r}\nSPACING {voxel_size} {voxel_size} {voxel_size}\nPOINT_DATA {solid.size}\n")
 
     def write(f) -> None:
         f.write(header.encode())

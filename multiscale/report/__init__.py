@@ -164,7 +164,9 @@ def build_results(scene: Scene, inputs: dict, manifest: dict | None) -> dict:
         snapshots.append(row)
     d50 = cells["d50"]
     band = cells["band"]
-    timings = {name: rec.get("seconds") for name, rec in (manifest or {}).get("stages", {}).items()}
+    # the stages before this one (a rerun report finds its own previous time in the manifest)
+    timings = {name: rec.get("seconds") for name, rec in (manifest or {}).get("stages", {}).items()
+               if name != "report"}
     results = {
         "format_version": 1,  # the layout of multiscale/report/results.schema.json; bump when a key changes meaning
         "units_reading": UNITS_READING,

@@ -24,8 +24,7 @@ def _flags(in_band) -> list[bool]:
     ok = flags.ndim == 1 and (flags.size == 0 or flags.dtype == np.bool_
                               or (flags.dtype.kind in "iu" and np.isin(flags, (0, 1)).all()))
     if not ok:
-        brief = repr(in_band) if len(repr(in_band)) <= 60 else f"<{type(in_band).__name__}>"
-        raise ValueError(f"in_band = {brief}: must be a 1-D sequence of bools (or 0/1), one per image; got "
+        raise ValueError(f"in_band = {brief(in_band, 60)}: must be a 1-D sequence of bools (or 0/1), one per image; got "
                          f"shape {flags.shape} of {flags.dtype}. Hint: pass e.g. [True, False, ...]")
     return [bool(b) for b in flags]
 

@@ -58,6 +58,8 @@ def euler_lut(connectivity: int) -> np.ndarray:
     >>> lut.shape, int(lut[0]), int(lut[1]), int(lut[255])
     ((256,), 0, 1, 0)
     """
+    if isinstance(connectivity, np.ndarray) and connectivity.ndim == 0:
+        connectivity = connectivity.item()
     # a list or an array would make ``in`` compare elementwise (or fail), not refuse
     if isinstance(connectivity, (bool, np.bool_)) or not isinstance(connectivity, numbers.Real) \
             or connectivity not in (6, 26):

@@ -286,8 +286,7 @@ def kozeny_carman(porosity, d, constant: float = 180.0):
                          "(0, 1). Hint: a pore fraction, e.g. 0.4")
     if not np.all((n > 0) & (n < 1)):
         bad = n.ravel()[np.flatnonzero(~((n > 0) & (n < 1)).ravel())[0]]
-        brief = repr(porosity) if n.ndim == 0 else f"array of shape {n.shape}"
-        raise ValueError(f"porosity = {brief}: must lie in (0, 1), found {float(bad)!r}. Hint: a pore fraction, "
+        raise ValueError(f"porosity = {brief(porosity)}: must lie in (0, 1), found {float(bad)!r}. Hint: a pore fraction, "
                          "e.g. 0.4 (not percent)")
     d = _positive_scalar("d", d, "the grain diameter [m], e.g. 1e-3")
     constant = _positive_scalar("constant", constant, "the Kozeny-Carman constant, e.g. 180 for spheres")
