@@ -148,6 +148,8 @@ def slab_stress(particles, contacts: Contacts, lo: float, hi: float, axis: int =
 
     A contact belongs to the slab when its contact point does (each contact counted in
     exactly one of adjacent slabs); the volume is the slab's, cross-section times ``hi - lo``.
+    Along a periodic ``axis`` the contact points are taken back into the box first, so that slabs
+    tiling the box count every contact once (a contact across the periodic face included).
 
     Parameters
     ----------
@@ -182,6 +184,8 @@ def slab_stress(particles, contacts: Contacts, lo: float, hi: float, axis: int =
     axis = _axis(axis)
     _grains(particles, contacts)
     z = _contact_points(particles, contacts)[:, axis]
+    if particles.periodic[axis]:  # a point past the periodic face is its image in the box
+        z = particles.box_lo[axis] + np.mod(z - particles.box_lo[axis], particles.period[axis])
     area = float(np.prod([particles.period[d] for d in range(3) if d != axis]))
     return love_weber(contacts, area * (hi - lo), mask=(z >= lo) & (z < hi))
 

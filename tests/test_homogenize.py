@@ -197,3 +197,20 @@ def test_no_grains_is_one_line():
     with pytest.raises(ValueError) as e:
         specimen_stress(empty, none, 1e-3)
     _one_line(e, "particles: no grains")
+
+
+def test_slab_stress_along_a_periodic_axis_counts_the_contacts_across_the_face():
+    """A fully periodic simple cubic column of contacts along z: the slab over the whole period has the
+    whole box's stress (a third of the contacts cross the periodic face, and their contact points lie
+    on it: they were dropped, sigma_zz -2/3 instead of -1 Pa)."""
+    g = np.array([[i, j, k] for i in range(3) for j in range(3) for k in range(3)], float) + 0.5
+    particles = Particles.from_spheres(g, [0.5] * 27, [0, 0, 0], [3, 3, 3], (True, True, True))
+    index = {tuple(x): n for n, x in enumerate(g)}
+    above = [index[(x[0], x[1], (x[2] + 1) % 3)] for x in g]
+    contacts = Contacts(i=list(range(27)), j=above, force=[[0, 0, -1.0]] * 27, branch=[[0, 0, 1.0]] * 27,
+                        periodic=[bool(x[2] > 2) for x in g])
+    whole = love_weber(contacts, 27.0)
+    assert whole[2, 2] == pytest.approx(-1.0)
+    np.testing.assert_allclose(slab_stress(particles, contacts, 0.0, 3.0, axis=2), whole, atol=1e-15)
+    thirds = [slab_stress(particles, contacts, z, z + 1.0, axis=2)[2, 2] for z in (0.0, 1.0, 2.0)]
+    assert thirds == pytest.approx([-1.0, -1.0, -1.0])

@@ -288,3 +288,25 @@ def test_band_checks_pass_and_fail_on_the_numbers():
     verdicts = checks(bad)
     assert [ok for _, ok, _ in verdicts] == [False, False, True, True]
     assert "porosity change band +0.0100, host +0.0400" in verdicts[0][2]
+
+
+def test_band_checks_weigh_the_cells_scatter():
+    """A band-vs-host difference within twice its standard error from the cells is not resolved (None,
+    "NOT RESOLVED" in the report); the same means from tight cells pass. χ's claims are checked too."""
+    from multiscale.report.text import checks
+
+    def region(porosities, k, chi):
+        cells = [np.diag([k * f, k, k * f]) * DARCY for f in (1.0, 1.0)]
+        return {"porosity": float(np.mean(porosities)), "porosity_cells": porosities, "k_normal_darcy": k * 1.0,
+                "k_parallel_darcy": k * 1.0, "k_cells": [c.tolist() for c in cells], "euler_mean": chi}
+
+    def run(spread):
+        first = {"band": region([0.33, 0.33], 500, -40), "host": region([0.32, 0.32], 450, -40)}
+        last = {"band": region([0.38 - spread, 0.38 + spread], 900, -30),
+                "host": region([0.33 + spread, 0.33 - spread], 480, -45)}
+        return {what.split(" (")[0]: ok for what, ok, _ in checks({"snapshots": [first, last]})}
+
+    tight, loose = run(0.0), run(0.05)
+    assert tight["the band dilates more than the host"] is True
+    assert loose["the band dilates more than the host"] is None  # +0.04 against ± 0.14
+    assert tight["χ rises with strain in the band"] and tight["χ falls with strain in the host"]

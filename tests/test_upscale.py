@@ -207,7 +207,7 @@ def test_floor_does_not_clamp_negative_eigenvalues():
 
 
 @pytest.mark.parametrize("args,fragment", [
-    ((np.nan, 1e-3), "porosity = nan"), ((np.array([0.3, np.nan]), 1e-3), "porosity = array of shape (2,)"),
+    ((np.nan, 1e-3), "porosity = nan"), ((np.array([0.3, np.nan]), 1e-3), "porosity = array([0.3, nan])"),
     ((0.4, 1e-3, 0.0), "constant = 0.0"), ((0.4, 1e-3, -180.0), "constant = -180.0"), ((0.4, np.inf), "d = inf"),
     ((0.4, 1e200), "k = inf"), ((0.4, 1e-200), "k = 0.0"), ((0.4, "1 mm"), "d = '1 mm'"),
 ])

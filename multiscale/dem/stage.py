@@ -117,6 +117,9 @@ def _figures(out: Path, curves: dict, snapshots: dict, band, d50: float) -> list
     made = ["stress_dilatancy.png"]
     strains = sorted(snapshots)
     chosen = {min(strains, key=lambda s: abs(s - 0.06)), strains[-1]}
+    # one colour scale for every map, the last snapshot's 99th percentile (a few loose rattlers spin far
+    # more than the rest), so that the maps compare
+    top = max(float(np.percentile(np.linalg.norm(snapshots[strains[-1]].rotation, axis=1), 99)), 1e-12)
     for strain in sorted(chosen):
         particles = snapshots[strain]
         x = particles.x
@@ -125,16 +128,17 @@ def _figures(out: Path, curves: dict, snapshots: dict, band, d50: float) -> list
         fig = Figure(figsize=(5, 6), dpi=130)
         ax = fig.subplots()
         magnitude = np.linalg.norm(particles.rotation, axis=1)
-        # the 99th percentile tops the colour scale: a few loose rattlers spin far more than the rest
         art = ax.scatter(x[sel, 1], x[sel, 2], s=(particles.radius[sel] / d50 * 14) ** 2, c=magnitude[sel],
-                         cmap="jet", vmin=0, vmax=max(float(np.percentile(magnitude, 99)), 1e-12))
+                         cmap="jet", vmin=0, vmax=top)
         if band is not None:
-            for z in (band.center - band.thickness / 2, band.center + band.thickness / 2):
-                ax.axhline(z, color="k", lw=0.8, ls="--")
+            for k, z in enumerate((band.center - band.thickness / 2, band.center + band.thickness / 2)):
+                ax.axhline(z, color="k", lw=0.8, ls="--", label=None if k else f"band at {100 * strains[-1]:g} %")
+            ax.legend(fontsize=7, loc="upper right")
         ax.set_aspect("equal")
         ax.set_xlabel("y [m]")
         ax.set_ylabel("z [m] (shear-gradient axis)")
-        ax.set_title(f"rotation magnitude at {100 * strain:g} % shear strain")
+        ax.set_title(f"rotation magnitude at {100 * strain:g} % shear strain\n(grains within 1 d50 of the "
+                     f"mid-plane x = {mid:.3g} m)", fontsize=9)
         fig.colorbar(art, ax=ax, label="accumulated rotation [rad]")
         fig.tight_layout()
         name = f"rotation_{100 * strain:g}.png"

@@ -27,8 +27,8 @@ def _slice(ax, solid: np.ndarray, velocity: np.ndarray, speed: np.ndarray, norma
         ax.streamplot(np.arange(solid.shape[a]), np.arange(solid.shape[b]), ua, ub, color="white",
                       density=1.0, linewidth=0.6, arrowsize=0.6)
     ax.set_title(f"{names[normal]} = mid-plane")
-    ax.set_xlabel(names[a])
-    ax.set_ylabel(names[b])
+    ax.set_xlabel(f"{names[a]} [voxels]")
+    ax.set_ylabel(f"{names[b]} [voxels]")
     return image
 
 

@@ -114,6 +114,13 @@ def _region_results(region: str, cells: list, lbm_cells, topo, up) -> dict | Non
     return out
 
 
+def _host_gap(band: dict, cells: list) -> float | None:
+    """Distance [m] along the band's normal (z) from the band's edge to the nearest host cell's box."""
+    lo, hi = band["center"] - band["thickness"] / 2, band["center"] + band["thickness"] / 2
+    gaps = [max(0.0, c["lo"][2] - hi, lo - c["hi"][2]) for c in cells if c.get("region") == "host" and "lo" in c]
+    return min(gaps) if gaps else None
+
+
 def build_results(scene: Scene, inputs: dict, manifest: dict | None) -> dict:
     """The ``results.json`` document from the finished stages' folders (``inputs``: name -> folder).
 
@@ -172,7 +179,8 @@ def build_results(scene: Scene, inputs: dict, manifest: dict | None) -> dict:
         "units_reading": UNITS_READING,
         "scene": {"name": scene.name, "path": scene.path, "hash": scene.content_hash(), "source": scene.source.kind},
         "snapshots": snapshots,
-        "band": None if band is None else {k: band[k] for k in ("center", "thickness", "normal", "contrast")},
+        "band": None if band is None else {**{k: band[k] for k in ("center", "thickness", "normal", "contrast")},
+                                           "nearest_host_cell": _host_gap(band, cells["snapshots"][-1]["cells"])},
         "d50": d50, "cell_size": cells["cell_size"], "voxel_size": cells["voxel_size"],
         "lbm_walls": lbm.get("walls") if lbm else None, "lbm_tau": lbm.get("tau") if lbm else None,
         "lbm_tol": lbm.get("tol") if lbm else None,

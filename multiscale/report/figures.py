@@ -45,7 +45,9 @@ def evolution_figure(results: dict, path) -> None:
             axes[2].plot(strain, [r["k_normal_darcy"] for r in rows], "o-", color=c, label=f"{region}, normal (z)")
             axes[2].plot(strain, [r["k_parallel_darcy"] for r in rows], "s--", color=c,
                          label=f"{region}, parallel (x)")
-    for ax, label in zip(axes, ("porosity (voxel cells)", "Euler characteristic of the pores (cell mean)",
+    vox, d50 = results.get("euler_voxels_per_d50"), results.get("d50")
+    at = f"\n({vox:.3g} voxels per d50, cells of {results['cell_size'] / d50:.3g} d50)" if vox and d50 else ""
+    for ax, label in zip(axes, ("porosity (voxel cells)", f"Euler characteristic of the pores (cell mean){at}",
                                 "k upscaled by FEM [D]")):
         ax.set_xlabel("shear strain [%]")
         ax.set_ylabel(label)
@@ -77,21 +79,22 @@ def k_porosity_figure(results: dict, path) -> None:
     fig = _figure(figsize=(5.5, 4.2), dpi=130)
     ax = fig.add_subplot()
     porosities, drawn = [], False
+    snaps = results["snapshots"]
+    markers = "osD^v<>ph*"  # one per snapshot (in order), the colour per region
     for region in ("band", "host", "image"):
-        xs, ys = [], []
-        for snap in results["snapshots"]:
+        for s, snap in enumerate(snaps):
             r = snap.get(region)
             if not r or not r.get("k_cells"):
                 continue
-            xs += r["porosity_cells"]
-            ys += [float(np.trace(np.asarray(k))) / 3 / DARCY for k in r["k_cells"]]
-        if xs:
+            xs = r["porosity_cells"]
+            ys = [float(np.trace(np.asarray(k))) / 3 / DARCY for k in r["k_cells"]]
             # a log axis has no place for k = 0 (cells without a percolating path): counted in the legend
             shown = [(x, y) for x, y in zip(xs, ys) if y > 0]
             zero = f", {len(xs) - len(shown)} with k = 0 not shown" if len(shown) < len(xs) else ""
-            ax.scatter([x for x, _ in shown], [y for _, y in shown], s=12, color=COLOURS[region], alpha=0.7,
-                       label=f"{region} cells (LBM){zero}")
-            porosities, drawn = porosities + xs, drawn or bool(shown)
+            when = "" if snap["strain"] is None else f", {100 * snap['strain']:g} %"
+            ax.scatter([x for x, _ in shown], [y for _, y in shown], s=14, color=COLOURS[region], alpha=0.7,
+                       marker=markers[s % len(markers)], label=f"{region} cells (LBM){when}{zero}")
+            porosities, drawn = porosities + list(xs), drawn or bool(shown)
     d50 = results.get("d50")
     if d50 and porosities:
         n = np.linspace(max(0.05, min(porosities) - 0.03), min(0.9, max(porosities) + 0.03), 100)
@@ -101,6 +104,7 @@ def k_porosity_figure(results: dict, path) -> None:
         ax.set_yscale("log")
     ax.set_xlabel("cell porosity")
     ax.set_ylabel("k = trace/3 [D]")
-    ax.legend(fontsize=7)
+    ax.set_title("Cell permeability against porosity, every snapshot", fontsize=9)
+    ax.legend(fontsize=6)
     fig.tight_layout()
     fig.savefig(path)

@@ -51,8 +51,9 @@ def checks(results: dict) -> list[tuple[str, bool | None, str]]:
     Returns
     -------
     list of tuple
-        ``(what, passed, measured)``: the expectation (str), whether it holds (bool), the numbers
-        it was judged on (str). Empty when the last snapshot has no band or no host.
+        ``(what, passed, measured)``: the expectation (str), whether it holds (bool, or None where the
+        cells' scatter leaves it open), the numbers it was judged on (str). Empty when the last
+        snapshot has no band or no host.
 
     Examples
     --------
@@ -63,8 +64,11 @@ def checks(results: dict) -> list[tuple[str, bool | None, str]]:
     >>> for what, passed, measured in checks(results):
     ...     print(passed, measured)
     True normal 900 vs 480 D, parallel 823 vs 460 D
-    True ratio 1.094
-    True ratio 1.043
+    True ratio 1.094; the paper's 1.094
+    True ratio 1.043; the paper's 1.043
+
+    A band-vs-host difference within twice its standard error from the cells' scatter (where each
+    region has two cells or more) is ``None``, not resolved.
     """
     snaps = results["snapshots"]
     first, last = snaps[0], snaps[-1]
@@ -87,21 +91,79 @@ def checks(results: dict) -> list[tuple[str, bool | None, str]]:
     if len(snaps) > 1:
         db = last["band"]["porosity"] - first["band"]["porosity"]
         dh = last["host"]["porosity"] - first["host"]["porosity"]
-        out.append(("the band dilates more than the host", db > dh, f"porosity change band {db:+.4f}, host {dh:+.4f}"))
+        change = {r: _cell_changes(first[r], last[r]) for r in ("band", "host")}
+        ok, spread = _above(db - dh, change["band"], change["host"])
+        out.append(("the band dilates more than the host", ok, f"porosity change band {db:+.4f}, host {dh:+.4f}{spread}"))
+        out += _euler_checks(results)
     kb, kh = last["band"]["k_normal_darcy"], last["host"]["k_normal_darcy"]
     if kb is not None and kh is not None:
         kbp, khp = last["band"]["k_parallel_darcy"], last["host"]["k_parallel_darcy"]
-        out.append(("k in the band exceeds k in the host (last snapshot, normal and parallel)",
-                    kb > kh and kbp > khp, f"normal {kb:.4g} vs {kh:.4g} D, parallel {kbp:.4g} vs {khp:.4g} D"))
+        normal = _above(kb - kh, _cell_k(last["band"], 2), _cell_k(last["host"], 2))
+        parallel = _above(kbp - khp, _cell_k(last["band"], 0), _cell_k(last["host"], 0))
+        verdicts = (normal[0], parallel[0])
+        ok = False if False in verdicts else True if verdicts == (True, True) else None
+        out.append(("k in the band exceeds k in the host (last snapshot, normal and parallel)", ok,
+                    f"normal {kb:.4g} vs {kh:.4g} D{normal[1]}, parallel {kbp:.4g} vs {khp:.4g} D{parallel[1]}"))
+        from multiscale.report import PAPER
+
         for region in ("band", "host"):
             r = last[region]
             ratio = r["k_normal_darcy"] / r["k_parallel_darcy"]
+            paper = PAPER["k_normal_darcy"][region] / PAPER["k_parallel_darcy"][region]
             out.append((f"|k_normal / k_parallel - 1| <= 0.25 in the {region}", abs(ratio - 1) <= 0.25,
-                        f"ratio {ratio:.3f}"))
+                        f"ratio {ratio:.3f}; the paper's {paper:.3f}"))
     return out
 
 
-def _paper_reading(results: dict) -> tuple[list[str], float]:
+def _cell_changes(first: dict, last: dict) -> list:
+    """Each cell's porosity change (the same boxes in every snapshot), or [] where not recorded."""
+    a, b = first.get("porosity_cells"), last.get("porosity_cells")
+    return [y - x for x, y in zip(a, b)] if a and b and len(a) == len(b) else []
+
+
+def _cell_k(region: dict, axis: int) -> list:
+    """The region's cells' LBM k along ``axis`` [D] (their scatter), or [] where not recorded."""
+    return [k[axis][axis] / DARCY for k in region.get("k_cells") or []]
+
+
+def _above(difference: float, band: list, host: list) -> tuple[bool | None, str]:
+    """Whether ``difference`` (band minus host) is positive beyond the cells' scatter: twice the standard
+    error of a difference of two means, sqrt(s_b^2 / n_b + s_h^2 / n_h), from the cells' values. None
+    when it lies within that (two cells a side barely tell a band from its host); a plain sign where a
+    region has fewer than two cells. Returns the verdict and the text of the margin.
+
+    >>> _above(0.02, [0.05, 0.07], [0.03, 0.05])
+    (None, '; band − host +0.02 ± 0.028 (2 standard errors of the cells), not resolved')
+    >>> _above(0.02, [0.05, 0.051], [0.03, 0.031])[0]
+    True
+    """
+    if len(band) < 2 or len(host) < 2:
+        return difference > 0, ""
+    margin = 2.0 * float(np.sqrt(np.var(band, ddof=1) / len(band) + np.var(host, ddof=1) / len(host)))
+    verdict = True if difference > margin else False if difference < -margin else None
+    return verdict, (f"; band − host {difference:+.3g} ± {margin:.2g} (2 standard errors of the cells)"
+                     + (", not resolved" if verdict is None else ""))
+
+
+def _euler_checks(results: dict) -> list:
+    """The paper's χ claims (band χ rises, host χ falls with strain), on the voxel χ at its resolution."""
+    first, last = results["snapshots"][0], results["snapshots"][-1]
+    if last["band"].get("euler_mean") is None:
+        return []
+    vox = _f(results.get("euler_voxels_per_d50"), ".3g")
+    out = []
+    for region, sign, word in (("band", 1, "rises"), ("host", -1, "falls")):
+        a, b = first[region]["euler_mean"], last[region]["euler_mean"]
+        out.append((f"χ {word} with strain in the {region} (voxel χ, {vox} voxels per d50; the paper's claim)",
+                    sign * (b - a) > 0, f"{a:.4g} → {b:.4g}"))
+    return out
+
+
+#: The paper's grain diameter under the 1 mm = 1 d50 reading [m]: its darcy values become k / d50^2 with it.
+PAPER_D50 = 1e-3
+
+
+def _paper_reading(results: dict) -> list[str]:
     from multiscale.report import PAPER
     from multiscale.upscale import kozeny_carman
 
@@ -122,13 +184,13 @@ def _paper_reading(results: dict) -> tuple[list[str], float]:
         f"| unit cells of 4 mm × 4 mm × 4 mm | cubes of 4 d50 | {cell} |",
         "| Cheeger boxes of 1 – 512 mm³ | cubes of side 1 – 8 d50 | side 1 – "
         f"{_f((results.get('cheeger') or {}).get('largest_box_edge_d50'), '.3g')} d50 |",
-        f"| k in darcy ({PAPER['k_normal_darcy']['band']:g} D in the band) | grains of about 1 mm: Kozeny–Carman "
-        f"(C = 180) gives it at porosity {PAPER['porosity']['band'][1]} for d = {implied * 1e3:.2f} mm | compared as "
-        "k / d50² |",
+        f"| k in darcy ({PAPER['k_normal_darcy']['band']:g} D in the band) | grains of 1 mm (Kozeny–Carman, C = 180, "
+        f"gives it at porosity {PAPER['porosity']['band'][1]} for d = {implied * 1e3:.2f} mm) | compared as k / d50², "
+        "the paper's at d50 = 1 mm |",
         f"| Euler characteristic χ | a voxel count: depends on the resolution | {_f(vox, '.3g')} voxels per d50 |",
         "",
     ]
-    return lines, implied
+    return lines
 
 
 def _cheeger_lines(results: dict) -> list[str]:
@@ -146,7 +208,7 @@ def _cheeger_lines(results: dict) -> list[str]:
              f"The mean quotient |dA|/|A| is below 1 in the band {below('band')}, and in the host {below('host')} "
              f"(paper: below 1 in and out of the band). The band's mean is below the host's at "
              f"{sum(bool(r['band_below_host']) for r in c['by_size'])} of {len(c['by_size'])} box sizes "
-             "(paper: consistently lower inside the band).", "",
+             "(paper: consistently lower inside the band)." + _band_width_note(results), "",
              "| box side [d50] | grains, band | quotient, band | grains, host | quotient, host | band < host |",
              "| --- | --- | --- | --- | --- | --- |"]
     for r in c["by_size"]:
@@ -156,6 +218,15 @@ def _cheeger_lines(results: dict) -> list[str]:
     return lines + [""]
 
 
+def _band_width_note(results: dict) -> str:
+    """The band's thickness in d50 against the boxes: a box wider than the band reaches into the host."""
+    band, d50 = results.get("band"), results.get("d50")
+    if not band or not d50:
+        return ""
+    return (f" The band is {band['thickness'] / d50:.3g} d50 thick: band boxes of a larger side reach into the host, "
+            "so only the smaller sizes compare the band's network with the host's.")
+
+
 def _dem_lines(d: dict | None) -> list[str]:
     if not d:
         return []
@@ -163,7 +234,8 @@ def _dem_lines(d: dict | None) -> list[str]:
     return ["## DEM", "",
             f"- isotropic start: the packing carries {d['packing_pressure'] / 1e3:.4g} kPa isotropically; at the start "
             f"of shear K = σxx/σzz = {d['start_stress_ratio_xx_zz']:.3f}, σyy/σzz = {d['start_stress_ratio_yy_zz']:.3f}",
-            f"- stress ratio τ/σn: peak {d['peak_stress_ratio']:.3f}, residual {d['residual_stress_ratio']:.3f}; final "
+            f"- stress ratio τ/σn at the platens: peak {d['peak_stress_ratio']:.3f}, mean over the last quarter of the "
+            f"shear {d['residual_stress_ratio']:.3f} (a residual value only where the curve has levelled); final "
             f"volumetric strain {100 * d['final_volumetric_strain']:+.2f} % (dilation > 0)",
             f"- porosity {d['consolidated_porosity']:.4f} from the isotropic compaction: {check} ±"
             f"{d['porosity_tolerance']:g} of loading.target_porosity = {d['target_porosity']:g} (a check, not a target)",
@@ -190,8 +262,13 @@ def _header_lines(results: dict) -> list[str]:
                   "(k_n is k_zz, k_p is k_xx).", ""]
     band = results["band"]
     if band:
+        gap = band.get("nearest_host_cell")
         lines += [f"Shear band: centre z = {band['center']:.4g} m, thickness {band['thickness']:.4g} m"
-                  + (f", rotation contrast {band['contrast']:.3g}" if band.get("contrast") else " (given)") + ".", ""]
+                  + (f", rotation contrast {band['contrast']:.3g} (the rotation profile's peak over its median)"
+                     if band.get("contrast") else " (given)")
+                  + ("" if gap is None else f"; the nearest host cell {gap:.3g} m from the band's edge"
+                     + (" (it borders the band, `analysis.host_gap` = 0)" if gap < 1e-9 * band["thickness"] else ""))
+                  + ".", ""]
     return lines
 
 
@@ -200,15 +277,16 @@ def _beside_paper_lines(results: dict) -> list[str]:
     from multiscale.report import PAPER
 
     first, last = results["snapshots"][0], results["snapshots"][-1]
-    reading, implied = _paper_reading(results)
+    reading = _paper_reading(results)
     d50 = results["d50"]
     per_d50 = lambda k: _f(None if k is None else k * DARCY / d50**2)  # noqa: E731
     vox = _f(results.get("euler_voxels_per_d50"), ".3g")
+    cell = f"{results['cell_size'] / d50:.3g} d50"  # χ counts grow with a cell's volume
     lines = ["## Beside the paper", "",
              "| quantity | paper, band | ours, band | paper, host | ours, host |", "| --- | --- | --- | --- | --- |"]
     for key, label, fmt in (("porosity", "porosity, first → last snapshot", ".3f"),
-                            ("euler_mean", f"Euler characteristic (cell mean, {vox} voxels per d50), first → last",
-                             ".4g"),
+                            ("euler_mean", f"Euler characteristic (cell mean, {vox} voxels per d50, cells of {cell} "
+                                           "against the paper's 4 d50), first → last", ".4g"),
                             ("euler_exact_mean", "Euler characteristic, exact (box minus the balls), first → last",
                              ".4g")):
         if last["band"].get(key) is None:
@@ -223,8 +301,8 @@ def _beside_paper_lines(results: dict) -> list[str]:
         ours = {r: "≈0" if limited[r] else per_d50(last[r][key]) for r in ("band", "host")}
         lines.append(f"| {label} | {p['band']:g} | {_k(last['band'][key], limited['band'])} | {p['host']:g} | "
                      f"{_k(last['host'][key], limited['host'])} |")
-        lines.append(f"| {label.split(' [')[0]} / d50², last | {p['band'] * DARCY / implied**2:.3g} | "
-                     f"{ours['band']} | {p['host'] * DARCY / implied**2:.3g} | {ours['host']} |")
+        lines.append(f"| {label.split(' [')[0]} / d50², last | {p['band'] * DARCY / PAPER_D50**2:.3g} | "
+                     f"{ours['band']} | {p['host'] * DARCY / PAPER_D50**2:.3g} | {ours['host']} |")
     lines.append(f"| Cheeger quotient of sampled boxes, last: mean over all sizes (largest boxes) | < 1, lower | "
                  f"{_f(last['band']['cheeger_mean'])} ({_f(last['band'].get('cheeger_largest_boxes'))}) | < 1 | "
                  f"{_f(last['host']['cheeger_mean'])} ({_f(last['host'].get('cheeger_largest_boxes'))}) |")
@@ -232,7 +310,8 @@ def _beside_paper_lines(results: dict) -> list[str]:
     verdicts = checks(results)
     if verdicts:
         lines += ["## Checks", ""]
-        lines += [f"- {'PASS' if ok else 'FAIL'}: {what} ({measured})" for what, ok, measured in verdicts]
+        word = {True: "PASS", False: "FAIL", None: "NOT RESOLVED"}
+        lines += [f"- {word[ok]}: {what} ({measured})" for what, ok, measured in verdicts]
         lines.append("")
     return lines
 
@@ -245,7 +324,7 @@ def _snapshot_lines(results: dict, regions: list[str]) -> list[str]:
     if unconverged:
         lines += [f"**Warning:** LBM cells did not converge to `analysis.lbm_tol` within max_steps in: "
                   f"{', '.join(unconverged)} (per cell in `lbm/lbm.json`).", ""]
-    head = ["strain", "stress ratio"] + [f"{q} {r}" for r in regions for q in ("porosity", "χ (voxel)", "χ (exact)",
+    head = ["strain", "τxz / −σzz (Love–Weber)"] + [f"{q} {r}" for r in regions for q in ("porosity", "χ (voxel)", "χ (exact)",
                                                                               "Cheeger", "k_n [D]", "k_p [D]")]
     head.append("specimen k_eff diag [D]")
     lines += ["## Snapshots", "", "| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
@@ -283,6 +362,10 @@ def _averages_lines(last: dict, regions: list[str]) -> list[str]:
         lines.append(f"| {r} | {fem_diag} | "
                      f"{diag('arithmetic')} | {diag('harmonic')} | {diag('geometric')} | "
                      f"{_f(x['k_kozeny_carman_darcy'], '.4g')} |")
+    lines += ["", "The means are of the cells' whole tensors, and the FEM's diagonal is bounded by the harmonic and "
+              "the arithmetic column only where the tensors are diagonal: with off-diagonal terms the no-flow "
+              "permeameter gives k_jj between 1 / (K⁻¹)_jj and K_jj even for one uniform tensor (Renard & de Marsily "
+              "1997), so the FEM can fall a little below the harmonic column's K_jj."]
     return _with_floor_note(lines)
 
 

@@ -104,8 +104,9 @@ def check_tensors(k_cells, floor: float | None = None, positive: bool = True, li
         if low.any():
             i = np.flatnonzero(low)[0]
             raise ValueError(f"k_cells: cell {np.unravel_index(i, cells)} is not positive definite (eigenvalues "
-                             f"{values[i].tolist()}). Hint: a cell without a percolating path has k = 0; pass "
-                             "floor=1e-9 to treat it as nearly impermeable")
+                             f"{values[i].tolist()}). Hint: a cell without a percolating path has k = 0; to treat it as "
+                             "nearly impermeable, floor it first: check_tensors(k, floor=1e-9) (effective_permeability "
+                             "takes floor= itself)")
     flat = np.einsum("cij,cj,ckj->cik", vectors, values, vectors)
     return flat.reshape(k.shape)
 

@@ -11,7 +11,7 @@ from multiscale._console import progress
 from multiscale._paths import image_slices
 from multiscale.dem.data import brief
 
-__all__ = ["read_image", "check_grey", "segment", "tile_cells", "synthetic_rock", "write_tiff_stack"]
+__all__ = ["read_image", "check_grey", "segment", "grey_level", "tile_cells", "synthetic_rock", "write_tiff_stack"]
 
 log = logging.getLogger(__name__)
 
