@@ -28,6 +28,7 @@ def test_poiseuille_slit_exact_at_the_nodes():
     assert np.allclose(profile, y * (width - y) / 2, rtol=1e-8)
     assert np.allclose(result.velocity[0][..., 1:], 0, atol=1e-12)
     assert result.k_darcy[0, 0] == pytest.approx(result.k[0, 0] / DARCY)
+    assert np.array_equal(result.k_sym_darcy, result.k_sym / DARCY)
 
 
 def test_slit_permeability_scales_with_voxel_size_squared():

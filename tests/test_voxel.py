@@ -129,7 +129,7 @@ def test_voxelize_same_on_every_rank():
     ([float("nan")] * 3, [1, 1, 1], 0.1, "hold NaN or infinite values"),
     ([0, 0, 0], [1, 1, 1], "a", "voxel_size = 'a': must be a finite length"),
     ([0, 0, 0], [1, 1, 1], None, "voxel_size = None"),
-    ([0, 0, 0], [1, 1, 1], np.array([0.1, 0.1, 0.1]), "voxel_size = <array of shape (3,),"),
+    ([0, 0, 0], [1, 1, 1], np.array([0.1, 0.1, 0.1]), "voxel_size = array([0.1, 0.1, 0.1]): must be a finite length"),
     ([0, 0], [1, 1, 1], 0.1, "lo = [0, 0]: need 3 real coordinates"),
 ])
 def test_bad_grid_arguments_are_one_line_errors(lo, hi, h, fragment):

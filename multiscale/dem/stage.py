@@ -148,7 +148,7 @@ def _figures(out: Path, curves: dict, snapshots: dict, band, d50: float) -> list
 
 
 def run_dem(scene: Scene, out: Path, ranks: int | None = None, comm=None) -> dict:
-    """Pack, shear and post-process one scene into ``out`` (see the issue's output list).
+    """Pack, shear and post-process one scene into ``out`` (the files: README, "Run directories").
 
     Collective: every rank of ``comm`` (default ``MPI.COMM_WORLD``) calls it; LIGGGHTS runs on the
     first ``ranks`` of them (default ``run.dem_ranks``, capped at ``comm.size`` in this process),
@@ -168,9 +168,15 @@ def run_dem(scene: Scene, out: Path, ranks: int | None = None, comm=None) -> dic
     Returns
     -------
     dict
-        The summary (also written to ``out/summary.json``) on every rank: porosities, stress
-        ratios, Love-Weber stresses [Pa] of each snapshot against the platens', band, steps,
-        time steps [s] and LIGGGHTS wall times [s].
+        The summary (also written to ``out/summary.json``) on every rank. Among its keys:
+        ``packing_porosity``, ``consolidated_porosity``, ``start_stress_ratio_xx_zz`` and ``_yy_zz``
+        (K at the start of shear), ``peak_stress_ratio``, ``residual_stress_ratio`` (the mean over
+        the last quarter of the shear), ``final_volumetric_strain``, ``normal_stress_max_rel_dev``,
+        ``snapshots`` (per snapshot: ``strain``, the measured ``gamma``, the Love-Weber ``stress``
+        [Pa] and the platens' ``platen_sigma_zz`` and ``platen_tau`` [Pa]), ``band`` (centre,
+        thickness [m], normal), ``rotation_band_over_host``, ``steps`` per phase, ``timestep``,
+        ``critical_timestep`` [s], ``shear_rate`` [1/s], ``inertial_number``, ``liggghts_seconds``
+        and ``particle_steps_per_s_per_core``.
     """
     comm = comm if comm is not None else liggghts.world()
     out = Path(out).resolve()  # LIGGGHTS runs in its own folder: every path it is given must be absolute

@@ -91,6 +91,11 @@ class PermeabilityResult:
         return self.k / DARCY
 
     @property
+    def k_sym_darcy(self) -> np.ndarray:
+        """k_sym (the symmetric part the pipeline upscales) in darcy."""
+        return self.k_sym / DARCY
+
+    @property
     def all_converged(self) -> bool:
         """Whether every solved load case met ``tol``."""
         return all(self.converged.values())

@@ -12,7 +12,7 @@ from __future__ import annotations
 import logging
 import time
 import uuid
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -68,9 +68,12 @@ class UpscaleResult:
         Effective permeability [m^2] (diagonal only for ``no-flow``; the full tensor for
         ``linear`` and ``periodic``).
     fluxes : (3, 3) ndarray
-        Column j: volume-averaged flux <u> [m/s] of load case j (mu = 1 Pa s).
+        Column j: volume-averaged flux <u> [m/s] of load case j (mu = 1 Pa s). The loads differ by
+        boundary condition, so compare fluxes of one ``bc`` only: ``no-flow`` drives each case by a
+        pressure drop of 1 Pa across the box, ``linear`` and ``periodic`` by a mean gradient of 1 Pa/m.
     pressure_drops : (3,) ndarray
-        Mean pressure difference [Pa] across the specimen along j in load case j.
+        Mean pressure difference [Pa] across the specimen along j in load case j: 1 for ``no-flow``,
+        the box's length L_j [m] times the 1 Pa/m gradient for the others.
     dofs : int
         Global degrees of freedom (RT1 + DG0, before periodic constraints).
     solve_seconds : float
@@ -78,7 +81,9 @@ class UpscaleResult:
     mesh_seconds : float
         Wall time of meshing and distribution.
     solver_info : dict
-        Solver, preconditioner, iterations and residual norms per load case.
+        ``solver`` ("direct" or "iterative"), PETSc's ``ksp`` and ``pc`` types, and ``loads``: one dict
+        per load case with ``axis``, ``iterations``, ``assemble_seconds``, ``solve_seconds``,
+        ``residual_norm`` and ``rhs_norm`` (the true residual |b - A x| and |b|).
     bc : str
         The boundary condition, one of :data:`BOUNDARY_CONDITIONS`.
     refine : int
@@ -97,7 +102,6 @@ class UpscaleResult:
     bc: str
     refine: int
     cells: tuple
-    extra: dict = field(default_factory=dict, repr=False)
 
     @property
     def k_eff_darcy(self) -> np.ndarray:
