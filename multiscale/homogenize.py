@@ -170,7 +170,8 @@ def slab_stress(particles, contacts: Contacts, lo: float, hi: float, axis: int =
     Raises
     ------
     ValueError
-        When ``lo`` or ``hi`` is not a finite number or ``hi <= lo``, ``axis`` is not 0, 1 or 2,
+        When ``lo`` or ``hi`` is not a finite number or ``hi <= lo``, the slab reaches past the box
+        along a periodic ``axis``, ``axis`` is not 0, 1 or 2,
         there are no grains, or a contact indexes a grain ``particles`` does not have.
 
     References
@@ -185,7 +186,12 @@ def slab_stress(particles, contacts: Contacts, lo: float, hi: float, axis: int =
     _grains(particles, contacts)
     z = _contact_points(particles, contacts)[:, axis]
     if particles.periodic[axis]:  # a point past the periodic face is its image in the box
-        z = particles.box_lo[axis] + np.mod(z - particles.box_lo[axis], particles.period[axis])
+        start, period = particles.box_lo[axis], particles.period[axis]
+        if lo < start or hi > start + period:
+            raise ValueError(f"slab [{lo!r}, {hi!r}] reaches past the periodic box [{start!r}, {start + period!r}] "
+                             f"along axis {axis}. Hint: slabs within the box (its contacts are counted once)")
+        z = start + np.mod(z - start, period)
+        z[z >= start + period] = start  # np.mod of a tiny negative offset can round up to the period
     area = float(np.prod([particles.period[d] for d in range(3) if d != axis]))
     return love_weber(contacts, area * (hi - lo), mask=(z >= lo) & (z < hi))
 

@@ -214,3 +214,14 @@ def test_slab_stress_along_a_periodic_axis_counts_the_contacts_across_the_face()
     np.testing.assert_allclose(slab_stress(particles, contacts, 0.0, 3.0, axis=2), whole, atol=1e-15)
     thirds = [slab_stress(particles, contacts, z, z + 1.0, axis=2)[2, 2] for z in (0.0, 1.0, 2.0)]
     assert thirds == pytest.approx([-1.0, -1.0, -1.0])
+
+
+def test_slab_stress_refuses_a_slab_past_a_periodic_box():
+    """Along a periodic axis the contact points are folded into the box, so a slab reaching past it
+    would count fewer contacts over its whole volume: refused, not a silently low stress."""
+    g = np.array([[0.5, 0.5, 0.5], [1.5, 0.5, 0.5]])
+    particles = Particles.from_spheres(g, [0.5, 0.5], [0, 0, 0], [2, 1, 1], (True, True, True))
+    contacts = Contacts(i=[0], j=[1], force=[[-1.0, 0, 0]], branch=[[1.0, 0, 0]], periodic=[False])
+    with pytest.raises(ValueError, match=r"reaches past the periodic box \[0.0, 2.0\] along axis 0"):
+        slab_stress(particles, contacts, -0.5, 1.5, axis=0)
+    assert slab_stress(particles, contacts, 0.0, 2.0, axis=0)[0, 0] == pytest.approx(-0.5)

@@ -263,7 +263,7 @@ PINNED = {
              "topology": "62d0aa0984e3d1af74c609b3f3859713b402c2810fe8f0dfa861ce629cbe5057",
              "lbm": "27d9ede13c07e13fc91bb11ae7b2bb19d293fa4392e2ba018014be0364d3a801",
              "upscale": "71afd11c03ff58af8139668d9c257e5a01a0b0fa7cb7f310dd5e1b2a16898507",
-             "report": "178c3fd8a5aee98a5f0d69f695e8d6e41b2a398537eb3df19570fb4f35f83dd6"},
+             "report": "4dd87fb4d50b66866890abd305aaa3e542f8ac48b465f4bf1f5762a4129bf832"},
 }
 
 

@@ -291,7 +291,7 @@ def test_band_checks_pass_and_fail_on_the_numbers():
 
 
 def test_band_checks_weigh_the_cells_scatter():
-    """A band-vs-host difference within twice its standard error from the cells is not resolved (None,
+    """A band-vs-host difference within the 95 % Welch interval of the cells is not resolved (None,
     "NOT RESOLVED" in the report); the same means from tight cells pass. χ's claims are checked too."""
     from multiscale.report.text import checks
 

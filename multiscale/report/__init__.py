@@ -46,7 +46,8 @@ UNITS_READING = {
     "paper_mm": "1 d50",
     "unit_cell": "4 mm x 4 mm x 4 mm -> cubes of 4 d50",
     "cheeger_boxes": "1 - 512 mm^3 -> cubes of side 1 - 8 d50",
-    "permeability": "darcy values of grains of about 1 mm (Kozeny-Carman: d = 1.01 - 1.06 mm) -> compared as k / d50^2",
+    "permeability": "darcy values of grains of 1 mm (Kozeny-Carman gives them for d = 1.01 - 1.06 mm) -> compared as "
+                    "k / d50^2, the paper's at d50 = 1 mm",
     "euler": "a voxel measure: quoted with its resolution (voxels per d50)",
 }
 
@@ -276,5 +277,6 @@ STAGE = Stage(name="report", requires=("cells",), keys=(), optional=("dem", "top
               # 0.4.0: the LBM's tau and tol in results.json and the header; 0.4.1: the servo's largest
               # stray of the platen stress;
               # 0.4.2: floor_limited values shown as upper bounds of zero; 0.4.3: beside the paper too;
-              # 0.4.4: the measured strain of each snapshot, the FEM's whole tensor of each region
-              version="0.4.4")
+              # 0.4.4: the measured strain of each snapshot, the FEM's whole tensor of each region; 0.4.5: the
+              # paper's k at d50 = 1 mm, band-vs-host checks against the cells' scatter, chi checks
+              version="0.4.5")

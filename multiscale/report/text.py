@@ -67,8 +67,8 @@ def checks(results: dict) -> list[tuple[str, bool | None, str]]:
     True ratio 1.094; the paper's 1.094
     True ratio 1.043; the paper's 1.043
 
-    A band-vs-host difference within twice its standard error from the cells' scatter (where each
-    region has two cells or more) is ``None``, not resolved.
+    A band-vs-host difference within the 95 % interval of the cells' scatter (where each region has
+    two cells or more) is ``None``, not resolved.
     """
     snaps = results["snapshots"]
     first, last = snaps[0], snaps[-1]
@@ -127,21 +127,28 @@ def _cell_k(region: dict, axis: int) -> list:
 
 
 def _above(difference: float, band: list, host: list) -> tuple[bool | None, str]:
-    """Whether ``difference`` (band minus host) is positive beyond the cells' scatter: twice the standard
-    error of a difference of two means, sqrt(s_b^2 / n_b + s_h^2 / n_h), from the cells' values. None
-    when it lies within that (two cells a side barely tell a band from its host); a plain sign where a
-    region has fewer than two cells. Returns the verdict and the text of the margin.
+    """Whether ``difference`` (band minus host) is positive beyond the cells' scatter: the half-width of
+    the 95 % Welch t interval of a difference of two means, t(0.975, nu) sqrt(s_b^2 / n_b + s_h^2 / n_h)
+    with the Welch-Satterthwaite degrees of freedom nu, from the cells' values (Welch 1947). None when
+    the difference lies within it (two cells a side barely tell a band from its host: nu near 2, t near
+    4.3); a plain sign where a region has fewer than two cells. Returns the verdict and the margin's text.
 
     >>> _above(0.02, [0.05, 0.07], [0.03, 0.05])
-    (None, '; band − host +0.02 ± 0.028 (2 standard errors of the cells), not resolved')
-    >>> _above(0.02, [0.05, 0.051], [0.03, 0.031])[0]
+    (None, '; band − host +0.02 ± 0.061 (95 % Welch interval of the cells), not resolved')
+    >>> _above(0.02, [0.05, 0.051, 0.052], [0.03, 0.031, 0.029])[0]
     True
     """
+    from scipy.stats import t
+
     if len(band) < 2 or len(host) < 2:
         return difference > 0, ""
-    margin = 2.0 * float(np.sqrt(np.var(band, ddof=1) / len(band) + np.var(host, ddof=1) / len(host)))
+    vb, vh = np.var(band, ddof=1) / len(band), np.var(host, ddof=1) / len(host)
+    if vb + vh == 0:  # identical cells a side: no scatter, the sign decides
+        return difference > 0, ""
+    nu = (vb + vh) ** 2 / (vb**2 / (len(band) - 1) + vh**2 / (len(host) - 1))
+    margin = float(t.ppf(0.975, nu) * np.sqrt(vb + vh))
     verdict = True if difference > margin else False if difference < -margin else None
-    return verdict, (f"; band − host {difference:+.3g} ± {margin:.2g} (2 standard errors of the cells)"
+    return verdict, (f"; band − host {difference:+.3g} ± {margin:.2g} (95 % Welch interval of the cells)"
                      + (", not resolved" if verdict is None else ""))
 
 
