@@ -40,7 +40,7 @@ def write_vtk(path, solid: np.ndarray, velocity: np.ndarray, voxel_size: float, 
         files): point (i, j, k) sits at ``origin + (i + 1/2, j + 1/2, k + 1/2) voxel_size``.
     title : str
         Said on the file's title line after the field's name and units (one line; with the field
-        name at most 256 characters, the legacy format's limit), e.g. the snapshot and load case.
+        name at most 256 bytes in UTF-8, the legacy format's limit), e.g. the snapshot and load case.
 
     Raises
     ------

@@ -434,7 +434,9 @@ def tile_cells(solid: np.ndarray, cell_voxels: int, max_cells: int | None = None
     grid : tuple of 3 int
         The block's cell counts (nx, ny, nz).
     cells : list of ndarray
-        The cell images (``cell_voxels`` cubed, contiguous copies) in C order of their grid index.
+        The cell images (``cell_voxels`` cubed, contiguous copies) in C order of their grid index:
+        their tensors stacked, ``np.reshape(k, grid + (3, 3))``, are the field
+        :func:`multiscale.upscale.effective_permeability` takes (cell (i, j, k) at ``k_cells[i, j, k]``).
 
     Raises
     ------
