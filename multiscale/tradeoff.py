@@ -53,6 +53,17 @@ KNOBS: dict[str, dict[str, Any]] = {
 #: Swept when ``--knobs`` is not given (dem_grains costs the DEM of an 8x larger specimen: opt in).
 DEFAULT_KNOBS = tuple(k for k in KNOBS if k != "dem_grains")
 IMAGE_KNOBS = ("lbm_tol", "lbm_precision", "lbm_walls", "lbm_tau", "fem_refine", "fem_solver", "fem_bc")
+#: Knobs whose values run other compiled code (numba kernels, FEM forms and solvers): each value is run
+#: once untimed before its timed run, so that no row's seconds hold a first compile (the others warm up
+#: on their first value)
+CODE_KNOBS = ("lbm_precision", "lbm_walls", "fem_bc", "fem_solver")
+#: What each knob's seconds time, for tradeoff.md
+TIMED = {"fem": "the FEM solve of the specimen's cell field (the solver the stage chooses for the size: MUMPS LU, "
+                "or GMRES with AMG above its limit of cells x refine^3)",
+         "lbm_tau": "the LBM of a simple-cubic sphere array (c = 0.343) against Zick & Homsy",
+         "lbm": "the LBM of the probe cells (up to two band and two host cells of the last snapshot; voxels_per_d50 "
+                "and cell_size_d50 re-voxelise them first, untimed)",
+         "dem": "every stage of the pipeline, DEM through upscaling"}
 
 
 def _timed(fn: Callable[[], Any]) -> tuple[Any, float]:
@@ -259,12 +270,21 @@ def _check_knobs(scene: Scene, knobs: Sequence[str] | None) -> list[str]:
     knobs = list(knobs) if knobs is not None else list(DEFAULT_KNOBS if scene.source.kind != "image" else IMAGE_KNOBS)
     for knob in knobs:
         if knob not in KNOBS:
-            raise ValueError(f"--knobs: unknown knob '{knob}'; allowed: {', '.join(KNOBS)}")
+            import difflib
+
+            near = difflib.get_close_matches(str(knob).lower(), KNOBS, n=1)
+            hint = f"did you mean '{near[0]}'?" if near else "leave --knobs out to sweep the default knobs"
+            raise ValueError(f"--knobs: unknown knob '{knob}'; allowed: {', '.join(KNOBS)}. Hint: {hint}")
+        if knobs.count(knob) > 1:
+            raise ValueError(f"--knobs: '{knob}' is named {knobs.count(knob)} times; each knob is swept once. "
+                             "Hint: name it once")
         if scene.source.kind != "dem" and knob.startswith("dem_"):
             raise ValueError(f"--knobs: '{knob}' needs a DEM scene (source.kind = 'dem'), this one is "
-                             f"'{scene.source.kind}'")
+                             f"'{scene.source.kind}'. Hint: the knobs of this scene: "
+                             f"{', '.join(k for k in KNOBS if not k.startswith('dem_'))}")
         if scene.source.kind == "image" and knob not in IMAGE_KNOBS:
-            raise ValueError(f"--knobs: '{knob}' re-voxelises grains; an image scene allows {', '.join(IMAGE_KNOBS)}")
+            raise ValueError(f"--knobs: '{knob}' re-voxelises grains, which an image has not; allowed for an image "
+                             f"scene: {', '.join(IMAGE_KNOBS)}. Hint: pick from those")
     return knobs
 
 
@@ -324,11 +344,13 @@ def tradeoff(scene: Scene, out, knobs: Sequence[str] | None = None, comm=None, f
     for knob in knobs:
         spec = KNOBS[knob]
         measured: dict = {}
-        if not knob.startswith("dem_"):  # compile the numba kernels and forms before timing
+        if not knob.startswith("dem_") and knob not in CODE_KNOBS:  # compile the kernels and forms before timing
             _measure(scene, out, probe, knob, spec["values"][0], comm, force)
         for value in spec["values"]:
             log.info("tradeoff: %s = %s", knob, value)
             try:
+                if knob in CODE_KNOBS:  # this value's own kernels or forms, compiled untimed
+                    _measure(scene, out, probe, knob, value, comm, force)
                 measured[value] = _measure(scene, out, probe, knob, value, comm, force)
             except Exception as exc:  # noqa: BLE001 - a setting that fails is a result of the sweep
                 log.warning("tradeoff: %s = %s failed: %s", knob, value, exc)
@@ -375,18 +397,37 @@ def _rows(knob: str, spec: dict, measured: dict) -> list[dict]:
     return rows
 
 
+def _scene_value(scene: Scene, knob: str):
+    """The scene's own setting of ``knob`` (the DEM knobs' multipliers are 1 at the scene's)."""
+    if knob in ("dem_stiffness", "dem_grains"):
+        return 1.0
+    if knob == "dem_timestep_fraction":
+        return scene.loading.timestep_fraction
+    if knob == "dem_inertial_number":
+        return scene.loading.inertial_number
+    return getattr(scene.analysis, knob, None)
+
+
+def _timed_what(knob: str) -> str:
+    return TIMED["fem" if knob.startswith("fem_") else "dem" if knob.startswith("dem_") else
+                 "lbm_tau" if knob == "lbm_tau" else "lbm"]
+
+
 def _markdown(scene: Scene, rows: list[dict]) -> str:
+    knobs = list(dict.fromkeys(r["knob"] for r in rows))
     lines = [f"# Speed-accuracy trade-off: scene `{scene.name}`", "",
              "Error: |measured / reference - 1| against the reference named (the most accurate setting of the "
-             "sweep, or an exact value).", "",
-             "| knob | value | seconds | quantity | measured | error | reference |",
-             "| --- | --- | --- | --- | --- | --- | --- |"]
+             "sweep, or an exact value). The scene's own setting is marked *(scene)*. Seconds, per knob:", ""]
+    lines += [f"- {knob}: {_timed_what(knob)}" for knob in knobs]
+    lines += ["", "| knob | value | seconds | quantity | measured | error | reference |",
+              "| --- | --- | --- | --- | --- | --- | --- |"]
     for r in rows:
+        value = f"{r['value']}" + (" *(scene)*" if r["value"] == _scene_value(scene, r["knob"]) else "")
         if r.get("failed"):
-            lines.append(f"| {r['knob']} | {r['value']} | – | – | failed: {r['failed'][:80]} | – | – |")
+            lines.append(f"| {r['knob']} | {value} | – | – | failed: {r['failed'][:80]} | – | – |")
             continue
-        error = "–" if r["error"] is None else f"{r['error']:.2%}"
-        lines.append(f"| {r['knob']} | {r['value']} | {r['seconds']:.2f} | {r['quantity']} | {r['measured']:.4g} | "
+        error = "–" if r["error"] is None else "0" if r["error"] == 0 else f"{100 * r['error']:.2g} %"
+        lines.append(f"| {r['knob']} | {value} | {r['seconds']:.2f} | {r['quantity']} | {r['measured']:.4g} | "
                      f"{error} | {r['reference']} |")
     return "\n".join(lines) + "\n"
 
@@ -397,18 +438,26 @@ def _pareto(rows: list[dict], knob: str, path: Path) -> None:
     fig = Figure(figsize=(5.5, 4), dpi=120)
     ax = fig.subplots()
     mine = [r for r in rows if r["knob"] == knob and r.get("error") is not None]
+    # the reference itself (error 0) is drawn a decade below the smallest error, with a marker of its own
+    nonzero = [r["error"] for r in mine if r["error"] > 0]
+    floor = min(nonzero) / 10 if nonzero else 1e-6
+    categorical = any(isinstance(r["value"], str) for r in mine)  # no order between the values: no line
     for quantity in sorted({r["quantity"] for r in mine}):
         sel = [r for r in mine if r["quantity"] == quantity]
-        # an exact match (the reference itself) sits at the floor of the log axis
-        errors = [max(r["error"], 1e-6) for r in sel]
-        ax.plot([r["seconds"] for r in sel], errors, "o-", label=quantity)
+        errors = [r["error"] if r["error"] > 0 else floor for r in sel]
+        line, = ax.plot([r["seconds"] for r in sel], errors, "o" if categorical else "o-", label=quantity)
+        exact = [(r["seconds"], e) for r, e in zip(sel, errors) if r["error"] == 0]
+        if exact:
+            ax.plot(*zip(*exact), "*", ms=11, color=line.get_color(), label=f"{quantity}: the reference (error 0)")
         for r, e in zip(sel, errors):
             ax.annotate(f"{r['value']:g}" if isinstance(r["value"], float) else str(r["value"]), (r["seconds"], e),
                         fontsize=7, textcoords="offset points", xytext=(3, 3))
-    ax.set_xscale("log")
+    seconds = [r["seconds"] for r in mine]
+    if seconds and max(seconds) > 10 * min(seconds):  # a log axis over less than a decade crowds its labels
+        ax.set_xscale("log")
     ax.set_yscale("log")
-    ax.set_xlabel("seconds")
-    ax.set_ylabel("relative error (1e-6 = reference)")
+    ax.set_xlabel(f"seconds: {_timed_what(knob).split(' (')[0]}", fontsize=8)
+    ax.set_ylabel(f"relative error (the reference at {floor:.0e})")
     ax.set_title(f"trade-off: {knob}")
     if mine:
         ax.legend(fontsize=7)

@@ -35,9 +35,19 @@ def test_tradeoff_writes_rows_table_and_pareto_plots(tmp_path, monkeypatch):
     walls = {r["value"]: r["error"] for r in rows if r["knob"] == "lbm_walls"}
     assert walls["interpolated"] == 0 and 0.01 < walls["halfway"] < 0.3  # the staircase at 8 voxels per d50
     assert (out / "figures" / "pareto_lbm_tol.png").is_file() and "| lbm_tol |" in (out / "tradeoff.md").read_text()
+    md = (out / "tradeoff.md").read_text()
+    # the scene's own setting marked, what the seconds time said, errors with their digits
+    assert "| lbm_tol | 0.0001 *(scene)* |" in md and "- fem_solver: the FEM solve of the specimen's cell field" in md
+    assert f"{100 * tol[1e-3]:.2g} %" in md
+    # a knob whose values run other code is timed after each value's own warm-up: iterative and direct
+    # solve one field of this size in about the same time (a first compile once made one 10x slower)
+    times = {r["value"]: r["seconds"] for r in rows if r["knob"] == "fem_solver"}
+    assert max(times.values()) < 20 * min(times.values()), times
 
 
 @pytest.mark.parametrize("knobs,message", [("lbm_tool", "unknown knob 'lbm_tool'"),
+                                           ("FEM_BC", "did you mean 'fem_bc'?"),
+                                           ("fem_bc,fem_bc", "'fem_bc' is named 2 times"),
                                            ("dem_stiffness", "'dem_stiffness' needs a DEM scene")])
 def test_tradeoff_bad_knobs_exit_2(tmp_path, knobs, message):
     result = cli("tradeoff", "scenes/from_dump.toml", "--out", str(tmp_path / "to"), "--knobs", knobs)
