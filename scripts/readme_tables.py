@@ -74,7 +74,9 @@ def tradeoff_table(paths: list[Path]) -> list[str]:
         if same[0].get("failed"):
             lines.append(f"| {key[0]} | {key[1]} | – | failed: {same[0]['failed'].splitlines()[0][:90]} |")
             continue
-        errors = ", ".join(f"{r['quantity']} {'–' if r['error'] is None else format(r['error'], '.1%')}" for r in same)
+        # three digits, so that small errors keep theirs (lbm_tol's 4.9e-4 read 0.0% at one decimal)
+        errors = ", ".join(f"{r['quantity']} {'–' if r['error'] is None else '0' if r['error'] == 0 else format(100 * r['error'], '.3g') + '%'}"
+                           for r in same)
         lines.append(f"| {key[0]} | {key[1]} | {same[0]['seconds']:.2f} | {errors} |")
     references = sorted({f"{r['knob']}: {r['reference']}" for r in data["rows"] if r.get("reference")})
     lines += ["", "References: " + "; ".join(references) + "."]
