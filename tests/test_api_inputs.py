@@ -316,6 +316,8 @@ def test_valid_forms_the_checks_keep_taking(tmp_path, monkeypatch):
     from multiscale.topology.euler import euler_lut
 
     assert np.array_equal(euler_lut(np.array(26)), euler_lut(26))
+    # one rule for both: a 0-d connectivity passed euler_lut's check but left euler_characteristic no table
+    assert euler_characteristic(IMAGE, np.array(26)) == euler_characteristic(IMAGE, 26)
     samples = CheegerSamples(size=np.zeros(0), inside=np.zeros(0, bool), n_particles=np.zeros(0, int),
                              n_cut=np.zeros(0, int), quotient=np.zeros(0), n_empty=5, n_too_large=0)
     buffer = io.BytesIO()

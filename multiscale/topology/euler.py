@@ -18,6 +18,17 @@ def _bits(config: int) -> np.ndarray:
                      for dx in (0, 1)])
 
 
+def _connectivity(connectivity) -> int:
+    """``connectivity`` as the int 6 or 26 (a 0-d array or 26.0 too), or the one-line ValueError."""
+    if isinstance(connectivity, np.ndarray) and connectivity.ndim == 0:
+        connectivity = connectivity.item()
+    # a list or an array would make ``in`` compare elementwise (or fail), not refuse
+    if isinstance(connectivity, (bool, np.bool_)) or not isinstance(connectivity, numbers.Real) \
+            or connectivity not in (6, 26):
+        raise ValueError(f"connectivity = {connectivity!r}: must be 6 or 26 (face or full 3-D neighbourhood)")
+    return int(connectivity)
+
+
 def euler_lut(connectivity: int) -> np.ndarray:
     """Contribution to chi of one 2x2x2 window, for each of its 256 configurations.
 
@@ -58,12 +69,7 @@ def euler_lut(connectivity: int) -> np.ndarray:
     >>> lut.shape, int(lut[0]), int(lut[1]), int(lut[255])
     ((256,), 0, 1, 0)
     """
-    if isinstance(connectivity, np.ndarray) and connectivity.ndim == 0:
-        connectivity = connectivity.item()
-    # a list or an array would make ``in`` compare elementwise (or fail), not refuse
-    if isinstance(connectivity, (bool, np.bool_)) or not isinstance(connectivity, numbers.Real) \
-            or connectivity not in (6, 26):
-        raise ValueError(f"connectivity = {connectivity!r}: must be 6 or 26 (face or full 3-D neighbourhood)")
+    connectivity = _connectivity(connectivity)
     lut = np.zeros(256, dtype=np.int64)
     for config in range(256):
         w = _bits(config)
@@ -150,7 +156,4 @@ def euler_characteristic(image: np.ndarray, connectivity: int = 26) -> int:
         if image.dtype.kind not in "iuf" or not np.isin(image, (0, 1)).all():
             raise ValueError(f"image: must be binary (bool or 0/1), got values of dtype {image.dtype}")
         image = image.astype(np.bool_)
-    lut = _LUTS.get(connectivity) if isinstance(connectivity, numbers.Real) else None  # [26] is unhashable
-    if lut is None:
-        euler_lut(connectivity)  # raises the clear error
-    return int(_kernels.euler_sum(np.ascontiguousarray(image), lut))
+    return int(_kernels.euler_sum(np.ascontiguousarray(image), _LUTS[_connectivity(connectivity)]))
