@@ -13,7 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from multiscale.dem.data import Particles, real_number, whole_number
+from multiscale._checks import real_number, whole_number
+from multiscale.dem.data import Particles
 
 __all__ = ["Band", "UnitCell", "rotation_profile", "detect", "place_cells"]
 

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from multiscale.dem.data import Contacts, real_number, whole_number
+from multiscale._checks import real_number, whole_number
+from multiscale.dem.data import Contacts
 
 __all__ = ["love_weber", "mean_pressure", "slab_stress", "specimen_stress"]
 

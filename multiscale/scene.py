@@ -906,7 +906,7 @@ def _check_files(scene: Scene, key: str, names: tuple) -> None:
                              "Hint: relative paths are relative to the scene file")
 
 
-def _check_dump_source(scene: Scene, given: set = frozenset()) -> None:
+def _check_dump_source(scene: Scene, given: set) -> None:
     """The dump scene's files and keys; ``given`` the ``[source]`` keys the scene file sets."""
     src = scene.source
     if not src.particles:
@@ -964,7 +964,7 @@ def check_dump_band(scene: Scene, z_min: float, z_max: float, name: str) -> None
                              f"allowed: < {z_max - z_min:.4g} m). Hint: a shear band is typically 10-20 d50 thick")
 
 
-def _check_image_source(scene: Scene, given: set = frozenset()) -> None:
+def _check_image_source(scene: Scene, given: set) -> None:
     """The image scene's path and keys; ``given`` the ``[source]`` keys the scene file sets."""
     src = scene.source
     if src.path is None:
@@ -983,7 +983,7 @@ def _check_image_source(scene: Scene, given: set = frozenset()) -> None:
     else:  # a file, or a missing folder or file: named as missing (or as the dangling link it is)
         _check_files(scene, "path", (src.path,))
     raw_only = [(k, v) for k, v in (("shape", src.shape), ("dtype", src.dtype), ("byte_order", src.byte_order))
-                if suffix != ".raw" and (k in given or v != getattr(Source, k))]
+                if suffix != ".raw" and k in given]
     if raw_only:  # they would be ignored without a word: the file names its own layout and type
         key, value = raw_only[0]
         raise SceneError(f"source.{key} = {list(value) if key == 'shape' else value!r}: only a .raw image reads it; "

@@ -7,8 +7,6 @@ from typing import ClassVar
 
 import numpy as np
 
-from multiscale._checks import brief, real_number, whole_number  # noqa: F401 - re-exported
-
 __all__ = ["Particles", "Contacts"]
 
 

@@ -33,7 +33,8 @@ import logging
 import numpy as np
 from scipy.spatial import cKDTree
 
-from multiscale.dem.data import Particles, brief
+from multiscale._checks import brief
+from multiscale.dem.data import Particles
 from multiscale.topology import _nerve_kernels as _k
 from multiscale.voxel import check_box, check_shift_count, wrapped_positions
 

@@ -6,8 +6,8 @@ import logging
 
 import numpy as np
 
-from multiscale._checks import check_record, ndarray, real_array
-from multiscale.dem.data import Particles, brief
+from multiscale._checks import brief, check_record, ndarray, real_array
+from multiscale.dem.data import Particles
 from multiscale.voxel import _kernels
 
 __all__ = ["voxelize", "wall_distance", "grid_shape", "porosity", "wrapped_positions", "check_shift_count", "check_box"]

@@ -9,7 +9,7 @@ import numpy as np
 
 from multiscale._console import progress
 from multiscale._paths import image_slices
-from multiscale.dem.data import brief
+from multiscale._checks import brief
 
 __all__ = ["read_image", "check_grey", "segment", "grey_level", "tile_cells", "synthetic_rock", "write_tiff_stack"]
 
