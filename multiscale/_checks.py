@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["brief", "real_number", "whole_number", "ndarray", "real_array", "point3", "check_record",
+__all__ = ["brief", "real_number", "whole_number", "ndarray", "real_array", "is_binary", "point3", "check_record", "check_sequence",
            "file_name", "figure_path"]
 
 
@@ -184,6 +184,27 @@ def real_array(name: str, value, allowed: str, hint: str) -> np.ndarray:
     return arr.astype(np.float64)
 
 
+def is_binary(arr: np.ndarray) -> bool:
+    """Whether ``arr`` is a mask: bool, or real numbers that are all 0 or 1 (complex 0/1, which
+    ``np.isin`` passes, and text are not).
+
+    Parameters
+    ----------
+    arr : ndarray
+        The image (any shape).
+
+    Returns
+    -------
+    bool
+
+    Examples
+    --------
+    >>> is_binary(np.array([0, 1.0])), is_binary(np.array([0, 2])), is_binary(np.array([1 + 0j]))
+    (True, False, False)
+    """
+    return arr.dtype == np.bool_ or (arr.dtype.kind in "iuf" and bool(np.isin(arr, (0, 1)).all()))
+
+
 def point3(name: str, value, what: str) -> np.ndarray:
     """``value`` as a point of 3 finite real coordinates (float64), e.g. a corner in metres.
 
@@ -241,8 +262,35 @@ def check_record(name: str, value, kind: type, hint: str) -> None:
     >>> check_record("path", "a.png", str, "pass the file name")
     """
     if not isinstance(value, kind):
-        raise ValueError(f"{name} = {brief(value)}: a {type(value).__name__}; allowed: a {kind.__name__}. "
-                         f"Hint: {hint}")
+        raise _wrong_type(name, value, f"a {kind.__name__}", hint)
+
+
+def _wrong_type(name: str, value, allowed: str, hint: str, width: int = 80) -> ValueError:
+    """The one-line error of an argument of the wrong type: its value, its type, what is allowed."""
+    return ValueError(f"{name} = {brief(value, width)}: a {type(value).__name__}; allowed: {allowed}. Hint: {hint}")
+
+
+def check_sequence(name: str, value, allowed: str, hint: str, width: int = 80) -> None:
+    """Refuse a ``value`` that is not a sized sequence (None, a number, text), e.g. of per-cell images.
+
+    Parameters
+    ----------
+    name, value, allowed, hint
+        As for :func:`check_record` (``allowed`` says what the sequence holds).
+    width : int
+        Most characters of the value in the message (:func:`brief`).
+
+    Raises
+    ------
+    ValueError
+        One line naming ``name``, the type given and what is allowed.
+
+    Examples
+    --------
+    >>> check_sequence("images", [np.zeros((2, 2, 2))], "a sequence of 3-D arrays", "pass a list")
+    """
+    if isinstance(value, (str, bytes)) or not hasattr(value, "__len__"):
+        raise _wrong_type(name, value, allowed, hint, width)
 
 
 def file_name(path, hint: str) -> None:
@@ -262,8 +310,7 @@ def file_name(path, hint: str) -> None:
         One line naming the type given.
     """
     if not isinstance(path, (str, os.PathLike)):
-        raise ValueError(f"path = {brief(path)}: a {type(path).__name__}; allowed: a file name (str or Path). "
-                         f"Hint: {hint}")
+        raise _wrong_type("path", path, "a file name (str or Path)", hint)
 
 
 def figure_path(path, figure) -> None:

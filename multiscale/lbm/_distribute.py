@@ -6,17 +6,15 @@ from typing import Sequence
 
 import numpy as np
 
-from multiscale._checks import brief
+from multiscale._checks import brief, check_sequence
 from multiscale.lbm._solver import PermeabilityResult, permeability
 
 __all__ = ["permeability_cells"]
 
 
 def _check_sequence(name: str, value) -> None:
-    """Refuse a ``value`` that is not a sequence of per-cell arrays (None, a number, text)."""
-    if isinstance(value, (str, bytes)) or not hasattr(value, "__len__"):
-        raise ValueError(f"{name} = {brief(value, 60)}: a {type(value).__name__}; allowed: a sequence of 3-D arrays, one "
-                         "per cell. Hint: pass a list, e.g. [solid] for one cell")
+    check_sequence(name, value, "a sequence of 3-D arrays, one per cell", "pass a list, e.g. [solid] for one cell",
+                   width=60)
 
 
 def permeability_cells(images: Sequence[np.ndarray], voxel_size: float, *, comm=None,

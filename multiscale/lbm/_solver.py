@@ -16,7 +16,7 @@ import numba
 import numpy as np
 
 from multiscale import DARCY
-from multiscale._checks import brief, ndarray
+from multiscale._checks import brief, is_binary, ndarray
 from multiscale.lbm import _kernels as K
 
 __all__ = ["PermeabilityResult", "permeability"]
@@ -109,7 +109,7 @@ def _check_image(solid) -> np.ndarray:
         raise ValueError(f"solid: shape {solid.shape}: every side needs >= 2 voxels. Hint: a periodic cell repeated "
                          "along an axis is the same medium, e.g. np.repeat(solid, 2, axis=1)")
     if solid.dtype != np.bool_:
-        if solid.dtype.kind not in "iuf" or not np.isin(solid, (0, 1)).all():  # complex 0/1 passes isin
+        if not is_binary(solid):
             raise ValueError(f"solid: must be binary (True = solid), got dtype {solid.dtype}")
         solid = solid.astype(bool)
     if not solid.any():
@@ -241,7 +241,7 @@ def _check_mask(solid) -> np.ndarray:
         raise ValueError(f"solid: must be a 3-D image, got shape {solid.shape}. Hint: pass the cell's mask, "
                          "not a slice of it")
     if solid.dtype != np.bool_:
-        if solid.dtype.kind not in "iuf" or not np.isin(solid, (0, 1)).all():
+        if not is_binary(solid):
             raise ValueError(f"solid: must be binary (True or 1 = solid, False or 0 = pore), got dtype {solid.dtype} "
                              "with other values. Hint: threshold the image first")
         solid = solid.astype(bool)

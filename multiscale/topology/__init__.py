@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from multiscale._checks import brief
+from multiscale._checks import brief, check_sequence
 from multiscale.topology.cheeger import (CheegerBounds, CheegerExact, CheegerSamples, SweepCut, cheeger_bounds,
                                          cheeger_exact, cheeger_sampling, contact_graph, plot_cheeger)
 from multiscale.topology.euler import euler_characteristic
@@ -66,9 +66,8 @@ def region_euler(pore_images, in_band, connectivity: int = 26) -> dict:
     ({'euler_cells': [1], 'euler_mean': 1.0}, {'euler_cells': [0], 'euler_mean': 0.0})
     """
     in_band = _flags(in_band)
-    if isinstance(pore_images, (str, bytes)) or not hasattr(pore_images, "__len__"):
-        raise ValueError(f"pore_images = {brief(pore_images)}: a {type(pore_images).__name__}; allowed: a sequence "
-                         "of 3-D images, one per cell. Hint: pass a list of pore masks (~solid)")
+    check_sequence("pore_images", pore_images, "a sequence of 3-D images, one per cell",
+                   "pass a list of pore masks (~solid)")
     if isinstance(pore_images, np.ndarray) and pore_images.ndim == 3:
         raise ValueError(f"pore_images: one 3-D array of shape {pore_images.shape}; allowed: a sequence of 3-D "
                          "images, one per cell. Hint: pass [pore] for a single cell")

@@ -6,7 +6,7 @@ import numbers
 
 import numpy as np
 
-from multiscale._checks import ndarray
+from multiscale._checks import is_binary, ndarray
 from multiscale.topology import _kernels
 
 __all__ = ["euler_characteristic", "euler_lut"]
@@ -152,8 +152,7 @@ def euler_characteristic(image: np.ndarray, connectivity: int = 26) -> int:
     if image.ndim != 3:
         raise ValueError(f"image: must be 3-D, got {image.ndim}-D with shape {image.shape}")
     if image.dtype != np.bool_:
-        # complex 0/1 would pass isin: refuse it with text and objects
-        if image.dtype.kind not in "iuf" or not np.isin(image, (0, 1)).all():
+        if not is_binary(image):
             raise ValueError(f"image: must be binary (bool or 0/1), got values of dtype {image.dtype}")
         image = image.astype(np.bool_)
     return int(_kernels.euler_sum(np.ascontiguousarray(image), _LUTS[_connectivity(connectivity)]))

@@ -6,7 +6,7 @@ import logging
 
 import numpy as np
 
-from multiscale._checks import brief, check_record, ndarray, real_array
+from multiscale._checks import brief, check_record, is_binary, ndarray, real_array
 from multiscale.dem.data import Particles
 from multiscale.voxel import _kernels
 
@@ -161,7 +161,7 @@ def _binary(image, name: str) -> np.ndarray:
     arr = ndarray(name, image, "a binary image (bool, or 0/1 numbers; True = solid)", "pass a numpy bool array")
     if arr.dtype == np.bool_:
         return arr
-    if arr.dtype.kind not in "iuf" or not np.isin(arr, (0, 1)).all():
+    if not is_binary(arr):
         shown = (f"values in [{arr.min()!r}, {arr.max()!r}]" if arr.dtype.kind in "iuf" and arr.size
                  and not np.isnan(arr).any() else f"elements of {arr.dtype}")
         raise ValueError(f"{name}: must be binary (bool, or 0/1 numbers; True = solid), got {shown}"
