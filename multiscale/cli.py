@@ -11,7 +11,9 @@ from __future__ import annotations
 import argparse
 import logging
 import os
+import signal
 import sys
+import threading
 from pathlib import Path
 from typing import Sequence
 
@@ -94,6 +96,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     out = _out_path(args.out, f", or leave --out out to use runs/{sc.name}") or Path("runs") / sc.name
     stages = _stage_list(args.stages)
     _check_report_inputs(sc, out, stages, args.force)
+    _check_dem_ranks(sc, out, stages, args.force)
     if args.dry_run:
         if _rank() == 0:
             print(_plan_text(sc, out, stages, args.force))
@@ -102,10 +105,36 @@ def _cmd_run(args: argparse.Namespace) -> int:
     ran = [n for n, r in report.items() if r["action"] == "run"]
     log.info("run directory: %s (%s)", out.resolve(),
              f"ran {', '.join(ran)}" if ran else "every stage was already finished; nothing to do")
+    behind = _stages_behind(sc, out) if stages is not None else []
+    if behind:
+        log.warning("not finished for these inputs (not in --stages): %s; --stages %s brings them up to date",
+                    ", ".join(behind), ",".join(behind))
     report_file = out / "report" / "report.html"
     if report_file.is_file():
-        log.info("report: %s", report_file.resolve())
+        log.info("report: %s%s", report_file.resolve(),
+                 " (from before this run: it does not show what this run changed)" if "report" in behind else "")
     return EXIT_OK
+
+
+def _stages_behind(sc, out: Path) -> list[str]:
+    """The scene's stages (``run.stages``) that a plain run would run after this one: not run yet, or
+    older than the inputs this run changed."""
+    from multiscale import pipeline
+
+    try:
+        return [s.name for s in pipeline.plan(sc, out, None, False) if s.action == "run"]
+    except pipeline.PipelineError:  # a --force run of another scene: the owner check has its own message
+        return []
+
+
+def _check_dem_ranks(sc, out: Path, stages, force: bool) -> None:
+    """A DEM this run would start on fewer ranks than ``run.dem_ranks`` is refused before any stage."""
+    from multiscale import pipeline
+    from multiscale.dem import liggghts
+    from multiscale.mpi import world
+
+    if any(s.name == "dem" and s.action == "run" for s in pipeline.plan(sc, out, stages, force)):
+        liggghts.check_dem_ranks(world().size, sc.run.dem_ranks)
 
 
 def _load_scene(text: str):
@@ -192,8 +221,10 @@ def _changed_keys(sc, manifest: dict, stage_name: str) -> list[str]:
             if old.get(k) != new.get(k) and any(key_covers(d, k) or k.startswith(d + ".") for d in declared)]
 
 
-def _why(step, record: dict | None, forced: bool, folder: Path, changed: list[str], upstream: list[str]) -> str:
-    """Why a planned stage runs, or why it is reused."""
+def _why(step, record: dict | None, forced: bool, folder: Path, changed: list[str], upstream: list[str],
+         done: dict | None = None) -> str:
+    """Why a planned stage runs, or why it is reused (``done``: the manifest's finished stages, to
+    name an input rerun since this stage read it)."""
     if step.action == "skip":
         return f"finished {(record or {}).get('finished', '')}; its scene keys and inputs are unchanged"
     if forced:
@@ -202,9 +233,16 @@ def _why(step, record: dict | None, forced: bool, folder: Path, changed: list[st
         return "not run yet"
     if not folder.is_dir():
         return f"its folder {folder} is missing"
+    read = record.get("inputs") or {}
+    rerun = [r for r, h in read.items() if r not in upstream and (done or {}).get(r, {}).get("input_hash") != h]
     reasons = (["changed " + "; ".join(changed)] if changed else []) + \
-        ([f"reads {', '.join(upstream)}, which {'run' if len(upstream) > 1 else 'runs'}"] if upstream else [])
-    return "; ".join(reasons) or "its method version changed (the recorded input hash differs)"
+        ([f"reads {', '.join(upstream)}, which {'run' if len(upstream) > 1 else 'runs'}"] if upstream else []) + \
+        ([f"{', '.join(rerun)} {'were' if len(rerun) > 1 else 'was'} rerun with other inputs since it read "
+          f"{'them' if len(rerun) > 1 else 'it'}"] if rerun else [])
+    if reasons:
+        return "; ".join(reasons)
+    return ("its method version changed (the recorded input hash differs)" if "inputs" in record else
+            "its method version or an input stage's settings changed (the recorded input hash differs)")
 
 
 def _plan_text(sc, out: Path, stages: list[str] | None, force: bool) -> str:
@@ -221,7 +259,7 @@ def _plan_text(sc, out: Path, stages: list[str] | None, force: bool) -> str:
     lines = [f"plan for scene '{sc.name}' in {out}:"]
     for step in steps:
         why = _why(step, done.get(step.name), force and step.name in wanted, stage_dir(out, step.name),
-                   _changed_keys(sc, manifest, step.name), [r for r in step.inputs if r in running])
+                   _changed_keys(sc, manifest, step.name), [r for r in step.inputs if r in running], done)
         lines.append(f"  {step.name:<{width}}  {'run' if step.action == 'run' else 'reuse':<5}  {why}")
     lines.append(f"{len(running)} to run, {len(steps) - len(running)} to reuse; nothing was run (--dry-run)")
     return "\n".join(lines)
@@ -355,6 +393,22 @@ def _cmd_info(_: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+#: Where MPI launchers (OpenMPI, PMIx, MPICH's PMI, Slurm) tell a process its rank, before MPI starts.
+RANK_VARIABLES = ("OMPI_COMM_WORLD_RANK", "PMIX_RANK", "PMI_RANK", "SLURM_PROCID")
+
+
+def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
+    """The parsed arguments; argparse's own output (usage, errors, --help, --version) from the first
+    rank alone, so that ``mpirun -n N`` prints it once (every rank still exits with its status)."""
+    import contextlib
+
+    rank = next((int(os.environ[v]) for v in RANK_VARIABLES if os.environ.get(v, "").isdigit()), 0)
+    if rank == 0:
+        return _parser().parse_args(argv)
+    with open(os.devnull, "w") as sink, contextlib.redirect_stdout(sink), contextlib.redirect_stderr(sink):
+        return _parser().parse_args(argv)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the exit status.
 
@@ -371,21 +425,37 @@ def main(argv: Sequence[str] | None = None) -> int:
     -------
     int
         Exit status: 0 success, 1 a stage failed, 2 bad input (scene, arguments, run directory,
-        unusable dump or image), 3 a stage or case not available yet, 130 interrupted.
+        unusable dump or image), 3 a stage or case not available yet, 130 interrupted (Ctrl-C),
+        143 terminated (SIGTERM).
 
     Raises
     ------
     SystemExit
         From :mod:`argparse`: ``--help`` (status 0), or arguments it cannot parse (status 2).
     """
-    args = _parser().parse_args(argv)
+    args = _parse(argv)
     logger = logging.getLogger("multiscale")
     saved = (logger.handlers[:], logger.level, logger.propagate)
+    # mpirun passes a Ctrl-C on to the ranks as SIGTERM, as a batch system's cancel does: end as on
+    # Ctrl-C (the lock released, one line, a resumable run directory), not silently with exit 1
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _terminated) if main_thread else None
     try:
         return _main(args)
     finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, previous)
         logger.handlers[:], logger.propagate = saved[0], saved[2]
         logger.setLevel(saved[1])
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where Python runs next (a KeyboardInterrupt, so that every layer treats it as
+    Ctrl-C)."""
+
+
+def _terminated(signum, frame) -> None:
+    raise Terminated()
 
 
 def _main(args: argparse.Namespace) -> int:
@@ -406,6 +476,8 @@ def _main(args: argparse.Namespace) -> int:
     except StageFailed as exc:  # bad input data another MPI rank found (the engine re-raises its own) exits 2
         bad_data = isinstance(exc.__cause__, SceneError) or ": InputDataError: " in str(exc)
         code, message = EXIT_USAGE if bad_data else EXIT_FAILED, f"error: {exc}"
+    except Terminated:
+        code, message = 143, "terminated (SIGTERM); rerun the same command to resume"
     except KeyboardInterrupt:
         code, message = 130, "interrupted; rerun the same command to resume"
     if rank == 0:

@@ -243,12 +243,12 @@ def specimen_stress(particles, contacts: Contacts, platen_layer: float | None = 
     _grains(particles, contacts)
     z = particles.x[:, axis]
     span = float(z.max() - z.min())
+    if height is None and not span > 0:  # before the platen layer, whose range [0, span / 2) is then empty
+        raise ValueError(f"height = None: the grain centres all lie at {float(z[0]):.6g} m along axis {axis}, "
+                         "so the distance between the platens is 0; allowed: a specimen with height. Hint: "
+                         "give height [m]")
     mobile = _mobile(particles, z, span, platen_layer, platens)
     if height is None:
-        if not span > 0:
-            raise ValueError(f"height = None: the grain centres all lie at {float(z[0]):.6g} m along axis {axis}, "
-                             "so the distance between the platens is 0; allowed: a specimen with height. Hint: "
-                             "give height [m]")
         height = span
     height = real_number("height", height, "a finite distance > 0 [m]", "the distance between the platens in m",
                          lambda h: h > 0)

@@ -463,6 +463,26 @@ def _prepare(scene: Scene, out: Path, steps: Sequence[PlannedStage], by_name: Ma
     return manifest, lock
 
 
+def _tidy(out: Path) -> None:
+    """Rank 0, when every stage is reused: remove a killed run's leftovers (its ``.tmp-*`` folders and
+    stale lock), as the next run that runs a stage would. Nothing is touched where another live run
+    holds the folder or it cannot be written."""
+    leftovers = list(out.glob(f"{TMP_PREFIX}*"))
+    if not leftovers and not (out / LOCK).exists():
+        return
+    try:
+        lock = _acquire(out)
+    except (OSError, PipelineError):  # read-only, or a live run's: its folders are in use
+        return
+    try:
+        for leftover in leftovers:
+            shutil.rmtree(leftover, ignore_errors=True)
+        if leftovers:
+            log.info("removed %d folder(s) a killed run left in %s", len(leftovers), out)
+    finally:
+        _release(lock)
+
+
 def _call(stage: Stage, ctx: StageContext) -> tuple[dict, BaseException | None]:
     """Run one stage function on the ranks its declaration names; ``(summary, error)``."""
     try:
@@ -475,7 +495,8 @@ def _call(stage: Stage, ctx: StageContext) -> tuple[dict, BaseException | None]:
         return {}, exc
 
 
-def _commit(out: Path, work: Path, step: PlannedStage, manifest: dict, summary: dict, seconds: float) -> None:
+def _commit(out: Path, work: Path, step: PlannedStage, manifest: dict, summary: dict, seconds: float,
+            ranks: int) -> None:
     """Rank 0: rename the finished stage into place and record it in the manifest."""
     final = stage_dir(out, step.name)
     if final.exists():  # forced rerun: move the old result aside, then drop it
@@ -487,7 +508,10 @@ def _commit(out: Path, work: Path, step: PlannedStage, manifest: dict, summary: 
         work.rename(final)
     manifest["stages"][step.name] = {
         "input_hash": step.input_hash,
+        # the inputs it read, by their input hashes: a later rerun of one of them is then named
+        "inputs": {r: manifest["stages"][r]["input_hash"] for r in step.inputs if r in manifest["stages"]},
         "seconds": round(seconds, 3),
+        "ranks": ranks,  # the job's MPI ranks: the FEM's last bits and every time depend on them
         "finished": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "summary": summary,
     }
@@ -518,7 +542,7 @@ def _run_step(scene: Scene, out: Path, step: PlannedStage, stage: Stage, manifes
         # next run of this folder removes them with the other .tmp-* leftovers
         raise StageFailed(f"stage '{stage.name}' failed: {next(e for e in errors if e)} (its files are kept in "
                           f"{work} until the next run)") from error
-    collective(comm, lambda: _commit(out, work, step, manifest, summary, seconds))
+    collective(comm, lambda: _commit(out, work, step, manifest, summary, seconds, comm.size))
     log.info("stage %s: done in %.1f s", stage.name, seconds)
     return seconds
 
@@ -561,6 +585,8 @@ def run(scene: Scene, out_dir: str | Path, *, stages: Sequence[str] | None = Non
     report = {s.name: {"action": "skip", "seconds": 0.0} for s in steps}
     if all(s.action == "skip" for s in steps):  # nothing to do: nothing is written (a read-only folder is fine)
         log.info("every stage is finished and unchanged in %s", out)
+        if comm.rank == 0:
+            _tidy(out)
         return report
 
     def locked_plan() -> tuple:

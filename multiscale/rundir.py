@@ -146,13 +146,43 @@ def read_json(path: str | Path, *, missing_ok: bool = False) -> Any:
     ------
     FileNotFoundError
         The file is missing (and not ``missing_ok``).
-    json.JSONDecodeError
-        It is not JSON.
+    PipelineError
+        It is not JSON (damaged or cut short): the message names it.
     """
     path = Path(path)
     if missing_ok and not path.is_file():
         return None
-    return json.loads(path.read_text())
+    try:
+        return json.loads(path.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise _damaged(path, exc) from None
+
+
+def _damaged(path: Path, exc: BaseException) -> PipelineError:
+    """The error for a stage file that cannot be read whole (cut short by a full disk, edited, ...),
+    naming the stage whose folder (the one beside the run's manifest) holds it."""
+    stage = next((p.name for p in path.parents if (p.parent / MANIFEST).is_file()), None)
+    which = f"'{stage}'" if stage else "whose folder holds it"
+    return PipelineError(f"{path}: damaged or cut short, it cannot be read ({type(exc).__name__}: {exc}). Hint: "
+                         f"rerun the stage {which} and the stages after it (--force --stages "
+                         f"{stage or '<that stage>'},...)")
+
+
+def _read_npz(path: Path, names: Sequence[str] | None = None) -> dict:
+    """The arrays ``names`` (default all) of a stage's ``.npz`` file, read whole (a damaged file is
+    named, not a zip error)."""
+    import zipfile
+    import zlib
+
+    import numpy as np
+
+    try:
+        with np.load(path) as f:
+            return {k: f[k] for k in (f.files if names is None else names)}
+    except FileNotFoundError:
+        raise
+    except (zipfile.BadZipFile, zlib.error, EOFError, ValueError, OSError) as exc:
+        raise _damaged(path, exc) from None
 
 
 _JSON_TYPES = {list: "array", str: "string", int: "number", float: "number", bool: "boolean", type(None): "null"}
@@ -180,7 +210,8 @@ def read_manifest(out: str | Path) -> dict | None:
     path = Path(out) / MANIFEST
     if not path.is_file():
         return None
-    hint = "Hint: remove it (the stages are then rerun) or use another --out"
+    # without its manifest the folder is no run at all (its stages cannot be trusted): a new folder
+    hint = "Hint: use another --out (every stage is then run there), or move this folder aside"
     try:
         data = json.loads(path.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
@@ -237,18 +268,13 @@ def load_snapshot(dem_dir: str | Path, strain: float):
     contacts : Contacts or None
         ``None`` for a dump source without contact dumps.
     """
-    import numpy as np
-
     from multiscale.dem.data import Contacts, Particles
 
     folder = snapshot_dir(dem_dir, strain)
-    with np.load(folder / "particles.npz") as p:
-        particles = Particles(**{k: p[k] for k in p.files})
+    particles = Particles(**_read_npz(folder / "particles.npz"))
     if not (folder / "contacts.npz").is_file():
         return particles, None
-    with np.load(folder / "contacts.npz") as c:
-        contacts = Contacts(**{k: c[k] for k in c.files})
-    return particles, contacts
+    return particles, Contacts(**_read_npz(folder / "contacts.npz"))
 
 
 
@@ -278,13 +304,9 @@ def save_cells(cells_dir: str | Path, strain: float | None, solid, level) -> Non
 
 
 def _load_cells(cells_dir: str | Path, array: str) -> tuple[dict, dict]:
-    import numpy as np
-
     meta = read_json(Path(cells_dir) / "cells.json")
-    out = {}
-    for snap in meta["snapshots"]:
-        with np.load(snapshot_dir(cells_dir, snap["strain"]) / "solid.npz") as f:
-            out[snap["label"]] = f[array]
+    out = {snap["label"]: _read_npz(snapshot_dir(cells_dir, snap["strain"]) / "solid.npz", [array])[array]
+           for snap in meta["snapshots"]}
     return meta, out
 
 

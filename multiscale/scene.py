@@ -1353,7 +1353,9 @@ def load(path: str | Path) -> Scene:
             hint = (f"the shipped scene '{stem}' is found by its name alone ('{stem}'), here or anywhere, "
                     f"or by its path {SCENES / (stem + '.toml')}")
         elif presets:
-            hint = (f"a shipped scene is named without a folder: {', '.join(q[:-5] for q in presets)} "
+            near = difflib.get_close_matches(stem, [q[:-5] for q in presets], n=1, cutoff=0.6)
+            hint = ((f"did you mean '{near[0]}'? " if near and p.parent == Path(".") else "")
+                    + f"a shipped scene is named without a folder: {', '.join(q[:-5] for q in presets)} "
                     "(multiscale scenes lists them); else give the path of a .toml file")
         raise SceneError(f"scene file '{path}' not found. Hint: {hint}")
     if kind != "file":

@@ -252,6 +252,9 @@ def _check_out(out: Path, force: bool) -> None:
     except OSError as exc:
         raise PipelineError(f"--out {out}: cannot be listed ({exc.strerror or exc}). Hint: choose a folder this "
                             "user may read and write") from None
+    if out.exists() and not out.is_dir():
+        raise PipelineError(f"--out {out}: is a file, not a folder. Hint: choose a new or empty folder for the "
+                            "trade-off")
     if other:
         shown = ", ".join(other[:3]) + (f" and {len(other) - 3} more" if len(other) > 3 else "")
         raise PipelineError(f"--out {out}: holds {shown}, so it is not a trade-off folder (only {', '.join(CONTENTS)}; "

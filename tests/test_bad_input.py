@@ -173,6 +173,8 @@ class Case:
 CASES = [
     # ---- scene files and the command line
     Case("scene-missing", lambda t: ["run", t / "missing.toml"], ("missing.toml", "not found", "Hint")),
+    Case("scene-name-misspelt", lambda t: ["run", "tinyy", "--out", t / "run"],
+         ("scene file 'tinyy' not found", "Hint: did you mean 'tiny'? a shipped scene is named without a folder")),
     Case("scene-is-a-directory", lambda t: ["run", t], ("is a directory, not a file", "Hint")),
     Case("scene-invalid-toml", lambda t: tiny(t, ("friction = 0.5", "friction = = 0.5")),
          ("not valid TOML", "line ", "Hint")),
@@ -211,6 +213,8 @@ CASES = [
          ("loading.strain_rate", "give only one")),
     Case("shear-too-fast-for-a-segment", lambda t: tiny(t, ("inertial_number = 1e-3", "inertial_number = 0.5")),
          ("loading.inertial_number = 0.5", "would take 21 time steps", "Allowed: at most 0.0207", "Hint")),
+    Case("dem-ranks-above-the-job", lambda t: tiny(t, ("dem_ranks = 1", "dem_ranks = 2")),
+         ("run.dem_ranks = 2: this job has 1 rank(s)", "another packing", "Hint: start it as mpirun -n 2")),
     Case("empty-run-stages", lambda t: tiny(t, ("dem_ranks = 1", "dem_ranks = 1\nstages = []")),
          ("run.stages = []", "at least one stage")),
     Case("stages-empty-string", lambda t: tiny(t) + ["--stages", ""],

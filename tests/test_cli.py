@@ -187,6 +187,20 @@ def test_dry_run_prints_the_plan_and_why_without_running(tmp_path):
     assert rows["dem"][1] == "run" and "source.band_center 0.069 -> 0.07" in rows["dem"][2], forced.stdout
     assert rows["cells"][1:] == ["run", "--force"]
     assert json.loads((out / "manifest.json").read_text())["scene_content"]["source"]["band_center"] == 0.069
+    # the cells read the first DEM; a DEM rerun alone with another input leaves them behind: said after
+    # the run, and named as the reason in the next plan (it once said "its method version changed")
+    original = scene_file.read_text().replace("band_center = 0.07", "band_center = 0.069")
+    scene_file.write_text(original)
+    assert cli("run", str(scene_file), "--stages", "cells", "--out", str(out)).returncode == 0
+    assert json.loads((out / "manifest.json").read_text())["stages"]["cells"]["inputs"].keys() == {"dem"}
+    scene_file.write_text(original.replace("band_center = 0.069", "band_center = 0.07"))
+    again = cli("run", str(scene_file), "--stages", "dem", "--force", "--out", str(out))
+    assert again.returncode == 0, again.stderr
+    assert "not finished for these inputs (not in --stages): cells, topology, lbm, upscale, report; --stages " \
+           "cells,topology,lbm,upscale,report brings them up to date" in " ".join(again.stderr.split())
+    plan = cli("run", str(scene_file), "--stages", "cells", "--dry-run", "--out", str(out))
+    rows = {line.split()[0]: line.split(None, 2) for line in plan.stdout.splitlines()[1:-1]}
+    assert rows["cells"][1:] == ["run", "dem was rerun with other inputs since it read it"], plan.stdout
 
 
 def test_progress_is_plain_log_lines_off_a_terminal(monkeypatch, caplog):
@@ -330,3 +344,29 @@ def test_tradeoff_has_the_force_its_hint_names(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(pipeline, "run", run)
     assert main(args + ["--force"]) == 2
     assert seen["out"] == tmp_path / "to" / "base" and seen["force"] is True and seen["stages"] == ["upscale"]
+
+
+def test_sigterm_ends_a_run_with_one_line_and_exit_143(tmp_path):
+    """SIGTERM (what mpirun passes on for a Ctrl-C, and a batch system's cancel) once ended a run with
+    exit 1 and no word; now as Ctrl-C does: the line, the lock released, the next run resumes."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    scene_file = tmp_path / "dump.toml"
+    scene_file.write_text((ROOT / "scenes" / "from_dump.toml").read_text())
+    (tmp_path / "data").symlink_to(ROOT / "scenes" / "data")
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "multiscale", "run", str(scene_file), "--out", str(out)],
+                            stderr=subprocess.PIPE, text=True, cwd=tmp_path,
+                            env={**os.environ, "PYTHONPATH": str(ROOT)})
+    deadline = time.monotonic() + 120
+    while not (out / ".lock").exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143, err
+    assert err.strip().splitlines()[-1] == "terminated (SIGTERM); rerun the same command to resume"
+    assert not (out / ".lock").exists() and not (out / "report").exists()

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from multiscale import scene
+from multiscale.errors import InputDataError
 from multiscale.dem import liggghts
 from multiscale.dem.io import read_contacts, read_particles
 from multiscale.dem.stage import _rotations, load_snapshot, run_dem
@@ -683,11 +684,18 @@ def test_rank_lines_name_run_dem_ranks(caplog):
     from multiscale.dem import _mpi
 
     caplog.set_level(logging.INFO, logger="multiscale.dem._mpi")
-    assert _mpi.effective_ranks(SimpleNamespace(size=1, rank=0), 2) == 1
-    assert "set run.dem_ranks = N and start the run as: mpirun -n N" in caplog.text
+    assert _mpi.effective_ranks(SimpleNamespace(size=1, rank=0), 1) == 1
+    assert "set run.dem_ranks = N in a copy of the scene and start the run as: mpirun -n N" in caplog.text
     caplog.clear()
     assert _mpi.effective_ranks(SimpleNamespace(size=2, rank=0), 1) == 1
     assert "LIGGGHTS runs on 1 of the job's 2 ranks (run.dem_ranks = 1" in caplog.text
-    assert "Hint: run.dem_ranks = 2" in caplog.text
+    assert "Hint: set run.dem_ranks = 2 in a copy of the scene" in caplog.text
+    caplog.clear()
+    # fewer ranks than the scene's would be another packing under the same input hash: refused on
+    # every rank (a serial run of a dem_ranks = 2 scene once ran LIGGGHTS on 1 rank and filed it as 2)
+    for rank in (0, 1):
+        with pytest.raises(InputDataError, match=r"run.dem_ranks = 3: this job has 2 rank\(s\).*Hint: start it as "
+                                                 r"mpirun -n 3 python3 -m multiscale run \.\.\., or set run.dem_ranks = 2"):
+            _mpi.effective_ranks(SimpleNamespace(size=2, rank=rank), 3)
     caplog.clear()
     assert _mpi.effective_ranks(SimpleNamespace(size=2, rank=1), 1) == 1 and not caplog.text  # rank 0 alone

@@ -225,3 +225,12 @@ def test_slab_stress_refuses_a_slab_past_a_periodic_box():
     with pytest.raises(ValueError, match=r"reaches past the periodic box \[0.0, 2.0\] along axis 0"):
         slab_stress(particles, contacts, -0.5, 1.5, axis=0)
     assert slab_stress(particles, contacts, 0.0, 2.0, axis=0)[0, 0] == pytest.approx(-0.5)
+
+
+def test_a_specimen_without_height_is_named_before_the_platen_layer():
+    """Grains all at one height gave "platen_layer = 0.0: allowed: a distance [m] in [0, 0)"."""
+    grains = Particles.from_spheres([[0.2, 0.5, 0.5], [0.5, 0.5, 0.5]], [0.15, 0.15], [0, 0, 0], [1, 1, 1])
+    touching = Contacts(i=np.array([0]), j=np.array([1]), force=np.array([[-1.0, 0, 0]]),
+                        branch=np.array([[0.3, 0, 0]]), periodic=np.array([False]))
+    with pytest.raises(ValueError, match=r"height = None: the grain centres all lie at 0.5 m along axis 2"):
+        specimen_stress(grains, touching, platen_layer=0.0)

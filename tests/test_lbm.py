@@ -477,6 +477,8 @@ def test_velocity_field_for_paraview_and_streamline_figure(tmp_path, small_array
     assert len(data) > small_array.size * (1 + 24)
     lbm.plot_streamlines(tmp_path / "streamlines.png", small_array, velocity, axis=0)
     assert (tmp_path / "streamlines.png").stat().st_size > 10_000
+    lbm.plot_streamlines(tmp_path / "shared.png", small_array, velocity, axis=0, vmax=1e-3)  # one scale for a pair
+    assert (tmp_path / "shared.png").stat().st_size > 10_000
 
 
 @pytest.mark.parametrize("call,fragment", [
@@ -497,14 +499,16 @@ def test_velocity_field_for_paraview_and_streamline_figure(tmp_path, small_array
     (lambda w, p, s, v: p(s, v, 5), "axis = 5: must be 0, 1 or 2"),
     (lambda w, p, s, v: p(s, v, 0.0), "axis = 0.0: must be 0, 1 or 2"),
     (lambda w, p, s, v: p(s[0], v[0], 0), "solid: must be a 3-D image, got shape (4, 4)"),
+    (lambda w, p, s, v: p(s, v, 0, "", vmax=0.0), "vmax = 0.0: allowed: a finite speed > 0 [m^2]"),
+    (lambda w, p, s, v: p(s, v, 0, "", vmax=np.nan), "vmax = nan: allowed: a finite speed > 0 [m^2]"),
 ])
 def test_outputs_refuse_bad_fields(tmp_path, call, fragment):
     solid = np.zeros((4, 4, 4), bool)
     solid[0] = True
     def write(*args):
         return lbm.write_vtk(tmp_path / "cell.vtk", *args)
-    def plot(*args):
-        return lbm.plot_streamlines(tmp_path / "cell.png", *args)
+    def plot(*args, **kwargs):
+        return lbm.plot_streamlines(tmp_path / "cell.png", *args, **kwargs)
     with pytest.raises(ValueError, match=re.escape(fragment)) as error:
         call(write, plot, solid, np.ones(solid.shape + (3,)))
     assert "\n" not in str(error.value) and "Hint:" in str(error.value)
@@ -743,3 +747,58 @@ def test_boulder_voxels_scale_k():
     unit = lbm.permeability(image, 1.0, directions=(0,), tol=1e-4)
     boulder = lbm.permeability(image, 2.5, directions=(0,), tol=1e-4)
     assert boulder.k[0, 0] == pytest.approx(6.25 * unit.k[0, 0], rel=1e-12)
+
+
+def test_streamline_figures_show_each_regions_cell_of_median_porosity():
+    from multiscale.lbm.stage import _shown_cells
+
+    cells = [{"porosity": p} for p in (0.40, 0.30, 0.35, 0.45, 0.33, 0.50)]
+    regions = ["band", "host", "band", "band", "host", "host"]
+    # band 0.35 < 0.40 < 0.45: the middle one; host 0.30, 0.33, 0.50: 0.33; of an even count the lower middle
+    assert _shown_cells(cells, regions) == [("band", 0), ("host", 4)]
+    assert _shown_cells(cells[:2], ["band", "host"]) == [("band", 0), ("host", 1)]
+    assert _shown_cells(cells[:4], ["band"] * 4) == [("band", 2)]
+    assert _shown_cells(cells[:3], ["image"] * 3) == [("cell0", 0), ("cell1", 1)]
+
+
+def test_the_stop_meets_tol_near_tau_one_half():
+    """Near tau = 1/2 the changes shrink by r -> 1 per window; the geometric tail was capped at 20
+    changes, and the sphere array stopped at 2.8 tol (found by an extreme-parameter sweep)."""
+    from multiscale.validation._lbm_cases import sphere_array
+
+    image, _ = sphere_array(8, 0.216)
+    exact = lbm.permeability(image, 1.0, directions=(0,), tau=0.51, tol=1e-12, max_steps=2_000_000)
+    assert exact.converged[0]
+    for tol in (1e-4, 1e-6):
+        result = lbm.permeability(image, 1.0, directions=(0,), tau=0.51, tol=tol)
+        assert result.converged[0] and abs(result.k[0, 0] / exact.k[0, 0] - 1) < tol
+
+
+def test_a_sealed_direction_without_a_path_is_zero_without_steps():
+    """A sealed cell ran a direction with no through-path to max_steps (200,000) and warned of too
+    few steps; now, as a periodic cell does, k = 0 at once."""
+    channel = np.ones((6, 5, 5), bool)
+    channel[:, 2, 2] = False  # one duct along x
+    sealed = lbm.permeability(channel, 1.0, setup="sealed", keep_velocity=True)
+    periodic = lbm.permeability(channel, 1.0)
+    assert sealed.steps == {0: 50, 1: 0, 2: 0} == periodic.steps and all(sealed.converged.values())
+    assert np.allclose(np.diag(sealed.k), np.diag(periodic.k), rtol=1e-12, atol=0) and sealed.k[1, 1] == sealed.k[2, 2] == 0
+    assert not sealed.velocity[1].any() and sealed.velocity[1].shape == channel.shape + (3,)
+
+
+def test_a_wall_level_near_the_float_limit_gives_the_walls_of_a_unit_one():
+    """here / (here - there) overflowed for levels of 1e308: the walls sat on the fluid nodes (k 0.219
+    for the slit's 0.594); a level is now scaled by a power of two first, every ratio exact."""
+    from multiscale.validation._lbm_cases import poiseuille_slit
+
+    slit = poiseuille_slit(3, 2)
+    unit = lbm.permeability(slit, 1.0, directions=(0,), wall_level=np.where(slit, -1.0, 1.0))
+    huge = lbm.permeability(slit, 1.0, directions=(0,), wall_level=np.where(slit, -1e308, 1e308))
+    assert huge.k[0, 0] == unit.k[0, 0]
+
+
+def test_a_float32_tol_below_its_rounding_is_warned_of():
+    from multiscale.validation._lbm_cases import poiseuille_slit
+
+    with pytest.warns(UserWarning, match=r"tol = 1e-08 with precision 'float32': float32 rounding moves k"):
+        lbm.permeability(poiseuille_slit(4), 1.0, directions=(0,), tol=1e-8, precision="float32", max_steps=100)

@@ -56,7 +56,8 @@ def test_runs_then_reuses(tiny, tmp_path):
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["scene"]["hash"] == tiny.content_hash()
     assert set(manifest["stages"]) == {"a", "b", "c"}
-    assert manifest["stages"]["a"]["summary"] == {"name": "a"}
+    assert manifest["stages"]["a"]["summary"] == {"name": "a"} and manifest["stages"]["a"]["ranks"] == 1
+    assert manifest["stages"]["b"]["inputs"] == {"a": manifest["stages"]["a"]["input_hash"]}
     assert manifest["seed"] == tiny.specimen.seed and manifest["versions"]["multiscale"]
     mtime = (out / "c" / "out.txt").stat().st_mtime_ns
     second = pipeline.run(tiny, out, stages=["c"], registry=stages)
@@ -64,6 +65,12 @@ def test_runs_then_reuses(tiny, tmp_path):
     assert calls(log_file) == ["a", "b", "c"]
     assert (out / "c" / "out.txt").stat().st_mtime_ns == mtime
     assert not list(out.glob(".tmp-*"))
+    # a killed run's leftovers (a .tmp folder, its dead pid's lock) go also when every stage is reused
+    (out / ".tmp-b-0123456789ab").mkdir()
+    (out / ".lock").write_text(json.dumps({"pid": 2**22 + 12345, "host": os.uname().nodename}))
+    third = pipeline.run(tiny, out, stages=["c"], registry=stages)
+    assert [r["action"] for r in third.values()] == ["skip"] * 3 and calls(log_file) == ["a", "b", "c"]
+    assert sorted(p.name for p in out.iterdir()) == ["a", "b", "c", "manifest.json"]
 
 
 def test_wanted_stage_pulls_in_requirements_only(tiny, tmp_path):
@@ -263,7 +270,7 @@ PINNED = {
              "topology": "62d0aa0984e3d1af74c609b3f3859713b402c2810fe8f0dfa861ce629cbe5057",
              "lbm": "27d9ede13c07e13fc91bb11ae7b2bb19d293fa4392e2ba018014be0364d3a801",
              "upscale": "71afd11c03ff58af8139668d9c257e5a01a0b0fa7cb7f310dd5e1b2a16898507",
-             "report": "4dd87fb4d50b66866890abd305aaa3e542f8ac48b465f4bf1f5762a4129bf832"},
+             "report": "9ff763b2d96b0148cf68fa0dbba6ee5006ccb773d176ba7c71ebb879d9d3790e"},
 }
 
 
@@ -338,3 +345,26 @@ def test_doctests(module):
 
     result = doctest.testmod(importlib.import_module(f"multiscale.{module}"))
     assert result.attempted > 0 and result.failed == 0
+
+
+def test_a_damaged_stage_file_is_named_with_the_stage_to_rerun(tmp_path):
+    """A truncated solid.npz gave "BadZipFile: File is not a zip file", a broken JSON file a bare
+    JSONDecodeError: the stage reading it now names the file and the stage that wrote it."""
+    from multiscale import rundir
+
+    (tmp_path / "manifest.json").write_text("{}")
+    cells = tmp_path / "cells"
+    cells.mkdir()
+    rundir.save_cells(cells, 0.12, np.zeros((1, 2, 2, 2), bool), np.ones((1, 2, 2, 2)))
+    (cells / "cells.json").write_text(json.dumps({"snapshots": [{"strain": 0.12, "label": "12"}]}))
+    meta, solids = rundir.load_cells(cells)
+    assert solids["12"].shape == (1, 2, 2, 2)
+    npz = rundir.snapshot_dir(cells, 0.12) / "solid.npz"
+    npz.write_bytes(npz.read_bytes()[:40])
+    with pytest.raises(PipelineError, match=r"solid.npz: damaged or cut short, it cannot be read \(BadZipFile: .*"
+                                            r"Hint: rerun the stage 'cells' and the stages after it \(--force "
+                                            r"--stages cells,\.\.\.\)"):
+        rundir.load_cells(cells)
+    (cells / "cells.json").write_text('{"snapshots": [')
+    with pytest.raises(PipelineError, match=r"cells.json: damaged or cut short.*JSONDecodeError.*'cells'"):
+        rundir.load_cells(cells)

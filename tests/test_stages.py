@@ -89,6 +89,11 @@ def test_dump_entry_point_end_to_end(dump_run):
     html = (out / "report" / "report.html").read_text()
     assert "data:image/png;base64," in html and 'src="figures' not in html
     assert "| porosity, first → last snapshot |" in (out / "report" / "report.md").read_text()
+    # every figure the report shows has a caption under it
+    md = (out / "report" / "report.md").read_text().split("## Figures")[1]
+    shown = sorted(p.name for p in (out / "report" / "figures").glob("*.png"))
+    assert {"cheeger_12.png", "streamlines_band.png", "evolution.png", "k_vs_porosity.png"} <= set(shown)  # no DEM ran
+    assert all(f"![{name}](figures/{name})\n\n`{name}`: " in md for name in shown), md
 
 
 def test_one_dump_file_of_many_snapshots_reads_the_named_time_steps(dump_run, tmp_path):

@@ -163,6 +163,13 @@ def test_sampling_in_random_graph_is_reproducible(tmp_path):
     assert np.array_equal(table.quotient, again.quotient)
     plot_cheeger(table, tmp_path / "cheeger.png")
     assert (tmp_path / "cheeger.png").stat().st_size > 1000
+    # boxes wider than a band of 3 (the 64 box's side 4) drawn hollow, sides labelled in d50
+    plot_cheeger(table, tmp_path / "marked.png", d50=1.0, band_thickness=3.0)
+    assert (tmp_path / "marked.png").stat().st_size > 1000
+    for key, value in (("d50", 0.0), ("band_thickness", float("nan")), ("d50", "1")):
+        with pytest.raises(ValueError, match=rf"{key} = .*: allowed: a finite length > 0 \[m\], or None"):
+            plot_cheeger(table, tmp_path / "bad.png", **{key: value})
+    assert not (tmp_path / "bad.png").exists()
 
 
 def test_sampling_box_across_periodic_face():

@@ -75,6 +75,11 @@ def test_tradeoff_never_writes_into_another_folder(tmp_path):
     (done / "basement").mkdir()  # a name that merely begins like ours is not
     result = cli("tradeoff", "scenes/from_dump.toml", "--out", str(done), "--knobs", "lbm_tol")
     assert result.returncode == 2 and "holds basement, so" in result.stderr
+    afile = tmp_path / "afile"
+    afile.write_text("mine")
+    result = cli("tradeoff", "scenes/from_dump.toml", "--out", str(afile), "--knobs", "lbm_tol")
+    assert result.returncode == 2 and f"--out {afile}: is a file, not a folder" in result.stderr
+    assert afile.read_text() == "mine"
 
 
 @pytest.mark.parametrize("preset", sorted(FIDELITY))

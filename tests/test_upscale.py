@@ -188,10 +188,28 @@ def test_at_the_eigenvalue_ratio_limit_k_eff_is_accurate_with_both_solvers(bc):
         assert result.k_eff[2, 2] == pytest.approx(across, rel=1e-6), solver
 
 
-def test_tiny_permeability_field_is_refused():
+def test_tiny_or_huge_permeability_field_is_refused():
+    for k, said in ((1e-31, "largest eigenvalue 1e-31 m^2"), (1e10, "largest eigenvalue 1e+10 m^2")):
+        with pytest.raises(ValueError) as excinfo:
+            upscale.effective_permeability(field((1, 1, 1), np.eye(3) * k), 1e-3, comm=MPI.COMM_SELF)
+        _one_line(excinfo, said, "must be in [1e-30, 1] m^2", "Hint: k is in m^2")
+
+
+def test_a_mesh_too_fine_to_build_is_refused_before_gmsh():
+    """refine = 150 on one cell (2e7 tetrahedra) made gmsh raise a bare Exception(''), 100000 abort."""
     with pytest.raises(ValueError) as excinfo:
-        upscale.effective_permeability(field((1, 1, 1), np.eye(3) * 1e-31), 1e-3, comm=MPI.COMM_SELF)
-    _one_line(excinfo, "largest eigenvalue 1e-31 m^2", ">= 1e-30 m^2", "Hint")
+        upscale.effective_permeability(field((1, 1, 1), np.eye(3) * 1e-12), 1e-3, refine=150, comm=MPI.COMM_SELF)
+    _one_line(excinfo, "refine = 150 on (1, 1, 1) cells: 2.02e+07 tetrahedra, above the 1e+07", "Hint: a lower refine")
+
+
+def test_asymmetry_is_found_at_any_scale():
+    """The symmetry test compared norms, which overflowed for entries above 1e154: a 5e199
+    off-diagonal term of a 1e200 tensor passed and was dropped."""
+    for scale in (1e-12, 1e200):
+        k = field((1, 1, 1), np.eye(3) * scale)
+        k[0, 0, 0, 0, 1] = 0.5 * scale
+        with pytest.raises(ValueError, match=r"k_cells: cell \(0, 0, 0\) is not symmetric"):
+            upscale.check_tensors(k)
 
 
 def test_floor_does_not_clamp_negative_eigenvalues():

@@ -82,6 +82,13 @@ def test_wall_distance_is_the_signed_distance_and_agrees_with_the_image():
     near = exact < 0.5  # within two voxel edges the exact distance; farther pore voxels hold that reach
     assert np.allclose(level[near], exact[near], atol=1e-12)
     assert np.all(level[~near] == 0.5)
+    # the image it is given must be these grains' (one voxel flipped either way is refused)
+    assert np.array_equal(voxel.wall_distance(grains, [0, 0, 0], [10, 10, 10], 0.25, image), level)
+    for flip in (np.argwhere(image)[0], np.argwhere(~image)[0]):
+        other = image.copy()
+        other[tuple(flip)] ^= True
+        with pytest.raises(ValueError, match=r"solid: 1 of 64000 voxels disagree with the grains"):
+            voxel.wall_distance(grains, [0, 0, 0], [10, 10, 10], 0.25, other)
 
 
 def test_packing_porosity_matches_grain_volume_at_12_voxels_per_d50():
@@ -102,6 +109,9 @@ def test_grid_adjusts_to_cover_the_box():
     ([0, 0, 0], [1, 1, 1], float("nan"), "voxel_size = nan"),
     ([0, 0, 0], [1, 0, 1], 0.1, "every hi must exceed lo"),
     ([0, 0, 0], [1, 1, 1], 1e-5, "above the"),
+    # a voxel far coarser than the box became one voxel of the box's edge, unsaid (1e3 m for 1 mm)
+    ([0, 0, 0], [1e-3, 1e-3, 1e-3], 1e3, "voxel_size = 1000.0: above twice the box's shortest edge 0.001 m"),
+    ([0, 0, 0], [1.0, 1.0, 0.4], 0.9, "above twice the box's shortest edge 0.4 m"),
 ])
 def test_bad_grids_are_refused(lo, hi, h, fragment):
     with pytest.raises(ValueError, match=fragment.replace("(", r"\(")):

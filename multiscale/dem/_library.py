@@ -309,17 +309,18 @@ class Liggghts:
         """One library call, with the finalize hook armed (its ``exit`` cannot be caught)."""
         _active.update(deck=Path(deck or "lammps_open"), screen=self.screen, report=self.comm.rank == 0,
                        partial=self._partial)
-        # Python sees Ctrl-C only when the call returns, maybe an hour later: let it end the process
+        # Python sees Ctrl-C (or SIGTERM) only when the call returns, maybe an hour later: let it end the process
         # at once instead (the run directory is resumable)
         main = threading.current_thread() is threading.main_thread()
-        previous = signal.signal(signal.SIGINT, signal.SIG_DFL) if main else None
+        previous = [signal.signal(s, signal.SIG_DFL) for s in (signal.SIGINT, signal.SIGTERM)] if main else None
         try:
             with _FilteredStderr():
                 return fn(*args)
         finally:
             _active.clear()
             if main:
-                signal.signal(signal.SIGINT, previous)
+                for s, handler in zip((signal.SIGINT, signal.SIGTERM), previous):
+                    signal.signal(s, handler)
 
     def __enter__(self) -> "Liggghts":
         return self

@@ -10,9 +10,10 @@ from __future__ import annotations
 import logging
 from typing import Any
 
+from multiscale.errors import InputDataError
 from multiscale.mpi import collective, quiet_barrier, world
 
-__all__ = ["quiet_barrier", "on_root", "effective_ranks", "dem_communicator", "world"]
+__all__ = ["quiet_barrier", "on_root", "check_ranks", "effective_ranks", "dem_communicator", "world"]
 
 log = logging.getLogger(__name__)
 
@@ -20,40 +21,84 @@ log = logging.getLogger(__name__)
 on_root = collective
 
 
+def check_ranks(size: int, wanted: int) -> int:
+    """``wanted`` (``run.dem_ranks``) as an int, refused above the job's ``size`` ranks.
+
+    Parameters
+    ----------
+    size : int
+        The job's ranks.
+    wanted : int
+        ``run.dem_ranks``.
+
+    Returns
+    -------
+    int
+        ``wanted``.
+
+    Raises
+    ------
+    InputDataError
+        ``wanted > size``: LIGGGHTS on fewer ranks would make another packing under the scene's
+        input hash.
+
+    Examples
+    --------
+    >>> check_ranks(2, 2)
+    2
+    """
+    wanted = int(wanted)
+    if wanted > size:
+        raise InputDataError(
+            f"run.dem_ranks = {wanted}: this job has {size} rank(s), and LIGGGHTS on fewer ranks would make "
+            f"another packing than the scene's (the DEM is not bit-reproducible across rank counts). Hint: start "
+            f"it as mpirun -n {wanted} python3 -m multiscale run ..., or set run.dem_ranks = {size} in a copy "
+            "of the scene")
+    return wanted
+
+
 def effective_ranks(comm: Any, wanted: int) -> int:
-    """``run.dem_ranks`` capped at the job's size; rank 0 says in one line what it chose.
+    """The ranks LIGGGHTS runs on in this job: ``run.dem_ranks``, which the job must hold; rank 0 says
+    in one line when the job is larger or a single rank.
+
+    LIGGGHTS is not bit-reproducible across rank counts, and the count is part of the DEM's input
+    hash, so fewer ranks than ``run.dem_ranks`` (another packing, filed under the scene's count) are
+    refused, not run.
 
     Parameters
     ----------
     comm : mpi4py.MPI.Comm
         The job's communicator (only its ``size`` and ``rank`` are read).
     wanted : int
-        The ranks asked for (``run.dem_ranks``).
+        The ranks asked for (``run.dem_ranks``, >= 1).
 
     Returns
     -------
     int
-        ``wanted`` clipped to ``1 .. comm.size``.
+        ``wanted``.
+
+    Raises
+    ------
+    InputDataError
+        ``wanted`` above ``comm.size`` (on every rank alike).
 
     Examples
     --------
     >>> from types import SimpleNamespace
-    >>> job = SimpleNamespace(size=4, rank=1)
-    >>> effective_ranks(job, 8), effective_ranks(job, 2), effective_ranks(job, 0)
-    (4, 2, 1)
+    >>> effective_ranks(SimpleNamespace(size=4, rank=1), 2)
+    2
     """
-    ranks = max(1, min(int(wanted), comm.size))
+    wanted = check_ranks(comm.size, wanted)
     if comm.rank == 0 and comm.size == 1:
-        log.info("DEM: LIGGGHTS runs in this process on 1 rank (run.dem_ranks = %d); to use N ranks set "
-                 "run.dem_ranks = N and start the run as: mpirun -n N python3 -m multiscale run ...", wanted)
-    elif comm.rank == 0 and wanted > comm.size:
-        log.info("DEM: run.dem_ranks = %d is more than the job's %d ranks: LIGGGHTS runs on %d", wanted,
-                 comm.size, ranks)
+        log.info("DEM: LIGGGHTS runs in this process on 1 rank (run.dem_ranks = 1); to use N ranks set "
+                 "run.dem_ranks = N in a copy of the scene and start the run as: mpirun -n N python3 -m multiscale "
+                 "run ...")
     elif comm.rank == 0 and wanted < comm.size:  # the other ranks wait for the DEM: say why
         log.info("DEM: LIGGGHTS runs on %d of the job's %d ranks (run.dem_ranks = %d; the others wait, and "
-                 "the LBM and FEM use them all). Hint: run.dem_ranks = %d in a copy of the scene for all",
-                 ranks, comm.size, wanted, comm.size)
-    return ranks
+                 "the LBM and FEM use them all). Hint: set run.dem_ranks = %d in a copy of the scene to run the "
+                 "DEM on all of them (another packing: LIGGGHTS differs across rank counts)",
+                 wanted, comm.size, wanted, comm.size)
+    return wanted
 
 
 def dem_communicator(comm: Any, ranks: int) -> Any:

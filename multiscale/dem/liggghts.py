@@ -365,9 +365,32 @@ world = _mpi.world
 on_root = _mpi.on_root
 
 
+def check_dem_ranks(size: int, wanted: int, engine: str | None = None) -> None:
+    """Refuse ``run.dem_ranks = wanted`` above a job of ``size`` ranks where LIGGGHTS runs in this
+    process (the subprocess engine starts its own ``mpirun -n wanted``): before anything runs.
+
+    Parameters
+    ----------
+    size : int
+        The job's ranks.
+    wanted : int
+        ``run.dem_ranks``.
+    engine : {"library", "subprocess"}, optional
+        Default :func:`default_engine`.
+
+    Raises
+    ------
+    InputDataError
+        As :func:`multiscale.dem._mpi.check_ranks`.
+    """
+    if (engine or default_engine()) != "subprocess":
+        _mpi.check_ranks(size, wanted)
+
+
 def dem_ranks(comm, wanted: int, engine: str | None = None) -> int:
-    """The LIGGGHTS rank count for ``run.dem_ranks = wanted``: capped at ``comm.size`` in this
-    process (said in one line), as asked for the subprocess engine's nested ``mpirun``.
+    """The LIGGGHTS rank count for ``run.dem_ranks = wanted``: in this process the job must hold
+    them (:func:`multiscale.dem._mpi.effective_ranks` refuses fewer), as asked for the subprocess
+    engine's nested ``mpirun``.
 
     Parameters
     ----------
@@ -387,7 +410,7 @@ def dem_ranks(comm, wanted: int, engine: str | None = None) -> int:
     --------
     >>> from types import SimpleNamespace
     >>> job = SimpleNamespace(size=2, rank=0)
-    >>> dem_ranks(job, 4, engine="subprocess"), dem_ranks(job, 4, engine="library")
+    >>> dem_ranks(job, 4, engine="subprocess"), dem_ranks(job, 2, engine="library")
     (4, 2)
     """
     if (engine or default_engine()) == "subprocess":

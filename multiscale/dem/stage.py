@@ -98,53 +98,76 @@ def _mean_overlap(particles: Particles, contacts: Contacts) -> float:
     return float(overlap.mean()) if overlap.size else 0.0
 
 
-def _figures(out: Path, curves: dict, snapshots: dict, band, d50: float) -> list[str]:
-    from matplotlib.figure import Figure
-
+def _figures(out: Path, curves: dict, snapshots: dict, band) -> list[str]:
+    """The stress-dilatancy curve and the rotation maps at about 6 % and the last snapshot, into
+    ``out/figures``; their file names."""
     figures = out / "figures"
     figures.mkdir(exist_ok=True)
+    strains = sorted(snapshots)
+    _stress_figure(curves, strains, figures / "stress_dilatancy.png")
+    made = ["stress_dilatancy.png"]
+    # one colour scale for every map, the last snapshot's 99th percentile (a few loose rattlers spin far
+    # more than the rest; the bar's arrow says they are clipped), so that the maps compare
+    top = max(float(np.percentile(np.linalg.norm(snapshots[strains[-1]].rotation, axis=1), 99)), 1e-12)
+    for strain in sorted({min(strains, key=lambda s: abs(s - 0.06)), strains[-1]}):
+        name = f"rotation_{100 * strain:g}.png"
+        _rotation_figure(snapshots[strain], strain, band, strains[-1], top, figures / name)
+        made.append(name)
+    return made
+
+
+def _stress_figure(curves: dict, strains: list, path: Path) -> None:
+    """Stress ratio and volumetric strain against shear strain, the snapshots' strains marked."""
+    from matplotlib.figure import Figure
+
     fig = Figure(figsize=(6, 4), dpi=130)
     ax = fig.subplots()
     ax.plot(100 * curves["shear_strain"], curves["stress_ratio"], color="tab:blue")
     ax.set_xlabel("shear strain [%]")
-    ax.set_ylabel("stress ratio tau / sigma_n", color="tab:blue")
+    ax.set_ylabel("stress ratio tau / sigma_n at the platens", color="tab:blue")
+    for k, strain in enumerate(strains):
+        ax.axvline(100 * strain, color="0.6", lw=0.6, ls=":", label=None if k else "snapshots")
     twin = ax.twinx()
     twin.plot(100 * curves["shear_strain"], 100 * curves["volumetric_strain"], color="tab:red")
     twin.set_ylabel("volumetric strain [%] (dilation > 0)", color="tab:red")
     ax.set_title("Simple shear: stress ratio and dilatancy")
+    if strains:
+        ax.legend(fontsize=7, loc="lower right")
     fig.tight_layout()
-    fig.savefig(figures / "stress_dilatancy.png")
-    made = ["stress_dilatancy.png"]
-    strains = sorted(snapshots)
-    chosen = {min(strains, key=lambda s: abs(s - 0.06)), strains[-1]}
-    # one colour scale for every map, the last snapshot's 99th percentile (a few loose rattlers spin far
-    # more than the rest), so that the maps compare
-    top = max(float(np.percentile(np.linalg.norm(snapshots[strains[-1]].rotation, axis=1), 99)), 1e-12)
-    for strain in sorted(chosen):
-        particles = snapshots[strain]
-        x = particles.x
-        mid = 0.5 * (particles.box_lo[0] + particles.box_hi[0])
-        sel = np.abs(x[:, 0] - mid) < d50
-        fig = Figure(figsize=(5, 6), dpi=130)
-        ax = fig.subplots()
-        magnitude = np.linalg.norm(particles.rotation, axis=1)
-        art = ax.scatter(x[sel, 1], x[sel, 2], s=(particles.radius[sel] / d50 * 14) ** 2, c=magnitude[sel],
-                         cmap="jet", vmin=0, vmax=top)
-        if band is not None:
-            for k, z in enumerate((band.center - band.thickness / 2, band.center + band.thickness / 2)):
-                ax.axhline(z, color="k", lw=0.8, ls="--", label=None if k else f"band at {100 * strains[-1]:g} %")
-            ax.legend(fontsize=7, loc="upper right")
-        ax.set_aspect("equal")
-        ax.set_xlabel("y [m]")
-        ax.set_ylabel("z [m] (shear-gradient axis)")
-        ax.set_title(f"rotation magnitude at {100 * strain:g} % shear strain\n(grains within 1 d50 of the "
-                     f"mid-plane x = {mid:.3g} m)", fontsize=9)
-        fig.colorbar(art, ax=ax, label="accumulated rotation [rad]")
-        fig.tight_layout()
-        name = f"rotation_{100 * strain:g}.png"
-        fig.savefig(figures / name)
-        made.append(name)
-    return made
+    fig.savefig(path)
+
+
+def _rotation_figure(particles: Particles, strain: float, band, band_strain: float, top: float, path: Path) -> None:
+    """The grains cut by the mid-plane normal to x, drawn as their sections (to scale), coloured by
+    the magnitude of their rotation since the shear began."""
+    from matplotlib.collections import EllipseCollection
+    from matplotlib.figure import Figure
+
+    x, lo, hi = particles.x, particles.box_lo, particles.box_hi
+    mid = 0.5 * (lo[0] + hi[0])
+    cut = np.abs(x[:, 0] - mid) < particles.radius
+    section = 2 * np.sqrt(particles.radius[cut] ** 2 - (x[cut, 0] - mid) ** 2)  # the section's diameter
+    fig = Figure(figsize=(5, 6), dpi=130)
+    ax = fig.subplots()
+    art = EllipseCollection(section, section, np.zeros(len(section)), units="xy", offsets=x[cut][:, 1:],
+                            offset_transform=ax.transData, cmap="viridis", edgecolors="none")
+    art.set_array(np.linalg.norm(particles.rotation[cut], axis=1))
+    art.set_clim(0, top)
+    ax.add_collection(art)
+    ax.set_xlim(lo[1], hi[1])
+    ax.set_ylim(x[cut, 2].min() - particles.radius.max(), x[cut, 2].max() + particles.radius.max())
+    if band is not None:
+        for k, z in enumerate((band.center - band.thickness / 2, band.center + band.thickness / 2)):
+            ax.axhline(z, color="k", lw=0.8, ls="--", label=None if k else f"band at {100 * band_strain:g} %")
+        ax.legend(fontsize=7, loc="upper right")
+    ax.set_aspect("equal")
+    ax.set_xlabel("y [m]")
+    ax.set_ylabel("z [m] (shear-gradient axis)")
+    ax.set_title(f"grain rotation at {100 * strain:g} % shear strain\n(sections of the grains cut by the "
+                 f"mid-plane x = {mid:.3g} m, to scale)", fontsize=9)
+    fig.colorbar(art, ax=ax, extend="max", label="rotation since the shear began |∫ω dt| [rad]")
+    fig.tight_layout()
+    fig.savefig(path)
 
 
 def run_dem(scene: Scene, out: Path, ranks: int | None = None, comm=None) -> dict:
@@ -337,7 +360,7 @@ def _shear_summary(scene: Scene, out: Path, plan, ranks: int, pack_seconds: floa
     mobile = ~np.isin(packed.ids, _platen_ids(pack_dir / "packed.dump", d50))
     snaps = _snapshots(scene, out, plan, raw, mobile, step_of)
     band, ratio, band_json = _band_summary(snaps["particles"][max(snaps["particles"])], mobile)
-    figures = _figures(out, {k: np.asarray(v) for k, v in curves.items()}, snaps["particles"], band, d50)
+    figures = _figures(out, {k: np.asarray(v) for k, v in curves.items()}, snaps["particles"], band)
     steps = {**_pack_phase_steps(plan, pack_steps),
              "consolidation": shear_marks["consolidated"], "shear": step_of[-1] - shear_marks["consolidated"]}
     ratio_curve, gamma = np.asarray(curves["stress_ratio"]), np.asarray(curves["shear_strain"])

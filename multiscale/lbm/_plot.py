@@ -5,14 +5,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from multiscale._checks import brief, figure_path
+from multiscale._checks import brief, figure_path, real_number
 from multiscale.lbm._solver import _check_mask, _check_velocity
 
 __all__ = ["plot_streamlines"]
 
 
-def _slice(ax, solid: np.ndarray, velocity: np.ndarray, speed: np.ndarray, normal: int, vmax: float):
-    """One mid-slice normal to ``normal``: speed, solid in grey, in-plane streamlines; the image."""
+def _slice(ax, solid: np.ndarray, velocity: np.ndarray, speed: np.ndarray, normal: int, axis: int, vmax: float):
+    """One mid-slice normal to ``normal``: speed, solid in grey, in-plane streamlines that end at the
+    grains; the image."""
+    from matplotlib.ticker import MaxNLocator
+
     names = "xyz"
     a, b = [d for d in range(3) if d != normal]
     index = [slice(None)] * 3
@@ -22,18 +25,28 @@ def _slice(ax, solid: np.ndarray, velocity: np.ndarray, speed: np.ndarray, norma
     image = ax.imshow(mag.T, origin="lower", cmap="viridis", vmin=0, vmax=vmax)
     ax.imshow(np.ma.masked_where(~solid[index], solid[index]).T, origin="lower", cmap="Greys", vmin=0,
               vmax=1.5, alpha=0.9)
-    ua, ub = velocity[index][..., a].T, velocity[index][..., b].T
-    if np.hypot(ua, ub).max() > 0:
+    # masked at solid voxels, so that no line is interpolated across a grain
+    ua, ub = (np.ma.masked_where(solid[index].T, velocity[index][..., d].T) for d in (a, b))
+    if np.ma.hypot(ua, ub).max() > 0:
         ax.streamplot(np.arange(solid.shape[a]), np.arange(solid.shape[b]), ua, ub, color="white",
                       density=1.0, linewidth=0.6, arrowsize=0.6)
-    ax.set_title(f"{names[normal]} = mid-plane")
+    ax.set_title(f"{names[normal]} = mid-plane" + (" (in-plane components only)" if normal == axis else ""),
+                 fontsize=9)
     ax.set_xlabel(f"{names[a]} [voxels]")
     ax.set_ylabel(f"{names[b]} [voxels]")
+    for along in (ax.xaxis, ax.yaxis):
+        along.set_major_locator(MaxNLocator(integer=True))
+    ax.set_xlim(-0.5, solid.shape[a] - 0.5)  # the image's edges: a streamline's arrow may not widen them
+    ax.set_ylim(-0.5, solid.shape[b] - 0.5)
     return image
 
 
-def plot_streamlines(path, solid: np.ndarray, velocity: np.ndarray, axis: int, title: str = "") -> None:
+def plot_streamlines(path, solid: np.ndarray, velocity: np.ndarray, axis: int, title: str = "", *,
+                     vmax: float | None = None) -> None:
     """Velocity magnitude on three mid-slices with in-plane streamlines (like the paper's Fig. 4).
+
+    Streamlines end at solid voxels. The slice normal to ``axis`` shows the flow across the driving
+    direction only (its in-plane components); its colour is the whole speed.
 
     Parameters
     ----------
@@ -47,14 +60,17 @@ def plot_streamlines(path, solid: np.ndarray, velocity: np.ndarray, axis: int, t
         Direction of the driving force (0, 1, 2), for the default title.
     title : str
         Figure title (empty: "flow driven along" the axis).
+    vmax : float, optional
+        Top of the colour scale [m^2] (one value for figures to be compared); default the field's
+        largest speed. Faster voxels show the top colour, and the colour bar's arrow says so.
 
     Raises
     ------
     ValueError
         ``solid`` is not a 3-D binary mask, ``velocity`` does not have the shape ``solid.shape + (3,)``
         or holds values that are not finite real numbers, ``axis`` is not 0, 1 or 2, ``title``
-        is not a string, or ``path`` is not a file name, names no format matplotlib writes or lies
-        in a folder that does not exist.
+        is not a string, ``vmax`` is not a finite number > 0, or ``path`` is not a file name, names
+        no format matplotlib writes or lies in a folder that does not exist.
     """
     from matplotlib.figure import Figure
 
@@ -66,13 +82,17 @@ def plot_streamlines(path, solid: np.ndarray, velocity: np.ndarray, axis: int, t
     if not isinstance(title, str):
         raise ValueError(f"title = {brief(title, 60)}: must be a string, not {type(title).__name__}. Hint: \"\" for "
                          "the default title")
+    if vmax is not None:
+        vmax = real_number("vmax", vmax, "a finite speed > 0 [m^2]", "leave it out for the field's largest speed",
+                           lambda v: v > 0)
 
-    fig = Figure(figsize=(12, 4), dpi=120)
+    fig = Figure(figsize=(13, 4.4), dpi=120, layout="constrained")
     figure_path(path, fig)
     speed = np.linalg.norm(velocity, axis=-1)
-    vmax = float(speed.max()) or 1.0
+    top = vmax if vmax is not None else float(speed.max()) or 1.0
     axes = fig.subplots(1, 3)
-    images = [_slice(ax, solid, velocity, speed, normal, vmax) for ax, normal in zip(axes, range(3))]
-    fig.colorbar(images[-1], ax=axes, shrink=0.8, label="|u| mu / G [m^2]")
+    images = [_slice(ax, solid, velocity, speed, normal, axis, top) for ax, normal in zip(axes, range(3))]
+    fig.colorbar(images[-1], ax=axes, shrink=0.85, extend="max" if speed.max() > top else "neither",
+                 label="|u| mu / G [m^2] (G: the driving pressure gradient)")
     fig.suptitle(title or f"flow driven along {'xyz'[axis]}")
     fig.savefig(path)

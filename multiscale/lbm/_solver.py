@@ -7,6 +7,7 @@ import logging
 import math
 import numbers
 import time
+import warnings
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -194,6 +195,10 @@ def _check_relaxation(tau, magic) -> tuple[float, float]:
     return value, lam
 
 
+#: Smallest tol whose stop float32 populations honour (tiny: float32 within 1.1e-7 of float64)
+FLOAT32_TOL = 1e-7
+
+
 def _check_options(voxel_size, directions, tau, magic, tol, max_steps, precision, setup, window) -> dict:
     """The numeric options as plain Python numbers (same values), or ValueError naming the bad one."""
     checked = {"voxel_size": _check_voxel_size(voxel_size), "directions": _check_directions(directions)}
@@ -207,6 +212,10 @@ def _check_options(voxel_size, directions, tau, magic, tol, max_steps, precision
         checked["window"] = _check_steps("window", window, "or None for the default (the cell's longest side)")
     if precision not in ("float32", "float64"):
         raise ValueError(f"precision = {precision!r}: must be 'float32' or 'float64'")
+    if precision == "float32" and checked["tol"] < FLOAT32_TOL:
+        warnings.warn(f"tol = {checked['tol']:g} with precision 'float32': float32 rounding moves k by about 1e-7 "
+                      "(4e-7 on the demo's cells, 1.5e-5 on a slit at tau = 0.51), so 'converged' may not mean "
+                      "within tol. Hint: precision='float64' for a tol below 1e-7", stacklevel=3)
     if setup not in ("periodic", "sealed"):
         raise ValueError(f"setup = {setup!r}: must be 'periodic' (full tensor) or 'sealed' (diagonal, "
                          "mirrored cell with closed sides)")
@@ -231,6 +240,11 @@ def _check_level(wall_level, solid: np.ndarray) -> np.ndarray:
         raise ValueError(f"wall_level: its sign disagrees with solid at {wrong} voxels{zeros} (it must be > 0 in the "
                          "pore and <= 0 in the solid). Hint: pass the level set the image was segmented from, with "
                          "the voxels at level 0 in the solid")
+    # K.boundary_links takes here / (here - there), which overflows for levels near 1e308 (walls put
+    # on the fluid nodes): such a level is scaled by a power of two, which leaves every ratio exact
+    top = float(np.abs(level).max()) if level.size else 0.0
+    if top > 2.0**500:
+        level = level * 2.0 ** -math.frexp(top)[1]
     return level
 
 
@@ -506,7 +520,11 @@ class _Convergence:
             return False
         change = float(np.linalg.norm(mean_u - previous)) / norm
         ratio = change / self.last_change if self.last_change else 1.0
-        estimate = change * ratio / (1.0 - ratio) if 0.0 < ratio < 0.95 else change / (1 - 0.95)
+        # the geometric tail r / (1 - r) of the changes, at least 20 changes where they shrink slowly
+        # or grow (a transient, or round-off); it was capped at 20, which near tau = 1/2 (r -> 1 per
+        # window) let a case stop at 2.8 tol on the sphere array
+        estimate = change * (max(ratio / (1.0 - ratio), 19.0) if 0.95 <= ratio < 1.0 else
+                             ratio / (1.0 - ratio) if 0.0 < ratio < 0.95 else 20.0)
         estimate = max(estimate, change)
         self.residuals.append(estimate)
         self.last_change = change
@@ -563,6 +581,22 @@ def _unmirror(field: np.ndarray, shape: tuple, axis: int) -> np.ndarray:
     return field[tuple(inner)]
 
 
+def _sealed_lattice(cell: np.ndarray, level: np.ndarray | None, axis: int) -> _Lattice | None:
+    """The lattice of a sealed load case: the pore clusters of the mirrored, walled ``cell`` that run
+    through it along ``axis``; None where none does (k = 0 exactly: no steps, as for a periodic cell
+    without a path; the flow there once ran to max_steps)."""
+    lattice = _Lattice.build(~cell, level)
+    labels, wraps = K.wrap_labels(lattice.src, K.E, lattice.coords, np.array(cell.shape, dtype=np.int64))
+    keep = wraps[labels][:, axis] if len(labels) else np.zeros(0, bool)
+    if not keep.any():
+        return None
+    if keep.all():
+        return lattice
+    fluid = np.zeros(cell.shape, bool)
+    fluid[tuple(lattice.coords[keep].T)] = True
+    return _Lattice.build(fluid, level)
+
+
 class _Cell:
     """One unit cell: its percolating node sets and the lattice of each load case."""
 
@@ -588,7 +622,7 @@ class _Cell:
             # the added side walls have no level: they bounce back halfway
             level = None if self.level is None else _sealed_cell(self.level, axis, np.nan)
             # superficial average over the mirrored sample, not the added walls
-            return _Lattice.build(~cell, level), 2 * self.solid.size
+            return _sealed_lattice(cell, level, axis), 2 * self.solid.size
         keep = self.node_wraps[:, axis]
         if not keep.any():
             return None, self.solid.size
@@ -626,8 +660,8 @@ def permeability(solid, voxel_size: float, *, directions: Sequence[int] = (0, 1,
     magic : float
         TRT parameter Lambda, in [1/12, 1/4] (3/16: exact halfway walls for Poiseuille flow).
     tol : float
-        Stop when the estimated relative error of <v> (from the change over successive
-        windows of steps, extrapolated geometrically) is below ``tol``.
+        Stop when the estimated relative error of <v> (the change over successive windows of steps,
+        extrapolated geometrically) is below ``tol``; float32 warns below :data:`FLOAT32_TOL`.
     max_steps : int
         Step limit per load case (>= 1; a float holding a whole number, such as 2e5, is taken); a
         case that reaches it is reported as not converged.
@@ -702,7 +736,7 @@ class _Tensor:
         """Column ``axis`` from ``case`` (None: no percolating path, k[:, axis] = 0)."""
         if case is None:
             self.steps[axis], self.converged[axis], self.residuals[axis] = 0, True, []
-            if self.keep_velocity and self.cell.setup == "periodic":
+            if self.keep_velocity:
                 self.velocity[axis] = np.zeros(self.cell.solid.shape + (3,))
             return
         column = self.nu * case.mean_u * self.voxel_size**2

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from multiscale import DARCY
 from multiscale.atomic import write_json_atomic
 from multiscale.mpi import collective
 from multiscale.rundir import cell_regions, load_cells, load_levels
@@ -77,6 +78,61 @@ def cell_list(meta: dict, images: dict, levels: dict | None) -> tuple[list, list
     return flat, flat_levels, where
 
 
+def _shown_cells(cells: list, regions: list) -> list[tuple[str, int]]:
+    """(name, cell index) of the streamline figures: each region's cell of median porosity (of an even
+    count the lower middle one), or the first two cells where no cell is band or host."""
+    chosen = []
+    for region in ("band", "host"):
+        order = sorted((c for c, r in enumerate(regions) if r == region), key=lambda c: (cells[c]["porosity"], c))
+        if order:
+            chosen.append((region, order[(len(order) - 1) // 2]))
+    return chosen or [(f"cell{c}", c) for c in range(min(2, len(regions)))]
+
+
+def _streamline_files(out: Path, chosen: list, solids: list, flows: list, last: dict, voxel: float) -> list[dict]:
+    """The VTK file and the streamline figure of each shown cell, into ``out`` and ``out/figures``;
+    their rows of ``lbm.json``.
+
+    Parameters
+    ----------
+    out : Path
+        The stage's folder.
+    chosen : list of (str, int)
+        Each shown cell's name and index in the last snapshot (:func:`_shown_cells`).
+    solids : list of ndarray of bool
+        Their images.
+    flows : list of PermeabilityResult
+        Their solves, with the velocity along :data:`STREAMLINE_AXIS` kept.
+    last : dict
+        The last snapshot's row of ``cells.json``.
+    voxel : float
+        Voxel edge [m].
+    """
+    from multiscale.lbm import plot_streamlines, write_vtk
+
+    figures = out / "figures"
+    figures.mkdir(exist_ok=True)
+    # one colour scale for the pair, so that band and host compare: the 99th percentile of their
+    # fluid voxels' speeds (a few throats' peaks would leave the rest dark)
+    tops = [float(np.percentile(np.linalg.norm(f.velocity[STREAMLINE_AXIS][~sol], axis=-1), 99))
+            for f, sol in zip(flows, solids) if (~sol).any()]
+    top = max(tops) if tops and max(tops) > 0 else None
+    rows = []
+    for (name, c), solid, flow in zip(chosen, solids, flows):
+        velocity = flow.velocity[STREAMLINE_AXIS]
+        what = f"{name} cell {c}, {last['label']}{'' if last['strain'] is None else ' %'}"
+        # at the cell's corner in the specimen, so that it lies among the DEM's grains in ParaView
+        write_vtk(out / f"velocity_{name}.vtk", solid, velocity, voxel, origin=last["cells"][c].get("lo", (0, 0, 0)),
+                  title=f"{what} (the last snapshot), flow along x")
+        k = flow.k[STREAMLINE_AXIS, STREAMLINE_AXIS] / DARCY
+        plot_streamlines(figures / f"streamlines_{name}.png", solid, velocity, STREAMLINE_AXIS, vmax=top,
+                         title=f"{what}: flow along x, porosity {flow.porosity:.3f}, k_xx {k:.3g} D "
+                               f"(the {name} cell of median porosity; the figures share one colour scale)")
+        rows.append({"region": name, "cell": c, "figure": f"figures/streamlines_{name}.png",
+                     "vtk": f"velocity_{name}.vtk"})
+    return rows
+
+
 def lbm_stage(scene: Scene, out: Path, cells_dir: Path, comm) -> dict:
     """Run the ``lbm`` stage into ``out`` (collective over ``comm``); returns its summary.
 
@@ -98,7 +154,7 @@ def lbm_stage(scene: Scene, out: Path, cells_dir: Path, comm) -> dict:
         ``cells_solved``, ``unconverged`` (cells short of ``tol``), ``median_mflups`` and ``max_mach``,
         on every rank.
     """
-    from multiscale.lbm import permeability_cells, plot_streamlines, write_vtk
+    from multiscale.lbm import permeability_cells
 
     out = Path(out)
     walls = scene.analysis.lbm_walls
@@ -111,12 +167,7 @@ def lbm_stage(scene: Scene, out: Path, cells_dir: Path, comm) -> dict:
     last_s = len(meta["snapshots"]) - 1
     last = meta["snapshots"][last_s]
     regions = cell_regions(last["cells"])
-    chosen = []  # (name, cell index) for the streamline figures
-    for region in ("band", "host"):
-        if region in regions:
-            chosen.append((region, regions.index(region)))
-    if not chosen:
-        chosen = [(f"cell{c}", c) for c in range(min(2, len(regions)))]
+    chosen = _shown_cells(last["cells"], regions)
     # the figures' cells keep their fields in the one solve of every cell
     shown = [where.index((last_s, c)) for _, c in chosen]
     results = permeability_cells(flat, voxel, wall_levels=flat_levels, keep=shown, **solver)
@@ -127,19 +178,7 @@ def lbm_stage(scene: Scene, out: Path, cells_dir: Path, comm) -> dict:
         snapshots = [{"strain": snap["strain"], "label": snap["label"], "cells": []} for snap in meta["snapshots"]]
         for (s, _), result in zip(where, results):
             snapshots[s]["cells"].append(_row(result))
-        figures = out / "figures"
-        figures.mkdir(exist_ok=True)
-        streamlines = []
-        for (name, c), solid, flow in zip(chosen, solids, flows):
-            velocity = flow.velocity[STREAMLINE_AXIS]
-            what = f"{name} cell {c}, {last['label']}{'' if last['strain'] is None else ' %'}"
-            # at the cell's corner in the specimen, so that it lies among the DEM's grains in ParaView
-            write_vtk(out / f"velocity_{name}.vtk", solid, velocity, voxel, origin=last["cells"][c].get("lo", (0, 0, 0)),
-                      title=f"{what} (the last snapshot), flow along x")
-            plot_streamlines(figures / f"streamlines_{name}.png", solid, velocity, STREAMLINE_AXIS,
-                             title=f"{what}: flow along x, porosity {flow.porosity:.3f}")
-            streamlines.append({"region": name, "cell": c, "figure": f"figures/streamlines_{name}.png",
-                                "vtk": f"velocity_{name}.vtk"})
+        streamlines = _streamline_files(out, chosen, solids, flows, last, voxel)
         unconverged = _log_outcome(results, tol)
         write_json_atomic(out / "lbm.json", {"voxel_size": voxel, "tol": tol, "precision": precision, "walls": walls,
                                              "tau": tau, "snapshots": snapshots, "streamlines": streamlines})

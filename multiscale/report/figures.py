@@ -18,8 +18,46 @@ def _figure(**kwargs):
     return Figure(**kwargs)
 
 
+def _cells_range(rows: list, values) -> np.ndarray | None:
+    """(2, S) distances below and above each snapshot's plotted value to the least and largest of its
+    cells' ``values(row)`` (error bars: the scatter the report's band-host checks weigh), or None
+    where a snapshot has none."""
+    spans = [values(r) for r in rows]
+    if not all(spans):
+        return None
+    return np.array([[min(v) for v in spans], [max(v) for v in spans]])
+
+
+def _errorbars(ax, strain, centre, rows, values, style: str, colour: str, label: str) -> None:
+    """``centre`` against ``strain``, with bars over the range of the snapshot's cells where recorded."""
+    span = _cells_range(rows, values)
+    err = None if span is None else np.clip([np.subtract(centre, span[0]), np.subtract(span[1], centre)], 0, None)
+    ax.errorbar(strain, centre, yerr=err, fmt=style, color=colour, label=label, capsize=2.5, elinewidth=0.8,
+                markersize=4)
+
+
+def _paper_marks(ax, results: dict, key: str, scale: float = 1.0) -> None:
+    """The paper's band and host values of ``key`` at 0 and 12 % (open marks), when the plotted strains
+    reach 12 %; k as the darcy value of this scene's d50 that has the paper's k / d50^2."""
+    from multiscale.report import PAPER
+
+    strains = [s["strain"] for s in results["snapshots"]]
+    if None in strains or max(strains) < 0.115:
+        return
+    for region in ("band", "host"):
+        values = PAPER[key][region]
+        values = values if isinstance(values, tuple) else (None, values)
+        points = [(e, v * scale) for e, v in zip((0.0, 12.0), values) if v is not None]
+        ax.plot(*zip(*points), "D", mfc="none", color=COLOURS[region], ms=7, mew=1.2,
+                label=f"{region}, the paper" + ("" if key == "porosity" else "'s k / d50², normal"))
+
+
 def evolution_figure(results: dict, path) -> None:
     """Porosity, mean Euler characteristic and k (normal, parallel) vs shear strain, band and host.
+
+    Bars span the least and largest value of each region's cells (the scatter against which the
+    report weighs band minus host); open diamonds are the paper's values at 0 and 12 % (k as
+    k / d50^2, read on the right-hand axis).
 
     Parameters
     ----------
@@ -29,30 +67,50 @@ def evolution_figure(results: dict, path) -> None:
     path : str or Path
         The image file to write (format from its suffix, e.g. ``.png``).
     """
+    from multiscale.report.text import PAPER_D50, _cell_k
+
     snaps = results["snapshots"]
     strain = [100 * s["strain"] for s in snaps]
-    fig = _figure(figsize=(13, 3.8), dpi=120)
+    vox, d50 = results.get("euler_voxels_per_d50"), results.get("d50")
+    res = f", {vox:.3g} voxels per d50" if vox else ""
+    fig = _figure(figsize=(13.5, 4.2), dpi=120)
     axes = fig.subplots(1, 3)
     for region in ("band", "host"):
-        c = COLOURS[region]
-        rows = [s[region] for s in snaps]
-        axes[0].plot(strain, [r["porosity"] for r in rows], "o-", color=c, label=region)
+        c, rows = COLOURS[region], [s[region] for s in snaps]
+        n = rows[-1].get("cells")
+        cells = f" ({n} cells)" if n else ""
+        _errorbars(axes[0], strain, [r["porosity"] for r in rows], rows, lambda r: r.get("porosity_cells"), "o-", c,
+                   region + cells)
         if rows[0]["euler_mean"] is not None:
-            axes[1].plot(strain, [r["euler_mean"] for r in rows], "o-", color=c, label=f"{region}, voxels")
+            _errorbars(axes[1], strain, [r["euler_mean"] for r in rows], rows, lambda r: r.get("euler_cells"), "o-",
+                       c, f"{region}, voxels{res}")
         if rows[0].get("euler_exact_mean") is not None:
-            axes[1].plot(strain, [r["euler_exact_mean"] for r in rows], "s--", color=c, label=f"{region}, exact")
+            _errorbars(axes[1], strain, [r["euler_exact_mean"] for r in rows], rows,
+                       lambda r: r.get("euler_exact_cells"), "s--", c, f"{region}, exact (no voxels)")
         if rows[0]["k_normal_darcy"] is not None:
-            axes[2].plot(strain, [r["k_normal_darcy"] for r in rows], "o-", color=c, label=f"{region}, normal (z)")
-            axes[2].plot(strain, [r["k_parallel_darcy"] for r in rows], "s--", color=c,
-                         label=f"{region}, parallel (x)")
-    vox, d50 = results.get("euler_voxels_per_d50"), results.get("d50")
-    at = f"\n({vox:.3g} voxels per d50, cells of {results['cell_size'] / d50:.3g} d50)" if vox and d50 else ""
-    for ax, label in zip(axes, ("porosity (voxel cells)", f"Euler characteristic of the pores (cell mean){at}",
-                                "k upscaled by FEM [D]")):
+            for key, axis, style, word in (("k_normal_darcy", 2, "o-", "normal (z)"),
+                                           ("k_parallel_darcy", 0, "s--", "parallel (x)")):
+                _errorbars(axes[2], strain, [r[key] for r in rows], rows, lambda r, a=axis: _cell_k(r, a), style, c,
+                           f"{region}, {word}")
+    _paper_marks(axes[0], results, "porosity")
+    if d50 and snaps[-1]["band"]["k_normal_darcy"] is not None:
+        unit = d50**2 / DARCY  # darcy per unit of k / d50^2
+        _paper_marks(axes[2], results, "k_normal_darcy", PAPER_D50**-2 * DARCY * unit)
+        axes[2].set_yscale("log")
+        right = axes[2].secondary_yaxis("right", functions=(lambda k: k / unit, lambda r: r * unit))
+        right.set_ylabel("k / d50² [-]")
+    titles = ("(a) porosity of the voxel cells", "(b) Euler characteristic of the pores",
+              "(c) k upscaled by FEM")
+    ylabels = ("porosity [-]", "χ (cell mean)", "k [D]")
+    for ax, title, label in zip(axes, titles, ylabels):
         ax.set_xlabel("shear strain [%]")
         ax.set_ylabel(label)
+        ax.set_title(title, fontsize=9)
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=7)
+    cells = f" of {results['cell_size'] / d50:.3g} d50" if d50 else ""
+    fig.suptitle(f"Band and host cells{cells} against shear strain; bars: range of the region's cells "
+                 "(LBM k for the cells); the paper's lengths read as 1 mm = 1 d50", fontsize=9)
     fig.tight_layout()
     fig.savefig(path)
 
@@ -74,37 +132,65 @@ def k_porosity_figure(results: dict, path) -> None:
     .. [1] Carman, P. C. (1937). Fluid flow through granular beds. Trans. Inst. Chem. Eng. 15,
        150-166.
     """
+    from matplotlib.ticker import FuncFormatter, LogLocator
+
     from multiscale.upscale import kozeny_carman
 
-    fig = _figure(figsize=(5.5, 4.2), dpi=130)
+    fig = _figure(figsize=(6.0, 4.4), dpi=130)
     ax = fig.add_subplot()
-    porosities, drawn = [], False
+    porosities, drawn, points = [], False, []
     snaps = results["snapshots"]
-    markers = "osD^v<>ph*"  # one per snapshot (in order), the colour per region
-    for region in ("band", "host", "image"):
-        for s, snap in enumerate(snaps):
+    strains = [s["strain"] for s in snaps]
+    by_strain = None not in strains and len(strains) > 1  # colour by strain; an image's one snapshot by region
+    norm = (min(strains), max(strains)) if by_strain else None
+    for region, marker, filled in (("band", "o", True), ("host", "s", False), ("image", "^", True)):
+        xs, ys, cs, zero = [], [], [], 0
+        for snap in snaps:
             r = snap.get(region)
             if not r or not r.get("k_cells"):
                 continue
-            xs = r["porosity_cells"]
-            ys = [float(np.trace(np.asarray(k))) / 3 / DARCY for k in r["k_cells"]]
+            k = [float(np.trace(np.asarray(t))) / 3 / DARCY for t in r["k_cells"]]
             # a log axis has no place for k = 0 (cells without a percolating path): counted in the legend
-            shown = [(x, y) for x, y in zip(xs, ys) if y > 0]
-            zero = f", {len(xs) - len(shown)} with k = 0 not shown" if len(shown) < len(xs) else ""
-            when = "" if snap["strain"] is None else f", {100 * snap['strain']:g} %"
-            ax.scatter([x for x, _ in shown], [y for _, y in shown], s=14, color=COLOURS[region], alpha=0.7,
-                       marker=markers[s % len(markers)], label=f"{region} cells (LBM){when}{zero}")
-            porosities, drawn = porosities + list(xs), drawn or bool(shown)
+            shown = [(x, y) for x, y in zip(r["porosity_cells"], k) if y > 0]
+            zero += len(k) - len(shown)
+            xs, ys = xs + [x for x, _ in shown], ys + [y for _, y in shown]
+            cs += [100 * snap["strain"] if by_strain else 0.0] * len(shown)
+            porosities += list(r["porosity_cells"])
+        if not xs and not zero:
+            continue
+        label = f"{region} cells (LBM)" + (f", {zero} with k = 0 not shown" if zero else "")
+        colour = dict(c=cs, cmap="viridis", vmin=100 * norm[0], vmax=100 * norm[1]) if by_strain else \
+            dict(color=COLOURS[region])
+        if by_strain and not filled:  # hollow marks, their edge coloured by strain
+            colour = dict(facecolors="none", edgecolors=[_strain_colour(c, norm) for c in cs])
+        points.append(ax.scatter(xs, ys, s=18, marker=marker, alpha=0.85, linewidths=0.9, label=label, **colour))
+        drawn = drawn or bool(xs)
     d50 = results.get("d50")
     if d50 and porosities:
         n = np.linspace(max(0.05, min(porosities) - 0.03), min(0.9, max(porosities) + 0.03), 100)
-        ax.plot(n, kozeny_carman(n, d50) / DARCY, "k-", lw=1, label=f"Kozeny-Carman, d = d50 = {d50:.3g} m")
+        ax.plot(n, kozeny_carman(n, d50) / DARCY, "k-", lw=1, label=f"Kozeny-Carman (C = 180), d = d50 = {d50:.3g} m")
         drawn = True
     if drawn:  # only positive values are drawn; with none, a log axis would warn
         ax.set_yscale("log")
-    ax.set_xlabel("cell porosity")
+        ax.yaxis.set_minor_locator(LogLocator(subs=(2, 3, 5)))
+        plain = FuncFormatter(lambda v, _: f"{v:,.0f}" if 1e3 <= v < 1e7 else f"{v:.3g}")  # not 1.2e+05
+        ax.yaxis.set_major_formatter(plain)
+        ax.yaxis.set_minor_formatter(plain)
+        ax.tick_params(axis="y", which="both", labelsize=7)
+    if by_strain and points:
+        bar = fig.colorbar(points[0], ax=ax)
+        bar.set_label("shear strain [%]")
+    ax.set_xlabel("cell porosity [-]")
     ax.set_ylabel("k = trace/3 [D]")
     ax.set_title("Cell permeability against porosity, every snapshot", fontsize=9)
-    ax.legend(fontsize=6)
+    ax.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
     fig.savefig(path)
+
+
+def _strain_colour(strain_percent: float, norm: tuple) -> tuple:
+    """The viridis colour of a strain [%] on the figure's scale ``norm`` (strains [-])."""
+    from matplotlib import colormaps
+
+    lo, hi = 100 * norm[0], 100 * norm[1]
+    return colormaps["viridis"]((strain_percent - lo) / (hi - lo) if hi > lo else 0.5)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import fnmatch
 import html
 import re
 
@@ -165,6 +166,25 @@ def _euler_checks(results: dict) -> list:
                     sign * (b - a) > 0, f"{a:.4g} → {b:.4g}"))
     return out
 
+
+#: What each figure shows, by file name pattern (a line under the figure).
+CAPTIONS = {
+    "stress_dilatancy.png": "the stress ratio τ/σn at the platens and the volumetric strain against shear strain; "
+                            "dotted lines mark the snapshots.",
+    "rotation_*.png": "each grain's rotation |∫ω dt| since the shear began, on the sections of the grains that the "
+                      "mid-plane normal to x cuts (to scale, one colour scale for the maps; the bar's arrow: "
+                      "grains beyond its top); dashed, the band of the last snapshot (the paper's Fig. 2).",
+    "cheeger_*.png": "the Cheeger quotient |∂A|/|A| of each sampled box against its grains; lines join each box "
+                     "size's mean, the band's labelled with the box side in d50 and hollow where the box is wider "
+                     "than the band (the paper's Fig. 3).",
+    "streamlines_*.png": "the speed and the in-plane streamlines on three mid-slices of the region's cell of median "
+                         "porosity at the last snapshot, flow driven along x; band and host on one colour scale "
+                         "(the paper's Fig. 4).",
+    "evolution.png": "porosity, Euler characteristic and FEM k of band and host against shear strain; bars span each "
+                     "region's cells (LBM k for the cells), open diamonds are the paper's values (k as k / d50²).",
+    "k_vs_porosity.png": "every cell's k (trace/3, LBM) against its porosity, coloured by shear strain, with "
+                         "Kozeny–Carman.",
+}
 
 #: The paper's grain diameter under the 1 mm = 1 d50 reading [m]: its darcy values become k / d50^2 with it.
 PAPER_D50 = 1e-3
@@ -413,7 +433,9 @@ def markdown_report(results: dict, figures: list[str], dem_summary: dict | None)
     lines += ["## Timings [s]", "", "| stage | seconds |", "| --- | --- |"]
     lines += [f"| {k} | {_f(v, '.1f')} |" for k, v in results["timings"].items()]
     lines += ["", "## Figures", ""]
-    lines += [f"![{name}](figures/{name})" for name in figures]
+    for name in figures:
+        caption = next((c for pattern, c in CAPTIONS.items() if fnmatch.fnmatch(name, pattern)), None)
+        lines += [f"![{name}](figures/{name})", ""] + ([f"`{name}`: {caption}", ""] if caption else [])
     lines += ["", f"Versions: {', '.join(f'{k} {v}' for k, v in results['versions'].items() if v)}", ""]
     return "\n".join(lines)
 

@@ -22,7 +22,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from multiscale._checks import check_record, figure_path, real_array
+from multiscale._checks import check_record, figure_path, real_array, real_number
 from multiscale.dem.data import Contacts, Particles
 from multiscale.topology import _kernels
 
@@ -411,7 +411,8 @@ def cheeger_bounds(graph: nx.Graph) -> CheegerBounds:
     ----------
     graph : networkx.Graph
         Undirected graph, e.g. the contact graph (:func:`contact_graph`); self-loops are ignored,
-        as in :func:`cheeger_exact` (they would add to the degrees, never to a cut).
+        as in :func:`cheeger_exact` (they would add to the degrees, never to a cut). Unweighted:
+        edge weights are not read (each contact counts once, as in the paper's |dA|).
 
     Returns
     -------
@@ -443,8 +444,8 @@ def cheeger_bounds(graph: nx.Graph) -> CheegerBounds:
     components = sorted(nx.connected_components(graph), key=len, reverse=True) if n else []
     isolated = sum(1 for c in components if len(c) == 1)
     if not components or len(components[0]) < 2:
-        raise ValueError(f"graph: has {n} nodes and no edge between them; a Cheeger constant needs at "
-                         "least one contact. Hint: was the normal stress high enough to keep contacts?")
+        raise ValueError(f"graph: has {n} node{'' if n == 1 else 's'} and no edge between them; a Cheeger constant "
+                         "needs at least one contact. Hint: was the normal stress high enough to keep contacts?")
     core = graph.subgraph(components[0])
     adjacency, nodes = _csr(core)
     degree = np.asarray(adjacency.sum(axis=1)).ravel()
@@ -481,7 +482,7 @@ def cheeger_exact(graph: nx.Graph) -> CheegerExact:
     ----------
     graph : networkx.Graph
         Undirected graph of 2 to :data:`EXACT_MAX_NODES` nodes with at least one edge
-        (self-loops are ignored).
+        (self-loops are ignored; unweighted: edge weights are not read).
 
     Returns
     -------
@@ -535,11 +536,14 @@ def cheeger_exact(graph: nx.Graph) -> CheegerExact:
 # --------------------------------------------------------------------------- figure
 
 
-def plot_cheeger(samples: CheegerSamples, path, title: str = "") -> None:
+def plot_cheeger(samples: CheegerSamples, path, title: str = "", *, d50: float | None = None,
+                 band_thickness: float | None = None) -> None:
     """Cheeger quotient vs number of grains, band blue, host red, log x (the paper's Fig. 3).
 
     Each sampled box is a dot; the mean quotient and mean grain count of each box size are joined
     by a line per region, and the quotient 1 is marked (the paper: below 1 in and out of the band).
+    With ``band_thickness``, the band's means of boxes wider than the band are drawn hollow (those
+    boxes reach into the host); with ``d50``, each band mean is labelled with its box side in d50.
     Without a row (every box empty or holding more than half the grains) the axes are linear and
     say so. Drawn on a :class:`matplotlib.figure.Figure` (no pyplot state, no backend switch).
 
@@ -551,28 +555,31 @@ def plot_cheeger(samples: CheegerSamples, path, title: str = "") -> None:
         Image file to write (the format follows its suffix, e.g. ``.png``), in an existing folder.
     title : str
         Figure title; a default title when empty.
+    d50 : float, optional
+        Median grain diameter [m], to label the box sides.
+    band_thickness : float, optional
+        The band's thickness [m], to mark the box sizes wider than the band.
 
     Raises
     ------
     ValueError
-        ``samples`` that is not a :class:`CheegerSamples`; a ``path`` that is not a file name, whose
-        suffix names no format matplotlib writes, or whose folder does not exist.
+        ``samples`` that is not a :class:`CheegerSamples`; ``d50`` or ``band_thickness`` that is not a
+        positive finite number; a ``path`` that is not a file name, whose suffix names no format
+        matplotlib writes, or whose folder does not exist.
     """
     from matplotlib.figure import Figure
 
     check_record("samples", samples, CheegerSamples, "pass the result of cheeger_sampling")
-    fig = Figure(figsize=(5.5, 4.0), dpi=150)
+    d50, band_thickness = (None if v is None else real_number(k, v, "a finite length > 0 [m], or None",
+                                                              "leave it out to draw no such marks", lambda x: x > 0)
+                           for k, v in (("d50", d50), ("band_thickness", band_thickness)))
+    fig = Figure(figsize=(6.0, 4.3), dpi=150)
     figure_path(path, fig)
     ax = fig.add_subplot()
-    regions = ((True, "tab:blue", "inside band"), (False, "tab:red", "host matrix")) if len(samples.quotient) else ()
+    regions = ((True, "tab:blue", "band"), (False, "tab:red", "host")) if len(samples.quotient) else ()
     for inside, colour, label in regions:
-        sel = samples.inside == inside
-        ax.scatter(samples.n_particles[sel], samples.quotient[sel], s=5, c=colour, alpha=0.35, edgecolors="none")
-        sizes = np.unique(samples.size[sel])
-        grains = [samples.n_particles[sel & (samples.size == v)].mean() for v in sizes]
-        means = [samples.quotient[sel & (samples.size == v)].mean() for v in sizes]
-        ax.plot(grains, means, "o-", color=colour, ms=4, lw=1.2, label=f"{label}: mean per box size")
-    ax.axhline(1.0, color="k", lw=0.8, ls=":")
+        _draw_region(ax, samples, inside, colour, label, d50, band_thickness if inside else None)
+    ax.axhline(1.0, color="k", lw=0.8, ls=":", label="quotient 1 (the paper's criterion)")
     if regions:
         ax.set_xscale("log")
     else:  # a log axis without a positive value fails in matplotlib: say why the figure is empty
@@ -582,6 +589,28 @@ def plot_cheeger(samples: CheegerSamples, path, title: str = "") -> None:
     ax.set_ylabel("Cheeger quotient |dA| / |A|")
     ax.set_title(title or "Sampled Cheeger quotient (edge expansion)", fontsize=9)
     if regions:
-        ax.legend(fontsize=7)
+        ax.legend(fontsize=6.5)
     fig.tight_layout()
     fig.savefig(path)
+
+
+def _draw_region(ax, samples: CheegerSamples, inside: bool, colour: str, label: str, d50, thickness) -> None:
+    """One region's boxes (dots) and its means per box size (joined); means of boxes wider than
+    ``thickness`` hollow, band means labelled with their side in d50 when ``d50`` is given."""
+    sel = samples.inside == inside
+    ax.scatter(samples.n_particles[sel], samples.quotient[sel], s=4, c=colour, alpha=0.25, edgecolors="none",
+               label=f"{label}: one box each")
+    sizes = np.unique(samples.size[sel])
+    grains = np.array([samples.n_particles[sel & (samples.size == v)].mean() for v in sizes])
+    means = np.array([samples.quotient[sel & (samples.size == v)].mean() for v in sizes])
+    ax.plot(grains, means, "-", color=colour, lw=1.2, zorder=3)
+    wide = sizes ** (1 / 3) > thickness if thickness is not None else np.zeros(len(sizes), bool)
+    ax.plot(grains[~wide], means[~wide], "o", color=colour, ms=4, zorder=3, label=f"{label}: mean per box size")
+    if wide.any():
+        ax.plot(grains[wide], means[wide], "o", mfc="white", color=colour, ms=4, zorder=3,
+                label=f"{label}: boxes wider than the band ({thickness / d50:.3g} d50)" if d50 else
+                f"{label}: boxes wider than the band")
+    if d50 is not None and inside:
+        for n, q, v in zip(grains, means, sizes):
+            ax.annotate(f"{v ** (1 / 3) / d50:.3g}", (n, q), textcoords="offset points", xytext=(-2, -10), fontsize=6,
+                        color=colour, ha="right", zorder=4)

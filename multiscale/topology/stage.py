@@ -154,7 +154,7 @@ def _cheeger(particles, contacts, band: dict, d50: float, scene: Scene) -> tuple
                          "conductance_upper": bounds.upper, "sweep_conductance": bounds.sweep.conductance,
                          "sweep_edge_expansion": bounds.sweep.edge_expansion, "n_components": bounds.n_components,
                          "n_isolated": bounds.n_isolated, "analysed_nodes": bounds.analysed_nodes}},
-            {"sizes": sizes, "samples": samples})
+            {"sizes": sizes, "samples": samples, "d50": d50, "band_thickness": band["thickness"]})
 
 
 def _write_cheeger(out: Path, label: str, files: dict, figure: bool) -> None:
@@ -166,8 +166,9 @@ def _write_cheeger(out: Path, label: str, files: dict, figure: bool) -> None:
                                                        "n_empty": samples.n_empty, "n_too_large": samples.n_too_large})
     if figure:
         (out / "figures").mkdir(exist_ok=True)
-        plot_cheeger(samples, out / "figures" / f"cheeger_{label}.png",
-                     title=f"Cheeger quotient vs grains, {label} % shear strain (boxes of 1-8 d50)")
+        plot_cheeger(samples, out / "figures" / f"cheeger_{label}.png", d50=files["d50"],
+                     band_thickness=files["band_thickness"],
+                     title=f"Cheeger quotient vs grains, {label} % shear strain (boxes of 1-8 d50; labels: side in d50)")
 
 
 def _snapshot(scene: Scene, meta: dict, solids, snap: dict, dem_dir: Path | None) -> tuple[dict, dict | None]:

@@ -46,11 +46,12 @@ p (periodic), f (fixed) or l (linear)", opm-upscaling, https://github.com/OPM/op
 
 from multiscale.upscale._mesh import FACE_TAGS
 from multiscale.upscale._solver import (BOUNDARY_CONDITIONS, CELL_ASPECT_LIMIT, CELL_SIZE_RANGE, ITERATIVE_RTOL,
-                                        MIN_EIGENVALUE_RATIO, MIN_PERMEABILITY, RESIDUAL_LIMIT, SOLVERS, UpscaleResult,
-                                        effective_permeability)
+                                        MAX_ELEMENTS, MAX_PERMEABILITY, MIN_EIGENVALUE_RATIO, MIN_PERMEABILITY,
+                                        RESIDUAL_LIMIT, SOLVERS, UpscaleResult, effective_permeability)
 from multiscale.upscale._tensors import (arithmetic_mean, averages_table, check_tensors, geometric_mean,
                                          harmonic_mean, kozeny_carman)
 
 __all__ = ["UpscaleResult", "effective_permeability", "arithmetic_mean", "harmonic_mean", "geometric_mean",
            "kozeny_carman", "check_tensors", "averages_table", "BOUNDARY_CONDITIONS", "SOLVERS", "ITERATIVE_RTOL",
-           "CELL_SIZE_RANGE", "CELL_ASPECT_LIMIT", "MIN_EIGENVALUE_RATIO", "MIN_PERMEABILITY", "RESIDUAL_LIMIT"]
+           "CELL_SIZE_RANGE", "CELL_ASPECT_LIMIT", "MIN_EIGENVALUE_RATIO", "MIN_PERMEABILITY", "MAX_PERMEABILITY",
+           "MAX_ELEMENTS", "RESIDUAL_LIMIT"]

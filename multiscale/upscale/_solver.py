@@ -24,7 +24,8 @@ from multiscale.upscale._mesh import FACE_TAGS, box_mesh
 from multiscale.upscale._tensors import check_tensors
 
 __all__ = ["UpscaleResult", "effective_permeability", "BOUNDARY_CONDITIONS", "SOLVERS", "ITERATIVE_RTOL",
-           "MIN_EIGENVALUE_RATIO", "MIN_PERMEABILITY", "CELL_SIZE_RANGE", "CELL_ASPECT_LIMIT", "RESIDUAL_LIMIT"]
+           "MIN_EIGENVALUE_RATIO", "MIN_PERMEABILITY", "MAX_PERMEABILITY", "MAX_ELEMENTS", "CELL_SIZE_RANGE",
+           "CELL_ASPECT_LIMIT", "RESIDUAL_LIMIT"]
 
 log = logging.getLogger(__name__)
 
@@ -44,6 +45,13 @@ MIN_EIGENVALUE_RATIO = 1e-9
 #: Smallest accepted largest eigenvalue of a field [m^2]: no pore space is this tight (shales and
 #: salt reach about 1e-24 m^2), and below it the ratio limit leads towards subnormal numbers.
 MIN_PERMEABILITY = 1e-30
+#: Largest cell permeability [m^2] taken: a gravel's is about 1e-7 m^2 (1e5 darcy), so a larger value
+#: is in another unit (darcy, or a dimensionless k / d^2)
+MAX_PERMEABILITY = 1.0
+#: Most tetrahedra of a solve (6 per mesh cube, refine^3 cubes per cell): the paper scene's field at
+#: refine 2 has 219,200 dofs; far above this gmsh aborts (std::bad_alloc) or the factorisation runs
+#: out of memory
+MAX_ELEMENTS = 10_000_000
 #: Accepted unit-cell edge lengths [m]. gmsh meshes a box of shortest edge about 1, scaled to metres
 #: after (its OpenCASCADE kernel failed on cells of 1e-7 m and below), and k_eff does not depend on
 #: the scale: measured on a homogeneous rotated tensor (periodic) and on four layers (no-flow), the
@@ -161,15 +169,26 @@ def _check_cell_size(cell_size) -> np.ndarray:
     return size
 
 
-def _check_field(k: np.ndarray, floor) -> float:
-    """The field's largest eigenvalue [m^2]; refuse a field the solve cannot resolve (one line)."""
+def _check_elements(cells: tuple, refine: int) -> None:
+    """Refuse a mesh of more than :data:`MAX_ELEMENTS` tetrahedra (6 per cube, refine^3 cubes a cell)."""
+    elements = 6 * int(np.prod(cells)) * int(refine) ** 3
+    if elements > MAX_ELEMENTS:
+        raise ValueError(f"refine = {refine} on {cells} cells: {elements:.3g} tetrahedra, above the {MAX_ELEMENTS:.0e} "
+                         "this solve is built for (gmsh then aborts or runs out of memory). Hint: a lower refine "
+                         "(refine 2 is within 0.2 % of refine 4 on the scenes' fields) or fewer cells")
+
+
+def _check_field(k: np.ndarray, floor, refine: int) -> float:
+    """The field's largest eigenvalue [m^2]; refuse a field the solve cannot resolve or mesh (one line)."""
+    _check_elements(k.shape[:3], refine)
     flat = k.reshape(-1, 3, 3)
     values = np.linalg.eigvalsh(flat)
     top = float(values.max())
     where = np.unravel_index(int(np.argmax(values.max(axis=1))), k.shape[:3])
-    if top < MIN_PERMEABILITY:
-        raise ValueError(f"k_cells: largest eigenvalue {top:.3g} m^2 (cell {where}): must be >= "
-                         f"{MIN_PERMEABILITY:g} m^2. Hint: k is in m^2 (1 darcy = {DARCY:.3g} m^2)")
+    if not MIN_PERMEABILITY <= top <= MAX_PERMEABILITY:
+        raise ValueError(f"k_cells: largest eigenvalue {top:.3g} m^2 (cell {where}): must be in "
+                         f"[{MIN_PERMEABILITY:g}, {MAX_PERMEABILITY:g}] m^2. Hint: k is in m^2 (1 darcy = "
+                         f"{DARCY:.3g} m^2)")
     low = values.min(axis=1)
     i = int(np.argmin(low))
     ratio = float(low[i]) / top
@@ -230,8 +249,9 @@ def effective_permeability(k_cells, cell_size, *, bc: str = "no-flow", refine: i
     ValueError
         A bad option or tensor field (one line naming it): a ``cell_size`` outside
         :data:`CELL_SIZE_RANGE`, with an edge ratio above :data:`CELL_ASPECT_LIMIT` or of another
-        shape, an eigenvalue below :data:`MIN_EIGENVALUE_RATIO` times the field's largest (within a cell or between cells), a largest eigenvalue below
-        :data:`MIN_PERMEABILITY`.
+        shape, an eigenvalue below :data:`MIN_EIGENVALUE_RATIO` times the field's largest (within a cell or
+        between cells), a largest one outside [:data:`MIN_PERMEABILITY`, :data:`MAX_PERMEABILITY`], a
+        mesh above :data:`MAX_ELEMENTS` tetrahedra.
     RuntimeError
         A failed factorisation or iterative solve, a true residual above :data:`RESIDUAL_LIMIT`
         (with a hint), a k_eff that is not finite, or a periodic mesh whose faces do not match.
@@ -243,8 +263,7 @@ def effective_permeability(k_cells, cell_size, *, bc: str = "no-flow", refine: i
     corner = point3("origin", origin, "the box's lower corner [m] in the XDMF file")
     k = check_tensors(k_cells, floor)
     cells = k.shape[:3]
-    # solve for K / k_ref (the problem is linear in K): keeps the matrix entries of order one
-    k_ref = _check_field(k, floor)
+    k_ref = _check_field(k, floor, refine)  # solved for K / k_ref (linear in K): matrix entries of order one
     kinv = np.linalg.inv(k.reshape(-1, 3, 3) / k_ref).reshape(cells + (9,))
 
     start = time.perf_counter()

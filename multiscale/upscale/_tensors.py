@@ -76,12 +76,7 @@ def check_tensors(k_cells, floor: float | None = None, positive: bool = True, li
     bad = ~np.isfinite(flat).all(axis=(1, 2))
     if bad.any():
         raise ValueError(f"k_cells: cell {np.unravel_index(np.flatnonzero(bad)[0], cells)} holds NaN or inf")
-    norms = np.linalg.norm(flat, axis=(1, 2))
-    asym = np.linalg.norm(flat - flat.transpose(0, 2, 1), axis=(1, 2)) > 1e-8 * np.maximum(norms, 1e-300)
-    if asym.any():
-        i = np.flatnonzero(asym)[0]
-        raise ValueError(f"k_cells: cell {np.unravel_index(i, cells)} is not symmetric ({flat[i].tolist()}). "
-                         "Hint: pass the symmetric part, e.g. PermeabilityResult.k_sym")
+    _check_symmetric(flat, cells)
     if not positive:
         return k
     values, vectors = np.linalg.eigh(flat)
@@ -109,6 +104,19 @@ def check_tensors(k_cells, floor: float | None = None, positive: bool = True, li
                              "takes floor= itself)")
     flat = np.einsum("cij,cj,ckj->cik", vectors, values, vectors)
     return flat.reshape(k.shape)
+
+
+def _check_symmetric(flat: np.ndarray, cells: tuple) -> None:
+    """Refuse the first tensor of ``flat`` (C, 3, 3) not symmetric to 1e-8 of its norm, taken on the
+    tensor scaled by its largest entry (the norm of entries above 1e154 overflowed to inf, which let
+    any asymmetry pass)."""
+    scaled = flat / np.maximum(np.abs(flat).max(axis=(1, 2)), 1e-300)[:, None, None]
+    norms = np.linalg.norm(scaled, axis=(1, 2))
+    asym = np.linalg.norm(scaled - scaled.transpose(0, 2, 1), axis=(1, 2)) > 1e-8 * np.maximum(norms, 1e-300)
+    if asym.any():
+        i = np.flatnonzero(asym)[0]
+        raise ValueError(f"k_cells: cell {np.unravel_index(i, cells)} is not symmetric ({flat[i].tolist()}). "
+                         "Hint: pass the symmetric part, e.g. PermeabilityResult.k_sym")
 
 
 def _check_floor(floor, lift) -> None:

@@ -194,7 +194,8 @@ def grid_shape(lo, hi, voxel_size: float) -> tuple[tuple[int, int, int], np.ndar
     ------
     ValueError
         Corners not of 3 finite real coordinates, a ``voxel_size`` that is not one finite number
-        > 0, an empty box (some ``hi <= lo``), or an image above :data:`MAX_VOXELS`.
+        > 0 or is above twice the box's shortest edge, an empty box (some ``hi <= lo``), or an
+        image above :data:`MAX_VOXELS`.
 
     Examples
     --------
@@ -210,7 +211,11 @@ def grid_shape(lo, hi, voxel_size: float) -> tuple[tuple[int, int, int], np.ndar
         raise ValueError(f"voxel_size = {brief(voxel_size)}: must be a finite length > 0 [m] (one number). "
                          "Hint: pass a float such as d50 / 12")
     length = hi - lo
-    counts = np.maximum(1, np.rint(length / voxel_size)).astype(np.int64)
+    if (np.rint(length / voxel_size) < 1).any():  # it once became one voxel of the box's edge, unsaid
+        raise ValueError(f"voxel_size = {voxel_size!r}: above twice the box's shortest edge {length.min():.3g} m, so "
+                         "the grid would hold no voxel along it. Hint: voxel_size is in metres, like the box "
+                         "(e.g. d50 / 12)")
+    counts = np.rint(length / voxel_size).astype(np.int64)
     if np.prod(counts.astype(float)) > MAX_VOXELS:
         raise ValueError(f"voxel_size = {voxel_size!r}: gives {counts.tolist()} voxels, above the "
                          f"{MAX_VOXELS:.3g} limit. Hint: voxel_size is in metres, like the box")
@@ -284,8 +289,9 @@ def wall_distance(particles: Particles, lo, hi, voxel_size: float, solid: np.nda
     Raises
     ------
     ValueError
-        ``particles`` that is not a :class:`~multiscale.dem.Particles`; ``solid`` not binary or
-        not of the grid's shape; the errors of :func:`grid_shape`.
+        ``particles`` that is not a :class:`~multiscale.dem.Particles`; ``solid`` not binary, not
+        of the grid's shape, or solid / pore where the grains are not (beyond round-off at their
+        surfaces); the errors of :func:`grid_shape`.
     """
     _check_particles(particles)
     shape, h = grid_shape(lo, hi, voxel_size)
@@ -302,7 +308,14 @@ def wall_distance(particles: Particles, lo, hi, voxel_size: float, solid: np.nda
         x = np.ascontiguousarray(wrapped_positions(particles))
         shifts = _shifts(particles, x, lo, hi, float(particles.radius.max()) + reach)
         _kernels.signed_distance(x, particles.radius, shifts, lo, h, reach, out)
-    # voxelize decides from the squared distance: agree with it to the last bit at surface voxels
+    # voxelize decides from the squared distance, so the signs may differ by round-off at surface
+    # voxels only: agree with solid there to the last bit; anywhere else solid is another image
+    slack = 1e-9 * (float(np.abs(np.concatenate([lo, hi])).max()) + float(h.max()))
+    wrong = np.count_nonzero(np.where(solid, out > slack, out < -slack))
+    if wrong:
+        raise ValueError(f"solid: {wrong} of {solid.size} voxels disagree with the grains (solid where no grain is, "
+                         "or pore inside one), so it is not voxelize(particles, lo, hi, voxel_size) of this box. "
+                         "Hint: leave solid out, or pass the image voxelize made of these grains")
     return np.where(solid, np.minimum(out, 0.0), np.maximum(out, 0.0))
 
 
