@@ -368,6 +368,8 @@ def _cmd_tradeoff(args: argparse.Namespace) -> int:
     out = _out_path(args.out)
     knobs = _name_list("--knobs", args.knobs, "knob", list(tradeoff.KNOBS), "lbm_tol,fem_bc",
                        "sweep the default knobs (all but dem_grains)")
+    if out.is_dir() or not out.exists():  # the base run's DEM, refused before any stage (a file: tradeoff says)
+        _check_dem_ranks(sc, out / "base", None, args.force)
     try:
         tradeoff.tradeoff(sc, out, knobs, force=args.force)
     except ValueError as exc:

@@ -214,7 +214,7 @@ CASES = [
     Case("shear-too-fast-for-a-segment", lambda t: tiny(t, ("inertial_number = 1e-3", "inertial_number = 0.5")),
          ("loading.inertial_number = 0.5", "would take 21 time steps", "Allowed: at most 0.0207", "Hint")),
     Case("dem-ranks-above-the-job", lambda t: tiny(t, ("dem_ranks = 1", "dem_ranks = 2")),
-         ("run.dem_ranks = 2: this job has 1 rank(s)", "another packing", "Hint: start it as mpirun -n 2")),
+         ("run.dem_ranks = 2: this job has 1 rank(s)", "another packing", "Hint: start the same command as mpirun -n 2")),
     Case("empty-run-stages", lambda t: tiny(t, ("dem_ranks = 1", "dem_ranks = 1\nstages = []")),
          ("run.stages = []", "at least one stage")),
     Case("stages-empty-string", lambda t: tiny(t) + ["--stages", ""],

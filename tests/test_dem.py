@@ -694,8 +694,9 @@ def test_rank_lines_name_run_dem_ranks(caplog):
     # fewer ranks than the scene's would be another packing under the same input hash: refused on
     # every rank (a serial run of a dem_ranks = 2 scene once ran LIGGGHTS on 1 rank and filed it as 2)
     for rank in (0, 1):
-        with pytest.raises(InputDataError, match=r"run.dem_ranks = 3: this job has 2 rank\(s\).*Hint: start it as "
-                                                 r"mpirun -n 3 python3 -m multiscale run \.\.\., or set run.dem_ranks = 2"):
+        with pytest.raises(InputDataError, match=r"run.dem_ranks = 3: this job has 2 rank\(s\).*Hint: start the same "
+                                                 r"command as mpirun -n 3 python3 -m multiscale \.\.\., or set "
+                                                 r"run.dem_ranks = 2"):
             _mpi.effective_ranks(SimpleNamespace(size=2, rank=rank), 3)
     caplog.clear()
     assert _mpi.effective_ranks(SimpleNamespace(size=2, rank=1), 1) == 1 and not caplog.text  # rank 0 alone

@@ -103,3 +103,10 @@ def test_dem_timestep_knob_sets_the_step_of_both_decks():
     variant = tradeoff._dem_variant(s, "dem_timestep_fraction", 0.05)
     assert variant.loading.timestep_fraction == variant.loading.packing_timestep_fraction == 0.05
     assert s.loading.packing_timestep_fraction == 0.3 and s.loading.timestep_fraction == 0.2  # scene untouched
+
+
+def test_tradeoff_of_a_scene_needing_more_ranks_is_refused_before_it_runs(tmp_path):
+    """demo.toml gives LIGGGHTS 2 ranks: a serial sweep would make another packing (once: run on 1)."""
+    result = cli("tradeoff", "demo", "--out", str(tmp_path / "t"), "--knobs", "lbm_tol")
+    assert result.returncode == 2 and "run.dem_ranks = 2: this job has 1 rank(s)" in result.stderr
+    assert not (tmp_path / "t").exists()

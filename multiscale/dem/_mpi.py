@@ -52,8 +52,8 @@ def check_ranks(size: int, wanted: int) -> int:
         raise InputDataError(
             f"run.dem_ranks = {wanted}: this job has {size} rank(s), and LIGGGHTS on fewer ranks would make "
             f"another packing than the scene's (the DEM is not bit-reproducible across rank counts). Hint: start "
-            f"it as mpirun -n {wanted} python3 -m multiscale run ..., or set run.dem_ranks = {size} in a copy "
-            "of the scene")
+            f"the same command as mpirun -n {wanted} python3 -m multiscale ..., or set run.dem_ranks = {size} "
+            "in a copy of the scene")
     return wanted
 
 
