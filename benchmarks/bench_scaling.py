@@ -179,7 +179,7 @@ def main() -> None:
     fem = [fem_case(n, "direct") for n in fem_sizes if n <= 12] + [fem_case(n, "iterative") for n in fem_sizes]
 
     # LIGGGHTS as a child process (a nested mpirun for 2 ranks): in this one-rank process the
-    # in-process engine would cap run_dem at one LIGGGHTS rank
+    # in-process engine would refuse 2 LIGGGHTS ranks
     os.environ[ENGINE_VARIABLE] = "subprocess"
     dem = [dem_case(grains, 1) for grains in grain_counts]
     dem_two = [dem_case(grain_counts[-1], 2)]

@@ -96,11 +96,15 @@ def _cmd_run(args: argparse.Namespace) -> int:
     out = _out_path(args.out, f", or leave --out out to use runs/{sc.name}") or Path("runs") / sc.name
     stages = _stage_list(args.stages)
     _check_report_inputs(sc, out, stages, args.force)
-    _check_dem_ranks(sc, out, stages, args.force)
     if args.dry_run:
         if _rank() == 0:
             print(_plan_text(sc, out, stages, args.force))
+            try:  # a plan to read before starting the job of that size
+                _check_dem_ranks(sc, out, stages, args.force)
+            except ValueError as exc:  # InputDataError
+                print(f"note: the run itself would stop: {exc}")
         return EXIT_OK
+    _check_dem_ranks(sc, out, stages, args.force)
     report = pipeline.run(sc, out, stages=stages, force=args.force)
     ran = [n for n, r in report.items() if r["action"] == "run"]
     log.info("run directory: %s (%s)", out.resolve(),
@@ -127,13 +131,16 @@ def _stages_behind(sc, out: Path) -> list[str]:
         return []
 
 
-def _check_dem_ranks(sc, out: Path, stages, force: bool) -> None:
-    """A DEM this run would start on fewer ranks than ``run.dem_ranks`` is refused before any stage."""
+def _check_dem_ranks(sc, out: Path, stages, force: bool, more: bool = False) -> None:
+    """LIGGGHTS that this run would start (a ``dem`` stage to run, or ``more`` DEMs of its own) on
+    fewer ranks than ``run.dem_ranks`` is refused before any stage (a dump scene runs no LIGGGHTS)."""
     from multiscale import pipeline
     from multiscale.dem import liggghts
     from multiscale.mpi import world
 
-    if any(s.name == "dem" and s.action == "run" for s in pipeline.plan(sc, out, stages, force)):
+    if sc.source.kind != "dem" or sc.run.dem_ranks <= world().size:
+        return
+    if more or any(s.name == "dem" and s.action == "run" for s in pipeline.plan(sc, out, stages, force)):
         liggghts.check_dem_ranks(world().size, sc.run.dem_ranks)
 
 
@@ -368,8 +375,9 @@ def _cmd_tradeoff(args: argparse.Namespace) -> int:
     out = _out_path(args.out)
     knobs = _name_list("--knobs", args.knobs, "knob", list(tradeoff.KNOBS), "lbm_tol,fem_bc",
                        "sweep the default knobs (all but dem_grains)")
-    if out.is_dir() or not out.exists():  # the base run's DEM, refused before any stage (a file: tradeoff says)
-        _check_dem_ranks(sc, out / "base", None, args.force)
+    if out.is_dir() or not out.exists():  # DEMs it would run, refused before any (a file: tradeoff says)
+        dem_knobs = knobs is None or any(k.startswith("dem_") for k in knobs)  # the default sweeps them
+        _check_dem_ranks(sc, out / "base", list(tradeoff.BASE_STAGES), args.force, more=dem_knobs)
     try:
         tradeoff.tradeoff(sc, out, knobs, force=args.force)
     except ValueError as exc:
@@ -445,8 +453,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return _main(args)
     finally:
-        if main_thread:
-            signal.signal(signal.SIGTERM, previous)
+        if main_thread:  # None: a handler set outside Python, which cannot be put back; the default then
+            signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)
         logger.handlers[:], logger.propagate = saved[0], saved[2]
         logger.setLevel(saved[1])
 

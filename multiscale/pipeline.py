@@ -467,14 +467,14 @@ def _tidy(out: Path) -> None:
     """Rank 0, when every stage is reused: remove a killed run's leftovers (its ``.tmp-*`` folders and
     stale lock), as the next run that runs a stage would. Nothing is touched where another live run
     holds the folder or it cannot be written."""
-    leftovers = list(out.glob(f"{TMP_PREFIX}*"))
-    if not leftovers and not (out / LOCK).exists():
+    if not any(out.glob(f"{TMP_PREFIX}*")) and not (out / LOCK).exists():
         return
-    try:
+    try:  # a run starting in the same instant finds the lock taken and says so (RunDirLocked)
         lock = _acquire(out)
     except (OSError, PipelineError):  # read-only, or a live run's: its folders are in use
         return
     try:
+        leftovers = list(out.glob(f"{TMP_PREFIX}*"))  # listed under the lock
         for leftover in leftovers:
             shutil.rmtree(leftover, ignore_errors=True)
         if leftovers:
@@ -583,7 +583,7 @@ def run(scene: Scene, out_dir: str | Path, *, stages: Sequence[str] | None = Non
     by_name = {s.name: s for s in registry}
     steps = collective(comm, lambda: plan(scene, out, stages, force, registry))
     report = {s.name: {"action": "skip", "seconds": 0.0} for s in steps}
-    if all(s.action == "skip" for s in steps):  # nothing to do: nothing is written (a read-only folder is fine)
+    if all(s.action == "skip" for s in steps):  # nothing to run: no stage is written (a read-only folder is fine)
         log.info("every stage is finished and unchanged in %s", out)
         if comm.rank == 0:
             _tidy(out)

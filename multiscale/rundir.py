@@ -179,7 +179,7 @@ def _read_npz(path: Path, names: Sequence[str] | None = None) -> dict:
     try:
         with np.load(path) as f:
             return {k: f[k] for k in (f.files if names is None else names)}
-    except FileNotFoundError:
+    except (FileNotFoundError, PermissionError):  # not damage: the folder's own errors say so
         raise
     except (zipfile.BadZipFile, zlib.error, EOFError, ValueError, OSError) as exc:
         raise _damaged(path, exc) from None

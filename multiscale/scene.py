@@ -821,6 +821,7 @@ def from_dict(data: dict[str, Any], name: str = "scene", path: str | None = None
         name=name,
         path=path,
     )
+    _check_lbm_tol(scene.analysis)
     if kind != "image":
         _check_cell_voxels(scene)
     if kind == "dem":
@@ -861,6 +862,19 @@ def _outside_sections(name: str, value: Any) -> str:
     return (f"{name} = {value!r}: a key outside any section (TOML puts keys written before the first [section] "
             f"header at the top level, where only the sections {', '.join(f'[{s}]' for s in SCHEMA)} are allowed). "
             f"Hint: move the line below its section header; {where}")
+
+
+#: The smallest ``analysis.lbm_tol`` taken with ``lbm_precision = "float32"``: float32 rounding moves k
+#: by about this much (tiny: float32 within 1.1e-7 of float64), so a tighter stop is not met
+#: (:data:`multiscale.lbm.FLOAT32_TOL`, which the solver warns of)
+FLOAT32_TOL = 1e-7
+
+
+def _check_lbm_tol(analysis: Analysis) -> None:
+    if analysis.lbm_precision == "float32" and analysis.lbm_tol < FLOAT32_TOL:
+        raise SceneError(f"analysis.lbm_tol = {analysis.lbm_tol!r} with lbm_precision = 'float32': float32 "
+                         f"rounding moves k by about {FLOAT32_TOL:g}, so the stop would not meet it; allowed: "
+                         f">= {FLOAT32_TOL:g} in float32. Hint: lbm_precision = \"float64\" for a tighter tol")
 
 
 def _loading(loading: dict[str, Any]) -> Loading:

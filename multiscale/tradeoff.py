@@ -238,6 +238,8 @@ def _measure(scene: Scene, out: Path, probe: _Probe, knob: str, value, comm, for
     return _lbm_knob(scene, probe, knob, value)
 
 
+#: What the base run (``out/base``) is asked for: the stages up to the FEM (and those they need)
+BASE_STAGES = ("upscale",)
 #: What a trade-off folder holds: tradeoff writes nothing else into its ``out``
 CONTENTS = ("base", "runs", "figures", "tradeoff.json", "tradeoff.md")
 
@@ -341,7 +343,7 @@ def tradeoff(scene: Scene, out, knobs: Sequence[str] | None = None, comm=None, f
     knobs = _check_knobs(scene, knobs)
     out = Path(out)
     collective(comm, lambda: _check_out(out, force))
-    pipeline.run(scene, out / "base", stages=["upscale"], force=force, comm=comm)
+    pipeline.run(scene, out / "base", stages=list(BASE_STAGES), force=force, comm=comm)
     probe = _probe(out / "base")
     rows = []
     for knob in knobs:

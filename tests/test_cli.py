@@ -370,3 +370,19 @@ def test_sigterm_ends_a_run_with_one_line_and_exit_143(tmp_path):
     assert proc.returncode == 143, err
     assert err.strip().splitlines()[-1] == "terminated (SIGTERM); rerun the same command to resume"
     assert not (out / ".lock").exists() and not (out / "report").exists()
+    again = cli("run", str(scene_file), "--out", str(out), cwd=tmp_path)  # resumes where it stopped
+    assert again.returncode == 0 and (out / "report" / "report.html").is_file(), again.stderr
+
+
+def test_the_rank_refusal_spares_dump_scenes_and_dry_runs(tmp_path):
+    """A dump scene runs no LIGGGHTS, so its dem_ranks needs no job of that size; a dry run prints
+    its plan and says that the run itself would stop."""
+    scene_file = tmp_path / "dump.toml"
+    scene_file.write_text((ROOT / "scenes" / "from_dump.toml").read_text() + "\n[run]\ndem_ranks = 2\n")
+    (tmp_path / "data").symlink_to(ROOT / "scenes" / "data")
+    dump = cli("run", str(scene_file), "--stages", "dem", "--out", str(tmp_path / "run"))
+    assert dump.returncode == 0, dump.stderr
+    dry = cli("run", "demo", "--dry-run", "--out", str(tmp_path / "demo"))
+    assert dry.returncode == 0 and dry.stdout.splitlines()[0].startswith("plan for scene 'demo'"), dry.stderr
+    assert "note: the run itself would stop: run.dem_ranks = 2: this job has 1 rank(s)" in dry.stdout
+    assert not (tmp_path / "demo").exists()

@@ -795,10 +795,22 @@ def test_a_wall_level_near_the_float_limit_gives_the_walls_of_a_unit_one():
     unit = lbm.permeability(slit, 1.0, directions=(0,), wall_level=np.where(slit, -1.0, 1.0))
     huge = lbm.permeability(slit, 1.0, directions=(0,), wall_level=np.where(slit, -1e308, 1e308))
     assert huge.k[0, 0] == unit.k[0, 0]
+    mixed = np.where(slit, -1e308, 1e308)
+    mixed[0, 0, 1] = 1e-300  # a pore value that the scaling would flush to 0
+    with pytest.raises(ValueError, match=r"wall_level: holds magnitudes up to 1e\+308 beside pore values too small"):
+        lbm.permeability(slit, 1.0, directions=(0,), wall_level=mixed)
 
 
-def test_a_float32_tol_below_its_rounding_is_warned_of():
+def test_a_float32_tol_below_its_rounding_is_warned_of_and_a_scene_refuses_it():
+    from multiscale import scene
     from multiscale.validation._lbm_cases import poiseuille_slit
+
+    assert scene.FLOAT32_TOL == lbm.FLOAT32_TOL
+    data = scene.load("tiny").content()
+    data["analysis"].update(lbm_precision="float32", lbm_tol=1e-8)
+    with pytest.raises(scene.SceneError, match=r"analysis.lbm_tol = 1e-08 with lbm_precision = 'float32'.*"
+                                               r"Hint: lbm_precision = \"float64\""):
+        scene.from_dict(data)
 
     with pytest.warns(UserWarning, match=r"tol = 1e-08 with precision 'float32': float32 rounding moves k"):
         lbm.permeability(poiseuille_slit(4), 1.0, directions=(0,), tol=1e-8, precision="float32", max_steps=100)

@@ -446,3 +446,15 @@ def test_box_mesh_is_in_metres_at_any_scale(cell_size):
     assert np.allclose(lengths, [3, 2, 1] * size, rtol=1e-15)
     assert np.allclose(x.min(axis=0), 0.0, atol=1e-15 * cell_size) and np.allclose(x.max(axis=0), lengths, rtol=1e-14)
     assert len(np.unique(np.round(x[:, 0] / size[0] * 2, 9))) == 3 * 2 + 1  # refine 2: 7 planes along x
+
+
+def test_the_stage_names_fem_refine_for_a_mesh_too_fine():
+    from multiscale import scene
+    from multiscale.upscale.stage import _upscale
+
+    data = scene.load("tiny").content()
+    data["analysis"]["fem_refine"] = 16
+    sc = scene.from_dict(data)
+    with pytest.raises(scene.InputDataError, match=r"analysis.fem_refine = 16: the field of \(8, 8, 8\) cells would "
+                                                   r"mesh into more than 1e\+07 tetrahedra\. Hint: a lower fem_refine"):
+        _upscale(field((8, 8, 8), np.eye(3) * 1e-12), 1e-3, sc, MPI.COMM_SELF)

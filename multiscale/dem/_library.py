@@ -320,7 +320,7 @@ class Liggghts:
             _active.clear()
             if main:
                 for s, handler in zip((signal.SIGINT, signal.SIGTERM), previous):
-                    signal.signal(s, handler)
+                    signal.signal(s, handler if handler is not None else signal.SIG_DFL)
 
     def __enter__(self) -> "Liggghts":
         return self

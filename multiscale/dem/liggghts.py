@@ -383,7 +383,7 @@ def check_dem_ranks(size: int, wanted: int, engine: str | None = None) -> None:
     InputDataError
         As :func:`multiscale.dem._mpi.check_ranks`.
     """
-    if (engine or default_engine()) != "subprocess":
+    if int(wanted) > size and (engine or default_engine()) != "subprocess":
         _mpi.check_ranks(size, wanted)
 
 
@@ -498,7 +498,7 @@ def run_deck(deck: str, variables: dict, work: Path, ranks: int = 1, done_marker
     """Run ``dem_inputs/<deck>`` with ``-var`` values in ``work``; return the wall time [s].
 
     Every rank of ``comm`` calls it. With the ``library`` engine LIGGGHTS runs in this process on
-    the first ``ranks`` ranks of ``comm`` (capped at its size) while the others sleep; with the
+    the first ``ranks`` ranks of ``comm`` (refused above its size) while the others sleep; with the
     ``subprocess`` engine rank 0 starts ``[mpirun -n ranks] liggghts``. Both write
     ``work/<deck>.log``, ``work/<deck>.screen`` and ``work/<deck>.sh``, the command to run it by hand
     (:func:`hand_script`); rank 0 logs the progress as it runs.
@@ -539,7 +539,7 @@ def run_deck(deck: str, variables: dict, work: Path, ranks: int = 1, done_marker
         raise DemError(f"engine = {engine!r}: allowed {', '.join(ENGINES)}")
     work = Path(work).resolve()  # LIGGGHTS resolves relative paths against the cwd
     if engine != "subprocess":
-        ranks = max(1, min(int(ranks), comm.size))
+        ranks = _mpi.check_ranks(comm.size, max(1, int(ranks)))  # fewer ranks would be another run
     _mpi.on_root(comm, lambda: _write_hand_script(deck, variables, work, ranks))
     if engine == "subprocess":
         return _mpi.on_root(comm, lambda: _run_subprocess(deck, variables, work, ranks, done_marker, executable))

@@ -174,7 +174,7 @@ def run_dem(scene: Scene, out: Path, ranks: int | None = None, comm=None) -> dic
     """Pack, shear and post-process one scene into ``out`` (the files: README, "Run directories").
 
     Collective: every rank of ``comm`` (default ``MPI.COMM_WORLD``) calls it; LIGGGHTS runs on the
-    first ``ranks`` of them (default ``run.dem_ranks``, capped at ``comm.size`` in this process),
+    first ``ranks`` of them (default ``run.dem_ranks``; in this process above ``comm.size`` refused),
     rank 0 alone post-processes the files while the others sleep.
 
     Parameters

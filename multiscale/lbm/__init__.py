@@ -44,6 +44,6 @@ imports this package, never the reverse.
 from multiscale.lbm._distribute import permeability_cells
 from multiscale.lbm._io import write_vtk
 from multiscale.lbm._plot import plot_streamlines
-from multiscale.lbm._solver import PermeabilityResult, permeability
+from multiscale.lbm._solver import FLOAT32_TOL, PermeabilityResult, permeability
 
-__all__ = ["PermeabilityResult", "permeability", "permeability_cells", "write_vtk", "plot_streamlines"]
+__all__ = ["PermeabilityResult", "permeability", "permeability_cells", "write_vtk", "plot_streamlines", "FLOAT32_TOL"]

@@ -20,7 +20,7 @@ from multiscale import DARCY
 from multiscale._checks import brief, is_binary, ndarray
 from multiscale.lbm import _kernels as K
 
-__all__ = ["PermeabilityResult", "permeability"]
+__all__ = ["PermeabilityResult", "permeability", "FLOAT32_TOL"]
 
 log = logging.getLogger(__name__)
 
@@ -195,7 +195,8 @@ def _check_relaxation(tau, magic) -> tuple[float, float]:
     return value, lam
 
 
-#: Smallest tol whose stop float32 populations honour (tiny: float32 within 1.1e-7 of float64)
+#: Smallest tol whose stop float32 populations honour (tiny: float32 within 1.1e-7 of float64); a
+#: scene refuses a tighter one (multiscale.scene.FLOAT32_TOL)
 FLOAT32_TOL = 1e-7
 
 
@@ -242,9 +243,14 @@ def _check_level(wall_level, solid: np.ndarray) -> np.ndarray:
                          "the voxels at level 0 in the solid")
     # K.boundary_links takes here / (here - there), which overflows for levels near 1e308 (walls put
     # on the fluid nodes): such a level is scaled by a power of two, which leaves every ratio exact
+    # unless it also holds values so small that they would leave the normal range
     top = float(np.abs(level).max()) if level.size else 0.0
     if top > 2.0**500:
         level = level * 2.0 ** -math.frexp(top)[1]
+        if np.count_nonzero(level[~solid] <= 0):
+            raise ValueError(f"wall_level: holds magnitudes up to {top:.3g} beside pore values too small to keep "
+                             "their sign at that scale (a range too wide for the wall ratios). Hint: pass the level "
+                             "in voxel edges (a signed distance of order 1)")
     return level
 
 
@@ -520,11 +526,11 @@ class _Convergence:
             return False
         change = float(np.linalg.norm(mean_u - previous)) / norm
         ratio = change / self.last_change if self.last_change else 1.0
-        # the geometric tail r / (1 - r) of the changes, at least 20 changes where they shrink slowly
-        # or grow (a transient, or round-off); it was capped at 20, which near tau = 1/2 (r -> 1 per
-        # window) let a case stop at 2.8 tol on the sphere array
-        estimate = change * (max(ratio / (1.0 - ratio), 19.0) if 0.95 <= ratio < 1.0 else
-                             ratio / (1.0 - ratio) if 0.0 < ratio < 0.95 else 20.0)
+        # the geometric tail r / (1 - r) of the changes; 20 changes where they grow (a transient, or
+        # round-off), and at least 20 where they shrink slowly: the tail was capped at 20 there, which
+        # near tau = 1/2 (r -> 1 per window) let a case stop at 2.8 tol on the sphere array
+        tail = ratio / (1.0 - ratio) if 0.0 < ratio < 1.0 else 20.0
+        estimate = change * (tail if ratio < 0.95 else max(tail, 20.0))
         estimate = max(estimate, change)
         self.residuals.append(estimate)
         self.last_change = change

@@ -125,9 +125,10 @@ def _streamline_files(out: Path, chosen: list, solids: list, flows: list, last: 
         write_vtk(out / f"velocity_{name}.vtk", solid, velocity, voxel, origin=last["cells"][c].get("lo", (0, 0, 0)),
                   title=f"{what} (the last snapshot), flow along x")
         k = flow.k[STREAMLINE_AXIS, STREAMLINE_AXIS] / DARCY
+        which = f"the {name} cell of median porosity" if name in ("band", "host") else "one of the first cells"
         plot_streamlines(figures / f"streamlines_{name}.png", solid, velocity, STREAMLINE_AXIS, vmax=top,
                          title=f"{what}: flow along x, porosity {flow.porosity:.3f}, k_xx {k:.3g} D "
-                               f"(the {name} cell of median porosity; the figures share one colour scale)")
+                               f"({which}; the figures share one colour scale)")
         rows.append({"region": name, "cell": c, "figure": f"figures/streamlines_{name}.png",
                      "vtk": f"velocity_{name}.vtk"})
     return rows

@@ -19,9 +19,8 @@ def _figure(**kwargs):
 
 
 def _cells_range(rows: list, values) -> np.ndarray | None:
-    """(2, S) distances below and above each snapshot's plotted value to the least and largest of its
-    cells' ``values(row)`` (error bars: the scatter the report's band-host checks weigh), or None
-    where a snapshot has none."""
+    """(2, S) least and largest of each snapshot's cells' ``values(row)`` (the scatter the report's
+    band-host checks weigh), or None where a snapshot has none."""
     spans = [values(r) for r in rows]
     if not all(spans):
         return None
@@ -29,11 +28,14 @@ def _cells_range(rows: list, values) -> np.ndarray | None:
 
 
 def _errorbars(ax, strain, centre, rows, values, style: str, colour: str, label: str) -> None:
-    """``centre`` against ``strain``, with bars over the range of the snapshot's cells where recorded."""
+    """``centre`` against ``strain``, with a bar over the range of each snapshot's cells where recorded
+    (drawn on its own: the FEM value of a few cells may lie outside their LBM range)."""
+    ax.plot(strain, centre, style, color=colour, label=label, markersize=4)
     span = _cells_range(rows, values)
-    err = None if span is None else np.clip([np.subtract(centre, span[0]), np.subtract(span[1], centre)], 0, None)
-    ax.errorbar(strain, centre, yerr=err, fmt=style, color=colour, label=label, capsize=2.5, elinewidth=0.8,
-                markersize=4)
+    if span is not None:
+        ax.vlines(strain, span[0], span[1], color=colour, lw=0.8)
+        for end in span:
+            ax.plot(strain, end, "_", color=colour, markersize=5)
 
 
 def _paper_marks(ax, results: dict, key: str, scale: float = 1.0) -> None:

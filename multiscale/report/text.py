@@ -167,7 +167,8 @@ def _euler_checks(results: dict) -> list:
     return out
 
 
-#: What each figure shows, by file name pattern (a line under the figure).
+#: What each figure shows, by file name pattern, the first that matches (a line under the figure; the
+#: figures as the stages draw them now: a run's older DEM or LBM stage keeps its older figures).
 CAPTIONS = {
     "stress_dilatancy.png": "the stress ratio τ/σn at the platens and the volumetric strain against shear strain; "
                             "dotted lines mark the snapshots.",
@@ -177,13 +178,16 @@ CAPTIONS = {
     "cheeger_*.png": "the Cheeger quotient |∂A|/|A| of each sampled box against its grains; lines join each box "
                      "size's mean, the band's labelled with the box side in d50 and hollow where the box is wider "
                      "than the band (the paper's Fig. 3).",
-    "streamlines_*.png": "the speed and the in-plane streamlines on three mid-slices of the region's cell of median "
-                         "porosity at the last snapshot, flow driven along x; band and host on one colour scale "
-                         "(the paper's Fig. 4).",
+    "streamlines_band.png": "the speed and the in-plane streamlines on three mid-slices of the band's cell of "
+                            "median porosity at the last snapshot, flow driven along x; band and host share one colour "
+                            "scale (the paper's Fig. 4).",
+    "streamlines_host.png": "the same for the host's cell of median porosity (band and host share one colour scale).",
+    "streamlines_*.png": "the speed and the in-plane streamlines on three mid-slices of one cell, flow driven along x, "
+                         "the cells shown on one colour scale.",
     "evolution.png": "porosity, Euler characteristic and FEM k of band and host against shear strain; bars span each "
                      "region's cells (LBM k for the cells), open diamonds are the paper's values (k as k / d50²).",
-    "k_vs_porosity.png": "every cell's k (trace/3, LBM) against its porosity, coloured by shear strain, with "
-                         "Kozeny–Carman.",
+    "k_vs_porosity.png": "every cell's k (trace/3, LBM) against its porosity (coloured by shear strain where there "
+                         "are snapshots), with Kozeny–Carman.",
 }
 
 #: The paper's grain diameter under the 1 mm = 1 d50 reading [m]: its darcy values become k / d50^2 with it.

@@ -29,7 +29,7 @@ from multiscale import DARCY
 from multiscale.atomic import write_json_atomic
 from multiscale.mpi import collective
 from multiscale.rundir import REGIONS, cell_regions, load_cells, load_lbm, region_indices
-from multiscale.scene import Scene
+from multiscale.scene import InputDataError, Scene
 from multiscale.stagedef import Stage, StageContext
 
 __all__ = ["upscale_stage", "FLOOR", "FLOOR_RAISE", "FLOOR_LIMITED_SHARE", "floor_limited", "layer_shape",
@@ -201,7 +201,7 @@ def _upscale(k_field, size, scene: Scene, comm, xdmf=None, origin=(0.0, 0.0, 0.0
     """FEM upscaling of a field: its JSON record, the floored tensors and, where cells were floored,
     the field with a raised floor (solved again, to tell which values the floor sets; else None).
     ``origin`` [m] places the field's mesh in the ``xdmf`` file (the specimen's corner)."""
-    from multiscale.upscale import check_tensors, effective_permeability
+    from multiscale.upscale import MAX_ELEMENTS, check_tensors, effective_permeability
 
     values = np.linalg.eigvalsh(check_tensors(k_field, positive=False).reshape(-1, 3, 3))
     if values.max() <= 0:  # no cell percolates: k = 0 exactly, nothing to solve (a floor needs a largest k)
@@ -211,6 +211,10 @@ def _upscale(k_field, size, scene: Scene, comm, xdmf=None, origin=(0.0, 0.0, 0.0
                 "cell_size": np.asarray(size).tolist(), "floored_cells": len(values), "floor_limited": [False] * 3,
                 "solver": None, "dofs": 0, "seconds": 0.0}, np.zeros(np.shape(k_field)), None
     floored = check_tensors(k_field, FLOOR)
+    if 6 * int(np.prod(floored.shape[:3])) * scene.analysis.fem_refine ** 3 > MAX_ELEMENTS:  # the key, not refine
+        raise InputDataError(f"analysis.fem_refine = {scene.analysis.fem_refine}: the field of {floored.shape[:3]} "
+                             f"cells would mesh into more than {MAX_ELEMENTS:.0e} tetrahedra. Hint: a lower fem_refine "
+                             "(2 is within 0.2 % of 4 on the scenes' fields)")
     n_floored = int(np.count_nonzero(values.min(axis=1) < FLOOR * values.max()))
     solver = choose_solver(int(np.prod(floored.shape[:3])), scene.analysis.fem_refine)
     solve = lambda k, out=None: effective_permeability(  # noqa: E731
