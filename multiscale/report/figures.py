@@ -184,7 +184,7 @@ def k_porosity_figure(results: dict, path) -> None:
         bar.set_label("shear strain [%]")
     ax.set_xlabel("cell porosity [-]")
     ax.set_ylabel("k = trace/3 [D]")
-    ax.set_title("Cell permeability against porosity, every snapshot", fontsize=9)
+    ax.set_title("Cell permeability against porosity" + (", every snapshot" if by_strain else ""), fontsize=9)
     ax.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
     fig.savefig(path)
