@@ -124,7 +124,7 @@ def _streamline_files(out: Path, chosen: list, solids: list, flows: list, last: 
         what = f"{name + ' ' if region else ''}cell {c}, {last['label']}{'' if last['strain'] is None else ' %'}"
         # at the cell's corner in the specimen, so that it lies among the DEM's grains in ParaView
         write_vtk(out / f"velocity_{name}.vtk", solid, velocity, voxel, origin=last["cells"][c].get("lo", (0, 0, 0)),
-                  title=f"{what} (the last snapshot), flow along x")
+                  title=f"{what}{'' if last['strain'] is None else ' (the last snapshot)'}, flow along x")
         k = flow.k[STREAMLINE_AXIS, STREAMLINE_AXIS] / DARCY
         which = f"the {name} cell of median porosity" if region else "one of the first cells"
         plot_streamlines(figures / f"streamlines_{name}.png", solid, velocity, STREAMLINE_AXIS, vmax=top,
