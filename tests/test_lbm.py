@@ -761,16 +761,19 @@ def test_streamline_figures_show_each_regions_cell_of_median_porosity():
     assert _shown_cells(cells[:3], ["image"] * 3) == [("cell0", 0), ("cell1", 1)]
 
 
-def test_the_stop_meets_tol_near_tau_one_half():
+@pytest.mark.parametrize("tau", [0.51, 20.0])
+def test_the_stop_meets_tol_at_both_ends_of_tau(tau):
     """Near tau = 1/2 the changes shrink by r -> 1 per window; the geometric tail was capped at 20
-    changes, and the sphere array stopped at 2.8 tol (found by an extreme-parameter sweep)."""
+    changes, and the sphere array stopped at 2.8 tol. At tau = 20 the change dropped for one window
+    while the flow was 1.6 tol off; where the kinetic modes outlive a window two estimates in a row
+    must now be below tol (both found by an extreme-parameter sweep)."""
     from multiscale.validation._lbm_cases import sphere_array
 
     image, _ = sphere_array(8, 0.216)
-    exact = lbm.permeability(image, 1.0, directions=(0,), tau=0.51, tol=1e-12, max_steps=2_000_000)
+    exact = lbm.permeability(image, 1.0, directions=(0,), tau=tau, tol=1e-13, max_steps=2_000_000)
     assert exact.converged[0]
     for tol in (1e-4, 1e-6):
-        result = lbm.permeability(image, 1.0, directions=(0,), tau=0.51, tol=tol)
+        result = lbm.permeability(image, 1.0, directions=(0,), tau=tau, tol=tol)
         assert result.converged[0] and abs(result.k[0, 0] / exact.k[0, 0] - 1) < tol
 
 

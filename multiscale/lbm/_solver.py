@@ -512,11 +512,22 @@ class _Flow:
         return scale
 
 
-class _Convergence:
-    """Relative error of the mean velocity, extrapolated geometrically from two successive changes."""
+#: Share of the symmetric kinetic modes that may outlive one check window, |1 - 1/tau|^window, for a
+#: single estimate below tol to end a case; above it two in a row are needed
+KINETIC_SHARE = 0.01
 
-    def __init__(self, tol: float):
+
+class _Convergence:
+    """Relative error of the mean velocity, extrapolated geometrically from two successive changes.
+
+    With ``twice``, two estimates in a row must be below ``tol``: where the symmetric kinetic modes
+    outlive a window (tau near 1/2 or far above 1) the change can drop for one window while the
+    flow is still far off (Zick & Homsy's array at tau = 20 stopped at 1.6 tol; 0.30 tol twice).
+    """
+
+    def __init__(self, tol: float, twice: bool = False):
         self.tol, self.previous, self.last_change, self.residuals = tol, None, None, []
+        self.twice = twice
 
     def update(self, mean_u: np.ndarray) -> bool:
         """Record ``mean_u``; True when the estimated remaining error is below ``tol``."""
@@ -534,7 +545,8 @@ class _Convergence:
         estimate = max(estimate, change)
         self.residuals.append(estimate)
         self.last_change = change
-        return estimate < self.tol
+        twice = not self.twice or (len(self.residuals) > 1 and self.residuals[-2] < self.tol)
+        return estimate < self.tol and twice
 
 
 def _solve(lattice: _Lattice, axis: int, cell_voxels: int, tau: float, magic: float, tol: float,
@@ -547,7 +559,7 @@ def _drive(flow: _Flow, cell_voxels: int, tol: float, max_steps: int, window: in
     """Advance ``flow`` from its present state until the check meets ``tol`` or ``max_steps`` is reached;
     the velocity field is kept if ``flow`` keeps it."""
     lattice = flow.lattice
-    check = _Convergence(tol)
+    check = _Convergence(tol, twice=abs(1.0 - flow.omega_plus) ** window > KINETIC_SHARE)
     steps, seconds, u_max, converged = 0, 0.0, 0.0, False
     while steps < max_steps and not converged:
         todo = min(window, max_steps - steps)
