@@ -124,6 +124,11 @@ def test_grey_level_refuses_nan_and_a_misspelt_side():
         segment(grey, np.nan)
     with pytest.raises(ValueError, match="solid = 'abov': must be 'above' or 'below'"):
         grey_level(grey, 10, "abov")
+    # a threshold outside the grey range: segment refused it, grey_level gave all-pore levels
+    for call in (segment, grey_level):
+        with pytest.raises(ValueError, match=r"source.threshold = 300(\.0)?: makes every voxel pore \(grey values span "
+                                             r"0.0 .. 26.0\)"):
+            call(grey, 300)
 
 
 def _zyx(image):

@@ -348,12 +348,17 @@ def segment(image: np.ndarray, threshold: float, solid: str = "above") -> np.nda
     image = np.asarray(image)
     check_grey(image, "image")
     mask = image > threshold if solid == "above" else image < threshold
+    _check_both_sides(mask, image, threshold)
+    return mask
+
+
+def _check_both_sides(mask: np.ndarray, image: np.ndarray, threshold) -> None:
+    """Refuse a threshold that puts every voxel on one side (outside the image's grey range)."""
     fraction = float(mask.mean())
     if fraction in (0.0, 1.0):
         raise ValueError(f"source.threshold = {threshold!r}: makes every voxel {'solid' if fraction else 'pore'} "
                          f"(grey values span {float(image.min())!r} .. {float(image.max())!r}). Hint: pick a "
                          "threshold between the pore and grain grey levels")
-    return mask
 
 
 def grey_level(image: np.ndarray, threshold: float, solid: str = "above") -> np.ndarray:
@@ -384,8 +389,9 @@ def grey_level(image: np.ndarray, threshold: float, solid: str = "above") -> np.
     Raises
     ------
     ValueError
-        When ``solid`` is neither "above" nor "below", ``threshold`` is not a finite number, or
-        the image is empty or not of finite real numbers (:func:`check_grey`).
+        When ``solid`` is neither "above" nor "below", ``threshold`` is not a finite number or
+        puts every voxel on one side (as :func:`segment`), or the image is empty or not of
+        finite real numbers (:func:`check_grey`).
 
     Examples
     --------
@@ -404,6 +410,8 @@ def grey_level(image: np.ndarray, threshold: float, solid: str = "above") -> np.
     step = float(np.percentile(grey, 95) - np.percentile(grey, 5)) or 1.0
     # segment: solid where grey > threshold ("above"), so the pore has threshold - grey >= 0
     level = ((threshold - grey) if solid == "above" else (grey - threshold)) / step
+    # as segment (its very mask): all pore or all solid has no wall
+    _check_both_sides(image > threshold if solid == "above" else image < threshold, image, threshold)
     # a grey value at the threshold is pore, whose level must be > 0 (lbm.permeability refuses 0 there):
     # the wall passes through that voxel's centre, TIE_LEVEL of a grey step beside it
     level[level == 0] = TIE_LEVEL
