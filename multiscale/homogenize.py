@@ -65,7 +65,8 @@ def love_weber(contacts: Contacts, volume: float, mask=None) -> np.ndarray:
     ------
     ValueError
         When ``volume`` is not a real number within :data:`VOLUME_RANGE` [m^3], ``mask`` is not a
-        boolean array of one flag per contact, or the stress overflows (never returned as inf).
+        boolean array of one flag per contact, a contact taken carries a force across a zero
+        branch vector, or the stress overflows (never returned as inf).
 
     References
     ----------
@@ -93,6 +94,13 @@ def love_weber(contacts: Contacts, volume: float, mask=None) -> np.ndarray:
     if mask is not None:
         mask = _mask("mask", mask, contacts.m, "contact")
         force, branch = force[mask], branch[mask]
+    # a force between coincident centres would add nothing, unsaid: two grains cannot share a centre
+    lost = np.flatnonzero(~branch.any(axis=1) & force.any(axis=1))
+    if lost.size:
+        raise ValueError(f"contacts: {lost.size} contact(s) carry a force across a zero branch vector (the first, "
+                         f"{lost[0]} of those taken, {force[lost[0]].tolist()} N); allowed: a branch from centre i to "
+                         "centre j of nonzero length. Hint: the branch is the vector between the two centres (the "
+                         "periodic image's, across a periodic face)")
     with np.errstate(over="ignore", invalid="ignore"):
         sigma = np.einsum("ci,cj->ij", force, branch) / volume
     if not np.all(np.isfinite(sigma)):

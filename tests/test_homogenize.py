@@ -234,3 +234,13 @@ def test_a_specimen_without_height_is_named_before_the_platen_layer():
                         branch=np.array([[0.3, 0, 0]]), periodic=np.array([False]))
     with pytest.raises(ValueError, match=r"height = None: the grain centres all lie at 0.5 m along axis 2"):
         specimen_stress(grains, touching, platen_layer=0.0)
+
+
+def test_a_force_across_a_zero_branch_is_refused():
+    """Coincident centres carrying a force added nothing to the stress, silently."""
+    zero = Contacts(i=np.array([0, 0]), j=np.array([1, 2]), force=np.array([[0.0, 0, 0], [0, 0, -2.0]]),
+                    branch=np.array([[0.3, 0, 0], [0.0, 0, 0]]), periodic=np.array([False, False]))
+    with pytest.raises(ValueError, match=r"contacts: 1 contact\(s\) carry a force across a zero branch vector "
+                                         r"\(the first, 1 of those taken, \[0.0, 0.0, -2.0\] N\)"):
+        love_weber(zero, 1.0)
+    assert not love_weber(zero, 1.0, mask=np.array([True, False])).any()  # the zero-force contact is fine
