@@ -599,18 +599,21 @@ def _unmirror(field: np.ndarray, shape: tuple, axis: int) -> np.ndarray:
     return field[tuple(inner)]
 
 
-def _sealed_lattice(cell: np.ndarray, level: np.ndarray | None, axis: int) -> _Lattice | None:
-    """The lattice of a sealed load case: the pore clusters of the mirrored, walled ``cell`` that run
-    through it along ``axis``; None where none does (k = 0 exactly: no steps, as for a periodic cell
-    without a path; the flow there once ran to max_steps)."""
-    lattice = _Lattice.build(~cell, level)
-    labels, wraps = K.wrap_labels(lattice.src, K.E, lattice.coords, np.array(cell.shape, dtype=np.int64))
-    keep = wraps[labels][:, axis] if len(labels) else np.zeros(0, bool)
+def _node_wraps(lattice: _Lattice, shape: tuple) -> np.ndarray:
+    """(nodes, 3): whether each node's pore cluster runs through the periodic box ``shape`` along
+    each axis (its percolation, K.wrap_labels)."""
+    labels, wraps = K.wrap_labels(lattice.src, K.E, lattice.coords, np.array(shape, dtype=np.int64))
+    return wraps[labels] if len(labels) else np.zeros((0, 3), bool)
+
+
+def _kept(lattice: _Lattice, shape: tuple, level: np.ndarray | None, keep: np.ndarray) -> _Lattice | None:
+    """``lattice`` of the box ``shape`` with its nodes ``keep`` alone: None without any (no path:
+    k = 0 exactly, no steps), ``lattice`` itself with all."""
     if not keep.any():
         return None
     if keep.all():
         return lattice
-    fluid = np.zeros(cell.shape, bool)
+    fluid = np.zeros(shape, bool)
     fluid[tuple(lattice.coords[keep].T)] = True
     return _Lattice.build(fluid, level)
 
@@ -621,10 +624,8 @@ class _Cell:
     def __init__(self, solid: np.ndarray, level: np.ndarray | None, setup: str):
         self.solid, self.level, self.setup = solid, level, setup
         self.lattice = _Lattice.build(~solid, level)
-        labels, wraps = K.wrap_labels(self.lattice.src, K.E, self.lattice.coords,
-                                      np.array(solid.shape, dtype=np.int64))
-        self.percolating = tuple(bool(wraps[:, d].any()) for d in range(3))
-        self.node_wraps = wraps[labels] if len(labels) else np.zeros((0, 3), bool)
+        self.node_wraps = _node_wraps(self.lattice, solid.shape)
+        self.percolating = tuple(bool(self.node_wraps[:, d].any()) for d in range(3))
         isolated = ~self.node_wraps.any(axis=1)
         self.isolated_porosity = float(isolated.sum()) / solid.size
         if isolated.any():
@@ -639,16 +640,16 @@ class _Cell:
             cell = _sealed_cell(self.solid, axis)
             # the added side walls have no level: they bounce back halfway
             level = None if self.level is None else _sealed_cell(self.level, axis, np.nan)
-            # superficial average over the mirrored sample, not the added walls
-            return _sealed_lattice(cell, level, axis), 2 * self.solid.size
+            # the clusters running through the mirrored cell along axis (none: k = 0 at once; the flow
+            # once ran to max_steps there); superficial average over the mirrored sample, not the walls
+            sealed = _Lattice.build(~cell, level)
+            return _kept(sealed, cell.shape, level, _node_wraps(sealed, cell.shape)[:, axis]), 2 * self.solid.size
         keep = self.node_wraps[:, axis]
         if not keep.any():
             return None, self.solid.size
         key = np.packbits(keep).tobytes()
         if key not in self._lattices:
-            fluid = np.zeros(self.solid.shape, bool)
-            fluid[tuple(self.lattice.coords[keep].T)] = True
-            self._lattices[key] = self.lattice if keep.all() else _Lattice.build(fluid, self.level)
+            self._lattices[key] = _kept(self.lattice, self.solid.shape, self.level, keep)
         return self._lattices[key], self.solid.size
 
     def velocity_field(self, case: _Case, axis: int, scale: float) -> np.ndarray:

@@ -27,7 +27,7 @@ def _cells_range(rows: list, values) -> np.ndarray | None:
     return np.array([[min(v) for v in spans], [max(v) for v in spans]])
 
 
-def _errorbars(ax, strain, centre, rows, values, style: str, colour: str, label: str) -> None:
+def _ranged(ax, strain, centre, rows, values, style: str, colour: str, label: str) -> None:
     """``centre`` against ``strain``, with a bar over the range of each snapshot's cells where recorded
     (drawn on its own: the FEM value of a few cells may lie outside their LBM range)."""
     ax.plot(strain, centre, style, color=colour, label=label, markersize=4)
@@ -81,18 +81,18 @@ def evolution_figure(results: dict, path) -> None:
         c, rows = COLOURS[region], [s[region] for s in snaps]
         n = rows[-1].get("cells")
         cells = f" ({n} cells)" if n else ""
-        _errorbars(axes[0], strain, [r["porosity"] for r in rows], rows, lambda r: r.get("porosity_cells"), "o-", c,
+        _ranged(axes[0], strain, [r["porosity"] for r in rows], rows, lambda r: r.get("porosity_cells"), "o-", c,
                    region + cells)
         if rows[0]["euler_mean"] is not None:
-            _errorbars(axes[1], strain, [r["euler_mean"] for r in rows], rows, lambda r: r.get("euler_cells"), "o-",
+            _ranged(axes[1], strain, [r["euler_mean"] for r in rows], rows, lambda r: r.get("euler_cells"), "o-",
                        c, f"{region}, voxels{res}")
         if rows[0].get("euler_exact_mean") is not None:
-            _errorbars(axes[1], strain, [r["euler_exact_mean"] for r in rows], rows,
+            _ranged(axes[1], strain, [r["euler_exact_mean"] for r in rows], rows,
                        lambda r: r.get("euler_exact_cells"), "s--", c, f"{region}, exact (no voxels)")
         if rows[0]["k_normal_darcy"] is not None:
             for key, axis, style, word in (("k_normal_darcy", 2, "o-", "normal (z)"),
                                            ("k_parallel_darcy", 0, "s--", "parallel (x)")):
-                _errorbars(axes[2], strain, [r[key] for r in rows], rows, lambda r, a=axis: _cell_k(r, a), style, c,
+                _ranged(axes[2], strain, [r[key] for r in rows], rows, lambda r, a=axis: _cell_k(r, a), style, c,
                            f"{region}, {word}")
     _paper_marks(axes[0], results, "porosity")
     if d50 and snaps[-1]["band"]["k_normal_darcy"] is not None:
@@ -134,6 +134,8 @@ def k_porosity_figure(results: dict, path) -> None:
     .. [1] Carman, P. C. (1937). Fluid flow through granular beds. Trans. Inst. Chem. Eng. 15,
        150-166.
     """
+    from matplotlib import colormaps
+    from matplotlib.colors import Normalize
     from matplotlib.ticker import FuncFormatter, LogLocator
 
     from multiscale.upscale import kozeny_carman
@@ -144,7 +146,8 @@ def k_porosity_figure(results: dict, path) -> None:
     snaps = results["snapshots"]
     strains = [s["strain"] for s in snaps]
     by_strain = None not in strains and len(strains) > 1  # colour by strain; an image's one snapshot by region
-    norm = (min(strains), max(strains)) if by_strain else None
+    scale = Normalize(100 * min(strains), 100 * max(strains)) if by_strain else None
+    cmap = colormaps["viridis"]
     for region, marker, filled in (("band", "o", True), ("host", "s", False), ("image", "^", True)):
         xs, ys, cs, zero = [], [], [], 0
         for snap in snaps:
@@ -161,10 +164,12 @@ def k_porosity_figure(results: dict, path) -> None:
         if not xs and not zero:
             continue
         label = f"{region} cells (LBM)" + (f", {zero} with k = 0 not shown" if zero else "")
-        colour = dict(c=cs, cmap="viridis", vmin=100 * norm[0], vmax=100 * norm[1]) if by_strain else \
-            dict(color=COLOURS[region])
-        if by_strain and not filled:  # hollow marks, their edge coloured by strain
-            colour = dict(facecolors="none", edgecolors=[_strain_colour(c, norm) for c in cs])
+        if not by_strain:
+            colour = dict(color=COLOURS[region])
+        elif filled:
+            colour = dict(c=cs, cmap=cmap, norm=scale)
+        else:  # hollow marks, their edge coloured by strain on the same scale
+            colour = dict(facecolors="none", edgecolors=cmap(scale(cs)))
         points.append(ax.scatter(xs, ys, s=18, marker=marker, alpha=0.85, linewidths=0.9, label=label, **colour))
         drawn = drawn or bool(xs)
     d50 = results.get("d50")
@@ -189,10 +194,3 @@ def k_porosity_figure(results: dict, path) -> None:
     fig.tight_layout()
     fig.savefig(path)
 
-
-def _strain_colour(strain_percent: float, norm: tuple) -> tuple:
-    """The viridis colour of a strain [%] on the figure's scale ``norm`` (strains [-])."""
-    from matplotlib import colormaps
-
-    lo, hi = 100 * norm[0], 100 * norm[1]
-    return colormaps["viridis"]((strain_percent - lo) / (hi - lo) if hi > lo else 0.5)

@@ -169,9 +169,14 @@ def _check_cell_size(cell_size) -> np.ndarray:
     return size
 
 
+def _tetrahedra(cells: tuple, refine: int) -> int:
+    """The tetrahedra of the mesh of ``cells`` unit cells at ``refine``: 6 per cube, refine^3 cubes a cell."""
+    return 6 * int(np.prod(cells)) * int(refine) ** 3
+
+
 def _check_elements(cells: tuple, refine: int) -> None:
-    """Refuse a mesh of more than :data:`MAX_ELEMENTS` tetrahedra (6 per cube, refine^3 cubes a cell)."""
-    elements = 6 * int(np.prod(cells)) * int(refine) ** 3
+    """Refuse a mesh of more than :data:`MAX_ELEMENTS` tetrahedra (:func:`_tetrahedra`)."""
+    elements = _tetrahedra(cells, refine)
     if elements > MAX_ELEMENTS:
         raise ValueError(f"refine = {refine} on {cells} cells: {elements:.3g} tetrahedra, above the {MAX_ELEMENTS:.0e} "
                          "this solve is built for (gmsh then aborts or runs out of memory). Hint: a lower refine "

@@ -202,6 +202,7 @@ def _upscale(k_field, size, scene: Scene, comm, xdmf=None, origin=(0.0, 0.0, 0.0
     the field with a raised floor (solved again, to tell which values the floor sets; else None).
     ``origin`` [m] places the field's mesh in the ``xdmf`` file (the specimen's corner)."""
     from multiscale.upscale import MAX_ELEMENTS, check_tensors, effective_permeability
+    from multiscale.upscale._solver import _tetrahedra
 
     values = np.linalg.eigvalsh(check_tensors(k_field, positive=False).reshape(-1, 3, 3))
     if values.max() <= 0:  # no cell percolates: k = 0 exactly, nothing to solve (a floor needs a largest k)
@@ -211,7 +212,7 @@ def _upscale(k_field, size, scene: Scene, comm, xdmf=None, origin=(0.0, 0.0, 0.0
                 "cell_size": np.asarray(size).tolist(), "floored_cells": len(values), "floor_limited": [False] * 3,
                 "solver": None, "dofs": 0, "seconds": 0.0}, np.zeros(np.shape(k_field)), None
     floored = check_tensors(k_field, FLOOR)
-    if 6 * int(np.prod(floored.shape[:3])) * scene.analysis.fem_refine ** 3 > MAX_ELEMENTS:  # the key, not refine
+    if _tetrahedra(floored.shape[:3], scene.analysis.fem_refine) > MAX_ELEMENTS:  # named by the scene's key
         raise InputDataError(f"analysis.fem_refine = {scene.analysis.fem_refine}: the field of {floored.shape[:3]} "
                              f"cells would mesh into more than {MAX_ELEMENTS:.0e} tetrahedra. Hint: a lower fem_refine "
                              "(2 is within 0.2 % of 4 on the scenes' fields)")
