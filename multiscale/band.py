@@ -171,7 +171,10 @@ def rotation_profile(particles: Particles, axis: int = 2, bin_width: float | Non
     n_bins = max(1, int(np.ceil((hi - lo) / width)))
     edges = lo + width * np.arange(n_bins + 1)
     which = np.clip(((z - lo) / width).astype(int), 0, n_bins - 1)
-    magnitude = np.linalg.norm(particles.rotation, axis=1)
+    # scaled by a power of two, so that |rotation| neither overflows nor underflows (1e+-200 rad had given
+    # an inf / inf contrast or "no grain rotates"); the same bits as the plain norm where that one is finite
+    scale = np.ldexp(1.0, int(np.frexp(np.abs(particles.rotation).max())[1]))
+    magnitude = np.linalg.norm(particles.rotation / scale, axis=1) * scale
     counts = np.bincount(which, minlength=n_bins)
     sums = np.bincount(which, weights=magnitude, minlength=n_bins)
     values = np.divide(sums, counts, out=np.zeros(n_bins), where=counts > 0)
@@ -192,7 +195,7 @@ def detect(particles: Particles, axis: int = 2, bin_width: float | None = None,
         Slab width [m] (default: one mean grain diameter).
     platen_layers : int
         Slabs next to each platen left out (grains glued to the platens do not rotate); an
-        integer >= 0 (all slabs are kept when too few remain).
+        integer >= 0 that leaves at least 3 slabs (the smoothing's width).
     min_contrast : float
         Smallest peak / host ratio accepted, finite and >= 1 (default :data:`MIN_CONTRAST`; 1
         accepts the peak of any profile, for specimens too small to localise clearly -- check
@@ -210,17 +213,27 @@ def detect(particles: Particles, axis: int = 2, bin_width: float | None = None,
         When the profile has no peak of at least ``min_contrast`` times the host level; when no
         grain rotates at all; when the host level (the median slab) is 0 while the peak is not, so
         the contrast is unbounded (refused rather than reported as inf, which JSON cannot hold
-        and no threshold can compare honestly); or for ``platen_layers``, ``min_contrast`` out of
-        range (and see :func:`rotation_profile`).
+        and no threshold can compare honestly); when the profile has fewer than 3 slabs, or
+        ``platen_layers`` leaves fewer; or for ``platen_layers``, ``min_contrast`` out of range (and
+        see :func:`rotation_profile`).
     """
     layers = whole_number("platen_layers", platen_layers, "an integer >= 0 (slabs left out at each platen)",
                           "the platens glue one layer of grains: 1", lambda k: k >= 0)
     min_contrast = real_number("min_contrast", min_contrast, "a finite ratio >= 1", "1.5 (the default); 1 "
                                "accepts the peak of any profile", lambda c: c >= 1)
     centres, values, counts = rotation_profile(particles, axis, bin_width)
-    keep = slice(layers, len(values) - layers) if len(values) > 2 * layers + 2 else slice(None)
+    if len(values) < 3:
+        shown = repr(bin_width) if bin_width is not None else f"{2.0 * float(particles.radius.mean()):.4g} (the default)"
+        raise ValueError(f"bin_width = {shown}: cuts the grain centres into {len(values)} slab(s) along axis "
+                         f"{axis}; allowed: at least 3 slabs (the smoothing's width). Hint: a narrower bin_width "
+                         "(default: one mean grain diameter)")
+    if len(values) - 2 * layers < 3:
+        raise ValueError(f"platen_layers = {platen_layers!r}: leaves {max(len(values) - 2 * layers, 0)} of the "
+                         f"{len(values)} slabs of the rotation profile; allowed: at most {max((len(values) - 3) // 2, 0)}"
+                         " (3 slabs or more remain). Hint: a narrower bin_width, or platen_layers = 0")
+    keep = slice(layers, len(values) - layers)
     centres, values, counts = centres[keep], values[keep], counts[keep]
-    width = centres[1] - centres[0] if len(centres) > 1 else 2.0 * float(particles.radius.mean())
+    width = centres[1] - centres[0]
     smooth = np.convolve(np.pad(values, 1, mode="edge"), np.ones(3) / 3, mode="valid")
     host = float(np.median(smooth))
     peak_at = int(np.argmax(smooth))

@@ -207,3 +207,30 @@ def test_place_cells_arguments_are_checked(kwargs, words):
         bandmod.place_cells(found, args.pop("box"), args.pop("cell_size"), args.pop("n_in"), args.pop("n_out"),
                             **args)
     _one_line(e, words)
+
+
+def test_platen_layers_that_leave_too_few_slabs_are_refused_not_ignored():
+    """50 slabs: 10 at each platen leave 30, 24 would leave 2 (the old code then kept all 50)."""
+    assert bandmod.detect(sheared(), platen_layers=10).center == pytest.approx(0.5, abs=0.03)
+    with pytest.raises(ValueError) as e:
+        bandmod.detect(sheared(), platen_layers=24)
+    _one_line(e, "platen_layers = 24", "leaves 2 of the 50 slabs", "at most 23", "Hint")
+
+
+def test_a_profile_of_fewer_than_three_slabs_is_refused():
+    with pytest.raises(ValueError) as e:
+        bandmod.detect(sheared(), bin_width=0.6, platen_layers=0)
+    _one_line(e, "bin_width = 0.6", "2 slab(s)", "at least 3", "Hint")
+
+
+@pytest.mark.parametrize("scale", [1e200, 1e-200, 1e-310])
+def test_band_does_not_depend_on_the_scale_of_the_rotations(scale):
+    """|rotation| by hypot: 1e200 rad had overflowed to an inf / inf contrast, 1e-200 underflowed to
+    "no grain rotates"; the profile's shape, and so the band, is scale-free."""
+    grains = sheared()
+    scaled = bandmod.Particles(ids=grains.ids, x=grains.x, radius=grains.radius, v=grains.v, omega=grains.omega,
+                               rotation=grains.rotation * scale, box_lo=grains.box_lo, box_hi=grains.box_hi,
+                               periodic=grains.periodic)
+    plain, found = bandmod.detect(grains), bandmod.detect(scaled)
+    assert (found.center, found.thickness) == pytest.approx((plain.center, plain.thickness), rel=1e-12)
+    assert found.contrast == pytest.approx(plain.contrast, rel=1e-6 if scale > 1e-300 else 1e-3)

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from multiscale import DARCY
-from multiscale._checks import point3
+from multiscale._checks import MAX_ELEMENTS, point3
 from multiscale.upscale._io import XdmfLoads
 from multiscale.upscale._mesh import FACE_TAGS, box_mesh
 from multiscale.upscale._tensors import check_tensors
@@ -48,10 +48,6 @@ MIN_PERMEABILITY = 1e-30
 #: Largest cell permeability [m^2] taken: a gravel's is about 1e-7 m^2 (1e5 darcy), so a larger value
 #: is in another unit (darcy, or a dimensionless k / d^2)
 MAX_PERMEABILITY = 1.0
-#: Most tetrahedra of a solve (6 per mesh cube, refine^3 cubes per cell): the paper scene's field at
-#: refine 2 has 219,200 dofs; far above this gmsh aborts (std::bad_alloc) or the factorisation runs
-#: out of memory
-MAX_ELEMENTS = 10_000_000
 #: Accepted unit-cell edge lengths [m]. gmsh meshes a box of shortest edge about 1, scaled to metres
 #: after (its OpenCASCADE kernel failed on cells of 1e-7 m and below), and k_eff does not depend on
 #: the scale: measured on a homogeneous rotated tensor (periodic) and on four layers (no-flow), the
