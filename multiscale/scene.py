@@ -600,11 +600,16 @@ SCHEMA: dict[str, dict[str, _Key]] = {
                              required=True),
         "strain_rate": _Key("float", _positive, "shear rate in 1/s; give it or inertial_number"),
         "inertial_number": _Key("float", _open_interval(0.0, 1.0),
-                                "I = rate d50 sqrt(rho/sigma_n); <= 1e-3 is quasi-static"),
+                                "I = rate d50 sqrt(rho/sigma_n); tiny at 1e-3: peak stress ratio within 0.7 % and "
+                                "dilatancy 3.2 % of 1e-4 in 0.20x the time; the demo at 2e-3 within 0.15 % (peak), "
+                                "2.6 % (residual) and 1.2 % (dilatancy) of 5e-4, 2.1x as fast (README trade-off)"),
         "snapshot_strains": _Key("float_list", None, "increasing shear strains, e.g. [0.0, 0.06, 0.12]"),
         "timestep_fraction": _Key("float", _left_open(0, 0.2),
-                                  "fraction of the Rayleigh critical step; above 0.2 the explicit "
-                                  "Hertz integration is not reliably stable"),
+                                  "fraction of the Rayleigh critical step of the shear; on tiny 0.1 / 0.2 "
+                                  "/ 0.3 put the peak stress ratio within 5.0 / 2.4 / 3.9 % of 0.05 (the scatter of "
+                                  "each row's own packing) in 0.53 / 0.36 / 0.25x the time, and at 0.4 the shear broke "
+                                  "(34 %); 0.2 is the bound, a margin for stiffer or wider-graded specimens (README "
+                                  "trade-off)"),
         # frictionless until its last 200-500 steps: no tangential springs, whose rotational mode sets
         # the shear's limit; 0.3 packs the demo in 0.65x the steps of 0.2, porosity, coordination and
         # fabric within the spread of seeds (benchmarks/bench_dem_pack_step.py; README, The LIGGGHTS decks)
@@ -616,28 +621,42 @@ SCHEMA: dict[str, dict[str, _Key]] = {
     },
     "analysis": {
         "cell_size_d50": _Key("float", _at_least(0.5), "unit-cell edge in grain diameters, e.g. 2; a cell under "
-                              "half a grain holds a piece of one pore, not a packing (the trade-off sweeps 2-6)"),
+                              "half a grain holds a piece of one pore, not a packing; on tiny the mean k at 2 / 3 d50 "
+                              "is 3.4 / 6.0 % off 4 d50 and the cells' spread 27 / 17 / 14 % at 2 / 3 / 4, the LBM "
+                              "0.32 / 1.6 / 3.6 s (README trade-off)"),
         "cells_in_band": _Key("int", _at_least(1), "the report compares band and host cells, so each needs "
-                              "at least 1; the paper uses 9"),
+                              "at least 1; the paper uses 9; a mean over n cells is good to about their spread "
+                              "(14-27 % on tiny) over sqrt(n), and the LBM's time grows as n"),
         "cells_in_host": _Key("int", _at_least(1), "the report compares band and host cells, so each needs "
-                              "at least 1; the paper uses 9"),
+                              "at least 1; the paper uses 9; a mean over n cells is good to about their spread "
+                              "(14-27 % on tiny) over sqrt(n), and the LBM's time grows as n"),
         "voxels_per_d50": _Key("int", _at_least(4), "below 4 voxels per diameter throats vanish; the tiny scene's mean "
-                               "k at 8 / 12 / 16 is 34 / 14 / 6 % off its value at 24 (README trade-off)"),
+                               "k at 8 / 12 / 16 is 34 / 14 / 6 % off its value at 24, its LBM 0.22 / 0.82 / 1.9 s "
+                               "against 8.9 s (README trade-off)"),
         "lbm_tol": _Key("float", _between(1e-12, 1.0, hi_open=True), "relative change of mean velocity, e.g. 1e-6; "
+                        "k's error is about tol (at most 1.2 tol against tol 1e-7 on tiny's and the demo's cells), "
+                        "tiny's LBM 0.23 / 0.33 / 0.40 / 2.8 s at 1e-3 / 1e-4 / 1e-5 / 1e-6 against 6.1 s at 1e-7; "
                         "below 1e-12 float64 round-off of the mean velocity stops its change falling, so every "
                         "cell would run to max_steps"),
-        "lbm_precision": _Key("str", _one_of(("float32", "float64")), "float32 is faster, within 0.5 % of float64"),
+        "lbm_precision": _Key("str", _one_of(("float32", "float64")), "float32 takes the same steps: the demo's 56 "
+                              "cells (tol 1e-3) in 0.95x the time of float64, every k within 4.1e-7 of float64's; tol "
+                              "below 1e-7 needs float64"),
         "lbm_walls": _Key("str", _one_of(LBM_WALLS), "interpolated puts walls at the grain surface (sub-voxel, "
-                          "second order); halfway on the voxel staircase (first order)"),
+                          "second order: Zick & Homsy's arrays within 1.5 % at 16 voxels per diameter); halfway on the "
+                          "voxel staircase (first order: 3-10 % low); tiny's mean k 4.6 % apart, in about the same "
+                          "time"),
         "lbm_tau": _Key("float", _between(0.51, 5.0),
                         "TRT relaxation time (0.51, the solver's least, is what the stability tests cover); k does not "
                         "depend on it (Lambda fixed), the steps to converge do: "
                         "0.65 takes 0.3-0.7x the steps of 1.0 in DEM cells (README trade-off)"),
-        "fem_refine": _Key("int", _between(1, 16), "finite elements per unit cell per direction; k is constant in "
-                           "a cell, so k_eff converges early (1 is within 0.7 % of 4, README trade-off); 16 is "
-                           "already 4096 elements per cell"),
+        "fem_refine": _Key("int", _between(1, 16), "mesh cubes per unit cell per direction (6 tetrahedra each); k "
+                           "is constant in a cell, so k_eff converges early: on tiny 1 / 2 / 3 are within 0.67 / "
+                           "0.20 / 0.06 % of 4, in 0.09 / 0.65 / 3.0 s against 3.5 s (README trade-off); 16 is 24,576 "
+                           "tetrahedra per cell"),
         "fem_bc": _Key("str", _one_of(FEM_BOUNDARY_CONDITIONS),
-                       "no-flow gives the diagonal, linear and periodic the full tensor"),
+                       "no-flow (the paper's permeameter) gives the diagonal, linear and "
+                       "periodic the full tensor; on tiny no-flow is 0.84 % and linear 1.1 % off periodic normal to "
+                       "the band, all in about 0.1 s"),
         "min_band_contrast": _Key("float", _at_least(1.0),
                                   "rotation peak / host level accepted as a band; 1 takes the peak of any profile"),
         "host_gap": _Key("float", _non_negative,
@@ -681,7 +700,9 @@ SCHEMA: dict[str, dict[str, _Key]] = {
     },
     "run": {
         "stages": _Key("str_list", _stages, "e.g. [\"dem\"] or all: " + str(list(STAGE_NAMES))),
-        "dem_ranks": _Key("int", _at_least(1), "MPI ranks for LIGGGHTS, e.g. 2"),
+        "dem_ranks": _Key("int", _at_least(1), "MPI ranks for LIGGGHTS, at most the job's (mpirun -n N), "
+                          "e.g. 2: 4,000 grains ran 1.7x as fast on 2 ranks as on 1 (benchmarks/results/"
+                          "bench_scaling.json); the grains' paths then differ from 1 rank's by round-off"),
         "fidelity": _Key("str", _one_of(tuple(FIDELITY)), "a preset of the costly knobs; keys you set win"),
     },
 }
@@ -1358,7 +1379,7 @@ def _check_fem_mesh(scene: Scene, size: tuple, cell: float) -> None:
         f"{cell:.3g} m would mesh into {6 * least * a.fem_refine ** 3:.3g} tetrahedra or more (6 per cube, "
         f"fem_refine^3 cubes a cell; checked before the DEM runs); allowed: at most {MAX_ELEMENTS:.0e}, "
         f"{allowed} for the box expected at porosity {scene.loading.target_porosity:g}. Hint: fem_refine 2 is "
-        "within 0.2 % of 4 on the scenes' fields; or larger cells (analysis.cell_size_d50)")
+        "within 0.2 % of 4 on tiny's field; or larger cells (analysis.cell_size_d50)")
 
 
 def load(path: str | Path) -> Scene:

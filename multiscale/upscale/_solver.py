@@ -176,7 +176,7 @@ def _check_elements(cells: tuple, refine: int) -> None:
     if elements > MAX_ELEMENTS:
         raise ValueError(f"refine = {refine} on {cells} cells: {elements:.3g} tetrahedra, above the {MAX_ELEMENTS:.0e} "
                          "this solve is built for (gmsh then aborts or runs out of memory). Hint: a lower refine "
-                         "(refine 2 is within 0.2 % of refine 4 on the scenes' fields) or fewer cells")
+                         "(refine 2 is within 0.2 % of refine 4 on tiny's field) or fewer cells")
 
 
 def _check_field(k: np.ndarray, floor, refine: int) -> float:

@@ -215,7 +215,7 @@ def _upscale(k_field, size, scene: Scene, comm, xdmf=None, origin=(0.0, 0.0, 0.0
     if _tetrahedra(floored.shape[:3], scene.analysis.fem_refine) > MAX_ELEMENTS:  # named by the scene's key
         raise InputDataError(f"analysis.fem_refine = {scene.analysis.fem_refine}: the field of {floored.shape[:3]} "
                              f"cells would mesh into more than {MAX_ELEMENTS:.0e} tetrahedra. Hint: a lower fem_refine "
-                             "(2 is within 0.2 % of 4 on the scenes' fields)")
+                             "(2 is within 0.2 % of 4 on tiny's field)")
     n_floored = int(np.count_nonzero(values.min(axis=1) < FLOOR * values.max()))
     solver = choose_solver(int(np.prod(floored.shape[:3])), scene.analysis.fem_refine)
     solve = lambda k, out=None: effective_permeability(  # noqa: E731
