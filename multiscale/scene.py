@@ -603,7 +603,8 @@ SCHEMA: dict[str, dict[str, _Key]] = {
                                 "I = rate d50 sqrt(rho/sigma_n); tiny at 1e-3: peak stress ratio within 0.7 % and "
                                 "dilatancy 3.2 % of 1e-4 in 0.20x the time; the demo at 2e-3 within 0.15 % (peak), "
                                 "2.6 % (residual) and 1.2 % (dilatancy) of 5e-4, 2.1x as fast (README trade-off)"),
-        "snapshot_strains": _Key("float_list", None, "increasing shear strains, e.g. [0.0, 0.06, 0.12]"),
+        "snapshot_strains": _Key("float_list", None, "increasing shear strains, e.g. [0.0, 0.06, 0.12]; each "
+                                 "snapshot adds its cells' voxels, topology and LBM (the paper: 7 x 18 = 126 tensors)"),
         "timestep_fraction": _Key("float", _left_open(0, 0.2),
                                   "fraction of the Rayleigh critical step of the shear; on tiny 0.1 / 0.2 "
                                   "/ 0.3 put the peak stress ratio within 5.0 / 2.4 / 3.9 % of 0.05 (the scatter of "
@@ -615,9 +616,10 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         # fabric within the spread of seeds (benchmarks/bench_dem_pack_step.py; README, The LIGGGHTS decks)
         "packing_timestep_fraction": _Key("float", _between(1e-3, 0.3),
                                           "fraction of the Rayleigh critical step during the isotropic "
-                                          "compaction; its last phase has friction, and at 0.4 the "
-                                          "frictional shear breaks (README trade-off); below 1e-3 it only "
-                                          "costs steps (the trade-off's reference is 0.05)"),
+                                          "compaction; 0.3 packs the demo in 0.65x the steps of 0.2 "
+                                          "with the porosity within 1.1e-3 of it (3 seeds; 0.1 takes 1.8x); "
+                                          "its last phase has friction, and at 0.4 the frictional shear breaks "
+                                          "(README trade-off); below 1e-3 it only costs steps"),
     },
     "analysis": {
         "cell_size_d50": _Key("float", _at_least(0.5), "unit-cell edge in grain diameters, e.g. 2; a cell under "
