@@ -99,15 +99,22 @@ def _value(value: Any) -> str:
     if isinstance(value, float):
         return f"{value:.4g}"
     if isinstance(value, Mapping):
-        return "(" + ", ".join(f"{k.replace('_', ' ')} {_value(v)}" for k, v in value.items()) + ")"
+        return "(" + ", ".join(_pair(k, v) for k, v in value.items()) + ")"
     if isinstance(value, (list, tuple)):
         shown = ", ".join(_value(v) for v in value[:4])
         return f"[{shown}{', ...' if len(value) > 4 else ''}]"
     return str(value)
 
 
+#: Units of the summary keys that carry one (SI; a key with ``darcy`` in its name is in darcy)
+UNITS = {"voxel_size": "m", "center": "m", "thickness": "m", "median_mflups": "M node updates/s per rank"}
+#: Names shown for summary keys whose own name is jargon
+NAMES = {"median_mflups": "median LBM speed"}
+
+
 def summary_line(summary: Mapping[str, Any]) -> str:
-    """One readable line of a stage summary: ``key value`` pairs, numbers to 4 digits.
+    """One readable line of a stage summary: ``key value`` pairs, numbers to 4 digits, with the unit of a
+    key that has one (:data:`UNITS`; ``_darcy`` leaves the key's name for a trailing ``D``).
 
     Parameters
     ----------
@@ -121,9 +128,18 @@ def summary_line(summary: Mapping[str, Any]) -> str:
     Examples
     --------
     >>> summary_line({"cells": 4, "voxel_size": 0.00125, "band": {"center": 0.0712, "contrast": 1.306}})
-    'cells 4, voxel size 0.00125, band (center 0.0712, contrast 1.306)'
+    'cells 4, voxel size 0.00125 m, band (center 0.0712 m, contrast 1.306)'
+    >>> summary_line({"k_band_darcy_last": [710.2, 903.4, 682.7]})
+    'k band last [710.2, 903.4, 682.7] D'
     """
-    return ", ".join(f"{k.replace('_', ' ')} {_value(v)}" for k, v in summary.items())
+    return ", ".join(_pair(k, v) for k, v in summary.items())
+
+
+def _pair(key: str, value: Any) -> str:
+    """``key value unit`` of one summary entry (see :func:`summary_line`)."""
+    unit = "D" if "_darcy" in key else UNITS.get(key)
+    name = NAMES.get(key) or key.replace("_darcy", "").replace("_", " ")
+    return f"{name} {_value(value)}" + (f" {unit}" if unit and not isinstance(value, Mapping) else "")
 
 
 class _JitLine(logging.Filter):

@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 from multiscale import __version__
+from multiscale._console import summary_line
 from multiscale._paths import forbidden_root, lookup_hint, path_kind
 from multiscale.atomic import write_json_atomic, write_text_atomic
 from multiscale.errors import (DeclarationError, PipelineError, RunDirLocked, SceneError, StageFailed,
@@ -543,7 +544,8 @@ def _run_step(scene: Scene, out: Path, step: PlannedStage, stage: Stage, manifes
         raise StageFailed(f"stage '{stage.name}' failed: {next(e for e in errors if e)} (its files are kept in "
                           f"{work} until the next run)") from error
     collective(comm, lambda: _commit(out, work, step, manifest, summary, seconds, comm.size))
-    log.info("stage %s: done in %.1f s", stage.name, seconds)
+    # the stage's result in one line, where the DEM's own lines and the bare timings had said nothing of it
+    log.info("stage %s: done in %.1f s%s", stage.name, seconds, f": {summary_line(summary)}" if summary else "")
     return seconds
 
 

@@ -216,7 +216,8 @@ def test_progress_is_plain_log_lines_off_a_terminal(monkeypatch, caplog):
     lines = [r.getMessage() for r in caplog.records]
     assert lines and all(line.startswith("lbm cells: ") and " of 4 " in line and "\r" not in line for line in lines)
     assert "lbm cells: 1 of 4 (25 %)" in lines[0] and len(lines) == 3  # none for the last item: the stage says done
-    assert summary_line({"cells": 4, "band": {"center": 0.06912345}}) == "cells 4, band (center 0.06912)"
+    assert summary_line({"cells": 4, "band": {"center": 0.06912345}}) == "cells 4, band (center 0.06912 m)"
+    assert summary_line({"k_specimen_darcy_last": [1.0, 2.0]}) == "k specimen last [1, 2] D"
 
 
 def _deep(text):

@@ -279,7 +279,7 @@ def _write(out: Path, meta: dict, done: list) -> dict:
     vox = meta["d50"] / meta["voxel_size"] if meta.get("d50") else None
     write_json_atomic(out / "topology.json", {"connectivity": 26, "voxels_per_d50": vox, "snapshots": rows})
     regions = cell_regions(meta["snapshots"][-1]["cells"])
-    summary = {}
+    summary = {"voxels_per_d50": vox} if vox else {}  # chi is a voxel measure: quoted with its resolution
     for region in sorted(set(regions)):
         idx = region_indices(regions, region)
         summary[f"euler_{region}_last"] = float(np.mean([rows[-1]["euler_cells"][i] for i in idx]))

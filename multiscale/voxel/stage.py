@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from multiscale._console import progress, summary_line
+from multiscale._console import progress
 from multiscale.atomic import write_json_atomic
 from multiscale.rundir import (REGIONS, load_cells, load_dem_summary, load_levels, load_snapshot,  # noqa: F401
                                region_indices, save_cells, snapshot_label, snapshot_strains)
@@ -164,7 +164,6 @@ def cells_stage(scene: Scene, out: Path, dem_dir: Path | None) -> dict:
             summary[f"porosity_{region}_last"] = float(np.mean(values))
     if meta["band"] is not None:
         summary["band"] = {k: meta["band"][k] for k in ("center", "thickness", "contrast")}
-    log.info("cells: %s", summary_line(summary))
     return summary
 
 
