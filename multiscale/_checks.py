@@ -15,12 +15,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["brief", "real_number", "whole_number", "ndarray", "real_array", "is_binary", "point3", "check_record", "check_sequence",
-           "file_name", "figure_path", "MAX_ELEMENTS"]
-
-#: Most tetrahedra of an FEM upscaling solve (6 per mesh cube, refine^3 cubes per cell): the paper scene's
-#: field at refine 2 has 219,200 dofs; far above this gmsh aborts (std::bad_alloc) or the factorisation runs
-#: out of memory. Here, not in the upscale stage, because a scene checks it too, before the DEM runs.
-MAX_ELEMENTS = 10_000_000
+           "file_name", "figure_path"]
 
 
 def brief(value, width: int = 80) -> str:

@@ -106,8 +106,9 @@ def _value(value: Any) -> str:
     return str(value)
 
 
-#: Units of the summary keys that carry one (SI; a key with ``darcy`` in its name is in darcy)
-UNITS = {"voxel_size": "m", "center": "m", "thickness": "m", "median_mflups": "M node updates/s per rank"}
+#: Units of the summary keys that carry one (SI; a key with ``_darcy`` in its name is in darcy)
+UNITS = {"voxel_size": "m", "center": "m", "thickness": "m", "d50": "m",
+         "median_mflups": "M fluid-node updates/s per rank"}
 #: Names shown for summary keys whose own name is jargon
 NAMES = {"median_mflups": "median LBM speed"}
 
@@ -139,7 +140,8 @@ def _pair(key: str, value: Any) -> str:
     """``key value unit`` of one summary entry (see :func:`summary_line`)."""
     unit = "D" if "_darcy" in key else UNITS.get(key)
     name = NAMES.get(key) or key.replace("_darcy", "").replace("_", " ")
-    return f"{name} {_value(value)}" + (f" {unit}" if unit and not isinstance(value, Mapping) else "")
+    return f"{name} {_value(value)}" + (f" {unit}" if unit and value is not None and not isinstance(value, Mapping)
+                                         else "")
 
 
 class _JitLine(logging.Filter):

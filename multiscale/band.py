@@ -171,13 +171,13 @@ def rotation_profile(particles: Particles, axis: int = 2, bin_width: float | Non
     n_bins = max(1, int(np.ceil((hi - lo) / width)))
     edges = lo + width * np.arange(n_bins + 1)
     which = np.clip(((z - lo) / width).astype(int), 0, n_bins - 1)
-    # scaled by a power of two, so that |rotation| neither overflows nor underflows (1e+-200 rad had given
-    # an inf / inf contrast or "no grain rotates"); the same bits as the plain norm where that one is finite
-    scale = np.ldexp(1.0, int(np.frexp(np.abs(particles.rotation).max())[1]))
-    magnitude = np.linalg.norm(particles.rotation / scale, axis=1) * scale
+    # |rotation| and the slab sums taken in units of a power of two near the largest component, so that
+    # they neither overflow nor underflow (1e+-200 rad had given an inf / inf contrast or "no grain
+    # rotates"); the same bits as without the scale wherever that was finite and normal
+    scale = np.ldexp(1.0, int(np.frexp(np.abs(particles.rotation).max())[1]) - 1)
     counts = np.bincount(which, minlength=n_bins)
-    sums = np.bincount(which, weights=magnitude, minlength=n_bins)
-    values = np.divide(sums, counts, out=np.zeros(n_bins), where=counts > 0)
+    sums = np.bincount(which, weights=np.linalg.norm(particles.rotation / scale, axis=1), minlength=n_bins)
+    values = np.divide(sums, counts, out=np.zeros(n_bins), where=counts > 0) * scale
     return 0.5 * (edges[1:] + edges[:-1]), values, counts
 
 
@@ -222,6 +222,10 @@ def detect(particles: Particles, axis: int = 2, bin_width: float | None = None,
     min_contrast = real_number("min_contrast", min_contrast, "a finite ratio >= 1", "1.5 (the default); 1 "
                                "accepts the peak of any profile", lambda c: c >= 1)
     centres, values, counts = rotation_profile(particles, axis, bin_width)
+    if len(values) < 3 and np.ptp(particles.x[:, axis]) == 0:
+        raise ValueError(f"particles: all {particles.n} grain centres lie at {particles.x[0, axis]:.6g} m along axis "
+                         f"{axis}, so there is no rotation profile across them; allowed: grains spread over at "
+                         "least 3 slabs. Hint: pass the specimen's grains, or detect along another axis")
     if len(values) < 3:
         shown = repr(bin_width) if bin_width is not None else f"{2.0 * float(particles.radius.mean()):.4g} (the default)"
         raise ValueError(f"bin_width = {shown}: cuts the grain centres into {len(values)} slab(s) along axis "
@@ -229,7 +233,7 @@ def detect(particles: Particles, axis: int = 2, bin_width: float | None = None,
                          "(default: one mean grain diameter)")
     if len(values) - 2 * layers < 3:
         raise ValueError(f"platen_layers = {platen_layers!r}: leaves {max(len(values) - 2 * layers, 0)} of the "
-                         f"{len(values)} slabs of the rotation profile; allowed: at most {max((len(values) - 3) // 2, 0)}"
+                         f"{len(values)} slabs of the rotation profile; allowed: at most {(len(values) - 3) // 2}"
                          " (3 slabs or more remain). Hint: a narrower bin_width, or platen_layers = 0")
     keep = slice(layers, len(values) - layers)
     centres, values, counts = centres[keep], values[keep], counts[keep]

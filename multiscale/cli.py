@@ -101,7 +101,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
             print(_plan_text(sc, out, stages, args.force))
             try:  # a plan to read before starting the job of that size
                 _check_dem_ranks(sc, out, stages, args.force)
-            except ValueError as exc:  # InputDataError
+                pipeline.precheck(sc, pipeline.plan(sc, out, stages, args.force))
+            except ValueError as exc:  # InputDataError, SceneError
                 print(f"note: the run itself would stop: {exc}")
         return EXIT_OK
     _check_dem_ranks(sc, out, stages, args.force)

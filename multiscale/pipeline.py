@@ -599,6 +599,7 @@ def run(scene: Scene, out_dir: str | Path, *, stages: Sequence[str] | None = Non
             _release(lock)
             raise
 
+    collective(comm, lambda: precheck(scene, steps, registry))
     steps, manifest, lock = collective(comm, locked_plan)
     try:
         for step in steps:
@@ -611,6 +612,30 @@ def run(scene: Scene, out_dir: str | Path, *, stages: Sequence[str] | None = Non
         if comm.rank == 0:
             _release(lock)
     return report
+
+
+def precheck(scene: Scene, steps: Sequence[PlannedStage], registry: Sequence[Stage] | None = None) -> None:
+    """Run the :attr:`~multiscale.stagedef.Stage.precheck` of every stage that ``steps`` (a :func:`plan`)
+    will run, before any of them starts.
+
+    Parameters
+    ----------
+    scene : Scene
+    steps : sequence of PlannedStage
+        The run's plan.
+    registry : sequence of Stage, optional
+        The stage table (default :data:`multiscale.registry.STAGES`).
+
+    Raises
+    ------
+    SceneError, InputDataError
+        A stage that would refuse the scene after the stages before it had run.
+    """
+    by_name = {s.name: s for s in (registry if registry is not None else _default_registry())}
+    for step in steps:
+        check = by_name[step.name].precheck
+        if step.action == "run" and check is not None:
+            check(scene)
 
 
 def replace_stage(registry: Sequence[Stage], name: str, **changes: Any) -> tuple[Stage, ...]:

@@ -26,7 +26,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-from multiscale._checks import MAX_ELEMENTS
 from multiscale._filestamp import file_sha256
 from multiscale._paths import image_slices, lookup_hint, not_regular, path_kind, same_number
 from multiscale.errors import InputDataError, SceneError  # the leaf module defines them; re-exported here
@@ -1319,8 +1318,6 @@ def _check_cells_fit(scene: Scene) -> None:
             f"{scene.specimen.grains} grains at porosity {scene.loading.target_porosity}). "
             "Hint: lower cell_size_d50 or raise specimen.grains")
     _check_cell_counts(scene, size, cell)
-    if "upscale" in scene.run.stages:
-        _check_fem_mesh(scene, size, cell)
 
 
 #: Loosest porosity a packing can end at (random loose packing of spheres is about 0.44): the DEM's
@@ -1351,37 +1348,6 @@ def _check_cell_counts(scene: Scene, size: tuple, cell: float) -> None:
             f"that fit between the platens less analysis.platen_margin_d50 = {a.platen_margin_d50:g} d50 at each "
             f"({specimen}). Hint: fewer host cells, smaller cells, a smaller platen_margin_d50, or a taller "
             "specimen (specimen.aspect)")
-
-
-#: Densest porosity taken for the smallest box the DEM can make: below random close packing (0.36) and
-#: the crystal packings (0.26), so that the FEM mesh check before the DEM refuses only fields that the
-#: upscale stage would refuse after it
-DENSEST_POROSITY = 0.2
-
-
-def _check_fem_mesh(scene: Scene, size: tuple, cell: float) -> None:
-    """Refuse an ``analysis.fem_refine`` whose specimen field (the box tiled by unit cells), or band or
-    host layer, would mesh into more than :data:`MAX_ELEMENTS` tetrahedra even in the smallest box the
-    DEM can make: the upscale stage refuses it too, but only after the DEM and the LBM have run. The
-    message gives the largest fem_refine for the box expected at the target porosity."""
-    a = scene.analysis
-    shrink = ((1.0 - scene.loading.target_porosity) / (1.0 - DENSEST_POROSITY)) ** (1.0 / 3.0)
-
-    def cells(scale: float) -> int:
-        field = math.prod(max(1, round(scale * n / cell)) for n in size)
-        return max(field, a.cells_in_band, a.cells_in_host)
-
-    least, expected = cells(shrink), cells(1.0)
-    if 6 * least * a.fem_refine ** 3 <= MAX_ELEMENTS:
-        return
-    most = math.floor((MAX_ELEMENTS / (6 * expected)) ** (1.0 / 3.0) + 1e-9)
-    allowed = f"fem_refine <= {most}" if most >= 1 else "none: fewer cells"
-    raise SceneError(
-        f"analysis.fem_refine = {a.fem_refine}: the specimen's field of {least} to about {expected} unit cells of "
-        f"{cell:.3g} m would mesh into {6 * least * a.fem_refine ** 3:.3g} tetrahedra or more (6 per cube, "
-        f"fem_refine^3 cubes a cell; checked before the DEM runs); allowed: at most {MAX_ELEMENTS:.0e}, "
-        f"{allowed} for the box expected at porosity {scene.loading.target_porosity:g}. Hint: fem_refine 2 is "
-        "within 0.2 % of 4 on tiny's field; or larger cells (analysis.cell_size_d50)")
 
 
 def load(path: str | Path) -> Scene:

@@ -99,6 +99,10 @@ class Stage:
         ``Scene -> bool``: whether the scene needs this stage at all (an image needs no DEM).
     pending : str
         What is missing, said when ``function`` is ``None``.
+    precheck : callable or None
+        ``Scene -> None``, run by the engine before the first stage of a run that will run this one:
+        raises (one line) for a scene this stage would refuse only after the stages before it had
+        run (hours, for the paper scene). It reads the whole scene: it refuses, it computes nothing.
     """
 
     name: str
@@ -111,6 +115,7 @@ class Stage:
     optional: tuple[str, ...] = ()
     applies: Callable[[Scene], bool] = field(default=_always)
     pending: str = ""
+    precheck: Callable[[Scene], None] | None = None
 
 
 def settings(keys: tuple[str, ...], scene: Scene) -> dict:

@@ -221,12 +221,19 @@ def test_a_profile_of_fewer_than_three_slabs_is_refused():
     with pytest.raises(ValueError) as e:
         bandmod.detect(sheared(), bin_width=0.6, platen_layers=0)
     _one_line(e, "bin_width = 0.6", "2 slab(s)", "at least 3", "Hint")
+    one = bandmod.Particles.from_spheres([[0, 0, 0.5e-3]], [5e-4], [0, 0, 0], [3e-3] * 3)
+    one = bandmod.Particles(ids=one.ids, x=one.x, radius=one.radius, v=one.v, omega=one.omega,
+                            rotation=[[0.0, 0.0, 0.1]], box_lo=one.box_lo, box_hi=one.box_hi, periodic=one.periodic)
+    with pytest.raises(ValueError) as e:
+        bandmod.detect(one)
+    _one_line(e, "particles: all 1 grain centres lie at 0.0005 m along axis 2", "Hint")
 
 
-@pytest.mark.parametrize("scale", [1e200, 1e-200, 1e-310])
+@pytest.mark.parametrize("scale", [1e200, 1e-200, 1e-310, 1e306, 5e307])
 def test_band_does_not_depend_on_the_scale_of_the_rotations(scale):
-    """|rotation| by hypot: 1e200 rad had overflowed to an inf / inf contrast, 1e-200 underflowed to
-    "no grain rotates"; the profile's shape, and so the band, is scale-free."""
+    """|rotation| and the slab sums in units of a power of two: 1e200 rad had overflowed to an inf / inf
+    contrast, 1e-200 underflowed to "no grain rotates"; the profile's shape, and so the band, is
+    scale-free up to the largest double (the rotations here are at most 0.36 rad before the scale)."""
     grains = sheared()
     scaled = bandmod.Particles(ids=grains.ids, x=grains.x, radius=grains.radius, v=grains.v, omega=grains.omega,
                                rotation=grains.rotation * scale, box_lo=grains.box_lo, box_hi=grains.box_hi,
@@ -234,3 +241,19 @@ def test_band_does_not_depend_on_the_scale_of_the_rotations(scale):
     plain, found = bandmod.detect(grains), bandmod.detect(scaled)
     assert (found.center, found.thickness) == pytest.approx((plain.center, plain.thickness), rel=1e-12)
     assert found.contrast == pytest.approx(plain.contrast, rel=1e-6 if scale > 1e-300 else 1e-3)
+
+
+def test_the_cells_stage_names_a_specimen_too_thin_for_a_band_as_the_scenes():
+    """4 slabs of one grain diameter: detect refuses its platen layers; the cells stage says what the
+    scene can change (its keys, not detect's arguments)."""
+    from multiscale.scene import InputDataError
+    from multiscale.voxel.stage import _detect_band
+
+    grains = sheared()
+    thin = bandmod.Particles(ids=grains.ids, x=grains.x * [1, 1, 0.08], radius=grains.radius, v=grains.v,
+                             omega=grains.omega, rotation=grains.rotation, box_lo=grains.box_lo,
+                             box_hi=[0.4, 0.4, 0.08], periodic=grains.periodic)
+    with pytest.raises(InputDataError) as e:
+        _detect_band(bandmod, thin, 1.5, 0.02)
+    _one_line(e, "specimen: ", "span 4 d50", "platen_layers = 1: leaves 2 of the 4 slabs", "specimen.aspect")
+    assert _detect_band(bandmod, grains, 1.5, 0.02).center == pytest.approx(0.5, abs=0.02)

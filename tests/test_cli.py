@@ -218,6 +218,7 @@ def test_progress_is_plain_log_lines_off_a_terminal(monkeypatch, caplog):
     assert "lbm cells: 1 of 4 (25 %)" in lines[0] and len(lines) == 3  # none for the last item: the stage says done
     assert summary_line({"cells": 4, "band": {"center": 0.06912345}}) == "cells 4, band (center 0.06912 m)"
     assert summary_line({"k_specimen_darcy_last": [1.0, 2.0]}) == "k specimen last [1, 2] D"
+    assert summary_line({"band": {"thickness": None}}) == "band (thickness none)"
 
 
 def _deep(text):
@@ -387,3 +388,42 @@ def test_the_rank_refusal_spares_dump_scenes_and_dry_runs(tmp_path):
     assert dry.returncode == 0 and dry.stdout.splitlines()[0].startswith("plan for scene 'demo'"), dry.stderr
     assert "note: the run itself would stop: run.dem_ranks = 2: this job has 1 rank(s)" in dry.stdout
     assert not (tmp_path / "demo").exists()
+
+
+def test_a_fem_mesh_too_large_is_refused_before_the_dem_runs(tmp_path, caplog):
+    """The paper's field (10 x 10 x 15 cells in its recorded run) at fem_refine 16 is 3.7e7 tetrahedra,
+    which the upscale stage refuses after the DEM and LBM: the run is refused before any stage, with
+    nothing written, and a dry run says so. Only what the smallest box the DEM can make (porosity 0.2)
+    would not mesh is refused; the message names the largest fem_refine for the expected box, which
+    the recorded box's field meshes and one more does not (that one is warned of); a run whose
+    stages leave the upscale stage out is not checked."""
+    import logging
+    import re
+
+    from multiscale import pipeline, scene
+    from multiscale.upscale._solver import MAX_ELEMENTS, _tetrahedra
+    from multiscale.upscale.stage import DENSEST_POROSITY, check_mesh
+
+    text = (ROOT / "scenes" / "paper.toml").read_text()
+    text = re.sub(r"fem_refine = \d+", "fem_refine = 16", text).replace("dem_ranks = 2", "dem_ranks = 1")
+    (tmp_path / "p16.toml").write_text(text)
+    out = tmp_path / "run"
+    refused = cli("run", str(tmp_path / "p16.toml"), "--out", str(out))
+    assert refused.returncode == 2 and len(refused.stderr.strip().splitlines()) == 1, refused.stderr
+    for words in ("analysis.fem_refine = 16", "before the DEM runs", "(about 1500 cells)", "Hint"):
+        assert words in refused.stderr, refused.stderr
+    assert not out.exists()
+    dry = cli("run", str(tmp_path / "p16.toml"), "--out", str(out), "--dry-run")
+    assert dry.returncode == 0 and "note: the run itself would stop: analysis.fem_refine = 16" in dry.stdout
+    most = int(re.search(r"fem_refine <= (\d+)", refused.stderr).group(1))
+    assert _tetrahedra((10, 10, 15), most) <= MAX_ELEMENTS < _tetrahedra((10, 10, 15), most + 1)
+    s = scene.load(tmp_path / "p16.toml")
+    s = scene.from_dict({**s.content(), "analysis": {**s.content()["analysis"], "fem_refine": most + 1}})
+    with caplog.at_level(logging.WARNING, logger="multiscale"):
+        check_mesh(s)  # the smallest box would still mesh: a warning, not a refusal
+    assert any("will likely refuse" in r.getMessage() for r in caplog.records)
+    shrink = ((1 - s.loading.target_porosity) / (1 - DENSEST_POROSITY)) ** (1 / 3)
+    assert _tetrahedra(tuple(max(1, round(shrink * n / s.cell_size())) for n in s.specimen_size()),
+                       most + 1) <= MAX_ELEMENTS
+    pipeline.precheck(scene.load(tmp_path / "p16.toml"), pipeline.plan(scene.load(tmp_path / "p16.toml"),
+                                                                         out, ["dem"], False))

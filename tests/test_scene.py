@@ -449,32 +449,3 @@ def test_a_top_level_key_is_named_as_a_key_outside_any_section():
     message = assert_scene_error(data, "friction = 0.4", "a key outside any section", "[material]")
     assert "unknown section" not in message
 
-
-def _paper_with(root, **analysis):
-    data = tomllib.loads((root / "scenes" / "paper.toml").read_text())
-    data["analysis"].update(analysis)
-    return data
-
-
-def test_a_fem_mesh_too_large_is_refused_before_the_dem_runs(root):
-    """The paper's field (10 x 10 x 15 cells in its recorded run) at fem_refine 16 is 3.7e7 tetrahedra,
-    which the upscale stage refuses after the DEM and LBM; the scene refuses it at once. It refuses only
-    what the smallest box the DEM can make (porosity 0.2) would not mesh, and names the largest
-    fem_refine for the expected box: the recorded box's field meshes at that refine and not above."""
-    import re
-
-    from multiscale._checks import MAX_ELEMENTS
-    from multiscale.upscale._solver import _tetrahedra
-
-    message = assert_scene_error(_paper_with(root, fem_refine=16), "analysis.fem_refine = 16",
-                                 "before the DEM runs", "about 1500 unit cells", "Hint")
-    most = int(re.search(r"fem_refine <= (\d+)", message).group(1))
-    assert _tetrahedra((10, 10, 15), most) <= MAX_ELEMENTS < _tetrahedra((10, 10, 15), most + 1)
-    s = scene.from_dict(_paper_with(root, fem_refine=most + 1))  # the smallest box would still mesh
-    shrink = ((1 - s.loading.target_porosity) / (1 - scene.DENSEST_POROSITY)) ** (1 / 3)
-    smallest = tuple(max(1, round(shrink * n / s.cell_size())) for n in s.specimen_size())
-    assert _tetrahedra(smallest, most + 1) <= MAX_ELEMENTS
-    # a scene that does not upscale is not refused for its mesh
-    data = _paper_with(root, fem_refine=16)
-    data.setdefault("run", {})["stages"] = ["dem", "cells", "lbm", "topology", "report"]
-    assert scene.from_dict(data).analysis.fem_refine == 16

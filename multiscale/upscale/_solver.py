@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from multiscale import DARCY
-from multiscale._checks import MAX_ELEMENTS, point3
+from multiscale._checks import point3
 from multiscale.upscale._io import XdmfLoads
 from multiscale.upscale._mesh import FACE_TAGS, box_mesh
 from multiscale.upscale._tensors import check_tensors
@@ -48,6 +48,12 @@ MIN_PERMEABILITY = 1e-30
 #: Largest cell permeability [m^2] taken: a gravel's is about 1e-7 m^2 (1e5 darcy), so a larger value
 #: is in another unit (darcy, or a dimensionless k / d^2)
 MAX_PERMEABILITY = 1.0
+#: Most tetrahedra of a solve (6 per mesh cube, refine^3 cubes per cell): the paper scene's field at
+#: refine 2 has 219,200 dofs; far above this gmsh aborts (std::bad_alloc) or the factorisation runs
+#: out of memory
+MAX_ELEMENTS = 10_000_000
+#: What a lower refine costs in accuracy (reproductions/tradeoff_tiny: 1 / 2 / 3 within 0.67 / 0.20 / 0.06 % of 4)
+REFINE_HINT = "refine 2 is within 0.2 % of refine 4 on tiny's field"
 #: Accepted unit-cell edge lengths [m]. gmsh meshes a box of shortest edge about 1, scaled to metres
 #: after (its OpenCASCADE kernel failed on cells of 1e-7 m and below), and k_eff does not depend on
 #: the scale: measured on a homogeneous rotated tensor (periodic) and on four layers (no-flow), the
@@ -176,7 +182,7 @@ def _check_elements(cells: tuple, refine: int) -> None:
     if elements > MAX_ELEMENTS:
         raise ValueError(f"refine = {refine} on {cells} cells: {elements:.3g} tetrahedra, above the {MAX_ELEMENTS:.0e} "
                          "this solve is built for (gmsh then aborts or runs out of memory). Hint: a lower refine "
-                         "(refine 2 is within 0.2 % of refine 4 on tiny's field) or fewer cells")
+                         f"({REFINE_HINT}) or fewer cells")
 
 
 def _check_field(k: np.ndarray, floor, refine: int) -> float:

@@ -123,6 +123,57 @@ def specimen_field(box_lo, box_hi, cell: float, band: dict, band_k, host_k, seed
     return field, size, inside
 
 
+#: Densest porosity taken for the smallest box the DEM can make: below random close packing (0.36) and
+#: the crystal packings (0.26), so that :func:`check_mesh` refuses only fields that this stage would
+#: refuse after the DEM
+DENSEST_POROSITY = 0.2
+
+
+def check_mesh(scene: Scene) -> None:
+    """Refuse, before the DEM runs, an ``analysis.fem_refine`` at which the specimen's field (its box
+    tiled by unit cells, as :func:`specimen_field`), or a band or host layer, would mesh into more
+    than ``MAX_ELEMENTS`` tetrahedra even in the smallest box the DEM can make; warn where only the
+    box expected at the target porosity would (this stage refuses it after the DEM and the LBM).
+
+    Parameters
+    ----------
+    scene : Scene
+        A DEM scene (dump and image scenes are not checked: their fields are known only to the
+        cells stage).
+
+    Raises
+    ------
+    InputDataError
+        The one-line refusal, with the largest fem_refine for the expected box.
+    """
+    from multiscale.upscale._solver import MAX_ELEMENTS, REFINE_HINT, _tetrahedra
+
+    if scene.source.kind != "dem":
+        return
+    a, size, cell = scene.analysis, scene.specimen_size(), scene.cell_size()
+    shrink = ((1.0 - scene.loading.target_porosity) / (1.0 - DENSEST_POROSITY)) ** (1.0 / 3.0)
+
+    def cells(scale: float) -> int:
+        field = math.prod(max(1, round(scale * n / cell)) for n in size)
+        return max(field, a.cells_in_band, a.cells_in_host)
+
+    least, expected = cells(shrink), cells(1.0)
+    most = math.floor((MAX_ELEMENTS / (6 * expected)) ** (1.0 / 3.0) + 1e-9)
+    allowed = (f"fem_refine <= {most} for the box expected at porosity {scene.loading.target_porosity:g} (about "
+               f"{expected} cells)" if most >= 1 else "no fem_refine: fewer or larger cells")
+    if _tetrahedra((least,), a.fem_refine) <= MAX_ELEMENTS:
+        if _tetrahedra((expected,), a.fem_refine) > MAX_ELEMENTS:
+            log.warning("analysis.fem_refine = %d: the upscale stage will likely refuse the specimen's field "
+                        "after the DEM and the LBM (%.3g tetrahedra, above %.0e); allowed: %s", a.fem_refine,
+                        _tetrahedra((expected,), a.fem_refine), MAX_ELEMENTS, allowed)
+        return
+    raise InputDataError(
+        f"analysis.fem_refine = {a.fem_refine}: the specimen's field of at least {least} unit cells of {cell:.3g} m "
+        f"would mesh into {_tetrahedra((least,), a.fem_refine):.3g} tetrahedra or more (6 per cube, fem_refine^3 "
+        f"cubes a cell; checked before the DEM runs); allowed: at most {MAX_ELEMENTS:.0e}, {allowed}. Hint: "
+        f"{REFINE_HINT}; or larger cells (analysis.cell_size_d50)")
+
+
 def choose_solver(cells: int, refine: int) -> str:
     """MUMPS LU up to :data:`DIRECT_LIMIT` FEM cells (cells x refine^3), GMRES + AMG above.
 
@@ -202,7 +253,7 @@ def _upscale(k_field, size, scene: Scene, comm, xdmf=None, origin=(0.0, 0.0, 0.0
     the field with a raised floor (solved again, to tell which values the floor sets; else None).
     ``origin`` [m] places the field's mesh in the ``xdmf`` file (the specimen's corner)."""
     from multiscale.upscale import MAX_ELEMENTS, check_tensors, effective_permeability
-    from multiscale.upscale._solver import _tetrahedra
+    from multiscale.upscale._solver import REFINE_HINT, _tetrahedra
 
     values = np.linalg.eigvalsh(check_tensors(k_field, positive=False).reshape(-1, 3, 3))
     if values.max() <= 0:  # no cell percolates: k = 0 exactly, nothing to solve (a floor needs a largest k)
@@ -215,7 +266,7 @@ def _upscale(k_field, size, scene: Scene, comm, xdmf=None, origin=(0.0, 0.0, 0.0
     if _tetrahedra(floored.shape[:3], scene.analysis.fem_refine) > MAX_ELEMENTS:  # named by the scene's key
         raise InputDataError(f"analysis.fem_refine = {scene.analysis.fem_refine}: the field of {floored.shape[:3]} "
                              f"cells would mesh into more than {MAX_ELEMENTS:.0e} tetrahedra. Hint: a lower fem_refine "
-                             "(2 is within 0.2 % of 4 on tiny's field)")
+                             f"({REFINE_HINT})")
     n_floored = int(np.count_nonzero(values.min(axis=1) < FLOOR * values.max()))
     solver = choose_solver(int(np.prod(floored.shape[:3])), scene.analysis.fem_refine)
     solve = lambda k, out=None: effective_permeability(  # noqa: E731
@@ -351,7 +402,7 @@ def run(ctx: StageContext) -> dict:
 
 
 STAGE = Stage(name="upscale", requires=("cells", "lbm"), keys=("analysis.fem_refine", "analysis.fem_bc"),
-              upstream_keys=("specimen.seed",), function=run, collective=True,
+              upstream_keys=("specimen.seed",), function=run, collective=True, precheck=check_mesh,
               # 0.3.0: floor_limited, k_eff = 0 without a percolating cell, an image's xdmf; 0.3.1: the
               # specimen's xdmf at the specimen's place among the grains
               version="0.3.1")

@@ -78,6 +78,21 @@ def _image_cells(scene: Scene, out: Path) -> dict:
             "snapshots": [{"strain": None, "label": snapshot_label(None), "cells": rows, "stress": None}]}
 
 
+def _detect_band(bandmod, last, min_contrast: float, d50: float):
+    """The band of the last snapshot; a specimen too thin for a rotation profile (fewer than 3 slabs of
+    one grain diameter between the platens' layers) is named as the scene's, not as detect's arguments."""
+    try:
+        return bandmod.detect(last, min_contrast=min_contrast)
+    except ValueError as exc:
+        if not str(exc).startswith(("platen_layers", "bin_width")):
+            raise
+        height = float(np.ptp(last.x[:, 2])) / d50
+        raise InputDataError(f"specimen: the sheared specimen's grain centres span {height:.3g} d50 along z, too thin "
+                             f"to locate a band ({str(exc).split(';')[0]}); allowed: at least 5 slabs of one d50, "
+                             "the platens' layers included. Hint: a taller specimen.aspect or more specimen.grains"
+                             ) from None
+
+
 def _grain_cells(scene: Scene, dem_dir: Path, out: Path) -> dict:
     from multiscale import band as bandmod
     from multiscale.voxel import grid_shape, porosity, voxelize, wall_distance
@@ -92,7 +107,7 @@ def _grain_cells(scene: Scene, dem_dir: Path, out: Path) -> dict:
         band = bandmod.Band(center=src.band_center, thickness=src.band_thickness, normal=(0.0, 0.0, 1.0),
                             contrast=None)
     else:
-        band = bandmod.detect(last, min_contrast=a.min_band_contrast)
+        band = _detect_band(bandmod, last, a.min_band_contrast, d50)
     cell = scene.cell_size(d50)
     try:
         cells = bandmod.place_cells(band, last, cell, a.cells_in_band, a.cells_in_host, d50=d50,
