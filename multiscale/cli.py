@@ -38,13 +38,22 @@ def _rank() -> int:
     return MPI.COMM_WORLD.rank
 
 
+class _Plain(logging.Formatter):
+    """The message alone, a warning's after ``warning: `` (as the one-line errors follow ``error: ``), so
+    that it stands out among the progress lines."""
+
+    def format(self, record: logging.LogRecord) -> str:
+        text = super().format(record)
+        return f"warning: {text}" if record.levelno == logging.WARNING else text
+
+
 def _setup_logging(verbosity: int, rank: int) -> None:
     level = {-1: logging.WARNING, 0: logging.INFO}.get(verbosity, logging.DEBUG)
     if rank != 0:
         level = logging.ERROR  # rank-0 output only; errors still surface
     handler = logging.StreamHandler(sys.stderr)
-    handler.setFormatter(logging.Formatter("%(message)s" if verbosity <= 0 else
-                                           "%(asctime)s %(name)s %(levelname)s: %(message)s"))
+    handler.setFormatter(_Plain() if verbosity <= 0 else
+                         logging.Formatter("%(asctime)s %(name)s %(levelname)s: %(message)s"))
     root = logging.getLogger("multiscale")
     root.handlers[:] = [handler]
     root.setLevel(level)

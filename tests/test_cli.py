@@ -196,7 +196,7 @@ def test_dry_run_prints_the_plan_and_why_without_running(tmp_path):
     scene_file.write_text(original.replace("band_center = 0.069", "band_center = 0.07"))
     again = cli("run", str(scene_file), "--stages", "dem", "--force", "--out", str(out))
     assert again.returncode == 0, again.stderr
-    assert "not finished for these inputs (not in --stages): cells, topology, lbm, upscale, report; --stages " \
+    assert "warning: not finished for these inputs (not in --stages): cells, topology, lbm, upscale, report; --stages " \
            "cells,topology,lbm,upscale,report brings them up to date" in " ".join(again.stderr.split())
     plan = cli("run", str(scene_file), "--stages", "cells", "--dry-run", "--out", str(out))
     rows = {line.split()[0]: line.split(None, 2) for line in plan.stdout.splitlines()[1:-1]}
