@@ -448,4 +448,3 @@ def test_a_top_level_key_is_named_as_a_key_outside_any_section():
     data = {**tomllib.loads(TINY), "friction": 0.4}
     message = assert_scene_error(data, "friction = 0.4", "a key outside any section", "[material]")
     assert "unknown section" not in message
-
