@@ -3,6 +3,7 @@ declare it and those downstream of them, and a stage cannot read a key it does n
 
 import ast
 import copy
+import inspect
 import json
 import sys
 import textwrap
@@ -255,7 +256,10 @@ def test_the_scan_finds_reads_of_every_form():
 def test_every_key_a_stage_module_reads_is_declared(stage):
     """The static half of the check (the engine's scene view is the dynamic half, in every run)."""
     module = sys.modules[stage.function.__module__]
-    read = scanned_keys(open(module.__file__).read())
+    source = open(module.__file__).read()
+    if stage.precheck is not None:  # it reads the whole scene only to refuse it before the run (Stage.precheck)
+        source = source.replace(inspect.getsource(stage.precheck), "")
+    read = scanned_keys(source)
     declared = stage.keys + stage.upstream_keys
     undeclared = {k for k in read if not any(key_covers(d, k) or d == k for d in declared)}
     # kind-specific reads of the scene's helpers that this stage's scenes never reach (d50 of a dump
