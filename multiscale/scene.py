@@ -574,8 +574,8 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "seed": _Key("int", _non_negative, "any non-negative integer"),
         "aspect": _Key("float3", _aspect, "relative box lengths [x, y, z], e.g. [1, 1, 1]; a box 1000 times "
                        "longer than wide is a column, not a shear specimen"),
-        "radius_classes": _Key("int", _between(1, 100), "LIGGGHTS needs discrete radii; 5 or more is smooth; "
-                               "100 equal-mass classes of 1 % each are finer than any sieve analysis"),
+        "radius_classes": _Key("int", _between(1, 100), "LIGGGHTS needs discrete radii: the grading is cut into this "
+                               "many equal-mass classes; 100 classes of 1 % each are finer than any sieve analysis"),
     },
     "material": {
         "youngs_modulus": _Key("float", _between(1e3, 1e13), "Young's modulus in Pa, e.g. 7e7 (softened quartz); "
@@ -597,7 +597,8 @@ SCHEMA: dict[str, dict[str, _Key]] = {
                                 required=True),
         "shear_strain": _Key("float", _open_interval(0.0, 1.0), "engineering shear strain, 0.12 = 12 %",
                              required=True),
-        "strain_rate": _Key("float", _positive, "shear rate in 1/s; give it or inertial_number"),
+        "strain_rate": _Key("float", _positive, "shear rate in 1/s; give it or inertial_number (whose hint gives "
+                            "the measured accuracy of each rate)"),
         "inertial_number": _Key("float", _open_interval(0.0, 1.0),
                                 "I = rate d50 sqrt(rho/sigma_n); tiny at 1e-3: peak stress ratio within 0.7 % and "
                                 "dilatancy 3.2 % of 1e-4 in 0.20x the time; the demo at 2e-3 within 0.15 % (peak), "
@@ -704,7 +705,9 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "dem_ranks": _Key("int", _at_least(1), "MPI ranks for LIGGGHTS, at most the job's (mpirun -n N), "
                           "e.g. 2: 4,000 grains ran 1.7x as fast on 2 ranks as on 1 (benchmarks/results/"
                           "bench_scaling.json); the grains' paths then differ from 1 rank's by round-off"),
-        "fidelity": _Key("str", _one_of(tuple(FIDELITY)), "a preset of the costly knobs; keys you set win"),
+        "fidelity": _Key("str", _one_of(tuple(FIDELITY)), "a preset of the costly knobs; keys you set win; on "
+                         "tiny fast / balanced / accurate put the largest k error at 52 / 19 / 9 % in 3.7 / 5.4 / "
+                         "14.7 s of analysis (README, Fidelity presets)"),
     },
 }
 SECTIONS = tuple(SCHEMA)
