@@ -279,5 +279,6 @@ STAGE = Stage(name="report", requires=("cells",), keys=(), optional=("dem", "top
               # 0.4.2: floor_limited values shown as upper bounds of zero; 0.4.3: beside the paper too;
               # 0.4.4: the measured strain of each snapshot, the FEM's whole tensor of each region; 0.4.5: the
               # paper's k at d50 = 1 mm, band-vs-host checks against the cells' scatter, chi checks; 0.4.6:
-              # figures: the cells' range as bars, the paper's values, k / d50^2, colour by strain
-              version="0.4.6")
+              # figures: the cells' range as bars, the paper's values, k / d50^2, colour by strain; 0.4.7: the
+              # timings in stage order with their total
+              version="0.4.7")

@@ -9,6 +9,7 @@ import re
 import numpy as np
 
 from multiscale import DARCY
+from multiscale.scene import STAGE_NAMES
 
 __all__ = ["markdown_report", "html_report", "checks"]
 
@@ -435,7 +436,11 @@ def markdown_report(results: dict, figures: list[str], dem_summary: dict | None)
                             "stress while shearing (largest stray)"]
     lines += dem_lines
     lines += ["## Timings [s]", "", "| stage | seconds |", "| --- | --- |"]
-    lines += [f"| {k} | {_f(v, '.1f')} |" for k, v in results["timings"].items()]
+    timings = results["timings"]
+    ordered = sorted(timings, key=lambda k: STAGE_NAMES.index(k) if k in STAGE_NAMES else len(STAGE_NAMES))
+    lines += [f"| {k} | {_f(timings[k], '.1f')} |" for k in ordered]
+    if len(timings) > 1:  # the report's own time is not known while it is written
+        lines.append(f"| total of these | {_f(sum(v for v in timings.values() if v is not None), '.1f')} |")
     lines += ["", "## Figures", ""]
     for name in figures:
         caption = next((c for pattern, c in CAPTIONS.items() if fnmatch.fnmatch(name, pattern)), None)
