@@ -142,6 +142,17 @@ def test_the_report_beside_the_paper_marks_a_floor_set_band_value(dump_run):
     assert lines[cheeger + 1: cheeger + 3] == ["", FLOOR_NOTE]  # after the table, not inside it
 
 
+def test_the_reports_timings_run_in_stage_order_with_their_total(dump_run):
+    from multiscale.report.text import markdown_report
+
+    _, out, _ = dump_run
+    results = json.loads((out / "report" / "results.json").read_text())
+    results["timings"] = {"lbm": 2.0, "cells": 0.25, "dem": 1.0}
+    lines = markdown_report(results, [], None).splitlines()
+    top = lines.index("## Timings [s]")
+    assert lines[top + 4: top + 8] == ["| dem | 1.0 |", "| cells | 0.2 |", "| lbm | 2.0 |", "| total of these | 3.2 |"]
+
+
 def test_dump_rerun_reuses_every_stage(dump_run):
     sc, out, _ = dump_run
     again = pipeline.run(sc, out)
