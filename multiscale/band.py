@@ -16,7 +16,7 @@ import numpy as np
 from multiscale._checks import real_number, whole_number
 from multiscale.dem.data import Particles
 
-__all__ = ["Band", "UnitCell", "rotation_profile", "detect", "place_cells"]
+__all__ = ["Band", "UnitCell", "rotation_profile", "scaled_magnitudes", "detect", "place_cells"]
 
 log = logging.getLogger(__name__)
 
@@ -171,14 +171,44 @@ def rotation_profile(particles: Particles, axis: int = 2, bin_width: float | Non
     n_bins = max(1, int(np.ceil((hi - lo) / width)))
     edges = lo + width * np.arange(n_bins + 1)
     which = np.clip(((z - lo) / width).astype(int), 0, n_bins - 1)
-    # |rotation| and the slab sums taken in units of a power of two near the largest component, so that
-    # they neither overflow nor underflow (1e+-200 rad had given an inf / inf contrast or "no grain
-    # rotates"); the same bits as without the scale wherever that was finite and normal
-    scale = np.ldexp(1.0, int(np.frexp(np.abs(particles.rotation).max())[1]) - 1)
+    magnitude, scale = scaled_magnitudes(particles.rotation)  # the slab sums in that unit too
     counts = np.bincount(which, minlength=n_bins)
-    sums = np.bincount(which, weights=np.linalg.norm(particles.rotation / scale, axis=1), minlength=n_bins)
+    sums = np.bincount(which, weights=magnitude, minlength=n_bins)
     values = np.divide(sums, counts, out=np.zeros(n_bins), where=counts > 0) * scale
     return 0.5 * (edges[1:] + edges[:-1]), values, counts
+
+
+def scaled_magnitudes(rotation) -> tuple[np.ndarray, float]:
+    """|rotation| of each grain in units of a power of two near the largest component, and that unit.
+
+    The magnitudes neither overflow nor underflow for any finite rotation (1e+-200 rad had given the
+    band an inf / inf contrast or "no grain rotates"), and their sums and ratios are the same bits as
+    those of the plain norm wherever that one is finite and normal (a power of two scales exactly).
+
+    Parameters
+    ----------
+    rotation : ndarray (N, 3)
+        Accumulated rotations [rad], finite.
+
+    Returns
+    -------
+    magnitude : ndarray (N,)
+        ``|rotation| / scale`` [-], below 2 sqrt(3).
+    scale : float
+        The unit [rad], a power of two (1 for all-zero rotations).
+
+    Examples
+    --------
+    >>> magnitude, scale = scaled_magnitudes(np.array([[3.0, 4.0, 0.0]]))
+    >>> magnitude.tolist(), scale
+    ([1.25], 4.0)
+    >>> bool(np.isfinite(scaled_magnitudes(np.array([[1e300, 1e300, 0.0]]))[0]).all())  # its norm overflows
+    True
+    """
+    rotation = np.asarray(rotation, dtype=float)
+    largest = float(np.abs(rotation).max()) if rotation.size else 0.0
+    scale = float(np.ldexp(1.0, int(np.frexp(largest)[1]) - 1))
+    return np.linalg.norm(rotation / scale, axis=1), scale
 
 
 def detect(particles: Particles, axis: int = 2, bin_width: float | None = None,

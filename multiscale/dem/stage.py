@@ -319,7 +319,7 @@ def _band_summary(last: Particles, mobile: np.ndarray):
     log.info("DEM: band at %.4g m, thickness %.4g m, rotation contrast %.3g", band.center, band.thickness,
              band.contrast)
     in_band = band.contains(last.x[:, 2])
-    magnitude = np.linalg.norm(last.rotation, axis=1)
+    magnitude, _ = bandmod.scaled_magnitudes(last.rotation)  # the unit cancels in the ratio
     inside, outside = magnitude[in_band & mobile], magnitude[~in_band & mobile]
     ratio = None
     if len(inside) and len(outside) and outside.mean() > 0:
