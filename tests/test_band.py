@@ -254,6 +254,6 @@ def test_the_cells_stage_names_a_specimen_too_thin_for_a_band_as_the_scenes():
                              omega=grains.omega, rotation=grains.rotation, box_lo=grains.box_lo,
                              box_hi=[0.4, 0.4, 0.08], periodic=grains.periodic)
     with pytest.raises(InputDataError) as e:
-        _detect_band(bandmod, thin, 1.5, 0.02)
+        _detect_band(thin, 1.5, 0.02)
     _one_line(e, "specimen: ", "span 4 d50", "platen_layers = 1: leaves 2 of the 4 slabs", "specimen.aspect")
-    assert _detect_band(bandmod, grains, 1.5, 0.02).center == pytest.approx(0.5, abs=0.02)
+    assert _detect_band(grains, 1.5, 0.02).center == pytest.approx(0.5, abs=0.02)

@@ -33,7 +33,7 @@ from multiscale.scene import InputDataError, Scene
 from multiscale.stagedef import Stage, StageContext
 
 __all__ = ["upscale_stage", "FLOOR", "FLOOR_RAISE", "FLOOR_LIMITED_SHARE", "floor_limited", "layer_shape",
-           "specimen_field", "snapshot_field", "choose_solver"]
+           "field_counts", "specimen_field", "snapshot_field", "choose_solver"]
 
 log = logging.getLogger(__name__)
 
@@ -70,6 +70,30 @@ def layer_shape(n: int) -> tuple[int, int, int]:
     """
     b = max(d for d in range(1, int(math.isqrt(n)) + 1) if n % d == 0)
     return (n // b, b, 1)
+
+
+def field_counts(lengths, cell: float) -> np.ndarray:
+    """Cells per axis of a field that tiles a box of edge ``lengths`` [m] with cells of about ``cell`` [m]:
+    ``max(1, round(length / cell))`` (rounding half to even).
+
+    Parameters
+    ----------
+    lengths : array_like (3,)
+        Box edge lengths [m].
+    cell : float
+        Target cell edge [m].
+
+    Returns
+    -------
+    ndarray of int (3,)
+        Cells along each axis, at least 1.
+
+    Examples
+    --------
+    >>> field_counts([2.0, 2.4, 0.3], 1.0).tolist()
+    [2, 2, 1]
+    """
+    return np.maximum(1, np.rint(np.asarray(lengths, float) / cell)).astype(int)
 
 
 def specimen_field(box_lo, box_hi, cell: float, band: dict, band_k, host_k, seed: int):
@@ -110,7 +134,7 @@ def specimen_field(box_lo, box_hi, cell: float, band: dict, band_k, host_k, seed
     array([1., 2., 1.])
     """
     lo, hi = np.asarray(box_lo, float), np.asarray(box_hi, float)
-    counts = np.maximum(1, np.rint((hi - lo) / cell)).astype(int)
+    counts = field_counts(hi - lo, cell)
     size = (hi - lo) / counts
     z = lo[2] + size[2] * (np.arange(counts[2]) + 0.5)
     inside = np.abs(z - band["center"]) <= band["thickness"] / 2
@@ -131,7 +155,7 @@ DENSEST_POROSITY = 0.2
 
 def check_mesh(scene: Scene) -> None:
     """Refuse, before the DEM runs, an ``analysis.fem_refine`` at which the specimen's field (its box
-    tiled by unit cells, as :func:`specimen_field`), or a band or host layer, would mesh into more
+    tiled by unit cells, :func:`field_counts`), or a band or host layer, would mesh into more
     than ``MAX_ELEMENTS`` tetrahedra even in the smallest box the DEM can make; warn where only the
     box expected at the target porosity would (this stage refuses it after the DEM and the LBM).
 
@@ -154,24 +178,25 @@ def check_mesh(scene: Scene) -> None:
     shrink = ((1.0 - scene.loading.target_porosity) / (1.0 - DENSEST_POROSITY)) ** (1.0 / 3.0)
 
     def cells(scale: float) -> int:
-        field = math.prod(max(1, round(scale * n / cell)) for n in size)
+        field = int(np.prod(field_counts([scale * n for n in size], cell)))
         return max(field, a.cells_in_band, a.cells_in_host)
 
     least, expected = cells(shrink), cells(1.0)
+    at_least, at_expected = _tetrahedra((least,), a.fem_refine), _tetrahedra((expected,), a.fem_refine)
     most = math.floor((MAX_ELEMENTS / (6 * expected)) ** (1.0 / 3.0) + 1e-9)
     allowed = (f"fem_refine <= {most} for the box expected at porosity {scene.loading.target_porosity:g} (about "
                f"{expected} cells)" if most >= 1 else "no fem_refine: fewer or larger cells")
-    if _tetrahedra((least,), a.fem_refine) <= MAX_ELEMENTS:
-        if _tetrahedra((expected,), a.fem_refine) > MAX_ELEMENTS:
+    if at_least <= MAX_ELEMENTS:
+        if at_expected > MAX_ELEMENTS:
             log.warning("analysis.fem_refine = %d: the upscale stage will likely refuse the specimen's field "
                         "after the DEM and the LBM (%.3g tetrahedra, above %.0e); allowed: %s", a.fem_refine,
-                        _tetrahedra((expected,), a.fem_refine), MAX_ELEMENTS, allowed)
+                        at_expected, MAX_ELEMENTS, allowed)
         return
     raise InputDataError(
         f"analysis.fem_refine = {a.fem_refine}: the specimen's field of at least {least} unit cells of {cell:.3g} m "
-        f"would mesh into {_tetrahedra((least,), a.fem_refine):.3g} tetrahedra or more (6 per cube, fem_refine^3 "
-        f"cubes a cell; checked before the DEM runs); allowed: at most {MAX_ELEMENTS:.0e}, {allowed}. Hint: "
-        f"{REFINE_HINT}; or larger cells (analysis.cell_size_d50)")
+        f"would mesh into {at_least:.3g} tetrahedra or more (6 per cube, fem_refine^3 cubes a cell; checked before "
+        f"the DEM runs); allowed: at most {MAX_ELEMENTS:.0e}, {allowed}. Hint: {REFINE_HINT}; or larger cells "
+        "(analysis.cell_size_d50)")
 
 
 def choose_solver(cells: int, refine: int) -> str:

@@ -347,9 +347,14 @@ def segment(image: np.ndarray, threshold: float, solid: str = "above") -> np.nda
     _threshold(threshold)
     image = np.asarray(image)
     check_grey(image, "image")
-    mask = image > threshold if solid == "above" else image < threshold
+    mask = _solid_mask(image, threshold, solid)
     _check_both_sides(mask, image, threshold)
     return mask
+
+
+def _solid_mask(image: np.ndarray, threshold, solid: str) -> np.ndarray:
+    """Where ``image`` is solid: above ``threshold`` (``solid = "above"``) or below it."""
+    return image > threshold if solid == "above" else image < threshold
 
 
 def _check_both_sides(mask: np.ndarray, image: np.ndarray, threshold) -> None:
@@ -411,7 +416,7 @@ def grey_level(image: np.ndarray, threshold: float, solid: str = "above") -> np.
     # segment: solid where grey > threshold ("above"), so the pore has threshold - grey >= 0
     level = ((threshold - grey) if solid == "above" else (grey - threshold)) / step
     # as segment (its very mask): all pore or all solid has no wall
-    _check_both_sides(image > threshold if solid == "above" else image < threshold, image, threshold)
+    _check_both_sides(_solid_mask(image, threshold, solid), image, threshold)
     # a grey value at the threshold is pore, whose level must be > 0 (lbm.permeability refuses 0 there):
     # the wall passes through that voxel's centre, TIE_LEVEL of a grey step beside it
     level[level == 0] = TIE_LEVEL

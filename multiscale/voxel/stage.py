@@ -78,9 +78,11 @@ def _image_cells(scene: Scene, out: Path) -> dict:
             "snapshots": [{"strain": None, "label": snapshot_label(None), "cells": rows, "stress": None}]}
 
 
-def _detect_band(bandmod, last, min_contrast: float, d50: float):
+def _detect_band(last, min_contrast: float, d50: float):
     """The band of the last snapshot; a specimen too thin for a rotation profile (fewer than 3 slabs of
     one grain diameter between the platens' layers) is named as the scene's, not as detect's arguments."""
+    from multiscale import band as bandmod
+
     try:
         return bandmod.detect(last, min_contrast=min_contrast)
     except ValueError as exc:
@@ -107,7 +109,7 @@ def _grain_cells(scene: Scene, dem_dir: Path, out: Path) -> dict:
         band = bandmod.Band(center=src.band_center, thickness=src.band_thickness, normal=(0.0, 0.0, 1.0),
                             contrast=None)
     else:
-        band = _detect_band(bandmod, last, a.min_band_contrast, d50)
+        band = _detect_band(last, a.min_band_contrast, d50)
     cell = scene.cell_size(d50)
     try:
         cells = bandmod.place_cells(band, last, cell, a.cells_in_band, a.cells_in_host, d50=d50,
