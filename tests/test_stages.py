@@ -207,6 +207,30 @@ def image_run(tmp_path_factory):
     return sc, folder / "run", pipeline.run(sc, folder / "run")
 
 
+def test_a_tiff_calibrated_otherwise_than_the_scene_warns_and_is_recorded(tmp_path, caplog):
+    import tifffile
+
+    from multiscale.report.text import _calibration_text
+
+    rock = synthetic_rock((32, 32, 32), porosity=0.3, grain_radius=4, seed=2)
+    tifffile.imwrite(tmp_path / "rock.tif", rock.transpose(2, 1, 0), imagej=True, resolution=(1 / 12.0, 1 / 12.0),
+                     metadata={"axes": "ZYX", "spacing": 10.0, "unit": "um"})  # 12 x 12 x 10 um
+    sc = scene.from_dict({"source": {"kind": "image", "path": str(tmp_path / "rock.tif"), "threshold": 125,
+                                     "voxel_size": 1e-5, "cell_voxels": 16, "grain_size": 8e-5}}, name="calibrated")
+    with caplog.at_level("WARNING", logger="multiscale"):
+        pipeline.run(sc, tmp_path / "run", stages=["cells"])
+    warnings = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
+    # the geometric mean of the edges, (12 * 12 * 10)^(1/3) um, scales k by its square over (10 um)^2
+    assert any("source.voxel_size = 1e-05 m, but rock.tif's own calibration states voxel edges of 1.2e-05 x 1.2e-05 x "
+               "1e-05 m" in w and f"x {(1.2 * 1.2) ** (2 / 3):.3g} with the file's" in w for w in warnings), warnings
+    assert any("not cubes" in w for w in warnings), warnings
+    cells = json.loads((tmp_path / "run" / "cells" / "cells.json").read_text())
+    assert cells["file_voxel_size"] == pytest.approx([1.2e-5, 1.2e-5, 1e-5])
+    assert "20.0% from the scene's voxel_size" in _calibration_text(cells["file_voxel_size"], 1e-5)
+    assert "as the scene's voxel_size" in _calibration_text([1e-5, 1.005e-5, None], 1e-5)
+    assert _calibration_text(None, 1e-5) == ""
+
+
 def test_image_entry_point_runs_no_dem(image_run):
     sc, out, steps = image_run
     assert list(steps) == ["cells", "topology", "lbm", "upscale", "report"]
@@ -216,6 +240,7 @@ def test_image_entry_point_runs_no_dem(image_run):
     image = snap["image"]
     assert REGION_KEYS <= set(image) and len(image["k_cells"]) == 8
     assert image["porosity"] == pytest.approx(results["image"]["image_porosity"], abs=1e-12)
+    assert results["image"]["file_voxel_size"] is None  # a .raw file states no calibration
     k_eff = np.diag(snap["specimen"]["k_eff_darcy"])
     k_cells = np.asarray(image["k_cells"]) / DARCY
     # no-flow upscaling of a 2x2x2 field lies within the cells' extremes, per axis

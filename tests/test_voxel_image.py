@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import tifffile
 
-from multiscale.voxel.image import grey_level, read_image, segment, synthetic_rock, tile_cells, write_tiff_stack
+from multiscale.voxel.image import file_voxel_size, grey_level, read_image, segment, synthetic_rock, tile_cells, write_tiff_stack
 
 
 @pytest.fixture
@@ -226,3 +226,56 @@ def test_a_tiff_cut_short_and_a_dangling_slice_are_refused_not_read_with_a_plane
     tifffile.imwrite(folder / "z3.tif", np.full(grey[:, :, 3].T.shape, np.nan, np.float32))
     with pytest.raises(ValueError, match=r"z3.tif: 30 of 30 voxels are NaN"):  # the slice, not only the folder
         read_image(folder)
+
+
+@pytest.mark.parametrize("unit, scale", [("um", 1e-6), ("\\u00B5m", 1e-6), ("micron", 1e-6), ("mm", 1e-3), ("nm", 1e-9)])
+def test_the_voxel_size_an_imagej_stack_states_is_read_in_metres(grey, tmp_path, unit, scale):
+    # Fiji stores pixels per unit in the resolution tags, the slice spacing and the unit in its
+    # description, and escapes the micro sign as \u00B5
+    tifffile.imwrite(tmp_path / "a.tif", _zyx(grey), imagej=True, resolution=(1 / 4.2, 1 / 3.5),
+                     metadata={"axes": "ZYX", "spacing": 5.0, "unit": unit})
+    assert file_voxel_size(tmp_path / "a.tif") == pytest.approx((4.2 * scale, 3.5 * scale, 5.0 * scale), rel=1e-6)
+    assert np.array_equal(read_image(tmp_path / "a.tif"), grey)  # calibration does not change the read
+
+
+def test_ome_sizes_with_their_units_plain_tiffs_and_other_formats(grey, tmp_path):
+    tifffile.imwrite(tmp_path / "a.ome.tif", _zyx(grey), metadata={
+        "axes": "ZYX", "PhysicalSizeX": 4.2, "PhysicalSizeXUnit": "nm", "PhysicalSizeY": 4.2, "PhysicalSizeZ": 5.0})
+    # X in the unit it names; Y and Z in OME's default, micrometres
+    assert file_voxel_size(tmp_path / "a.ome.tif") == pytest.approx((4.2e-9, 4.2e-6, 5e-6), rel=1e-9)
+    tifffile.imwrite(tmp_path / "plain.tif", _zyx(grey), resolution=(72, 72))  # dots per inch describe print
+    tifffile.imwrite(tmp_path / "pixels.tif", _zyx(grey), imagej=True, resolution=(1, 1),
+                     metadata={"axes": "ZYX", "unit": "pixel"})  # ImageJ's uncalibrated image
+    np.save(tmp_path / "a.npy", grey)
+    grey.tofile(tmp_path / "a.raw")
+    for name in ("plain.tif", "pixels.tif", "a.npy", "a.raw"):
+        assert file_voxel_size(tmp_path / name) is None, name
+    (tmp_path / "broken.tif").write_bytes(b"II*\x00 not a tiff")
+    assert file_voxel_size(tmp_path / "broken.tif") is None  # read_image names what is wrong with it
+
+
+def test_a_folder_of_slices_states_its_pixel_size_but_no_depth(grey, tmp_path):
+    for k in range(grey.shape[2]):
+        tifffile.imwrite(tmp_path / f"s{k}.tif", grey[:, :, k].T, imagej=True, resolution=(0.5, 0.5),
+                         metadata={"unit": "um"})
+    assert file_voxel_size(tmp_path) == pytest.approx((2e-6, 2e-6, None))
+    assert file_voxel_size(tmp_path / "s0.tif") == pytest.approx((2e-6, 2e-6, None))
+
+
+def test_write_tiff_stack_states_the_voxel_size_it_is_given(grey, tmp_path):
+    image = (grey % 256).astype(np.uint8)
+    write_tiff_stack(tmp_path / "a.tif", image, voxel_size=2.5e-6)
+    assert np.array_equal(read_image(tmp_path / "a.tif"), image)
+    assert file_voxel_size(tmp_path / "a.tif") == pytest.approx((2.5e-6,) * 3, rel=1e-7)  # a rational's digits
+    write_tiff_stack(tmp_path / "b.tif", image)
+    assert file_voxel_size(tmp_path / "b.tif") is None
+    with pytest.raises(ValueError, match="voxel_size = -1.0: must be a positive voxel edge in metres"):
+        write_tiff_stack(tmp_path / "c.tif", image, voxel_size=-1.0)
+
+
+def test_the_shipped_rock_image_states_the_voxel_size_of_its_scene():
+    from conftest import ROOT
+    from multiscale import scene
+
+    sc = scene.load(ROOT / "scenes" / "rock_image.toml")
+    assert file_voxel_size(sc.resolve(sc.source.path)) == pytest.approx((sc.source.voxel_size,) * 3, rel=1e-7)

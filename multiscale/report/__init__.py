@@ -193,6 +193,7 @@ def build_results(scene: Scene, inputs: dict, manifest: dict | None) -> dict:
     results["dem"] = _dem_results(dem)
     if cells["source"] == "image":
         results["image"] = {k: cells[k] for k in ("image_shape", "image_porosity", "grid", "voxels_per_cell")}
+        results["image"]["file_voxel_size"] = cells.get("file_voxel_size")  # absent from image runs cut before the check: None
     last = snapshots[-1]
     if d50:
         results["k_over_d50_squared"] = {
@@ -281,4 +282,4 @@ STAGE = Stage(name="report", requires=("cells",), keys=(), optional=("dem", "top
               # paper's k at d50 = 1 mm, band-vs-host checks against the cells' scatter, chi checks; 0.4.6:
               # figures: the cells' range as bars, the paper's values, k / d50^2, colour by strain; 0.4.7: the
               # timings in stage order with their total
-              version="0.4.7")
+              version="0.4.8")

@@ -8,7 +8,7 @@ import re
 
 import numpy as np
 
-from multiscale import DARCY
+from multiscale import DARCY, VOXEL_SIZE_MISMATCH
 from multiscale.scene import STAGE_NAMES
 
 __all__ = ["markdown_report", "html_report", "checks"]
@@ -279,6 +279,19 @@ _WALLS = {"interpolated": "at the sub-voxel grain surface (interpolated bounce-b
           "halfway": "on the voxel staircase (halfway bounce-back)"}
 
 
+def _calibration_text(stated, voxel_size: float) -> str:
+    """The file's own voxel calibration beside the scene's ``voxel_size`` [m], or nothing where it states none."""
+    edges = [e for e in stated or () if e is not None]
+    if not edges:
+        return ""
+    text = " x ".join("?" if e is None else f"{e:.4g}" for e in stated)
+    worst = max(abs(e / voxel_size - 1) for e in edges)
+    if worst > VOXEL_SIZE_MISMATCH:
+        return (f" The file's calibration states voxel edges of {text} m (x, y, z), {worst:.1%} from the scene's "
+                "voxel_size, which the run uses: k scales with its square.")
+    return f" The file's calibration states voxel edges of {text} m (x, y, z), as the scene's voxel_size."
+
+
 def _header_lines(results: dict) -> list[str]:
     sc = results["scene"]
     lines = [f"# multiscale report: scene `{sc['name']}`", "",
@@ -291,7 +304,8 @@ def _header_lines(results: dict) -> list[str]:
         im = results["image"]
         lines += [f"Image: {' x '.join(map(str, im['image_shape']))} voxels, porosity {im['image_porosity']:.4f}; "
                   f"{' x '.join(map(str, im['grid']))} cells of {im['voxels_per_cell']} voxels "
-                  "(k_n is k_zz, k_p is k_xx).", ""]
+                  "(k_n is k_zz, k_p is k_xx)." + _calibration_text(im.get("file_voxel_size"), results["voxel_size"]),
+                  ""]
     band = results["band"]
     if band:
         gap = band.get("nearest_host_cell")

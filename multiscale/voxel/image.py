@@ -11,7 +11,8 @@ from multiscale._console import progress
 from multiscale._paths import image_slices
 from multiscale._checks import brief
 
-__all__ = ["read_image", "check_grey", "segment", "grey_level", "tile_cells", "synthetic_rock", "write_tiff_stack"]
+__all__ = ["read_image", "file_voxel_size", "check_grey", "segment", "grey_level", "tile_cells", "synthetic_rock",
+           "write_tiff_stack"]
 
 log = logging.getLogger(__name__)
 
@@ -313,6 +314,84 @@ def read_image(path, shape=None, dtype: str = "uint8", byte_order: str = "little
     return image
 
 
+#: Length units as ImageJ (``unit=``) and OME (``PhysicalSizeXUnit``) write them, in metres. ImageJ's
+#: ``pixel`` or ``inch`` of an uncalibrated image is not a voxel size and is not in the table.
+LENGTH_UNITS = {"m": 1.0, "cm": 1e-2, "mm": 1e-3, "um": 1e-6, "\u00b5m": 1e-6, "\u03bcm": 1e-6, "micron": 1e-6,
+                "microns": 1e-6, "nm": 1e-9, "\u00c5": 1e-10, "angstrom": 1e-10}
+
+
+def file_voxel_size(path) -> tuple | None:
+    """The voxel edges (x, y, z) [m] that a TIFF's own calibration states, or ``None``.
+
+    Read from ImageJ's (Fiji's) calibration -- the pixel width and height from the X and Y
+    resolution tags, the depth from ``spacing``, in ``unit`` -- or from OME-XML's ``PhysicalSizeX``,
+    ``Y`` and ``Z`` with their units (micrometres where none is named). A folder of slices is read
+    from its first slice; one slice has no depth, so z is ``None`` there.
+
+    Parameters
+    ----------
+    path : str or Path
+        An image as :func:`read_image` takes it.
+
+    Returns
+    -------
+    tuple of 3 (float or None), or None
+        The edges [m]; ``None`` for a ``.npy`` or ``.raw`` file, a TIFF without ImageJ or OME
+        calibration, or one calibrated in a unit that is not a length (ImageJ's ``pixel``).
+        Plain TIFF resolution tags (dots per inch, 72 by default) are not read: they describe print.
+    """
+    import tifffile
+
+    path = Path(path)
+    if path.is_dir():
+        slices = image_slices(path)
+        if not slices:
+            return None
+        path = slices[0]
+    if path.suffix.lower() not in (".tif", ".tiff"):
+        return None
+    try:
+        with tifffile.TiffFile(path) as tif:
+            edges = _ome_edges(tif.ome_metadata) if tif.is_ome else _imagej_edges(tif)
+    except (OSError, ValueError, KeyError, TypeError, ZeroDivisionError, tifffile.TiffFileError):
+        return None  # read_image names what is wrong with the file; calibration is a check on the scene
+    if edges is None or all(e is None for e in edges) or any(e is not None and not 0 < e < np.inf for e in edges):
+        return None
+    return edges
+
+
+def _ome_edges(xml: str) -> tuple | None:
+    import xml.etree.ElementTree as ET
+
+    pixels = next((e for e in ET.fromstring(xml).iter() if e.tag.rsplit("}", 1)[-1] == "Pixels"), None)
+    if pixels is None:
+        return None
+    out = []
+    for axis in "XYZ":
+        value, unit = pixels.get(f"PhysicalSize{axis}"), pixels.get(f"PhysicalSize{axis}Unit", "\u00b5m")
+        scale = LENGTH_UNITS.get(unit.strip().lower())
+        out.append(float(value) * scale if value is not None and scale else None)
+    return tuple(out)
+
+
+def _imagej_edges(tif) -> tuple | None:
+    meta = tif.imagej_metadata
+    if not tif.is_imagej or not meta or "unit" not in meta:
+        return None
+    unit = str(meta["unit"]).strip().lower().replace("\\u00b5", "\u00b5")  # ImageJ escapes the micro sign
+    scale = LENGTH_UNITS.get(unit)
+    if scale is None:
+        return None
+    tags = tif.pages[0].tags
+    out = []
+    for name in ("XResolution", "YResolution"):
+        per_unit = tags[name].value if name in tags else None  # pixels per unit, a rational
+        out.append(scale * per_unit[1] / per_unit[0] if per_unit and per_unit[0] else None)
+    spacing = meta.get("spacing")
+    out.append(scale * float(spacing) if spacing is not None and tif.series[0].ndim >= 3 else None)
+    return tuple(out)
+
+
 def segment(image: np.ndarray, threshold: float, solid: str = "above") -> np.ndarray:
     """Binary solid mask: voxels above (or below) ``threshold`` are solid.
 
@@ -569,7 +648,7 @@ def synthetic_rock(shape=(64, 64, 64), porosity: float = 0.25, grain_radius: flo
     return np.where(solid, 200, 50).astype(np.uint8)
 
 
-def write_tiff_stack(path, image: np.ndarray) -> None:
+def write_tiff_stack(path, image: np.ndarray, voxel_size: float | None = None) -> None:
     """Write a 3-D ``[x, y, z]`` uint8 image as a multi-page TIFF (one page per z), as :func:`read_image` reads it.
 
     Parameters
@@ -578,8 +657,21 @@ def write_tiff_stack(path, image: np.ndarray) -> None:
         Destination ``.tif`` (LZW-compressed).
     image : ndarray, shape (nx, ny, nz)
         The image; each z slice is a page of rows y and columns x.
+    voxel_size : float, optional
+        Voxel edge [m], written as ImageJ's calibration in micrometres (pixel width and height in
+        the resolution tags, voxel depth as ``spacing``), so that Fiji shows the scale and
+        :func:`file_voxel_size` reads it back (to about 1e-8, the resolution tags' rational).
     """
-    from PIL import Image
+    from PIL import Image, TiffImagePlugin
 
     pages = [Image.fromarray(np.ascontiguousarray(image[:, :, k].T)) for k in range(image.shape[2])]
-    pages[0].save(path, save_all=True, append_images=pages[1:], compression="tiff_lzw")
+    options = {}
+    if voxel_size is not None:
+        if not 0 < voxel_size < np.inf:
+            raise ValueError(f"voxel_size = {voxel_size!r}: must be a positive voxel edge in metres, e.g. 5e-6")
+        um = voxel_size * 1e6
+        info = TiffImagePlugin.ImageFileDirectory_v2()
+        info[270] = (f"ImageJ=1.54f\nimages={len(pages)}\nslices={len(pages)}\nunit=micron\nspacing={um!r}\n"
+                     "loop=false\n")  # 270: ImageDescription, where ImageJ keeps its calibration
+        options = {"tiffinfo": info, "resolution": 1 / um, "resolution_unit": 1}  # pixels per micron, no unit
+    pages[0].save(path, save_all=True, append_images=pages[1:], compression="tiff_lzw", **options)

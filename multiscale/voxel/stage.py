@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from multiscale import VOXEL_SIZE_MISMATCH
 from multiscale._console import progress
 from multiscale.atomic import write_json_atomic
 from multiscale.rundir import (REGIONS, load_cells, load_dem_summary, load_levels, load_snapshot,  # noqa: F401
@@ -45,9 +46,29 @@ def _region_stresses(particles, contacts, band, d50: float, specimen) -> dict:
             "host": (host / volume).tolist() if volume > 0 else None}
 
 
+def _check_calibration(src, stated) -> None:
+    """Warn where the file's own voxel edges (``stated``, [m], see ``file_voxel_size``) differ from
+    ``source.voxel_size`` or from one another: the scene's value is what the run uses."""
+    edges = [e for e in stated or () if e is not None]
+    if not edges:
+        return
+    text = " x ".join("?" if e is None else f"{e:.4g}" for e in stated)
+    if max(abs(e / src.voxel_size - 1) for e in edges) > VOXEL_SIZE_MISMATCH:
+        # k scales with the square of the edge; the geometric mean of the stated ones stands for a non-cubic voxel
+        factor = float(np.prod(edges)) ** (2 / len(edges)) / src.voxel_size**2
+        log.warning("source.voxel_size = %.4g m, but %s's own calibration states voxel edges of %s m (x, y, z): the "
+                    "run uses the scene's value, and k scales with its square (x %.3g with the file's). Hint: set "
+                    "source.voxel_size to the scan's voxel edge, or mend the file's calibration", src.voxel_size,
+                    Path(src.path).name, text, factor)
+    if max(edges) > min(edges) * (1 + VOXEL_SIZE_MISMATCH):
+        log.warning("%s: its calibration states voxels of %s m (x, y, z), not cubes; the lattice Boltzmann and "
+                    "topology stages take every voxel as a cube of source.voxel_size = %.4g m. Hint: resample the "
+                    "image to cubic voxels", Path(src.path).name, text, src.voxel_size)
+
+
 def _image_cells(scene: Scene, out: Path) -> dict:
     from multiscale.voxel import porosity
-    from multiscale.voxel.image import grey_level, read_image, segment, tile_cells
+    from multiscale.voxel.image import file_voxel_size, grey_level, read_image, segment, tile_cells
 
     src = scene.source
     try:
@@ -63,6 +84,8 @@ def _image_cells(scene: Scene, out: Path) -> dict:
                      "a .raw file of another type with the same byte count, or of the other byte order, decodes to "
                      "other grey values")
         raise InputDataError(f"source.path = {src.path!r}: {text}") from None
+    stated = file_voxel_size(scene.resolve(src.path))
+    _check_calibration(src, stated)
     _, levels = tile_cells(grey_level(grey, src.threshold, src.solid), src.cell_voxels, src.max_cells)
     edge = src.cell_voxels * src.voxel_size
     rows = []
@@ -73,7 +96,8 @@ def _image_cells(scene: Scene, out: Path) -> dict:
                      "porosity": porosity(image)})
     save_cells(out, None, np.stack(cells), np.stack(levels))
     return {"source": "image", "d50": src.grain_size, "cell_size": edge, "voxel_size": src.voxel_size,
-            "voxels_per_cell": src.cell_voxels, "band": None, "grid": list(grid),
+            "file_voxel_size": list(stated) if stated else None, "voxels_per_cell": src.cell_voxels, "band": None,
+            "grid": list(grid),
             "image_shape": list(solid.shape), "image_porosity": porosity(solid),
             "snapshots": [{"strain": None, "label": snapshot_label(None), "cells": rows, "stress": None}]}
 
