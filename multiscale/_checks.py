@@ -341,3 +341,36 @@ def figure_path(path, figure) -> None:
     if not target.parent.is_dir():
         raise ValueError(f"path = {str(path)!r}: the folder '{target.parent}' does not exist. Hint: create it "
                          "first, or write into an existing folder")
+
+
+#: Largest relative difference between an image scene's ``source.voxel_size`` and the edges its TIFF's
+#: calibration states, or between those edges, that passes without a warning: k scales with the edge
+#: squared, so 1 % is 2 % in k, about the sub-voxel walls' own error at 16 voxels per grain (README,
+#: "Validation and benchmarks").
+VOXEL_SIZE_MISMATCH = 0.01
+
+
+def calibration_mismatch(stated, voxel_size: float) -> tuple[float, bool, bool] | None:
+    """How a file's stated voxel edges compare with the voxel edge a run uses.
+
+    Parameters
+    ----------
+    stated : sequence of 3 (float or None), or None
+        The edges (x, y, z) [m] a file states (``None``: not stated).
+    voxel_size : float
+        The cubic voxel's edge the run uses [m].
+
+    Returns
+    -------
+    (k_factor, differs, cubic) or None
+        ``k_factor``: k with the stated edges over k with ``voxel_size`` (k scales with the edge squared;
+        the geometric mean of the stated edges stands for a voxel that is not a cube); ``differs``: some
+        stated edge is more than :data:`VOXEL_SIZE_MISMATCH` from ``voxel_size``; ``cubic``: the stated
+        edges agree within it. ``None`` where no edge is stated.
+    """
+    edges = [e for e in stated or () if e is not None]
+    if not edges:
+        return None
+    k_factor = math.prod(edges) ** (2 / len(edges)) / voxel_size**2
+    differs = max(abs(e / voxel_size - 1) for e in edges) > VOXEL_SIZE_MISMATCH
+    return k_factor, differs, max(edges) <= min(edges) * (1 + VOXEL_SIZE_MISMATCH)

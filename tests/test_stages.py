@@ -222,12 +222,15 @@ def test_a_tiff_calibrated_otherwise_than_the_scene_warns_and_is_recorded(tmp_pa
     warnings = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
     # the geometric mean of the edges, (12 * 12 * 10)^(1/3) um, scales k by its square over (10 um)^2
     assert any("source.voxel_size = 1e-05 m, but rock.tif's own calibration states voxel edges of 1.2e-05 x 1.2e-05 x "
-               "1e-05 m" in w and f"x {(1.2 * 1.2) ** (2 / 3):.3g} with the file's" in w for w in warnings), warnings
+               "1e-05 m" in w and f"k would be {(1.2 * 1.2) ** (2 / 3):.3g} times as large" in w for w in warnings), warnings
     assert any("not cubes" in w for w in warnings), warnings
     cells = json.loads((tmp_path / "run" / "cells" / "cells.json").read_text())
     assert cells["file_voxel_size"] == pytest.approx([1.2e-5, 1.2e-5, 1e-5])
-    assert "20.0% from the scene's voxel_size" in _calibration_text(cells["file_voxel_size"], 1e-5)
-    assert "as the scene's voxel_size" in _calibration_text([1e-5, 1.005e-5, None], 1e-5)
+    text = _calibration_text(cells["file_voxel_size"], 1e-5)
+    assert "not the scene's voxel_size" in text and "1.28 times as large; its voxels are not cubes" in text
+    assert _calibration_text([1e-5, 1.005e-5, None], 1e-5) == (
+        " The file's calibration states voxel edges of 1e-05 x 1.005e-05 x (not stated) m (x, y, z), the scene's "
+        "voxel_size within 1 %.")
     assert _calibration_text(None, 1e-5) == ""
 
 

@@ -238,6 +238,31 @@ def test_the_voxel_size_an_imagej_stack_states_is_read_in_metres(grey, tmp_path,
     assert np.array_equal(read_image(tmp_path / "a.tif"), grey)  # calibration does not change the read
 
 
+def test_imagej_calibration_is_read_as_imagej_reads_it(grey, tmp_path):
+    def edges(name, resolution=(1 / 4.2, 1 / 4.2), **options):
+        tifffile.imwrite(tmp_path / name, _zyx(grey), imagej=True, resolution=resolution,
+                         **{"metadata": {"axes": "ZYX"} | options.pop("metadata", {})}, **options)
+        return file_voxel_size(tmp_path / name)
+
+    # an axis in a unit of its own (yunit, zunit: ImageJ writes them where they differ from unit)
+    assert edges("z.tif", metadata={"unit": "um", "zunit": "mm", "spacing": 0.005}) == pytest.approx(
+        (4.2e-6, 4.2e-6, 5e-6), rel=1e-6)
+    # ImageJ leaves spacing=1 out; a negative spacing is read as positive
+    assert edges("one.tif", resolution=(2, 2), metadata={"unit": "um"}) == pytest.approx((5e-7, 5e-7, 1e-6))
+    assert edges("neg.tif", metadata={"unit": "um", "spacing": -5.0}) == pytest.approx((4.2e-6, 4.2e-6, 5e-6),
+                                                                                        rel=1e-6)
+    # ImageJ's one use of the TIFF's resolution unit: pixels per centimetre with unit=um
+    assert edges("cm.tif", resolutionunit=3, metadata={"unit": "um", "spacing": 5.0}) == pytest.approx(
+        (4.2e-2, 4.2e-2, 5e-6), rel=1e-6)
+    # escaped Greek mu and angstrom, any case
+    assert edges("mu.tif", metadata={"unit": "\\u03BCm", "spacing": 5.0}) == pytest.approx((4.2e-6, 4.2e-6, 5e-6),
+                                                                                          rel=1e-6)
+    assert edges("a.tif", metadata={"unit": "\\u00C5", "spacing": 5.0}) == pytest.approx((4.2e-10, 4.2e-10, 5e-10),
+                                                                                         rel=1e-6)
+    assert edges("px.tif", metadata={"unit": "um", "zunit": "pixel"}) == pytest.approx((4.2e-6, 4.2e-6, None),
+                                                                                       rel=1e-6)
+
+
 def test_ome_sizes_with_their_units_plain_tiffs_and_other_formats(grey, tmp_path):
     tifffile.imwrite(tmp_path / "a.ome.tif", _zyx(grey), metadata={
         "axes": "ZYX", "PhysicalSizeX": 4.2, "PhysicalSizeXUnit": "nm", "PhysicalSizeY": 4.2, "PhysicalSizeZ": 5.0})
@@ -252,6 +277,11 @@ def test_ome_sizes_with_their_units_plain_tiffs_and_other_formats(grey, tmp_path
         assert file_voxel_size(tmp_path / name) is None, name
     (tmp_path / "broken.tif").write_bytes(b"II*\x00 not a tiff")
     assert file_voxel_size(tmp_path / "broken.tif") is None  # read_image names what is wrong with it
+    # OME-XML that does not parse: the pixels are read (tifffile falls back to plain pages), no calibration
+    data = (tmp_path / "a.ome.tif").read_bytes().replace(b"<Pixels", b"<Pixe&s", 1)
+    (tmp_path / "bad.ome.tif").write_bytes(data)
+    assert file_voxel_size(tmp_path / "bad.ome.tif") is None
+    assert np.array_equal(read_image(tmp_path / "bad.ome.tif"), grey)
 
 
 def test_a_folder_of_slices_states_its_pixel_size_but_no_depth(grey, tmp_path):

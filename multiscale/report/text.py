@@ -8,7 +8,8 @@ import re
 
 import numpy as np
 
-from multiscale import DARCY, VOXEL_SIZE_MISMATCH
+from multiscale import DARCY
+from multiscale._checks import VOXEL_SIZE_MISMATCH, calibration_mismatch
 from multiscale.scene import STAGE_NAMES
 
 __all__ = ["markdown_report", "html_report", "checks"]
@@ -281,15 +282,15 @@ _WALLS = {"interpolated": "at the sub-voxel grain surface (interpolated bounce-b
 
 def _calibration_text(stated, voxel_size: float) -> str:
     """The file's own voxel calibration beside the scene's ``voxel_size`` [m], or nothing where it states none."""
-    edges = [e for e in stated or () if e is not None]
-    if not edges:
+    found = calibration_mismatch(stated, voxel_size)
+    if found is None:
         return ""
-    text = " x ".join("?" if e is None else f"{e:.4g}" for e in stated)
-    worst = max(abs(e / voxel_size - 1) for e in edges)
-    if worst > VOXEL_SIZE_MISMATCH:
-        return (f" The file's calibration states voxel edges of {text} m (x, y, z), {worst:.1%} from the scene's "
-                "voxel_size, which the run uses: k scales with its square.")
-    return f" The file's calibration states voxel edges of {text} m (x, y, z), as the scene's voxel_size."
+    k_factor, differs, cubic = found
+    text = " x ".join("(not stated)" if e is None else f"{e:.4g}" for e in stated)
+    out = f" The file's calibration states voxel edges of {text} m (x, y, z)"
+    out += (f", not the scene's voxel_size, which the run uses: with the file's edges k would be {k_factor:.3g} times "
+            "as large" if differs else f", the scene's voxel_size within {VOXEL_SIZE_MISMATCH * 100:g} %")
+    return out + ("; its voxels are not cubes, and the run takes them as cubes." if not cubic else ".")
 
 
 def _header_lines(results: dict) -> list[str]:

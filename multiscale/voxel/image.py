@@ -314,19 +314,23 @@ def read_image(path, shape=None, dtype: str = "uint8", byte_order: str = "little
     return image
 
 
-#: Length units as ImageJ (``unit=``) and OME (``PhysicalSizeXUnit``) write them, in metres. ImageJ's
-#: ``pixel`` or ``inch`` of an uncalibrated image is not a voxel size and is not in the table.
-LENGTH_UNITS = {"m": 1.0, "cm": 1e-2, "mm": 1e-3, "um": 1e-6, "\u00b5m": 1e-6, "\u03bcm": 1e-6, "micron": 1e-6,
-                "microns": 1e-6, "nm": 1e-9, "\u00c5": 1e-10, "angstrom": 1e-10}
+#: Length units as ImageJ (``unit=``, ``yunit=``, ``zunit=``) and OME (``PhysicalSizeXUnit``) write them,
+#: lower-cased, in metres. ImageJ's ``pixel``, and the ``inch`` of an uncalibrated image's 72 dots per
+#: inch, are not voxel sizes and are not in the table.
+LENGTH_UNITS = {"m": 1.0, "meter": 1.0, "metre": 1.0, "cm": 1e-2, "centimeter": 1e-2, "mm": 1e-3, "millimeter": 1e-3,
+                "um": 1e-6, "\u00b5m": 1e-6, "\u03bcm": 1e-6, "micron": 1e-6, "microns": 1e-6, "micrometer": 1e-6,
+                "micrometre": 1e-6, "nm": 1e-9, "nanometer": 1e-9, "\u00e5": 1e-10, "angstrom": 1e-10, "pm": 1e-12}
 
 
 def file_voxel_size(path) -> tuple | None:
     """The voxel edges (x, y, z) [m] that a TIFF's own calibration states, or ``None``.
 
-    Read from ImageJ's (Fiji's) calibration -- the pixel width and height from the X and Y
-    resolution tags, the depth from ``spacing``, in ``unit`` -- or from OME-XML's ``PhysicalSizeX``,
-    ``Y`` and ``Z`` with their units (micrometres where none is named). A folder of slices is read
-    from its first slice; one slice has no depth, so z is ``None`` there.
+    Read as ImageJ (Fiji) reads its own files -- the pixel width and height from the X and Y
+    resolution tags (pixels per unit), the depth from ``spacing`` (1 where a stack leaves it out), in
+    ``unit`` or the axis's own ``yunit`` / ``zunit`` -- or from OME-XML's ``PhysicalSizeX``, ``Y`` and
+    ``Z`` with their units (micrometres where none is named). A folder of slices is read from its first
+    slice; one slice has no depth, so z is ``None`` there, as is any edge stated in a unit that is not a
+    length or as a value that is not a positive number.
 
     Parameters
     ----------
@@ -337,7 +341,7 @@ def file_voxel_size(path) -> tuple | None:
     -------
     tuple of 3 (float or None), or None
         The edges [m]; ``None`` for a ``.npy`` or ``.raw`` file, a TIFF without ImageJ or OME
-        calibration, or one calibrated in a unit that is not a length (ImageJ's ``pixel``).
+        calibration or whose metadata cannot be parsed, or one with no edge in a length unit.
         Plain TIFF resolution tags (dots per inch, 72 by default) are not read: they describe print.
     """
     import tifffile
@@ -353,11 +357,23 @@ def file_voxel_size(path) -> tuple | None:
     try:
         with tifffile.TiffFile(path) as tif:
             edges = _ome_edges(tif.ome_metadata) if tif.is_ome else _imagej_edges(tif)
-    except (OSError, ValueError, KeyError, TypeError, ZeroDivisionError, tifffile.TiffFileError):
-        return None  # read_image names what is wrong with the file; calibration is a check on the scene
-    if edges is None or all(e is None for e in edges) or any(e is not None and not 0 < e < np.inf for e in edges):
+    except Exception as exc:  # noqa: BLE001 -- read_image names what is wrong with the file; this is a check
+        log.debug("%s: calibration not read (%s)", path, exc)
         return None
-    return edges
+    if edges is None:
+        return None
+    edges = tuple(e if e is not None and 0 < e < np.inf else None for e in edges)
+    return None if all(e is None for e in edges) else edges
+
+
+def _unit_scale(unit) -> float | None:
+    """Metres per ``unit`` as ImageJ or OME writes it (ImageJ escapes non-ASCII as ``\\uXXXX``), or ``None``."""
+    import re
+
+    if unit is None:
+        return None
+    text = re.sub(r"\\u([0-9a-fA-F]{4})", lambda m: chr(int(m.group(1), 16)), str(unit))
+    return LENGTH_UNITS.get(text.strip().lower())
 
 
 def _ome_edges(xml: str) -> tuple | None:
@@ -368,8 +384,7 @@ def _ome_edges(xml: str) -> tuple | None:
         return None
     out = []
     for axis in "XYZ":
-        value, unit = pixels.get(f"PhysicalSize{axis}"), pixels.get(f"PhysicalSize{axis}Unit", "\u00b5m")
-        scale = LENGTH_UNITS.get(unit.strip().lower())
+        value, scale = pixels.get(f"PhysicalSize{axis}"), _unit_scale(pixels.get(f"PhysicalSize{axis}Unit", "um"))
         out.append(float(value) * scale if value is not None and scale else None)
     return tuple(out)
 
@@ -378,17 +393,20 @@ def _imagej_edges(tif) -> tuple | None:
     meta = tif.imagej_metadata
     if not tif.is_imagej or not meta or "unit" not in meta:
         return None
-    unit = str(meta["unit"]).strip().lower().replace("\\u00b5", "\u00b5")  # ImageJ escapes the micro sign
-    scale = LENGTH_UNITS.get(unit)
-    if scale is None:
-        return None
+    unit = _unit_scale(meta["unit"])
     tags = tif.pages[0].tags
+    scales = [unit, _unit_scale(meta["yunit"]) if "yunit" in meta else unit,
+              _unit_scale(meta["zunit"]) if "zunit" in meta else unit]
+    # ImageJ's one exception to ignoring the TIFF's resolution unit: pixels per centimetre with unit=um
+    per_cm = "ResolutionUnit" in tags and int(tags["ResolutionUnit"].value) == 3 and str(meta["unit"]) == "um"
     out = []
-    for name in ("XResolution", "YResolution"):
+    for name, scale in zip(("XResolution", "YResolution"), scales):
         per_unit = tags[name].value if name in tags else None  # pixels per unit, a rational
-        out.append(scale * per_unit[1] / per_unit[0] if per_unit and per_unit[0] else None)
-    spacing = meta.get("spacing")
-    out.append(scale * float(spacing) if spacing is not None and tif.series[0].ndim >= 3 else None)
+        out.append(scale * per_unit[1] / per_unit[0] * (1e4 if per_cm else 1) if scale and per_unit and per_unit[0]
+                   else None)
+    stack = tif.series[0].ndim >= 3 and int(meta.get("slices", meta.get("images", 1))) > 1
+    spacing = abs(float(meta.get("spacing", 1.0)))  # ImageJ leaves out spacing=1 and reads a negative one as positive
+    out.append(scales[2] * spacing if stack and scales[2] else None)
     return tuple(out)
 
 
@@ -661,6 +679,11 @@ def write_tiff_stack(path, image: np.ndarray, voxel_size: float | None = None) -
         Voxel edge [m], written as ImageJ's calibration in micrometres (pixel width and height in
         the resolution tags, voxel depth as ``spacing``), so that Fiji shows the scale and
         :func:`file_voxel_size` reads it back (to about 1e-8, the resolution tags' rational).
+
+    Raises
+    ------
+    ValueError
+        If ``voxel_size`` is not a positive finite number.
     """
     from PIL import Image, TiffImagePlugin
 
@@ -669,7 +692,7 @@ def write_tiff_stack(path, image: np.ndarray, voxel_size: float | None = None) -
     if voxel_size is not None:
         if not 0 < voxel_size < np.inf:
             raise ValueError(f"voxel_size = {voxel_size!r}: must be a positive voxel edge in metres, e.g. 5e-6")
-        um = voxel_size * 1e6
+        um = float(voxel_size) * 1e6
         info = TiffImagePlugin.ImageFileDirectory_v2()
         info[270] = (f"ImageJ=1.54f\nimages={len(pages)}\nslices={len(pages)}\nunit=micron\nspacing={um!r}\n"
                      "loop=false\n")  # 270: ImageDescription, where ImageJ keeps its calibration

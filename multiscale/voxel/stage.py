@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from multiscale import VOXEL_SIZE_MISMATCH
+from multiscale._checks import calibration_mismatch
 from multiscale._console import progress
 from multiscale.atomic import write_json_atomic
 from multiscale.rundir import (REGIONS, load_cells, load_dem_summary, load_levels, load_snapshot,  # noqa: F401
@@ -49,18 +49,17 @@ def _region_stresses(particles, contacts, band, d50: float, specimen) -> dict:
 def _check_calibration(src, stated) -> None:
     """Warn where the file's own voxel edges (``stated``, [m], see ``file_voxel_size``) differ from
     ``source.voxel_size`` or from one another: the scene's value is what the run uses."""
-    edges = [e for e in stated or () if e is not None]
-    if not edges:
+    found = calibration_mismatch(stated, src.voxel_size)
+    if found is None:
         return
-    text = " x ".join("?" if e is None else f"{e:.4g}" for e in stated)
-    if max(abs(e / src.voxel_size - 1) for e in edges) > VOXEL_SIZE_MISMATCH:
-        # k scales with the square of the edge; the geometric mean of the stated ones stands for a non-cubic voxel
-        factor = float(np.prod(edges)) ** (2 / len(edges)) / src.voxel_size**2
+    k_factor, differs, cubic = found
+    text = " x ".join("(not stated)" if e is None else f"{e:.4g}" for e in stated)
+    if differs:
         log.warning("source.voxel_size = %.4g m, but %s's own calibration states voxel edges of %s m (x, y, z): the "
-                    "run uses the scene's value, and k scales with its square (x %.3g with the file's). Hint: set "
+                    "run uses the scene's value; with the file's edges k would be %.3g times as large. Hint: set "
                     "source.voxel_size to the scan's voxel edge, or mend the file's calibration", src.voxel_size,
-                    Path(src.path).name, text, factor)
-    if max(edges) > min(edges) * (1 + VOXEL_SIZE_MISMATCH):
+                    Path(src.path).name, text, k_factor)
+    if not cubic:
         log.warning("%s: its calibration states voxels of %s m (x, y, z), not cubes; the lattice Boltzmann and "
                     "topology stages take every voxel as a cube of source.voxel_size = %.4g m. Hint: resample the "
                     "image to cubic voxels", Path(src.path).name, text, src.voxel_size)
