@@ -43,49 +43,70 @@ def _commit() -> str:
 
 
 def _claims(results: dict, paper: dict, darcy: float) -> list[tuple[str, str, str, bool | None]]:
-    """Rows (quantity, paper, ours, claim holds) for every number of the paper's section 3."""
+    """Rows (quantity, paper, ours, claim holds) for every number of the paper's section 3.
+
+    Band-against-host claims are judged as the report judges them (``multiscale.report.text``): against
+    the 95 % Welch interval of the cells, and χ's trends against the 95 % t interval of the cells' paired
+    change; ``None`` where the cells' scatter leaves a claim open or a row is information only.
+    """
+    from multiscale.report.text import PAPER_D50, _above, _cell_changes, _cell_k, _kc_shape, _trend, _within_band
+
     first, last = results["snapshots"][0], results["snapshots"][-1]
     b0, b1, h0, h1 = first["band"], last["band"], first["host"], last["host"]
     dem = results.get("dem") or {}
     vox = results.get("euler_voxels_per_d50")
     d50 = results["d50"]
+    db, dh = b1["porosity"] - b0["porosity"], h1["porosity"] - h0["porosity"]
+    dilates, spread = _above(db - dh, _cell_changes(b0, b1), _cell_changes(h0, h1))
     rows = [("porosity of the compacted assembly", "0.337", f"{dem.get('consolidated_porosity', float('nan')):.3f}",
              abs(dem.get("consolidated_porosity", 1) - 0.337) <= 0.02),
-            ("initial isotropic fabric: K = σxx/σzz, σyy/σzz at the start of shear", "isotropic",
+            ("isotropic start (the paper's isotropic fabric, read on the stress: K = σxx/σzz, σyy/σzz at the "
+             "start of shear; no fabric tensor)", "isotropic",
              f"{dem.get('start_stress_ratio_xx_zz', float('nan')):.3f}, {dem.get('start_stress_ratio_yy_zz', float('nan')):.3f}",
              max(abs(dem.get("start_stress_ratio_xx_zz", 9) - 1), abs(dem.get("start_stress_ratio_yy_zz", 9) - 1)) <= 0.05),
-            ("porosity, band 0 → 12 % (dilates)", "0.33 → 0.38", f"{b0['porosity']:.3f} → {b1['porosity']:.3f}",
-             b1["porosity"] - b0["porosity"] > h1["porosity"] - h0["porosity"]),
+            ("porosity, band 0 → 12 % (dilates more than the host)", "0.33 → 0.38",
+             f"{b0['porosity']:.3f} → {b1['porosity']:.3f}{spread}", dilates),
             ("porosity, host 0 → 12 % (nearly constant)", "0.32 → 0.33", f"{h0['porosity']:.3f} → {h1['porosity']:.3f}",
-             abs(h1["porosity"] - h0["porosity"]) < 0.5 * abs(b1["porosity"] - b0["porosity"]))]
-    if b0.get("euler_mean") is not None:
-        rows += [(f"χ band 0 → 12 % (rises: less network-like), {vox:g} voxels per d50", "-491 → -360",
-                  f"{b0['euler_mean']:.0f} → {b1['euler_mean']:.0f}", b1["euler_mean"] > b0["euler_mean"]),
-                 (f"χ host 0 → 12 % (falls), {vox:g} voxels per d50", "-438 → -493",
-                  f"{h0['euler_mean']:.0f} → {h1['euler_mean']:.0f}", h1["euler_mean"] < h0["euler_mean"])]
-        if b0.get("euler_exact_mean") is not None:
-            rows.append(("χ band / host 0 → 12 %, exact (from the spheres, no voxels)", "–",
-                         f"{b0['euler_exact_mean']:.0f} → {b1['euler_exact_mean']:.0f} / "
-                         f"{h0['euler_exact_mean']:.0f} → {h1['euler_exact_mean']:.0f}", None))
+             abs(dh) < 0.5 * abs(db))]
+    for key, measure, values in (("euler", f"voxel χ, {vox:g} voxels per d50", ("-491 → -360", "-438 → -493")),
+                                 ("euler_exact", "exact χ of the box minus the balls, no voxels", ("–", "–"))):
+        if b0.get(f"{key}_mean") is None:
+            continue
+        for (r0, r1), region, sign, word, value in ((b0, b1), "band", 1, "rises: less network-like", values[0]), \
+                ((h0, h1), "host", -1, "falls", values[1]):
+            ok, spread = _trend(r0.get(f"{key}_cells"), r1.get(f"{key}_cells"), sign,
+                                sign * (r1[f"{key}_mean"] - r0[f"{key}_mean"]) > 0)
+            rows.append((f"χ {region} 0 → 12 % ({word}), {measure}", value,
+                         f"{r0[f'{key}_mean']:.0f} → {r1[f'{key}_mean']:.0f}{spread}", ok))
     if b1.get("k_normal_darcy") is not None:
-        implied = 1.06e-3  # the grain size at which Kozeny-Carman gives the paper's band value
-        for key, label in (("k_normal_darcy", "normal"), ("k_parallel_darcy", "parallel")):
+        for key, label, axis in (("k_normal_darcy", "normal", 2), ("k_parallel_darcy", "parallel", 0)):
             p = paper[key]
-            rows.append((f"k {label} / d50², band / host (12 %)",
-                         f"{p['band'] * darcy / implied**2:.3g} / {p['host'] * darcy / implied**2:.3g} "
-                         f"({p['band']:g} / {p['host']:g} D)",
+            ok, spread = _above(b1[key] - h1[key], _cell_k(b1, axis), _cell_k(h1, axis))
+            rows.append((f"k {label} / d50², band / host (12 %; band above host)",
+                         f"{p['band'] * darcy / PAPER_D50**2:.3g} / {p['host'] * darcy / PAPER_D50**2:.3g} "
+                         f"({p['band']:g} / {p['host']:g} D at d50 = 1 mm)",
                          f"{b1[key] * darcy / d50**2:.3g} / {h1[key] * darcy / d50**2:.3g} "
-                         f"({b1[key]:.4g} / {h1[key]:.4g} D at d50 = {d50 * 1e3:g} mm)", b1[key] > h1[key]))
+                         f"({b1[key]:.4g} / {h1[key]:.4g} D at d50 = {d50 * 1e3:g} mm){spread}", ok))
+            matched = [r[key] * darcy / d50**2 * _kc_shape(paper_phi) / _kc_shape(r["porosity"])
+                       for r, paper_phi in ((b1, paper["porosity"]["band"][1]), (h1, paper["porosity"]["host"][1]))]
+            rows.append((f"k {label} / d50², band / host, ours moved to the paper's porosity by Kozeny–Carman "
+                         "φ³/(1 − φ)² (information: the porosities differ)",
+                         f"{p['band'] * darcy / PAPER_D50**2:.3g} / {p['host'] * darcy / PAPER_D50**2:.3g}",
+                         f"{matched[0]:.3g} / {matched[1]:.3g}", None))
         for region, r in (("band", b1), ("host", h1)):
             ratio_p = paper["k_normal_darcy"][region] / paper["k_parallel_darcy"][region]
             ratio = r["k_normal_darcy"] / r["k_parallel_darcy"]
-            rows.append((f"anisotropy k_n / k_p, {region} (at most modest)", f"{ratio_p:.3f}", f"{ratio:.3f}",
-                         abs(ratio - 1) <= 0.25))
+            fem = r.get("k_fem_darcy")
+            axes = (f" (k_xx : k_yy : k_zz = 1 : {fem[1][1] / fem[0][0]:.3f} : {fem[2][2] / fem[0][0]:.3f})"
+                    if fem else "")
+            rows.append((f"anisotropy k_n / k_p, {region} (at most modest: our bound |ratio − 1| <= 0.25)",
+                         f"{ratio_p:.3f}", f"{ratio:.3f}{axes}", abs(ratio - 1) <= 0.25))
     c = results.get("cheeger")
     if c:
         big = c["by_size"][-1]
         rows.append((f"Cheeger quotient < 1, band / host (boxes of {big['edge_d50']:g} d50, 12 %)", "< 1 / < 1",
-                     f"{big['band_mean']:.3f} / {big['host_mean']:.3f}", big["band_mean"] < 1 and big["host_mean"] < 1))
+                     f"{big['band_mean']:.3f} / {big['host_mean']:.3f}{_within_band(results, c['by_size'])}",
+                     big["band_mean"] < 1 and big["host_mean"] < 1))
         below = sum(bool(r["band_below_host"]) for r in c["by_size"])
         rows.append(("Cheeger quotient lower in the band", "consistently", f"at {below} of {len(c['by_size'])} sizes",
                      c["band_below_host_at_every_size"]))
@@ -117,8 +138,9 @@ def write_record(run: Path, dest: Path, command: str, note: str = "") -> None:
     lines = ["# The paper scene, run end to end at the paper's scale", "",
              f"129,000 grains (`scenes/paper.toml`), recorded at commit `{_commit()}` (multiscale "
              f"{manifest.get('multiscale_version')}). Lengths: 1 mm of the paper = 1 d50 (unit cells 4 d50, "
-             "Cheeger boxes of side 1 – 8 d50, k compared as k / d50²); χ is a voxel count, quoted with its "
-             "resolution.", "",
+             "Cheeger boxes of side 1 – 8 d50, k compared as k / d50², the paper's darcy values at d50 = 1 mm); the "
+             "paper's χ is computed on a voxel image and quoted here with its resolution, beside the exact χ of the "
+             "grains' pore space.", "",
              "Command:", "", "```", command, "```", ""] + ([note, ""] if note else []) + [
              f"Machine: {_machine()}.", "",
              "| stage | seconds | minutes |", "| --- | --- | --- |"]

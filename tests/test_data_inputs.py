@@ -62,9 +62,8 @@ def test_particle_ids_and_flags_are_not_truncated():
 def test_centres_outside_a_periodic_box_are_kept_and_voxelised_as_wrapped():
     """Decision: a centre any number of periods outside a periodic box is the same grain; Particles
     keeps it as given and the voxeliser wraps it (the old voxeliser, one image away only, lost it)."""
-    voxel = pytest.importorskip("multiscale.voxel")
-    if not hasattr(voxel, "wrapped_positions"):
-        pytest.skip("this voxeliser does not wrap periodic centres yet")
+    from multiscale import voxel
+
     far = Particles.from_spheres([[2.25, 0.5, 0.5]], [0.2], [0, 0, 0], [1, 1, 1], (True, True, False))
     near = Particles.from_spheres([[0.25, 0.5, 0.5]], [0.2], [0, 0, 0], [1, 1, 1], (True, True, False))
     assert far.x.tolist() == [[2.25, 0.5, 0.5]]

@@ -55,7 +55,7 @@ def test_mask_selects_contacts_and_volume_is_checked():
     mask[: k**3] = True  # the x-contacts only
     stress = love_weber(contacts, 27.0, mask=mask)
     assert stress[0, 0] == pytest.approx(-1.0) and stress[1, 1] == 0 and stress[2, 2] == 0
-    with pytest.raises(ValueError, match="volume"):
+    with pytest.raises(ValueError, match=r"volume = 0.0: allowed: a finite volume in \[1e-30, 1e\+30\] m\^3"):
         love_weber(contacts, 0.0)
     with pytest.raises(ValueError, match="one flag per contact"):
         love_weber(contacts, 1.0, mask=[True])

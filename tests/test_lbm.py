@@ -55,8 +55,8 @@ def test_zick_homsy_at_32_voxels_per_diameter():
 
 @pytest.mark.parametrize("c,d", [(0.45, 16), (0.343, 32)])
 def test_interpolated_walls_meet_zick_homsy_where_the_staircase_does_not(c, d):
-    # bench_lbm_validation: at 16 voxels per diameter the staircase is 4-10 % low, the sub-voxel
-    # sphere within 1.5 %; at 32 the staircase is 1-5 % low, the sphere within 0.4 %
+    # bench_lbm_validation: at 16 voxels per diameter the staircase is 4-10 % low; the sub-voxel sphere
+    # within 0.5 % at both resolutions here (+0.04 % at c = 0.343 and 16 voxels, test_demos)
     image, radius = sphere_array(d, c)
     reference = zick_homsy_permeability(radius, c)
     staircase = lbm.permeability(image, 1.0, directions=(0,), tau=2.0, tol=1e-7).k[0, 0]
@@ -116,17 +116,19 @@ def small_array():
 def test_tau_independence(small_array):
     values = [lbm.permeability(small_array, 1.0, directions=(0,), tau=tau, tol=1e-8).k[0, 0]
               for tau in (0.55, 0.8, 1.0, 2.0, 5.0)]
-    assert max(values) / min(values) - 1 < 0.01
+    # TRT with a fixed magic parameter: the steady state does not depend on tau; what is left is the
+    # stop at tol 1e-8 (measured 1.2e-8 over these five)
+    assert max(values) / min(values) - 1 < 1e-6
 
 
 def test_interpolated_walls_tau_independent_and_float32():
     image, level = sphere_array(12, 0.216)[0], sphere_array_level(12, 0.216)
     values = [lbm.permeability(image, 1.0, directions=(0,), tau=tau, tol=1e-8, wall_level=level).k[0, 0]
               for tau in (0.55, 0.65, 1.0, 5.0)]
-    # CLI keeps the steady state a function of Lambda only: the same to 1e-4, as halfway walls
-    assert max(values) / min(values) - 1 < 1e-3
+    # CLI keeps the steady state a function of Lambda only, as halfway walls (measured 1.3e-8 at tol 1e-8)
+    assert max(values) / min(values) - 1 < 1e-6
     single = lbm.permeability(image, 1.0, directions=(0,), tol=1e-7, precision="float32", wall_level=level)
-    assert single.k[0, 0] == pytest.approx(values[1], rel=0.005)
+    assert single.k[0, 0] == pytest.approx(values[1], rel=2e-5)  # float32's rounding: measured 2.9e-6
 
 
 def test_interpolated_walls_on_a_packing_converge_like_halfway_walls():
@@ -189,7 +191,7 @@ def test_a_wall_level_at_zero_in_the_pore_or_not_real_is_refused(bad, fragment):
 def test_float32_matches_float64(small_array):
     a = lbm.permeability(small_array, 1.0, directions=(0,), tol=1e-7, precision="float64")
     b = lbm.permeability(small_array, 1.0, directions=(0,), tol=1e-7, precision="float32")
-    assert b.k[0, 0] == pytest.approx(a.k[0, 0], rel=0.005)
+    assert b.k[0, 0] == pytest.approx(a.k[0, 0], rel=2e-5)  # float32's rounding: measured 2.9e-6
 
 
 def test_cubic_array_is_isotropic(small_array):
@@ -259,12 +261,18 @@ def test_one_voxel_throat():
     assert result.percolating[0] and 0 < result.k[0, 0] < 0.1 and result.converged[0]
 
 
-@pytest.mark.parametrize("side", [8, 16])
-def test_high_porosity_small_cells(side):
-    image = np.zeros((side,) * 3, bool)
-    image[side // 2, side // 2, side // 2] = True  # porosity near 1
-    result = lbm.permeability(image, 1.0, directions=(0,), tol=1e-6, max_steps=400_000)
-    assert np.isfinite(result.k).all() and result.k[0, 0] > 1 and result.converged[0]
+def test_high_porosity_small_cells_scale_as_a_dilute_array():
+    k = {}
+    for side in (8, 16):
+        image = np.zeros((side,) * 3, bool)
+        image[side // 2, side // 2, side // 2] = True  # porosity near 1: one solid voxel a period
+        result = lbm.permeability(image, 1.0, directions=(0,), tol=1e-6, max_steps=400_000)
+        assert np.isfinite(result.k).all() and result.converged[0]
+        k[side] = result.k[0, 0]
+    # a dilute simple-cubic array (Hasimoto 1959): k = L^3 (1 - 1.7601 c^(1/3)) / (6 pi a), so doubling the
+    # period multiplies k by 8 for a point force, up to 9.3 for the voxel's volume radius (0.62); measured
+    # 8.67, an effective radius of 0.40 voxels
+    assert 8.0 < k[16] / k[8] < 9.3
 
 
 def test_a_growing_mode_is_an_error_not_hidden_by_rescaling(monkeypatch, small_array):
@@ -392,7 +400,7 @@ def test_bad_images():
         lbm.permeability(np.zeros((8, 8, 8), bool), 1.0)
     with pytest.raises(ValueError, match="3-D"):
         lbm.permeability(np.zeros((8, 8), bool), 1.0)
-    with pytest.raises(ValueError, match="voxel_size"):
+    with pytest.raises(ValueError, match=r"voxel_size = -1.0: must be a finite length > 0 \[m\]"):
         lbm.permeability(np.ones((4, 4, 4), bool), -1.0)
 
 

@@ -3,6 +3,7 @@
 import dataclasses
 import tomllib
 
+import numpy as np
 import pytest
 
 from multiscale import scene
@@ -89,6 +90,14 @@ def test_grading_matches_cu():
     # equal mass per class
     masses = [f * r**3 for r, f in zip(radii, fractions)]
     assert max(masses) / min(masses) == pytest.approx(1.0)
+    # d60 / d10 read off the classes' mass curve: each class at its mass-median passing fraction, the curve
+    # interpolated in (normal quantile, log d), where a log-normal grading is a straight line
+    from statistics import NormalDist
+
+    passing = np.cumsum(masses) / np.sum(masses) - 0.5 * np.asarray(masses) / np.sum(masses)
+    z = [NormalDist().inv_cdf(p) for p in passing]
+    d = lambda p: np.exp(np.interp(NormalDist().inv_cdf(p), z, np.log(2 * np.asarray(radii))))  # noqa: E731
+    assert d(0.6) / d(0.1) == pytest.approx(1.4, rel=1e-12) and d(0.5) == pytest.approx(0.01, rel=1e-12)
 
 
 def assert_scene_error(data_or_path, *fragments):

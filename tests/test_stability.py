@@ -30,8 +30,9 @@ def test_tau_at_and_below_one_half_is_refused(array):
 def test_tau_near_one_half_and_large_give_the_same_k(array, tau):
     reference = lbm.permeability(array, 1.0, directions=(0,), tol=1e-8).k[0, 0]
     result = lbm.permeability(array, 1.0, directions=(0,), tau=tau, tol=1e-8, max_steps=400_000)
-    # TRT with fixed magic parameter: k does not depend on tau (1 % over 0.55..5 in test_lbm)
-    assert result.converged[0] and result.k[0, 0] == pytest.approx(reference, rel=0.02)
+    # TRT with fixed magic parameter: k does not depend on tau; the stops at tol 1e-8 leave 3e-9 (tau
+    # 0.51) and 1.3e-8 (20) measured
+    assert result.converged[0] and result.k[0, 0] == pytest.approx(reference, rel=1e-6)
 
 
 @pytest.mark.parametrize("porosity", [0.02, 0.05, 0.5, 0.95, 0.99])

@@ -354,3 +354,27 @@ def test_band_checks_weigh_the_cells_scatter():
     assert tight["the band dilates more than the host"] is True
     assert loose["the band dilates more than the host"] is None  # +0.04 against ± 0.14
     assert tight["χ rises with strain in the band"] and tight["χ falls with strain in the host"]
+
+
+def test_chi_claims_are_judged_on_the_cells_paired_change_voxel_and_exact():
+    from scipy.stats import t
+
+    from multiscale.report.text import checks
+
+    def region(voxel, exact):
+        return {"porosity": 0.35, "k_normal_darcy": None, "euler_mean": float(np.mean(voxel)), "euler_cells": voxel,
+                "euler_exact_mean": float(np.mean(exact)), "euler_exact_cells": exact}
+
+    # band: voxel chi +10, +30, +20 (mean +20, half-width t(0.975, 2) 10 / sqrt(3) = 24.8: not resolved);
+    # exact +20 +- 0 in every cell; host: voxel -5 each (a resolved fall), exact +10, +12, +14 (a resolved rise)
+    first = {"band": region([-100.0, -100.0, -100.0], [-50.0] * 3), "host": region([-100.0] * 3, [-50.0] * 3)}
+    last = {"band": region([-90.0, -70.0, -80.0], [-30.0] * 3), "host": region([-105.0] * 3, [-40.0, -38.0, -36.0])}
+    rows = {what: (ok, measured) for what, ok, measured in checks({"snapshots": [first, last]})}
+    voxel = {w.split(" (")[0]: v for w, v in rows.items() if "voxel χ" in w}
+    exact = {w.split(" (")[0]: v for w, v in rows.items() if "exact χ" in w}
+    half = t.ppf(0.975, 2) * 10 / np.sqrt(3)
+    assert voxel["χ rises with strain in the band"] == (None, f"-100 → -80; cells +20 ± {half:.2g} (95 % t interval "
+                                                        "of the paired change, 3 cells), not resolved")
+    assert voxel["χ falls with strain in the host"][0] is True
+    assert exact["χ rises with strain in the band"][0] is True
+    assert exact["χ falls with strain in the host"][0] is False

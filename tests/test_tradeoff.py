@@ -30,8 +30,10 @@ def test_tradeoff_writes_rows_table_and_pareto_plots(tmp_path, monkeypatch):
     assert max(solver) < 1e-6  # GMRES to rtol 1e-10 against LU
     tau = [r for r in rows if r["knob"] == "lbm_tau"]
     assert all(r["reference"].startswith("exact") for r in tau)
-    assert max(r["measured"] for r in tau) / min(r["measured"] for r in tau) - 1 < 0.01  # tau-independent
-    assert max(r["error"] for r in tau) < 0.01  # sub-voxel sphere at 16 voxels: within 1 % of Zick & Homsy
+    # tau-independent to the stop at lbm_tol 1e-4 (1.3e-4 over 0.6..5 in reproductions/tradeoff_tiny, the
+    # same sphere array and tol); the sub-voxel sphere at 16 voxels within 0.07 % of Zick & Homsy there
+    assert max(r["measured"] for r in tau) / min(r["measured"] for r in tau) - 1 < 1e-3
+    assert max(r["error"] for r in tau) < 2e-3
     walls = {r["value"]: r["error"] for r in rows if r["knob"] == "lbm_walls"}
     assert walls["interpolated"] == 0 and 0.01 < walls["halfway"] < 0.3  # the staircase at 8 voxels per d50
     assert (out / "figures" / "pareto_lbm_tol.png").is_file() and "| lbm_tol |" in (out / "tradeoff.md").read_text()

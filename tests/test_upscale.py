@@ -123,7 +123,7 @@ def test_bad_tensors_name_the_cell(bad, fragment):
 
 @pytest.mark.parametrize("kwargs,fragment", [
     ({"bc": "dirichlet"}, "bc = 'dirichlet'"), ({"solver": "cg"}, "solver = 'cg'"),
-    ({"refine": 0}, "refine = 0"), ({"cell_size": -1.0}, "cell_size"),
+    ({"refine": 0}, "refine = 0"), ({"cell_size": -1.0}, r"cell_size = \[-1.0, -1.0, -1.0\]: must be one length or 3 lengths"),
 ])
 def test_bad_arguments(kwargs, fragment):
     args = {"cell_size": 0.01, **kwargs}
@@ -138,7 +138,7 @@ def test_means_and_kozeny_carman():
     assert np.allclose(upscale.geometric_mean(k), np.eye(3) * 2.0)
     # Kozeny-Carman at n = 0.4, d = 1 mm: 1e-6 * 0.064 / (180 * 0.36)
     assert upscale.kozeny_carman(0.4, 1e-3) == pytest.approx(1e-6 * 0.064 / 64.8)
-    with pytest.raises(ValueError, match="porosity"):
+    with pytest.raises(ValueError, match=r"porosity = 1.2: must lie in \(0, 1\)"):
         upscale.kozeny_carman(1.2, 1e-3)
     table = upscale.averages_table(k, porosity=0.35, d50=0.01, k_eff=np.eye(3) * 2.0)
     assert [r["method"] for r in table] == ["fem", "arithmetic", "harmonic", "geometric", "kozeny-carman"]
@@ -174,11 +174,12 @@ def test_at_the_eigenvalue_ratio_limit_k_eff_is_accurate_with_both_solvers(bc):
     result = upscale.effective_permeability(k, 1e-3, bc=bc, solver="direct", comm=MPI.COMM_SELF)
     assert np.abs(result.k_eff - exact).max() <= 1e-6 * 1e-12, result.k_eff  # measured 3e-7
     # iterative: an accurate k_eff or a one-line failure, never a wrong result (it returned errors
-    # of 1 when it stopped on the preconditioned residual)
+    # of 1 when it stopped on the preconditioned residual); linear's GMRES converges here (error 2.4e-7
+    # of k measured), no-flow's and periodic's break down (PETSc reason -5) and say so
     try:
         result = upscale.effective_permeability(k, 1e-3, bc=bc, solver="iterative", comm=MPI.COMM_SELF)
     except RuntimeError as error:
-        assert "\n" not in str(error) and "Hint" in str(error)
+        assert bc != "linear" and "\n" not in str(error) and "Hint" in str(error), error
     else:
         assert np.abs(result.k_eff - exact).max() <= 1e-6 * 1e-12, result.k_eff
     layers = np.stack([np.eye(3) * 1e-12, np.eye(3) * 1e-21]).reshape(1, 1, 2, 3, 3)

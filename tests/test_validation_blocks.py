@@ -27,8 +27,12 @@ def test_periodic_pairing_is_exact_on_a_periodic_block(tiled):
     assert result.fem_bc == "periodic" and result.converged
     assert result.max_error <= B.CASE_TOLERANCE
     np.testing.assert_allclose(result.k_upscaled, result.k_block, rtol=1e-6, atol=1e-6 * np.abs(result.k_block).max())
-    # SI: k of a 2-mm cell of 1-mm grains at porosity ~0.4 is of order 1e-9 m^2 (Kozeny-Carman ~ d^2/180 e^3/(1-e)^2)
-    assert 1e-10 < np.diag(result.k_block).min() < np.diag(result.k_block).max() < 1e-7
+    # SI: the block's k lies within a factor of 3 of Kozeny-Carman's (d50^2 n^3 / (180 (1 - n)^2)), as the
+    # stages' cells do (test_stages)
+    from multiscale.upscale import kozeny_carman
+
+    kc = float(kozeny_carman(tiled.porosity, B.CASE_D50))
+    assert kc / 3 < np.diag(result.k_block).min() <= np.diag(result.k_block).max() < 3 * kc
 
 
 def test_swapped_fem_condition_fails_the_tolerance(tiled):

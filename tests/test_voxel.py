@@ -121,7 +121,7 @@ def test_bad_grids_are_refused(lo, hi, h, fragment):
 def test_no_grains_gives_all_pore_and_porosity_checks():
     empty = Particles.from_spheres(np.zeros((0, 3)), np.zeros(0), [0, 0, 0], [1, 1, 1])
     assert not voxel.voxelize(empty, [0, 0, 0], [1, 1, 1], 0.25).any()
-    with pytest.raises(ValueError, match="empty"):
+    with pytest.raises(ValueError, match="porosity: the image is empty"):
         voxel.porosity(np.zeros((0, 0, 0), bool))
 
 

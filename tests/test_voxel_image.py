@@ -65,7 +65,9 @@ def test_tiling_is_centred_and_limited():
 def test_synthetic_rock_has_the_asked_porosity():
     rock = synthetic_rock((32, 32, 32), porosity=0.3, grain_radius=4, seed=3)
     pores = float((rock == 50).mean())
-    assert 0.27 < pores <= 0.3 and set(np.unique(rock)) == {50, 200}
+    # grains (radii 0.8-1.2 x grain_radius) are added until the porosity reaches the target: it undershoots
+    # by at most the largest grain's volume, 463 voxels (0.014)
+    assert 0.3 - 4 / 3 * np.pi * (1.2 * 4) ** 3 / 32**3 < pores <= 0.3 and set(np.unique(rock)) == {50, 200}
 
 
 def test_images_that_are_not_finite_real_numbers_are_refused_with_the_count(grey, tmp_path):

@@ -38,9 +38,10 @@ def _ranged(ax, strain, centre, rows, values, style: str, colour: str, label: st
             ax.plot(strain, end, "_", color=colour, markersize=5)
 
 
-def _paper_marks(ax, results: dict, key: str, scale: float = 1.0) -> None:
-    """The paper's band and host values of ``key`` at 0 and 12 % (open marks), when the plotted strains
-    reach 12 %; k as the darcy value of this scene's d50 that has the paper's k / d50^2."""
+def _paper_marks(ax, results: dict, key: str, scale: float = 1.0, what: str = "") -> None:
+    """The paper's band and host values of ``key`` at 0 and 12 % (open marks, labelled "the paper"
+    and ``what``), when the plotted strains reach 12 %; k as the darcy value of this scene's d50 that
+    has the paper's k / d50^2."""
     from multiscale.report import PAPER
 
     strains = [s["strain"] for s in results["snapshots"]]
@@ -51,7 +52,7 @@ def _paper_marks(ax, results: dict, key: str, scale: float = 1.0) -> None:
         values = values if isinstance(values, tuple) else (None, values)
         points = [(e, v * scale) for e, v in zip((0.0, 12.0), values) if v is not None]
         ax.plot(*zip(*points), "D", mfc="none", color=COLOURS[region], ms=7, mew=1.2,
-                label=f"{region}, the paper" + ("" if key == "porosity" else "'s k / d50², normal"))
+                label=f"{region}, the paper{what}")
 
 
 def evolution_figure(results: dict, path) -> None:
@@ -59,7 +60,7 @@ def evolution_figure(results: dict, path) -> None:
 
     Bars span the least and largest value of each region's cells (the scatter against which the
     report weighs band minus host); open diamonds are the paper's values at 0 and 12 % (k as
-    k / d50^2, read on the right-hand axis).
+    k / d50^2, read on the right-hand axis; χ on voxels of a resolution the paper does not give).
 
     Parameters
     ----------
@@ -75,7 +76,7 @@ def evolution_figure(results: dict, path) -> None:
     strain = [100 * s["strain"] for s in snaps]
     vox, d50 = results.get("euler_voxels_per_d50"), results.get("d50")
     res = f", {vox:.3g} voxels per d50" if vox else ""
-    fig = _figure(figsize=(13.5, 4.2), dpi=120)
+    fig = _figure(figsize=(13.5, 5.4), dpi=120)
     axes = fig.subplots(1, 3)
     for region in ("band", "host"):
         c, rows = COLOURS[region], [s[region] for s in snaps]
@@ -95,9 +96,11 @@ def evolution_figure(results: dict, path) -> None:
                 _ranged(axes[2], strain, [r[key] for r in rows], rows, lambda r, a=axis: _cell_k(r, a), style, c,
                            f"{region}, {word}")
     _paper_marks(axes[0], results, "porosity")
+    if snaps[0]["band"]["euler_mean"] is not None:
+        _paper_marks(axes[1], results, "euler_mean", what=" (voxels, its resolution not given)")
     if d50 and snaps[-1]["band"]["k_normal_darcy"] is not None:
         unit = d50**2 / DARCY  # darcy per unit of k / d50^2
-        _paper_marks(axes[2], results, "k_normal_darcy", PAPER_D50**-2 * DARCY * unit)
+        _paper_marks(axes[2], results, "k_normal_darcy", PAPER_D50**-2 * DARCY * unit, "'s k / d50², normal")
         axes[2].set_yscale("log")
         right = axes[2].secondary_yaxis("right", functions=(lambda k: k / unit, lambda r: r * unit))
         right.set_ylabel("k / d50² [-]")
@@ -105,11 +108,13 @@ def evolution_figure(results: dict, path) -> None:
               "(c) k upscaled by FEM")
     ylabels = ("porosity [-]", "χ (cell mean)", "k [D]")
     for ax, title, label in zip(axes, titles, ylabels):
+        if len(strain) <= 13:
+            ax.set_xticks(strain)  # the snapshots' strains
         ax.set_xlabel("shear strain [%]")
         ax.set_ylabel(label)
         ax.set_title(title, fontsize=9)
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize=7)
+        if ax.get_legend_handles_labels()[0]:  # below the panel: the curves and the paper's marks fill it
+            ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2)
     cells = f" of {results['cell_size'] / d50:.3g} d50" if d50 else ""
     fig.suptitle(f"Band and host cells{cells} against shear strain; bars: range of the region's cells "
                  "(LBM k for the cells); the paper's lengths read as 1 mm = 1 d50", fontsize=9)

@@ -88,7 +88,8 @@ def checks(results: dict) -> list[tuple[str, bool | None, str]]:
         big = c["by_size"][-1]
         out.append(("Cheeger quotient below 1 in and out of the band (largest boxes)",
                     big["band_mean"] < 1 and big["host_mean"] < 1,
-                    f"side {big['edge_d50']:g} d50: band {big['band_mean']:.3f}, host {big['host_mean']:.3f}"))
+                    f"side {big['edge_d50']:g} d50: band {big['band_mean']:.3f}, host {big['host_mean']:.3f}"
+                    + _within_band(results, c["by_size"])))
         out.append(("Cheeger quotient lower in the band at every box size", c["band_below_host_at_every_size"],
                     f"{sum(bool(r['band_below_host']) for r in c['by_size'])} of {len(c['by_size'])} sizes"))
     if len(snaps) > 1:
@@ -116,6 +117,20 @@ def checks(results: dict) -> list[tuple[str, bool | None, str]]:
             out.append((f"|k_normal / k_parallel - 1| <= 0.25 in the {region}", abs(ratio - 1) <= 0.25,
                         f"ratio {ratio:.3f}; the paper's {paper:.3f}"))
     return out
+
+
+def _within_band(results: dict, by_size: list) -> str:
+    """The Cheeger means at the largest box side no wider than the band, where the largest boxes are wider
+    (a band box wider than the band holds host grains too), or nothing."""
+    band, d50 = results.get("band"), results.get("d50")
+    if not band or not d50:
+        return ""
+    inside = [r for r in by_size if r["edge_d50"] * d50 <= band["thickness"]]
+    if not inside or inside[-1] is by_size[-1]:
+        return ""
+    r = inside[-1]
+    return (f"; side {r['edge_d50']:g} d50, the largest within the band's {band['thickness'] / d50:.3g} d50: "
+            f"band {r['band_mean']:.3f}, host {r['host_mean']:.3f}")
 
 
 def _cell_changes(first: dict, last: dict) -> list:
@@ -155,17 +170,44 @@ def _above(difference: float, band: list, host: list) -> tuple[bool | None, str]
                      + (", not resolved" if verdict is None else ""))
 
 
+def _trend(first: list | None, last: list | None, sign: int, plain: bool) -> tuple[bool | None, str]:
+    """Whether the cells' paired change (``last - first``, the same boxes in both snapshots) has the sign
+    ``sign`` beyond the 95 % t interval of its mean, mean ± t(0.975, n - 1) s / sqrt(n). None within it;
+    ``plain`` (the regions' means compared) where fewer than two cells are paired. Returns the verdict and
+    the interval's text.
+
+    >>> _trend([-10.0, -12.0, -11.0], [-5.0, -6.0, -8.0], 1, True)
+    (True, '; cells +4.67 ± 3.8 (95 % t interval of the paired change, 3 cells)')
+    """
+    from scipy.stats import t
+
+    change = [b - a for a, b in zip(first or [], last or [])] if first and last and len(first) == len(last) else []
+    if len(change) < 2:
+        return plain, ""
+    mean, margin = float(np.mean(change)), float(t.ppf(0.975, len(change) - 1) * np.std(change, ddof=1)
+                                                 / np.sqrt(len(change)))
+    verdict = True if sign * mean > margin else False if sign * mean < -margin else None
+    return verdict, (f"; cells {mean:+.3g} ± {margin:.2g} (95 % t interval of the paired change, {len(change)} cells)"
+                     + (", not resolved" if verdict is None else ""))
+
+
 def _euler_checks(results: dict) -> list:
-    """The paper's χ claims (band χ rises, host χ falls with strain), on the voxel χ at its resolution."""
+    """The paper's χ claims (band χ rises, host χ falls with strain), on the voxel χ at its resolution (the
+    paper's measure) and on the exact χ of the box minus the balls (no resolution), each judged on the
+    cells' paired change where there are two cells or more."""
     first, last = results["snapshots"][0], results["snapshots"][-1]
-    if last["band"].get("euler_mean") is None:
-        return []
     vox = _f(results.get("euler_voxels_per_d50"), ".3g")
     out = []
-    for region, sign, word in (("band", 1, "rises"), ("host", -1, "falls")):
-        a, b = first[region]["euler_mean"], last[region]["euler_mean"]
-        out.append((f"χ {word} with strain in the {region} (voxel χ, {vox} voxels per d50; the paper's claim)",
-                    sign * (b - a) > 0, f"{a:.4g} → {b:.4g}"))
+    for key, measure in (("euler", f"voxel χ at {vox} voxels per d50, the paper's measure"),
+                         ("euler_exact", "exact χ of the box minus the balls, no voxels")):
+        if last["band"].get(f"{key}_mean") is None:
+            continue
+        for region, sign, word in (("band", 1, "rises"), ("host", -1, "falls")):
+            a, b = first[region][f"{key}_mean"], last[region][f"{key}_mean"]
+            ok, spread = _trend(first[region].get(f"{key}_cells"), last[region].get(f"{key}_cells"), sign,
+                                sign * (b - a) > 0)
+            out.append((f"χ {word} with strain in the {region} (the paper's claim; {measure})", ok,
+                        f"{a:.4g} → {b:.4g}{spread}"))
     return out
 
 
@@ -187,7 +229,8 @@ CAPTIONS = {
     "streamlines_*.png": "the speed and the in-plane streamlines on three mid-slices of one cell, flow driven along x, "
                          "the cells shown on one colour scale.",
     "evolution.png": "porosity, Euler characteristic and FEM k of band and host against shear strain; bars span each "
-                     "region's cells (LBM k for the cells), open diamonds are the paper's values (k as k / d50²).",
+                     "region's cells (least to largest, LBM k for the cells), open diamonds are the paper's values (k as "
+                     "k / d50²; its χ on voxels of a resolution it does not give).",
     "k_vs_porosity.png": "every cell's k (trace/3, LBM) against its porosity (coloured by shear strain where there "
                          "are snapshots), with Kozeny–Carman.",
 }
@@ -238,7 +281,7 @@ def _cheeger_lines(results: dict) -> list[str]:
                 else "at no box size")
 
     lines = [f"## Cheeger quotient of the contact network ({100 * c['strain']:g} % shear strain, the paper's Fig. 3)", "",
-             f"The mean quotient |dA|/|A| is below 1 in the band {below('band')}, and in the host {below('host')} "
+             f"The mean quotient |∂A|/|A| is below 1 in the band {below('band')}, and in the host {below('host')} "
              f"(paper: below 1 in and out of the band). The band's mean is below the host's at "
              f"{sum(bool(r['band_below_host']) for r in c['by_size'])} of {len(c['by_size'])} box sizes "
              "(paper: consistently lower inside the band)." + _band_width_note(results), "",
@@ -319,6 +362,11 @@ def _header_lines(results: dict) -> list[str]:
     return lines
 
 
+def _kc_shape(porosity: float) -> float:
+    """Kozeny–Carman's porosity dependence φ³/(1 − φ)² (k at a fixed grain size scales with it)."""
+    return porosity**3 / (1 - porosity) ** 2
+
+
 def _beside_paper_lines(results: dict) -> list[str]:
     """The paper's section 3 beside ours, the reading of its lengths, Fig. 3 size by size, the checks."""
     from multiscale.report import PAPER
@@ -350,6 +398,12 @@ def _beside_paper_lines(results: dict) -> list[str]:
                      f"{_k(last['host'][key], limited['host'])} |")
         lines.append(f"| {label.split(' [')[0]} / d50², last | {p['band'] * DARCY / PAPER_D50**2:.3g} | "
                      f"{ours['band']} | {p['host'] * DARCY / PAPER_D50**2:.3g} | {ours['host']} |")
+        matched = {r: "≈0" if limited[r] else per_d50(None if last[r][key] is None else last[r][key]
+                                                     * _kc_shape(PAPER["porosity"][r][1]) / _kc_shape(last[r]["porosity"]))
+                   for r in ("band", "host")}
+        lines.append(f"| {label.split(' [')[0]} / d50², last, ours at the paper's porosity (Kozeny–Carman φ³/(1 − φ)²) | "
+                     f"{p['band'] * DARCY / PAPER_D50**2:.3g} | {matched['band']} | "
+                     f"{p['host'] * DARCY / PAPER_D50**2:.3g} | {matched['host']} |")
     lines.append(f"| Cheeger quotient of sampled boxes, last: mean over all sizes (largest boxes) | < 1, lower | "
                  f"{_f(last['band']['cheeger_mean'])} ({_f(last['band'].get('cheeger_largest_boxes'))}) | < 1 | "
                  f"{_f(last['host']['cheeger_mean'])} ({_f(last['host'].get('cheeger_largest_boxes'))}) |")

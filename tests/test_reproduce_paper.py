@@ -1,0 +1,31 @@
+"""scripts/reproduce_paper.py: the record's table of the paper's claims, judged on the committed record."""
+
+import json
+import sys
+
+import pytest
+
+from multiscale import DARCY
+from multiscale.report import PAPER
+
+from conftest import ROOT
+
+sys.path.insert(0, str(ROOT / "scripts"))
+import reproduce_paper  # noqa: E402
+
+
+def test_the_claims_of_the_committed_record_are_judged_as_the_report_judges_them():
+    results = json.loads((ROOT / "reproductions" / "paper" / "results.json").read_text())
+    rows = {q: (p, o, ok) for q, p, o, ok in reproduce_paper._claims(results, PAPER, DARCY)}
+    verdicts = {q.split(" (")[0] + (" exact" if "exact χ" in q else ""): ok for q, (_, _, ok) in rows.items()}
+    # the paper's host chi falls; ours rises beyond the cells' 95 % interval, on voxels and exactly
+    assert verdicts["χ host 0 → 12 %"] is False and verdicts["χ host 0 → 12 % exact"] is False
+    assert verdicts["χ band 0 → 12 %"] is True and verdicts["χ band 0 → 12 % exact"] is True
+    normal = next(v for q, v in rows.items() if q.startswith("k normal / d50², band / host (12 %"))
+    # the paper's darcy values at d50 = 1 mm (the reading used everywhere): 900 D is 8.88e-4 d50^2
+    assert normal[0].startswith(f"{900 * DARCY / 1e-6:.3g} / {480 * DARCY / 1e-6:.3g}") and normal[2] is True
+    matched = next(v for q, v in rows.items() if "Kozeny–Carman" in q and q.startswith("k normal"))
+    band, host = (results["snapshots"][-1][r] for r in ("band", "host"))
+    shape = lambda n: n**3 / (1 - n) ** 2  # noqa: E731
+    expected = band["k_normal_darcy"] * DARCY / results["d50"] ** 2 * shape(0.38) / shape(band["porosity"])
+    assert matched[2] is None and float(matched[1].split(" / ")[0]) == pytest.approx(expected, rel=1e-2)
