@@ -270,7 +270,7 @@ PINNED = {
              "topology": "62d0aa0984e3d1af74c609b3f3859713b402c2810fe8f0dfa861ce629cbe5057",
              "lbm": "27d9ede13c07e13fc91bb11ae7b2bb19d293fa4392e2ba018014be0364d3a801",
              "upscale": "71afd11c03ff58af8139668d9c257e5a01a0b0fa7cb7f310dd5e1b2a16898507",
-             "report": "9431c6d25cede017ccc13d20a432ba84b5a173764729c38ebdd727198d96498e"},
+             "report": "62e1df4825f10a488af6a77a687bc1e0df5c59d3fc9a758a99fc9a24746a6e59"},
 }
 
 

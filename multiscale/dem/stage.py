@@ -124,7 +124,7 @@ def _stress_figure(curves: dict, strains: list, path: Path) -> None:
     ax = fig.subplots()
     ax.plot(100 * curves["shear_strain"], curves["stress_ratio"], color="tab:blue")
     ax.set_xlabel("shear strain [%]")
-    ax.set_ylabel("stress ratio tau / sigma_n at the platens", color="tab:blue")
+    ax.set_ylabel("stress ratio τ/σn at the platens", color="tab:blue")
     for k, strain in enumerate(strains):
         ax.axvline(100 * strain, color="0.6", lw=0.6, ls=":", label=None if k else "snapshots")
     twin = ax.twinx()
@@ -157,14 +157,15 @@ def _rotation_figure(particles: Particles, strain: float, band, band_strain: flo
     ax.set_xlim(lo[1], hi[1])
     ax.set_ylim(x[cut, 2].min() - particles.radius.max(), x[cut, 2].max() + particles.radius.max())
     if band is not None:
-        for k, z in enumerate((band.center - band.thickness / 2, band.center + band.thickness / 2)):
-            ax.axhline(z, color="k", lw=0.8, ls="--", label=None if k else f"band at {100 * band_strain:g} %")
-        ax.legend(fontsize=7, loc="upper right")
+        for z in (band.center - band.thickness / 2, band.center + band.thickness / 2):
+            # red over viridis's dark grains, named in the title: black lines and a legend box on the map were lost
+            ax.axhline(z, color="tab:red", lw=1.2, ls="--")
     ax.set_aspect("equal")
     ax.set_xlabel("y [m]")
     ax.set_ylabel("z [m] (shear-gradient axis)")
     ax.set_title(f"grain rotation at {100 * strain:g} % shear strain\n(sections of the grains cut by the "
-                 f"mid-plane x = {mid:.3g} m, to scale)", fontsize=9)
+                 f"mid-plane x = {mid:.3g} m, to scale)"
+                 + ("" if band is None else f"\ndashed red: the band at {100 * band_strain:g} %"), fontsize=9)
     fig.colorbar(art, ax=ax, extend="max", label="rotation since the shear began |∫ω dt| [rad]")
     fig.tight_layout()
     fig.savefig(path)

@@ -281,5 +281,7 @@ STAGE = Stage(name="report", requires=("cells",), keys=(), optional=("dem", "top
               # 0.4.4: the measured strain of each snapshot, the FEM's whole tensor of each region; 0.4.5: the
               # paper's k at d50 = 1 mm, band-vs-host checks against the cells' scatter, chi checks; 0.4.6:
               # figures: the cells' range as bars, the paper's values, k / d50^2, colour by strain; 0.4.7: the
-              # timings in stage order with their total
-              version="0.4.8")
+              # timings in stage order with their total; 0.4.8: an image's file_voxel_size; 0.4.9: chi's
+              # claims on the cells' paired change, voxel and exact; k at the paper's porosity; the Cheeger
+              # means within the band; the paper's chi in evolution.png
+              version="0.4.9")

@@ -353,11 +353,14 @@ def _header_lines(results: dict) -> list[str]:
     band = results["band"]
     if band:
         gap = band.get("nearest_host_cell")
+        widths = None if gap is None else f"{gap / band['thickness']:.3g}"
         lines += [f"Shear band: centre z = {band['center']:.4g} m, thickness {band['thickness']:.4g} m"
                   + (f", rotation contrast {band['contrast']:.3g} (the rotation profile's peak over its median)"
                      if band.get("contrast") else " (given)")
                   + ("" if gap is None else f"; the nearest host cell {gap:.3g} m from the band's edge"
-                     + (" (it borders the band, `analysis.host_gap` = 0)" if gap < 1e-9 * band["thickness"] else ""))
+                     + (" (it borders the band, `analysis.host_gap` = 0)" if gap < 1e-9 * band["thickness"] else
+                        f" ({widths} band thickness{'' if widths == '1' else 'es'}; `analysis.host_gap` sets the "
+                        "least)"))
                   + ".", ""]
     return lines
 
