@@ -99,7 +99,7 @@ def _claims(results: dict, paper: dict, darcy: float) -> list[tuple[str, str, st
             fem = r.get("k_fem_darcy")
             axes = (f" (k_xx : k_yy : k_zz = 1 : {fem[1][1] / fem[0][0]:.3f} : {fem[2][2] / fem[0][0]:.3f})"
                     if fem else "")
-            rows.append((f"anisotropy k_n / k_p, {region} (at most modest: our bound |ratio − 1| <= 0.25)",
+            rows.append((f"anisotropy k_n / k_p, {region} (at most modest: our bound, k_n / k_p within 1 ± 0.25)",
                          f"{ratio_p:.3f}", f"{ratio:.3f}{axes}", abs(ratio - 1) <= 0.25))
     c = results.get("cheeger")
     if c:
