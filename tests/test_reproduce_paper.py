@@ -29,3 +29,15 @@ def test_the_claims_of_the_committed_record_are_judged_as_the_report_judges_them
     shape = lambda n: n**3 / (1 - n) ** 2  # noqa: E731
     expected = band["k_normal_darcy"] * DARCY / results["d50"] ** 2 * shape(0.38) / shape(band["porosity"])
     assert matched[2] is None and float(matched[1].split(" / ")[0]) == pytest.approx(expected, rel=1e-2)
+
+
+def test_the_report_moves_our_k_to_the_paper_porosity_as_the_record_does():
+    from multiscale.report.text import markdown_report
+
+    results = json.loads((ROOT / "reproductions" / "paper" / "results.json").read_text())
+    rows = {q: o for q, _, o, _ in reproduce_paper._claims(results, PAPER, DARCY)}
+    matched = next(o for q, o in rows.items() if "Kozeny–Carman" in q and q.startswith("k normal"))
+    line = next(l for l in markdown_report(results, [], None).splitlines()  # noqa: E741
+                if l.startswith("| k normal to the band / d50², last, ours at the paper's porosity"))
+    band, host = matched.split(" / ")
+    assert line.rstrip(" |").split(" | ")[2:5:2] == [band, host]

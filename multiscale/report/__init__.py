@@ -193,7 +193,8 @@ def build_results(scene: Scene, inputs: dict, manifest: dict | None) -> dict:
     results["dem"] = _dem_results(dem)
     if cells["source"] == "image":
         results["image"] = {k: cells[k] for k in ("image_shape", "image_porosity", "grid", "voxels_per_cell")}
-        results["image"]["file_voxel_size"] = cells.get("file_voxel_size")  # absent from image runs cut before the check: None
+        # absent from the cells.json of image runs made before the check: None
+        results["image"]["file_voxel_size"] = cells.get("file_voxel_size")
     last = snapshots[-1]
     if d50:
         results["k_over_d50_squared"] = {

@@ -229,8 +229,8 @@ CAPTIONS = {
     "streamlines_*.png": "the speed and the in-plane streamlines on three mid-slices of one cell, flow driven along x, "
                          "the cells shown on one colour scale.",
     "evolution.png": "porosity, Euler characteristic and FEM k of band and host against shear strain; bars span each "
-                     "region's cells (least to largest, LBM k for the cells), open diamonds are the paper's values (k as "
-                     "k / d50²; its χ on voxels of a resolution it does not give).",
+                     "region's cells (least to largest, LBM k for the cells), open diamonds are the paper's values "
+                     "(k as k / d50²; its χ on voxels of a resolution it does not give).",
     "k_vs_porosity.png": "every cell's k (trace/3, LBM) against its porosity (coloured by shear strain where there "
                          "are snapshots), with Kozeny–Carman.",
 }
@@ -401,11 +401,12 @@ def _beside_paper_lines(results: dict) -> list[str]:
                      f"{_k(last['host'][key], limited['host'])} |")
         lines.append(f"| {label.split(' [')[0]} / d50², last | {p['band'] * DARCY / PAPER_D50**2:.3g} | "
                      f"{ours['band']} | {p['host'] * DARCY / PAPER_D50**2:.3g} | {ours['host']} |")
-        matched = {r: "≈0" if limited[r] else per_d50(None if last[r][key] is None else last[r][key]
-                                                     * _kc_shape(PAPER["porosity"][r][1]) / _kc_shape(last[r]["porosity"]))
-                   for r in ("band", "host")}
-        lines.append(f"| {label.split(' [')[0]} / d50², last, ours at the paper's porosity (Kozeny–Carman φ³/(1 − φ)²) | "
-                     f"{p['band'] * DARCY / PAPER_D50**2:.3g} | {matched['band']} | "
+        moved = {r: None if last[r][key] is None else
+                 last[r][key] * _kc_shape(PAPER["porosity"][r][1]) / _kc_shape(last[r]["porosity"])
+                 for r in ("band", "host")}
+        matched = {r: "≈0" if limited[r] else per_d50(moved[r]) for r in ("band", "host")}
+        lines.append(f"| {label.split(' [')[0]} / d50², last, ours at the paper's porosity (Kozeny–Carman "
+                     f"φ³/(1 − φ)²) | {p['band'] * DARCY / PAPER_D50**2:.3g} | {matched['band']} | "
                      f"{p['host'] * DARCY / PAPER_D50**2:.3g} | {matched['host']} |")
     lines.append(f"| Cheeger quotient of sampled boxes, last: mean over all sizes (largest boxes) | < 1, lower | "
                  f"{_f(last['band']['cheeger_mean'])} ({_f(last['band'].get('cheeger_largest_boxes'))}) | < 1 | "
