@@ -497,7 +497,7 @@ def _call(stage: Stage, ctx: StageContext) -> tuple[dict, BaseException | None]:
 
 
 def _commit(out: Path, work: Path, step: PlannedStage, manifest: dict, summary: dict, seconds: float,
-            ranks: int) -> None:
+            ranks: int, version: str) -> None:
     """Rank 0: rename the finished stage into place and record it in the manifest."""
     final = stage_dir(out, step.name)
     if final.exists():  # forced rerun: move the old result aside, then drop it
@@ -509,6 +509,7 @@ def _commit(out: Path, work: Path, step: PlannedStage, manifest: dict, summary: 
         work.rename(final)
     manifest["stages"][step.name] = {
         "input_hash": step.input_hash,
+        "version": version,  # the stage's method version (part of its input hash): provenance in plain text
         # the inputs it read, by their input hashes: a later rerun of one of them is then named
         "inputs": {r: manifest["stages"][r]["input_hash"] for r in step.inputs if r in manifest["stages"]},
         "seconds": round(seconds, 3),
@@ -543,7 +544,7 @@ def _run_step(scene: Scene, out: Path, step: PlannedStage, stage: Stage, manifes
         # next run of this folder removes them with the other .tmp-* leftovers
         raise StageFailed(f"stage '{stage.name}' failed: {next(e for e in errors if e)} (its files are kept in "
                           f"{work} until the next run)") from error
-    collective(comm, lambda: _commit(out, work, step, manifest, summary, seconds, comm.size))
+    collective(comm, lambda: _commit(out, work, step, manifest, summary, seconds, comm.size, stage.version))
     # the stage's result in one line, where the DEM's own lines and the bare timings had said nothing of it
     log.info("stage %s: done in %.1f s%s", stage.name, seconds, f": {summary_line(summary)}" if summary else "")
     return seconds

@@ -59,6 +59,7 @@ def test_runs_then_reuses(tiny, tmp_path):
     assert manifest["stages"]["a"]["summary"] == {"name": "a"} and manifest["stages"]["a"]["ranks"] == 1
     assert manifest["stages"]["b"]["inputs"] == {"a": manifest["stages"]["a"]["input_hash"]}
     assert manifest["seed"] == tiny.specimen.seed and manifest["versions"]["multiscale"]
+    assert {n: r["version"] for n, r in manifest["stages"].items()} == {s.name: s.version for s in stages}
     mtime = (out / "c" / "out.txt").stat().st_mtime_ns
     second = pipeline.run(tiny, out, stages=["c"], registry=stages)
     assert [r["action"] for r in second.values()] == ["skip"] * 3
@@ -270,7 +271,7 @@ PINNED = {
              "topology": "62d0aa0984e3d1af74c609b3f3859713b402c2810fe8f0dfa861ce629cbe5057",
              "lbm": "27d9ede13c07e13fc91bb11ae7b2bb19d293fa4392e2ba018014be0364d3a801",
              "upscale": "71afd11c03ff58af8139668d9c257e5a01a0b0fa7cb7f310dd5e1b2a16898507",
-             "report": "62e1df4825f10a488af6a77a687bc1e0df5c59d3fc9a758a99fc9a24746a6e59"},
+             "report": "9f8912eba6512884d267be6c3d399e5b43da3f376406c4eba5005eb21ca84e1e"},
 }
 
 

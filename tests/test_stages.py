@@ -19,7 +19,12 @@ REGION_KEYS = {"porosity", "euler_mean", "euler_cells", "cheeger_mean", "k_cells
 
 def check_contract(results, regions=("band", "host")):
     """The keys of issue 6's results.json, with finite numbers where they must be."""
-    assert {"scene", "snapshots", "band", "timings", "versions"} <= set(results)
+    assert {"scene", "snapshots", "band", "timings", "versions", "stage_versions"} <= set(results)
+    from multiscale.registry import by_name
+
+    # every stage of the run by the version that made it, the report's own included
+    assert results["stage_versions"] == {n: by_name(n).version for n in results["stage_versions"]}
+    assert set(results["timings"]) | {"report"} == set(results["stage_versions"])
     for snap in results["snapshots"]:
         assert {"strain", "stress", "stress_ratio", "band", "host", "specimen"} <= set(snap)
         assert set(snap["specimen"]) == {"k_eff_darcy", "floor_limited"}

@@ -186,6 +186,9 @@ def build_results(scene: Scene, inputs: dict, manifest: dict | None) -> dict:
         "lbm_walls": lbm.get("walls") if lbm else None, "lbm_tau": lbm.get("tau") if lbm else None,
         "lbm_tol": lbm.get("tol") if lbm else None,
         "timings": timings, "versions": versions(),
+        # each stage's method version as the manifest recorded it (null in runs made before it did), this one's
+        "stage_versions": {**{name: rec.get("version") for name, rec in (manifest or {}).get("stages", {}).items()
+                              if name != "report"}, "report": STAGE.version},
     }
     if d50:
         results["euler_voxels_per_d50"] = round(d50 / cells["voxel_size"], 6)
@@ -284,5 +287,5 @@ STAGE = Stage(name="report", requires=("cells",), keys=(), optional=("dem", "top
               # figures: the cells' range as bars, the paper's values, k / d50^2, colour by strain; 0.4.7: the
               # timings in stage order with their total; 0.4.8: an image's file_voxel_size; 0.4.9: chi's
               # claims on the cells' paired change, voxel and exact; k at the paper's porosity; the Cheeger
-              # means within the band; the paper's chi in evolution.png
-              version="0.4.9")
+              # means within the band; the paper's chi in evolution.png; 0.4.10: stage_versions
+              version="0.4.10")

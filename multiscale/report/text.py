@@ -518,7 +518,12 @@ def markdown_report(results: dict, figures: list[str], dem_summary: dict | None)
     for name in figures:
         caption = next((c for pattern, c in CAPTIONS.items() if fnmatch.fnmatch(name, pattern)), None)
         lines += [f"![{name}](figures/{name})", ""] + ([f"`{name}`: {caption}", ""] if caption else [])
-    lines += ["", f"Versions: {', '.join(f'{k} {v}' for k, v in results['versions'].items() if v)}", ""]
+    lines += ["", f"Versions: {', '.join(f'{k} {v}' for k, v in results['versions'].items() if v)}"]
+    stages = results.get("stage_versions") or {}
+    if any(v is not None for v in stages.values()):
+        ordered = sorted(stages, key=lambda k: STAGE_NAMES.index(k) if k in STAGE_NAMES else len(STAGE_NAMES))
+        lines[-1] += "; stages: " + ", ".join(f"{k} {stages[k] or 'not recorded'}" for k in ordered)
+    lines.append("")
     return "\n".join(lines)
 
 
