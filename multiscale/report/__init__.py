@@ -122,6 +122,17 @@ def _host_gap(band: dict, cells: list) -> float | None:
     return min(gaps) if gaps else None
 
 
+def _provenance(manifest: dict | None) -> dict:
+    """``timings`` [s] and ``stage_versions`` of the stages before this one, as the manifest recorded them
+    (a rerun report finds its own previous record there: left out; a version is null where a stage finished
+    before the manifest recorded versions), this stage's version, and the packages' ``versions``."""
+    from multiscale.versions import versions
+
+    earlier = {name: rec for name, rec in (manifest or {}).get("stages", {}).items() if name != "report"}
+    return {"timings": {name: rec.get("seconds") for name, rec in earlier.items()}, "versions": versions(),
+            "stage_versions": {**{name: rec.get("version") for name, rec in earlier.items()}, "report": STAGE.version}}
+
+
 def build_results(scene: Scene, inputs: dict, manifest: dict | None) -> dict:
     """The ``results.json`` document from the finished stages' folders (``inputs``: name -> folder).
 
@@ -142,8 +153,6 @@ def build_results(scene: Scene, inputs: dict, manifest: dict | None) -> dict:
         [Pa], lengths in [m], cell tensors in [m^2], upscaled and mean permeabilities in [darcy];
         ``null`` where a stage did not run.
     """
-    from multiscale.versions import versions
-
     get = lambda stage, load: load(inputs[stage]) if stage in inputs else None  # noqa: E731
     cells = get("cells", load_cells_meta)
     topo = get("topology", load_topology)
@@ -172,9 +181,6 @@ def build_results(scene: Scene, inputs: dict, manifest: dict | None) -> dict:
         snapshots.append(row)
     d50 = cells["d50"]
     band = cells["band"]
-    # the stages before this one (a rerun report finds its own previous time in the manifest)
-    timings = {name: rec.get("seconds") for name, rec in (manifest or {}).get("stages", {}).items()
-               if name != "report"}
     results = {
         "format_version": 1,  # the layout of multiscale/report/results.schema.json; bump when a key changes meaning
         "units_reading": UNITS_READING,
@@ -185,10 +191,7 @@ def build_results(scene: Scene, inputs: dict, manifest: dict | None) -> dict:
         "d50": d50, "cell_size": cells["cell_size"], "voxel_size": cells["voxel_size"],
         "lbm_walls": lbm.get("walls") if lbm else None, "lbm_tau": lbm.get("tau") if lbm else None,
         "lbm_tol": lbm.get("tol") if lbm else None,
-        "timings": timings, "versions": versions(),
-        # each stage's method version as the manifest recorded it (null in runs made before it did), this one's
-        "stage_versions": {**{name: rec.get("version") for name, rec in (manifest or {}).get("stages", {}).items()
-                              if name != "report"}, "report": STAGE.version},
+        **_provenance(manifest),
     }
     if d50:
         results["euler_voxels_per_d50"] = round(d50 / cells["voxel_size"], 6)
