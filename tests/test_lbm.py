@@ -489,6 +489,20 @@ def test_velocity_field_for_paraview_and_streamline_figure(tmp_path, small_array
     assert (tmp_path / "shared.png").stat().st_size > 10_000
 
 
+def test_streamline_axes_in_a_length_unit(tmp_path, small_array, monkeypatch):
+    from matplotlib.figure import Figure
+
+    velocity = lbm.permeability(small_array, 1.0, directions=(0,), tol=1e-4, keep_velocity=True).velocity[0]
+    saved = []
+    monkeypatch.setattr(Figure, "savefig", lambda fig, path, **kw: saved.append(fig))
+    lbm.plot_streamlines(tmp_path / "cell.png", small_array, velocity, axis=0, length=(1 / 4, "d50"))
+    lbm.plot_streamlines(tmp_path / "cell.png", small_array, velocity, axis=0)
+    scaled, plain = (fig.axes[0] for fig in saved)  # the slice normal to x: y and z
+    n = small_array.shape[1]
+    assert scaled.get_xlabel() == "y [d50]" and scaled.get_xlim() == pytest.approx((0, n / 4))
+    assert plain.get_xlabel() == "y [voxels]" and plain.get_xlim() == pytest.approx((0, n))
+
+
 @pytest.mark.parametrize("call,fragment", [
     # write_vtk wrote the bad voxel size and NaN velocities, and a 0.5 solid as 0
     (lambda w, p, s, v: w(s, v, -1.0), "voxel_size = -1.0: must be a finite length > 0 [m]"),
@@ -509,6 +523,9 @@ def test_velocity_field_for_paraview_and_streamline_figure(tmp_path, small_array
     (lambda w, p, s, v: p(s[0], v[0], 0), "solid: must be a 3-D image, got shape (4, 4)"),
     (lambda w, p, s, v: p(s, v, 0, "", vmax=0.0), "vmax = 0.0: allowed: a finite speed > 0 [m^2]"),
     (lambda w, p, s, v: p(s, v, 0, "", vmax=np.nan), "vmax = nan: allowed: a finite speed > 0 [m^2]"),
+    (lambda w, p, s, v: p(s, v, 0, "", length=(0.0, "d50")), "length[0] = 0.0: allowed: a finite length > 0"),
+    (lambda w, p, s, v: p(s, v, 0, "", length=1.0), "length = 1.0: must be (one voxel's edge in the unit, the unit"),
+    (lambda w, p, s, v: p(s, v, 0, "", length=(0.1, " ")), "length = (0.1, ' '): must be (one voxel's edge"),
 ])
 def test_outputs_refuse_bad_fields(tmp_path, call, fragment):
     solid = np.zeros((4, 4, 4), bool)

@@ -89,7 +89,8 @@ def _shown_cells(cells: list, regions: list) -> list[tuple[str, int]]:
     return chosen or [(f"cell{c}", c) for c in range(min(2, len(regions)))]
 
 
-def _streamline_files(out: Path, chosen: list, solids: list, flows: list, last: dict, voxel: float) -> list[dict]:
+def _streamline_files(out: Path, chosen: list, solids: list, flows: list, last: dict, voxel: float,
+                      d50: float | None) -> list[dict]:
     """The VTK file and the streamline figure of each shown cell, into ``out`` and ``out/figures``;
     their rows of ``lbm.json``.
 
@@ -107,11 +108,14 @@ def _streamline_files(out: Path, chosen: list, solids: list, flows: list, last: 
         The last snapshot's row of ``cells.json``.
     voxel : float
         Voxel edge [m].
+    d50 : float or None
+        The grains' d50 [m] (``cells.json``): the figures' axes in d50, or in mm without it.
     """
     from multiscale.lbm import plot_streamlines, write_vtk
 
     figures = out / "figures"
     figures.mkdir(exist_ok=True)
+    length = (voxel / d50, "d50") if d50 else (voxel * 1e3, "mm")  # grain diameters where the scene has them
     # one colour scale for the pair, so that band and host compare: the 99th percentile of their
     # fluid voxels' speeds (a few throats' peaks would leave the rest dark)
     tops = [float(np.percentile(np.linalg.norm(f.velocity[STREAMLINE_AXIS][~sol], axis=-1), 99))
@@ -127,7 +131,7 @@ def _streamline_files(out: Path, chosen: list, solids: list, flows: list, last: 
                   title=f"{what}{'' if last['strain'] is None else ' (the last snapshot)'}, flow along x")
         k = flow.k[STREAMLINE_AXIS, STREAMLINE_AXIS] / DARCY
         which = f"the {name} cell of median porosity" if region else "one of the first cells"
-        plot_streamlines(figures / f"streamlines_{name}.png", solid, velocity, STREAMLINE_AXIS, vmax=top,
+        plot_streamlines(figures / f"streamlines_{name}.png", solid, velocity, STREAMLINE_AXIS, vmax=top, length=length,
                          title=f"{what}: flow along x, porosity {flow.porosity:.3f}, k_xx {k:.3g} D "
                                f"({which}; the figures share one colour scale)")
         rows.append({"region": name, "cell": c, "figure": f"figures/streamlines_{name}.png",
@@ -180,7 +184,7 @@ def lbm_stage(scene: Scene, out: Path, cells_dir: Path, comm) -> dict:
         snapshots = [{"strain": snap["strain"], "label": snap["label"], "cells": []} for snap in meta["snapshots"]]
         for (s, _), result in zip(where, results):
             snapshots[s]["cells"].append(_row(result))
-        streamlines = _streamline_files(out, chosen, solids, flows, last, voxel)
+        streamlines = _streamline_files(out, chosen, solids, flows, last, voxel, meta.get("d50"))
         unconverged = _log_outcome(results, tol)
         write_json_atomic(out / "lbm.json", {"voxel_size": voxel, "tol": tol, "precision": precision, "walls": walls,
                                              "tau": tau, "snapshots": snapshots, "streamlines": streamlines})
