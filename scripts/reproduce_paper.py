@@ -49,7 +49,8 @@ def _claims(results: dict, paper: dict, darcy: float) -> list[tuple[str, str, st
     the 95 % Welch interval of the cells, and χ's trends against the 95 % t interval of the cells' paired
     change; ``None`` where the cells' scatter leaves a claim open or a row is information only.
     """
-    from multiscale.report.text import PAPER_D50, _above, _cell_changes, _cell_k, _kc_shape, _trend, _within_band
+    from multiscale.report.text import (ANISOTROPY, ISOTROPY, PAPER_D50, _above, _cell_changes, _cell_k, _kc_shape,
+                                        _trend, _within_band)
 
     first, last = results["snapshots"][0], results["snapshots"][-1]
     b0, b1, h0, h1 = first["band"], last["band"], first["host"], last["host"]
@@ -63,7 +64,7 @@ def _claims(results: dict, paper: dict, darcy: float) -> list[tuple[str, str, st
             ("isotropic start (the paper's isotropic fabric, read on the stress: K = σxx/σzz, σyy/σzz at the "
              "start of shear; no fabric tensor)", "isotropic",
              f"{dem.get('start_stress_ratio_xx_zz', float('nan')):.3f}, {dem.get('start_stress_ratio_yy_zz', float('nan')):.3f}",
-             max(abs(dem.get("start_stress_ratio_xx_zz", 9) - 1), abs(dem.get("start_stress_ratio_yy_zz", 9) - 1)) <= 0.05),
+             max(abs(dem.get("start_stress_ratio_xx_zz", 9) - 1), abs(dem.get("start_stress_ratio_yy_zz", 9) - 1)) <= ISOTROPY),
             ("porosity, band 0 → 12 % (dilates more than the host)", "0.33 → 0.38",
              f"{b0['porosity']:.3f} → {b1['porosity']:.3f}{spread}", dilates),
             ("porosity, host 0 → 12 % (nearly constant)", "0.32 → 0.33", f"{h0['porosity']:.3f} → {h1['porosity']:.3f}",
@@ -99,8 +100,8 @@ def _claims(results: dict, paper: dict, darcy: float) -> list[tuple[str, str, st
             fem = r.get("k_fem_darcy")
             axes = (f" (k_xx : k_yy : k_zz = 1 : {fem[1][1] / fem[0][0]:.3f} : {fem[2][2] / fem[0][0]:.3f})"
                     if fem else "")
-            rows.append((f"anisotropy k_n / k_p, {region} (at most modest: our bound, k_n / k_p within 1 ± 0.25)",
-                         f"{ratio_p:.3f}", f"{ratio:.3f}{axes}", abs(ratio - 1) <= 0.25))
+            rows.append((f"anisotropy k_n / k_p, {region} (at most modest: our bound, k_n / k_p within 1 ± "
+                         f"{ANISOTROPY:g})", f"{ratio_p:.3f}", f"{ratio:.3f}{axes}", abs(ratio - 1) <= ANISOTROPY))
     c = results.get("cheeger")
     if c:
         big = c["by_size"][-1]

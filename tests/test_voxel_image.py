@@ -301,8 +301,10 @@ def test_write_tiff_stack_states_the_voxel_size_it_is_given(grey, tmp_path):
     assert file_voxel_size(tmp_path / "a.tif") == pytest.approx((2.5e-6,) * 3, rel=1e-7)  # a rational's digits
     write_tiff_stack(tmp_path / "b.tif", image)
     assert file_voxel_size(tmp_path / "b.tif") is None
-    with pytest.raises(ValueError, match="voxel_size = -1.0: must be a positive voxel edge in metres"):
+    with pytest.raises(ValueError, match=r"voxel_size = -1.0: allowed: a finite voxel edge > 0 \[m\]. Hint: e.g. 5e-6"):
         write_tiff_stack(tmp_path / "c.tif", image, voxel_size=-1.0)
+    with pytest.raises(ValueError, match="voxel_size = '1e-5': allowed: a finite voxel edge > 0"):  # was a TypeError
+        write_tiff_stack(tmp_path / "c.tif", image, voxel_size="1e-5")
 
 
 def test_the_shipped_rock_image_states_the_voxel_size_of_its_scene():

@@ -43,6 +43,13 @@ def _pair(a, b, fmt: str = ".3g") -> str:
     return f"{_f(a, fmt)} → {_f(b, fmt)}"
 
 
+#: The checks' bounds, shared with scripts/reproduce_paper.py: the start of shear is isotropic when
+#: |σxx/σzz − 1| and |σyy/σzz − 1| are at most ISOTROPY; k's anisotropy is "modest" (the paper's word)
+#: when |k_normal / k_parallel − 1| is at most ANISOTROPY (our bound)
+ISOTROPY = 0.05
+ANISOTROPY = 0.25
+
+
 def checks(results: dict) -> list[tuple[str, bool | None, str]]:
     """The shear-band expectations (issue 6's "done when"), each ``(what, passed, measured)``.
 
@@ -81,7 +88,7 @@ def checks(results: dict) -> list[tuple[str, bool | None, str]]:
     d = results.get("dem")
     if d:
         k = max(abs(d["start_stress_ratio_xx_zz"] - 1), abs(d["start_stress_ratio_yy_zz"] - 1))
-        out.append(("isotropic start of shear: |σxx/σzz − 1| and |σyy/σzz − 1| <= 0.05", k <= 0.05,
+        out.append((f"isotropic start of shear: |σxx/σzz − 1| and |σyy/σzz − 1| <= {ISOTROPY:g}", k <= ISOTROPY,
                     f"K = {d['start_stress_ratio_xx_zz']:.3f}, {d['start_stress_ratio_yy_zz']:.3f}"))
     c = results.get("cheeger")
     if c and c["by_size"]:
@@ -114,7 +121,7 @@ def checks(results: dict) -> list[tuple[str, bool | None, str]]:
             r = last[region]
             ratio = r["k_normal_darcy"] / r["k_parallel_darcy"]
             paper = PAPER["k_normal_darcy"][region] / PAPER["k_parallel_darcy"][region]
-            out.append((f"|k_normal / k_parallel - 1| <= 0.25 in the {region}", abs(ratio - 1) <= 0.25,
+            out.append((f"|k_normal / k_parallel - 1| <= {ANISOTROPY:g} in the {region}", abs(ratio - 1) <= ANISOTROPY,
                         f"ratio {ratio:.3f}; the paper's {paper:.3f}"))
     return out
 

@@ -9,7 +9,7 @@ import numpy as np
 
 from multiscale._console import progress
 from multiscale._paths import image_slices
-from multiscale._checks import brief
+from multiscale._checks import brief, real_number
 
 __all__ = ["read_image", "file_voxel_size", "check_grey", "segment", "grey_level", "tile_cells", "synthetic_rock",
            "write_tiff_stack"]
@@ -690,9 +690,8 @@ def write_tiff_stack(path, image: np.ndarray, voxel_size: float | None = None) -
     pages = [Image.fromarray(np.ascontiguousarray(image[:, :, k].T)) for k in range(image.shape[2])]
     options = {}
     if voxel_size is not None:
-        if not 0 < voxel_size < np.inf:
-            raise ValueError(f"voxel_size = {voxel_size!r}: must be a positive voxel edge in metres, e.g. 5e-6")
-        um = float(voxel_size) * 1e6
+        um = real_number("voxel_size", voxel_size, "a finite voxel edge > 0 [m]", "e.g. 5e-6 for 5-um voxels, or "
+                         "leave it out for no calibration", lambda v: v > 0) * 1e6
         info = TiffImagePlugin.ImageFileDirectory_v2()
         info[270] = (f"ImageJ=1.54f\nimages={len(pages)}\nslices={len(pages)}\nunit=micron\nspacing={um!r}\n"
                      "loop=false\n")  # 270: ImageDescription, where ImageJ keeps its calibration
