@@ -1,13 +1,17 @@
-"""Stress of a granular assembly from its contact forces (Love-Weber homogenisation)."""
+"""Stress of a granular assembly from its contact forces (Love-Weber homogenisation), and the
+fabric of its contact normals (Satake's tensor), over the specimen or slabs of it."""
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
 from multiscale._checks import real_number, whole_number
 from multiscale.dem.data import Contacts
 
-__all__ = ["love_weber", "mean_pressure", "slab_stress", "specimen_stress"]
+__all__ = ["love_weber", "mean_pressure", "slab_stress", "slab_contacts", "specimen_stress", "region_slabs",
+           "contact_fabric", "tile_groups", "Fabric"]
 
 #: Volumes [m^3] :func:`love_weber` accepts: far beyond any specimen or sub-volume at either end,
 #: but a volume outside it (1e-320, a denormal) is a units slip that would give inf.
@@ -152,13 +156,56 @@ def _contact_points(particles, contacts: Contacts) -> np.ndarray:
     return particles.x[contacts.i] + contacts.branch * (ri / (ri + rj))[:, None]
 
 
+def slab_contacts(particles, contacts: Contacts, lo: float, hi: float, axis: int = 2) -> np.ndarray:
+    """The contacts (M,) bool whose contact point lies in the slab ``lo <= x_axis < hi``.
+
+    Along a periodic ``axis`` the contact points are taken back into the box first, so that slabs
+    tiling the box hold every contact once (a contact across the periodic face included). The rule of
+    :func:`slab_stress`.
+
+    Parameters
+    ----------
+    particles : Particles
+        Centres, radii [m] and the periodic box.
+    contacts : Contacts
+        The contacts, each once.
+    lo, hi : float
+        The slab is ``lo <= x_axis < hi`` [m].
+    axis : int
+        Its normal: 0, 1 or 2 (x, y, z).
+
+    Returns
+    -------
+    (M,) ndarray of bool
+
+    Raises
+    ------
+    ValueError
+        As :func:`slab_stress` does.
+    """
+    for name, value in (("lo", lo), ("hi", hi)):
+        real_number(name, value, "a finite position [m]", "give the slab bounds along axis in m")
+    if not hi > lo:
+        raise ValueError(f"slab [{lo!r}, {hi!r}]: hi must exceed lo [m]")
+    axis = _axis(axis)
+    _grains(particles, contacts)
+    z = _contact_points(particles, contacts)[:, axis]
+    if particles.periodic[axis]:  # a point past the periodic face is its image in the box
+        start, period = particles.box_lo[axis], particles.period[axis]
+        if lo < start or hi > start + period:
+            raise ValueError(f"slab [{lo!r}, {hi!r}] reaches past the periodic box [{start!r}, {start + period!r}] "
+                             f"along axis {axis}. Hint: slabs within the box (its contacts are counted once)")
+        z = start + np.mod(z - start, period)
+        z[z >= start + period] = start  # np.mod of a tiny negative offset can round up to the period
+    return (z >= lo) & (z < hi)
+
+
 def slab_stress(particles, contacts: Contacts, lo: float, hi: float, axis: int = 2) -> np.ndarray:
     """Love-Weber stress [Pa] of the slab ``lo <= x_axis < hi`` spanning the periodic cross-section.
 
     A contact belongs to the slab when its contact point does (each contact counted in
-    exactly one of adjacent slabs); the volume is the slab's, cross-section times ``hi - lo``.
-    Along a periodic ``axis`` the contact points are taken back into the box first, so that slabs
-    tiling the box count every contact once (a contact across the periodic face included).
+    exactly one of adjacent slabs, :func:`slab_contacts`); the volume is the slab's, cross-section
+    times ``hi - lo``.
 
     Parameters
     ----------
@@ -187,22 +234,46 @@ def slab_stress(particles, contacts: Contacts, lo: float, hi: float, axis: int =
     ----------
     Love (1927), Weber (1966), Christoffersen et al. (1981): see :func:`love_weber`.
     """
-    for name, value in (("lo", lo), ("hi", hi)):
-        real_number(name, value, "a finite position [m]", "give the slab bounds along axis in m")
-    if not hi > lo:
-        raise ValueError(f"slab [{lo!r}, {hi!r}]: hi must exceed lo [m]")
-    axis = _axis(axis)
-    _grains(particles, contacts)
-    z = _contact_points(particles, contacts)[:, axis]
-    if particles.periodic[axis]:  # a point past the periodic face is its image in the box
-        start, period = particles.box_lo[axis], particles.period[axis]
-        if lo < start or hi > start + period:
-            raise ValueError(f"slab [{lo!r}, {hi!r}] reaches past the periodic box [{start!r}, {start + period!r}] "
-                             f"along axis {axis}. Hint: slabs within the box (its contacts are counted once)")
-        z = start + np.mod(z - start, period)
-        z[z >= start + period] = start  # np.mod of a tiny negative offset can round up to the period
-    area = float(np.prod([particles.period[d] for d in range(3) if d != axis]))
-    return love_weber(contacts, area * (hi - lo), mask=(z >= lo) & (z < hi))
+    mask = slab_contacts(particles, contacts, lo, hi, axis)
+    area = float(np.prod([particles.period[d] for d in range(3) if d != _axis(axis)]))
+    return love_weber(contacts, area * (hi - lo), mask=mask)
+
+
+def region_slabs(particles, center: float, thickness: float, layer: float) -> dict:
+    """The slabs along z [m] of the band and of the host between the platens' layers.
+
+    The platens' layers are the grains within ``layer`` of the lowest and the highest grain centre
+    (one d50 in the pipeline: the rule of ``dem_inputs/in.shear``); between them the band is the slab
+    ``center -/+ thickness / 2`` and the host the rest, below and above it.
+
+    Parameters
+    ----------
+    particles : Particles
+        The grains (centres [m]).
+    center, thickness : float
+        The band's centre along z and its thickness [m].
+    layer : float
+        Thickness [m] of each platen's layer, left out.
+
+    Returns
+    -------
+    dict
+        ``{"specimen": [(lo, hi)], "band": [(lo, hi)], "host": [(lo, hi), ...]}``: the host's slabs
+        (none, one or two) and the band's tile the specimen's. The band's slab is clipped to the
+        specimen's, and may be empty (``hi <= lo``) where the band lies in a platen's layer.
+
+    Examples
+    --------
+    >>> from multiscale.dem.data import Particles
+    >>> grains = Particles.from_spheres([[0.5, 0.5, 0.0], [0.5, 0.5, 10.0]], [0.5, 0.5], [0, 0, 0], [1, 1, 10])
+    >>> region_slabs(grains, center=4.0, thickness=2.0, layer=1.0)
+    {'specimen': [(1.0, 9.0)], 'band': [(3.0, 5.0)], 'host': [(1.0, 3.0), (5.0, 9.0)]}
+    """
+    z = particles.x[:, 2]
+    bottom, top = float(z.min()) + layer, float(z.max()) - layer
+    lo, hi = center - thickness / 2, center + thickness / 2
+    host = [(a, b) for a, b in ((bottom, min(lo, top)), (max(hi, bottom), top)) if b > a]
+    return {"specimen": [(bottom, top)], "band": [(max(lo, bottom), min(hi, top))], "host": host}
 
 
 def specimen_stress(particles, contacts: Contacts, platen_layer: float | None = None, axis: int = 2, *,
@@ -281,3 +352,166 @@ def _mobile(particles, z: np.ndarray, span: float, platen_layer, platens) -> np.
         raise ValueError(f"{name}: all {particles.n} grains are platen grains, none lies between the platens; "
                          "allowed: at least one mobile grain. Hint: flag only the grains glued to the platens")
     return mobile
+
+
+@dataclass(frozen=True)
+class Fabric:
+    """Contact-normal fabric of a set of contacts (:func:`contact_fabric`).
+
+    Attributes
+    ----------
+    tensor : (3, 3) ndarray
+        Satake's fabric tensor phi_ij = <n_i n_j> over the contacts' unit normals (trace 1; I/3 when
+        the normals are isotropic).
+    deviator : float
+        phi_1 - phi_3, its largest less its smallest eigenvalue (Thornton 2000's deviator fabric):
+        0 for isotropic normals, 1 for normals all along one line.
+    deviator_se : float
+        Standard error of ``deviator``: the delete-one-group jackknife over the contacts' groups
+        (NaN with fewer than two groups).
+    major_axis : (3,) ndarray
+        Unit eigenvector of phi_1 (the direction most contacts lie along), with ``z >= 0``.
+    contacts : int
+        Number of contacts the tensor is the mean over.
+    groups : int
+        Number of groups of the jackknife.
+    """
+
+    tensor: np.ndarray
+    deviator: float
+    deviator_se: float
+    major_axis: np.ndarray
+    contacts: int
+    groups: int
+
+    @property
+    def angle_xz(self) -> float:
+        """Inclination [degrees, 0 to 180] of the major axis in the x-z plane, from +x towards +z:
+        135 is the compression axis of a simple shear whose top moves along +x."""
+        return float(np.degrees(np.arctan2(self.major_axis[2], self.major_axis[0])) % 180.0)
+
+
+def _deviators(tensors: np.ndarray) -> np.ndarray:
+    """phi_1 - phi_3 of each (..., 3, 3) symmetric tensor."""
+    eig = np.linalg.eigvalsh(tensors)
+    return eig[..., -1] - eig[..., 0]
+
+
+def contact_fabric(contacts: Contacts, mask=None, groups=None) -> Fabric:
+    """Fabric tensor of the load-bearing contacts' normals, phi_ij = (1/M) sum_c n_i n_j, with the
+    jackknife standard error of its deviator phi_1 - phi_3.
+
+    A contact counts when its compressive normal force is > 0 (:meth:`Contacts.normal_force`, the
+    rule of :func:`multiscale.topology.contact_graph`); its normal is the branch vector's direction.
+    The jackknife leaves out one group of contacts at a time: with contacts grouped by tiles of
+    the specimen's cross-section it takes the spatial correlation of neighbouring contacts into
+    account, which a resampling of single contacts would not.
+
+    Parameters
+    ----------
+    contacts : Contacts
+        Each contact listed once.
+    mask : array_like of bool (M,), optional
+        Contacts to include (e.g. :func:`slab_contacts`).
+    groups : array_like of int (M,), optional
+        Group label of each contact for the jackknife (any integers); default: each contact its own.
+
+    Returns
+    -------
+    Fabric
+
+    Raises
+    ------
+    ValueError
+        ``mask`` not a boolean array of one flag per contact, ``groups`` not one whole number per
+        contact, or fewer than two load-bearing contacts taken.
+
+    References
+    ----------
+    Satake, M. (1982), Fabric tensor in granular materials, in Deformation and Failure of Granular
+    Materials (Vermeer & Luger, eds.), Balkema, 63-68; Thornton, C. (2000), Numerical simulations
+    of deviatoric shear deformation of granular media, Geotechnique 50(1), 43-53; Efron, B. and
+    Stein, C. (1981), The jackknife estimate of variance, Ann. Stat. 9, 586-596.
+
+    Examples
+    --------
+    Three contacts along x, y and z (isotropic) and one more along z:
+
+    >>> from multiscale.dem.data import Contacts
+    >>> axes = np.array([[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0], [0, 0, 1.0]])
+    >>> c = Contacts(i=[0, 0, 0, 1], j=[1, 2, 3, 2], force=-axes, branch=1e-3 * axes, periodic=[False] * 4)
+    >>> f = contact_fabric(c)
+    >>> np.diag(f.tensor).tolist(), f.deviator, f.major_axis.tolist()
+    ([0.25, 0.25, 0.5], 0.25, [0.0, 0.0, 1.0])
+    """
+    take = contacts.normal_force() > 0
+    if mask is not None:
+        take &= _mask("mask", mask, contacts.m, "contact")
+    if groups is None:
+        label = np.arange(contacts.m)
+    else:
+        label = np.asarray(groups)
+        if label.shape != (contacts.m,) or (label.size and label.dtype.kind not in "iu"):
+            raise ValueError(f"groups: shape {label.shape}, dtype {label.dtype}; allowed: one integer label per "
+                             f"contact, shape ({contacts.m},). Hint: e.g. the index of the tile each contact lies in")
+    m = int(take.sum())
+    if m < 2:
+        raise ValueError(f"contacts: {m} load-bearing contact(s) taken; allowed: at least 2 (a fabric is a mean "
+                         "over contact normals). Hint: a larger region, or a snapshot under load")
+    n = contacts.branch[take]
+    n = n / np.linalg.norm(n, axis=1)[:, None]
+    outer = n[:, :, None] * n[:, None, :]
+    total = outer.sum(axis=0)
+    tensor = total / m
+    eig, vec = np.linalg.eigh(tensor)
+    axis = vec[:, -1] * (1.0 if vec[2, -1] >= 0 else -1.0)
+    # jackknife over groups: each group's sum and count left out of the totals in turn
+    _, inverse = np.unique(label[take], return_inverse=True)
+    count = np.bincount(inverse)
+    sums = np.zeros((len(count), 3, 3))
+    np.add.at(sums, inverse, outer)
+    g = len(count)
+    se = float("nan")
+    if g > 1:
+        left = _deviators((total - sums) / (m - count)[:, None, None])
+        se = float(np.sqrt((g - 1) / g * np.sum((left - left.mean()) ** 2)))
+    return Fabric(tensor=tensor, deviator=float(eig[-1] - eig[0]), deviator_se=se, major_axis=axis, contacts=m,
+                  groups=g)
+
+
+def tile_groups(particles, contacts: Contacts, tile: float) -> np.ndarray:
+    """Label (M,) int64 of the tile of the periodic x-y cross-section that each contact point lies in:
+    the groups of :func:`contact_fabric`'s jackknife.
+
+    Each periodic axis is cut into ``round(period / tile)`` equal tiles (at least one); a contact
+    point past a periodic face is its image in the box.
+
+    Parameters
+    ----------
+    particles : Particles
+        The grains (centres, radii [m] and the box).
+    contacts : Contacts
+        Each contact listed once.
+    tile : float
+        Tile side [m] (the pipeline: a unit cell's edge, 4 d50).
+
+    Returns
+    -------
+    (M,) ndarray of int64
+
+    Raises
+    ------
+    ValueError
+        ``tile`` not a finite length > 0, or a contact indexes a grain ``particles`` does not have.
+    """
+    tile = real_number("tile", tile, "a finite length > 0 [m]", "e.g. a unit cell's edge", lambda t: t > 0)
+    _grains(particles, contacts)
+    points = _contact_points(particles, contacts)
+    label = np.zeros(contacts.m, dtype=np.int64)
+    for axis in (0, 1):
+        period = float(particles.period[axis])
+        count = max(1, int(round(period / tile))) if particles.periodic[axis] else 1
+        offset = np.mod(points[:, axis] - particles.box_lo[axis], period) if particles.periodic[axis] else 0.0
+        index = np.minimum((np.asarray(offset) / period * count).astype(np.int64), count - 1)
+        label = label * count + index
+    return label

@@ -61,8 +61,7 @@ def _claims(results: dict, paper: dict, darcy: float) -> list[tuple[str, str, st
     dilates, spread = _above(db - dh, _cell_changes(b0, b1), _cell_changes(h0, h1))
     rows = [("porosity of the compacted assembly", "0.337", f"{dem.get('consolidated_porosity', float('nan')):.3f}",
              abs(dem.get("consolidated_porosity", 1) - 0.337) <= 0.02),
-            ("isotropic start (the paper's isotropic fabric, read on the stress: K = σxx/σzz, σyy/σzz at the "
-             "start of shear; no fabric tensor)", "isotropic",
+            ("isotropic start, on the stress (K = σxx/σzz, σyy/σzz at the start of shear)", "isotropic",
              f"{dem.get('start_stress_ratio_xx_zz', float('nan')):.3f}, {dem.get('start_stress_ratio_yy_zz', float('nan')):.3f}",
              max(abs(dem.get("start_stress_ratio_xx_zz", 9) - 1), abs(dem.get("start_stress_ratio_yy_zz", 9) - 1)) <= ISOTROPY),
             ("porosity, band 0 → 12 % (dilates more than the host)", "0.33 → 0.38",
@@ -102,6 +101,7 @@ def _claims(results: dict, paper: dict, darcy: float) -> list[tuple[str, str, st
                     if fem else "")
             rows.append((f"anisotropy k_n / k_p, {region} (at most modest: our bound, k_n / k_p within 1 ± "
                          f"{ANISOTROPY:g})", f"{ratio_p:.3f}", f"{ratio:.3f}{axes}", abs(ratio - 1) <= ANISOTROPY))
+    rows += _fabric_claims(results)
     c = results.get("cheeger")
     if c:
         big = c["by_size"][-1]
@@ -111,6 +111,21 @@ def _claims(results: dict, paper: dict, darcy: float) -> list[tuple[str, str, st
         below = sum(bool(r["band_below_host"]) for r in c["by_size"])
         rows.append(("Cheeger quotient lower in the band", "consistently", f"at {below} of {len(c['by_size'])} sizes",
                      c["band_below_host_at_every_size"]))
+    return rows
+
+
+def _fabric_claims(results: dict) -> list[tuple[str, str, str, bool | None]]:
+    """Rows of the paper's statements on the contact fabric (judged by the report's
+    ``fabric_checks``) and the band against the host at the last snapshot (information: the paper
+    compares no region's fabric)."""
+    from multiscale.report.text import _fabric_text, fabric_checks
+
+    papers = ("isotropic (section 2.1)", "considerable in the band (abstract; no value)")
+    rows = [(what, paper, measured, ok) for (what, ok, measured), paper in zip(fabric_checks(results), papers)]
+    b, h = (results["snapshots"][-1][r].get("fabric") for r in ("band", "host"))
+    if b and h:
+        rows.append(("contact fabric φ1 − φ3, band / host, 12 % (information: the paper gives no host value)", "–",
+                     f"{_fabric_text(b)} / {_fabric_text(h)}", None))
     return rows
 
 

@@ -50,6 +50,11 @@ def test_demo_shear_band_tiny_end_to_end_then_reused(tiny_dem_run, tmp_path):
     assert measured[2] != 0.12
     band = results["snapshots"][-1]["band"]
     assert np.diag(band["k_fem_darcy"])[[0, 2]].tolist() == [band["k_parallel_darcy"], band["k_normal_darcy"]]
+    # the contact fabric: isotropic at the start, anisotropic in the band by the end (the report's checks)
+    from multiscale.report.text import fabric_checks
+
+    assert [ok for _, ok, _ in fabric_checks(results)] == [True, True], fabric_checks(results)
+    assert "## Contact fabric" in (out / "report" / "report.md").read_text()
     _check_paraview_frames(out)
     # the report run again: its own time (now in the manifest) is not among the stages' before it
     done = cli("run", "scenes/tiny.toml", "--out", str(out), "--stages", "report", "--force")

@@ -244,3 +244,122 @@ def test_a_force_across_a_zero_branch_is_refused():
                                          r"\(the first, 1 of those taken, \[0.0, 0.0, -2.0\] N\)"):
         love_weber(zero, 1.0)
     assert not love_weber(zero, 1.0, mask=np.array([True, False])).any()  # the zero-force contact is fine
+
+
+# --------------------------------------------------------------------------- contact fabric
+
+
+def _normals_contacts(normals, force_sign=-1.0):
+    """Contacts between grains 0 and 1 along the unit ``normals`` (M, 3), each compressed by 1 N
+    (``force_sign`` +1: pulled)."""
+    normals = np.asarray(normals, dtype=float)
+    m = len(normals)
+    return Contacts(i=np.zeros(m, int), j=np.ones(m, int), force=force_sign * normals, branch=1e-3 * normals,
+                    periodic=np.zeros(m, bool))
+
+
+def _mixture(rng, m, p, axis):
+    """M unit normals: a fraction p exactly along ``axis``, the rest isotropic. Its fabric is exactly
+    p axis axis^T + (1 - p) I / 3, so phi_1 - phi_3 = p and the major axis is ``axis``."""
+    n = rng.normal(size=(m, 3))
+    n /= np.linalg.norm(n, axis=1)[:, None]
+    along = rng.random(m) < p
+    n[along] = axis * np.where(rng.random(along.sum()) < 0.5, -1.0, 1.0)[:, None]  # either sense: one line
+    return n
+
+
+def test_fabric_of_a_known_mixture_and_its_major_axis():
+    from multiscale.homogenize import contact_fabric
+
+    rng = np.random.default_rng(3)
+    axis = np.array([-1.0, 0.0, 1.0]) / np.sqrt(2.0)  # 135 degrees from +x towards +z
+    f = contact_fabric(_normals_contacts(_mixture(rng, 20000, 0.3, axis)))
+    # the fraction along the axis is binomial (sd 0.0032 at M = 20,000) and an isotropic tensor's
+    # elements scatter by about 0.002: 0.015 is about 5 sd
+    p = 0.3
+    np.testing.assert_allclose(f.tensor, p * np.outer(axis, axis) + (1 - p) * np.eye(3) / 3, atol=0.015)
+    assert f.deviator == pytest.approx(p, abs=0.015) and np.trace(f.tensor) == pytest.approx(1.0, abs=1e-12)
+    assert f.angle_xz == pytest.approx(135.0, abs=2.0) and f.major_axis[2] >= 0
+    assert f.contacts == 20000 and f.groups == 20000
+
+
+def test_the_jackknife_error_is_the_scatter_of_independent_draws():
+    from multiscale.homogenize import contact_fabric
+
+    rng = np.random.default_rng(7)
+    axis = np.array([0.0, 0.0, 1.0])
+    draws = [contact_fabric(_normals_contacts(_mixture(rng, 1000, 0.2, axis))) for _ in range(80)]
+    scatter = np.std([f.deviator for f in draws], ddof=1)
+    # with 80 draws the sample sd is within about 8 % of the true one (1 sd): 0.75-1.3 is 3 sd
+    assert 0.75 < np.mean([f.deviator_se for f in draws]) / scatter < 1.3
+    # each normal five times (a group of correlated contacts): resampled one by one the error is sqrt(5)
+    # times too small; left out a group at a time it is right again
+    normals = np.repeat(_mixture(rng, 2000, 0.2, axis), 5, axis=0)
+    single = contact_fabric(_normals_contacts(normals))
+    grouped = contact_fabric(_normals_contacts(normals), groups=np.repeat(np.arange(2000), 5))
+    assert grouped.deviator == single.deviator and grouped.groups == 2000
+    assert grouped.deviator_se / single.deviator_se == pytest.approx(np.sqrt(5), rel=0.05)
+
+
+def test_the_isotropic_sampling_level_of_the_report():
+    from multiscale.report.text import ISOTROPIC_SAMPLING
+
+    rng = np.random.default_rng(11)
+    m, draws = 2000, 400
+    deviators = []
+    for _ in range(draws):
+        n = rng.normal(size=(m, 3))
+        n /= np.linalg.norm(n, axis=1)[:, None]
+        eig = np.linalg.eigvalsh(n.T @ n / m)
+        deviators.append(eig[-1] - eig[0])
+    above = np.mean(np.asarray(deviators) > ISOTROPIC_SAMPLING / np.sqrt(m))
+    # the level is the 99th percentile: 4 of 400 draws expected above it, 12 is beyond 3 sd of that count
+    assert 0 < above * draws <= 12, above
+
+
+def test_fabric_counts_load_bearing_contacts_only_and_refuses_bad_input():
+    from multiscale.homogenize import contact_fabric
+
+    axes = np.eye(3)
+    pressed = _normals_contacts(np.vstack([axes, [[0.0, 0.0, 1.0]]]))
+    pulled = _normals_contacts([[1.0, 0.0, 0.0]] * 5, force_sign=1.0)  # tension: not load-bearing
+    both = Contacts(i=np.r_[pressed.i, pulled.i], j=np.r_[pressed.j, pulled.j],
+                    force=np.vstack([pressed.force, pulled.force]), branch=np.vstack([pressed.branch, pulled.branch]),
+                    periodic=np.zeros(9, bool))
+    f = contact_fabric(both)
+    assert f.contacts == 4 and np.diag(f.tensor).tolist() == [0.25, 0.25, 0.5]
+    assert contact_fabric(both, mask=np.arange(9) < 3).deviator == pytest.approx(0.0, abs=1e-15)
+    with pytest.raises(ValueError, match=r"contacts: 1 load-bearing contact\(s\) taken; allowed: at least 2"):
+        contact_fabric(both, mask=np.arange(9) == 0)
+    with pytest.raises(ValueError, match=r"groups: shape \(3,\), dtype int64; allowed: one integer label per "
+                                         r"contact, shape \(9,\)"):
+        contact_fabric(both, groups=np.arange(3))
+    with pytest.raises(ValueError, match=r"groups: shape \(9,\), dtype float64"):
+        contact_fabric(both, groups=np.zeros(9))
+    with pytest.raises(ValueError, match="mask: dtype int64, expected bool"):
+        contact_fabric(both, mask=np.arange(9))
+    one = contact_fabric(both, groups=np.zeros(9, int))
+    assert one.groups == 1 and np.isnan(one.deviator_se)
+
+
+def test_region_slabs_tile_the_specimen_and_tiles_split_the_cross_section():
+    from multiscale.homogenize import region_slabs, slab_contacts, tile_groups
+
+    k, a = 6, 0.01
+    contacts = lattice_contacts(k, a, 1.0)
+    particles = Particles.from_spheres(np.stack(np.meshgrid(*[np.arange(k) * a] * 3, indexing="ij"), -1).reshape(-1, 3),
+                                       np.full(k**3, a / 2), [0, 0, 0], [k * a] * 3, periodic=(True, True, True))
+    slabs = region_slabs(particles, center=0.021, thickness=0.02, layer=0.005)
+    for region, expected in (("specimen", [(0.005, 0.045)]), ("band", [(0.011, 0.031)]),
+                             ("host", [(0.005, 0.011), (0.031, 0.045)])):
+        np.testing.assert_allclose(slabs[region], expected, rtol=0, atol=1e-15)
+    counts = {r: sum(slab_contacts(particles, contacts, lo, hi).sum() for lo, hi in s) for r, s in slabs.items()}
+    assert counts["band"] + counts["host"] == counts["specimen"] > 0
+    # the band reaching into a platen's layer is clipped to the specimen; no host below it
+    np.testing.assert_allclose(region_slabs(particles, center=0.0, thickness=0.02, layer=0.005)["host"],
+                               [(0.01, 0.045)], rtol=0, atol=1e-15)
+    labels = tile_groups(particles, contacts, tile=2 * a)
+    assert len(np.unique(labels)) == 9  # 3 x 3 tiles of the 6 x 6 cross-section
+    assert np.bincount(labels).tolist() == [contacts.m // 9] * 9  # the lattice fills every tile alike
+    with pytest.raises(ValueError, match=r"tile = 0: allowed: a finite length > 0 \[m\]"):
+        tile_groups(particles, contacts, tile=0)

@@ -41,3 +41,16 @@ def test_the_report_moves_our_k_to_the_paper_porosity_as_the_record_does():
                 if l.startswith("| k normal to the band / d50², last, ours at the paper's porosity"))
     band, host = matched.split(" / ")
     assert line.rstrip(" |").split(" | ")[2:5:2] == [band, host]
+
+
+def test_the_record_judges_the_paper_s_fabric_statements():
+    results = json.loads((ROOT / "reproductions" / "paper" / "results.json").read_text())
+    rows = {q.split(" (")[0]: (o, ok) for q, _, o, ok in reproduce_paper._claims(results, PAPER, DARCY)}
+    assert rows["isotropic contact fabric at the start of shear"][1] is True
+    assert rows["anisotropic contact fabric in the band, last snapshot"][1] is True
+    # information, no verdict: the paper compares no region's fabric; the record's band is below its host
+    band, host = rows["contact fabric φ1 − φ3, band / host, 12 %"][0].split(" / ")
+    assert rows["contact fabric φ1 − φ3, band / host, 12 %"][1] is None
+    last = results["snapshots"][-1]
+    assert float(band.split(" ±")[0]) == pytest.approx(last["band"]["fabric"]["deviator"], abs=5e-4)
+    assert last["band"]["fabric"]["deviator"] < last["host"]["fabric"]["deviator"]

@@ -27,8 +27,14 @@ def check_contract(results, regions=("band", "host")):
     assert set(results["timings"]) | {"report"} == set(results["stage_versions"])
     for snap in results["snapshots"]:
         assert {"strain", "stress", "stress_ratio", "band", "host", "specimen"} <= set(snap)
-        assert set(snap["specimen"]) == {"k_eff_darcy", "floor_limited"}
+        assert set(snap["specimen"]) == {"k_eff_darcy", "floor_limited", "fabric"}
         assert snap["specimen"]["floor_limited"] == [False] * 3
+        fabric = snap["specimen"]["fabric"]
+        if fabric is not None:  # the band's and the host's slabs tile the specimen's: every contact in one
+            parts = [snap[r]["fabric"] for r in ("band", "host")]
+            assert sum(f["contacts"] for f in parts) == fabric["contacts"]
+            for f in [fabric] + parts:
+                assert np.trace(f["tensor"]) == pytest.approx(1.0, abs=1e-12) and 0 <= f["deviator"] <= 1
         for region in regions:
             assert REGION_KEYS <= set(snap[region]), set(snap[region]) ^ REGION_KEYS
             r = snap[region]

@@ -98,6 +98,8 @@ def _region_results(region: str, cells: list, lbm_cells, topo, up) -> dict | Non
         if topo["cheeger"] is not None and region in ("band", "host"):
             out["cheeger_mean"] = topo["cheeger"][f"{region}_mean"]
             out["cheeger_largest_boxes"] = topo["cheeger"][f"{region}_largest_boxes"]
+        # absent from the topology.json of runs made before the fabric was measured: None
+        out["fabric"] = (topo.get("fabric") or {}).get(region)
     if lbm_cells is not None:
         out["k_cells"] = [lbm_cells[i]["k_sym"] for i in idx]
         out["lbm_converged"] = all(lbm_cells[i]["converged"] for i in idx)
@@ -177,7 +179,8 @@ def build_results(scene: Scene, inputs: dict, manifest: dict | None) -> dict:
                 row[region] = r
         spec = up_s["specimen"] if up_s else None
         row["specimen"] = {"k_eff_darcy": _darcy(spec["k_eff"]) if spec else None,
-                           "floor_limited": spec.get("floor_limited") if spec else None}
+                           "floor_limited": spec.get("floor_limited") if spec else None,
+                           "fabric": ((topo_s or {}).get("fabric") or {}).get("specimen")}
         snapshots.append(row)
     d50 = cells["d50"]
     band = cells["band"]
@@ -231,8 +234,8 @@ def report_stage(scene: Scene, out: Path, inputs: dict, manifest: dict | None) -
     dict
         The stage's summary: ``figures`` (number of figures in the report) and ``snapshots``.
     """
-    from multiscale.report.figures import evolution_figure, k_porosity_figure
-    from multiscale.report.text import html_report, markdown_report
+    from multiscale.report.figures import evolution_figure, fabric_figure, k_porosity_figure
+    from multiscale.report.text import _fabric_snapshots, html_report, markdown_report
 
     out = Path(out)
     results = build_results(scene, inputs, manifest)
@@ -247,6 +250,9 @@ def report_stage(scene: Scene, out: Path, inputs: dict, manifest: dict | None) -
     if len(results["snapshots"]) > 1 and "band" in results["snapshots"][-1]:
         evolution_figure(results, figures / "evolution.png")
         made.append("evolution.png")
+    if len(_fabric_snapshots(results)) > 1:
+        fabric_figure(results, figures / "fabric.png")
+        made.append("fabric.png")
     if any(results["snapshots"][-1].get(r) and results["snapshots"][-1][r].get("k_cells")
            for r in ("band", "host", "image")):
         k_porosity_figure(results, figures / "k_vs_porosity.png")
@@ -290,5 +296,6 @@ STAGE = Stage(name="report", requires=("cells",), keys=(), optional=("dem", "top
               # figures: the cells' range as bars, the paper's values, k / d50^2, colour by strain; 0.4.7: the
               # timings in stage order with their total; 0.4.8: an image's file_voxel_size; 0.4.9: chi's
               # claims on the cells' paired change, voxel and exact; k at the paper's porosity; the Cheeger
-              # means within the band; the paper's chi in evolution.png; 0.4.10: stage_versions
-              version="0.4.10")
+              # means within the band; the paper's chi in evolution.png; 0.4.10: stage_versions; 0.4.11: the
+              # contact fabric (its checks, table and fabric.png)
+              version="0.4.11")

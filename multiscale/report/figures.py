@@ -6,7 +6,7 @@ import numpy as np
 
 from multiscale import DARCY
 
-__all__ = ["evolution_figure", "k_porosity_figure"]
+__all__ = ["evolution_figure", "fabric_figure", "k_porosity_figure"]
 
 COLOURS = {"band": "tab:blue", "host": "tab:red", "image": "tab:green"}
 
@@ -118,6 +118,53 @@ def evolution_figure(results: dict, path) -> None:
     cells = f" of {results['cell_size'] / d50:.3g} d50" if d50 else ""
     fig.suptitle(f"Band and host cells{cells} against shear strain; bars: range of the region's cells "
                  "(LBM k for the cells); the paper's lengths read as 1 mm = 1 d50", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path)
+
+
+def fabric_figure(results: dict, path) -> None:
+    """The contact fabric of band and host against shear strain: φ1 − φ3 with its 95 % interval and the
+    level of isotropic sampling, the major axis's angle in the x-z plane, and the coordination number.
+
+    Parameters
+    ----------
+    results : dict
+        The ``results.json`` document; the snapshots whose band and host have a ``fabric`` are drawn
+        (strains [-] in percent).
+    path : str or Path
+        The image file to write (format from its suffix).
+    """
+    from multiscale.report.text import ISOTROPIC_SAMPLING, _fabric_snapshots
+
+    snaps = _fabric_snapshots(results)
+    strain = [100 * s["strain"] for s in snaps]
+    fig = _figure(figsize=(13.5, 4.6), dpi=120)
+    axes = fig.subplots(1, 3)
+    for region in ("band", "host"):
+        rows, c = [s[region]["fabric"] for s in snaps], COLOURS[region]
+        error = [1.96 * (f["deviator_se"] or 0.0) for f in rows]
+        axes[0].errorbar(strain, [f["deviator"] for f in rows], yerr=error, fmt="o-", color=c, ms=4, capsize=3,
+                         label=f"{region} (95 %, jackknife over x-y tiles)")
+        axes[0].plot(strain, [ISOTROPIC_SAMPLING / np.sqrt(f["contacts"]) for f in rows], ":", color=c, lw=1,
+                     label=f"{region}: {ISOTROPIC_SAMPLING:g}/√M, isotropic sampling")
+        # the axis of a fabric within isotropic sampling is the noise's: not drawn
+        axis = [f["angle_xz_deg"] if f["deviator"] >= ISOTROPIC_SAMPLING / np.sqrt(f["contacts"]) else np.nan
+                for f in rows]
+        axes[1].plot(strain, axis, "o-", color=c, ms=4, label=region)
+        axes[2].plot(strain, [f["coordination"] for f in rows], "o-", color=c, ms=4, label=region)
+    axes[1].axhline(135.0, color="0.4", ls="--", lw=1, label="135°: simple shear's compression axis")
+    titles = ("(a) fabric anisotropy φ1 − φ3 of the contact normals", "(b) major axis of the fabric, x-z plane",
+              "(c) coordination number")
+    ylabels = ("φ1 − φ3 [-]", "angle from x towards z [°]", "load-bearing contacts per grain [-]")
+    for ax, title, label in zip(axes, titles, ylabels):
+        if len(strain) <= 13:
+            ax.set_xticks(strain)
+        ax.set_xlabel("shear strain [%]")
+        ax.set_ylabel(label)
+        ax.set_title(title, fontsize=9)
+        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2)
+    fig.suptitle("Contact fabric (Satake's tensor of the load-bearing contacts' normals) in the slabs of the band "
+                 "and the host", fontsize=9)
     fig.tight_layout()
     fig.savefig(path)
 

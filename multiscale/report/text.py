@@ -48,6 +48,74 @@ def _pair(a, b, fmt: str = ".3g") -> str:
 #: when |k_normal / k_parallel − 1| is at most ANISOTROPY (our bound)
 ISOTROPY = 0.05
 ANISOTROPY = 0.25
+#: phi_1 - phi_3 of M unit normals drawn isotropically exceeds ISOTROPIC_SAMPLING / sqrt(M) in about 1 %
+#: of draws (measured: the 99th percentile 1.7-2.1 / sqrt(M) for M = 300 - 46,000, 200 draws each; its
+#: mean 1.07 / sqrt(M)): a contact fabric below it is isotropic within its sampling
+ISOTROPIC_SAMPLING = 2.0
+
+
+def _fabric_text(f: dict) -> str:
+    """phi_1 - phi_3 of a fabric row with its 95 % interval (where it has one)."""
+    se = f.get("deviator_se")
+    return f"{f['deviator']:.3f}" + ("" if se is None else f" ± {1.96 * se:.3f}")
+
+
+def _fabric_axis(f: dict) -> str:
+    """The major axis's angle [°] of a fabric row, "–" where φ1 − φ3 lies within isotropic sampling
+    (:data:`ISOTROPIC_SAMPLING`): there the axis is the noise's."""
+    return f"{f['angle_xz_deg']:.0f}" if f["deviator"] >= ISOTROPIC_SAMPLING / np.sqrt(f["contacts"]) else "–"
+
+
+def _fabric_snapshots(results: dict) -> list[dict]:
+    """The snapshot rows of ``results`` whose band and host both have a contact ``fabric``, in order."""
+    return [s for s in results["snapshots"]
+            if (s.get("band") or {}).get("fabric") and (s.get("host") or {}).get("fabric")]
+
+
+def fabric_checks(results: dict) -> list[tuple[str, bool | None, str]]:
+    """The paper's two statements on the contact fabric, each ``(what, passed, measured)``: isotropic at
+    the start of shear (its section 2.1), and "considerable anisotropy in the contact fabric within the
+    shear band" (its abstract), judged on φ1 − φ3 of the contacts' normals (``fabric`` of the results'
+    specimen and band) against what as many isotropic normals give (:data:`ISOTROPIC_SAMPLING`).
+
+    Parameters
+    ----------
+    results : dict
+        The ``results.json`` document.
+
+    Returns
+    -------
+    list of tuple
+        Empty where the run measured no fabric (no contacts, or a run made before the fabric).
+
+    Examples
+    --------
+    >>> row = lambda d, m: {"deviator": d, "deviator_se": 0.002, "contacts": m, "tiles": 100, "angle_xz_deg": 140.0}
+    >>> results = {"snapshots": [{"specimen": {"fabric": row(0.001, 400000)}},
+    ...                          {"specimen": {}, "band": {"fabric": row(0.12, 26000)}}]}
+    >>> [ok for what, ok, measured in fabric_checks(results)]
+    [True, True]
+    """
+    snaps = results["snapshots"]
+    out = []
+    start = (snaps[0].get("specimen") or {}).get("fabric")
+    if start is not None and len(snaps) > 1:
+        level = ISOTROPIC_SAMPLING / np.sqrt(start["contacts"])
+        out.append(("isotropic contact fabric at the start of shear (the paper's \"initial isotropic fabric\"): "
+                    f"φ1 − φ3 below {ISOTROPIC_SAMPLING:g}/√M, what M isotropic normals exceed 1 % of the time",
+                    bool(start["deviator"] < level),
+                    f"specimen φ1 − φ3 = {start['deviator']:.4f} of {start['contacts']:,} contacts; "
+                    f"{ISOTROPIC_SAMPLING:g}/√M = {level:.4f}"))
+    band = (snaps[-1].get("band") or {}).get("fabric")
+    if band is not None:
+        level = ISOTROPIC_SAMPLING / np.sqrt(band["contacts"])
+        low = band["deviator"] - 1.96 * (band["deviator_se"] or 0.0)
+        out.append(("anisotropic contact fabric in the band, last snapshot (the paper's \"considerable anisotropy\"): "
+                    f"φ1 − φ3 above {ISOTROPIC_SAMPLING:g}/√M beyond its 95 % interval", bool(low > level),
+                    f"φ1 − φ3 = {_fabric_text(band)} of {band['contacts']:,} contacts (95 %, jackknife over "
+                    f"{band['tiles']} tiles), against {ISOTROPIC_SAMPLING:g}/√M = {level:.4f}; major axis at "
+                    f"{band['angle_xz_deg']:.0f}°, simple shear's compression axis at 135°"))
+    return out
 
 
 def checks(results: dict) -> list[tuple[str, bool | None, str]]:
@@ -90,6 +158,7 @@ def checks(results: dict) -> list[tuple[str, bool | None, str]]:
         k = max(abs(d["start_stress_ratio_xx_zz"] - 1), abs(d["start_stress_ratio_yy_zz"] - 1))
         out.append((f"isotropic start of shear: |σxx/σzz − 1| and |σyy/σzz − 1| <= {ISOTROPY:g}", k <= ISOTROPY,
                     f"K = {d['start_stress_ratio_xx_zz']:.3f}, {d['start_stress_ratio_yy_zz']:.3f}"))
+    out += fabric_checks(results)
     c = results.get("cheeger")
     if c and c["by_size"]:
         big = c["by_size"][-1]
@@ -238,6 +307,9 @@ CAPTIONS = {
     "evolution.png": "porosity, Euler characteristic and FEM k of band and host against shear strain; bars span each "
                      "region's cells (least to largest, LBM k for the cells), open diamonds are the paper's values "
                      "(k as k / d50²; its χ on voxels of a resolution it does not give).",
+    "fabric.png": "the contact fabric of band and host against shear strain: φ1 − φ3 of the load-bearing contacts' "
+                  "normals with its 95 % interval and the level isotropic sampling reaches, the major axis's angle "
+                  "in the x-z plane (135°: simple shear's compression axis), and the coordination number.",
     "k_vs_porosity.png": "every cell's k (trace/3, LBM) against its porosity (coloured by shear strain where there "
                          "are snapshots), with Kozeny–Carman.",
 }
@@ -456,6 +528,40 @@ def _snapshot_lines(results: dict, regions: list[str]) -> list[str]:
     return _with_floor_note(lines)
 
 
+def _fabric_lines(results: dict) -> list[str]:
+    """The contact fabric of the band and the host at every snapshot, and their difference at the last."""
+    snaps = _fabric_snapshots(results)
+    if not snaps:
+        return []
+    lines = ["## Contact fabric", "",
+             "Satake's tensor φ = ⟨n ⊗ n⟩ of the load-bearing contacts' normals in the slabs of the band and the host "
+             "(a contact in the slab of its contact point, the platens' layers of one d50 left out: the slabs of the "
+             "Love–Weber stresses). φ1 − φ3 is its largest less its smallest eigenvalue (0: isotropic, 1: every "
+             "normal along one line; Thornton 2000), ± its 95 % interval (jackknife over x–y tiles of one cell "
+             "edge); the major axis is given by its angle from the shear direction x towards z (135°: the "
+             "compression axis of simple shear; – where φ1 − φ3 lies within what as many isotropic normals give); Z "
+             "is the load-bearing contacts per grain.", "",
+             "| strain | φ1 − φ3, band | φ1 − φ3, host | major axis, band / host [°] | Z, band / host |",
+             "| --- | --- | --- | --- | --- |"]
+    for s in snaps:
+        b, h = s["band"]["fabric"], s["host"]["fabric"]
+        lines.append(f"| {100 * s['strain']:g} % | {_fabric_text(b)} | {_fabric_text(h)} | {_fabric_axis(b)} / "
+                     f"{_fabric_axis(h)} | {_f(b['coordination'], '.3f')} / {_f(h['coordination'], '.3f')} |")
+    b, h = snaps[-1]["band"]["fabric"], snaps[-1]["host"]["fabric"]
+    diff = b["deviator"] - h["deviator"]
+    text = f"band − host {diff:+.3f}"
+    if b["deviator_se"] is not None and h["deviator_se"] is not None:
+        margin = 1.96 * float(np.hypot(b["deviator_se"], h["deviator_se"]))
+        word = "more" if diff > margin else "less" if diff < -margin else None
+        text += f" ± {margin:.3f}: " + (f"the band's fabric is {word} anisotropic than the host's" if word
+                                         else "not resolved")
+    peak = max(snaps, key=lambda s: s["band"]["fabric"]["deviator"])
+    top, there = peak["band"]["fabric"]["deviator"], peak["host"]["fabric"]["deviator"]
+    lines += ["", f"At the last snapshot {text}; the band's φ1 − φ3 is largest at {100 * peak['strain']:g} % "
+              f"strain ({top:.3f}; the host's there {there:.3f}).", ""]
+    return lines
+
+
 def _averages_lines(last: dict, regions: list[str]) -> list[str]:
     lines = ["## Averages at the last snapshot (diagonal xx, yy, zz, darcy)", "",
              "| region | FEM | arithmetic | harmonic | geometric | Kozeny–Carman |", "| --- | --- | --- | --- | --- | --- |"]
@@ -503,7 +609,7 @@ def markdown_report(results: dict, figures: list[str], dem_summary: dict | None)
     if last.get("band") and last.get("host"):
         lines += _beside_paper_lines(results)
     regions = [r for r in ("band", "host", "image") if last.get(r)]
-    lines += _snapshot_lines(results, regions) + _averages_lines(last, regions)
+    lines += _snapshot_lines(results, regions) + _fabric_lines(results) + _averages_lines(last, regions)
     dem_lines = _dem_lines(results.get("dem"))
     if dem_lines and dem_summary and "timestep" in dem_summary:
         d = dem_summary

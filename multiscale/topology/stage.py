@@ -1,5 +1,6 @@
-"""The ``topology`` pipeline stage: Euler characteristic of every cell's pore space and the
-Cheeger constant of the contact network in and out of the band, at every snapshot.
+"""The ``topology`` pipeline stage: Euler characteristic of every cell's pore space, and the
+Cheeger constant and the contact fabric of the contact network in and out of the band, at every
+snapshot.
 
 Output (``DIR/topology/``): ``topology.json`` and, per snapshot with contacts,
 ``cheeger_<label>.json`` (the sampled boxes) and ``figures/cheeger_<label>.png`` (the paper's Fig. 3).
@@ -157,6 +158,39 @@ def _cheeger(particles, contacts, band: dict, d50: float, scene: Scene) -> tuple
             {"sizes": sizes, "samples": samples, "d50": d50, "band_thickness": band["thickness"]})
 
 
+def _fabric(particles, contacts, band: dict, d50: float, tile: float) -> dict:
+    """Contact fabric and coordination of the specimen, the band and the host of one snapshot: per
+    region ``None`` (fewer than two load-bearing contacts) or ``tensor``, ``deviator`` (phi_1 - phi_3),
+    ``deviator_se`` (jackknife over x-y tiles of side ``tile`` [m]; ``None`` with one tile),
+    ``angle_xz_deg``, ``contacts``, ``tiles`` and ``coordination`` (load-bearing contacts per grain
+    whose centre lies in the region). The regions are the slabs of the Love-Weber stresses
+    (:func:`multiscale.homogenize.region_slabs`, the platens' layers of one d50 left out), a contact
+    in the slab of its contact point."""
+    from multiscale.homogenize import contact_fabric, region_slabs, slab_contacts, tile_groups
+
+    groups = tile_groups(particles, contacts, tile)
+    bearing = contacts.normal_force() > 0
+    degree = (np.bincount(contacts.i[bearing], minlength=particles.n)
+              + np.bincount(contacts.j[bearing], minlength=particles.n))
+    z = particles.x[:, 2]
+    out = {}
+    for region, slabs in region_slabs(particles, band["center"], band["thickness"], d50).items():
+        mask, grains = np.zeros(contacts.m, dtype=bool), np.zeros(particles.n, dtype=bool)
+        for lo, hi in slabs:
+            if hi > lo:
+                mask |= slab_contacts(particles, contacts, lo, hi)
+                grains |= (z >= lo) & (z < hi)
+        if np.count_nonzero(mask & bearing) < 2:
+            out[region] = None
+            continue
+        f = contact_fabric(contacts, mask, groups)
+        out[region] = {"tensor": f.tensor.tolist(), "deviator": f.deviator,
+                       "deviator_se": None if np.isnan(f.deviator_se) else f.deviator_se,
+                       "angle_xz_deg": f.angle_xz, "contacts": f.contacts, "tiles": f.groups,
+                       "coordination": float(degree[grains].mean()) if grains.any() else None}
+    return out
+
+
 def _write_cheeger(out: Path, label: str, files: dict, figure: bool) -> None:
     """``cheeger_<label>.json`` (the sampled boxes) and, with ``figure``, the paper's Fig. 3."""
     from multiscale.topology import plot_cheeger
@@ -176,15 +210,16 @@ def _snapshot(scene: Scene, meta: dict, solids, snap: dict, dem_dir: Path | None
     from multiscale.topology import euler_characteristic, euler_exact_cell
 
     euler = [int(euler_characteristic(~solid)) for solid in solids]
-    cheeger = exact = files = None
+    cheeger = exact = files = fabric = None
     if dem_dir is not None:
         particles, contacts = load_snapshot(dem_dir, snap["strain"])
         # the resolution-free value from the spheres themselves, beside the voxel count
         exact = [euler_exact_cell(particles, c["lo"], c["hi"]) for c in snap["cells"]]
         if contacts is not None and meta["band"] is not None:
             cheeger, files = _cheeger(particles, contacts, meta["band"], meta["d50"], scene)
+            fabric = _fabric(particles, contacts, meta["band"], meta["d50"], meta["cell_size"])
     return ({"strain": snap["strain"], "label": snap["label"], "euler_cells": euler, "euler_exact_cells": exact,
-             "cheeger": cheeger}, files)
+             "cheeger": cheeger, "fabric": fabric}, files)
 
 
 def compile_jobs() -> list:
@@ -223,7 +258,8 @@ def topology_stage(scene: Scene, out: Path, cells_dir: Path, dem_dir: Path | Non
     paper (26-connected pores, the cell padded with solid; :func:`multiscale.topology.euler_characteristic`)
     and, where the grains are known (DEM and dump sources), the exact value of the box minus the
     balls (:func:`multiscale.topology.euler_exact_cell`). The Cheeger
-    quotients need contacts: for an image, or a dump without contact dumps, they are ``None``.
+    quotients and the contact fabric (:func:`multiscale.homogenize.contact_fabric`, in the slabs of the
+    band and the host) need contacts: for an image, or a dump without contact dumps, they are ``None``.
     Collective: the snapshots are spread over the ranks of ``comm`` (each is seeded alike, so the
     results do not depend on the number of ranks); rank 0 writes.
 
@@ -244,7 +280,8 @@ def topology_stage(scene: Scene, out: Path, cells_dir: Path, dem_dir: Path | Non
     -------
     dict
         Summary (on every rank): ``euler_<region>_last`` (and ``euler_exact_<region>_last``) for the
-        last snapshot, and ``cheeger_band_last``, ``cheeger_host_last`` where contacts are known.
+        last snapshot, and ``cheeger_band_last``, ``cheeger_host_last``, ``fabric_band_last``,
+        ``fabric_host_last`` (phi_1 - phi_3 of the contact normals) where contacts are known.
 
     Raises
     ------
@@ -288,6 +325,9 @@ def _write(out: Path, meta: dict, done: list) -> dict:
     if rows[-1]["cheeger"] is not None:
         summary["cheeger_band_last"] = rows[-1]["cheeger"]["band_mean"]
         summary["cheeger_host_last"] = rows[-1]["cheeger"]["host_mean"]
+    for region, fabric in (rows[-1]["fabric"] or {}).items():
+        if region != "specimen" and fabric is not None:
+            summary[f"fabric_{region}_last"] = fabric["deviator"]
     return summary
 
 
@@ -313,4 +353,4 @@ def run(ctx: StageContext) -> dict:
 STAGE = Stage(name="topology", requires=("dem", "cells"),
               keys=("analysis.platen_margin_d50", "analysis.cheeger_samples"),
               upstream_keys=("specimen.seed",), function=run, collective=True,
-              version="0.3.0")  # 0.3.0: Cheeger boxes of side 1-8 d50, exact Euler characteristic
+              version="0.4.0")  # 0.3.0: Cheeger boxes of side 1-8 d50, exact Euler characteristic; 0.4.0: contact fabric

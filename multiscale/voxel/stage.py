@@ -31,18 +31,15 @@ log = logging.getLogger(__name__)
 
 def _region_stresses(particles, contacts, band, d50: float, specimen) -> dict:
     """Love-Weber stress [Pa] of the specimen, the band slab and the host (the rest between the platens)."""
-    from multiscale.homogenize import slab_stress, specimen_stress
+    from multiscale.homogenize import region_slabs, slab_stress, specimen_stress
 
-    z = particles.x[:, 2]
-    bottom, top = float(z.min()) + d50, float(z.max()) - d50
-    lo, hi = band.center - band.thickness / 2, band.center + band.thickness / 2
+    slabs = region_slabs(particles, band.center, band.thickness, d50)
     host, volume = np.zeros((3, 3)), 0.0
-    for a, b in ((bottom, min(lo, top)), (max(hi, bottom), top)):
-        if b > a:
-            host += slab_stress(particles, contacts, a, b) * (b - a)
-            volume += b - a
+    for a, b in slabs["host"]:
+        host += slab_stress(particles, contacts, a, b) * (b - a)
+        volume += b - a
     sigma = np.asarray(specimen) if specimen is not None else specimen_stress(particles, contacts, d50)
-    return {"specimen": sigma.tolist(), "band": slab_stress(particles, contacts, max(lo, bottom), min(hi, top)).tolist(),
+    return {"specimen": sigma.tolist(), "band": slab_stress(particles, contacts, *slabs["band"][0]).tolist(),
             "host": (host / volume).tolist() if volume > 0 else None}
 
 
