@@ -374,3 +374,14 @@ def calibration_mismatch(stated, voxel_size: float) -> tuple[float, bool, bool] 
     k_factor = math.prod(edges) ** (2 / len(edges)) / voxel_size**2
     differs = max(abs(e / voxel_size - 1) for e in edges) > VOXEL_SIZE_MISMATCH
     return k_factor, differs, max(edges) <= min(edges) * (1 + VOXEL_SIZE_MISMATCH)
+
+
+def edges_text(stated) -> str:
+    """A file's stated voxel edges (x, y, z) [m] as text, "(not stated)" for an edge it leaves out.
+
+    Examples
+    --------
+    >>> edges_text([1e-5, 1e-5, None])
+    '1e-05 x 1e-05 x (not stated)'
+    """
+    return " x ".join("(not stated)" if e is None else f"{e:.4g}" for e in stated)

@@ -15,6 +15,7 @@ import numpy as np
 
 from multiscale._checks import real_number, whole_number
 from multiscale.dem.data import Particles
+from multiscale.errors import TooFewSlabs
 
 __all__ = ["Band", "UnitCell", "rotation_profile", "scaled_magnitudes", "detect", "place_cells"]
 
@@ -243,9 +244,11 @@ def detect(particles: Particles, axis: int = 2, bin_width: float | None = None,
         When the profile has no peak of at least ``min_contrast`` times the host level; when no
         grain rotates at all; when the host level (the median slab) is 0 while the peak is not, so
         the contrast is unbounded (refused rather than reported as inf, which JSON cannot hold
-        and no threshold can compare honestly); when the profile has fewer than 3 slabs, or
-        ``platen_layers`` leaves fewer; or for ``platen_layers``, ``min_contrast`` out of range (and
-        see :func:`rotation_profile`).
+        and no threshold can compare honestly); or for ``platen_layers``, ``min_contrast`` out of range
+        (and see :func:`rotation_profile`).
+    TooFewSlabs
+        A ``ValueError`` (:mod:`multiscale.errors`): when the profile has fewer than 3 slabs, or
+        ``platen_layers`` leaves fewer.
     """
     layers = whole_number("platen_layers", platen_layers, "an integer >= 0 (slabs left out at each platen)",
                           "the platens glue one layer of grains: 1", lambda k: k >= 0)
@@ -258,11 +261,11 @@ def detect(particles: Particles, axis: int = 2, bin_width: float | None = None,
                          "least 3 slabs. Hint: pass the specimen's grains, or detect along another axis")
     if len(values) < 3:
         shown = repr(bin_width) if bin_width is not None else f"{2.0 * float(particles.radius.mean()):.4g} (the default)"
-        raise ValueError(f"bin_width = {shown}: cuts the grain centres into {len(values)} slab(s) along axis "
+        raise TooFewSlabs(f"bin_width = {shown}: cuts the grain centres into {len(values)} slab(s) along axis "
                          f"{axis}; allowed: at least 3 slabs (the smoothing's width). Hint: a narrower bin_width "
                          "(default: one mean grain diameter)")
     if len(values) - 2 * layers < 3:
-        raise ValueError(f"platen_layers = {platen_layers!r}: leaves {max(len(values) - 2 * layers, 0)} of the "
+        raise TooFewSlabs(f"platen_layers = {platen_layers!r}: leaves {max(len(values) - 2 * layers, 0)} of the "
                          f"{len(values)} slabs of the rotation profile; allowed: at most {(len(values) - 3) // 2}"
                          " (3 slabs or more remain). Hint: a narrower bin_width, or platen_layers = 0")
     keep = slice(layers, len(values) - layers)

@@ -11,7 +11,7 @@ same classes.
 from __future__ import annotations
 
 __all__ = ["SceneError", "InputDataError", "PipelineError", "RunDirLocked", "StageNotAvailable", "StageFailed",
-           "DemError", "DeclarationError", "UndeclaredSceneKey"]
+           "DemError", "DeclarationError", "UndeclaredSceneKey", "TooFewSlabs"]
 
 
 class SceneError(ValueError):
@@ -21,6 +21,12 @@ class SceneError(ValueError):
 class InputDataError(SceneError):
     """A file the scene names holds data that cannot be used (found while a stage reads it): bad
     input like a bad scene (exit 2), the message naming the scene key and the file."""
+
+
+class TooFewSlabs(ValueError):
+    """A specimen too thin along the axis for a rotation profile of 3 slabs or more (its slab width,
+    or the platens' layers left out, leave fewer): ``multiscale.band.detect``'s refusal, which the
+    cells stage names as the scene's specimen."""
 
 
 class PipelineError(ValueError):

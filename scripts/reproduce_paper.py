@@ -50,7 +50,7 @@ def _claims(results: dict, paper: dict, darcy: float) -> list[tuple[str, str, st
     change; ``None`` where the cells' scatter leaves a claim open or a row is information only.
     """
     from multiscale.report.text import (ANISOTROPY, ISOTROPY, PAPER_D50, _above, _cell_changes, _cell_k, _kc_shape,
-                                        _trend, _within_band)
+                                        _resolved_sizes, _trend, _within_band)
 
     first, last = results["snapshots"][0], results["snapshots"][-1]
     b0, b1, h0, h1 = first["band"], last["band"], first["host"], last["host"]
@@ -109,7 +109,8 @@ def _claims(results: dict, paper: dict, darcy: float) -> list[tuple[str, str, st
                      f"{big['band_mean']:.3f} / {big['host_mean']:.3f}{_within_band(results, c['by_size'])}",
                      big["band_mean"] < 1 and big["host_mean"] < 1))
         below = sum(bool(r["band_below_host"]) for r in c["by_size"])
-        rows.append(("Cheeger quotient lower in the band", "consistently", f"at {below} of {len(c['by_size'])} sizes",
+        rows.append(("Cheeger quotient lower in the band", "consistently",
+                     f"at {below} of {len(c['by_size'])} sizes{_resolved_sizes(c['by_size'])}",
                      c["band_below_host_at_every_size"]))
     return rows
 

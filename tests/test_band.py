@@ -5,6 +5,7 @@ import pytest
 
 from multiscale import band as bandmod
 from multiscale.dem.data import Particles
+from multiscale.errors import TooFewSlabs
 
 
 def sheared(center=0.5, thickness=0.2, n=6000, seed=0, host_rotation=0.02, band_rotation=0.3):
@@ -212,13 +213,13 @@ def test_place_cells_arguments_are_checked(kwargs, words):
 def test_platen_layers_that_leave_too_few_slabs_are_refused_not_ignored():
     """50 slabs: 10 at each platen leave 30, 24 would leave 2 (the old code then kept all 50)."""
     assert bandmod.detect(sheared(), platen_layers=10).center == pytest.approx(0.5, abs=0.03)
-    with pytest.raises(ValueError) as e:
+    with pytest.raises(TooFewSlabs) as e:  # a ValueError the cells stage names as the scene's specimen
         bandmod.detect(sheared(), platen_layers=24)
     _one_line(e, "platen_layers = 24", "leaves 2 of the 50 slabs", "at most 23", "Hint")
 
 
 def test_a_profile_of_fewer_than_three_slabs_is_refused():
-    with pytest.raises(ValueError) as e:
+    with pytest.raises(TooFewSlabs) as e:
         bandmod.detect(sheared(), bin_width=0.6, platen_layers=0)
     _one_line(e, "bin_width = 0.6", "2 slab(s)", "at least 3", "Hint")
     one = bandmod.Particles.from_spheres([[0, 0, 0.5e-3]], [5e-4], [0, 0, 0], [3e-3] * 3)

@@ -41,6 +41,8 @@ def check_contract(results, regions=("band", "host")):
             assert 0 < r["porosity"] < 1 and r["k_normal_darcy"] > 0 and r["k_parallel_darcy"] > 0
             assert np.isfinite(np.asarray(r["k_cells"])).all() and np.shape(r["k_cells"])[1:] == (3, 3)
             assert np.shape(r["k_arithmetic_darcy"]) == (3, 3) and len(r["euler_cells"]) == len(r["k_cells"])
+            boxes = np.asarray(r["cell_boxes"])  # where each cell lies, in the order of its k
+            assert boxes.shape == (r["cells"], 2, 3) and np.allclose(boxes[:, 1] - boxes[:, 0], results["cell_size"])
         k = np.asarray(snap["specimen"]["k_eff_darcy"])
         assert k.shape == (3, 3) and (np.diag(k) > 0).all()
 
@@ -79,6 +81,9 @@ def test_dump_entry_point_end_to_end(dump_run):
     # the sheared packing carries shear: tau / sigma_n of a sand at 12 % strain
     assert 0.3 < last["stress_ratio"] < 0.9 and last["stress"][2][2] < 0
     assert 0.5 < last["band"]["cheeger_mean"] < 10
+    # the sheared packing's contact fabric is anisotropic, its major axis near simple shear's compression axis
+    fabric = last["band"]["fabric"]
+    assert fabric["deviator"] > 2 / np.sqrt(fabric["contacts"]) and 110 < fabric["angle_xz_deg"] < 160, fabric
     # LBM k against Kozeny-Carman at the same porosity: the same order (factor 3)
     for region in ("band", "host"):
         r = last[region]
@@ -202,6 +207,7 @@ def test_dump_without_contacts_has_no_stress_or_cheeger(tmp_path):
     results = json.loads((tmp_path / "run" / "report" / "results.json").read_text())
     snap = results["snapshots"][0]
     assert snap["stress"] is None and snap["band"]["cheeger_mean"] is None and snap["band"]["euler_mean"] is not None
+    assert snap["band"]["fabric"] is None and snap["specimen"]["fabric"] is None  # no contacts, no fabric
     assert snap["band"]["k_cells"] is None  # lbm was not asked for, and did not run
     assert not (tmp_path / "run" / "lbm").exists()
 
@@ -328,6 +334,21 @@ def test_image_pipeline_on_all_ranks_matches_serial_lbm(shared_tmp):
     _, images = tile_cells(rock > 125, 16)
     serial = lbm.permeability(images[1], 1e-5, tol=1e-4, tau=sc.analysis.lbm_tau)
     assert_collective(np.allclose(cells[1], serial.k_sym, rtol=1e-12, atol=0), "cell 1 (rank 1's) as in serial")
+
+
+def test_cheeger_sizes_are_resolved_against_the_boxes_standard_errors():
+    from multiscale.report.text import _below_host, _resolved_sizes
+
+    row = lambda band, host, se: {"band_mean": band, "host_mean": host, "band_below_host": band < host,  # noqa: E731
+                                  "band_se": se, "host_se": se}
+    # the difference's 95 % interval: 1.96 sqrt(2) se = 0.277 for se = 0.1
+    assert _below_host(row(0.70, 1.00, 0.1)) == "yes, beyond 95 %"
+    assert _below_host(row(0.80, 1.00, 0.1)) == "yes, within 95 %"
+    assert _below_host(row(1.00, 0.80, 0.1)) == "no, within 95 %"
+    assert _below_host(row(0.80, 1.00, None)) == "yes"
+    rows = [row(0.70, 1.00, 0.1), row(0.80, 1.00, 0.1)]
+    assert _resolved_sizes(rows) == ", 1 beyond the 95 % interval of the boxes"
+    assert _resolved_sizes([row(0.7, 1.0, None)]) == ""
 
 
 def test_band_checks_pass_and_fail_on_the_numbers():

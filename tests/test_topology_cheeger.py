@@ -240,3 +240,24 @@ def test_sampling_refuses_centres_outside_a_non_periodic_axis():
     # a periodic axis wraps: 4 m along x is the same place
     table = cheeger_sampling(graph, particles, x + [4.0, 0, 0], x, sizes=[1.0], samples=2)
     assert len(table.quotient) == 4
+
+
+def test_cheeger_by_size_gives_each_size_its_mean_and_standard_error():
+    from multiscale.topology.cheeger import CheegerSamples
+    from multiscale.topology.stage import cheeger_by_size
+
+    d50 = 0.01
+    size = np.array([d50**3] * 5 + [(2 * d50) ** 3] * 3)
+    inside = np.array([True, True, True, False, False, True, False, False])
+    quotient = np.array([1.0, 2.0, 3.0, 4.0, 6.0, 0.5, 0.9, 1.1])
+    samples = CheegerSamples(size=size, inside=inside, n_particles=np.arange(8) + 1, n_cut=np.ones(8, int),
+                             quotient=quotient, n_empty=0, n_too_large=0)
+    small, large = cheeger_by_size(samples, d50)
+    assert small["edge_d50"] == 1.0 and large["edge_d50"] == 2.0
+    # band 1, 2, 3: mean 2, sd 1, standard error 1/sqrt(3); host 4, 6: mean 5, sd sqrt(2), error 1
+    assert small["band_mean"] == 2.0 and small["band_se"] == pytest.approx(1 / np.sqrt(3), rel=1e-12)
+    assert small["host_mean"] == 5.0 and small["host_se"] == pytest.approx(1.0, rel=1e-12)
+    assert small["band_below_host"] is True
+    # one band box at the larger size: its mean, no error
+    assert large["band_mean"] == 0.5 and large["band_se"] is None and large["host_samples"] == 2
+    assert large["band_below_host"] is True

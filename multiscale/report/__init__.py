@@ -88,7 +88,9 @@ def _region_results(region: str, cells: list, lbm_cells, topo, up) -> dict | Non
            "k_normal_darcy": None, "k_parallel_darcy": None,
            "k_arithmetic_darcy": None, "k_harmonic_darcy": None, "k_geometric_darcy": None,
            "k_kozeny_carman_darcy": None, "cells": len(idx),
-           "porosity_cells": [cells[i]["porosity"] for i in idx]}
+           "porosity_cells": [cells[i]["porosity"] for i in idx],
+           "cell_boxes": [[cells[i]["lo"], cells[i]["hi"]] for i in idx] if all("lo" in cells[i] for i in idx)
+           else None}
     if topo is not None:
         euler = [topo["euler_cells"][i] for i in idx]
         out["euler_cells"], out["euler_mean"] = euler, float(np.mean(euler))
@@ -297,5 +299,6 @@ STAGE = Stage(name="report", requires=("cells",), keys=(), optional=("dem", "top
               # timings in stage order with their total; 0.4.8: an image's file_voxel_size; 0.4.9: chi's
               # claims on the cells' paired change, voxel and exact; k at the paper's porosity; the Cheeger
               # means within the band; the paper's chi in evolution.png; 0.4.10: stage_versions; 0.4.11: the
-              # contact fabric (its checks, table and fabric.png)
-              version="0.4.11")
+              # contact fabric (its checks, table and fabric.png); 0.4.12: the cells' boxes, the Cheeger means'
+              # 95 % intervals
+              version="0.4.12")

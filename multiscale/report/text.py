@@ -9,7 +9,7 @@ import re
 import numpy as np
 
 from multiscale import DARCY
-from multiscale._checks import VOXEL_SIZE_MISMATCH, calibration_mismatch
+from multiscale._checks import VOXEL_SIZE_MISMATCH, calibration_mismatch, edges_text
 from multiscale.scene import STAGE_NAMES
 
 __all__ = ["markdown_report", "html_report", "checks"]
@@ -167,7 +167,8 @@ def checks(results: dict) -> list[tuple[str, bool | None, str]]:
                     f"side {big['edge_d50']:g} d50: band {big['band_mean']:.3f}, host {big['host_mean']:.3f}"
                     + _within_band(results, c["by_size"])))
         out.append(("Cheeger quotient lower in the band at every box size", c["band_below_host_at_every_size"],
-                    f"{sum(bool(r['band_below_host']) for r in c['by_size'])} of {len(c['by_size'])} sizes"))
+                    f"{sum(bool(r['band_below_host']) for r in c['by_size'])} of {len(c['by_size'])} sizes"
+                    + _resolved_sizes(c["by_size"])))
     if len(snaps) > 1:
         db = last["band"]["porosity"] - first["band"]["porosity"]
         dh = last["host"]["porosity"] - first["host"]["porosity"]
@@ -367,10 +368,39 @@ def _cheeger_lines(results: dict) -> list[str]:
              "| box side [d50] | grains, band | quotient, band | grains, host | quotient, host | band < host |",
              "| --- | --- | --- | --- | --- | --- |"]
     for r in c["by_size"]:
-        lines.append(f"| {r['edge_d50']:g} | {_f(r['band_grains_mean'], '.1f')} | {_f(r['band_mean'])} | "
-                     f"{_f(r['host_grains_mean'], '.1f')} | {_f(r['host_mean'])} | "
-                     f"{'yes' if r['band_below_host'] else 'no'} |")
+        lines.append(f"| {r['edge_d50']:g} | {_f(r['band_grains_mean'], '.1f')} | {_quotient(r, 'band')} | "
+                     f"{_f(r['host_grains_mean'], '.1f')} | {_quotient(r, 'host')} | {_below_host(r)} |")
+    if any(r.get("band_se") is not None for r in c["by_size"]):
+        lines += ["", "± : 95 % of the mean over the sampled boxes (their standard error; the boxes may overlap, so "
+                  "the interval is the narrowest the sampling allows)."]
     return lines + [""]
+
+
+def _resolved_sizes(by_size: list) -> str:
+    """", k beyond the 95 % interval of the boxes": the box sizes where the band lies below the host beyond
+    the interval (:func:`_below_host`), or nothing where the standard errors are not recorded."""
+    if not by_size or by_size[0].get("band_se") is None:
+        return ""
+    return f", {sum(_below_host(r) == 'yes, beyond 95 %' for r in by_size)} beyond the 95 % interval of the boxes"
+
+
+def _quotient(row: dict, region: str) -> str:
+    """A region's mean Cheeger quotient at one box size, with its 95 % interval where recorded."""
+    se = row.get(f"{region}_se")
+    return _f(row[f"{region}_mean"]) + ("" if se is None else f" ± {1.96 * se:.2g}")
+
+
+def _below_host(row: dict) -> str:
+    """Whether the band's mean lies below the host's at one box size, and whether beyond the 95 % interval
+    of the difference (the regions' standard errors combined)."""
+    if row["band_below_host"] is None:
+        return "–"
+    word = "yes" if row["band_below_host"] else "no"
+    if row.get("band_se") is None or row.get("host_se") is None:
+        return word
+    margin = 1.96 * float(np.hypot(row["band_se"], row["host_se"]))
+    resolved = abs(row["band_mean"] - row["host_mean"]) > margin
+    return f"{word}, {'beyond' if resolved else 'within'} 95 %"
 
 
 def _band_width_note(results: dict) -> str:
@@ -408,7 +438,7 @@ def _calibration_text(stated, voxel_size: float) -> str:
     if found is None:
         return ""
     k_factor, differs, cubic = found
-    text = " x ".join("(not stated)" if e is None else f"{e:.4g}" for e in stated)
+    text = edges_text(stated)
     out = f" The file's calibration states voxel edges of {text} m (x, y, z)"
     out += (f", not the scene's voxel_size, which the run uses: with the file's edges k would be {k_factor:.3g} times "
             "as large" if differs else f", the scene's voxel_size within {VOXEL_SIZE_MISMATCH * 100:g} %")

@@ -69,8 +69,10 @@ def cheeger_by_size(samples, d50: float) -> list[dict]:
     -------
     list of dict
         One row per box volume, increasing: ``edge_d50``; per region (``band``, ``host``)
-        ``<region>_samples``, ``<region>_grains_mean`` and ``<region>_mean`` (``None`` without
-        samples); and ``band_below_host`` (``None`` unless both regions have samples).
+        ``<region>_samples``, ``<region>_grains_mean``, ``<region>_mean`` (``None`` without
+        samples) and ``<region>_se``, the standard error of that mean over the sampled boxes (``None``
+        under two; the boxes may overlap, so it is a lower bound); and ``band_below_host`` (``None``
+        unless both regions have samples).
     """
     rows = []
     for size in np.unique(samples.size):
@@ -80,6 +82,8 @@ def cheeger_by_size(samples, d50: float) -> list[dict]:
             row[f"{region}_samples"] = int(sel.sum())
             row[f"{region}_grains_mean"] = float(samples.n_particles[sel].mean()) if sel.any() else None
             row[f"{region}_mean"] = float(samples.quotient[sel].mean()) if sel.any() else None
+            row[f"{region}_se"] = (float(samples.quotient[sel].std(ddof=1) / np.sqrt(sel.sum())) if sel.sum() > 1
+                                   else None)
         both = row["band_mean"] is not None and row["host_mean"] is not None
         row["band_below_host"] = bool(row["band_mean"] < row["host_mean"]) if both else None
         rows.append(row)
@@ -353,4 +357,5 @@ def run(ctx: StageContext) -> dict:
 STAGE = Stage(name="topology", requires=("dem", "cells"),
               keys=("analysis.platen_margin_d50", "analysis.cheeger_samples"),
               upstream_keys=("specimen.seed",), function=run, collective=True,
-              version="0.4.0")  # 0.3.0: Cheeger boxes of side 1-8 d50, exact Euler characteristic; 0.4.0: contact fabric
+              version="0.4.1")  # 0.3.0: Cheeger boxes of side 1-8 d50, exact Euler characteristic; 0.4.0: contact
+    # fabric; 0.4.1: the Cheeger means' standard errors

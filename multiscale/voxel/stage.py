@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from multiscale._checks import calibration_mismatch
+from multiscale._checks import calibration_mismatch, edges_text
 from multiscale._console import progress
 from multiscale.atomic import write_json_atomic
 from multiscale.rundir import (REGIONS, load_cells, load_dem_summary, load_levels, load_snapshot,  # noqa: F401
@@ -50,7 +50,7 @@ def _check_calibration(src, stated) -> None:
     if found is None:
         return
     k_factor, differs, cubic = found
-    text = " x ".join("(not stated)" if e is None else f"{e:.4g}" for e in stated)
+    text = edges_text(stated)
     if differs:
         log.warning("source.voxel_size = %.4g m, but %s's own calibration states voxel edges of %s m (x, y, z): the "
                     "run uses the scene's value; with the file's edges k would be %.3g times as large. Hint: set "
@@ -102,12 +102,11 @@ def _detect_band(last, min_contrast: float, d50: float):
     """The band of the last snapshot; a specimen too thin for a rotation profile (fewer than 3 slabs of
     one grain diameter between the platens' layers) is named as the scene's, not as detect's arguments."""
     from multiscale import band as bandmod
+    from multiscale.errors import TooFewSlabs
 
     try:
         return bandmod.detect(last, min_contrast=min_contrast)
-    except ValueError as exc:
-        if not str(exc).startswith(("platen_layers", "bin_width")):
-            raise
+    except TooFewSlabs as exc:
         height = float(np.ptp(last.x[:, 2])) / d50
         raise InputDataError(f"specimen: the sheared specimen's grain centres span {height:.3g} d50 along z, too thin "
                              f"to locate a band ({str(exc).split(';')[0]}); allowed: at least 5 slabs of one d50, "
