@@ -7,8 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from multiscale._checks import real_number, whole_number
-from multiscale.dem.data import Contacts
+from multiscale._checks import check_record, real_number, whole_number
+from multiscale.dem.data import Contacts, Particles
 
 __all__ = ["love_weber", "mean_pressure", "slab_stress", "slab_contacts", "specimen_stress", "region_slabs",
            "contact_fabric", "tile_groups", "Fabric"]
@@ -35,11 +35,16 @@ def _axis(axis) -> int:
                         lambda a: a in (0, 1, 2))
 
 
-def _grains(particles, contacts: Contacts) -> None:
-    """Refuse an empty specimen and contacts that index grains it does not have."""
+def _has_grains(particles) -> None:
+    """Refuse an empty specimen."""
     if particles.n == 0:
         raise ValueError("particles: no grains (N = 0); allowed: a snapshot with grains. Hint: read the particle "
                          "dump of a packed specimen")
+
+
+def _grains(particles, contacts: Contacts) -> None:
+    """Refuse an empty specimen and contacts that index grains it does not have."""
+    _has_grains(particles)
     contacts.check_against(particles)
 
 
@@ -262,6 +267,12 @@ def region_slabs(particles, center: float, thickness: float, layer: float) -> di
         (none, one or two) and the band's tile the specimen's. The band's slab is clipped to the
         specimen's, and may be empty (``hi <= lo``) where the band lies in a platen's layer.
 
+    Raises
+    ------
+    ValueError
+        ``particles`` not a :class:`Particles` or without grains, ``center`` not a finite number,
+        ``thickness`` not a finite number > 0, ``layer`` outside [0, half the spread of the centres).
+
     Examples
     --------
     >>> from multiscale.dem.data import Particles
@@ -269,7 +280,15 @@ def region_slabs(particles, center: float, thickness: float, layer: float) -> di
     >>> region_slabs(grains, center=4.0, thickness=2.0, layer=1.0)
     {'specimen': [(1.0, 9.0)], 'band': [(3.0, 5.0)], 'host': [(1.0, 3.0), (5.0, 9.0)]}
     """
+    check_record("particles", particles, Particles, "read them with multiscale.dem.read_particles(path)")
+    _has_grains(particles)
     z = particles.x[:, 2]
+    span = float(z.max() - z.min())
+    center = real_number("center", center, "a finite position along z [m]", "the band's centre, band.detect's")
+    thickness = real_number("thickness", thickness, "a finite thickness > 0 [m]", "the band's, band.detect's",
+                            lambda t: t > 0)
+    layer = real_number("layer", layer, f"a distance [m] in [0, {span / 2:.4g}) (half the {span:.4g} m spread of "
+                        "the grain centres)", "the deck's rule is one d50", lambda t: 0 <= t < span / 2)
     bottom, top = float(z.min()) + layer, float(z.max()) - layer
     lo, hi = center - thickness / 2, center + thickness / 2
     host = [(a, b) for a, b in ((bottom, min(lo, top)), (max(hi, bottom), top)) if b > a]
@@ -423,8 +442,8 @@ def contact_fabric(contacts: Contacts, mask=None, groups=None) -> Fabric:
     Raises
     ------
     ValueError
-        ``mask`` not a boolean array of one flag per contact, ``groups`` not one whole number per
-        contact, or fewer than two load-bearing contacts taken.
+        ``contacts`` not a :class:`Contacts`, ``mask`` not a boolean array of one flag per contact,
+        ``groups`` not one whole number per contact, or fewer than two load-bearing contacts taken.
 
     References
     ----------
@@ -444,6 +463,7 @@ def contact_fabric(contacts: Contacts, mask=None, groups=None) -> Fabric:
     >>> np.diag(f.tensor).tolist(), f.deviator, f.major_axis.tolist()
     ([0.25, 0.25, 0.5], 0.25, [0.0, 0.0, 1.0])
     """
+    check_record("contacts", contacts, Contacts, "read them with multiscale.dem.read_contacts(path, particles)")
     take = contacts.normal_force() > 0
     if mask is not None:
         take &= _mask("mask", mask, contacts.m, "contact")
@@ -465,18 +485,29 @@ def contact_fabric(contacts: Contacts, mask=None, groups=None) -> Fabric:
     tensor = total / m
     eig, vec = np.linalg.eigh(tensor)
     axis = vec[:, -1] * (1.0 if vec[2, -1] >= 0 else -1.0)
-    # jackknife over groups: each group's sum and count left out of the totals in turn
-    _, inverse = np.unique(label[take], return_inverse=True)
+    se, g = _jackknife(outer, label[take])
+    return Fabric(tensor=tensor, deviator=float(eig[-1] - eig[0]), deviator_se=se, major_axis=axis, contacts=m,
+                  groups=g)
+
+
+def _jackknife(outer: np.ndarray, label: np.ndarray) -> tuple[float, int]:
+    """The delete-one-group jackknife error of phi_1 - phi_3 of the mean of ``outer`` (M, 3, 3), the
+    groups by ``label`` (M,): each group's sum and count left out of the totals in turn. Returns the
+    error (NaN with one group) and the number of groups."""
+    _, inverse = np.unique(label, return_inverse=True)
     count = np.bincount(inverse)
     sums = np.zeros((len(count), 3, 3))
     np.add.at(sums, inverse, outer)
     g = len(count)
-    se = float("nan")
-    if g > 1:
-        left = _deviators((total - sums) / (m - count)[:, None, None])
-        se = float(np.sqrt((g - 1) / g * np.sum((left - left.mean()) ** 2)))
-    return Fabric(tensor=tensor, deviator=float(eig[-1] - eig[0]), deviator_se=se, major_axis=axis, contacts=m,
-                  groups=g)
+    if g < 2:
+        return float("nan"), g
+    left = _deviators((outer.sum(axis=0) - sums) / (len(label) - count)[:, None, None])
+    return float(np.sqrt((g - 1) / g * np.sum((left - left.mean()) ** 2))), g
+
+
+#: Tiles along each axis of the cross-section at most (:func:`tile_groups`): far more than a jackknife
+#: needs, and the labels stay within int64.
+MAX_TILES = 10_000
 
 
 def tile_groups(particles, contacts: Contacts, tile: float) -> np.ndarray:
@@ -502,9 +533,16 @@ def tile_groups(particles, contacts: Contacts, tile: float) -> np.ndarray:
     Raises
     ------
     ValueError
-        ``tile`` not a finite length > 0, or a contact indexes a grain ``particles`` does not have.
+        ``particles`` or ``contacts`` not of their types, ``tile`` not a finite length that cuts each
+        period into at most :data:`MAX_TILES` tiles, or a contact indexes a grain ``particles`` does not
+        have.
     """
-    tile = real_number("tile", tile, "a finite length > 0 [m]", "e.g. a unit cell's edge", lambda t: t > 0)
+    check_record("particles", particles, Particles, "read them with multiscale.dem.read_particles(path)")
+    check_record("contacts", contacts, Contacts, "read them with multiscale.dem.read_contacts(path, particles)")
+    widest = float(max(particles.period[:2]))
+    tile = real_number("tile", tile, f"a finite length > {widest / MAX_TILES:.3g} m ({MAX_TILES:,} tiles of the "
+                       f"{widest:.4g} m period at most)", "e.g. a unit cell's edge",
+                       lambda t: t > widest / MAX_TILES)
     _grains(particles, contacts)
     points = _contact_points(particles, contacts)
     label = np.zeros(contacts.m, dtype=np.int64)

@@ -5,6 +5,7 @@ import pytest
 
 from multiscale.dem.data import Contacts
 from multiscale.dem.data import Particles
+from multiscale import homogenize
 from multiscale.homogenize import love_weber, mean_pressure, slab_stress, specimen_stress
 
 
@@ -361,5 +362,27 @@ def test_region_slabs_tile_the_specimen_and_tiles_split_the_cross_section():
     labels = tile_groups(particles, contacts, tile=2 * a)
     assert len(np.unique(labels)) == 9  # 3 x 3 tiles of the 6 x 6 cross-section
     assert np.bincount(labels).tolist() == [contacts.m // 9] * 9  # the lattice fills every tile alike
-    with pytest.raises(ValueError, match=r"tile = 0: allowed: a finite length > 0 \[m\]"):
+    with pytest.raises(ValueError, match=r"tile = 0: allowed: a finite length > 6e-06 m \(10,000 tiles of the 0.06 m "):
         tile_groups(particles, contacts, tile=0)
+
+
+@pytest.mark.parametrize("call, message", [
+    (lambda p, c: homogenize.contact_fabric(None),
+     "contacts = None: a NoneType; allowed: a Contacts. Hint: read them with multiscale.dem.read_contacts"),
+    (lambda p, c: homogenize.region_slabs(p, float("nan"), 1.0, 0.1),
+     r"center = nan: allowed: a finite position along z \[m\]"),
+    (lambda p, c: homogenize.region_slabs(p, 1.0, -1.0, 0.1),
+     r"thickness = -1.0: allowed: a finite thickness > 0 \[m\]"),
+    (lambda p, c: homogenize.region_slabs(p, 1.5, 1.0, 5.0),
+     r"layer = 5.0: allowed: a distance \[m\] in \[0, 1\) \(half the 2 m spread of the grain centres\)"),
+    (lambda p, c: homogenize.tile_groups(p, c, 1e-12),
+     r"tile = 1e-12: allowed: a finite length > 0.0001 m \(10,000 tiles of the 1 m period at most\)"),
+    (lambda p, c: homogenize.tile_groups(None, c, 1.0),
+     "particles = None: a NoneType; allowed: a Particles"),
+])
+def test_fabric_and_slab_helpers_refuse_bad_input_in_one_line(call, message):
+    p = Particles.from_spheres([[0.5, 0.5, 0.5], [0.5, 0.5, 1.5], [0.5, 0.5, 2.5]], [0.5] * 3, [0, 0, 0], [1, 1, 3])
+    c = Contacts(i=[0, 1], j=[1, 2], force=[[0, 0, -1.0]] * 2, branch=[[0, 0, 1.0]] * 2, periodic=[False, False])
+    with pytest.raises(ValueError, match=message) as e:
+        call(p, c)
+    assert "\n" not in str(e.value)
