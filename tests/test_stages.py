@@ -84,6 +84,8 @@ def test_dump_entry_point_end_to_end(dump_run):
     # the sheared packing's contact fabric is anisotropic, its major axis near simple shear's compression axis
     fabric = last["band"]["fabric"]
     assert fabric["deviator"] > 2 / np.sqrt(fabric["contacts"]) and 110 < fabric["angle_xz_deg"] < 160, fabric
+    # and the strong network (normal force above the mean) carries more of it (Radjai et al. 1998)
+    assert fabric["strong"]["deviator"] > 1.5 * fabric["deviator"], fabric
     # LBM k against Kozeny-Carman at the same porosity: the same order (factor 3)
     for region in ("band", "host"):
         r = last[region]

@@ -300,5 +300,5 @@ STAGE = Stage(name="report", requires=("cells",), keys=(), optional=("dem", "top
               # claims on the cells' paired change, voxel and exact; k at the paper's porosity; the Cheeger
               # means within the band; the paper's chi in evolution.png; 0.4.10: stage_versions; 0.4.11: the
               # contact fabric (its checks, table and fabric.png); 0.4.12: the cells' boxes, the Cheeger means'
-              # 95 % intervals
-              version="0.4.12")
+              # 95 % intervals; 0.4.13: the strong network's fabric
+              version="0.4.13")

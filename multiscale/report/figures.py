@@ -147,6 +147,11 @@ def fabric_figure(results: dict, path) -> None:
                          label=f"{region} (95 %, jackknife over x-y tiles)")
         axes[0].plot(strain, [ISOTROPIC_SAMPLING / np.sqrt(f["contacts"]) for f in rows], ":", color=c, lw=1,
                      label=f"{region}: {ISOTROPIC_SAMPLING:g}/√M, isotropic sampling")
+        strong = [f.get("strong") for f in rows]
+        if all(strong):
+            axes[0].errorbar(strain, [f["deviator"] for f in strong],
+                             yerr=[1.96 * (f["deviator_se"] or 0.0) for f in strong], fmt="s--", color=c, ms=3,
+                             capsize=2, label=f"{region}, strong network (f_n > mean)")
         # the axis of a fabric within isotropic sampling is the noise's: not drawn
         axis = [f["angle_xz_deg"] if f["deviator"] >= ISOTROPIC_SAMPLING / np.sqrt(f["contacts"]) else np.nan
                 for f in rows]

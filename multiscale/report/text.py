@@ -309,7 +309,8 @@ CAPTIONS = {
                      "region's cells (least to largest, LBM k for the cells), open diamonds are the paper's values "
                      "(k as k / d50²; its χ on voxels of a resolution it does not give).",
     "fabric.png": "the contact fabric of band and host against shear strain: φ1 − φ3 of the load-bearing contacts' "
-                  "normals with its 95 % interval and the level isotropic sampling reaches, the major axis's angle "
+                  "normals with its 95 % interval (dashed: the strong network's) and the level isotropic sampling "
+                  "reaches, the major axis's angle "
                   "in the x-z plane (135°: simple shear's compression axis), and the coordination number.",
     "k_vs_porosity.png": "every cell's k (trace/3, LBM) against its porosity (coloured by shear strain where there "
                          "are snapshots), with Kozeny–Carman.",
@@ -570,13 +571,17 @@ def _fabric_lines(results: dict) -> list[str]:
              "normal along one line; Thornton 2000), ± its 95 % interval (jackknife over x–y tiles of one cell "
              "edge); the major axis is given by its angle from the shear direction x towards z (135°: the "
              "compression axis of simple shear; – where φ1 − φ3 lies within what as many isotropic normals give); Z "
-             "is the load-bearing contacts per grain.", "",
-             "| strain | φ1 − φ3, band | φ1 − φ3, host | major axis, band / host [°] | Z, band / host |",
-             "| --- | --- | --- | --- | --- |"]
+             "is the load-bearing contacts per grain; the strong network is the contacts whose normal force exceeds "
+             "the region's mean (Radjai et al. 1998).", "",
+             "| strain | φ1 − φ3, band | φ1 − φ3, host | major axis, band / host [°] | Z, band / host | "
+             "φ1 − φ3 of the strong network, band / host |",
+             "| --- | --- | --- | --- | --- | --- |"]
     for s in snaps:
         b, h = s["band"]["fabric"], s["host"]["fabric"]
+        strong = " / ".join(_fabric_text(f["strong"]) if f.get("strong") else "–" for f in (b, h))
         lines.append(f"| {100 * s['strain']:g} % | {_fabric_text(b)} | {_fabric_text(h)} | {_fabric_axis(b)} / "
-                     f"{_fabric_axis(h)} | {_f(b['coordination'], '.3f')} / {_f(h['coordination'], '.3f')} |")
+                     f"{_fabric_axis(h)} | {_f(b['coordination'], '.3f')} / {_f(h['coordination'], '.3f')} | "
+                     f"{strong} |")
     b, h = snaps[-1]["band"]["fabric"], snaps[-1]["host"]["fabric"]
     diff = b["deviator"] - h["deviator"]
     text = f"band − host {diff:+.3f}"

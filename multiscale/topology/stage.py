@@ -166,14 +166,18 @@ def _fabric(particles, contacts, band: dict, d50: float, tile: float) -> dict:
     """Contact fabric and coordination of the specimen, the band and the host of one snapshot: per
     region ``None`` (fewer than two load-bearing contacts) or ``tensor``, ``deviator`` (phi_1 - phi_3),
     ``deviator_se`` (jackknife over x-y tiles of side ``tile`` [m]; ``None`` with one tile),
-    ``angle_xz_deg``, ``contacts``, ``tiles`` and ``coordination`` (load-bearing contacts per grain
-    whose centre lies in the region). The regions are the slabs of the Love-Weber stresses
+    ``angle_xz_deg``, ``contacts``, ``tiles``, ``coordination`` (load-bearing contacts per grain
+    whose centre lies in the region) and ``strong``, the deviator, error, axis and contacts of the
+    strong network alone (normal force above the region's mean; Radjai, Wolf, Jean and Moreau 1998,
+    Bimodal character of stress transmission in granular packings, Phys. Rev. Lett. 80, 61-64).
+    The regions are the slabs of the Love-Weber stresses
     (:func:`multiscale.homogenize.region_slabs`, the platens' layers of one d50 left out), a contact
     in the slab of its contact point."""
     from multiscale.homogenize import contact_fabric, region_slabs, slab_contacts, tile_groups
 
     groups = tile_groups(particles, contacts, tile)
-    bearing = contacts.normal_force() > 0
+    force = contacts.normal_force()
+    bearing = force > 0
     degree = (np.bincount(contacts.i[bearing], minlength=particles.n)
               + np.bincount(contacts.j[bearing], minlength=particles.n))
     z = particles.x[:, 2]
@@ -188,11 +192,18 @@ def _fabric(particles, contacts, band: dict, d50: float, tile: float) -> dict:
             out[region] = None
             continue
         f = contact_fabric(contacts, mask, groups)
-        out[region] = {"tensor": f.tensor.tolist(), "deviator": f.deviator,
-                       "deviator_se": None if np.isnan(f.deviator_se) else f.deviator_se,
-                       "angle_xz_deg": f.angle_xz, "contacts": f.contacts, "tiles": f.groups,
+        out[region] = {**_fabric_row(f), "tensor": f.tensor.tolist(), "tiles": f.groups,
                        "coordination": float(degree[grains].mean()) if grains.any() else None}
+        # Radjai et al. (1998)'s strong network: the contacts whose normal force exceeds the region's mean
+        strong = mask & (force > force[mask & bearing].mean())
+        out[region]["strong"] = _fabric_row(contact_fabric(contacts, strong, groups)) if strong.sum() > 1 else None
     return out
+
+
+def _fabric_row(f) -> dict:
+    """The JSON row of a :class:`multiscale.homogenize.Fabric`: deviator, its error, axis, contacts."""
+    return {"deviator": f.deviator, "deviator_se": None if np.isnan(f.deviator_se) else f.deviator_se,
+            "angle_xz_deg": f.angle_xz, "contacts": f.contacts}
 
 
 def _write_cheeger(out: Path, label: str, files: dict, figure: bool) -> None:
@@ -357,5 +368,5 @@ def run(ctx: StageContext) -> dict:
 STAGE = Stage(name="topology", requires=("dem", "cells"),
               keys=("analysis.platen_margin_d50", "analysis.cheeger_samples"),
               upstream_keys=("specimen.seed",), function=run, collective=True,
-              version="0.4.1")  # 0.3.0: Cheeger boxes of side 1-8 d50, exact Euler characteristic; 0.4.0: contact
-    # fabric; 0.4.1: the Cheeger means' standard errors
+              version="0.4.2")  # 0.3.0: Cheeger boxes of side 1-8 d50, exact Euler characteristic; 0.4.0: contact
+    # fabric; 0.4.1: the Cheeger means' standard errors; 0.4.2: the strong network's fabric
