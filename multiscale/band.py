@@ -262,12 +262,12 @@ def detect(particles: Particles, axis: int = 2, bin_width: float | None = None,
     if len(values) < 3:
         shown = repr(bin_width) if bin_width is not None else f"{2.0 * float(particles.radius.mean()):.4g} (the default)"
         raise TooFewSlabs(f"bin_width = {shown}: cuts the grain centres into {len(values)} slab(s) along axis "
-                         f"{axis}; allowed: at least 3 slabs (the smoothing's width). Hint: a narrower bin_width "
-                         "(default: one mean grain diameter)")
+                          f"{axis}; allowed: at least 3 slabs (the smoothing's width). Hint: a narrower bin_width "
+                          "(default: one mean grain diameter)")
     if len(values) - 2 * layers < 3:
         raise TooFewSlabs(f"platen_layers = {platen_layers!r}: leaves {max(len(values) - 2 * layers, 0)} of the "
-                         f"{len(values)} slabs of the rotation profile; allowed: at most {(len(values) - 3) // 2}"
-                         " (3 slabs or more remain). Hint: a narrower bin_width, or platen_layers = 0")
+                          f"{len(values)} slabs of the rotation profile; allowed: at most {(len(values) - 3) // 2}"
+                          " (3 slabs or more remain). Hint: a narrower bin_width, or platen_layers = 0")
     keep = slice(layers, len(values) - layers)
     centres, values, counts = centres[keep], values[keep], counts[keep]
     width = centres[1] - centres[0]

@@ -11,7 +11,7 @@ from multiscale._checks import check_record, real_number, whole_number
 from multiscale.dem.data import Contacts, Particles
 
 __all__ = ["love_weber", "mean_pressure", "slab_stress", "slab_contacts", "specimen_stress", "region_slabs",
-           "contact_fabric", "tile_groups", "Fabric"]
+           "contact_fabric", "fabric_contrast", "isotropic_level", "tile_groups", "Fabric", "ISOTROPIC_SAMPLING"]
 
 #: Volumes [m^3] :func:`love_weber` accepts: far beyond any specimen or sub-volume at either end,
 #: but a volume outside it (1e-320, a denormal) is a units slip that would give inf.
@@ -191,7 +191,8 @@ def slab_contacts(particles, contacts: Contacts, lo: float, hi: float, axis: int
     for name, value in (("lo", lo), ("hi", hi)):
         real_number(name, value, "a finite position [m]", "give the slab bounds along axis in m")
     if not hi > lo:
-        raise ValueError(f"slab [{lo!r}, {hi!r}]: hi must exceed lo [m]")
+        raise ValueError(f"slab [{lo!r}, {hi!r}]: hi must exceed lo [m]; allowed: lo < hi. Hint: give the slab's "
+                         "lower bound first")
     axis = _axis(axis)
     _grains(particles, contacts)
     z = _contact_points(particles, contacts)[:, axis]
@@ -410,6 +411,40 @@ class Fabric:
         return float(np.degrees(np.arctan2(self.major_axis[2], self.major_axis[0])) % 180.0)
 
 
+#: phi_1 - phi_3 of M independent unit normals drawn isotropically exceeds ISOTROPIC_SAMPLING / sqrt(M)
+#: in 0.7 % of draws whatever M (measured: 0.72 % at M = 300 in 20,000 draws, 0.73 % at M = 3,000 in
+#: 6,000; about the 99.3rd percentile, 1.95-1.97 / sqrt(M); the mean 1.07 / sqrt(M))
+ISOTROPIC_SAMPLING = 2.0
+
+
+def isotropic_level(contacts: int) -> float:
+    """The phi_1 - phi_3 that ``contacts`` independent isotropic normals exceed in 0.7 % of draws,
+    :data:`ISOTROPIC_SAMPLING` / sqrt(contacts): below it a fabric is isotropic within its sampling.
+
+    Parameters
+    ----------
+    contacts : int
+        Number of contacts M >= 1.
+
+    Returns
+    -------
+    float
+
+    Raises
+    ------
+    ValueError
+        ``contacts`` not a whole number >= 1.
+
+    Examples
+    --------
+    >>> isotropic_level(400)
+    0.1
+    """
+    m = whole_number("contacts", contacts, "a whole number >= 1", "the number of contacts of the fabric",
+                     lambda k: k >= 1)
+    return ISOTROPIC_SAMPLING / float(np.sqrt(m))
+
+
 def _deviators(tensors: np.ndarray) -> np.ndarray:
     """phi_1 - phi_3 of each (..., 3, 3) symmetric tensor."""
     eig = np.linalg.eigvalsh(tensors)
@@ -463,46 +498,132 @@ def contact_fabric(contacts: Contacts, mask=None, groups=None) -> Fabric:
     >>> np.diag(f.tensor).tolist(), f.deviator, f.major_axis.tolist()
     ([0.25, 0.25, 0.5], 0.25, [0.0, 0.0, 1.0])
     """
+    take = _bearing(contacts, mask, "mask")
+    label = _labels(contacts, groups)
+    outer = _normal_outer(contacts, take)
+    tensor = outer.sum(axis=0) / len(outer)
+    eig, vec = np.linalg.eigh(tensor)
+    axis = vec[:, -1] * (1.0 if vec[2, -1] >= 0 else -1.0)
+    inverse, g = _group_index(label[take])
+    se = float("nan")
+    if g > 1:
+        sums, count = _group_sums(outer, inverse, g)
+        se = _jackknife_error(_deviators((sums.sum(axis=0) - sums) / (len(outer) - count)[:, None, None]))
+    return Fabric(tensor=tensor, deviator=float(eig[-1] - eig[0]), deviator_se=se, major_axis=axis,
+                  contacts=len(outer), groups=g)
+
+
+def fabric_contrast(contacts: Contacts, first, second, groups=None) -> tuple[float, float]:
+    """phi_1 - phi_3 of the contacts ``first`` less that of ``second``, with the standard error of that
+    difference from a paired jackknife: one group left out of both sets at a time.
+
+    Where both sets share the groups (e.g. the band's and the host's contacts by the same x-y tiles)
+    the pairing keeps the covariance of their two deviators, which two separate errors combined as
+    independent would leave out.
+
+    Parameters
+    ----------
+    contacts : Contacts
+        Each contact listed once.
+    first, second : array_like of bool (M,)
+        The two sets of contacts (load-bearing ones counted, as in :func:`contact_fabric`).
+    groups : array_like of int (M,), optional
+        Group label of each contact; default: each contact its own.
+
+    Returns
+    -------
+    (difference, error) : tuple of float
+        The difference of the deviators and its jackknife standard error (NaN with fewer than two
+        groups, or where leaving out a group would take all of one set).
+
+    Raises
+    ------
+    ValueError
+        As :func:`contact_fabric`, for either set.
+
+    References
+    ----------
+    Efron and Stein (1981): see :func:`contact_fabric`.
+
+    Examples
+    --------
+    Normals along z in the first set (phi_1 - phi_3 = 1 - 0), along x and y in the second (1/2 - 0):
+    the difference is 1/2:
+
+    >>> from multiscale.dem.data import Contacts
+    >>> axes = np.array([[0, 0, 1.0], [0, 0, 1.0], [1.0, 0, 0], [0, 1.0, 0]])
+    >>> c = Contacts(i=[0] * 4, j=[1] * 4, force=-axes, branch=1e-3 * axes, periodic=[False] * 4)
+    >>> fabric_contrast(c, np.arange(4) < 2, np.arange(4) >= 2)[0]
+    0.5
+    """
+    label = _labels(contacts, groups)
+    sets = [_bearing(contacts, flags, name) for name, flags in (("first", first), ("second", second))]
+    outers = [_normal_outer(contacts, take) for take in sets]
+    means = [outer.sum(axis=0) / len(outer) for outer in outers]
+    difference = float(_deviators(means[0]) - _deviators(means[1]))
+    inverse, g = _group_index(label[sets[0] | sets[1]])
+    if g < 2:
+        return difference, float("nan")
+    left = []
+    for take, outer in zip(sets, outers):
+        # the set's contacts by the shared group index
+        sums, count = _group_sums(outer, inverse[take[sets[0] | sets[1]]], g)
+        rest = len(outer) - count
+        if not (rest > 0).all():
+            return difference, float("nan")
+        left.append(_deviators((sums.sum(axis=0) - sums) / rest[:, None, None]))
+    return difference, _jackknife_error(left[0] - left[1])
+
+
+def _bearing(contacts: Contacts, mask, name: str) -> np.ndarray:
+    """The load-bearing contacts (M,) bool among ``mask`` (all where None), at least two of them."""
     check_record("contacts", contacts, Contacts, "read them with multiscale.dem.read_contacts(path, particles)")
     take = contacts.normal_force() > 0
     if mask is not None:
-        take &= _mask("mask", mask, contacts.m, "contact")
-    if groups is None:
-        label = np.arange(contacts.m)
-    else:
-        label = np.asarray(groups)
-        if label.shape != (contacts.m,) or (label.size and label.dtype.kind not in "iu"):
-            raise ValueError(f"groups: shape {label.shape}, dtype {label.dtype}; allowed: one integer label per "
-                             f"contact, shape ({contacts.m},). Hint: e.g. the index of the tile each contact lies in")
+        take &= _mask(name, mask, contacts.m, "contact")
     m = int(take.sum())
     if m < 2:
         raise ValueError(f"contacts: {m} load-bearing contact(s) taken; allowed: at least 2 (a fabric is a mean "
                          "over contact normals). Hint: a larger region, or a snapshot under load")
+    return take
+
+
+def _labels(contacts: Contacts, groups) -> np.ndarray:
+    """``groups`` checked as one integer label per contact; each contact its own where None."""
+    if groups is None:
+        return np.arange(contacts.m)
+    label = np.asarray(groups)
+    if label.shape != (contacts.m,) or (label.size and label.dtype.kind not in "iu"):
+        raise ValueError(f"groups: shape {label.shape}, dtype {label.dtype}; allowed: one integer label per "
+                         f"contact, shape ({contacts.m},). Hint: e.g. the index of the tile each contact lies in")
+    return label
+
+
+def _normal_outer(contacts: Contacts, take: np.ndarray) -> np.ndarray:
+    """n n^T (M', 3, 3) of the unit branch vectors of the contacts ``take``."""
     n = contacts.branch[take]
     n = n / np.linalg.norm(n, axis=1)[:, None]
-    outer = n[:, :, None] * n[:, None, :]
-    total = outer.sum(axis=0)
-    tensor = total / m
-    eig, vec = np.linalg.eigh(tensor)
-    axis = vec[:, -1] * (1.0 if vec[2, -1] >= 0 else -1.0)
-    se, g = _jackknife(outer, label[take])
-    return Fabric(tensor=tensor, deviator=float(eig[-1] - eig[0]), deviator_se=se, major_axis=axis, contacts=m,
-                  groups=g)
+    return n[:, :, None] * n[:, None, :]
 
 
-def _jackknife(outer: np.ndarray, label: np.ndarray) -> tuple[float, int]:
-    """The delete-one-group jackknife error of phi_1 - phi_3 of the mean of ``outer`` (M, 3, 3), the
-    groups by ``label`` (M,): each group's sum and count left out of the totals in turn. Returns the
-    error (NaN with one group) and the number of groups."""
-    _, inverse = np.unique(label, return_inverse=True)
-    count = np.bincount(inverse)
-    sums = np.zeros((len(count), 3, 3))
-    np.add.at(sums, inverse, outer)
-    g = len(count)
-    if g < 2:
-        return float("nan"), g
-    left = _deviators((outer.sum(axis=0) - sums) / (len(label) - count)[:, None, None])
-    return float(np.sqrt((g - 1) / g * np.sum((left - left.mean()) ** 2))), g
+def _group_index(label: np.ndarray) -> tuple[np.ndarray, int]:
+    """Each label's index among the distinct labels, and their number."""
+    distinct, inverse = np.unique(label, return_inverse=True)
+    return inverse, len(distinct)
+
+
+def _group_sums(outer: np.ndarray, inverse: np.ndarray, g: int) -> tuple[np.ndarray, np.ndarray]:
+    """The sum (g, 3, 3) of ``outer`` and the count (g,) of each group (np.bincount: np.add.at was 6x
+    as slow at 400,000 contacts)."""
+    sums = np.stack([np.bincount(inverse, weights=outer[:, a, b], minlength=g) for a in range(3) for b in range(3)])
+    return sums.T.reshape(g, 3, 3), np.bincount(inverse, minlength=g)
+
+
+def _jackknife_error(left: np.ndarray) -> float:
+    """The delete-one-group jackknife standard error from the values ``left`` (g,) computed with each
+    group left out in turn: sqrt((g - 1) / g sum (left - mean)^2) (Efron and Stein 1981)."""
+    g = len(left)
+    return float(np.sqrt((g - 1) / g * np.sum((left - left.mean()) ** 2)))
 
 
 #: Tiles along each axis of the cross-section at most (:func:`tile_groups`): far more than a jackknife
@@ -539,7 +660,7 @@ def tile_groups(particles, contacts: Contacts, tile: float) -> np.ndarray:
     """
     check_record("particles", particles, Particles, "read them with multiscale.dem.read_particles(path)")
     check_record("contacts", contacts, Contacts, "read them with multiscale.dem.read_contacts(path, particles)")
-    widest = float(max(particles.period[:2]))
+    widest = float(max([particles.period[a] for a in (0, 1) if particles.periodic[a]], default=0.0))
     tile = real_number("tile", tile, f"a finite length > {widest / MAX_TILES:.3g} m ({MAX_TILES:,} tiles of the "
                        f"{widest:.4g} m period at most)", "e.g. a unit cell's edge",
                        lambda t: t > widest / MAX_TILES)

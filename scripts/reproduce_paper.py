@@ -116,18 +116,12 @@ def _claims(results: dict, paper: dict, darcy: float) -> list[tuple[str, str, st
 
 
 def _fabric_claims(results: dict) -> list[tuple[str, str, str, bool | None]]:
-    """Rows of the paper's statements on the contact fabric (judged by the report's
-    ``fabric_checks``) and the band against the host at the last snapshot (information: the paper
-    compares no region's fabric)."""
-    from multiscale.report.text import _fabric_text, fabric_checks
+    """Rows of the paper's statements on the contact fabric, judged by the report's ``fabric_checks``."""
+    from multiscale.report.text import fabric_checks
 
-    papers = ("isotropic (section 2.1)", "considerable in the band (abstract; no value)")
-    rows = [(what, paper, measured, ok) for (what, ok, measured), paper in zip(fabric_checks(results), papers)]
-    b, h = (results["snapshots"][-1][r].get("fabric") for r in ("band", "host"))
-    if b and h:
-        rows.append(("contact fabric φ1 − φ3, band / host, 12 % (information: the paper gives no host value)", "–",
-                     f"{_fabric_text(b)} / {_fabric_text(h)}", None))
-    return rows
+    papers = {"start": "isotropic (section 2.1)", "band": "anisotropic",
+              "band_vs_host": "\"considerable anisotropy ... within the shear band\" (abstract; no value)"}
+    return [(what, papers[key], measured, ok) for key, what, ok, measured in fabric_checks(results)]
 
 
 def write_record(run: Path, dest: Path, command: str, note: str = "") -> None:

@@ -53,7 +53,8 @@ def test_demo_shear_band_tiny_end_to_end_then_reused(tiny_dem_run, tmp_path):
     # the contact fabric: isotropic at the start, anisotropic in the band by the end (the report's checks)
     from multiscale.report.text import fabric_checks
 
-    assert [ok for _, ok, _ in fabric_checks(results)] == [True, True], fabric_checks(results)
+    verdicts = {key: ok for key, _, ok, _ in fabric_checks(results)}
+    assert verdicts["start"] is True and verdicts["band"] is True, fabric_checks(results)
     assert "## Contact fabric" in (out / "report" / "report.md").read_text()
     _check_paraview_frames(out)
     # the report run again: its own time (now in the manifest) is not among the stages' before it

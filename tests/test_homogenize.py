@@ -302,20 +302,45 @@ def test_the_jackknife_error_is_the_scatter_of_independent_draws():
     assert grouped.deviator_se / single.deviator_se == pytest.approx(np.sqrt(5), rel=0.05)
 
 
-def test_the_isotropic_sampling_level_of_the_report():
-    from multiscale.report.text import ISOTROPIC_SAMPLING
-
+def test_the_isotropic_sampling_level():
     rng = np.random.default_rng(11)
-    m, draws = 2000, 400
+    m, draws = 2000, 2000
     deviators = []
     for _ in range(draws):
         n = rng.normal(size=(m, 3))
         n /= np.linalg.norm(n, axis=1)[:, None]
         eig = np.linalg.eigvalsh(n.T @ n / m)
         deviators.append(eig[-1] - eig[0])
-    above = np.mean(np.asarray(deviators) > ISOTROPIC_SAMPLING / np.sqrt(m))
-    # the level is the 99th percentile: 4 of 400 draws expected above it, 12 is beyond 3 sd of that count
-    assert 0 < above * draws <= 12, above
+    exceed = int(np.sum(np.asarray(deviators) > homogenize.isotropic_level(m)))
+    # 0.7 % of draws exceed 2/sqrt(M) (measured with 20,000 draws): 14 expected here, 3 sd of that count is 11
+    assert exceed <= 26, exceed
+    assert np.mean(deviators) * np.sqrt(m) == pytest.approx(1.07, abs=0.03)  # the mean, 1.07/sqrt(M)
+
+
+def test_the_paired_jackknife_of_band_minus_host_keeps_their_covariance():
+    rng = np.random.default_rng(5)
+    axis = np.array([0.0, 0.0, 1.0])
+    groups, per = 100, 50
+    paired, separate, differences = [], [], []
+    for _ in range(40):
+        # each group's share of normals along z varies, the same in both sets: their deviators move together
+        share = np.clip(0.2 + 0.08 * rng.normal(size=groups), 0.0, 0.9)
+        first = np.vstack([_mixture(rng, per, p + 0.05, axis) for p in share])
+        second = np.vstack([_mixture(rng, per, p, axis) for p in share])
+        contacts = _normals_contacts(np.vstack([first, second]))
+        label = np.tile(np.repeat(np.arange(groups), per), 2)
+        in_first = np.arange(contacts.m) < len(first)
+        difference, se = homogenize.fabric_contrast(contacts, in_first, ~in_first, label)
+        a, b = (homogenize.contact_fabric(contacts, mask, label) for mask in (in_first, ~in_first))
+        assert difference == pytest.approx(a.deviator - b.deviator, abs=1e-15)
+        differences.append(difference)
+        paired.append(se)
+        separate.append(np.hypot(a.deviator_se, b.deviator_se))
+    scatter = np.std(differences, ddof=1)
+    # 40 draws give the scatter within about 11 % (1 sd): 0.7-1.4 is about 3 sd
+    assert 0.7 < np.mean(paired) / scatter < 1.4
+    # the two errors combined as independent are too wide by the groups' shared part (0.73 of them measured)
+    assert np.mean(paired) < 0.85 * np.mean(separate)
 
 
 def test_fabric_counts_load_bearing_contacts_only_and_refuses_bad_input():

@@ -45,12 +45,12 @@ def test_the_report_moves_our_k_to_the_paper_porosity_as_the_record_does():
 
 def test_the_record_judges_the_paper_s_fabric_statements():
     results = json.loads((ROOT / "reproductions" / "paper" / "results.json").read_text())
-    rows = {q.split(" (")[0]: (o, ok) for q, _, o, ok in reproduce_paper._claims(results, PAPER, DARCY)}
-    assert rows["isotropic contact fabric at the start of shear"][1] is True
-    assert rows["anisotropic contact fabric in the band, last snapshot"][1] is True
-    # information, no verdict: the paper compares no region's fabric; the record's band is below its host
-    band, host = rows["contact fabric φ1 − φ3, band / host, 12 %"][0].split(" / ")
-    assert rows["contact fabric φ1 − φ3, band / host, 12 %"][1] is None
-    last = results["snapshots"][-1]
-    assert float(band.split(" ±")[0]) == pytest.approx(last["band"]["fabric"]["deviator"], abs=5e-4)
-    assert last["band"]["fabric"]["deviator"] < last["host"]["fabric"]["deviator"]
+    claims = reproduce_paper._claims(results, PAPER, DARCY)
+    rows = {q.split(" (")[0].split(":")[0]: (p, o, ok) for q, p, o, ok in claims}
+    assert rows["isotropic contact fabric at the start of shear"][2] is True
+    assert rows["the band's contact fabric not isotropic at the last snapshot"][2] is True
+    # the band is the less anisotropic at 12 %, beyond the paired interval: the paper's reading fails
+    paper, ours, ok = rows["the band's contact fabric more anisotropic than the host's at the last snapshot"]
+    assert ok is False and paper.startswith('"considerable anisotropy') and "paired jackknife" in ours
+    contrast = results["snapshots"][-1]["fabric_band_minus_host"]
+    assert contrast["difference"] < -1.96 * contrast["se"] < 0

@@ -348,8 +348,9 @@ def test_cheeger_sizes_are_resolved_against_the_boxes_standard_errors():
     assert _below_host(row(0.80, 1.00, 0.1)) == "yes, within 95 %"
     assert _below_host(row(1.00, 0.80, 0.1)) == "no, within 95 %"
     assert _below_host(row(0.80, 1.00, None)) == "yes"
-    rows = [row(0.70, 1.00, 0.1), row(0.80, 1.00, 0.1)]
-    assert _resolved_sizes(rows) == ", 1 beyond the 95 % interval of the boxes"
+    # a band above the host beyond the interval is not a size where it lies below
+    rows = [row(0.70, 1.00, 0.1), row(0.80, 1.00, 0.1), row(1.30, 1.00, 0.1)]
+    assert _resolved_sizes(rows) == ", 1 beyond the sampling's 95 % interval"
     assert _resolved_sizes([row(0.7, 1.0, None)]) == ""
 
 

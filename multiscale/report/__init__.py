@@ -179,6 +179,7 @@ def build_results(scene: Scene, inputs: dict, manifest: dict | None) -> dict:
                 r["stress"] = snap["stress"][region]
             if r is not None or region != "image":
                 row[region] = r
+        row["fabric_band_minus_host"] = ((topo_s or {}).get("fabric") or {}).get("band_minus_host")
         spec = up_s["specimen"] if up_s else None
         row["specimen"] = {"k_eff_darcy": _darcy(spec["k_eff"]) if spec else None,
                            "floor_limited": spec.get("floor_limited") if spec else None,
@@ -300,5 +301,6 @@ STAGE = Stage(name="report", requires=("cells",), keys=(), optional=("dem", "top
               # claims on the cells' paired change, voxel and exact; k at the paper's porosity; the Cheeger
               # means within the band; the paper's chi in evolution.png; 0.4.10: stage_versions; 0.4.11: the
               # contact fabric (its checks, table and fabric.png); 0.4.12: the cells' boxes, the Cheeger means'
-              # 95 % intervals; 0.4.13: the strong network's fabric
-              version="0.4.13")
+              # 95 % intervals; 0.4.13: the strong network's fabric; 0.4.14: band - host of the fabric paired,
+              # judged against the paper's reading
+              version="0.4.14")

@@ -134,7 +134,8 @@ def fabric_figure(results: dict, path) -> None:
     path : str or Path
         The image file to write (format from its suffix).
     """
-    from multiscale.report.text import ISOTROPIC_SAMPLING, _fabric_snapshots
+    from multiscale.homogenize import ISOTROPIC_SAMPLING, isotropic_level
+    from multiscale.report.text import _fabric_snapshots, _isotropic
 
     snaps = _fabric_snapshots(results)
     strain = [100 * s["strain"] for s in snaps]
@@ -142,23 +143,22 @@ def fabric_figure(results: dict, path) -> None:
     axes = fig.subplots(1, 3)
     for region in ("band", "host"):
         rows, c = [s[region]["fabric"] for s in snaps], COLOURS[region]
-        error = [1.96 * (f["deviator_se"] or 0.0) for f in rows]
-        axes[0].errorbar(strain, [f["deviator"] for f in rows], yerr=error, fmt="o-", color=c, ms=4, capsize=3,
-                         label=f"{region} (95 %, jackknife over x-y tiles)")
-        axes[0].plot(strain, [ISOTROPIC_SAMPLING / np.sqrt(f["contacts"]) for f in rows], ":", color=c, lw=1,
+        _deviator_bars(axes[0], strain, rows, "o-", c, 4, f"{region} (95 %, jackknife over x-y tiles)")
+        axes[0].plot(strain, [isotropic_level(f["contacts"]) for f in rows], ":", color=c, lw=1,
                      label=f"{region}: {ISOTROPIC_SAMPLING:g}/√M, isotropic sampling")
         strong = [f.get("strong") for f in rows]
         if all(strong):
-            axes[0].errorbar(strain, [f["deviator"] for f in strong],
-                             yerr=[1.96 * (f["deviator_se"] or 0.0) for f in strong], fmt="s--", color=c, ms=3,
-                             capsize=2, label=f"{region}, strong network (f_n > mean)")
+            _deviator_bars(axes[0], strain, strong, "s--", c, 3, f"{region}, strong network (f_n > mean)")
         # the axis of a fabric within isotropic sampling is the noise's: not drawn
-        axis = [f["angle_xz_deg"] if f["deviator"] >= ISOTROPIC_SAMPLING / np.sqrt(f["contacts"]) else np.nan
-                for f in rows]
-        axes[1].plot(strain, axis, "o-", color=c, ms=4, label=region)
+        axes[1].plot(strain, [np.nan if _isotropic(f) else f["angle_xz_deg"] for f in rows], "o-", color=c, ms=4,
+                     label=f"{region}, fabric")
+        stress = [s[region].get("stress") for s in snaps]
+        if all(stress):  # not where the fabric is isotropic: at the start the stress is too, its axis noise
+            angles = [np.nan if _isotropic(f) else _compression_axis(sigma) for f, sigma in zip(rows, stress)]
+            axes[1].plot(strain, angles, "x:", color=c, ms=5, label=f"{region}, Love–Weber stress's compression axis")
         axes[2].plot(strain, [f["coordination"] for f in rows], "o-", color=c, ms=4, label=region)
     axes[1].axhline(135.0, color="0.4", ls="--", lw=1, label="135°: simple shear's compression axis")
-    titles = ("(a) fabric anisotropy φ1 − φ3 of the contact normals", "(b) major axis of the fabric, x-z plane",
+    titles = ("(a) fabric anisotropy φ1 − φ3 of the contact normals", "(b) major axes in the x-z plane",
               "(c) coordination number")
     ylabels = ("φ1 − φ3 [-]", "angle from x towards z [°]", "load-bearing contacts per grain [-]")
     for ax, title, label in zip(axes, titles, ylabels):
@@ -172,6 +172,24 @@ def fabric_figure(results: dict, path) -> None:
                  "and the host", fontsize=9)
     fig.tight_layout()
     fig.savefig(path)
+
+
+def _deviator_bars(ax, strain, rows, style: str, colour: str, size: int, label: str) -> None:
+    """φ1 − φ3 of fabric rows against strain, with their 95 % bars where each has an error and is not
+    isotropic within its sampling (there the jackknife is the noise's)."""
+    from multiscale.report.text import _isotropic
+
+    error = [np.nan if f["deviator_se"] is None or _isotropic(f) else 1.96 * f["deviator_se"] for f in rows]
+    ax.errorbar(strain, [f["deviator"] for f in rows], yerr=error, fmt=style, color=colour, ms=size, capsize=3,
+                label=label)
+
+
+def _compression_axis(stress) -> float:
+    """Inclination [°, 0-180] in the x-z plane, from +x towards +z, of the most compressive principal
+    direction of a Love-Weber stress (tension positive)."""
+    values, vectors = np.linalg.eigh(0.5 * (np.asarray(stress) + np.asarray(stress).T))
+    v = vectors[:, 0]  # the most negative: the largest compression
+    return float(np.degrees(np.arctan2(v[2], v[0])) % 180.0)
 
 
 def k_porosity_figure(results: dict, path) -> None:

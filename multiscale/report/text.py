@@ -10,6 +10,7 @@ import numpy as np
 
 from multiscale import DARCY
 from multiscale._checks import VOXEL_SIZE_MISMATCH, calibration_mismatch, edges_text
+from multiscale.homogenize import ISOTROPIC_SAMPLING, isotropic_level
 from multiscale.scene import STAGE_NAMES
 
 __all__ = ["markdown_report", "html_report", "checks"]
@@ -48,22 +49,24 @@ def _pair(a, b, fmt: str = ".3g") -> str:
 #: when |k_normal / k_parallel − 1| is at most ANISOTROPY (our bound)
 ISOTROPY = 0.05
 ANISOTROPY = 0.25
-#: phi_1 - phi_3 of M unit normals drawn isotropically exceeds ISOTROPIC_SAMPLING / sqrt(M) in about 1 %
-#: of draws (measured: the 99th percentile 1.7-2.1 / sqrt(M) for M = 300 - 46,000, 200 draws each; its
-#: mean 1.07 / sqrt(M)): a contact fabric below it is isotropic within its sampling
-ISOTROPIC_SAMPLING = 2.0
+
+
+def _isotropic(f: dict) -> bool:
+    """Whether a fabric row's φ1 − φ3 lies within what as many isotropic normals give
+    (:func:`multiscale.homogenize.isotropic_level`): there its axis and its jackknife error are the
+    noise's (φ1 − φ3 is not smooth where the eigenvalues meet)."""
+    return f["deviator"] < isotropic_level(f["contacts"])
 
 
 def _fabric_text(f: dict) -> str:
-    """phi_1 - phi_3 of a fabric row with its 95 % interval (where it has one)."""
+    """phi_1 - phi_3 of a fabric row with its 95 % interval (where it has one, and is not isotropic)."""
     se = f.get("deviator_se")
-    return f"{f['deviator']:.3f}" + ("" if se is None else f" ± {1.96 * se:.3f}")
+    return f"{f['deviator']:.3f}" + ("" if se is None or _isotropic(f) else f" ± {1.96 * se:.3f}")
 
 
 def _fabric_axis(f: dict) -> str:
-    """The major axis's angle [°] of a fabric row, "–" where φ1 − φ3 lies within isotropic sampling
-    (:data:`ISOTROPIC_SAMPLING`): there the axis is the noise's."""
-    return f"{f['angle_xz_deg']:.0f}" if f["deviator"] >= ISOTROPIC_SAMPLING / np.sqrt(f["contacts"]) else "–"
+    """The major axis's angle [°] of a fabric row, "–" where it is isotropic within its sampling."""
+    return "–" if _isotropic(f) else f"{f['angle_xz_deg']:.0f}"
 
 
 def _fabric_snapshots(results: dict) -> list[dict]:
@@ -72,11 +75,23 @@ def _fabric_snapshots(results: dict) -> list[dict]:
             if (s.get("band") or {}).get("fabric") and (s.get("host") or {}).get("fabric")]
 
 
-def fabric_checks(results: dict) -> list[tuple[str, bool | None, str]]:
-    """The paper's two statements on the contact fabric, each ``(what, passed, measured)``: isotropic at
-    the start of shear (its section 2.1), and "considerable anisotropy in the contact fabric within the
-    shear band" (its abstract), judged on φ1 − φ3 of the contacts' normals (``fabric`` of the results'
-    specimen and band) against what as many isotropic normals give (:data:`ISOTROPIC_SAMPLING`).
+def _sign_verdict(value: float, se) -> bool | None:
+    """True or False where ``value`` lies beyond its 95 % interval above or below 0, None within it or
+    without an error."""
+    if se is None:
+        return None
+    return True if value > 1.96 * se else False if value < -1.96 * se else None
+
+
+def fabric_checks(results: dict) -> list[tuple[str, str, bool | None, str]]:
+    """The paper's statements on the contact fabric, each ``(key, what, passed, measured)``.
+
+    ``start``: isotropic at the start of shear (its section 2.1), where the first snapshot is at 0 %;
+    ``band``: the band's fabric not isotropic at the last snapshot, and ``band_vs_host``: more
+    anisotropic than the host's (the paper's abstract: "considerable anisotropy in the contact fabric
+    is observed within the shear band"), judged on φ1 − φ3 of the load-bearing contacts' normals
+    against what as many isotropic normals give (:func:`multiscale.homogenize.isotropic_level`) and
+    against the paired jackknife interval of band − host (``fabric_band_minus_host``).
 
     Parameters
     ----------
@@ -87,35 +102,55 @@ def fabric_checks(results: dict) -> list[tuple[str, bool | None, str]]:
     -------
     list of tuple
         Empty where the run measured no fabric (no contacts, or a run made before the fabric).
+        ``passed`` is None where an interval is missing (one tile) or holds 0.
 
     Examples
     --------
     >>> row = lambda d, m: {"deviator": d, "deviator_se": 0.002, "contacts": m, "tiles": 100, "angle_xz_deg": 140.0}
-    >>> results = {"snapshots": [{"specimen": {"fabric": row(0.001, 400000)}},
-    ...                          {"specimen": {}, "band": {"fabric": row(0.12, 26000)}}]}
-    >>> [ok for what, ok, measured in fabric_checks(results)]
-    [True, True]
+    >>> results = {"snapshots": [{"strain": 0.0, "specimen": {"fabric": row(0.001, 400000)}},
+    ...                          {"strain": 0.12, "specimen": {}, "band": {"fabric": row(0.12, 26000)},
+    ...                           "host": {"fabric": row(0.136, 260000)},
+    ...                           "fabric_band_minus_host": {"difference": -0.016, "se": 0.002}}]}
+    >>> [(key, ok) for key, what, ok, measured in fabric_checks(results)]
+    [('start', True), ('band', True), ('band_vs_host', False)]
     """
     snaps = results["snapshots"]
     out = []
     start = (snaps[0].get("specimen") or {}).get("fabric")
-    if start is not None and len(snaps) > 1:
-        level = ISOTROPIC_SAMPLING / np.sqrt(start["contacts"])
-        out.append(("isotropic contact fabric at the start of shear (the paper's \"initial isotropic fabric\"): "
-                    f"φ1 − φ3 below {ISOTROPIC_SAMPLING:g}/√M, what M isotropic normals exceed 1 % of the time",
-                    bool(start["deviator"] < level),
+    if start is not None and len(snaps) > 1 and snaps[0].get("strain") == 0:
+        level = isotropic_level(start["contacts"])
+        out.append(("start", "isotropic contact fabric at the start of shear (the paper's \"initial isotropic "
+                    f"fabric\"): φ1 − φ3 below {ISOTROPIC_SAMPLING:g}/√M, what as many independent isotropic "
+                    "normals exceed in 0.7 % of draws", bool(start["deviator"] < level),
                     f"specimen φ1 − φ3 = {start['deviator']:.4f} of {start['contacts']:,} contacts; "
                     f"{ISOTROPIC_SAMPLING:g}/√M = {level:.4f}"))
-    band = (snaps[-1].get("band") or {}).get("fabric")
-    if band is not None:
-        level = ISOTROPIC_SAMPLING / np.sqrt(band["contacts"])
-        low = band["deviator"] - 1.96 * (band["deviator_se"] or 0.0)
-        out.append(("anisotropic contact fabric in the band, last snapshot (the paper's \"considerable anisotropy\"): "
-                    f"φ1 − φ3 above {ISOTROPIC_SAMPLING:g}/√M beyond its 95 % interval", bool(low > level),
-                    f"φ1 − φ3 = {_fabric_text(band)} of {band['contacts']:,} contacts (95 %, jackknife over "
-                    f"{band['tiles']} tiles), against {ISOTROPIC_SAMPLING:g}/√M = {level:.4f}; major axis at "
-                    f"{band['angle_xz_deg']:.0f}°, simple shear's compression axis at 135°"))
+    last = snaps[-1]
+    band = (last.get("band") or {}).get("fabric")
+    if band is None:
+        return out
+    level, se = isotropic_level(band["contacts"]), band["deviator_se"]
+    interval = (f"95 %, jackknife over {band['tiles']} tiles" if se is not None
+                else "no interval: one tile")
+    out.append(("band", "the band's contact fabric not isotropic at the last snapshot: φ1 − φ3 above "
+                f"{ISOTROPIC_SAMPLING:g}/√M beyond its 95 % interval", _sign_verdict(band["deviator"] - level, se),
+                f"φ1 − φ3 = {_fabric_text(band)} of {band['contacts']:,} contacts ({interval}), against "
+                f"{ISOTROPIC_SAMPLING:g}/√M = {level:.4f}; major axis at {band['angle_xz_deg']:.0f}°, simple "
+                "shear's compression axis at 135°"))
+    contrast = last.get("fabric_band_minus_host")
+    if contrast is not None:
+        host = last["host"]["fabric"]
+        out.append(("band_vs_host", "the band's contact fabric more anisotropic than the host's at the last "
+                    "snapshot (our reading of the paper's \"considerable anisotropy ... within the shear band\")",
+                    _sign_verdict(contrast["difference"], contrast["se"]),
+                    f"φ1 − φ3 band {band['deviator']:.3f}, host {host['deviator']:.3f}; band − host "
+                    + _contrast_text(contrast)))
     return out
+
+
+def _contrast_text(contrast: dict) -> str:
+    """band − host of φ1 − φ3 with its paired 95 % interval."""
+    se = contrast["se"]
+    return f"{contrast['difference']:+.3f}" + ("" if se is None else f" ± {1.96 * se:.3f} (95 %, paired jackknife)")
 
 
 def checks(results: dict) -> list[tuple[str, bool | None, str]]:
@@ -158,7 +193,7 @@ def checks(results: dict) -> list[tuple[str, bool | None, str]]:
         k = max(abs(d["start_stress_ratio_xx_zz"] - 1), abs(d["start_stress_ratio_yy_zz"] - 1))
         out.append((f"isotropic start of shear: |σxx/σzz − 1| and |σyy/σzz − 1| <= {ISOTROPY:g}", k <= ISOTROPY,
                     f"K = {d['start_stress_ratio_xx_zz']:.3f}, {d['start_stress_ratio_yy_zz']:.3f}"))
-    out += fabric_checks(results)
+    out += [(what, ok, measured) for _, what, ok, measured in fabric_checks(results)]
     c = results.get("cheeger")
     if c and c["by_size"]:
         big = c["by_size"][-1]
@@ -372,17 +407,18 @@ def _cheeger_lines(results: dict) -> list[str]:
         lines.append(f"| {r['edge_d50']:g} | {_f(r['band_grains_mean'], '.1f')} | {_quotient(r, 'band')} | "
                      f"{_f(r['host_grains_mean'], '.1f')} | {_quotient(r, 'host')} | {_below_host(r)} |")
     if any(r.get("band_se") is not None for r in c["by_size"]):
-        lines += ["", "± : 95 % of the mean over the sampled boxes (their standard error; the boxes may overlap, so "
-                  "the interval is the narrowest the sampling allows)."]
+        lines += ["", "± : 95 % of the mean over the sampled boxes, the Monte Carlo error of sampling this specimen's "
+                  "boxes: not the spread between specimens, which it leaves out."]
     return lines + [""]
 
 
 def _resolved_sizes(by_size: list) -> str:
-    """", k beyond the 95 % interval of the boxes": the box sizes where the band lies below the host beyond
-    the interval (:func:`_below_host`), or nothing where the standard errors are not recorded."""
-    if not by_size or by_size[0].get("band_se") is None:
+    """", k beyond the sampling's 95 % interval": the box sizes where the band lies below the host beyond
+    it (:func:`_cheeger_resolved`), or nothing where the standard errors are not recorded."""
+    if not any(r.get("band_se") is not None for r in by_size):
         return ""
-    return f", {sum(_below_host(r) == 'yes, beyond 95 %' for r in by_size)} beyond the 95 % interval of the boxes"
+    beyond = sum(bool(r["band_below_host"]) and _cheeger_resolved(r) is True for r in by_size)
+    return f", {beyond} beyond the sampling's 95 % interval"
 
 
 def _quotient(row: dict, region: str) -> str:
@@ -391,17 +427,23 @@ def _quotient(row: dict, region: str) -> str:
     return _f(row[f"{region}_mean"]) + ("" if se is None else f" ± {1.96 * se:.2g}")
 
 
+def _cheeger_resolved(row: dict) -> bool | None:
+    """Whether band and host differ at one box size beyond the 95 % interval of the difference of their
+    means (their sampling errors combined: the boxes of the two regions are drawn independently); None
+    without the errors."""
+    if row["band_below_host"] is None or row.get("band_se") is None or row.get("host_se") is None:
+        return None
+    return bool(abs(row["band_mean"] - row["host_mean"]) > 1.96 * float(np.hypot(row["band_se"], row["host_se"])))
+
+
 def _below_host(row: dict) -> str:
-    """Whether the band's mean lies below the host's at one box size, and whether beyond the 95 % interval
-    of the difference (the regions' standard errors combined)."""
+    """Whether the band's mean lies below the host's at one box size, and whether beyond the sampling's
+    95 % interval (:func:`_cheeger_resolved`)."""
     if row["band_below_host"] is None:
         return "–"
     word = "yes" if row["band_below_host"] else "no"
-    if row.get("band_se") is None or row.get("host_se") is None:
-        return word
-    margin = 1.96 * float(np.hypot(row["band_se"], row["host_se"]))
-    resolved = abs(row["band_mean"] - row["host_mean"]) > margin
-    return f"{word}, {'beyond' if resolved else 'within'} 95 %"
+    resolved = _cheeger_resolved(row)
+    return word if resolved is None else f"{word}, {'beyond' if resolved else 'within'} 95 %"
 
 
 def _band_width_note(results: dict) -> str:
@@ -567,33 +609,35 @@ def _fabric_lines(results: dict) -> list[str]:
     lines = ["## Contact fabric", "",
              "Satake's tensor φ = ⟨n ⊗ n⟩ of the load-bearing contacts' normals in the slabs of the band and the host "
              "(a contact in the slab of its contact point, the platens' layers of one d50 left out: the slabs of the "
-             "Love–Weber stresses). φ1 − φ3 is its largest less its smallest eigenvalue (0: isotropic, 1: every "
-             "normal along one line; Thornton 2000), ± its 95 % interval (jackknife over x–y tiles of one cell "
-             "edge); the major axis is given by its angle from the shear direction x towards z (135°: the "
-             "compression axis of simple shear; – where φ1 − φ3 lies within what as many isotropic normals give); Z "
-             "is the load-bearing contacts per grain; the strong network is the contacts whose normal force exceeds "
-             "the region's mean (Radjai et al. 1998).", "",
-             "| strain | φ1 − φ3, band | φ1 − φ3, host | major axis, band / host [°] | Z, band / host | "
+             "Love–Weber stresses; the band's slab is the last snapshot's, the same at every strain). φ1 − φ3 is its "
+             "largest less its smallest eigenvalue (0: isotropic, 1: every normal along one line; Thornton 2000), ± "
+             "its 95 % interval (jackknife over x–y tiles of one cell edge; band − host: the same tiles left out of "
+             "both); the major axis is given by its angle from the shear direction x towards z (135°: the "
+             "compression axis of simple shear). Where φ1 − φ3 lies within what as many isotropic normals give, its "
+             "axis and interval are the noise's: –. Z is the load-bearing contacts per grain centred in the slab "
+             "(rattlers included as 0, contacts with platen grains counted); the strong network is the contacts "
+             "whose normal force exceeds the slab's mean (Radjai et al. 1998).", "",
+             "| strain | φ1 − φ3, band | φ1 − φ3, host | band − host | major axis, band / host [°] | Z, band / host | "
              "φ1 − φ3 of the strong network, band / host |",
-             "| --- | --- | --- | --- | --- | --- |"]
+             "| --- | --- | --- | --- | --- | --- | --- |"]
     for s in snaps:
         b, h = s["band"]["fabric"], s["host"]["fabric"]
         strong = " / ".join(_fabric_text(f["strong"]) if f.get("strong") else "–" for f in (b, h))
-        lines.append(f"| {100 * s['strain']:g} % | {_fabric_text(b)} | {_fabric_text(h)} | {_fabric_axis(b)} / "
+        contrast = s.get("fabric_band_minus_host")
+        lines.append(f"| {100 * s['strain']:g} % | {_fabric_text(b)} | {_fabric_text(h)} | "
+                     f"{_contrast_text(contrast).split(' (')[0] if contrast else '–'} | {_fabric_axis(b)} / "
                      f"{_fabric_axis(h)} | {_f(b['coordination'], '.3f')} / {_f(h['coordination'], '.3f')} | "
                      f"{strong} |")
-    b, h = snaps[-1]["band"]["fabric"], snaps[-1]["host"]["fabric"]
-    diff = b["deviator"] - h["deviator"]
-    text = f"band − host {diff:+.3f}"
-    if b["deviator_se"] is not None and h["deviator_se"] is not None:
-        margin = 1.96 * float(np.hypot(b["deviator_se"], h["deviator_se"]))
-        word = "more" if diff > margin else "less" if diff < -margin else None
-        text += f" ± {margin:.3f}: " + (f"the band's fabric is {word} anisotropic than the host's" if word
-                                         else "not resolved")
+    contrast = snaps[-1].get("fabric_band_minus_host")
+    text = ""
+    if contrast is not None:
+        word = {True: "more", False: "less", None: None}[_sign_verdict(contrast["difference"], contrast["se"])]
+        text = (f"At the last snapshot band − host {_contrast_text(contrast)}: "
+                + (f"the band's fabric is {word} anisotropic than the host's" if word else "not resolved") + "; ")
     peak = max(snaps, key=lambda s: s["band"]["fabric"]["deviator"])
     top, there = peak["band"]["fabric"]["deviator"], peak["host"]["fabric"]["deviator"]
-    lines += ["", f"At the last snapshot {text}; the band's φ1 − φ3 is largest at {100 * peak['strain']:g} % "
-              f"strain ({top:.3f}; the host's there {there:.3f}).", ""]
+    lines += ["", f"{text}the band's φ1 − φ3 is largest at {100 * peak['strain']:g} % strain ({top:.3f}; the host's "
+              f"there {there:.3f}).", ""]
     return lines
 
 

@@ -71,8 +71,8 @@ def cheeger_by_size(samples, d50: float) -> list[dict]:
         One row per box volume, increasing: ``edge_d50``; per region (``band``, ``host``)
         ``<region>_samples``, ``<region>_grains_mean``, ``<region>_mean`` (``None`` without
         samples) and ``<region>_se``, the standard error of that mean over the sampled boxes (``None``
-        under two; the boxes may overlap, so it is a lower bound); and ``band_below_host`` (``None``
-        unless both regions have samples).
+        under two): the Monte Carlo error of sampling this specimen, not the spread between specimens;
+        and ``band_below_host`` (``None`` unless both regions have samples).
     """
     rows = []
     for size in np.unique(samples.size):
@@ -172,8 +172,10 @@ def _fabric(particles, contacts, band: dict, d50: float, tile: float) -> dict:
     Bimodal character of stress transmission in granular packings, Phys. Rev. Lett. 80, 61-64).
     The regions are the slabs of the Love-Weber stresses
     (:func:`multiscale.homogenize.region_slabs`, the platens' layers of one d50 left out), a contact
-    in the slab of its contact point."""
-    from multiscale.homogenize import contact_fabric, region_slabs, slab_contacts, tile_groups
+    in the slab of its contact point. ``band_minus_host``: the band's phi_1 - phi_3 less the host's
+    and its paired jackknife error over the same tiles (:func:`multiscale.homogenize.fabric_contrast`;
+    ``se`` ``None`` with one tile), or ``None`` without both regions."""
+    from multiscale.homogenize import contact_fabric, fabric_contrast, region_slabs, slab_contacts, tile_groups
 
     groups = tile_groups(particles, contacts, tile)
     force = contacts.normal_force()
@@ -181,7 +183,7 @@ def _fabric(particles, contacts, band: dict, d50: float, tile: float) -> dict:
     degree = (np.bincount(contacts.i[bearing], minlength=particles.n)
               + np.bincount(contacts.j[bearing], minlength=particles.n))
     z = particles.x[:, 2]
-    out = {}
+    out, masks = {}, {}
     for region, slabs in region_slabs(particles, band["center"], band["thickness"], d50).items():
         mask, grains = np.zeros(contacts.m, dtype=bool), np.zeros(particles.n, dtype=bool)
         for lo, hi in slabs:
@@ -191,12 +193,17 @@ def _fabric(particles, contacts, band: dict, d50: float, tile: float) -> dict:
         if np.count_nonzero(mask & bearing) < 2:
             out[region] = None
             continue
+        masks[region] = mask
         f = contact_fabric(contacts, mask, groups)
         out[region] = {**_fabric_row(f), "tensor": f.tensor.tolist(), "tiles": f.groups,
                        "coordination": float(degree[grains].mean()) if grains.any() else None}
         # Radjai et al. (1998)'s strong network: the contacts whose normal force exceeds the region's mean
         strong = mask & (force > force[mask & bearing].mean())
         out[region]["strong"] = _fabric_row(contact_fabric(contacts, strong, groups)) if strong.sum() > 1 else None
+    out["band_minus_host"] = None
+    if "band" in masks and "host" in masks:
+        difference, se = fabric_contrast(contacts, masks["band"], masks["host"], groups)
+        out["band_minus_host"] = {"difference": difference, "se": None if np.isnan(se) else se}
     return out
 
 
@@ -340,8 +347,9 @@ def _write(out: Path, meta: dict, done: list) -> dict:
     if rows[-1]["cheeger"] is not None:
         summary["cheeger_band_last"] = rows[-1]["cheeger"]["band_mean"]
         summary["cheeger_host_last"] = rows[-1]["cheeger"]["host_mean"]
-    for region, fabric in (rows[-1]["fabric"] or {}).items():
-        if region != "specimen" and fabric is not None:
+    for region in ("band", "host"):
+        fabric = (rows[-1]["fabric"] or {}).get(region)
+        if fabric is not None:
             summary[f"fabric_{region}_last"] = fabric["deviator"]
     return summary
 
@@ -368,5 +376,6 @@ def run(ctx: StageContext) -> dict:
 STAGE = Stage(name="topology", requires=("dem", "cells"),
               keys=("analysis.platen_margin_d50", "analysis.cheeger_samples"),
               upstream_keys=("specimen.seed",), function=run, collective=True,
-              version="0.4.2")  # 0.3.0: Cheeger boxes of side 1-8 d50, exact Euler characteristic; 0.4.0: contact
-    # fabric; 0.4.1: the Cheeger means' standard errors; 0.4.2: the strong network's fabric
+              version="0.4.3")  # 0.3.0: Cheeger boxes of side 1-8 d50, exact Euler characteristic; 0.4.0: contact
+    # fabric; 0.4.1: the Cheeger means' standard errors; 0.4.2: the strong network's fabric; 0.4.3: band - host
+    # of the fabric with its paired jackknife error

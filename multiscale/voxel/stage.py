@@ -39,7 +39,8 @@ def _region_stresses(particles, contacts, band, d50: float, specimen) -> dict:
         host += slab_stress(particles, contacts, a, b) * (b - a)
         volume += b - a
     sigma = np.asarray(specimen) if specimen is not None else specimen_stress(particles, contacts, d50)
-    return {"specimen": sigma.tolist(), "band": slab_stress(particles, contacts, *slabs["band"][0]).tolist(),
+    lo, hi = slabs["band"][0]  # empty where the band lies in a platen's layer: no band stress
+    return {"specimen": sigma.tolist(), "band": slab_stress(particles, contacts, lo, hi).tolist() if hi > lo else None,
             "host": (host / volume).tolist() if volume > 0 else None}
 
 
