@@ -11,7 +11,8 @@ from multiscale._checks import check_record, real_number, whole_number
 from multiscale.dem.data import Contacts, Particles
 
 __all__ = ["love_weber", "mean_pressure", "slab_stress", "slab_contacts", "specimen_stress", "region_slabs",
-           "contact_fabric", "fabric_contrast", "isotropic_level", "tile_groups", "Fabric", "ISOTROPIC_SAMPLING"]
+           "contact_fabric", "fabric_contrast", "isotropic_level", "stress_fabric", "tile_groups", "Fabric",
+           "StressFabric", "ISOTROPIC_SAMPLING"]
 
 #: Volumes [m^3] :func:`love_weber` accepts: far beyond any specimen or sub-volume at either end,
 #: but a volume outside it (1e-320, a denormal) is a units slip that would give inf.
@@ -624,6 +625,108 @@ def _jackknife_error(left: np.ndarray) -> float:
     group left out in turn: sqrt((g - 1) / g sum (left - mean)^2) (Efron and Stein 1981)."""
     g = len(left)
     return float(np.sqrt((g - 1) / g * np.sum((left - left.mean()) ** 2)))
+
+
+@dataclass(frozen=True)
+class StressFabric:
+    """The stress-force-fabric decomposition of a set of contacts (:func:`stress_fabric`): three
+    deviatoric (3, 3) anisotropy tensors, and the stress ratio they give beside the one measured.
+
+    Attributes
+    ----------
+    contact, normal, tangential : (3, 3) ndarray
+        a^c, a^n, a^t: of the contact normals' density, of the mean normal force and of the mean
+        tangential force by direction (second-order Fourier coefficients, traceless; 0 when isotropic).
+    measured : (3, 3) ndarray
+        s'/p of the Love-Weber stress of the same contacts (compression positive, symmetric part).
+    predicted : (3, 3) ndarray
+        (2/5) (a^c + a^n) + (3/5) a^t, what the three give to first order for a constant branch length.
+    mean_normal_force : float
+        f0 [N], the mean normal force over all directions.
+    """
+
+    contact: np.ndarray
+    normal: np.ndarray
+    tangential: np.ndarray
+    measured: np.ndarray
+    predicted: np.ndarray
+    mean_normal_force: float
+
+
+def stress_fabric(contacts: Contacts, mask=None) -> StressFabric:
+    """The anisotropies of the contact normals, normal forces and tangential forces of the load-bearing
+    contacts, and the stress ratio s'/p they carry (the stress-force-fabric relation).
+
+    The directional averages are expanded to second order: the density of normals E(n) = (1 + a^c:nn)
+    / 4 pi, the mean normal force f0 (1 + a^n:nn) and the mean tangential force f0 (a^t n - (n.a^t n) n)
+    (Ouadfel and Rothenburg 2001; Guo and Zhao 2013). a^c = (15/2) phi' from the fabric; each contact's
+    force is then weighted by 1 / (1 + a^c:nn), so that a^n = (15/2) H^n' / f0 and a^t = 5 H^t / f0 with
+    H^n = <f_n n n / (1 + a^c:nn)>, f0 = tr H^n and H^t the symmetric part of <t n / (1 + a^c:nn)>.
+    With a constant branch length the Love-Weber stress is then, to first order in the anisotropies,
+    s'/p = (2/5)(a^c + a^n) + (3/5) a^t; ``measured`` gives the exact s'/p of the same contacts, with
+    their branch lengths, beside it.
+
+    Parameters
+    ----------
+    contacts : Contacts
+        Each contact listed once; ``force`` the force on grain i [N], ``branch`` from i to j [m].
+    mask : array_like of bool (M,), optional
+        Contacts to include (load-bearing ones counted).
+
+    Returns
+    -------
+    StressFabric
+
+    Raises
+    ------
+    ValueError
+        As :func:`contact_fabric`; or where the fabric is too anisotropic for its second-order
+        expansion to be a density (1 + a^c:nn <= 0 for some contact's normal).
+
+    References
+    ----------
+    Ouadfel, H. and Rothenburg, L. (2001), Stress-force-fabric relationship for assemblies of
+    ellipsoids, Mech. Mater. 33, 201-221; Guo, N. and Zhao, J. (2013), The signature of shear-induced
+    anisotropy in granular media, Comput. Geotech. 47, 1-15.
+
+    Examples
+    --------
+    Six contacts along the axes, the z ones pressed twice as hard: a^c = 0, the normal forces alone
+    anisotropic, and s'/p is their (2/5) a^n exactly (no second-order term without a^c):
+
+    >>> from multiscale.dem.data import Contacts
+    >>> axes = np.vstack([np.eye(3), -np.eye(3)])
+    >>> f = np.array([1.0, 1.0, 2.0, 1.0, 1.0, 2.0])[:, None] * axes
+    >>> c = Contacts(i=[0] * 6, j=[1] * 6, force=-f, branch=1e-3 * axes, periodic=[False] * 6)
+    >>> sf = stress_fabric(c)
+    >>> np.allclose(sf.contact, 0), np.round(np.diag(sf.normal), 4).tolist(), np.allclose(sf.predicted, sf.measured)
+    (True, [-0.625, -0.625, 1.25], True)
+    """
+    take = _bearing(contacts, mask, "mask")
+    branch = contacts.branch[take]
+    length = np.linalg.norm(branch, axis=1)
+    n = branch / length[:, None]
+    g = -contacts.force[take]  # the force on j: compression along +n
+    f_n = np.einsum("ci,ci->c", g, n)
+    t = g - f_n[:, None] * n
+    m = len(n)
+    a_c = 7.5 * (n.T @ n / m - np.eye(3) / 3)
+    density = 1.0 + np.einsum("ij,ci,cj->c", a_c, n, n)
+    if not (density > 0).all():
+        raise ValueError(f"contacts: the fabric's second-order density 1 + a^c:nn reaches {density.min():.3g} "
+                         "(a fabric too anisotropic for its expansion); allowed: a density > 0 for every contact. "
+                         "Hint: a region of more contacts, or contact_fabric alone")
+    w = 1.0 / density
+    h_n = np.einsum("c,ci,cj->ij", w * f_n, n, n) / m
+    f0 = float(np.trace(h_n))
+    a_n = 7.5 * (h_n - f0 / 3 * np.eye(3)) / f0
+    h_t = np.einsum("c,ci,cj->ij", w, t, n) / m
+    a_t = 2.5 * (h_t + h_t.T) / f0
+    stress = np.einsum("c,ci,cj->ij", length, g, n)
+    stress = 0.5 * (stress + stress.T)
+    p = float(np.trace(stress)) / 3
+    return StressFabric(contact=a_c, normal=a_n, tangential=a_t, measured=(stress - p * np.eye(3)) / p,
+                        predicted=0.4 * (a_c + a_n) + 0.6 * a_t, mean_normal_force=f0)
 
 
 #: Tiles along each axis of the cross-section at most (:func:`tile_groups`): far more than a jackknife

@@ -411,3 +411,35 @@ def test_fabric_and_slab_helpers_refuse_bad_input_in_one_line(call, message):
     with pytest.raises(ValueError, match=message) as e:
         call(p, c)
     assert "\n" not in str(e.value)
+
+
+def _stress_fabric_model(rng, m, a_c, a_n, a_t, f0=2.0, length=1e-3):
+    """M contacts drawn from the second-order model exactly: normals of density (1 + a_c:nn) / 4 pi
+    (rejection sampling), normal force f0 (1 + a_n:nn) and tangential force f0 (a_t n - (n.a_t n) n)."""
+    found, bound = [], 1 + np.abs(np.linalg.eigvalsh(a_c)).max()
+    while sum(len(f) for f in found) < m:
+        n = rng.normal(size=(4 * m, 3))
+        n /= np.linalg.norm(n, axis=1)[:, None]
+        found.append(n[rng.random(4 * m) * bound < 1 + np.einsum("ij,ci,cj->c", a_c, n, n)])
+    n = np.vstack(found)[:m]
+    tilt = n @ a_t
+    force = (f0 * (1 + np.einsum("ij,ci,cj->c", a_n, n, n)))[:, None] * n \
+        + f0 * (tilt - np.einsum("ci,ci->c", tilt, n)[:, None] * n)
+    return Contacts(i=np.zeros(m, int), j=np.ones(m, int), force=-force, branch=length * n, periodic=np.zeros(m, bool))
+
+
+def test_stress_fabric_recovers_the_anisotropies_it_is_drawn_from():
+    rng = np.random.default_rng(2)
+    shear = lambda x: np.array([[0, 0, x], [0, 0, 0], [x, 0, 0]])  # noqa: E731
+    a_c, a_n, a_t = shear(-0.3) + np.diag([0.05, -0.1, 0.05]), shear(-0.4), shear(-0.2)
+    sf = homogenize.stress_fabric(_stress_fabric_model(rng, 200_000, a_c, a_n, a_t))
+    # at M = 200,000 the estimates scatter by about 0.001 (measured errors 0.004, 0.0004, 0.0006)
+    np.testing.assert_allclose(sf.contact, a_c, atol=0.015)
+    np.testing.assert_allclose(sf.normal, a_n, atol=0.015)
+    np.testing.assert_allclose(sf.tangential, a_t, atol=0.015)
+    assert sf.mean_normal_force == pytest.approx(2.0, rel=0.01)
+    np.testing.assert_allclose(sf.predicted, 0.4 * (a_c + a_n) + 0.6 * a_t, atol=0.015)
+    # the measured s'/p differs from the first-order sum by the products of the anisotropies (0.023 here)
+    assert np.abs(sf.measured - sf.predicted).max() < 0.05
+    with pytest.raises(ValueError, match=r"contacts: the fabric's second-order density 1 \+ a\^c:nn reaches"):
+        homogenize.stress_fabric(_normals_contacts([[0, 0, 1.0]] * 9 + [[1.0, 0, 0]]))  # nearly all along z

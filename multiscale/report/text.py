@@ -638,7 +638,30 @@ def _fabric_lines(results: dict) -> list[str]:
     top, there = peak["band"]["fabric"]["deviator"], peak["host"]["fabric"]["deviator"]
     lines += ["", f"{text}the band's φ1 − φ3 is largest at {100 * peak['strain']:g} % strain ({top:.3f}; the host's "
               f"there {there:.3f}).", ""]
-    return lines
+    return lines + _stress_fabric_lines(snaps)
+
+
+def _stress_fabric_lines(snaps: list) -> list[str]:
+    """τ/p in the shear plane of each slab, measured and carried by its fabric, normal and tangential
+    forces (:func:`multiscale.homogenize.stress_fabric`), at the snapshots where both slabs have it."""
+    rows = [s for s in snaps if all((s[r]["fabric"] or {}).get("stress_fabric") for r in ("band", "host"))
+            and not _isotropic(s["band"]["fabric"])]
+    if not rows:
+        return []
+    lines = ["Where the shear stress comes from: τ/p = −s′xz/p of each slab's contacts (Love–Weber, compression "
+             "positive), and the parts that the anisotropies of the contact normals (a^c), of the mean normal "
+             "force (a^n) and of the mean tangential force (a^t) carry to first order, (2/5) a^c + (2/5) a^n + "
+             "(3/5) a^t (Ouadfel and Rothenburg 2001; the sum's gap to the measured value is the expansion's "
+             "neglected second-order terms and the branch lengths' spread).", "",
+             "| strain | slab | τ/p measured | normals | normal forces | tangential forces | sum |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
+    for s in rows:
+        for region in ("band", "host"):
+            sf = s[region]["fabric"]["stress_fabric"]
+            parts = [-0.4 * sf["contact"][0][2], -0.4 * sf["normal"][0][2], -0.6 * sf["tangential"][0][2]]
+            lines.append(f"| {100 * s['strain']:g} % | {region} | {-sf['measured'][0][2]:.3f} | "
+                         + " | ".join(f"{v:.3f}" for v in parts) + f" | {sum(parts):.3f} |")
+    return lines + [""]
 
 
 def _averages_lines(last: dict, regions: list[str]) -> list[str]:

@@ -170,6 +170,8 @@ def _fabric(particles, contacts, band: dict, d50: float, tile: float) -> dict:
     whose centre lies in the region) and ``strong``, the deviator, error, axis and contacts of the
     strong network alone (normal force above the region's mean; Radjai, Wolf, Jean and Moreau 1998,
     Bimodal character of stress transmission in granular packings, Phys. Rev. Lett. 80, 61-64).
+    ``stress_fabric``: the anisotropies of normals, normal and tangential forces and the stress ratio
+    they carry (:func:`_stress_fabric_row`).
     The regions are the slabs of the Love-Weber stresses
     (:func:`multiscale.homogenize.region_slabs`, the platens' layers of one d50 left out), a contact
     in the slab of its contact point. ``band_minus_host``: the band's phi_1 - phi_3 less the host's
@@ -200,11 +202,28 @@ def _fabric(particles, contacts, band: dict, d50: float, tile: float) -> dict:
         # Radjai et al. (1998)'s strong network: the contacts whose normal force exceeds the region's mean
         strong = mask & (force > force[mask & bearing].mean())
         out[region]["strong"] = _fabric_row(contact_fabric(contacts, strong, groups)) if strong.sum() > 1 else None
+        out[region]["stress_fabric"] = _stress_fabric_row(contacts, mask)
     out["band_minus_host"] = None
     if "band" in masks and "host" in masks:
         difference, se = fabric_contrast(contacts, masks["band"], masks["host"], groups)
         out["band_minus_host"] = {"difference": difference, "se": None if np.isnan(se) else se}
     return out
+
+
+def _stress_fabric_row(contacts, mask) -> dict | None:
+    """The stress-force-fabric decomposition of the contacts ``mask`` as JSON (:func:`multiscale.homogenize.
+    stress_fabric`: ``contact``, ``normal``, ``tangential``, ``measured``, ``predicted`` tensors and
+    ``mean_normal_force`` [N]), or None where the fabric is too anisotropic for its expansion."""
+    from multiscale.homogenize import stress_fabric
+
+    try:
+        sf = stress_fabric(contacts, mask)
+    except ValueError as exc:
+        log.warning("stress-force-fabric decomposition left out: %s", exc)
+        return None
+    return {"contact": sf.contact.tolist(), "normal": sf.normal.tolist(), "tangential": sf.tangential.tolist(),
+            "measured": sf.measured.tolist(), "predicted": sf.predicted.tolist(),
+            "mean_normal_force": sf.mean_normal_force}
 
 
 def _fabric_row(f) -> dict:
@@ -376,6 +395,6 @@ def run(ctx: StageContext) -> dict:
 STAGE = Stage(name="topology", requires=("dem", "cells"),
               keys=("analysis.platen_margin_d50", "analysis.cheeger_samples"),
               upstream_keys=("specimen.seed",), function=run, collective=True,
-              version="0.4.3")  # 0.3.0: Cheeger boxes of side 1-8 d50, exact Euler characteristic; 0.4.0: contact
+              version="0.4.4")  # 0.3.0: Cheeger boxes of side 1-8 d50, exact Euler characteristic; 0.4.0: contact
     # fabric; 0.4.1: the Cheeger means' standard errors; 0.4.2: the strong network's fabric; 0.4.3: band - host
-    # of the fabric with its paired jackknife error
+    # of the fabric with its paired jackknife error; 0.4.4: the stress-force-fabric decomposition
