@@ -11,7 +11,7 @@ same classes.
 from __future__ import annotations
 
 __all__ = ["SceneError", "InputDataError", "PipelineError", "RunDirLocked", "StageNotAvailable", "StageFailed",
-           "DemError", "DeclarationError", "UndeclaredSceneKey", "TooFewSlabs"]
+           "DemError", "DeclarationError", "UndeclaredSceneKey", "TooFewSlabs", "BeyondExpansion"]
 
 
 class SceneError(ValueError):
@@ -27,6 +27,12 @@ class TooFewSlabs(ValueError):
     """A specimen too thin along the axis for a rotation profile of 3 slabs or more (its slab width,
     or the platens' layers left out, leave fewer): ``multiscale.band.detect``'s refusal, which the
     cells stage names as the scene's specimen."""
+
+
+class BeyondExpansion(ValueError):
+    """A contact fabric too anisotropic for the second-order expansion of ``multiscale.homogenize.
+    stress_fabric`` (its expanded density falls too low somewhere on the sphere); the topology stage
+    records no decomposition for that slab."""
 
 
 class PipelineError(ValueError):

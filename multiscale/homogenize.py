@@ -9,10 +9,11 @@ import numpy as np
 
 from multiscale._checks import check_record, real_number, whole_number
 from multiscale.dem.data import Contacts, Particles
+from multiscale.errors import BeyondExpansion
 
 __all__ = ["love_weber", "mean_pressure", "slab_stress", "slab_contacts", "specimen_stress", "region_slabs",
-           "contact_fabric", "fabric_contrast", "isotropic_level", "stress_fabric", "tile_groups", "Fabric",
-           "StressFabric", "ISOTROPIC_SAMPLING"]
+           "contact_fabric", "fabric_contrast", "isotropic_level", "stress_fabric", "model_stress_ratio", "tile_groups",
+           "Fabric", "StressFabric", "ISOTROPIC_SAMPLING", "DENSITY_FLOOR"]
 
 #: Volumes [m^3] :func:`love_weber` accepts: far beyond any specimen or sub-volume at either end,
 #: but a volume outside it (1e-320, a denormal) is a units slip that would give inf.
@@ -641,6 +642,10 @@ class StressFabric:
         s'/p of the Love-Weber stress of the same contacts (compression positive, symmetric part).
     predicted : (3, 3) ndarray
         (2/5) (a^c + a^n) + (3/5) a^t, what the three give to first order for a constant branch length.
+    model : (3, 3) ndarray
+        s'/p of the second-order model itself, every product of the anisotropies kept
+        (:func:`model_stress_ratio`): ``measured`` less this is what the model leaves out (the branch
+        lengths' spread, higher harmonics).
     mean_normal_force : float
         f0 [N], the mean normal force over all directions.
     """
@@ -650,6 +655,7 @@ class StressFabric:
     tangential: np.ndarray
     measured: np.ndarray
     predicted: np.ndarray
+    model: np.ndarray
     mean_normal_force: float
 
 
@@ -680,8 +686,10 @@ def stress_fabric(contacts: Contacts, mask=None) -> StressFabric:
     Raises
     ------
     ValueError
-        As :func:`contact_fabric`; or where the fabric is too anisotropic for its second-order
-        expansion to be a density (1 + a^c:nn <= 0 for some contact's normal).
+        As :func:`contact_fabric`.
+    BeyondExpansion
+        A ``ValueError`` (:mod:`multiscale.errors`): the fabric is too anisotropic for its second-order
+        expansion, 1 + a^c:nn at or below :data:`DENSITY_FLOOR` somewhere on the sphere.
 
     References
     ----------
@@ -707,26 +715,79 @@ def stress_fabric(contacts: Contacts, mask=None) -> StressFabric:
     length = np.linalg.norm(branch, axis=1)
     n = branch / length[:, None]
     g = -contacts.force[take]  # the force on j: compression along +n
+    scale = float(np.abs(g).max())  # the ratios are scale-free: forces and lengths of order 1 cannot overflow
+    g, length = g / scale, length / length.max()
     f_n = np.einsum("ci,ci->c", g, n)
     t = g - f_n[:, None] * n
     m = len(n)
     a_c = 7.5 * (n.T @ n / m - np.eye(3) / 3)
-    density = 1.0 + np.einsum("ij,ci,cj->c", a_c, n, n)
-    if not (density > 0).all():
-        raise ValueError(f"contacts: the fabric's second-order density 1 + a^c:nn reaches {density.min():.3g} "
-                         "(a fabric too anisotropic for its expansion); allowed: a density > 0 for every contact. "
-                         "Hint: a region of more contacts, or contact_fabric alone")
-    w = 1.0 / density
+    lowest = 1.0 + float(np.linalg.eigvalsh(a_c)[0])  # the expanded density's least value on the sphere
+    if lowest <= DENSITY_FLOOR:
+        raise BeyondExpansion(f"contacts: the fabric's second-order density 1 + a^c:nn falls to {lowest:.3g} on the "
+                              f"sphere (its least principal value phi_3 = {(lowest - 1) * 2 / 15 + 1 / 3:.3g}); allowed: "
+                              f"above {DENSITY_FLOOR:g} (phi_3 > {(DENSITY_FLOOR - 1) * 2 / 15 + 1 / 3:.3g}, the "
+                              f"contacts' weights below {1 / DENSITY_FLOOR:g}). Hint: a region of more contacts where few "
+                              "give it, or contact_fabric alone: this fabric lies beyond the second-order expansion")
+    w = 1.0 / (1.0 + np.einsum("ij,ci,cj->c", a_c, n, n))
     h_n = np.einsum("c,ci,cj->ij", w * f_n, n, n) / m
     f0 = float(np.trace(h_n))
     a_n = 7.5 * (h_n - f0 / 3 * np.eye(3)) / f0
     h_t = np.einsum("c,ci,cj->ij", w, t, n) / m
     a_t = 2.5 * (h_t + h_t.T) / f0
     stress = np.einsum("c,ci,cj->ij", length, g, n)
+    return StressFabric(contact=a_c, normal=a_n, tangential=a_t, measured=_deviator_ratio(stress),
+                        predicted=0.4 * (a_c + a_n) + 0.6 * a_t, model=model_stress_ratio(a_c, a_n, a_t),
+                        mean_normal_force=f0 * scale)
+
+
+#: :func:`stress_fabric` refuses a fabric whose expanded density 1 + a^c:nn falls to this or below
+#: somewhere on the sphere: its contacts' weights would pass 10 (the paper's record: 0.31 at least)
+DENSITY_FLOOR = 0.1
+
+
+def _deviator_ratio(stress: np.ndarray) -> np.ndarray:
+    """s'/p of the symmetric part of a compression-positive stress."""
     stress = 0.5 * (stress + stress.T)
     p = float(np.trace(stress)) / 3
-    return StressFabric(contact=a_c, normal=a_n, tangential=a_t, measured=(stress - p * np.eye(3)) / p,
-                        predicted=0.4 * (a_c + a_n) + 0.6 * a_t, mean_normal_force=f0)
+    return (stress - p * np.eye(3)) / p
+
+
+def model_stress_ratio(a_c, a_n, a_t) -> np.ndarray:
+    """s'/p of the second-order directional model itself (a constant branch length), every product of the
+    anisotropies kept: (1/4 pi) integral of (1 + a^c:nn) (f_n(n) n + t(n)) n^T over the sphere, with
+    f_n = 1 + a^n:nn and t = a^t n - (n.a^t n) n (:func:`stress_fabric`).
+
+    The integrand is a polynomial of degree 6 in n: 8 Gauss-Legendre points in cos(theta) and 16 in
+    phi integrate it exactly.
+
+    Parameters
+    ----------
+    a_c, a_n, a_t : array_like (3, 3)
+        The anisotropies of the contact normals, the normal and the tangential forces (traceless).
+
+    Returns
+    -------
+    (3, 3) ndarray
+        s'/p, compression positive.
+
+    Examples
+    --------
+    Without a contact anisotropy the model is its first-order relation exactly, (2/5) a^n + (3/5) a^t:
+
+    >>> a = np.array([[0, 0, 0.3], [0, 0, 0], [0.3, 0, 0]])
+    >>> bool(np.allclose(model_stress_ratio(np.zeros((3, 3)), a, a), a))
+    True
+    """
+    cos, weight = np.polynomial.legendre.leggauss(8)
+    phi = np.arange(16) * (2 * np.pi / 16)
+    c, f = np.meshgrid(cos, phi, indexing="ij")
+    sin = np.sqrt(1 - c**2)
+    n = np.stack([sin * np.cos(f), sin * np.sin(f), c], axis=-1).reshape(-1, 3)
+    w = np.repeat(weight, 16) / 32  # (2 pi / 16) / (4 pi) of each phi point
+    quad = lambda a: np.einsum("ij,qi,qj->q", np.asarray(a, dtype=float), n, n)  # noqa: E731
+    tilt = n @ np.asarray(a_t, dtype=float)
+    g = (1 + quad(a_n))[:, None] * n + tilt - np.einsum("qi,qi->q", tilt, n)[:, None] * n
+    return _deviator_ratio(np.einsum("q,qi,qj->ij", w * (1 + quad(a_c)), g, n))
 
 
 #: Tiles along each axis of the cross-section at most (:func:`tile_groups`): far more than a jackknife

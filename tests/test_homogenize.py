@@ -433,13 +433,46 @@ def test_stress_fabric_recovers_the_anisotropies_it_is_drawn_from():
     shear = lambda x: np.array([[0, 0, x], [0, 0, 0], [x, 0, 0]])  # noqa: E731
     a_c, a_n, a_t = shear(-0.3) + np.diag([0.05, -0.1, 0.05]), shear(-0.4), shear(-0.2)
     sf = homogenize.stress_fabric(_stress_fabric_model(rng, 200_000, a_c, a_n, a_t))
-    # at M = 200,000 the estimates scatter by about 0.001 (measured errors 0.004, 0.0004, 0.0006)
+    # at M = 200,000 a^c's components scatter by 7.5 sqrt(4/45/M) = 0.005 (3 sd: 0.015), a^n's and a^t's by
+    # about 0.0005 (measured errors 0.0004 and 0.0006)
     np.testing.assert_allclose(sf.contact, a_c, atol=0.015)
-    np.testing.assert_allclose(sf.normal, a_n, atol=0.015)
-    np.testing.assert_allclose(sf.tangential, a_t, atol=0.015)
+    np.testing.assert_allclose(sf.normal, a_n, atol=0.003)
+    np.testing.assert_allclose(sf.tangential, a_t, atol=0.003)
     assert sf.mean_normal_force == pytest.approx(2.0, rel=0.01)
-    np.testing.assert_allclose(sf.predicted, 0.4 * (a_c + a_n) + 0.6 * a_t, atol=0.015)
-    # the measured s'/p differs from the first-order sum by the products of the anisotropies (0.023 here)
-    assert np.abs(sf.measured - sf.predicted).max() < 0.05
-    with pytest.raises(ValueError, match=r"contacts: the fabric's second-order density 1 \+ a\^c:nn reaches"):
-        homogenize.stress_fabric(_normals_contacts([[0, 0, 1.0]] * 9 + [[1.0, 0, 0]]))  # nearly all along z
+    # the contacts' Love-Weber s'/p is the model's own, all orders (0.002-0.004 over seeds), not the
+    # first-order sum (0.023 away here)
+    np.testing.assert_allclose(sf.measured, sf.model, atol=0.01)
+    assert np.abs(sf.measured - sf.predicted).max() > 0.015
+
+
+def test_stress_fabric_is_exact_on_the_icosahedron():
+    """The 12 vertices of an icosahedron integrate polynomials of degree <= 5 over the sphere exactly (a
+    spherical 5-design): with a^c = 0 the estimators and the relation s'/p = (2/5) a^n + (3/5) a^t are exact."""
+    g = (1 + 5**0.5) / 2
+    vertices = np.array([[0, s1, s2 * g] for s1 in (-1, 1) for s2 in (-1, 1)], dtype=float)
+    vertices = np.vstack([np.roll(vertices, k, axis=1) for k in range(3)])
+    n = vertices / np.linalg.norm(vertices, axis=1)[:, None]
+    rng = np.random.default_rng(4)
+    traceless = lambda x: 0.5 * (x + x.T) - np.trace(x) / 3 * np.eye(3)  # noqa: E731
+    a_n, a_t = traceless(0.3 * rng.normal(size=(3, 3))), traceless(0.3 * rng.normal(size=(3, 3)))
+    tilt = n @ a_t
+    force = (1 + np.einsum("ij,ci,cj->c", a_n, n, n))[:, None] * n + tilt - np.einsum("ci,ci->c", tilt, n)[:, None] * n
+    sf = homogenize.stress_fabric(Contacts(i=np.zeros(12, int), j=np.ones(12, int), force=-force, branch=2e-3 * n,
+                                           periodic=np.zeros(12, bool)))
+    np.testing.assert_allclose(sf.contact, 0, atol=1e-14)
+    np.testing.assert_allclose([sf.normal, sf.tangential], [a_n, a_t], atol=1e-13)
+    np.testing.assert_allclose(sf.measured, 0.4 * a_n + 0.6 * a_t, atol=1e-13)  # (2/5) a^t would be 0.02 off
+    np.testing.assert_allclose(sf.model, sf.measured, atol=1e-13)
+
+
+@pytest.mark.parametrize("normals", [
+    [[0, 0, 1.0]] * 2,  # collinear: the density along x and y is -1.5
+    [[np.cos(t), 0, np.sin(t)] for t in np.linspace(0, np.pi, 12, endpoint=False)],  # a ring in the x-z plane
+    [[0, 0, 1.0]] * 9 + [[1.0, 0, 0]] * 3 + [[0, 1.0, 0]] * 3,  # density 2e-16 at x and y: weights of 4.5e15
+])
+def test_stress_fabric_refuses_a_fabric_beyond_its_expansion(normals):
+    from multiscale.errors import BeyondExpansion
+
+    with pytest.raises(BeyondExpansion, match=r"contacts: the fabric's second-order density 1 \+ a\^c:nn falls to .* "
+                                              r"on the sphere .*allowed: above 0.1"):
+        homogenize.stress_fabric(_normals_contacts(normals))

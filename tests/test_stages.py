@@ -86,11 +86,13 @@ def test_dump_entry_point_end_to_end(dump_run):
     assert fabric["deviator"] > 2 / np.sqrt(fabric["contacts"]) and 110 < fabric["angle_xz_deg"] < 160, fabric
     # and the strong network (normal force above the mean) carries more of it (Radjai et al. 1998)
     assert fabric["strong"]["deviator"] > 1.5 * fabric["deviator"], fabric
-    # the shear stress from normals, normal and tangential forces: each adds to it, and their first-order sum
-    # is the Love-Weber tau/p within 15 % (8-11 % measured here, 6-12 % on the paper's record)
-    sf = fabric["stress_fabric"]
-    parts = [-0.4 * sf["contact"][0][2], -0.4 * sf["normal"][0][2], -0.6 * sf["tangential"][0][2]]
-    assert min(parts) > 0 and abs(sum(parts) / -sf["measured"][0][2] - 1) < 0.15, sf
+    # the shear stress from normals, normal and tangential forces: each adds to it, and the second-order
+    # model, all its products kept, gives the Love-Weber tau/p within 7 % (-1.4 % band, -3.3 % host here;
+    # the first-order sum alone +8 to +11 %)
+    for region in ("band", "host"):
+        sf = last[region]["fabric"]["stress_fabric"]
+        parts = [-0.4 * sf["contact"][0][2], -0.4 * sf["normal"][0][2], -0.6 * sf["tangential"][0][2]]
+        assert min(parts) > 0 and abs(sf["model"][0][2] / sf["measured"][0][2] - 1) < 0.07, (region, sf)
     # LBM k against Kozeny-Carman at the same porosity: the same order (factor 3)
     for region in ("band", "host"):
         r = last[region]

@@ -302,5 +302,6 @@ STAGE = Stage(name="report", requires=("cells",), keys=(), optional=("dem", "top
               # means within the band; the paper's chi in evolution.png; 0.4.10: stage_versions; 0.4.11: the
               # contact fabric (its checks, table and fabric.png); 0.4.12: the cells' boxes, the Cheeger means'
               # 95 % intervals; 0.4.13: the strong network's fabric; 0.4.14: band - host of the fabric paired,
-              # judged against the paper's reading; 0.4.15: where the shear stress comes from (stress-force-fabric)
-              version="0.4.15")
+              # judged against the paper's reading; 0.4.15: where the shear stress comes from (stress-force-fabric);
+              # 0.4.16: its model at all orders
+              version="0.4.16")

@@ -649,18 +649,20 @@ def _stress_fabric_lines(snaps: list) -> list[str]:
     if not rows:
         return []
     lines = ["Where the shear stress comes from: τ/p = −s′xz/p of each slab's contacts (Love–Weber, compression "
-             "positive), and the parts that the anisotropies of the contact normals (a^c), of the mean normal "
-             "force (a^n) and of the mean tangential force (a^t) carry to first order, (2/5) a^c + (2/5) a^n + "
-             "(3/5) a^t (Ouadfel and Rothenburg 2001; the sum's gap to the measured value is the expansion's "
-             "neglected second-order terms and the branch lengths' spread).", "",
-             "| strain | slab | τ/p measured | normals | normal forces | tangential forces | sum |",
-             "| --- | --- | --- | --- | --- | --- | --- |"]
+             "positive), and the first-order shares of the anisotropies of the contact normals (a^c), of the mean "
+             "normal force (a^n) and of the mean tangential force (a^t), (2/5) a^c + (2/5) a^n + (3/5) a^t "
+             "(Ouadfel and Rothenburg 2001); the model with all its products kept closes most of the first-order "
+             "sum's gap (what remains is the branch lengths' spread and higher harmonics).", "",
+             "| strain | slab | τ/p measured | normals | normal forces | tangential forces | first-order sum | "
+             "model, all orders |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for s in rows:
         for region in ("band", "host"):
             sf = s[region]["fabric"]["stress_fabric"]
             parts = [-0.4 * sf["contact"][0][2], -0.4 * sf["normal"][0][2], -0.6 * sf["tangential"][0][2]]
             lines.append(f"| {100 * s['strain']:g} % | {region} | {-sf['measured'][0][2]:.3f} | "
-                         + " | ".join(f"{v:.3f}" for v in parts) + f" | {sum(parts):.3f} |")
+                         + " | ".join(f"{v:.3f}" for v in parts)
+                         + f" | {sum(parts):.3f} | {-sf['model'][0][2]:.3f} |")
     return lines + [""]
 
 

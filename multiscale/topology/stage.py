@@ -202,7 +202,7 @@ def _fabric(particles, contacts, band: dict, d50: float, tile: float) -> dict:
         # Radjai et al. (1998)'s strong network: the contacts whose normal force exceeds the region's mean
         strong = mask & (force > force[mask & bearing].mean())
         out[region]["strong"] = _fabric_row(contact_fabric(contacts, strong, groups)) if strong.sum() > 1 else None
-        out[region]["stress_fabric"] = _stress_fabric_row(contacts, mask)
+        out[region]["stress_fabric"] = _stress_fabric_row(contacts, mask, region)
     out["band_minus_host"] = None
     if "band" in masks and "host" in masks:
         difference, se = fabric_contrast(contacts, masks["band"], masks["host"], groups)
@@ -210,19 +210,20 @@ def _fabric(particles, contacts, band: dict, d50: float, tile: float) -> dict:
     return out
 
 
-def _stress_fabric_row(contacts, mask) -> dict | None:
+def _stress_fabric_row(contacts, mask, region: str) -> dict | None:
     """The stress-force-fabric decomposition of the contacts ``mask`` as JSON (:func:`multiscale.homogenize.
-    stress_fabric`: ``contact``, ``normal``, ``tangential``, ``measured``, ``predicted`` tensors and
-    ``mean_normal_force`` [N]), or None where the fabric is too anisotropic for its expansion."""
+    stress_fabric`: ``contact``, ``normal``, ``tangential``, ``measured``, ``predicted``, ``model`` tensors
+    and ``mean_normal_force`` [N]), or None where the fabric lies beyond its second-order expansion."""
+    from multiscale.errors import BeyondExpansion
     from multiscale.homogenize import stress_fabric
 
     try:
         sf = stress_fabric(contacts, mask)
-    except ValueError as exc:
-        log.warning("stress-force-fabric decomposition left out: %s", exc)
+    except BeyondExpansion as exc:
+        log.warning("%s: the stress-force-fabric decomposition left out: %s", region, exc)
         return None
     return {"contact": sf.contact.tolist(), "normal": sf.normal.tolist(), "tangential": sf.tangential.tolist(),
-            "measured": sf.measured.tolist(), "predicted": sf.predicted.tolist(),
+            "measured": sf.measured.tolist(), "predicted": sf.predicted.tolist(), "model": sf.model.tolist(),
             "mean_normal_force": sf.mean_normal_force}
 
 
@@ -395,6 +396,7 @@ def run(ctx: StageContext) -> dict:
 STAGE = Stage(name="topology", requires=("dem", "cells"),
               keys=("analysis.platen_margin_d50", "analysis.cheeger_samples"),
               upstream_keys=("specimen.seed",), function=run, collective=True,
-              version="0.4.4")  # 0.3.0: Cheeger boxes of side 1-8 d50, exact Euler characteristic; 0.4.0: contact
+              version="0.4.5")  # 0.3.0: Cheeger boxes of side 1-8 d50, exact Euler characteristic; 0.4.0: contact
     # fabric; 0.4.1: the Cheeger means' standard errors; 0.4.2: the strong network's fabric; 0.4.3: band - host
-    # of the fabric with its paired jackknife error; 0.4.4: the stress-force-fabric decomposition
+    # of the fabric with its paired jackknife error; 0.4.4: the stress-force-fabric decomposition; 0.4.5: its
+    # model at all orders, a refusal on the whole sphere
