@@ -12,8 +12,8 @@ from multiscale.dem.data import Contacts, Particles
 from multiscale.errors import BeyondExpansion
 
 __all__ = ["love_weber", "mean_pressure", "slab_stress", "slab_contacts", "specimen_stress", "region_slabs",
-           "contact_fabric", "fabric_contrast", "isotropic_level", "stress_fabric", "model_stress_ratio", "tile_groups",
-           "Fabric", "StressFabric", "ISOTROPIC_SAMPLING", "DENSITY_FLOOR"]
+           "contact_fabric", "fabric_contrast", "inclination_xz", "isotropic_level", "stress_fabric",
+           "model_stress_ratio", "tile_groups", "Fabric", "StressFabric", "ISOTROPIC_SAMPLING", "DENSITY_FLOOR"]
 
 #: Volumes [m^3] :func:`love_weber` accepts: far beyond any specimen or sub-volume at either end,
 #: but a volume outside it (1e-320, a denormal) is a units slip that would give inf.
@@ -410,7 +410,29 @@ class Fabric:
     def angle_xz(self) -> float:
         """Inclination [degrees, 0 to 180] of the major axis in the x-z plane, from +x towards +z:
         135 is the compression axis of a simple shear whose top moves along +x."""
-        return float(np.degrees(np.arctan2(self.major_axis[2], self.major_axis[0])) % 180.0)
+        return inclination_xz(self.major_axis)
+
+
+def inclination_xz(direction) -> float:
+    """Inclination [degrees, 0 to 180] of an axis (a direction or its opposite) in the x-z plane, from +x
+    towards +z: 135 is the compression axis of a simple shear whose top moves along +x.
+
+    Parameters
+    ----------
+    direction : array_like (3,)
+        The axis's direction (any length, either sense).
+
+    Returns
+    -------
+    float
+
+    Examples
+    --------
+    >>> inclination_xz([-1.0, 0.0, 1.0]), inclination_xz([1.0, 0.0, -1.0])
+    (135.0, 135.0)
+    """
+    v = np.asarray(direction, dtype=float)
+    return float(np.degrees(np.arctan2(v[2], v[0])) % 180.0)
 
 
 #: phi_1 - phi_3 of M independent unit normals drawn isotropically exceeds ISOTROPIC_SAMPLING / sqrt(M)

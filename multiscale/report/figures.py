@@ -187,9 +187,10 @@ def _deviator_bars(ax, strain, rows, style: str, colour: str, size: int, label: 
 def _compression_axis(stress) -> float:
     """Inclination [°, 0-180] in the x-z plane, from +x towards +z, of the most compressive principal
     direction of a Love-Weber stress (tension positive)."""
+    from multiscale.homogenize import inclination_xz
+
     values, vectors = np.linalg.eigh(0.5 * (np.asarray(stress) + np.asarray(stress).T))
-    v = vectors[:, 0]  # the most negative: the largest compression
-    return float(np.degrees(np.arctan2(v[2], v[0])) % 180.0)
+    return inclination_xz(vectors[:, 0])  # the most negative: the largest compression
 
 
 def k_porosity_figure(results: dict, path) -> None:

@@ -147,10 +147,12 @@ def fabric_checks(results: dict) -> list[tuple[str, str, bool | None, str]]:
     return out
 
 
-def _contrast_text(contrast: dict) -> str:
-    """band − host of φ1 − φ3 with its paired 95 % interval."""
+def _contrast_text(contrast: dict, named: bool = True) -> str:
+    """band − host of φ1 − φ3 with its paired 95 % interval (``named``: and the interval's kind)."""
     se = contrast["se"]
-    return f"{contrast['difference']:+.3f}" + ("" if se is None else f" ± {1.96 * se:.3f} (95 %, paired jackknife)")
+    if se is None:
+        return f"{contrast['difference']:+.3f}"
+    return f"{contrast['difference']:+.3f} ± {1.96 * se:.3f}" + (" (95 %, paired jackknife)" if named else "")
 
 
 def checks(results: dict) -> list[tuple[str, bool | None, str]]:
@@ -625,7 +627,7 @@ def _fabric_lines(results: dict) -> list[str]:
         strong = " / ".join(_fabric_text(f["strong"]) if f.get("strong") else "–" for f in (b, h))
         contrast = s.get("fabric_band_minus_host")
         lines.append(f"| {100 * s['strain']:g} % | {_fabric_text(b)} | {_fabric_text(h)} | "
-                     f"{_contrast_text(contrast).split(' (')[0] if contrast else '–'} | {_fabric_axis(b)} / "
+                     f"{_contrast_text(contrast, named=False) if contrast else '–'} | {_fabric_axis(b)} / "
                      f"{_fabric_axis(h)} | {_f(b['coordination'], '.3f')} / {_f(h['coordination'], '.3f')} | "
                      f"{strong} |")
     contrast = snaps[-1].get("fabric_band_minus_host")
