@@ -7,13 +7,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from multiscale._checks import check_record, real_number, whole_number
+from multiscale._checks import check_record, real_array, real_number, whole_number
 from multiscale.dem.data import Contacts, Particles
 from multiscale.errors import BeyondExpansion
 
 __all__ = ["love_weber", "mean_pressure", "slab_stress", "slab_contacts", "specimen_stress", "region_slabs",
            "contact_fabric", "fabric_contrast", "inclination_xz", "isotropic_level", "stress_fabric",
-           "model_stress_ratio", "tile_groups", "Fabric", "StressFabric", "ISOTROPIC_SAMPLING", "DENSITY_FLOOR"]
+           "model_stress_ratio", "tile_groups", "point_tiles", "jackknife_error", "Fabric", "StressFabric", "ISOTROPIC_SAMPLING", "DENSITY_FLOOR"]
 
 #: Volumes [m^3] :func:`love_weber` accepts: far beyond any specimen or sub-volume at either end,
 #: but a volume outside it (1e-320, a denormal) is a units slip that would give inf.
@@ -532,7 +532,7 @@ def contact_fabric(contacts: Contacts, mask=None, groups=None) -> Fabric:
     se = float("nan")
     if g > 1:
         sums, count = _group_sums(outer, inverse, g)
-        se = _jackknife_error(_deviators((sums.sum(axis=0) - sums) / (len(outer) - count)[:, None, None]))
+        se = jackknife_error(_deviators((sums.sum(axis=0) - sums) / (len(outer) - count)[:, None, None]))
     return Fabric(tensor=tensor, deviator=float(eig[-1] - eig[0]), deviator_se=se, major_axis=axis,
                   contacts=len(outer), groups=g)
 
@@ -596,7 +596,7 @@ def fabric_contrast(contacts: Contacts, first, second, groups=None) -> tuple[flo
         if not (rest > 0).all():
             return difference, float("nan")
         left.append(_deviators((sums.sum(axis=0) - sums) / rest[:, None, None]))
-    return difference, _jackknife_error(left[0] - left[1])
+    return difference, jackknife_error(left[0] - left[1])
 
 
 def _bearing(contacts: Contacts, mask, name: str) -> np.ndarray:
@@ -643,9 +643,29 @@ def _group_sums(outer: np.ndarray, inverse: np.ndarray, g: int) -> tuple[np.ndar
     return sums.T.reshape(g, 3, 3), np.bincount(inverse, minlength=g)
 
 
-def _jackknife_error(left: np.ndarray) -> float:
+def jackknife_error(left) -> float:
     """The delete-one-group jackknife standard error from the values ``left`` (g,) computed with each
-    group left out in turn: sqrt((g - 1) / g sum (left - mean)^2) (Efron and Stein 1981)."""
+    group left out in turn: sqrt((g - 1) / g sum (left - mean)^2) (Efron and Stein 1981).
+
+    Parameters
+    ----------
+    left : array_like (g,)
+        The estimate with each of the g groups left out in turn.
+
+    Returns
+    -------
+    float
+        The standard error of the estimate from all groups (0 for a single group).
+
+    Examples
+    --------
+    The mean of 1, 2, 3, one value left out at a time (2.5, 2, 1.5): the standard error of the mean,
+    s / sqrt(n) = 1 / sqrt(3).
+
+    >>> round(jackknife_error([2.5, 2.0, 1.5]) * 3 ** 0.5, 12)
+    1.0
+    """
+    left = np.asarray(left, dtype=float)
     g = len(left)
     return float(np.sqrt((g - 1) / g * np.sum((left - left.mean()) ** 2)))
 
@@ -819,10 +839,7 @@ MAX_TILES = 10_000
 
 def tile_groups(particles, contacts: Contacts, tile: float) -> np.ndarray:
     """Label (M,) int64 of the tile of the periodic x-y cross-section that each contact point lies in:
-    the groups of :func:`contact_fabric`'s jackknife.
-
-    Each periodic axis is cut into ``round(period / tile)`` equal tiles (at least one); a contact
-    point past a periodic face is its image in the box.
+    the groups of :func:`contact_fabric`'s jackknife (:func:`point_tiles` of the contact points).
 
     Parameters
     ----------
@@ -846,13 +863,68 @@ def tile_groups(particles, contacts: Contacts, tile: float) -> np.ndarray:
     """
     check_record("particles", particles, Particles, "read them with multiscale.dem.read_particles(path)")
     check_record("contacts", contacts, Contacts, "read them with multiscale.dem.read_contacts(path, particles)")
+    tile = _tile_side(particles, tile)
+    _grains(particles, contacts)
+    return _tiles(particles, _contact_points(particles, contacts), tile)
+
+
+def point_tiles(particles, points, tile: float) -> np.ndarray:
+    """Label (K,) int64 of the tile of the periodic x-y cross-section that each point lies in.
+
+    Each periodic axis is cut into ``round(period / tile)`` equal tiles (at least one; a non-periodic
+    axis is one tile); a point past a periodic face is its image in the box. The labels are
+    ``ix * ny + iy``, the same for a point and for a contact point there (:func:`tile_groups`).
+
+    Parameters
+    ----------
+    particles : Particles
+        The grains, for their box (bounds, periods, which axes are periodic).
+    points : array_like (K, 3)
+        Points [m], e.g. the centres of sampled boxes.
+    tile : float
+        Tile side [m].
+
+    Returns
+    -------
+    (K,) ndarray of int64
+
+    Raises
+    ------
+    ValueError
+        ``particles`` not a :class:`Particles`, ``points`` not a (K, 3) array of finite real numbers, or
+        ``tile`` not a finite length that cuts each period into at most :data:`MAX_TILES` tiles.
+
+    Examples
+    --------
+    A periodic 4 x 2 cross-section (z not periodic) in tiles of side 1: x in four, y in two.
+
+    >>> from multiscale.dem.data import Particles
+    >>> zero = np.zeros((1, 3))
+    >>> box = Particles(ids=np.array([1]), x=zero, radius=np.ones(1), v=zero, omega=zero, rotation=zero,
+    ...                 box_lo=np.zeros(3), box_hi=np.array([4.0, 2.0, 9.0]), periodic=np.array([True, True, False]))
+    >>> point_tiles(box, [[0.5, 0.5, 3.0], [3.5, 1.5, 0.0], [4.5, -0.5, 1.0]], 1.0).tolist()
+    [0, 7, 1]
+    """
+    check_record("particles", particles, Particles, "read them with multiscale.dem.read_particles(path)")
+    tile = _tile_side(particles, tile)
+    p = real_array("points", points, "a (K, 3) array of finite coordinates [m]", "one row per point")
+    if p.ndim != 2 or p.shape[1] != 3 or not np.all(np.isfinite(p)):
+        raise ValueError(f"points: shape {p.shape}{'' if np.all(np.isfinite(p)) else ' with NaN or infinite values'}; "
+                         "allowed: a (K, 3) array of finite coordinates [m]. Hint: one row per point")
+    return _tiles(particles, p, tile)
+
+
+def _tile_side(particles, tile) -> float:
+    """``tile`` [m] checked: finite and cutting the widest periodic side into at most MAX_TILES tiles."""
     widest = float(max([particles.period[a] for a in (0, 1) if particles.periodic[a]], default=0.0))
-    tile = real_number("tile", tile, f"a finite length > {widest / MAX_TILES:.3g} m ({MAX_TILES:,} tiles of the "
+    return real_number("tile", tile, f"a finite length > {widest / MAX_TILES:.3g} m ({MAX_TILES:,} tiles of the "
                        f"{widest:.4g} m period at most)", "e.g. a unit cell's edge",
                        lambda t: t > widest / MAX_TILES)
-    _grains(particles, contacts)
-    points = _contact_points(particles, contacts)
-    label = np.zeros(contacts.m, dtype=np.int64)
+
+
+def _tiles(particles, points: np.ndarray, tile: float) -> np.ndarray:
+    """The tile labels of checked ``points`` (see :func:`point_tiles`)."""
+    label = np.zeros(len(points), dtype=np.int64)
     for axis in (0, 1):
         period = float(particles.period[axis])
         count = max(1, int(round(period / tile))) if particles.periodic[axis] else 1

@@ -389,6 +389,9 @@ def test_region_slabs_tile_the_specimen_and_tiles_split_the_cross_section():
     assert np.bincount(labels).tolist() == [contacts.m // 9] * 9  # the lattice fills every tile alike
     with pytest.raises(ValueError, match=r"tile = 0: allowed: a finite length > 6e-06 m \(10,000 tiles of the 0.06 m "):
         tile_groups(particles, contacts, tile=0)
+    # a contact point and a point at the same place are in the same tile
+    points = particles.x[contacts.i] + 0.5 * contacts.branch
+    np.testing.assert_array_equal(homogenize.point_tiles(particles, points, 2 * a), labels)
 
 
 @pytest.mark.parametrize("call, message", [
@@ -404,6 +407,11 @@ def test_region_slabs_tile_the_specimen_and_tiles_split_the_cross_section():
      r"tile = 1e-12: allowed: a finite length > 0.0001 m \(10,000 tiles of the 1 m period at most\)"),
     (lambda p, c: homogenize.tile_groups(None, c, 1.0),
      "particles = None: a NoneType; allowed: a Particles"),
+    (lambda p, c: homogenize.point_tiles(p, [[0.5, 0.5]], 1.0),
+     r"points: shape \(1, 2\); allowed: a \(K, 3\) array of finite coordinates \[m\]"),
+    (lambda p, c: homogenize.point_tiles(p, [[0.5, float("nan"), 0.5]], 1.0),
+     r"points: shape \(1, 3\) with NaN or infinite values; allowed"),
+    (lambda p, c: homogenize.point_tiles(p, [["a", "b", "c"]], 1.0), "points"),
 ])
 def test_fabric_and_slab_helpers_refuse_bad_input_in_one_line(call, message):
     p = Particles.from_spheres([[0.5, 0.5, 0.5], [0.5, 0.5, 1.5], [0.5, 0.5, 2.5]], [0.5] * 3, [0, 0, 0], [1, 1, 3])

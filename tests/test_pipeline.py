@@ -268,10 +268,10 @@ PINNED = {
     "paper": {"dem": "c85cb0dfa215d731adcd01997b63b0cb06f2b07826f392bf7632f4972076c8e8"},
     "tiny": {"dem": "43509439d5681069fcce7470e5892b67a64ddd2926c92a04ffa3d2f1c1310246",
              "cells": "b5ca5b8529ccc5fae91e5889e20058afef7cfaf6bf9348efc1551c4ebbb4da4b",
-             "topology": "d33b7ef11c90e6eca9fa05dc83ab682e815c32e200340d6083b2bb805fb6e778",
+             "topology": "2db01bf96463fc0429d234e55c9d6fe1b1b6a2c1b96596eb18ffbdf16184ee8e",
              "lbm": "27d9ede13c07e13fc91bb11ae7b2bb19d293fa4392e2ba018014be0364d3a801",
              "upscale": "71afd11c03ff58af8139668d9c257e5a01a0b0fa7cb7f310dd5e1b2a16898507",
-             "report": "ca16251b0ef04461a2192b029ed8b7a549e1696fb189c5d51c3a9c6c0f855669"},
+             "report": "c69ab61e4c7bc914ddb1eec5852b5e804d93206b90cc8070f927c308176a9579"},
 }
 
 

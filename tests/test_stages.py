@@ -361,6 +361,23 @@ def test_cheeger_sizes_are_resolved_against_the_boxes_standard_errors():
     assert _resolved_sizes([row(0.7, 1.0, None)]) == ""
 
 
+def test_cheeger_sizes_are_resolved_against_the_tiles_t_interval_where_recorded():
+    from multiscale.report.text import _below_host, _quotient, _resolved_sizes
+
+    def row(band, host, se, tiles):
+        return {"band_mean": band, "host_mean": host, "band_below_host": band < host, "band_se": 0.001,
+                "host_se": 0.001, "band_se_tiles": se, "host_se_tiles": se, "band_minus_host_se_tiles": se,
+                "tiles": tiles}
+
+    # 0.25 = 2.5 standard errors of 0.1: beyond 1.96, within t(0.975, 3) = 3.18 of four tiles, beyond
+    # t(0.975, 99) = 1.98 of a hundred; the sampling's tiny errors are not what is judged on
+    assert _below_host(row(0.75, 1.00, 0.1, 4)) == "yes, within 95 %"
+    assert _below_host(row(0.75, 1.00, 0.1, 100)) == "yes, beyond 95 %"
+    assert _quotient(row(0.75, 1.00, 0.1, 4), "band") == "0.75 ± 0.32"
+    assert _resolved_sizes([row(0.75, 1.00, 0.1, 100), row(0.75, 1.00, 0.1, 4)]) == \
+        ", 1 beyond the tiles' 95 % interval"
+
+
 def test_band_checks_pass_and_fail_on_the_numbers():
     from multiscale.report.text import checks
 

@@ -261,3 +261,57 @@ def test_cheeger_by_size_gives_each_size_its_mean_and_standard_error():
     # one band box at the larger size: its mean, no error
     assert large["band_mean"] == 0.5 and large["band_se"] is None and large["host_samples"] == 2
     assert large["band_below_host"] is True
+
+
+def test_the_tiles_jackknife_is_the_plain_error_for_one_box_a_tile_and_ignores_copies_of_a_box():
+    """The delete-one-group jackknife of a mean with one value per group is exactly s / sqrt(n); boxes
+    that repeat a box in its own tile (overlapping boxes, the extreme case) add nothing to it, while
+    the sampling's error falls as 1 / sqrt(copies)."""
+    from multiscale.dem.data import Particles
+    from multiscale.topology.cheeger import CheegerSamples
+    from multiscale.topology.stage import cheeger_by_size
+
+    d50, rng = 1e-3, np.random.default_rng(3)
+    # a 6 x 4 d50 periodic cross-section in tiles of 1 d50: 24 tiles, one band and one host box each
+    grains = Particles.from_spheres([[0.0, 0.0, 0.0]], [d50 / 2], [0, 0, 0], [6 * d50, 4 * d50, 10 * d50],
+                                    periodic=(True, True, False))
+    xy = (np.stack(np.meshgrid(np.arange(6), np.arange(4), indexing="ij"), -1).reshape(-1, 2) + 0.5) * d50
+    band, host = rng.normal(1.0, 0.1, 24), rng.normal(1.2, 0.1, 24)
+
+    def rows(copies: int) -> dict:
+        center = np.vstack([np.column_stack([xy, np.full(24, z)]) for z in (2 * d50, 7 * d50)])
+        q = np.concatenate([band, host])
+        inside = np.repeat([True, False], 24)
+        center, q, inside = (np.repeat(a, copies, axis=0) for a in (center, q, inside))
+        samples = CheegerSamples(size=np.full(len(q), d50**3), inside=inside, n_particles=np.ones(len(q), int),
+                                 n_cut=np.ones(len(q), int), quotient=q, n_empty=0, n_too_large=0, center=center)
+        return cheeger_by_size(samples, d50, grains, d50)[0]
+
+    one, four = rows(1), rows(4)
+    assert one["tiles"] == four["tiles"] == 24
+    assert one["band_se_tiles"] == pytest.approx(band.std(ddof=1) / np.sqrt(24), rel=1e-12)
+    assert one["band_se_tiles"] == pytest.approx(one["band_se"], rel=1e-12)
+    # the same tile left out of both: the error of the tile-by-tile difference's mean
+    assert one["band_minus_host_se_tiles"] == pytest.approx((band - host).std(ddof=1) / np.sqrt(24), rel=1e-12)
+    for key in ("band_se_tiles", "host_se_tiles", "band_minus_host_se_tiles"):
+        assert four[key] == pytest.approx(one[key], rel=1e-12)
+    assert four["band_se"] == pytest.approx(one["band_se"] * np.sqrt(23 / 95) , rel=1e-12)
+    # without centres (a run made before them) or without a tile side, no tiles' errors
+    assert "tiles" not in cheeger_by_size(CheegerSamples(size=np.full(2, d50**3), inside=np.array([True, False]),
+                                                          n_particles=np.ones(2, int), n_cut=np.ones(2, int),
+                                                          quotient=np.ones(2), n_empty=0, n_too_large=0), d50, grains, d50)[0]
+
+
+def test_the_sampling_records_each_box_centre_at_a_candidate():
+    from multiscale.dem.data import Particles
+    from multiscale.topology import cheeger_sampling, contact_graph
+    from multiscale.dem.data import Contacts
+
+    x = np.array([[0.5, 0.5, 0.5], [1.5, 0.5, 0.5], [2.5, 0.5, 0.5], [3.5, 0.5, 0.5]])
+    grains = Particles.from_spheres(x, np.full(4, 0.5), [0, 0, 0], [4, 1, 1], periodic=(True, True, False))
+    contacts = Contacts(i=[0, 1, 2], j=[1, 2, 3], force=[[-1.0, 0, 0]] * 3, branch=[[1.0, 0, 0]] * 3,
+                        periodic=[False] * 3)
+    table = cheeger_sampling(contact_graph(contacts, 4), grains, x[:2], x[2:], [0.9], samples=5)
+    assert table.center.shape == (10, 3)
+    assert all(any(np.allclose(c, y) for y in (x[:2] if inside else x[2:])) for c, inside in zip(table.center, table.inside))
+    assert table.rows()[0]["center"] == table.center[0].tolist()

@@ -177,9 +177,9 @@ def fabric_figure(results: dict, path) -> None:
 def _deviator_bars(ax, strain, rows, style: str, colour: str, size: int, label: str) -> None:
     """φ1 − φ3 of fabric rows against strain, with their 95 % bars where each has an error and is not
     isotropic within its sampling (there the jackknife is the noise's)."""
-    from multiscale.report.text import _isotropic
+    from multiscale.report.text import _isotropic, _z95
 
-    error = [np.nan if f["deviator_se"] is None or _isotropic(f) else 1.96 * f["deviator_se"] for f in rows]
+    error = [np.nan if f["deviator_se"] is None or _isotropic(f) else _z95(f) * f["deviator_se"] for f in rows]
     ax.errorbar(strain, [f["deviator"] for f in rows], yerr=error, fmt=style, color=colour, ms=size, capsize=3,
                 label=label)
 

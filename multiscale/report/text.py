@@ -61,7 +61,7 @@ def _isotropic(f: dict) -> bool:
 def _fabric_text(f: dict) -> str:
     """phi_1 - phi_3 of a fabric row with its 95 % interval (where it has one, and is not isotropic)."""
     se = f.get("deviator_se")
-    return f"{f['deviator']:.3f}" + ("" if se is None or _isotropic(f) else f" ± {1.96 * se:.3f}")
+    return f"{f['deviator']:.3f}" + ("" if se is None or _isotropic(f) else f" ± {_z95(f) * se:.3f}")
 
 
 def _fabric_axis(f: dict) -> str:
@@ -75,12 +75,22 @@ def _fabric_snapshots(results: dict) -> list[dict]:
             if (s.get("band") or {}).get("fabric") and (s.get("host") or {}).get("fabric")]
 
 
-def _sign_verdict(value: float, se) -> bool | None:
-    """True or False where ``value`` lies beyond its 95 % interval above or below 0, None within it or
-    without an error."""
+def _z95(row: dict) -> float:
+    """The factor of a 95 % interval from a row's jackknife standard error over ``row["tiles"]`` tiles:
+    t(0.975, g - 1), the delete-one-group jackknife's (2.31 at 9 tiles, 1.98 at 100); 1.96 where the
+    row does not say how many (a run made before topology 0.4.6)."""
+    from scipy.stats import t
+
+    tiles = row.get("tiles")
+    return float(t.ppf(0.975, tiles - 1)) if tiles and tiles > 1 else 1.96
+
+
+def _sign_verdict(value: float, se, z: float) -> bool | None:
+    """True or False where ``value`` lies beyond its 95 % interval (``z`` standard errors ``se``) above
+    or below 0, None within it or without an error."""
     if se is None:
         return None
-    return True if value > 1.96 * se else False if value < -1.96 * se else None
+    return True if value > z * se else False if value < -z * se else None
 
 
 def fabric_checks(results: dict) -> list[tuple[str, str, bool | None, str]]:
@@ -129,10 +139,10 @@ def fabric_checks(results: dict) -> list[tuple[str, str, bool | None, str]]:
     if band is None:
         return out
     level, se = isotropic_level(band["contacts"]), band["deviator_se"]
-    interval = (f"95 %, jackknife over {band['tiles']} tiles" if se is not None
+    interval = (f"95 %, t interval of the jackknife over {band['tiles']} tiles" if se is not None
                 else "no interval: one tile")
     out.append(("band", "the band's contact fabric not isotropic at the last snapshot: φ1 − φ3 above "
-                f"{ISOTROPIC_SAMPLING:g}/√M beyond its 95 % interval", _sign_verdict(band["deviator"] - level, se),
+                f"{ISOTROPIC_SAMPLING:g}/√M beyond its 95 % interval", _sign_verdict(band["deviator"] - level, se, _z95(band)),
                 f"φ1 − φ3 = {_fabric_text(band)} of {band['contacts']:,} contacts ({interval}), against "
                 f"{ISOTROPIC_SAMPLING:g}/√M = {level:.4f}; major axis at {band['angle_xz_deg']:.0f}°, simple "
                 "shear's compression axis at 135°"))
@@ -141,7 +151,7 @@ def fabric_checks(results: dict) -> list[tuple[str, str, bool | None, str]]:
         host = last["host"]["fabric"]
         out.append(("band_vs_host", "the band's contact fabric more anisotropic than the host's at the last "
                     "snapshot (our reading of the paper's \"considerable anisotropy ... within the shear band\")",
-                    _sign_verdict(contrast["difference"], contrast["se"]),
+                    _sign_verdict(contrast["difference"], contrast["se"], _z95(contrast)),
                     f"φ1 − φ3 band {band['deviator']:.3f}, host {host['deviator']:.3f}; band − host "
                     + _contrast_text(contrast)))
     return out
@@ -152,7 +162,7 @@ def _contrast_text(contrast: dict, named: bool = True) -> str:
     se = contrast["se"]
     if se is None:
         return f"{contrast['difference']:+.3f}"
-    return f"{contrast['difference']:+.3f} ± {1.96 * se:.3f}" + (" (95 %, paired jackknife)" if named else "")
+    return f"{contrast['difference']:+.3f} ± {_z95(contrast) * se:.3f}" + (" (95 %, paired jackknife)" if named else "")
 
 
 def checks(results: dict) -> list[tuple[str, bool | None, str]]:
@@ -398,49 +408,80 @@ def _cheeger_lines(results: dict) -> list[str]:
         return (f"from boxes of side {hit['edge_d50']:g} d50 (about {hit['grains_mean']:.0f} grains) up" if hit
                 else "at no box size")
 
+    tiled = _by_tiles(c["by_size"])
     lines = [f"## Cheeger quotient of the contact network ({100 * c['strain']:g} % shear strain, the paper's Fig. 3)", "",
              f"The mean quotient |∂A|/|A| is below 1 in the band {below('band')}, and in the host {below('host')} "
              f"(paper: below 1 in and out of the band). The band's mean is below the host's at "
              f"{sum(bool(r['band_below_host']) for r in c['by_size'])} of {len(c['by_size'])} box sizes "
              "(paper: consistently lower inside the band)." + _band_width_note(results), "",
-             "| box side [d50] | grains, band | quotient, band | grains, host | quotient, host | band < host |",
-             "| --- | --- | --- | --- | --- | --- |"]
+             "| box side [d50] | grains, band | quotient, band | grains, host | quotient, host | band < host |"
+             + (" tiles |" if tiled else ""), "| --- | --- | --- | --- | --- | --- |" + (" --- |" if tiled else "")]
     for r in c["by_size"]:
         lines.append(f"| {r['edge_d50']:g} | {_f(r['band_grains_mean'], '.1f')} | {_quotient(r, 'band')} | "
-                     f"{_f(r['host_grains_mean'], '.1f')} | {_quotient(r, 'host')} | {_below_host(r)} |")
-    if any(r.get("band_se") is not None for r in c["by_size"]):
+                     f"{_f(r['host_grains_mean'], '.1f')} | {_quotient(r, 'host')} | {_below_host(r)} |"
+                     + (f" {r.get('tiles', '–')} |" if tiled else ""))
+    if tiled:
+        lines += ["", "± : 95 % of the mean, the t interval of a delete-one-tile jackknife over the x-y tiles of side "
+                  "max(one cell edge, the box side) that hold a box centre (band < host: the difference's, the same "
+                  "tile left out of both): the error of the mean as a value of the material, from the specimen's "
+                  "finite extent, as if its tiles were independent (boxes near a tile's border overlap the next "
+                  "tile's, so if anything it is low). The Monte Carlo error of the boxes alone, which treats "
+                  "overlapping boxes as independent and which more boxes would shrink to 0, is "
+                  f"{_mc_share(c['by_size'])} of it for band − host."]
+    elif any(r.get("band_se") is not None for r in c["by_size"]):
         lines += ["", "± : 95 % of the mean over the sampled boxes, the Monte Carlo error of sampling this specimen's "
                   "boxes: not the spread between specimens, which it leaves out."]
     return lines + [""]
 
 
+def _mc_share(by_size: list) -> str:
+    """The range over box sizes of the sampling's error of band − host against the tiles' jackknife's."""
+    shares = [np.hypot(r["band_se"], r["host_se"]) / r["band_minus_host_se_tiles"] for r in by_size
+              if r.get("band_minus_host_se_tiles") and r.get("band_se") is not None and r.get("host_se") is not None]
+    return f"{min(shares):.2f}–{max(shares):.2f}×" if shares else "–"
+
+
+def _by_tiles(by_size: list) -> bool:
+    """Whether the rows carry the tiles' jackknife (topology 0.4.6 on): the intervals are then its."""
+    return any(r.get("band_minus_host_se_tiles") is not None for r in by_size)
+
+
 def _resolved_sizes(by_size: list) -> str:
-    """", k beyond the sampling's 95 % interval": the box sizes where the band lies below the host beyond
-    it (:func:`_cheeger_resolved`), or nothing where the standard errors are not recorded."""
+    """", k beyond the 95 % interval": the box sizes where the band lies below the host beyond the
+    interval :func:`_cheeger_resolved` judges on, or nothing where no errors are recorded."""
     if not any(r.get("band_se") is not None for r in by_size):
         return ""
     beyond = sum(bool(r["band_below_host"]) and _cheeger_resolved(r) is True for r in by_size)
-    return f", {beyond} beyond the sampling's 95 % interval"
+    whose = "the tiles'" if _by_tiles(by_size) else "the sampling's"
+    return f", {beyond} beyond {whose} 95 % interval"
 
 
 def _quotient(row: dict, region: str) -> str:
-    """A region's mean Cheeger quotient at one box size, with its 95 % interval where recorded."""
-    se = row.get(f"{region}_se")
-    return _f(row[f"{region}_mean"]) + ("" if se is None else f" ± {1.96 * se:.2g}")
+    """A region's mean Cheeger quotient at one box size, with its 95 % interval where recorded: the tiles'
+    jackknife's (t with g - 1 degrees of freedom), else the sampling's."""
+    tiles, se = row.get(f"{region}_se_tiles"), row.get(f"{region}_se")
+    margin = _z95(row) * tiles if tiles is not None else None if se is None else 1.96 * se
+    return _f(row[f"{region}_mean"]) + ("" if margin is None else f" ± {margin:.2g}")
 
 
 def _cheeger_resolved(row: dict) -> bool | None:
     """Whether band and host differ at one box size beyond the 95 % interval of the difference of their
-    means (their sampling errors combined: the boxes of the two regions are drawn independently); None
-    without the errors."""
-    if row["band_below_host"] is None or row.get("band_se") is None or row.get("host_se") is None:
+    means: the t interval of its delete-one-tile jackknife (the same tile left out of both) where
+    recorded, else the two sampling errors combined (the regions' boxes are drawn independently); None
+    without errors."""
+    if row["band_below_host"] is None:
         return None
-    return bool(abs(row["band_mean"] - row["host_mean"]) > 1.96 * float(np.hypot(row["band_se"], row["host_se"])))
+    difference = abs(row["band_mean"] - row["host_mean"])
+    if row.get("band_minus_host_se_tiles") is not None:
+        return bool(difference > _z95(row) * row["band_minus_host_se_tiles"])
+    if row.get("band_se") is None or row.get("host_se") is None:
+        return None
+    return bool(difference > 1.96 * float(np.hypot(row["band_se"], row["host_se"])))
 
 
 def _below_host(row: dict) -> str:
-    """Whether the band's mean lies below the host's at one box size, and whether beyond the sampling's
-    95 % interval (:func:`_cheeger_resolved`)."""
+    """Whether the band's mean lies below the host's at one box size, and whether beyond the 95 %
+    interval of the difference (:func:`_cheeger_resolved`)."""
     if row["band_below_host"] is None:
         return "–"
     word = "yes" if row["band_below_host"] else "no"
@@ -613,8 +654,8 @@ def _fabric_lines(results: dict) -> list[str]:
              "(a contact in the slab of its contact point, the platens' layers of one d50 left out: the slabs of the "
              "Love–Weber stresses; the band's slab is the last snapshot's, the same at every strain). φ1 − φ3 is its "
              "largest less its smallest eigenvalue (0: isotropic, 1: every normal along one line; Thornton 2000), ± "
-             "its 95 % interval (jackknife over x–y tiles of one cell edge; band − host: the same tiles left out of "
-             "both); the major axis is given by its angle from the shear direction x towards z (135°: the "
+             "its 95 % interval (the t interval of a jackknife over x–y tiles of one cell edge, g − 1 degrees of freedom "
+             "for g tiles; band − host: the same tiles left out of both); the major axis is given by its angle from the shear direction x towards z (135°: the "
              "compression axis of simple shear). Where φ1 − φ3 lies within what as many isotropic normals give, its "
              "axis and interval are the noise's: –. Z is the load-bearing contacts per grain centred in the slab "
              "(rattlers included as 0, contacts with platen grains counted); the strong network is the contacts "
@@ -633,7 +674,7 @@ def _fabric_lines(results: dict) -> list[str]:
     contrast = snaps[-1].get("fabric_band_minus_host")
     text = ""
     if contrast is not None:
-        word = {True: "more", False: "less", None: None}[_sign_verdict(contrast["difference"], contrast["se"])]
+        word = {True: "more", False: "less", None: None}[_sign_verdict(contrast["difference"], contrast["se"], _z95(contrast))]
         text = (f"At the last snapshot band − host {_contrast_text(contrast)}: "
                 + (f"the band's fabric is {word} anisotropic than the host's" if word else "not resolved") + "; ")
     peak = max(snaps, key=lambda s: s["band"]["fabric"]["deviator"])

@@ -139,6 +139,8 @@ class CheegerSamples:
         Samples that held no grain (left out of the rows).
     n_too_large : int
         Samples with |A| > |V|/2, outside the definition of eq. 13 (left out).
+    center : (S, 3) float or None
+        Each box's centre [m] (the grain centre it was drawn at); ``None`` where not recorded.
     """
 
     size: np.ndarray
@@ -148,6 +150,7 @@ class CheegerSamples:
     quotient: np.ndarray
     n_empty: int
     n_too_large: int
+    center: np.ndarray | None = None
 
     def mean_quotient(self, inside: bool) -> float | None:
         """Mean quotient of the band (``inside=True``) or host samples, ``None`` when there are none.
@@ -181,11 +184,15 @@ class CheegerSamples:
         Returns
         -------
         list of dict
-            One per sample: ``size`` [m^3], ``inside``, ``n_particles``, ``n_cut`` and ``quotient``
-            (see :meth:`mean_quotient` for an example).
+            One per sample: ``size`` [m^3], ``inside``, ``n_particles``, ``n_cut``, ``quotient`` (see
+            :meth:`mean_quotient` for an example) and, where recorded, ``center`` [m].
         """
-        return [{"size": float(s), "inside": bool(i), "n_particles": int(n), "n_cut": int(c), "quotient": float(q)}
+        rows = [{"size": float(s), "inside": bool(i), "n_particles": int(n), "n_cut": int(c), "quotient": float(q)}
                 for s, i, n, c, q in zip(self.size, self.inside, self.n_particles, self.n_cut, self.quotient)]
+        if self.center is not None:
+            for row, c in zip(rows, self.center.tolist()):
+                row["center"] = c
+        return rows
 
 
 def _centres(name: str, centers, particles: Particles) -> np.ndarray:
@@ -286,14 +293,14 @@ def cheeger_sampling(graph: nx.Graph, particles: Particles, centers_in, centers_
                 if 2 * count > n:
                     n_large += 1
                     continue
-                rows.append((size, inside, count, cut, cut / count))
+                rows.append((size, inside, count, cut, cut / count, c))
     if n_empty:
         log.info("cheeger_sampling: %d of %d boxes held no grain and were left out", n_empty,
                  2 * samples * len(sizes))
     table = np.array(rows, dtype=[("size", float), ("inside", bool), ("n", np.int64), ("cut", np.int64),
-                                  ("q", float)])
+                                  ("q", float), ("center", float, 3)])
     return CheegerSamples(size=table["size"], inside=table["inside"], n_particles=table["n"], n_cut=table["cut"],
-                          quotient=table["q"], n_empty=n_empty, n_too_large=n_large)
+                          quotient=table["q"], n_empty=n_empty, n_too_large=n_large, center=table["center"])
 
 
 # --------------------------------------------------------------------------- spectral

@@ -54,7 +54,7 @@ def cheeger_box_volumes(d50: float, smallest_length: float) -> list[float]:
     return [(k * d50) ** 3 for k in CHEEGER_BOX_EDGES_D50 if k * d50 < smallest_length]
 
 
-def cheeger_by_size(samples, d50: float) -> list[dict]:
+def cheeger_by_size(samples, d50: float, particles=None, tile: float | None = None) -> list[dict]:
     """Per box size: edge [d50], mean grains and mean Cheeger quotient in the band and the host,
     and whether the band's mean lies below the host's (the paper's Fig. 3 read size by size).
 
@@ -64,6 +64,10 @@ def cheeger_by_size(samples, d50: float) -> list[dict]:
         The sampled boxes (:func:`multiscale.topology.cheeger_sampling`).
     d50 : float
         Median grain diameter [m], the unit of the box edges reported.
+    particles : Particles, optional
+        The grains, for their box: with ``tile`` and the boxes' centres, the tiles' jackknife below.
+    tile : float, optional
+        The smallest tile side [m] (the pipeline: a unit cell's edge, 4 d50).
 
     Returns
     -------
@@ -72,7 +76,15 @@ def cheeger_by_size(samples, d50: float) -> list[dict]:
         ``<region>_samples``, ``<region>_grains_mean``, ``<region>_mean`` (``None`` without
         samples) and ``<region>_se``, the standard error of that mean over the sampled boxes (``None``
         under two): the Monte Carlo error of sampling this specimen, not the spread between specimens;
-        and ``band_below_host`` (``None`` unless both regions have samples).
+        and ``band_below_host`` (``None`` unless both regions have samples). With ``particles`` and
+        ``tile``: ``tiles``, the x-y tiles of side ``max(tile, box edge)`` that hold a box centre
+        (:func:`multiscale.homogenize.point_tiles`), and the delete-one-tile jackknife errors
+        ``<region>_se_tiles`` and ``band_minus_host_se_tiles`` (the same tile left out of both
+        regions): the error of the mean as a value of the material, from the specimen's finite
+        extent, as if its tiles were independent (boxes near a tile's border overlap its
+        neighbour's: if anything low), where the sampling's error treats overlapping boxes as
+        independent and falls to 0 with more boxes; ``None`` under two tiles or where leaving one
+        out empties a region.
     """
     rows = []
     for size in np.unique(samples.size):
@@ -86,8 +98,32 @@ def cheeger_by_size(samples, d50: float) -> list[dict]:
                                    else None)
         both = row["band_mean"] is not None and row["host_mean"] is not None
         row["band_below_host"] = bool(row["band_mean"] < row["host_mean"]) if both else None
+        if particles is not None and tile is not None and samples.center is not None:
+            row.update(_tile_errors(samples, samples.size == size, particles, max(tile, float(size) ** (1 / 3))))
         rows.append(row)
     return rows
+
+
+def _tile_errors(samples, at_size: np.ndarray, particles, tile: float) -> dict:
+    """The delete-one-tile jackknife errors of one box size's means (see :func:`cheeger_by_size`)."""
+    from multiscale.homogenize import jackknife_error, point_tiles
+
+    label = np.unique(point_tiles(particles, samples.center[at_size], tile), return_inverse=True)[1]
+    g = int(label.max()) + 1
+    inside, q = samples.inside[at_size], samples.quotient[at_size]
+    left = {}
+    for region, side in (("band", inside), ("host", ~inside)):
+        total, count = np.bincount(label, q * side, g), np.bincount(label, side.astype(float), g)
+        rest = count.sum() - count
+        left[region] = np.where(rest > 0, total.sum() - total, np.nan) / np.where(rest > 0, rest, 1.0)
+    out = {"tiles": g}
+    for region in ("band", "host"):
+        held = np.bincount(label, (inside if region == "band" else ~inside).astype(float), g) > 0
+        values = left[region][held]  # the tiles this region has boxes in
+        out[f"{region}_se_tiles"] = jackknife_error(values) if held.sum() > 1 and np.isfinite(values).all() else None
+    difference = left["band"] - left["host"]
+    out["band_minus_host_se_tiles"] = jackknife_error(difference) if g > 1 and np.isfinite(difference).all() else None
+    return out
 
 
 def first_below_one(by_size: list[dict], region: str) -> dict | None:
@@ -124,8 +160,9 @@ def first_below_one(by_size: list[dict], region: str) -> dict | None:
     return found
 
 
-def _cheeger(particles, contacts, band: dict, d50: float, scene: Scene) -> tuple[dict, dict]:
-    """The Cheeger results of one snapshot, and what :func:`_write_cheeger` writes of it."""
+def _cheeger(particles, contacts, band: dict, d50: float, scene: Scene, tile: float) -> tuple[dict, dict]:
+    """The Cheeger results of one snapshot (the jackknife's smallest tile ``tile`` [m]), and what
+    :func:`_write_cheeger` writes of it."""
     from multiscale.topology import cheeger_bounds, cheeger_sampling, contact_graph
 
     graph = contact_graph(contacts, particles.n)
@@ -148,7 +185,7 @@ def _cheeger(particles, contacts, band: dict, d50: float, scene: Scene) -> tuple
         sel = largest & (samples.inside == inside)
         return float(samples.quotient[sel].mean()) if sel.any() else None
 
-    by_size = cheeger_by_size(samples, d50)
+    by_size = cheeger_by_size(samples, d50, particles, tile)
     return ({"band_mean": samples.mean_quotient(True), "host_mean": samples.mean_quotient(False),
             "band_largest_boxes": mean_of_largest(True), "host_largest_boxes": mean_of_largest(False),
             "largest_box_edge_d50": max(sizes) ** (1 / 3) / d50, "by_size": by_size,
@@ -166,7 +203,7 @@ def _fabric(particles, contacts, band: dict, d50: float, tile: float) -> dict:
     """Contact fabric and coordination of the specimen, the band and the host of one snapshot: per
     region ``None`` (fewer than two load-bearing contacts) or ``tensor``, ``deviator`` (phi_1 - phi_3),
     ``deviator_se`` (jackknife over x-y tiles of side ``tile`` [m]; ``None`` with one tile),
-    ``angle_xz_deg``, ``contacts``, ``tiles``, ``coordination`` (load-bearing contacts per grain
+    ``angle_xz_deg``, ``contacts``, ``tiles`` (the jackknife's groups), ``coordination`` (load-bearing contacts per grain
     whose centre lies in the region) and ``strong``, the deviator, error, axis and contacts of the
     strong network alone (normal force above the region's mean; Radjai, Wolf, Jean and Moreau 1998,
     Bimodal character of stress transmission in granular packings, Phys. Rev. Lett. 80, 61-64).
@@ -176,7 +213,7 @@ def _fabric(particles, contacts, band: dict, d50: float, tile: float) -> dict:
     (:func:`multiscale.homogenize.region_slabs`, the platens' layers of one d50 left out), a contact
     in the slab of its contact point. ``band_minus_host``: the band's phi_1 - phi_3 less the host's
     and its paired jackknife error over the same tiles (:func:`multiscale.homogenize.fabric_contrast`;
-    ``se`` ``None`` with one tile), or ``None`` without both regions."""
+    ``se`` ``None`` with one tile) and their number ``tiles``, or ``None`` without both regions."""
     from multiscale.homogenize import contact_fabric, fabric_contrast, region_slabs, slab_contacts, tile_groups
 
     groups = tile_groups(particles, contacts, tile)
@@ -197,7 +234,7 @@ def _fabric(particles, contacts, band: dict, d50: float, tile: float) -> dict:
             continue
         masks[region] = mask
         f = contact_fabric(contacts, mask, groups)
-        out[region] = {**_fabric_row(f), "tensor": f.tensor.tolist(), "tiles": f.groups,
+        out[region] = {**_fabric_row(f), "tensor": f.tensor.tolist(),
                        "coordination": float(degree[grains].mean()) if grains.any() else None}
         # Radjai et al. (1998)'s strong network: the contacts whose normal force exceeds the region's mean
         strong = mask & (force > force[mask & bearing].mean())
@@ -206,7 +243,8 @@ def _fabric(particles, contacts, band: dict, d50: float, tile: float) -> dict:
     out["band_minus_host"] = None
     if "band" in masks and "host" in masks:
         difference, se = fabric_contrast(contacts, masks["band"], masks["host"], groups)
-        out["band_minus_host"] = {"difference": difference, "se": None if np.isnan(se) else se}
+        tiles = np.unique(groups[(masks["band"] | masks["host"]) & bearing]).size  # the jackknife's groups
+        out["band_minus_host"] = {"difference": difference, "se": None if np.isnan(se) else se, "tiles": int(tiles)}
     return out
 
 
@@ -228,9 +266,10 @@ def _stress_fabric_row(contacts, mask, region: str) -> dict | None:
 
 
 def _fabric_row(f) -> dict:
-    """The JSON row of a :class:`multiscale.homogenize.Fabric`: deviator, its error, axis, contacts."""
+    """The JSON row of a :class:`multiscale.homogenize.Fabric`: deviator, its error, axis, contacts and
+    the jackknife's tiles."""
     return {"deviator": f.deviator, "deviator_se": None if np.isnan(f.deviator_se) else f.deviator_se,
-            "angle_xz_deg": f.angle_xz, "contacts": f.contacts}
+            "angle_xz_deg": f.angle_xz, "contacts": f.contacts, "tiles": f.groups}
 
 
 def _write_cheeger(out: Path, label: str, files: dict, figure: bool) -> None:
@@ -258,7 +297,7 @@ def _snapshot(scene: Scene, meta: dict, solids, snap: dict, dem_dir: Path | None
         # the resolution-free value from the spheres themselves, beside the voxel count
         exact = [euler_exact_cell(particles, c["lo"], c["hi"]) for c in snap["cells"]]
         if contacts is not None and meta["band"] is not None:
-            cheeger, files = _cheeger(particles, contacts, meta["band"], meta["d50"], scene)
+            cheeger, files = _cheeger(particles, contacts, meta["band"], meta["d50"], scene, meta["cell_size"])
             fabric = _fabric(particles, contacts, meta["band"], meta["d50"], meta["cell_size"])
     return ({"strain": snap["strain"], "label": snap["label"], "euler_cells": euler, "euler_exact_cells": exact,
              "cheeger": cheeger, "fabric": fabric}, files)
@@ -396,7 +435,7 @@ def run(ctx: StageContext) -> dict:
 STAGE = Stage(name="topology", requires=("dem", "cells"),
               keys=("analysis.platen_margin_d50", "analysis.cheeger_samples"),
               upstream_keys=("specimen.seed",), function=run, collective=True,
-              version="0.4.5")  # 0.3.0: Cheeger boxes of side 1-8 d50, exact Euler characteristic; 0.4.0: contact
+              version="0.4.6")  # 0.3.0: Cheeger boxes of side 1-8 d50, exact Euler characteristic; 0.4.0: contact
     # fabric; 0.4.1: the Cheeger means' standard errors; 0.4.2: the strong network's fabric; 0.4.3: band - host
     # of the fabric with its paired jackknife error; 0.4.4: the stress-force-fabric decomposition; 0.4.5: its
-    # model at all orders, a refusal on the whole sphere
+    # model at all orders, a refusal on the whole sphere; 0.4.6: the Cheeger means' tile jackknife, the boxes' centres
