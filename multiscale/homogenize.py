@@ -13,7 +13,8 @@ from multiscale.errors import BeyondExpansion
 
 __all__ = ["love_weber", "mean_pressure", "slab_stress", "slab_contacts", "specimen_stress", "region_slabs",
            "contact_fabric", "fabric_contrast", "inclination_xz", "isotropic_level", "stress_fabric",
-           "model_stress_ratio", "tile_groups", "point_tiles", "jackknife_error", "Fabric", "StressFabric", "ISOTROPIC_SAMPLING", "DENSITY_FLOOR"]
+           "model_stress_ratio", "tile_groups", "point_tiles", "jackknife_error", "Fabric", "StressFabric",
+           "ISOTROPIC_SAMPLING", "DENSITY_FLOOR"]
 
 #: Volumes [m^3] :func:`love_weber` accepts: far beyond any specimen or sub-volume at either end,
 #: but a volume outside it (1e-320, a denormal) is a units slip that would give inf.

@@ -437,3 +437,22 @@ def test_chi_claims_are_judged_on_the_cells_paired_change_voxel_and_exact():
     assert voxel["χ falls with strain in the host"][0] is True
     assert exact["χ rises with strain in the band"][0] is True
     assert exact["χ falls with strain in the host"][0] is False
+
+
+def test_the_fabric_table_shows_a_slab_without_a_fabric_as_a_dash():
+    from multiscale.report.text import _fabric_lines
+
+    def fabric(d):
+        return {"deviator": d, "deviator_se": 0.002, "contacts": 30000, "tiles": 9, "angle_xz_deg": 140.0,
+                "coordination": 4.5, "strong": None}
+
+    snaps = [{"strain": 0.02, "band": {"fabric": fabric(0.13)}, "host": {"fabric": fabric(0.12)},
+              "fabric_band_minus_host": {"difference": 0.01, "se": 0.002, "tiles": 9}},
+             {"strain": 0.06, "band": {"fabric": None}, "host": {"fabric": fabric(0.15)}},
+             {"strain": 0.12, "band": {"fabric": fabric(0.16)}, "host": {"fabric": fabric(0.14)},
+              "fabric_band_minus_host": {"difference": 0.02, "se": 0.002, "tiles": 9}}]
+    rows = [line for line in _fabric_lines({"snapshots": snaps}) if line.startswith("| ") and "%" in line[:9]]
+    assert [r.split(" | ")[0] for r in rows] == ["| 2 %", "| 6 %", "| 12 %"]
+    # t(0.975, 8) = 2.306 of 9 tiles: 0.002 -> 0.005
+    assert rows[1].split(" | ")[1:5] == ["–", "0.150 ± 0.005", "–", "– / 140"]
+    assert rows[2].split(" | ")[3] == "+0.020 ± 0.005"

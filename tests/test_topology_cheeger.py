@@ -267,7 +267,6 @@ def test_the_tiles_jackknife_is_the_plain_error_for_one_box_a_tile_and_ignores_c
     """The delete-one-group jackknife of a mean with one value per group is exactly s / sqrt(n); boxes
     that repeat a box in its own tile (overlapping boxes, the extreme case) add nothing to it, while
     the sampling's error falls as 1 / sqrt(copies)."""
-    from multiscale.dem.data import Particles
     from multiscale.topology.cheeger import CheegerSamples
     from multiscale.topology.stage import cheeger_by_size
 
@@ -295,23 +294,20 @@ def test_the_tiles_jackknife_is_the_plain_error_for_one_box_a_tile_and_ignores_c
     assert one["band_minus_host_se_tiles"] == pytest.approx((band - host).std(ddof=1) / np.sqrt(24), rel=1e-12)
     for key in ("band_se_tiles", "host_se_tiles", "band_minus_host_se_tiles"):
         assert four[key] == pytest.approx(one[key], rel=1e-12)
-    assert four["band_se"] == pytest.approx(one["band_se"] * np.sqrt(23 / 95) , rel=1e-12)
+    assert four["band_se"] == pytest.approx(one["band_se"] * np.sqrt(23 / 95), rel=1e-12)
     # without centres (a run made before them) or without a tile side, no tiles' errors
-    assert "tiles" not in cheeger_by_size(CheegerSamples(size=np.full(2, d50**3), inside=np.array([True, False]),
-                                                          n_particles=np.ones(2, int), n_cut=np.ones(2, int),
-                                                          quotient=np.ones(2), n_empty=0, n_too_large=0), d50, grains, d50)[0]
+    bare = CheegerSamples(size=np.full(2, d50**3), inside=np.array([True, False]), n_particles=np.ones(2, int),
+                          n_cut=np.ones(2, int), quotient=np.ones(2), n_empty=0, n_too_large=0)
+    assert "tiles" not in cheeger_by_size(bare, d50, grains, d50)[0]
 
 
 def test_the_sampling_records_each_box_centre_at_a_candidate():
-    from multiscale.dem.data import Particles
-    from multiscale.topology import cheeger_sampling, contact_graph
-    from multiscale.dem.data import Contacts
-
     x = np.array([[0.5, 0.5, 0.5], [1.5, 0.5, 0.5], [2.5, 0.5, 0.5], [3.5, 0.5, 0.5]])
     grains = Particles.from_spheres(x, np.full(4, 0.5), [0, 0, 0], [4, 1, 1], periodic=(True, True, False))
     contacts = Contacts(i=[0, 1, 2], j=[1, 2, 3], force=[[-1.0, 0, 0]] * 3, branch=[[1.0, 0, 0]] * 3,
                         periodic=[False] * 3)
     table = cheeger_sampling(contact_graph(contacts, 4), grains, x[:2], x[2:], [0.9], samples=5)
     assert table.center.shape == (10, 3)
-    assert all(any(np.allclose(c, y) for y in (x[:2] if inside else x[2:])) for c, inside in zip(table.center, table.inside))
+    for c, inside in zip(table.center, table.inside):
+        assert any(np.allclose(c, y) for y in (x[:2] if inside else x[2:]))
     assert table.rows()[0]["center"] == table.center[0].tolist()

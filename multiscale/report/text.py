@@ -142,7 +142,8 @@ def fabric_checks(results: dict) -> list[tuple[str, str, bool | None, str]]:
     interval = (f"95 %, t interval of the jackknife over {band['tiles']} tiles" if se is not None
                 else "no interval: one tile")
     out.append(("band", "the band's contact fabric not isotropic at the last snapshot: φ1 − φ3 above "
-                f"{ISOTROPIC_SAMPLING:g}/√M beyond its 95 % interval", _sign_verdict(band["deviator"] - level, se, _z95(band)),
+                f"{ISOTROPIC_SAMPLING:g}/√M beyond its 95 % interval",
+                _sign_verdict(band["deviator"] - level, se, _z95(band)),
                 f"φ1 − φ3 = {_fabric_text(band)} of {band['contacts']:,} contacts ({interval}), against "
                 f"{ISOTROPIC_SAMPLING:g}/√M = {level:.4f}; major axis at {band['angle_xz_deg']:.0f}°, simple "
                 "shear's compression axis at 135°"))
@@ -654,27 +655,32 @@ def _fabric_lines(results: dict) -> list[str]:
              "(a contact in the slab of its contact point, the platens' layers of one d50 left out: the slabs of the "
              "Love–Weber stresses; the band's slab is the last snapshot's, the same at every strain). φ1 − φ3 is its "
              "largest less its smallest eigenvalue (0: isotropic, 1: every normal along one line; Thornton 2000), ± "
-             "its 95 % interval (the t interval of a jackknife over x–y tiles of one cell edge, g − 1 degrees of freedom "
-             "for g tiles; band − host: the same tiles left out of both); the major axis is given by its angle from the shear direction x towards z (135°: the "
-             "compression axis of simple shear). Where φ1 − φ3 lies within what as many isotropic normals give, its "
-             "axis and interval are the noise's: –. Z is the load-bearing contacts per grain centred in the slab "
+             "its 95 % interval (the t interval of a jackknife over x–y tiles of one cell edge, g − 1 degrees of "
+             "freedom for g tiles; band − host: the same tiles left out of both); the major axis is given by its angle "
+             "from the shear direction x towards z (135°: the compression axis of simple shear). Where φ1 − φ3 lies "
+             "within what as many isotropic normals give, its axis and interval are the noise's: –; a slab with under "
+             "two load-bearing contacts has no fabric: –. Z is the load-bearing contacts per grain centred in the slab "
              "(rattlers included as 0, contacts with platen grains counted); the strong network is the contacts "
              "whose normal force exceeds the slab's mean (Radjai et al. 1998).", "",
              "| strain | φ1 − φ3, band | φ1 − φ3, host | band − host | major axis, band / host [°] | Z, band / host | "
              "φ1 − φ3 of the strong network, band / host |",
              "| --- | --- | --- | --- | --- | --- | --- |"]
-    for s in snaps:
-        b, h = s["band"]["fabric"], s["host"]["fabric"]
-        strong = " / ".join(_fabric_text(f["strong"]) if f.get("strong") else "–" for f in (b, h))
+    for s in results["snapshots"]:  # a slab without a fabric shows "–" (both without: no row)
+        b, h = ((s.get(r) or {}).get("fabric") for r in ("band", "host"))
+        if b is None and h is None:
+            continue
+        strong = " / ".join(_fabric_text(f["strong"]) if f and f.get("strong") else "–" for f in (b, h))
         contrast = s.get("fabric_band_minus_host")
-        lines.append(f"| {100 * s['strain']:g} % | {_fabric_text(b)} | {_fabric_text(h)} | "
-                     f"{_contrast_text(contrast, named=False) if contrast else '–'} | {_fabric_axis(b)} / "
-                     f"{_fabric_axis(h)} | {_f(b['coordination'], '.3f')} / {_f(h['coordination'], '.3f')} | "
-                     f"{strong} |")
+        text, axis, z = ([fn(f) if f else "–" for f in (b, h)] for fn in
+                         (_fabric_text, _fabric_axis, lambda f: _f(f["coordination"], ".3f")))
+        lines.append(f"| {100 * s['strain']:g} % | {text[0]} | {text[1]} | "
+                     f"{_contrast_text(contrast, named=False) if contrast else '–'} | {axis[0]} / {axis[1]} | "
+                     f"{z[0]} / {z[1]} | {strong} |")
     contrast = snaps[-1].get("fabric_band_minus_host")
     text = ""
     if contrast is not None:
-        word = {True: "more", False: "less", None: None}[_sign_verdict(contrast["difference"], contrast["se"], _z95(contrast))]
+        verdict = _sign_verdict(contrast["difference"], contrast["se"], _z95(contrast))
+        word = {True: "more", False: "less", None: None}[verdict]
         text = (f"At the last snapshot band − host {_contrast_text(contrast)}: "
                 + (f"the band's fabric is {word} anisotropic than the host's" if word else "not resolved") + "; ")
     peak = max(snaps, key=lambda s: s["band"]["fabric"]["deviator"])

@@ -203,8 +203,8 @@ def _fabric(particles, contacts, band: dict, d50: float, tile: float) -> dict:
     """Contact fabric and coordination of the specimen, the band and the host of one snapshot: per
     region ``None`` (fewer than two load-bearing contacts) or ``tensor``, ``deviator`` (phi_1 - phi_3),
     ``deviator_se`` (jackknife over x-y tiles of side ``tile`` [m]; ``None`` with one tile),
-    ``angle_xz_deg``, ``contacts``, ``tiles`` (the jackknife's groups), ``coordination`` (load-bearing contacts per grain
-    whose centre lies in the region) and ``strong``, the deviator, error, axis and contacts of the
+    ``angle_xz_deg``, ``contacts``, ``tiles`` (the jackknife's groups), ``coordination`` (load-bearing
+    contacts per grain whose centre lies in the region) and ``strong``, the deviator, error, axis and contacts of the
     strong network alone (normal force above the region's mean; Radjai, Wolf, Jean and Moreau 1998,
     Bimodal character of stress transmission in granular packings, Phys. Rev. Lett. 80, 61-64).
     ``stress_fabric``: the anisotropies of normals, normal and tangential forces and the stress ratio
