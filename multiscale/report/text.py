@@ -671,9 +671,9 @@ def _fabric_lines(results: dict) -> list[str]:
             continue
         strong = " / ".join(_fabric_text(f["strong"]) if f and f.get("strong") else "–" for f in (b, h))
         contrast = s.get("fabric_band_minus_host")
-        text, axis, z = ([fn(f) if f else "–" for f in (b, h)] for fn in
-                         (_fabric_text, _fabric_axis, lambda f: _f(f["coordination"], ".3f")))
-        lines.append(f"| {100 * s['strain']:g} % | {text[0]} | {text[1]} | "
+        phi, axis, z = ([fn(f) if f else "–" for f in (b, h)] for fn in
+                        (_fabric_text, _fabric_axis, lambda f: _f(f["coordination"], ".3f")))
+        lines.append(f"| {100 * s['strain']:g} % | {phi[0]} | {phi[1]} | "
                      f"{_contrast_text(contrast, named=False) if contrast else '–'} | {axis[0]} / {axis[1]} | "
                      f"{z[0]} / {z[1]} | {strong} |")
     contrast = snaps[-1].get("fabric_band_minus_host")
