@@ -265,13 +265,13 @@ def test_optional_input_finished_earlier_is_read(tiny, tmp_path):
 #: Input hashes of today's declarations. The paper scene's DEM (an hour of LIGGGHTS) is found again by
 #: its hash: a change here reruns it, so change these only with the method (and bump the stage version).
 PINNED = {
-    "paper": {"dem": "c85cb0dfa215d731adcd01997b63b0cb06f2b07826f392bf7632f4972076c8e8"},
-    "tiny": {"dem": "43509439d5681069fcce7470e5892b67a64ddd2926c92a04ffa3d2f1c1310246",
-             "cells": "b5ca5b8529ccc5fae91e5889e20058afef7cfaf6bf9348efc1551c4ebbb4da4b",
-             "topology": "2db01bf96463fc0429d234e55c9d6fe1b1b6a2c1b96596eb18ffbdf16184ee8e",
-             "lbm": "27d9ede13c07e13fc91bb11ae7b2bb19d293fa4392e2ba018014be0364d3a801",
-             "upscale": "71afd11c03ff58af8139668d9c257e5a01a0b0fa7cb7f310dd5e1b2a16898507",
-             "report": "c69ab61e4c7bc914ddb1eec5852b5e804d93206b90cc8070f927c308176a9579"},
+    "paper": {"dem": "5e36c8f6fd1f93218ac29140f0944829386e3295e5c1553f21051070d567b67e"},
+    "tiny": {"dem": "9503284e81bd6104cf8bd77de687dba04025780e7e7a1b42375e3970bf8f1de2",
+             "cells": "ee554b3b1caded0b98b3f35a9f09556285d25bca44a3ddc156415dad641c9d00",
+             "topology": "2f2a1e15053a05b7de1dcb002a85c8754c4a95a5cb167debbbc88a896e385ca8",
+             "lbm": "9c0eedcd00635af12ea4de6ea8b4a0f284292498b19641aa66d3e35d46adc653",
+             "upscale": "06ea6cb69fff313f52402f463fb7674a61ff1e4a6ca3f01f16e92af63058afc2",
+             "report": "9a5a5a57607e66678397a42286e3712b4faeb55444eccc69d1790fb3b158c4ea"},
 }
 
 

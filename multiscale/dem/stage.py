@@ -521,7 +521,8 @@ def _has_grains(scene: Scene) -> bool:
     return scene.source.kind != "image"
 
 
-#: The input hash of this declaration (version "dem-5" and these keys, in this layout) is what a
+#: The input hash of this declaration (version "dem-6" and these keys, in this layout) is what a
 #: finished paper-scene DEM result is found by: change it only with the method (tests/test_scene_keys.py).
+#: dem-6: the shear starts from simple shear's velocity profile (in.shear's affine_start), not at rest.
 STAGE = Stage(name="dem", requires=(), keys=("specimen", "material", "loading", "source", "run.dem_ranks"),
-              function=run, collective=True, version="dem-5", applies=_has_grains)
+              function=run, collective=True, version="dem-6", applies=_has_grains)
