@@ -74,10 +74,10 @@ def _shear(run: Path, affine: int, ranks: int, sigma: float) -> dict:
     """The run's shear again from its packing (``affine``: the deck's ``affine_start``), and what it gave."""
     with tempfile.TemporaryDirectory(prefix="bench_dem_start-") as tmp:
         out = Path(tmp)
-        seconds = run_deck("in.shear", _plan(run, out, affine), out, ranks=ranks, done_marker="MULTISCALE shear done",
-                           engine="subprocess")
-        step, _, gamma, szz, tau, _, _, h, rate, _ = np.loadtxt(out / "curves.txt").T
-        profiles = {e: _profile(out / f"snap_{e:g}_particles.dump", float(_plan(run, out, affine)["d50"])) for e in EARLY}
+        plan = _plan(run, out, affine)
+        seconds = run_deck("in.shear", plan, out, ranks=ranks, done_marker="MULTISCALE shear done", engine="subprocess")
+        _, _, gamma, szz, tau, _, _, h, rate, _ = np.loadtxt(out / "curves.txt").T
+        profiles = {e: _profile(out / f"snap_{e:g}_particles.dump", float(plan["d50"])) for e in EARLY}
     shear = rate > 0
     g, ratio = gamma[shear], (tau / szz)[shear]
     affine_profile = (np.arange(10) + 0.5) / 10
