@@ -158,3 +158,12 @@ def test_header_commands_run_as_written(tmp_path):
     for label in labels:  # the deck names each snapshot by its -var snaps word
         assert (shear / f"snap_{label}_particles.dump").is_file() and (shear / f"snap_{label}_contacts.dump").is_file()
     assert not (tmp_path / "log.liggghts").exists()  # -log names the log: nothing lands in the current folder
+
+
+def test_shear_deck_refuses_an_affine_start_other_than_0_or_1(tmp_path):
+    """``-var affine_start`` is checked before the deck reads anything: one line naming it, a non-zero exit."""
+    done = subprocess.run(["liggghts", "-in", str(DECKS / "in.shear"), "-var", "affine_start", "2", "-screen",
+                           "screen.txt", "-log", "log.txt"], cwd=tmp_path, env=mpi_free_env(), capture_output=True,
+                          text=True, timeout=60)
+    assert done.returncode != 0
+    assert "affine_start = 2: allowed: 0 or 1" in (tmp_path / "screen.txt").read_text()
