@@ -45,8 +45,7 @@ def _variables(script: Path) -> dict:
 def _plan(run: Path, out: Path, affine: int) -> dict:
     """The run's shear variables with fine curves, the same consolidation and early snapshots."""
     v = {k: w[0] if len(w) == 1 else w for k, w in _variables(run / "dem" / "shear" / "in.shear.sh").items()}
-    log = (run / "dem" / "shear" / "in.shear.log").read_text()
-    consolidated = int(log.split("MULTISCALE consolidated at step ")[1].split()[0])
+    consolidated = json.loads((run / "dem" / "summary.json").read_text())["steps"]["consolidation"]
     snaps, steps = [float(s) for s in v["snaps"]], [int(s) for s in v["steps"]]
     per_strain = steps[1] / (snaps[1] - snaps[0])  # shear steps per unit strain
     early = [SEG * max(1, round(e * per_strain / SEG)) for e in EARLY]

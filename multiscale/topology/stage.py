@@ -111,16 +111,13 @@ def _tile_errors(samples, at_size: np.ndarray, particles, tile: float) -> dict:
     label = np.unique(point_tiles(particles, samples.center[at_size], tile), return_inverse=True)[1]
     g = int(label.max()) + 1
     inside, q = samples.inside[at_size], samples.quotient[at_size]
-    left = {}
+    left, out = {}, {"tiles": g}
     for region, side in (("band", inside), ("host", ~inside)):
         total, count = np.bincount(label, q * side, g), np.bincount(label, side.astype(float), g)
         rest = count.sum() - count
         left[region] = np.where(rest > 0, total.sum() - total, np.nan) / np.where(rest > 0, rest, 1.0)
-    out = {"tiles": g}
-    for region in ("band", "host"):
-        held = np.bincount(label, (inside if region == "band" else ~inside).astype(float), g) > 0
-        values = left[region][held]  # the tiles this region has boxes in
-        out[f"{region}_se_tiles"] = jackknife_error(values) if held.sum() > 1 and np.isfinite(values).all() else None
+        values = left[region][count > 0]  # the tiles this region has boxes in
+        out[f"{region}_se_tiles"] = jackknife_error(values) if len(values) > 1 and np.isfinite(values).all() else None
     difference = left["band"] - left["host"]
     out["band_minus_host_se_tiles"] = jackknife_error(difference) if g > 1 and np.isfinite(difference).all() else None
     return out
