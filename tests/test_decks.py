@@ -166,4 +166,5 @@ def test_shear_deck_refuses_an_affine_start_other_than_0_or_1(tmp_path):
                            "screen.txt", "-log", "log.txt"], cwd=tmp_path, env=mpi_free_env(), capture_output=True,
                           text=True, timeout=60)
     assert done.returncode != 0
-    assert "affine_start = 2: allowed: 0 or 1" in (tmp_path / "screen.txt").read_text()
+    # LIGGGHTS 3.8 writes stray bytes after an ERROR line (its message buffer): not UTF-8 every time
+    assert "affine_start = 2: allowed: 0 or 1" in (tmp_path / "screen.txt").read_text(errors="replace")
