@@ -13,8 +13,8 @@ from multiscale.errors import BeyondExpansion
 
 __all__ = ["love_weber", "mean_pressure", "slab_stress", "slab_contacts", "specimen_stress", "region_slabs",
            "contact_fabric", "fabric_contrast", "inclination_xz", "isotropic_level", "stress_fabric",
-           "model_stress_ratio", "tile_groups", "point_tiles", "jackknife_error", "Fabric", "StressFabric",
-           "ISOTROPIC_SAMPLING", "DENSITY_FLOOR"]
+           "model_stress_ratio", "stress_fabric_contrast", "tile_groups", "point_tiles", "jackknife_error", "Fabric", "StressFabric",
+           "ISOTROPIC_SAMPLING", "DENSITY_FLOOR", "STRESS_FABRIC_TENSORS"]
 
 #: Volumes [m^3] :func:`love_weber` accepts: far beyond any specimen or sub-volume at either end,
 #: but a volume outside it (1e-320, a denormal) is a units slip that would give inf.
@@ -644,19 +644,21 @@ def _group_sums(outer: np.ndarray, inverse: np.ndarray, g: int) -> tuple[np.ndar
     return sums.T.reshape(g, 3, 3), np.bincount(inverse, minlength=g)
 
 
-def jackknife_error(left) -> float:
-    """The delete-one-group jackknife standard error from the values ``left`` (g,) computed with each
-    group left out in turn: sqrt((g - 1) / g sum (left - mean)^2) (Efron and Stein 1981).
+def jackknife_error(left) -> float | np.ndarray:
+    """The delete-one-group jackknife standard error from the values ``left`` (g,) or (g, ...) computed
+    with each group left out in turn: sqrt((g - 1) / g sum (left - mean)^2) (Efron and Stein 1981).
 
     Parameters
     ----------
-    left : array_like (g,)
-        The estimate with each of the g groups left out in turn.
+    left : array_like (g,) or (g, ...)
+        The estimate with each of the g groups left out in turn (along the first axis: an estimate of
+        any shape, component by component).
 
     Returns
     -------
-    float
-        The standard error of the estimate from all groups (0 for a single group).
+    float or ndarray
+        The standard error of the estimate from all groups (0 for a single group): a float for
+        ``left`` of shape (g,), else an array of the estimate's shape.
 
     Examples
     --------
@@ -668,7 +670,8 @@ def jackknife_error(left) -> float:
     """
     left = np.asarray(left, dtype=float)
     g = len(left)
-    return float(np.sqrt((g - 1) / g * np.sum((left - left.mean()) ** 2)))
+    error = np.sqrt((g - 1) / g * np.sum((left - left.mean(axis=0)) ** 2, axis=0))
+    return float(error) if left.ndim == 1 else error
 
 
 @dataclass(frozen=True)
@@ -754,12 +757,13 @@ def stress_fabric(contacts: Contacts, mask=None) -> StressFabric:
     (True, [-0.625, -0.625, 1.25], True)
     """
     take = _bearing(contacts, mask, "mask")
-    branch = contacts.branch[take]
-    length = np.linalg.norm(branch, axis=1)
-    n = branch / length[:, None]
-    g = -contacts.force[take]  # the force on j: compression along +n
-    scale = float(np.abs(g).max())  # the ratios are scale-free: forces and lengths of order 1 cannot overflow
-    g, length = g / scale, length / length.max()
+    return _stress_fabric(contacts.branch[take], -contacts.force[take])
+
+
+def _stress_fabric(branch: np.ndarray, g: np.ndarray) -> StressFabric:
+    """:func:`stress_fabric` of contacts given by their branch vectors (M, 3) [m] and the forces on
+    their grains j (M, 3) [N] (compression along the branch)."""
+    n, length, g, scale = _directions(branch, g)
     f_n = np.einsum("ci,ci->c", g, n)
     t = g - f_n[:, None] * n
     m = len(n)
@@ -771,16 +775,136 @@ def stress_fabric(contacts: Contacts, mask=None) -> StressFabric:
                               f"above {DENSITY_FLOOR:g} (phi_3 > {(DENSITY_FLOOR - 1) * 2 / 15 + 1 / 3:.3g}, the "
                               f"contacts' weights below {1 / DENSITY_FLOOR:g}). Hint: a region of more contacts where few "
                               "give it, or contact_fabric alone: this fabric lies beyond the second-order expansion")
-    w = 1.0 / (1.0 + np.einsum("ij,ci,cj->c", a_c, n, n))
-    h_n = np.einsum("c,ci,cj->ij", w * f_n, n, n) / m
+    w = 1.0 / (1.0 + np.einsum("ci,ci->c", n @ a_c, n))  # matrix products: a 3-operand einsum is 5x slower
+    h_n = (n * (w * f_n)[:, None]).T @ n / m
+    h_t = (t * w[:, None]).T @ n / m
+    tensors, f0 = _decomposition(a_c, h_n, h_t, (g * length[:, None]).T @ n)
+    return StressFabric(**dict(zip(STRESS_FABRIC_TENSORS, tensors)), mean_normal_force=f0 * scale)
+
+
+def _directions(branch: np.ndarray, g: np.ndarray) -> tuple:
+    """Unit normals, branch lengths and forces scaled to at most 1 (the ratios are scale-free: sums of
+    order-1 values cannot overflow), and the forces' scale [N]."""
+    length = np.linalg.norm(branch, axis=1)
+    scale = float(np.abs(g).max())
+    return branch / length[:, None], length / length.max(), g / scale, scale
+
+
+def _decomposition(a_c, h_n, h_t, stress) -> tuple[list, float]:
+    """The tensors of :data:`STRESS_FABRIC_TENSORS` from a^c, H^n, H^t and the Love-Weber sum
+    sum_c l g n^T of :func:`stress_fabric`, and f0 = tr H^n."""
     f0 = float(np.trace(h_n))
     a_n = 7.5 * (h_n - f0 / 3 * np.eye(3)) / f0
-    h_t = np.einsum("c,ci,cj->ij", w, t, n) / m
     a_t = 2.5 * (h_t + h_t.T) / f0
-    stress = np.einsum("c,ci,cj->ij", length, g, n)
-    return StressFabric(contact=a_c, normal=a_n, tangential=a_t, measured=_deviator_ratio(stress),
-                        predicted=0.4 * (a_c + a_n) + 0.6 * a_t, model=model_stress_ratio(a_c, a_n, a_t),
-                        mean_normal_force=f0 * scale)
+    return [a_c, a_n, a_t, _deviator_ratio(stress), 0.4 * (a_c + a_n) + 0.6 * a_t, model_stress_ratio(a_c, a_n, a_t)], f0
+
+
+def _left_out_stress_fabric(branch: np.ndarray, g: np.ndarray, inverse: np.ndarray, groups: int) -> np.ndarray | None:
+    """The tensors of :data:`STRESS_FABRIC_TENSORS` (groups, 6, 3, 3) of :func:`_stress_fabric` with each
+    group left out in turn (``inverse``: each contact's group index), or None where leaving a group out
+    leaves under two contacts or a fabric beyond the expansion.
+
+    Exact, without a pass per group: the sums linear in the contacts are the whole set's less the
+    group's; the weights 1 / (1 + a^c:nn), which change with each left-out a^c, are a matrix (M,
+    groups) built in chunks, zero on each group's own contacts."""
+    n, length, g, _ = _directions(branch, g)
+    f_n = np.einsum("ci,ci->c", g, n)
+    outer = (n[:, :, None] * n[:, None, :]).reshape(-1, 9)
+    m = len(n) - np.bincount(inverse, minlength=groups)
+    if (m < 2).any():
+        return None
+
+    def left_out(values: np.ndarray) -> np.ndarray:  # (M, 9): the sum over the set less each group's, (groups, 9)
+        return values.sum(axis=0) - np.stack([np.bincount(inverse, values[:, i], groups) for i in range(9)], axis=1)
+
+    a_c = 7.5 * (left_out(outer) / m[:, None] - np.eye(3).reshape(9) / 3)
+    if (1.0 + np.linalg.eigvalsh(a_c.reshape(-1, 3, 3))[:, 0] <= DENSITY_FLOOR).any():
+        return None
+    stress = left_out(((g * length[:, None])[:, :, None] * n[:, None, :]).reshape(-1, 9))
+    # f_n n n^T and t n^T side by side: one matrix product for both (1.7x faster with the reference BLAS)
+    summed = np.hstack([outer * f_n[:, None], ((g - f_n[:, None] * n)[:, :, None] * n[:, None, :]).reshape(-1, 9)])
+    h = np.empty((groups, 18))
+    step = max(1, 4_000_000 // len(n))  # 32 MB of weights at a time
+    for lo in range(0, groups, step):
+        w = 1.0 / (1.0 + outer @ a_c[lo:lo + step].T)
+        own = np.flatnonzero((inverse >= lo) & (inverse < lo + step))
+        w[own, inverse[own] - lo] = 0.0
+        h[lo:lo + step] = w.T @ summed
+    h /= m[:, None]
+    return np.array([_decomposition(*(x.reshape(3, 3) for x in (a_c[k], h[k, :9], h[k, 9:], stress[k])))[0]
+                     for k in range(groups)])
+
+
+#: The (3, 3) fields of a :class:`StressFabric`, in the order :func:`stress_fabric_contrast` gives them
+STRESS_FABRIC_TENSORS = ("contact", "normal", "tangential", "measured", "predicted", "model")
+
+
+def stress_fabric_contrast(contacts: Contacts, first, second, groups=None) -> tuple[dict, dict]:
+    """The stress-force-fabric decomposition (:func:`stress_fabric`) of the contacts ``first`` less that
+    of ``second``, tensor by tensor, with the standard error of each difference from a paired
+    jackknife: one group left out of both sets at a time (as :func:`fabric_contrast` does for the
+    fabric's deviator), each set's decomposition computed again without it (exactly, its weights
+    included, in one pass over the contacts for all groups).
+
+    Parameters
+    ----------
+    contacts : Contacts
+        Each contact listed once.
+    first, second : array_like of bool (M,)
+        The two sets of contacts (load-bearing ones counted, as in :func:`stress_fabric`).
+    groups : array_like of int (M,), optional
+        Group label of each contact; default: each contact its own. The work grows as contacts ×
+        groups (1.6 s for 297,000 contacts in 100 groups): give groups for large sets.
+
+    Returns
+    -------
+    (difference, error) : tuple of dict
+        Each maps the names of :data:`STRESS_FABRIC_TENSORS` to a (3, 3) ndarray (dimensionless, as
+        the tensors): ``first``'s tensor less ``second``'s, and its jackknife standard error (component by component; NaN with fewer
+        than two groups, where leaving out a group leaves a set under two contacts, or where a set
+        without one of its groups lies beyond the expansion).
+
+    Raises
+    ------
+    ValueError
+        As :func:`stress_fabric`, for either set (:class:`multiscale.errors.BeyondExpansion` included).
+
+    References
+    ----------
+    Ouadfel and Rothenburg (2001): see :func:`stress_fabric`; Efron and Stein (1981): see
+    :func:`contact_fabric`.
+
+    Examples
+    --------
+    Two groups of six contacts along the axes, the z ones pressed twice as hard in the first group and
+    three times in the second. Against itself every difference and every error is exactly 0 (the
+    pairing cancels what the two sets share); the first group against the second, a^n differs:
+
+    >>> from multiscale.dem.data import Contacts
+    >>> axes = np.vstack([np.eye(3), -np.eye(3)] * 2)
+    >>> f = np.repeat([[1.0, 1.0, 2.0], [1.0, 1.0, 3.0]], 2, axis=0).reshape(-1)[:, None] * axes
+    >>> c = Contacts(i=[0] * 12, j=[1] * 12, force=-f, branch=1e-3 * axes, periodic=[False] * 12)
+    >>> every, tiles = np.ones(12, dtype=bool), np.repeat([0, 1], 6)
+    >>> difference, error = stress_fabric_contrast(c, every, every, groups=tiles)
+    >>> float(abs(difference["normal"]).max()), float(abs(error["normal"]).max())
+    (0.0, 0.0)
+    >>> difference = stress_fabric_contrast(c, tiles == 0, tiles == 1)[0]
+    >>> np.round(np.diag(difference["normal"]), 4).tolist()
+    [0.375, 0.375, -0.75]
+    """
+    label = _labels(contacts, groups)
+    takes = [_bearing(contacts, flags, name) for name, flags in (("first", first), ("second", second))]
+    full = [_stress_fabric(contacts.branch[take], -contacts.force[take]) for take in takes]
+    difference = {k: getattr(full[0], k) - getattr(full[1], k) for k in STRESS_FABRIC_TENSORS}
+    undefined = {k: np.full((3, 3), np.nan) for k in STRESS_FABRIC_TENSORS}
+    inverse, g = _group_index(label[takes[0] | takes[1]])
+    if g < 2:
+        return difference, undefined
+    left = [_left_out_stress_fabric(contacts.branch[take], -contacts.force[take], inverse[take[takes[0] | takes[1]]], g)
+            for take in takes]
+    if left[0] is None or left[1] is None:
+        return difference, undefined
+    return difference, dict(zip(STRESS_FABRIC_TENSORS, jackknife_error(left[0] - left[1])))
 
 
 #: :func:`stress_fabric` refuses a fabric whose expanded density 1 + a^c:nn falls to this or below

@@ -473,6 +473,85 @@ def test_stress_fabric_is_exact_on_the_icosahedron():
     np.testing.assert_allclose(sf.model, sf.measured, atol=1e-13)
 
 
+def _joined(*sets):
+    """One Contacts of several, in order."""
+    return Contacts(**{k: np.concatenate([getattr(c, k) for c in sets]) for k in ("i", "j", "force", "branch", "periodic")})
+
+
+def test_stress_fabric_contrast_is_each_sets_decomposition_with_a_group_left_out():
+    rng = np.random.default_rng(6)
+    shear = lambda x: np.array([[0, 0, x], [0, 0, 0], [x, 0, 0]])  # noqa: E731
+    first = _stress_fabric_model(rng, 3000, shear(-0.3), shear(-0.4), shear(-0.2))
+    second = _stress_fabric_model(rng, 5000, shear(-0.2), shear(-0.4), shear(0.0))
+    contacts = _joined(first, second)
+    in_first, label = np.arange(contacts.m) < first.m, rng.integers(0, 12, contacts.m)
+    difference, error = homogenize.stress_fabric_contrast(contacts, in_first, ~in_first, label)
+    a, b = homogenize.stress_fabric(contacts, in_first), homogenize.stress_fabric(contacts, ~in_first)
+    # the same jackknife written out: each set's decomposition again with group k left out of both
+    left = np.array([[getattr(homogenize.stress_fabric(contacts, in_first & (label != k)), key)
+                      - getattr(homogenize.stress_fabric(contacts, ~in_first & (label != k)), key)
+                      for key in homogenize.STRESS_FABRIC_TENSORS] for k in range(12)])
+    expected = np.sqrt(11 / 12 * ((left - left.mean(axis=0)) ** 2).sum(axis=0))
+    # the same arithmetic on both sides, in another order: round-off alone
+    for row, key in enumerate(homogenize.STRESS_FABRIC_TENSORS):
+        np.testing.assert_allclose(difference[key], getattr(a, key) - getattr(b, key), rtol=0, atol=1e-14)
+        np.testing.assert_allclose(error[key], expected[row], rtol=1e-10, atol=1e-15)
+    # drawn from a^t = -0.2 and 0 in x-z: its difference is found within its errors (0.017 here)
+    assert abs(difference["tangential"][0][2] + 0.2) < 3 * error["tangential"][0][2]
+    # one group: no error (NaN, as fabric_contrast gives), the difference still
+    difference, error = homogenize.stress_fabric_contrast(contacts, in_first, ~in_first, np.zeros(contacts.m, int))
+    assert np.isnan(error["measured"]).all() and np.isfinite(difference["measured"]).all()
+    # each set its own group: leaving one out empties a set, no error either
+    error = homogenize.stress_fabric_contrast(contacts, in_first, ~in_first, in_first.astype(int))[1]
+    assert all(np.isnan(e).all() for e in error.values())
+    # a set whose normals lie along z but for one group's: without that group it is beyond the expansion
+    ring = _normals_contacts([[0, 0, 1.0]] * 6 + [[1.0, 0, 0], [0, 1.0, 0], [-1.0, 0, 0], [0, -1.0, 0]] * 3)
+    ring = _joined(ring, first)
+    in_ring = np.arange(ring.m) < 18
+    groups = np.where(np.arange(ring.m) < 6, 1, 0) + 2 * (~in_ring) * rng.integers(0, 3, ring.m)
+    difference, error = homogenize.stress_fabric_contrast(ring, in_ring, ~in_ring, groups)
+    assert np.isfinite(difference["normal"]).all() and all(np.isnan(e).all() for e in error.values())
+
+
+def test_the_paired_stress_fabric_contrast_keeps_their_covariance():
+    """Each group's tangential anisotropy varies, the same in both sets (as neighbouring slabs share a
+    tile's grains): the paired error follows the scatter of the difference, and is narrower than the two
+    sets' errors combined as independent (the same contacts with the groups of the sets kept apart)."""
+    rng = np.random.default_rng(1)
+    shear = np.array([[0, 0, 1.0], [0, 0, 0], [1.0, 0, 0]])
+    groups, per, draws = 30, 60, 100
+    label = np.repeat(np.arange(groups), per)
+    paired, separate, differences = [], [], []
+    for draw in range(draws):
+        tilt = -0.2 + 0.15 * rng.normal(size=groups)
+        sets = []
+        for offset in (0.05, 0.0):
+            # the model's tangential force is linear in a^t: f0 x (S n - (n.S n) n) for a^t = x S, per group
+            c = _stress_fabric_model(rng, groups * per, -0.2 * shear, -0.3 * shear, np.zeros((3, 3)))
+            n = c.branch / np.linalg.norm(c.branch, axis=1)[:, None]
+            sn = n @ shear
+            extra = (2.0 * (tilt[label] + offset))[:, None] * (sn - np.einsum("ci,ci->c", sn, n)[:, None] * n)
+            sets.append(Contacts(i=c.i, j=c.j, force=c.force - extra, branch=c.branch, periodic=c.periodic))
+        contacts = _joined(*sets)
+        in_first = np.arange(contacts.m) < sets[0].m
+        both = np.tile(label, 2)
+        difference, error = homogenize.stress_fabric_contrast(contacts, in_first, ~in_first, both)
+        differences.append(difference["tangential"][0][2])
+        paired.append(error["tangential"][0][2])
+        if draw < 10:  # their ratio hardly varies (0.114-0.122 over the seeds)
+            apart = homogenize.stress_fabric_contrast(contacts, in_first, ~in_first, both + groups * ~in_first)[1]
+            separate.append(apart["tangential"][0][2])
+    scatter = np.std(differences, ddof=1)
+    # 100 draws give the scatter within about 7 % (1 sd): 0.7-1.3 is about 4 sd either side of 1 (seeds
+    # 1-8 measured: 0.77-1.05; 300 draws 1.05)
+    assert 0.7 < np.mean(paired) / scatter < 1.3, (np.mean(paired), scatter)
+    # the groups' shared tilt, which the pairing cancels, is most of each set's error (0.12 measured)
+    assert np.mean(paired[:10]) < 0.5 * np.mean(separate), (np.mean(paired[:10]), np.mean(separate))
+    # unbiased within 4 sd of the mean over the draws (the ratio estimator's bias, measured +0.0003 +- 0.0002
+    # over 800 draws, is half of one sd)
+    assert abs(np.mean(differences) - 0.05) < 4 * scatter / np.sqrt(draws)
+
+
 @pytest.mark.parametrize("normals", [
     [[0, 0, 1.0]] * 2,  # collinear: the density along x and y is -1.5
     [[np.cos(t), 0, np.sin(t)] for t in np.linspace(0, np.pi, 12, endpoint=False)],  # a ring in the x-z plane

@@ -268,10 +268,10 @@ PINNED = {
     "paper": {"dem": "5e36c8f6fd1f93218ac29140f0944829386e3295e5c1553f21051070d567b67e"},
     "tiny": {"dem": "9503284e81bd6104cf8bd77de687dba04025780e7e7a1b42375e3970bf8f1de2",
              "cells": "ee554b3b1caded0b98b3f35a9f09556285d25bca44a3ddc156415dad641c9d00",
-             "topology": "2f2a1e15053a05b7de1dcb002a85c8754c4a95a5cb167debbbc88a896e385ca8",
+             "topology": "dc71664ed879e9ec273758fb467150dbfc6ea6257c06cb751843d6d90f42ef04",
              "lbm": "9c0eedcd00635af12ea4de6ea8b4a0f284292498b19641aa66d3e35d46adc653",
              "upscale": "06ea6cb69fff313f52402f463fb7674a61ff1e4a6ca3f01f16e92af63058afc2",
-             "report": "9a5a5a57607e66678397a42286e3712b4faeb55444eccc69d1790fb3b158c4ea"},
+             "report": "02ee3d02af262da04d6b45e6628531bf90641879dd2792aa3875e2795d30524c"},
 }
 
 

@@ -93,6 +93,12 @@ def test_dump_entry_point_end_to_end(dump_run):
         sf = last[region]["fabric"]["stress_fabric"]
         parts = [-0.4 * sf["contact"][0][2], -0.4 * sf["normal"][0][2], -0.6 * sf["tangential"][0][2]]
         assert min(parts) > 0 and abs(sf["model"][0][2] / sf["measured"][0][2] - 1) < 0.07, (region, sf)
+    # band - host of each tensor, with its paired error over the fabric's tiles
+    contrast = last["fabric_band_minus_host"]["stress_fabric"]
+    for key in ("measured", "contact", "normal", "tangential", "predicted", "model"):
+        np.testing.assert_allclose(contrast["difference"][key], np.subtract(
+            last["band"]["fabric"]["stress_fabric"][key], last["host"]["fabric"]["stress_fabric"][key]), atol=1e-12)
+        assert np.all(np.asarray(contrast["se"][key]) >= 0) and contrast["se"][key][0][2] > 0, key
     # LBM k against Kozeny-Carman at the same porosity: the same order (factor 3)
     for region in ("band", "host"):
         r = last[region]
@@ -374,6 +380,8 @@ def test_cheeger_sizes_are_resolved_against_the_tiles_t_interval_where_recorded(
     assert _below_host(row(0.75, 1.00, 0.1, 4)) == "yes, within 95 %"
     assert _below_host(row(0.75, 1.00, 0.1, 100)) == "yes, beyond 95 %"
     assert _quotient(row(0.75, 1.00, 0.1, 4), "band") == "0.75 ± 0.32"
+    # a region's own interval over the tiles it has boxes in (topology 0.4.7 on): t(0.975, 2) = 4.30 of 3
+    assert _quotient({**row(0.75, 1.00, 0.1, 4), "band_tiles": 3}, "band") == "0.75 ± 0.43"
     assert _resolved_sizes([row(0.75, 1.00, 0.1, 100), row(0.75, 1.00, 0.1, 4)]) == \
         ", 1 beyond the tiles' 95 % interval"
 
@@ -437,6 +445,30 @@ def test_chi_claims_are_judged_on_the_cells_paired_change_voxel_and_exact():
     assert voxel["χ falls with strain in the host"][0] is True
     assert exact["χ rises with strain in the band"][0] is True
     assert exact["χ falls with strain in the host"][0] is False
+
+
+def test_the_stress_fabric_table_gives_band_minus_host_with_its_paired_interval():
+    from multiscale.report.text import _stress_fabric_lines
+
+    def tensor(xz):
+        return [[0.0, 0.0, xz], [0.0, 0.0, 0.0], [xz, 0.0, 0.0]]
+
+    def fabric(tangential):
+        sf = {"contact": tensor(-0.45), "normal": tensor(-0.5), "tangential": tensor(tangential),
+              "measured": tensor(-0.4), "predicted": tensor(-0.38 + 0.6 * tangential), "model": tensor(-0.41)}
+        return {"deviator": 0.15, "deviator_se": 0.002, "contacts": 30000, "tiles": 9, "stress_fabric": sf}
+
+    keys = ("measured", "contact", "normal", "tangential", "predicted", "model")  # the table's order
+    contrast = {"difference": {k: tensor(-0.01 * (i + 1)) for i, k in enumerate(keys)},
+                "se": {k: tensor(0.001 * (i + 1)) for i, k in enumerate(keys)}}
+    snaps = [{"strain": 0.12, "band": {"fabric": fabric(-0.2)}, "host": {"fabric": fabric(-0.1)},
+              "fabric_band_minus_host": {"difference": 0.0, "se": 0.002, "tiles": 9, "stress_fabric": contrast}}]
+    rows = {line.split(" | ")[1]: line.split(" | ")[2:] for line in _stress_fabric_lines(snaps) if line.startswith("| 12 %")}
+    assert rows["band"][:4] == ["0.400", "0.180", "0.200", "0.120"]
+    # -xz times each share's factor, on its error too; t(0.975, 8) = 2.306 of the 9 tiles
+    t = 2.306
+    assert rows["band − host"] == [f"+{0.01 * f * (i + 1):.3f} ± {t * 0.001 * f * (i + 1):.3f}"
+                                   for i, f in enumerate((1, 0.4, 0.4, 0.6, 1, 1))][:5] + [f"+0.060 ± {t * 0.006:.3f} |"]
 
 
 def test_the_fabric_table_shows_a_slab_without_a_fabric_as_a_dash():

@@ -287,7 +287,7 @@ def test_the_tiles_jackknife_is_the_plain_error_for_one_box_a_tile_and_ignores_c
         return cheeger_by_size(samples, d50, grains, d50)[0]
 
     one, four = rows(1), rows(4)
-    assert one["tiles"] == four["tiles"] == 24
+    assert one["tiles"] == four["tiles"] == 24 and one["band_tiles"] == one["host_tiles"] == 24
     assert one["band_se_tiles"] == pytest.approx(band.std(ddof=1) / np.sqrt(24), rel=1e-12)
     assert one["band_se_tiles"] == pytest.approx(one["band_se"], rel=1e-12)
     # the same tile left out of both: the error of the tile-by-tile difference's mean

@@ -304,5 +304,6 @@ STAGE = Stage(name="report", requires=("cells",), keys=(), optional=("dem", "top
               # 95 % intervals; 0.4.13: the strong network's fabric; 0.4.14: band - host of the fabric paired,
               # judged against the paper's reading; 0.4.15: where the shear stress comes from (stress-force-fabric);
               # 0.4.16: its model at all orders; 0.4.17: the Cheeger means' intervals the tiles' jackknife's, the
-              # fabric's t intervals over its tiles
-              version="0.4.17")
+              # fabric's t intervals over its tiles; 0.4.18: band - host of the shares of tau/p with their paired
+              # intervals, each region's Cheeger interval over its own tiles
+              version="0.4.18")

@@ -75,13 +75,13 @@ def _fabric_snapshots(results: dict) -> list[dict]:
             if (s.get("band") or {}).get("fabric") and (s.get("host") or {}).get("fabric")]
 
 
-def _z95(row: dict) -> float:
-    """The factor of a 95 % interval from a row's jackknife standard error over ``row["tiles"]`` tiles:
+def _z95(row: dict, key: str = "tiles") -> float:
+    """The factor of a 95 % interval from a row's jackknife standard error over ``row[key]`` tiles:
     t(0.975, g - 1), the delete-one-group jackknife's (2.31 at 9 tiles, 1.98 at 100); 1.96 where the
     row does not say how many (a run made before topology 0.4.6)."""
     from scipy.stats import t
 
-    tiles = row.get("tiles")
+    tiles = row.get(key)
     return float(t.ppf(0.975, tiles - 1)) if tiles and tiles > 1 else 1.96
 
 
@@ -91,6 +91,12 @@ def _sign_verdict(value: float, se, z: float) -> bool | None:
     if se is None:
         return None
     return True if value > z * se else False if value < -z * se else None
+
+
+def _contrast_verdict(contrast: dict) -> bool | None:
+    """Whether the band's φ1 − φ3 lies above (True) or below (False) the host's beyond the paired 95 %
+    interval of ``fabric_band_minus_host``, None within it or without an error."""
+    return _sign_verdict(contrast["difference"], contrast["se"], _z95(contrast))
 
 
 def fabric_checks(results: dict) -> list[tuple[str, str, bool | None, str]]:
@@ -152,7 +158,7 @@ def fabric_checks(results: dict) -> list[tuple[str, str, bool | None, str]]:
         host = last["host"]["fabric"]
         out.append(("band_vs_host", "the band's contact fabric more anisotropic than the host's at the last "
                     "snapshot (our reading of the paper's \"considerable anisotropy ... within the shear band\")",
-                    _sign_verdict(contrast["difference"], contrast["se"], _z95(contrast)),
+                    _contrast_verdict(contrast),
                     f"φ1 − φ3 band {band['deviator']:.3f}, host {host['deviator']:.3f}; band − host "
                     + _contrast_text(contrast)))
     return out
@@ -459,9 +465,11 @@ def _resolved_sizes(by_size: list) -> str:
 
 def _quotient(row: dict, region: str) -> str:
     """A region's mean Cheeger quotient at one box size, with its 95 % interval where recorded: the tiles'
-    jackknife's (t with g - 1 degrees of freedom), else the sampling's."""
+    jackknife's (t with g - 1 degrees of freedom for the g tiles the region has boxes in), else the
+    sampling's."""
     tiles, se = row.get(f"{region}_se_tiles"), row.get(f"{region}_se")
-    margin = _z95(row) * tiles if tiles is not None else None if se is None else 1.96 * se
+    z = _z95(row, f"{region}_tiles" if f"{region}_tiles" in row else "tiles")  # its own tiles from topology 0.4.7
+    margin = z * tiles if tiles is not None else None if se is None else 1.96 * se
     return _f(row[f"{region}_mean"]) + ("" if margin is None else f" ± {margin:.2g}")
 
 
@@ -679,8 +687,7 @@ def _fabric_lines(results: dict) -> list[str]:
     contrast = snaps[-1].get("fabric_band_minus_host")
     text = ""
     if contrast is not None:
-        verdict = _sign_verdict(contrast["difference"], contrast["se"], _z95(contrast))
-        word = {True: "more", False: "less", None: None}[verdict]
+        word = {True: "more", False: "less", None: None}[_contrast_verdict(contrast)]
         text = (f"At the last snapshot band − host {_contrast_text(contrast)}: "
                 + (f"the band's fabric is {word} anisotropic than the host's" if word else "not resolved") + "; ")
     peak = max(snaps, key=lambda s: s["band"]["fabric"]["deviator"])
@@ -688,6 +695,11 @@ def _fabric_lines(results: dict) -> list[str]:
     lines += ["", f"{text}the band's φ1 − φ3 is largest at {100 * peak['strain']:g} % strain ({top:.3f}; the host's "
               f"there {there:.3f}).", ""]
     return lines + _stress_fabric_lines(snaps)
+
+
+#: The columns of the stress-fabric table: each tensor and the factor of its share of τ/p = −s′xz/p
+STRESS_SHARES = (("measured", 1.0), ("contact", 0.4), ("normal", 0.4), ("tangential", 0.6), ("predicted", 1.0),
+                 ("model", 1.0))
 
 
 def _stress_fabric_lines(snaps: list) -> list[str]:
@@ -701,18 +713,31 @@ def _stress_fabric_lines(snaps: list) -> list[str]:
              "positive), and the first-order shares of the anisotropies of the contact normals (a^c), of the mean "
              "normal force (a^n) and of the mean tangential force (a^t), (2/5) a^c + (2/5) a^n + (3/5) a^t "
              "(Ouadfel and Rothenburg 2001); the model with all its products kept closes most of the first-order "
-             "sum's gap (what remains is the branch lengths' spread and higher harmonics).", "",
+             "sum's gap (what remains is the branch lengths' spread and higher harmonics)."
+             + (" band − host: the difference of each, ± its 95 % interval (the paired jackknife over the fabric's "
+                "tiles, the same tile left out of both slabs, t with g − 1 degrees of freedom)." if any(
+                 (s.get("fabric_band_minus_host") or {}).get("stress_fabric") for s in rows) else ""), "",
              "| strain | slab | τ/p measured | normals | normal forces | tangential forces | first-order sum | "
              "model, all orders |",
              "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for s in rows:
         for region in ("band", "host"):
             sf = s[region]["fabric"]["stress_fabric"]
-            parts = [-0.4 * sf["contact"][0][2], -0.4 * sf["normal"][0][2], -0.6 * sf["tangential"][0][2]]
-            lines.append(f"| {100 * s['strain']:g} % | {region} | {-sf['measured'][0][2]:.3f} | "
-                         + " | ".join(f"{v:.3f}" for v in parts)
-                         + f" | {sum(parts):.3f} | {-sf['model'][0][2]:.3f} |")
+            lines.append(f"| {100 * s['strain']:g} % | {region} | "
+                         + " | ".join(f"{-factor * sf[key][0][2]:.3f}" for key, factor in STRESS_SHARES) + " |")
+        contrast = (s.get("fabric_band_minus_host") or {}).get("stress_fabric")
+        if contrast:
+            lines.append(f"| {100 * s['strain']:g} % | band − host | "
+                         + " | ".join(_share_contrast(contrast, key, factor, _z95(s["fabric_band_minus_host"]))
+                                      for key, factor in STRESS_SHARES) + " |")
     return lines + [""]
+
+
+def _share_contrast(contrast: dict, key: str, factor: float, z: float) -> str:
+    """band − host of one share of τ/p (``factor`` times −xz of tensor ``key``) ± its 95 % interval."""
+    value = round(-factor * contrast["difference"][key][0][2], 3) + 0.0  # no "-0.000"
+    se = contrast["se"]
+    return f"{value:+.3f}" + ("" if se is None else f" ± {z * factor * se[key][0][2]:.3f}")
 
 
 def _averages_lines(last: dict, regions: list[str]) -> list[str]:

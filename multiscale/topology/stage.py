@@ -78,9 +78,9 @@ def cheeger_by_size(samples, d50: float, particles=None, tile: float | None = No
         under two): the Monte Carlo error of sampling this specimen, not the spread between specimens;
         and ``band_below_host`` (``None`` unless both regions have samples). With ``particles`` and
         ``tile``: ``tiles``, the x-y tiles of side ``max(tile, box edge)`` that hold a box centre
-        (:func:`multiscale.homogenize.point_tiles`), and the delete-one-tile jackknife errors
-        ``<region>_se_tiles`` and ``band_minus_host_se_tiles`` (the same tile left out of both
-        regions): the error of the mean as a value of the material, from the specimen's finite
+        (:func:`multiscale.homogenize.point_tiles`), ``<region>_tiles``, those that hold a box of the
+        region, and the delete-one-tile jackknife errors ``<region>_se_tiles`` (over the region's tiles)
+        and ``band_minus_host_se_tiles`` (over ``tiles``, the same tile left out of both regions): the error of the mean as a value of the material, from the specimen's finite
         extent, as if its tiles were independent (boxes near a tile's border overlap its
         neighbour's: if anything low), where the sampling's error treats overlapping boxes as
         independent and falls to 0 with more boxes; ``None`` under two tiles or where leaving one
@@ -117,6 +117,7 @@ def _tile_errors(samples, at_size: np.ndarray, particles, tile: float) -> dict:
         rest = count.sum() - count
         left[region] = np.where(rest > 0, total.sum() - total, np.nan) / np.where(rest > 0, rest, 1.0)
         values = left[region][count > 0]  # the tiles this region has boxes in
+        out[f"{region}_tiles"] = len(values)
         out[f"{region}_se_tiles"] = jackknife_error(values) if len(values) > 1 and np.isfinite(values).all() else None
     difference = left["band"] - left["host"]
     out["band_minus_host_se_tiles"] = jackknife_error(difference) if g > 1 and np.isfinite(difference).all() else None
@@ -210,7 +211,9 @@ def _fabric(particles, contacts, band: dict, d50: float, tile: float) -> dict:
     (:func:`multiscale.homogenize.region_slabs`, the platens' layers of one d50 left out), a contact
     in the slab of its contact point. ``band_minus_host``: the band's phi_1 - phi_3 less the host's
     and its paired jackknife error over the same tiles (:func:`multiscale.homogenize.fabric_contrast`;
-    ``se`` ``None`` with one tile) and their number ``tiles``, or ``None`` without both regions."""
+    ``se`` ``None`` with one tile) and their number ``tiles``, or ``None`` without both regions; its
+    ``stress_fabric`` the same for each stress-force-fabric tensor (:func:`_stress_fabric_contrast`;
+    ``None`` where a slab has no decomposition)."""
     from multiscale.homogenize import contact_fabric, fabric_contrast, region_slabs, slab_contacts, tile_groups
 
     groups = tile_groups(particles, contacts, tile)
@@ -241,8 +244,24 @@ def _fabric(particles, contacts, band: dict, d50: float, tile: float) -> dict:
     if "band" in masks and "host" in masks:
         difference, se = fabric_contrast(contacts, masks["band"], masks["host"], groups)
         tiles = np.unique(groups[(masks["band"] | masks["host"]) & bearing]).size  # the jackknife's groups
-        out["band_minus_host"] = {"difference": difference, "se": None if np.isnan(se) else se, "tiles": int(tiles)}
+        out["band_minus_host"] = {"difference": difference, "se": None if np.isnan(se) else se, "tiles": int(tiles),
+                                  "stress_fabric": None}
+        if out["band"]["stress_fabric"] and out["host"]["stress_fabric"]:
+            out["band_minus_host"]["stress_fabric"] = _stress_fabric_contrast(contacts, masks, groups)
     return out
+
+
+def _stress_fabric_contrast(contacts, masks: dict, groups) -> dict:
+    """band - host of each stress-force-fabric tensor and its paired jackknife error over the same tiles
+    (:func:`multiscale.homogenize.stress_fabric_contrast`) as JSON: ``difference`` and ``se``, each a
+    dict of (3, 3) lists; ``se`` ``None`` with one tile, or where leaving a tile out leaves a slab under two
+    load-bearing contacts or beyond the decomposition's expansion."""
+    from multiscale.homogenize import stress_fabric_contrast
+
+    difference, se = stress_fabric_contrast(contacts, masks["band"], masks["host"], groups)
+    defined = not any(np.isnan(e).any() for e in se.values())
+    return {"difference": {k: v.tolist() for k, v in difference.items()},
+            "se": {k: v.tolist() for k, v in se.items()} if defined else None}
 
 
 def _stress_fabric_row(contacts, mask, region: str) -> dict | None:
@@ -250,16 +269,14 @@ def _stress_fabric_row(contacts, mask, region: str) -> dict | None:
     stress_fabric`: ``contact``, ``normal``, ``tangential``, ``measured``, ``predicted``, ``model`` tensors
     and ``mean_normal_force`` [N]), or None where the fabric lies beyond its second-order expansion."""
     from multiscale.errors import BeyondExpansion
-    from multiscale.homogenize import stress_fabric
+    from multiscale.homogenize import STRESS_FABRIC_TENSORS, stress_fabric
 
     try:
         sf = stress_fabric(contacts, mask)
     except BeyondExpansion as exc:
         log.warning("%s: the stress-force-fabric decomposition left out: %s", region, exc)
         return None
-    return {"contact": sf.contact.tolist(), "normal": sf.normal.tolist(), "tangential": sf.tangential.tolist(),
-            "measured": sf.measured.tolist(), "predicted": sf.predicted.tolist(), "model": sf.model.tolist(),
-            "mean_normal_force": sf.mean_normal_force}
+    return {**{k: getattr(sf, k).tolist() for k in STRESS_FABRIC_TENSORS}, "mean_normal_force": sf.mean_normal_force}
 
 
 def _fabric_row(f) -> dict:
@@ -432,7 +449,8 @@ def run(ctx: StageContext) -> dict:
 STAGE = Stage(name="topology", requires=("dem", "cells"),
               keys=("analysis.platen_margin_d50", "analysis.cheeger_samples"),
               upstream_keys=("specimen.seed",), function=run, collective=True,
-              version="0.4.6")  # 0.3.0: Cheeger boxes of side 1-8 d50, exact Euler characteristic; 0.4.0: contact
+              version="0.4.7")  # 0.3.0: Cheeger boxes of side 1-8 d50, exact Euler characteristic; 0.4.0: contact
     # fabric; 0.4.1: the Cheeger means' standard errors; 0.4.2: the strong network's fabric; 0.4.3: band - host
     # of the fabric with its paired jackknife error; 0.4.4: the stress-force-fabric decomposition; 0.4.5: its
-    # model at all orders, a refusal on the whole sphere; 0.4.6: the Cheeger means' tile jackknife, the boxes' centres
+    # model at all orders, a refusal on the whole sphere; 0.4.6: the Cheeger means' tile jackknife, the boxes' centres;
+    # 0.4.7: band - host of the stress-force-fabric tensors with their paired jackknife errors, each region's Cheeger tiles
