@@ -116,7 +116,7 @@ def _lbm_knob(scene: Scene, probe: _Probe, knob: str, value) -> list[tuple[str, 
     from multiscale.voxel import grid_shape, voxelize, wall_distance
 
     a = scene.analysis
-    kwargs = {"tol": a.lbm_tol, "precision": a.lbm_precision}
+    kwargs = {"tol": a.lbm_tol, "precision": a.lbm_precision, "tau": a.lbm_tau}  # the scene's solve
     walls = value if knob == "lbm_walls" else a.lbm_walls
     images, levels, voxel = probe.images, probe.levels, probe.voxel_size
     d50 = probe.cells_meta["d50"]

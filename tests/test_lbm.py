@@ -809,7 +809,7 @@ def test_a_sealed_direction_without_a_path_is_zero_without_steps():
     channel[:, 2, 2] = False  # one duct along x
     sealed = lbm.permeability(channel, 1.0, setup="sealed", keep_velocity=True)
     periodic = lbm.permeability(channel, 1.0)
-    assert sealed.steps == {0: 50, 1: 0, 2: 0} == periodic.steps and all(sealed.converged.values())
+    assert sealed.steps == {0: 52, 1: 0, 2: 0} == periodic.steps and all(sealed.converged.values())  # two windows of 26
     assert np.allclose(np.diag(sealed.k), np.diag(periodic.k), rtol=1e-12, atol=0) and sealed.k[1, 1] == sealed.k[2, 2] == 0
     assert not sealed.velocity[1].any() and sealed.velocity[1].shape == channel.shape + (3,)
 
@@ -842,3 +842,33 @@ def test_a_float32_tol_below_its_rounding_is_warned_of_and_a_scene_refuses_it():
 
     with pytest.warns(UserWarning, match=r"tol = 1e-08 with precision 'float32': float32 rounding moves k"):
         lbm.permeability(poiseuille_slit(4), 1.0, directions=(0,), tol=1e-8, precision="float32", max_steps=100)
+
+
+def _tiny_band_cell():
+    """A 2-d50 cell of the shipped sheared packing (tiny's, 12 %) at 8 voxels per d50, its wall level."""
+    from pathlib import Path
+
+    from multiscale.dem import read_particles
+
+    grains = read_particles(Path(__file__).resolve().parent.parent / "scenes" / "data" / "sheared_12_particles.dump.gz")
+    d50 = 0.01
+    lo = np.array([grains.box_lo[0], grains.box_lo[1], 0.069 - d50])
+    hi, voxel = lo + 2 * d50, d50 / 8
+    image = voxelize(grains, lo, hi, voxel)
+    return image, wall_distance(grains, lo, hi, voxel, image), voxel
+
+
+def test_the_check_does_not_depend_on_the_windows_parity():
+    """A DEM cell's period-2 nodes (slots under a voxel wide) relax their swap mode with the flow; the
+    velocity averaged over two time levels then flipped sign step by step, so that checked every 25
+    steps the estimate saw an oscillation and every 26 steps it stopped early. On this cell at tol
+    1e-6 the two-level check took 4,525-32,400 steps a load case at 25 and stopped 4.2e-6 off at 26
+    (208-598 steps); its tol-1e-10 solve did not converge in 20,000. The check's three levels (weights
+    1/4, 1/2, 1/4) meet tol 1e-6 in 200-208 steps at either parity, within 8e-8 of that solve."""
+    image, level, voxel = _tiny_band_cell()
+    exact = lbm.permeability(image, voxel, wall_level=level, tau=0.65, tol=1e-10, max_steps=20_000)
+    assert exact.all_converged, exact.steps
+    for window in (25, 26):
+        result = lbm.permeability(image, voxel, wall_level=level, tau=0.65, tol=1e-6, window=window, max_steps=5_000)
+        assert result.all_converged and max(result.steps.values()) < 1_000, (window, result.steps)
+        assert np.linalg.norm(result.k - exact.k) < 1e-6 * np.linalg.norm(exact.k), window

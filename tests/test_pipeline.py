@@ -269,9 +269,9 @@ PINNED = {
     "tiny": {"dem": "9503284e81bd6104cf8bd77de687dba04025780e7e7a1b42375e3970bf8f1de2",
              "cells": "ee554b3b1caded0b98b3f35a9f09556285d25bca44a3ddc156415dad641c9d00",
              "topology": "dc71664ed879e9ec273758fb467150dbfc6ea6257c06cb751843d6d90f42ef04",
-             "lbm": "9c0eedcd00635af12ea4de6ea8b4a0f284292498b19641aa66d3e35d46adc653",
-             "upscale": "06ea6cb69fff313f52402f463fb7674a61ff1e4a6ca3f01f16e92af63058afc2",
-             "report": "02ee3d02af262da04d6b45e6628531bf90641879dd2792aa3875e2795d30524c"},
+             "lbm": "7e8728a0a6328d38377850e5781aecb24cace14a9f97f9e49957807d976ddffa",
+             "upscale": "c76c2c12560f8c73290bdfc3801c2c43601a06ffa32bb95a881e65aa83c26cad",
+             "report": "9d1d86b493a3277dc7628214d5e3dc069fe500d9572a0ff2d05723079a65c7bb"},
 }
 
 

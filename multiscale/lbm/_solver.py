@@ -211,6 +211,9 @@ def _check_options(voxel_size, directions, tau, magic, tol, max_steps, precision
                                         "write 2e5 or 200_000")
     if window is not None:
         checked["window"] = _check_steps("window", window, "or None for the default (the cell's longest side)")
+        if checked["window"] < len(LEVEL_WEIGHTS) - 1:
+            raise ValueError(f"window = {checked['window']}: a check averages the last three time levels; allowed: "
+                             "a whole number of steps >= 2. Hint: None for the default (the cell's longest side)")
     if precision not in ("float32", "float64"):
         raise ValueError(f"precision = {precision!r}: must be 'float32' or 'float64'")
     if precision == "float32" and checked["tol"] < FLOAT32_TOL:
@@ -389,9 +392,9 @@ class _Flow:
         self.steps = K.STEPS  # the step kernels by (interpolated, odd); benchmarks and tests hand their own
         # per-chunk sums of the convergence check (64 chunks balance two to a few dozen threads)
         self.partial = np.zeros((64, 4))
-        # the velocity at the two time levels of the last check (rows only with keep_velocity)
+        # the velocity at the three time levels of the last check (rows only with keep_velocity)
         rows = lattice.nodes if keep_velocity else 0
-        self.fields = (np.zeros((rows, 3)), np.zeros((rows, 3)))
+        self.fields = tuple(np.zeros((rows, 3)) for _ in LEVEL_WEIGHTS)
         self.rescales = 0
         self._links = {}  # the CLI links' tables by thread count (see _link_tables)
 
@@ -465,28 +468,37 @@ class _Flow:
         return self.partial[:, :3].sum(axis=0), float(self.partial[:, 3].max())
 
     def window(self, steps: int) -> tuple[float, np.ndarray, float]:
-        """``steps`` (>= 1) time steps, then the check: the seconds the steps took, the sum over the
-        nodes of the velocity averaged over the last two time levels, and the largest speed at
-        either level (NaN if the flow diverged).
+        """``steps`` (>= 2) time steps, then the check: the seconds the steps took, the sum over the
+        nodes of the velocity at the last three time levels weighted 1/4, 1/2, 1/4, and the largest
+        speed at any of them (NaN if the flow diverged).
 
         A fluid node whose links along an axis all end in solid (a slot under a voxel wide) swaps
-        those populations every step, an undamped period-2 mode in which its velocity flips
-        between +F/2 and -F/2 about the true 0; sampled every ``window`` steps it read F/2
-        and biased k by nu F/2 per such node (2 % between tau = 1 and 3 in a DEM cell at 8 voxels
-        per d50). The level before the last is measured before the last step, since the step
-        overwrites it.
+        those populations every step, a period-2 mode in which its velocity flips between +F/2 and
+        -F/2 about the true 0; sampled every ``window`` steps it read F/2 and biased k by nu F/2 per
+        such node (2 % between tau = 1 and 3 in a DEM cell at 8 voxels per d50). Two levels averaged
+        cancel such a mode of constant amplitude; its amplitude relaxes with the flow, and the
+        average of two levels then flips sign from one step to the next (5.7e-6 of k after 200 steps
+        and 1.7e-7 after 2,000 on a 16^3 cell of tiny at tau = 0.65): checked every odd number of
+        steps the estimate saw it as an oscillation and ran on 100x longer, every even number it
+        stopped within 5e-6 of a limit it took 60,000 steps to reach. The weights 1/4, 1/2, 1/4
+        cancel a period-2 mode whose amplitude changes linearly as well. A level is measured
+        before the step after it, since the step overwrites it.
         """
-        seconds = self.advance(steps - 1)
-        before, top_before = self._moments(self.fields[0])
-        seconds += self.advance(1)
-        after, top = self._moments(self.fields[1])
-        if not (np.isfinite(before).all() and np.isfinite(after).all()):
-            return seconds, after, math.nan
-        return seconds, 0.5 * (before + after), math.sqrt(max(top, top_before))
+        seconds = self.advance(steps - len(LEVEL_WEIGHTS) + 1)
+        total, top = np.zeros(3), 0.0
+        for level, (weight, field) in enumerate(zip(LEVEL_WEIGHTS, self.fields)):
+            if level:
+                seconds += self.advance(1)
+            moment, peak = self._moments(field)
+            if not np.isfinite(moment).all():
+                return seconds, moment, math.nan
+            total, top = total + weight * moment, max(top, peak)
+        return seconds, total, math.sqrt(top)
 
     def velocity_field(self) -> np.ndarray:
-        """(N, 3) velocity at every node averaged over the two levels of the last check (``keep_velocity``)."""
-        return 0.5 * (self.fields[0] + self.fields[1])
+        """(N, 3) velocity at every node, the last check's three levels weighted as in :meth:`window`
+        (``keep_velocity``)."""
+        return sum(weight * field for weight, field in zip(LEVEL_WEIGHTS, self.fields))
 
     def limit_speed(self, u_max: float, steps: int) -> float:
         """Raise on divergence; rescale the flow if faster than U_MAX. The factor applied (1: none)."""
@@ -510,6 +522,11 @@ class _Flow:
         self.force *= scale
         self.g *= scale
         return scale
+
+
+#: Weights of the time levels a check averages (:meth:`_Flow.window`): they cancel a period-2 mode
+#: whose amplitude is constant or changes linearly
+LEVEL_WEIGHTS = (0.25, 0.5, 0.25)
 
 
 #: Share of the symmetric kinetic modes that may outlive one check window, |1 - 1/tau|^window, for a
@@ -561,8 +578,8 @@ def _drive(flow: _Flow, cell_voxels: int, tol: float, max_steps: int, window: in
     lattice = flow.lattice
     check = _Convergence(tol, twice=abs(1.0 - flow.omega_plus) ** window > KINETIC_SHARE)
     steps, seconds, u_max, converged = 0, 0.0, 0.0, False
-    while steps < max_steps and not converged:
-        todo = min(window, max_steps - steps)
+    while steps + len(LEVEL_WEIGHTS) - 1 <= max_steps and not converged:
+        todo = min(window, max_steps - steps)  # a check spans its last three levels: two steps at least
         took, total, u_max = flow.window(todo)
         seconds += took
         steps += todo
@@ -580,8 +597,11 @@ def _drive(flow: _Flow, cell_voxels: int, tol: float, max_steps: int, window: in
 
 def _default_window(shape) -> int:
     # the longest side: against twice that, 13-15 % fewer steps (median) on DEM cells with the error
-    # still under tol/2 (benchmarks/bench_lbm_window.py); a check costs about two steps
-    return int(min(250, max(25, max(shape))))
+    # still under tol/2 (benchmarks/bench_lbm_window.py); a check costs about three steps. Even, so
+    # that every check sees the in-place steps at the same parity (at 25 steps Zick & Homsy's array
+    # at tau = 20 stopped 1.56 tol off, at 26 0.63 tol)
+    side = int(min(250, max(25, max(shape))))
+    return side + side % 2
 
 
 def _sealed_cell(solid: np.ndarray, axis: int, wall=True) -> np.ndarray:
@@ -693,8 +713,10 @@ def permeability(solid, voxel_size: float, *, directions: Sequence[int] = (0, 1,
         set-up for comparison -- for each axis the cell is mirrored along it and closed by
         solid walls on the four other faces, giving the diagonal only.
     window : int, optional
-        Steps between convergence checks (default: the cell's longest side in voxels, within
-        [25, 250]); a check costs about two time steps.
+        Steps between convergence checks, at least 2 (default: the cell's longest side in voxels,
+        within [25, 250], rounded up to even); a check averages the velocity of its last three time levels (weights
+        1/4, 1/2, 1/4: no period-2 mode, nor the parity of the window, reaches it) and costs about
+        three time steps.
     wall_level : ndarray of float (nx, ny, nz), optional
         A level set of the wall: > 0 in the pore, <= 0 in the solid (any length unit), e.g.
         the signed distance to the grains (:func:`multiscale.voxel.wall_distance`) or

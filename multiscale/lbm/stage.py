@@ -216,4 +216,4 @@ def run(ctx: StageContext) -> dict:
 
 STAGE = Stage(name="lbm", requires=("cells",),
               keys=("analysis.lbm_tol", "analysis.lbm_precision", "analysis.lbm_walls", "analysis.lbm_tau"),
-              function=run, collective=True, version="0.4.0")
+              function=run, collective=True, version="0.4.1")  # 0.4.1: the check averages three time levels
