@@ -713,10 +713,8 @@ def permeability(solid, voxel_size: float, *, directions: Sequence[int] = (0, 1,
         set-up for comparison -- for each axis the cell is mirrored along it and closed by
         solid walls on the four other faces, giving the diagonal only.
     window : int, optional
-        Steps between convergence checks, at least 2 (default: the cell's longest side in voxels,
-        within [25, 250], rounded up to even); a check averages the velocity of its last three time levels (weights
-        1/4, 1/2, 1/4: no period-2 mode, nor the parity of the window, reaches it) and costs about
-        three time steps.
+        Steps between checks, >= 2 (default: the longest side in voxels, in [25, 250], made even); a
+        check averages three time levels (1/4, 1/2, 1/4: no period-2 mode reaches it), about 3 steps.
     wall_level : ndarray of float (nx, ny, nz), optional
         A level set of the wall: > 0 in the pore, <= 0 in the solid (any length unit), e.g.
         the signed distance to the grains (:func:`multiscale.voxel.wall_distance`) or
