@@ -477,10 +477,10 @@ def place_cells(band: Band, box, cell_size: float, n_in: int, n_out: int, *, d50
     layers = _host_layers(band, lo[axis], hi[axis], cell_size, platen_margin_d50 * d50, host_gap * band.thickness)
     capacity = len(layers) * len(slots)
     if n_out > capacity:
-        raise ValueError(f"cells_in_host = {n_out}: only {capacity} host cells of {cell_size:.3g} m fit {host_gap:g} × "
-                         f"the band's thickness ({band.thickness:.3g} m) from the band and {platen_margin_d50:g} d50 from "
-                         "the platens. Hint: a taller specimen (specimen.aspect), smaller cells, or a smaller "
-                         "analysis.host_gap / platen_margin_d50")
+        raise ValueError(f"cells_in_host = {n_out}: only {capacity} host cells of {cell_size:.3g} m fit "
+                         f"{host_gap:g} × the band's thickness ({band.thickness:.3g} m) from the band and "
+                         f"{platen_margin_d50:g} d50 from the platens. Hint: a taller specimen (specimen.aspect), "
+                         "smaller cells, or a smaller analysis.host_gap / platen_margin_d50")
     host_cells = []
     per_layer = [0] * len(layers)
     for i in range(n_out):

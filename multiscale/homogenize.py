@@ -13,8 +13,8 @@ from multiscale.errors import BeyondExpansion
 
 __all__ = ["love_weber", "mean_pressure", "slab_stress", "slab_contacts", "specimen_stress", "region_slabs",
            "contact_fabric", "fabric_contrast", "inclination_xz", "isotropic_level", "stress_fabric",
-           "model_stress_ratio", "stress_fabric_contrast", "tile_groups", "point_tiles", "jackknife_error", "Fabric", "StressFabric",
-           "ISOTROPIC_SAMPLING", "DENSITY_FLOOR", "STRESS_FABRIC_TENSORS"]
+           "model_stress_ratio", "stress_fabric_contrast", "tile_groups", "point_tiles", "jackknife_error",
+           "Fabric", "StressFabric", "ISOTROPIC_SAMPLING", "DENSITY_FLOOR", "STRESS_FABRIC_TENSORS"]
 
 #: Volumes [m^3] :func:`love_weber` accepts: far beyond any specimen or sub-volume at either end,
 #: but a volume outside it (1e-320, a denormal) is a units slip that would give inf.
@@ -860,9 +860,9 @@ def stress_fabric_contrast(contacts: Contacts, first, second, groups=None) -> tu
     -------
     (difference, error) : tuple of dict
         Each maps the names of :data:`STRESS_FABRIC_TENSORS` to a (3, 3) ndarray (dimensionless, as
-        the tensors): ``first``'s tensor less ``second``'s, and its jackknife standard error (component by component; NaN with fewer
-        than two groups, where leaving out a group leaves a set under two contacts, or where a set
-        without one of its groups lies beyond the expansion).
+        the tensors): ``first``'s tensor less ``second``'s, and its jackknife standard error, component
+        by component (NaN with fewer than two groups, where leaving out a group leaves a set under two
+        contacts, or where a set without one of its groups lies beyond the expansion).
 
     Raises
     ------
