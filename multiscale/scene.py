@@ -607,8 +607,8 @@ SCHEMA: dict[str, dict[str, _Key]] = {
                                  "snapshot adds its cells' voxels, topology and LBM (the paper: 7 x 18 = 126 tensors)"),
         "timestep_fraction": _Key("float", _left_open(0, 0.2),
                                   "fraction of the Rayleigh critical step of the shear; on tiny 0.1 / 0.2 "
-                                  "/ 0.3 put the peak stress ratio within 5.0 / 2.4 / 3.9 % of 0.05 (the scatter of "
-                                  "each row's own packing) in 0.53 / 0.36 / 0.25x the time, and at 0.4 the shear broke "
+                                  "/ 0.3 put the peak stress ratio within 5.7 / 3.1 / 4.1 % of 0.05 (the scatter of "
+                                  "each row's own packing) in 0.59 / 0.32 / 0.25x the time, and at 0.4 the shear broke "
                                   "(34 %); 0.2 is the bound, a margin for stiffer or wider-graded specimens (README "
                                   "trade-off)"),
         # frictionless until its last 200-500 steps: no tangential springs, whose rotational mode sets
@@ -628,16 +628,16 @@ SCHEMA: dict[str, dict[str, _Key]] = {
                               "0.32 / 1.6 / 3.6 s (README trade-off)"),
         "cells_in_band": _Key("int", _at_least(1), "the report compares band and host cells, so each needs "
                               "at least 1; the paper uses 9; a mean over n cells is good to about their spread "
-                              "(14-27 % on tiny) over sqrt(n), and the LBM's time grows as n"),
+                              "(22-27 % on tiny) over sqrt(n), and the LBM's time grows as n"),
         "cells_in_host": _Key("int", _at_least(1), "the report compares band and host cells, so each needs "
                               "at least 1; the paper uses 9; a mean over n cells is good to about their spread "
-                              "(14-27 % on tiny) over sqrt(n), and the LBM's time grows as n"),
+                              "(22-27 % on tiny) over sqrt(n), and the LBM's time grows as n"),
         "voxels_per_d50": _Key("int", _at_least(4), "below 4 voxels per diameter throats vanish; the tiny scene's mean "
-                               "k at 8 / 12 / 16 is 34 / 14 / 6 % off its value at 24, its LBM 0.22 / 0.82 / 1.9 s "
-                               "against 8.9 s (README trade-off)"),
+                               "k at 8 / 12 / 16 is 23 / 10 / 5 % off its value at 24, its LBM 0.12 / 0.42 / 1.3 s "
+                               "against 8.6 s (README trade-off)"),
         "lbm_tol": _Key("float", _between(1e-12, 1.0, hi_open=True), "relative change of mean velocity, e.g. 1e-6; "
-                        "k's error is about tol (at most 1.2 tol against tol 1e-7 on tiny's and the demo's cells), "
-                        "tiny's LBM 0.23 / 0.33 / 0.40 / 2.8 s at 1e-3 / 1e-4 / 1e-5 / 1e-6 against 6.1 s at 1e-7; "
+                        "k's error is below tol (at most 0.56 tol against a tol-1e-9 to 1e-11 solve on tiny's, the "
+                        "demo's and the paper's cells), tiny's LBM 0.14 / 0.17 s at 1e-3 / 1e-4 and 0.17 s at 1e-7; "
                         "below 1e-12 float64 round-off of the mean velocity stops its change falling, so every "
                         "cell would run to max_steps"),
         "lbm_precision": _Key("str", _one_of(("float32", "float64")), "float32 takes the same steps: the demo's 56 "
