@@ -600,9 +600,10 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "strain_rate": _Key("float", _positive, "shear rate in 1/s; give it or inertial_number (whose hint gives "
                             "the measured accuracy of each rate)"),
         "inertial_number": _Key("float", _open_interval(0.0, 1.0),
-                                "I = rate d50 sqrt(rho/sigma_n); tiny at 1e-3: peak stress ratio within 0.7 % and "
-                                "dilatancy 3.2 % of 1e-4 in 0.20x the time; the demo at 2e-3 within 0.15 % (peak), "
-                                "2.6 % (residual) and 1.2 % (dilatancy) of 5e-4, 2.1x as fast (README trade-off)"),
+                                "I = rate d50 sqrt(rho/sigma_n); tiny at 1e-3: peak stress ratio within 1.6 % and "
+                                "dilatancy 2.4 % of 1e-4 in 0.26x the time; the demo at 2e-3 within 0.06 % (peak), "
+                                "1.3 % (residual) and 0.2 % (dilatancy) of 5e-4 over three packings, 2.0x as fast "
+                                "(README trade-off)"),
         "snapshot_strains": _Key("float_list", None, "increasing shear strains, e.g. [0.0, 0.06, 0.12]; each "
                                  "snapshot adds its cells' voxels, topology and LBM (the paper: 7 x 18 = 126 tensors)"),
         "timestep_fraction": _Key("float", _left_open(0, 0.2),
@@ -623,9 +624,9 @@ SCHEMA: dict[str, dict[str, _Key]] = {
     },
     "analysis": {
         "cell_size_d50": _Key("float", _at_least(0.5), "unit-cell edge in grain diameters, e.g. 2; a cell under "
-                              "half a grain holds a piece of one pore, not a packing; on tiny the mean k at 2 / 3 d50 "
-                              "is 3.4 / 6.0 % off 4 d50 and the cells' spread 27 / 17 / 14 % at 2 / 3 / 4, the LBM "
-                              "0.32 / 1.6 / 3.6 s (README trade-off)"),
+                              "half a grain holds a piece of one pore, not a packing; on tiny the mean k at 2 d50 is "
+                              "18 % off 3 d50 and the cells' spread 27 / 22 % at 2 / 3, the LBM 0.15 / 0.45 s (4 d50 "
+                              "cells do not fit beside its 4.6 d50 band; README trade-off)"),
         "cells_in_band": _Key("int", _at_least(1), "the report compares band and host cells, so each needs "
                               "at least 1; the paper uses 9; a mean over n cells is good to about their spread "
                               "(22-27 % on tiny) over sqrt(n), and the LBM's time grows as n"),
@@ -645,19 +646,19 @@ SCHEMA: dict[str, dict[str, _Key]] = {
                               "below 1e-7 needs float64"),
         "lbm_walls": _Key("str", _one_of(LBM_WALLS), "interpolated puts walls at the grain surface (sub-voxel, "
                           "second order: Zick & Homsy's arrays within 1.5 % at 16 voxels per diameter); halfway on the "
-                          "voxel staircase (first order: 3-10 % low); tiny's mean k 4.6 % apart, in about the same "
+                          "voxel staircase (first order: 3-10 % low); tiny's mean k 3.6 % apart, in about the same "
                           "time"),
         "lbm_tau": _Key("float", _between(0.51, 5.0),
                         "TRT relaxation time (0.51, the solver's least, is what the stability tests cover); k does not "
                         "depend on it (Lambda fixed), the steps to converge do: "
                         "0.65 takes 0.3-0.7x the steps of 1.0 in DEM cells (README trade-off)"),
         "fem_refine": _Key("int", _between(1, 16), "mesh cubes per unit cell per direction (6 tetrahedra each); k "
-                           "is constant in a cell, so k_eff converges early: on tiny 1 / 2 / 3 are within 0.67 / "
-                           "0.20 / 0.06 % of 4, in 0.09 / 0.65 / 3.0 s against 3.5 s (README trade-off); 16 is 24,576 "
+                           "is constant in a cell, so k_eff converges early: on tiny 1 / 2 / 3 are within 1.3 / "
+                           "0.39 / 0.12 % of 4, in 0.08 / 0.73 / 3.5 s against 3.4 s (README trade-off); 16 is 24,576 "
                            "tetrahedra per cell"),
         "fem_bc": _Key("str", _one_of(FEM_BOUNDARY_CONDITIONS),
                        "no-flow (the paper's permeameter) gives the diagonal, linear and "
-                       "periodic the full tensor; on tiny no-flow is 0.84 % and linear 1.1 % off periodic normal to "
+                       "periodic the full tensor; on tiny no-flow is 0.12 % and linear 3.3 % off periodic normal to "
                        "the band, all in about 0.1 s"),
         "min_band_contrast": _Key("float", _at_least(1.0),
                                   "rotation peak / host level accepted as a band; 1 takes the peak of any profile"),
