@@ -113,10 +113,11 @@ def _probe(base: Path) -> _Probe:
 def _lbm_knob(scene: Scene, probe: _Probe, knob: str, value) -> list[tuple[str, float, float]]:
     """(quantity, measured, seconds) rows of one LBM or cell-size setting."""
     from multiscale.lbm import permeability
+    from multiscale.lbm.stage import solver_options
     from multiscale.voxel import grid_shape, voxelize, wall_distance
 
     a = scene.analysis
-    kwargs = {"tol": a.lbm_tol, "precision": a.lbm_precision, "tau": a.lbm_tau}  # the scene's solve
+    kwargs = solver_options(scene)  # the scene's solve, as its lbm stage makes it
     walls = value if knob == "lbm_walls" else a.lbm_walls
     images, levels, voxel = probe.images, probe.levels, probe.voxel_size
     d50 = probe.cells_meta["d50"]

@@ -139,6 +139,14 @@ def _streamline_files(out: Path, chosen: list, solids: list, flows: list, last: 
     return rows
 
 
+def solver_options(scene: Scene) -> dict:
+    """The scene's options of every LBM solve, as the stage hands them to
+    :func:`multiscale.lbm.permeability`: ``tol``, ``precision`` and ``tau`` (the walls follow
+    ``analysis.lbm_walls``: a wall level given, or none)."""
+    a = scene.analysis
+    return {"tol": a.lbm_tol, "precision": a.lbm_precision, "tau": a.lbm_tau}
+
+
 def lbm_stage(scene: Scene, out: Path, cells_dir: Path, comm) -> dict:
     """Run the ``lbm`` stage into ``out`` (collective over ``comm``); returns its summary.
 
@@ -167,8 +175,8 @@ def lbm_stage(scene: Scene, out: Path, cells_dir: Path, comm) -> dict:
     meta, images = collective(comm, lambda: load_cells(cells_dir))
     levels = collective(comm, lambda: load_levels(cells_dir)) if walls == "interpolated" else None
     flat, flat_levels, where = cell_list(meta, images, levels)
-    tol, precision, tau = scene.analysis.lbm_tol, scene.analysis.lbm_precision, scene.analysis.lbm_tau
-    solver = {"comm": comm, "tol": tol, "precision": precision, "tau": tau}
+    options = solver_options(scene)
+    tol = options["tol"]
     voxel = meta["voxel_size"]
     last_s = len(meta["snapshots"]) - 1
     last = meta["snapshots"][last_s]
@@ -176,7 +184,7 @@ def lbm_stage(scene: Scene, out: Path, cells_dir: Path, comm) -> dict:
     chosen = _shown_cells(last["cells"], regions)
     # the figures' cells keep their fields in the one solve of every cell
     shown = [where.index((last_s, c)) for _, c in chosen]
-    results = permeability_cells(flat, voxel, wall_levels=flat_levels, keep=shown, **solver)
+    results = permeability_cells(flat, voxel, wall_levels=flat_levels, keep=shown, comm=comm, **options)
     solids = [flat[i] for i in shown]
     flows = [results[i] for i in shown]
 
@@ -186,8 +194,9 @@ def lbm_stage(scene: Scene, out: Path, cells_dir: Path, comm) -> dict:
             snapshots[s]["cells"].append(_row(result))
         streamlines = _streamline_files(out, chosen, solids, flows, last, voxel, meta.get("d50"))
         unconverged = _log_outcome(results, tol)
-        write_json_atomic(out / "lbm.json", {"voxel_size": voxel, "tol": tol, "precision": precision, "walls": walls,
-                                             "tau": tau, "snapshots": snapshots, "streamlines": streamlines})
+        write_json_atomic(out / "lbm.json", {"voxel_size": voxel, "tol": tol, "precision": options["precision"],
+                                             "walls": walls, "tau": options["tau"], "snapshots": snapshots,
+                                             "streamlines": streamlines})
         return {"cells_solved": len(results), "unconverged": unconverged,
                 "median_mflups": float(np.median([r.mflups for r in results])),
                 "max_mach": float(max(r.mach_max for r in results))}

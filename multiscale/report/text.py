@@ -727,9 +727,9 @@ def _stress_fabric_lines(snaps: list) -> list[str]:
                          + " | ".join(f"{-factor * sf[key][0][2]:.3f}" for key, factor in STRESS_SHARES) + " |")
         contrast = (s.get("fabric_band_minus_host") or {}).get("stress_fabric")
         if contrast:
+            z = _z95(s["fabric_band_minus_host"])  # the fabric's tiles: the same jackknife groups
             lines.append(f"| {100 * s['strain']:g} % | band − host | "
-                         + " | ".join(_share_contrast(contrast, key, factor, _z95(s["fabric_band_minus_host"]))
-                                      for key, factor in STRESS_SHARES) + " |")
+                         + " | ".join(_share_contrast(contrast, key, factor, z) for key, factor in STRESS_SHARES) + " |")
     return lines + [""]
 
 

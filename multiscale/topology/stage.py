@@ -79,8 +79,9 @@ def cheeger_by_size(samples, d50: float, particles=None, tile: float | None = No
         and ``band_below_host`` (``None`` unless both regions have samples). With ``particles`` and
         ``tile``: ``tiles``, the x-y tiles of side ``max(tile, box edge)`` that hold a box centre
         (:func:`multiscale.homogenize.point_tiles`), ``<region>_tiles``, those that hold a box of the
-        region, and the delete-one-tile jackknife errors ``<region>_se_tiles`` (over the region's tiles)
-        and ``band_minus_host_se_tiles`` (over ``tiles``, the same tile left out of both regions): the error of the mean as a value of the material, from the specimen's finite
+        region, and the delete-one-tile jackknife errors ``<region>_se_tiles`` (over the region's
+        tiles) and ``band_minus_host_se_tiles`` (over ``tiles``, the same tile left out of both
+        regions): the error of the mean as a value of the material, from the specimen's finite
         extent, as if its tiles were independent (boxes near a tile's border overlap its
         neighbour's: if anything low), where the sampling's error treats overlapping boxes as
         independent and falls to 0 with more boxes; ``None`` under two tiles or where leaving one
@@ -453,4 +454,5 @@ STAGE = Stage(name="topology", requires=("dem", "cells"),
     # fabric; 0.4.1: the Cheeger means' standard errors; 0.4.2: the strong network's fabric; 0.4.3: band - host
     # of the fabric with its paired jackknife error; 0.4.4: the stress-force-fabric decomposition; 0.4.5: its
     # model at all orders, a refusal on the whole sphere; 0.4.6: the Cheeger means' tile jackknife, the boxes' centres;
-    # 0.4.7: band - host of the stress-force-fabric tensors with their paired jackknife errors, each region's Cheeger tiles
+    # 0.4.7: band - host of the stress-force-fabric tensors with their paired jackknife errors, each region's
+    # Cheeger tiles
