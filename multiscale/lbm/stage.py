@@ -141,8 +141,19 @@ def _streamline_files(out: Path, chosen: list, solids: list, flows: list, last: 
 
 def solver_options(scene: Scene) -> dict:
     """The scene's options of every LBM solve, as the stage hands them to
-    :func:`multiscale.lbm.permeability`: ``tol``, ``precision`` and ``tau`` (the walls follow
-    ``analysis.lbm_walls``: a wall level given, or none)."""
+    :func:`multiscale.lbm.permeability` (the walls follow ``analysis.lbm_walls``: a wall level given,
+    or none).
+
+    Parameters
+    ----------
+    scene : Scene
+        The run's scene (``analysis.lbm_tol``, ``analysis.lbm_precision``, ``analysis.lbm_tau``).
+
+    Returns
+    -------
+    dict
+        ``tol`` (relative), ``precision`` (``"float32"`` or ``"float64"``) and ``tau`` (lattice units).
+    """
     a = scene.analysis
     return {"tol": a.lbm_tol, "precision": a.lbm_precision, "tau": a.lbm_tau}
 
