@@ -49,39 +49,36 @@ def _claims(results: dict, paper: dict, darcy: float) -> list[tuple[str, str, st
     the 95 % Welch interval of the cells, and χ's trends against the 95 % t interval of the cells' paired
     change; ``None`` where the cells' scatter leaves a claim open or a row is information only.
     """
-    from multiscale.report.text import (ANISOTROPY, ISOTROPY, PAPER_D50, _above, _cell_changes, _cell_k, _kc_shape,
-                                        _resolved_sizes, _trend, _within_band)
+    from multiscale.report.text import ANISOTROPY, PAPER_D50, _kc_shape, _resolved_sizes, claim_verdicts
 
     first, last = results["snapshots"][0], results["snapshots"][-1]
     b0, b1, h0, h1 = first["band"], last["band"], first["host"], last["host"]
     dem = results.get("dem") or {}
     vox = results.get("euler_voxels_per_d50")
     d50 = results["d50"]
-    db, dh = b1["porosity"] - b0["porosity"], h1["porosity"] - h0["porosity"]
-    dilates, spread = _above(db - dh, _cell_changes(b0, b1), _cell_changes(h0, h1))
+    v = claim_verdicts(results)
+    dilates, spread = v["band_dilates_more"]
     rows = [("porosity of the compacted assembly", "0.337", f"{dem.get('consolidated_porosity', float('nan')):.3f}",
              abs(dem.get("consolidated_porosity", 1) - 0.337) <= 0.02),
             ("isotropic start, on the stress (K = σxx/σzz, σyy/σzz at the start of shear)", "isotropic",
              f"{dem.get('start_stress_ratio_xx_zz', float('nan')):.3f}, {dem.get('start_stress_ratio_yy_zz', float('nan')):.3f}",
-             max(abs(dem.get("start_stress_ratio_xx_zz", 9) - 1), abs(dem.get("start_stress_ratio_yy_zz", 9) - 1)) <= ISOTROPY),
+             v["isotropic_start"][0] if "isotropic_start" in v else False),
             ("porosity, band 0 → 12 % (dilates more than the host)", "0.33 → 0.38",
              f"{b0['porosity']:.3f} → {b1['porosity']:.3f}{spread}", dilates),
             ("porosity, host 0 → 12 % (nearly constant)", "0.32 → 0.33", f"{h0['porosity']:.3f} → {h1['porosity']:.3f}",
-             abs(dh) < 0.5 * abs(db))]
+             abs(h1["porosity"] - h0["porosity"]) < 0.5 * abs(b1["porosity"] - b0["porosity"]))]
     for key, measure, values in (("euler", f"voxel χ, {vox:g} voxels per d50", ("-491 → -360", "-438 → -493")),
                                  ("euler_exact", "exact χ of the box minus the balls, no voxels", ("–", "–"))):
-        if b0.get(f"{key}_mean") is None:
-            continue
-        for (r0, r1), region, sign, word, value in ((b0, b1), "band", 1, "rises: less network-like", values[0]), \
-                ((h0, h1), "host", -1, "falls", values[1]):
-            ok, spread = _trend(r0.get(f"{key}_cells"), r1.get(f"{key}_cells"), sign,
-                                sign * (r1[f"{key}_mean"] - r0[f"{key}_mean"]) > 0)
-            rows.append((f"χ {region} 0 → 12 % ({word}), {measure}", value,
-                         f"{r0[f'{key}_mean']:.0f} → {r1[f'{key}_mean']:.0f}{spread}", ok))
-    if b1.get("k_normal_darcy") is not None:
-        for key, label, axis in (("k_normal_darcy", "normal", 2), ("k_parallel_darcy", "parallel", 0)):
+        for (r0, r1), region, word, value in (((b0, b1), "band", "rises: less network-like", values[0]),
+                                               ((h0, h1), "host", "falls", values[1])):
+            if f"chi_{key}_{region}" in v:
+                ok, spread = v[f"chi_{key}_{region}"]
+                rows.append((f"χ {region} 0 → 12 % ({word}), {measure}", value,
+                             f"{r0[f'{key}_mean']:.0f} → {r1[f'{key}_mean']:.0f}{spread}", ok))
+    if "k_normal_band_above_host" in v:
+        for key, label in (("k_normal_darcy", "normal"), ("k_parallel_darcy", "parallel")):
             p = paper[key]
-            ok, spread = _above(b1[key] - h1[key], _cell_k(b1, axis), _cell_k(h1, axis))
+            ok, spread = v[f"k_{label}_band_above_host"]
             rows.append((f"k {label} / d50², band / host (12 %; band above host)",
                          f"{p['band'] * darcy / PAPER_D50**2:.3g} / {p['host'] * darcy / PAPER_D50**2:.3g} "
                          f"({p['band']:g} / {p['host']:g} D at d50 = 1 mm)",
@@ -95,23 +92,21 @@ def _claims(results: dict, paper: dict, darcy: float) -> list[tuple[str, str, st
                          f"{matched[0]:.3g} / {matched[1]:.3g}", None))
         for region, r in (("band", b1), ("host", h1)):
             ratio_p = paper["k_normal_darcy"][region] / paper["k_parallel_darcy"][region]
-            ratio = r["k_normal_darcy"] / r["k_parallel_darcy"]
             fem = r.get("k_fem_darcy")
             axes = (f" (k_xx : k_yy : k_zz = 1 : {fem[1][1] / fem[0][0]:.3f} : {fem[2][2] / fem[0][0]:.3f})"
                     if fem else "")
             rows.append((f"anisotropy k_n / k_p, {region} (at most modest: our bound, k_n / k_p within 1 ± "
-                         f"{ANISOTROPY:g})", f"{ratio_p:.3f}", f"{ratio:.3f}{axes}", abs(ratio - 1) <= ANISOTROPY))
+                         f"{ANISOTROPY:g})", f"{ratio_p:.3f}", f"{r['k_normal_darcy'] / r['k_parallel_darcy']:.3f}{axes}",
+                         v[f"anisotropy_{region}"][0]))
     rows += _fabric_claims(results)
-    c = results.get("cheeger")
-    if c:
-        big = c["by_size"][-1]
+    if "cheeger_below_1" in v:
+        by_size = results["cheeger"]["by_size"]
+        big = by_size[-1]
         rows.append((f"Cheeger quotient < 1, band / host (boxes of {big['edge_d50']:g} d50, 12 %)", "< 1 / < 1",
-                     f"{big['band_mean']:.3f} / {big['host_mean']:.3f}{_within_band(results, c['by_size'])}",
-                     big["band_mean"] < 1 and big["host_mean"] < 1))
-        below = sum(bool(r["band_below_host"]) for r in c["by_size"])
+                     f"{big['band_mean']:.3f} / {big['host_mean']:.3f}{v['cheeger_below_1'][1]}", v["cheeger_below_1"][0]))
+        below = sum(bool(r["band_below_host"]) for r in by_size)
         rows.append(("Cheeger quotient lower in the band", "consistently",
-                     f"at {below} of {len(c['by_size'])} sizes{_resolved_sizes(c['by_size'])}",
-                     c["band_below_host_at_every_size"]))
+                     f"at {below} of {len(by_size)} sizes{_resolved_sizes(by_size)}", v["cheeger_band_lower"][0]))
     return rows
 
 

@@ -203,50 +203,104 @@ def checks(results: dict) -> list[tuple[str, bool | None, str]]:
     two cells or more) is ``None``, not resolved.
     """
     snaps = results["snapshots"]
-    first, last = snaps[0], snaps[-1]
+    last = snaps[-1]
     if not (last.get("band") and last.get("host")):
         return []
-    out = []
-    d = results.get("dem")
-    if d:
-        k = max(abs(d["start_stress_ratio_xx_zz"] - 1), abs(d["start_stress_ratio_yy_zz"] - 1))
-        out.append((f"isotropic start of shear: |σxx/σzz − 1| and |σyy/σzz − 1| <= {ISOTROPY:g}", k <= ISOTROPY,
+    v, out = claim_verdicts(results), []
+    if "isotropic_start" in v:
+        d = results["dem"]
+        out.append((f"isotropic start of shear: |σxx/σzz − 1| and |σyy/σzz − 1| <= {ISOTROPY:g}", v["isotropic_start"][0],
                     f"K = {d['start_stress_ratio_xx_zz']:.3f}, {d['start_stress_ratio_yy_zz']:.3f}"))
     out += [(what, ok, measured) for _, what, ok, measured in fabric_checks(results)]
+    if "cheeger_below_1" in v:
+        big = results["cheeger"]["by_size"][-1]
+        out.append(("Cheeger quotient below 1 in and out of the band (largest boxes)", v["cheeger_below_1"][0],
+                    f"side {big['edge_d50']:g} d50: band {big['band_mean']:.3f}, host {big['host_mean']:.3f}"
+                    + v["cheeger_below_1"][1]))
+        out.append(("Cheeger quotient lower in the band at every box size", *v["cheeger_band_lower"]))
+    if "band_dilates_more" in v:
+        db, dh = (last[r]["porosity"] - snaps[0][r]["porosity"] for r in ("band", "host"))
+        ok, spread = v["band_dilates_more"]
+        out.append(("the band dilates more than the host", ok, f"porosity change band {db:+.4f}, host {dh:+.4f}{spread}"))
+        out += _euler_checks(results, v)
+    if "k_normal_band_above_host" in v:
+        b, h = last["band"], last["host"]
+        (normal, ns), (parallel, ps) = v["k_normal_band_above_host"], v["k_parallel_band_above_host"]
+        ok = False if False in (normal, parallel) else True if (normal, parallel) == (True, True) else None
+        out.append(("k in the band exceeds k in the host (last snapshot, normal and parallel)", ok,
+                    f"normal {b['k_normal_darcy']:.4g} vs {h['k_normal_darcy']:.4g} D{ns}, "
+                    f"parallel {b['k_parallel_darcy']:.4g} vs {h['k_parallel_darcy']:.4g} D{ps}"))
+        for region in ("band", "host"):
+            out.append((f"|k_normal / k_parallel - 1| <= {ANISOTROPY:g} in the {region}", *v[f"anisotropy_{region}"]))
+    return out
+
+
+def claim_verdicts(results: dict) -> dict[str, tuple[bool | None, str]]:
+    """The paper's claims on band and host, each judged once, for the report's :func:`checks` and the
+    paper record (``scripts/reproduce_paper.py``), so that the two cannot disagree.
+
+    Parameters
+    ----------
+    results : dict
+        The ``results.json`` document (permeabilities in [darcy]).
+
+    Returns
+    -------
+    dict
+        ``key: (passed, text)``, each key only where its numbers were measured: ``isotropic_start``
+        (K within ``ISOTROPY`` of 1), ``band_dilates_more`` (band − host of the porosity change, over
+        the cells' 95 % Welch interval), ``chi_<measure>_<region>`` (``euler`` or ``euler_exact``; the
+        band's χ rises, the host's falls, over the 95 % t interval of the cells' paired change),
+        ``k_normal_band_above_host``, ``k_parallel_band_above_host`` (the last snapshot, Welch),
+        ``anisotropy_<region>`` (k_normal / k_parallel within ``ANISOTROPY`` of 1), ``cheeger_below_1``
+        (both regions' mean at the largest boxes) and ``cheeger_band_lower`` (at every box size).
+        ``passed`` is None where the cells' scatter leaves the claim open; ``text`` is the interval's
+        (or the Cheeger rows') text to append to the numbers, '' where there is none.
+
+    Examples
+    --------
+    >>> row = lambda normal, parallel: {"k_normal_darcy": normal, "k_parallel_darcy": parallel}
+    >>> claim_verdicts({"snapshots": [{"band": row(900.0, 823.0), "host": row(480.0, 460.0)}]})["anisotropy_band"]
+    (True, "ratio 1.094; the paper's 1.094")
+    """
+    from multiscale.report import PAPER
+
+    snaps = results["snapshots"]
+    first, last = snaps[0], snaps[-1]
+    if not (last.get("band") and last.get("host")):
+        return {}
+    out = {}
+    d = results.get("dem")
+    if d:
+        out["isotropic_start"] = (max(abs(d["start_stress_ratio_xx_zz"] - 1), abs(d["start_stress_ratio_yy_zz"] - 1))
+                                  <= ISOTROPY, "")
     c = results.get("cheeger")
     if c and c["by_size"]:
         big = c["by_size"][-1]
-        out.append(("Cheeger quotient below 1 in and out of the band (largest boxes)",
-                    big["band_mean"] < 1 and big["host_mean"] < 1,
-                    f"side {big['edge_d50']:g} d50: band {big['band_mean']:.3f}, host {big['host_mean']:.3f}"
-                    + _within_band(results, c["by_size"])))
-        out.append(("Cheeger quotient lower in the band at every box size", c["band_below_host_at_every_size"],
-                    f"{sum(bool(r['band_below_host']) for r in c['by_size'])} of {len(c['by_size'])} sizes"
-                    + _resolved_sizes(c["by_size"])))
+        out["cheeger_below_1"] = (big["band_mean"] < 1 and big["host_mean"] < 1, _within_band(results, c["by_size"]))
+        out["cheeger_band_lower"] = (c["band_below_host_at_every_size"],
+                                     f"{sum(bool(r['band_below_host']) for r in c['by_size'])} of {len(c['by_size'])} "
+                                     f"sizes{_resolved_sizes(c['by_size'])}")
     if len(snaps) > 1:
-        db = last["band"]["porosity"] - first["band"]["porosity"]
-        dh = last["host"]["porosity"] - first["host"]["porosity"]
-        change = {r: _cell_changes(first[r], last[r]) for r in ("band", "host")}
-        ok, spread = _above(db - dh, change["band"], change["host"])
-        out.append(("the band dilates more than the host", ok, f"porosity change band {db:+.4f}, host {dh:+.4f}{spread}"))
-        out += _euler_checks(results)
-    kb, kh = last["band"]["k_normal_darcy"], last["host"]["k_normal_darcy"]
-    if kb is not None and kh is not None:
-        kbp, khp = last["band"]["k_parallel_darcy"], last["host"]["k_parallel_darcy"]
-        normal = _above(kb - kh, _cell_k(last["band"], 2), _cell_k(last["host"], 2))
-        parallel = _above(kbp - khp, _cell_k(last["band"], 0), _cell_k(last["host"], 0))
-        verdicts = (normal[0], parallel[0])
-        ok = False if False in verdicts else True if verdicts == (True, True) else None
-        out.append(("k in the band exceeds k in the host (last snapshot, normal and parallel)", ok,
-                    f"normal {kb:.4g} vs {kh:.4g} D{normal[1]}, parallel {kbp:.4g} vs {khp:.4g} D{parallel[1]}"))
-        from multiscale.report import PAPER
-
+        db, dh = (last[r]["porosity"] - first[r]["porosity"] for r in ("band", "host"))
+        out["band_dilates_more"] = _above(db - dh, _cell_changes(first["band"], last["band"]),
+                                          _cell_changes(first["host"], last["host"]))
+        for key in ("euler", "euler_exact"):
+            if last["band"].get(f"{key}_mean") is None or first["band"].get(f"{key}_mean") is None:
+                continue
+            for region, sign in (("band", 1), ("host", -1)):
+                a, b = first[region][f"{key}_mean"], last[region][f"{key}_mean"]
+                out[f"chi_{key}_{region}"] = _trend(first[region].get(f"{key}_cells"),
+                                                    last[region].get(f"{key}_cells"), sign, sign * (b - a) > 0)
+    if last["band"].get("k_normal_darcy") is not None and last["host"].get("k_normal_darcy") is not None:
+        for key, axis in (("k_normal", 2), ("k_parallel", 0)):
+            out[f"{key}_band_above_host"] = _above(last["band"][f"{key}_darcy"] - last["host"][f"{key}_darcy"],
+                                                   _cell_k(last["band"], axis), _cell_k(last["host"], axis))
         for region in ("band", "host"):
             r = last[region]
             ratio = r["k_normal_darcy"] / r["k_parallel_darcy"]
             paper = PAPER["k_normal_darcy"][region] / PAPER["k_parallel_darcy"][region]
-            out.append((f"|k_normal / k_parallel - 1| <= {ANISOTROPY:g} in the {region}", abs(ratio - 1) <= ANISOTROPY,
-                        f"ratio {ratio:.3f}; the paper's {paper:.3f}"))
+            out[f"anisotropy_{region}"] = (abs(ratio - 1) <= ANISOTROPY, f"ratio {ratio:.3f}; the paper's {paper:.3f}")
     return out
 
 
@@ -322,23 +376,20 @@ def _trend(first: list | None, last: list | None, sign: int, plain: bool) -> tup
                      + (", not resolved" if verdict is None else ""))
 
 
-def _euler_checks(results: dict) -> list:
+def _euler_checks(results: dict, verdicts: dict) -> list:
     """The paper's χ claims (band χ rises, host χ falls with strain), on the voxel χ at its resolution (the
-    paper's measure) and on the exact χ of the box minus the balls (no resolution), each judged on the
-    cells' paired change where there are two cells or more."""
+    paper's measure) and on the exact χ of the box minus the balls (no resolution), as
+    :func:`claim_verdicts` judged them."""
     first, last = results["snapshots"][0], results["snapshots"][-1]
     vox = _f(results.get("euler_voxels_per_d50"), ".3g")
     out = []
     for key, measure in (("euler", f"voxel χ at {vox} voxels per d50, the paper's measure"),
                          ("euler_exact", "exact χ of the box minus the balls, no voxels")):
-        if last["band"].get(f"{key}_mean") is None:
-            continue
-        for region, sign, word in (("band", 1, "rises"), ("host", -1, "falls")):
-            a, b = first[region][f"{key}_mean"], last[region][f"{key}_mean"]
-            ok, spread = _trend(first[region].get(f"{key}_cells"), last[region].get(f"{key}_cells"), sign,
-                                sign * (b - a) > 0)
-            out.append((f"χ {word} with strain in the {region} (the paper's claim; {measure})", ok,
-                        f"{a:.4g} → {b:.4g}{spread}"))
+        for region, word in (("band", "rises"), ("host", "falls")):
+            if f"chi_{key}_{region}" in verdicts:
+                ok, spread = verdicts[f"chi_{key}_{region}"]
+                out.append((f"χ {word} with strain in the {region} (the paper's claim; {measure})", ok,
+                            f"{first[region][f'{key}_mean']:.4g} → {last[region][f'{key}_mean']:.4g}{spread}"))
     return out
 
 
