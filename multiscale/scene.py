@@ -707,8 +707,8 @@ SCHEMA: dict[str, dict[str, _Key]] = {
                           "e.g. 2: 4,000 grains ran 1.7x as fast on 2 ranks as on 1 (benchmarks/results/"
                           "bench_scaling.json); the grains' paths then differ from 1 rank's by round-off"),
         "fidelity": _Key("str", _one_of(tuple(FIDELITY)), "a preset of the costly knobs; keys you set win; on "
-                         "tiny fast / balanced / accurate put the largest k error at 52 / 19 / 9 % in 3.7 / 5.4 / "
-                         "14.7 s of analysis (README, Fidelity presets)"),
+                         "tiny fast / balanced / accurate put the largest k error at 27 / 12 / 6 % in 4.5 / 5.6 / "
+                         "11.8 s of analysis (README, Fidelity presets)"),
     },
 }
 SECTIONS = tuple(SCHEMA)

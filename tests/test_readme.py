@@ -92,3 +92,19 @@ def test_voxel_hint_quotes_the_tradeoff_table():
     hint = scene.SCHEMA["analysis"]["voxels_per_d50"].hint
     quoted = re.search(r"k at 8 / 12 / 16 is (\d+) / (\d+) / (\d+) %", hint).groups()
     assert [int(q) for q in quoted] == [round(table[v]) for v in (8, 12, 16)], (quoted, table)
+
+
+def test_fidelity_hint_quotes_the_fidelity_table():
+    """The run.fidelity key's hint quotes the README's generated preset table: each preset's largest k
+    error (whole per cent) and its seconds."""
+    from multiscale import scene
+
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    rows = dict((name, (float(s), float(e))) for name, s, e in
+                re.findall(r"^\| `(fast|balanced|accurate)` \| [^|]+ \| ([\d.]+) \| ([\d.]+)% \|", text, re.M))
+    hint = scene.SCHEMA["run"]["fidelity"].hint
+    quoted = re.search(r"at (\d+) / (\d+) / (\d+) % in ([\d.]+) / ([\d.]+) / ([\d.]+) s", hint).groups()
+    errors, seconds = quoted[:3], quoted[3:]
+    names = ("fast", "balanced", "accurate")
+    assert [int(e) for e in errors] == [round(rows[n][1]) for n in names], (errors, rows)
+    assert [float(x) for x in seconds] == [rows[n][0] for n in names], (seconds, rows)
