@@ -693,8 +693,9 @@ SCHEMA: dict[str, dict[str, _Key]] = {
                            "values; Fiji's Save As > Raw Data writes 'big' unless its Intel byte order is set"),
         "threshold": _Key("float", None, "grey value separating pore and solid"),
         "solid": _Key("str", _one_of(("above", "below")), "which side of the threshold is solid"),
-        "voxel_size": _Key("float", _between(1e-10, 1.0), "voxel edge of the image [m], e.g. 5e-6; from 1e-10 "
-                           "(electron tomography) to 1; checked against a TIFF's own calibration"),
+        "voxel_size": _Key("float", _between(1e-10, 0.01), "voxel edge of the image [m], e.g. 5e-6; from 1e-10 "
+                           "(electron tomography) to 0.01 (a centimetre voxel; a cell's k in m^2 grows with its "
+                           "square and the FEM takes up to 1 m^2); checked against a TIFF's own calibration"),
         "cell_voxels": _Key("int", _between(*CELL_VOXELS), "unit-cell edge in voxels, 8 to 512 (512^3 voxels already "
                             "need 7 GB of LBM populations in float64)"),
         "max_cells": _Key("int", _at_least(1), "analyse at most this many cells (spread over the image)"),

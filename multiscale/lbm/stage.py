@@ -17,6 +17,7 @@ import numpy as np
 
 from multiscale import DARCY
 from multiscale.atomic import write_json_atomic
+from multiscale.errors import InputDataError
 from multiscale.mpi import collective
 from multiscale.rundir import cell_regions, load_cells, load_levels
 from multiscale.rundir import load_lbm as load_tensors
@@ -76,6 +77,38 @@ def cell_list(meta: dict, images: dict, levels: dict | None) -> tuple[list, list
             flat_levels.append(None if levels is None else levels[snap["label"]][c])
             where.append((s, c))
     return flat, flat_levels, where
+
+
+def refuse_open_cells(meta: dict, flat: list, where: list) -> None:
+    """Refuse a cell without a solid voxel before any cell is solved: a periodic cell of fluid alone has
+    no steady flow under a body force, so its k is unbounded.
+
+    Parameters
+    ----------
+    meta : dict
+        ``cells.json`` (:func:`multiscale.rundir.load_cells`).
+    flat, where : list
+        The solid masks and their (snapshot index, cell index), as :func:`cell_list` returns them.
+
+    Raises
+    ------
+    InputDataError
+        Naming the first such cell: its snapshot, region and box [m].
+    """
+    for solid, (s, c) in zip(flat, where):
+        if np.any(solid):
+            continue
+        snap, cell = meta["snapshots"][s], meta["snapshots"][s]["cells"][c]
+        box = " – ".join("(" + ", ".join(f"{x:.4g}" for x in cell[end]) + ")" for end in ("lo", "hi"))
+        hint = ("cells of more voxels (source.cell_voxels), so that each holds solid, or an image without a "
+                "cavity as large as a cell" if cell.get("region") == "image" else
+                "keep the cells inside the packing: a larger analysis.platen_margin_d50 or analysis.host_gap, "
+                "or a larger specimen (the cells stage placed this one where no grain lies)")
+        where_from = "" if cell.get("region") == "image" else f" of snapshot {snap['label']!r}"
+        raise InputDataError(f"cells: the {cell.get('region', 'image')} cell {box} m{where_from} holds no solid "
+                             "voxel (porosity 1); allowed: cells with solid in "
+                             f"them, since a periodic cell of fluid alone has no steady flow (k unbounded). Hint: "
+                             f"{hint}")
 
 
 def _shown_cells(cells: list, regions: list) -> list[tuple[str, int]]:
@@ -186,6 +219,7 @@ def lbm_stage(scene: Scene, out: Path, cells_dir: Path, comm) -> dict:
     meta, images = collective(comm, lambda: load_cells(cells_dir))
     levels = collective(comm, lambda: load_levels(cells_dir)) if walls == "interpolated" else None
     flat, flat_levels, where = cell_list(meta, images, levels)
+    refuse_open_cells(meta, flat, where)
     options = solver_options(scene)
     tol = options["tol"]
     voxel = meta["voxel_size"]
