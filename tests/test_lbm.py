@@ -345,6 +345,9 @@ def test_window_takes_a_whole_float_like_max_steps(small_array):
     ({"magic": 0.01}, "magic = 0.01: must lie in [1/12, 1/4]"),
     ({"max_steps": np.nan}, "max_steps = nan: must be a whole number of steps >= 1"),  # gave k = 0
     ({"max_steps": 2.5}, "max_steps = 2.5: must be a whole number"),
+    ({"max_steps": 1}, "max_steps = 1: a check averages the last three time levels"),  # gave k = 0
+    ({"window": 1}, "window = 1: a check averages the last three time levels"),
+    ({"keep_velocity": "no"}, "keep_velocity = 'no': wrong type str; allowed: True or False"),  # read as True
     ({"max_steps": True}, "max_steps = True: must be a whole number"),
     ({"directions": (0.0,)}, "directions = (0.0,): must be a sequence of distinct axes from 0, 1, 2 (ints)"),
     ({"directions": (True,)}, "directions = (True,): must be a sequence"),  # IndexError before
@@ -872,3 +875,18 @@ def test_the_check_does_not_depend_on_the_windows_parity():
         result = lbm.permeability(image, voxel, wall_level=level, tau=0.65, tol=1e-6, window=window, max_steps=5_000)
         assert result.all_converged and max(result.steps.values()) < 1_000, (window, result.steps)
         assert np.linalg.norm(result.k - exact.k) < 1e-6 * np.linalg.norm(exact.k), window
+
+
+def test_the_unconverged_warning_says_why_when_the_estimate_met_tol_once(caplog):
+    """Where the check asks for two estimates in a row below tol (tau near 1/2), a case stopped by
+    max_steps right after the first says so, not "estimated error ... > tol"."""
+    from multiscale.lbm._solver import _Tensor, _Case, _Cell
+
+    solid = np.zeros((4, 4, 4), bool)
+    solid[0] = True
+    tensor = _Tensor(_Cell(solid, None, "periodic"), 1.0, 1.0, False)
+    case = _Case(mean_u=np.ones(3), steps=40, converged=False, residuals=[3e-5, 2e-6], u_max=0.01, seconds=0.0,
+                 velocity=None)
+    with caplog.at_level("WARNING", logger="multiscale.lbm"):
+        tensor.add(0, case, 48, 1e-5)
+    assert "estimated error 2e-06 below tol 1e-05 once, where this tau needs two checks in a row" in caplog.text

@@ -209,6 +209,10 @@ def _check_options(voxel_size, directions, tau, magic, tol, max_steps, precision
         raise ValueError(f"tol = {brief(tol, 60)}: must lie in (0, 1), e.g. 1e-6")
     checked["max_steps"] = _check_steps("max_steps", max_steps, "the default 200_000 lets a 64^3 cell converge; "
                                         "write 2e5 or 200_000")
+    if checked["max_steps"] < len(LEVEL_WEIGHTS) - 1:  # no check at all: k would read 0
+        raise ValueError(f"max_steps = {checked['max_steps']}: a check averages the last three time levels, so "
+                         "no step would be checked; allowed: a whole number of steps >= 2. Hint: the default "
+                         "200_000 lets a 64^3 cell converge")
     if window is not None:
         checked["window"] = _check_steps("window", window, "or None for the default (the cell's longest side)")
         if checked["window"] < len(LEVEL_WEIGHTS) - 1:
@@ -224,6 +228,13 @@ def _check_options(voxel_size, directions, tau, magic, tol, max_steps, precision
         raise ValueError(f"setup = {setup!r}: must be 'periodic' (full tensor) or 'sealed' (diagonal, "
                          "mirrored cell with closed sides)")
     return checked
+
+
+def _check_flag(name: str, value) -> bool:
+    if not isinstance(value, (bool, np.bool_)):  # "no" or 0.0 would read as a choice
+        raise ValueError(f"{name} = {brief(value, 60)}: wrong type {type(value).__name__}; allowed: True or False. "
+                         f"Hint: {name}=True")
+    return bool(value)
 
 
 def _check_level(wall_level, solid: np.ndarray) -> np.ndarray:
@@ -750,6 +761,7 @@ def permeability(solid, voxel_size: float, *, directions: Sequence[int] = (0, 1,
     level = None if wall_level is None else _check_level(wall_level, solid)
     dtype = np.float64 if precision == "float64" else np.float32
     cell = _Cell(solid, level, setup)
+    keep_velocity = _check_flag("keep_velocity", keep_velocity)
     tensor = _Tensor(cell, o["voxel_size"], o["tau"], keep_velocity)
     for axis in o["directions"]:
         lattice, cell_voxels = cell.load_case(axis)
@@ -791,8 +803,13 @@ class _Tensor:
         self.updates += case.steps * nodes
         if not case.converged:
             # an estimate needs two checks, i.e. more than one window of steps
-            detail = (f"estimated error {case.residuals[-1]:.2g} > tol {tol:.2g}" if case.residuals else
-                      "too few steps for an error estimate: max_steps must exceed one check window")
+            if not case.residuals:
+                detail = "too few steps for an error estimate: max_steps must exceed one check window"
+            elif case.residuals[-1] < tol:  # the check's twice rule (tau near 1/2 or far above 1)
+                detail = (f"estimated error {case.residuals[-1]:.2g} below tol {tol:.2g} once, where this tau "
+                          "needs two checks in a row below it")
+            else:
+                detail = f"estimated error {case.residuals[-1]:.2g} > tol {tol:.2g}"
             log.warning("lbm: load case %d did not converge in %d steps (%s)", axis, case.steps, detail)
 
     def result(self, porosity: float) -> PermeabilityResult:
