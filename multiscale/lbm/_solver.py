@@ -758,10 +758,9 @@ def permeability(solid, voxel_size: float, *, directions: Sequence[int] = (0, 1,
     """
     solid = _check_image(solid)
     o = _check_options(voxel_size, directions, tau, magic, tol, max_steps, precision, setup, window)
-    level = None if wall_level is None else _check_level(wall_level, solid)
-    dtype = np.float64 if precision == "float64" else np.float32
-    cell = _Cell(solid, level, setup)
     keep_velocity = _check_flag("keep_velocity", keep_velocity)
+    dtype = np.float64 if precision == "float64" else np.float32
+    cell = _Cell(solid, None if wall_level is None else _check_level(wall_level, solid), setup)
     tensor = _Tensor(cell, o["voxel_size"], o["tau"], keep_velocity)
     for axis in o["directions"]:
         lattice, cell_voxels = cell.load_case(axis)
