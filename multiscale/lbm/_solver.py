@@ -607,8 +607,8 @@ def _drive(flow: _Flow, cell_voxels: int, tol: float, max_steps: int, window: in
 
 
 def _default_window(shape) -> int:
-    # the longest side: against twice that, 13-15 % fewer steps (median) on DEM cells with the error
-    # still under tol/2 (benchmarks/bench_lbm_window.py); a check costs about three steps. Even, so
+    # the longest side: against twice that, 15-19 % fewer steps (median) on DEM cells with the error
+    # still under 0.7 tol (benchmarks/bench_lbm_window.py); a check costs about three steps. Even, so
     # that every check sees the in-place steps at the same parity (at 25 steps Zick & Homsy's array
     # at tau = 20 stopped 1.56 tol off, at 26 0.63 tol)
     side = int(min(250, max(25, max(shape))))
