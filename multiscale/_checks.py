@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["brief", "real_number", "whole_number", "ndarray", "real_array", "is_binary", "point3", "check_record", "check_sequence",
-           "file_name", "figure_path"]
+           "file_name", "figure_path", "output_file"]
 
 
 def brief(value, width: int = 80) -> str:
@@ -293,7 +293,7 @@ def check_sequence(name: str, value, allowed: str, hint: str, width: int = 80) -
         raise _wrong_type(name, value, allowed, hint, width)
 
 
-def file_name(path, hint: str) -> None:
+def file_name(path, hint: str, name: str = "path", allowed: str = "a file name (str or Path)") -> None:
     """Refuse a ``path`` argument that is not a file name (a str or an ``os.PathLike``): pathlib's own
     TypeError names no argument.
 
@@ -303,6 +303,10 @@ def file_name(path, hint: str) -> None:
         The value given.
     hint : str
         An example of a file name, for the message.
+    name : str
+        The argument's name, for the message.
+    allowed : str
+        What is allowed, for the message.
 
     Raises
     ------
@@ -310,7 +314,62 @@ def file_name(path, hint: str) -> None:
         One line naming the type given.
     """
     if not isinstance(path, (str, os.PathLike)):
-        raise _wrong_type("path", path, "a file name (str or Path)", hint)
+        raise _wrong_type(name, path, allowed, hint)
+
+
+def _check_folder(name: str, path, target: Path) -> None:
+    """Refuse a file ``target`` whose folder does not exist (a writer would fail, or make it unasked)."""
+    if not target.parent.is_dir():
+        what = "is a file, not a folder" if target.parent.exists() else "does not exist"
+        raise ValueError(f"{name} = {str(path)!r}: the folder '{target.parent}' {what}. Hint: create it first, or "
+                         "write into an existing folder")
+
+
+def output_file(path, hint: str, suffix: str | None = None, name: str = "path",
+                allowed: str = "a file name (str or Path)") -> Path:
+    """``path`` as a ``Path`` a file can be written to, checked before any work: a file name (str or
+    ``os.PathLike``), ending in ``suffix`` where given, not a folder, in a folder that exists and may be
+    written to.
+
+    Parameters
+    ----------
+    path : object
+        The value given.
+    hint : str
+        An example of a file name, for the message (e.g. ``"e.g. 'velocity.vtk'"``).
+    suffix : str, optional
+        The suffix the file must have (e.g. ``".xdmf"``; any case).
+    name : str
+        The argument's name, for the message.
+    allowed : str
+        What is allowed of its type, for the message.
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    ValueError
+        One line naming ``name``, the path and what is wrong with it.
+
+    Examples
+    --------
+    >>> output_file("k.xdmf", "e.g. 'k.xdmf'", ".xdmf", "xdmf").name
+    'k.xdmf'
+    """
+    file_name(path, hint, name, allowed)
+    target = Path(path)
+    if target.is_dir():
+        raise ValueError(f"{name} = {str(path)!r}: a folder; allowed: a file name in an existing folder. Hint: "
+                         f"{hint}")
+    if suffix is not None and target.suffix.lower() != suffix:
+        raise ValueError(f"{name} = {str(path)!r}: allowed: a file name ending in {suffix}. Hint: {hint}")
+    _check_folder(name, path, target)
+    if not os.access(target.parent, os.W_OK):  # the folder: a writer may replace a read-only file by a rename
+        raise ValueError(f"{name} = {str(path)!r}: its folder '{target.parent}' may not be written to "
+                         "(permissions). Hint: write into a folder of your own")
+    return target
 
 
 def figure_path(path, figure) -> None:
@@ -338,9 +397,7 @@ def figure_path(path, figure) -> None:
     if suffix and suffix not in formats:  # no suffix: matplotlib writes its default format (png)
         raise ValueError(f"path = {str(path)!r}: the suffix '.{suffix}' names no image format; allowed: "
                          f"{', '.join('.' + f for f in formats)}. Hint: e.g. '{target.with_suffix('.png').name}'")
-    if not target.parent.is_dir():
-        raise ValueError(f"path = {str(path)!r}: the folder '{target.parent}' does not exist. Hint: create it "
-                         "first, or write into an existing folder")
+    _check_folder("path", path, target)
 
 
 #: Largest relative difference between an image scene's ``source.voxel_size`` and the edges its TIFF's

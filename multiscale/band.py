@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from multiscale._checks import real_number, whole_number
+from multiscale._checks import brief, check_record, real_array, real_number, whole_number
 from multiscale.dem.data import Particles
 from multiscale.errors import TooFewSlabs
 
@@ -147,8 +147,9 @@ def rotation_profile(particles: Particles, axis: int = 2, bin_width: float | Non
     Raises
     ------
     ValueError
-        When ``axis`` is not 0, 1 or 2, there are no grains, ``bin_width`` is not a finite number
-        > 0, or it would cut the spread of the grain centres into more than :data:`MAX_BINS` slabs.
+        When ``particles`` is not a :class:`Particles`, ``axis`` is not 0, 1 or 2, there are no grains,
+        ``bin_width`` is not a finite number > 0, or it would cut the spread of the grain centres into
+        more than :data:`MAX_BINS` slabs.
 
     Examples
     --------
@@ -157,6 +158,8 @@ def rotation_profile(particles: Particles, axis: int = 2, bin_width: float | Non
     >>> np.allclose(centres, [0.001, 0.002]), counts.tolist()
     (True, [1, 1])
     """
+    check_record("particles", particles, Particles, "read them with multiscale.dem.read_particles(path, "
+                 "rotation=...)")
     axis = _axis_of(axis)
     if particles.n == 0:
         raise ValueError("particles: no grains to build a rotation profile from")
@@ -196,7 +199,12 @@ def scaled_magnitudes(rotation) -> tuple[np.ndarray, float]:
     magnitude : ndarray (N,)
         ``|rotation| / scale`` [-], below 2 sqrt(3).
     scale : float
-        The unit [rad], a power of two (1 for all-zero rotations).
+        The unit [rad], a power of two (0.5 for all-zero rotations).
+
+    Raises
+    ------
+    ValueError
+        ``rotation`` not an (N, 3) array of finite real numbers.
 
     Examples
     --------
@@ -206,7 +214,11 @@ def scaled_magnitudes(rotation) -> tuple[np.ndarray, float]:
     >>> bool(np.isfinite(scaled_magnitudes(np.array([[1e300, 1e300, 0.0]]))[0]).all())  # its norm overflows
     True
     """
-    rotation = np.asarray(rotation, dtype=float)
+    allowed = "an (N, 3) array of finite rotations [rad]"
+    rotation = real_array("rotation", rotation, allowed, "pass Particles.rotation")
+    if rotation.ndim != 2 or rotation.shape[1] != 3 or not np.isfinite(rotation).all():
+        what = f"shape {rotation.shape}" + ("" if np.isfinite(rotation).all() else " with NaN or infinite values")
+        raise ValueError(f"rotation = {brief(rotation)}: {what}; allowed: {allowed}. Hint: pass Particles.rotation")
     largest = float(np.abs(rotation).max()) if rotation.size else 0.0
     scale = float(np.ldexp(1.0, int(np.frexp(largest)[1]) - 1))
     return np.linalg.norm(rotation / scale, axis=1), scale
@@ -381,6 +393,7 @@ def _check_request(band: Band, lo: np.ndarray, hi: np.ndarray, cell_size, d50, n
     host_gap = real_number("host_gap", host_gap, "a finite number >= 0 (band thicknesses)",
                            "1 keeps host cells one band thickness from the band", lambda g: g >= 0)
     axis = band.axis
+    _check_tiling(lo, hi, cell_size, axis)
     bottom, top = float(lo[axis]), float(hi[axis])
     if not bottom <= band.center <= top:
         raise ValueError(f"band.center = {band.center!r}: outside the specimen, {bottom:.6g} .. {top:.6g} m along "
@@ -391,6 +404,22 @@ def _check_request(band: Band, lo: np.ndarray, hi: np.ndarray, cell_size, d50, n
                          f"reach past the specimen, {bottom:.6g} .. {top:.6g} m along axis {axis}; allowed: cells "
                          "inside the specimen. Hint: use smaller cells (analysis.cell_size_d50)")
     return cell_size, d50, n_in, n_out, margin, host_gap
+
+
+def _check_tiling(lo: np.ndarray, hi: np.ndarray, cell: float, axis: int) -> None:
+    """Refuse a cell edge that cuts the specimen's plane into more than :data:`MAX_BINS` cells side by
+    side, or its height into more than :data:`MAX_BINS` layers (a units slip: the slots are listed)."""
+    sides = [float(hi[d] - lo[d]) for d in range(3)]
+    plane = [sides[d] for d in range(3) if d != axis]
+    with np.errstate(over="ignore"):
+        count = max(plane[0] / cell * (plane[1] / cell), sides[axis] / cell)
+    if count > MAX_BINS:
+        least = max((plane[0] * plane[1] / MAX_BINS) ** 0.5, sides[axis] / MAX_BINS)
+        shown = f"{count:.3g}" if np.isfinite(count) else "over 1e+308"
+        raise ValueError(f"cell_size = {cell!r}: cuts the specimen ({' x '.join(f'{x:.4g}' for x in sides)} m) into "
+                         f"{shown} cells (side by side in its plane, or layers along axis {axis}); allowed: at most "
+                         f"{MAX_BINS} (cell_size >= {least:.3g} m). Hint: analysis.cell_size_d50 x d50, in m like "
+                         "the specimen")
 
 
 def _host_layers(band: Band, bottom: float, top: float, cell: float, margin: float, gap: float) -> list[float]:
@@ -451,7 +480,8 @@ def place_cells(band: Band, box, cell_size: float, n_in: int, n_out: int, *, d50
         outside the specimen along its axis, or the band cells would reach past it; for a box
         that is not Particles with grains or two finite corners (3,) with hi > lo; for
         ``cell_size``, ``d50`` not finite > 0, ``n_in``, ``n_out`` not integers >= 0, or
-        ``platen_margin_d50``, ``host_gap`` not finite >= 0.
+        ``platen_margin_d50``, ``host_gap`` not finite >= 0; a ``cell_size`` that cuts the specimen's
+        plane into more than :data:`MAX_BINS` cells side by side, or its height into more layers.
     """
     if not isinstance(band, Band):
         raise ValueError(f"band = {band!r}: allowed: a Band. Hint: band.detect(particles) or Band(...)")
@@ -471,7 +501,7 @@ def place_cells(band: Band, box, cell_size: float, n_in: int, n_out: int, *, d50
         plane = " x ".join(f"{hi[d] - lo[d]:.3g}" for d in tangential)
         raise ValueError(f"cells_in_band = {n_in}: only {len(slots)} cells of {cell_size:.3g} m fit side by side "
                          f"in the band (its plane {plane} m). Hint: fewer cells_in_band, smaller cells "
-                         "(analysis.cell_size_d50), or more grains / a wider specimen.aspect")
+                         "(analysis.cell_size_d50), or a wider specimen (more grains, or specimen.aspect of a DEM scene)")
     band_cells = [make(band.center, a, b, True) for a, b in _spread(slots, n_in)]
 
     layers = _host_layers(band, lo[axis], hi[axis], cell_size, platen_margin_d50 * d50, host_gap * band.thickness)
@@ -479,8 +509,8 @@ def place_cells(band: Band, box, cell_size: float, n_in: int, n_out: int, *, d50
     if n_out > capacity:
         raise ValueError(f"cells_in_host = {n_out}: only {capacity} host cells of {cell_size:.3g} m fit "
                          f"{host_gap:g} × the band's thickness ({band.thickness:.3g} m) from the band and "
-                         f"{platen_margin_d50:g} d50 from the platens. Hint: a taller specimen (specimen.aspect), "
-                         "smaller cells, or a smaller analysis.host_gap / platen_margin_d50")
+                         f"{platen_margin_d50:g} d50 from the platens. Hint: a taller specimen (specimen.aspect of a "
+                         "DEM scene), smaller cells, or a smaller analysis.host_gap / platen_margin_d50")
     host_cells = []
     per_layer = [0] * len(layers)
     for i in range(n_out):

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from multiscale._checks import check_record, real_array, real_number, whole_number
+from multiscale._checks import brief, check_record, real_array, real_number, whole_number
 from multiscale.dem.data import Contacts, Particles
 from multiscale.errors import BeyondExpansion
 
@@ -45,8 +45,14 @@ def _has_grains(particles) -> None:
                          "dump of a packed specimen")
 
 
+_PARTICLES_HINT = "read them with multiscale.dem.read_particles(path)"
+_CONTACTS_HINT = "read them with multiscale.dem.read_contacts(path, particles)"
+
+
 def _grains(particles, contacts: Contacts) -> None:
-    """Refuse an empty specimen and contacts that index grains it does not have."""
+    """Refuse records of other types, an empty specimen and contacts that index grains it does not have."""
+    check_record("particles", particles, Particles, _PARTICLES_HINT)
+    check_record("contacts", contacts, Contacts, _CONTACTS_HINT)
     _has_grains(particles)
     contacts.check_against(particles)
 
@@ -76,9 +82,10 @@ def love_weber(contacts: Contacts, volume: float, mask=None) -> np.ndarray:
     Raises
     ------
     ValueError
-        When ``volume`` is not a real number within :data:`VOLUME_RANGE` [m^3], ``mask`` is not a
-        boolean array of one flag per contact, a contact taken carries a force across a zero
-        branch vector, or the stress overflows (never returned as inf).
+        When ``contacts`` is not a :class:`Contacts`, ``volume`` is not a real number within
+        :data:`VOLUME_RANGE` [m^3], ``mask`` is not a boolean array of one flag per contact, a
+        contact taken carries a force across a zero branch vector, or the stress overflows (never
+        returned as inf).
 
     References
     ----------
@@ -99,6 +106,7 @@ def love_weber(contacts: Contacts, volume: float, mask=None) -> np.ndarray:
     >>> round(float(sigma[2, 2]), 6), round(mean_pressure(sigma), 6)
     (-4000.0, 1333.333333)
     """
+    check_record("contacts", contacts, Contacts, _CONTACTS_HINT)
     lo, hi = VOLUME_RANGE
     volume = real_number("volume", volume, f"a finite volume in [{lo:g}, {hi:g}] m^3",
                          "give the volume in m^3 (1 cm^3 is 1e-6)", lambda v: lo <= v <= hi)
@@ -138,7 +146,7 @@ def mean_pressure(stress: np.ndarray) -> float:
     Raises
     ------
     ValueError
-        ``stress`` not a (3, 3) array of finite real numbers.
+        ``stress`` not a (3, 3) array of finite real numbers, or a trace beyond float64.
 
     Examples
     --------
@@ -155,7 +163,13 @@ def mean_pressure(stress: np.ndarray) -> float:
     if not np.all(np.isfinite(arr)):
         raise ValueError("stress: holds NaN or infinite values; allowed: finite [Pa]. Hint: compute it again "
                          "from finite contact forces (love_weber refuses to return them)")
-    return -float(np.trace(arr)) / 3.0
+    with np.errstate(over="ignore"):  # caught below
+        pressure = -float(np.trace(arr)) / 3.0
+    if not np.isfinite(pressure):
+        raise ValueError(f"stress: its trace overflows float64 (diagonal {np.diag(arr).tolist()}); allowed: a "
+                         "finite mean pressure [Pa]. Hint: check the units of the forces, branch vectors and "
+                         "volume (love_weber refuses such a stress)")
+    return pressure
 
 
 def _contact_points(particles, contacts: Contacts) -> np.ndarray:
@@ -235,9 +249,9 @@ def slab_stress(particles, contacts: Contacts, lo: float, hi: float, axis: int =
     Raises
     ------
     ValueError
-        When ``lo`` or ``hi`` is not a finite number or ``hi <= lo``, the slab reaches past the box
-        along a periodic ``axis``, ``axis`` is not 0, 1 or 2,
-        there are no grains, or a contact indexes a grain ``particles`` does not have.
+        When ``particles`` or ``contacts`` is not of its type, ``lo`` or ``hi`` is not a finite number
+        or ``hi <= lo``, the slab reaches past the box along a periodic ``axis``, ``axis`` is not 0, 1
+        or 2, there are no grains, or a contact indexes a grain ``particles`` does not have.
 
     References
     ----------
@@ -275,7 +289,8 @@ def region_slabs(particles, center: float, thickness: float, layer: float) -> di
     ------
     ValueError
         ``particles`` not a :class:`Particles` or without grains, ``center`` not a finite number,
-        ``thickness`` not a finite number > 0, ``layer`` outside [0, half the spread of the centres).
+        ``thickness`` not a finite number > 0, ``layer`` outside [0, half the spread of the centres),
+        or a band that lies wholly outside the spread of the grain centres.
 
     Examples
     --------
@@ -284,7 +299,7 @@ def region_slabs(particles, center: float, thickness: float, layer: float) -> di
     >>> region_slabs(grains, center=4.0, thickness=2.0, layer=1.0)
     {'specimen': [(1.0, 9.0)], 'band': [(3.0, 5.0)], 'host': [(1.0, 3.0), (5.0, 9.0)]}
     """
-    check_record("particles", particles, Particles, "read them with multiscale.dem.read_particles(path)")
+    check_record("particles", particles, Particles, _PARTICLES_HINT)
     _has_grains(particles)
     z = particles.x[:, 2]
     span = float(z.max() - z.min())
@@ -295,6 +310,10 @@ def region_slabs(particles, center: float, thickness: float, layer: float) -> di
                         "the grain centres)", "the deck's rule is one d50", lambda t: 0 <= t < span / 2)
     bottom, top = float(z.min()) + layer, float(z.max()) - layer
     lo, hi = center - thickness / 2, center + thickness / 2
+    if not (lo < float(z.max()) and hi > float(z.min())):
+        raise ValueError(f"center = {center!r}: the band [{lo:.6g}, {hi:.6g}] m lies outside the specimen, whose "
+                         f"grain centres span [{float(z.min()):.6g}, {float(z.max()):.6g}] m along z; allowed: a band "
+                         "that reaches into the specimen. Hint: the band's centre, band.detect's, in the grains' frame")
     host = [(a, b) for a, b in ((bottom, min(lo, top)), (max(hi, bottom), top)) if b > a]
     return {"specimen": [(bottom, top)], "band": [(max(lo, bottom), min(hi, top))], "host": host}
 
@@ -335,7 +354,8 @@ def specimen_stress(particles, contacts: Contacts, platen_layer: float | None = 
     ValueError
         Neither ``platen_layer`` nor ``platens`` given, ``platen_layer`` out of its range,
         ``platens`` not a boolean array of one flag per grain, no mobile grain, a ``height`` that is
-        not a finite number > 0, ``axis`` not 0, 1 or 2, no grains, or a contact index ``>= N``.
+        not a finite number > 0, ``axis`` not 0, 1 or 2, ``particles`` or ``contacts`` not of its
+        type, no grains, or a contact index ``>= N``.
 
     References
     ----------
@@ -410,8 +430,9 @@ class Fabric:
     @property
     def angle_xz(self) -> float:
         """Inclination [degrees, 0 to 180] of the major axis in the x-z plane, from +x towards +z:
-        135 is the compression axis of a simple shear whose top moves along +x."""
-        return inclination_xz(self.major_axis)
+        135 is the compression axis of a simple shear whose top moves along +x; 0 for a major axis
+        along y (normal to the plane, no inclination), so that a fabric's row always holds a number."""
+        return _inclination(self.major_axis)
 
 
 def inclination_xz(direction) -> float:
@@ -427,12 +448,29 @@ def inclination_xz(direction) -> float:
     -------
     float
 
+    Raises
+    ------
+    ValueError
+        ``direction`` not 3 finite real numbers, or normal to the x-z plane (x = z = 0: no inclination).
+
     Examples
     --------
     >>> inclination_xz([-1.0, 0.0, 1.0]), inclination_xz([1.0, 0.0, -1.0])
     (135.0, 135.0)
     """
-    v = np.asarray(direction, dtype=float)
+    allowed = "3 finite numbers (x, y, z) with x or z nonzero"
+    v = real_array("direction", direction, allowed, "e.g. a fabric's major_axis")
+    finite = bool(np.isfinite(v).all())
+    if v.shape != (3,) or not finite or not (v[0] or v[2]):
+        what = (f"shape {v.shape}{'' if finite else ' with NaN or infinite values'}" if v.shape != (3,) or not finite
+                else "x = z = 0 (nothing in the x-z plane), so no inclination")
+        raise ValueError(f"direction = {brief(direction)}: {what}; allowed: {allowed}. Hint: e.g. a fabric's "
+                         "major_axis")
+    return _inclination(v)
+
+
+def _inclination(v: np.ndarray) -> float:
+    """:func:`inclination_xz` of a checked direction (3,)."""
     return float(np.degrees(np.arctan2(v[2], v[0])) % 180.0)
 
 
@@ -533,7 +571,7 @@ def contact_fabric(contacts: Contacts, mask=None, groups=None) -> Fabric:
     se = float("nan")
     if g > 1:
         sums, count = _group_sums(outer, inverse, g)
-        se = jackknife_error(_deviators((sums.sum(axis=0) - sums) / (len(outer) - count)[:, None, None]))
+        se = _jackknife(_deviators((sums.sum(axis=0) - sums) / (len(outer) - count)[:, None, None]))
     return Fabric(tensor=tensor, deviator=float(eig[-1] - eig[0]), deviator_se=se, major_axis=axis,
                   contacts=len(outer), groups=g)
 
@@ -597,12 +635,12 @@ def fabric_contrast(contacts: Contacts, first, second, groups=None) -> tuple[flo
         if not (rest > 0).all():
             return difference, float("nan")
         left.append(_deviators((sums.sum(axis=0) - sums) / rest[:, None, None]))
-    return difference, jackknife_error(left[0] - left[1])
+    return difference, _jackknife(left[0] - left[1])
 
 
 def _bearing(contacts: Contacts, mask, name: str) -> np.ndarray:
     """The load-bearing contacts (M,) bool among ``mask`` (all where None), at least two of them."""
-    check_record("contacts", contacts, Contacts, "read them with multiscale.dem.read_contacts(path, particles)")
+    check_record("contacts", contacts, Contacts, _CONTACTS_HINT)
     take = contacts.normal_force() > 0
     if mask is not None:
         take &= _mask(name, mask, contacts.m, "contact")
@@ -660,6 +698,11 @@ def jackknife_error(left) -> float | np.ndarray:
         The standard error of the estimate from all groups (0 for a single group): a float for
         ``left`` of shape (g,), else an array of the estimate's shape.
 
+    Raises
+    ------
+    ValueError
+        ``left`` not an array of finite real numbers with at least one row.
+
     Examples
     --------
     The mean of 1, 2, 3, one value left out at a time (2.5, 2, 1.5): the standard error of the mean,
@@ -668,7 +711,17 @@ def jackknife_error(left) -> float | np.ndarray:
     >>> round(jackknife_error([2.5, 2.0, 1.5]) * 3 ** 0.5, 12)
     1.0
     """
-    left = np.asarray(left, dtype=float)
+    allowed = "an array of shape (g,) or (g, ...) of finite numbers, g >= 1"
+    values = real_array("left", left, allowed, "the estimate with each group left out in turn")
+    if values.ndim == 0 or len(values) == 0 or not np.isfinite(values).all():
+        what = f"shape {values.shape}" + ("" if np.isfinite(values).all() else " with NaN or infinite values")
+        raise ValueError(f"left = {brief(left)}: {what}; allowed: {allowed}. Hint: the estimate with each group "
+                         "left out in turn")
+    return _jackknife(values)
+
+
+def _jackknife(left: np.ndarray) -> float | np.ndarray:
+    """:func:`jackknife_error` of a float array (g, ...), g >= 1, unchecked: NaN where a value is."""
     g = len(left)
     error = np.sqrt((g - 1) / g * np.sum((left - left.mean(axis=0)) ** 2, axis=0))
     return float(error) if left.ndim == 1 else error
@@ -796,7 +849,8 @@ def _decomposition(a_c, h_n, h_t, stress) -> tuple[list, float]:
     f0 = float(np.trace(h_n))
     a_n = 7.5 * (h_n - f0 / 3 * np.eye(3)) / f0
     a_t = 2.5 * (h_t + h_t.T) / f0
-    return [a_c, a_n, a_t, _deviator_ratio(stress), 0.4 * (a_c + a_n) + 0.6 * a_t, model_stress_ratio(a_c, a_n, a_t)], f0
+    return [a_c, a_n, a_t, _deviator_ratio(stress), 0.4 * (a_c + a_n) + 0.6 * a_t,
+            _model_stress_ratio(a_c, a_n, a_t)], f0
 
 
 def _left_out_stress_fabric(branch: np.ndarray, g: np.ndarray, inverse: np.ndarray, groups: int) -> np.ndarray | None:
@@ -904,7 +958,7 @@ def stress_fabric_contrast(contacts: Contacts, first, second, groups=None) -> tu
             for take in takes]
     if left[0] is None or left[1] is None:
         return difference, undefined
-    return difference, dict(zip(STRESS_FABRIC_TENSORS, jackknife_error(left[0] - left[1])))
+    return difference, dict(zip(STRESS_FABRIC_TENSORS, _jackknife(left[0] - left[1])))
 
 
 #: :func:`stress_fabric` refuses a fabric whose expanded density 1 + a^c:nn falls to this or below
@@ -937,6 +991,11 @@ def model_stress_ratio(a_c, a_n, a_t) -> np.ndarray:
     (3, 3) ndarray
         s'/p, compression positive.
 
+    Raises
+    ------
+    ValueError
+        An anisotropy that is not a (3, 3) array of finite real numbers.
+
     Examples
     --------
     Without a contact anisotropy the model is its first-order relation exactly, (2/5) a^n + (3/5) a^t:
@@ -945,6 +1004,19 @@ def model_stress_ratio(a_c, a_n, a_t) -> np.ndarray:
     >>> bool(np.allclose(model_stress_ratio(np.zeros((3, 3)), a, a), a))
     True
     """
+    tensors = []
+    for name, value in (("a_c", a_c), ("a_n", a_n), ("a_t", a_t)):
+        arr = real_array(name, value, "a (3, 3) array of finite numbers", "the anisotropies stress_fabric returns")
+        if arr.shape != (3, 3) or not np.isfinite(arr).all():
+            nan = "" if np.isfinite(arr).all() else " with NaN or infinite values"
+            raise ValueError(f"{name}: shape {arr.shape}{nan}; allowed: a (3, 3) array of finite numbers. Hint: the "
+                             "anisotropies stress_fabric returns")
+        tensors.append(arr)
+    return _model_stress_ratio(*tensors)
+
+
+def _model_stress_ratio(a_c, a_n, a_t) -> np.ndarray:
+    """:func:`model_stress_ratio` of unchecked (3, 3) arrays (NaN where they hold one)."""
     cos, weight = np.polynomial.legendre.leggauss(8)
     phi = np.arange(16) * (2 * np.pi / 16)
     c, f = np.meshgrid(cos, phi, indexing="ij")
@@ -986,8 +1058,8 @@ def tile_groups(particles, contacts: Contacts, tile: float) -> np.ndarray:
         period into at most :data:`MAX_TILES` tiles, or a contact indexes a grain ``particles`` does not
         have.
     """
-    check_record("particles", particles, Particles, "read them with multiscale.dem.read_particles(path)")
-    check_record("contacts", contacts, Contacts, "read them with multiscale.dem.read_contacts(path, particles)")
+    check_record("particles", particles, Particles, _PARTICLES_HINT)
+    check_record("contacts", contacts, Contacts, _CONTACTS_HINT)
     tile = _tile_side(particles, tile)
     _grains(particles, contacts)
     return _tiles(particles, _contact_points(particles, contacts), tile)
@@ -1030,7 +1102,7 @@ def point_tiles(particles, points, tile: float) -> np.ndarray:
     >>> point_tiles(box, [[0.5, 0.5, 3.0], [3.5, 1.5, 0.0], [4.5, -0.5, 1.0]], 1.0).tolist()
     [0, 7, 1]
     """
-    check_record("particles", particles, Particles, "read them with multiscale.dem.read_particles(path)")
+    check_record("particles", particles, Particles, _PARTICLES_HINT)
     tile = _tile_side(particles, tile)
     p = real_array("points", points, "a (K, 3) array of finite coordinates [m]", "one row per point")
     if p.ndim != 2 or p.shape[1] != 3 or not np.all(np.isfinite(p)):

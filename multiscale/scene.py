@@ -21,6 +21,7 @@ import difflib
 import hashlib
 import json
 import math
+import numbers
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -427,7 +428,7 @@ class Scene:
         Raises
         ------
         ValueError
-            Neither ``d50`` nor the scene gives a grain diameter.
+            Neither ``d50`` nor the scene gives a grain diameter, or ``d50`` is not a finite number > 0.
 
         Examples
         --------
@@ -438,6 +439,11 @@ class Scene:
         ...
         ValueError: cell_size: this scene does not give d50; pass the one measured from the grains
         """
+        if d50 is not None:
+            good = isinstance(d50, numbers.Real) and not isinstance(d50, bool) and math.isfinite(d50) and d50 > 0
+            if not good:
+                raise ValueError(f"d50 = {d50!r}: allowed: a finite grain diameter > 0 [m]. Hint: the median grain "
+                                 "diameter measured from the grains, e.g. 2 * median radius")
         d50 = d50 if d50 is not None else self.d50
         if d50 is None:
             raise ValueError("cell_size: this scene does not give d50; pass the one measured from the grains")
@@ -733,12 +739,13 @@ def _coerce(where: str, value: Any, key: _Key) -> Any:
         expected = "an integer" if integer else "a number"
         # an element of a list is named by its index, with the whole list beside it
         lhs = f"{where} = {v!r}" if item is None else f"{where}[{item}] = {v!r} (in {where} = {value!r})"
-        if isinstance(v, bool) or not isinstance(v, int if integer else (int, float)):
+        # numpy's numbers too (numpy.int64 is no int); a bool is no number here, nor is numpy's bool
+        if isinstance(v, bool) or not isinstance(v, numbers.Integral if integer else numbers.Real):
             if item is None:
                 raise wrong(expected)
             raise SceneError(f"{lhs}: wrong type {type(v).__name__}, expected {expected}. Hint: {key.hint}")
         if integer:
-            return v
+            return int(v)
         if not math.isfinite(v):
             raise SceneError(f"{lhs}: must be finite. Hint: {key.hint}")
         return float(v)
@@ -772,6 +779,9 @@ def _parse_section(section: str, table: Any) -> dict[str, Any]:
     schema = SCHEMA[section]
     values: dict[str, Any] = {}
     for name, raw in table.items():
+        if not isinstance(name, str):
+            raise SceneError(f"[{section}] key {name!r}: a {type(name).__name__}; allowed: key names (strings), "
+                             f"{', '.join(schema)}. Hint: name each key as TOML does, e.g. {next(iter(schema))!r}")
         where = f"{section}.{name}"
         if raw is None:  # absent (TOML has no null; Scene.content() writes None for unset keys)
             continue
@@ -811,10 +821,10 @@ def from_dict(data: dict[str, Any], name: str = "scene", path: str | None = None
     Raises
     ------
     SceneError
-        For the first problem found, with a one-line message.
+        For the first problem found, with a one-line message (``data`` not a dict of sections named by
+        strings included).
     """
-    # Scene.content() writes None for unused sections, and the stamps of the source files (derived, not read)
-    data = {k: v for k, v in data.items() if v is not None and k != SOURCE_FILES}
+    data = _document(data)
     for section, value in data.items():
         if section in SCHEMA:
             continue
@@ -862,6 +872,21 @@ def from_dict(data: dict[str, Any], name: str = "scene", path: str | None = None
     else:
         _check_image_source(scene, set(source))
     return scene
+
+
+def _document(data: Any) -> dict[str, Any]:
+    """The sections of a parsed document: a dict named by strings, without the ``None`` sections that
+    :meth:`Scene.content` writes for unused ones and the stamps of the source files (derived, not read)."""
+    if not isinstance(data, dict):
+        shown = " ".join(repr(data).split())
+        shown = shown if len(shown) <= 80 else shown[:77] + "..."
+        raise SceneError(f"data = {shown}: a {type(data).__name__}; allowed: a dict of sections (section name -> "
+                         "dict of keys), as tomllib.loads gives it. Hint: read a scene file with scene.load(path)")
+    for section in data:
+        if not isinstance(section, str):
+            raise SceneError(f"section {section!r}: a {type(section).__name__}; allowed: section names (strings), "
+                             f"{', '.join(SCHEMA)}. Hint: e.g. {{'specimen': {{'grains': 1500}}, ...}}")
+    return {k: v for k, v in data.items() if v is not None and k != SOURCE_FILES}
 
 
 def _check_source_keys(kind: str, source: dict[str, Any], table: dict[str, Any]) -> None:

@@ -11,7 +11,7 @@ import networkx as nx
 import numpy as np
 import pytest
 
-from multiscale import lbm, upscale, validation
+from multiscale import band, homogenize, lbm, upscale, validation
 from multiscale.dem import Contacts, Particles, read_contacts, read_particles
 from multiscale.topology import (CheegerSamples, cheeger_bounds, cheeger_sampling, contact_graph, euler_characteristic,
                                  euler_exact_cell, plot_cheeger, region_euler)
@@ -326,3 +326,254 @@ def test_valid_forms_the_checks_keep_taking(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert scene.load("tiny").name == scene.load("tiny.toml").name == "tiny"
     assert brief(np.array([0, 0])) == "array([0, 0])"  # a repeated axis stays visible in the message
+
+
+# --------------------------------------------------------------------------- sweep A: records, counts, paths
+
+
+def test_a_voxel_count_past_int64_is_refused_naming_voxel_size():
+    from multiscale.voxel import grid_shape
+
+    # the count was cast to int64 before the limit: numpy's "negative dimensions are not allowed"
+    refused(lambda: voxelize(GRAINS, [0, 0, 0], [1, 1, 1], 1e-300), "voxel_size = 1e-300", "[1e+300, 1e+300, 1e+300]",
+            "limit", "Hint")
+    refused(lambda: grid_shape([0, 0, 0], [1, 1, 1], 5e-324), "voxel_size = 5e-324", "limit")
+    refused(lambda: grid_shape([0, 0, 0], [1, 1, 1], 1e-4), "voxel_size = 0.0001", "[10000, 10000, 10000]")
+    shape, h = grid_shape([0, 0, 0], [1e-3, 1e-3, 2e-3], 3e-4)
+    assert shape == (3, 3, 7) and h.tolist() == [1e-3 / 3, 1e-3 / 3, 2e-3 / 7]
+
+
+def test_a_cell_size_that_cuts_the_specimen_into_too_many_cells_is_refused():
+    from multiscale.band import MAX_BINS, Band, place_cells
+
+    band = Band(center=2.0, thickness=0.5, normal=(0.0, 0.0, 1.0), contrast=None)
+    box = ([0, 0, 0], [1, 1, 4])
+    refused(lambda: place_cells(band, box, 1e-300, 1, 1, d50=0.1, platen_margin_d50=0.0), "cell_size = 1e-300",
+            f"at most {MAX_BINS}", "cell_size >= 0.001 m", "Hint")
+    # a tall box cut into more layers than MAX_BINS (the host layers' loop would not end)
+    refused(lambda: place_cells(band, ([0, 0, 0], [1, 1, 1e12]), 1e-2, 0, 1, d50=1e-3), "cell_size = 0.01",
+            "layers along axis 2")
+    cells = place_cells(band, box, 0.4, 1, 2, d50=0.1, platen_margin_d50=0.0, host_gap=0.0)
+    assert [c.in_band for c in cells] == [True, False, False] and cells[0].lo[2] == pytest.approx(1.8)
+
+
+@pytest.mark.parametrize("call, name, kind", [
+    (lambda: homogenize.love_weber(None, 1e-6), "contacts", "Contacts"),
+    (lambda: homogenize.slab_stress(None, CONTACTS, 0.0, 0.5), "particles", "Particles"),
+    (lambda: homogenize.slab_stress(GRAINS, None, 0.0, 0.5), "contacts", "Contacts"),
+    (lambda: homogenize.slab_contacts(GRAINS, None, 0.0, 0.5), "contacts", "Contacts"),
+    (lambda: homogenize.specimen_stress(None, CONTACTS, platen_layer=0.0), "particles", "Particles"),
+    (lambda: homogenize.specimen_stress(GRAINS, None, platen_layer=0.0), "contacts", "Contacts"),
+    (lambda: band.rotation_profile(None), "particles", "Particles"),
+    (lambda: band.detect(None), "particles", "Particles"),
+], ids=["love_weber", "slab_stress particles", "slab_stress contacts", "slab_contacts", "specimen_stress particles",
+        "specimen_stress contacts", "rotation_profile", "detect"])
+def test_a_none_for_a_record_is_refused_naming_it(call, name, kind):
+    refused(call, f"{name} = None", "NoneType", f"allowed: a {kind}", "Hint: read them with multiscale.dem.read_")
+
+
+@pytest.mark.parametrize("left, fragment", [
+    ([], "shape (0,)"), (None, "elements of object"), (3.0, "shape ()"), ("ab", "<U2"),
+    ([1.0, float("nan")], "NaN or infinite"), (np.zeros((0, 3)), "shape (0, 3)"),
+], ids=["empty", "None", "scalar", "str", "NaN", "no row"])
+def test_a_jackknife_error_takes_a_finite_array_of_rows(left, fragment):
+    refused(lambda: homogenize.jackknife_error(left), "left", fragment, "g >= 1", "Hint")
+
+
+def test_a_jackknife_error_keeps_its_values():
+    assert homogenize.jackknife_error([1.0]) == 0.0  # a single group: no scatter
+    left = np.random.default_rng(2).normal(size=(7, 2, 3))
+    expected = np.sqrt(6 / 7 * np.sum((left - left.mean(axis=0)) ** 2, axis=0))
+    assert np.array_equal(homogenize.jackknife_error(left), expected)  # same bits
+    assert homogenize.jackknife_error([2.5, 2.0, 1.5]) == float(np.sqrt(2 / 3 * 0.5))
+
+
+@pytest.mark.parametrize("direction, fragment", [
+    ([0, 0, 0], "x = z = 0"), ([0, 1, 0], "x = z = 0"), ([np.nan, 0, 1], "NaN or infinite"), ([1, 0], "shape (2,)"),
+    ("abc", "<U3"),
+], ids=["zero", "along y", "NaN", "2 components", "str"])
+def test_a_inclination_needs_a_finite_direction_with_an_x_z_part(direction, fragment):
+    refused(lambda: homogenize.inclination_xz(direction), "direction", fragment, "Hint")
+
+
+def test_a_inclination_of_valid_directions_and_of_a_fabric_along_y():
+    assert homogenize.inclination_xz([-1.0, 0.0, 1.0]) == homogenize.inclination_xz((1, 5, -1)) == 135.0
+    # a fabric whose major axis lies along y keeps a number (the pipeline's rows need one), as before
+    axes = np.array([[0, 1.0, 0], [0, 1.0, 0], [1.0, 0, 0], [0, 0, 1.0]])
+    contacts = Contacts(i=[0] * 4, j=[1] * 4, force=-axes, branch=1e-3 * axes, periodic=[False] * 4)
+    fabric = homogenize.contact_fabric(contacts)
+    assert abs(fabric.major_axis[1]) == 1.0 and fabric.angle_xz == 0.0
+
+
+def test_a_mean_pressure_that_overflows_is_refused_not_inf():
+    refused(lambda: homogenize.mean_pressure(np.eye(3) * 1.7e308), "stress", "overflows float64", "Hint")
+    assert homogenize.mean_pressure(np.diag([-1e5, -2e5, -3e5])) == 200000.0
+
+
+@pytest.mark.parametrize("args, fragment", [
+    ((np.full((3, 3), np.nan), np.zeros((3, 3)), np.zeros((3, 3))), "a_c: shape (3, 3) with NaN"),
+    ((np.zeros((2, 2)), np.zeros((3, 3)), np.zeros((3, 3))), "a_c: shape (2, 2)"),
+    (("abc", np.zeros((3, 3)), np.zeros((3, 3))), "a_c = 'abc'"),
+    ((np.zeros((3, 3)), np.zeros((3, 3)), None), "a_t = None"),
+], ids=["NaN", "(2, 2)", "str", "None"])
+def test_a_model_stress_ratio_takes_finite_3x3_tensors(args, fragment):
+    refused(lambda: homogenize.model_stress_ratio(*args), fragment, "(3, 3)", "Hint")
+
+
+def test_a_region_slabs_refuses_a_band_outside_the_specimen():
+    refused(lambda: homogenize.region_slabs(GRAINS, 100.0, 0.1, 0.0), "center = 100.0", "outside the specimen",
+            "[0.25, 0.75]", "Hint")
+    # a band in a platen's layer is still an empty band slab (documented), not an error
+    slabs = homogenize.region_slabs(GRAINS, 0.26, 0.01, 0.1)
+    assert slabs["band"][0][1] <= slabs["band"][0][0] and slabs["host"] == [(0.35, 0.65)]
+
+
+@pytest.mark.parametrize("rotation, fragment", [
+    (None, "elements of object"), (np.array([1.0, 2.0, 3.0]), "shape (3,)"),
+    (np.array([[np.nan, 0.0, 0.0]]), "NaN or infinite"),
+], ids=["None", "1-D", "NaN"])
+def test_a_scaled_magnitudes_take_finite_n_by_3_rotations(rotation, fragment):
+    refused(lambda: band.scaled_magnitudes(rotation), "rotation", fragment, "Hint")
+    magnitude, scale = band.scaled_magnitudes(np.array([[3.0, 4.0, 0.0]]))
+    assert magnitude.tolist() == [1.25] and scale == 4.0
+
+
+# --------------------------------------------------------------------------- sweep A: output and input paths
+
+
+def _no_files_in(folder) -> None:
+    assert not [p for p in folder.iterdir()], list(folder.iterdir())
+
+
+@pytest.mark.parametrize("make, fragments", [
+    (lambda d: d, ("a folder",)), (lambda d: 5, ("xdmf = 5", "a int")), (lambda d: "", ("xdmf = ''", "a folder")),
+    (lambda d: d / "nodir" / "k.xdmf", ("does not exist",)), (lambda d: d / "k.h5", ("ending in .xdmf",)),
+], ids=["folder", "int", "empty", "missing folder", "other suffix"])
+def test_a_xdmf_paths_are_checked_before_any_work(tmp_path, monkeypatch, make, fragments):
+    monkeypatch.chdir(tmp_path)
+    refused(lambda: upscale.effective_permeability(LAYERS, 1e-3, xdmf=make(tmp_path)), "xdmf", *fragments, "Hint")
+    _no_files_in(tmp_path)  # no stray .h5 beside a folder, no '5' in the working folder, no folder made
+
+
+def test_a_xdmf_in_a_folder_that_may_not_be_written_and_a_comm_that_is_none(tmp_path, monkeypatch):
+    import os
+
+    from multiscale.upscale._io import _check_h5
+
+    refused(lambda: upscale.effective_permeability(LAYERS, 1e-3, comm="world"), "comm = 'world'", "a str",
+            "mpi4py communicator", "Hint")
+    (tmp_path / "file").write_text("")
+    # what HDF5 refused with a page of HDF5-DIAG lines (root passes os.access everywhere)
+    refused(lambda: _check_h5(tmp_path / "file" / "k.xdmf"), "xdmf", "k.h5' cannot be created", "Hint")
+    monkeypatch.setattr(os, "access", lambda *args: False)
+    refused(lambda: upscale.effective_permeability(LAYERS, 1e-3, xdmf=tmp_path / "k.xdmf"), "xdmf",
+            "may not be written to", "Hint")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
+
+
+def test_a_write_vtk_refuses_a_folder_and_a_missing_folder(tmp_path):
+    velocity = np.zeros(IMAGE.shape + (3,))
+    refused(lambda: lbm.write_vtk(tmp_path, IMAGE, velocity, 1e-3), "path", "a folder", "Hint")
+    refused(lambda: lbm.write_vtk(tmp_path / "nodir" / "v.vtk", IMAGE, velocity, 1e-3), "path", "nodir",
+            "does not exist", "Hint")
+    _no_files_in(tmp_path)
+    lbm.write_vtk(tmp_path / "v.vtk", IMAGE, velocity, 1e-3)
+    assert (tmp_path / "v.vtk").read_bytes().startswith(b"# vtk DataFile")
+
+
+def test_a_read_image_names_a_missing_path_and_refuses_none(tmp_path):
+    from multiscale.voxel.image import read_image
+
+    refused(lambda: read_image(tmp_path / "nope.npy"), "nope.npy", "no such file or folder", "Hint")
+    refused(lambda: read_image(None), "path = None", "NoneType", "Hint")
+
+
+# --------------------------------------------------------------------------- sweep A: scenes
+
+
+@pytest.mark.parametrize("data, fragments", [
+    (None, ("data = None", "NoneType", "a dict of sections")), ([1], ("data = [1]", "a list")),
+    ({1: {}}, ("section 1", "a int", "section names (strings)")),
+    ({"source": {5: "dem"}}, ("[source] key 5", "key names (strings)")),
+], ids=["None", "list", "int section", "int key"])
+def test_a_from_dict_needs_a_dict_named_by_strings(data, fragments):
+    from multiscale import scene
+    from multiscale.errors import SceneError
+
+    refused(lambda: scene.from_dict(data), *fragments, "Hint", kind=SceneError)
+
+
+def test_a_from_dict_takes_numpy_numbers_as_toml_numbers():
+    from multiscale import scene
+
+    base = scene.load("tiny")
+    data = base.content()
+    data["specimen"] = {**data["specimen"], "grains": np.int64(data["specimen"]["grains"]),
+                        "d50": np.float32(0.25)}  # a float32 that is exact
+    data["material"] = {**data["material"], "friction": np.float64(data["material"]["friction"])}
+    made = scene.from_dict(data)
+    assert type(made.specimen.grains) is int and made.specimen.d50 == 0.25
+    plain = base.content()
+    plain["specimen"] = {**plain["specimen"], "d50": 0.25}
+    assert made.content_hash() == scene.from_dict(plain).content_hash()
+    refused(lambda: scene.from_dict({**data, "specimen": {**data["specimen"], "grains": np.bool_(True)}}),
+            "specimen.grains", "expected an integer")
+
+
+@pytest.mark.parametrize("d50", [0.0, float("nan"), -1.0, True, "1e-3"])
+def test_a_cell_size_refuses_a_d50_that_is_no_diameter(d50):
+    from multiscale.scene import Scene
+
+    refused(lambda: Scene(None, None, None).cell_size(d50), f"d50 = {d50!r}", "finite grain diameter > 0", "Hint")
+    assert Scene(None, None, None).cell_size(1e-3) == 0.002
+
+
+# --------------------------------------------------------------------------- sweep A: tensors and images
+
+
+def test_a_harmonic_mean_of_tiny_tensors_is_finite_and_normal_ones_keep_their_bits():
+    tiny = upscale.harmonic_mean(np.stack([np.eye(3), 2 * np.eye(3)]).reshape(2, 1, 1, 3, 3) * 1e-310)
+    assert np.isfinite(tiny).all() and np.diag(tiny) == pytest.approx([4 / 3 * 1e-310] * 3, rel=1e-6)
+    field = np.random.default_rng(3).uniform(0.5, 2.0, (3, 2, 2, 3, 3)) * 1e-12
+    field = (field + field.transpose(0, 1, 2, 4, 3)) / 2 + 2e-12 * np.eye(3)
+    k = upscale.check_tensors(field).reshape(-1, 3, 3)  # the old formula, of the checked copy
+    assert np.array_equal(upscale.harmonic_mean(field), np.linalg.inv(np.linalg.inv(k).mean(axis=0)))
+
+
+def test_a_grey_level_of_extreme_grey_values_agrees_with_segment():
+    from multiscale.voxel.image import grey_level, segment
+
+    grey = np.array([-1.5e308, 1.5e308])[np.random.default_rng(0).integers(0, 2, (4, 4, 4))]
+    for solid in ("above", "below"):
+        level = grey_level(grey, 0.0, solid)
+        assert np.array_equal(level > 0, ~segment(grey, 0.0, solid)) and set(np.abs(level).ravel()) == {0.5}
+
+
+def test_a_segment_refuses_an_empty_image_as_grey_level_does():
+    from multiscale.voxel.image import grey_level, segment
+
+    empty = np.zeros((0, 2, 2))
+    assert refused(lambda: segment(empty, 0.5), "image: empty") == refused(lambda: grey_level(empty, 0.5), "Hint")
+
+
+def test_a_synthetic_rock_refuses_grains_too_large_for_the_porosity_asked():
+    from multiscale.voxel.image import synthetic_rock
+
+    refused(lambda: synthetic_rock((8, 8, 8), grain_radius=1e6), "grain_radius = 1000000.0",
+            "pore fraction of 0, not the 0.25 asked", "Hint")
+    rock = synthetic_rock((16, 16, 16), porosity=0.3, grain_radius=3.0)
+    assert 0.25 < (rock == 50).mean() <= 0.3
+
+
+def test_a_run_cases_refuses_a_repeated_case_and_hints_at_an_unknown_one(monkeypatch):
+    from multiscale.errors import PipelineError
+
+    ran = []
+    monkeypatch.setattr(validation, "cases", lambda: {"euler_torus": lambda: ran.append(1), "slit": None})
+    refused(lambda: validation.run_cases(["euler_torus", "euler_torus"]), "'euler_torus' is named 2 times", "Hint",
+            kind=PipelineError)
+    refused(lambda: validation.run_cases(["euler_toru"]), "unknown case 'euler_toru'", "did you mean 'euler_torus'",
+            kind=PipelineError)
+    refused(lambda: validation.run_cases(["nope"]), "unknown case 'nope'", "Hint: leave --cases out",
+            kind=PipelineError)
+    assert ran == []

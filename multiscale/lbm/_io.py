@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from multiscale._checks import brief, file_name, point3
+from multiscale._checks import brief, output_file, point3
 from multiscale.atomic import write_atomic
 from multiscale.lbm._solver import _check_mask, _check_velocity, _check_voxel_size
 
@@ -45,12 +45,13 @@ def write_vtk(path, solid: np.ndarray, velocity: np.ndarray, voxel_size: float, 
     Raises
     ------
     ValueError
-        ``path`` is not a file name, ``solid`` is not a 3-D binary mask, ``velocity`` does not have the shape ``solid.shape + (3,)``
-        or holds values that are not finite real numbers, ``voxel_size`` is not a length in
+        ``path`` is not a file name in an existing folder one may write to (or is a folder), ``solid``
+        is not a 3-D binary mask, ``velocity`` does not have the shape ``solid.shape + (3,)`` or
+        holds values that are not finite real numbers, ``voxel_size`` is not a length in
         [1e-10, 10] m (as for :func:`permeability`), ``origin`` is not 3 finite numbers, or ``title``
         is not a string of one line that fits the title line.
     """
-    file_name(path, "e.g. 'velocity.vtk'")
+    output_file(path, "e.g. 'velocity.vtk'")
     solid = _check_mask(solid)
     velocity = _check_velocity(velocity, solid.shape)
     voxel_size = _check_voxel_size(voxel_size)

@@ -190,7 +190,8 @@ def _compression_axis(stress) -> float:
     from multiscale.homogenize import inclination_xz
 
     values, vectors = np.linalg.eigh(0.5 * (np.asarray(stress) + np.asarray(stress).T))
-    return inclination_xz(vectors[:, 0])  # the most negative: the largest compression
+    axis = vectors[:, 0]  # the most negative: the largest compression
+    return inclination_xz(axis) if axis[0] or axis[2] else 0.0  # along y: no inclination, as Fabric.angle_xz
 
 
 def k_porosity_figure(results: dict, path) -> None:

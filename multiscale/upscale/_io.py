@@ -2,11 +2,25 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 __all__ = ["XdmfLoads"]
+
+
+def _check_h5(path) -> None:
+    """Refuse an XDMF ``path`` whose ``.h5`` beside it cannot be created, before HDF5 tries (its refusal
+    prints a page of HDF5-DIAG lines): opened for appending (no byte written), which HDF5's "w" then
+    truncates. Every rank opens it, so on a shared folder every rank refuses alike."""
+    h5 = Path(path).with_suffix(".h5")
+    try:
+        with open(h5, "ab"):
+            pass
+    except OSError as exc:
+        raise ValueError(f"xdmf = {str(path)!r}: its data file '{h5}' cannot be created ({exc.strerror or exc}). "
+                         "Hint: write into a folder of your own") from None
 
 
 class XdmfLoads:
@@ -38,6 +52,7 @@ class XdmfLoads:
         from dolfinx.io import XDMFFile
 
         self.mesh, self.k_ref = mesh, k_ref
+        _check_h5(path)
         self.file = XDMFFile(comm, str(path), "w")
         x = mesh.geometry.x
         kept = x.copy()  # x + o - o need not be x in floating point: the copy is

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from multiscale import DARCY
-from multiscale._checks import point3
+from multiscale._checks import brief, output_file, point3
 from multiscale.upscale._io import XdmfLoads
 from multiscale.upscale._mesh import FACE_TAGS, box_mesh
 from multiscale.upscale._tensors import check_tensors
@@ -211,6 +211,21 @@ def _check_field(k: np.ndarray, floor, refine: int) -> float:
     return top
 
 
+def _check_outputs(comm, xdmf):
+    """``comm`` (``MPI.COMM_WORLD`` where None), with ``comm`` and ``xdmf`` checked before any work: every
+    rank checks the same arguments and folder, so all of them refuse together and MPI stays collective."""
+    from mpi4py import MPI
+
+    if comm is not None and not (hasattr(comm, "Get_size") and hasattr(comm, "Get_rank")):
+        raise ValueError(f"comm = {brief(comm)}: a {type(comm).__name__}; allowed: an mpi4py communicator (with "
+                         "Get_size and Get_rank) or None (MPI.COMM_WORLD). Hint: leave it out, or pass e.g. "
+                         "mpi4py.MPI.COMM_SELF")
+    if xdmf is not None:
+        output_file(xdmf, "e.g. 'upscale.xdmf' (an .h5 file is written beside it), or None for no file", ".xdmf",
+                    "xdmf", "a file name (str or Path), or None")
+    return comm if comm is not None else MPI.COMM_WORLD
+
+
 def effective_permeability(k_cells, cell_size, *, bc: str = "no-flow", refine: int = 1, solver: str = "direct",
                            comm: Any = None, floor: float | None = None, xdmf: str | None = None,
                            origin=(0.0, 0.0, 0.0)) -> UpscaleResult:
@@ -240,9 +255,10 @@ def effective_permeability(k_cells, cell_size, *, bc: str = "no-flow", refine: i
     floor : float, optional
         Relative eigenvalue floor for zero-permeability cells (:func:`check_tensors`); at least
         :data:`MIN_EIGENVALUE_RATIO` where it raises any eigenvalue.
-    xdmf : str, optional
+    xdmf : str or Path, optional
         Write K [m^2] and, for each of the three load cases (time 0, 1, 2 = mean gradient along x, y,
-        z), the pressure [Pa] and flux [m/s] to this XDMF file (ParaView; :class:`XdmfLoads`).
+        z), the pressure [Pa] and flux [m/s] to this ``.xdmf`` file in an existing folder (ParaView;
+        :class:`XdmfLoads`), an ``.h5`` file beside it.
     origin : array_like (3,)
         The box's lower corner [m] in the XDMF file (the solve does not depend on it).
 
@@ -258,14 +274,13 @@ def effective_permeability(k_cells, cell_size, *, bc: str = "no-flow", refine: i
         :data:`CELL_SIZE_RANGE`, with an edge ratio above :data:`CELL_ASPECT_LIMIT` or of another
         shape, an eigenvalue below :data:`MIN_EIGENVALUE_RATIO` times the field's largest (within a cell or
         between cells), a largest one outside [:data:`MIN_PERMEABILITY`, :data:`MAX_PERMEABILITY`], a
-        mesh above :data:`MAX_ELEMENTS` tetrahedra.
+        mesh above :data:`MAX_ELEMENTS` tetrahedra, an ``xdmf`` that is no ``.xdmf`` file name in an existing
+        folder that may be written to, a ``comm`` that is no communicator.
     RuntimeError
         A failed factorisation or iterative solve, a true residual above :data:`RESIDUAL_LIMIT`
         (with a hint), a k_eff that is not finite, or a periodic mesh whose faces do not match.
     """
-    from mpi4py import MPI
-
-    comm = comm if comm is not None else MPI.COMM_WORLD
+    comm = _check_outputs(comm, xdmf)
     size = _check_arguments(bc, solver, refine, cell_size)
     corner = point3("origin", origin, "the box's lower corner [m] in the XDMF file")
     k = check_tensors(k_cells, floor)

@@ -189,7 +189,8 @@ def harmonic_mean(k_cells) -> np.ndarray:
     Raises
     ------
     ValueError
-        From :func:`check_tensors`, e.g. for a cell that is not positive definite.
+        From :func:`check_tensors`, e.g. for a cell that is not positive definite; a mean inverse
+        beyond float64 even in units of the field's largest entry.
 
     References
     ----------
@@ -205,7 +206,16 @@ def harmonic_mean(k_cells) -> np.ndarray:
     [1.6 1.6 1.6]
     """
     k = check_tensors(k_cells).reshape(-1, 3, 3)
-    return np.linalg.inv(np.linalg.inv(k).mean(axis=0))
+    with np.errstate(over="ignore", invalid="ignore"):  # caught below
+        mean = np.linalg.inv(np.linalg.inv(k).mean(axis=0))
+        if not np.isfinite(mean).all():  # inverses beyond float64 (tensors near 1e-308): in units of the field
+            scale = float(np.ldexp(1.0, int(np.frexp(np.abs(k).max())[1])))  # a power of two: exact
+            mean = np.linalg.inv(np.linalg.inv(k / scale).mean(axis=0)) * scale
+    if not np.isfinite(mean).all():
+        diagonal = np.diagonal(k, axis1=1, axis2=2)
+        raise ValueError(f"k_cells: the mean inverse of tensors of diagonals from {diagonal.min():.3g} to "
+                         f"{diagonal.max():.3g} m^2 overflows float64. Hint: k in m^2 (a darcy is 9.87e-13 m^2)")
+    return mean
 
 
 def geometric_mean(k_cells) -> np.ndarray:

@@ -11,6 +11,7 @@ numerics it checks, never the reverse.
 
 from __future__ import annotations
 
+import difflib
 import importlib
 import logging
 import math
@@ -95,15 +96,11 @@ def run_cases(names: Sequence[str] | None = None) -> list[dict]:
     Raises
     ------
     multiscale.errors.PipelineError
-        A name that is not a registered case (the message lists the allowed ones).
+        A name that is not a registered case (the message lists the allowed ones), or one named twice.
     """
     available = cases()
     if names:
-        unknown = [n for n in names if n not in available]
-        if unknown:
-            from multiscale.errors import PipelineError
-
-            raise PipelineError(f"--cases: unknown case '{unknown[0]}'; allowed: {', '.join(available)}")
+        _check_names(list(names), list(available))
     rows = []
     for name in names or list(available):
         result = available[name]()
@@ -112,6 +109,20 @@ def run_cases(names: Sequence[str] | None = None) -> list[dict]:
                      "pass": bool(math.isfinite(error) and error <= result.tolerance)})
         log.debug("case %s: %s", name, rows[-1])
     return rows
+
+
+def _check_names(names: list, available: list[str]) -> None:
+    """Refuse a name that is no registered case, or one named twice (it would run twice, as its own row)."""
+    from multiscale.errors import PipelineError
+
+    for name in names:
+        if name not in available:
+            near = difflib.get_close_matches(str(name), available, n=1)
+            hint = f"did you mean '{near[0]}'?" if near else "leave --cases out to run every case"
+            raise PipelineError(f"--cases: unknown case '{name}'; allowed: {', '.join(available)}. Hint: {hint}")
+        if names.count(name) > 1:
+            raise PipelineError(f"--cases: '{name}' is named {names.count(name)} times; each case runs once. Hint: "
+                                "name it once")
 
 
 def format_table(rows: Sequence[dict]) -> str:

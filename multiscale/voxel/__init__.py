@@ -211,14 +211,18 @@ def grid_shape(lo, hi, voxel_size: float) -> tuple[tuple[int, int, int], np.ndar
         raise ValueError(f"voxel_size = {brief(voxel_size)}: must be a finite length > 0 [m] (one number). "
                          "Hint: pass a float such as d50 / 12")
     length = hi - lo
-    if (np.rint(length / voxel_size) < 1).any():  # it once became one voxel of the box's edge, unsaid
+    with np.errstate(over="ignore"):  # as floats first: a count past int64 would wrap to a negative one
+        counts = np.rint(length / voxel_size)
+        total = np.prod(counts)
+    if (counts < 1).any():  # it once became one voxel of the box's edge, unsaid
         raise ValueError(f"voxel_size = {voxel_size!r}: above twice the box's shortest edge {length.min():.3g} m, so "
                          "the grid would hold no voxel along it. Hint: voxel_size is in metres, like the box "
                          "(e.g. d50 / 12)")
-    counts = np.rint(length / voxel_size).astype(np.int64)
-    if np.prod(counts.astype(float)) > MAX_VOXELS:
-        raise ValueError(f"voxel_size = {voxel_size!r}: gives {counts.tolist()} voxels, above the "
+    if total > MAX_VOXELS:
+        shown = counts.astype(np.int64).tolist() if total < 2.0**62 else [float(f"{c:.3g}") for c in counts]
+        raise ValueError(f"voxel_size = {voxel_size!r}: gives {shown} voxels, above the "
                          f"{MAX_VOXELS:.3g} limit. Hint: voxel_size is in metres, like the box")
+    counts = counts.astype(np.int64)
     return tuple(int(c) for c in counts), length / counts
 
 

@@ -9,7 +9,7 @@ import numpy as np
 
 from multiscale._console import progress
 from multiscale._paths import image_slices
-from multiscale._checks import brief, real_number
+from multiscale._checks import brief, file_name, real_number
 
 __all__ = ["read_image", "file_voxel_size", "check_grey", "segment", "grey_level", "tile_cells", "synthetic_rock",
            "write_tiff_stack"]
@@ -287,10 +287,12 @@ def read_image(path, shape=None, dtype: str = "uint8", byte_order: str = "little
     Raises
     ------
     ValueError
-        Wrong size, not 3-D (a single page, colour, channels or time points), empty, an unreadable
-        file, slices of a folder that differ, elements that are not finite real numbers (see
-        :func:`check_grey`), with the reason and the path.
+        ``path`` not a file name or naming nothing; wrong size, not 3-D (a single page, colour,
+        channels or time points), empty, an unreadable file, slices of a folder that differ,
+        elements that are not finite real numbers (see :func:`check_grey`), with the reason and the
+        path.
     """
+    file_name(path, "e.g. 'rock.npy', or a folder of .tif slices")
     path = Path(path)
     suffix = path.suffix.lower()
     if byte_order not in ("little", "big"):
@@ -301,6 +303,9 @@ def read_image(path, shape=None, dtype: str = "uint8", byte_order: str = "little
     if not path.is_dir() and suffix not in readers:
         raise ValueError(f"{path}: unknown image type {suffix!r}; allowed: .npy, .raw, .tif, .tiff or a folder of "
                          ".tif slices. Hint: save it as .npy")
+    if not path.exists():
+        raise ValueError(f"{path}: no such file or folder; allowed: an existing image file or folder of slices. "
+                         "Hint: check the name (a relative path is read from the current folder)")
     image = _read_slices(path) if path.is_dir() else readers[suffix](path)
     if image.ndim != 3:
         raise ValueError(f"{path}: a {image.ndim}-D array of shape {list(image.shape)}, expected a 3-D image. "
@@ -432,7 +437,7 @@ def segment(image: np.ndarray, threshold: float, solid: str = "above") -> np.nda
     ValueError
         When ``solid`` is neither "above" nor "below", ``threshold`` is not a finite number,
         every voxel lands on one side (the threshold is outside the grey range), or the image is
-        not of finite real numbers (:func:`check_grey`).
+        empty or not of finite real numbers (:func:`check_grey`).
 
     Examples
     --------
@@ -444,9 +449,16 @@ def segment(image: np.ndarray, threshold: float, solid: str = "above") -> np.nda
     _threshold(threshold)
     image = np.asarray(image)
     check_grey(image, "image")
+    _check_voxels(image)
     mask = _solid_mask(image, threshold, solid)
     _check_both_sides(mask, image, threshold)
     return mask
+
+
+def _check_voxels(image: np.ndarray) -> None:
+    """Refuse an empty image (its mean would be NaN)."""
+    if image.size == 0:
+        raise ValueError("image: empty (no voxel); allowed: at least one voxel. Hint: check the crop")
 
 
 def _solid_mask(image: np.ndarray, threshold, solid: str) -> np.ndarray:
@@ -506,17 +518,34 @@ def grey_level(image: np.ndarray, threshold: float, solid: str = "above") -> np.
     threshold = _threshold(threshold)
     image = np.asarray(image)
     check_grey(image, "image")
-    if image.size == 0:
-        raise ValueError("image: empty (no voxel); allowed: at least one voxel. Hint: check the crop")
+    _check_voxels(image)
     grey = image.astype(np.float64)
-    step = float(np.percentile(grey, 95) - np.percentile(grey, 5)) or 1.0
-    # segment: solid where grey > threshold ("above"), so the pore has threshold - grey >= 0
-    level = ((threshold - grey) if solid == "above" else (grey - threshold)) / step
+    level = _grey_steps(grey, threshold, solid)
     # as segment (its very mask): all pore or all solid has no wall
     _check_both_sides(_solid_mask(image, threshold, solid), image, threshold)
     # a grey value at the threshold is pore, whose level must be > 0 (lbm.permeability refuses 0 there):
     # the wall passes through that voxel's centre, TIE_LEVEL of a grey step beside it
     level[level == 0] = TIE_LEVEL
+    return level
+
+
+def _grey_steps(grey: np.ndarray, threshold: float, solid: str) -> np.ndarray:
+    """The grey values' signed distance from ``threshold`` in grey steps (see :func:`grey_level`); where
+    the step or a distance passes float64 (grey values near +-1e308), of the halved values, which are
+    exact and give the same ratios."""
+    with np.errstate(over="ignore", invalid="ignore"):  # caught below
+        step = float(np.percentile(grey, 95) - np.percentile(grey, 5)) or 1.0
+        # segment: solid where grey > threshold ("above"), so the pore has threshold - grey >= 0
+        level = ((threshold - grey) if solid == "above" else (grey - threshold)) / step
+        if np.isfinite(step) and np.isfinite(level).all():
+            return level
+        half, middle = grey * 0.5, threshold * 0.5
+        step = float(np.percentile(half, 95) - np.percentile(half, 5)) or 0.5
+        level = ((middle - half) if solid == "above" else (half - middle)) / step
+    if not np.isfinite(level).all():
+        raise ValueError(f"image: grey values from {float(grey.min())!r} to {float(grey.max())!r} lie beyond "
+                         f"float64 in grey steps of {2 * step:.3g} (the spread of the 5th to 95th percentiles); "
+                         "allowed: levels within float64. Hint: rescale the grey values, e.g. to 0 .. 255")
     return level
 
 
@@ -642,7 +671,8 @@ def synthetic_rock(shape=(64, 64, 64), porosity: float = 0.25, grain_radius: flo
     ------
     ValueError
         ``shape`` not 3 ints >= 1, ``porosity`` outside [0.05, 1), ``grain_radius`` not finite or
-        below 1 voxel, or ``seed`` not an int >= 0.
+        below 1 voxel, or ``seed`` not an int >= 0; grains so large for the image that the pore
+        fraction reached is below half the one asked (the target cannot be met).
 
     Examples
     --------
@@ -663,7 +693,18 @@ def synthetic_rock(shape=(64, 64, 64), porosity: float = 0.25, grain_radius: flo
         old = solid[window]
         count += int(np.count_nonzero((d2 <= r * r) & ~old))
         solid[window] = old | (d2 <= r * r)
+    _check_rock_porosity(1.0 - count / total, porosity, grain_radius, shape)
     return np.where(solid, 200, 50).astype(np.uint8)
+
+
+def _check_rock_porosity(reached: float, porosity: float, grain_radius: float, shape: tuple) -> None:
+    """Refuse a rock whose last grain took the pore fraction far below the one asked: grains too large for
+    the image (a grain of radius 1e6 voxels had filled it all, porosity 0, without a word)."""
+    if reached < porosity / 2:
+        raise ValueError(f"grain_radius = {grain_radius!r}: grains this large in an image of {list(shape)} voxels "
+                         f"reach a pore fraction of {reached:.3g}, not the {porosity!r} asked (a grain fills much "
+                         "of the image); allowed: grains that leave at least half the pore fraction asked. Hint: a "
+                         "smaller grain_radius, e.g. min(shape) / 10, or a larger image")
 
 
 def write_tiff_stack(path, image: np.ndarray, voxel_size: float | None = None) -> None:
