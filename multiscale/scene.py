@@ -711,7 +711,7 @@ SCHEMA: dict[str, dict[str, _Key]] = {
     "run": {
         "stages": _Key("str_list", _stages, "e.g. [\"dem\"] or all: " + str(list(STAGE_NAMES))),
         "dem_ranks": _Key("int", _at_least(1), "MPI ranks for LIGGGHTS, at most the job's (mpirun -n N), "
-                          "e.g. 2: 4,000 grains ran 1.7x as fast on 2 ranks as on 1 (benchmarks/results/"
+                          "e.g. 2: 4,000 grains ran 1.5-1.7x as fast on 2 ranks as on 1 (benchmarks/results/"
                           "bench_scaling.json); the grains' paths then differ from 1 rank's by round-off"),
         "fidelity": _Key("str", _one_of(tuple(FIDELITY)), "a preset of the costly knobs; keys you set win; on "
                          "tiny fast / balanced / accurate put the largest k error at 27 / 12 / 6 % in 4.5 / 5.6 / "
