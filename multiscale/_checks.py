@@ -359,6 +359,8 @@ def output_file(path, hint: str, suffix: str | None = None, name: str = "path",
     'k.xdmf'
     """
     file_name(path, hint, name, allowed)
+    if not str(path):  # Path("") is the current folder
+        raise ValueError(f"{name} = '': an empty file name; allowed: {allowed}. Hint: {hint}")
     target = Path(path)
     if target.is_dir():
         raise ValueError(f"{name} = {str(path)!r}: a folder; allowed: a file name in an existing folder. Hint: "

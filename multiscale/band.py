@@ -411,8 +411,7 @@ def _check_tiling(lo: np.ndarray, hi: np.ndarray, cell: float, axis: int) -> Non
     side, or its height into more than :data:`MAX_BINS` layers (a units slip: the slots are listed)."""
     sides = [float(hi[d] - lo[d]) for d in range(3)]
     plane = [sides[d] for d in range(3) if d != axis]
-    with np.errstate(over="ignore"):
-        count = max(plane[0] / cell * (plane[1] / cell), sides[axis] / cell)
+    count = max(plane[0] / cell * (plane[1] / cell), sides[axis] / cell)  # Python floats: inf past float64
     if count > MAX_BINS:
         least = max((plane[0] * plane[1] / MAX_BINS) ** 0.5, sides[axis] / MAX_BINS)
         shown = f"{count:.3g}" if np.isfinite(count) else "over 1e+308"

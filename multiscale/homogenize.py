@@ -1009,8 +1009,8 @@ def model_stress_ratio(a_c, a_n, a_t) -> np.ndarray:
         arr = real_array(name, value, "a (3, 3) array of finite numbers", "the anisotropies stress_fabric returns")
         if arr.shape != (3, 3) or not np.isfinite(arr).all():
             nan = "" if np.isfinite(arr).all() else " with NaN or infinite values"
-            raise ValueError(f"{name}: shape {arr.shape}{nan}; allowed: a (3, 3) array of finite numbers. Hint: the "
-                             "anisotropies stress_fabric returns")
+            raise ValueError(f"{name} = {brief(value)}: shape {arr.shape}{nan}; allowed: a (3, 3) array of finite "
+                             "numbers. Hint: the anisotropies stress_fabric returns")
         tensors.append(arr)
     return _model_stress_ratio(*tensors)
 
@@ -1058,10 +1058,8 @@ def tile_groups(particles, contacts: Contacts, tile: float) -> np.ndarray:
         period into at most :data:`MAX_TILES` tiles, or a contact indexes a grain ``particles`` does not
         have.
     """
-    check_record("particles", particles, Particles, _PARTICLES_HINT)
-    check_record("contacts", contacts, Contacts, _CONTACTS_HINT)
-    tile = _tile_side(particles, tile)
     _grains(particles, contacts)
+    tile = _tile_side(particles, tile)
     return _tiles(particles, _contact_points(particles, contacts), tile)
 
 

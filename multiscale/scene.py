@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
+from multiscale._checks import brief
 from multiscale._filestamp import file_sha256
 from multiscale._paths import image_slices, lookup_hint, not_regular, path_kind, same_number
 from multiscale.errors import InputDataError, SceneError  # the leaf module defines them; re-exported here
@@ -442,7 +443,7 @@ class Scene:
         if d50 is not None:
             good = isinstance(d50, numbers.Real) and not isinstance(d50, bool) and math.isfinite(d50) and d50 > 0
             if not good:
-                raise ValueError(f"d50 = {d50!r}: allowed: a finite grain diameter > 0 [m]. Hint: the median grain "
+                raise ValueError(f"d50 = {brief(d50)}: allowed: a finite grain diameter > 0 [m]. Hint: the median grain "
                                  "diameter measured from the grains, e.g. 2 * median radius")
         d50 = d50 if d50 is not None else self.d50
         if d50 is None:
@@ -643,8 +644,9 @@ SCHEMA: dict[str, dict[str, _Key]] = {
                                "k at 8 / 12 / 16 is 23 / 10 / 5 % off its value at 24, its LBM 0.12 / 0.42 / 1.3 s "
                                "against 8.6 s (README trade-off)"),
         "lbm_tol": _Key("float", _between(1e-12, 1.0, hi_open=True), "relative change of mean velocity, e.g. 1e-6; "
-                        "k's error is below tol (at most 0.56 tol against a tol-1e-9 to 1e-11 solve on tiny's, the "
-                        "demo's and the paper's cells), tiny's LBM 0.14 / 0.17 s at 1e-3 / 1e-4 and 0.17 s at 1e-7; "
+                        "k's error is below tol (at most 0.56 tol against a tol-1e-9 to 1e-11 solve at the same tau on "
+                        "tiny's, the demo's and the paper's cells; up to 0.95 tol at tau = 1 on a demo run's, "
+                        "bench_lbm_convergence), tiny's LBM 0.14 / 0.17 s at 1e-3 / 1e-4 and 0.17 s at 1e-7; "
                         "below 1e-12 float64 round-off of the mean velocity stops its change falling, so every "
                         "cell would run to max_steps"),
         "lbm_precision": _Key("str", _one_of(("float32", "float64")), "float32 takes the same steps: the demo's 56 "

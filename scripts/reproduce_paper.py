@@ -57,7 +57,7 @@ def _claims(results: dict, paper: dict, darcy: float) -> list[tuple[str, str, st
     vox = results.get("euler_voxels_per_d50")
     d50 = results["d50"]
     v = claim_verdicts(results)
-    dilates, spread = v["band_dilates_more"]
+    dilates, spread = v.get("band_dilates_more", (False, ""))  # one snapshot: no change to judge
     rows = [("porosity of the compacted assembly", "0.337", f"{dem.get('consolidated_porosity', float('nan')):.3f}",
              abs(dem.get("consolidated_porosity", 1) - 0.337) <= 0.02),
             ("isotropic start, on the stress (K = σxx/σzz, σyy/σzz at the start of shear)", "isotropic",

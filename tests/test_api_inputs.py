@@ -411,8 +411,8 @@ def test_a_mean_pressure_that_overflows_is_refused_not_inf():
 
 
 @pytest.mark.parametrize("args, fragment", [
-    ((np.full((3, 3), np.nan), np.zeros((3, 3)), np.zeros((3, 3))), "a_c: shape (3, 3) with NaN"),
-    ((np.zeros((2, 2)), np.zeros((3, 3)), np.zeros((3, 3))), "a_c: shape (2, 2)"),
+    ((np.full((3, 3), np.nan), np.zeros((3, 3)), np.zeros((3, 3))), "nan]]): shape (3, 3) with NaN"),
+    ((np.zeros((2, 2)), np.zeros((3, 3)), np.zeros((3, 3))), "a_c = array([[0., 0.], [0., 0.]]): shape (2, 2)"),
     (("abc", np.zeros((3, 3)), np.zeros((3, 3))), "a_c = 'abc'"),
     ((np.zeros((3, 3)), np.zeros((3, 3)), None), "a_t = None"),
 ], ids=["NaN", "(2, 2)", "str", "None"])
@@ -446,7 +446,7 @@ def _no_files_in(folder) -> None:
 
 
 @pytest.mark.parametrize("make, fragments", [
-    (lambda d: d, ("a folder",)), (lambda d: 5, ("xdmf = 5", "a int")), (lambda d: "", ("xdmf = ''", "a folder")),
+    (lambda d: d, ("a folder",)), (lambda d: 5, ("xdmf = 5", "a int")), (lambda d: "", ("xdmf = ''", "an empty file name")),
     (lambda d: d / "nodir" / "k.xdmf", ("does not exist",)), (lambda d: d / "k.h5", ("ending in .xdmf",)),
 ], ids=["folder", "int", "empty", "missing folder", "other suffix"])
 def test_a_xdmf_paths_are_checked_before_any_work(tmp_path, monkeypatch, make, fragments):
@@ -458,13 +458,13 @@ def test_a_xdmf_paths_are_checked_before_any_work(tmp_path, monkeypatch, make, f
 def test_a_xdmf_in_a_folder_that_may_not_be_written_and_a_comm_that_is_none(tmp_path, monkeypatch):
     import os
 
-    from multiscale.upscale._io import _check_h5
+    from multiscale.upscale._io import check_h5
 
     refused(lambda: upscale.effective_permeability(LAYERS, 1e-3, comm="world"), "comm = 'world'", "a str",
             "mpi4py communicator", "Hint")
     (tmp_path / "file").write_text("")
     # what HDF5 refused with a page of HDF5-DIAG lines (root passes os.access everywhere)
-    refused(lambda: _check_h5(tmp_path / "file" / "k.xdmf"), "xdmf", "k.h5' cannot be created", "Hint")
+    refused(lambda: check_h5(tmp_path / "file" / "k.xdmf"), "xdmf", "k.h5' cannot be created", "Hint")
     monkeypatch.setattr(os, "access", lambda *args: False)
     refused(lambda: upscale.effective_permeability(LAYERS, 1e-3, xdmf=tmp_path / "k.xdmf"), "xdmf",
             "may not be written to", "Hint")

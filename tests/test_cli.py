@@ -135,8 +135,9 @@ def test_results_schema_refuses_what_breaks_the_contract():
     for broken in ({**good, "format_version": 2}, {k: v for k, v in good.items() if k != "snapshots"},
                    {**good, "snapshots": [{**good["snapshots"][0], "specimen": {"k_eff_darcy": [[1.0, 0]]}}]},
                    {**good, "band": {"center": 0.1, "thickness": -1.0, "normal": [0, 0, 1]}},
-                   {**good, "cheeger": {"strain": 0.12, "by_size": [], "band_below_one": None, "host_below_one": None,
-                                        "band_below_host_at_every_size": True, "largest_box_edge_d50": 8.0}}):
+                   {**good, "cheeger": {"strain": 0.12, "by_size": [{"edge_d50": 1.0}], "band_below_one": None,
+                                        "host_below_one": None, "band_below_host_at_every_size": True,
+                                        "largest_box_edge_d50": 8.0}}):
         with pytest.raises(jsonschema.ValidationError):
             check_results_schema(broken)
 

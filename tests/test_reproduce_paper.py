@@ -54,3 +54,14 @@ def test_the_record_judges_the_paper_s_fabric_statements():
     assert ok is False and paper.startswith('"considerable anisotropy') and "paired jackknife" in ours
     contrast = results["snapshots"][-1]["fabric_band_minus_host"]
     assert contrast["difference"] < -1.96 * contrast["se"] < 0
+
+
+def test_a_record_of_one_snapshot_gets_its_table_with_the_change_claims_failed():
+    """One snapshot has no change to judge: the dilation row reads False (as before the report's
+    verdicts were shared) and no χ trend row appears, instead of a KeyError."""
+    results = json.loads((ROOT / "reproductions" / "paper" / "results.json").read_text())
+    results["snapshots"] = results["snapshots"][-1:]
+    rows = {q: ok for q, _, _, ok in reproduce_paper._claims(results, PAPER, DARCY)}
+    assert rows["porosity, band 0 → 12 % (dilates more than the host)"] is False
+    assert not any(q.startswith("χ ") for q in rows)
+    assert rows["porosity of the compacted assembly"] is True

@@ -231,6 +231,7 @@ def _check_options(voxel_size, directions, tau, magic, tol, max_steps, precision
 
 
 def _check_flag(name: str, value) -> bool:
+    """``value`` as a bool, or ValueError naming ``name``: only True or False (numpy's too) are flags."""
     if not isinstance(value, (bool, np.bool_)):  # "no" or 0.0 would read as a choice
         raise ValueError(f"{name} = {brief(value, 60)}: wrong type {type(value).__name__}; allowed: True or False. "
                          f"Hint: {name}=True")

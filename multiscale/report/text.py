@@ -13,7 +13,7 @@ from multiscale._checks import VOXEL_SIZE_MISMATCH, calibration_mismatch, edges_
 from multiscale.homogenize import ISOTROPIC_SAMPLING, isotropic_level
 from multiscale.scene import STAGE_NAMES
 
-__all__ = ["markdown_report", "html_report", "checks"]
+__all__ = ["markdown_report", "html_report", "checks", "claim_verdicts"]
 
 
 def _f(value, fmt: str = ".3g") -> str:

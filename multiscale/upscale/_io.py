@@ -7,13 +7,24 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["XdmfLoads"]
+__all__ = ["XdmfLoads", "check_h5"]
 
 
-def _check_h5(path) -> None:
+def check_h5(path) -> None:
     """Refuse an XDMF ``path`` whose ``.h5`` beside it cannot be created, before HDF5 tries (its refusal
     prints a page of HDF5-DIAG lines): opened for appending (no byte written), which HDF5's "w" then
-    truncates. Every rank opens it, so on a shared folder every rank refuses alike."""
+    truncates. Every rank opens it, so on a shared folder every rank refuses alike.
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``.xdmf`` file; its data file is the same name with ``.h5``.
+
+    Raises
+    ------
+    ValueError
+        One line naming the ``.h5`` file and why it cannot be created.
+    """
     h5 = Path(path).with_suffix(".h5")
     try:
         with open(h5, "ab"):
@@ -52,7 +63,6 @@ class XdmfLoads:
         from dolfinx.io import XDMFFile
 
         self.mesh, self.k_ref = mesh, k_ref
-        _check_h5(path)
         self.file = XDMFFile(comm, str(path), "w")
         x = mesh.geometry.x
         kept = x.copy()  # x + o - o need not be x in floating point: the copy is

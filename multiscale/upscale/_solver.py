@@ -19,7 +19,7 @@ import numpy as np
 
 from multiscale import DARCY
 from multiscale._checks import brief, output_file, point3
-from multiscale.upscale._io import XdmfLoads
+from multiscale.upscale._io import XdmfLoads, check_h5
 from multiscale.upscale._mesh import FACE_TAGS, box_mesh
 from multiscale.upscale._tensors import check_tensors
 
@@ -223,6 +223,7 @@ def _check_outputs(comm, xdmf):
     if xdmf is not None:
         output_file(xdmf, "e.g. 'upscale.xdmf' (an .h5 file is written beside it), or None for no file", ".xdmf",
                     "xdmf", "a file name (str or Path), or None")
+        check_h5(xdmf)
     return comm if comm is not None else MPI.COMM_WORLD
 
 
