@@ -12,8 +12,9 @@ __all__ = ["XdmfLoads", "check_h5"]
 
 def check_h5(path) -> None:
     """Refuse an XDMF ``path`` whose ``.h5`` beside it cannot be created, before HDF5 tries (its refusal
-    prints a page of HDF5-DIAG lines): opened for appending (no byte written), which HDF5's "w" then
-    truncates. Every rank opens it, so on a shared folder every rank refuses alike.
+    prints a page of HDF5-DIAG lines): opened for appending (no byte written) and, where it was not
+    there, removed again, so that a later refusal of the other arguments leaves no file. Every rank
+    opens it, so on a shared folder every rank refuses alike.
 
     Parameters
     ----------
@@ -26,9 +27,12 @@ def check_h5(path) -> None:
         One line naming the ``.h5`` file and why it cannot be created.
     """
     h5 = Path(path).with_suffix(".h5")
+    existed = h5.exists()
     try:
         with open(h5, "ab"):
             pass
+        if not existed:
+            h5.unlink(missing_ok=True)  # another rank may have removed it first
     except OSError as exc:
         raise ValueError(f"xdmf = {str(path)!r}: its data file '{h5}' cannot be created ({exc.strerror or exc}). "
                          "Hint: write into a folder of your own") from None
