@@ -650,8 +650,8 @@ SCHEMA: dict[str, dict[str, _Key]] = {
                         "below 1e-12 float64 round-off of the mean velocity stops its change falling, so every "
                         "cell would run to max_steps"),
         "lbm_precision": _Key("str", _one_of(("float32", "float64")), "float32 takes the same steps: the demo's 56 "
-                              "cells (tol 1e-3) in 0.95x the time of float64, every k within 4.1e-7 of float64's; tol "
-                              "below 1e-7 needs float64"),
+                              "cells (tol 1e-3) in 0.87x the time of float64, every k within 4.3e-7 of float64's, the "
+                              "paper's 18 last cells (tol 1e-6) in 0.77x, within 1.0e-6; tol below 1e-7 needs float64"),
         "lbm_walls": _Key("str", _one_of(LBM_WALLS), "interpolated puts walls at the grain surface (sub-voxel, "
                           "second order: Zick & Homsy's arrays within 1.5 % at 16 voxels per diameter); halfway on the "
                           "voxel staircase (first order: 3-10 % low); tiny's mean k 3.6 % apart, in about the same "
