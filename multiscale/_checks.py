@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["brief", "real_number", "whole_number", "ndarray", "real_array", "is_binary", "point3", "check_record", "check_sequence",
+__all__ = ["brief", "real_number", "whole_number", "ndarray", "real_array", "finite_array", "is_binary", "point3", "check_record", "check_sequence",
            "file_name", "figure_path", "output_file"]
 
 
@@ -182,6 +182,40 @@ def real_array(name: str, value, allowed: str, hint: str) -> np.ndarray:
         raise ValueError(f"{name} = {brief(value)}: elements of {arr.dtype}; allowed: {allowed} (int or float "
                          f"numbers, not text, complex or bool). Hint: {hint}")
     return arr.astype(np.float64)
+
+
+def finite_array(name: str, value, allowed: str, hint: str, shape_ok) -> np.ndarray:
+    """``value`` as :func:`real_array` gives it, refused unless ``shape_ok(shape)`` and every element is
+    finite.
+
+    Parameters
+    ----------
+    name, value, allowed, hint
+        As for :func:`ndarray`.
+    shape_ok : callable
+        ``shape_ok(shape) -> bool``: whether the array's shape is allowed.
+
+    Returns
+    -------
+    ndarray of float64
+
+    Raises
+    ------
+    ValueError
+        One line naming ``name``, the value, its shape (and NaN or infinite values), what is allowed
+        and the hint.
+
+    Examples
+    --------
+    >>> finite_array("a", [[1, 2, 3]], "an (N, 3) array", "one row per point", lambda s: s[-1:] == (3,))
+    array([[1., 2., 3.]])
+    """
+    arr = real_array(name, value, allowed, hint)
+    finite = bool(np.isfinite(arr).all())
+    if not (shape_ok(arr.shape) and finite):
+        nan = "" if finite else " with NaN or infinite values"
+        raise ValueError(f"{name} = {brief(value)}: shape {arr.shape}{nan}; allowed: {allowed}. Hint: {hint}")
+    return arr
 
 
 def is_binary(arr: np.ndarray) -> bool:

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from multiscale._checks import brief, check_record, real_array, real_number, whole_number
+from multiscale._checks import check_record, finite_array, real_number, whole_number
 from multiscale.dem.data import Particles
 from multiscale.errors import TooFewSlabs
 
@@ -214,11 +214,8 @@ def scaled_magnitudes(rotation) -> tuple[np.ndarray, float]:
     >>> bool(np.isfinite(scaled_magnitudes(np.array([[1e300, 1e300, 0.0]]))[0]).all())  # its norm overflows
     True
     """
-    allowed = "an (N, 3) array of finite rotations [rad]"
-    rotation = real_array("rotation", rotation, allowed, "pass Particles.rotation")
-    if rotation.ndim != 2 or rotation.shape[1] != 3 or not np.isfinite(rotation).all():
-        what = f"shape {rotation.shape}" + ("" if np.isfinite(rotation).all() else " with NaN or infinite values")
-        raise ValueError(f"rotation = {brief(rotation)}: {what}; allowed: {allowed}. Hint: pass Particles.rotation")
+    rotation = finite_array("rotation", rotation, "an (N, 3) array of finite rotations [rad]",
+                            "pass Particles.rotation", lambda shape: len(shape) == 2 and shape[1] == 3)
     largest = float(np.abs(rotation).max()) if rotation.size else 0.0
     scale = float(np.ldexp(1.0, int(np.frexp(largest)[1]) - 1))
     return np.linalg.norm(rotation / scale, axis=1), scale

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from multiscale._checks import brief, check_record, real_array, real_number, whole_number
+from multiscale._checks import brief, check_record, finite_array, real_array, real_number, whole_number
 from multiscale.dem.data import Contacts, Particles
 from multiscale.errors import BeyondExpansion
 
@@ -458,14 +458,11 @@ def inclination_xz(direction) -> float:
     >>> inclination_xz([-1.0, 0.0, 1.0]), inclination_xz([1.0, 0.0, -1.0])
     (135.0, 135.0)
     """
-    allowed = "3 finite numbers (x, y, z) with x or z nonzero"
-    v = real_array("direction", direction, allowed, "e.g. a fabric's major_axis")
-    finite = bool(np.isfinite(v).all())
-    if v.shape != (3,) or not finite or not (v[0] or v[2]):
-        what = (f"shape {v.shape}{'' if finite else ' with NaN or infinite values'}" if v.shape != (3,) or not finite
-                else "x = z = 0 (nothing in the x-z plane), so no inclination")
-        raise ValueError(f"direction = {brief(direction)}: {what}; allowed: {allowed}. Hint: e.g. a fabric's "
-                         "major_axis")
+    allowed, hint = "3 finite numbers (x, y, z) with x or z nonzero", "e.g. a fabric's major_axis"
+    v = finite_array("direction", direction, allowed, hint, lambda shape: shape == (3,))
+    if not (v[0] or v[2]):
+        raise ValueError(f"direction = {brief(direction)}: x = z = 0 (nothing in the x-z plane), so no inclination; "
+                         f"allowed: {allowed}. Hint: {hint}")
     return _inclination(v)
 
 
@@ -711,12 +708,8 @@ def jackknife_error(left) -> float | np.ndarray:
     >>> round(jackknife_error([2.5, 2.0, 1.5]) * 3 ** 0.5, 12)
     1.0
     """
-    allowed = "an array of shape (g,) or (g, ...) of finite numbers, g >= 1"
-    values = real_array("left", left, allowed, "the estimate with each group left out in turn")
-    if values.ndim == 0 or len(values) == 0 or not np.isfinite(values).all():
-        what = f"shape {values.shape}" + ("" if np.isfinite(values).all() else " with NaN or infinite values")
-        raise ValueError(f"left = {brief(left)}: {what}; allowed: {allowed}. Hint: the estimate with each group "
-                         "left out in turn")
+    values = finite_array("left", left, "an array of shape (g,) or (g, ...) of finite numbers, g >= 1",
+                          "the estimate with each group left out in turn", lambda shape: len(shape) > 0 and shape[0] > 0)
     return _jackknife(values)
 
 
@@ -1004,15 +997,9 @@ def model_stress_ratio(a_c, a_n, a_t) -> np.ndarray:
     >>> bool(np.allclose(model_stress_ratio(np.zeros((3, 3)), a, a), a))
     True
     """
-    tensors = []
-    for name, value in (("a_c", a_c), ("a_n", a_n), ("a_t", a_t)):
-        arr = real_array(name, value, "a (3, 3) array of finite numbers", "the anisotropies stress_fabric returns")
-        if arr.shape != (3, 3) or not np.isfinite(arr).all():
-            nan = "" if np.isfinite(arr).all() else " with NaN or infinite values"
-            raise ValueError(f"{name} = {brief(value)}: shape {arr.shape}{nan}; allowed: a (3, 3) array of finite "
-                             "numbers. Hint: the anisotropies stress_fabric returns")
-        tensors.append(arr)
-    return _model_stress_ratio(*tensors)
+    return _model_stress_ratio(*(finite_array(name, value, "a (3, 3) array of finite numbers",
+                                              "the anisotropies stress_fabric returns", lambda shape: shape == (3, 3))
+                                 for name, value in (("a_c", a_c), ("a_n", a_n), ("a_t", a_t))))
 
 
 def _model_stress_ratio(a_c, a_n, a_t) -> np.ndarray:
