@@ -170,11 +170,15 @@ def _check_directions(directions) -> tuple:
 
 
 def _check_steps(name: str, steps, hint: str) -> int:
-    """``steps`` as an int >= 1 (an int, or a float holding a whole number such as 2e5)."""
+    """``steps`` as an int >= 2 (an int, or a float holding a whole number such as 2e5): a check spans
+    the last three time levels (:data:`LEVEL_WEIGHTS`), so fewer steps would check none."""
     whole = isinstance(steps, (int, np.integer)) or (
         isinstance(steps, (float, np.floating)) and math.isfinite(steps) and float(steps).is_integer())
     if isinstance(steps, (bool, np.bool_)) or not whole or steps < 1:
         raise ValueError(f"{name} = {brief(steps, 60)}: must be a whole number of steps >= 1. Hint: {hint}")
+    if steps < len(LEVEL_WEIGHTS) - 1:  # max_steps 1 gave k = 0
+        raise ValueError(f"{name} = {int(steps)}: a check averages the last three time levels; allowed: a whole "
+                         f"number of steps >= 2. Hint: {hint}")
     return int(steps)
 
 
@@ -209,15 +213,8 @@ def _check_options(voxel_size, directions, tau, magic, tol, max_steps, precision
         raise ValueError(f"tol = {brief(tol, 60)}: must lie in (0, 1), e.g. 1e-6")
     checked["max_steps"] = _check_steps("max_steps", max_steps, "the default 200_000 lets a 64^3 cell converge; "
                                         "write 2e5 or 200_000")
-    if checked["max_steps"] < len(LEVEL_WEIGHTS) - 1:  # no check at all: k would read 0
-        raise ValueError(f"max_steps = {checked['max_steps']}: a check averages the last three time levels, so "
-                         "no step would be checked; allowed: a whole number of steps >= 2. Hint: the default "
-                         "200_000 lets a 64^3 cell converge")
     if window is not None:
         checked["window"] = _check_steps("window", window, "or None for the default (the cell's longest side)")
-        if checked["window"] < len(LEVEL_WEIGHTS) - 1:
-            raise ValueError(f"window = {checked['window']}: a check averages the last three time levels; allowed: "
-                             "a whole number of steps >= 2. Hint: None for the default (the cell's longest side)")
     if precision not in ("float32", "float64"):
         raise ValueError(f"precision = {precision!r}: must be 'float32' or 'float64'")
     if precision == "float32" and checked["tol"] < FLOAT32_TOL:
