@@ -101,11 +101,12 @@ def refuse_open_cells(meta: dict, flat: list, where: list) -> None:
         snap, cell = meta["snapshots"][s], meta["snapshots"][s]["cells"][c]
         box = (" – ".join("(" + ", ".join(f"{x:.4g}" for x in cell[end]) + ")" for end in ("lo", "hi")) + " m"
                if "lo" in cell and "hi" in cell else f"#{c}")
+        image = cell.get("region") == "image"
         hint = ("cells of more voxels (source.cell_voxels), so that each holds solid, or an image without a "
-                "cavity as large as a cell" if cell.get("region") == "image" else
+                "cavity as large as a cell" if image else
                 "keep the cells inside the packing: a larger analysis.platen_margin_d50 or analysis.host_gap, "
                 "or a larger specimen (the cells stage placed this one where no grain lies)")
-        where_from = "" if cell.get("region") == "image" else f" of snapshot {snap['label']!r}"
+        where_from = "" if image else f" of snapshot {snap['label']!r}"
         raise InputDataError(f"cells: the {cell.get('region', 'image')} cell {box}{where_from} holds no solid "
                              "voxel (porosity 1); allowed: cells with solid in "
                              f"them, since a periodic cell of fluid alone has no steady flow (k unbounded). Hint: "
