@@ -880,9 +880,7 @@ def _document(data: Any) -> dict[str, Any]:
     """The sections of a parsed document: a dict named by strings, without the ``None`` sections that
     :meth:`Scene.content` writes for unused ones and the stamps of the source files (derived, not read)."""
     if not isinstance(data, dict):
-        shown = " ".join(repr(data).split())
-        shown = shown if len(shown) <= 80 else shown[:77] + "..."
-        raise SceneError(f"data = {shown}: a {type(data).__name__}; allowed: a dict of sections (section name -> "
+        raise SceneError(f"data = {brief(data)}: a {type(data).__name__}; allowed: a dict of sections (section name -> "
                          "dict of keys), as tomllib.loads gives it. Hint: read a scene file with scene.load(path)")
     for section in data:
         if not isinstance(section, str):
