@@ -49,7 +49,7 @@ def _claims(results: dict, paper: dict, darcy: float) -> list[tuple[str, str, st
     the 95 % Welch interval of the cells, and χ's trends against the 95 % t interval of the cells' paired
     change; ``None`` where the cells' scatter leaves a claim open or a row is information only.
     """
-    from multiscale.report.text import ANISOTROPY, PAPER_D50, _kc_shape, _resolved_sizes, claim_verdicts
+    from multiscale.report.text import ANISOTROPY, PAPER_D50, _kc_shape, claim_verdicts
 
     first, last = results["snapshots"][0], results["snapshots"][-1]
     b0, b1, h0, h1 = first["band"], last["band"], first["host"], last["host"]
@@ -100,13 +100,11 @@ def _claims(results: dict, paper: dict, darcy: float) -> list[tuple[str, str, st
                          v[f"anisotropy_{region}"][0]))
     rows += _fabric_claims(results)
     if "cheeger_below_1" in v:
-        by_size = results["cheeger"]["by_size"]
-        big = by_size[-1]
+        big = results["cheeger"]["by_size"][-1]
         rows.append((f"Cheeger quotient < 1, band / host (boxes of {big['edge_d50']:g} d50, 12 %)", "< 1 / < 1",
                      f"{big['band_mean']:.3f} / {big['host_mean']:.3f}{v['cheeger_below_1'][1]}", v["cheeger_below_1"][0]))
-        below = sum(bool(r["band_below_host"]) for r in by_size)
-        rows.append(("Cheeger quotient lower in the band", "consistently",
-                     f"at {below} of {len(by_size)} sizes{_resolved_sizes(by_size)}", v["cheeger_band_lower"][0]))
+        rows.append(("Cheeger quotient lower in the band", "consistently", "at " + v["cheeger_band_lower"][1],
+                     v["cheeger_band_lower"][0]))
     return rows
 
 
