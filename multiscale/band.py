@@ -17,7 +17,7 @@ from multiscale._checks import check_record, finite_array, real_number, whole_nu
 from multiscale.dem.data import Particles
 from multiscale.errors import TooFewSlabs
 
-__all__ = ["Band", "UnitCell", "rotation_profile", "scaled_magnitudes", "detect", "place_cells"]
+__all__ = ["Band", "UnitCell", "rotation_profile", "scaled_magnitudes", "detect", "place_cells", "follow_box"]
 
 log = logging.getLogger(__name__)
 
@@ -514,3 +514,74 @@ def place_cells(band: Band, box, cell_size: float, n_in: int, n_out: int, *, d50
     for z, count in zip(layers, per_layer):
         host_cells += [make(z, a, b, False) for a, b in _spread(slots, count)]
     return tuple(band_cells + host_cells)
+
+
+def follow_box(reference: Particles, other: Particles, lo, hi) -> tuple[np.ndarray, np.ndarray, int]:
+    """The box ``[lo, hi]`` of ``reference`` moved with its grains into ``other``.
+
+    The grains whose centres lie in the box in ``reference`` are found in ``other`` by their ids,
+    and the box is translated by their mean displacement from ``reference`` to ``other``: it then
+    holds about the same material (a translation only; the box does not shear or dilate with it).
+    The pipeline's cells are Eulerian instead (the same boxes in space at every snapshot);
+    ``benchmarks/bench_cells_frame.py`` measures what that changes.
+
+    Parameters
+    ----------
+    reference, other : Particles
+        Two snapshots of one specimen (the same ids; grains missing from ``other`` are left out).
+    lo, hi : array_like (3,)
+        The box's corners in ``reference`` [m].
+
+    Returns
+    -------
+    lo, hi : ndarray (3,)
+        The moved box's corners [m].
+    grains : int
+        Grains whose mean displacement moved it.
+
+    Raises
+    ------
+    ValueError
+        A snapshot that is not :class:`Particles`, corners that are not finite (3,) with hi > lo, or
+        a box whose grains ``other`` lacks (or that holds no grain centre).
+
+    Notes
+    -----
+    Along a periodic axis a grain's displacement is taken as its minimum image (the centres are given
+    wrapped or not, see :class:`Particles`), so it must stay under half the period between the two
+    snapshots: true of the shear's snapshots, whose grains move at most the top platen's travel
+    (the strain times the height) and far less in the band.
+
+    Examples
+    --------
+    A grain that moved by 0.5 along x, across the periodic face at x = 4 (given wrapped), takes its
+    box along:
+
+    >>> before = Particles.from_spheres([[3.8, 1.0, 1.0]], [0.2], [0, 0, 0], [4, 2, 2])
+    >>> after = Particles.from_spheres([[0.3, 1.0, 1.0]], [0.2], [0, 0, 0], [4, 2, 2])
+    >>> lo, hi, grains = follow_box(before, after, [3.5, 0.5, 0.5], [4.0, 1.5, 1.5])
+    >>> lo.tolist(), hi.tolist(), grains
+    ([4.0, 0.5, 0.5], [4.5, 1.5, 1.5], 1)
+    """
+    for name, value in (("reference", reference), ("other", other)):
+        check_record(name, value, Particles, "two snapshots of one specimen, e.g. from multiscale.dem.read_particles")
+    lo, hi = (finite_array(name, value, "3 finite coordinates [m]", "pass [x, y, z]", lambda s: s == (3,))
+              for name, value in (("lo", lo), ("hi", hi)))
+    if np.any(hi <= lo):
+        raise ValueError(f"box lo = {lo.tolist()}, hi = {hi.tolist()}: every hi must exceed lo")
+    period, periodic = reference.period, reference.periodic
+
+    def nearest(d: np.ndarray) -> np.ndarray:  # minimum image along the periodic axes
+        return np.where(periodic, d - period * np.round(d / np.where(periodic, period, 1.0)), d)
+
+    inside = np.all(np.abs(nearest(reference.x - (lo + hi) / 2)) <= (hi - lo) / 2, axis=1)
+    ids = reference.ids[inside]
+    order = np.argsort(other.ids, kind="stable")
+    at = np.minimum(np.searchsorted(other.ids[order], ids), max(other.n - 1, 0))
+    found = (other.ids[order][at] == ids) if other.n else np.zeros(len(ids), dtype=bool)
+    if not found.any():
+        raise ValueError(f"box lo = {lo.tolist()}, hi = {hi.tolist()}: {len(ids)} grain centres of reference lie "
+                         "in it and other has none of their ids; allowed: a box holding grains of both snapshots. "
+                         "Hint: pass two snapshots of one specimen, and a box inside it")
+    moved = nearest(other.x[order][at[found]] - reference.x[inside][found]).mean(axis=0)
+    return lo + moved, hi + moved, int(found.sum())

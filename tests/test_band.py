@@ -258,3 +258,61 @@ def test_the_cells_stage_names_a_specimen_too_thin_for_a_band_as_the_scenes():
         _detect_band(thin, 1.5, 0.02)
     _one_line(e, "specimen: ", "span 4 d50", "platen_layers = 1: leaves 2 of the 4 slabs", "specimen.aspect")
     assert _detect_band(grains, 1.5, 0.02).center == pytest.approx(0.5, abs=0.02)
+
+
+def _packing(seed: int = 3, n: int = 400) -> Particles:
+    rng = np.random.default_rng(seed)
+    return Particles.from_spheres(rng.uniform([0, 0, 0], [8, 8, 6], (n, 3)), np.full(n, 0.45), [0, 0, 0], [8, 8, 6])
+
+
+def test_follow_box_moves_a_box_with_a_rigid_translation_across_the_periodic_faces():
+    """Every grain moved by t (wrapped into the periodic box): the box moves by t to round-off, and the
+    moved box holds the same image (t in whole voxels of a power of two, so voxel centres are exact)."""
+    from multiscale.voxel import voxelize
+
+    before = _packing()
+    t = np.array([3.5, -3.25, 0.5])  # under half the period along x and y (the minimum image)
+    x = before.x + t
+    x[:, :2] = np.mod(x[:, :2], 8.0)  # given wrapped, as LIGGGHTS dumps them
+    after = Particles.from_spheres(x, before.radius, [0, 0, 0], [8, 8, 6.5])
+    lo, hi = np.array([6.0, 1.0, 2.0]), np.array([8.0, 3.0, 4.0])
+    moved_lo, moved_hi, grains = bandmod.follow_box(before, after, lo, hi)
+    inside = np.all((before.x >= lo) & (before.x <= hi), axis=1).sum()
+    assert grains == inside > 0
+    np.testing.assert_allclose(moved_lo, lo + t, atol=1e-12)
+    np.testing.assert_allclose(moved_hi, hi + t, atol=1e-12)
+    h = 0.25
+    same = voxelize(after, lo + t, hi + t, h)
+    assert np.array_equal(same, voxelize(before, lo, hi, h))
+
+
+def test_follow_box_takes_the_mean_displacement_of_the_grains_found_by_id():
+    """Grains are matched by id, whatever their order; a grain missing from the other snapshot is left out."""
+    before = _packing(n=50)
+    shift = np.zeros((50, 3))
+    shift[:, 2] = np.linspace(0.0, 1.0, 50)  # a non-uniform field: the box moves by its grains' mean
+    order = np.random.default_rng(0).permutation(50)[:45]
+    after = Particles(ids=before.ids[order], x=(before.x + shift)[order], radius=before.radius[order],
+                      v=before.v[order], omega=before.omega[order], rotation=before.rotation[order],
+                      box_lo=before.box_lo, box_hi=before.box_hi, periodic=before.periodic)
+    lo, hi = np.array([0.0, 0.0, 0.0]), np.array([8.0, 8.0, 3.0])
+    moved_lo, _, grains = bandmod.follow_box(before, after, lo, hi)
+    kept = np.isin(before.ids, after.ids) & (before.x[:, 2] <= 3.0)
+    assert grains == kept.sum()
+    np.testing.assert_allclose(moved_lo - lo, [0.0, 0.0, shift[kept, 2].mean()], atol=1e-12)
+
+
+@pytest.mark.parametrize("other, lo, hi, words", [
+    ("empty", [0, 0, 0], [1, 1, 1], "other has none of their ids"),
+    ("same", [0, 0, 0], [0, 1, 1], "every hi must exceed lo"),
+    ("same", [0, 0, np.nan], [1, 1, 1], "lo = "),
+    ("same", [0, 0], [1, 1, 1], "lo = "),
+    ("none", [0, 0, 0], [1, 1, 1], "other = None"),
+])
+def test_follow_box_refuses_what_it_cannot_follow(other, lo, hi, words):
+    before = _packing()
+    others = {"same": before, "none": None,
+              "empty": Particles.from_spheres(np.zeros((0, 3)), np.zeros(0), [0, 0, 0], [8, 8, 6])}
+    with pytest.raises(ValueError, match=words) as info:
+        bandmod.follow_box(before, others[other], lo, hi)
+    assert "\n" not in str(info.value)

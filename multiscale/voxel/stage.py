@@ -6,7 +6,10 @@ array ``level``: a level set of the wall, > 0 in the pore -- the signed distance
 in voxel edges, or for an image :func:`multiscale.voxel.image.grey_level` -- for the sub-voxel
 walls of the lattice Boltzmann stage).
 The cells are placed once, on the last (most sheared) snapshot, and the same boxes are cut from
-every snapshot, so each cell follows the same slab of the specimen through the shear.
+every snapshot: each cell is the same box in space at every strain (Eulerian). Its grains drift as the
+specimen dilates (on the paper's run, 0.6 d50 in the band between 0 and 12 %); cells moved with their
+grains (:func:`multiscale.band.follow_box`) change the record's porosity and chi changes within the
+cells' own scatter (``benchmarks/bench_cells_frame.py``; README, "The report").
 """
 
 from __future__ import annotations
