@@ -1,19 +1,22 @@
 """Eulerian unit cells against cells that follow their grains: porosity, chi and stress of a finished run.
 
 The ``cells`` stage places its boxes on the last (most sheared) snapshot and cuts the same boxes, fixed
-in space, from every snapshot (Eulerian cells), and the band's and the host's stresses come from slabs
-fixed in the same way. The specimen dilates as it shears (the top platen rises by 2-3 d50 in the
-paper's scene), so the material in a fixed box drifts. For each snapshot of a finished DEM run this
-also cuts each cell's box moved with its grains (:func:`multiscale.band.follow_box`: translated by the
-mean displacement of the grains whose centres lie in it at the last snapshot), and the band's and the
-host's slabs moved along z in the same way (the host's clipped to the snapshot's platen layers, as the
-stage's slabs are), and reports per region, in both frames:
+in space, from every snapshot (Eulerian cells); the band's stress comes from a slab fixed in the same
+way, the host's from the rest between each snapshot's platen layers. The specimen dilates as it shears
+(the top platen rises by 2-3 d50 in the paper's scene), so the material in a fixed box drifts. For each
+snapshot of a finished DEM run this also cuts each cell's box moved with its grains
+(:func:`multiscale.band.follow_box`: translated by the mean displacement of the grains whose centres
+lie in it at the last snapshot), and the last snapshot's band and host slabs moved along z with
+theirs (clipped to the snapshot's platen layers, as the stage's slabs are), and reports per region,
+in both frames:
 
 - the cells' mean porosity, voxel chi (the topology stage's rule: 26-connected pores at the run's
   resolution) and exact chi of the union of balls (``--no-exact`` leaves it out);
 - the slabs' stress ratio tau/sigma_n = sigma_xz / -sigma_zz and mean pressure [Pa];
-- the change from the first snapshot to the last (the paper's figures), and the two frames'
-  difference in it with its paired standard error across the region's cells.
+- the change from the first snapshot to the last (the paper's figures), the two frames' difference
+  in it with its paired standard error across the region's cells, and the report's verdicts on it
+  (the band's porosity change above the host's beyond the 95 % Welch interval; the band's chi rising
+  and the host's falling beyond the 95 % t interval of the paired change) in both frames.
 
 At the last snapshot the two frames are the same boxes. The Eulerian values are computed again here
 and checked against the run's ``cells.json`` and ``topology.json`` (the same rule, the same numbers).
@@ -34,6 +37,7 @@ import numpy as np
 
 from multiscale.band import follow_box
 from multiscale.homogenize import region_slabs, slab_stress
+from multiscale.report.text import _above, _trend  # the report's own checks, in both frames
 from multiscale.rundir import cell_regions, load_cells, load_snapshot, stage_dir
 from multiscale.topology import euler_characteristic, euler_exact_cell
 from multiscale.voxel import porosity, voxelize
@@ -41,29 +45,27 @@ from multiscale.voxel import porosity, voxelize
 from _common import write_result
 
 
-def _ratio_and_pressure(sigma: np.ndarray) -> dict:
-    return {"stress_ratio": float(sigma[0, 2] / -sigma[2, 2]), "pressure": float(-np.trace(sigma) / 3)}
-
-
-def _slab_stress(particles, contacts, slabs) -> np.ndarray:
-    """Volume-weighted Love-Weber stress [Pa] of the slabs ``[(lo, hi), ...]`` along z together."""
+def _slab_values(particles, contacts, slabs) -> dict:
+    """Stress ratio and mean pressure [Pa] of the volume-weighted Love-Weber stress of the slabs
+    ``[(lo, hi), ...]`` along z together; None for both where every slab is empty (as the stage gives)."""
     total, volume = np.zeros((3, 3)), 0.0
     for a, b in slabs:
         if b > a:
             total += slab_stress(particles, contacts, a, b) * (b - a)
             volume += b - a
-    return total / volume
+    if volume == 0:
+        return {"stress_ratio": None, "pressure": None}
+    sigma = total / volume
+    return {"stress_ratio": float(sigma[0, 2] / -sigma[2, 2]), "pressure": float(-np.trace(sigma) / 3)}
 
 
-def _followed_slabs(last, particles, slabs) -> list:
-    """The slabs of the last snapshot moved along z with their grains into ``particles``, clipped to
-    its specimen slab (between its platen layers, as region_slabs gives)."""
+def _z_shifts(last, particles, slabs) -> list:
+    """How far [m] along z each slab ``(lo, hi)`` of the last snapshot moves with its grains into ``particles``."""
     lo, hi = last.box_lo.copy(), last.box_hi.copy()
     out = []
     for a, b in slabs:
         lo[2], hi[2] = a, b
-        dz = follow_box(last, particles, lo, hi)[0][2] - a
-        out.append((a + dz, b + dz))
+        out.append(float(follow_box(last, particles, lo, hi)[0][2] - a))
     return out
 
 
@@ -89,11 +91,17 @@ def _snapshot(meta: dict, snap: dict, last, dem_dir: Path, exact: bool) -> dict:
     (bottom, top), = now["specimen"]
     stress = {}
     for region in ("band", "host") if contacts is not None else ():
-        moved = [(max(a, bottom), min(b, top)) for a, b in _followed_slabs(last, particles, then[region])]
-        stress[region] = {"eulerian": _ratio_and_pressure(_slab_stress(particles, contacts, now[region])),
-                          "following": _ratio_and_pressure(_slab_stress(particles, contacts, moved)),
-                          "shift_d50": [(m[0] - t[0]) / d50 for m, t in zip(moved, then[region])]}
+        shifts = _z_shifts(last, particles, then[region])
+        moved = [(max(a + dz, bottom), min(b + dz, top)) for (a, b), dz in zip(then[region], shifts)]
+        stress[region] = {"eulerian": _slab_values(particles, contacts, now[region]),
+                          "following": _slab_values(particles, contacts, moved),
+                          "shift_d50": [dz / d50 for dz in shifts]}
     return {"strain": snap["strain"], "label": snap["label"], "cells": cells, "stress": stress}
+
+
+FRAMES = ("eulerian", "following")
+#: The sign of the paper's claim on each region's chi (the band's rises, the host's falls), as the report checks it
+CHI_SIGN = {"band": 1, "host": -1}
 
 
 def _paired(first: list, second: list) -> dict:
@@ -103,42 +111,56 @@ def _paired(first: list, second: list) -> dict:
     return {"mean": float(d.mean()), "standard_error": se}
 
 
-def _summary(rows: list, regions: list) -> dict:
-    """Per region and quantity: the mean in both frames at each snapshot, the change first -> last in
-    both, and their difference (following - Eulerian) with its paired standard error."""
+def _changes(rows: list, idx: list, key: str) -> dict:
+    """Each frame's per-cell values of ``key`` at the first and the last snapshot."""
+    return {frame: ([rows[0]["cells"][i][frame][key] for i in idx], [rows[-1]["cells"][i][frame][key] for i in idx])
+            for frame in FRAMES}
+
+
+def _region_summary(rows: list, idx: list, region: str) -> dict:
+    """One region's cell quantities (the change first -> last in both frames, their paired difference
+    following - Eulerian, and the report's chi verdict in both) and slab stresses."""
     out = {}
-    for region in ("band", "host"):
-        idx = [i for i, r in enumerate(regions) if r == region]
-        if not idx:
+    for key in ("porosity", "euler", "euler_exact"):
+        if rows[0]["cells"][idx[0]]["eulerian"][key] is None:
             continue
-        out[region] = {}
-        for key in ("porosity", "euler", "euler_exact"):
-            if rows[0]["cells"][idx[0]]["eulerian"][key] is None:
-                continue
-            values = {frame: [[row["cells"][i][frame][key] for i in idx] for row in rows]
-                      for frame in ("eulerian", "following")}
-            change = {frame: _paired(v[0], v[-1]) for frame, v in values.items()}
-            out[region][key] = {
-                "mean": {frame: [float(np.mean(s)) for s in v] for frame, v in values.items()},
-                "change_first_to_last": {frame: c["mean"] for frame, c in change.items()},
-                # the last snapshot's boxes are the same in both frames: the difference is the first's
-                # (following - Eulerian) of the change, paired; the last snapshot's boxes are the same in
-                # both frames, so it is the Eulerian less the following value at the first snapshot
-                "difference_of_change": _paired(values["following"][0], values["eulerian"][0])}
-        shifts = [[row["cells"][i]["shift_d50"] for i in idx] for row in rows]
-        out[region]["cell_shift_d50_first"] = {"z_mean": float(np.mean([s[2] for s in shifts[0]])),
-                                               "x_mean": float(np.mean([s[0] for s in shifts[0]]))}
-        for key in ("stress_ratio", "pressure") if rows[0]["stress"] else ():
-            both = {frame: [row["stress"][region][frame][key] for row in rows] for frame in ("eulerian", "following")}
-            # the ratio's absolute difference (it is near 0 before the shear), the pressure's relative
-            differences = [abs(f - e) / (abs(e) if key == "pressure" else 1.0)
-                           for e, f in zip(both["eulerian"], both["following"])]
-            out[region][key] = {"by_snapshot": both, "largest_difference"
-                                + ("_relative" if key == "pressure" else ""): max(differences)}
-    if "band" in out and "host" in out:  # the band-against-host check of the report, in both frames
-        change = {region: out[region]["porosity"]["change_first_to_last"] for region in ("band", "host")}
-        out["band_less_host_porosity_change"] = {frame: change["band"][frame] - change["host"][frame]
-                                                 for frame in ("eulerian", "following")}
+        ends = _changes(rows, idx, key)
+        change = {frame: [b - a for a, b in zip(*ends[frame])] for frame in FRAMES}
+        out[key] = {"mean": {frame: [float(np.mean([row["cells"][i][frame][key] for i in idx])) for row in rows]
+                             for frame in FRAMES},
+                    "change_first_to_last": {frame: float(np.mean(change[frame])) for frame in FRAMES},
+                    "difference_of_change": _paired(change["eulerian"], change["following"])}
+        if key != "porosity":  # the paper's chi claims, judged as the report judges them
+            out[key]["verdict"] = {frame: dict(zip(("holds", "text"), _trend(*ends[frame], CHI_SIGN[region], None)))
+                                   for frame in FRAMES}
+    first = [rows[0]["cells"][i]["shift_d50"] for i in idx]
+    out["cell_shift_d50_first"] = {"z_mean": float(np.mean([s[2] for s in first])),
+                                   "x_mean": float(np.mean([s[0] for s in first]))}
+    stressed = [row for row in rows if row["stress"]]
+    for key in ("stress_ratio", "pressure") if stressed else ():
+        both = {frame: [row["stress"][region][frame][key] for row in stressed] for frame in FRAMES}
+        pairs = [(e, f) for e, f in zip(*both.values()) if e is not None and f is not None]
+        out[key] = {"by_snapshot": both, "strains": [row["strain"] for row in stressed]}
+        if key == "pressure":
+            out[key]["largest_difference_relative"] = max(abs(f - e) / abs(e) for e, f in pairs)
+        else:  # the ratio is near 0 before the shear: its absolute difference
+            out[key]["largest_difference"] = max(abs(f - e) for e, f in pairs)
+    return out
+
+
+def _summary(rows: list, regions: list) -> dict:
+    """Per region: :func:`_region_summary`; with both regions, the report's band-against-host porosity
+    check (band less host of the change, against the 95 % Welch interval of the cells) in both frames."""
+    idx = {region: [i for i, r in enumerate(regions) if r == region] for region in ("band", "host")}
+    out = {region: _region_summary(rows, i, region) for region, i in idx.items() if i}
+    if idx["band"] and idx["host"]:
+        ends = {region: _changes(rows, i, "porosity") for region, i in idx.items()}
+        out["band_less_host_porosity_change"] = {}
+        for frame in FRAMES:
+            band, host = ([b - a for a, b in zip(*ends[region][frame])] for region in ("band", "host"))
+            holds, text = _above(float(np.mean(band) - np.mean(host)), band, host)
+            out["band_less_host_porosity_change"][frame] = {"difference": float(np.mean(band) - np.mean(host)),
+                                                           "holds": holds, "text": text}
     return out
 
 

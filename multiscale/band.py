@@ -542,15 +542,17 @@ def follow_box(reference: Particles, other: Particles, lo, hi) -> tuple[np.ndarr
     Raises
     ------
     ValueError
-        A snapshot that is not :class:`Particles`, corners that are not finite (3,) with hi > lo, or
-        a box whose grains ``other`` lacks (or that holds no grain centre).
+        A snapshot that is not :class:`Particles` or that lists an id twice, corners that are not
+        finite (3,) with hi > lo, a box that holds no grain centre of ``reference``, or one whose
+        grains ``other`` lacks.
 
     Notes
     -----
     Along a periodic axis a grain's displacement is taken as its minimum image (the centres are given
     wrapped or not, see :class:`Particles`), so it must stay under half the period between the two
-    snapshots: true of the shear's snapshots, whose grains move at most the top platen's travel
-    (the strain times the height) and far less in the band.
+    snapshots. Between two snapshots of a platen shear no grain moves farther than the top platen,
+    by the strain times the specimen's height: under half the period while that travel is (in the
+    paper's scene 0.12 x 58 = 7 d50 against a period of 39 d50).
 
     Examples
     --------
@@ -569,6 +571,11 @@ def follow_box(reference: Particles, other: Particles, lo, hi) -> tuple[np.ndarr
               for name, value in (("lo", lo), ("hi", hi)))
     if np.any(hi <= lo):
         raise ValueError(f"box lo = {lo.tolist()}, hi = {hi.tolist()}: every hi must exceed lo")
+    for name, value in (("reference", reference), ("other", other)):
+        repeated = value.n - np.unique(value.ids).size
+        if repeated:
+            raise ValueError(f"{name}: lists {repeated} grain ids more than once; allowed: "
+                             "one grain per id. Hint: read each snapshot from one dump of one specimen")
     period, periodic = reference.period, reference.periodic
 
     def nearest(d: np.ndarray) -> np.ndarray:  # minimum image along the periodic axes
@@ -576,12 +583,16 @@ def follow_box(reference: Particles, other: Particles, lo, hi) -> tuple[np.ndarr
 
     inside = np.all(np.abs(nearest(reference.x - (lo + hi) / 2)) <= (hi - lo) / 2, axis=1)
     ids = reference.ids[inside]
+    if not ids.size:
+        raise ValueError(f"box lo = {lo.tolist()}, hi = {hi.tolist()}: holds no grain centre of reference, so "
+                         "nothing to follow; allowed: a box holding grains. Hint: a box inside the specimen "
+                         "(its grains' centres span it)")
     order = np.argsort(other.ids, kind="stable")
     at = np.minimum(np.searchsorted(other.ids[order], ids), max(other.n - 1, 0))
-    found = (other.ids[order][at] == ids) if other.n else np.zeros(len(ids), dtype=bool)
+    found = (other.ids[order[at]] == ids) if other.n else np.zeros(len(ids), dtype=bool)
     if not found.any():
         raise ValueError(f"box lo = {lo.tolist()}, hi = {hi.tolist()}: {len(ids)} grain centres of reference lie "
                          "in it and other has none of their ids; allowed: a box holding grains of both snapshots. "
-                         "Hint: pass two snapshots of one specimen, and a box inside it")
-    moved = nearest(other.x[order][at[found]] - reference.x[inside][found]).mean(axis=0)
+                         "Hint: pass two snapshots of one specimen")
+    moved = nearest(other.x[order[at[found]]] - reference.x[inside][found]).mean(axis=0)
     return lo + moved, hi + moved, int(found.sum())

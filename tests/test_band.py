@@ -302,8 +302,25 @@ def test_follow_box_takes_the_mean_displacement_of_the_grains_found_by_id():
     np.testing.assert_allclose(moved_lo - lo, [0.0, 0.0, shift[kept, 2].mean()], atol=1e-12)
 
 
+def test_follow_box_finds_the_grains_of_a_box_past_a_periodic_face():
+    """A box given one period along x away holds the grains of its periodic image."""
+    before = _packing()
+    lo, hi = np.array([8.5, 1.0, 1.0]), np.array([9.5, 3.0, 3.0])
+    _, _, grains = bandmod.follow_box(before, before, lo, hi)
+    assert grains == np.all((before.x >= lo - [8, 0, 0]) & (before.x <= hi - [8, 0, 0]), axis=1).sum() > 0
+
+
+def _renumbered(particles: Particles, ids) -> Particles:
+    return Particles(ids=np.asarray(ids), x=particles.x, radius=particles.radius, v=particles.v, omega=particles.omega,
+                     rotation=particles.rotation, box_lo=particles.box_lo, box_hi=particles.box_hi,
+                     periodic=particles.periodic)
+
+
 @pytest.mark.parametrize("other, lo, hi, words", [
     ("empty", [0, 0, 0], [1, 1, 1], "other has none of their ids"),
+    ("lower ids", [0, 0, 0], [8, 8, 6], "other has none of their ids"),
+    ("repeated ids", [0, 0, 0], [1, 1, 1], "other: lists 1 grain ids more than once"),
+    ("same", [0, 0, 7], [1, 1, 8], "holds no grain centre of reference"),
     ("same", [0, 0, 0], [0, 1, 1], "every hi must exceed lo"),
     ("same", [0, 0, np.nan], [1, 1, 1], "lo = "),
     ("same", [0, 0], [1, 1, 1], "lo = "),
@@ -311,7 +328,10 @@ def test_follow_box_takes_the_mean_displacement_of_the_grains_found_by_id():
 ])
 def test_follow_box_refuses_what_it_cannot_follow(other, lo, hi, words):
     before = _packing()
-    others = {"same": before, "none": None,
+    ids = np.arange(1, before.n + 1)
+    ids[1] = ids[0]
+    others = {"same": before, "none": None, "repeated ids": _renumbered(before, ids),
+              "lower ids": _renumbered(before, before.ids - before.ids.max() - 1),  # every id below reference's
               "empty": Particles.from_spheres(np.zeros((0, 3)), np.zeros(0), [0, 0, 0], [8, 8, 6])}
     with pytest.raises(ValueError, match=words) as info:
         bandmod.follow_box(before, others[other], lo, hi)
