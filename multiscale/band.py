@@ -13,11 +13,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from multiscale._checks import check_record, finite_array, real_number, whole_number
+from multiscale._checks import brief, check_record, finite_array, real_number, whole_number
 from multiscale.dem.data import Particles
 from multiscale.errors import TooFewSlabs
 
-__all__ = ["Band", "UnitCell", "rotation_profile", "scaled_magnitudes", "detect", "place_cells", "follow_box"]
+__all__ = ["Band", "UnitCell", "rotation_profile", "scaled_magnitudes", "detect", "profile_band", "place_cells",
+           "follow_box"]
 
 log = logging.getLogger(__name__)
 
@@ -278,23 +279,82 @@ def detect(particles: Particles, axis: int = 2, bin_width: float | None = None,
                           f"{len(values)} slabs of the rotation profile; allowed: at most {(len(values) - 3) // 2}"
                           " (3 slabs or more remain). Hint: a narrower bin_width, or platen_layers = 0")
     keep = slice(layers, len(values) - layers)
-    centres, values, counts = centres[keep], values[keep], counts[keep]
+    center, thickness, peak, host = _peak_band(centres[keep], values[keep])
+    contrast = _contrast(peak, host, min_contrast)
+    normal = tuple(float(i == axis) for i in range(3))
+    band = Band(center=center, thickness=thickness, normal=normal, contrast=contrast, axis=axis)
+    # debug: a library call says nothing; the dem stage and the cells summary line report the band
+    log.debug("band: centre %.4g m, thickness %.4g m, rotation contrast %.3g", band.center, band.thickness,
+              band.contrast)
+    return band
+
+
+def _peak_band(centres: np.ndarray, values: np.ndarray) -> tuple[float, float, float, float]:
+    """The rule of :func:`detect` on a profile of evenly spaced slabs: centre [m], thickness [m], peak and
+    host level (the median) of its 3-slab smoothing (see :func:`profile_band`)."""
     width = centres[1] - centres[0]
     smooth = np.convolve(np.pad(values, 1, mode="edge"), np.ones(3) / 3, mode="valid")
     host = float(np.median(smooth))
     peak_at = int(np.argmax(smooth))
     peak = float(smooth[peak_at])
-    contrast = _contrast(peak, host, min_contrast)
     a, b = _half_height(smooth, peak_at, host + 0.5 * (peak - host))
     weights = np.clip(smooth[a:b + 1] - host, 0, None)
     # a flat profile (accepted with min_contrast 1) weighs every slab of the run alike
     center = float(np.average(centres[a:b + 1], weights=weights if weights.sum() > 0 else None))
-    normal = tuple(float(i == axis) for i in range(3))
-    band = Band(center=center, thickness=float((b - a + 1) * width), normal=normal, contrast=contrast, axis=axis)
-    # debug: a library call says nothing; the dem stage and the cells summary line report the band
-    log.debug("band: centre %.4g m, thickness %.4g m, rotation contrast %.3g", band.center, band.thickness,
-              band.contrast)
-    return band
+    return center, float((b - a + 1) * width), peak, host
+
+
+def profile_band(centres, values, axis: int = 2) -> Band:
+    """The band of any profile across the specimen by the rule :func:`detect` applies to the rotations.
+
+    The profile is smoothed over 3 slabs; its host level is the median slab, the band the run of slabs
+    around the peak at or above half the height of the peak above the host level (full width at half
+    height), its centre their mean position weighted by the height above the host level. Meant for
+    other measures of localisation than the rotations (``benchmarks/bench_band_kinematics.py``: the
+    local shear strain and dilation of the grains' displacements), to compare their bands with the
+    rotations' on one rule.
+
+    Parameters
+    ----------
+    centres : array_like (B,)
+        Slab centres along ``axis`` [m], evenly spaced, increasing, B >= 3 (the platens' slabs left
+        out by the caller).
+    values : array_like (B,)
+        The profile (any unit), finite.
+    axis : int
+        The profile's axis, the band's normal (0, 1 or 2).
+
+    Returns
+    -------
+    Band
+        Its ``contrast`` is peak / host level of the smoothed profile, or None where the host level
+        is not > 0 (no ratio to give).
+
+    Raises
+    ------
+    ValueError
+        ``centres`` and ``values`` not finite 1-D arrays of one length >= 3, or ``centres`` not
+        increasing evenly (to 1e-9 of the slab width); ``axis`` not 0, 1 or 2.
+
+    Examples
+    --------
+    >>> band = profile_band([0.5, 1.5, 2.5, 3.5, 4.5, 5.5, 6.5], [1, 1, 1, 4, 1, 1, 1])
+    >>> band.center, band.thickness, band.contrast
+    (3.5, 3.0, 2.0)
+    """
+    axis = _axis_of(axis)
+    centres, values = (finite_array(name, value, "a finite 1-D profile of at least 3 slabs", hint,
+                                    lambda shape: len(shape) == 1 and shape[0] >= 3)
+                       for name, value, hint in (("centres", centres, "the slabs' centres [m]"),
+                                                 ("values", values, "one value per slab")))
+    step = np.diff(centres)
+    if len(values) != len(centres) or not (step[0] > 0 and np.allclose(step, step[0], rtol=0, atol=1e-9 * step[0])):
+        raise ValueError(f"centres: {len(centres)} slab centres spaced {brief(step.tolist())} for {len(values)} "
+                         "values; allowed: one centre per value, increasing evenly. Hint: the centres "
+                         "rotation_profile gives")
+    center, thickness, peak, host = _peak_band(centres, values)
+    return Band(center=center, thickness=thickness, normal=tuple(float(i == axis) for i in range(3)),
+                contrast=peak / host if host > 0 else None, axis=axis)
 
 
 def _contrast(peak: float, host: float, min_contrast: float) -> float:

@@ -336,3 +336,32 @@ def test_follow_box_refuses_what_it_cannot_follow(other, lo, hi, words):
     with pytest.raises(ValueError, match=words) as info:
         bandmod.follow_box(before, others[other], lo, hi)
     assert "\n" not in str(info.value)
+
+
+@pytest.mark.parametrize("center,thickness", [(0.5, 0.2), (0.37, 0.12)])
+def test_profile_band_is_the_rule_detect_applies_to_the_rotations(center, thickness):
+    """detect is profile_band of the rotation profile without the platens' slabs: the same band, bit for bit."""
+    grains = sheared(center, thickness)
+    centres, values, _ = bandmod.rotation_profile(grains)
+    assert bandmod.profile_band(centres[1:-1], values[1:-1]) == bandmod.detect(grains)
+
+
+def test_profile_band_finds_a_block_profile_and_gives_no_contrast_without_a_host_level():
+    centres = np.arange(20) + 0.5
+    values = np.where(np.abs(centres - 12.5) < 3, 5.0, 0.0)  # 5 slabs of 5, the rest 0
+    found = bandmod.profile_band(centres, values)
+    assert found.center == pytest.approx(12.5) and found.thickness == pytest.approx(5.0)
+    assert found.contrast is None  # host level 0: no ratio
+
+
+@pytest.mark.parametrize("centres, values, words", [
+    ([0, 1, 3], [1, 2, 1], "increasing evenly"),
+    ([2, 1, 0], [1, 2, 1], "increasing evenly"),
+    ([0, 1, 2, 3], [1, 2, 1], "for 3 values"),
+    ([0, 1], [1, 2], "at least 3 slabs"),
+    ([0, 1, 2], [1, np.nan, 1], "values = "),
+])
+def test_profile_band_refuses_what_is_not_a_profile(centres, values, words):
+    with pytest.raises(ValueError, match=words) as info:
+        bandmod.profile_band(centres, values)
+    assert "\n" not in str(info.value)
