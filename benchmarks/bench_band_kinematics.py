@@ -2,19 +2,22 @@
 
 The pipeline (and the paper) find the shear band from the profile of the grains' accumulated rotation
 at the last snapshot (:func:`multiscale.band.detect`). The band is also where the specimen shears and
-dilates. From the grains' displacements between the first and the last snapshot (by id, minimum image
-across the periodic faces), in the slabs of the rotation profile (one mean grain diameter, by the grains'
-centres at the last snapshot, the platens' slabs left out), this takes
+dilates. From the grains' displacements between the first and the last snapshot
+(:func:`multiscale.band.displacements`: by id, minimum image across the periodic faces), in the slabs
+of the rotation profile (one mean grain diameter, the grains by their centres at the last snapshot as
+the rotation band takes them, the platens' slabs left out), this takes
 
-- the local shear strain du_x/dz and the local dilation du_z/dz (central differences of the slabs'
-  mean displacements), each profile's band by the rotations' rule (:func:`multiscale.band.profile_band`:
+- the local shear strain du_x/dz and the local dilation du_z/dz, the differences of neighbouring
+  slabs' mean displacements over the slab width (at the faces between the slabs: no smoothing beyond
+  the rule's own), and each profile's band by the rotations' rule (:func:`multiscale.band.profile_band`:
   full width at half height above the median slab of the 3-slab smoothed profile);
-- the share of the specimen's shear displacement, and of its rise, taken up across the rotation band
-  (the slabs' mean u_x and u_z interpolated at its faces, against those of the lowest and highest slab);
+- the share of the shear displacement, and of the rise, between the lowest and the highest slab that
+  is taken up across the rotation band (the slabs' mean u_x and u_z interpolated at its faces);
 
 and reports each band's centre and thickness in d50, its offset from the rotation band, and how much
-of the rotation band it covers. The rotation band is computed again from the last snapshot and checked
-against the run's ``cells.json``.
+of the rotation band it covers. The rotation band is computed again from the last snapshot, and the
+run stops unless it is the run's (``cells.json``); so are the slabs' grain counts against
+:func:`multiscale.band.rotation_profile`'s.
 
 Run: ``python3 benchmarks/bench_band_kinematics.py --run DIR`` (a DEM run with its ``cells`` stage);
 writes ``benchmarks/results/bench_band_kinematics_<run name>.json``.
@@ -27,30 +30,28 @@ from pathlib import Path
 
 import numpy as np
 
-from multiscale.band import detect, profile_band, rotation_profile
+from multiscale.band import detect, displacements, profile_band, rotation_profile
 from multiscale.rundir import load_cells, load_snapshot, stage_dir
 
 from _common import write_result
 
 
-def _displacements(first, last) -> tuple[np.ndarray, np.ndarray]:
-    """The grains of ``last`` found in ``first`` (by id) and their displacements [m] (minimum image)."""
-    order = np.argsort(first.ids)
-    at = np.minimum(np.searchsorted(first.ids[order], last.ids), first.n - 1)
-    found = first.ids[order[at]] == last.ids
-    u = last.x[found] - first.x[order[at[found]]]
-    period = np.where(last.periodic, last.period, 1.0)
-    u = np.where(last.periodic, u - period * np.round(u / period), u)
-    return found, u
-
-
-def _slab_means(z: np.ndarray, values: np.ndarray, centres: np.ndarray) -> np.ndarray:
-    """Mean of ``values`` over the grains in each slab of ``centres`` (by the grains' ``z``)."""
-    width = centres[1] - centres[0]
-    lo = centres[0] - width / 2
-    which = np.clip(((z - lo) / width).astype(int), 0, len(centres) - 1)
-    counts = np.bincount(which, minlength=len(centres))
-    return np.bincount(which, weights=values, minlength=len(centres)) / np.maximum(counts, 1)
+def _slab_means(last, found: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The rotation profile's slab centres [m] and each slab's mean ``u`` (N, 3) over the ``found`` grains,
+    the grains in slabs by their centres in ``last`` as :func:`rotation_profile` puts them (checked)."""
+    centres, _, counts = rotation_profile(last)
+    z = last.x[:, 2]
+    width = 2.0 * float(last.radius.mean())  # rotation_profile's slabs: its default width, from the lowest centre
+    which = np.clip(((z - float(z.min())) / width).astype(int), 0, len(centres) - 1)
+    if not np.array_equal(np.bincount(which, minlength=len(centres)), counts):
+        raise SystemExit("the slabs differ from rotation_profile's: this script's copy of its rule is out of date")
+    which = which[found]
+    n = np.bincount(which, minlength=len(centres))
+    if not n[1:-1].all():  # a slab between the platens' without a matched grain has no mean displacement
+        raise SystemExit(f"slabs {np.flatnonzero(n[1:-1] == 0) + 1} hold no grain of both snapshots")
+    means = np.stack([np.bincount(which, weights=u[found, d], minlength=len(centres)) / np.maximum(n, 1)
+                      for d in range(3)], axis=1)
+    return centres, means
 
 
 def _band_row(band, rotation, d50: float) -> dict:
@@ -73,27 +74,27 @@ def main() -> None:
     first, _ = load_snapshot(dem_dir, meta["snapshots"][0]["strain"])
     last, _ = load_snapshot(dem_dir, meta["snapshots"][-1]["strain"])
     rotation = detect(last, min_contrast=1.0)  # the stage's call (its defaults); the run already passed its contrast
-    centres, _, _ = rotation_profile(last)
-    centres = centres[1:-1]  # detect's platen_layers = 1
-    found, u = _displacements(first, last)
-    z = last.x[found, 2]
-    ux, uz = _slab_means(z, u[:, 0], centres), _slab_means(z, u[:, 2], centres)
-    width = centres[1] - centres[0]
-    sign = 1.0 if ux[-1] >= ux[0] else -1.0  # the shear's sense: the profile peaks where it localises
-    bands = {"rotation": rotation, "shear_strain": profile_band(centres, sign * np.gradient(ux, width)),
-             "dilation": profile_band(centres, np.gradient(uz, width))}
-    faces = (rotation.center - rotation.thickness / 2, rotation.center + rotation.thickness / 2)
-    share = {name: float(np.diff(np.interp(faces, centres, profile))[0] / (profile[-1] - profile[0]))
-             for name, profile in (("shear_displacement", ux), ("rise", uz))}
     stated = meta["band"]
+    if (rotation.center, rotation.thickness) != (stated["center"], stated["thickness"]):
+        raise SystemExit(f"{args.run}: the band of its last snapshot is not the one in cells.json (another code?)")
+    found, u = displacements(last, first)  # x_first - x_last
+    centres, means = _slab_means(last, found, -u)
+    centres, ux, uz = centres[1:-1], means[1:-1, 0], means[1:-1, 2]  # detect's platen_layers = 1
+    width = centres[1] - centres[0]
+    faces = centres[:-1] + width / 2
+    sign = 1.0 if ux[-1] >= ux[0] else -1.0  # the shear's sense: the profile peaks where it localises
+    bands = {"rotation": rotation, "shear_strain": profile_band(faces, sign * np.diff(ux) / width),
+             "dilation": profile_band(faces, np.diff(uz) / width)}
+    edges = (rotation.center - rotation.thickness / 2, rotation.center + rotation.thickness / 2)
+    share = {name: float(np.diff(np.interp(edges, centres, profile))[0] / (profile[-1] - profile[0]))
+             for name, profile in (("shear_displacement", ux), ("rise", uz))}
     strains = [meta["snapshots"][0]["strain"], meta["snapshots"][-1]["strain"]]
     result = {"run": str(args.run), "d50": d50, "strains": strains,
               "grains_matched": int(found.sum()), "grains": int(last.n), "slab_width_d50": width / d50,
-              "rotation_band_as_run": {"center_difference": abs(rotation.center - stated["center"]),
-                                       "thickness_difference": abs(rotation.thickness - stated["thickness"])},
               "bands": {name: _band_row(band, rotation, d50) for name, band in bands.items()},
               "share_across_rotation_band": share,
-              "rotation_band_share_of_specimen": rotation.thickness / (centres[-1] - centres[0] + width),
+              # of the span between the lowest and the highest slab's centres, that of the shares
+              "rotation_band_share_of_profile": rotation.thickness / (centres[-1] - centres[0]),
               "profiles": {"centres_d50": (centres / d50).tolist(), "ux_d50": (ux / d50).tolist(),
                            "uz_d50": (uz / d50).tolist()}}
     for name, row in result["bands"].items():

@@ -18,7 +18,7 @@ from multiscale.dem.data import Particles
 from multiscale.errors import TooFewSlabs
 
 __all__ = ["Band", "UnitCell", "rotation_profile", "scaled_magnitudes", "detect", "profile_band", "place_cells",
-           "follow_box"]
+           "displacements", "follow_box"]
 
 log = logging.getLogger(__name__)
 
@@ -43,12 +43,13 @@ class Band:
     center : float
         Position of the band's mid-plane along ``axis`` [m].
     thickness : float
-        Full width at half height of the rotation profile above the host level [m].
+        Full width at half height of the profile (the rotations', or another's, see
+        :func:`profile_band`) above the host level [m].
     normal : tuple of float
         Unit normal (the shear-gradient axis).
     contrast : float or None
         Peak / host (median) of the profile, finite and >= 1; ``None`` for a band given rather
-        than detected.
+        than detected, or for a profile without a host level > 0 (:func:`profile_band`).
     axis : int
         Index of the normal axis (0, 1 or 2).
 
@@ -328,7 +329,10 @@ def profile_band(centres, values, axis: int = 2) -> Band:
     -------
     Band
         Its ``contrast`` is peak / host level of the smoothed profile, or None where the host level
-        is not > 0 (no ratio to give).
+        is not > 0 or the ratio not finite (no ratio to give). A profile of no sign change, such as
+        the dilation of a specimen that compacts everywhere, still has a highest run of slabs: its
+        ``contrast`` None says that it does not stand above a host level > 0. The first of tied
+        peaks is taken.
 
     Raises
     ------
@@ -353,8 +357,10 @@ def profile_band(centres, values, axis: int = 2) -> Band:
                          "values; allowed: one centre per value, increasing evenly. Hint: the centres "
                          "rotation_profile gives")
     center, thickness, peak, host = _peak_band(centres, values)
+    with np.errstate(over="ignore"):  # a peak past float64's range over its host: no finite ratio
+        contrast = peak / host if host > 0 else None
     return Band(center=center, thickness=thickness, normal=tuple(float(i == axis) for i in range(3)),
-                contrast=peak / host if host > 0 else None, axis=axis)
+                contrast=contrast if contrast is not None and np.isfinite(contrast) else None, axis=axis)
 
 
 def _contrast(peak: float, host: float, min_contrast: float) -> float:
@@ -576,6 +582,67 @@ def place_cells(band: Band, box, cell_size: float, n_in: int, n_out: int, *, d50
     return tuple(band_cells + host_cells)
 
 
+def displacements(reference: Particles, other: Particles) -> tuple[np.ndarray, np.ndarray]:
+    """Displacement [m] of each grain of ``reference`` into ``other``, found by its id.
+
+    Parameters
+    ----------
+    reference, other : Particles
+        Two snapshots of one specimen (the same ids; grains missing from ``other`` are flagged).
+
+    Returns
+    -------
+    found : ndarray of bool (N,)
+        Which grains of ``reference`` ``other`` holds.
+    u : ndarray (N, 3)
+        ``x_other - x_reference`` [m] of the found grains, NaN for the others.
+
+    Raises
+    ------
+    ValueError
+        A snapshot that is not :class:`Particles`, or that lists an id twice.
+
+    Notes
+    -----
+    Along a periodic axis a grain's displacement is taken as its minimum image (the centres are given
+    wrapped or not, see :class:`Particles`), so it must stay under half the period between the two
+    snapshots. Between two snapshots of a platen shear no grain moves farther than the top platen,
+    by the strain times the specimen's height: under half the period while that travel is (in the
+    paper's scene 0.12 x 58 = 7 d50 against a period of 39 d50).
+
+    Examples
+    --------
+    A grain that moved by 0.5 along x across the periodic face at x = 4 (given wrapped), and one that
+    ``other`` lacks:
+
+    >>> before = Particles.from_spheres([[3.8, 1.0, 1.0], [1.0, 1.0, 1.0]], [0.2, 0.2], [0, 0, 0], [4, 2, 2])
+    >>> after = Particles.from_spheres([[0.3, 1.0, 1.0]], [0.2], [0, 0, 0], [4, 2, 2])
+    >>> found, u = displacements(before, after)
+    >>> found.tolist(), u[0].tolist()
+    ([True, False], [0.5, 0.0, 0.0])
+    """
+    for name, value in (("reference", reference), ("other", other)):
+        check_record(name, value, Particles, "two snapshots of one specimen, e.g. from multiscale.dem.read_particles")
+        repeated = value.n - np.unique(value.ids).size
+        if repeated:
+            raise ValueError(f"{name}: lists {repeated} grain ids more than once; allowed: one grain per id. "
+                             "Hint: read each snapshot from one dump of one specimen")
+    u = np.full((reference.n, 3), np.nan)
+    if other.n == 0:
+        return np.zeros(reference.n, dtype=bool), u
+    order = np.argsort(other.ids, kind="stable")
+    at = np.minimum(np.searchsorted(other.ids[order], reference.ids), other.n - 1)
+    found = other.ids[order[at]] == reference.ids
+    u[found] = _nearest(reference, other.x[order[at[found]]] - reference.x[found])
+    return found, u
+
+
+def _nearest(particles: Particles, d: np.ndarray) -> np.ndarray:
+    """The minimum images of the vectors ``d`` [m] along the periodic axes of ``particles``' box."""
+    period = np.where(particles.periodic, particles.period, 1.0)
+    return np.where(particles.periodic, d - period * np.round(d / period), d)
+
+
 def follow_box(reference: Particles, other: Particles, lo, hi) -> tuple[np.ndarray, np.ndarray, int]:
     """The box ``[lo, hi]`` of ``reference`` moved with its grains into ``other``.
 
@@ -608,11 +675,7 @@ def follow_box(reference: Particles, other: Particles, lo, hi) -> tuple[np.ndarr
 
     Notes
     -----
-    Along a periodic axis a grain's displacement is taken as its minimum image (the centres are given
-    wrapped or not, see :class:`Particles`), so it must stay under half the period between the two
-    snapshots. Between two snapshots of a platen shear no grain moves farther than the top platen,
-    by the strain times the specimen's height: under half the period while that travel is (in the
-    paper's scene 0.12 x 58 = 7 d50 against a period of 39 d50).
+    The displacements are :func:`displacements`' (minimum images along the periodic axes).
 
     Examples
     --------
@@ -631,28 +694,16 @@ def follow_box(reference: Particles, other: Particles, lo, hi) -> tuple[np.ndarr
               for name, value in (("lo", lo), ("hi", hi)))
     if np.any(hi <= lo):
         raise ValueError(f"box lo = {lo.tolist()}, hi = {hi.tolist()}: every hi must exceed lo")
-    for name, value in (("reference", reference), ("other", other)):
-        repeated = value.n - np.unique(value.ids).size
-        if repeated:
-            raise ValueError(f"{name}: lists {repeated} grain ids more than once; allowed: "
-                             "one grain per id. Hint: read each snapshot from one dump of one specimen")
-    period, periodic = reference.period, reference.periodic
-
-    def nearest(d: np.ndarray) -> np.ndarray:  # minimum image along the periodic axes
-        return np.where(periodic, d - period * np.round(d / np.where(periodic, period, 1.0)), d)
-
-    inside = np.all(np.abs(nearest(reference.x - (lo + hi) / 2)) <= (hi - lo) / 2, axis=1)
-    ids = reference.ids[inside]
-    if not ids.size:
+    found, u = displacements(reference, other)
+    inside = np.all(np.abs(_nearest(reference, reference.x - (lo + hi) / 2)) <= (hi - lo) / 2, axis=1)
+    if not inside.any():
         raise ValueError(f"box lo = {lo.tolist()}, hi = {hi.tolist()}: holds no grain centre of reference, so "
                          "nothing to follow; allowed: a box holding grains. Hint: a box inside the specimen "
                          "(its grains' centres span it)")
-    order = np.argsort(other.ids, kind="stable")
-    at = np.minimum(np.searchsorted(other.ids[order], ids), max(other.n - 1, 0))
-    found = (other.ids[order[at]] == ids) if other.n else np.zeros(len(ids), dtype=bool)
+    found &= inside
     if not found.any():
-        raise ValueError(f"box lo = {lo.tolist()}, hi = {hi.tolist()}: {len(ids)} grain centres of reference lie "
-                         "in it and other has none of their ids; allowed: a box holding grains of both snapshots. "
+        raise ValueError(f"box lo = {lo.tolist()}, hi = {hi.tolist()}: {int(inside.sum())} grain centres of reference "
+                         "lie in it and other has none of their ids; allowed: a box holding grains of both snapshots. "
                          "Hint: pass two snapshots of one specimen")
-    moved = nearest(other.x[order[at[found]]] - reference.x[inside][found]).mean(axis=0)
+    moved = u[found].mean(axis=0)
     return lo + moved, hi + moved, int(found.sum())

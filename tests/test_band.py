@@ -338,12 +338,18 @@ def test_follow_box_refuses_what_it_cannot_follow(other, lo, hi, words):
     assert "\n" not in str(info.value)
 
 
-@pytest.mark.parametrize("center,thickness", [(0.5, 0.2), (0.37, 0.12)])
-def test_profile_band_is_the_rule_detect_applies_to_the_rotations(center, thickness):
-    """detect is profile_band of the rotation profile without the platens' slabs: the same band, bit for bit."""
+@pytest.mark.parametrize("center, thickness, band", [
+    (0.5, 0.2, (0.5003311659574061, 0.20000000000000004, 15.071205783229832)),
+    (0.37, 0.12, (0.3704134437734044, 0.10000000000000002, 14.926967962757205)),
+])
+def test_profile_band_is_the_rule_detect_applies_to_the_rotations(center, thickness, band):
+    """detect is profile_band of the rotation profile without the platens' slabs, and both give the bands
+    detect gave before it called profile_band's rule (pinned from commit f1dba0c, bit for bit)."""
     grains = sheared(center, thickness)
     centres, values, _ = bandmod.rotation_profile(grains)
-    assert bandmod.profile_band(centres[1:-1], values[1:-1]) == bandmod.detect(grains)
+    found = bandmod.detect(grains)
+    assert (found.center, found.thickness, found.contrast) == band
+    assert bandmod.profile_band(centres[1:-1], values[1:-1]) == found
 
 
 def test_profile_band_finds_a_block_profile_and_gives_no_contrast_without_a_host_level():
@@ -360,8 +366,29 @@ def test_profile_band_finds_a_block_profile_and_gives_no_contrast_without_a_host
     ([0, 1, 2, 3], [1, 2, 1], "for 3 values"),
     ([0, 1], [1, 2], "at least 3 slabs"),
     ([0, 1, 2], [1, np.nan, 1], "values = "),
+    ([[0, 1, 2]], [[1, 2, 1]], "centres = "),
 ])
 def test_profile_band_refuses_what_is_not_a_profile(centres, values, words):
     with pytest.raises(ValueError, match=words) as info:
         bandmod.profile_band(centres, values)
     assert "\n" not in str(info.value)
+
+
+def test_profile_band_refuses_a_bad_axis_and_gives_no_contrast_for_a_compacting_profile():
+    with pytest.raises(ValueError, match="axis"):
+        bandmod.profile_band([0, 1, 2], [1, 2, 1], axis=3)
+    found = bandmod.profile_band(np.arange(7.0), [-3, -3, -2, -1, -2, -3, -3])  # no slab above 0
+    assert found.center == pytest.approx(3.0) and found.contrast is None
+
+
+def test_displacements_match_by_id_and_flag_the_missing():
+    before = _packing(n=20)
+    keep = np.arange(20) % 3 != 0
+    rows = np.flatnonzero(keep)[::-1]  # other lists its grains in another order
+    after = Particles(ids=before.ids[rows], x=before.x[rows] + [0.1, 0.0, -0.2], radius=before.radius[rows],
+                      v=before.v[rows], omega=before.omega[rows], rotation=before.rotation[rows],
+                      box_lo=before.box_lo, box_hi=before.box_hi, periodic=before.periodic)
+    found, u = bandmod.displacements(before, after)
+    assert found.tolist() == keep.tolist()
+    np.testing.assert_allclose(u[found], np.tile([0.1, 0.0, -0.2], (keep.sum(), 1)), atol=1e-12)
+    assert np.isnan(u[~found]).all()
