@@ -13,6 +13,9 @@ the rotation band takes them, the platens' slabs left out), this takes
   full width at half height above the median slab of the 3-slab smoothed profile);
 - the share of the shear displacement, and of the rise, between the lowest and the highest slab that
   is taken up across the rotation band (the slabs' mean u_x and u_z interpolated at its faces);
+- the platens' wall layers in the packing before the shear (the first snapshot): how far from the
+  outermost grain centres the slabs' porosity (exact sphere volumes) differs from the median slab's by
+  more than ``--wall-tol`` (0.01), against where the host cells lie (``analysis.platen_margin_d50``);
 
 and reports each band's centre and thickness in d50, its offset from the rotation band, and how much
 of the rotation band it covers. The rotation band is computed again from the last snapshot, and the
@@ -54,6 +57,40 @@ def _slab_means(last, found: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.
     return centres, means
 
 
+def _slab_porosity(particles, d50: float, tol: float) -> dict:
+    """Porosity of each slab of one mean grain diameter from the lowest grain centre up (the grains' exact
+    volumes in each slab, spherical caps included, over the periodic cross-section), and the platens'
+    wall layers: from each end, the distance [d50] from the outermost grain centre to the first slab
+    from which on every slab towards the middle lies within ``tol`` of the median slab (the end slabs,
+    half empty below the outermost centres, left out)."""
+    z, r = particles.x[:, 2], particles.radius
+    lo, width = float(z.min()), 2.0 * float(r.mean())
+    n = max(3, int(np.ceil((float(z.max()) - lo) / width)))
+    solid, total = np.zeros(n), 0.0
+    for offset in range(int(np.ceil(2 * r.max() / width)) + 1):  # the slabs a grain reaches, from its lowest
+        j = np.floor((z - r - lo) / width).astype(int) + offset
+        a, b = np.maximum(lo + j * width, z - r), np.minimum(lo + (j + 1) * width, z + r)
+        cap = lambda t: r**2 * (t - z) - (t - z) ** 3 / 3  # noqa: E731 - the volume integral over pi
+        volume = np.where(b > a, np.pi * (cap(b) - cap(a)), 0.0)
+        total += float(volume.sum())
+        solid += np.bincount(np.clip(j, 0, n - 1), weights=np.where((j >= 0) & (j < n), volume, 0.0), minlength=n)
+    if not np.isclose(total, float(np.sum(4 / 3 * np.pi * r**3)), rtol=1e-9):  # every grain's slices, whole
+        raise SystemExit("the slabs' sphere volumes do not add up to the grains' volume")
+    area = float(np.prod(particles.period[:2]))
+    porosity = 1.0 - solid / (area * width)
+    inner = porosity[1:-1]
+    core = float(np.median(inner))
+    off = np.abs(inner - core) > tol
+    half = len(inner) // 2
+    # the first slab within tol from each end, counted from that end (slab k of inner spans lo + (k + 1) w ..
+    # lo + (k + 2) w): each layer ends at that slab's outer face
+    bottom = int(np.flatnonzero(off[:half])[-1]) + 1 if off[:half].any() else 0
+    top = int(np.flatnonzero(off[half:][::-1])[-1]) + 1 if off[half:].any() else 0
+    return {"porosity": porosity.tolist(), "core_porosity": core, "tolerance": tol,
+            "wall_layer_bottom_d50": (bottom + 1) * width / d50,
+            "wall_layer_top_d50": (float(z.max()) - (lo + (n - 1 - top) * width)) / d50}
+
+
 def _band_row(band, rotation, d50: float) -> dict:
     """A band's centre and thickness [d50], its offset from the rotation band and its cover of it."""
     lo, hi = band.center - band.thickness / 2, band.center + band.thickness / 2
@@ -66,6 +103,8 @@ def _band_row(band, rotation, d50: float) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--run", type=Path, default=Path("runs/demo"), help="a finished DEM run directory")
+    parser.add_argument("--wall-tol", type=float, default=0.01, help="a wall layer's slabs differ from the core "
+                        "porosity by more than this")
     args = parser.parse_args()
     meta, _ = load_cells(stage_dir(args.run, "cells"))
     if meta["band"] is None or meta["band"].get("given"):
@@ -89,10 +128,14 @@ def main() -> None:
     share = {name: float(np.diff(np.interp(edges, centres, profile))[0] / (profile[-1] - profile[0]))
              for name, profile in (("shear_displacement", ux), ("rise", uz))}
     strains = [meta["snapshots"][0]["strain"], meta["snapshots"][-1]["strain"]]
+    walls = _slab_porosity(first, d50, args.wall_tol)
+    host = [c for c in meta["snapshots"][0]["cells"] if c["region"] == "host"]
+    walls["host_cells_from_bottom_d50"] = (min(c["lo"][2] for c in host) - float(first.x[:, 2].min())) / d50
+    walls["host_cells_from_top_d50"] = (float(first.x[:, 2].max()) - max(c["hi"][2] for c in host)) / d50
     result = {"run": str(args.run), "d50": d50, "strains": strains,
               "grains_matched": int(found.sum()), "grains": int(last.n), "slab_width_d50": width / d50,
               "bands": {name: _band_row(band, rotation, d50) for name, band in bands.items()},
-              "share_across_rotation_band": share,
+              "share_across_rotation_band": share, "platen_wall_layers_first_snapshot": walls,
               # of the span between the lowest and the highest slab's centres, that of the shares
               "rotation_band_share_of_profile": rotation.thickness / (centres[-1] - centres[0]),
               "profiles": {"centres_d50": (centres / d50).tolist(), "ux_d50": (ux / d50).tolist(),
@@ -101,6 +144,10 @@ def main() -> None:
         print(f"{name}: centre {row['center_d50']:.2f} d50, thickness {row['thickness_d50']:.2f} d50, offset "
               f"{row['offset_from_rotation_band_d50']:+.2f} d50, covers {row['covers_of_rotation_band']:.0%} of the "
               "rotation band", flush=True)
+    print(f"platen wall layers at 0 % (porosity off the core {walls['core_porosity']:.3f} by more than "
+          f"{args.wall_tol}): {walls['wall_layer_bottom_d50']:.2f} / {walls['wall_layer_top_d50']:.2f} d50 from the "
+          f"outermost grain centres; host cells from {walls['host_cells_from_bottom_d50']:.2f} / "
+          f"{walls['host_cells_from_top_d50']:.2f} d50", flush=True)
     write_result(f"bench_band_kinematics_{args.run.absolute().name}", result)
 
 
