@@ -58,19 +58,21 @@ def _slab_means(last, found: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.
 
 
 def _slab_porosity(particles, d50: float, tol: float) -> dict:
-    """Porosity of each slab of one mean grain diameter from the lowest grain centre up (the grains' exact
-    volumes in each slab, spherical caps included, over the periodic cross-section), and the platens'
-    wall layers: from each end, the distance [d50] from the outermost grain centre to the first slab
-    from which on every slab towards the middle lies within ``tol`` of the median slab (the end slabs,
-    half empty below the outermost centres, left out)."""
+    """Porosity of each slab of one mean grain diameter from the lowest grain centre up (the sum of the
+    grains' volumes in each slab, spherical caps included, over the periodic cross-section: their overlaps
+    of 0.3 % of d50 counted twice), and the platens' wall layers: from each end, the distance [d50] from
+    the outermost grain centre to the outer face of the first slab from which on every slab towards the
+    middle lies within ``tol`` of the median slab. The end slabs, which hold only the inner parts of the
+    outermost grains, are left out, so where no other slab is off the distances are only how far the end
+    slabs reach: bounds of the layers, not their measured thickness."""
     z, r = particles.x[:, 2], particles.radius
     lo, width = float(z.min()), 2.0 * float(r.mean())
     n = max(3, int(np.ceil((float(z.max()) - lo) / width)))
     solid, total = np.zeros(n), 0.0
+    cap = lambda t: r**2 * (t - z) - (t - z) ** 3 / 3  # noqa: E731 - the volume integral over pi
     for offset in range(int(np.ceil(2 * r.max() / width)) + 1):  # the slabs a grain reaches, from its lowest
         j = np.floor((z - r - lo) / width).astype(int) + offset
         a, b = np.maximum(lo + j * width, z - r), np.minimum(lo + (j + 1) * width, z + r)
-        cap = lambda t: r**2 * (t - z) - (t - z) ** 3 / 3  # noqa: E731 - the volume integral over pi
         volume = np.where(b > a, np.pi * (cap(b) - cap(a)), 0.0)
         total += float(volume.sum())
         solid += np.bincount(np.clip(j, 0, n - 1), weights=np.where((j >= 0) & (j < n), volume, 0.0), minlength=n)
@@ -91,10 +93,14 @@ def _slab_porosity(particles, d50: float, tol: float) -> dict:
             "wall_layer_top_d50": (float(z.max()) - (lo + (n - 1 - top) * width)) / d50}
 
 
+def _faces(band) -> tuple[float, float]:
+    """The band's lower and upper faces [m]."""
+    return band.center - band.thickness / 2, band.center + band.thickness / 2
+
+
 def _band_row(band, rotation, d50: float) -> dict:
     """A band's centre and thickness [d50], its offset from the rotation band and its cover of it."""
-    lo, hi = band.center - band.thickness / 2, band.center + band.thickness / 2
-    r_lo, r_hi = rotation.center - rotation.thickness / 2, rotation.center + rotation.thickness / 2
+    (lo, hi), (r_lo, r_hi) = _faces(band), _faces(rotation)
     return {"center_d50": band.center / d50, "thickness_d50": band.thickness / d50, "contrast": band.contrast,
             "offset_from_rotation_band_d50": (band.center - rotation.center) / d50,
             "covers_of_rotation_band": max(0.0, min(hi, r_hi) - max(lo, r_lo)) / rotation.thickness}
@@ -124,8 +130,7 @@ def main() -> None:
     sign = 1.0 if ux[-1] >= ux[0] else -1.0  # the shear's sense: the profile peaks where it localises
     bands = {"rotation": rotation, "shear_strain": profile_band(faces, sign * np.diff(ux) / width),
              "dilation": profile_band(faces, np.diff(uz) / width)}
-    edges = (rotation.center - rotation.thickness / 2, rotation.center + rotation.thickness / 2)
-    share = {name: float(np.diff(np.interp(edges, centres, profile))[0] / (profile[-1] - profile[0]))
+    share = {name: float(np.diff(np.interp(_faces(rotation), centres, profile))[0] / (profile[-1] - profile[0]))
              for name, profile in (("shear_displacement", ux), ("rise", uz))}
     strains = [meta["snapshots"][0]["strain"], meta["snapshots"][-1]["strain"]]
     walls = _slab_porosity(first, d50, args.wall_tol)

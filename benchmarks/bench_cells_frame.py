@@ -2,8 +2,8 @@
 
 The ``cells`` stage places its boxes on the last (most sheared) snapshot and cuts the same boxes, fixed
 in space, from every snapshot (Eulerian cells); the band's stress comes from a slab fixed in the same
-way, the host's from the rest between each snapshot's platen layers. The specimen dilates as it shears
-(the top platen rises by 2-3 d50 in the paper's scene), so the material in a fixed box drifts. For each
+way, the host's from the rest between each snapshot's platen layers. The specimen shears and dilates
+(its top rises by 1.6 d50 from 0 to 12 % in the paper record's run), so the material in a fixed box drifts. For each
 snapshot of a finished DEM run this also cuts each cell's box moved with its grains
 (:func:`multiscale.band.follow_box`: translated by the mean displacement of the grains whose centres
 lie in it at the last snapshot), and the last snapshot's band and host slabs moved along z with
@@ -30,7 +30,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import statistics
 from pathlib import Path
 
 import numpy as np
@@ -174,10 +173,11 @@ def _check_against_run(run: Path, meta: dict, rows: list) -> dict:
         snaps = json.loads(topology.read_text())["snapshots"]
         out["euler_cells_differ"] = sum(c["eulerian"]["euler"] != e for row, snap in zip(rows, snaps)
                                         for c, e in zip(row["cells"], snap["euler_cells"]))
-    band = {row["label"]: row["stress"]["band"]["eulerian"]["stress_ratio"] for row in rows if row["stress"]}
-    stated = {s["label"]: s["stress"]["band"] for s in meta["snapshots"] if s["stress"] and s["stress"]["band"]}
-    out["band_stress_ratio_largest_difference"] = max(
-        (abs(band[k] - v[0][2] / -v[2][2]) for k, v in stated.items()), default=None)
+    for region in ("band", "host"):
+        mine = {row["label"]: row["stress"][region]["eulerian"]["stress_ratio"] for row in rows if row["stress"]}
+        stated = {s["label"]: s["stress"][region] for s in meta["snapshots"] if s["stress"] and s["stress"][region]}
+        out[f"{region}_stress_ratio_largest_difference"] = max(
+            (abs(mine[k] - v[0][2] / -v[2][2]) for k, v in stated.items()), default=None)
     return out
 
 
@@ -195,10 +195,10 @@ def main() -> None:
     for snap in meta["snapshots"]:
         rows.append(_snapshot(meta, snap, last, dem_dir, not args.no_exact))
         band = [c for c, r in zip(rows[-1]["cells"], cell_regions(snap["cells"])) if r == "band"]
-        shift = statistics.mean(c["shift_d50"][2] for c in band)
+        shift = np.mean([c["shift_d50"][2] for c in band])
         print(f"strain {snap['strain']:.3f}: band cells' z shift {shift:+.2f} d50, "
-              f"porosity {statistics.mean(c['eulerian']['porosity'] for c in band):.4f} (Eulerian) "
-              f"{statistics.mean(c['following']['porosity'] for c in band):.4f} (following)", flush=True)
+              f"porosity {np.mean([c['eulerian']['porosity'] for c in band]):.4f} (Eulerian) "
+              f"{np.mean([c['following']['porosity'] for c in band]):.4f} (following)", flush=True)
     regions = cell_regions(meta["snapshots"][0]["cells"])
     write_result(f"bench_cells_frame_{args.run.absolute().name}",
                  {"run": str(args.run), "d50": meta["d50"], "voxel_size": meta["voxel_size"],

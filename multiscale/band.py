@@ -9,6 +9,7 @@ centre, its full width at half height above the host level the thickness.
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -49,7 +50,8 @@ class Band:
         Unit normal (the shear-gradient axis).
     contrast : float or None
         Peak / host (median) of the profile, finite and >= 1; ``None`` for a band given rather
-        than detected, or for a profile without a host level > 0 (:func:`profile_band`).
+        than detected, or for a profile without a host level > 0 or without a finite ratio
+        (:func:`profile_band`).
     axis : int
         Index of the normal axis (0, 1 or 2).
 
@@ -265,7 +267,7 @@ def detect(particles: Particles, axis: int = 2, bin_width: float | None = None,
                           "the platens glue one layer of grains: 1", lambda k: k >= 0)
     min_contrast = real_number("min_contrast", min_contrast, "a finite ratio >= 1", "1.5 (the default); 1 "
                                "accepts the peak of any profile", lambda c: c >= 1)
-    centres, values, counts = rotation_profile(particles, axis, bin_width)
+    centres, values, _ = rotation_profile(particles, axis, bin_width)
     if len(values) < 3 and np.ptp(particles.x[:, axis]) == 0:
         raise ValueError(f"particles: all {particles.n} grain centres lie at {particles.x[0, axis]:.6g} m along axis "
                          f"{axis}, so there is no rotation profile across them; allowed: grains spread over at "
@@ -357,10 +359,9 @@ def profile_band(centres, values, axis: int = 2) -> Band:
                          "values; allowed: one centre per value, increasing evenly. Hint: the centres "
                          "rotation_profile gives")
     center, thickness, peak, host = _peak_band(centres, values)
-    with np.errstate(over="ignore"):  # a peak past float64's range over its host: no finite ratio
-        contrast = peak / host if host > 0 else None
+    ratio = peak / host if host > 0 else math.inf  # floats: a ratio past float64's range is inf, not an error
     return Band(center=center, thickness=thickness, normal=tuple(float(i == axis) for i in range(3)),
-                contrast=contrast if contrast is not None and np.isfinite(contrast) else None, axis=axis)
+                contrast=ratio if math.isfinite(ratio) else None, axis=axis)
 
 
 def _contrast(peak: float, host: float, min_contrast: float) -> float:
@@ -606,9 +607,9 @@ def displacements(reference: Particles, other: Particles) -> tuple[np.ndarray, n
     -----
     Along a periodic axis a grain's displacement is taken as its minimum image (the centres are given
     wrapped or not, see :class:`Particles`), so it must stay under half the period between the two
-    snapshots. Between two snapshots of a platen shear no grain moves farther than the top platen,
-    by the strain times the specimen's height: under half the period while that travel is (in the
-    paper's scene 0.12 x 58 = 7 d50 against a period of 39 d50).
+    snapshots. Between two snapshots of a platen shear a grain moves about as far as the top platen
+    at most, the strain times the specimen's height: in the paper record's run 7.1 d50 at most from 0
+    to 12 %, against a period of 39 d50.
 
     Examples
     --------
@@ -633,14 +634,8 @@ def displacements(reference: Particles, other: Particles) -> tuple[np.ndarray, n
     order = np.argsort(other.ids, kind="stable")
     at = np.minimum(np.searchsorted(other.ids[order], reference.ids), other.n - 1)
     found = other.ids[order[at]] == reference.ids
-    u[found] = _nearest(reference, other.x[order[at[found]]] - reference.x[found])
+    u[found] = reference.minimum_image(other.x[order[at[found]]] - reference.x[found])
     return found, u
-
-
-def _nearest(particles: Particles, d: np.ndarray) -> np.ndarray:
-    """The minimum images of the vectors ``d`` [m] along the periodic axes of ``particles``' box."""
-    period = np.where(particles.periodic, particles.period, 1.0)
-    return np.where(particles.periodic, d - period * np.round(d / period), d)
 
 
 def follow_box(reference: Particles, other: Particles, lo, hi) -> tuple[np.ndarray, np.ndarray, int]:
@@ -688,14 +683,12 @@ def follow_box(reference: Particles, other: Particles, lo, hi) -> tuple[np.ndarr
     >>> lo.tolist(), hi.tolist(), grains
     ([4.0, 0.5, 0.5], [4.5, 1.5, 1.5], 1)
     """
-    for name, value in (("reference", reference), ("other", other)):
-        check_record(name, value, Particles, "two snapshots of one specimen, e.g. from multiscale.dem.read_particles")
+    found, u = displacements(reference, other)  # checks both snapshots
     lo, hi = (finite_array(name, value, "3 finite coordinates [m]", "pass [x, y, z]", lambda s: s == (3,))
               for name, value in (("lo", lo), ("hi", hi)))
     if np.any(hi <= lo):
         raise ValueError(f"box lo = {lo.tolist()}, hi = {hi.tolist()}: every hi must exceed lo")
-    found, u = displacements(reference, other)
-    inside = np.all(np.abs(_nearest(reference, reference.x - (lo + hi) / 2)) <= (hi - lo) / 2, axis=1)
+    inside = np.all(np.abs(reference.minimum_image(reference.x - (lo + hi) / 2)) <= (hi - lo) / 2, axis=1)
     if not inside.any():
         raise ValueError(f"box lo = {lo.tolist()}, hi = {hi.tolist()}: holds no grain centre of reference, so "
                          "nothing to follow; allowed: a box holding grains. Hint: a box inside the specimen "

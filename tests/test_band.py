@@ -392,3 +392,11 @@ def test_displacements_match_by_id_and_flag_the_missing():
     assert found.tolist() == keep.tolist()
     np.testing.assert_allclose(u[found], np.tile([0.1, 0.0, -0.2], (keep.sum(), 1)), atol=1e-12)
     assert np.isnan(u[~found]).all()
+
+
+def test_displacements_refuse_a_reference_that_lists_an_id_twice():
+    before = _packing(n=20)
+    ids = before.ids.copy()
+    ids[5] = ids[4]
+    with pytest.raises(ValueError, match="reference: lists 1 grain ids more than once"):
+        bandmod.displacements(_renumbered(before, ids), before)

@@ -158,6 +158,30 @@ class Particles(_Arrays):
         """Box lengths (3,) [m]."""
         return self.box_hi - self.box_lo
 
+    def minimum_image(self, d) -> np.ndarray:
+        """Differences of positions [m] taken to their nearest image across the box's periodic faces.
+
+        Parameters
+        ----------
+        d : array_like (M, 3)
+            Differences of positions [m] (a copy is returned; ``d`` is not changed).
+
+        Returns
+        -------
+        ndarray (M, 3)
+            Along each periodic axis ``d - round(d / period) period``, within half a period of 0.
+
+        Examples
+        --------
+        >>> p = Particles.from_spheres([[0.5, 0.5, 0.5]], [0.1], [0, 0, 0], [4, 4, 4])
+        >>> p.minimum_image([[3.5, -2.5, 3.5]]).tolist()
+        [[-0.5, 1.5, 3.5]]
+        """
+        d = np.array(d, dtype=float)
+        for axis in np.flatnonzero(self.periodic):
+            d[:, axis] -= np.rint(d[:, axis] / self.period[axis]) * self.period[axis]
+        return d
+
     def solid_volume(self) -> float:
         """Sum of grain volumes [m^3] (overlaps not removed).
 

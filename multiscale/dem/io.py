@@ -339,21 +339,13 @@ def _contact_grains(path, rows: np.ndarray, where: dict, particles: Particles) -
     return order[pos[:, 0]], order[pos[:, 1]]
 
 
-def _minimum_image(d: np.ndarray, particles: Particles) -> np.ndarray:
-    """Differences of positions (M, 3) [m] taken to their nearest image across the periodic faces."""
-    d = np.array(d, dtype=float)
-    for axis in np.flatnonzero(particles.periodic):
-        d[:, axis] -= np.rint(d[:, axis] / particles.period[axis]) * particles.period[axis]
-    return d
-
-
 def _largest_offset(rows: np.ndarray, cols: list, i, j, values: np.ndarray, wrap=None) -> np.ndarray:
     """Per contact, the largest difference of the six columns ``cols`` from ``values`` of grains i and j
     (with ``wrap``, the particles whose periodic faces the differences wrap across: x = lo and x = hi
     are one place)."""
     off = [rows[:, cols[:3]] - values[i], rows[:, cols[3:]] - values[j]]
     if wrap is not None:
-        off = [_minimum_image(d, wrap) for d in off]
+        off = [wrap.minimum_image(d) for d in off]
     return np.abs(np.concatenate(off, axis=1)).max(axis=1)
 
 
@@ -445,7 +437,7 @@ def read_contacts(path, particles: Particles, timestep: int | None = None) -> Co
         raise ValueError(f"{path}: holds no contacts ('ITEM: NUMBER OF ENTRIES' is 0), so no stress can be "
                          "computed; leave source.contacts out instead")
     where, (i, j) = _contact_layout(path, rows, columns, particles)
-    branch = _minimum_image(particles.x[j] - particles.x[i], particles)
+    branch = particles.minimum_image(particles.x[j] - particles.x[i])
     crossed = np.zeros(len(rows), dtype=bool)
     where = _check_positions(path, rows, where, i, j, particles) if where["pos"] is not None else where
     if where["pos"] is not None:

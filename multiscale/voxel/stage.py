@@ -7,7 +7,8 @@ in voxel edges, or for an image :func:`multiscale.voxel.image.grey_level` -- for
 walls of the lattice Boltzmann stage).
 The cells are placed once, on the last (most sheared) snapshot, and the same boxes are cut from
 every snapshot: each cell is the same box in space at every strain (Eulerian). Its grains drift as the
-specimen dilates (on the paper's run, 0.6 d50 in the band between 0 and 12 %); cells moved with their
+specimen shears and dilates (on the paper's run the band cells' grains 0.6 d50 along z and 2.8 d50
+along x between 0 and 12 %); cells moved with their
 grains (:func:`multiscale.band.follow_box`) change the record's porosity and chi changes within the
 cells' own scatter (``benchmarks/bench_cells_frame.py``; README, "The report").
 """
