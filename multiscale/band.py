@@ -3,7 +3,9 @@
 Grain rotation concentrates in the dilatant shear band (the paper's Fig. 2), so the
 band is located from the profile of the accumulated rotation magnitude along the
 shear-gradient axis (normal to the platens): its peak above the host level gives the
-centre, its full width at half height above the host level the thickness.
+centre, its full width at half height above the host level the thickness. The same rule finds
+the band of any other profile (:func:`profile_band`, e.g. the grains' local shear strain), and
+:func:`displacements` and :func:`follow_box` follow grains and boxes of grains between snapshots.
 """
 
 from __future__ import annotations
