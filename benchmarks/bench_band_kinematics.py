@@ -64,7 +64,10 @@ def _slab_porosity(particles, d50: float, tol: float) -> dict:
     the outermost grain centre to the outer face of the first slab from which on every slab towards the
     middle lies within ``tol`` of the median slab. The end slabs, which hold only the inner parts of the
     outermost grains, are left out, so where no other slab is off the distances are only how far the end
-    slabs reach: bounds of the layers, not their measured thickness."""
+    slabs reach: bounds of the layers, not their measured thickness. ``core_scatter``, the standard
+    deviation of the middle half's slabs, says whether ``tol`` tells a layer from the slabs' own noise
+    (0.0013 in the paper's run, 0.0039 in a demo run's, 0.0055 in a tiny run's, whose fewer grains a slab
+    also put slabs 6.7 d50 below its top more than 0.01 off)."""
     z, r = particles.x[:, 2], particles.radius
     lo, width = float(z.min()), 2.0 * float(r.mean())
     n = max(3, int(np.ceil((float(z.max()) - lo) / width)))
@@ -88,7 +91,9 @@ def _slab_porosity(particles, d50: float, tol: float) -> dict:
     # lo + (k + 2) w): each layer ends at that slab's outer face
     bottom = int(np.flatnonzero(off[:half])[-1]) + 1 if off[:half].any() else 0
     top = int(np.flatnonzero(off[half:][::-1])[-1]) + 1 if off[half:].any() else 0
-    return {"porosity": porosity.tolist(), "core_porosity": core, "tolerance": tol,
+    quarter = len(inner) // 4  # the middle half's scatter: a layer is told from noise only where it is below tol
+    scatter = float(np.std(inner[quarter:len(inner) - quarter], ddof=1)) if len(inner) - 2 * quarter > 1 else None
+    return {"porosity": porosity.tolist(), "core_porosity": core, "core_scatter": scatter, "tolerance": tol,
             "wall_layer_bottom_d50": (bottom + 1) * width / d50,
             "wall_layer_top_d50": (float(z.max()) - (lo + (n - 1 - top) * width)) / d50}
 
@@ -149,8 +154,8 @@ def main() -> None:
         print(f"{name}: centre {row['center_d50']:.2f} d50, thickness {row['thickness_d50']:.2f} d50, offset "
               f"{row['offset_from_rotation_band_d50']:+.2f} d50, covers {row['covers_of_rotation_band']:.0%} of the "
               "rotation band", flush=True)
-    print(f"platen wall layers at 0 % (porosity off the core {walls['core_porosity']:.3f} by more than "
-          f"{args.wall_tol}): {walls['wall_layer_bottom_d50']:.2f} / {walls['wall_layer_top_d50']:.2f} d50 from the "
+    print(f"platen wall layers at 0 % (porosity off the core {walls['core_porosity']:.3f}, its slabs' scatter "
+          f"{walls['core_scatter']:.3g}, by more than {args.wall_tol}): {walls['wall_layer_bottom_d50']:.2f} / {walls['wall_layer_top_d50']:.2f} d50 from the "
           f"outermost grain centres; host cells from {walls['host_cells_from_bottom_d50']:.2f} / "
           f"{walls['host_cells_from_top_d50']:.2f} d50", flush=True)
     write_result(f"bench_band_kinematics_{args.run.absolute().name}", result)
