@@ -155,9 +155,9 @@ def main() -> None:
               f"{row['offset_from_rotation_band_d50']:+.2f} d50, covers {row['covers_of_rotation_band']:.0%} of the "
               "rotation band", flush=True)
     print(f"platen wall layers at 0 % (porosity off the core {walls['core_porosity']:.3f}, its slabs' scatter "
-          f"{walls['core_scatter']:.3g}, by more than {args.wall_tol}): {walls['wall_layer_bottom_d50']:.2f} / {walls['wall_layer_top_d50']:.2f} d50 from the "
-          f"outermost grain centres; host cells from {walls['host_cells_from_bottom_d50']:.2f} / "
-          f"{walls['host_cells_from_top_d50']:.2f} d50", flush=True)
+          f"{walls['core_scatter']:.3g}, by more than {args.wall_tol}): {walls['wall_layer_bottom_d50']:.2f} / "
+          f"{walls['wall_layer_top_d50']:.2f} d50 from the outermost grain centres; host cells from "
+          f"{walls['host_cells_from_bottom_d50']:.2f} / {walls['host_cells_from_top_d50']:.2f} d50", flush=True)
     write_result(f"bench_band_kinematics_{args.run.absolute().name}", result)
 
 
