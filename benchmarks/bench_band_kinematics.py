@@ -2,25 +2,19 @@
 
 The pipeline (and the paper) find the shear band from the profile of the grains' accumulated rotation
 at the last snapshot (:func:`multiscale.band.detect`). The band is also where the specimen shears and
-dilates. From the grains' displacements between the first and the last snapshot
-(:func:`multiscale.band.displacements`: by id, minimum image across the periodic faces), in the slabs
-of the rotation profile (one mean grain diameter, the grains by their centres at the last snapshot as
-the rotation band takes them, the platens' slabs left out), this takes
+dilates: :func:`multiscale.band.localisation` takes the grains' displacements between the first and the
+last snapshot in the rotation profile's slabs, the bands of the local shear strain du_x/dz and dilation
+du_z/dz by the rotations' rule, and the shares of the shear displacement and of the rise taken up
+across the rotation band (the report gives the same). This script adds
 
-- the local shear strain du_x/dz and the local dilation du_z/dz, the differences of neighbouring
-  slabs' mean displacements over the slab width (at the faces between the slabs: no smoothing beyond
-  the rule's own), and each profile's band by the rotations' rule (:func:`multiscale.band.profile_band`:
-  full width at half height above the median slab of the 3-slab smoothed profile);
-- the share of the shear displacement, and of the rise, between the lowest and the highest slab that
-  is taken up across the rotation band (the slabs' mean u_x and u_z interpolated at its faces);
+- each band's centre and thickness in d50, its offset from the rotation band and how much of the
+  rotation band it covers;
 - the platens' wall layers in the packing before the shear (the first snapshot): how far from the
-  outermost grain centres the slabs' porosity (exact sphere volumes) differs from the median slab's by
-  more than ``--wall-tol`` (0.01), against where the host cells lie (``analysis.platen_margin_d50``);
+  outermost grain centres the slabs' porosity (sphere volumes) differs from the median slab's by
+  more than ``--wall-tol`` (0.01), against where the host cells lie (``analysis.platen_margin_d50``).
 
-and reports each band's centre and thickness in d50, its offset from the rotation band, and how much
-of the rotation band it covers. The rotation band is computed again from the last snapshot, and the
-run stops unless it is the run's (``cells.json``); so are the slabs' grain counts against
-:func:`multiscale.band.rotation_profile`'s.
+The rotation band is computed again from the last snapshot, and the run stops unless it is the run's
+(``cells.json``).
 
 Run: ``python3 benchmarks/bench_band_kinematics.py --run DIR`` (a DEM run with its ``cells`` stage);
 writes ``benchmarks/results/bench_band_kinematics_<run name>.json``.
@@ -33,28 +27,10 @@ from pathlib import Path
 
 import numpy as np
 
-from multiscale.band import detect, displacements, profile_band, rotation_profile
+from multiscale.band import detect, displacements, localisation
 from multiscale.rundir import load_cells, load_snapshot, stage_dir
 
 from _common import write_result
-
-
-def _slab_means(last, found: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The rotation profile's slab centres [m] and each slab's mean ``u`` (N, 3) over the ``found`` grains,
-    the grains in slabs by their centres in ``last`` as :func:`rotation_profile` puts them (checked)."""
-    centres, _, counts = rotation_profile(last)
-    z = last.x[:, 2]
-    width = 2.0 * float(last.radius.mean())  # rotation_profile's slabs: its default width, from the lowest centre
-    which = np.clip(((z - float(z.min())) / width).astype(int), 0, len(centres) - 1)
-    if not np.array_equal(np.bincount(which, minlength=len(centres)), counts):
-        raise SystemExit("the slabs differ from rotation_profile's: this script's copy of its rule is out of date")
-    which = which[found]
-    n = np.bincount(which, minlength=len(centres))
-    if not n[1:-1].all():  # a slab between the platens' without a matched grain has no mean displacement
-        raise SystemExit(f"slabs {np.flatnonzero(n[1:-1] == 0) + 1} hold no grain of both snapshots")
-    means = np.stack([np.bincount(which, weights=u[found, d], minlength=len(centres)) / np.maximum(n, 1)
-                      for d in range(3)], axis=1)
-    return centres, means
 
 
 def _slab_porosity(particles, d50: float, tol: float) -> dict:
@@ -127,29 +103,21 @@ def main() -> None:
     stated = meta["band"]
     if (rotation.center, rotation.thickness) != (stated["center"], stated["thickness"]):
         raise SystemExit(f"{args.run}: the band of its last snapshot is not the one in cells.json (another code?)")
-    found, u = displacements(last, first)  # x_first - x_last
-    centres, means = _slab_means(last, found, -u)
-    centres, ux, uz = centres[1:-1], means[1:-1, 0], means[1:-1, 2]  # detect's platen_layers = 1
-    width = centres[1] - centres[0]
-    faces = centres[:-1] + width / 2
-    sign = 1.0 if ux[-1] >= ux[0] else -1.0  # the shear's sense: the profile peaks where it localises
-    bands = {"rotation": rotation, "shear_strain": profile_band(faces, sign * np.diff(ux) / width),
-             "dilation": profile_band(faces, np.diff(uz) / width)}
-    share = {name: float(np.diff(np.interp(_faces(rotation), centres, profile))[0] / (profile[-1] - profile[0]))
-             for name, profile in (("shear_displacement", ux), ("rise", uz))}
+    found = localisation(first, last, rotation)
+    bands = {"rotation": rotation, "shear_strain": found.shear_strain, "dilation": found.dilation}
+    share = {"shear_displacement": found.shear_share, "rise": found.rise_share}
     strains = [meta["snapshots"][0]["strain"], meta["snapshots"][-1]["strain"]]
     walls = _slab_porosity(first, d50, args.wall_tol)
     host = [c for c in meta["snapshots"][0]["cells"] if c["region"] == "host"]
     walls["host_cells_from_bottom_d50"] = (min(c["lo"][2] for c in host) - float(first.x[:, 2].min())) / d50
     walls["host_cells_from_top_d50"] = (float(first.x[:, 2].max()) - max(c["hi"][2] for c in host)) / d50
     result = {"run": str(args.run), "d50": d50, "strains": strains,
-              "grains_matched": int(found.sum()), "grains": int(last.n), "slab_width_d50": width / d50,
+              "grains_matched": int(displacements(last, first)[0].sum()), "grains": int(last.n),
+              "slab_width_d50": 2.0 * float(last.radius.mean()) / d50,
               "bands": {name: _band_row(band, rotation, d50) for name, band in bands.items()},
               "share_across_rotation_band": share, "platen_wall_layers_first_snapshot": walls,
               # of the span between the lowest and the highest slab's centres, that of the shares
-              "rotation_band_share_of_profile": rotation.thickness / (centres[-1] - centres[0]),
-              "profiles": {"centres_d50": (centres / d50).tolist(), "ux_d50": (ux / d50).tolist(),
-                           "uz_d50": (uz / d50).tolist()}}
+              "rotation_band_share_of_profile": found.height_share}
     for name, row in result["bands"].items():
         print(f"{name}: centre {row['center_d50']:.2f} d50, thickness {row['thickness_d50']:.2f} d50, offset "
               f"{row['offset_from_rotation_band_d50']:+.2f} d50, covers {row['covers_of_rotation_band']:.0%} of the "

@@ -21,7 +21,7 @@ from multiscale.dem.data import Particles
 from multiscale.errors import TooFewSlabs
 
 __all__ = ["Band", "UnitCell", "rotation_profile", "scaled_magnitudes", "detect", "profile_band", "place_cells",
-           "displacements", "follow_box"]
+           "displacements", "follow_box", "Localisation", "localisation"]
 
 log = logging.getLogger(__name__)
 
@@ -166,7 +166,16 @@ def rotation_profile(particles: Particles, axis: int = 2, bin_width: float | Non
     """
     check_record("particles", particles, Particles, "read them with multiscale.dem.read_particles(path, "
                  "rotation=...)")
-    axis = _axis_of(axis)
+    centres, which = _slabs(particles, _axis_of(axis), bin_width)
+    magnitude, scale = scaled_magnitudes(particles.rotation)  # the slab sums in that unit too
+    counts = np.bincount(which, minlength=len(centres))
+    sums = np.bincount(which, weights=magnitude, minlength=len(centres))
+    values = np.divide(sums, counts, out=np.zeros(len(centres)), where=counts > 0) * scale
+    return centres, values, counts
+
+
+def _slabs(particles: Particles, axis: int, bin_width: float | None) -> tuple[np.ndarray, np.ndarray]:
+    """The slabs of :func:`rotation_profile`: their centres [m] and each grain's slab."""
     if particles.n == 0:
         raise ValueError("particles: no grains to build a rotation profile from")
     width = bin_width if bin_width is not None else 2.0 * float(particles.radius.mean())
@@ -181,11 +190,7 @@ def rotation_profile(particles: Particles, axis: int = 2, bin_width: float | Non
     n_bins = max(1, int(np.ceil((hi - lo) / width)))
     edges = lo + width * np.arange(n_bins + 1)
     which = np.clip(((z - lo) / width).astype(int), 0, n_bins - 1)
-    magnitude, scale = scaled_magnitudes(particles.rotation)  # the slab sums in that unit too
-    counts = np.bincount(which, minlength=n_bins)
-    sums = np.bincount(which, weights=magnitude, minlength=n_bins)
-    values = np.divide(sums, counts, out=np.zeros(n_bins), where=counts > 0) * scale
-    return 0.5 * (edges[1:] + edges[:-1]), values, counts
+    return 0.5 * (edges[1:] + edges[:-1]), which
 
 
 def scaled_magnitudes(rotation) -> tuple[np.ndarray, float]:
@@ -702,3 +707,106 @@ def follow_box(reference: Particles, other: Particles, lo, hi) -> tuple[np.ndarr
                          "Hint: pass two snapshots of one specimen")
     moved = u[found].mean(axis=0)
     return lo + moved, hi + moved, int(found.sum())
+
+
+@dataclass(frozen=True)
+class Localisation:
+    """Where a platen shear sheared and dilated the specimen, against its band (:func:`localisation`).
+
+    Attributes
+    ----------
+    shear_strain, dilation : Band
+        The bands of the local shear strain du_x/dz and of the local dilation du_z/dz [-] by the rule of
+        :func:`profile_band` (their ``contrast`` is the profile's peak over its median slab, None where
+        that is not > 0).
+    shear_share, rise_share : float
+        Shares [-] of the shear displacement (along x) and of the rise (along z) from the lowest slab to
+        the highest that are taken up across the band.
+    height_share : float
+        The band's thickness over that span of slabs [-]: the shares of a uniform shear and dilation.
+    """
+
+    shear_strain: Band
+    dilation: Band
+    shear_share: float
+    rise_share: float
+    height_share: float
+
+
+def localisation(first: Particles, last: Particles, band: Band, *, platen_layers: int = 1) -> Localisation:
+    """Where the grains sheared and dilated between two snapshots of a platen shear, against ``band``.
+
+    The grains' displacements from ``first`` to ``last`` (:func:`displacements`, by id) are averaged in
+    the slabs of :func:`rotation_profile` (one mean grain diameter, the grains by their centres in
+    ``last``, as :func:`detect` takes them), the platens' slabs left out. The local shear strain du_x/dz
+    and dilation du_z/dz are the differences of neighbouring slabs' means over the slab width, at the
+    faces between them; their bands come from the rule :func:`detect` applies to the rotations
+    (:func:`profile_band`). Meant to check that the rotations' band is where the specimen localises
+    (``benchmarks/bench_band_kinematics.py``, and the report).
+
+    Parameters
+    ----------
+    first, last : Particles
+        The snapshots before and after the shear (x the shear direction, z the platens' normal).
+    band : Band
+        The band to compare with (normal along z), e.g. ``detect(last)``.
+    platen_layers : int
+        Slabs left out at each platen, as :func:`detect`'s (>= 0, leaving at least 4 slabs).
+
+    Returns
+    -------
+    Localisation
+
+    Raises
+    ------
+    ValueError
+        Snapshots that are not :class:`Particles` or that list an id twice; a ``band`` that is not a
+        :class:`Band` along z; ``platen_layers`` not an integer >= 0 leaving 4 slabs; a slab between the
+        platens' without a grain of both snapshots; no shear displacement or no rise between the lowest and
+        the highest slab (nothing to share).
+
+    Examples
+    --------
+    Grains in 12 layers along z (the platens' layers among them) that shear and rise only between the
+    layers at z = 5.5 and 7.5: a band from z = 6 to 8 takes up all of both, in 22 % of the height
+    (no contrast: the profiles are 0 outside the band, no host level to stand above):
+
+    >>> z = np.repeat(np.arange(12.0) + 0.5, 4)
+    >>> x = np.column_stack([np.tile([0.5, 1.5, 2.5, 3.5], 12), np.full(48, 2.0), z])
+    >>> before = Particles.from_spheres(x, np.full(48, 0.5), [0, 0, 0], [4, 4, 12])
+    >>> step = np.clip(z - 5.5, 0.0, 2.0)[:, None] * [0.5, 0.0, 0.1]
+    >>> after = Particles.from_spheres(x + step, np.full(48, 0.5), [0, 0, 0], [4, 4, 13])
+    >>> found = localisation(before, after, Band(center=7.0, thickness=2.0, normal=(0.0, 0.0, 1.0), contrast=None))
+    >>> round(found.shear_strain.center, 9), round(found.shear_share, 9), round(found.rise_share, 9)
+    (7.0, 1.0, 1.0)
+    >>> round(found.height_share, 3), found.shear_strain.contrast
+    (0.222, None)
+    """
+    if not isinstance(band, Band) or band.axis != 2:
+        raise ValueError(f"band = {brief(band)}: allowed: a Band normal to z. Hint: band.detect(last)")
+    layers = whole_number("platen_layers", platen_layers, "an integer >= 0 (slabs left out at each platen)",
+                          "the platens glue one layer of grains: 1", lambda k: k >= 0)
+    found, u = displacements(last, first)  # x_first - x_last, per grain of last
+    centres, which = _slabs(last, 2, None)
+    if len(centres) - 2 * layers < 4:
+        raise ValueError(f"platen_layers = {platen_layers!r}: leaves {max(len(centres) - 2 * layers, 0)} of the "
+                         f"{len(centres)} slabs; allowed: at least 4. Hint: a taller specimen, or platen_layers = 0")
+    counts = np.bincount(which[found], minlength=len(centres))
+    keep = slice(layers, len(centres) - layers)
+    if not counts[keep].all():
+        raise ValueError(f"last: slabs {(np.flatnonzero(counts[keep] == 0) + layers).tolist()} of its rotation "
+                         "profile hold no grain of both snapshots; allowed: grains in every slab. Hint: pass two "
+                         "snapshots of one specimen")
+    mean = [np.bincount(which[found], weights=-u[found, d], minlength=len(centres))[keep] / counts[keep]
+            for d in (0, 2)]
+    centres = centres[keep]
+    width = centres[1] - centres[0]
+    faces, spans = centres[:-1] + width / 2, [m[-1] - m[0] for m in mean]
+    if not all(spans):
+        raise ValueError("first, last: the grains neither sheared nor rose between the lowest and the highest slab; "
+                         "allowed: two snapshots of a shear. Hint: the first and the last snapshot of the run")
+    edges = (band.center - band.thickness / 2, band.center + band.thickness / 2)
+    shares = [float(np.diff(np.interp(edges, centres, m))[0] / span) for m, span in zip(mean, spans)]
+    return Localisation(shear_strain=profile_band(faces, np.sign(spans[0]) * np.diff(mean[0]) / width),
+                        dilation=profile_band(faces, np.diff(mean[1]) / width), shear_share=shares[0],
+                        rise_share=shares[1], height_share=band.thickness / (centres[-1] - centres[0]))

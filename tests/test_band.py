@@ -400,3 +400,50 @@ def test_displacements_refuse_a_reference_that_lists_an_id_twice():
     ids[5] = ids[4]
     with pytest.raises(ValueError, match="reference: lists 1 grain ids more than once"):
         bandmod.displacements(_renumbered(before, ids), before)
+
+
+def _sheared_pair(n=20000, seed=1, center=5.0, thickness=2.0, shear=1.0, rise=0.02):
+    """Grains (slabs of 0.2) before and after a shear localised in a band: u_x and u_z grow linearly across
+    it, 0 below (the rise small, so that the band lies where it was in the grains' frame after it too)."""
+    rng = np.random.default_rng(seed)
+    x = rng.uniform([0, 0, 0], [4, 4, 10], (n, 3))
+    before = Particles.from_spheres(x, np.full(n, 0.1), [0, 0, 0], [4, 4, 10])
+    across = np.clip((x[:, 2] - (center - thickness / 2)) / thickness, 0.0, 1.0)[:, None]
+    after = Particles.from_spheres(x + across * [shear, 0.0, rise], before.radius, [0, 0, 0], [4, 4, 10 + rise])
+    return before, after
+
+
+def test_localisation_finds_where_a_shear_was_imposed_and_its_shares():
+    """A shear and rise imposed across z = 4 ... 6 of 10: both bands there (to a slab), all of both taken up
+    across a band of that place (to the slab means' interpolation at the kinks, w / (2 thickness) = 0.05),
+    and a band twice as thick, its faces where nothing moves relative to them, all of it exactly."""
+    before, after = _sheared_pair()
+    band = bandmod.Band(center=5.0, thickness=2.0, normal=(0.0, 0.0, 1.0), contrast=None)
+    found = bandmod.localisation(before, after, band)
+    for kind in (found.shear_strain, found.dilation):
+        assert abs(kind.center - 5.0) < 0.2 and abs(kind.thickness - 2.0) <= 0.4, kind
+    assert found.shear_share == pytest.approx(1.0, abs=0.06) and found.rise_share == pytest.approx(1.0, abs=0.06)
+    assert found.height_share == pytest.approx(2.0 / 9.6, rel=0.02)  # the slabs' span: the height less the platens'
+    wide = bandmod.localisation(before, after, bandmod.Band(center=5.0, thickness=4.0, normal=(0.0, 0.0, 1.0),
+                                                             contrast=None))
+    assert wide.shear_share == pytest.approx(1.0, abs=1e-9) and wide.height_share > found.height_share
+    # the shear's sense does not matter: the profile is taken along it
+    back = after.x.copy()
+    back[:, 0] = 2 * before.x[:, 0] - after.x[:, 0]  # the same shear along -x
+    reverse = Particles.from_spheres(back, before.radius, after.box_lo, after.box_hi)
+    assert bandmod.localisation(before, reverse, band) == found
+
+
+@pytest.mark.parametrize("change, words", [
+    ("band", "band = "),
+    ("layers", "platen_layers = 24"),
+    ("still", "neither sheared nor rose"),
+])
+def test_localisation_refuses_what_it_cannot_compare(change, words):
+    before, after = _sheared_pair()
+    band = bandmod.Band(center=5.0, thickness=2.0, normal=(0.0, 0.0, 1.0), contrast=None)
+    kwargs = {"platen_layers": 24} if change == "layers" else {}  # of 50 slabs
+    with pytest.raises(ValueError, match=words) as info:
+        bandmod.localisation(before, before if change == "still" else after, None if change == "band" else band,
+                             **kwargs)
+    assert "\n" not in str(info.value)

@@ -135,6 +135,10 @@ def test_results_schema_refuses_what_breaks_the_contract():
     for broken in ({**good, "format_version": 2}, {k: v for k, v in good.items() if k != "snapshots"},
                    {**good, "snapshots": [{**good["snapshots"][0], "specimen": {"k_eff_darcy": [[1.0, 0]]}}]},
                    {**good, "band": {"center": 0.1, "thickness": -1.0, "normal": [0, 0, 1]}},
+                   {**good, "band": {"center": 0.1, "thickness": 0.1, "normal": [0, 0, 1], "localisation": {
+                       "shear_strain_band": {"center": 0.1, "thickness": 0.1, "contrast": None, "covers": 1.5},
+                       "dilation_band": {"center": 0.1, "thickness": 0.1, "contrast": 2.0, "covers": 1.0},
+                       "shear_share": 0.5, "rise_share": 0.5, "height_share": 0.2, "strains": [0.0, 0.12]}}},
                    {**good, "cheeger": {"strain": 0.12, "by_size": [{"edge_d50": 1.0}], "band_below_one": None,
                                         "host_below_one": None, "band_below_host_at_every_size": True,
                                         "largest_box_edge_d50": 8.0}}):

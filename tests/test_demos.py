@@ -12,6 +12,7 @@ import pytest
 from multiscale._subprocess import mpi_free_env
 
 from conftest import ROOT, cli, copy_run
+from test_cli import check_results_schema
 from test_stages import check_contract
 
 MPIRUN = shutil.which("mpirun")
@@ -38,7 +39,14 @@ def test_demo_shear_band_tiny_end_to_end_then_reused(tiny_dem_run, tmp_path):
     assert "dem skip" in first and "cells run" in first and "report run" in first, first
     results = json.loads((out / "report" / "results.json").read_text())
     check_contract(results)
+    check_results_schema(results)
     assert [s["strain"] for s in results["snapshots"]] == [0.0, 0.06, 0.12]
+    # the rotation band is where the grains sheared: the shear-strain band lies mostly in it, and more of the
+    # shear than of the height lies across it (tiny's weak band, at 2026-12-25: 80 % covered, 63 % of the
+    # shear displacement and 62 % of the rise in 42 % of the height)
+    loc = results["band"]["localisation"]
+    assert loc["shear_strain_band"]["covers"] > 0.5 and loc["shear_share"] > loc["height_share"] < loc["rise_share"]
+    assert "Where the grains sheared and dilated" in (out / "report" / "report.md").read_text()
     assert results["snapshots"][-1]["stress_ratio"] > 0.3
     for figure in ("stress_dilatancy.png", "rotation_12.png", "cheeger_12.png", "streamlines_band.png",
                    "streamlines_host.png", "evolution.png", "k_vs_porosity.png"):

@@ -20,8 +20,8 @@ import numpy as np
 
 from multiscale import DARCY
 from multiscale.atomic import write_json_atomic, write_text_atomic
-from multiscale.rundir import (REGIONS, load_cells_meta, load_dem_summary, load_lbm, load_topology, load_upscale,
-                               region_indices)
+from multiscale.rundir import (REGIONS, load_cells_meta, load_dem_summary, load_lbm, load_snapshot, load_topology,
+                               load_upscale, region_indices)
 from multiscale.scene import Scene
 from multiscale.stagedef import Stage, StageContext
 
@@ -126,6 +126,37 @@ def _host_gap(band: dict, cells: list) -> float | None:
     return min(gaps) if gaps else None
 
 
+def _localisation(inputs: dict, cells: dict) -> dict | None:
+    """Where the grains sheared and dilated from the first snapshot to the last against the detected band
+    (:func:`multiscale.band.localisation`), lengths in [m]; None without a detected band, two snapshots
+    and the dem stage's grains, or where they cannot be compared (logged)."""
+    from multiscale.band import Band, localisation
+
+    band, snaps = cells["band"], cells["snapshots"]
+    if band is None or band.get("given") or "dem" not in inputs or len(snaps) < 2:
+        return None
+    first, _ = load_snapshot(inputs["dem"], snaps[0]["strain"])
+    last, _ = load_snapshot(inputs["dem"], snaps[-1]["strain"])
+    rotation = Band(center=band["center"], thickness=band["thickness"], normal=tuple(band["normal"]),
+                    contrast=band["contrast"])
+    try:
+        found = localisation(first, last, rotation)
+    except ValueError as exc:  # e.g. a slab without grains of both snapshots: the report goes on without it
+        log.warning("report: no shear and dilation bands to compare with the rotation band: %s", exc)
+        return None
+
+    bottom, top = rotation.center - rotation.thickness / 2, rotation.center + rotation.thickness / 2
+
+    def row(other) -> dict:  # the band, and the share of the rotation band it covers
+        overlap = min(other.center + other.thickness / 2, top) - max(other.center - other.thickness / 2, bottom)
+        return {"center": other.center, "thickness": other.thickness, "contrast": other.contrast,
+                "covers": max(0.0, overlap) / rotation.thickness}
+
+    return {"shear_strain_band": row(found.shear_strain), "dilation_band": row(found.dilation),
+            "shear_share": found.shear_share, "rise_share": found.rise_share, "height_share": found.height_share,
+            "strains": [snaps[0]["strain"], snaps[-1]["strain"]]}
+
+
 def _provenance(manifest: dict | None) -> dict:
     """``timings`` [s] and ``stage_versions`` of the stages before this one, as the manifest recorded them
     (a rerun report finds its own previous record there: left out; a version is null where a stage finished
@@ -193,7 +224,8 @@ def build_results(scene: Scene, inputs: dict, manifest: dict | None) -> dict:
         "scene": {"name": scene.name, "path": scene.path, "hash": scene.content_hash(), "source": scene.source.kind},
         "snapshots": snapshots,
         "band": None if band is None else {**{k: band[k] for k in ("center", "thickness", "normal", "contrast")},
-                                           "nearest_host_cell": _host_gap(band, cells["snapshots"][-1]["cells"])},
+                                           "nearest_host_cell": _host_gap(band, cells["snapshots"][-1]["cells"]),
+                                           "localisation": _localisation(inputs, cells)},
         "d50": d50, "cell_size": cells["cell_size"], "voxel_size": cells["voxel_size"],
         "lbm_walls": lbm.get("walls") if lbm else None, "lbm_tau": lbm.get("tau") if lbm else None,
         "lbm_tol": lbm.get("tol") if lbm else None,
@@ -305,5 +337,6 @@ STAGE = Stage(name="report", requires=("cells",), keys=(), optional=("dem", "top
               # judged against the paper's reading; 0.4.15: where the shear stress comes from (stress-force-fabric);
               # 0.4.16: its model at all orders; 0.4.17: the Cheeger means' intervals the tiles' jackknife's, the
               # fabric's t intervals over its tiles; 0.4.18: band - host of the shares of tau/p with their paired
-              # intervals, each region's Cheeger interval over its own tiles
-              version="0.4.18")
+              # intervals, each region's Cheeger interval over its own tiles; 0.4.19: where the grains sheared
+              # and dilated against the band (band.localisation)
+              version="0.4.19")
