@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from multiscale.band import detect, displacements, localisation
+from multiscale.band import detect, localisation
 from multiscale.rundir import load_cells, load_snapshot, stage_dir
 
 from _common import write_result
@@ -74,17 +74,11 @@ def _slab_porosity(particles, d50: float, tol: float) -> dict:
             "wall_layer_top_d50": (float(z.max()) - (lo + (n - 1 - top) * width)) / d50}
 
 
-def _faces(band) -> tuple[float, float]:
-    """The band's lower and upper faces [m]."""
-    return band.center - band.thickness / 2, band.center + band.thickness / 2
-
-
 def _band_row(band, rotation, d50: float) -> dict:
     """A band's centre and thickness [d50], its offset from the rotation band and its cover of it."""
-    (lo, hi), (r_lo, r_hi) = _faces(band), _faces(rotation)
     return {"center_d50": band.center / d50, "thickness_d50": band.thickness / d50, "contrast": band.contrast,
             "offset_from_rotation_band_d50": (band.center - rotation.center) / d50,
-            "covers_of_rotation_band": max(0.0, min(hi, r_hi) - max(lo, r_lo)) / rotation.thickness}
+            "covers_of_rotation_band": band.covers(rotation)}
 
 
 def main() -> None:
@@ -112,8 +106,7 @@ def main() -> None:
     walls["host_cells_from_bottom_d50"] = (min(c["lo"][2] for c in host) - float(first.x[:, 2].min())) / d50
     walls["host_cells_from_top_d50"] = (float(first.x[:, 2].max()) - max(c["hi"][2] for c in host)) / d50
     result = {"run": str(args.run), "d50": d50, "strains": strains,
-              "grains_matched": int(displacements(last, first)[0].sum()), "grains": int(last.n),
-              "slab_width_d50": 2.0 * float(last.radius.mean()) / d50,
+              "grains_matched": found.grains, "grains": int(last.n), "slab_width_d50": found.slab_width / d50,
               "bands": {name: _band_row(band, rotation, d50) for name, band in bands.items()},
               "share_across_rotation_band": share, "platen_wall_layers_first_snapshot": walls,
               # of the span between the lowest and the highest slab's centres, that of the shares

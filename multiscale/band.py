@@ -112,6 +112,19 @@ class Band:
         """
         return np.abs(np.asarray(z) - self.center) <= self.thickness / 2
 
+    def covers(self, other: "Band") -> float:
+        """The share [-] of ``other``'s thickness that this band overlaps, in [0, 1].
+
+        Examples
+        --------
+        >>> Band(center=0.01, thickness=0.004, normal=(0.0, 0.0, 1.0), contrast=None).covers(
+        ...     Band(center=0.012, thickness=0.004, normal=(0.0, 0.0, 1.0), contrast=None))
+        0.5
+        """
+        top = min(self.center + self.thickness / 2, other.center + other.thickness / 2)
+        overlap = top - max(self.center - self.thickness / 2, other.center - other.thickness / 2)
+        return min(1.0, max(0.0, overlap / other.thickness))  # rounding can put a band that holds other at 1 + 1 ulp
+
 
 @dataclass(frozen=True)
 class UnitCell:
@@ -175,7 +188,8 @@ def rotation_profile(particles: Particles, axis: int = 2, bin_width: float | Non
 
 
 def _slabs(particles: Particles, axis: int, bin_width: float | None) -> tuple[np.ndarray, np.ndarray]:
-    """The slabs of :func:`rotation_profile`: their centres [m] and each grain's slab."""
+    """The slabs of :func:`rotation_profile`: their centres [m] and each grain's slab (refusing, as it does,
+    no grains, or a ``bin_width`` not finite > 0 or cutting the grains into more than :data:`MAX_BINS`)."""
     if particles.n == 0:
         raise ValueError("particles: no grains to build a rotation profile from")
     width = bin_width if bin_width is not None else 2.0 * float(particles.radius.mean())
@@ -320,9 +334,8 @@ def profile_band(centres, values, axis: int = 2) -> Band:
     The profile is smoothed over 3 slabs; its host level is the median slab, the band the run of slabs
     around the peak at or above half the height of the peak above the host level (full width at half
     height), its centre their mean position weighted by the height above the host level. Meant for
-    other measures of localisation than the rotations (``benchmarks/bench_band_kinematics.py``: the
-    local shear strain and dilation of the grains' displacements), to compare their bands with the
-    rotations' on one rule.
+    other measures of localisation than the rotations (:func:`localisation`: the local shear strain and
+    dilation of the grains' displacements), to compare their bands with the rotations' on one rule.
 
     Parameters
     ----------
@@ -716,21 +729,30 @@ class Localisation:
     Attributes
     ----------
     shear_strain, dilation : Band
-        The bands of the local shear strain du_x/dz and of the local dilation du_z/dz [-] by the rule of
-        :func:`profile_band` (their ``contrast`` is the profile's peak over its median slab, None where
-        that is not > 0).
-    shear_share, rise_share : float
-        Shares [-] of the shear displacement (along x) and of the rise (along z) from the lowest slab to
-        the highest that are taken up across the band.
+        The bands of the local shear strain du_x/dz, taken in the shear's sense, and of the local
+        dilation du_z/dz, taken in the sense of the specimen's change of height (a compacting specimen's
+        band is where it compacts most), by the rule of :func:`profile_band` (their ``contrast`` is the
+        profile's peak over its median slab, None where that is not > 0).
+    shear_share : float
+        Share [-] of the shear displacement (along x) from the lowest slab to the highest that is taken
+        up across the band.
+    rise_share : float or None
+        The same of the rise (along z); None where the height did not change between those slabs.
     height_share : float
-        The band's thickness over that span of slabs [-]: the shares of a uniform shear and dilation.
+        The share [-] of that span of slabs that the band covers: the shares of a uniform shear and dilation.
+    grains : int
+        Grains of ``last`` found in ``first``.
+    slab_width : float
+        The slabs' width [m].
     """
 
     shear_strain: Band
     dilation: Band
     shear_share: float
-    rise_share: float
+    rise_share: float | None
     height_share: float
+    grains: int
+    slab_width: float
 
 
 def localisation(first: Particles, last: Particles, band: Band, *, platen_layers: int = 1) -> Localisation:
@@ -762,8 +784,8 @@ def localisation(first: Particles, last: Particles, band: Band, *, platen_layers
     ValueError
         Snapshots that are not :class:`Particles` or that list an id twice; a ``band`` that is not a
         :class:`Band` along z; ``platen_layers`` not an integer >= 0 leaving 4 slabs; a slab between the
-        platens' without a grain of both snapshots; no shear displacement or no rise between the lowest and
-        the highest slab (nothing to share).
+        platens' without a grain of both snapshots; no shear displacement between the lowest and the
+        highest slab (nothing to share); and :func:`rotation_profile`'s refusals of ``last``.
 
     Examples
     --------
@@ -786,10 +808,34 @@ def localisation(first: Particles, last: Particles, band: Band, *, platen_layers
         raise ValueError(f"band = {brief(band)}: allowed: a Band normal to z. Hint: band.detect(last)")
     layers = whole_number("platen_layers", platen_layers, "an integer >= 0 (slabs left out at each platen)",
                           "the platens glue one layer of grains: 1", lambda k: k >= 0)
+    centres, ux, uz, grains = _slab_displacements(first, last, layers)
+    width = centres[1] - centres[0]
+    faces = centres[:-1] + width / 2
+    shear, rise = ux[-1] - ux[0], uz[-1] - uz[0]
+    if shear == 0:
+        raise ValueError("first, last: the grains did not shear between the lowest and the highest slab; allowed: "
+                         "two snapshots of a shear. Hint: the first and the last snapshot of the run")
+    # the band as far as the slabs' span reaches (the shares' interpolation stops at its ends)
+    lo, hi = (float(np.clip(band.center + side * band.thickness / 2, centres[0], centres[-1])) for side in (-1, 1))
+
+    def share(profile: np.ndarray, span: float) -> float:
+        return float(np.diff(np.interp((lo, hi), centres, profile))[0] / span)
+
+    return Localisation(shear_strain=profile_band(faces, np.sign(shear) * np.diff(ux) / width),
+                        dilation=profile_band(faces, (np.sign(rise) or 1.0) * np.diff(uz) / width),
+                        shear_share=share(ux, shear), rise_share=share(uz, rise) if rise else None,
+                        height_share=(hi - lo) / (centres[-1] - centres[0]), grains=grains,
+                        slab_width=float(width))
+
+
+def _slab_displacements(first: Particles, last: Particles, layers: int) -> tuple:
+    """:func:`localisation`'s slabs between the platens' ``layers``: their centres [m], the mean x and z
+    displacements [m] from ``first`` to ``last`` of their grains (by their centres in ``last``), and the
+    number of grains found in both."""
     found, u = displacements(last, first)  # x_first - x_last, per grain of last
     centres, which = _slabs(last, 2, None)
     if len(centres) - 2 * layers < 4:
-        raise ValueError(f"platen_layers = {platen_layers!r}: leaves {max(len(centres) - 2 * layers, 0)} of the "
+        raise ValueError(f"platen_layers = {layers!r}: leaves {max(len(centres) - 2 * layers, 0)} of the "
                          f"{len(centres)} slabs; allowed: at least 4. Hint: a taller specimen, or platen_layers = 0")
     counts = np.bincount(which[found], minlength=len(centres))
     keep = slice(layers, len(centres) - layers)
@@ -797,16 +843,6 @@ def localisation(first: Particles, last: Particles, band: Band, *, platen_layers
         raise ValueError(f"last: slabs {(np.flatnonzero(counts[keep] == 0) + layers).tolist()} of its rotation "
                          "profile hold no grain of both snapshots; allowed: grains in every slab. Hint: pass two "
                          "snapshots of one specimen")
-    mean = [np.bincount(which[found], weights=-u[found, d], minlength=len(centres))[keep] / counts[keep]
-            for d in (0, 2)]
-    centres = centres[keep]
-    width = centres[1] - centres[0]
-    faces, spans = centres[:-1] + width / 2, [m[-1] - m[0] for m in mean]
-    if not all(spans):
-        raise ValueError("first, last: the grains neither sheared nor rose between the lowest and the highest slab; "
-                         "allowed: two snapshots of a shear. Hint: the first and the last snapshot of the run")
-    edges = (band.center - band.thickness / 2, band.center + band.thickness / 2)
-    shares = [float(np.diff(np.interp(edges, centres, m))[0] / span) for m, span in zip(mean, spans)]
-    return Localisation(shear_strain=profile_band(faces, np.sign(spans[0]) * np.diff(mean[0]) / width),
-                        dilation=profile_band(faces, np.diff(mean[1]) / width), shear_share=shares[0],
-                        rise_share=shares[1], height_share=band.thickness / (centres[-1] - centres[0]))
+    ux, uz = (np.bincount(which[found], weights=-u[found, d], minlength=len(centres))[keep] / counts[keep]
+              for d in (0, 2))
+    return centres[keep], ux, uz, int(found.sum())

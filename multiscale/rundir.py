@@ -252,7 +252,7 @@ def save_snapshot(folder: str | Path, particles, contacts=None) -> None:
             write_npz_atomic(folder / f"{name}.npz", **{k: getattr(obj, k) for k in obj.__dataclass_fields__})
 
 
-def load_snapshot(dem_dir: str | Path, strain: float):
+def load_snapshot(dem_dir: str | Path, strain: float, contacts: bool = True):
     """Particles and contacts the ``dem`` stage saved for one snapshot strain.
 
     Parameters
@@ -261,6 +261,8 @@ def load_snapshot(dem_dir: str | Path, strain: float):
         The ``dem`` stage's folder.
     strain : float
         The snapshot's shear strain [-] (as in ``loading.snapshot_strains`` or ``source.strains``).
+    contacts : bool
+        Read the contacts too (False: the particles alone, contacts ``None``).
 
     Returns
     -------
@@ -272,7 +274,7 @@ def load_snapshot(dem_dir: str | Path, strain: float):
 
     folder = snapshot_dir(dem_dir, strain)
     particles = Particles(**_read_npz(folder / "particles.npz"))
-    if not (folder / "contacts.npz").is_file():
+    if not contacts or not (folder / "contacts.npz").is_file():
         return particles, None
     return particles, Contacts(**_read_npz(folder / "contacts.npz"))
 

@@ -437,7 +437,7 @@ def test_localisation_finds_where_a_shear_was_imposed_and_its_shares():
 @pytest.mark.parametrize("change, words", [
     ("band", "band = "),
     ("layers", "platen_layers = 24"),
-    ("still", "neither sheared nor rose"),
+    ("still", "did not shear"),
 ])
 def test_localisation_refuses_what_it_cannot_compare(change, words):
     before, after = _sheared_pair()
@@ -447,3 +447,22 @@ def test_localisation_refuses_what_it_cannot_compare(change, words):
         bandmod.localisation(before, before if change == "still" else after, None if change == "band" else band,
                              **kwargs)
     assert "\n" not in str(info.value)
+
+
+def test_localisation_of_a_shear_without_rise_and_of_a_compacting_one():
+    """No change of height: no rise share, the shear's band as before; a specimen compacting across the band:
+    its dilation band is where it compacts (the profile taken in the sense of the height's change)."""
+    band = bandmod.Band(center=5.0, thickness=2.0, normal=(0.0, 0.0, 1.0), contrast=None)
+    flat = bandmod.localisation(*_sheared_pair(rise=0.0), band)
+    assert flat.rise_share is None and abs(flat.shear_strain.center - 5.0) < 0.2
+    squeezed = bandmod.localisation(*_sheared_pair(rise=-0.02), band)
+    assert abs(squeezed.dilation.center - 5.0) < 0.2 and squeezed.rise_share == pytest.approx(1.0, abs=0.06)
+
+
+def test_a_band_that_holds_another_covers_all_of_it_not_more():
+    """covers is the overlap over the other's thickness, clipped to [0, 1]: rounding of the faces (this pair
+    gives 1 + 1 ulp unclipped) does not put it past 1, and disjoint bands give 0."""
+    inner = bandmod.Band(center=0.2206, thickness=0.07324, normal=(0.0, 0.0, 1.0), contrast=None)
+    outer = bandmod.Band(center=0.2206, thickness=0.1, normal=(0.0, 0.0, 1.0), contrast=None)
+    assert outer.covers(inner) == 1.0 and inner.covers(outer) == pytest.approx(0.7324)
+    assert inner.covers(bandmod.Band(center=1.0, thickness=0.1, normal=(0.0, 0.0, 1.0), contrast=None)) == 0.0

@@ -135,26 +135,19 @@ def _localisation(inputs: dict, cells: dict) -> dict | None:
     band, snaps = cells["band"], cells["snapshots"]
     if band is None or band.get("given") or "dem" not in inputs or len(snaps) < 2:
         return None
-    first, _ = load_snapshot(inputs["dem"], snaps[0]["strain"])
-    last, _ = load_snapshot(inputs["dem"], snaps[-1]["strain"])
     rotation = Band(center=band["center"], thickness=band["thickness"], normal=tuple(band["normal"]),
                     contrast=band["contrast"])
-    try:
+    try:  # a run's snapshot files unreadable, or a slab without grains of both: the report goes on without it
+        first, _ = load_snapshot(inputs["dem"], snaps[0]["strain"], contacts=False)
+        last, _ = load_snapshot(inputs["dem"], snaps[-1]["strain"], contacts=False)
         found = localisation(first, last, rotation)
-    except ValueError as exc:  # e.g. a slab without grains of both snapshots: the report goes on without it
+    except (OSError, ValueError) as exc:
         log.warning("report: no shear and dilation bands to compare with the rotation band: %s", exc)
         return None
-
-    bottom, top = rotation.center - rotation.thickness / 2, rotation.center + rotation.thickness / 2
-
-    def row(other) -> dict:  # the band, and the share of the rotation band it covers
-        overlap = min(other.center + other.thickness / 2, top) - max(other.center - other.thickness / 2, bottom)
-        return {"center": other.center, "thickness": other.thickness, "contrast": other.contrast,
-                "covers": max(0.0, overlap) / rotation.thickness}
-
-    return {"shear_strain_band": row(found.shear_strain), "dilation_band": row(found.dilation),
-            "shear_share": found.shear_share, "rise_share": found.rise_share, "height_share": found.height_share,
-            "strains": [snaps[0]["strain"], snaps[-1]["strain"]]}
+    bands = {name: {"center": b.center, "thickness": b.thickness, "contrast": b.contrast, "covers": b.covers(rotation)}
+             for name, b in (("shear_strain_band", found.shear_strain), ("dilation_band", found.dilation))}
+    return {**bands, "shear_share": found.shear_share, "rise_share": found.rise_share,
+            "height_share": found.height_share, "strains": [snaps[0]["strain"], snaps[-1]["strain"]]}
 
 
 def _provenance(manifest: dict | None) -> dict:

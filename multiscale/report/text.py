@@ -618,21 +618,22 @@ def _header_lines(results: dict) -> list[str]:
                         "least)"))
                   + ".", ""]
         if band.get("localisation"):
-            lines += [_localisation_text(band["localisation"], results["d50"]), ""]
+            lines += [_localisation_text(band["localisation"], band, results["d50"]), ""]
     return lines
 
 
-def _localisation_text(loc: dict, d50: float | None) -> str:
+def _localisation_text(loc: dict, band: dict, d50: float | None) -> str:
     """Where the grains sheared and dilated against the rotation band (``band.localisation``)."""
     unit, scale = ("d50", d50) if d50 else ("m", 1.0)
-    bands = [f"{name} band at z = {b['center'] / scale:.3g} {unit}, {b['thickness'] / scale:.3g} {unit} thick, "
-             f"covering {b['covers']:.0%} of the rotation band" for name, b in (("shear-strain", loc["shear_strain_band"]),
-                                                                           ("dilation", loc["dilation_band"]))]
-    return (f"Where the grains sheared and dilated, {loc['strains'][0]:.3g} → {loc['strains'][1]:.3g} strain (their "
-            f"displacements in the rotation profile's slabs, each band by the rotations' rule): {bands[0]}; "
-            f"{bands[1]}. Across the rotation band: {loc['shear_share']:.0%} of the shear displacement and "
-            f"{loc['rise_share']:.0%} of the rise from the lowest slab to the highest, in {loc['height_share']:.0%} "
-            "of that height.")
+    where = lambda b: f"z = {b['center'] / scale:.2f} {unit}, {b['thickness'] / scale:.2f} {unit} thick"  # noqa: E731
+    bands = [f"the {name} band at {where(b)}, over {100 * b['covers']:.0f} % of the rotation band"
+             for name, b in (("shear-strain", loc["shear_strain_band"]), ("dilation", loc["dilation_band"]))]
+    rise = "" if loc["rise_share"] is None else f" and {100 * loc['rise_share']:.0f} % of the rise"
+    return (f"Where the grains sheared and dilated from {100 * loc['strains'][0]:g} % to {100 * loc['strains'][1]:g} % "
+            f"(their displacements in the rotation profile's slabs, each band by the rotations' rule; the rotation "
+            f"band at {where(band)}): {bands[0]}; {bands[1]}. Across the rotation band, "
+            f"{100 * loc['shear_share']:.0f} % of the shear displacement{rise} from the lowest slab to the highest, "
+            f"the band being {100 * loc['height_share']:.0f} % of that span.")
 
 
 def _kc_shape(porosity: float) -> float:
