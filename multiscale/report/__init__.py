@@ -331,5 +331,6 @@ STAGE = Stage(name="report", requires=("cells",), keys=(), optional=("dem", "top
               # 0.4.16: its model at all orders; 0.4.17: the Cheeger means' intervals the tiles' jackknife's, the
               # fabric's t intervals over its tiles; 0.4.18: band - host of the shares of tau/p with their paired
               # intervals, each region's Cheeger interval over its own tiles; 0.4.19: where the grains sheared
-              # and dilated against the band (band.localisation)
-              version="0.4.19")
+              # and dilated against the band (band.localisation); 0.4.20: its covers clipped to 1, no rise share
+              # without a rise, its line in d50
+              version="0.4.20")
