@@ -115,6 +115,16 @@ class Band:
     def covers(self, other: "Band") -> float:
         """The share [-] of ``other``'s thickness that this band overlaps, in [0, 1].
 
+        Parameters
+        ----------
+        other : Band
+            The band to cover (along the same axis).
+
+        Returns
+        -------
+        float
+            The overlap of the two bands over ``other.thickness``, clipped to [0, 1].
+
         Examples
         --------
         >>> Band(center=0.01, thickness=0.004, normal=(0.0, 0.0, 1.0), contrast=None).covers(
