@@ -55,7 +55,7 @@ def _slab_porosity(particles, d50: float, tol: float) -> dict:
         volume = np.where(b > a, np.pi * (cap(b) - cap(a)), 0.0)
         total += float(volume.sum())
         solid += np.bincount(np.clip(j, 0, n - 1), weights=np.where((j >= 0) & (j < n), volume, 0.0), minlength=n)
-    if not np.isclose(total, float(np.sum(4 / 3 * np.pi * r**3)), rtol=1e-9):  # every grain's slices, whole
+    if not np.isclose(total, particles.solid_volume(), rtol=1e-9):  # every grain's slices, whole
         raise SystemExit("the slabs' sphere volumes do not add up to the grains' volume")
     area = float(np.prod(particles.period[:2]))
     porosity = 1.0 - solid / (area * width)
@@ -91,8 +91,8 @@ def main() -> None:
     if meta["band"] is None or meta["band"].get("given"):
         raise SystemExit(f"{args.run}: its band was not detected from rotations; allowed: a DEM run")
     d50, dem_dir = meta["d50"], stage_dir(args.run, "dem")
-    first, _ = load_snapshot(dem_dir, meta["snapshots"][0]["strain"])
-    last, _ = load_snapshot(dem_dir, meta["snapshots"][-1]["strain"])
+    first, _ = load_snapshot(dem_dir, meta["snapshots"][0]["strain"], contacts=False)
+    last, _ = load_snapshot(dem_dir, meta["snapshots"][-1]["strain"], contacts=False)
     rotation = detect(last, min_contrast=1.0)  # the stage's call (its defaults); the run already passed its contrast
     stated = meta["band"]
     if (rotation.center, rotation.thickness) != (stated["center"], stated["thickness"]):
