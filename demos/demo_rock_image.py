@@ -65,7 +65,7 @@ pipeline.run(sc, out, force=True)
 if comm.rank == 0:
     results = rundir.load_results(rundir.stage_dir(out, "report"))
     image = results["snapshots"][0]["image"]
-    k = np.asarray(results["snapshots"][0]["specimen"]["k_eff_darcy"])
+    k = results["snapshots"][0]["specimen"]["k_eff_darcy"]  # off-diagonal entries null: no-flow walls
     print(f"porosity {image['porosity']:.3f}, mean Euler characteristic {image['euler_mean']:.1f}")
-    print(f"k_eff diagonal [D]: {np.diag(k).round(3).tolist()}; Kozeny-Carman {image['k_kozeny_carman_darcy']:.3g} D")
+    print(f"k_eff diagonal [D]: {[round(k[i][i], 3) for i in range(3)]}; Kozeny-Carman {image['k_kozeny_carman_darcy']:.3g} D")
     print("report:", (out / "report" / "report.html").resolve())

@@ -108,11 +108,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if args.dry_run:
         if _rank() == 0:
             print(_plan_text(sc, out, stages, args.force))
-            try:  # a plan to read before starting the job of that size
+            try:  # a plan to read before starting the job of that size: this process is not that job
                 _check_dem_ranks(sc, out, stages, args.force)
-                pipeline.precheck(sc, pipeline.plan(sc, out, stages, args.force))
-            except ValueError as exc:  # InputDataError, SceneError
+            except ValueError as exc:
                 print(f"note: the run itself would stop: {exc}")
+        # what the run would refuse whatever its job is refused here too (exit 2): a dry run checks a scene
+        pipeline.precheck(sc, pipeline.plan(sc, out, stages, args.force))
         return EXIT_OK
     _check_dem_ranks(sc, out, stages, args.force)
     report = pipeline.run(sc, out, stages=stages, force=args.force)
@@ -174,8 +175,9 @@ def _out_path(text: str | None, default: str = "") -> Path | None:
 
 def _name_list(option: str, text: str | None, what: str, allowed: Sequence[str], example: str,
                default: str) -> list[str] | None:
-    """``--option a,b`` as a list of names (``None`` when not given); naming nothing, or an empty
-    name between commas, is refused (never read as the default, which ``default`` describes)."""
+    """``--option a,b`` as a list of names (``None`` when not given); naming nothing, an empty name
+    between commas, or a name twice is refused (never read as the default, which ``default`` describes,
+    nor quietly taken once)."""
     if text is None:
         return None
     names = [s.strip() for s in text.split(",")]
@@ -183,6 +185,10 @@ def _name_list(option: str, text: str | None, what: str, allowed: Sequence[str],
         raise UsageError(f"{option} {text!r}: {f'names no {what}' if not any(names) else 'holds an empty name'}; "
                          f"allowed: comma-separated names from {','.join(allowed)}. Hint: e.g. {option} "
                          f"{example}, or leave {option} out to {default}")
+    twice = next((n for n in names if names.count(n) > 1), None)
+    if twice is not None:
+        raise UsageError(f"{option} {text!r}: {what} {twice!r} is named {names.count(twice)} times; allowed: each "
+                         f"once. Hint: e.g. {option} {example}")
     return names
 
 

@@ -272,7 +272,8 @@ def plan(scene: Scene, out_dir: str | Path, stages: Sequence[str] | None = None,
     closure = _closure(wanted, registry, scene)
     if not closure:
         raise PipelineError(f"--stages {','.join(wanted)}: nothing to run for a source.kind = "
-                            f"'{scene.source.kind}' scene. Hint: ask for cells, lbm, upscale or report")
+                            f"'{scene.source.kind}' scene. Hint: ask for one of "
+                            f"{', '.join(s.name for s in registry if s.name != 'dem')}")
     names = {s.name for s in closure}
 
     def finished(name: str, h: str) -> bool:

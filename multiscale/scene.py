@@ -31,6 +31,7 @@ from multiscale._checks import brief
 from multiscale._filestamp import file_sha256
 from multiscale._paths import image_slices, lookup_hint, not_regular, path_kind, same_number
 from multiscale.errors import InputDataError, SceneError  # the leaf module defines them; re-exported here
+from multiscale.rundir import snapshot_label
 
 __all__ = [
     "SceneError",
@@ -561,6 +562,8 @@ def _stages(v: tuple[str, ...]) -> str | None:
         return f"stage names from {', '.join(STAGE_NAMES)} (unknown: {', '.join(bad)})"
     if not v:
         return "at least one stage"
+    if len(set(v)) < len(v):
+        return "each stage named once"
     return None
 
 
@@ -668,9 +671,11 @@ SCHEMA: dict[str, dict[str, _Key]] = {
                        "no-flow (the paper's permeameter) gives the diagonal, linear and "
                        "periodic the full tensor; on tiny no-flow is 0.12 % and linear 3.3 % off periodic normal to "
                        "the band, all in about 0.1 s"),
-        "min_band_contrast": _Key("float", _at_least(1.0),
-                                  "rotation peak / host level accepted as a band; 1 takes the peak of any profile"),
-        "host_gap": _Key("float", _non_negative,
+        # beyond these no specimen gives a band or a host cell, found only after the DEM
+        "min_band_contrast": _Key("float", _between(1.0, 1000.0),
+                                  "rotation peak / host level accepted as a band; 1 takes the peak of any profile "
+                                  "(the paper scene's band: 7.4, tiny's 1.8)"),
+        "host_gap": _Key("float", _between(0.0, 10.0),
                          "gap between band edge and host cells, in band thicknesses (paper-like: 1; small "
                          "specimens: 0)"),
         "platen_margin_d50": _Key("float", _non_negative, "distance of host cells from the platens in d50, e.g. 3"),
@@ -961,6 +966,11 @@ def _check_strains(where: str, snaps: tuple) -> None:
                              f"({b!r} follows {a!r}). Hint: e.g. [0.0, 0.06, 0.12]")
     if snaps[0] < 0:
         raise SceneError(f"{where} = {list(snaps)!r}: must be >= 0. Hint: strain 0 is the packing before shear")
+    for a, b in zip(snaps, snaps[1:]):  # the snapshots' folders (rounding keeps their order: neighbours)
+        if (label := snapshot_label(b)) == snapshot_label(a):
+            raise SceneError(f"{where} = {list(snaps)!r}: {a!r} and {b!r} are the same strain to 6 digits "
+                             f"(both snapshot folders would be snap_{label}, one overwriting the other). "
+                             "Hint: strains whose percent values differ within 6 significant digits, e.g. [0.0, 0.06, 0.12]")
 
 
 def _check_files(scene: Scene, key: str, names: tuple) -> None:

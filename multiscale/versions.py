@@ -8,10 +8,13 @@ from __future__ import annotations
 
 import functools
 import importlib.metadata
+import importlib.util
 import platform
+import re
 import shutil
 import subprocess
 import tempfile
+from pathlib import Path
 
 import multiscale
 from multiscale._subprocess import mpi_free_env
@@ -27,6 +30,7 @@ _DISTRIBUTIONS = {
     "networkx": "networkx",
     "tifffile": "tifffile",  # the image entry point's TIFF reader, and Pillow its decoder of LZW pages
     "pillow": "pillow",
+    "matplotlib": "matplotlib",  # every figure of the report
 }
 
 
@@ -86,6 +90,21 @@ def _versions(liggghts: bool) -> dict[str, str | None]:
             out[name] = importlib.metadata.version(dist)
         except importlib.metadata.PackageNotFoundError:
             out[name] = None
+    out["gmsh"] = _gmsh_version()
     if liggghts:
         out["liggghts"] = liggghts_version()
     return out
+
+
+def _gmsh_version() -> str | None:
+    """gmsh's API version (the FEM's mesher), read from its module's text: Debian's python3-gmsh has no
+    package metadata, and importing it loads the whole library."""
+    spec = importlib.util.find_spec("gmsh")
+    if spec is None or not spec.origin:
+        return None
+    try:
+        text = Path(spec.origin).read_text(errors="replace")
+    except OSError:
+        return None
+    found = re.search(r'^GMSH_API_VERSION\s*=\s*"([^"]+)"', text, re.MULTILINE)
+    return found.group(1) if found else None

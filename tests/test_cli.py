@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 
 import pytest
 
@@ -42,7 +43,7 @@ def test_run_prints_where_the_report_is(tmp_path):
     assert result.returncode == 0, result.stderr
     assert f"report: {tmp_path / 'run' / 'report' / 'report.html'}" in result.stderr
     assert "ran cells, topology, lbm, upscale, report" in result.stderr
-    assert result.stderr.count("compiling finite-element kernels, once per machine") == 1, result.stderr
+    assert result.stderr.count("compiling finite-element kernels, once for each kind of FEM solve") == 1, result.stderr
     for noise in ("INFO:root", "build_ext", "gcc", "\r", "{'"):  # no JIT log, no tqdm frames, no raw dicts
         assert noise not in result.stderr, (noise, result.stderr)
     assert len(result.stderr.splitlines()) < 30, result.stderr
@@ -74,9 +75,10 @@ def test_unknown_stage_on_the_command_line(tmp_path):
 def test_info_lists_versions():
     result = cli("info")
     assert result.returncode == 0, result.stderr
-    for name in ("multiscale", "dolfinx", "petsc4py", "numba", "numpy", "liggghts", "mpi_size"):
+    for name in ("multiscale", "dolfinx", "petsc4py", "numba", "numpy", "matplotlib", "gmsh", "liggghts", "mpi_size"):
         assert name in result.stdout
     assert "3.8.0" in result.stdout  # Debian's LIGGGHTS
+    assert re.search(r"^gmsh +4\.\d", result.stdout, re.MULTILINE), result.stdout  # read from its module: no metadata
 
 
 def test_validate_prints_table_and_json(tmp_path):
@@ -287,6 +289,8 @@ ARG_CASES = {
                             ["--knobs 'lbm_tol,,fem_bc': holds an empty name"]),
     "cases empty": (lambda t: ["validate", "--cases", ""], ["--cases '': names no case", "euler_torus", "Hint"]),
     "cases an empty name": (lambda t: ["validate", "--cases", "euler_torus,"], ["holds an empty name"]),
+    "stages a name twice": (lambda t: RUN + ["--stages", "dem,dem"],
+                            ["--stages 'dem,dem': stage 'dem' is named 2 times; allowed: each once", "Hint"]),
     "json under a file": (lambda t: _validate_json(_file(t) / "x.json"),
                           ["f.txt/x.json: its folder", "f.txt is a file, so the file cannot be written", "Hint"]),
     "json a directory": (lambda t: _validate_json(t), ["is a directory, expected a file", "Hint: e.g. --json"]),
@@ -405,7 +409,6 @@ def test_a_fem_mesh_too_large_is_refused_before_the_dem_runs(tmp_path, caplog):
     the recorded box's field meshes and one more does not (that one is warned of); a run whose
     stages leave the upscale stage out is not checked."""
     import logging
-    import re
 
     from multiscale import pipeline, scene
     from multiscale.upscale._solver import MAX_ELEMENTS, _tetrahedra
@@ -420,8 +423,9 @@ def test_a_fem_mesh_too_large_is_refused_before_the_dem_runs(tmp_path, caplog):
     for words in ("analysis.fem_refine = 16", "before the DEM runs", "(about 1500 cells)", "Hint"):
         assert words in refused.stderr, refused.stderr
     assert not out.exists()
-    dry = cli("run", str(tmp_path / "p16.toml"), "--out", str(out), "--dry-run")
-    assert dry.returncode == 0 and "note: the run itself would stop: analysis.fem_refine = 16" in dry.stdout
+    dry = cli("run", str(tmp_path / "p16.toml"), "--out", str(out), "--dry-run")  # the plan, then the refusal
+    assert dry.returncode == 2 and dry.stdout.startswith("plan for scene") and not out.exists(), dry.stdout
+    assert dry.stderr.strip().splitlines() == refused.stderr.strip().splitlines(), dry.stderr
     most = int(re.search(r"fem_refine <= (\d+)", refused.stderr).group(1))
     assert _tetrahedra((10, 10, 15), most) <= MAX_ELEMENTS < _tetrahedra((10, 10, 15), most + 1)
     s = scene.load(tmp_path / "p16.toml")

@@ -256,6 +256,16 @@ def test_friction_minus_one_names_the_key():
     assert_scene_error(edited("material", "friction", "-1"), "material.friction = -1", ">= 0")
 
 
+@pytest.mark.parametrize("key,value", [("min_band_contrast", "1e300"), ("host_gap", "1e300")])
+def test_band_keys_no_specimen_meets_are_refused_before_the_dem(key, value):
+    # after the DEM they stopped the cells stage (no band of that contrast, no room for host cells)
+    assert_scene_error(edited("analysis", key, value), f"analysis.{key} = 1e+300", "<=")
+
+
+def test_run_stages_named_twice_are_refused_not_taken_once():
+    assert_scene_error(edited("run", "stages", '["dem", "dem"]'), "run.stages", "each stage named once")
+
+
 def test_unit_cell_larger_than_specimen():
     assert_scene_error(edited("analysis", "cell_size_d50", "20.0"), "analysis.cell_size_d50", "not smaller")
 
@@ -265,6 +275,8 @@ def test_unit_cell_larger_than_specimen():
     ("[0.0, 0.08, 0.04]", "strictly increasing"),
     ("[0.0, 0.2]", "beyond loading.shear_strain"),
     ("[-0.01, 0.1]", ">= 0"),
+    # both would be snap_10 (100 x strain to 6 digits), the second snapshot's files over the first's
+    ("[0.0, 0.1, 0.1000000001]", "0.1 and 0.1000000001 are the same strain to 6 digits (both snapshot folders would be snap_10"),
 ])
 def test_snapshot_strains(strains, fragment):
     assert_scene_error(edited("loading", "snapshot_strains", strains), "loading.snapshot_strains", fragment)
@@ -316,6 +328,7 @@ def test_dump_scene_resolves_paths_next_to_the_scene(tmp_path):
     (DUMP, r"source.particles: file 'p0.dump' not found"),
     (DUMP.replace("band_center = 0.07\n", ""), r"source.band_center is missing: a dump has no accumulated rotations"),
     (DUMP.replace("strains = [0.0, 0.12]", "strains = [0.12]"), r"source.strains = \[0.12\]: needs one shear strain"),
+    (DUMP.replace("strains = [0.0, 0.12]", "strains = [0.12, 0.1200001]"), r"source.strains = .*snap_12, one overwriting"),
     (DUMP + "\n[specimen]\ngrains = 3\nd50 = 0.01\n", r"\[specimen\]: not used when source.kind = 'dump'"),
     (IMAGE.replace("rock.npy", "rock.png"), r"source.path = 'rock.png': unknown image type '.png'"),
     (IMAGE.replace("voxel_size = 1e-5", ""), r"source.path: file 'rock.npy' not found"),

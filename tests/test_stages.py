@@ -319,7 +319,8 @@ def test_values_the_impermeable_cells_floor_sets_are_flagged_and_an_impermeable_
     pores[::4, ::4, ::4] = 50  # isolated pore voxels: no cell percolates
     pipeline.run(_image_scene(tmp_path, pores), tmp_path / "tight")
     snap = json.loads((tmp_path / "tight" / "report" / "results.json").read_text())["snapshots"][0]
-    assert np.array_equal(snap["specimen"]["k_eff_darcy"], np.zeros((3, 3)))
+    # the no-flow permeameter's diagonal; its off-diagonal entries are not computed: null
+    assert snap["specimen"]["k_eff_darcy"] == [[0.0, None, None], [None, 0.0, None], [None, None, 0.0]]
     assert snap["specimen"]["floor_limited"] == [False] * 3 and snap["image"]["k_harmonic_darcy"] == [[0.0] * 3] * 3
     assert FLOOR_NOTE not in (tmp_path / "tight" / "report" / "report.md").read_text()
 
@@ -384,6 +385,30 @@ def test_cheeger_sizes_are_resolved_against_the_tiles_t_interval_where_recorded(
     assert _quotient({**row(0.75, 1.00, 0.1, 4), "band_tiles": 3}, "band") == "0.75 ± 0.43"
     assert _resolved_sizes([row(0.75, 1.00, 0.1, 100), row(0.75, 1.00, 0.1, 4)]) == \
         ", 1 beyond the tiles' 95 % interval"
+
+
+def test_the_cheeger_below_one_claim_is_judged_where_the_band_holds_its_boxes():
+    """The host's mean at the largest boxes; the band's there unless those are wider than the band,
+    then at the largest side within it, open where neither region is below 1 at that side (a box
+    size too small for any network), failed where only the band is not."""
+    from multiscale.report.text import claim_verdicts
+
+    def verdict(thickness_d50, rows):
+        by_size = [{"edge_d50": e, "band_mean": b, "host_mean": h, "band_below_host": b < h} for e, b, h in rows]
+        results = {"snapshots": [{"band": {"porosity": 0.4}, "host": {"porosity": 0.35}}], "d50": 0.01,
+                   "band": {"thickness": thickness_d50 * 0.01}, "cheeger": {"by_size": by_size,
+                                                                        "band_below_host_at_every_size": True}}
+        return claim_verdicts(results)["cheeger_below_1"]
+
+    sizes = [(4, 1.40, 1.45), (7, 0.83, 0.92), (8, 0.74, 0.75)]
+    assert verdict(9.0, sizes) == (True, "")  # the largest boxes fit in the band
+    ok, text = verdict(7.3, sizes)  # the paper scene's: 7 d50 within its 7.3-d50 band
+    assert ok is True and "side 7 d50, the largest within the band's 7.3 d50: band 0.830, host 0.920" in text
+    ok, text = verdict(4.6, sizes)  # tiny's and the demo's: 1.4 in band and host alike at 4 d50
+    assert ok is None and text.endswith("neither below 1 at that size, open")
+    assert verdict(4.6, [(4, 1.40, 0.95), (8, 0.74, 0.75)])[0] is False  # the host below 1 there, the band not
+    assert verdict(7.3, [(7, 0.83, 0.92), (8, 0.74, 1.02)])[0] is False  # the host above 1 at its largest
+    assert verdict(0.5, sizes) == (None, "; no box side within the band's 0.5 d50: open")
 
 
 def test_band_checks_pass_and_fail_on_the_numbers():
@@ -488,3 +513,69 @@ def test_the_fabric_table_shows_a_slab_without_a_fabric_as_a_dash():
     # t(0.975, 8) = 2.306 of 9 tiles: 0.002 -> 0.005
     assert rows[1].split(" | ")[1:5] == ["–", "0.150 ± 0.005", "–", "– / 140"]
     assert rows[2].split(" | ")[3] == "+0.020 ± 0.005"
+
+
+#: The from_dump scene's numbers (scenes/data, no DEM: deterministic), measured on 2026-12-25 with the code
+#: of the commit that added them. Exact ones: voxel counts, chi, the Cheeger sampling (seeded), the contacts' stress and
+#: fabric, read from the same dumps by the same code. The LBM's and FEM's k: the LBM stops at lbm_tol =
+#: 1e-4 of its own estimate, so another CPU's rounding (fastmath) can move k by about that; a change of
+#: method moves it further. Change these only with a method, saying why.
+GOLDEN_EXACT = {
+    ('0', 'stress_ratio'): -0.013876836530086247,
+    ('0', 'band.porosity'): 0.3358154296875,
+    ('0', 'band.euler_mean'): -24.0,
+    ('0', 'band.euler_exact_mean'): -28.0,
+    ('0', 'band.cheeger_mean'): 2.644821903483006,
+    ('0', 'band.fabric.deviator'): 0.01726096519860376,
+    ('0', 'host.porosity'): 0.3348388671875,
+    ('0', 'host.euler_mean'): -26.5,
+    ('0', 'host.euler_exact_mean'): -32.5,
+    ('0', 'host.cheeger_mean'): 2.417131630878897,
+    ('0', 'host.fabric.deviator'): 0.013755421518370614,
+    ('12', 'stress_ratio'): 0.5933189074753832,
+    ('12', 'band.porosity'): 0.3577880859375,
+    ('12', 'band.euler_mean'): -22.0,
+    ('12', 'band.euler_exact_mean'): -20.5,
+    ('12', 'band.cheeger_mean'): 1.8620391210298144,
+    ('12', 'band.fabric.deviator'): 0.14754252357553554,
+    ('12', 'host.porosity'): 0.380126953125,
+    ('12', 'host.euler_mean'): -21.0,
+    ('12', 'host.euler_exact_mean'): -20.0,
+    ('12', 'host.cheeger_mean'): 1.7641000675687681,
+    ('12', 'host.fabric.deviator'): 0.16422074024607028,
+}
+GOLDEN_K = {
+    ('0', 'band.k_normal_darcy'): 40849.047154786604,
+    ('0', 'band.k_parallel_darcy'): 40738.57392812641,
+    ('0', 'host.k_normal_darcy'): 48568.39986187453,
+    ('0', 'host.k_parallel_darcy'): 31347.96411731927,
+    ('0', 'specimen.k_eff_darcy.xx'): 33156.38612897775,
+    ('0', 'specimen.k_eff_darcy.yy'): 47094.75010001299,
+    ('0', 'specimen.k_eff_darcy.zz'): 47157.21365518448,
+    ('12', 'band.k_normal_darcy'): 54206.69975120825,
+    ('12', 'band.k_parallel_darcy'): 62377.53924521319,
+    ('12', 'host.k_normal_darcy'): 84268.2510103222,
+    ('12', 'host.k_parallel_darcy'): 65397.11327596076,
+    ('12', 'specimen.k_eff_darcy.xx'): 66254.20925196842,
+    ('12', 'specimen.k_eff_darcy.yy'): 73906.22413650337,
+    ('12', 'specimen.k_eff_darcy.zz'): 73644.86741344901,
+}
+
+
+def _golden_value(snapshot: dict, path: str):
+    """The value at ``path`` (keys joined by dots; ``xx``, ``yy``, ``zz`` a tensor's diagonal entry)."""
+    axes, value = {"xx": 0, "yy": 1, "zz": 2}, snapshot
+    for part in path.split("."):
+        value = value[axes[part]][axes[part]] if part in axes else value[part]
+    return value
+
+
+def test_the_dump_scenes_numbers_are_pinned(dump_run):
+    """A regression test of every stage's numbers on the one scene that runs no DEM: a change of a kernel,
+    the voxeliser, the topology or the FEM that moves a result fails here, whatever the stage versions say."""
+    _, out, _ = dump_run
+    snaps = {f"{100 * s['strain']:g}": s for s in json.loads((out / "report" / "results.json").read_text())["snapshots"]}
+    for (label, path), value in GOLDEN_EXACT.items():
+        assert _golden_value(snaps[label], path) == pytest.approx(value, rel=1e-9, abs=1e-12), (label, path)
+    for (label, path), value in GOLDEN_K.items():
+        assert _golden_value(snaps[label], path) == pytest.approx(value, rel=2e-4), (label, path)

@@ -79,7 +79,16 @@ def _darcy(tensor):
     return None if tensor is None else (np.asarray(tensor) / DARCY).tolist()
 
 
-def _region_results(region: str, cells: list, lbm_cells, topo, up) -> dict | None:
+def _fem_darcy(tensor, bc: str | None):
+    """The FEM's k_eff in darcy; with no-flow walls its off-diagonal entries null: that permeameter gives
+    the diagonal alone (its zeros there are not computed values)."""
+    k = _darcy(tensor)
+    if k is not None and bc == "no-flow":
+        k = [[v if i == j else None for j, v in enumerate(row)] for i, row in enumerate(k)]
+    return k
+
+
+def _region_results(region: str, cells: list, lbm_cells, topo, up, bc: str | None = None) -> dict | None:
     idx = region_indices(cells, region)
     if not idx:
         return None
@@ -109,7 +118,7 @@ def _region_results(region: str, cells: list, lbm_cells, topo, up) -> dict | Non
         r = up["regions"][region]
         k_eff = np.asarray(r["fem"]["k_eff"])
         out["k_normal_darcy"], out["k_parallel_darcy"] = k_eff[2, 2] / DARCY, k_eff[0, 0] / DARCY
-        out["k_fem_darcy"] = _darcy(k_eff)
+        out["k_fem_darcy"] = _fem_darcy(k_eff, bc)
         out["k_arithmetic_darcy"] = _darcy(r["arithmetic"])
         out["k_harmonic_darcy"] = _darcy(r["harmonic"])
         out["k_geometric_darcy"] = _darcy(r["geometric"])
@@ -188,6 +197,7 @@ def build_results(scene: Scene, inputs: dict, manifest: dict | None) -> dict:
     up = get("upscale", load_upscale)
     dem = get("dem", load_dem_summary)
     measured = {round(r["strain"], 12): r.get("gamma") for r in (dem or {}).get("snapshots", [])}
+    bc = up.get("bc") if up else None
     snapshots = []
     for s, snap in enumerate(cells["snapshots"]):
         stress = snap["stress"]["specimen"] if snap["stress"] else None
@@ -198,14 +208,14 @@ def build_results(scene: Scene, inputs: dict, manifest: dict | None) -> dict:
         lbm_s = lbm["snapshots"][s]["cells"] if lbm else None
         up_s = up["snapshots"][s] if up else None
         for region in REGIONS:
-            r = _region_results(region, snap["cells"], lbm_s, topo_s, up_s)
+            r = _region_results(region, snap["cells"], lbm_s, topo_s, up_s, bc)
             if r is not None and snap["stress"] is not None and snap["stress"].get(region) is not None:
                 r["stress"] = snap["stress"][region]
             if r is not None or region != "image":
                 row[region] = r
         row["fabric_band_minus_host"] = ((topo_s or {}).get("fabric") or {}).get("band_minus_host")
         spec = up_s["specimen"] if up_s else None
-        row["specimen"] = {"k_eff_darcy": _darcy(spec["k_eff"]) if spec else None,
+        row["specimen"] = {"k_eff_darcy": _fem_darcy(spec["k_eff"], bc) if spec else None,
                            "floor_limited": spec.get("floor_limited") if spec else None,
                            "fabric": ((topo_s or {}).get("fabric") or {}).get("specimen")}
         snapshots.append(row)
@@ -224,8 +234,8 @@ def build_results(scene: Scene, inputs: dict, manifest: dict | None) -> dict:
         "lbm_tol": lbm.get("tol") if lbm else None,
         **_provenance(manifest),
     }
-    if d50:
-        results["euler_voxels_per_d50"] = round(d50 / cells["voxel_size"], 6)
+    # null for an image without grain_size (no d50), present either way
+    results["euler_voxels_per_d50"] = round(d50 / cells["voxel_size"], 6) if d50 else None
     results["cheeger"] = _cheeger_results(topo)
     results["dem"] = _dem_results(dem)
     if cells["source"] == "image":
@@ -233,12 +243,11 @@ def build_results(scene: Scene, inputs: dict, manifest: dict | None) -> dict:
         # absent from the cells.json of image runs made before the check: None
         results["image"]["file_voxel_size"] = cells.get("file_voxel_size")
     last = snapshots[-1]
-    if d50:
-        results["k_over_d50_squared"] = {
-            region: {"normal": last[region]["k_normal_darcy"] * DARCY / d50**2,
-                     "parallel": last[region]["k_parallel_darcy"] * DARCY / d50**2}
-            for region in ("band", "host", "image")
-            if last.get(region) and last[region].get("k_normal_darcy") is not None}
+    results["k_over_d50_squared"] = {
+        region: {"normal": last[region]["k_normal_darcy"] * DARCY / d50**2,
+                 "parallel": last[region]["k_parallel_darcy"] * DARCY / d50**2}
+        for region in ("band", "host", "image")
+        if last.get(region) and last[region].get("k_normal_darcy") is not None} if d50 else None
     return results
 
 
@@ -332,5 +341,6 @@ STAGE = Stage(name="report", requires=("cells",), keys=(), optional=("dem", "top
               # fabric's t intervals over its tiles; 0.4.18: band - host of the shares of tau/p with their paired
               # intervals, each region's Cheeger interval over its own tiles; 0.4.19: where the grains sheared
               # and dilated against the band (band.localisation); 0.4.20: its covers clipped to 1, no rise share
-              # without a rise, its line in d50
-              version="0.4.20")
+              # without a rise, its line in d50; 0.4.21: the no-flow FEM's off-diagonal entries null (not
+              # computed), the Cheeger check within the band too, an image's d50 keys null without grain_size
+              version="0.4.21")

@@ -214,7 +214,8 @@ def checks(results: dict) -> list[tuple[str, bool | None, str]]:
     out += [(what, ok, measured) for _, what, ok, measured in fabric_checks(results)]
     if "cheeger_below_1" in v:
         big = results["cheeger"]["by_size"][-1]
-        out.append(("Cheeger quotient below 1 in and out of the band (largest boxes)", v["cheeger_below_1"][0],
+        out.append(("Cheeger quotient below 1 in and out of the band (largest boxes; in the band the largest within it)",
+                    v["cheeger_below_1"][0],
                     f"side {big['edge_d50']:g} d50: band {big['band_mean']:.3f}, host {big['host_mean']:.3f}"
                     + v["cheeger_below_1"][1]))
         out.append(("Cheeger quotient lower in the band at every box size", *v["cheeger_band_lower"]))
@@ -253,7 +254,8 @@ def claim_verdicts(results: dict) -> dict[str, tuple[bool | None, str]]:
         band's χ rises, the host's falls, over the 95 % t interval of the cells' paired change),
         ``k_normal_band_above_host``, ``k_parallel_band_above_host`` (the last snapshot, Welch),
         ``anisotropy_<region>`` (k_normal / k_parallel within ``ANISOTROPY`` of 1), ``cheeger_below_1``
-        (both regions' mean at the largest boxes) and ``cheeger_band_lower`` (at every box size).
+        (both regions' mean at the largest boxes and, where those are wider than the band, at the largest
+        side within it) and ``cheeger_band_lower`` (at every box size).
         ``passed`` is None where the cells' scatter leaves the claim open; ``text`` is the interval's
         (or the Cheeger rows') text to append to the numbers, '' where there is none.
 
@@ -276,8 +278,7 @@ def claim_verdicts(results: dict) -> dict[str, tuple[bool | None, str]]:
                                   <= ISOTROPY, "")
     c = results.get("cheeger")
     if c and c["by_size"]:
-        big = c["by_size"][-1]
-        out["cheeger_below_1"] = (big["band_mean"] < 1 and big["host_mean"] < 1, _within_band(results, c["by_size"]))
+        out["cheeger_below_1"] = _cheeger_below_1(results, c["by_size"])
         out["cheeger_band_lower"] = (c["band_below_host_at_every_size"],
                                      f"{sum(bool(r['band_below_host']) for r in c['by_size'])} of {len(c['by_size'])} "
                                      f"sizes{_resolved_sizes(c['by_size'])}")
@@ -304,18 +305,27 @@ def claim_verdicts(results: dict) -> dict[str, tuple[bool | None, str]]:
     return out
 
 
-def _within_band(results: dict, by_size: list) -> str:
-    """The Cheeger means at the largest box side no wider than the band, where the largest boxes are wider
-    (a band box wider than the band holds host grains too), or nothing."""
+def _cheeger_below_1(results: dict, by_size: list) -> tuple[bool | None, str]:
+    """The paper's "below one inside and outside the band". The host's mean is judged at the largest
+    boxes; the band's there too unless those are wider than the band (a band box wider than the band
+    holds host grains too), then at the largest side within it. Open (None) where no side fits in the
+    band, or where at that side neither region's mean is below 1 (boxes too small for the quotient
+    to fall below 1 anywhere, not a property of the band)."""
+    big = by_size[-1]
     band, d50 = results.get("band"), results.get("d50")
-    if not band or not d50:
-        return ""
-    inside = [r for r in by_size if r["edge_d50"] * d50 <= band["thickness"]]
-    if not inside or inside[-1] is by_size[-1]:
-        return ""
-    r = inside[-1]
-    return (f"; side {r['edge_d50']:g} d50, the largest within the band's {band['thickness'] / d50:.3g} d50: "
-            f"band {r['band_mean']:.3f}, host {r['host_mean']:.3f}")
+    inside = [r for r in by_size if r["edge_d50"] * d50 <= band["thickness"]] if band and d50 else by_size
+    if inside and inside[-1] is big:
+        return big["band_mean"] < 1 and big["host_mean"] < 1, ""
+    width = f"the band's {band['thickness'] / d50:.3g} d50"
+    if not inside:
+        band_ok, text = None, f"; no box side within {width}: open"
+    else:
+        r = inside[-1]
+        band_ok = True if r["band_mean"] < 1 else (False if r["host_mean"] < 1 else None)
+        text = (f"; side {r['edge_d50']:g} d50, the largest within {width}: band {r['band_mean']:.3f}, host "
+                f"{r['host_mean']:.3f}" + (": neither below 1 at that size, open" if band_ok is None else ""))
+    ok = False if big["host_mean"] >= 1 or band_ok is False else band_ok
+    return ok, text
 
 
 def _cell_changes(first: dict, last: dict) -> list:
