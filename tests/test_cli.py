@@ -128,13 +128,13 @@ def check_results_schema(results):
 def test_results_schema_refuses_what_breaks_the_contract():
     import jsonschema
 
-    good = {"format_version": 1, "scene": {"name": "s", "hash": "0" * 64, "source": "image"},
+    good = {"format_version": 2, "scene": {"name": "s", "hash": "0" * 64, "source": "image"},
             "snapshots": [{"strain": None, "stress": None, "stress_ratio": None,
-                           "specimen": {"k_eff_darcy": [[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]]}}],
+                           "specimen": {"k_eff_darcy": [[1.0, None, None], [None, 1.0, None], [None, None, 1.0]]}}],
             "band": None, "d50": None, "cell_size": 1e-3, "voxel_size": 1e-5, "timings": {"cells": 1.0},
             "versions": {"multiscale": "0.2.0"}}
     check_results_schema(good)
-    for broken in ({**good, "format_version": 2}, {k: v for k, v in good.items() if k != "snapshots"},
+    for broken in ({**good, "format_version": 1}, {k: v for k, v in good.items() if k != "snapshots"},
                    {**good, "snapshots": [{**good["snapshots"][0], "specimen": {"k_eff_darcy": [[1.0, 0]]}}]},
                    {**good, "band": {"center": 0.1, "thickness": -1.0, "normal": [0, 0, 1]}},
                    {**good, "band": {"center": 0.1, "thickness": 0.1, "normal": [0, 0, 1], "localisation": {

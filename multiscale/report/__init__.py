@@ -222,7 +222,7 @@ def build_results(scene: Scene, inputs: dict, manifest: dict | None) -> dict:
     d50 = cells["d50"]
     band = cells["band"]
     results = {
-        "format_version": 1,  # the layout of multiscale/report/results.schema.json; bump when a key changes meaning
+        "format_version": 2,  # the layout of multiscale/report/results.schema.json; bump when a key changes meaning
         "units_reading": UNITS_READING,
         "scene": {"name": scene.name, "path": scene.path, "hash": scene.content_hash(), "source": scene.source.kind},
         "snapshots": snapshots,
