@@ -49,6 +49,19 @@ def test_shear_forces_give_the_shear_stress():
     assert np.linalg.norm(stress - stress.T) <= 1e-12 * np.linalg.norm(stress)
 
 
+def test_the_force_takes_the_first_index_and_the_branch_the_second():
+    # sigma_ij = (1/V) sum f_i l_j, f the force on grain i and l the branch from i to j (love_weber's
+    # docstring; the DEM stage compares sigma[0, 2] = sum f_x l_z / V with the platens' shear stress).
+    # Every contact set above is symmetric, so they cannot tell f_i l_j from l_i f_j: one contact along
+    # x pushed along z does. Binary fractions, so the tensor is exact
+    a, t, volume = 0.5, 3.0, 4.0
+    contacts = Contacts(i=[0], j=[1], force=[[0.0, 0.0, t]], branch=[[a, 0.0, 0.0]], periodic=[False])
+    stress = love_weber(contacts, volume)
+    expected = np.zeros((3, 3))
+    expected[2, 0] = t * a / volume  # tension positive: +z force times +x branch, 0.375
+    assert np.array_equal(stress, expected) and stress[2, 0] == 0.375 and stress[0, 2] == 0
+
+
 def test_mask_selects_contacts_and_volume_is_checked():
     k, a = 3, 1.0
     contacts = lattice_contacts(k, a, 1.0)

@@ -31,6 +31,22 @@ def test_poiseuille_slit_exact_at_the_nodes():
     assert np.array_equal(result.k_sym_darcy, result.k_sym / DARCY)
 
 
+@pytest.mark.parametrize("magic", [1 / 12, 1 / 6, 3 / 16, 1 / 4])
+def test_the_slit_is_exact_for_every_magic_with_its_slip(magic):
+    # TRT bounce-back on the slit is exact for any Lambda up to a wall slip (16 Lambda - 3) / 24 of the
+    # node velocities (Ginzburg, Verhaeghe & d'Humieres 2008): k = (H^2/12 + (8 Lambda - 1)/12) H/(H + 1),
+    # the reference of the test above at 3/16. Measured within 1.4e-12 (H = 5 and 9, these four Lambda)
+    width = 5
+    result = lbm.permeability(poiseuille_slit(width), 1.0, directions=(0,), tol=1e-11, magic=magic,
+                              keep_velocity=True, max_steps=10**6)
+    assert result.converged[0]
+    assert result.k[0, 0] == pytest.approx((width**2 / 12 + (8 * magic - 1) / 12) * width / (width + 1), rel=1e-9)
+    y = np.arange(width) + 0.5
+    profile = result.velocity[0][1, 2, 1:, 0]
+    assert np.allclose(profile, y * (width - y) / 2 + (16 * magic - 3) / 24, rtol=1e-9, atol=0)
+    assert np.allclose(result.velocity[0][..., 1:], 0, atol=1e-12)
+
+
 def test_slit_permeability_scales_with_voxel_size_squared():
     a = lbm.permeability(poiseuille_slit(6), 1e-5, directions=(0,), tol=1e-9)
     b = lbm.permeability(poiseuille_slit(6), 2e-5, directions=(0,), tol=1e-9)
@@ -192,6 +208,38 @@ def test_float32_matches_float64(small_array):
     a = lbm.permeability(small_array, 1.0, directions=(0,), tol=1e-7, precision="float64")
     b = lbm.permeability(small_array, 1.0, directions=(0,), tol=1e-7, precision="float32")
     assert b.k[0, 0] == pytest.approx(a.k[0, 0], rel=2e-5)  # float32's rounding: measured 2.9e-6
+
+
+def test_a_diagonal_staircase_slit_gives_the_exact_off_diagonal_entries():
+    # walls along x = -y two voxels thick: no D3Q19 link jumps them, so no flux crosses them and
+    # k (1, 1, 0) = 0, i.e. k_xy = -k_xx = -k_yy, while z is decoupled (k_xz = k_yz = 0). Measured
+    # k_xx = -k_xy = 0.21875 to 3e-16 and off-z entries below 1e-18 at tol 1e-10; a sign error in
+    # k_ij, which the symmetric images above leave at 0, flips k_xy
+    i, j, _ = np.indices((12, 12, 2))
+    solid = ((i + j) % 6) < 2
+    result = lbm.permeability(solid, 1.0, tol=1e-10)
+    k = result.k
+    assert all(result.converged.values()) and all(result.percolating)
+    assert k[0, 1] < 0 and k[1, 0] < 0
+    assert k[0, 1] == pytest.approx(-k[0, 0], rel=1e-9) and k[1, 0] == pytest.approx(-k[1, 1], rel=1e-9)
+    assert k[1, 1] == pytest.approx(k[0, 0], rel=1e-9)
+    assert np.abs(k[[0, 1, 2, 2], [2, 2, 0, 1]]).max() < 1e-12 * k[2, 2]
+
+
+def test_k_is_equivariant_under_a_periodic_shift_and_an_axis_swap():
+    # a periodic shift relabels the nodes only; swapping x and y maps the lattice onto itself, so k is
+    # permuted on both indices. An anisotropic image (k_xx 5 % above k_yy, k_xz 7x k_yz) so that a
+    # wrap or index bug that keeps the diagonal shows. Measured differences 1.3e-16 of max |k|
+    # (up to 5.5e-16 over four images: summation order), both stopped at the same steps
+    image = voxelize(random_grains(20, 6.0, 20, seed=3), [0, 0, 0], [20] * 3, 1.0)
+    base = lbm.permeability(image, 1.0, tol=1e-10)
+    rolled = lbm.permeability(np.roll(image, (3, 5, 7), axis=(0, 1, 2)), 1.0, tol=1e-10)
+    swapped = lbm.permeability(image.transpose(1, 0, 2), 1.0, tol=1e-10)
+    scale = np.abs(base.k).max()
+    swap = [1, 0, 2]
+    assert all(base.percolating) and abs(base.k[0, 0] / base.k[1, 1] - 1) > 0.03
+    assert np.abs(rolled.k - base.k).max() <= 2e-15 * scale
+    assert np.abs(swapped.k - base.k[swap][:, swap]).max() <= 2e-15 * scale
 
 
 def test_cubic_array_is_isotropic(small_array):
@@ -394,8 +442,10 @@ def test_numpy_scalars_and_whole_float_step_counts_are_taken():
 def test_the_ends_of_the_magic_range_converge(small_array, magic):
     reference = lbm.permeability(small_array, 1.0, directions=(0,), tol=1e-6).k[0, 0]
     result = lbm.permeability(small_array, 1.0, directions=(0,), tol=1e-6, magic=magic)
-    # Lambda moves the halfway wall: k depends on it by a few per cent over the range
+    # Lambda moves the halfway wall by its slip (16 Lambda - 3) / 24 (exact on the slit, above): on this
+    # array k is 5.1 % below the Lambda = 3/16 value at 1/12 and 2.4 % above at 1/4 (measured)
     assert result.converged[0] and result.k[0, 0] == pytest.approx(reference, rel=0.1)
+    assert (result.k[0, 0] > reference) == (magic > 3 / 16)
 
 
 def test_bad_images():

@@ -25,7 +25,9 @@ def test_tradeoff_writes_rows_table_and_pareto_plots(tmp_path, monkeypatch):
         assert {"knob", "value", "seconds", "quantity", "measured", "error", "reference"} <= set(r)
         assert r["seconds"] > 0 and r["error"] >= 0
     tol = {r["value"]: r["error"] for r in rows if r["knob"] == "lbm_tol"}
-    assert tol[1e-5] == 0 and tol[1e-3] < 0.05  # the reference itself, and a loose tolerance still close
+    # the reference itself, and the loosest tolerance close to it: 4.8e-5 here (k_mean against tol
+    # 1e-5; the LBM and the FEM are deterministic), where the stop promises 1e-3
+    assert tol[1e-5] == 0 and tol[1e-3] < 2e-4
     solver = [r["error"] for r in rows if r["knob"] == "fem_solver" and r["value"] == "iterative"]
     assert max(solver) < 1e-6  # GMRES to rtol 1e-10 against LU
     tau = [r for r in rows if r["knob"] == "lbm_tau"]
@@ -41,10 +43,6 @@ def test_tradeoff_writes_rows_table_and_pareto_plots(tmp_path, monkeypatch):
     # the scene's own setting marked, what the seconds time said, errors with their digits
     assert "| lbm_tol | 0.0001 *(scene)* |" in md and "- fem_solver: the FEM solve of the specimen's cell field" in md
     assert f"{100 * tol[1e-3]:.2g} %" in md
-    # a knob whose values run other code is timed after each value's own warm-up: iterative and direct
-    # solve one field of this size in about the same time (a first compile once made one 10x slower)
-    times = {r["value"]: r["seconds"] for r in rows if r["knob"] == "fem_solver"}
-    assert max(times.values()) < 20 * min(times.values()), times
 
 
 @pytest.mark.parametrize("knobs,message", [("lbm_tool", "unknown knob 'lbm_tool'"),

@@ -1,6 +1,5 @@
 """Voxelisation: sphere volume, periodic images, porosity of a packing."""
 
-import hashlib
 import re
 
 import numpy as np
@@ -8,8 +7,6 @@ import pytest
 
 from multiscale import voxel
 from multiscale.dem.data import Particles
-
-from conftest import assert_collective
 
 
 def random_packing(n, radius_range, box, seed, periodic=(True, True, True)):
@@ -32,11 +29,12 @@ def random_packing(n, radius_range, box, seed, periodic=(True, True, True)):
     return Particles.from_spheres(centres, radii, [0, 0, 0], box, periodic)
 
 
-def test_sphere_volume_within_one_percent_at_radius_20():
+def test_sphere_volume_at_radius_20():
     grains = Particles.from_spheres([[31.3, 32.1, 30.7]], [20.0], [0, 0, 0], [64, 64, 64], (False,) * 3)
     image = voxel.voxelize(grains, [0, 0, 0], [64, 64, 64], 1.0)
     assert image.shape == (64, 64, 64) and image.dtype == np.bool_
-    assert image.sum() == pytest.approx(4 / 3 * np.pi * 20**3, rel=0.01)
+    # 33,495 voxels, -4.6e-4 (the lattice points in the ball); painting within r + h/4 would be +3.8 %
+    assert image.sum() == pytest.approx(4 / 3 * np.pi * 20**3, rel=2e-3)
 
 
 def test_voxel_is_solid_when_its_centre_is_inside():
@@ -96,7 +94,8 @@ def test_packing_porosity_matches_grain_volume_at_12_voxels_per_d50():
     grains = random_packing(300, (0.4 * d50, 0.6 * d50), [8.0, 8.0, 8.0], seed=3)
     image = voxel.voxelize(grains, [0, 0, 0], [8, 8, 8], d50 / 12)
     exact = 1 - grains.solid_volume() / 8.0**3
-    assert voxel.porosity(image) == pytest.approx(exact, rel=0.01)
+    # measured -1.0e-4 (0.71997 for 0.72004); painting within r + h/4 (6 voxels) would be about -5 %
+    assert voxel.porosity(image) == pytest.approx(exact, rel=1e-3)
 
 
 def test_grid_adjusts_to_cover_the_box():
@@ -125,14 +124,26 @@ def test_no_grains_gives_all_pore_and_porosity_checks():
         voxel.porosity(np.zeros((0, 0, 0), bool))
 
 
-@pytest.mark.mpi
-def test_voxelize_same_on_every_rank():
-    from mpi4py import MPI
+def test_voxelize_does_not_depend_on_the_thread_count():
+    # paint_spheres splits the spheres over threads, which may write True to the same voxel: with
+    # overlapping spheres and their periodic images, one thread and two must paint the same voxels
+    # (the MPI suite runs one numba thread a rank, so only here do two run)
+    import numba
 
-    grains = random_packing(40, (0.4, 0.6), [4.0, 4.0, 4.0], seed=1)
-    image = voxel.voxelize(grains, [0, 0, 0], [4, 4, 4], 0.1)
-    digests = MPI.COMM_WORLD.allgather(hashlib.sha256(image.tobytes()).hexdigest())
-    assert_collective(len(set(digests)) == 1, "ranks disagree")
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("needs two numba threads")
+    rng = np.random.default_rng(4)
+    grains = Particles.from_spheres(rng.uniform(0, 4, (200, 3)), rng.uniform(0.3, 0.6, 200), [0, 0, 0], [4.0] * 3,
+                                    (True,) * 3)
+    images = []
+    for threads in (1, 2):
+        numba.set_num_threads(threads)
+        try:
+            images.append(voxel.voxelize(grains, [0, 0, 0], [4, 4, 4], 0.05))
+        finally:
+            numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    assert 0.5 < images[0].mean() < 0.95  # overlapping, far from all solid
+    assert np.array_equal(images[0], images[1])
 
 
 @pytest.mark.parametrize("lo,hi,h,fragment", [
