@@ -101,7 +101,7 @@ def test_arithmetic_mean_of_finite_huge_tensors_is_refused_not_inf():
     huge = np.broadcast_to(1.5e308 * np.eye(3), (2, 1, 1, 3, 3))
     refused(lambda: upscale.arithmetic_mean(huge), "k_cells: the mean of tensors up to 1.5e+308 m^2 overflows")
     field = np.random.default_rng(1).uniform(0.5, 2.0, (3, 2, 2, 3, 3)) * 1e-12
-    field = (field + field.transpose(0, 1, 2, 4, 3)) / 2
+    field = (field + field.transpose(0, 1, 2, 4, 3)) / 2 + 5e-12 * np.eye(3)  # positive definite, as a k is
     assert np.array_equal(upscale.arithmetic_mean(field), field.reshape(-1, 3, 3).mean(axis=0))  # same bits
 
 

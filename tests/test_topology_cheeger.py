@@ -25,6 +25,11 @@ CLOSED_FORMS = [
     ("complete 7", nx.complete_graph(7), 4),
     ("two K5 + edge", two_cliques(5), 1 / 5),
     ("star 9", nx.star_graph(8), 1.0),
+    # the edge expansion (the paper's eq. 13, what cheeger_exact's edge_expansion is): Petersen's is 1
+    # (Mohar 1989, J. Combin. Theory B 47, 274), Q_n's is 1, a half-cube cut (Harper 1964's
+    # edge-isoperimetric theorem); an enumeration by set size finds both only at |A| = n/2
+    ("Petersen", nx.petersen_graph(), 1.0),
+    ("hypercube Q4", nx.hypercube_graph(4), 1.0),
 ]
 
 
@@ -38,7 +43,16 @@ def test_exact_conductance_of_cycle():
     assert cheeger_exact(nx.cycle_graph(12)).conductance == pytest.approx(1 / 6)
 
 
-GRAPHS = [g for _, g, _ in CLOSED_FORMS] + [nx.petersen_graph(), nx.grid_2d_graph(3, 5),
+@pytest.mark.parametrize("graph,degree", [(nx.petersen_graph(), 3), (nx.hypercube_graph(4), 4)],
+                         ids=["Petersen", "hypercube Q4"])
+def test_exact_conductance_of_regular_graphs_is_the_expansion_over_the_degree(graph, degree):
+    # on a d-regular graph vol S = d |S|, so phi = h_E / d: 1/3 for Petersen, 1/4 for Q4
+    exact = cheeger_exact(graph)
+    assert exact.conductance == pytest.approx(1 / degree, abs=1e-12)
+    assert len(exact.expansion_set) == graph.number_of_nodes() // 2  # both attain h = 1 only at half the nodes
+
+
+GRAPHS = [g for _, g, _ in CLOSED_FORMS] + [nx.grid_2d_graph(3, 5),
                                             nx.random_regular_graph(3, 16, seed=2),
                                             nx.connected_watts_strogatz_graph(18, 4, 0.3, seed=5)]
 
@@ -212,7 +226,7 @@ def test_edgeless_and_directed_graphs_are_refused():
 
 def test_contact_graph_needs_an_int_count():
     particles, contacts = lattice(2)
-    with pytest.raises(ValueError, match=r"n_particles = 200.0: must be an int >= 0"):
+    with pytest.raises(ValueError, match=r"n_particles = 200.0: must be an int >= 1"):
         contact_graph(contacts, 200.0)
     assert contact_graph(contacts, np.int64(8)).number_of_nodes() == 8
 

@@ -1,16 +1,19 @@
 """Readers of LIGGGHTS text dumps: grains (``dump custom``) and contacts (``compute pair/gran/local``).
 
 Every problem of a file raises one ``ValueError`` (``FileNotFoundError`` for a missing file)
-whose message starts with the file's path and says what is wrong with it: a truncated or
-non-gzip ``.gz``, a missing ``ITEM:`` section, rows that are not numbers, no grains, ids
-that repeat or are below 1, NaN coordinates, radii <= 0, contacts naming absent grains.
+whose message starts with the file's path and says what is wrong with it: a path that is not a
+regular file (a device, a FIFO), a truncated or non-gzip ``.gz``, a missing ``ITEM:`` section, rows
+that are not numbers, no grains, ids that repeat or are below 1, NaN coordinates, radii <= 0,
+contacts naming absent grains, a contact listed twice.
 """
 
 from __future__ import annotations
 
 import gzip
+import itertools
 import os
 import re
+import stat
 import zlib
 from pathlib import Path
 
@@ -23,12 +26,22 @@ __all__ = ["read_dump", "read_particles", "read_contacts", "CPGL_WIDTHS", "CPGL_
            "POSITION_COLUMNS"]
 
 
+#: What ``stat`` calls a path that is neither a regular file nor a folder (a FIFO would block a reader).
+_NOT_FILES = ((stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"), (stat.S_ISFIFO, "a FIFO (named "
+              "pipe)"), (stat.S_ISSOCK, "a socket"))
+
+
 def _open_text(path: Path):
     """The dump as a text stream (plain, or gzip for a ``.gz`` name), or a ValueError naming the file."""
     if path.is_dir():
         raise ValueError(f"{path}: is a directory, expected a LIGGGHTS dump file")
     if not path.is_file():
-        raise FileNotFoundError(f"LIGGGHTS dump '{path}' not found")
+        if not path.exists():
+            raise FileNotFoundError(f"LIGGGHTS dump '{path}' not found")
+        mode = path.stat().st_mode
+        what = next((name for test, name in _NOT_FILES if test(mode)), "not a regular file")
+        raise ValueError(f"{path}: exists but is {what}, not a regular file; allowed: a LIGGGHTS dump file (plain "
+                         "text, or gzip as .gz). Hint: pass the dump's own path (copy a stream into a file first)")
     if path.suffix == ".gz":
         return gzip.open(path, "rt", encoding="utf-8")
     return open(path, encoding="utf-8")
@@ -118,6 +131,16 @@ def _rows(path: Path, block: list[str], i: int, count: int, columns: list[str], 
     return rows
 
 
+def _check_timestep(timestep) -> None:
+    """Refuse a ``timestep`` that is neither None nor an int (a str, a float, a bool: matched as text,
+    "13500" had passed and 13500.0 had found no snapshot)."""
+    integer = isinstance(timestep, (int, np.integer)) and not isinstance(timestep, (bool, np.bool_))
+    if timestep is not None and not integer:
+        raise ValueError(f"timestep = {timestep!r}: a {type(timestep).__name__}; allowed: an int, the ITEM: TIMESTEP "
+                         "value of a snapshot, or None (the file's last). Hint: e.g. timestep=13500 (an int, not "
+                         "'13500' or 13500.0)")
+
+
 def read_dump(path, timestep: int | None = None) -> tuple[dict, np.ndarray, list[str]]:
     """One snapshot of a LAMMPS/LIGGGHTS text dump (plain, or gzip-compressed ``.gz``): the last, or
     the one at ``timestep``.
@@ -142,10 +165,13 @@ def read_dump(path, timestep: int | None = None) -> tuple[dict, np.ndarray, list
     FileNotFoundError
         No such file.
     ValueError
-        A ``path`` that is not a file name (str or Path); anything else (see the module doc), the
-        message starting with the path; no snapshot at ``timestep`` (with the steps the file holds).
+        A ``path`` that is not a file name (str or Path), or that exists but is not a regular file (a
+        device, a FIFO, a socket); a ``timestep`` that is not an int (a str, a float or a bool; the
+        message names its type); anything else (see the module doc), the message starting with the
+        path; no snapshot at ``timestep`` (with the steps the file holds).
     """
     file_name(path, "pass the LIGGGHTS dump's path, e.g. 'post/dump.liggghts'")
+    _check_timestep(timestep)
     path = Path(path)
     first_line, block, _ = _snapshot(path, timestep)
     header: dict = {"timestep": _integer(path, block, 1, "time step")}
@@ -239,7 +265,8 @@ def read_particles(path, rotation=None, timestep: int | None = None) -> Particle
     rotation : array_like (N, 3), optional
         Accumulated rotation vectors [rad] of the grains, ordered by id (default: zero).
     timestep : int, optional
-        The snapshot to read, by its ``ITEM: TIMESTEP`` (default: the last).
+        The snapshot to read, by its ``ITEM: TIMESTEP`` (default: the last); an int, not a str, a
+        float or a bool.
 
     Returns
     -------
@@ -252,8 +279,9 @@ def read_particles(path, rotation=None, timestep: int | None = None) -> Particle
     FileNotFoundError
         No such file.
     ValueError
-        See :func:`read_dump`; also no box, no grains, ids repeated or below 1, NaN, radii <= 0, a
-        ``rotation`` that is not (N, 3) finite real numbers.
+        See :func:`read_dump` (also a path that is not a regular file, a ``timestep`` that is not an
+        int); no box, no grains, ids repeated or below 1, NaN, radii <= 0, a ``rotation`` that is
+        not (N, 3) finite real numbers.
     """
     header, rows, columns = read_dump(path, timestep)
     if "box_lo" not in header:
@@ -391,6 +419,43 @@ def _contact_layout(path, rows: np.ndarray, columns: list[str], particles: Parti
                      + "; ".join(errors) + short)
 
 
+def _images_in_reach(particles: Particles, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Per pair of grain indices ``a``, ``b``: how many periodic images of grain b (b itself included) lie
+    within 1.5 (r_a + r_b) of grain a, the most contacts the pair can have: 1 unless the box is under
+    about two grain diameters across, where a grain may touch another and one of its images too."""
+    d = particles.minimum_image(particles.x[b] - particles.x[a])
+    axes = np.flatnonzero(particles.periodic)
+    shifts = np.array(list(itertools.product((-1, 0, 1), repeat=len(axes))), dtype=float)  # (3^k, k); (1, 0)
+    offsets = np.zeros((len(shifts), 3))
+    offsets[:, axes] = shifts * particles.period[axes]
+    distance = np.linalg.norm(d[:, None, :] + offsets[None], axis=2)
+    return np.count_nonzero(distance <= 1.5 * (particles.radius[a] + particles.radius[b])[:, None], axis=1)
+
+
+def _check_listed_once(path, i: np.ndarray, j: np.ndarray, particles: Particles, step: int) -> None:
+    """Refuse contacts (grain indices ``i``, ``j``) that list a grain pair more often than its grains can
+    touch (:func:`_images_in_reach`: once, in a box of more than two grain diameters), as i-j and j-i or
+    as the same row again: compute pair/gran/local writes each contact once, and a contact counted
+    twice doubles its share of the stress without a word."""
+    keys = np.minimum(i, j).astype(np.int64) * particles.n + np.maximum(i, j)  # < n^2 <= 1e16: no wrap
+    pairs, first, counts = np.unique(keys, return_index=True, return_counts=True)
+    many = np.flatnonzero(counts > 1)
+    over = many[counts[many] > _images_in_reach(particles, i[first[many]], j[first[many]])]
+    if not over.size:
+        return
+    both = np.unique(keys * 2 + (i > j))  # a pair written in both directions holds two of these
+    reversed_ = int(np.count_nonzero(np.isin(pairs[over] * 2, both) & np.isin(pairs[over] * 2 + 1, both)))
+    rows = np.flatnonzero(keys == pairs[over[0]])[:2]
+    a, b = particles.ids[i[rows[0]]], particles.ids[j[rows[0]]]
+    raise ValueError(f"{path}: {over.size} of {pairs.size} grain pairs are listed more than once at time step "
+                     f"{step} ({reversed_} both as i-j and as j-i, {over.size - reversed_} as the same pair again), "
+                     f"e.g. ids {int(a)} and {int(b)} in entries {rows[0] + 1} and {rows[1] + 1}; allowed: each "
+                     "contact once (the pair i-j, not also j-i), as compute pair/gran/local writes it (twice only "
+                     "where the grains touch across a periodic face too, in a box of under two grain diameters). "
+                     "Hint: drop the repeated rows (a pair counted twice doubles its share of the stress); a dump "
+                     "merged from two files, or written in both directions, lists them twice")
+
+
 def read_contacts(path, particles: Particles, timestep: int | None = None) -> Contacts:
     """Contacts of a ``dump local`` of ``compute pair/gran/local``.
 
@@ -400,7 +465,9 @@ def read_contacts(path, particles: Particles, timestep: int | None = None) -> Co
     compute writes without keywords) and the one whose id columns name the particle dump's grains is
     read. Columns named ``c_NAME[k]`` are value k of the compute, so a dump of some of its values, in
     any order, is read too. Where the positions are dumped they must be the grains' (the same time
-    step). The branch vector from 1 to 2 takes the minimum image across periodic faces.
+    step). Each contact is listed once (the pair i-j, not also j-i), as the compute writes it; a pair
+    is listed twice only where its grains touch directly and across a periodic face (a box under two
+    grain diameters wide). The branch vector from 1 to 2 takes the minimum image across periodic faces.
 
     Parameters
     ----------
@@ -425,18 +492,22 @@ def read_contacts(path, particles: Particles, timestep: int | None = None) -> Co
     ValueError
         ``particles`` that is not a :class:`Particles` (e.g. the particle dump's path); see
         :func:`read_dump`; also no columns of ids and forces, no contacts, ids of absent grains
-        (in every layout tried), positions that are not the grains'.
+        (in every layout tried), a grain pair listed more than once (i-j and j-i, or one row twice;
+        the message names the time step and how many pairs; a pair whose grains touch across a
+        periodic face too, in a box under two grain diameters wide, may be listed once per contact),
+        positions that are not the grains'.
     """
     if isinstance(particles, (str, os.PathLike)):  # a plausible mistake: the particle dump's name, not its grains
         hint = f"pass read_particles({str(particles)!r}), the grains that dump holds"
     else:
         hint = "pass the grains of the same snapshot, read_particles(particle_dump)"
     check_record("particles", particles, Particles, hint)
-    _, rows, columns = read_dump(path, timestep)
+    header, rows, columns = read_dump(path, timestep)
     if len(rows) == 0:
         raise ValueError(f"{path}: holds no contacts ('ITEM: NUMBER OF ENTRIES' is 0), so no stress can be "
                          "computed; leave source.contacts out instead")
     where, (i, j) = _contact_layout(path, rows, columns, particles)
+    _check_listed_once(path, i, j, particles, header["timestep"])
     branch = particles.minimum_image(particles.x[j] - particles.x[i])
     crossed = np.zeros(len(rows), dtype=bool)
     where = _check_positions(path, rows, where, i, j, particles) if where["pos"] is not None else where

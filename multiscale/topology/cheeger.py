@@ -33,6 +33,10 @@ log = logging.getLogger(__name__)
 
 #: Largest graph :func:`cheeger_exact` enumerates (2^n subsets).
 EXACT_MAX_NODES = 20
+#: Most grains :func:`contact_graph` makes nodes of: about 800 times the paper's specimen (129,000
+#: grains). networkx takes about 1 s and 230 MB per million nodes, so this bound is some 100 s and
+#: 23 GB; a larger count is almost surely a mistake (an id or a byte count, not a number of grains).
+MAX_GRAINS = 10**8
 
 
 def _count(name: str, value, least: int) -> int:
@@ -63,12 +67,17 @@ def contact_graph(contacts: Contacts, n_particles: int) -> nx.Graph:
     A contact is an edge when its compressive normal force (:meth:`Contacts.normal_force`)
     is > 0; grains without such a contact stay in the graph as isolated nodes (rattlers).
 
+    ``n_particles`` may exceed the largest grain index the contacts name plus one (grains of higher
+    index that touch nothing are rattlers too, and a snapshot may have no contact at all), so it is
+    bounded by :data:`MAX_GRAINS`, not by the contacts.
+
     Parameters
     ----------
     contacts : Contacts
         The contacts of one snapshot; ``i`` and ``j`` index the grains.
     n_particles : int
-        Number of grains N (nodes ``0..N-1``).
+        Number of grains N (nodes ``0..N-1``): an int (not a bool or a float) from 1 to
+        :data:`MAX_GRAINS`, above every index the contacts name.
 
     Returns
     -------
@@ -78,8 +87,9 @@ def contact_graph(contacts: Contacts, n_particles: int) -> nx.Graph:
     Raises
     ------
     ValueError
-        ``contacts`` that is not a :class:`Contacts`, an ``n_particles`` that is not an int >= 0
-        (2.0 included), or a contact index outside ``[0, n_particles)``.
+        ``contacts`` that is not a :class:`Contacts`, an ``n_particles`` that is not an int >= 1
+        (2.0 and True included) or is above :data:`MAX_GRAINS`, or a contact index outside
+        ``[0, n_particles)``.
 
     Examples
     --------
@@ -94,7 +104,11 @@ def contact_graph(contacts: Contacts, n_particles: int) -> nx.Graph:
     (3, [(0, 1)])
     """
     check_record("contacts", contacts, Contacts, "read them with multiscale.dem.read_contacts(path, particles)")
-    n_particles = _count("n_particles", n_particles, 0)
+    n_particles = _count("n_particles", n_particles, 1)
+    if n_particles > MAX_GRAINS:  # 10**12 ran on, building nodes, without a word
+        raise ValueError(f"n_particles = {n_particles}: allowed: an int from 1 to {MAX_GRAINS:.0e} "
+                         "(topology.cheeger.MAX_GRAINS; networkx needs some 230 MB per million nodes). Hint: pass "
+                         "the number of grains, particles.n")
     if contacts.m and (contacts.i.min() < 0 or contacts.j.min() < 0
                        or max(contacts.i.max(), contacts.j.max()) >= n_particles):
         raise ValueError(f"contacts: indices must lie in [0, {n_particles}); got "

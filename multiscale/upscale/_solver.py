@@ -144,6 +144,9 @@ def _check_arguments(bc: str, solver: str, refine, cell_size) -> np.ndarray:
                          "'no-flow' gives the diagonal (paper), 'linear' and 'periodic' the full tensor")
     if solver not in SOLVERS:
         raise ValueError(f"solver = {solver!r}: must be 'direct' (MUMPS LU) or 'iterative' (GMRES + AMG)")
+    if isinstance(refine, (bool, np.bool_)):  # an int to isinstance: True ran as refine 1
+        raise ValueError(f"refine = {refine!r}: a bool; must be an integer >= 1 (elements per cell edge). Hint: "
+                         f"e.g. refine=2 ({REFINE_HINT})")
     if not (isinstance(refine, (int, np.integer)) and refine >= 1):
         raise ValueError(f"refine = {refine!r}: must be an integer >= 1 (elements per cell edge)")
     return _check_cell_size(cell_size)
@@ -246,7 +249,7 @@ def effective_permeability(k_cells, cell_size, *, bc: str = "no-flow", refine: i
         layers); ``"periodic"`` -- periodic flux and pressure fluctuation under a mean gradient G:
         the full tensor, exact for a periodic medium (OPM ``upscale_perm -bc p``).
     refine : int
-        Elements per unit cell per direction (each cube split into 6 tetrahedra).
+        Elements per unit cell per direction (each cube split into 6 tetrahedra), an int >= 1.
     solver : {"direct", "iterative"}
         MUMPS LU, or GMRES with a Schur-complement fieldsplit preconditioner (Jacobi on the
         flux block, BoomerAMG on the "selfp" Schur approximation B diag(A)^-1 B^T),
@@ -271,12 +274,12 @@ def effective_permeability(k_cells, cell_size, *, bc: str = "no-flow", refine: i
     Raises
     ------
     ValueError
-        A bad option or tensor field (one line naming it): a ``cell_size`` outside
-        :data:`CELL_SIZE_RANGE`, with an edge ratio above :data:`CELL_ASPECT_LIMIT` or of another
-        shape, an eigenvalue below :data:`MIN_EIGENVALUE_RATIO` times the field's largest (within a cell or
-        between cells), a largest one outside [:data:`MIN_PERMEABILITY`, :data:`MAX_PERMEABILITY`], a
-        mesh above :data:`MAX_ELEMENTS` tetrahedra, an ``xdmf`` that is no ``.xdmf`` file name in an existing
-        folder that may be written to, a ``comm`` that is no communicator.
+        A bad option or tensor field (one line naming it): a ``refine`` not an int >= 1 (a bool included), a
+        ``cell_size`` outside :data:`CELL_SIZE_RANGE`, with an edge ratio above :data:`CELL_ASPECT_LIMIT` or of
+        another shape, an eigenvalue below :data:`MIN_EIGENVALUE_RATIO` times the field's largest (within a cell
+        or between cells), a largest one outside [:data:`MIN_PERMEABILITY`, :data:`MAX_PERMEABILITY`], a mesh
+        above :data:`MAX_ELEMENTS` tetrahedra, an ``xdmf`` that is no ``.xdmf`` file name in an existing folder
+        that may be written to, a ``comm`` that is no communicator.
     RuntimeError
         A failed factorisation or iterative solve, a true residual above :data:`RESIDUAL_LIMIT`
         (with a hint), a k_eff that is not finite, or a periodic mesh whose faces do not match.

@@ -58,7 +58,8 @@ def check_tensors(k_cells, floor: float | None = None, positive: bool = True, li
     ------
     ValueError
         Naming the first offending cell index and what is wrong with it (also a negative eigenvalue with
-        ``floor``), tensors not of real numbers, a bad ``floor``, or a ``lift`` outside [floor, 1) or without it.
+        ``floor``), tensors not of real numbers, a bad ``floor``, a ``lift`` outside [floor, 1) or without it,
+        or a ``positive`` that is not a bool.
 
     Examples
     --------
@@ -68,6 +69,9 @@ def check_tensors(k_cells, floor: float | None = None, positive: bool = True, li
     >>> f"{check_tensors(k, floor=1e-6)[0, 0, 1, 0, 0]:.3g}"
     '1e-18'
     """
+    if not isinstance(positive, (bool, np.bool_)):  # "no" or 0 were taken as truthy or falsy without a word
+        raise ValueError(f"positive = {brief(positive)}: a {type(positive).__name__}; allowed: True or False. Hint: "
+                         "positive=False checks only shape, finiteness and symmetry")
     k = real_array("k_cells", k_cells, "permeability tensors [m^2]", "pass a float array of shape (nx, ny, nz, 3, 3)")
     if k.ndim != 5 or k.shape[3:] != (3, 3) or min(k.shape[:3]) < 1:
         raise ValueError(f"k_cells: shape {k.shape}, expected (nx, ny, nz, 3, 3) with nx, ny, nz >= 1")
@@ -85,14 +89,7 @@ def check_tensors(k_cells, floor: float | None = None, positive: bool = True, li
         raise ValueError("k_cells: no cell has a positive permeability; the specimen is impermeable")
     _check_floor(floor, lift)
     if floor is not None:
-        negative = values.min(axis=1) < -NEGATIVE_TOLERANCE * top
-        if negative.any():
-            i = np.flatnonzero(negative)[0]
-            raise ValueError(f"k_cells: cell {np.unravel_index(i, cells)} has a negative eigenvalue "
-                             f"{values[i].min():.3g} m^2 ({values[i].min() / top:.3g} of the field's largest "
-                             f"{top:.3g} m^2); floor raises only zero eigenvalues (down to -{NEGATIVE_TOLERANCE:g} "
-                             "of the largest, round-off). Hint: a cell's tensor must be positive semi-definite; "
-                             "check its sign and symmetric part")
+        _refuse_negative(values, cells, "floor raises only zero eigenvalues")
         values = np.where(values < floor * top, (floor if lift is None else lift) * top, values)
     else:
         low = values.min(axis=1) <= 0
@@ -104,6 +101,21 @@ def check_tensors(k_cells, floor: float | None = None, positive: bool = True, li
                              "takes floor= itself)")
     flat = np.einsum("cij,cj,ckj->cik", vectors, values, vectors)
     return flat.reshape(k.shape)
+
+
+def _refuse_negative(values: np.ndarray, cells: tuple, why: str) -> None:
+    """Refuse the first cell of eigenvalues ``values`` (C, 3) with one below -:data:`NEGATIVE_TOLERANCE`
+    times the field's largest (round-off of a zero tensor passes; where no eigenvalue is positive, any
+    negative one is refused). ``why`` says, for the message, what a negative eigenvalue defeats."""
+    top = float(values.max())
+    negative = values.min(axis=1) < -NEGATIVE_TOLERANCE * max(top, 0.0)
+    if negative.any():
+        i = np.flatnonzero(negative)[0]
+        low = float(values[i].min())
+        share = f"{low / top:.3g} of the field's largest {top:.3g} m^2" if top > 0 else "no cell has a positive one"
+        raise ValueError(f"k_cells: cell {np.unravel_index(i, cells)} has a negative eigenvalue {low:.3g} m^2 "
+                         f"({share}); {why} (down to -{NEGATIVE_TOLERANCE:g} of the largest, round-off). Hint: a "
+                         "cell's tensor must be positive semi-definite; check its sign and symmetric part")
 
 
 def _check_symmetric(flat: np.ndarray, cells: tuple) -> None:
@@ -141,7 +153,10 @@ def arithmetic_mean(k_cells) -> np.ndarray:
     Parameters
     ----------
     k_cells : array_like, shape (nx, ny, nz, 3, 3)
-        Symmetric cell tensors [m^2] (:func:`check_tensors` with ``positive=False``).
+        Symmetric, positive semi-definite cell tensors [m^2] (:func:`check_tensors` with
+        ``positive=False``, and no eigenvalue below -:data:`NEGATIVE_TOLERANCE` times the field's
+        largest): a zero tensor (k = 0, a cell without a percolating path) is allowed, a negative
+        or indefinite one is not.
 
     Returns
     -------
@@ -151,7 +166,8 @@ def arithmetic_mean(k_cells) -> np.ndarray:
     Raises
     ------
     ValueError
-        As :func:`check_tensors`; a mean beyond float64 (entries near its largest value).
+        As :func:`check_tensors`; a cell with a negative eigenvalue (beyond round-off); a mean
+        beyond float64 (entries near its largest value).
 
     References
     ----------
@@ -164,7 +180,10 @@ def arithmetic_mean(k_cells) -> np.ndarray:
     >>> float(arithmetic_mean(k)[0, 0])
     2.5
     """
-    flat = check_tensors(k_cells, positive=False).reshape(-1, 3, 3)
+    k = check_tensors(k_cells, positive=False)
+    flat = k.reshape(-1, 3, 3)
+    scale = float(np.ldexp(1.0, int(np.frexp(np.abs(flat).max())[1]) - 1))  # a power of two: entries near 1e308
+    _refuse_negative(np.linalg.eigvalsh(flat / scale) * scale, k.shape[:3], "a permeability is never negative")
     with np.errstate(over="ignore"):  # caught below
         mean = flat.mean(axis=0)
     if not np.isfinite(mean).all():  # finite cells whose sum overflows: no permeability in m^2 is near 1e308
@@ -326,6 +345,12 @@ def _check_k_eff(k_eff) -> np.ndarray:
         raise ValueError(f"k_eff: shape {tensor.shape}, diagonal {np.diag(tensor).tolist() if tensor.ndim == 2 else '-'}"
                          ": must be a finite (3, 3) tensor [m^2]. Hint: pass UpscaleResult.k_eff of a run that "
                          "finished")
+    values = np.linalg.eigvalsh((tensor + tensor.T) / 2)  # linear and periodic k_eff: asymmetric to round-off
+    if values.min() < -NEGATIVE_TOLERANCE * max(float(values.max()), 0.0):
+        raise ValueError(f"k_eff = {brief(k_eff)}: eigenvalues {values.tolist()} m^2 (of its symmetric part), the "
+                         "smallest negative; allowed: a finite (3, 3) tensor [m^2] that is positive semi-definite "
+                         f"(down to -{NEGATIVE_TOLERANCE:g} of its largest eigenvalue, round-off). Hint: pass "
+                         "UpscaleResult.k_eff of a run that finished; a permeability is never negative")
     return tensor
 
 
@@ -341,7 +366,8 @@ def averages_table(k_cells, porosity: float | None = None, d50: float | None = N
         Mean porosity in (0, 1) and grain diameter [m] > 0; both given add a Kozeny-Carman row
         (one without the other is refused).
     k_eff : ndarray (3, 3), optional
-        A finite effective tensor [m^2] (e.g. ``UpscaleResult.k_eff``), listed first as ``"fem"``.
+        A finite effective tensor [m^2] (e.g. ``UpscaleResult.k_eff``), listed first as ``"fem"``; its
+        symmetric part positive semi-definite (zero, an impermeable specimen's, is allowed).
 
     Returns
     -------
@@ -351,8 +377,9 @@ def averages_table(k_cells, porosity: float | None = None, d50: float | None = N
     Raises
     ------
     ValueError
-        As :func:`check_tensors` and :func:`kozeny_carman`; a ``k_eff`` that is not a finite (3, 3)
-        tensor; a ``porosity`` that is not one number; ``porosity`` without ``d50`` or ``d50``
+        As :func:`check_tensors`, :func:`arithmetic_mean` (a cell with a negative eigenvalue) and
+        :func:`kozeny_carman`; a ``k_eff`` that is not a finite (3, 3) tensor or has a negative
+        eigenvalue; a ``porosity`` that is not one number; ``porosity`` without ``d50`` or ``d50``
         without ``porosity``.
     """
     if (porosity is None) != (d50 is None):

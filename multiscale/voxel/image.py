@@ -9,7 +9,8 @@ import numpy as np
 
 from multiscale._console import progress
 from multiscale._paths import image_slices
-from multiscale._checks import brief, file_name, real_number
+from multiscale.voxel import MAX_VOXELS
+from multiscale._checks import brief, file_name, ndarray, output_file, real_number
 
 __all__ = ["read_image", "file_voxel_size", "check_grey", "segment", "grey_level", "tile_cells", "synthetic_rock",
            "write_tiff_stack"]
@@ -17,9 +18,21 @@ __all__ = ["read_image", "file_voxel_size", "check_grey", "segment", "grey_level
 log = logging.getLogger(__name__)
 
 
-def _read_raw(path: Path, shape, dtype: str, byte_order: str) -> np.ndarray:
-    if shape is None or len(shape) != 3:
+def _raw_shape(path: Path, shape) -> tuple:
+    """``shape`` as 3 ints >= 1, or a one-line ValueError naming it (numpy would take -1 as "the rest" and
+    refuse a float with its own words)."""
+    if shape is None:
         raise ValueError(f"{path}: a .raw image needs shape = [nx, ny, nz]. Hint: set source.shape")
+    dims = tuple(shape) if isinstance(shape, (list, tuple, np.ndarray)) else ()
+    if len(dims) != 3 or any(isinstance(n, (bool, np.bool_)) or not isinstance(n, (int, np.integer)) or n < 1
+                             for n in dims):
+        raise ValueError(f"shape = {brief(shape, 60)}: allowed: 3 ints >= 1 (voxels nx, ny, nz of the .raw image "
+                         f"{path}). Hint: e.g. shape=(64, 64, 64), whole numbers as ints (a float is not truncated)")
+    return tuple(int(n) for n in dims)
+
+
+def _read_raw(path: Path, shape, dtype: str, byte_order: str) -> np.ndarray:
+    shape = _raw_shape(path, shape)
     item = np.dtype(dtype).itemsize
     expected = int(np.prod(shape)) * item
     size = path.stat().st_size
@@ -272,7 +285,7 @@ def read_image(path, shape=None, dtype: str = "uint8", byte_order: str = "little
         of 2-D TIFF slices, one file per z in the natural order of their names
         (:func:`multiscale._paths.image_slices`).
     shape : sequence of 3 int
-        Needed for ``.raw``.
+        Needed for ``.raw``: voxels ``[nx, ny, nz]``, each an int >= 1 (not a float or a bool).
     dtype : str
         Element type of a ``.raw`` file.
     byte_order : {"little", "big"}
@@ -287,7 +300,8 @@ def read_image(path, shape=None, dtype: str = "uint8", byte_order: str = "little
     Raises
     ------
     ValueError
-        ``path`` not a file name or naming nothing; wrong size, not 3-D (a single page, colour,
+        ``path`` not a file name or naming nothing; for ``.raw``, a ``shape`` that is not 3 ints >= 1;
+        wrong size, not 3-D (a single page, colour,
         channels or time points), empty, an unreadable file, slices of a folder that differ,
         elements that are not finite real numbers (see :func:`check_grey`), with the reason and the
         path.
@@ -624,6 +638,11 @@ def _rock_args(shape, porosity, grain_radius, seed) -> tuple:
     if len(dims) != 3 or any(isinstance(n, (bool, np.bool_)) or not isinstance(n, (int, np.integer)) or n < 1
                              for n in dims):
         raise ValueError(f"shape = {brief(shape, 60)}: must be 3 ints >= 1 (voxels nx, ny, nz). Hint: e.g. (64, 64, 64)")
+    total = int(np.prod([int(n) for n in dims], dtype=object))  # Python ints: no int64 wrap
+    if total > MAX_VOXELS:
+        raise ValueError(f"shape = {brief(shape, 60)}: {total:.3g} voxels; allowed: at most {MAX_VOXELS:.3g} "
+                         "(multiscale.voxel.MAX_VOXELS, voxelize's limit: the image and its masks would not fit in "
+                         "memory). Hint: a smaller image, e.g. (256, 256, 256)")
     if isinstance(porosity, (bool, np.bool_)) or not isinstance(porosity, (int, float, np.integer, np.floating)) \
             or not 0.05 <= porosity < 1:
         raise ValueError(f"porosity = {brief(porosity, 60)}: must be a pore fraction in [0.05, 1). Hint: e.g. 0.25")
@@ -652,7 +671,7 @@ def synthetic_rock(shape=(64, 64, 64), porosity: float = 0.25, grain_radius: flo
     Parameters
     ----------
     shape : tuple of 3 int
-        Voxels (nx, ny, nz), each >= 1.
+        Voxels (nx, ny, nz), each >= 1, at most :data:`multiscale.voxel.MAX_VOXELS` in all.
     porosity : float
         Pore fraction to reach [-], in [0.05, 1); the image's is at most this.
     grain_radius : float
@@ -670,8 +689,9 @@ def synthetic_rock(shape=(64, 64, 64), porosity: float = 0.25, grain_radius: flo
     Raises
     ------
     ValueError
-        ``shape`` not 3 ints >= 1, ``porosity`` outside [0.05, 1), ``grain_radius`` not finite or
-        below 1 voxel, or ``seed`` not an int >= 0; grains so large for the image that the pore
+        ``shape`` not 3 ints >= 1 or of more voxels than :data:`multiscale.voxel.MAX_VOXELS`,
+        ``porosity`` outside [0.05, 1), ``grain_radius`` not finite or below 1 voxel, or ``seed``
+        not an int >= 0; grains so large for the image that the pore
         fraction reached is below half the one asked (the target cannot be met).
 
     Examples
@@ -707,15 +727,42 @@ def _check_rock_porosity(reached: float, porosity: float, grain_radius: float, s
                          "smaller grain_radius, e.g. min(shape) / 10, or a larger image")
 
 
+#: The element types Pillow writes as TIFF pages (``Image.fromarray``): bool, integers of up to 32 bits,
+#: float32 and float64 (stored as float32); it refuses int64, uint64 and float16 with its own TypeError.
+TIFF_DTYPES = ("bool", "uint8", "int8", "uint16", "int16", "uint32", "int32", "float32", "float64")
+
+
+def _tiff_target(path, image) -> tuple[Path, np.ndarray]:
+    """The destination and image of :func:`write_tiff_stack`, checked before Pillow sees them (one-line
+    ValueError naming the argument): a ``.tif`` name in an existing folder, a 3-D array of at least one
+    voxel per axis, of an element type a TIFF page holds, with finite values."""
+    target = output_file(path, "e.g. 'rock.tif'")
+    if target.suffix.lower() not in (".tif", ".tiff"):
+        raise ValueError(f"path = {str(path)!r}: allowed: a file name ending in .tif or .tiff (Pillow picks the "
+                         "format by the suffix). Hint: e.g. 'rock.tif'")
+    image = ndarray("image", image, "a 3-D [x, y, z] array", "pass a numpy array of shape (nx, ny, nz)")
+    if image.ndim != 3 or image.size == 0:
+        raise ValueError(f"image = {brief(image)}: shape {image.shape}; allowed: a 3-D [x, y, z] array with at least "
+                         "one voxel per axis (each z slice becomes a page). Hint: a 2-D slice is image[:, :, None]")
+    check_grey(image, f"image = {brief(image)}")  # complex, text, objects, NaN and inf
+    if image.dtype.name not in TIFF_DTYPES:
+        raise ValueError(f"image = {brief(image)}: elements of {image.dtype}; allowed: {', '.join(TIFF_DTYPES)} "
+                         "(what a TIFF page holds). Hint: cast it, e.g. image.astype(np.uint8) for grey levels "
+                         "0-255, np.uint16 or np.float32")
+    return target, image
+
+
 def write_tiff_stack(path, image: np.ndarray, voxel_size: float | None = None) -> None:
-    """Write a 3-D ``[x, y, z]`` uint8 image as a multi-page TIFF (one page per z), as :func:`read_image` reads it.
+    """Write a 3-D ``[x, y, z]`` image (uint8 for grey levels) as a multi-page TIFF (one page per z), as
+    :func:`read_image` reads it.
 
     Parameters
     ----------
     path : str or Path
-        Destination ``.tif`` (LZW-compressed).
-    image : ndarray, shape (nx, ny, nz)
-        The image; each z slice is a page of rows y and columns x.
+        Destination ``.tif`` or ``.tiff`` (LZW-compressed), in a folder that exists.
+    image : array_like, shape (nx, ny, nz)
+        The image, of at least one voxel per axis and finite values of one of :data:`TIFF_DTYPES`;
+        each z slice is a page of rows y and columns x.
     voxel_size : float, optional
         Voxel edge [m], written as ImageJ's calibration in micrometres (pixel width and height in
         the resolution tags, voxel depth as ``spacing``), so that Fiji shows the scale and
@@ -724,15 +771,21 @@ def write_tiff_stack(path, image: np.ndarray, voxel_size: float | None = None) -
     Raises
     ------
     ValueError
-        If ``voxel_size`` is not a positive finite number.
+        One line naming the argument, before anything is written: a ``path`` that is not a ``.tif``
+        or ``.tiff`` file name in an existing folder that may be written to; an ``image`` that is not
+        3-D, has an empty axis, holds complex, text or object elements, NaN or infinite values, or
+        elements of a type not in :data:`TIFF_DTYPES`; a ``voxel_size`` that is not a positive finite
+        number.
     """
     from PIL import Image, TiffImagePlugin
 
-    pages = [Image.fromarray(np.ascontiguousarray(image[:, :, k].T)) for k in range(image.shape[2])]
+    path, image = _tiff_target(path, image)
     options = {}
     if voxel_size is not None:
         um = real_number("voxel_size", voxel_size, "a finite voxel edge > 0 [m]", "e.g. 5e-6 for 5-um voxels, or "
                          "leave it out for no calibration", lambda v: v > 0) * 1e6
+    pages = [Image.fromarray(np.ascontiguousarray(image[:, :, k].T)) for k in range(image.shape[2])]
+    if voxel_size is not None:
         info = TiffImagePlugin.ImageFileDirectory_v2()
         info[270] = (f"ImageJ=1.54f\nimages={len(pages)}\nslices={len(pages)}\nunit=micron\nspacing={um!r}\n"
                      "loop=false\n")  # 270: ImageDescription, where ImageJ keeps its calibration
