@@ -9,7 +9,7 @@ from mpi4py import MPI
 from multiscale import upscale
 from multiscale.validation._upscale_cases import laminate_tensor, rotated_tensor as rotated
 
-from conftest import assert_collective
+from conftest import ROOT, assert_collective
 
 
 def field(shape, tensor):
@@ -459,3 +459,36 @@ def test_the_stage_names_fem_refine_for_a_mesh_too_fine():
     with pytest.raises(scene.InputDataError, match=r"analysis.fem_refine = 16: the field of \(8, 8, 8\) cells would "
                                                    r"mesh into more than 1e\+07 tetrahedra\. Hint: a lower fem_refine"):
         _upscale(field((8, 8, 8), np.eye(3) * 1e-12), 1e-3, sc, MPI.COMM_SELF)
+
+
+def test_a_field_the_iterative_solver_fails_on_is_solved_with_lu(monkeypatch, caplog):
+    """GMRES + AMG, which the stage picks for large fields, stalled on a tiny scene of 0.5-d50 cells
+    whose floored cells (k_yy = 0) left eigenvalue ratios of 1e-9 (PETSc reason -3, exit 1 after the
+    LBM); MUMPS solves that field. The stage now falls back to LU, and names both where both fail."""
+    import logging
+
+    from multiscale import scene, upscale
+    from multiscale.upscale import stage
+
+    real = upscale.effective_permeability
+    failure = RuntimeError("upscale: the iterative solver failed on load 0 (PETSc reason -3). Hint: try solver='direct'")
+
+    def stalls(*args, solver="direct", **kwargs):
+        if solver == "iterative":
+            raise failure
+        return real(*args, solver=solver, **kwargs)
+
+    field = np.tile(np.eye(3) * 1e-12, (2, 2, 2, 1, 1))
+    field[0, 0, 0] = np.diag([1e-12, 0.0, 1e-12])
+    tiny = scene.load(ROOT / "scenes" / "tiny.toml")
+    monkeypatch.setattr(stage, "choose_solver", lambda cells, refine: "iterative")
+    monkeypatch.setattr(upscale, "effective_permeability", stalls)
+    with caplog.at_level(logging.WARNING, logger="multiscale"):
+        record, _, _ = stage._upscale(field, 0.01, tiny, MPI.COMM_WORLD)
+    assert record["solver"] == "direct" and "solving the 2x2x2 field again with the direct solver" in caplog.text
+    assert np.array_equal(record["k_eff"], real(upscale.check_tensors(field, stage.FLOOR), 0.01, solver="direct",
+                                                refine=tiny.analysis.fem_refine, bc=tiny.analysis.fem_bc).k_eff)
+    monkeypatch.setattr(upscale, "effective_permeability", lambda *a, **k: (_ for _ in ()).throw(failure))
+    with pytest.raises(RuntimeError, match=r"^upscale: the iterative solver failed on load 0 \(PETSc reason -3\), "
+                                           r"and then the iterative solver failed .* Hint: a lower analysis.fem_refine"):
+        stage._upscale(field, 0.01, tiny, MPI.COMM_WORLD)

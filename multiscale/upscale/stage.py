@@ -297,7 +297,15 @@ def _upscale(k_field, size, scene: Scene, comm, xdmf=None, origin=(0.0, 0.0, 0.0
     solve = lambda k, out=None: effective_permeability(  # noqa: E731
         k, size, bc=scene.analysis.fem_bc, refine=scene.analysis.fem_refine, solver=solver, comm=comm, xdmf=out,
         origin=origin)
-    result = solve(floored, xdmf)
+    try:
+        result = solve(floored, xdmf)
+    except RuntimeError as exc:  # GMRES + AMG can stall on a field with floored cells; LU does not
+        if solver != "iterative":
+            raise
+        log.warning("upscale: %s; solving the %s field again with the direct solver (MUMPS LU: more memory)",
+                    str(exc).split(". Hint")[0].removeprefix("upscale: "), "x".join(map(str, floored.shape[:3])))
+        solver = "direct"
+        result = _direct_after_iterative(lambda: solve(floored, xdmf), exc)
     seconds = result.mesh_seconds + result.solve_seconds
     limited, raised = [False] * 3, None
     if n_floored:
@@ -308,6 +316,16 @@ def _upscale(k_field, size, scene: Scene, comm, xdmf=None, origin=(0.0, 0.0, 0.0
     return {"k_eff": result.k_eff.tolist(), "cells": list(floored.shape[:3]), "cell_size": np.asarray(size).tolist(),
             "floored_cells": n_floored, "floor_limited": limited, "solver": solver, "dofs": result.dofs,
             "seconds": seconds}, floored, raised
+
+
+def _direct_after_iterative(solve, iterative: RuntimeError):
+    """``solve()`` with LU after the iterative solver failed; if LU fails too, one error naming both."""
+    try:
+        return solve()
+    except RuntimeError as exc:
+        first, then = (str(e).split(". Hint")[0].removeprefix("upscale: ") for e in (iterative, exc))
+        raise RuntimeError(f"upscale: {first}, and then {then}. Hint: a lower analysis.fem_refine (a smaller field "
+                           "for LU), or fewer impermeable cells (larger cells: analysis.cell_size_d50)") from None
 
 
 def _region(k_cells, porosities, d50, scene, comm, shape=None, size=1.0, xdmf=None) -> dict:
