@@ -280,6 +280,16 @@ CASES = [
          ("source.contacts[0]", "needs 12 columns")),
     Case("contacts-none", lambda t: dump_scene(t, dump_text(GRAINS), contacts=contact_text([])),
          ("source.contacts[0]", "holds no contacts", "leave source.contacts out")),
+    # a lost atom's row: the specimen had been 1e30 m tall, its cells beyond any count (exit 1, later)
+    Case("dump-grain-far-beyond-the-box", lambda t: dump_scene(t, dump_text(GRAINS[:-1] + [(12, 1, 0.5, 0.5, 1e30, 0.05)])),
+         ("source.particles[0] = 'p.dump'", "1 grain(s) lie beyond the box's non-periodic faces", "id 12 at z = 1e+30 m",
+          "Hint")),
+    Case("dump-d50-far-from-the-grains", lambda t: dump_scene(t, dump_text(GRAINS), keys={"d50": "1e-7"}),
+         ("source.d50 = 1e-07", "mass-median diameter of 0.1 m", "within a factor 5", "Hint")),
+    # every force of the other sign: the stress came out tensile (+) and ran on
+    Case("contacts-forces-of-the-other-sign",
+         lambda t: dump_scene(t, dump_text(GRAINS), contacts=contact_text([(*contact_row(1, 2)[:9], 0.0, 0.0, 1.0)])),
+         ("source.contacts[0] = 'c.dump'", "tensile mean stress", "negate them")),
     Case("dump-strains-count", lambda t: dump_scene(t, dump_text(GRAINS), keys={"strains": "[0.0, 0.12]"}),
          ("source.strains = [0.0, 0.12]", "one shear strain per particle dump")),
     # ---- 3-D images (source.kind = "image")

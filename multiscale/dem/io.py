@@ -305,13 +305,33 @@ def read_particles(path, rotation=None, timestep: int | None = None) -> Particle
     rot = np.zeros((n, 3)) if rotation is None else real_array(
         "rotation", rotation, "an (N, 3) array of rotation vectors [rad]", "pass a float array, one row per grain")
     try:
-        return Particles(ids=ids, x=_centres(rows, columns, header, path), radius=_radii(rows, columns, path),
-                         v=optional(["vx", "vy", "vz"]), omega=optional(["omegax", "omegay", "omegaz"]),
-                         rotation=rot, box_lo=header["box_lo"], box_hi=header["box_hi"], periodic=header["periodic"])
+        particles = Particles(ids=ids, x=_centres(rows, columns, header, path), radius=_radii(rows, columns, path),
+                              v=optional(["vx", "vy", "vz"]), omega=optional(["omegax", "omegay", "omegaz"]),
+                              rotation=rot, box_lo=header["box_lo"], box_hi=header["box_hi"],
+                              periodic=header["periodic"])
     except ValueError as exc:
         if str(exc).startswith(str(path)):
             raise
         raise ValueError(f"{path}: {exc}") from None
+    _check_inside(path, particles)
+    return particles
+
+
+def _check_inside(path, particles: Particles) -> None:
+    """Refuse grain centres beyond a non-periodic face of the dump's box by more than their diameter:
+    LIGGGHTS writes none (a fixed face loses such an atom, a shrink-wrapped one encloses it), and one
+    stray row at z = 1e30 m made the specimen 1e30 m tall, its cells beyond any count."""
+    slack = 2.0 * particles.radius[:, None]
+    beyond = ((particles.x < particles.box_lo - slack) | (particles.x > particles.box_hi + slack)) & ~particles.periodic
+    if beyond.any():
+        g, axis = np.argwhere(beyond)[0]
+        name = "xyz"[axis]
+        raise ValueError(f"{path}: {int(beyond.any(axis=1).sum())} grain(s) lie beyond the box's non-periodic "
+                         f"faces by more than their diameter, e.g. id {int(particles.ids[g])} at {name} = "
+                         f"{particles.x[g, axis]:.6g} m, the box {name} [{particles.box_lo[axis]:.6g}, "
+                         f"{particles.box_hi[axis]:.6g}] m; allowed: centres within the box (LIGGGHTS writes no atom "
+                         "outside a non-periodic box). Hint: a lost atom or a damaged row: drop it, or write the "
+                         "dump again")
 
 
 #: Where ``compute pair/gran/local`` puts its values: always in this order, each keyword's values only

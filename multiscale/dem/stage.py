@@ -432,6 +432,33 @@ def _read_source(key: str, name: str, reader, scene: Scene):
         raise InputDataError(f"{key} = {name!r}: {exc}{hint}") from None
 
 
+#: How far a dump scene's ``source.d50`` may lie from its grains' mass median, as a factor either way
+D50_FACTOR = 5.0
+
+
+def _dump_d50(given: float | None, particles: Particles, name: str) -> float:
+    """The scene's ``source.d50``, or the grains' mass median; a given one more than :data:`D50_FACTOR`
+    from that median is refused (1e-7 m on tiny's 10-mm grains cut 1e11 cells, 1 m a platen layer wider
+    than the specimen: both stopped a later stage naming its own arguments)."""
+    measured = mass_median_diameter(particles)
+    if given is not None and not measured / D50_FACTOR <= given <= measured * D50_FACTOR:
+        raise InputDataError(f"source.d50 = {given:g}: the grains of '{name}' have a mass-median diameter of "
+                             f"{measured:.4g} m; allowed: within a factor {D50_FACTOR:g} of it. Hint: d50 in metres, "
+                             "or leave source.d50 out to take the grains' own")
+    return measured if given is None else given
+
+
+def _check_compressive(stress: np.ndarray, key: str, name: str) -> None:
+    """Refuse contacts whose Love-Weber stress is tensile on the mean (tension positive): cohesionless
+    grains under confinement carry compression, so the force columns are of the other sign."""
+    mean = float(np.trace(stress)) / 3.0
+    if mean > 0:
+        raise InputDataError(f"{key} = {name!r}: its contacts give a tensile mean stress (+{mean:.4g} Pa, Love-Weber, "
+                             "tension positive); allowed: compression, as in a confined packing. Hint: the force "
+                             "columns of the other sign (compute pair/gran/local writes the force on the first grain "
+                             "of the pair from the second): negate them")
+
+
 def import_dumps(scene: Scene, out: Path) -> dict:
     """The ``dem`` stage of a ``source.kind = "dump"`` scene: read the user's LIGGGHTS dumps.
 
@@ -457,7 +484,9 @@ def import_dumps(scene: Scene, out: Path) -> dict:
     Raises
     ------
     InputDataError
-        (from the readers) A dump that cannot be read, named by its scene key.
+        (from the readers) A dump that cannot be read, named by its scene key; a ``source.d50`` more
+        than :data:`D50_FACTOR` from the grains' mass median; contacts whose stress is tensile on the
+        mean (forces of the other sign).
     """
     from multiscale.homogenize import specimen_stress
     from multiscale.atomic import write_json_atomic
@@ -471,13 +500,15 @@ def import_dumps(scene: Scene, out: Path) -> dict:
         contacts = None if not src.contacts else _read_source(f"source.contacts[{k}]", src.contacts[k],
                                                                lambda p: read_contacts(p, particles, step), scene)
         check_dump_band(scene, float(particles.x[:, 2].min()), float(particles.x[:, 2].max()), name)
-        d50 = src.d50 if src.d50 is not None else mass_median_diameter(particles)
+        d50 = _dump_d50(src.d50, particles, name)
         d50s.append(d50)
         folder = snapshot_dir(out, strain)
         save_snapshot(folder, particles, contacts)
         write_snapshot_vtk(folder, particles, contacts)
         if contacts is not None:
-            stresses.append({"strain": strain, "stress": specimen_stress(particles, contacts, d50).tolist()})
+            stress = specimen_stress(particles, contacts, d50)
+            _check_compressive(stress, f"source.contacts[{k}]", src.contacts[k])
+            stresses.append({"strain": strain, "stress": stress.tolist()})
     write_series(out, [(strain, snapshot_dir(out, strain)) for strain in src.strains])
     summary = {"source": "dump", "files": [str(scene.resolve(n)) for n in src.particles + src.contacts],
                "d50": d50s[-1], "grains": int(particles.n), "snapshots": stresses,
