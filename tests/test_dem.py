@@ -19,11 +19,19 @@ from multiscale.scene import SceneError
 from conftest import ROOT
 
 
-def test_rayleigh_timestep_formula():
-    # quartz-like grain, r = 5 mm: pi r sqrt(rho/G) / (0.1631 nu + 0.8766)
-    g = 7e10 / 2.5
-    expected = math.pi * 0.005 * math.sqrt(2650 / g) / (0.1631 * 0.25 + 0.8766)
-    assert liggghts.rayleigh_timestep(0.005, 2650, 7e10, 0.25) == pytest.approx(expected, rel=1e-12)
+@pytest.mark.parametrize("nu", [0.0, 0.25, 0.45])
+def test_rayleigh_timestep_against_the_rayleigh_wave(nu):
+    # the time a Rayleigh wave takes to cross a grain, pi r / c_R (Li et al. 2005), with c_R = xi c_s the
+    # root of Rayleigh's equation (2 - xi^2)^4 = 16 (1 - xi^2)(1 - kappa xi^2), kappa = (1 - 2 nu) / (2 (1 - nu)),
+    # and c_s = sqrt(G / rho), G = E / (2 (1 + nu)): the code's linear fit 0.1631 nu + 0.8766 of xi is within
+    # 0.3 % of the root over 0 <= nu <= 0.45 (xi = 0.8740, 0.9194, 0.9490; the fit +0.29, -0.22, +0.11 %)
+    from scipy.optimize import brentq
+
+    kappa = (1 - 2 * nu) / (2 * (1 - nu))
+    xi = brentq(lambda x: (2 - x * x) ** 4 - 16 * (1 - x * x) * (1 - kappa * x * x), 0.5, 0.999)
+    radius, density, youngs = 0.005, 2650.0, 7e10
+    exact = math.pi * radius / (xi * math.sqrt(youngs / (2 * (1 + nu)) / density))
+    assert liggghts.rayleigh_timestep(radius, density, youngs, nu) == pytest.approx(exact, rel=4e-3)
 
 
 def test_plan_follows_the_scene():
