@@ -111,7 +111,8 @@ UNITS = {"voxel_size": "m", "center": "m", "thickness": "m", "d50": "m",
          "median_mflups": "M fluid-node updates/s per rank"}
 #: Names shown for summary keys whose own name is jargon
 NAMES = {"median_mflups": "median LBM speed", "start_stress_ratio_xx_zz": "start sigma_xx / sigma_zz",
-         "start_stress_ratio_yy_zz": "start sigma_yy / sigma_zz", "rotation_band_over_host": "mean rotation of the band's grains / the host's",
+         "start_stress_ratio_yy_zz": "start sigma_yy / sigma_zz",
+         "rotation_band_over_host": "mean rotation of the band's grains / the host's",
          "love_weber_vs_platen_max_rel_err": "Love-Weber vs platen stress (largest relative difference)",
          "euler_band_last": "chi band last", "euler_host_last": "chi host last",
          "euler_exact_band_last": "chi exact band last", "euler_exact_host_last": "chi exact host last"}

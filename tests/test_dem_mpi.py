@@ -100,10 +100,13 @@ def test_atoms_and_contacts_gathered_from_two_ranks(small_runs, shared_tmp):
 def test_tiny_pipeline_dem_to_report(shared_tmp):
     """The whole pipeline under ``mpirun -n 2``: the DEM in this process on both ranks (tiny with
     run.dem_ranks = 2), the cells and the topology's snapshots over both ranks, dolfinx on both,
-    one report. The topology's files are those of one rank alone."""
+    one report. The topology's files are those of one rank alone, the LBM's cells the same bits as one
+    rank's, the FEM's k within MUMPS's rounding of one rank's."""
     import dataclasses
 
+    from multiscale.lbm.stage import lbm_stage
     from multiscale.topology.stage import topology_stage
+    from multiscale.upscale.stage import upscale_stage
 
     s = scene.load(ROOT / "scenes" / "tiny.toml")
     s = dataclasses.replace(s, run=dataclasses.replace(s.run, dem_ranks=2))
@@ -122,4 +125,15 @@ def test_tiny_pipeline_dem_to_report(shared_tmp):
         topology_stage(s, alone, run / "cells", run / "dem", comm=MPI.COMM_SELF)
         for name in ["topology.json"] + [p.name for p in (run / "topology").glob("cheeger_*.json")]:
             ok &= json.loads((alone / name).read_text()) == json.loads((run / "topology" / name).read_text())
-    assert_collective(ok, f"pipeline report {report}, or topology files that differ from one rank's")
+        (alone / "lbm").mkdir()
+        (alone / "upscale").mkdir()
+        lbm_stage(s, alone / "lbm", run / "cells", MPI.COMM_SELF)
+        upscale_stage(s, alone / "upscale", run / "cells", alone / "lbm", MPI.COMM_SELF)
+        cells = lambda folder: [[c["k"] for c in snap["cells"]]  # noqa: E731
+                                for snap in json.loads((folder / "lbm.json").read_text())["snapshots"]]
+        ok &= cells(alone / "lbm") == cells(run / "lbm")  # the cells spread over ranks: each solved alike
+        fem = lambda folder: [np.asarray(snap["specimen"]["k_eff"])  # noqa: E731
+                              for snap in json.loads((folder / "upscale.json").read_text())["snapshots"]]
+        # MUMPS on two ranks orders its sums otherwise: 5.7e-10 relative seen (README)
+        ok &= all(np.allclose(a, b, rtol=1e-8, atol=0) for a, b in zip(fem(alone / "upscale"), fem(run / "upscale")))
+    assert_collective(ok, f"pipeline report {report}, or topology, LBM or FEM results that differ from one rank's")

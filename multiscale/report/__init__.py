@@ -342,5 +342,6 @@ STAGE = Stage(name="report", requires=("cells",), keys=(), optional=("dem", "top
               # intervals, each region's Cheeger interval over its own tiles; 0.4.19: where the grains sheared
               # and dilated against the band (band.localisation); 0.4.20: its covers clipped to 1, no rise share
               # without a rise, its line in d50; 0.4.21: the no-flow FEM's off-diagonal entries null (not
-              # computed), the Cheeger check within the band too, an image's d50 keys null without grain_size
-              version="0.4.21")
+              # computed), the Cheeger check within the band too, an image's d50 keys null without grain_size;
+              # 0.4.22: the band's centre and thickness in d50 too
+              version="0.4.22")

@@ -254,8 +254,8 @@ def claim_verdicts(results: dict) -> dict[str, tuple[bool | None, str]]:
         band's χ rises, the host's falls, over the 95 % t interval of the cells' paired change),
         ``k_normal_band_above_host``, ``k_parallel_band_above_host`` (the last snapshot, Welch),
         ``anisotropy_<region>`` (k_normal / k_parallel within ``ANISOTROPY`` of 1), ``cheeger_below_1``
-        (both regions' mean at the largest boxes and, where those are wider than the band, at the largest
-        side within it) and ``cheeger_band_lower`` (at every box size).
+        (the host's mean at the largest boxes, the band's there or, where those are wider than the band,
+        at the largest side within it; open where neither region is below 1 at that side) and ``cheeger_band_lower`` (at every box size).
         ``passed`` is None where the cells' scatter leaves the claim open; ``text`` is the interval's
         (or the Cheeger rows') text to append to the numbers, '' where there is none.
 
@@ -619,7 +619,9 @@ def _header_lines(results: dict) -> list[str]:
     if band:
         gap = band.get("nearest_host_cell")
         widths = None if gap is None else f"{gap / band['thickness']:.3g}"
+        d50 = results.get("d50")
         lines += [f"Shear band: centre z = {band['center']:.4g} m, thickness {band['thickness']:.4g} m"
+                  + (f" ({band['center'] / d50:.3g} d50, {band['thickness'] / d50:.3g} d50 thick)" if d50 else "")
                   + (f", rotation contrast {band['contrast']:.3g} (the rotation profile's peak over its median)"
                      if band.get("contrast") else " (given)")
                   + ("" if gap is None else f"; the nearest host cell {gap:.3g} m from the band's edge"
