@@ -492,3 +492,27 @@ def test_a_field_the_iterative_solver_fails_on_is_solved_with_lu(monkeypatch, ca
     with pytest.raises(RuntimeError, match=r"^upscale: the iterative solver failed on load 0 \(PETSc reason -3\), "
                                            r"and then the iterative solver failed .* Hint: a lower analysis.fem_refine"):
         stage._upscale(field, 0.01, tiny, MPI.COMM_WORLD)
+
+
+def test_a_checkerboard_converges_from_below_to_keller_s_exact_value():
+    """A checkerboard of k1 and k2 in x-z, uniform along y, periodic: k_xx = k_zz = sqrt(k1 k2) exactly
+    (Keller 1964, Dykhne 1970), the first exact reference that is not a laminate. The mixed method's
+    flux minimises the complementary energy over a conforming RT space (Brezzi & Fortin 1991), so its
+    k_eff is a lower bound that rises as the nested meshes refine; the corners' singularity makes the
+    rise slow (measured -38.6, -26.9, -17.0, -10.3 % at refine 1, 2, 4, 8). k_yy is the arithmetic mean
+    exactly, and swapping the phases is a shift by one cell: the same k_eff."""
+    k1, k2 = 1e-12, 1e-11
+    phase = (np.add.outer(np.arange(2), np.arange(2)) % 2).reshape(2, 1, 2)  # (x, y, z) cells
+    field = np.where(phase[..., None, None] == 0, k1, k2) * np.eye(3)
+    exact = np.sqrt(k1 * k2)
+    errors = []
+    for refine in (1, 2, 4, 8):
+        k = upscale.effective_permeability(field, 0.01, bc="periodic", refine=refine).k_eff
+        assert k[0, 0] == pytest.approx(k[2, 2], rel=1e-9) and k[1, 1] == pytest.approx((k1 + k2) / 2, rel=1e-9)
+        errors.append(k[0, 0] / exact - 1)
+    assert all(e < 0 for e in errors) and all(a < b for a, b in zip(errors, errors[1:])), errors
+    assert errors[-1] > -0.11, errors
+    swapped = np.where(phase[..., None, None] == 0, k2, k1) * np.eye(3)
+    np.testing.assert_allclose(upscale.effective_permeability(swapped, 0.01, bc="periodic", refine=2).k_eff,
+                               upscale.effective_permeability(field, 0.01, bc="periodic", refine=2).k_eff,
+                               rtol=1e-9, atol=1e-9 * exact)
