@@ -238,7 +238,9 @@ def validation_cases() -> dict:
         image, radius = sphere_array(d, c)
         # tau = 2: the same k as tau = 1 (magic TRT), reached in fewer steps; walls at the sphere
         result = permeability(image, 1.0, directions=(0,), tau=2.0, tol=1e-6, wall_level=sphere_array_level(d, c))
-        return CaseResult(result.k[0, 0], zick_homsy_permeability(radius, c), 0.03,
+        # measured within 0.08-0.35 % of the table (c = 0.125 .. 0.5236, 2026-12-25), whose 3-4 digits
+        # round by up to 0.3 %: 1 % holds the walls to about three times that
+        return CaseResult(result.k[0, 0], zick_homsy_permeability(radius, c), 0.01,
                           source=f"simple cubic spheres, c = {c}, d = {d} voxels (sub-voxel walls) vs Zick & "
                                  "Homsy (1982)")
 
