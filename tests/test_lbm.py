@@ -65,20 +65,22 @@ def test_zick_homsy_at_32_voxels_per_diameter():
     c = 0.343
     image, radius = sphere_array(32, c)
     result = lbm.permeability(image, 1.0, directions=(0,), tol=1e-6)
-    assert result.k[0, 0] == pytest.approx(zick_homsy_permeability(radius, c), rel=0.03)
+    # the staircase's known error, low: measured -2.47 % (a bias up to +5 % had passed a symmetric 3 %)
+    assert -0.03 < result.k[0, 0] / zick_homsy_permeability(radius, c) - 1 < -0.02
     assert result.mach_max <= 0.05 * np.sqrt(3)
 
 
-@pytest.mark.parametrize("c,d", [(0.45, 16), (0.343, 32)])
-def test_interpolated_walls_meet_zick_homsy_where_the_staircase_does_not(c, d):
+@pytest.mark.parametrize("c,d,tolerance", [(0.45, 16, 0.005), (0.343, 32, 0.005), (0.5236, 16, 0.02)])
+def test_interpolated_walls_meet_zick_homsy_where_the_staircase_does_not(c, d, tolerance):
     # bench_lbm_validation: at 16 voxels per diameter the staircase is 4-10 % low; the sub-voxel sphere
-    # within 0.5 % at both resolutions here (+0.04 % at c = 0.343 and 16 voxels, test_demos)
+    # within 0.5 % at the first two here (+0.04 % at c = 0.343 and 16 voxels, test_demos); the touching
+    # spheres, whose gaps close to a point, -1.42 % at 16 (the staircase -9.57 %; -0.35 % at 32)
     image, radius = sphere_array(d, c)
     reference = zick_homsy_permeability(radius, c)
     staircase = lbm.permeability(image, 1.0, directions=(0,), tau=2.0, tol=1e-7).k[0, 0]
     sphere = lbm.permeability(image, 1.0, directions=(0,), tau=2.0, tol=1e-7,
                               wall_level=sphere_array_level(d, c)).k[0, 0]
-    assert sphere == pytest.approx(reference, rel=0.005)
+    assert sphere == pytest.approx(reference, rel=tolerance)
     assert abs(sphere / reference - 1) < abs(staircase / reference - 1) / 4
 
 
