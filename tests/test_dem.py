@@ -319,7 +319,16 @@ def test_tiny_physics(tiny_dem):
     assert 0.4 <= summary["peak_stress_ratio"] <= 0.9  # friction 0.5
     assert summary["love_weber_vs_platen_max_rel_err"] <= 0.05
     assert summary["love_weber_max_asymmetry"] <= 1e-2  # symmetric in equilibrium
-    assert summary["mean_overlap_d50"] <= 0.005
+    # the overlap Hertz gives the mean contact force of the packing at the first snapshot: from p = Z phi f
+    # / (pi d^2) (Love-Weber) and f = (4/3) E* sqrt(d/4) delta^(3/2), E* = E / (2 (1 - nu^2)) (Johnson 1985),
+    # delta / d = (3 pi p / (2 Z phi E*))^(2/3); the mean overlap lies below it, as the mean of f^(2/3) lies
+    # below the mean force's (Jensen): measured 0.925 (tiny), 0.901 (demo), 0.884 (the paper scene). An E
+    # or an E* off by 2 would read 0.58 or 1.47
+    m = s.material
+    pressure = -np.trace(summary["snapshots"][0]["stress"]) / 3
+    hertz = (3 * np.pi * pressure / (2 * summary["packing_coordination"] * (1 - summary["consolidated_porosity"])
+                                     * m.youngs_modulus / (2 * (1 - m.poisson**2)))) ** (2 / 3)
+    assert 0.8 <= summary["mean_overlap_d50"] / hertz <= 1.0, (summary["mean_overlap_d50"], hertz)
     # the servo within 1 % of sigma_n once shearing (0.46 % measured; 0.81 % with the integral over 20 response times)
     assert summary["normal_stress_max_rel_dev"] <= 0.01
     assert max(curves["inertial_number"]) <= 1.1e-3
