@@ -47,6 +47,22 @@ def test_the_slit_is_exact_for_every_magic_with_its_slip(magic):
     assert np.allclose(result.velocity[0][..., 1:], 0, atol=1e-12)
 
 
+def test_a_square_duct_converges_to_its_exact_series_at_second_order():
+    # the first cross-section in two dimensions: a square duct of side s has the mean velocity
+    # u = (s^2 g / nu) (1 - (192 / pi^5) sum_odd tanh(n pi / 2) / n^5) / 12 = 0.0351443 s^2 g / nu (White 2006,
+    # Viscous Fluid Flow, eq. 3-48). Halfway walls are exact on the flat faces (TRT, Lambda = 3/16) and not
+    # at the corners: measured +4.85, +1.41, +0.37 % at s = 4, 8, 16 voxels, order 1.78 then 1.93
+    n = np.arange(1, 200, 2)
+    shape = (1 - 192 / np.pi**5 * np.sum(np.tanh(n * np.pi / 2) / n**5)) / 12
+    errors = []
+    for side in (8, 16):
+        solid = np.ones((2, side + 1, side + 1), bool)  # one wall voxel: the duct's area over the cell's
+        solid[:, 1:, 1:] = False
+        k = lbm.permeability(solid, 1.0, directions=(0,), tol=1e-10).k[0, 0]
+        errors.append(k / (shape * side**2 * side**2 / (side + 1) ** 2) - 1)
+    assert 0 < errors[1] < 0.005 and np.log2(errors[0] / errors[1]) > 1.8, errors
+
+
 def test_slit_permeability_scales_with_voxel_size_squared():
     a = lbm.permeability(poiseuille_slit(6), 1e-5, directions=(0,), tol=1e-9)
     b = lbm.permeability(poiseuille_slit(6), 2e-5, directions=(0,), tol=1e-9)
