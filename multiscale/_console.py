@@ -115,7 +115,9 @@ NAMES = {"median_mflups": "median LBM speed", "start_stress_ratio_xx_zz": "start
          "rotation_band_over_host": "mean rotation of the band's grains / the host's",
          "love_weber_vs_platen_max_rel_err": "Love-Weber vs platen stress (largest relative difference)",
          "euler_band_last": "chi band last", "euler_host_last": "chi host last",
-         "euler_exact_band_last": "chi exact band last", "euler_exact_host_last": "chi exact host last"}
+         "euler_exact_band_last": "chi exact band last", "euler_exact_host_last": "chi exact host last",
+         # the mean over every sampled box, 1-grain boxes to the largest: not the paper's largest-box value
+         "cheeger_band_last": "cheeger band last (all box sizes)", "cheeger_host_last": "cheeger host last (all box sizes)"}
 
 
 def summary_line(summary: Mapping[str, Any]) -> str:
