@@ -970,7 +970,7 @@ def _check_strains(where: str, snaps: tuple) -> None:
         if (label := snapshot_label(b)) == snapshot_label(a):
             raise SceneError(f"{where} = {list(snaps)!r}: {a!r} and {b!r} are the same strain to 6 digits "
                              f"(both snapshot folders would be snap_{label}, one overwriting the other). "
-                             "Hint: strains whose percent values differ within 6 significant digits, e.g. [0.0, 0.06, 0.12]")
+                             "Hint: strains whose percent values differ in their first 6 significant digits, e.g. [0.0, 0.06, 0.12]")
 
 
 def _check_files(scene: Scene, key: str, names: tuple) -> None:

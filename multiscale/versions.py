@@ -97,14 +97,19 @@ def _versions(liggghts: bool) -> dict[str, str | None]:
 
 
 def _gmsh_version() -> str | None:
-    """gmsh's API version (the FEM's mesher), read from its module's text: Debian's python3-gmsh has no
-    package metadata, and importing it loads the whole library."""
+    """gmsh's version (the FEM's mesher): its package metadata (PyPI's wheel), else the API version in its
+    module's text (Debian's python3-gmsh has no metadata, and importing it loads the whole library);
+    ``"unknown"`` for a module found without either, ``None`` where there is none."""
+    try:
+        return importlib.metadata.version("gmsh")
+    except importlib.metadata.PackageNotFoundError:
+        pass
     spec = importlib.util.find_spec("gmsh")
     if spec is None or not spec.origin:
         return None
     try:
-        text = Path(spec.origin).read_text(errors="replace")
+        found = re.search(r'^GMSH_API_VERSION\s*=\s*"([^"]+)"', Path(spec.origin).read_text(errors="replace"),
+                          re.MULTILINE)
     except OSError:
-        return None
-    found = re.search(r'^GMSH_API_VERSION\s*=\s*"([^"]+)"', text, re.MULTILINE)
-    return found.group(1) if found else None
+        found = None
+    return found.group(1) if found else "unknown"

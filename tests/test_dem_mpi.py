@@ -104,36 +104,43 @@ def test_tiny_pipeline_dem_to_report(shared_tmp):
     rank's, the FEM's k within MUMPS's rounding of one rank's."""
     import dataclasses
 
-    from multiscale.lbm.stage import lbm_stage
-    from multiscale.topology.stage import topology_stage
-    from multiscale.upscale.stage import upscale_stage
-
     s = scene.load(ROOT / "scenes" / "tiny.toml")
     s = dataclasses.replace(s, run=dataclasses.replace(s.run, dem_ranks=2))
     run = shared_tmp / "run"
     report = pipeline.run(s, run)
     ok = all(report[name]["action"] == "run" for name in s.run.stages)
+    message = f"pipeline report {report}, or topology, LBM or FEM results that differ from one rank's"
     if COMM.rank == 0:
-        results = json.loads((run / "report" / "results.json").read_text())
-        ok &= bool(results)
-        # the report says how well the servo held the normal stress (the summary's largest stray)
-        stray = json.loads((run / "dem" / "summary.json").read_text())["normal_stress_max_rel_dev"]
-        ok &= f"the platen stress within {stray:.1%} of the normal stress" in \
-            (run / "report" / "report.md").read_text()
-        alone = shared_tmp / "topology_one_rank"
-        alone.mkdir()
-        topology_stage(s, alone, run / "cells", run / "dem", comm=MPI.COMM_SELF)
-        for name in ["topology.json"] + [p.name for p in (run / "topology").glob("cheeger_*.json")]:
-            ok &= json.loads((alone / name).read_text()) == json.loads((run / "topology" / name).read_text())
-        (alone / "lbm").mkdir()
-        (alone / "upscale").mkdir()
-        lbm_stage(s, alone / "lbm", run / "cells", MPI.COMM_SELF)
-        upscale_stage(s, alone / "upscale", run / "cells", alone / "lbm", MPI.COMM_SELF)
-        cells = lambda folder: [[c["k"] for c in snap["cells"]]  # noqa: E731
-                                for snap in json.loads((folder / "lbm.json").read_text())["snapshots"]]
-        ok &= cells(alone / "lbm") == cells(run / "lbm")  # the cells spread over ranks: each solved alike
-        fem = lambda folder: [np.asarray(snap["specimen"]["k_eff"])  # noqa: E731
-                              for snap in json.loads((folder / "upscale.json").read_text())["snapshots"]]
-        # MUMPS on two ranks orders its sums otherwise: 5.7e-10 relative seen (README)
-        ok &= all(np.allclose(a, b, rtol=1e-8, atol=0) for a, b in zip(fem(alone / "upscale"), fem(run / "upscale")))
-    assert_collective(ok, f"pipeline report {report}, or topology, LBM or FEM results that differ from one rank's")
+        try:  # rank 0 alone: an error here must fail the test on both ranks, not leave rank 1 waiting
+            ok &= _matches_one_rank(s, run, shared_tmp / "one_rank")
+        except Exception as exc:  # noqa: BLE001 - reported through assert_collective
+            ok, message = False, repr(exc)
+    assert_collective(ok, message)
+
+
+def _matches_one_rank(s, run, alone) -> bool:
+    """The two-rank run's report line, and its topology, LBM and FEM results against one rank's reruns."""
+    from multiscale.lbm.stage import lbm_stage
+    from multiscale.topology.stage import topology_stage
+    from multiscale.upscale.stage import upscale_stage
+
+    ok = bool(json.loads((run / "report" / "results.json").read_text()))
+    # the report says how well the servo held the normal stress (the summary's largest stray)
+    stray = json.loads((run / "dem" / "summary.json").read_text())["normal_stress_max_rel_dev"]
+    ok &= f"the platen stress within {stray:.1%} of the normal stress" in (run / "report" / "report.md").read_text()
+    for name in ("topology", "lbm", "upscale"):
+        (alone / name).mkdir(parents=True)
+    topology_stage(s, alone / "topology", run / "cells", run / "dem", comm=MPI.COMM_SELF)
+    for name in ["topology.json"] + [p.name for p in (run / "topology").glob("cheeger_*.json")]:
+        ok &= json.loads((alone / "topology" / name).read_text()) == json.loads((run / "topology" / name).read_text())
+    lbm_stage(s, alone / "lbm", run / "cells", MPI.COMM_SELF)
+    upscale_stage(s, alone / "upscale", run / "cells", alone / "lbm", MPI.COMM_SELF)
+    cells = lambda folder: [[c["k"] for c in snap["cells"]]  # noqa: E731
+                            for snap in json.loads((folder / "lbm.json").read_text())["snapshots"]]
+    ok &= cells(alone / "lbm") == cells(run / "lbm")  # the cells spread over ranks: each solved alike
+    fem = lambda folder: [np.asarray(snap["specimen"]["k_eff"])  # noqa: E731
+                          for snap in json.loads((folder / "upscale.json").read_text())["snapshots"]]
+    one, two = fem(alone / "upscale"), fem(run / "upscale")
+    # MUMPS on two ranks orders its sums otherwise: 5.7e-10 relative seen (README)
+    return ok and len(one) == len(two) == len(s.loading.snapshot_strains) and all(
+        np.allclose(a, b, rtol=1e-8, atol=0) for a, b in zip(one, two))

@@ -52,7 +52,7 @@ def test_demo_shear_band_tiny_end_to_end_then_reused(tiny_dem_run, tmp_path):
                    "streamlines_host.png", "evolution.png", "k_vs_porosity.png"):
         assert (out / "report" / "figures" / figure).is_file(), figure
     assert set(results["timings"]) == {"dem", "cells", "topology", "lbm", "upscale"}
-    # the deck's own strain beside the nominal one (tiny: 0.0601 at 0.06, 0.1190 at 0.12, as its height changes)
+    # the deck's own strain beside the nominal one (tiny: 0.0601 at 0.06, 0.1189 at 0.12, as its height changes)
     measured = [s["measured_strain"] for s in results["snapshots"]]
     assert abs(measured[0]) < 1e-12 and np.allclose(measured[1:], [0.06, 0.12], rtol=0.02, atol=0), measured
     assert measured[2] != 0.12

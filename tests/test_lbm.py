@@ -793,13 +793,14 @@ def test_results_do_not_depend_on_the_thread_count():
         pytest.skip("needs two numba threads")
     image, level = sphere_array(24, 0.216)[0], sphere_array_level(24, 0.216)
     results = []
+    saved = numba.get_num_threads()  # restored as it was, not raised to the pool's size
     for threads in (1, 2):
         numba.set_num_threads(threads)
         try:
             results.append(lbm.permeability(image, 1.0, directions=(0, 1), tol=1e-4, wall_level=level,
                                             keep_velocity=True))
         finally:
-            numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+            numba.set_num_threads(saved)
     assert (~image).sum() >= 2 * 4096  # two threads do run
     assert np.array_equal(results[0].k, results[1].k) and results[0].steps == results[1].steps
     assert np.array_equal(results[0].velocity[0], results[1].velocity[0])

@@ -394,7 +394,8 @@ def test_the_cheeger_below_one_claim_is_judged_where_the_band_holds_its_boxes():
     from multiscale.report.text import claim_verdicts
 
     def verdict(thickness_d50, rows):
-        by_size = [{"edge_d50": e, "band_mean": b, "host_mean": h, "band_below_host": b < h} for e, b, h in rows]
+        by_size = [{"edge_d50": e, "band_mean": b, "host_mean": h, "band_below_host": None not in (b, h) and b < h}
+                   for e, b, h in rows]
         results = {"snapshots": [{"band": {"porosity": 0.4}, "host": {"porosity": 0.35}}], "d50": 0.01,
                    "band": {"thickness": thickness_d50 * 0.01}, "cheeger": {"by_size": by_size,
                                                                         "band_below_host_at_every_size": True}}
@@ -409,6 +410,11 @@ def test_the_cheeger_below_one_claim_is_judged_where_the_band_holds_its_boxes():
     assert verdict(4.6, [(4, 1.40, 0.95), (8, 0.74, 0.75)])[0] is False  # the host below 1 there, the band not
     assert verdict(7.3, [(7, 0.83, 0.92), (8, 0.74, 1.02)])[0] is False  # the host above 1 at its largest
     assert verdict(0.5, sizes) == (None, "; no box side within the band's 0.5 d50: open")
+    # a size without samples (its mean None) leaves its part open, it does not raise
+    assert verdict(7.3, [(7, None, 0.92), (8, 0.74, 0.75)]) == (None, "; side 7 d50, the largest within the band's "
+                                                                "7.3 d50: band –, host 0.920: neither below 1 at "
+                                                                "that size, open")
+    assert verdict(9.0, [(8, 0.74, None)])[0] is None and verdict(9.0, [(8, 1.2, None)])[0] is False
 
 
 def test_band_checks_pass_and_fail_on_the_numbers():

@@ -464,7 +464,8 @@ def test_the_stage_names_fem_refine_for_a_mesh_too_fine():
 def test_a_field_the_iterative_solver_fails_on_is_solved_with_lu(monkeypatch, caplog):
     """GMRES + AMG, which the stage picks for large fields, stalled on a tiny scene of 0.5-d50 cells
     whose floored cells (k_yy = 0) left eigenvalue ratios of 1e-9 (PETSc reason -3, exit 1 after the
-    LBM); MUMPS solves that field. The stage now falls back to LU, and names both where both fail."""
+    LBM); MUMPS solves that field. The stage falls back to LU for that solve and the raised-floor one
+    after it, names both solvers where both fail, and refuses LU beyond LU_FALLBACK_LIMIT FEM cells."""
     import logging
 
     from multiscale import scene, upscale
@@ -472,25 +473,34 @@ def test_a_field_the_iterative_solver_fails_on_is_solved_with_lu(monkeypatch, ca
 
     real = upscale.effective_permeability
     failure = RuntimeError("upscale: the iterative solver failed on load 0 (PETSc reason -3). Hint: try solver='direct'")
+    calls = []
 
-    def stalls(*args, solver="direct", **kwargs):
-        if solver == "iterative":
+    def stalls(*args, solver="direct", **kwargs):  # GMRES fails from the call numbered `fails_from` on
+        calls.append(solver)
+        if solver == "iterative" and len(calls) > fails_from:
             raise failure
-        return real(*args, solver=solver, **kwargs)
+        return real(*args, solver="direct", **kwargs)
 
     field = np.tile(np.eye(3) * 1e-12, (2, 2, 2, 1, 1))
-    field[0, 0, 0] = np.diag([1e-12, 0.0, 1e-12])
+    field[0, 0, 0] = np.diag([1e-12, 0.0, 1e-12])  # floored: a second solve with the floor raised
     tiny = scene.load(ROOT / "scenes" / "tiny.toml")
     monkeypatch.setattr(stage, "choose_solver", lambda cells, refine: "iterative")
     monkeypatch.setattr(upscale, "effective_permeability", stalls)
-    with caplog.at_level(logging.WARNING, logger="multiscale"):
-        record, _, _ = stage._upscale(field, 0.01, tiny, MPI.COMM_WORLD)
-    assert record["solver"] == "direct" and "solving the 2x2x2 field again with the direct solver" in caplog.text
+    for fails_from, expected in ((0, ["iterative", "direct", "direct"]), (1, ["iterative", "iterative", "direct"])):
+        calls.clear()
+        caplog.clear()
+        with caplog.at_level(logging.WARNING, logger="multiscale"):
+            record, _, _ = stage._upscale(field, 0.01, tiny, MPI.COMM_WORLD)
+        assert calls == expected and record["solver"] == "direct", calls
+        assert "solving the 2x2x2 field again with the direct solver" in caplog.text
     assert np.array_equal(record["k_eff"], real(upscale.check_tensors(field, stage.FLOOR), 0.01, solver="direct",
                                                 refine=tiny.analysis.fem_refine, bc=tiny.analysis.fem_bc).k_eff)
     monkeypatch.setattr(upscale, "effective_permeability", lambda *a, **k: (_ for _ in ()).throw(failure))
     with pytest.raises(RuntimeError, match=r"^upscale: the iterative solver failed on load 0 \(PETSc reason -3\), "
                                            r"and then the iterative solver failed .* Hint: a lower analysis.fem_refine"):
+        stage._upscale(field, 0.01, tiny, MPI.COMM_WORLD)
+    monkeypatch.setattr(stage, "LU_FALLBACK_LIMIT", 7)  # the 2x2x2 field's 8 FEM cells beyond it: no LU
+    with pytest.raises(RuntimeError, match=r"the field's 8 FEM cells are more than LU solves instead \(7\)\. Hint"):
         stage._upscale(field, 0.01, tiny, MPI.COMM_WORLD)
 
 

@@ -136,12 +136,13 @@ def test_voxelize_does_not_depend_on_the_thread_count():
     grains = Particles.from_spheres(rng.uniform(0, 4, (200, 3)), rng.uniform(0.3, 0.6, 200), [0, 0, 0], [4.0] * 3,
                                     (True,) * 3)
     images = []
+    saved = numba.get_num_threads()  # restored as it was, not raised to the pool's size
     for threads in (1, 2):
         numba.set_num_threads(threads)
         try:
             images.append(voxel.voxelize(grains, [0, 0, 0], [4, 4, 4], 0.05))
         finally:
-            numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+            numba.set_num_threads(saved)
     assert 0.5 < images[0].mean() < 0.95  # overlapping, far from all solid
     assert np.array_equal(images[0], images[1])
 

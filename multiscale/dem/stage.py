@@ -293,7 +293,7 @@ def _snapshots(scene: Scene, out: Path, plan, raw: dict, mobile: np.ndarray, ste
         got["errors"].append(max(abs(-stress[2, 2] - platen_zz) / platen_zz,
                                  abs(stress[0, 2] - platen_xz) / platen_zz))
         # gamma: the strain the deck measured (platen displacement / current height), off the nominal
-        # strain that set the steps as the height changes (tiny: 0.0601 at 0.06, 0.1190 at 0.12)
+        # strain that set the steps as the height changes (tiny: 0.0601 at 0.06, 0.1189 at 0.12)
         got["stresses"].append({"strain": strain, "gamma": float(raw["gamma"][row]), "stress": stress.tolist(),
                                 "platen_sigma_zz": float(platen_zz), "platen_tau": float(platen_xz)})
         got["asymmetry"].append(float(np.linalg.norm(stress - stress.T) / np.linalg.norm(stress)))
@@ -443,16 +443,18 @@ def _dump_d50(given: float | None, particles: Particles, name: str) -> float:
     measured = mass_median_diameter(particles)
     if given is not None and not measured / D50_FACTOR <= given <= measured * D50_FACTOR:
         raise InputDataError(f"source.d50 = {given:g}: the grains of '{name}' have a mass-median diameter of "
-                             f"{measured:.4g} m; allowed: within a factor {D50_FACTOR:g} of it. Hint: d50 in metres, "
-                             "or leave source.d50 out to take the grains' own")
+                             f"{measured:.4g} m; allowed: within a factor {D50_FACTOR:g} of it. Hint: d50 in metres and by mass "
+                             "(by volume), not the number median; or leave source.d50 out to take the grains' own")
     return measured if given is None else given
 
 
 def _check_compressive(stress: np.ndarray, key: str, name: str) -> None:
-    """Refuse contacts whose Love-Weber stress is tensile on the mean (tension positive): cohesionless
-    grains under confinement carry compression, so the force columns are of the other sign."""
+    """Refuse contacts whose Love-Weber stress is tensile on the mean (tension positive) by more than a
+    quarter of its largest principal value: cohesionless grains under confinement carry compression, so
+    the force columns are of the other sign (a sheared packing's mean is 0.6-0.8 of its largest principal
+    stress; a nearly unloaded one's small mean of either sign passes)."""
     mean = float(np.trace(stress)) / 3.0
-    if mean > 0:
+    if mean > 0.25 * float(np.abs(np.linalg.eigvalsh((stress + stress.T) / 2)).max()):
         raise InputDataError(f"{key} = {name!r}: its contacts give a tensile mean stress (+{mean:.4g} Pa, Love-Weber, "
                              "tension positive); allowed: compression, as in a confined packing. Hint: the force "
                              "columns of the other sign (compute pair/gran/local writes the force on the first grain "

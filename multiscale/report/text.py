@@ -311,21 +311,25 @@ def _cheeger_below_1(results: dict, by_size: list) -> tuple[bool | None, str]:
     holds host grains too), then at the largest side within it. Open (None) where no side fits in the
     band, or where at that side neither region's mean is below 1 (boxes too small for the quotient
     to fall below 1 anywhere, not a property of the band)."""
+    below = lambda value: None if value is None else value < 1  # noqa: E731 - a size without samples: open
     big = by_size[-1]
     band, d50 = results.get("band"), results.get("d50")
-    inside = [r for r in by_size if r["edge_d50"] * d50 <= band["thickness"]] if band and d50 else by_size
+    thick = band.get("thickness") if band else None
+    inside = [r for r in by_size if r["edge_d50"] * d50 <= thick] if thick and d50 else by_size
+    host_ok = below(big["host_mean"])
     if inside and inside[-1] is big:
-        return big["band_mean"] < 1 and big["host_mean"] < 1, ""
-    width = f"the band's {band['thickness'] / d50:.3g} d50"
-    if not inside:
-        band_ok, text = None, f"; no box side within {width}: open"
+        band_ok, text = below(big["band_mean"]), ""
+    elif not inside:
+        band_ok, text = None, f"; no box side within the band's {thick / d50:.3g} d50: open"
     else:
         r = inside[-1]
-        band_ok = True if r["band_mean"] < 1 else (False if r["host_mean"] < 1 else None)
-        text = (f"; side {r['edge_d50']:g} d50, the largest within {width}: band {r['band_mean']:.3f}, host "
-                f"{r['host_mean']:.3f}" + (": neither below 1 at that size, open" if band_ok is None else ""))
-    ok = False if big["host_mean"] >= 1 or band_ok is False else band_ok
-    return ok, text
+        band_ok = below(r["band_mean"])
+        if band_ok is False:  # failed where the host is below 1 at that size; else the size is too small
+            band_ok = False if below(r["host_mean"]) else None
+        text = (f"; side {r['edge_d50']:g} d50, the largest within the band's {thick / d50:.3g} d50: band "
+                f"{_f(r['band_mean'], '.3f')}, host {_f(r['host_mean'], '.3f')}"
+                + (": neither below 1 at that size, open" if band_ok is None else ""))
+    return (False if False in (host_ok, band_ok) else None if None in (host_ok, band_ok) else True), text
 
 
 def _cell_changes(first: dict, last: dict) -> list:

@@ -103,12 +103,18 @@ def check_tensors(k_cells, floor: float | None = None, positive: bool = True, li
     return flat.reshape(k.shape)
 
 
+def _negative(values: np.ndarray) -> np.ndarray:
+    """Per row of eigenvalues ``values`` (..., 3): one below -:data:`NEGATIVE_TOLERANCE` times the largest of
+    them all (round-off of a zero tensor passes; where none is positive, any negative one counts)."""
+    return values.min(axis=-1) < -NEGATIVE_TOLERANCE * max(float(values.max()), 0.0)
+
+
 def _refuse_negative(values: np.ndarray, cells: tuple, why: str) -> None:
     """Refuse the first cell of eigenvalues ``values`` (C, 3) with one below -:data:`NEGATIVE_TOLERANCE`
     times the field's largest (round-off of a zero tensor passes; where no eigenvalue is positive, any
     negative one is refused). ``why`` says, for the message, what a negative eigenvalue defeats."""
     top = float(values.max())
-    negative = values.min(axis=1) < -NEGATIVE_TOLERANCE * max(top, 0.0)
+    negative = _negative(values)
     if negative.any():
         i = np.flatnonzero(negative)[0]
         low = float(values[i].min())
@@ -346,7 +352,7 @@ def _check_k_eff(k_eff) -> np.ndarray:
                          ": must be a finite (3, 3) tensor [m^2]. Hint: pass UpscaleResult.k_eff of a run that "
                          "finished")
     values = np.linalg.eigvalsh((tensor + tensor.T) / 2)  # linear and periodic k_eff: asymmetric to round-off
-    if values.min() < -NEGATIVE_TOLERANCE * max(float(values.max()), 0.0):
+    if _negative(values):
         raise ValueError(f"k_eff = {brief(k_eff)}: eigenvalues {values.tolist()} m^2 (of its symmetric part), the "
                          "smallest negative; allowed: a finite (3, 3) tensor [m^2] that is positive semi-definite "
                          f"(down to -{NEGATIVE_TOLERANCE:g} of its largest eigenvalue, round-off). Hint: pass "

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import logging
 import math
+import time
 from pathlib import Path
 
 import numpy as np
@@ -48,6 +49,9 @@ FLOOR_LIMITED_SHARE = 1e-3
 
 #: Fields with more FEM cells than this use the iterative solver (MUMPS LU is slow beyond).
 DIRECT_LIMIT = 4096
+#: Most FEM cells of a field that LU solves again where GMRES failed: LU took 8.5 s and 0.32 GB on 4,913,
+#: 48 s and 0.79 GB on 13,824 (floored 17^3 and 24^3 fields, one rank), so about 3-4 min and 2 GB here.
+LU_FALLBACK_LIMIT = 8 * DIRECT_LIMIT
 
 
 def layer_shape(n: int) -> tuple[int, int, int]:
@@ -293,19 +297,11 @@ def _upscale(k_field, size, scene: Scene, comm, xdmf=None, origin=(0.0, 0.0, 0.0
                              f"cells would mesh into more than {MAX_ELEMENTS:.0e} tetrahedra. Hint: a lower fem_refine "
                              f"({REFINE_HINT})")
     n_floored = int(np.count_nonzero(values.min(axis=1) < FLOOR * values.max()))
-    solver = choose_solver(int(np.prod(floored.shape[:3])), scene.analysis.fem_refine)
-    solve = lambda k, out=None: effective_permeability(  # noqa: E731
-        k, size, bc=scene.analysis.fem_bc, refine=scene.analysis.fem_refine, solver=solver, comm=comm, xdmf=out,
-        origin=origin)
-    try:
-        result = solve(floored, xdmf)
-    except RuntimeError as exc:  # GMRES + AMG can stall on a field with floored cells; LU does not
-        if solver != "iterative":
-            raise
-        log.warning("upscale: %s; solving the %s field again with the direct solver (MUMPS LU: more memory)",
-                    str(exc).split(". Hint")[0].removeprefix("upscale: "), "x".join(map(str, floored.shape[:3])))
-        solver = "direct"
-        result = _direct_after_iterative(lambda: solve(floored, xdmf), exc)
+    refine = scene.analysis.fem_refine
+    solve = _Solves(lambda k, out, solver: effective_permeability(
+        k, size, bc=scene.analysis.fem_bc, refine=refine, solver=solver, comm=comm, xdmf=out, origin=origin),
+        choose_solver(int(np.prod(floored.shape[:3])), refine), floored.shape[:3], refine)
+    result = solve(floored, xdmf)
     seconds = result.mesh_seconds + result.solve_seconds
     limited, raised = [False] * 3, None
     if n_floored:
@@ -314,18 +310,44 @@ def _upscale(k_field, size, scene: Scene, comm, xdmf=None, origin=(0.0, 0.0, 0.0
         again = solve(raised)
         limited, seconds = floor_limited(result.k_eff, again.k_eff), seconds + again.mesh_seconds + again.solve_seconds
     return {"k_eff": result.k_eff.tolist(), "cells": list(floored.shape[:3]), "cell_size": np.asarray(size).tolist(),
-            "floored_cells": n_floored, "floor_limited": limited, "solver": solver, "dofs": result.dofs,
-            "seconds": seconds}, floored, raised
+            "floored_cells": n_floored, "floor_limited": limited, "solver": solve.solver, "dofs": result.dofs,
+            "seconds": seconds + solve.lost}, floored, raised
 
 
-def _direct_after_iterative(solve, iterative: RuntimeError):
-    """``solve()`` with LU after the iterative solver failed; if LU fails too, one error naming both."""
-    try:
-        return solve()
-    except RuntimeError as exc:
-        first, then = (str(e).split(". Hint")[0].removeprefix("upscale: ") for e in (iterative, exc))
-        raise RuntimeError(f"upscale: {first}, and then {then}. Hint: a lower analysis.fem_refine (a smaller field "
-                           "for LU), or fewer impermeable cells (larger cells: analysis.cell_size_d50)") from None
+def _brief(exc: Exception) -> str:
+    """An upscale error's message without its prefix and hint, to quote inside another."""
+    return str(exc).split(". Hint")[0].removeprefix("upscale: ")
+
+
+class _Solves:
+    """The FEM solves of one field: ``run(k, out, solver)`` with the chosen solver; after a failed GMRES
+    (which can stall on floored cells), LU for that solve and the later ones, up to
+    :data:`LU_FALLBACK_LIMIT` FEM cells; ``lost`` counts the failed attempts' seconds."""
+
+    def __init__(self, run, solver: str, cells: tuple, refine: int):
+        self.run, self.solver, self.cells, self.lost = run, solver, tuple(cells), 0.0
+        self.fem_cells = int(np.prod(self.cells)) * refine**3
+
+    def __call__(self, k, out=None):
+        start = time.perf_counter()
+        try:
+            return self.run(k, out, self.solver)
+        except RuntimeError as exc:
+            if self.solver != "iterative":
+                raise
+            self.lost += time.perf_counter() - start
+            hint = ("Hint: a lower analysis.fem_refine (a smaller field for LU), or fewer impermeable cells "
+                    "(larger cells: analysis.cell_size_d50)")
+            if self.fem_cells > LU_FALLBACK_LIMIT:
+                raise RuntimeError(f"upscale: {_brief(exc)}; the field's {self.fem_cells} FEM cells are more than "
+                                   f"LU solves instead ({LU_FALLBACK_LIMIT}). {hint}") from None
+            log.warning("upscale: %s; solving the %s field again with the direct solver (MUMPS LU: more memory)",
+                        _brief(exc), "x".join(map(str, self.cells)))
+            self.solver = "direct"
+            try:
+                return self.run(k, out, "direct")
+            except RuntimeError as again:
+                raise RuntimeError(f"upscale: {_brief(exc)}, and then {_brief(again)}. {hint}") from None
 
 
 def _region(k_cells, porosities, d50, scene, comm, shape=None, size=1.0, xdmf=None) -> dict:

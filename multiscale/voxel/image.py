@@ -18,17 +18,26 @@ __all__ = ["read_image", "file_voxel_size", "check_grey", "segment", "grey_level
 log = logging.getLogger(__name__)
 
 
+def _three_counts(shape) -> tuple | None:
+    """``shape`` as 3 ints >= 1 (no bool, no float: numpy would take -1 as "the rest"), or None."""
+    try:
+        dims = tuple(shape)
+    except TypeError:
+        return None
+    fine = len(dims) == 3 and all(isinstance(n, (int, np.integer)) and not isinstance(n, (bool, np.bool_)) and n >= 1
+                                  for n in dims)
+    return tuple(int(n) for n in dims) if fine else None
+
+
 def _raw_shape(path: Path, shape) -> tuple:
-    """``shape`` as 3 ints >= 1, or a one-line ValueError naming it (numpy would take -1 as "the rest" and
-    refuse a float with its own words)."""
+    """``shape`` as 3 ints >= 1, or a one-line ValueError naming it."""
     if shape is None:
         raise ValueError(f"{path}: a .raw image needs shape = [nx, ny, nz]. Hint: set source.shape")
-    dims = tuple(shape) if isinstance(shape, (list, tuple, np.ndarray)) else ()
-    if len(dims) != 3 or any(isinstance(n, (bool, np.bool_)) or not isinstance(n, (int, np.integer)) or n < 1
-                             for n in dims):
+    dims = _three_counts(shape) if isinstance(shape, (list, tuple, np.ndarray)) else None
+    if dims is None:
         raise ValueError(f"shape = {brief(shape, 60)}: allowed: 3 ints >= 1 (voxels nx, ny, nz of the .raw image "
                          f"{path}). Hint: e.g. shape=(64, 64, 64), whole numbers as ints (a float is not truncated)")
-    return tuple(int(n) for n in dims)
+    return dims
 
 
 def _read_raw(path: Path, shape, dtype: str, byte_order: str) -> np.ndarray:
@@ -631,14 +640,10 @@ def tile_cells(solid: np.ndarray, cell_voxels: int, max_cells: int | None = None
 
 def _rock_args(shape, porosity, grain_radius, seed) -> tuple:
     """Validated arguments of :func:`synthetic_rock` (one-line ValueError naming the bad one)."""
-    try:
-        dims = tuple(shape)
-    except TypeError:
-        dims = ()
-    if len(dims) != 3 or any(isinstance(n, (bool, np.bool_)) or not isinstance(n, (int, np.integer)) or n < 1
-                             for n in dims):
+    dims = _three_counts(shape)
+    if dims is None:
         raise ValueError(f"shape = {brief(shape, 60)}: must be 3 ints >= 1 (voxels nx, ny, nz). Hint: e.g. (64, 64, 64)")
-    total = int(np.prod([int(n) for n in dims], dtype=object))  # Python ints: no int64 wrap
+    total = int(np.prod(dims, dtype=object))  # Python ints: no int64 wrap
     if total > MAX_VOXELS:
         raise ValueError(f"shape = {brief(shape, 60)}: {total:.3g} voxels; allowed: at most {MAX_VOXELS:.3g} "
                          "(multiscale.voxel.MAX_VOXELS, voxelize's limit: the image and its masks would not fit in "
@@ -780,14 +785,13 @@ def write_tiff_stack(path, image: np.ndarray, voxel_size: float | None = None) -
     from PIL import Image, TiffImagePlugin
 
     path, image = _tiff_target(path, image)
-    options = {}
-    if voxel_size is not None:
+    options, slices = {}, image.shape[2]
+    if voxel_size is not None:  # checked before any page is made
         um = real_number("voxel_size", voxel_size, "a finite voxel edge > 0 [m]", "e.g. 5e-6 for 5-um voxels, or "
                          "leave it out for no calibration", lambda v: v > 0) * 1e6
-    pages = [Image.fromarray(np.ascontiguousarray(image[:, :, k].T)) for k in range(image.shape[2])]
-    if voxel_size is not None:
         info = TiffImagePlugin.ImageFileDirectory_v2()
-        info[270] = (f"ImageJ=1.54f\nimages={len(pages)}\nslices={len(pages)}\nunit=micron\nspacing={um!r}\n"
+        info[270] = (f"ImageJ=1.54f\nimages={slices}\nslices={slices}\nunit=micron\nspacing={um!r}\n"
                      "loop=false\n")  # 270: ImageDescription, where ImageJ keeps its calibration
         options = {"tiffinfo": info, "resolution": 1 / um, "resolution_unit": 1}  # pixels per micron, no unit
+    pages = [Image.fromarray(np.ascontiguousarray(image[:, :, k].T)) for k in range(slices)]
     pages[0].save(path, save_all=True, append_images=pages[1:], compression="tiff_lzw", **options)
