@@ -168,3 +168,69 @@ def test_shear_deck_refuses_an_affine_start_other_than_0_or_1(tmp_path):
     assert done.returncode != 0
     # LIGGGHTS 3.8 writes stray bytes after an ERROR line (its message buffer): not UTF-8 every time
     assert "affine_start = 2: allowed: 0 or 1" in (tmp_path / "screen.txt").read_text(errors="replace")
+
+
+#: Two grains of 10 mm in an empty box under the decks' own contact settings (settings.in): one
+#: LIGGGHTS run, the contact force and the grains' velocities dumped at its last step.
+TWO_GRAINS = """atom_style granular
+atom_modify map array
+boundary f f f
+newton off
+communicate single vel yes
+units si
+region box block -0.05 0.05 -0.05 0.05 -0.05 0.05 units box
+create_box 1 box
+include {settings}
+create_atoms 1 single 0.0 0.0 0.0 units box
+create_atoms 1 single ${{gap}} 0.0 0.0 units box
+set atom 1 diameter 0.01 density 2650
+set atom 2 diameter 0.01 density 2650
+group one id 1
+group two id 2
+velocity one set ${{v}} 0 0 units box
+velocity two set -${{v}} 0 0 units box
+fix integr all nve/sphere
+compute pairs all pair/gran/local pos id force
+dump c all local ${{steps}} contacts.dump c_pairs[10] c_pairs[11] c_pairs[12]
+dump p all custom ${{steps}} grains.dump id vx
+run ${{steps}}
+"""
+
+
+def _two_grains(tmp_path, gap: float, v: float, steps: int, youngs=5e8, poisson=0.25, restitution=0.5):
+    """LIGGGHTS on :data:`TWO_GRAINS`: (the contact forces at the start, the grains' vx at the last step)."""
+    from multiscale.dem.io import read_dump
+
+    (tmp_path / "in.two").write_text(TWO_GRAINS.format(settings=DECKS / "settings.in"))
+    values = {"E": youngs, "nu": poisson, "e": restitution, "friction_now": 0.5, "dt": 1e-7, "skin": 1e-3,
+              "gap": gap, "v": v, "steps": steps}
+    command = ["liggghts", "-in", "in.two", "-screen", "screen.txt", "-log", "log.txt"]
+    for name, value in values.items():
+        command += ["-var", name, repr(value)]
+    done = subprocess.run(command, cwd=tmp_path, env=mpi_free_env(), capture_output=True, timeout=120)
+    assert done.returncode == 0, (tmp_path / "screen.txt").read_text(errors="replace")[-2000:]
+    _, forces, _ = read_dump(tmp_path / "contacts.dump", timestep=0)  # before a step moves or damps them
+    _, grains, _ = read_dump(tmp_path / "grains.dump")
+    return forces, grains[np.argsort(grains[:, 0]), 1]
+
+
+@pytest.mark.skipif(shutil.which("liggghts") is None, reason="needs LIGGGHTS")
+@pytest.mark.parametrize("overlap,poisson", [(1e-5, 0.25), (4e-5, 0.25), (1e-5, 0.45)])
+def test_the_decks_contacts_are_hertz_s_law(tmp_path, overlap, poisson):
+    # two grains of radius R at rest pressed by delta: F = (4/3) E* sqrt(R*) delta^(3/2), E* = E / (2 (1 - nu^2))
+    # and R* = R / 2 for equal grains (Hertz 1882; Johnson 1985, ch. 4), the E* the Rayleigh step and the
+    # overlap check take; LIGGGHTS's dump writes 6 digits (measured 0.562183 N for 0.562183)
+    forces, _ = _two_grains(tmp_path, 0.01 - overlap, 0.0, 1, poisson=poisson)
+    hertz = 4 / 3 * 5e8 / (2 * (1 - poisson**2)) * np.sqrt(0.0025) * overlap**1.5
+    assert forces.shape == (1, 3) and forces[0, 0] == pytest.approx(-hertz, rel=2e-6)  # on grain 1, along -x
+    assert np.all(forces[0, 1:] == 0)
+
+
+@pytest.mark.skipif(shutil.which("liggghts") is None, reason="needs LIGGGHTS")
+@pytest.mark.parametrize("restitution", [0.2, 0.9])
+def test_a_head_on_collision_rebounds_with_the_scene_s_restitution(tmp_path, restitution):
+    # grains closing at 0.02 m/s from 1 um apart, apart again after the Hertz contact time (about 0.5 ms):
+    # their velocity of separation over that of approach is the restitution set (measured 0.19996, 0.89999
+    # and 0.499985 at 0.5: the damping of LIGGGHTS's hertz model is derived from e for this law)
+    _, vx = _two_grains(tmp_path, 0.010001, 0.01, 12000, restitution=restitution)
+    assert (vx[1] - vx[0]) / 0.02 == pytest.approx(restitution, rel=1e-3)
