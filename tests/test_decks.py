@@ -187,29 +187,34 @@ set atom 1 diameter 0.01 density 2650
 set atom 2 diameter 0.01 density 2650
 group one id 1
 group two id 2
-velocity one set ${{v}} 0 0 units box
-velocity two set -${{v}} 0 0 units box
-fix integr all nve/sphere
+{motion}
 compute pairs all pair/gran/local pos id force
-dump c all local ${{steps}} contacts.dump c_pairs[10] c_pairs[11] c_pairs[12]
+dump c all local ${{every}} contacts.dump c_pairs[10] c_pairs[11] c_pairs[12]
 dump p all custom ${{steps}} grains.dump id vx
 run ${{steps}}
 """
+#: The grains approach each other along x and move freely (a collision).
+COLLIDE = "velocity one set ${v} 0 0 units box\nvelocity two set -${v} 0 0 units box\nfix integr all nve/sphere"
+#: Grain 2 slides along y at ${v}, grain 1 stays put (no integration): a tangential spring's load.
+SLIDE = "fix slide two move linear 0.0 ${v} 0.0"
 
 
-def _two_grains(tmp_path, gap: float, v: float, steps: int, youngs=5e8, poisson=0.25, restitution=0.5):
-    """LIGGGHTS on :data:`TWO_GRAINS`: (the contact forces at the start, the grains' vx at the last step)."""
+def _two_grains(tmp_path, gap: float, v: float, steps: int, youngs=5e8, poisson=0.25, restitution=0.5,
+                motion: str = COLLIDE, every: int | None = None):
+    """LIGGGHTS on :data:`TWO_GRAINS`: ({step: the contact forces} every ``every`` steps from 0, the grains'
+    vx at the last step)."""
     from multiscale.dem.io import read_dump
 
-    (tmp_path / "in.two").write_text(TWO_GRAINS.format(settings=DECKS / "settings.in"))
+    (tmp_path / "in.two").write_text(TWO_GRAINS.format(settings=DECKS / "settings.in", motion=motion))
     values = {"E": youngs, "nu": poisson, "e": restitution, "friction_now": 0.5, "dt": 1e-7, "skin": 1e-3,
-              "gap": gap, "v": v, "steps": steps}
+              "gap": gap, "v": v, "steps": steps, "every": every or steps}
     command = ["liggghts", "-in", "in.two", "-screen", "screen.txt", "-log", "log.txt"]
     for name, value in values.items():
         command += ["-var", name, repr(value)]
     done = subprocess.run(command, cwd=tmp_path, env=mpi_free_env(), capture_output=True, timeout=120)
     assert done.returncode == 0, (tmp_path / "screen.txt").read_text(errors="replace")[-2000:]
-    _, forces, _ = read_dump(tmp_path / "contacts.dump", timestep=0)  # before a step moves or damps them
+    every = every or steps
+    forces = {step: read_dump(tmp_path / "contacts.dump", timestep=step)[1] for step in range(0, steps + 1, every)}
     _, grains, _ = read_dump(tmp_path / "grains.dump")
     return forces, grains[np.argsort(grains[:, 0]), 1]
 
@@ -220,7 +225,7 @@ def test_the_decks_contacts_are_hertz_s_law(tmp_path, overlap, poisson):
     # two grains of radius R at rest pressed by delta: F = (4/3) E* sqrt(R*) delta^(3/2), E* = E / (2 (1 - nu^2))
     # and R* = R / 2 for equal grains (Hertz 1882; Johnson 1985, ch. 4), the E* the Rayleigh step and the
     # overlap check take; LIGGGHTS's dump writes 6 digits (measured 0.562183 N for 0.562183)
-    forces, _ = _two_grains(tmp_path, 0.01 - overlap, 0.0, 1, poisson=poisson)
+    forces = _two_grains(tmp_path, 0.01 - overlap, 0.0, 1, poisson=poisson)[0][0]  # step 0: before a step damps it
     hertz = 4 / 3 * 5e8 / (2 * (1 - poisson**2)) * np.sqrt(0.0025) * overlap**1.5
     assert forces.shape == (1, 3) and forces[0, 0] == pytest.approx(-hertz, rel=2e-6)  # on grain 1, along -x
     assert np.all(forces[0, 1:] == 0)
@@ -234,3 +239,18 @@ def test_a_head_on_collision_rebounds_with_the_scene_s_restitution(tmp_path, res
     # and 0.499985 at 0.5: the damping of LIGGGHTS's hertz model is derived from e for this law)
     _, vx = _two_grains(tmp_path, 0.010001, 0.01, 12000, restitution=restitution)
     assert (vx[1] - vx[0]) / 0.02 == pytest.approx(restitution, rel=1e-3)
+
+
+@pytest.mark.skipif(shutil.which("liggghts") is None, reason="needs LIGGGHTS")
+def test_a_sliding_contact_loads_mindlin_s_tangential_spring(tmp_path):
+    # at a fixed overlap delta, grain 2 slid along y at v loads the tangential spring by k_t v per second,
+    # k_t = 8 G* sqrt(R* delta), G* = G / (2 (2 - nu)), G = E / (2 (1 + nu)) (Mindlin 1949; Johnson 1985, ch. 7),
+    # below Coulomb's limit (0.04-0.08 N against 0.28 N here); the force's rise from 0.5 to 1 ms leaves out
+    # the constant damping of the constant slip rate: measured 7.8e-4 below k_t v t
+    v, overlap, poisson = 1e-3, 1e-5, 0.25
+    forces, _ = _two_grains(tmp_path, 0.01 - overlap, v, 10000, poisson=poisson, motion=SLIDE, every=5000)
+    half, full = forces[5000], forces[10000]
+    shear = 5e8 / (2 * (1 + poisson)) / (2 * (2 - poisson))
+    stiffness = 8 * shear * np.sqrt(0.0025 * overlap)
+    assert 0 < half[0, 1] < full[0, 1] < 0.5 * abs(full[0, 0])  # sticking, not sliding
+    assert full[0, 1] - half[0, 1] == pytest.approx(stiffness * v * 5e-4, rel=2e-3)
