@@ -271,7 +271,7 @@ PINNED = {
              "topology": "dc71664ed879e9ec273758fb467150dbfc6ea6257c06cb751843d6d90f42ef04",
              "lbm": "7e8728a0a6328d38377850e5781aecb24cace14a9f97f9e49957807d976ddffa",
              "upscale": "c76c2c12560f8c73290bdfc3801c2c43601a06ffa32bb95a881e65aa83c26cad",
-             "report": "98e6bfad269495930db12d58e39876659943bd00cd90ba518e87783075a9f3e8"},
+             "report": "9373612bc3a38498fc0b83a4690694b012261426ad45b677a74e86646f25b4dc"},
 }
 
 

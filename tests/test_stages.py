@@ -358,9 +358,9 @@ def test_cheeger_sizes_are_resolved_against_the_boxes_standard_errors():
     row = lambda band, host, se: {"band_mean": band, "host_mean": host, "band_below_host": band < host,  # noqa: E731
                                   "band_se": se, "host_se": se}
     # the difference's 95 % interval: 1.96 sqrt(2) se = 0.277 for se = 0.1
-    assert _below_host(row(0.70, 1.00, 0.1)) == "yes, beyond 95 %"
-    assert _below_host(row(0.80, 1.00, 0.1)) == "yes, within 95 %"
-    assert _below_host(row(1.00, 0.80, 0.1)) == "no, within 95 %"
+    assert _below_host(row(0.70, 1.00, 0.1)) == "yes, beyond 95 % (resolved)"
+    assert _below_host(row(0.80, 1.00, 0.1)) == "yes, within 95 % (not resolved)"
+    assert _below_host(row(1.00, 0.80, 0.1)) == "no, within 95 % (not resolved)"
     assert _below_host(row(0.80, 1.00, None)) == "yes"
     # a band above the host beyond the interval is not a size where it lies below
     rows = [row(0.70, 1.00, 0.1), row(0.80, 1.00, 0.1), row(1.30, 1.00, 0.1)]
@@ -378,8 +378,8 @@ def test_cheeger_sizes_are_resolved_against_the_tiles_t_interval_where_recorded(
 
     # 0.25 = 2.5 standard errors of 0.1: beyond 1.96, within t(0.975, 3) = 3.18 of four tiles, beyond
     # t(0.975, 99) = 1.98 of a hundred; the sampling's tiny errors are not what is judged on
-    assert _below_host(row(0.75, 1.00, 0.1, 4)) == "yes, within 95 %"
-    assert _below_host(row(0.75, 1.00, 0.1, 100)) == "yes, beyond 95 %"
+    assert _below_host(row(0.75, 1.00, 0.1, 4)) == "yes, within 95 % (not resolved)"
+    assert _below_host(row(0.75, 1.00, 0.1, 100)) == "yes, beyond 95 % (resolved)"
     assert _quotient(row(0.75, 1.00, 0.1, 4), "band") == "0.75 ± 0.32"
     # a region's own interval over the tiles it has boxes in (topology 0.4.7 on): t(0.975, 2) = 4.30 of 3
     assert _quotient({**row(0.75, 1.00, 0.1, 4), "band_tiles": 3}, "band") == "0.75 ± 0.43"

@@ -343,5 +343,6 @@ STAGE = Stage(name="report", requires=("cells",), keys=(), optional=("dem", "top
               # and dilated against the band (band.localisation); 0.4.20: its covers clipped to 1, no rise share
               # without a rise, its line in d50; 0.4.21: the no-flow FEM's off-diagonal entries null (not
               # computed), the Cheeger check within the band too, an image's d50 keys null without grain_size;
-              # 0.4.22: the band's centre and thickness in d50 too
-              version="0.4.22")
+              # 0.4.22: the band's centre and thickness in d50 too; 0.4.23: the paper's chi in evolution.png
+              # beside 4-d50 cells only, the Cheeger table's "(resolved)" / "(not resolved)"
+              version="0.4.23")

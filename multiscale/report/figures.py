@@ -60,7 +60,8 @@ def evolution_figure(results: dict, path) -> None:
 
     Bars span the least and largest value of each region's cells (the scatter against which the
     report weighs band minus host); open diamonds are the paper's values at 0 and 12 % (k as
-    k / d50^2, read on the right-hand axis; χ on voxels of a resolution the paper does not give).
+    k / d50^2, read on the right-hand axis; χ on voxels of a resolution the paper does not give, of
+    4-d50 cells: drawn beside cells of 4 d50 only, as χ grows with a cell's volume).
 
     Parameters
     ----------
@@ -96,7 +97,9 @@ def evolution_figure(results: dict, path) -> None:
                 _ranged(axes[2], strain, [r[key] for r in rows], rows, lambda r, a=axis: _cell_k(r, a), style, c,
                            f"{region}, {word}")
     _paper_marks(axes[0], results, "porosity")
-    if snaps[0]["band"]["euler_mean"] is not None:
+    # chi counts grow with a cell's volume: the paper's, of 4-d50 cells, beside cells of that size only
+    # (tiny's 2-d50 cells read -20 against its -400, a flat line on that axis)
+    if snaps[0]["band"]["euler_mean"] is not None and d50 and abs(results["cell_size"] / d50 - 4) <= 0.2:
         _paper_marks(axes[1], results, "euler_mean", what=" (voxels, its resolution not given)")
     if d50 and snaps[-1]["band"]["k_normal_darcy"] is not None:
         unit = d50**2 / DARCY  # darcy per unit of k / d50^2

@@ -426,7 +426,8 @@ CAPTIONS = {
                          "the cells shown on one colour scale.",
     "evolution.png": "porosity, Euler characteristic and FEM k of band and host against shear strain; bars span each "
                      "region's cells (least to largest, LBM k for the cells), open diamonds are the paper's values "
-                     "(k as k / d50²; its χ on voxels of a resolution it does not give).",
+                     "(k as k / d50²; its χ on voxels of a resolution it does not give, of 4-d50 cells: shown "
+                     "beside cells of that size only).",
     "fabric.png": "the contact fabric of band and host against shear strain: φ1 − φ3 of the load-bearing contacts' "
                   "normals with its 95 % interval (dashed: the strong network's) and the level isotropic sampling "
                   "reaches, the major axis's angle "
@@ -560,7 +561,7 @@ def _below_host(row: dict) -> str:
         return "–"
     word = "yes" if row["band_below_host"] else "no"
     resolved = _cheeger_resolved(row)
-    return word if resolved is None else f"{word}, {'beyond' if resolved else 'within'} 95 %"
+    return word if resolved is None else f"{word}, {'beyond 95 % (resolved)' if resolved else 'within 95 % (not resolved)'}"
 
 
 def _band_width_note(results: dict) -> str:
